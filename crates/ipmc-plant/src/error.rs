@@ -1,0 +1,127 @@
+//! The one error type of `ipmc-plant`.
+
+/// Everything that can go wrong in `ipmc-plant`.
+///
+/// Every variant names the offending value, and where there is one the index or parameter, so
+/// that a caller can report it without guessing.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A coefficient list, signal or buffer that must hold at least one value was empty.
+    #[error("{what} is empty")]
+    Empty {
+        /// What was empty, e.g. `"denominator"`.
+        what: &'static str,
+    },
+    /// A value that must be finite was NaN or infinite.
+    #[error("{what}[{index}] is not finite ({value})")]
+    NonFinite {
+        /// What held the value, e.g. `"numerator"`.
+        what: &'static str,
+        /// Position of the value in its list (0 for a scalar).
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// The leading denominator coefficient (highest power) was zero.
+    #[error("the leading denominator coefficient is zero")]
+    ZeroLeadingDenominator,
+    /// The numerator degree exceeds the denominator degree: the system is not causal.
+    #[error("improper transfer function: numerator degree {num_degree} > denominator degree {den_degree}")]
+    Improper {
+        /// Degree of the numerator (after leading zeros are dropped).
+        num_degree: usize,
+        /// Degree of the denominator.
+        den_degree: usize,
+    },
+    /// A sample period that is not strictly positive and finite.
+    #[error("sample period ts_s must be finite and > 0, got {ts_s}")]
+    InvalidSamplePeriod {
+        /// The offending sample period in seconds.
+        ts_s: f64,
+    },
+    /// Two systems with different sample periods were combined.
+    #[error("sample periods differ: {left_s} s and {right_s} s")]
+    SamplePeriodMismatch {
+        /// Sample period of the left operand in seconds.
+        left_s: f64,
+        /// Sample period of the right operand in seconds.
+        right_s: f64,
+    },
+    /// A scalar parameter outside its allowed range.
+    #[error("{name} = {value} is invalid: expected {expected}")]
+    InvalidParameter {
+        /// Name of the parameter, with its unit, e.g. `"frequency_hz"`.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+        /// The allowed range in words, e.g. `"a finite value >= 0"`.
+        expected: &'static str,
+    },
+    /// Matrix or buffer dimensions that do not fit together.
+    #[error("dimension mismatch in {what}: expected {expected}, got {got}")]
+    DimensionMismatch {
+        /// What was being built or checked.
+        what: &'static str,
+        /// The size required.
+        expected: usize,
+        /// The size given.
+        got: usize,
+    },
+    /// A numerical routine did not converge or produced a non-finite result.
+    #[error("numerical failure in {what}")]
+    Numerical {
+        /// The routine that failed, e.g. `"matrix exponential"`.
+        what: &'static str,
+    },
+    /// A textual specification (e.g. of a drive signal) could not be parsed.
+    #[error("cannot parse {input:?}: {reason}")]
+    Parse {
+        /// The text (or the token of it) that could not be parsed.
+        input: String,
+        /// Why, in words.
+        reason: String,
+    },
+}
+
+/// `Result` with [`Error`] as the error type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Checks that every value in `values` is finite; names the first one that is not.
+pub(crate) fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(Error::NonFinite {
+            what,
+            index,
+            value: values[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks a sample period: finite and strictly positive.
+pub(crate) fn check_ts(ts_s: f64) -> Result<()> {
+    if ts_s.is_finite() && ts_s > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidSamplePeriod { ts_s })
+    }
+}
+
+/// Checks that a scalar parameter is finite and satisfies `ok`.
+pub(crate) fn check_param(
+    name: &'static str,
+    value: f64,
+    expected: &'static str,
+    ok: impl FnOnce(f64) -> bool,
+) -> Result<()> {
+    if value.is_finite() && ok(value) {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            expected,
+        })
+    }
+}

@@ -1,0 +1,5 @@
+//! placeholder
+pub use ipmc_control as control;
+pub use ipmc_ident as ident;
+pub use ipmc_plant as plant;
+pub use ipmc_vision as vision;
