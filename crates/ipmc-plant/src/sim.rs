@@ -26,3 +26,59 @@ pub trait DiscreteSystem {
         }
     }
 }
+
+/// A transfer function simulated in transposed direct form II: O(order) per sample, no
+/// allocation after construction. Build it with [`crate::TransferFunction::simulator`].
+///
+/// `y[n] = b[0] u[n] + s[0]`, then each state `s[i] = b[i+1] u[n] − a[i+1] y[n] + s[i+1]`.
+/// For a strictly proper system `b[0] = 0`, so the next output is one multiply-add away from
+/// the current one, the shortest dependency chain a recursive filter can have.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Filter {
+    b: Vec<f64>,
+    a: Vec<f64>,
+    s: Vec<f64>,
+}
+
+impl Filter {
+    /// `b` and `a` of equal length, `a[0] = 1` (the caller normalises).
+    pub(crate) fn new(b: &[f64], a: &[f64]) -> Self {
+        debug_assert_eq!(b.len(), a.len());
+        let order = a.len() - 1;
+        Self {
+            b: b.to_vec(),
+            a: a.to_vec(),
+            s: vec![0.0; order.max(1)],
+        }
+    }
+
+    /// The order of the filter.
+    pub fn order(&self) -> usize {
+        self.a.len() - 1
+    }
+}
+
+impl DiscreteSystem for Filter {
+    #[inline]
+    fn step(&mut self, u: f64) -> f64 {
+        let n = self.a.len() - 1;
+        if n == 0 {
+            return self.b[0] * u;
+        }
+        let y = self.b[0] * u + self.s[0];
+        for i in 0..n - 1 {
+            self.s[i] = self.s[i + 1] + u * self.b[i + 1] - y * self.a[i + 1];
+        }
+        self.s[n - 1] = self.b[n] * u - self.a[n] * y;
+        y
+    }
+
+    #[inline]
+    fn output(&self) -> f64 {
+        if self.order() == 0 { 0.0 } else { self.s[0] }
+    }
+
+    fn reset(&mut self) {
+        self.s.fill(0.0);
+    }
+}

@@ -1,0 +1,281 @@
+//! Real polynomials in descending powers (`p[0] x^n + … + p[n]`): evaluation, arithmetic, roots.
+//!
+//! The coefficient convention is the one of [`crate::TransferFunction`] and of numpy/scipy.
+
+use nalgebra::{Complex, DMatrix};
+
+use crate::{Error, Result};
+
+/// A complex number in double precision (nalgebra's re-export of `num_complex::Complex<f64>`).
+pub type Complex64 = Complex<f64>;
+
+/// The coefficients without leading zeros; a zero polynomial keeps a single `0.0`.
+pub fn trim_leading_zeros(p: &[f64]) -> &[f64] {
+    match p.iter().position(|&c| c != 0.0) {
+        Some(first) => &p[first..],
+        None => &p[p.len().saturating_sub(1)..],
+    }
+}
+
+/// Degree of `p` after leading zeros are dropped (0 for a constant or the zero polynomial).
+pub fn degree(p: &[f64]) -> usize {
+    trim_leading_zeros(p).len().saturating_sub(1)
+}
+
+/// `p(x)` for real `x`, by Horner's rule.
+pub fn eval(p: &[f64], x: f64) -> f64 {
+    p.iter().fold(0.0, |acc, &c| acc * x + c)
+}
+
+/// `p(z)` for complex `z`, by Horner's rule.
+pub fn eval_complex(p: &[f64], z: Complex64) -> Complex64 {
+    p.iter()
+        .fold(Complex64::new(0.0, 0.0), |acc, &c| acc * z + c)
+}
+
+/// The product `a·b`.
+pub fn mul(a: &[f64], b: &[f64]) -> Vec<f64> {
+    if a.is_empty() || b.is_empty() {
+        return Vec::new();
+    }
+    let mut out = vec![0.0; a.len() + b.len() - 1];
+    for (i, &ai) in a.iter().enumerate() {
+        for (j, &bj) in b.iter().enumerate() {
+            out[i + j] += ai * bj;
+        }
+    }
+    out
+}
+
+/// The sum `a + b`, aligned at the constant term.
+pub fn add(a: &[f64], b: &[f64]) -> Vec<f64> {
+    let n = a.len().max(b.len());
+    let mut out = vec![0.0; n];
+    for (o, &c) in out[n - a.len()..].iter_mut().zip(a) {
+        *o += c;
+    }
+    for (o, &c) in out[n - b.len()..].iter_mut().zip(b) {
+        *o += c;
+    }
+    out
+}
+
+/// `k·p`.
+pub fn scale(p: &[f64], k: f64) -> Vec<f64> {
+    p.iter().map(|c| c * k).collect()
+}
+
+/// `p` padded with leading zeros to `len` coefficients (unchanged when already that long).
+pub fn pad_to(p: &[f64], len: usize) -> Vec<f64> {
+    let mut out = vec![0.0; len.saturating_sub(p.len())];
+    out.extend_from_slice(p);
+    out
+}
+
+/// The monic real polynomial whose roots are `roots` (complex roots must come in conjugate
+/// pairs; the imaginary parts of the expanded product are dropped).
+pub fn from_roots(roots: &[Complex64]) -> Vec<f64> {
+    let mut acc = vec![Complex64::new(1.0, 0.0)];
+    for &r in roots {
+        let mut next = vec![Complex64::new(0.0, 0.0); acc.len() + 1];
+        for (i, &c) in acc.iter().enumerate() {
+            next[i] += c;
+            next[i + 1] -= c * r;
+        }
+        acc = next;
+    }
+    acc.into_iter().map(|c| c.re).collect()
+}
+
+/// The roots of `p`, sorted by real then imaginary part.
+///
+/// Roots at the origin (trailing zero coefficients) are returned exactly. The others are the
+/// eigenvalues of the balanced companion matrix, each then polished by Newton's method on `p`
+/// (kept only where it lowers the residual), which restores full accuracy for simple roots
+/// close together, such as the poles of an IPMC model clustered just inside `z = 1`.
+pub fn roots(p: &[f64]) -> Result<Vec<Complex64>> {
+    crate::error::check_finite("polynomial", p)?;
+    let p = trim_leading_zeros(p);
+    let zeros_at_origin = p.iter().rev().take_while(|&&c| c == 0.0).count();
+    if zeros_at_origin == p.len() {
+        // The zero polynomial: no meaningful finite root set.
+        return Ok(Vec::new());
+    }
+    let core = &p[..p.len() - zeros_at_origin];
+    let n = core.len() - 1;
+    let mut out = vec![Complex64::new(0.0, 0.0); zeros_at_origin];
+    if n >= 1 {
+        let lead = core[0];
+        let mut companion = DMatrix::<f64>::zeros(n, n);
+        for j in 0..n {
+            companion[(0, j)] = -core[j + 1] / lead;
+        }
+        for i in 1..n {
+            companion[(i, i - 1)] = 1.0;
+        }
+        balance(&mut companion);
+        let eig = companion.complex_eigenvalues();
+        for &z in eig.iter() {
+            if !(z.re.is_finite() && z.im.is_finite()) {
+                return Err(Error::Numerical { what: "polynomial roots" });
+            }
+            out.push(polish(core, z));
+        }
+        // Real polynomials have conjugate-symmetric roots: make the pairs exact.
+        symmetrise(&mut out[zeros_at_origin..]);
+    }
+    sort_roots(&mut out);
+    Ok(out)
+}
+
+/// Sorts roots by real part, then imaginary part (the reference files' order).
+pub fn sort_roots(r: &mut [Complex64]) {
+    r.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+}
+
+/// Newton steps on `p` from `z`, keeping each step only while it lowers `|p(z)|`.
+fn polish(p: &[f64], mut z: Complex64) -> Complex64 {
+    let dp: Vec<f64> = {
+        let n = p.len() - 1;
+        p[..n]
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| c * (n - i) as f64)
+            .collect()
+    };
+    let mut residual = eval_complex(p, z).norm();
+    for _ in 0..8 {
+        let d = eval_complex(&dp, z);
+        if d.norm() == 0.0 {
+            break;
+        }
+        let candidate = z - eval_complex(p, z) / d;
+        let r = eval_complex(p, candidate).norm();
+        if !(r < residual) {
+            break;
+        }
+        z = candidate;
+        residual = r;
+    }
+    z
+}
+
+/// Snaps nearly-real roots to the real axis and replaces each complex root with the mean of
+/// itself and its partner's conjugate, so the set is exactly closed under conjugation.
+fn symmetrise(r: &mut [Complex64]) {
+    let scale = r.iter().map(|z| z.norm()).fold(0.0, f64::max).max(1.0);
+    for z in r.iter_mut() {
+        if z.im.abs() <= 64.0 * f64::EPSILON * scale {
+            z.im = 0.0;
+        }
+    }
+    let mut used = vec![false; r.len()];
+    for i in 0..r.len() {
+        if used[i] || r[i].im == 0.0 {
+            continue;
+        }
+        let target = r[i].conj();
+        let partner = (0..r.len())
+            .filter(|&j| j != i && !used[j] && r[j].im != 0.0)
+            .min_by(|&a, &b| (r[a] - target).norm().total_cmp(&(r[b] - target).norm()));
+        if let Some(j) = partner {
+            let mean = (r[i] + r[j].conj()) * 0.5;
+            r[i] = mean;
+            r[j] = mean.conj();
+            used[i] = true;
+            used[j] = true;
+        }
+    }
+}
+
+/// Parlett–Reinsch balancing by powers of two (exact in floating point): a diagonal
+/// similarity that equalises row and column norms, so eigenvalues (and matrix exponentials)
+/// of companion-like matrices with widely spread coefficients are computed accurately.
+pub(crate) fn balance(m: &mut DMatrix<f64>) -> Vec<f64> {
+    let n = m.nrows();
+    let mut d = vec![1.0; n];
+    let radix = 2.0_f64;
+    let mut converged = false;
+    let mut sweeps = 0;
+    while !converged && sweeps < 64 {
+        converged = true;
+        sweeps += 1;
+        for i in 0..n {
+            let (mut c, mut r) = (0.0, 0.0);
+            for j in 0..n {
+                if j != i {
+                    c += m[(j, i)].abs();
+                    r += m[(i, j)].abs();
+                }
+            }
+            if c == 0.0 || r == 0.0 {
+                continue;
+            }
+            let s = c + r;
+            let mut f = 1.0;
+            let (mut cc, mut rr) = (c, r);
+            while cc < rr / radix {
+                cc *= radix;
+                rr /= radix;
+                f *= radix;
+            }
+            while cc >= rr * radix {
+                cc /= radix;
+                rr *= radix;
+                f /= radix;
+            }
+            if (cc + rr) < 0.95 * s {
+                converged = false;
+                d[i] *= f;
+                for j in 0..n {
+                    m[(i, j)] /= f;
+                    m[(j, i)] *= f;
+                }
+            }
+        }
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn arithmetic() {
+        assert_eq!(mul(&[1.0, 2.0], &[1.0, -3.0]), vec![1.0, -1.0, -6.0]);
+        assert_eq!(add(&[1.0, 2.0, 3.0], &[1.0, 1.0]), vec![1.0, 3.0, 4.0]);
+        assert_eq!(trim_leading_zeros(&[0.0, 0.0, 2.0]), &[2.0]);
+        assert_eq!(trim_leading_zeros(&[0.0, 0.0]), &[0.0]);
+        assert_relative_eq!(eval(&[1.0, -3.0, 2.0], 3.0), 2.0);
+    }
+
+    #[test]
+    fn roots_of_known_polynomials() {
+        // (z - 1)(z - 0.99125)(z - 0.5)
+        let p = from_roots(&[
+            Complex64::new(1.0, 0.0),
+            Complex64::new(0.99125, 0.0),
+            Complex64::new(0.5, 0.0),
+        ]);
+        let r = roots(&p).unwrap();
+        assert_relative_eq!(r[0].re, 0.5, max_relative = 1e-14);
+        assert_relative_eq!(r[1].re, 0.99125, max_relative = 1e-13);
+        assert_relative_eq!(r[2].re, 1.0, max_relative = 1e-13);
+        // z^2 (z^2 + 1): two exact zeros and ±j.
+        let r = roots(&[1.0, 0.0, 1.0, 0.0, 0.0]).unwrap();
+        assert_eq!(r.len(), 4);
+        assert_relative_eq!(r[0].im, -1.0, max_relative = 1e-14);
+        assert_relative_eq!(r[3].im, 1.0, max_relative = 1e-14);
+        assert_eq!(r[1], Complex64::new(0.0, 0.0));
+    }
+
+    #[test]
+    fn roots_reject_nan() {
+        assert!(matches!(
+            roots(&[1.0, f64::NAN]),
+            Err(Error::NonFinite { index: 1, .. })
+        ));
+    }
+}

@@ -1,0 +1,212 @@
+//! Discrete-time state space: [`StateSpace`].
+
+use nalgebra::{DMatrix, DVector, RowDVector};
+
+use crate::error::{check_finite, check_ts};
+use crate::poly::{self, Complex64};
+use crate::sim::DiscreteSystem;
+use crate::tf::TransferFunction;
+use crate::{Error, Result};
+
+/// A discrete-time SISO state-space model `x[n+1] = A x[n] + B u[n]`, `y[n] = C x[n] + D u[n]`
+/// with sample period `ts_s`.
+///
+/// ```
+/// use ipmc_plant::{StateSpace, TransferFunction};
+/// let h = TransferFunction::new(vec![0.5], vec![1.0, -0.5], 0.01)?;
+/// let ss = h.to_state_space();
+/// let back = ss.to_tf()?;
+/// approx::assert_relative_eq!(back.den()[1], -0.5, max_relative = 1e-12);
+/// # Ok::<(), ipmc_plant::Error>(())
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateSpace {
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    c: RowDVector<f64>,
+    d: f64,
+    ts_s: f64,
+}
+
+impl StateSpace {
+    /// Builds the model from its matrices.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] unless `A` is n×n, `B` n×1 and `C` 1×n;
+    /// [`Error::NonFinite`]; [`Error::InvalidSamplePeriod`].
+    pub fn new(
+        a: DMatrix<f64>,
+        b: DVector<f64>,
+        c: RowDVector<f64>,
+        d: f64,
+        ts_s: f64,
+    ) -> Result<Self> {
+        let n = a.nrows();
+        if a.ncols() != n {
+            return Err(Error::DimensionMismatch {
+                what: "A (columns)",
+                expected: n,
+                got: a.ncols(),
+            });
+        }
+        if b.len() != n {
+            return Err(Error::DimensionMismatch {
+                what: "B (rows)",
+                expected: n,
+                got: b.len(),
+            });
+        }
+        if c.len() != n {
+            return Err(Error::DimensionMismatch {
+                what: "C (columns)",
+                expected: n,
+                got: c.len(),
+            });
+        }
+        check_finite("A", a.as_slice())?;
+        check_finite("B", b.as_slice())?;
+        check_finite("C", c.as_slice())?;
+        check_finite("D", &[d])?;
+        check_ts(ts_s)?;
+        Ok(Self { a, b, c, d, ts_s })
+    }
+
+    /// The controllable canonical form of `tf` (exact; no rounding beyond the coefficients).
+    pub fn from_tf(tf: &TransferFunction) -> Self {
+        let den = tf.den();
+        let b = tf.num_padded();
+        let n = tf.order();
+        let d = b[0];
+        let mut a = DMatrix::zeros(n, n);
+        for j in 0..n {
+            a[(0, j)] = -den[j + 1];
+        }
+        for i in 1..n {
+            a[(i, i - 1)] = 1.0;
+        }
+        let mut bv = DVector::zeros(n);
+        if n > 0 {
+            bv[0] = 1.0;
+        }
+        // y = Σ (b_{k} − b_0 a_{k}) x_k after removing the direct feedthrough.
+        let c = RowDVector::from_iterator(n, (1..=n).map(|k| b[k] - d * den[k]));
+        Self {
+            a,
+            b: bv,
+            c,
+            d,
+            ts_s: tf.ts_s(),
+        }
+    }
+
+    /// The transfer function `C (zI − A)⁻¹ B + D`.
+    ///
+    /// Denominator: the characteristic polynomial of `A`; numerator:
+    /// `det(zI − A + BC) − det(zI − A) + D det(zI − A)` (both from eigenvalues).
+    ///
+    /// # Errors
+    /// [`Error::Numerical`] if an eigenvalue computation fails.
+    pub fn to_tf(&self) -> Result<TransferFunction> {
+        let den = char_poly(&self.a)?;
+        let abc = &self.a - &self.b * &self.c;
+        let p = char_poly(&abc)?;
+        let num = poly::add(&poly::add(&p, &poly::scale(&den, -1.0)), &poly::scale(&den, self.d));
+        TransferFunction::new(num, den, self.ts_s)
+    }
+
+    /// The state matrix `A`.
+    pub fn a(&self) -> &DMatrix<f64> {
+        &self.a
+    }
+    /// The input matrix `B` (n×1).
+    pub fn b(&self) -> &DVector<f64> {
+        &self.b
+    }
+    /// The output matrix `C` (1×n).
+    pub fn c(&self) -> &RowDVector<f64> {
+        &self.c
+    }
+    /// The feedthrough `D`.
+    pub fn d(&self) -> f64 {
+        self.d
+    }
+    /// Sample period in seconds.
+    pub fn ts_s(&self) -> f64 {
+        self.ts_s
+    }
+    /// The number of states.
+    pub fn order(&self) -> usize {
+        self.a.nrows()
+    }
+
+    /// Eigenvalues of `A`, sorted by real then imaginary part.
+    ///
+    /// # Errors
+    /// [`Error::Numerical`] if the eigenvalue solver fails.
+    pub fn poles(&self) -> Result<Vec<Complex64>> {
+        let mut p: Vec<Complex64> = self.a.complex_eigenvalues().iter().copied().collect();
+        if p.iter().any(|z| !z.re.is_finite() || !z.im.is_finite()) {
+            return Err(Error::Numerical { what: "eigenvalues" });
+        }
+        poly::sort_roots(&mut p);
+        Ok(p)
+    }
+
+    /// A per-sample simulator of this model, at rest.
+    pub fn simulator(&self) -> StateSpaceSimulator {
+        StateSpaceSimulator {
+            x: DVector::zeros(self.order()),
+            next: DVector::zeros(self.order()),
+            ss: self.clone(),
+        }
+    }
+}
+
+/// Characteristic polynomial `det(zI − M)` from the eigenvalues of `M`.
+fn char_poly(m: &DMatrix<f64>) -> Result<Vec<f64>> {
+    if m.nrows() == 0 {
+        return Ok(vec![1.0]);
+    }
+    let mut balanced = m.clone();
+    poly::balance(&mut balanced);
+    let eig: Vec<Complex64> = balanced.complex_eigenvalues().iter().copied().collect();
+    if eig.iter().any(|z| !z.re.is_finite() || !z.im.is_finite()) {
+        return Err(Error::Numerical {
+            what: "characteristic polynomial",
+        });
+    }
+    Ok(poly::from_roots(&eig))
+}
+
+/// The per-sample simulator of a [`StateSpace`] model (no allocation per sample).
+#[derive(Debug, Clone)]
+pub struct StateSpaceSimulator {
+    ss: StateSpace,
+    x: DVector<f64>,
+    next: DVector<f64>,
+}
+
+impl StateSpaceSimulator {
+    /// The current state `x[n]`.
+    pub fn state(&self) -> &DVector<f64> {
+        &self.x
+    }
+}
+
+impl DiscreteSystem for StateSpaceSimulator {
+    fn step(&mut self, u: f64) -> f64 {
+        let y = self.output() + self.ss.d * u;
+        self.next.gemv(1.0, &self.ss.a, &self.x, 0.0);
+        self.next.axpy(u, &self.ss.b, 1.0);
+        std::mem::swap(&mut self.x, &mut self.next);
+        y
+    }
+
+    fn output(&self) -> f64 {
+        self.ss.c.iter().zip(self.x.iter()).map(|(c, x)| c * x).sum()
+    }
+
+    fn reset(&mut self) {
+        self.x.fill(0.0);
+    }
+}

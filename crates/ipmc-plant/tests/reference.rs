@@ -1,0 +1,174 @@
+//! ipmc-plant against independent numbers: python-control / scipy reference vectors.
+//!
+//! Tolerance: relative error ≤ 1e-9 everywhere. For time responses the error of each sample is
+//! measured relative to the peak magnitude of the reference trace (a pointwise relative error is
+//! meaningless at the zero crossings of a chirp response).
+
+use approx::assert_relative_eq;
+use ipmc_plant::{
+    Complex64, ContinuousTf, DiscreteSystem, Discretization, StateSpace, TransferFunction,
+};
+use serde_json::Value;
+
+const TOL: f64 = 1e-9;
+
+fn load(name: &str) -> Value {
+    let path = format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn vec_of(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+fn complex_of(v: &Value) -> Vec<Complex64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let p = vec_of(p);
+            Complex64::new(p[0], p[1])
+        })
+        .collect()
+}
+
+fn case(name: &str) -> Value {
+    load("lti_cases.json")["cases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == name)
+        .unwrap()
+        .clone()
+}
+
+fn tf_of(c: &Value) -> TransferFunction {
+    TransferFunction::new(vec_of(&c["num"]), vec_of(&c["den"]), c["ts_s"].as_f64().unwrap())
+        .unwrap()
+}
+
+/// Max over samples of |ours − ref| / max|ref|.
+fn trace_error(ours: &[f64], reference: &[f64]) -> f64 {
+    assert_eq!(ours.len(), reference.len());
+    let peak = reference.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    ours.iter()
+        .zip(reference)
+        .map(|(a, b)| (a - b).abs() / peak)
+        .fold(0.0, f64::max)
+}
+
+fn assert_roots(ours: &[Complex64], reference: &[Complex64]) {
+    assert_eq!(ours.len(), reference.len());
+    for (a, b) in ours.iter().zip(reference) {
+        assert!(
+            (a - b).norm() <= TOL * b.norm(),
+            "root {a} differs from reference {b}"
+        );
+    }
+}
+
+fn chirp(n: usize, ts: f64) -> Vec<f64> {
+    let t_end = (n - 1) as f64 * ts;
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * ts;
+            (2.0 * std::f64::consts::PI * (0.1 * t + 0.5 * (5.0 - 0.1) / t_end * t * t)).sin()
+        })
+        .collect()
+}
+
+fn check_case(name: &str) {
+    let c = case(name);
+    let h = tf_of(&c);
+    let ts = h.ts_s();
+    assert_roots(&h.poles().unwrap(), &complex_of(&c["poles"]));
+    assert_roots(&h.zeros().unwrap(), &complex_of(&c["zeros"]));
+    match c["dc_gain"].as_f64() {
+        Some(g) => assert_relative_eq!(h.dc_gain().unwrap(), g, max_relative = TOL),
+        None => assert!(h.dc_gain().is_none()),
+    }
+    let step = vec_of(&c["step_response_first_3000"]);
+    let e = trace_error(&h.step_response(step.len()), &step);
+    assert!(e <= TOL, "{name} step error {e:e}");
+    let imp = vec_of(&c["impulse_response_first_3000"]);
+    let ours: Vec<f64> = h.impulse_response(imp.len()).iter().map(|v| v / ts).collect();
+    let e = trace_error(&ours, &imp);
+    assert!(e <= TOL, "{name} impulse error {e:e}");
+    let chirp_ref = vec_of(&c["chirp_response_first_3000"]);
+    let e = trace_error(&h.forced_response(&chirp(chirp_ref.len(), ts)), &chirp_ref);
+    assert!(e <= TOL, "{name} chirp error {e:e}");
+    // The state-space simulator agrees with the transfer-function one.
+    let mut sim = h.to_state_space().simulator();
+    let ss_step: Vec<f64> = (0..step.len()).map(|_| sim.step(1.0)).collect();
+    let e = trace_error(&ss_step, &step);
+    assert!(e <= TOL, "{name} state-space step error {e:e}");
+    let freqs = vec_of(&c["freq_hz"]);
+    let mag = vec_of(&c["freq_response_mag"]);
+    let phase = vec_of(&c["freq_response_phase_rad"]);
+    for ((resp, m), p) in h.freq_response(&freqs).unwrap().iter().zip(&mag).zip(&phase) {
+        let reference = Complex64::from_polar(*m, *p);
+        assert!(
+            (resp - reference).norm() <= TOL * m,
+            "{name}: H = {resp} vs {reference}"
+        );
+    }
+}
+
+#[test]
+fn paper_eq2_matches_python_control() {
+    check_case("paper_eq2");
+}
+
+#[test]
+fn resonant_4th_matches_python_control() {
+    check_case("resonant_4th");
+}
+
+#[test]
+fn state_space_round_trip() {
+    for name in ["paper_eq2", "resonant_4th"] {
+        let h = tf_of(&case(name));
+        let back = h.to_state_space().to_tf().unwrap();
+        for (a, b) in back.den().iter().zip(h.den()) {
+            assert_relative_eq!(a, b, max_relative = 1e-12);
+        }
+        for (a, b) in back.num().iter().zip(h.num()) {
+            assert_relative_eq!(a, b, max_relative = 1e-9);
+        }
+        let ss = StateSpace::from_tf(&h);
+        assert_roots(&ss.poles().unwrap(), &h.poles().unwrap());
+    }
+}
+
+fn assert_coeffs(ours: &[f64], reference: &[f64], tol: f64, what: &str) {
+    assert_eq!(ours.len(), reference.len(), "{what}: length");
+    let scale = reference.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    for (a, b) in ours.iter().zip(reference) {
+        assert!(
+            (a - b).abs() <= tol * b.abs().max(1e-6 * scale),
+            "{what}: {a:e} vs {b:e}"
+        );
+    }
+}
+
+#[test]
+fn c2d_matches_python_control() {
+    let r = load("c2d.json");
+    let g = ContinuousTf::new(vec_of(&r["continuous_num"]), vec_of(&r["continuous_den"])).unwrap();
+    let ts = r["ts_s"].as_f64().unwrap();
+    for (key, method) in [
+        ("zoh", Discretization::ZeroOrderHold),
+        ("bilinear", Discretization::Tustin { prewarp_hz: None }),
+        ("matched", Discretization::Matched),
+    ] {
+        let h = g.discretize(ts, method).unwrap();
+        let m = &r["methods"][key];
+        assert_coeffs(h.den(), &vec_of(&m["den"]), TOL, key);
+        assert_coeffs(h.num(), &vec_of(&m["num"]), TOL, key);
+    }
+}
