@@ -1,4 +1,5 @@
-//! placeholder
+#![doc = include_str!("../README.md")]
+
 pub use ipmc_control as control;
 pub use ipmc_ident as ident;
 pub use ipmc_plant as plant;

@@ -1,1 +1,181 @@
-fn main() {}
+//! `ipmc`: the command line of the ipmc toolkit.
+//!
+//! Every subcommand has `--help`. With `--json` exactly one JSON object goes to stdout; logs go
+//! to stderr; on error the exit code is non-zero and stderr holds a one-line cause.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use ipmc::plant::{self, DiscreteSystem, IpmcModel, Saturation, model, signals::Signal};
+
+/// Identify, control and film ionic polymer-metal composite (IPMC) actuators.
+#[derive(Debug, Parser)]
+#[command(name = "ipmc", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Simulate an IPMC plant model in open loop and write `t_s,u_v,y` as CSV.
+    Plant(PlantArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum ModelKind {
+    /// The paper's reduced model, eq. (2) (output in metres).
+    Paper,
+    /// The grey-box relaxing strip K/(τ1 s+1)·(τr s+1−β)/(τr s+1), ZOH-discretised.
+    Relaxing,
+}
+
+#[derive(Debug, clap::Args)]
+struct PlantArgs {
+    /// Which model to simulate.
+    #[arg(long, value_enum, default_value = "paper")]
+    model: ModelKind,
+    /// Drive signal, e.g. `step:1`, `square:0.1:1` (Hz, V), `sine:1:0.5`, `prbs:7:1:0.05`;
+    /// several joined with `+` are summed.
+    #[arg(long)]
+    input: String,
+    /// Simulated time in seconds.
+    #[arg(long)]
+    duration: f64,
+    /// Sample period in seconds (the paper does not state one: 1 ms is our assumption).
+    #[arg(long, default_value_t = model::DEFAULT_TS_S)]
+    ts: f64,
+    /// Clamp the drive to ±LIMIT volts before the plant (off by default in open loop).
+    #[arg(long)]
+    limit: Option<f64>,
+    /// Relaxing model: fast gain K, output units per volt.
+    #[arg(long, default_value_t = model::DEFAULT_GAIN_PER_V)]
+    gain: f64,
+    /// Relaxing model: fast time constant τ1 in seconds.
+    #[arg(long, default_value_t = model::DEFAULT_TAU1_S)]
+    tau1: f64,
+    /// Relaxing model: relaxed fraction β in [0, 1].
+    #[arg(long, default_value_t = model::DEFAULT_BETA)]
+    beta: f64,
+    /// Relaxing model: relaxation time constant τr in seconds.
+    #[arg(long, default_value_t = model::DEFAULT_TAU_R_S)]
+    tau_r: f64,
+    /// Relaxing model: add a bending resonance at this frequency in Hz.
+    #[arg(long)]
+    resonance_hz: Option<f64>,
+    /// Relaxing model: damping ratio of the resonance.
+    #[arg(long, default_value_t = 0.15)]
+    damping: f64,
+    /// Output CSV path (`-` for stdout).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print one JSON summary object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// A one-line error for the user.
+#[derive(Debug)]
+struct CliError(String);
+
+impl From<plant::Error> for CliError {
+    fn from(e: plant::Error) -> Self {
+        CliError(e.to_string())
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Plant(args) => run_plant(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(CliError(msg)) => {
+            eprintln!("ipmc: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run_plant(args: &PlantArgs) -> Result<(), CliError> {
+    let tf = match args.model {
+        ModelKind::Paper => model::paper_model(args.ts)?,
+        ModelKind::Relaxing => {
+            let mut b = IpmcModel::builder()
+                .gain(args.gain)
+                .tau1_s(args.tau1)
+                .beta(args.beta)
+                .tau_r_s(args.tau_r);
+            if let Some(f) = args.resonance_hz {
+                b = b.resonance(f, args.damping);
+            }
+            b.build()?.discretize(args.ts)?
+        }
+    };
+    let signal: Signal = args.input.parse()?;
+    let u = signal.sample(args.ts, args.duration)?;
+    let sat = match args.limit {
+        Some(l) => Saturation::symmetric(l)?,
+        None => Saturation::none(),
+    };
+    if args.json && args.out == Path::new("-") {
+        return Err(CliError(
+            "--json and --out - both want stdout: write the CSV to a file".into(),
+        ));
+    }
+    let mut sim = tf.simulator();
+    let mut writer = open_out(&args.out)?;
+    let io_err = |e: std::io::Error| CliError(format!("{}: {e}", args.out.display()));
+    writeln!(writer, "t_s,u_v,y").map_err(io_err)?;
+    let (mut y_min, mut y_max, mut y_last) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+    for (n, &un) in u.iter().enumerate() {
+        let uv = sat.apply(un);
+        let y = sim.step(uv);
+        y_min = y_min.min(y);
+        y_max = y_max.max(y);
+        y_last = y;
+        writeln!(writer, "{},{},{}", n as f64 * args.ts, uv, y).map_err(io_err)?;
+    }
+    writer.flush().map_err(io_err)?;
+    eprintln!(
+        "ipmc plant: {} samples at ts = {} s written to {}",
+        u.len(),
+        args.ts,
+        args.out.display()
+    );
+    if args.json {
+        let summary = serde_json::json!({
+            "model": format!("{:?}", args.model).to_lowercase(),
+            "samples": u.len(),
+            "ts_s": args.ts,
+            "num": tf.num(),
+            "den": tf.den(),
+            "y_min": finite_or_null(y_min),
+            "y_max": finite_or_null(y_max),
+            "y_final": finite_or_null(y_last),
+            "out": args.out.display().to_string(),
+        });
+        println!("{summary}");
+    }
+    Ok(())
+}
+
+fn finite_or_null(v: f64) -> serde_json::Value {
+    if v.is_finite() {
+        serde_json::json!(v)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
+fn open_out(path: &Path) -> Result<Box<dyn Write>, CliError> {
+    if path == Path::new("-") {
+        return Ok(Box::new(std::io::BufWriter::new(std::io::stdout().lock())));
+    }
+    let file = std::fs::File::create(path)
+        .map_err(|e| CliError(format!("cannot create {}: {e}", path.display())))?;
+    Ok(Box::new(std::io::BufWriter::new(file)))
+}

@@ -295,14 +295,27 @@ mod tests {
         let g = ContinuousTf::new(vec![1.0], vec![1.0, 2.0, 100.0]).unwrap();
         let f = 2.0;
         let h = g
-            .discretize(0.01, Discretization::Tustin { prewarp_hz: Some(f) })
+            .discretize(
+                0.01,
+                Discretization::Tustin {
+                    prewarp_hz: Some(f),
+                },
+            )
             .unwrap();
         let hd = h.freq_response_at(f).unwrap();
         let hc = g.freq_response(&[f]).unwrap()[0];
         assert!((hd - hc).norm() <= 1e-12 * hc.norm());
         assert!(matches!(
-            g.discretize(0.01, Discretization::Tustin { prewarp_hz: Some(50.0) }),
-            Err(Error::InvalidParameter { name: "prewarp_hz", .. })
+            g.discretize(
+                0.01,
+                Discretization::Tustin {
+                    prewarp_hz: Some(50.0)
+                }
+            ),
+            Err(Error::InvalidParameter {
+                name: "prewarp_hz",
+                ..
+            })
         ));
     }
 
@@ -332,7 +345,10 @@ mod tests {
             Discretization::Matched,
             Discretization::Tustin { prewarp_hz: None },
         ] {
-            assert!(matches!(g.discretize(-1.0, m), Err(Error::InvalidSamplePeriod { .. })));
+            assert!(matches!(
+                g.discretize(-1.0, m),
+                Err(Error::InvalidSamplePeriod { .. })
+            ));
         }
         assert!(ContinuousTf::new(vec![1.0, 0.0, 0.0], vec![1.0, 1.0]).is_err());
         assert!(g.freq_response(&[-1.0]).is_err());

@@ -27,7 +27,9 @@ pub enum Error {
     #[error("the leading denominator coefficient is zero")]
     ZeroLeadingDenominator,
     /// The numerator degree exceeds the denominator degree: the system is not causal.
-    #[error("improper transfer function: numerator degree {num_degree} > denominator degree {den_degree}")]
+    #[error(
+        "improper transfer function: numerator degree {num_degree} > denominator degree {den_degree}"
+    )]
     Improper {
         /// Degree of the numerator (after leading zeros are dropped).
         num_degree: usize,

@@ -10,10 +10,10 @@
 
 use std::f64::consts::PI;
 
+use crate::Result;
 use crate::c2d::{ContinuousTf, Discretization};
 use crate::error::{check_param, check_ts};
 use crate::tf::TransferFunction;
-use crate::Result;
 
 /// Numerator of the paper's reduced model, eq. (2): `5.25005e-5 z − 5.250045e-5`.
 pub const PAPER_EQ2_NUM: [f64; 2] = [5.25005e-5, -5.250045e-5];

@@ -117,7 +117,9 @@ pub fn roots(p: &[f64]) -> Result<Vec<Complex64>> {
         let eig = companion.complex_eigenvalues();
         for &z in eig.iter() {
             if !(z.re.is_finite() && z.im.is_finite()) {
-                return Err(Error::Numerical { what: "polynomial roots" });
+                return Err(Error::Numerical {
+                    what: "polynomial roots",
+                });
             }
             out.push(polish(core, z));
         }
@@ -151,7 +153,7 @@ fn polish(p: &[f64], mut z: Complex64) -> Complex64 {
         }
         let candidate = z - eval_complex(p, z) / d;
         let r = eval_complex(p, candidate).norm();
-        if !(r < residual) {
+        if r.is_nan() || r >= residual {
             break;
         }
         z = candidate;

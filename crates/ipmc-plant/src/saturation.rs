@@ -62,7 +62,7 @@ impl Saturation {
     /// # Errors
     /// [`Error::InvalidParameter`] unless `limit_v > 0` (and not NaN).
     pub fn symmetric(limit_v: f64) -> Result<Self> {
-        if !(limit_v > 0.0) {
+        if limit_v.is_nan() || limit_v <= 0.0 {
             return Err(Error::InvalidParameter {
                 name: "limit_v",
                 value: limit_v,

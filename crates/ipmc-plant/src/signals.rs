@@ -1036,13 +1036,15 @@ mod tests {
     #[test]
     fn step_values() {
         let s = Signal::step(2.0, 0.3).unwrap();
-        let u = first(&s, 0.1, 6);
-        // 3 × 0.1 rounds above 0.3, 0.1 × 7 etc. below: the tolerance keeps the edge at n = 3.
-        assert_eq!(u, [0.0, 0.0, 0.0, 2.0, 2.0, 2.0]);
+        assert_eq!(first(&s, 0.1, 6), [0.0, 0.0, 0.0, 2.0, 2.0, 2.0]);
         let at_zero = first(&Signal::step(-1.5, 0.0).unwrap(), TS, 3);
         assert_eq!(at_zero, [-1.5; 3]);
-        let late = first(&Signal::step(1.0, 0.7).unwrap(), 0.1, 9);
-        assert_eq!(late, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0]);
+        // 3 × 0.3 = 0.8999999999999999 < 0.9: the edge tolerance keeps the step at n = 3.
+        let rounded = first(&Signal::step(1.0, 0.9).unwrap(), 0.3, 5);
+        assert_eq!(rounded, [0.0, 0.0, 0.0, 1.0, 1.0]);
+        // Between samples, the step shows at the next one.
+        let between = first(&Signal::step(1.0, 0.25).unwrap(), 0.1, 4);
+        assert_eq!(between, [0.0, 0.0, 0.0, 1.0]);
     }
 
     #[test]
@@ -1084,7 +1086,7 @@ mod tests {
         assert_relative_eq!(u[25], -1.0, epsilon = 1e-12);
         for (n, &x) in u.iter().enumerate() {
             let t = n as f64 * TS;
-            assert_abs_diff_eq!(x, (TAU * 2.0 * t + 1.5708).sin(), epsilon = 1e-4);
+            assert_abs_diff_eq!(x, (TAU * 2.0 * t).cos(), epsilon = 1e-12);
         }
     }
 
@@ -1171,7 +1173,7 @@ mod tests {
             let ones = u[..period].iter().filter(|&&x| x > 0.0).count();
             assert_eq!(ones, 1 << (bits - 1), "bits {bits}");
             // No shorter period: the period of an m-sequence has no proper divisor that works.
-            for d in (1..period).filter(|d| period % d == 0) {
+            for d in (1..period).filter(|&d| period.is_multiple_of(d)) {
                 assert_ne!(&u[..period - d], &u[d..period], "bits {bits}, period {d}");
             }
         }
@@ -1229,10 +1231,14 @@ mod tests {
     #[test]
     fn prbs_iterators_are_independent() {
         let s = Signal::prbs(7, 1.0, TS, 3).unwrap();
+        let reference = s.sample(TS, 0.2).unwrap();
         let mut a = s.iter(TS).unwrap();
-        let _ = a.by_ref().take(10).count();
-        let b = first(&s, TS, 10);
-        assert_eq!(s.sample(TS, 0.1).unwrap(), b);
+        let head: Vec<f64> = a.by_ref().take(10).collect();
+        // A second iterator starts from the seed, whatever the first has consumed...
+        assert_eq!(first(&s, TS, 20), reference);
+        // ...and the first carries on where it stopped.
+        let tail: Vec<f64> = a.take(10).collect();
+        assert_eq!([head, tail].concat(), reference);
     }
 
     #[test]
@@ -1358,7 +1364,7 @@ mod tests {
                 Signal::square_with_duty(2.0, 1.0, 0.25).unwrap(),
             ),
             ("sine:1:0.5", Signal::sine(1.0, 0.5, 0.0).unwrap()),
-            ("sine:0:1:1.5708", Signal::sine(0.0, 1.0, 1.5708).unwrap()),
+            ("sine:0:1:-0.25", Signal::sine(0.0, 1.0, -0.25).unwrap()),
             (
                 "sweep:0.1:10:5:2",
                 Signal::linear_sweep(0.1, 10.0, 5.0, 2.0).unwrap(),
@@ -1459,7 +1465,10 @@ mod tests {
                 s.fill(ts, &mut buf),
                 Err(Error::InvalidSamplePeriod { .. })
             ));
-            assert_eq!(buf, [7.0; 4], "fill must not touch the buffer on error");
+            assert!(
+                buf.iter().all(|&x| x.to_bits() == 7.0_f64.to_bits()),
+                "fill must not touch the buffer on error"
+            );
             assert!(matches!(
                 s.sample(ts, 1.0),
                 Err(Error::InvalidSamplePeriod { .. })

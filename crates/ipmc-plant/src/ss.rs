@@ -101,16 +101,27 @@ impl StateSpace {
 
     /// The transfer function `C (zI − A)⁻¹ B + D`.
     ///
-    /// Denominator: the characteristic polynomial of `A`; numerator:
-    /// `det(zI − A + BC) − det(zI − A) + D det(zI − A)` (both from eigenvalues).
+    /// Denominator: the characteristic polynomial of `A` (from its eigenvalues). Numerator: the
+    /// denominator convolved with the Markov parameters `h₀ = D`, `h_k = C A^{k−1} B`, i.e.
+    /// `num_j = Σ_{i ≤ j} den_i h_{j−i}`. Unlike `det(zI − A + BC) − det(zI − A)` (scipy's
+    /// `ss2tf`), this does not subtract two nearly equal polynomials, which matters for the
+    /// small numerators of plants with poles next to `z = 1`.
     ///
     /// # Errors
     /// [`Error::Numerical`] if an eigenvalue computation fails.
     pub fn to_tf(&self) -> Result<TransferFunction> {
+        let n = self.order();
         let den = char_poly(&self.a)?;
-        let abc = &self.a - &self.b * &self.c;
-        let p = char_poly(&abc)?;
-        let num = poly::add(&poly::add(&p, &poly::scale(&den, -1.0)), &poly::scale(&den, self.d));
+        let mut markov = Vec::with_capacity(n + 1);
+        markov.push(self.d);
+        let mut v = self.b.clone();
+        for _ in 0..n {
+            markov.push(self.c.iter().zip(v.iter()).map(|(c, x)| c * x).sum());
+            v = &self.a * v;
+        }
+        let num: Vec<f64> = (0..=n)
+            .map(|j| (0..=j).map(|i| den[i] * markov[j - i]).sum())
+            .collect();
         TransferFunction::new(num, den, self.ts_s)
     }
 
@@ -146,7 +157,9 @@ impl StateSpace {
     pub fn poles(&self) -> Result<Vec<Complex64>> {
         let mut p: Vec<Complex64> = self.a.complex_eigenvalues().iter().copied().collect();
         if p.iter().any(|z| !z.re.is_finite() || !z.im.is_finite()) {
-            return Err(Error::Numerical { what: "eigenvalues" });
+            return Err(Error::Numerical {
+                what: "eigenvalues",
+            });
         }
         poly::sort_roots(&mut p);
         Ok(p)
@@ -203,7 +216,12 @@ impl DiscreteSystem for StateSpaceSimulator {
     }
 
     fn output(&self) -> f64 {
-        self.ss.c.iter().zip(self.x.iter()).map(|(c, x)| c * x).sum()
+        self.ss
+            .c
+            .iter()
+            .zip(self.x.iter())
+            .map(|(c, x)| c * x)
+            .sum()
     }
 
     fn reset(&mut self) {

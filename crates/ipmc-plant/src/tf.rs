@@ -53,7 +53,9 @@ impl TransferFunction {
             return Err(Error::Empty { what: "numerator" });
         }
         if den.is_empty() {
-            return Err(Error::Empty { what: "denominator" });
+            return Err(Error::Empty {
+                what: "denominator",
+            });
         }
         check_finite("numerator", &num)?;
         check_finite("denominator", &den)?;
@@ -170,10 +172,7 @@ impl TransferFunction {
     /// # Errors
     /// As [`Self::freq_response_at`], for the first bad frequency.
     pub fn freq_response(&self, freqs_hz: &[f64]) -> Result<Vec<Complex64>> {
-        freqs_hz
-            .iter()
-            .map(|&f| self.freq_response_at(f))
-            .collect()
+        freqs_hz.iter().map(|&f| self.freq_response_at(f)).collect()
     }
 
     /// A per-sample simulator of this system, at rest (see [`crate::DiscreteSystem`]).
@@ -191,7 +190,9 @@ impl TransferFunction {
     /// The first `n` samples of the response to a unit step applied at sample 0.
     pub fn step_response(&self, n: usize) -> Vec<f64> {
         let mut f = self.simulator();
-        (0..n).map(|_| crate::DiscreteSystem::step(&mut f, 1.0)).collect()
+        (0..n)
+            .map(|_| crate::DiscreteSystem::step(&mut f, 1.0))
+            .collect()
     }
 
     /// The first `n` samples of the unit-pulse response `h[n]` (input 1 at sample 0, then 0).
@@ -330,32 +331,73 @@ mod tests {
         let new = |n: &[f64], d: &[f64], ts| TransferFunction::new(n.to_vec(), d.to_vec(), ts);
         assert!(matches!(
             new(&[1.0, f64::NAN], &[1.0, 0.5], 0.1),
-            Err(Error::NonFinite { what: "numerator", index: 1, .. })
+            Err(Error::NonFinite {
+                what: "numerator",
+                index: 1,
+                ..
+            })
         ));
         assert!(matches!(
             new(&[1.0], &[f64::INFINITY, 0.5], 0.1),
-            Err(Error::NonFinite { what: "denominator", index: 0, .. })
+            Err(Error::NonFinite {
+                what: "denominator",
+                index: 0,
+                ..
+            })
         ));
-        assert_eq!(new(&[1.0], &[0.0, 1.0], 0.1), Err(Error::ZeroLeadingDenominator));
+        assert_eq!(
+            new(&[1.0], &[0.0, 1.0], 0.1),
+            Err(Error::ZeroLeadingDenominator)
+        );
         assert_eq!(
             new(&[1.0, 2.0, 3.0], &[1.0, 0.5], 0.1),
-            Err(Error::Improper { num_degree: 2, den_degree: 1 })
+            Err(Error::Improper {
+                num_degree: 2,
+                den_degree: 1
+            })
         );
-        assert_eq!(new(&[1.0], &[1.0, 0.5], 0.0), Err(Error::InvalidSamplePeriod { ts_s: 0.0 }));
-        assert!(matches!(new(&[1.0], &[1.0], -1e-3), Err(Error::InvalidSamplePeriod { .. })));
-        assert!(matches!(new(&[1.0], &[1.0], f64::NAN), Err(Error::InvalidSamplePeriod { .. })));
-        assert_eq!(new(&[], &[1.0], 0.1), Err(Error::Empty { what: "numerator" }));
-        assert_eq!(new(&[1.0], &[], 0.1), Err(Error::Empty { what: "denominator" }));
+        assert_eq!(
+            new(&[1.0], &[1.0, 0.5], 0.0),
+            Err(Error::InvalidSamplePeriod { ts_s: 0.0 })
+        );
+        assert!(matches!(
+            new(&[1.0], &[1.0], -1e-3),
+            Err(Error::InvalidSamplePeriod { .. })
+        ));
+        assert!(matches!(
+            new(&[1.0], &[1.0], f64::NAN),
+            Err(Error::InvalidSamplePeriod { .. })
+        ));
+        assert_eq!(
+            new(&[], &[1.0], 0.1),
+            Err(Error::Empty { what: "numerator" })
+        );
+        assert_eq!(
+            new(&[1.0], &[], 0.1),
+            Err(Error::Empty {
+                what: "denominator"
+            })
+        );
         // Leading numerator zeros are dropped, so this one is proper.
-        assert_eq!(new(&[0.0, 0.0, 1.0], &[1.0, 0.5], 0.1).unwrap().num(), &[1.0]);
+        assert_eq!(
+            new(&[0.0, 0.0, 1.0], &[1.0, 0.5], 0.1).unwrap().num(),
+            &[1.0]
+        );
         let h = tf(&[1.0], &[1.0, -0.5]);
         assert!(matches!(
             h.freq_response(&[1.0, -2.0]),
-            Err(Error::InvalidParameter { name: "frequency_hz", value: -2.0, .. })
+            Err(Error::InvalidParameter {
+                name: "frequency_hz",
+                value: -2.0,
+                ..
+            })
         ));
         assert!(h.cancel_pole_zero(-1.0).is_err());
         let other = TransferFunction::new(vec![1.0], vec![1.0, -0.5], 0.02).unwrap();
-        assert!(matches!(h.series(&other), Err(Error::SamplePeriodMismatch { .. })));
+        assert!(matches!(
+            h.series(&other),
+            Err(Error::SamplePeriodMismatch { .. })
+        ));
     }
 
     #[test]
@@ -376,10 +418,14 @@ mod tests {
         let p = g.parallel(&k).unwrap();
         assert_relative_eq!(p.dc_gain().unwrap(), 3.0, max_relative = 1e-14);
         // Unity negative feedback around g: 0.5/(z − 0.5 + 0.5) = 0.5/z.
-        let cl = g.feedback(&tf(&[1.0], &[1.0]), FeedbackSign::Negative).unwrap();
+        let cl = g
+            .feedback(&tf(&[1.0], &[1.0]), FeedbackSign::Negative)
+            .unwrap();
         assert_eq!(cl.den(), &[1.0, 0.0]);
         assert_relative_eq!(cl.dc_gain().unwrap(), 0.5, max_relative = 1e-14);
-        let pos = g.feedback(&tf(&[0.5], &[1.0]), FeedbackSign::Positive).unwrap();
+        let pos = g
+            .feedback(&tf(&[0.5], &[1.0]), FeedbackSign::Positive)
+            .unwrap();
         assert_relative_eq!(pos.den()[1], -0.75, max_relative = 1e-14);
         // Step response of the series system equals that of g scaled by 2.
         for (a, b) in s.step_response(20).iter().zip(g.step_response(20)) {
@@ -412,7 +458,11 @@ mod tests {
         let h = tf(&num, &den).cancel_pole_zero(1e-8).unwrap();
         assert_eq!(h.order(), 2);
         assert_eq!(h.num().len(), 2);
-        assert_relative_eq!(h.dc_gain().unwrap(), 0.8 / (0.1 * 0.9), max_relative = 1e-12);
+        assert_relative_eq!(
+            h.dc_gain().unwrap(),
+            0.8 / (0.1 * 0.9),
+            max_relative = 1e-12
+        );
     }
 
     #[test]

@@ -1,8 +1,20 @@
-//! ipmc-plant against independent numbers: python-control / scipy reference vectors.
+//! ipmc-plant against independent numbers: python-control / scipy reference vectors and exact
+//! rational arithmetic.
 //!
-//! Tolerance: relative error ≤ 1e-9 everywhere. For time responses the error of each sample is
-//! measured relative to the peak magnitude of the reference trace (a pointwise relative error is
-//! meaningless at the zero crossings of a chirp response).
+//! Tolerance: relative error ≤ 1e-9 (`TOL`), with two documented exceptions. For time responses
+//! the error of each sample is measured relative to the peak magnitude of the trace (a pointwise
+//! relative error is meaningless at the zero crossings of a chirp response).
+//!
+//! 1. `resonant_4th` time responses against python-control: `PYTHON_CONTROL_4TH_TOL` = 2e-7.
+//!    Its poles lie within 2.5e-4 … 9e-3 of z = 1, and python-control's own floating-point
+//!    simulation deviates from the exact (rational-arithmetic) response of the same
+//!    coefficients by 1.56e-7 of the peak (`tests/data/gen_exact.py`). Against the exact
+//!    response we hold `EXACT_4TH_TOL` = 4e-9: ours is 1.6e-9 off, bit-identical to scipy's
+//!    `lfilter`; the direct form's rounding is amplified by the slow poles (a noise gain of
+//!    order 1/(1 − p)).
+//! 2. c2d coefficients that are the result of cancellation (Tustin's z³ numerator term is
+//!    1.2e-8 against terms of 4.9e-5) are compared relative to the largest coefficient of
+//!    their polynomial, at 1e-9, against exact rational arithmetic and python-control alike.
 
 use approx::assert_relative_eq;
 use ipmc_plant::{
@@ -11,6 +23,8 @@ use ipmc_plant::{
 use serde_json::Value;
 
 const TOL: f64 = 1e-9;
+const PYTHON_CONTROL_4TH_TOL: f64 = 2e-7;
+const EXACT_4TH_TOL: f64 = 4e-9;
 
 fn load(name: &str) -> Value {
     let path = format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -48,8 +62,12 @@ fn case(name: &str) -> Value {
 }
 
 fn tf_of(c: &Value) -> TransferFunction {
-    TransferFunction::new(vec_of(&c["num"]), vec_of(&c["den"]), c["ts_s"].as_f64().unwrap())
-        .unwrap()
+    TransferFunction::new(
+        vec_of(&c["num"]),
+        vec_of(&c["den"]),
+        c["ts_s"].as_f64().unwrap(),
+    )
+    .unwrap()
 }
 
 /// Max over samples of |ours − ref| / max|ref|.
@@ -82,7 +100,7 @@ fn chirp(n: usize, ts: f64) -> Vec<f64> {
         .collect()
 }
 
-fn check_case(name: &str) {
+fn check_case(name: &str, trace_tol: f64) {
     let c = case(name);
     let h = tf_of(&c);
     let ts = h.ts_s();
@@ -94,23 +112,33 @@ fn check_case(name: &str) {
     }
     let step = vec_of(&c["step_response_first_3000"]);
     let e = trace_error(&h.step_response(step.len()), &step);
-    assert!(e <= TOL, "{name} step error {e:e}");
+    assert!(e <= trace_tol, "{name} step error {e:e}");
     let imp = vec_of(&c["impulse_response_first_3000"]);
-    let ours: Vec<f64> = h.impulse_response(imp.len()).iter().map(|v| v / ts).collect();
+    let ours: Vec<f64> = h
+        .impulse_response(imp.len())
+        .iter()
+        .map(|v| v / ts)
+        .collect();
     let e = trace_error(&ours, &imp);
-    assert!(e <= TOL, "{name} impulse error {e:e}");
+    assert!(e <= trace_tol, "{name} impulse error {e:e}");
     let chirp_ref = vec_of(&c["chirp_response_first_3000"]);
     let e = trace_error(&h.forced_response(&chirp(chirp_ref.len(), ts)), &chirp_ref);
-    assert!(e <= TOL, "{name} chirp error {e:e}");
+    assert!(e <= trace_tol, "{name} chirp error {e:e}");
     // The state-space simulator agrees with the transfer-function one.
     let mut sim = h.to_state_space().simulator();
     let ss_step: Vec<f64> = (0..step.len()).map(|_| sim.step(1.0)).collect();
     let e = trace_error(&ss_step, &step);
-    assert!(e <= TOL, "{name} state-space step error {e:e}");
+    assert!(e <= trace_tol, "{name} state-space step error {e:e}");
     let freqs = vec_of(&c["freq_hz"]);
     let mag = vec_of(&c["freq_response_mag"]);
     let phase = vec_of(&c["freq_response_phase_rad"]);
-    for ((resp, m), p) in h.freq_response(&freqs).unwrap().iter().zip(&mag).zip(&phase) {
+    for ((resp, m), p) in h
+        .freq_response(&freqs)
+        .unwrap()
+        .iter()
+        .zip(&mag)
+        .zip(&phase)
+    {
         let reference = Complex64::from_polar(*m, *p);
         assert!(
             (resp - reference).norm() <= TOL * m,
@@ -121,12 +149,12 @@ fn check_case(name: &str) {
 
 #[test]
 fn paper_eq2_matches_python_control() {
-    check_case("paper_eq2");
+    check_case("paper_eq2", TOL);
 }
 
 #[test]
 fn resonant_4th_matches_python_control() {
-    check_case("resonant_4th");
+    check_case("resonant_4th", PYTHON_CONTROL_4TH_TOL);
 }
 
 #[test]
@@ -145,14 +173,12 @@ fn state_space_round_trip() {
     }
 }
 
+/// Each coefficient within `tol` relative to the largest coefficient of the polynomial.
 fn assert_coeffs(ours: &[f64], reference: &[f64], tol: f64, what: &str) {
     assert_eq!(ours.len(), reference.len(), "{what}: length");
     let scale = reference.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
     for (a, b) in ours.iter().zip(reference) {
-        assert!(
-            (a - b).abs() <= tol * b.abs().max(1e-6 * scale),
-            "{what}: {a:e} vs {b:e}"
-        );
+        assert!((a - b).abs() <= tol * scale, "{what}: {a:e} vs {b:e}");
     }
 }
 
@@ -171,4 +197,67 @@ fn c2d_matches_python_control() {
         assert_coeffs(h.den(), &vec_of(&m["den"]), TOL, key);
         assert_coeffs(h.num(), &vec_of(&m["num"]), TOL, key);
     }
+}
+
+/// The grey-box family reproduces the `resonant_4th` reference plant: K = 9, β = 1/3, τr = 4
+/// is the note's K·(tz s + 1)/(tp s + 1) with K = 6, tz = 6, tp = 4, rewritten in our form.
+#[test]
+fn grey_box_family_matches_resonant_4th() {
+    let r = load("c2d.json");
+    let model = ipmc_plant::IpmcModel::builder()
+        .gain(9.0)
+        .tau1_s(0.114)
+        .beta(1.0 / 3.0)
+        .tau_r_s(4.0)
+        .resonance(8.0, 0.15)
+        .build()
+        .unwrap();
+    let g = model.continuous();
+    let reference =
+        ContinuousTf::new(vec_of(&r["continuous_num"]), vec_of(&r["continuous_den"])).unwrap();
+    assert_coeffs(g.den(), reference.den(), 1e-12, "continuous den");
+    assert_coeffs(g.num(), reference.num(), 1e-12, "continuous num");
+    let h = model.discretize(1e-3).unwrap();
+    let zoh = &r["methods"]["zoh"];
+    assert_coeffs(h.den(), &vec_of(&zoh["den"]), TOL, "family zoh den");
+    assert_coeffs(h.num(), &vec_of(&zoh["num"]), TOL, "family zoh num");
+    assert_relative_eq!(model.static_gain(), 6.0, max_relative = 1e-12);
+}
+
+#[test]
+fn responses_match_exact_arithmetic() {
+    let exact = load("exact_responses.json");
+    for (name, tol) in [("paper_eq2", TOL), ("resonant_4th", EXACT_4TH_TOL)] {
+        let h = tf_of(&case(name));
+        let e = &exact["cases"][name];
+        let step = vec_of(&e["step_response"]);
+        let err = trace_error(&h.step_response(step.len()), &step);
+        assert!(err <= tol, "{name} step vs exact {err:e}");
+        let chirp_exact = vec_of(&e["chirp_response"]);
+        let u = chirp(chirp_exact.len(), h.ts_s());
+        let err = trace_error(&h.forced_response(&u), &chirp_exact);
+        assert!(err <= tol, "{name} chirp vs exact {err:e}");
+    }
+}
+
+#[test]
+fn tustin_matches_exact_arithmetic() {
+    let r = load("c2d.json");
+    let exact = load("exact_responses.json");
+    let g = ContinuousTf::new(vec_of(&r["continuous_num"]), vec_of(&r["continuous_den"])).unwrap();
+    let h = g
+        .discretize(1e-3, Discretization::Tustin { prewarp_hz: None })
+        .unwrap();
+    assert_coeffs(
+        h.num(),
+        &vec_of(&exact["bilinear"]["num"]),
+        TOL,
+        "exact tustin num",
+    );
+    assert_coeffs(
+        h.den(),
+        &vec_of(&exact["bilinear"]["den"]),
+        TOL,
+        "exact tustin den",
+    );
 }
