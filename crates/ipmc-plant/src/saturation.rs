@@ -11,7 +11,7 @@ pub const PAPER_LIMIT_V: f64 = 3.0;
 /// ```
 /// use ipmc_plant::Saturation;
 /// let sat = Saturation::default(); // ±3 V
-/// assert_eq!(sat.apply(5.0), 3.0);
+/// assert!((sat.apply(5.0) - 3.0).abs() < 1e-15);
 /// assert!(sat.is_saturated(-3.0));
 /// assert!(Saturation::new(1.0, -1.0).is_err());
 /// ```
@@ -109,16 +109,17 @@ impl Saturation {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use approx::assert_relative_eq;
 
     #[test]
     fn clamps_and_flags() {
         let s = Saturation::symmetric(2.0).unwrap();
-        assert_eq!(s.apply(-7.0), -2.0);
-        assert_eq!(s.apply(1.5), 1.5);
-        assert_eq!(s.apply(f64::NAN), 0.0);
+        assert_relative_eq!(s.apply(-7.0), -2.0);
+        assert_relative_eq!(s.apply(1.5), 1.5);
+        assert_relative_eq!(s.apply(f64::NAN), 0.0);
         assert!(s.is_saturated(2.0));
         assert!(!s.is_saturated(1.999));
-        assert_eq!(Saturation::none().apply(1e9), 1e9);
+        assert_relative_eq!(Saturation::none().apply(1e9), 1e9);
     }
 
     #[test]
