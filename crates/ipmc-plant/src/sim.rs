@@ -30,55 +30,194 @@ pub trait DiscreteSystem {
 /// A transfer function simulated in transposed direct form II: O(order) per sample, no
 /// allocation after construction. Build it with [`crate::TransferFunction::simulator`].
 ///
-/// `y[n] = b[0] u[n] + s[0]`, then each state `s[i] = b[i+1] u[n] − a[i+1] y[n] + s[i+1]`.
-/// For a strictly proper system `b[0] = 0`, so the next output is one multiply-add away from
-/// the current one, the shortest dependency chain a recursive filter can have.
+/// `y[n] = b[0] u[n] + s[0]`, then each state `s[i] = s[i+1] + b[i+1] u[n] − a[i+1] y[n]`, in
+/// scipy's `lfilter` order of operations (so the two agree bit for bit). Orders 1 to 4 run on
+/// fixed-size, unrolled kernels; a strictly proper system skips the `b[0] u[n]` term, which
+/// leaves one multiply and one add between consecutive outputs — the shortest dependency chain
+/// a recursive filter can have.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Filter {
+    kernel: Kernel,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Kernel {
+    Static(f64),
+    O1(Fixed<1>),
+    O2(Fixed<2>),
+    O3(Fixed<3>),
+    O4(Fixed<4>),
+    General(Fixed<0>, General),
+}
+
+/// `b[1..]`, `a[1..]` and the states of an order-`N` filter.
+#[derive(Debug, Clone, PartialEq)]
+struct Fixed<const N: usize> {
+    b0: f64,
+    b: [f64; N],
+    a: [f64; N],
+    s: [f64; N],
+}
+
+impl<const N: usize> Fixed<N> {
+    fn new(b: &[f64], a: &[f64]) -> Self {
+        let mut k = Self {
+            b0: b[0],
+            b: [0.0; N],
+            a: [0.0; N],
+            s: [0.0; N],
+        };
+        k.b.copy_from_slice(&b[1..]);
+        k.a.copy_from_slice(&a[1..]);
+        k
+    }
+
+    /// One sample; `PROPER` is false for a strictly proper system (`b0 = 0`).
+    #[inline(always)]
+    fn step<const PROPER: bool>(&mut self, u: f64) -> f64 {
+        let y = if PROPER {
+            self.s[0] + self.b0 * u
+        } else {
+            self.s[0]
+        };
+        for i in 0..N - 1 {
+            self.s[i] = self.s[i + 1] + u * self.b[i] - y * self.a[i];
+        }
+        self.s[N - 1] = u * self.b[N - 1] - y * self.a[N - 1];
+        y
+    }
+
+    #[inline(always)]
+    fn step_any(&mut self, u: f64) -> f64 {
+        if self.b0 == 0.0 {
+            self.step::<false>(u)
+        } else {
+            self.step::<true>(u)
+        }
+    }
+
+    fn run(&mut self, u: &[f64], y: &mut [f64]) {
+        // Decide once, outside the sample loop.
+        if self.b0 == 0.0 {
+            for (yn, &un) in y.iter_mut().zip(u) {
+                *yn = self.step::<false>(un);
+            }
+        } else {
+            for (yn, &un) in y.iter_mut().zip(u) {
+                *yn = self.step::<true>(un);
+            }
+        }
+    }
+}
+
+/// Any order above 4.
+#[derive(Debug, Clone, PartialEq)]
+struct General {
     b: Vec<f64>,
     a: Vec<f64>,
     s: Vec<f64>,
+}
+
+impl General {
+    #[inline]
+    fn step(&mut self, b0: f64, u: f64) -> f64 {
+        let n = self.a.len();
+        let y = self.s[0] + b0 * u;
+        for i in 0..n - 1 {
+            self.s[i] = self.s[i + 1] + u * self.b[i] - y * self.a[i];
+        }
+        self.s[n - 1] = u * self.b[n - 1] - y * self.a[n - 1];
+        y
+    }
 }
 
 impl Filter {
     /// `b` and `a` of equal length, `a[0] = 1` (the caller normalises).
     pub(crate) fn new(b: &[f64], a: &[f64]) -> Self {
         debug_assert_eq!(b.len(), a.len());
-        let order = a.len() - 1;
-        Self {
-            b: b.to_vec(),
-            a: a.to_vec(),
-            s: vec![0.0; order.max(1)],
-        }
+        let kernel = match a.len() - 1 {
+            0 => Kernel::Static(b[0]),
+            1 => Kernel::O1(Fixed::new(b, a)),
+            2 => Kernel::O2(Fixed::new(b, a)),
+            3 => Kernel::O3(Fixed::new(b, a)),
+            4 => Kernel::O4(Fixed::new(b, a)),
+            n => Kernel::General(
+                Fixed::new(&b[..1], &a[..1]),
+                General {
+                    b: b[1..].to_vec(),
+                    a: a[1..].to_vec(),
+                    s: vec![0.0; n],
+                },
+            ),
+        };
+        Self { kernel }
     }
 
     /// The order of the filter.
     pub fn order(&self) -> usize {
-        self.a.len() - 1
+        match &self.kernel {
+            Kernel::Static(_) => 0,
+            Kernel::O1(_) => 1,
+            Kernel::O2(_) => 2,
+            Kernel::O3(_) => 3,
+            Kernel::O4(_) => 4,
+            Kernel::General(_, g) => g.a.len(),
+        }
     }
 }
 
 impl DiscreteSystem for Filter {
     #[inline]
     fn step(&mut self, u: f64) -> f64 {
-        let n = self.a.len() - 1;
-        if n == 0 {
-            return self.b[0] * u;
+        match &mut self.kernel {
+            Kernel::Static(b0) => *b0 * u,
+            Kernel::O1(k) => k.step_any(u),
+            Kernel::O2(k) => k.step_any(u),
+            Kernel::O3(k) => k.step_any(u),
+            Kernel::O4(k) => k.step_any(u),
+            Kernel::General(k, g) => g.step(k.b0, u),
         }
-        let y = self.b[0] * u + self.s[0];
-        for i in 0..n - 1 {
-            self.s[i] = self.s[i + 1] + u * self.b[i + 1] - y * self.a[i + 1];
-        }
-        self.s[n - 1] = self.b[n] * u - self.a[n] * y;
-        y
     }
 
     #[inline]
     fn output(&self) -> f64 {
-        if self.order() == 0 { 0.0 } else { self.s[0] }
+        match &self.kernel {
+            Kernel::Static(_) => 0.0,
+            Kernel::O1(k) => k.s[0],
+            Kernel::O2(k) => k.s[0],
+            Kernel::O3(k) => k.s[0],
+            Kernel::O4(k) => k.s[0],
+            Kernel::General(_, g) => g.s[0],
+        }
     }
 
     fn reset(&mut self) {
-        self.s.fill(0.0);
+        match &mut self.kernel {
+            Kernel::Static(_) => {}
+            Kernel::O1(k) => k.s.fill(0.0),
+            Kernel::O2(k) => k.s.fill(0.0),
+            Kernel::O3(k) => k.s.fill(0.0),
+            Kernel::O4(k) => k.s.fill(0.0),
+            Kernel::General(_, g) => g.s.fill(0.0),
+        }
+    }
+
+    fn simulate_into(&mut self, u: &[f64], y: &mut [f64]) {
+        match &mut self.kernel {
+            Kernel::Static(b0) => {
+                for (yn, &un) in y.iter_mut().zip(u) {
+                    *yn = *b0 * un;
+                }
+            }
+            Kernel::O1(k) => k.run(u, y),
+            Kernel::O2(k) => k.run(u, y),
+            Kernel::O3(k) => k.run(u, y),
+            Kernel::O4(k) => k.run(u, y),
+            Kernel::General(k, g) => {
+                for (yn, &un) in y.iter_mut().zip(u) {
+                    *yn = g.step(k.b0, un);
+                }
+            }
+        }
     }
 }
