@@ -49,6 +49,9 @@ impl StateSpace {
                 got: a.ncols(),
             });
         }
+        if n == 0 {
+            return Err(Error::Empty { what: "A" });
+        }
         if b.len() != n {
             return Err(Error::DimensionMismatch {
                 what: "B (rows)",
@@ -165,6 +168,68 @@ impl StateSpace {
         Ok(p)
     }
 
+    /// Finite zeros (those of [`Self::to_tf`]), sorted by real then imaginary part.
+    ///
+    /// # Errors
+    /// [`Error::Numerical`] if an eigenvalue computation fails.
+    pub fn zeros(&self) -> Result<Vec<Complex64>> {
+        self.to_tf()?.zeros()
+    }
+
+    /// The steady-state gain `C (I − A)⁻¹ B + D`, solved directly (no polynomial
+    /// expansion), or `None` when `I − A` is singular (a pole at `z = 1`).
+    pub fn dc_gain(&self) -> Option<f64> {
+        let n = self.order();
+        let m = DMatrix::<f64>::identity(n, n) - &self.a;
+        // A pivot at rounding level relative to the matrix means a pole at z = 1.
+        let scale = m.abs().max() * n as f64 * 8.0 * f64::EPSILON;
+        let lu = m.lu();
+        if lu.u().diagonal().iter().any(|p| p.abs() <= scale) {
+            return None;
+        }
+        let x = lu.solve(&self.b)?;
+        let g = self.c.iter().zip(x.iter()).map(|(c, x)| c * x).sum::<f64>() + self.d;
+        g.is_finite().then_some(g)
+    }
+
+    /// True when every pole lies strictly inside the unit circle.
+    ///
+    /// # Errors
+    /// [`Error::Numerical`] if the eigenvalue solver fails.
+    pub fn is_stable(&self) -> Result<bool> {
+        Ok(self.poles()?.iter().all(|p| p.norm() < 1.0))
+    }
+
+    /// The frequency response at each frequency in Hz, `C (zI − A)⁻¹ B + D` at
+    /// `z = e^{j 2π f ts}`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a negative or non-finite frequency;
+    /// [`Error::Numerical`] at a pole on the unit circle.
+    pub fn freq_response(&self, freqs_hz: &[f64]) -> Result<Vec<Complex64>> {
+        let n = self.order();
+        let a = self.a.map(|v| Complex64::new(v, 0.0));
+        let b = self.b.map(|v| Complex64::new(v, 0.0));
+        freqs_hz
+            .iter()
+            .map(|&f| {
+                crate::error::check_param("frequency_hz", f, "a finite value >= 0", |f| f >= 0.0)?;
+                let z = Complex64::from_polar(1.0, 2.0 * std::f64::consts::PI * f * self.ts_s);
+                let m = DMatrix::<Complex64>::identity(n, n) * z - &a;
+                let x = m.lu().solve(&b).ok_or(Error::Numerical {
+                    what: "frequency response (pole on the unit circle)",
+                })?;
+                Ok(self
+                    .c
+                    .iter()
+                    .zip(x.iter())
+                    .map(|(c, x)| x * *c)
+                    .sum::<Complex64>()
+                    + self.d)
+            })
+            .collect()
+    }
+
     /// A per-sample simulator of this model, at rest.
     pub fn simulator(&self) -> StateSpaceSimulator {
         StateSpaceSimulator {
@@ -226,5 +291,63 @@ impl DiscreteSystem for StateSpaceSimulator {
 
     fn reset(&mut self) {
         self.x.fill(0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn rejects_bad_matrices() {
+        let a = DMatrix::from_row_slice(2, 2, &[0.5, 0.0, 0.0, 0.2]);
+        let b = DVector::from_vec(vec![1.0, 1.0]);
+        let c = RowDVector::from_vec(vec![1.0, 1.0]);
+        assert!(matches!(
+            StateSpace::new(a.clone(), DVector::from_vec(vec![1.0]), c.clone(), 0.0, 0.1),
+            Err(Error::DimensionMismatch {
+                what: "B (rows)",
+                expected: 2,
+                got: 1
+            })
+        ));
+        let mut bad = a.clone();
+        bad[(1, 1)] = f64::NAN;
+        assert!(matches!(
+            StateSpace::new(bad, b.clone(), c.clone(), 0.0, 0.1),
+            Err(Error::NonFinite { what: "A", .. })
+        ));
+        assert!(matches!(
+            StateSpace::new(a, b, c, 0.0, -1.0),
+            Err(Error::InvalidSamplePeriod { .. })
+        ));
+    }
+
+    #[test]
+    fn gains_and_responses_agree_with_the_transfer_function() {
+        let h = TransferFunction::new(vec![0.2, 0.1], vec![1.0, -1.2, 0.5], 0.01).unwrap();
+        let ss = h.to_state_space();
+        assert_relative_eq!(
+            ss.dc_gain().unwrap(),
+            h.dc_gain().unwrap(),
+            max_relative = 1e-12
+        );
+        let f = [0.0, 1.0, 10.0, 49.0];
+        for (a, b) in ss
+            .freq_response(&f)
+            .unwrap()
+            .iter()
+            .zip(h.freq_response(&f).unwrap())
+        {
+            assert!((a - b).norm() <= 1e-12 * b.norm());
+        }
+        assert!(ss.is_stable().unwrap());
+        assert_relative_eq!(ss.zeros().unwrap()[0].re, -0.5, max_relative = 1e-12);
+        // A pole at z = 1 has no DC gain.
+        let integ = TransferFunction::new(vec![1.0], vec![1.0, -1.0], 0.01).unwrap();
+        assert!(integ.to_state_space().dc_gain().is_none());
+        let paper = crate::model::paper_model(1e-3).unwrap();
+        assert!(paper.to_state_space().dc_gain().is_none());
     }
 }

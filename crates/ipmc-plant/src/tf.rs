@@ -181,10 +181,20 @@ impl TransferFunction {
     }
 
     /// The response to `u` from rest: `y[n]` for each `u[n]`.
-    pub fn forced_response(&self, u: &[f64]) -> Vec<f64> {
+    ///
+    /// # Errors
+    /// [`Error::Empty`] for an empty input; [`Error::NonFinite`] naming the first NaN or
+    /// infinite sample.
+    pub fn forced_response(&self, u: &[f64]) -> Result<Vec<f64>> {
+        if u.is_empty() {
+            return Err(Error::Empty {
+                what: "input signal",
+            });
+        }
+        check_finite("input signal", u)?;
         let mut y = vec![0.0; u.len()];
         crate::DiscreteSystem::simulate_into(&mut self.simulator(), u, &mut y);
-        y
+        Ok(y)
     }
 
     /// The first `n` samples of the response to a unit step applied at sample 0.
@@ -398,6 +408,29 @@ mod tests {
             h.series(&other),
             Err(Error::SamplePeriodMismatch { .. })
         ));
+    }
+
+    #[test]
+    fn forced_response_rejects_bad_signals() {
+        let h = tf(&[1.0], &[1.0, -0.5]);
+        assert_eq!(
+            h.forced_response(&[]),
+            Err(Error::Empty {
+                what: "input signal"
+            })
+        );
+        assert!(matches!(
+            h.forced_response(&[0.0, 1.0, f64::NAN]),
+            Err(Error::NonFinite {
+                what: "input signal",
+                index: 2,
+                ..
+            })
+        ));
+        assert_eq!(
+            h.forced_response(&[1.0, 0.0, 0.0]).unwrap(),
+            vec![0.0, 1.0, 0.5]
+        );
     }
 
     #[test]

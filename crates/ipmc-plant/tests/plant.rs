@@ -1,4 +1,4 @@
-//! ipmc-plant against independent numbers: python-control / scipy reference vectors and exact
+//! ipmc-plant's integration tests: independent numbers first: python-control / scipy reference vectors and exact
 //! rational arithmetic.
 //!
 //! Tolerance: relative error ≤ 1e-9 (`TOL`), with two documented exceptions. For time responses
@@ -122,7 +122,10 @@ fn check_case(name: &str, trace_tol: f64) {
     let e = trace_error(&ours, &imp);
     assert!(e <= trace_tol, "{name} impulse error {e:e}");
     let chirp_ref = vec_of(&c["chirp_response_first_3000"]);
-    let e = trace_error(&h.forced_response(&chirp(chirp_ref.len(), ts)), &chirp_ref);
+    let e = trace_error(
+        &h.forced_response(&chirp(chirp_ref.len(), ts)).unwrap(),
+        &chirp_ref,
+    );
     assert!(e <= trace_tol, "{name} chirp error {e:e}");
     // The state-space simulator agrees with the transfer-function one.
     let mut sim = h.to_state_space().simulator();
@@ -235,7 +238,7 @@ fn responses_match_exact_arithmetic() {
         assert!(err <= tol, "{name} step vs exact {err:e}");
         let chirp_exact = vec_of(&e["chirp_response"]);
         let u = chirp(chirp_exact.len(), h.ts_s());
-        let err = trace_error(&h.forced_response(&u), &chirp_exact);
+        let err = trace_error(&h.forced_response(&u).unwrap(), &chirp_exact);
         assert!(err <= tol, "{name} chirp vs exact {err:e}");
     }
 }
@@ -260,4 +263,48 @@ fn tustin_matches_exact_arithmetic() {
         TOL,
         "exact tustin den",
     );
+}
+
+mod properties {
+    use super::*;
+    use ipmc_plant::Saturation;
+    use proptest::prelude::*;
+
+    /// A stable second-order system from two real poles in (−0.99, 0.99) and a gain.
+    fn stable_2nd() -> impl Strategy<Value = TransferFunction> {
+        (-0.99..0.99f64, -0.99..0.99f64, 0.1..10.0f64, -0.9..0.9f64).prop_map(|(p1, p2, k, z)| {
+            TransferFunction::new(vec![k, -k * z], vec![1.0, -(p1 + p2), p1 * p2], 0.01).unwrap()
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn saturation_never_leaves_its_limits(u in proptest::num::f64::ANY, l in 1e-3..1e3f64) {
+            let s = Saturation::symmetric(l).unwrap();
+            let v = s.apply(u);
+            prop_assert!((-l..=l).contains(&v));
+        }
+
+        #[test]
+        fn state_space_round_trip_preserves_the_response(h in stable_2nd()) {
+            let back = h.to_state_space().to_tf().unwrap();
+            let (a, b) = (h.step_response(50), back.step_response(50));
+            let peak = a.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+            prop_assert!(trace_error(&b, &a) <= 1e-10 * peak.max(1.0));
+        }
+
+        #[test]
+        fn series_multiplies_dc_gains(g in stable_2nd(), h in stable_2nd()) {
+            let s = g.series(&h).unwrap();
+            let want = g.dc_gain().unwrap() * h.dc_gain().unwrap();
+            prop_assert!((s.dc_gain().unwrap() - want).abs() <= 1e-9 * want.abs().max(1e-12));
+        }
+
+        #[test]
+        fn simulate_into_equals_stepping(h in stable_2nd(), u in proptest::collection::vec(-5.0..5.0f64, 1..200)) {
+            let mut f = h.simulator();
+            let stepped: Vec<f64> = u.iter().map(|&x| f.step(x)).collect();
+            prop_assert_eq!(stepped, h.forced_response(&u).unwrap());
+        }
+    }
 }
