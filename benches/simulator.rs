@@ -77,6 +77,22 @@ fn bench(c: &mut Criterion) {
             })
         });
         let mut s = h.to_state_space().simulator();
+        // A concrete FixedFilter<N> in a per-sample loop: what a closed-loop simulation sees.
+        match h.order() {
+            2 => bench_fixed(
+                &mut group,
+                name,
+                h.fixed_simulator::<2>().expect("order 2"),
+                &u,
+            ),
+            4 => bench_fixed(
+                &mut group,
+                name,
+                h.fixed_simulator::<4>().expect("order 4"),
+                &u,
+            ),
+            _ => {}
+        }
         group.bench_function(format!("{name}/state_space"), |b| {
             b.iter(|| {
                 s.reset();
@@ -86,6 +102,24 @@ fn bench(c: &mut Criterion) {
         });
     }
     group.finish();
+}
+
+fn bench_fixed<const K: usize>(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    mut f: ipmc::plant::FixedFilter<K>,
+    u: &[f64],
+) {
+    group.bench_function(format!("{name}/fixed_step_loop"), |b| {
+        b.iter(|| {
+            f.reset();
+            let mut acc = 0.0;
+            for &un in black_box(u) {
+                acc += f.step(un);
+            }
+            black_box(acc)
+        })
+    });
 }
 
 criterion_group!(benches, bench);

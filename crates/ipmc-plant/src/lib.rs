@@ -7,7 +7,8 @@
 //!   zeros, DC gain, frequency response, step/impulse/forced responses, series/parallel/feedback
 //!   composition, pole-zero cancellation, conversion to [`StateSpace`].
 //! - [`DiscreteSystem`]: one sample at a time, `step(u) -> y`, no allocation, implemented by
-//!   [`Filter`] (transposed direct form II), [`StateSpaceSimulator`] and the drive-current model.
+//!   [`Filter`] (transposed direct form II, any order), [`FixedFilter`] (order fixed at compile
+//!   time, for hot loops), [`StateSpaceSimulator`] and the drive-current model.
 //! - [`ContinuousTf`] and [`Discretization`]: zero-order hold, Tustin (optionally prewarped),
 //!   matched pole-zero.
 //! - [`model`]: the paper's eq. (2) ([`model::paper_model`]) and the grey-box [`IpmcModel`]
@@ -62,6 +63,6 @@ pub use error::{Error, Result};
 pub use model::{IpmcModel, PAPER_ALPHA};
 pub use poly::Complex64;
 pub use saturation::{PAPER_LIMIT_V, Saturation};
-pub use sim::{DiscreteSystem, Filter};
+pub use sim::{DiscreteSystem, Filter, FixedFilter};
 pub use ss::{StateSpace, StateSpaceSimulator};
 pub use tf::{FeedbackSign, TransferFunction};

@@ -43,24 +43,33 @@ pub struct Filter {
 #[derive(Debug, Clone, PartialEq)]
 enum Kernel {
     Static(f64),
-    O1(Fixed<1>),
-    O2(Fixed<2>),
-    O3(Fixed<3>),
-    O4(Fixed<4>),
-    General(Fixed<0>, General),
+    O1(FixedFilter<1>),
+    O2(FixedFilter<2>),
+    O3(FixedFilter<3>),
+    O4(FixedFilter<4>),
+    General(FixedFilter<0>, General),
 }
 
-/// `b[1..]`, `a[1..]` and the states of an order-`N` filter.
+/// A transfer function of order exactly `N` in transposed direct form II, as a concrete type.
+///
+/// [`Filter`] chooses its kernel at run time, so a loop calling [`Filter::step`] goes through
+/// a `match` and keeps its states in memory. `FixedFilter<N>` has no such dispatch: in a
+/// caller's loop (e.g. a closed-loop simulation generic over [`DiscreteSystem`]) the compiler
+/// keeps the states in registers. Build it with [`crate::TransferFunction::fixed_simulator`].
+///
+/// When compiled with the `fma` target feature (e.g. `RUSTFLAGS="-C target-cpu=native"` on a
+/// CPU that has it) each update is a fused multiply-add: one rounding instead of two, and the
+/// shortest latency between outputs.
 #[derive(Debug, Clone, PartialEq)]
-struct Fixed<const N: usize> {
+pub struct FixedFilter<const N: usize> {
     b0: f64,
     b: [f64; N],
     a: [f64; N],
     s: [f64; N],
 }
 
-impl<const N: usize> Fixed<N> {
-    fn new(b: &[f64], a: &[f64]) -> Self {
+impl<const N: usize> FixedFilter<N> {
+    pub(crate) fn new(b: &[f64], a: &[f64]) -> Self {
         let mut k = Self {
             b0: b[0],
             b: [0.0; N],
@@ -81,9 +90,9 @@ impl<const N: usize> Fixed<N> {
             self.s[0]
         };
         for i in 0..N - 1 {
-            self.s[i] = self.s[i + 1] + u * self.b[i] - y * self.a[i];
+            self.s[i] = update(self.s[i + 1], u, self.b[i], y, self.a[i]);
         }
-        self.s[N - 1] = u * self.b[N - 1] - y * self.a[N - 1];
+        self.s[N - 1] = update(0.0, u, self.b[N - 1], y, self.a[N - 1]);
         y
     }
 
@@ -110,6 +119,40 @@ impl<const N: usize> Fixed<N> {
     }
 }
 
+/// `s + u·b − y·a`: scipy's order of operations, or two fused multiply-adds where the
+/// target has FMA (chosen at compile time; no run-time dispatch, no `unsafe`).
+#[inline(always)]
+fn update(s: f64, u: f64, b: f64, y: f64, a: f64) -> f64 {
+    #[cfg(target_feature = "fma")]
+    {
+        (-y).mul_add(a, u.mul_add(b, s))
+    }
+    #[cfg(not(target_feature = "fma"))]
+    {
+        s + u * b - y * a
+    }
+}
+
+impl<const N: usize> DiscreteSystem for FixedFilter<N> {
+    #[inline(always)]
+    fn step(&mut self, u: f64) -> f64 {
+        self.step_any(u)
+    }
+
+    #[inline(always)]
+    fn output(&self) -> f64 {
+        self.s[0]
+    }
+
+    fn reset(&mut self) {
+        self.s.fill(0.0);
+    }
+
+    fn simulate_into(&mut self, u: &[f64], y: &mut [f64]) {
+        self.run(u, y);
+    }
+}
+
 /// Any order above 4.
 #[derive(Debug, Clone, PartialEq)]
 struct General {
@@ -124,9 +167,9 @@ impl General {
         let n = self.a.len();
         let y = self.s[0] + b0 * u;
         for i in 0..n - 1 {
-            self.s[i] = self.s[i + 1] + u * self.b[i] - y * self.a[i];
+            self.s[i] = update(self.s[i + 1], u, self.b[i], y, self.a[i]);
         }
-        self.s[n - 1] = u * self.b[n - 1] - y * self.a[n - 1];
+        self.s[n - 1] = update(0.0, u, self.b[n - 1], y, self.a[n - 1]);
         y
     }
 }
@@ -137,12 +180,12 @@ impl Filter {
         debug_assert_eq!(b.len(), a.len());
         let kernel = match a.len() - 1 {
             0 => Kernel::Static(b[0]),
-            1 => Kernel::O1(Fixed::new(b, a)),
-            2 => Kernel::O2(Fixed::new(b, a)),
-            3 => Kernel::O3(Fixed::new(b, a)),
-            4 => Kernel::O4(Fixed::new(b, a)),
+            1 => Kernel::O1(FixedFilter::new(b, a)),
+            2 => Kernel::O2(FixedFilter::new(b, a)),
+            3 => Kernel::O3(FixedFilter::new(b, a)),
+            4 => Kernel::O4(FixedFilter::new(b, a)),
             n => Kernel::General(
-                Fixed::new(&b[..1], &a[..1]),
+                FixedFilter::new(&b[..1], &a[..1]),
                 General {
                     b: b[1..].to_vec(),
                     a: a[1..].to_vec(),

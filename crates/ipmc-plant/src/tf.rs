@@ -180,6 +180,22 @@ impl TransferFunction {
         Filter::new(&self.num_padded(), &self.den)
     }
 
+    /// A simulator of concrete type [`FixedFilter<N>`](crate::FixedFilter) for a system of
+    /// order exactly `N` (at least 1): no run-time dispatch per sample.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when the order is not `N`.
+    pub fn fixed_simulator<const N: usize>(&self) -> Result<crate::FixedFilter<N>> {
+        if N == 0 || self.order() != N {
+            return Err(Error::DimensionMismatch {
+                what: "FixedFilter order",
+                expected: self.order(),
+                got: N,
+            });
+        }
+        Ok(crate::FixedFilter::new(&self.num_padded(), &self.den))
+    }
+
     /// The response to `u` from rest: `y[n]` for each `u[n]`.
     ///
     /// # Errors
@@ -431,6 +447,17 @@ mod tests {
             h.forced_response(&[1.0, 0.0, 0.0]).unwrap(),
             vec![0.0, 1.0, 0.5]
         );
+    }
+
+    #[test]
+    fn fixed_simulator_matches_filter() {
+        use crate::DiscreteSystem;
+        let h = tf(&[0.3, 0.1], &[1.0, -1.2, 0.5]);
+        assert!(h.fixed_simulator::<3>().is_err());
+        let mut f = h.fixed_simulator::<2>().unwrap();
+        let y: Vec<f64> = (0..50).map(|k| f.step((k % 7) as f64)).collect();
+        let u: Vec<f64> = (0..50).map(|k| (k % 7) as f64).collect();
+        assert_eq!(y, h.forced_response(&u).unwrap());
     }
 
     #[test]
