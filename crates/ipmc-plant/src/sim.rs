@@ -35,6 +35,10 @@ pub trait DiscreteSystem {
 /// fixed-size, unrolled kernels; a strictly proper system skips the `b[0] u[n]` term, which
 /// leaves one multiply and one add between consecutive outputs — the shortest dependency chain
 /// a recursive filter can have.
+///
+/// [`DiscreteSystem::simulate_into`] dispatches once per call (≈ 1.7–2.7 ns per sample, see
+/// `BENCHMARKS.md`); [`DiscreteSystem::step`] dispatches on every call and keeps its states in
+/// memory (≈ 4–9 ns). In a hot per-sample loop use [`FixedFilter`] instead.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Filter {
     kernel: Kernel,
@@ -106,16 +110,18 @@ impl<const N: usize> FixedFilter<N> {
     }
 
     fn run(&mut self, u: &[f64], y: &mut [f64]) {
-        // Decide once, outside the sample loop.
-        if self.b0 == 0.0 {
+        // Work on a local copy so the states stay in registers; decide properness once.
+        let mut k = self.clone();
+        if k.b0 == 0.0 {
             for (yn, &un) in y.iter_mut().zip(u) {
-                *yn = self.step::<false>(un);
+                *yn = k.step::<false>(un);
             }
         } else {
             for (yn, &un) in y.iter_mut().zip(u) {
-                *yn = self.step::<true>(un);
+                *yn = k.step::<true>(un);
             }
         }
+        self.s = k.s;
     }
 }
 
