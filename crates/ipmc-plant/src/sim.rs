@@ -51,7 +51,7 @@ enum Kernel {
     O2(FixedFilter<2>),
     O3(FixedFilter<3>),
     O4(FixedFilter<4>),
-    General(FixedFilter<0>, General),
+    General(General),
 }
 
 /// A transfer function of order exactly `N` in transposed direct form II, as a concrete type.
@@ -162,6 +162,7 @@ impl<const N: usize> DiscreteSystem for FixedFilter<N> {
 /// Any order above 4.
 #[derive(Debug, Clone, PartialEq)]
 struct General {
+    b0: f64,
     b: Vec<f64>,
     a: Vec<f64>,
     s: Vec<f64>,
@@ -169,9 +170,9 @@ struct General {
 
 impl General {
     #[inline]
-    fn step(&mut self, b0: f64, u: f64) -> f64 {
+    fn step(&mut self, u: f64) -> f64 {
         let n = self.a.len();
-        let y = self.s[0] + b0 * u;
+        let y = self.s[0] + self.b0 * u;
         for i in 0..n - 1 {
             self.s[i] = update(self.s[i + 1], u, self.b[i], y, self.a[i]);
         }
@@ -190,14 +191,12 @@ impl Filter {
             2 => Kernel::O2(FixedFilter::new(b, a)),
             3 => Kernel::O3(FixedFilter::new(b, a)),
             4 => Kernel::O4(FixedFilter::new(b, a)),
-            n => Kernel::General(
-                FixedFilter::new(&b[..1], &a[..1]),
-                General {
-                    b: b[1..].to_vec(),
-                    a: a[1..].to_vec(),
-                    s: vec![0.0; n],
-                },
-            ),
+            n => Kernel::General(General {
+                b0: b[0],
+                b: b[1..].to_vec(),
+                a: a[1..].to_vec(),
+                s: vec![0.0; n],
+            }),
         };
         Self { kernel }
     }
@@ -210,7 +209,7 @@ impl Filter {
             Kernel::O2(_) => 2,
             Kernel::O3(_) => 3,
             Kernel::O4(_) => 4,
-            Kernel::General(_, g) => g.a.len(),
+            Kernel::General(g) => g.a.len(),
         }
     }
 }
@@ -224,7 +223,7 @@ impl DiscreteSystem for Filter {
             Kernel::O2(k) => k.step_any(u),
             Kernel::O3(k) => k.step_any(u),
             Kernel::O4(k) => k.step_any(u),
-            Kernel::General(k, g) => g.step(k.b0, u),
+            Kernel::General(g) => g.step(u),
         }
     }
 
@@ -236,7 +235,7 @@ impl DiscreteSystem for Filter {
             Kernel::O2(k) => k.s[0],
             Kernel::O3(k) => k.s[0],
             Kernel::O4(k) => k.s[0],
-            Kernel::General(_, g) => g.s[0],
+            Kernel::General(g) => g.s[0],
         }
     }
 
@@ -247,7 +246,7 @@ impl DiscreteSystem for Filter {
             Kernel::O2(k) => k.s.fill(0.0),
             Kernel::O3(k) => k.s.fill(0.0),
             Kernel::O4(k) => k.s.fill(0.0),
-            Kernel::General(_, g) => g.s.fill(0.0),
+            Kernel::General(g) => g.s.fill(0.0),
         }
     }
 
@@ -262,9 +261,9 @@ impl DiscreteSystem for Filter {
             Kernel::O2(k) => k.run(u, y),
             Kernel::O3(k) => k.run(u, y),
             Kernel::O4(k) => k.run(u, y),
-            Kernel::General(k, g) => {
+            Kernel::General(g) => {
                 for (yn, &un) in y.iter_mut().zip(u) {
-                    *yn = g.step(k.b0, un);
+                    *yn = g.step(un);
                 }
             }
         }

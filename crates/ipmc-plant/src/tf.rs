@@ -294,7 +294,8 @@ impl TransferFunction {
     /// returns the simplified system with the same leading numerator coefficient (the
     /// high-frequency gain convention of `minreal`).
     ///
-    /// Pairs are taken greedily, closest first; complex pairs cancel with their conjugates.
+    /// Pairs are taken greedily, closest first. A real pole cancels only a real zero and a
+    /// complex pair only a complex pair, so the result has real coefficients.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for a negative or non-finite tolerance;
@@ -304,27 +305,27 @@ impl TransferFunction {
         let mut poles = self.poles()?;
         let mut zeros = self.zeros()?;
         loop {
+            // Real roots cancel real roots; a complex root cancels only a complex one, and
+            // then both conjugates go, so the polynomials stay real.
             let mut best: Option<(usize, usize, f64)> = None;
             for (i, p) in poles.iter().enumerate() {
                 for (j, z) in zeros.iter().enumerate() {
                     let d = (p - z).norm();
-                    if d <= tolerance && best.is_none_or(|(_, _, bd)| d < bd) {
+                    let same_kind = (p.im == 0.0) == (z.im == 0.0) && p.im >= 0.0 && z.im >= 0.0;
+                    if same_kind && d <= tolerance && best.is_none_or(|(_, _, bd)| d < bd) {
                         best = Some((i, j, d));
                     }
                 }
             }
             let Some((i, j, _)) = best else { break };
-            let (p, z) = (poles[i], zeros[j]);
-            poles.remove(i);
-            zeros.remove(j);
+            let (p, z) = (poles.remove(i), zeros.remove(j));
             if p.im != 0.0 {
-                // The conjugate pair goes too, so the polynomials stay real.
-                if let (Some(pi), Some(zj)) = (
-                    poles.iter().position(|&q| q == p.conj()),
-                    zeros.iter().position(|&q| q == z.conj()),
-                ) {
-                    poles.remove(pi);
-                    zeros.remove(zj);
+                // Roots are exactly conjugate-symmetric (see `poly::roots`).
+                if let Some(k) = poles.iter().position(|&q| q == p.conj()) {
+                    poles.remove(k);
+                }
+                if let Some(k) = zeros.iter().position(|&q| q == z.conj()) {
+                    zeros.remove(k);
                 }
             }
         }
@@ -458,6 +459,23 @@ mod tests {
         let y: Vec<f64> = (0..50).map(|k| f.step((k % 7) as f64)).collect();
         let u: Vec<f64> = (0..50).map(|k| (k % 7) as f64).collect();
         assert_eq!(y, h.forced_response(&u).unwrap());
+    }
+
+    #[test]
+    fn high_order_filter_equals_the_cascade() {
+        use crate::DiscreteSystem;
+        let g = tf(&[0.1, 0.05, 0.02], &[1.0, -1.5, 0.7, -0.1]);
+        let h = tf(&[0.3, 0.0, 0.1], &[1.0, -0.9, 0.3, -0.02]);
+        let gh = g.series(&h).unwrap();
+        assert_eq!(gh.order(), 6);
+        let (mut fg, mut fh, mut fgh) = (g.simulator(), h.simulator(), gh.simulator());
+        for k in 0..200 {
+            let u = ((k * 37) % 11) as f64 - 5.0;
+            let cascade = fh.step(fg.step(u));
+            assert_relative_eq!(fgh.step(u), cascade, epsilon = 1e-12, max_relative = 1e-10);
+        }
+        fgh.reset();
+        assert_relative_eq!(fgh.output(), 0.0);
     }
 
     #[test]
