@@ -90,9 +90,16 @@ pub fn from_roots(roots: &[Complex64]) -> Vec<f64> {
 /// The roots of `p`, sorted by real then imaginary part.
 ///
 /// Roots at the origin (trailing zero coefficients) are returned exactly. The others are the
-/// eigenvalues of the balanced companion matrix, each then polished by Newton's method on `p`
-/// (kept only where it lowers the residual), which restores full accuracy for simple roots
-/// close together, such as the poles of an IPMC model clustered just inside `z = 1`.
+/// eigenvalues of the balanced companion matrix, each polished by Newton's method (kept only
+/// where it lowers the residual).
+///
+/// Roots within 0.5 of `z = 1` — the poles of slow plants such as an IPMC strip — are found
+/// instead in the shifted variable `w = z − 1`: the coefficients of `q(w) = p(1 + w)` are
+/// computed in double-double arithmetic (the shift is additions only, so this is exact to
+/// ~1e-32), then solved and polished in `w`. In `z` the information that separates roots
+/// clustered at `1 − 1e-5` is below the rounding of `p(z)`; in `w` it is the leading digits.
+/// Roots close to each other next to `z = 1` come out with a relative error in `1 − z` near
+/// machine precision instead of ~1e-7.
 pub fn roots(p: &[f64]) -> Result<Vec<Complex64>> {
     crate::error::check_finite("polynomial", p)?;
     let p = trim_leading_zeros(p);
@@ -105,29 +112,89 @@ pub fn roots(p: &[f64]) -> Result<Vec<Complex64>> {
     let n = core.len() - 1;
     let mut out = vec![Complex64::new(0.0, 0.0); zeros_at_origin];
     if n >= 1 {
-        let lead = core[0];
-        let mut companion = DMatrix::<f64>::zeros(n, n);
-        for j in 0..n {
-            companion[(0, j)] = -core[j + 1] / lead;
-        }
-        for i in 1..n {
-            companion[(i, i - 1)] = 1.0;
-        }
-        balance(&mut companion);
-        let eig = companion.complex_eigenvalues();
-        for &z in eig.iter() {
-            if !(z.re.is_finite() && z.im.is_finite()) {
-                return Err(Error::Numerical {
-                    what: "polynomial roots",
-                });
+        let direct = companion_roots(core)?;
+        let one = Complex64::new(1.0, 0.0);
+        let near_one = |z: &Complex64| (z - one).norm() < 0.5;
+        let mut found: Vec<Complex64> = direct.iter().copied().filter(|z| !near_one(z)).collect();
+        if found.len() < n {
+            let q = taylor_shift_to_one(core);
+            let shifted = companion_roots(&q)?;
+            let near: Vec<Complex64> = shifted
+                .iter()
+                .filter(|w| w.norm() < 0.5)
+                .map(|w| one + w)
+                .collect();
+            if found.len() + near.len() == n {
+                found.extend(near);
+            } else {
+                // The two solves disagree on which roots lie near 1 (a root on the 0.5
+                // boundary): keep the direct ones, which are consistent as a set.
+                found = direct;
             }
-            out.push(polish(core, z));
         }
-        // Real polynomials have conjugate-symmetric roots: make the pairs exact.
-        symmetrise(&mut out[zeros_at_origin..]);
+        symmetrise(&mut found);
+        out.extend(found);
     }
     sort_roots(&mut out);
     Ok(out)
+}
+
+/// Eigenvalues of the balanced companion matrix of `p` (degree ≥ 1, `p[0] ≠ 0`), each
+/// polished by Newton's method on `p`.
+fn companion_roots(p: &[f64]) -> Result<Vec<Complex64>> {
+    let n = p.len() - 1;
+    let lead = p[0];
+    let mut companion = DMatrix::<f64>::zeros(n, n);
+    for j in 0..n {
+        companion[(0, j)] = -p[j + 1] / lead;
+    }
+    for i in 1..n {
+        companion[(i, i - 1)] = 1.0;
+    }
+    balance(&mut companion);
+    let eig = companion.complex_eigenvalues();
+    eig.iter()
+        .map(|&z| {
+            if z.re.is_finite() && z.im.is_finite() {
+                Ok(polish(p, z))
+            } else {
+                Err(Error::Numerical {
+                    what: "polynomial roots",
+                })
+            }
+        })
+        .collect()
+}
+
+/// The coefficients of `q(w) = p(w + 1)`, by the additions-only Taylor shift carried out in
+/// double-double arithmetic and rounded once at the end.
+fn taylor_shift_to_one(p: &[f64]) -> Vec<f64> {
+    let deg = p.len() - 1;
+    let mut hi = p.to_vec();
+    let mut lo = vec![0.0; p.len()];
+    for i in 0..deg {
+        for j in 1..=deg - i {
+            let (h, l) = dd_add(hi[j], lo[j], hi[j - 1], lo[j - 1]);
+            hi[j] = h;
+            lo[j] = l;
+        }
+    }
+    hi.iter().zip(&lo).map(|(h, l)| h + l).collect()
+}
+
+/// Knuth's error-free sum: `a + b = s + e` exactly.
+fn two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    let bb = s - a;
+    (s, (a - (s - bb)) + (b - bb))
+}
+
+/// Double-double addition `(ah + al) + (bh + bl)`, renormalised.
+fn dd_add(ah: f64, al: f64, bh: f64, bl: f64) -> (f64, f64) {
+    let (s, e) = two_sum(ah, bh);
+    let e = e + (al + bl);
+    let h = s + e;
+    (h, e - (h - s))
 }
 
 /// Sorts roots by real part, then imaginary part (the reference files' order).
@@ -271,6 +338,17 @@ mod tests {
         assert_relative_eq!(r[0].im, -1.0, max_relative = 1e-14);
         assert_relative_eq!(r[3].im, 1.0, max_relative = 1e-14);
         assert_eq!(r[1], Complex64::new(0.0, 0.0));
+    }
+
+    #[test]
+    fn taylor_shift_is_exact_for_small_cases() {
+        // (z − 1)² (z − 2) shifted: w² (w − 1) = w³ − w².
+        let p = from_roots(&[
+            Complex64::new(1.0, 0.0),
+            Complex64::new(1.0, 0.0),
+            Complex64::new(2.0, 0.0),
+        ]);
+        assert_eq!(taylor_shift_to_one(&p), vec![1.0, -1.0, 0.0, 0.0]);
     }
 
     #[test]

@@ -26,6 +26,9 @@ const TOL: f64 = 1e-9;
 const PYTHON_CONTROL_4TH_TOL: f64 = 2e-7;
 const EXACT_4TH_TOL: f64 = 4e-9;
 
+/// Reads a reference file. serde_json's `float_roundtrip` feature (set in the workspace) makes
+/// every number parse to the exact double that was written: the clustered-root cases are so
+/// ill-conditioned that a one-ulp parsing error moves a root by 1e-5.
 fn load(name: &str) -> Value {
     let path = format!("{}/tests/data/{name}", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
@@ -305,6 +308,25 @@ mod properties {
             let mut f = h.simulator();
             let stepped: Vec<f64> = u.iter().map(|&x| f.step(x)).collect();
             prop_assert_eq!(stepped, h.forced_response(&u).unwrap());
+        }
+    }
+}
+
+/// Roots clustered next to z = 1 (and next to 0) against 60-digit roots of the same stored
+/// coefficients (`tests/data/gen_clustered_roots.py`). Error relative to the root's distance
+/// from the nearer of 0 and 1, the quantity a time constant is computed from.
+#[test]
+fn clustered_roots_match_high_precision() {
+    let data = load("clustered_roots.json");
+    for (name, case) in data.as_object().unwrap() {
+        let coeffs = vec_of(&case["coeffs"]);
+        let exact = complex_of(&case["roots"]);
+        let ours = ipmc_plant::poly::roots(&coeffs).unwrap();
+        assert_eq!(ours.len(), exact.len(), "{name}");
+        for (a, b) in ours.iter().zip(&exact) {
+            let scale = (b - Complex64::new(1.0, 0.0)).norm().min(b.norm());
+            let err = (a - b).norm() / scale;
+            assert!(err <= 1e-9, "{name}: {a} vs {b}: relative error {err:e}");
         }
     }
 }
