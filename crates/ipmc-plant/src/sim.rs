@@ -31,7 +31,8 @@ pub trait DiscreteSystem {
 /// allocation after construction. Build it with [`crate::TransferFunction::simulator`].
 ///
 /// `y[n] = b[0] u[n] + s[0]`, then each state `s[i] = s[i+1] + b[i+1] u[n] − a[i+1] y[n]`, in
-/// scipy's `lfilter` order of operations (so the two agree bit for bit). Orders 1 to 4 run on
+/// scipy's `lfilter` order of operations (without FMA the two agree bit for bit; see
+/// [`FixedFilter`] for the FMA build). Orders 1 to 4 run on
 /// fixed-size, unrolled kernels; a strictly proper system skips the `b[0] u[n]` term, which
 /// leaves one multiply and one add between consecutive outputs — the shortest dependency chain
 /// a recursive filter can have.
@@ -85,10 +86,10 @@ impl<const N: usize> FixedFilter<N> {
         k
     }
 
-    /// One sample; `PROPER` is false for a strictly proper system (`b0 = 0`).
+    /// One sample; `FEEDTHROUGH` is false for a strictly proper system (`b0 = 0`).
     #[inline(always)]
-    fn step<const PROPER: bool>(&mut self, u: f64) -> f64 {
-        let y = if PROPER {
+    fn step<const FEEDTHROUGH: bool>(&mut self, u: f64) -> f64 {
+        let y = if FEEDTHROUGH {
             self.s[0] + self.b0 * u
         } else {
             self.s[0]
@@ -110,7 +111,7 @@ impl<const N: usize> FixedFilter<N> {
     }
 
     fn run(&mut self, u: &[f64], y: &mut [f64]) {
-        // Work on a local copy so the states stay in registers; decide properness once.
+        // Work on a local copy so the states stay in registers; decide feedthrough once.
         let mut k = self.clone();
         if k.b0 == 0.0 {
             for (yn, &un) in y.iter_mut().zip(u) {
