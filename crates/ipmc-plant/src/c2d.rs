@@ -117,14 +117,27 @@ impl ContinuousTf {
     /// `G(j 2π f)` at each frequency in Hz.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for a negative or non-finite frequency.
+    /// [`Error::InvalidParameter`] for a negative or non-finite frequency;
+    /// [`Error::PoleOnUnitCircle`] at a pole on the imaginary axis (the name is shared with
+    /// the discrete case: the stability boundary).
     pub fn freq_response(&self, freqs_hz: &[f64]) -> Result<Vec<Complex64>> {
         freqs_hz
             .iter()
             .map(|&f| {
                 check_param("frequency_hz", f, "a finite value >= 0", |f| f >= 0.0)?;
                 let s = Complex64::new(0.0, 2.0 * PI * f);
-                Ok(poly::eval_complex(&self.num, s) / poly::eval_complex(&self.den, s))
+                let d = poly::eval_complex(&self.den, s);
+                let scale: f64 = self
+                    .den
+                    .iter()
+                    .rev()
+                    .enumerate()
+                    .map(|(k, c)| c.abs() * s.norm().powi(k as i32))
+                    .sum();
+                if d.norm() <= 8.0 * f64::EPSILON * scale {
+                    return Err(Error::PoleOnUnitCircle { frequency_hz: f });
+                }
+                Ok(poly::eval_complex(&self.num, s) / d)
             })
             .collect()
     }
@@ -352,5 +365,10 @@ mod tests {
         }
         assert!(ContinuousTf::new(vec![1.0, 0.0, 0.0], vec![1.0, 1.0]).is_err());
         assert!(g.freq_response(&[-1.0]).is_err());
+        let integrator = ContinuousTf::new(vec![1.0], vec![1.0, 0.0]).unwrap();
+        assert!(matches!(
+            integrator.freq_response(&[0.0]),
+            Err(Error::PoleOnUnitCircle { .. })
+        ));
     }
 }

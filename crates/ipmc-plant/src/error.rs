@@ -70,6 +70,15 @@ pub enum Error {
         /// The size given.
         got: usize,
     },
+    /// The frequency response was asked for where the system has a pole on the stability
+    /// boundary (the unit circle in z, the imaginary axis in s): it is unbounded there.
+    #[error(
+        "the response is unbounded at {frequency_hz} Hz: a pole lies on the stability boundary"
+    )]
+    PoleOnUnitCircle {
+        /// The frequency in Hz.
+        frequency_hz: f64,
+    },
     /// A numerical routine did not converge or produced a non-finite result.
     #[error("numerical failure in {what}")]
     Numerical {

@@ -205,7 +205,7 @@ impl StateSpace {
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for a negative or non-finite frequency;
-    /// [`Error::Numerical`] at a pole on the unit circle.
+    /// [`Error::PoleOnUnitCircle`] where `zI − A` is exactly singular.
     pub fn freq_response(&self, freqs_hz: &[f64]) -> Result<Vec<Complex64>> {
         let n = self.order();
         let a = self.a.map(|v| Complex64::new(v, 0.0));
@@ -216,9 +216,10 @@ impl StateSpace {
                 crate::error::check_param("frequency_hz", f, "a finite value >= 0", |f| f >= 0.0)?;
                 let z = Complex64::from_polar(1.0, 2.0 * std::f64::consts::PI * f * self.ts_s);
                 let m = DMatrix::<Complex64>::identity(n, n) * z - &a;
-                let x = m.lu().solve(&b).ok_or(Error::Numerical {
-                    what: "frequency response (pole on the unit circle)",
-                })?;
+                let x = m
+                    .lu()
+                    .solve(&b)
+                    .ok_or(Error::PoleOnUnitCircle { frequency_hz: f })?;
                 Ok(self
                     .c
                     .iter()

@@ -158,13 +158,20 @@ impl TransferFunction {
     /// `H(e^{j 2π f ts})` at one frequency in Hz.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for a negative or non-finite frequency.
+    /// [`Error::InvalidParameter`] for a negative or non-finite frequency;
+    /// [`Error::PoleOnUnitCircle`] where the response is unbounded (e.g. 0 Hz for eq. (2)).
     pub fn freq_response_at(&self, frequency_hz: f64) -> Result<Complex64> {
         check_param("frequency_hz", frequency_hz, "a finite value >= 0", |f| {
             f >= 0.0
         })?;
         let z = Complex64::from_polar(1.0, 2.0 * PI * frequency_hz * self.ts_s);
-        Ok(poly::eval_complex(&self.num, z) / poly::eval_complex(&self.den, z))
+        let d = poly::eval_complex(&self.den, z);
+        // |den| at rounding level of its coefficients: a pole on the unit circle there.
+        let scale: f64 = self.den.iter().map(|c| c.abs()).sum();
+        if d.norm() <= 8.0 * f64::EPSILON * scale {
+            return Err(Error::PoleOnUnitCircle { frequency_hz });
+        }
+        Ok(poly::eval_complex(&self.num, z) / d)
     }
 
     /// The frequency response at each frequency in Hz (see [`Self::freq_response_at`]).
@@ -420,6 +427,12 @@ mod tests {
             })
         ));
         assert!(h.cancel_pole_zero(-1.0).is_err());
+        let integrator = tf(&[1.0], &[1.0, -1.0]);
+        assert_eq!(
+            integrator.freq_response_at(0.0),
+            Err(Error::PoleOnUnitCircle { frequency_hz: 0.0 })
+        );
+        assert!(integrator.freq_response_at(1.0).is_ok());
         let other = TransferFunction::new(vec![1.0], vec![1.0, -0.5], 0.02).unwrap();
         assert!(matches!(
             h.series(&other),
