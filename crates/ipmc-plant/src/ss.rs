@@ -119,7 +119,7 @@ impl StateSpace {
         markov.push(self.d);
         let mut v = self.b.clone();
         for _ in 0..n {
-            markov.push(self.c.iter().zip(v.iter()).map(|(c, x)| c * x).sum());
+            markov.push(row_dot(&self.c, &v));
             v = &self.a * v;
         }
         let num: Vec<f64> = (0..=n)
@@ -188,7 +188,7 @@ impl StateSpace {
             return None;
         }
         let x = lu.solve(&self.b)?;
-        let g = self.c.iter().zip(x.iter()).map(|(c, x)| c * x).sum::<f64>() + self.d;
+        let g = row_dot(&self.c, &x) + self.d;
         g.is_finite().then_some(g)
     }
 
@@ -239,6 +239,11 @@ impl StateSpace {
             ss: self.clone(),
         }
     }
+}
+
+/// `c · x` for a row and a column of equal length, without a temporary matrix.
+fn row_dot(c: &RowDVector<f64>, x: &DVector<f64>) -> f64 {
+    c.iter().zip(x.iter()).map(|(c, x)| c * x).sum()
 }
 
 /// Characteristic polynomial `det(zI − M)` from the eigenvalues of `M`.

@@ -139,12 +139,18 @@ impl TransferFunction {
     /// rounding of the denominator's coefficients), where the gain is unbounded.
     pub fn dc_gain(&self) -> Option<f64> {
         let d = poly::eval(&self.den, 1.0);
-        let scale: f64 = self.den.iter().map(|c| c.abs()).sum();
-        if d.abs() <= 8.0 * f64::EPSILON * scale {
+        if self.den_vanishes(d.abs()) {
             None
         } else {
             Some(poly::eval(&self.num, 1.0) / d)
         }
+    }
+
+    /// True when `|den(z)|` on the unit circle is at the rounding level of the denominator's
+    /// coefficients: a pole lies there, to within what the coefficients can say.
+    fn den_vanishes(&self, den_magnitude: f64) -> bool {
+        let scale: f64 = self.den.iter().map(|c| c.abs()).sum();
+        den_magnitude <= 8.0 * f64::EPSILON * scale
     }
 
     /// True when every pole lies strictly inside the unit circle.
@@ -166,9 +172,7 @@ impl TransferFunction {
         })?;
         let z = Complex64::from_polar(1.0, 2.0 * PI * frequency_hz * self.ts_s);
         let d = poly::eval_complex(&self.den, z);
-        // |den| at rounding level of its coefficients: a pole on the unit circle there.
-        let scale: f64 = self.den.iter().map(|c| c.abs()).sum();
-        if d.norm() <= 8.0 * f64::EPSILON * scale {
+        if self.den_vanishes(d.norm()) {
             return Err(Error::PoleOnUnitCircle { frequency_hz });
         }
         Ok(poly::eval_complex(&self.num, z) / d)
