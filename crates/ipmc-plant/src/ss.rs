@@ -287,12 +287,7 @@ impl DiscreteSystem for StateSpaceSimulator {
     }
 
     fn output(&self) -> f64 {
-        self.ss
-            .c
-            .iter()
-            .zip(self.x.iter())
-            .map(|(c, x)| c * x)
-            .sum()
+        row_dot(&self.ss.c, &self.x)
     }
 
     fn reset(&mut self) {
