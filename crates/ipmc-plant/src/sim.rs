@@ -37,30 +37,31 @@ pub trait DiscreteSystem {
 /// leaves one multiply and one add between consecutive outputs — the shortest dependency chain
 /// a recursive filter can have.
 ///
-/// [`DiscreteSystem::simulate_into`] dispatches once per call (≈ 1.7–2.7 ns per sample, see
-/// `BENCHMARKS.md`); [`DiscreteSystem::step`] dispatches on every call and keeps its states in
-/// memory (≈ 4–9 ns). In a hot per-sample loop use [`FixedFilter`] instead.
+/// Orders 1–4 share one zero-padded order-4 kernel, so [`DiscreteSystem::step`] has no
+/// per-order dispatch (≈ 2 ns per call in a loop, see `BENCHMARKS.md`);
+/// [`DiscreteSystem::simulate_into`] picks the exact-order kernel once per call. Where the
+/// order is known at compile time, [`FixedFilter`] is a little faster still at order ≤ 3.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Filter {
     kernel: Kernel,
+    order: usize,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 enum Kernel {
     Static(f64),
-    O1(FixedFilter<1>),
-    O2(FixedFilter<2>),
-    O3(FixedFilter<3>),
-    O4(FixedFilter<4>),
+    /// Orders 1–4, zero-padded to 4: the padding states stay exactly zero, so the outputs
+    /// are those of the exact-order recursion, and `step` needs no per-order dispatch.
+    Small(FixedFilter<4>),
     General(General),
 }
 
 /// A transfer function of order exactly `N` in transposed direct form II, as a concrete type.
 ///
-/// [`Filter`] chooses its kernel at run time, so a loop calling [`Filter::step`] goes through
-/// a `match` and keeps its states in memory. `FixedFilter<N>` has no such dispatch: in a
-/// caller's loop (e.g. a closed-loop simulation generic over [`DiscreteSystem`]) the compiler
-/// keeps the states in registers. Build it with [`crate::TransferFunction::fixed_simulator`].
+/// [`Filter`] runs orders below 4 on a zero-padded order-4 kernel in `step`; `FixedFilter<N>`
+/// does exactly `N` updates per sample and has no dispatch at all: in a caller's loop (e.g. a
+/// closed-loop simulation generic over [`DiscreteSystem`]) the compiler keeps its states in
+/// registers. Build it with [`crate::TransferFunction::fixed_simulator`].
 ///
 /// When compiled with the `fma` target feature (e.g. `RUSTFLAGS="-C target-cpu=native"` on a
 /// CPU that has it) each update is a fused multiply-add: one rounding instead of two, and the
@@ -160,6 +161,22 @@ impl<const N: usize> DiscreteSystem for FixedFilter<N> {
     }
 }
 
+/// Runs the first `M` coefficients and states of a zero-padded order-4 kernel as an
+/// order-`M` kernel, then writes the states back.
+fn run_exact<const M: usize>(k: &mut FixedFilter<4>, u: &[f64], y: &mut [f64]) {
+    let mut exact = FixedFilter::<M> {
+        b0: k.b0,
+        b: [0.0; M],
+        a: [0.0; M],
+        s: [0.0; M],
+    };
+    exact.b.copy_from_slice(&k.b[..M]);
+    exact.a.copy_from_slice(&k.a[..M]);
+    exact.s.copy_from_slice(&k.s[..M]);
+    exact.run(u, y);
+    k.s[..M].copy_from_slice(&exact.s);
+}
+
 /// Any order above 4.
 #[derive(Debug, Clone, PartialEq)]
 struct General {
@@ -188,10 +205,13 @@ impl Filter {
         debug_assert_eq!(b.len(), a.len());
         let kernel = match a.len() - 1 {
             0 => Kernel::Static(b[0]),
-            1 => Kernel::O1(FixedFilter::new(b, a)),
-            2 => Kernel::O2(FixedFilter::new(b, a)),
-            3 => Kernel::O3(FixedFilter::new(b, a)),
-            4 => Kernel::O4(FixedFilter::new(b, a)),
+            n @ 1..=4 => {
+                let mut bp = [0.0; 5];
+                let mut ap = [0.0; 5];
+                bp[..=n].copy_from_slice(b);
+                ap[..=n].copy_from_slice(a);
+                Kernel::Small(FixedFilter::new(&bp, &ap))
+            }
             n => Kernel::General(General {
                 b0: b[0],
                 b: b[1..].to_vec(),
@@ -199,19 +219,15 @@ impl Filter {
                 s: vec![0.0; n],
             }),
         };
-        Self { kernel }
+        Self {
+            kernel,
+            order: a.len() - 1,
+        }
     }
 
     /// The order of the filter.
     pub fn order(&self) -> usize {
-        match &self.kernel {
-            Kernel::Static(_) => 0,
-            Kernel::O1(_) => 1,
-            Kernel::O2(_) => 2,
-            Kernel::O3(_) => 3,
-            Kernel::O4(_) => 4,
-            Kernel::General(g) => g.a.len(),
-        }
+        self.order
     }
 }
 
@@ -220,10 +236,7 @@ impl DiscreteSystem for Filter {
     fn step(&mut self, u: f64) -> f64 {
         match &mut self.kernel {
             Kernel::Static(b0) => *b0 * u,
-            Kernel::O1(k) => k.step_any(u),
-            Kernel::O2(k) => k.step_any(u),
-            Kernel::O3(k) => k.step_any(u),
-            Kernel::O4(k) => k.step_any(u),
+            Kernel::Small(k) => k.step_any(u),
             Kernel::General(g) => g.step(u),
         }
     }
@@ -232,10 +245,7 @@ impl DiscreteSystem for Filter {
     fn output(&self) -> f64 {
         match &self.kernel {
             Kernel::Static(_) => 0.0,
-            Kernel::O1(k) => k.s[0],
-            Kernel::O2(k) => k.s[0],
-            Kernel::O3(k) => k.s[0],
-            Kernel::O4(k) => k.s[0],
+            Kernel::Small(k) => k.s[0],
             Kernel::General(g) => g.s[0],
         }
     }
@@ -243,10 +253,7 @@ impl DiscreteSystem for Filter {
     fn reset(&mut self) {
         match &mut self.kernel {
             Kernel::Static(_) => {}
-            Kernel::O1(k) => k.s.fill(0.0),
-            Kernel::O2(k) => k.s.fill(0.0),
-            Kernel::O3(k) => k.s.fill(0.0),
-            Kernel::O4(k) => k.s.fill(0.0),
+            Kernel::Small(k) => k.s.fill(0.0),
             Kernel::General(g) => g.s.fill(0.0),
         }
     }
@@ -258,15 +265,81 @@ impl DiscreteSystem for Filter {
                     *yn = *b0 * un;
                 }
             }
-            Kernel::O1(k) => k.run(u, y),
-            Kernel::O2(k) => k.run(u, y),
-            Kernel::O3(k) => k.run(u, y),
-            Kernel::O4(k) => k.run(u, y),
+            // The exact-order kernel: same outputs as the padded one, less work per sample.
+            Kernel::Small(k) => match self.order {
+                1 => run_exact::<1>(k, u, y),
+                2 => run_exact::<2>(k, u, y),
+                3 => run_exact::<3>(k, u, y),
+                _ => k.run(u, y),
+            },
             Kernel::General(g) => {
                 for (yn, &un) in y.iter_mut().zip(u) {
                     *yn = g.step(un);
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// The textbook difference equation, as an independent check of every kernel.
+    fn naive(b: &[f64], a: &[f64], u: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; u.len()];
+        for n in 0..u.len() {
+            let mut acc = 0.0;
+            for (k, bk) in b.iter().enumerate() {
+                if n >= k {
+                    acc += bk * u[n - k];
+                }
+            }
+            for (k, ak) in a.iter().enumerate().skip(1) {
+                if n >= k {
+                    acc -= ak * y[n - k];
+                }
+            }
+            y[n] = acc;
+        }
+        y
+    }
+
+    #[test]
+    fn every_order_and_path_agrees() {
+        let u: Vec<f64> = (0..300).map(|k| ((k * 7919) % 13) as f64 - 6.0).collect();
+        // Stable denominators of orders 1..=6 from poles 0.9, 0.5, −0.3, 0.7, 0.2, −0.6.
+        let poles = [0.9, 0.5, -0.3, 0.7, 0.2, -0.6];
+        for order in 1..=6 {
+            let mut a = vec![1.0];
+            for p in &poles[..order] {
+                a = crate::poly::mul(&a, &[1.0, -p]);
+            }
+            for b0 in [0.0, 0.4] {
+                let mut b: Vec<f64> = (0..=order).map(|k| 0.1 * (k as f64 + 1.0)).collect();
+                b[0] = b0;
+                let want = naive(&b, &a, &u);
+                let mut f = Filter::new(&b, &a);
+                let stepped: Vec<f64> = u.iter().map(|&x| f.step(x)).collect();
+                f.reset();
+                let mut batch = vec![0.0; u.len()];
+                f.simulate_into(&u, &mut batch);
+                assert_eq!(stepped, batch, "order {order}, b0 {b0}");
+                for (got, w) in batch.iter().zip(&want) {
+                    assert_relative_eq!(*got, *w, epsilon = 1e-12, max_relative = 1e-12);
+                }
+                assert_eq!(f.order(), order);
+            }
+        }
+    }
+
+    #[test]
+    fn output_is_the_next_sample_of_a_strictly_proper_system() {
+        let mut f = Filter::new(&[0.0, 0.5], &[1.0, -0.5]);
+        f.step(2.0);
+        let y_before = f.output();
+        assert_relative_eq!(f.step(0.0), y_before);
+        assert_relative_eq!(y_before, 1.0);
     }
 }
