@@ -1,0 +1,134 @@
+//! The one error type of `ipmc-ident`.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in `ipmc-ident`. Every variant names the offending file, line,
+/// column, sample or parameter, so that a caller can report it without guessing.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An error from the plant layer (an invalid model or parameter).
+    #[error(transparent)]
+    Plant {
+        /// The underlying `ipmc-plant` error.
+        #[from]
+        source: ipmc_plant::Error,
+    },
+    /// A file could not be opened or read.
+    #[error("{}: {message}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's message.
+        message: String,
+    },
+    /// A required column is not in the CSV header.
+    #[error("column {name:?} not found; the header has {available:?}")]
+    MissingColumn {
+        /// The column asked for.
+        name: String,
+        /// The columns the header has.
+        available: Vec<String>,
+    },
+    /// A CSV cell could not be read as a number, or a record is malformed.
+    #[error("line {line}, column {column:?}: {message}")]
+    Csv {
+        /// 1-based line in the file (the header is line 1).
+        line: usize,
+        /// The column name (empty for a malformed record).
+        column: String,
+        /// What is wrong, including the offending text.
+        message: String,
+    },
+    /// A sample is NaN or infinite.
+    #[error("{column}[{index}] is not finite ({value})")]
+    NonFiniteSample {
+        /// `"u"`, `"y"` or `"t_s"`.
+        column: &'static str,
+        /// 0-based sample index.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// Input and output have different lengths.
+    #[error("input has {u_len} samples but output has {y_len}")]
+    LengthMismatch {
+        /// Samples of the input.
+        u_len: usize,
+        /// Samples of the output.
+        y_len: usize,
+    },
+    /// The time stamps are not uniformly spaced.
+    #[error(
+        "non-uniform sampling at sample {index} (t = {t_s} s): step {dt_s} s, expected {expected_s} s"
+    )]
+    NonUniformSampling {
+        /// 0-based sample index where the step differs.
+        index: usize,
+        /// The time stamp there, in seconds.
+        t_s: f64,
+        /// The step found, in seconds.
+        dt_s: f64,
+        /// The nominal step (the median step), in seconds.
+        expected_s: f64,
+    },
+    /// Not enough samples for what was asked.
+    #[error("{what} needs at least {needed} samples, got {got}")]
+    TooFewSamples {
+        /// What needed them.
+        what: &'static str,
+        /// The minimum.
+        needed: usize,
+        /// What there was.
+        got: usize,
+    },
+    /// A model order (or delay) that is zero or absurdly high.
+    #[error("{name} = {value} is invalid: {reason}")]
+    InvalidOrder {
+        /// `"order"`, `"nb"`, `"delay"`, `"reduced order"`…
+        name: &'static str,
+        /// The value given.
+        value: usize,
+        /// The allowed range in words.
+        reason: &'static str,
+    },
+    /// A scalar setting outside its allowed range.
+    #[error("{name} = {value} is invalid: expected {expected}")]
+    InvalidParameter {
+        /// The setting, with its unit.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range in words.
+        expected: &'static str,
+    },
+    /// The input does not excite the requested order: the regression is rank deficient.
+    #[error(
+        "the input is not persistently exciting of order {order}: the regressor matrix has \
+         numerical rank {rank} of {columns} (a constant or too-simple input cannot identify this \
+         many parameters)"
+    )]
+    NotPersistentlyExciting {
+        /// The model order asked for.
+        order: usize,
+        /// The numerical rank found.
+        rank: usize,
+        /// The number of parameters.
+        columns: usize,
+    },
+    /// A model cannot be reduced as asked.
+    #[error("cannot reduce: {reason}")]
+    Unreducible {
+        /// Why, in words (e.g. which poles are unstable).
+        reason: String,
+    },
+    /// A numerical routine failed or produced a non-finite result.
+    #[error("numerical failure in {what}")]
+    Numerical {
+        /// The routine.
+        what: &'static str,
+    },
+}
+
+/// `Result` with [`Error`] as the error type.
+pub type Result<T> = std::result::Result<T, Error>;
