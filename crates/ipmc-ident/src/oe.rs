@@ -1,0 +1,393 @@
+//! Output-error identification: minimise the paper's eq. (1), the mean squared error of the
+//! *simulated* output, over `B/F`.
+//!
+//! [`output_error`] runs three stages, each starting where the previous one stopped:
+//! 1. ARX ([`crate::arx::arx`]) — unique, but biased by noise;
+//! 2. Steiglitz–McBride iterations: filter `u` and `y` through the current `1/F` and solve the
+//!    ARX problem again; for white output noise the fixed point is the output-error estimate.
+//!    They usually land within rounding of the optimum; the iterate with the lowest simulated
+//!    MSE is kept;
+//! 3. Levenberg–Marquardt on eq. (1) with analytic gradients — the filtered regressors
+//!    `∂ŷ/∂f_k = −q^{-k} ŷ/F`, `∂ŷ/∂b_k = q^{-(nk+k−1)} u/F` — in the difference basis of
+//!    [`crate::arx`] (well conditioned for poles next to `z = 1`), with stability enforced: a
+//!    step that puts a pole on or outside the unit circle is rejected like one that raises the
+//!    cost. The [`TerminationReason`] says why it stopped.
+//!
+//! ```
+//! use ipmc_ident::{ModelSpec, dataset::Dataset, oe::{OeOptions, output_error}};
+//! use ipmc_plant::TransferFunction;
+//! // A noiseless second-order system driven by a square wave.
+//! let truth = TransferFunction::new(vec![0.5, 0.3], vec![1.0, -1.5, 0.7], 1.0)?;
+//! let u: Vec<f64> = (0..300).map(|k| if (k / 9) % 2 == 0 { 1.0 } else { -1.0 }).collect();
+//! let y = truth.forced_response(&u)?;
+//! let fit = output_error(&Dataset::new(u, y, 1.0)?, &ModelSpec::new(2)?, &OeOptions::default())?;
+//! assert!(fit.fit_percent > 99.999);
+//! # Ok::<(), ipmc_ident::Error>(())
+//! ```
+
+use faer::Mat;
+use faer::prelude::*;
+use ipmc_plant::{Complex64, DiscreteSystem, TransferFunction, poly};
+
+use crate::arx::{fill_differences, from_difference_basis, regress};
+use crate::dataset::Dataset;
+use crate::metrics;
+use crate::model::{ModelSpec, PolyModel};
+use crate::{Error, Result};
+
+/// Why the Levenberg–Marquardt stage stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TerminationReason {
+    /// The relative decrease of the cost in an accepted step fell below the tolerance.
+    Converged,
+    /// The accepted step changed no parameter by more than the tolerance (relative).
+    StepTooSmall,
+    /// No step within the damping range lowered the cost: a (local) minimum to rounding.
+    NoFurtherDecrease,
+    /// The iteration limit was reached first.
+    MaxIterations,
+}
+
+impl TerminationReason {
+    /// A short name: `converged`, `step_too_small`, `no_further_decrease`, `max_iterations`.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Self::Converged => "converged",
+            Self::StepTooSmall => "step_too_small",
+            Self::NoFurtherDecrease => "no_further_decrease",
+            Self::MaxIterations => "max_iterations",
+        }
+    }
+}
+
+impl std::fmt::Display for TerminationReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Settings of [`output_error`], checked when set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OeOptions {
+    sm_iterations: usize,
+    lm_iterations: usize,
+    tolerance: f64,
+}
+
+impl Default for OeOptions {
+    /// 30 Steiglitz–McBride iterations at most, 100 Levenberg–Marquardt iterations at most,
+    /// relative tolerance 1e-10 on the cost decrease and on the step.
+    fn default() -> Self {
+        Self {
+            sm_iterations: 30,
+            lm_iterations: 100,
+            tolerance: 1e-10,
+        }
+    }
+}
+
+impl OeOptions {
+    /// The maximum number of Steiglitz–McBride iterations (0 skips the stage).
+    pub fn with_sm_iterations(mut self, n: usize) -> Self {
+        self.sm_iterations = n;
+        self
+    }
+
+    /// The maximum number of Levenberg–Marquardt iterations (0 skips the stage).
+    pub fn with_lm_iterations(mut self, n: usize) -> Self {
+        self.lm_iterations = n;
+        self
+    }
+
+    /// The relative tolerance on the cost decrease and on the step, in (0, 1).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] outside (0, 1).
+    pub fn with_tolerance(mut self, tolerance: f64) -> Result<Self> {
+        if !(tolerance > 0.0 && tolerance < 1.0) {
+            return Err(Error::InvalidParameter {
+                name: "tolerance",
+                value: tolerance,
+                expected: "a relative tolerance in (0, 1)",
+            });
+        }
+        self.tolerance = tolerance;
+        Ok(self)
+    }
+}
+
+/// The result of [`output_error`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OeFit {
+    /// The identified polynomials.
+    pub model: PolyModel,
+    /// The same model as a transfer function at the data's sample period.
+    pub tf: TransferFunction,
+    /// Eq. (1) on the estimation data: the MSE of the simulation from zero initial state.
+    pub mse: f64,
+    /// NRMSE fit in percent of that simulation ([`metrics::fit_percent`]).
+    pub fit_percent: f64,
+    /// Fit of the ARX start, percent.
+    pub arx_fit_percent: f64,
+    /// Fit after the Steiglitz–McBride stage, percent.
+    pub sm_fit_percent: f64,
+    /// Steiglitz–McBride iterations run.
+    pub sm_iterations: usize,
+    /// Levenberg–Marquardt iterations run (accepted or rejected steps).
+    pub lm_iterations: usize,
+    /// Why the Levenberg–Marquardt stage stopped.
+    pub termination: TerminationReason,
+}
+
+/// Identifies `B/F` of structure `spec` from `data` by minimising the simulated MSE.
+///
+/// The simulation starts from zero initial state at the first sample: record from rest (or
+/// remove the initial offset with [`Dataset::remove_offset`]).
+///
+/// # Errors
+/// As [`crate::arx::arx`] (too few samples, an input that is not persistently exciting);
+/// [`Error::Numerical`] if no stable model is found.
+pub fn output_error(data: &Dataset, spec: &ModelSpec, options: &OeOptions) -> Result<OeFit> {
+    let (u, y) = (data.u(), data.y());
+    let mut sim = Simulation::new(u.len());
+    let start = crate::arx::arx(data, spec)?;
+    let arx_cost = sim.cost(&start, u, y);
+    let arx_fit = fit_of(&sim, &start, u, y)?;
+
+    // Stage 2: Steiglitz–McBride, keeping the best stable iterate.
+    let mut best = (start.clone(), arx_cost);
+    let mut current = start;
+    let mut sm_iterations = 0;
+    let (mut uf, mut yf) = (vec![0.0; u.len()], vec![0.0; u.len()]);
+    for _ in 0..options.sm_iterations {
+        sm_iterations += 1;
+        let f = stabilised(&current.f)?;
+        inverse_filter(&f, u, &mut uf)?;
+        inverse_filter(&f, y, &mut yf)?;
+        let next = match regress(&yf, &yf, &uf, spec) {
+            Ok(m) => m,
+            Err(_) => break,
+        };
+        let cost = sim.cost(&next, u, y);
+        if cost < best.1 {
+            best = (next.clone(), cost);
+        }
+        let change = relative_change(&current, &next);
+        current = next;
+        if change < options.tolerance.sqrt() {
+            break;
+        }
+    }
+    if !best.1.is_finite() {
+        return Err(Error::Numerical {
+            what: "output-error start (no stable model)",
+        });
+    }
+    let sm_fit = fit_of(&sim, &best.0, u, y)?;
+
+    // Stage 3: Levenberg–Marquardt on eq. (1).
+    let (model, lm_iterations, termination) = levenberg_marquardt(best.0, best.1, u, y, options)?;
+    let tf = model.to_tf(data.ts_s())?;
+    sim.run(&model, u);
+    let mse = metrics::mse(y, &sim.yhat)?;
+    let fit_percent = metrics::fit_percent(y, &sim.yhat)?;
+    Ok(OeFit {
+        model,
+        tf,
+        mse,
+        fit_percent,
+        arx_fit_percent: arx_fit,
+        sm_fit_percent: sm_fit,
+        sm_iterations,
+        lm_iterations,
+        termination,
+    })
+}
+
+/// A reusable simulation buffer.
+struct Simulation {
+    yhat: Vec<f64>,
+}
+
+impl Simulation {
+    fn new(n: usize) -> Self {
+        Self { yhat: vec![0.0; n] }
+    }
+
+    /// Simulates `model` from rest into `self.yhat`; false if the model is unusable.
+    fn run(&mut self, model: &PolyModel, u: &[f64]) -> bool {
+        match model.to_tf(1.0) {
+            Ok(h) => {
+                h.simulator().simulate_into(u, &mut self.yhat);
+                self.yhat.iter().all(|v| v.is_finite())
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Eq. (1) for `model` (∞ for an unstable or unusable model).
+    fn cost(&mut self, model: &PolyModel, u: &[f64], y: &[f64]) -> f64 {
+        if !is_stable(&model.f) || !self.run(model, u) {
+            return f64::INFINITY;
+        }
+        let sse: f64 = y
+            .iter()
+            .zip(&self.yhat)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        sse / y.len() as f64
+    }
+}
+
+fn fit_of(sim: &Simulation, model: &PolyModel, u: &[f64], y: &[f64]) -> Result<f64> {
+    let mut s = Simulation::new(u.len());
+    let _ = sim;
+    if !is_stable(&model.f) || !s.run(model, u) {
+        return Ok(f64::NEG_INFINITY);
+    }
+    metrics::fit_percent(y, &s.yhat)
+}
+
+fn denominator(f: &[f64]) -> Vec<f64> {
+    let mut den = Vec::with_capacity(f.len() + 1);
+    den.push(1.0);
+    den.extend_from_slice(f);
+    den
+}
+
+/// All roots of `1 + f₁ z⁻¹ + …` strictly inside the unit circle.
+fn is_stable(f: &[f64]) -> bool {
+    poly::roots(&denominator(f)).is_ok_and(|r| r.iter().all(|p| p.norm() < 1.0))
+}
+
+/// `F` with every root outside (or on) the unit circle reflected inside, so `1/F` can filter.
+fn stabilised(f: &[f64]) -> Result<Vec<f64>> {
+    let roots = poly::roots(&denominator(f))?;
+    if roots.iter().all(|p| p.norm() < 1.0) {
+        return Ok(f.to_vec());
+    }
+    let inside: Vec<Complex64> = roots
+        .iter()
+        .map(|&p| {
+            let r = p.norm();
+            if r < 1.0 {
+                p
+            } else {
+                // 1/p̄ mirrors across the circle; a root on it is pulled just inside.
+                let q = (1.0 / p).conj();
+                if q.norm() >= 1.0 { q * (1.0 - 1e-6) } else { q }
+            }
+        })
+        .collect();
+    Ok(poly::from_roots(&inside)[1..].to_vec())
+}
+
+/// `out = x / F(q⁻¹)`.
+fn inverse_filter(f: &[f64], x: &[f64], out: &mut [f64]) -> Result<()> {
+    let mut num = vec![0.0; f.len() + 1];
+    num[0] = 1.0;
+    let h = TransferFunction::new(num, denominator(f), 1.0)?;
+    h.simulator().simulate_into(x, out);
+    Ok(())
+}
+
+fn relative_change(a: &PolyModel, b: &PolyModel) -> f64 {
+    let pa = a.f.iter().chain(&a.b);
+    let pb = b.f.iter().chain(&b.b);
+    pa.zip(pb)
+        .map(|(x, y)| (x - y).abs() / x.abs().max(y.abs()).max(f64::MIN_POSITIVE))
+        .fold(0.0, f64::max)
+}
+
+/// Levenberg–Marquardt on eq. (1) from `start` (whose cost is `cost`).
+fn levenberg_marquardt(
+    start: PolyModel,
+    mut cost: f64,
+    u: &[f64],
+    y: &[f64],
+    options: &OeOptions,
+) -> Result<(PolyModel, usize, TerminationReason)> {
+    let spec = start.spec;
+    let (nf, p, n) = (spec.nf(), spec.parameters(), u.len());
+    let mut model = start;
+    let mut sim = Simulation::new(n);
+    let mut trial_sim = Simulation::new(n);
+    let (mut yf, mut uf) = (vec![0.0; n], vec![0.0; n]);
+    let mut jac = Mat::<f64>::zeros(n + p, p);
+    let mut rhs = Mat::<f64>::zeros(n + p, 1);
+    // Damping relative to the unit-norm scaled problem: 1e-3 is a mild start.
+    let mut lambda: f64 = 1e-3;
+    let mut iterations = 0;
+    let mut termination = TerminationReason::MaxIterations;
+    let mut need_jacobian = true;
+    let mut scale = vec![0.0; p];
+    while iterations < options.lm_iterations {
+        if need_jacobian {
+            if !sim.run(&model, u) {
+                return Err(Error::Numerical {
+                    what: "Levenberg-Marquardt simulation",
+                });
+            }
+            inverse_filter(&model.f, &sim.yhat, &mut yf)?;
+            inverse_filter(&model.f, u, &mut uf)?;
+            // Rows n = 0.. with zero initial state: the zero-padded differences are exact.
+            fill_differences(&yf, 1, nf, 0, -1.0, &mut jac, 0);
+            fill_differences(&uf, spec.nk(), spec.nb(), 0, 1.0, &mut jac, nf);
+            for (j, s) in scale.iter_mut().enumerate() {
+                let norm = jac.col(j).subrows(0, n).norm_l2();
+                *s = if norm > 0.0 { norm } else { 1.0 };
+                for i in 0..n {
+                    jac[(i, j)] /= *s;
+                }
+            }
+            for i in 0..n {
+                rhs[(i, 0)] = y[i] - sim.yhat[i];
+            }
+            need_jacobian = false;
+        }
+        iterations += 1;
+        // Damping rows √λ·I below the scaled Jacobian, zero right-hand side.
+        let damping = lambda.sqrt();
+        for i in 0..p {
+            for j in 0..p {
+                jac[(n + i, j)] = if i == j { damping } else { 0.0 };
+            }
+            rhs[(n + i, 0)] = 0.0;
+        }
+        let step = jac.qr().solve_lstsq(&rhs);
+        let delta: Vec<f64> = (0..p).map(|j| step[(j, 0)] / scale[j]).collect();
+        let df = from_difference_basis(&delta[..nf]);
+        let db = from_difference_basis(&delta[nf..]);
+        let trial = PolyModel {
+            spec,
+            f: model.f.iter().zip(&df).map(|(a, d)| a + d).collect(),
+            b: model.b.iter().zip(&db).map(|(a, d)| a + d).collect(),
+        };
+        let trial_cost = trial_sim.cost(&trial, u, y);
+        if trial_cost < cost {
+            let decrease = (cost - trial_cost) / cost;
+            let change = relative_change(&model, &trial);
+            model = trial;
+            cost = trial_cost;
+            std::mem::swap(&mut sim, &mut trial_sim);
+            lambda = (lambda / 10.0).max(1e-12);
+            need_jacobian = true;
+            if decrease < options.tolerance {
+                termination = TerminationReason::Converged;
+                break;
+            }
+            if change < options.tolerance {
+                termination = TerminationReason::StepTooSmall;
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e8 {
+                termination = TerminationReason::NoFurtherDecrease;
+                break;
+            }
+        }
+    }
+    Ok((model, iterations, termination))
+}
