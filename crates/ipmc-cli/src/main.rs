@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
 use ipmc::plant::{self, DiscreteSystem, IpmcModel, Saturation, model, signals::Signal};
 
 /// Identify, control and film ionic polymer-metal composite (IPMC) actuators.
@@ -22,6 +23,58 @@ struct Cli {
 enum Command {
     /// Simulate an IPMC plant model in open loop and write `t_s,u_v,y` as CSV.
     Plant(PlantArgs),
+    /// Identify a discrete transfer function from a recording (CSV `t_s,u,y`) by minimising
+    /// the simulated output MSE (the paper's eq. 1), and optionally reduce its order.
+    Identify(IdentifyArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum ReduceMethod {
+    /// Keep the modes of lowest natural frequency and match the DC gain: the paper's
+    /// reduction for the band below 1 Hz (drops the bending resonance).
+    Modal,
+    /// Balanced residualization: keeps the DC gain exactly (the paper's "adjustment of
+    /// residual terms").
+    Residualize,
+    /// Square-root balanced truncation (SLICOT AB09AD's method): keeps the high-frequency
+    /// behaviour.
+    Truncate,
+    /// Cancel pole-zero pairs closer than 1e-4 first, then residualize.
+    Cancel,
+}
+
+#[derive(Debug, clap::Args)]
+struct IdentifyArgs {
+    /// The recording: CSV with a header; extra columns are ignored.
+    #[arg(long)]
+    input: PathBuf,
+    /// Model order (numerator and denominator coefficients).
+    #[arg(long, default_value_t = 4)]
+    order: usize,
+    /// Input delay in samples (1 for a strictly proper plant).
+    #[arg(long, default_value_t = 1)]
+    delay: usize,
+    /// Reduce the identified model to this order.
+    #[arg(long)]
+    reduce: Option<usize>,
+    /// How to reduce.
+    #[arg(long, value_enum, default_value = "modal")]
+    reduce_method: ReduceMethod,
+    /// Name of the time column (seconds).
+    #[arg(long, default_value = "t_s")]
+    time_column: String,
+    /// Name of the input column.
+    #[arg(long, default_value = "u")]
+    input_column: String,
+    /// Name of the output column.
+    #[arg(long, default_value = "y")]
+    output_column: String,
+    /// Subtract the initial level of u and y first (for a recording that does not start at 0).
+    #[arg(long)]
+    remove_offset: bool,
+    /// Print one JSON object on stdout instead of the human summary.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -86,10 +139,17 @@ impl From<plant::Error> for CliError {
     }
 }
 
+impl From<ident::Error> for CliError {
+    fn from(e: ident::Error) -> Self {
+        CliError(e.to_string())
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Plant(args) => run_plant(&args),
+        Command::Identify(args) => run_identify(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -178,4 +238,98 @@ fn open_out(path: &Path) -> Result<Box<dyn Write>, CliError> {
     let file = std::fs::File::create(path)
         .map_err(|e| CliError(format!("cannot create {}: {e}", path.display())))?;
     Ok(Box::new(std::io::BufWriter::new(file)))
+}
+
+fn run_identify(args: &IdentifyArgs) -> Result<(), CliError> {
+    let columns = dataset::Columns {
+        time: args.time_column.clone(),
+        input: args.input_column.clone(),
+        output: args.output_column.clone(),
+    };
+    let mut data = dataset::Dataset::from_csv_path(&args.input, &columns)?;
+    if args.remove_offset {
+        data = data.remove_offset().0;
+    }
+    let spec = ModelSpec::with_orders(args.order, args.order, args.delay)?;
+    eprintln!(
+        "ipmc identify: {} samples at ts = {} s, order {}",
+        data.len(),
+        data.ts_s(),
+        args.order
+    );
+    let started = std::time::Instant::now();
+    let fit = oe::output_error(&data, &spec, &oe::OeOptions::default())?;
+    let seconds = started.elapsed().as_secs_f64();
+    let reduced = match args.reduce {
+        None => None,
+        Some(order) => {
+            let r = match args.reduce_method {
+                ReduceMethod::Modal => ident::modal::modal_reduction(&fit.tf, order)?,
+                ReduceMethod::Residualize => reduce::balanced_residualization(&fit.tf, order)?,
+                ReduceMethod::Truncate => reduce::balanced_truncation(&fit.tf, order)?,
+                ReduceMethod::Cancel => reduce::cancel_and_reduce(&fit.tf, order, 1e-4)?,
+            };
+            let yhat = r.model.forced_response(data.u())?;
+            let fit_percent = ident::metrics::fit_percent(data.y(), &yhat)?;
+            Some((r, fit_percent))
+        }
+    };
+    if args.json {
+        let reduced_json = reduced.as_ref().map(|(r, fit_percent)| {
+            serde_json::json!({
+                "num": r.model.num(),
+                "den": r.model.den(),
+                "fit_percent": fit_percent,
+                "hankel_singular_values": r.hankel_singular_values,
+                "method": format!("{:?}", args.reduce_method).to_lowercase(),
+            })
+        });
+        let out = serde_json::json!({
+            "ts_s": data.ts_s(),
+            "num": fit.tf.num(),
+            "den": fit.tf.den(),
+            "fit_percent": fit.fit_percent,
+            "mse": fit.mse,
+            "termination": fit.termination.as_str(),
+            "seconds": seconds,
+            "reduced": reduced_json,
+        });
+        println!("{out}");
+        return Ok(());
+    }
+    println!(
+        "Identified order-{} model (ts = {} s):",
+        args.order,
+        data.ts_s()
+    );
+    println!("  num = {:?}", fit.tf.num());
+    println!("  den = {:?}", fit.tf.den());
+    println!(
+        "  fit {:.3} %  (ARX start {:.3} %, Steiglitz-McBride {:.3} %), MSE {:.6e}",
+        fit.fit_percent, fit.arx_fit_percent, fit.sm_fit_percent, fit.mse
+    );
+    println!(
+        "  {} Levenberg-Marquardt iterations, stopped: {}; {:.1} ms",
+        fit.lm_iterations,
+        fit.termination,
+        seconds * 1e3
+    );
+    match fit.tf.dc_gain() {
+        Some(g) => println!("  DC gain {g:.6}"),
+        None => println!("  DC gain unbounded (a pole at z = 1)"),
+    }
+    if let Some((r, fit_percent)) = reduced {
+        println!(
+            "Reduced to order {} ({:?}):",
+            r.model.order(),
+            args.reduce_method
+        );
+        println!("  num = {:?}", r.model.num());
+        println!("  den = {:?}", r.model.den());
+        println!(
+            "  fit {fit_percent:.3} %, Hankel singular values {:?}",
+            r.hankel_singular_values
+        );
+    }
+    Ok(())
 }

@@ -31,7 +31,18 @@ pub const RANK_TOLERANCE: f64 = 1e-9;
 /// [`Error::NotPersistentlyExciting`] when the regressors are rank deficient (e.g. a constant
 /// input).
 pub fn arx(data: &Dataset, spec: &ModelSpec) -> Result<PolyModel> {
-    regress(data.y(), data.y(), data.u(), spec)
+    regress(data.y(), data.y(), data.u(), spec, Solver::Qr)
+}
+
+/// How [`regress`] solves its least-squares problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Solver {
+    /// Householder QR with a rank check: robust, the first solve on user data.
+    Qr,
+    /// Normal equations by Cholesky on the unit-norm scaled difference basis (≈ 10× faster
+    /// at 10⁴ rows; the basis keeps them well conditioned), falling back to QR if Cholesky
+    /// fails. For repeated solves on data that already passed the QR rank check.
+    Normal,
 }
 
 /// Least squares of `target[n]` on `−∇ʲ yreg[n−1]` (j < nf) and `∇ʲ ureg[n−nk]` (j < nb).
@@ -40,6 +51,7 @@ pub(crate) fn regress(
     yreg: &[f64],
     ureg: &[f64],
     spec: &ModelSpec,
+    solver: Solver,
 ) -> Result<PolyModel> {
     let len = target.len();
     let start = spec.max_lag();
@@ -59,7 +71,13 @@ pub(crate) fn regress(
     for r in 0..rows {
         rhs[(r, 0)] = target[start + r];
     }
-    let theta = scaled_lstsq(a, rhs, spec.nf())?;
+    let theta = match solver {
+        Solver::Qr => scaled_lstsq(a, rhs, spec.nf())?,
+        Solver::Normal => match scaled_normal_equations(&a, &rhs) {
+            Some(theta) => theta,
+            None => scaled_lstsq(a, rhs, spec.nf())?,
+        },
+    };
     Ok(PolyModel {
         spec: *spec,
         f: from_difference_basis(&theta[..spec.nf()]),
@@ -134,6 +152,23 @@ pub(crate) fn scaled_lstsq(mut a: Mat<f64>, rhs: Mat<f64>, nf: usize) -> Result<
         });
     }
     Ok(theta)
+}
+
+/// Least squares through the normal equations of the column-scaled matrix; `None` when the
+/// Cholesky factorisation fails or the result is not finite.
+fn scaled_normal_equations(a: &Mat<f64>, rhs: &Mat<f64>) -> Option<Vec<f64>> {
+    let p = a.ncols();
+    let scale: Vec<f64> = (0..p).map(|j| a.col(j).norm_l2()).collect();
+    if scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return None;
+    }
+    let ata = a.transpose() * a;
+    let atb = a.transpose() * rhs;
+    let gram = nalgebra::DMatrix::from_fn(p, p, |i, j| ata[(i, j)] / (scale[i] * scale[j]));
+    let g = nalgebra::DVector::from_fn(p, |i, _| atb[(i, 0)] / scale[i]);
+    let x = gram.cholesky()?.solve(&g);
+    let theta: Vec<f64> = (0..p).map(|j| x[j] / scale[j]).collect();
+    theta.iter().all(|t| t.is_finite()).then_some(theta)
 }
 
 /// Lag coefficients from difference-basis ones: `∇ʲ x[m] = Σᵢ (−1)ⁱ C(j, i) x[m − i]`.

@@ -26,14 +26,17 @@
 //! ```
 
 use faer::Mat;
-use faer::prelude::*;
 use ipmc_plant::{Complex64, DiscreteSystem, TransferFunction, poly};
 
-use crate::arx::{fill_differences, from_difference_basis, regress};
+use crate::arx::{Solver, fill_differences, from_difference_basis, regress};
 use crate::dataset::Dataset;
 use crate::metrics;
 use crate::model::{ModelSpec, PolyModel};
 use crate::{Error, Result};
+
+/// The Steiglitz–McBride stage stops when an iteration lowers the best simulated MSE by less
+/// than this fraction: from there Levenberg–Marquardt converges in a few steps.
+const SM_GAIN: f64 = 1e-6;
 
 /// Why the Levenberg–Marquardt stage stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -165,17 +168,21 @@ pub fn output_error(data: &Dataset, spec: &ModelSpec, options: &OeOptions) -> Re
         let f = stabilised(&current.f)?;
         inverse_filter(&f, u, &mut uf)?;
         inverse_filter(&f, y, &mut yf)?;
-        let next = match regress(&yf, &yf, &uf, spec) {
+        let next = match regress(&yf, &yf, &uf, spec, Solver::Normal) {
             Ok(m) => m,
             Err(_) => break,
         };
         let cost = sim.cost(&next, u, y);
+        let previous_best = best.1;
         if cost < best.1 {
             best = (next.clone(), cost);
         }
         let change = relative_change(&current, &next);
         current = next;
-        if change < options.tolerance.sqrt() {
+        // Levenberg–Marquardt finishes the job: stop once an iteration gains little
+        // (SM_GAIN relative) or the parameters settle.
+        let gain = (previous_best - best.1) / previous_best;
+        if change < options.tolerance.sqrt() || (sm_iterations > 1 && gain < SM_GAIN) {
             break;
         }
     }
@@ -314,8 +321,13 @@ fn levenberg_marquardt(
     let mut sim = Simulation::new(n);
     let mut trial_sim = Simulation::new(n);
     let (mut yf, mut uf) = (vec![0.0; n], vec![0.0; n]);
-    let mut jac = Mat::<f64>::zeros(n + p, p);
-    let mut rhs = Mat::<f64>::zeros(n + p, 1);
+    let mut jac = Mat::<f64>::zeros(n, p);
+    let mut residual = Mat::<f64>::zeros(n, 1);
+    // The normal equations of the scaled difference-basis Jacobian: its columns are far from
+    // collinear (see `crate::arx`), so forming JᵀJ (p × p) loses little, and each damping
+    // trial is then a p × p Cholesky solve instead of an n × p QR.
+    let mut gram = nalgebra::DMatrix::<f64>::zeros(p, p);
+    let mut gradient = nalgebra::DVector::<f64>::zeros(p);
     // Damping relative to the unit-norm scaled problem: 1e-3 is a mild start.
     let mut lambda: f64 = 1e-3;
     let mut iterations = 0;
@@ -335,28 +347,40 @@ fn levenberg_marquardt(
             fill_differences(&yf, 1, nf, 0, -1.0, &mut jac, 0);
             fill_differences(&uf, spec.nk(), spec.nb(), 0, 1.0, &mut jac, nf);
             for (j, s) in scale.iter_mut().enumerate() {
-                let norm = jac.col(j).subrows(0, n).norm_l2();
+                let norm = jac.col(j).norm_l2();
                 *s = if norm > 0.0 { norm } else { 1.0 };
                 for i in 0..n {
                     jac[(i, j)] /= *s;
                 }
             }
             for i in 0..n {
-                rhs[(i, 0)] = y[i] - sim.yhat[i];
+                residual[(i, 0)] = y[i] - sim.yhat[i];
+            }
+            let jtj = jac.transpose() * &jac;
+            let jte = jac.transpose() * &residual;
+            for i in 0..p {
+                gradient[i] = jte[(i, 0)];
+                for j in 0..p {
+                    gram[(i, j)] = jtj[(i, j)];
+                }
             }
             need_jacobian = false;
         }
         iterations += 1;
-        // Damping rows √λ·I below the scaled Jacobian, zero right-hand side.
-        let damping = lambda.sqrt();
+        let mut damped = gram.clone();
         for i in 0..p {
-            for j in 0..p {
-                jac[(n + i, j)] = if i == j { damping } else { 0.0 };
-            }
-            rhs[(n + i, 0)] = 0.0;
+            damped[(i, i)] += lambda;
         }
-        let step = jac.qr().solve_lstsq(&rhs);
-        let delta: Vec<f64> = (0..p).map(|j| step[(j, 0)] / scale[j]).collect();
+        let Some(chol) = damped.cholesky() else {
+            lambda *= 10.0;
+            if lambda > 1e8 {
+                termination = TerminationReason::NoFurtherDecrease;
+                break;
+            }
+            continue;
+        };
+        let step = chol.solve(&gradient);
+        let delta: Vec<f64> = (0..p).map(|j| step[j] / scale[j]).collect();
         let df = from_difference_basis(&delta[..nf]);
         let db = from_difference_basis(&delta[nf..]);
         let trial = PolyModel {

@@ -98,3 +98,99 @@ fn arx_alone_is_biased_on_the_ipmc_case() {
         .unwrap();
     assert_relative_eq!(fit, peer, max_relative = 1e-4);
 }
+
+/// The paper's pipeline end to end (as `examples/identify_ipmc.rs`): sweep + step into the
+/// 4th-order resonant IPMC, sensor noise and camera quantisation, identify the 4th order,
+/// reduce to the 2nd, validate both on a fresh low-frequency experiment and below 1 Hz.
+#[test]
+fn paper_pipeline_sweep_step_identify_reduce_validate() {
+    use ipmc_ident::ipmc_plant::IpmcModel;
+    use ipmc_ident::ipmc_plant::sensors::{GaussianNoise, Quantizer};
+    use ipmc_ident::ipmc_plant::signals::Signal;
+    use ipmc_ident::{modal, reduce};
+
+    let ts = 1e-3;
+    let truth = IpmcModel::builder()
+        .gain(9.0)
+        .tau1_s(0.114)
+        .beta(1.0 / 3.0)
+        .tau_r_s(4.0)
+        .resonance(8.0, 0.15)
+        .build()
+        .unwrap()
+        .discretize(ts)
+        .unwrap();
+    let measure = |u: &[f64], seed| {
+        let mut noise = GaussianNoise::new(0.02, seed).unwrap();
+        let q = Quantizer::new(0.09).unwrap();
+        truth
+            .forced_response(u)
+            .unwrap()
+            .iter()
+            .map(|y| q.quantize(y + noise.sample()))
+            .collect::<Vec<f64>>()
+    };
+    let u = Signal::concat(vec![
+        (Signal::linear_sweep(0.05, 20.0, 10.0, 0.5).unwrap(), 10.0),
+        (Signal::constant(0.5).unwrap(), 10.0),
+    ])
+    .unwrap()
+    .sample(ts, 20.0)
+    .unwrap();
+    let y = measure(&u, 1);
+    let data = Dataset::new(u, y, ts).unwrap();
+    let fit = output_error(&data, &ModelSpec::new(4).unwrap(), &OeOptions::default()).unwrap();
+    let truth_fit =
+        metrics::fit_percent(data.y(), &truth.forced_response(data.u()).unwrap()).unwrap();
+    assert!(
+        fit.fit_percent >= truth_fit - 0.05,
+        "{} vs truth {truth_fit}",
+        fit.fit_percent
+    );
+
+    let reduced = modal::modal_reduction(&fit.tf, 2).unwrap();
+    let truncated = reduce::balanced_truncation(&fit.tf, 2).unwrap();
+    assert_eq!(reduced.model.order(), 2);
+
+    // Validation: the paper's 0.1 Hz square drive, fresh noise.
+    let uv = Signal::square(0.1, 0.5).unwrap().sample(ts, 20.0).unwrap();
+    let yv = measure(&uv, 2);
+    let score = |h: &ipmc_ident::ipmc_plant::TransferFunction| {
+        metrics::fit_percent(&yv, &h.forced_response(&uv).unwrap()).unwrap()
+    };
+    let (v_truth, v4, v2, vbt) = (
+        score(&truth),
+        score(&fit.tf),
+        score(&reduced.model),
+        score(&truncated.model),
+    );
+    assert!(v4 >= v_truth - 0.05, "4th order {v4} vs truth {v_truth}");
+    // The 2nd order keeps the slow dynamics: most of the fit at low frequency…
+    assert!(v2 >= 95.0, "2nd order {v2}");
+    // …where balanced truncation, which keeps the resonance, does much worse.
+    assert!(vbt < v2 - 20.0, "balanced truncation {vbt} vs modal {v2}");
+
+    // Below 1 Hz: the 4th order within 0.5 %, the 2nd within 6 % of the truth.
+    let freqs: Vec<f64> = (0..=20)
+        .map(|k| 10f64.powf(-2.0 + 0.1 * k as f64))
+        .collect();
+    let h_true = truth.freq_response(&freqs).unwrap();
+    let worst = |h: &ipmc_ident::ipmc_plant::TransferFunction| {
+        h.freq_response(&freqs)
+            .unwrap()
+            .iter()
+            .zip(&h_true)
+            .map(|(a, b)| (a - b).norm() / b.norm())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        worst(&fit.tf) < 0.005,
+        "4th order FR error {}",
+        worst(&fit.tf)
+    );
+    assert!(
+        worst(&reduced.model) < 0.06,
+        "2nd order FR error {}",
+        worst(&reduced.model)
+    );
+}
