@@ -250,6 +250,8 @@ fn run_identify(args: &IdentifyArgs) -> Result<(), CliError> {
     if args.remove_offset {
         data = data.remove_offset().0;
     }
+    // `new` names a bad --order as such; then the delay.
+    ModelSpec::new(args.order)?;
     let spec = ModelSpec::with_orders(args.order, args.order, args.delay)?;
     eprintln!(
         "ipmc identify: {} samples at ts = {} s, order {}",
@@ -318,6 +320,27 @@ fn run_identify(args: &IdentifyArgs) -> Result<(), CliError> {
         Some(g) => println!("  DC gain {g:.6}"),
         None => println!("  DC gain unbounded (a pole at z = 1)"),
     }
+    // Residual checks at 99 %: white residuals and no input left in them mean the structure
+    // captured the dynamics; failures point at noise colour or a missing mode.
+    let yhat = fit.tf.forced_response(data.u())?;
+    let residuals: Vec<f64> = data.y().iter().zip(&yhat).map(|(a, b)| a - b).collect();
+    let max_lag = 25.min(data.len() / 4);
+    let white = ident::metrics::residual_whiteness(&residuals, max_lag)?;
+    let cross = ident::metrics::input_residual_correlation(data.u(), &residuals, max_lag)?;
+    let verdict = |passed: bool| if passed { "pass" } else { "fail" };
+    println!(
+        "  residual whiteness (lags 1..{max_lag}, 99 %): {} (worst {:.3} at lag {}, bound {:.3})",
+        verdict(white.passed),
+        white.worst_value,
+        white.worst_lag,
+        white.bound
+    );
+    println!(
+        "  input-residual correlation (lags ±{max_lag}, 99 %): {} (worst {:.3} at lag {})",
+        verdict(cross.passed),
+        cross.worst_value,
+        cross.worst_lag
+    );
     if let Some((r, fit_percent)) = reduced {
         println!(
             "Reduced to order {} ({:?}):",

@@ -17,7 +17,11 @@ fn tmp(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn help_on_every_subcommand() {
-    for args in [vec!["--help"], vec!["plant", "--help"]] {
+    for args in [
+        vec!["--help"],
+        vec!["plant", "--help"],
+        vec!["identify", "--help"],
+    ] {
         let out = ipmc(&args);
         assert!(out.status.success());
         assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"));
@@ -89,11 +93,14 @@ fn relaxing_model_with_limit() {
     );
 }
 
+/// Non-zero exit, and exactly one `ipmc: …` cause line on stderr (progress lines may precede
+/// it), naming `needle`.
 fn assert_one_line_error(out: &std::process::Output, needle: &str) {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains(needle), "{err}");
+    let causes: Vec<&str> = err.lines().filter(|l| l.starts_with("ipmc: ")).collect();
+    assert_eq!(causes.len(), 1, "{err}");
+    assert!(causes[0].contains(needle), "{err}");
 }
 
 #[test]
@@ -146,4 +153,70 @@ fn errors_are_one_line() {
         p,
     ]);
     assert_one_line_error(&bad_beta, "beta");
+}
+
+fn reference_csv(name: &str) -> String {
+    format!(
+        "{}/../ipmc-ident/tests/data/{name}.csv",
+        env!("CARGO_MANIFEST_DIR")
+    )
+}
+
+#[test]
+fn identify_prints_one_json_object() {
+    let csv = reference_csv("oe_prbs7");
+    let out = ipmc(&[
+        "identify",
+        "--input",
+        &csv,
+        "--order",
+        "2",
+        "--reduce",
+        "1",
+        "--reduce-method",
+        "truncate",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(stdout.trim().lines().count(), 1);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert!(v["fit_percent"].as_f64().unwrap() >= 93.86);
+    assert_eq!(v["den"].as_array().unwrap().len(), 3);
+    assert_eq!(v["ts_s"].as_f64(), Some(1.0));
+    assert!(v["termination"].is_string());
+    assert_eq!(v["reduced"]["den"].as_array().unwrap().len(), 2);
+    assert!(v["reduced"]["hankel_singular_values"].is_array());
+}
+
+#[test]
+fn identify_human_summary() {
+    let csv = reference_csv("oe_prbs7");
+    let out = ipmc(&["identify", "--input", &csv, "--order", "2"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("fit 93.86"), "{text}");
+    assert!(text.contains("residual whiteness"));
+}
+
+#[test]
+fn identify_errors_are_one_line() {
+    let missing = ipmc(&["identify", "--input", "/no/such/file.csv"]);
+    assert_one_line_error(&missing, "/no/such/file.csv");
+    let csv = reference_csv("oe_prbs7");
+    let renamed = ipmc(&["identify", "--input", &csv, "--output-column", "tip_mm"]);
+    assert_one_line_error(&renamed, "tip_mm");
+    let order0 = ipmc(&["identify", "--input", &csv, "--order", "0"]);
+    assert_one_line_error(&order0, "order = 0");
+    // The modal reduction will not split the complex pole pair of this 2nd-order model.
+    let split = ipmc(&["identify", "--input", &csv, "--order", "2", "--reduce", "1"]);
+    assert_one_line_error(&split, "complex pole pair");
+    let bad = tmp("bad.csv");
+    std::fs::write(&bad, "t_s,u,y\n0,1,0\n1,x,0.5\n").unwrap();
+    let cell = ipmc(&["identify", "--input", bad.to_str().unwrap()]);
+    assert_one_line_error(&cell, "line 3");
 }

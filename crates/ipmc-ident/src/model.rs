@@ -25,6 +25,13 @@ impl ModelSpec {
     /// # Errors
     /// [`Error::InvalidOrder`] for 0 or above [`MAX_ORDER`].
     pub fn new(order: usize) -> Result<Self> {
+        if order == 0 || order > MAX_ORDER {
+            return Err(Error::InvalidOrder {
+                name: "order",
+                value: order,
+                reason: "expected 1 ..= 20 (MAX_ORDER)",
+            });
+        }
         Self::with_orders(order, order, 1)
     }
 
