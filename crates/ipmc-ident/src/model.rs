@@ -118,10 +118,14 @@ mod tests {
         assert!(matches!(
             ModelSpec::new(0),
             Err(Error::InvalidOrder {
-                name: "nf",
+                name: "order",
                 value: 0,
                 ..
             })
+        ));
+        assert!(matches!(
+            ModelSpec::with_orders(2, 0, 1),
+            Err(Error::InvalidOrder { name: "nf", .. })
         ));
         assert!(ModelSpec::new(21).is_err());
         assert!(ModelSpec::with_orders(2, 2, 0).is_err());
