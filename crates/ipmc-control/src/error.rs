@@ -1,0 +1,59 @@
+//! The one error type of `ipmc-control`.
+
+/// Everything that can go wrong in `ipmc-control`. Every variant names the offending value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An error from the plant layer (an invalid model, signal or limit).
+    #[error(transparent)]
+    Plant {
+        /// The underlying `ipmc-plant` error.
+        #[from]
+        source: ipmc_plant::Error,
+    },
+    /// A gain or setting that is NaN, infinite or outside its range.
+    #[error("{name} = {value} is invalid: expected {expected}")]
+    InvalidParameter {
+        /// The setting, with its unit (`"kp"`, `"ts_s"`, `"gamma1"`…).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range in words.
+        expected: &'static str,
+    },
+    /// The closed loop diverged: the output left any plausible range.
+    #[error("the closed loop diverged at t = {t_s} s (|y| = {magnitude:e})")]
+    Diverged {
+        /// When, in seconds.
+        t_s: f64,
+        /// The magnitude reached.
+        magnitude: f64,
+    },
+    /// A tuning problem that cannot be set up (e.g. too few factors for the array).
+    #[error("tuning: {reason}")]
+    Tuning {
+        /// Why, in words.
+        reason: String,
+    },
+}
+
+/// `Result` with [`Error`] as the error type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Checks a scalar setting: finite and satisfying `ok`.
+pub(crate) fn check(
+    name: &'static str,
+    value: f64,
+    expected: &'static str,
+    ok: impl FnOnce(f64) -> bool,
+) -> Result<f64> {
+    if value.is_finite() && ok(value) {
+        Ok(value)
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            expected,
+        })
+    }
+}

@@ -1,0 +1,191 @@
+//! Closed-loop metrics: the hold time ([`hold_time`]) and the usual figures of a step
+//! response ([`summarize`]).
+//!
+//! # Hold time
+//! The paper: "The output value remains at a constant value up to 12.3 s" before the voltage
+//! saturates. Made precise: the output (scaled, `α·y`) has *settled* once it has been inside a
+//! band around the reference — default ±2 % of `|r|` ([`DEFAULT_BAND`]) — continuously for at
+//! least [`DEFAULT_DWELL_S`] = 1 s; the *hold time* is the instant, after settling, at which it
+//! first leaves the band. Reported beside it: the instant the command first reaches the limit.
+//! Times are from the start of the run, as the paper's figures read.
+
+use crate::closed_loop::Trace;
+
+/// Default half-width of the hold band, as a fraction of `|r|`: ±2 %.
+pub const DEFAULT_BAND: f64 = 0.02;
+
+/// Default time the output must stay in the band to count as settled, in seconds.
+pub const DEFAULT_DWELL_S: f64 = 1.0;
+
+/// When the tip was held, and when the drive saturated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoldTime {
+    /// When the output entered the band for good (≥ dwell), or `None` if it never settled.
+    pub settled_at_s: Option<f64>,
+    /// When, after settling, it first left the band: the hold time. `None` if it never
+    /// settled, or stayed in the band to the end of the run ([`HoldTime::held_to_end`]).
+    pub hold_time_s: Option<f64>,
+    /// True when it settled and never left the band before the run ended.
+    pub held_to_end: bool,
+    /// The first instant the command was at or beyond the limit, if ever.
+    pub saturation_time_s: Option<f64>,
+}
+
+/// The hold time of `trace` for a band of `band`·|r| (fraction) and a settling dwell of
+/// `dwell_s` seconds.
+pub fn hold_time(trace: &Trace, band: f64, dwell_s: f64) -> HoldTime {
+    let dwell = (dwell_s / trace.ts_s).ceil().max(1.0) as usize;
+    let inside = |i: usize| trace.e[i].abs() <= band * trace.r[i].abs();
+    let mut run = 0;
+    let mut settled_at = None;
+    let mut left_at = None;
+    for i in 0..trace.e.len() {
+        match settled_at {
+            None => {
+                run = if inside(i) { run + 1 } else { 0 };
+                if run >= dwell {
+                    settled_at = Some(i + 1 - run);
+                }
+            }
+            Some(_) => {
+                if !inside(i) {
+                    left_at = Some(i);
+                    break;
+                }
+            }
+        }
+    }
+    let t = |i: usize| i as f64 * trace.ts_s;
+    HoldTime {
+        settled_at_s: settled_at.map(t),
+        hold_time_s: left_at.map(t),
+        held_to_end: settled_at.is_some() && left_at.is_none(),
+        saturation_time_s: trace.saturated.iter().position(|&s| s).map(t),
+    }
+}
+
+/// The usual figures of a closed-loop run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Summary {
+    /// Integral of |e| dt (mm·s).
+    pub iae: f64,
+    /// Integral of e² dt (mm²·s).
+    pub ise: f64,
+    /// Mean of e² (mm²): the paper's eq. (1) applied to the loop.
+    pub mse: f64,
+    /// Largest excursion of `α·y` beyond the final reference, in % of `|r|` (0 if none).
+    pub overshoot_percent: f64,
+    /// The last instant `|e|` was outside the band (±[`DEFAULT_BAND`]·|r|); `None` if it
+    /// never settled before the end.
+    pub settling_time_s: Option<f64>,
+    /// Integral of u² dt (V²·s): the drive's effort.
+    pub control_effort: f64,
+    /// Largest |u| applied (V).
+    pub peak_voltage_v: f64,
+}
+
+/// IAE, ISE, MSE, overshoot, settling time and control effort of `trace`.
+pub fn summarize(trace: &Trace) -> Summary {
+    let ts = trace.ts_s;
+    let n = trace.e.len().max(1) as f64;
+    let iae = trace.e.iter().map(|e| e.abs()).sum::<f64>() * ts;
+    let ise = trace.e.iter().map(|e| e * e).sum::<f64>() * ts;
+    let r_final = trace.r.last().copied().unwrap_or(0.0);
+    let overshoot_percent = if r_final != 0.0 {
+        trace
+            .y
+            .iter()
+            .map(|y| (trace.alpha * y - r_final) * r_final.signum())
+            .fold(0.0, f64::max)
+            / r_final.abs()
+            * 100.0
+    } else {
+        0.0
+    };
+    let outside = trace
+        .e
+        .iter()
+        .zip(&trace.r)
+        .rposition(|(e, r)| e.abs() > DEFAULT_BAND * r.abs());
+    let settling_time_s = match outside {
+        Some(i) if i + 1 == trace.e.len() => None,
+        Some(i) => Some((i + 1) as f64 * ts),
+        None => Some(0.0),
+    };
+    Summary {
+        iae,
+        ise,
+        mse: ise / ts / n,
+        overshoot_percent,
+        settling_time_s,
+        control_effort: trace.u.iter().map(|u| u * u).sum::<f64>() * ts,
+        peak_voltage_v: trace.u.iter().fold(0.0, |m, u| m.max(u.abs())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn trace(e: Vec<f64>, u: Vec<f64>, limit: f64) -> Trace {
+        let n = e.len();
+        Trace {
+            ts_s: 0.1,
+            alpha: 1000.0,
+            t_s: (0..n).map(|i| i as f64 * 0.1).collect(),
+            r: vec![5.0; n],
+            y: e.iter().map(|e| (5.0 - e) / 1000.0).collect(),
+            saturated: u.iter().map(|u: &f64| u.abs() >= limit).collect(),
+            e,
+            u,
+            parameters: Vec::new(),
+            parameter_count: 0,
+        }
+    }
+
+    #[test]
+    fn hold_time_is_the_first_exit_after_settling() {
+        // 1 s outside, 3 s inside (settles at 1.0 s), then out at 4.0 s.
+        let mut e = vec![1.0; 10];
+        e.extend(vec![0.05; 30]);
+        e.extend(vec![0.5; 10]);
+        let u: Vec<f64> = (0..50).map(|i| i as f64 * 0.07).collect();
+        let h = hold_time(&trace(e, u, 3.0), DEFAULT_BAND, DEFAULT_DWELL_S);
+        assert_relative_eq!(h.settled_at_s.unwrap(), 1.0);
+        assert_relative_eq!(h.hold_time_s.unwrap(), 4.0);
+        assert!(!h.held_to_end);
+        // u = 0.07 i reaches 3 V at i = 43.
+        assert_relative_eq!(h.saturation_time_s.unwrap(), 4.3, max_relative = 1e-12);
+    }
+
+    #[test]
+    fn never_settling_and_holding_to_the_end() {
+        let h = hold_time(&trace(vec![1.0; 50], vec![0.0; 50], 3.0), 0.02, 1.0);
+        assert_eq!(h.settled_at_s, None);
+        assert_eq!(h.hold_time_s, None);
+        assert!(!h.held_to_end);
+        let h = hold_time(&trace(vec![0.0; 50], vec![0.0; 50], 3.0), 0.02, 1.0);
+        assert!(h.held_to_end);
+        assert_eq!(h.hold_time_s, None);
+        assert_eq!(h.saturation_time_s, None);
+    }
+
+    #[test]
+    fn summary_figures() {
+        // e = 1 for 1 s then 0: IAE = 1, ISE = 1, overshoot 0.
+        let mut e = vec![1.0; 10];
+        e.extend(vec![0.0; 10]);
+        let s = summarize(&trace(e, vec![2.0; 20], 3.0));
+        assert_relative_eq!(s.iae, 1.0, max_relative = 1e-12);
+        assert_relative_eq!(s.ise, 1.0, max_relative = 1e-12);
+        assert_relative_eq!(s.mse, 0.5, max_relative = 1e-12);
+        assert_relative_eq!(s.overshoot_percent, 0.0);
+        assert_relative_eq!(s.settling_time_s.unwrap(), 1.0, max_relative = 1e-12);
+        assert_relative_eq!(s.control_effort, 8.0, max_relative = 1e-12);
+        assert_relative_eq!(s.peak_voltage_v, 2.0);
+        // An excursion to α·y = 5.5 is a 10 % overshoot.
+        let s = summarize(&trace(vec![-0.5, 0.0, 0.0], vec![0.0; 3], 3.0));
+        assert_relative_eq!(s.overshoot_percent, 10.0, max_relative = 1e-9);
+    }
+}

@@ -1,0 +1,378 @@
+//! The paper's discrete PID (its Fig. 5), exactly, and the options a rig wants beyond it.
+//!
+//! [`Pid::paper`] is the paper's loop to the letter — the default, and what independent checks
+//! compare against:
+//!
+//! ```text
+//! e[n] = r[n] − α·y[n]                    (α = 1000: metres → mm, "the order of the input voltage")
+//! I[n] = I[n−1] + ts·e[n]
+//! D[n] = (e[n] − e[n−1]) / ts,  D[0] = 0
+//! u[n] = clamp(Kp·e[n] + Ki·I[n] + Kd·D[n], −3 V, +3 V)    (no anti-windup)
+//! ```
+//!
+//! [`PidBuilder`] adds a first-order derivative filter, derivative on measurement,
+//! anti-windup (clamping or back-calculation) and bumpless gain changes
+//! ([`Pid::set_gains`]). A NaN measurement makes the controller hold its last (limited) output
+//! without touching its state, and counts it ([`Pid::nan_measurements`]).
+//!
+//! ```
+//! use ipmc_control::{Controller, pid::Pid};
+//! let mut pid = Pid::paper(0.5, 20.0, 0.0, 1e-3)?;
+//! // r = 1 (mm), y = 0 m: e = 1, I = 1e-3, u = 0.5 + 0.02.
+//! assert!((pid.update(1.0, 0.0) - 0.52).abs() < 1e-12);
+//! # Ok::<(), ipmc_control::Error>(())
+//! ```
+
+use ipmc_plant::{PAPER_ALPHA, Saturation};
+
+use crate::controller::Controller;
+use crate::error::check;
+use crate::Result;
+
+/// How the integrator is kept from winding up while the output is limited.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum AntiWindup {
+    /// None: the paper's loop.
+    #[default]
+    None,
+    /// Conditional integration: the integrator does not move when the output is at a limit and
+    /// the error would push it further.
+    Clamping,
+    /// Back-calculation: the integrator is driven by `(u_limited − u)/tracking_time_s` as well.
+    BackCalculation {
+        /// Tracking time constant in seconds, > 0.
+        tracking_time_s: f64,
+    },
+}
+
+/// Builder of [`Pid`]; [`build`](Self::build) validates every setting.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PidBuilder {
+    kp: f64,
+    ki: f64,
+    kd: f64,
+    ts_s: f64,
+    alpha: f64,
+    limit: Saturation,
+    derivative_filter_s: f64,
+    derivative_on_measurement: bool,
+    anti_windup: AntiWindup,
+}
+
+impl PidBuilder {
+    /// Proportional, integral and derivative gains (volts per mm, per mm·s, per mm/s).
+    pub fn gains(mut self, kp: f64, ki: f64, kd: f64) -> Self {
+        (self.kp, self.ki, self.kd) = (kp, ki, kd);
+        self
+    }
+    /// The measurement scaling α (default [`PAPER_ALPHA`] = 1000).
+    pub fn alpha(mut self, alpha: f64) -> Self {
+        self.alpha = alpha;
+        self
+    }
+    /// The output limit (default ±3 V; [`Saturation::none`] for the paper's unlimited runs).
+    pub fn limit(mut self, limit: Saturation) -> Self {
+        self.limit = limit;
+        self
+    }
+    /// A first-order filter on the derivative, time constant in seconds (0 = none, the paper).
+    pub fn derivative_filter_s(mut self, tf_s: f64) -> Self {
+        self.derivative_filter_s = tf_s;
+        self
+    }
+    /// Differentiate `−α·y` instead of `e` (no derivative kick on setpoint steps).
+    pub fn derivative_on_measurement(mut self, on: bool) -> Self {
+        self.derivative_on_measurement = on;
+        self
+    }
+    /// The anti-windup scheme (default none, the paper).
+    pub fn anti_windup(mut self, scheme: AntiWindup) -> Self {
+        self.anti_windup = scheme;
+        self
+    }
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] for a NaN/infinite gain, `ts_s ≤ 0`, `α ≤ 0`, a
+    /// negative filter time or a non-positive tracking time.
+    pub fn build(self) -> Result<Pid> {
+        let any = |_: f64| true;
+        check("kp", self.kp, "a finite gain", any)?;
+        check("ki", self.ki, "a finite gain", any)?;
+        check("kd", self.kd, "a finite gain", any)?;
+        check("ts_s", self.ts_s, "a sample period > 0", |t| t > 0.0)?;
+        check("alpha", self.alpha, "a scaling > 0", |a| a > 0.0)?;
+        check("derivative_filter_s", self.derivative_filter_s, "a time >= 0", |t| {
+            t >= 0.0
+        })?;
+        if let AntiWindup::BackCalculation { tracking_time_s } = self.anti_windup {
+            check("tracking_time_s", tracking_time_s, "a time > 0", |t| t > 0.0)?;
+        }
+        Ok(Pid {
+            cfg: self,
+            integral: 0.0,
+            derivative: 0.0,
+            last_d_input: None,
+            last_output: 0.0,
+            nan_measurements: 0,
+        })
+    }
+}
+
+/// The discrete PID of the paper's Fig. 5 (see the module docs), with optional extras.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pid {
+    cfg: PidBuilder,
+    integral: f64,
+    derivative: f64,
+    /// The previous input of the derivative (e, or −α·y); `None` before the first sample.
+    last_d_input: Option<f64>,
+    last_output: f64,
+    nan_measurements: usize,
+}
+
+impl Pid {
+    /// The paper's PID: α = 1000, output clamped to ±3 V, no filter, no anti-windup.
+    ///
+    /// # Errors
+    /// As [`PidBuilder::build`].
+    pub fn paper(kp: f64, ki: f64, kd: f64, ts_s: f64) -> Result<Self> {
+        Self::builder(ts_s).gains(kp, ki, kd).build()
+    }
+
+    /// A builder starting from the paper's settings.
+    pub fn builder(ts_s: f64) -> PidBuilder {
+        PidBuilder {
+            kp: 0.0,
+            ki: 0.0,
+            kd: 0.0,
+            ts_s,
+            alpha: PAPER_ALPHA,
+            limit: Saturation::default(),
+            derivative_filter_s: 0.0,
+            derivative_on_measurement: false,
+            anti_windup: AntiWindup::None,
+        }
+    }
+
+    /// The gains `(kp, ki, kd)`.
+    pub fn gains(&self) -> (f64, f64, f64) {
+        (self.cfg.kp, self.cfg.ki, self.cfg.kd)
+    }
+
+    /// Changes the gains without a bump: the integrator is rescaled so that `Ki·I` — the
+    /// integral part of the output — is unchanged.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] for a NaN/infinite gain.
+    pub fn set_gains(&mut self, kp: f64, ki: f64, kd: f64) -> Result<()> {
+        let any = |_: f64| true;
+        check("kp", kp, "a finite gain", any)?;
+        check("ki", ki, "a finite gain", any)?;
+        check("kd", kd, "a finite gain", any)?;
+        let integral_part = self.cfg.ki * self.integral;
+        self.integral = if ki != 0.0 { integral_part / ki } else { 0.0 };
+        (self.cfg.kp, self.cfg.ki, self.cfg.kd) = (kp, ki, kd);
+        Ok(())
+    }
+
+    /// How many NaN (or infinite) measurements were met and held through.
+    pub fn nan_measurements(&self) -> usize {
+        self.nan_measurements
+    }
+
+    /// The integrator state `I[n]` (mm·s).
+    pub fn integral(&self) -> f64 {
+        self.integral
+    }
+}
+
+impl Controller for Pid {
+    #[inline]
+    fn update(&mut self, r: f64, y: f64) -> f64 {
+        let c = &self.cfg;
+        let scaled = c.alpha * y;
+        if !scaled.is_finite() || !r.is_finite() {
+            // A lost measurement: hold the last limited output, leave the state alone.
+            self.nan_measurements += 1;
+            return self.last_output;
+        }
+        let e = r - scaled;
+        let d_input = if c.derivative_on_measurement {
+            -scaled
+        } else {
+            e
+        };
+        let raw_derivative = match self.last_d_input {
+            Some(prev) => (d_input - prev) / c.ts_s,
+            None => 0.0, // D[0] = 0
+        };
+        self.derivative = if c.derivative_filter_s > 0.0 {
+            // Backward-Euler first-order filter: stable for any ts.
+            (c.derivative_filter_s * self.derivative + c.ts_s * raw_derivative)
+                / (c.derivative_filter_s + c.ts_s)
+        } else {
+            raw_derivative
+        };
+        self.last_d_input = Some(d_input);
+        let candidate_integral = self.integral + c.ts_s * e;
+        let unlimited = c.kp * e + c.ki * candidate_integral + c.kd * self.derivative;
+        let limited = c.limit.apply(unlimited);
+        self.integral = match c.anti_windup {
+            AntiWindup::None => candidate_integral,
+            AntiWindup::Clamping => {
+                let pushing_out = (unlimited > c.limit.max_v() && e * c.ki > 0.0)
+                    || (unlimited < c.limit.min_v() && e * c.ki < 0.0);
+                if pushing_out {
+                    self.integral
+                } else {
+                    candidate_integral
+                }
+            }
+            AntiWindup::BackCalculation { tracking_time_s } => {
+                let correction = if c.ki != 0.0 {
+                    c.ts_s * (limited - unlimited) / (tracking_time_s * c.ki)
+                } else {
+                    0.0
+                };
+                candidate_integral + correction
+            }
+        };
+        self.last_output = limited;
+        limited
+    }
+
+    fn reset(&mut self) {
+        self.integral = 0.0;
+        self.derivative = 0.0;
+        self.last_d_input = None;
+        self.last_output = 0.0;
+        self.nan_measurements = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// The paper's equations written out independently, for comparison to 1e-12.
+    fn reference(kp: f64, ki: f64, kd: f64, ts: f64, r: &[f64], y: &[f64]) -> Vec<f64> {
+        let (mut i, mut e_prev) = (0.0, 0.0);
+        r.iter()
+            .zip(y)
+            .enumerate()
+            .map(|(n, (&r, &y))| {
+                let e = r - 1000.0 * y;
+                i += ts * e;
+                let d = if n == 0 { 0.0 } else { (e - e_prev) / ts };
+                e_prev = e;
+                (kp * e + ki * i + kd * d).clamp(-3.0, 3.0)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn matches_the_papers_equations() {
+        let (kp, ki, kd, ts) = (0.3, 12.0, 0.002, 1e-3);
+        let r: Vec<f64> = (0..500).map(|k| if k < 250 { 1.0 } else { 5.0 }).collect();
+        let y: Vec<f64> = (0..500).map(|k| 1e-3 * (k as f64 * 0.01).sin()).collect();
+        let want = reference(kp, ki, kd, ts, &r, &y);
+        let mut pid = Pid::paper(kp, ki, kd, ts).unwrap();
+        for ((&r, &y), w) in r.iter().zip(&y).zip(&want) {
+            assert_relative_eq!(pid.update(r, y), *w, epsilon = 1e-12, max_relative = 1e-12);
+        }
+    }
+
+    #[test]
+    fn nan_measurement_holds_the_last_output() {
+        let mut pid = Pid::paper(1.0, 10.0, 0.0, 1e-3).unwrap();
+        let u1 = pid.update(1.0, 0.0);
+        let i1 = pid.integral();
+        assert_relative_eq!(pid.update(1.0, f64::NAN), u1);
+        assert_relative_eq!(pid.integral(), i1);
+        assert_eq!(pid.nan_measurements(), 1);
+    }
+
+    #[test]
+    fn anti_windup_keeps_the_integrator_bounded() {
+        let mut plain = Pid::paper(0.1, 100.0, 0.0, 1e-3).unwrap();
+        let mut clamped = Pid::builder(1e-3)
+            .gains(0.1, 100.0, 0.0)
+            .anti_windup(AntiWindup::Clamping)
+            .build()
+            .unwrap();
+        let mut back = Pid::builder(1e-3)
+            .gains(0.1, 100.0, 0.0)
+            .anti_windup(AntiWindup::BackCalculation {
+                tracking_time_s: 0.05,
+            })
+            .build()
+            .unwrap();
+        for _ in 0..5000 {
+            plain.update(10.0, 0.0);
+            clamped.update(10.0, 0.0);
+            back.update(10.0, 0.0);
+        }
+        assert!(plain.integral() > 40.0);
+        assert!(clamped.integral() < 0.1);
+        assert!(back.integral() < 1.0);
+    }
+
+    #[test]
+    fn bumpless_gain_change() {
+        let mut pid = Pid::paper(0.0, 10.0, 0.0, 1e-3).unwrap();
+        for _ in 0..100 {
+            pid.update(1.0, 0.0);
+        }
+        let before = 10.0 * pid.integral();
+        pid.set_gains(0.0, 40.0, 0.0).unwrap();
+        assert_relative_eq!(40.0 * pid.integral(), before, max_relative = 1e-12);
+    }
+
+    #[test]
+    fn derivative_filter_and_measurement_derivative() {
+        let mut kick = Pid::paper(0.0, 0.0, 1.0, 1e-3).unwrap();
+        let mut smooth = Pid::builder(1e-3)
+            .gains(0.0, 0.0, 1.0)
+            .derivative_on_measurement(true)
+            .limit(Saturation::none())
+            .build()
+            .unwrap();
+        kick.update(0.0, 0.0);
+        smooth.update(0.0, 0.0);
+        // A setpoint step: the paper's derivative kicks to the limit, on-measurement does not.
+        assert_relative_eq!(kick.update(1.0, 0.0), 3.0);
+        assert_relative_eq!(smooth.update(1.0, 0.0), 0.0);
+        let mut filtered = Pid::builder(1e-3)
+            .gains(0.0, 0.0, 1.0)
+            .derivative_filter_s(0.01)
+            .limit(Saturation::none())
+            .build()
+            .unwrap();
+        filtered.update(0.0, 0.0);
+        let u = filtered.update(1.0, 0.0);
+        assert!(u > 0.0 && u < 1000.0 / 10.0);
+    }
+
+    #[test]
+    fn rejects_bad_settings() {
+        use crate::Error;
+        for pid in [
+            Pid::paper(f64::NAN, 0.0, 0.0, 1e-3),
+            Pid::paper(0.0, f64::INFINITY, 0.0, 1e-3),
+            Pid::paper(0.0, 0.0, 0.0, 0.0),
+            Pid::builder(1e-3).alpha(-1.0).build(),
+            Pid::builder(1e-3).derivative_filter_s(-0.1).build(),
+            Pid::builder(1e-3)
+                .anti_windup(AntiWindup::BackCalculation {
+                    tracking_time_s: 0.0,
+                })
+                .build(),
+        ] {
+            assert!(matches!(pid, Err(Error::InvalidParameter { .. })));
+        }
+        let mut p = Pid::paper(1.0, 1.0, 0.0, 1e-3).unwrap();
+        assert!(p.set_gains(f64::NAN, 0.0, 0.0).is_err());
+    }
+}
