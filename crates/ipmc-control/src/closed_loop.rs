@@ -176,7 +176,12 @@ pub struct Trace {
 /// [`Error::InvalidParameter`] for an empty or non-finite reference (naming the first bad
 /// sample's value); [`Error::Diverged`] when `|α·y|` exceeds the divergence limit (reported,
 /// not left to overflow).
-pub fn simulate<P, C>(plant: &mut P, controller: &mut C, r: &[f64], config: &LoopConfig) -> Result<Trace>
+pub fn simulate<P, C>(
+    plant: &mut P,
+    controller: &mut C,
+    r: &[f64],
+    config: &LoopConfig,
+) -> Result<Trace>
 where
     P: DiscreteSystem + ?Sized,
     C: Controller + ?Sized,
@@ -303,7 +308,11 @@ mod tests {
             .unwrap()
             .with_sensor(Sensor::ideal().with_rate_hz(60.0).unwrap().with_latency(17));
         let trace = simulate(&mut plant, &mut pid, &vec![1.0; 1000], &config).unwrap();
-        let changes = trace.u.windows(2).filter(|w| (w[0] - w[1]).abs() > 0.0).count();
+        let changes = trace
+            .u
+            .windows(2)
+            .filter(|w| (w[0] - w[1]).abs() > 0.0)
+            .count();
         // 60 updates per second: about 60 changes of command in one second.
         assert!((55..=61).contains(&changes), "{changes}");
     }

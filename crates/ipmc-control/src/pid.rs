@@ -25,9 +25,9 @@
 
 use ipmc_plant::{PAPER_ALPHA, Saturation};
 
+use crate::Result;
 use crate::controller::Controller;
 use crate::error::check;
-use crate::Result;
 
 /// How the integrator is kept from winding up while the output is limited.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -102,11 +102,16 @@ impl PidBuilder {
         check("kd", self.kd, "a finite gain", any)?;
         check("ts_s", self.ts_s, "a sample period > 0", |t| t > 0.0)?;
         check("alpha", self.alpha, "a scaling > 0", |a| a > 0.0)?;
-        check("derivative_filter_s", self.derivative_filter_s, "a time >= 0", |t| {
-            t >= 0.0
-        })?;
+        check(
+            "derivative_filter_s",
+            self.derivative_filter_s,
+            "a time >= 0",
+            |t| t >= 0.0,
+        )?;
         if let AntiWindup::BackCalculation { tracking_time_s } = self.anti_windup {
-            check("tracking_time_s", tracking_time_s, "a time > 0", |t| t > 0.0)?;
+            check("tracking_time_s", tracking_time_s, "a time > 0", |t| {
+                t > 0.0
+            })?;
         }
         Ok(Pid {
             cfg: self,

@@ -244,12 +244,8 @@ mod tests {
     #[test]
     fn a_single_sine_cannot_identify_order_four() {
         // A sinusoid obeys a 2nd-order recurrence: its lags span only two dimensions.
-        let truth = ipmc_plant::TransferFunction::new(
-            vec![0.1, 0.05],
-            vec![1.0, -1.2, 0.5],
-            1e-3,
-        )
-        .unwrap();
+        let truth =
+            ipmc_plant::TransferFunction::new(vec![0.1, 0.05], vec![1.0, -1.2, 0.5], 1e-3).unwrap();
         let u: Vec<f64> = (0..2000).map(|k| (0.05 * k as f64).sin()).collect();
         let y = truth.forced_response(&u).unwrap();
         let data = Dataset::new(u, y, 1e-3).unwrap();
