@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, pid::Pid};
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
 use ipmc::plant::{self, DiscreteSystem, IpmcModel, Saturation, model, signals::Signal};
 
@@ -26,6 +27,64 @@ enum Command {
     /// Identify a discrete transfer function from a recording (CSV `t_s,u,y`) by minimising
     /// the simulated output MSE (the paper's eq. 1), and optionally reduce its order.
     Identify(IdentifyArgs),
+    /// Simulate a closed loop (the paper's PID) on an IPMC plant, write `t_s,r,y,e,u` as CSV
+    /// and report the hold time.
+    Simulate(SimulateArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum ControllerKind {
+    /// The paper's discrete PID (Fig. 5): e = r − α·y, no anti-windup.
+    Pid,
+}
+
+#[derive(Debug, clap::Args)]
+struct SimulateArgs {
+    /// The controller.
+    #[arg(long, value_enum, default_value = "pid")]
+    controller: ControllerKind,
+    /// Proportional gain (V per mm).
+    #[arg(long, default_value_t = 0.0)]
+    kp: f64,
+    /// Integral gain (V per mm·s).
+    #[arg(long, default_value_t = 0.0)]
+    ki: f64,
+    /// Derivative gain (V per mm/s).
+    #[arg(long, default_value_t = 0.0)]
+    kd: f64,
+    /// Output scaling α: e = r − α·y.
+    #[arg(long, default_value_t = ipmc::plant::PAPER_ALPHA)]
+    alpha: f64,
+    /// Drive limit in volts (symmetric).
+    #[arg(long, default_value_t = ipmc::plant::PAPER_LIMIT_V, conflicts_with = "no_limit")]
+    limit: f64,
+    /// No drive limit (the paper's runs "without applied voltage saturation").
+    #[arg(long)]
+    no_limit: bool,
+    /// Plant model (ignored when --num/--den are given).
+    #[arg(long, value_enum, default_value = "paper")]
+    plant: ModelKind,
+    /// Plant numerator, descending powers of z, comma-separated.
+    #[arg(long, requires = "den", allow_hyphen_values = true)]
+    num: Option<String>,
+    /// Plant denominator, descending powers of z, comma-separated.
+    #[arg(long, requires = "num", allow_hyphen_values = true)]
+    den: Option<String>,
+    /// Sample period in seconds (the paper does not state one: 1 ms is our assumption).
+    #[arg(long, default_value_t = model::DEFAULT_TS_S)]
+    ts: f64,
+    /// Reference, e.g. `step:5` (mm), `square:0.1:5`, `sine:1:5`.
+    #[arg(long)]
+    reference: String,
+    /// Simulated time in seconds.
+    #[arg(long)]
+    duration: f64,
+    /// Output CSV path.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -139,6 +198,12 @@ impl From<plant::Error> for CliError {
     }
 }
 
+impl From<control::Error> for CliError {
+    fn from(e: control::Error) -> Self {
+        CliError(e.to_string())
+    }
+}
+
 impl From<ident::Error> for CliError {
     fn from(e: ident::Error) -> Self {
         CliError(e.to_string())
@@ -150,6 +215,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Plant(args) => run_plant(&args),
         Command::Identify(args) => run_identify(&args),
+        Command::Simulate(args) => run_simulate(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -354,5 +420,116 @@ fn run_identify(args: &IdentifyArgs) -> Result<(), CliError> {
             r.hankel_singular_values
         );
     }
+    Ok(())
+}
+
+/// Parses `b0,b1,…`, naming the offending token.
+fn parse_coefficients(flag: &str, text: &str) -> Result<Vec<f64>, CliError> {
+    text.split(',')
+        .map(|tok| {
+            tok.trim()
+                .parse::<f64>()
+                .map_err(|_| CliError(format!("{flag}: cannot parse {:?} as a number", tok.trim())))
+        })
+        .collect()
+}
+
+fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
+    let tf = match (&args.num, &args.den) {
+        (Some(num), Some(den)) => plant::TransferFunction::new(
+            parse_coefficients("--num", num)?,
+            parse_coefficients("--den", den)?,
+            args.ts,
+        )?,
+        _ => match args.plant {
+            ModelKind::Paper => model::paper_model(args.ts)?,
+            ModelKind::Relaxing => IpmcModel::default().discretize(args.ts)?,
+        },
+    };
+    if !tf.is_strictly_proper() {
+        return Err(CliError(
+            "the plant must be strictly proper (numerator degree < denominator degree): \
+             y[n] is measured before u[n] is applied"
+                .into(),
+        ));
+    }
+    let limit = if args.no_limit {
+        Saturation::none()
+    } else {
+        Saturation::symmetric(args.limit)?
+    };
+    let mut controller: Box<dyn Controller> = match args.controller {
+        ControllerKind::Pid => Box::new(
+            Pid::builder(args.ts)
+                .gains(args.kp, args.ki, args.kd)
+                .alpha(args.alpha)
+                .limit(limit)
+                .build()?,
+        ),
+    };
+    let reference: Signal = args.reference.parse()?;
+    let r = reference.sample(args.ts, args.duration)?;
+    let config = closed_loop::LoopConfig::new(args.ts)?
+        .with_limit(limit)
+        .with_alpha(args.alpha)?;
+    let mut plant_sim = tf.simulator();
+    let trace = closed_loop::simulate(&mut plant_sim, controller.as_mut(), &r, &config)?;
+    if let Some(path) = &args.out {
+        let mut w = open_out(path)?;
+        let io_err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
+        writeln!(w, "t_s,r,y,e,u").map_err(io_err)?;
+        for i in 0..trace.t_s.len() {
+            writeln!(
+                w,
+                "{},{},{},{},{}",
+                trace.t_s[i], trace.r[i], trace.y[i], trace.e[i], trace.u[i]
+            )
+            .map_err(io_err)?;
+        }
+        w.flush().map_err(io_err)?;
+        eprintln!(
+            "ipmc simulate: {} samples written to {}",
+            r.len(),
+            path.display()
+        );
+    }
+    let hold = control_metrics::hold_time(
+        &trace,
+        control_metrics::DEFAULT_BAND,
+        control_metrics::DEFAULT_DWELL_S,
+    );
+    let summary = control_metrics::summarize(&trace);
+    if args.json {
+        let out = serde_json::json!({
+            "hold_time_s": hold.hold_time_s,
+            "saturation_time_s": hold.saturation_time_s,
+            "settled_at_s": hold.settled_at_s,
+            "held_to_end": hold.held_to_end,
+            "mse": summary.mse,
+            "iae": summary.iae,
+            "peak_voltage_v": summary.peak_voltage_v,
+        });
+        println!("{out}");
+        return Ok(());
+    }
+    let show = |v: Option<f64>| v.map_or("never".to_string(), |t| format!("{t:.3} s"));
+    println!("settled into ±2 % at: {}", show(hold.settled_at_s));
+    println!(
+        "hold time (first exit from the band): {}{}",
+        show(hold.hold_time_s),
+        if hold.held_to_end {
+            " (held to the end of the run)"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "command first at the limit: {}",
+        show(hold.saturation_time_s)
+    );
+    println!(
+        "MSE {:.6} mm², IAE {:.6} mm·s, peak |u| {:.3} V",
+        summary.mse, summary.iae, summary.peak_voltage_v
+    );
     Ok(())
 }

@@ -220,3 +220,130 @@ fn identify_errors_are_one_line() {
     let cell = ipmc(&["identify", "--input", bad.to_str().unwrap()]);
     assert_one_line_error(&cell, "line 3");
 }
+
+#[test]
+fn simulate_reports_the_hold_time() {
+    let path = tmp("sim.csv");
+    let out = ipmc(&[
+        "simulate",
+        "--plant",
+        "relaxing",
+        "--kp",
+        "0.5",
+        "--ki",
+        "20",
+        "--reference",
+        "step:5",
+        "--duration",
+        "20",
+        "--out",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    // The relaxing strip needs an ever-growing voltage: it saturates and lets go near 12.5 s.
+    let hold = v["hold_time_s"].as_f64().unwrap();
+    let sat = v["saturation_time_s"].as_f64().unwrap();
+    assert!(hold > 10.0 && hold < 15.0 && sat <= hold, "{v}");
+    let csv = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(csv.lines().next(), Some("t_s,r,y,e,u"));
+    assert_eq!(csv.lines().count(), 20_001);
+    // Without the limit the paper's plant holds to the end.
+    let out = ipmc(&[
+        "simulate",
+        "--kp",
+        "0.05",
+        "--ki",
+        "30",
+        "--no-limit",
+        "--reference",
+        "step:1",
+        "--duration",
+        "5",
+        "--json",
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(v["hold_time_s"], serde_json::Value::Null);
+    assert_eq!(v["held_to_end"], true);
+}
+
+#[test]
+fn simulate_errors_are_one_line() {
+    let bad_ref = ipmc(&[
+        "simulate",
+        "--kp",
+        "1",
+        "--reference",
+        "ramp:1",
+        "--duration",
+        "1",
+    ]);
+    assert_one_line_error(&bad_ref, "ramp");
+    let bad_num = ipmc(&[
+        "simulate",
+        "--num",
+        "1,x",
+        "--den",
+        "1,-0.5",
+        "--reference",
+        "step:1",
+        "--duration",
+        "1",
+    ]);
+    assert_one_line_error(&bad_num, "\"x\"");
+    let improper = ipmc(&[
+        "simulate",
+        "--num",
+        "1,0.5",
+        "--den",
+        "1,-0.5",
+        "--reference",
+        "step:1",
+        "--duration",
+        "1",
+    ]);
+    assert_one_line_error(&improper, "strictly proper");
+    let nan_gain = ipmc(&[
+        "simulate",
+        "--kp",
+        "NaN",
+        "--reference",
+        "step:1",
+        "--duration",
+        "1",
+    ]);
+    assert_one_line_error(&nan_gain, "kp");
+    let bad_limit = ipmc(&[
+        "simulate",
+        "--limit",
+        "0",
+        "--reference",
+        "step:1",
+        "--duration",
+        "1",
+    ]);
+    assert_one_line_error(&bad_limit, "limit_v");
+    // An open-loop unstable plant is allowed, but a diverging loop is reported.
+    let unstable = ipmc(&[
+        "simulate",
+        "--num",
+        "1",
+        "--den",
+        "1,-1.5",
+        "--kp",
+        "0.0001",
+        "--no-limit",
+        "--reference",
+        "step:1",
+        "--duration",
+        "100",
+    ]);
+    assert_one_line_error(&unstable, "diverged");
+}
