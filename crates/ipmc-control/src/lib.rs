@@ -1,4 +1,40 @@
-//! # ipmc-control (in progress)
+//! # ipmc-control: holding an IPMC tip under the ±3 V limit
+//!
+//! The paper's central control question: how long can the tip be held at a setpoint before the
+//! drive voltage reaches ±3 V, above which the strip is destroyed? This crate has the pieces to
+//! ask it of any plant:
+//!
+//! - [`Controller`]: one `update(r, y)` per sample, `reset`, no allocation.
+//! - [`pid::Pid`]: the paper's discrete PID (Fig. 5) exactly — `e = r − α·y`, α = 1000, output
+//!   clamped to ±3 V, no anti-windup — plus derivative filter, derivative on measurement,
+//!   anti-windup and bumpless gain changes.
+//! - [`closed_loop::simulate`]: plant (any [`ipmc_plant::DiscreteSystem`]), controller, limit
+//!   and [`closed_loop::Sensor`] (noise, quantisation, latency, a 60 fps camera rate),
+//!   recorded into a [`closed_loop::Trace`]; a diverging loop is reported, not left to
+//!   overflow.
+//! - [`metrics::hold_time`]: settled into ±2 % for ≥ 1 s, then the first exit — and when the
+//!   command first reached the limit; [`metrics::summarize`]: IAE, ISE, MSE, overshoot,
+//!   settling time, effort.
+//!
+//! ```
+//! use ipmc_control::{closed_loop::{LoopConfig, simulate}, metrics, pid::Pid};
+//! use ipmc_plant::IpmcModel;
+//!
+//! // A fully relaxing strip (β = 1, τr = 4.8 s) held at 5 mm by the paper's PID at 1 kHz.
+//! let strip = IpmcModel::default().discretize(1e-3)?;
+//! let mut plant = strip.fixed_simulator::<2>()?;
+//! let mut pid = Pid::paper(0.5, 20.0, 0.0, 1e-3)?;
+//! let r = vec![5.0; 20_000];
+//! let trace = simulate(&mut plant, &mut pid, &r, &LoopConfig::new(1e-3)?)?;
+//! let hold = metrics::hold_time(&trace, metrics::DEFAULT_BAND, metrics::DEFAULT_DWELL_S);
+//! // The voltage climbs as (r/K)(1 + t/τr) until it saturates, and the tip lets go.
+//! let t = hold.hold_time_s.unwrap();
+//! assert!(t > 11.0 && t < 14.0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! Still to come (see the control issue): the MRAC with four adaptation gains, Taguchi tuning,
+//! and the reproduction of the paper's Figs. 6–14.
 
 pub mod closed_loop;
 pub mod controller;
