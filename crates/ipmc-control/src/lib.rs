@@ -33,14 +33,18 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! Still to come (see the control issue): the MRAC with four adaptation gains, Taguchi tuning,
-//! and the reproduction of the paper's Figs. 6–14.
+//! - [`taguchi`]: orthogonal arrays L9/L18/L27, S/N ratios, main effects and iterative range
+//!   refinement ([`taguchi::TaguchiSearch`]), rows evaluated in parallel.
+//!
+//! Still to come (see the control issue): the MRAC with four adaptation gains and the
+//! reproduction of the paper's Figs. 6–14 with their plots.
 
 pub mod closed_loop;
 pub mod controller;
 mod error;
 pub mod metrics;
 pub mod pid;
+pub mod taguchi;
 
 pub use controller::Controller;
 pub use error::{Error, Result};
