@@ -139,6 +139,16 @@ impl LoopConfig {
     pub fn ts_s(&self) -> f64 {
         self.ts_s
     }
+
+    /// The drive limit.
+    pub fn limit(&self) -> Saturation {
+        self.limit
+    }
+
+    /// The output scaling α.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
 }
 
 /// Everything recorded by [`simulate`], one entry per plant sample.

@@ -45,6 +45,7 @@ mod error;
 pub mod metrics;
 pub mod pid;
 pub mod taguchi;
+pub mod tune;
 
 pub use controller::Controller;
 pub use error::{Error, Result};

@@ -27,8 +27,12 @@ pub struct HoldTime {
     pub hold_time_s: Option<f64>,
     /// True when it settled and never left the band before the run ended.
     pub held_to_end: bool,
-    /// The first instant the command was at or beyond the limit, if ever.
+    /// The first instant *after settling* that the command was at or beyond the limit (the
+    /// saturation that ends a hold), if ever; without settling, the first instant overall.
     pub saturation_time_s: Option<f64>,
+    /// The first instant the command was at or beyond the limit at all (e.g. during the
+    /// initial transient), if ever.
+    pub first_saturation_s: Option<f64>,
 }
 
 /// The hold time of `trace` for a band of `band`·|r| (fraction) and a settling dwell of
@@ -56,11 +60,16 @@ pub fn hold_time(trace: &Trace, band: f64, dwell_s: f64) -> HoldTime {
         }
     }
     let t = |i: usize| i as f64 * trace.ts_s;
+    let from = settled_at.unwrap_or(0);
     HoldTime {
         settled_at_s: settled_at.map(t),
         hold_time_s: left_at.map(t),
         held_to_end: settled_at.is_some() && left_at.is_none(),
-        saturation_time_s: trace.saturated.iter().position(|&s| s).map(t),
+        saturation_time_s: trace.saturated[from..]
+            .iter()
+            .position(|&s| s)
+            .map(|i| t(from + i)),
+        first_saturation_s: trace.saturated.iter().position(|&s| s).map(t),
     }
 }
 

@@ -23,7 +23,7 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{PAPER_ALPHA, Saturation};
+use ipmc_plant::{PAPER_ALPHA, Saturation, TransferFunction};
 
 use crate::Result;
 use crate::controller::Controller;
@@ -179,6 +179,33 @@ impl Pid {
         self.integral = if ki != 0.0 { integral_part / ki } else { 0.0 };
         (self.cfg.kp, self.cfg.ki, self.cfg.kd) = (kp, ki, kd);
         Ok(())
+    }
+
+    /// The linear part of the law as a transfer function from `e` to `u` (no limit):
+    /// `C(z) = Kp + Ki·ts·z/(z − 1) + Kd·(z − 1)/(ts·z)` (without a derivative filter). It
+    /// assumes `e[−1] = 0` where the paper sets `D[0] = 0`; the two differ only in the first
+    /// sample's derivative term.
+    ///
+    /// # Errors
+    /// As [`TransferFunction::new`].
+    pub fn transfer_function(&self) -> Result<TransferFunction> {
+        let (kp, ki, kd, ts) = (self.cfg.kp, self.cfg.ki, self.cfg.kd, self.cfg.ts_s);
+        let num = vec![kp * ts + ki * ts * ts + kd, -kp * ts - 2.0 * kd, kd];
+        Ok(TransferFunction::new(num, vec![ts, -ts, 0.0], ts)?)
+    }
+
+    /// True when the loop `α·C(z)·G(z)` in unity negative feedback is stable *without* the
+    /// limit: the limit should not be what keeps a loop stable.
+    ///
+    /// # Errors
+    /// [`crate::Error::Plant`] for a sample-period mismatch or a failed root computation.
+    pub fn stabilizes(&self, plant: &TransferFunction) -> Result<bool> {
+        let alpha = TransferFunction::new(vec![self.cfg.alpha], vec![1.0], plant.ts_s())?;
+        let open = self.transfer_function()?.series(plant)?.series(&alpha)?;
+        let unity = TransferFunction::new(vec![1.0], vec![1.0], plant.ts_s())?;
+        Ok(open
+            .feedback(&unity, ipmc_plant::FeedbackSign::Negative)?
+            .is_stable()?)
     }
 
     /// How many NaN (or infinite) measurements were met and held through.
@@ -358,6 +385,55 @@ mod tests {
         filtered.update(0.0, 0.0);
         let u = filtered.update(1.0, 0.0);
         assert!(u > 0.0 && u < 1000.0 / 10.0);
+    }
+
+    #[test]
+    fn transfer_function_matches_the_recursion() {
+        let mut pid = Pid::builder(1e-3)
+            .gains(0.3, 12.0, 0.002)
+            .limit(Saturation::none())
+            .build()
+            .unwrap();
+        let c = pid.transfer_function().unwrap();
+        // e[0] = 0: the paper's D[0] = 0 convention equals the transfer function's e[−1] = 0
+        // only when the first error is zero; from then on the two are the same law.
+        let e: Vec<f64> = (0..50)
+            .map(|k| {
+                if k == 0 {
+                    0.0
+                } else {
+                    ((k * 13) % 7) as f64 - 3.0
+                }
+            })
+            .collect();
+        let want = c.forced_response(&e).unwrap();
+        for (ek, w) in e.iter().zip(&want) {
+            // y = 0 so that e = r.
+            assert_relative_eq!(
+                pid.update(*ek, 0.0),
+                *w,
+                epsilon = 1e-9,
+                max_relative = 1e-9
+            );
+        }
+    }
+
+    #[test]
+    fn stability_of_the_linear_loop() {
+        let plant = ipmc_plant::model::paper_model(1e-3).unwrap();
+        assert!(
+            Pid::paper(0.05, 30.0, 0.0, 1e-3)
+                .unwrap()
+                .stabilizes(&plant)
+                .unwrap()
+        );
+        // A huge derivative gain at 1 kHz destabilises the unlimited loop.
+        assert!(
+            !Pid::paper(0.05, 30.0, 1.0, 1e-3)
+                .unwrap()
+                .stabilizes(&plant)
+                .unwrap()
+        );
     }
 
     #[test]

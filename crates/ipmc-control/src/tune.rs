@@ -1,0 +1,197 @@
+//! Taguchi tuning of the paper's PID against a closed-loop cost ([`tune_pid`], [`Cost`]).
+//!
+//! Every row of the orthogonal array is one closed-loop run of the paper's PID on the plant
+//! (rows run in parallel); the S/N ratio of the chosen [`Cost`] ranks them, and
+//! [`TaguchiSearch`] refines the gain ranges around the best levels. Gains for which the loop
+//! is unstable *without* the limit ([`Pid::stabilizes`]) are rejected before they run: the
+//! paper also runs its tuned loops unlimited (Figs. 6–8), and a loop kept stable only by the
+//! ±3 V clamp would diverge there.
+
+use ipmc_plant::TransferFunction;
+
+use crate::closed_loop::{LoopConfig, simulate};
+use crate::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use crate::pid::Pid;
+use crate::taguchi::{Factor, SignalToNoise, TaguchiResult, TaguchiSearch};
+use crate::{Error, Result};
+
+/// What a tuning run optimises.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cost {
+    /// The mean squared error `r − α·y` over the run (mm²), smaller the better.
+    Mse,
+    /// The hold time ([`crate::metrics::hold_time`], ±2 %, 1 s dwell) in seconds, larger the
+    /// better; a run that holds to the end scores its duration, one that never settles 0.
+    Hold,
+    /// The MSE plus `weight` × the fraction of samples at the limit (penalises riding the
+    /// limit).
+    MseWithSaturation {
+        /// Weight of the saturated fraction, mm².
+        weight: f64,
+    },
+}
+
+impl Cost {
+    /// The S/N ratio that matches this cost.
+    pub fn signal_to_noise(&self) -> SignalToNoise {
+        match self {
+            Cost::Hold => SignalToNoise::LargerTheBetter,
+            _ => SignalToNoise::SmallerTheBetter,
+        }
+    }
+}
+
+/// The outcome of [`tune_pid`].
+#[derive(Debug, Clone)]
+pub struct PidTuning {
+    /// The best `(kp, ki, kd)` found.
+    pub gains: (f64, f64, f64),
+    /// Its cost (in the cost's own unit).
+    pub cost: f64,
+    /// The whole search, for the S/N tables.
+    pub search: TaguchiResult,
+}
+
+/// The default search ranges of the paper's PID gains (V per mm, per mm·s, per mm/s):
+/// `kp ∈ [1e-3, 10]` and `ki ∈ [1e-2, 1e3]` on log scales (a gain's order of magnitude is
+/// what is unknown), `kd ∈ [0, 0.05]` linear (zero must be reachable).
+///
+/// # Errors
+/// Never for these constants; the signature follows [`Factor::new`].
+pub fn default_pid_factors() -> Result<Vec<Factor>> {
+    Ok(vec![
+        Factor::log("kp", 1e-3, 10.0)?,
+        Factor::log("ki", 1e-2, 1e3)?,
+        Factor::linear("kd", 0.0, 0.05)?,
+    ])
+}
+
+/// Scores one closed-loop run; `None` when the gains do not stabilise the loop without the
+/// limit, or the run fails.
+fn score(
+    plant: &TransferFunction,
+    pid: &mut Pid,
+    r: &[f64],
+    config: &LoopConfig,
+    cost: Cost,
+) -> Option<f64> {
+    if !pid.stabilizes(plant).ok()? {
+        return None;
+    }
+    let mut sim = plant.simulator();
+    let trace = simulate(&mut sim, pid, r, config).ok()?;
+    Some(match cost {
+        Cost::Mse => summarize(&trace).mse,
+        Cost::Hold => {
+            let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+            match (h.hold_time_s, h.held_to_end) {
+                (Some(t), _) => t,
+                (None, true) => r.len() as f64 * config.ts_s(),
+                (None, false) => 0.0,
+            }
+        }
+        Cost::MseWithSaturation { weight } => {
+            let saturated = trace.saturated.iter().filter(|&&s| s).count() as f64;
+            summarize(&trace).mse + weight * saturated / r.len() as f64
+        }
+    })
+}
+
+/// Tunes the paper's PID (`α`, limit and sample period from `config`) on `plant` over the
+/// reference `r` by the Taguchi method.
+///
+/// # Errors
+/// [`Error::Tuning`] when `factors` is not three gains or every run fails; errors of the
+/// search settings.
+pub fn tune_pid(
+    plant: &TransferFunction,
+    r: &[f64],
+    config: &LoopConfig,
+    factors: &[Factor],
+    cost: Cost,
+    search: &TaguchiSearch,
+) -> Result<PidTuning> {
+    if factors.len() != 3 {
+        return Err(Error::Tuning {
+            reason: format!(
+                "a PID has 3 gains (kp, ki, kd), {} factors given",
+                factors.len()
+            ),
+        });
+    }
+    let search = search.with_sn(cost.signal_to_noise());
+    let objective = |g: &[f64]| {
+        let value = Pid::builder(config.ts_s())
+            .gains(g[0], g[1], g[2])
+            .alpha(config.alpha())
+            .limit(config.limit())
+            .build()
+            .ok()
+            .and_then(|mut pid| score(plant, &mut pid, r, config, cost));
+        // A failed run is ranked worst by the search (NaN).
+        vec![value.unwrap_or(f64::NAN)]
+    };
+    let result = search.run(factors, objective)?;
+    Ok(PidTuning {
+        gains: (result.best[0], result.best[1], result.best[2]),
+        cost: result.best_response,
+        search: result,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipmc_plant::{IpmcModel, model};
+
+    #[test]
+    fn tunes_a_pid_that_tracks_the_paper_plant() {
+        let ts = 1e-3;
+        let plant = model::paper_model(ts).unwrap();
+        let r = vec![1.0; 3000];
+        let config = LoopConfig::new(ts).unwrap();
+        let search = TaguchiSearch::new().with_iterations(6).unwrap();
+        let t = tune_pid(
+            &plant,
+            &r,
+            &config,
+            &default_pid_factors().unwrap(),
+            Cost::Mse,
+            &search,
+        )
+        .unwrap();
+        // A 1 mm step: the tuned loop's mean squared error over 3 s is small.
+        assert!(t.cost < 0.01, "cost {}", t.cost);
+        assert!(t.search.evaluations > 9);
+    }
+
+    #[test]
+    fn hold_cost_prefers_holding_longer() {
+        let ts = 1e-3;
+        let plant = IpmcModel::default().discretize(ts).unwrap();
+        let r = vec![5.0; 20_000];
+        let config = LoopConfig::new(ts).unwrap();
+        let search = TaguchiSearch::new().with_iterations(4).unwrap();
+        let t = tune_pid(
+            &plant,
+            &r,
+            &config,
+            &default_pid_factors().unwrap(),
+            Cost::Hold,
+            &search,
+        )
+        .unwrap();
+        assert!(t.cost > 10.0, "hold {}", t.cost);
+        assert!(
+            tune_pid(
+                &plant,
+                &r,
+                &config,
+                &default_pid_factors().unwrap()[..2],
+                Cost::Mse,
+                &search
+            )
+            .is_err()
+        );
+    }
+}

@@ -1,0 +1,159 @@
+//! The paper's simulated control results (its Figs. 6–14), reproduced honestly.
+//!
+//! ```sh
+//! cargo run --release --example paper_control
+//! ```
+//!
+//! 1. Eq. (2) as printed: a Taguchi-tuned PID holds 5 mm with a voltage that *falls* over
+//!    time — the saturation the paper reports cannot happen under that model.
+//! 2. The relaxing strip of ipmc-plant (β = 1: the tip relaxes back under a constant voltage):
+//!    holding needs u(t) ≈ (r/K)(1 + t/τr). τr is calibrated so that the Taguchi-tuned PID holds
+//!    12.3 s (the paper's Fig. 9); then the same plant, without a limit for 100 s, shows the
+//!    voltage climb the paper describes.
+//!
+//! Assumptions (the paper is silent): ts = 1 ms, r = 5 mm, band ±2 % held ≥ 1 s, tuning cost
+//! = the hold time of a 20 s run with the ±3 V limit (larger the better: the paper's aim
+//! "to extend the period during which the IPMC actuator can be effectively controlled").
+
+use ipmc::control::closed_loop::{LoopConfig, simulate};
+use ipmc::control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc::control::pid::Pid;
+use ipmc::control::taguchi::TaguchiSearch;
+use ipmc::control::tune::{Cost, default_pid_factors, tune_pid};
+use ipmc::plant::{IpmcModel, Saturation, TransferFunction, model};
+
+const TS_S: f64 = 1e-3;
+const R_MM: f64 = 5.0;
+
+type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+fn tuned_pid(plant: &TransferFunction) -> Res<(f64, f64, f64)> {
+    let r = vec![R_MM; (20.0 / TS_S) as usize];
+    let config = LoopConfig::new(TS_S)?;
+    let search = TaguchiSearch::new().with_iterations(8)?;
+    Ok(tune_pid(
+        plant,
+        &r,
+        &config,
+        &default_pid_factors()?,
+        Cost::Hold,
+        &search,
+    )?
+    .gains)
+}
+
+/// Hold time of a PID on `plant` over `duration_s` with or without the limit.
+fn run(
+    plant: &TransferFunction,
+    gains: (f64, f64, f64),
+    duration_s: f64,
+    limit: Saturation,
+) -> Res<ipmc::control::closed_loop::Trace> {
+    let r = vec![R_MM; (duration_s / TS_S) as usize];
+    let mut pid = Pid::builder(TS_S)
+        .gains(gains.0, gains.1, gains.2)
+        .limit(limit)
+        .build()?;
+    let mut sim = plant.simulator();
+    Ok(simulate(
+        &mut sim,
+        &mut pid,
+        &r,
+        &LoopConfig::new(TS_S)?.with_limit(limit),
+    )?)
+}
+
+fn hold_of(plant: &TransferFunction) -> Res<(f64, (f64, f64, f64))> {
+    let gains = tuned_pid(plant)?;
+    let trace = run(plant, gains, 20.0, Saturation::default())?;
+    let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+    // Never settled counts as no hold; held to the end as the whole run.
+    let hold = match (h.hold_time_s, h.held_to_end) {
+        (Some(t), _) => t,
+        (None, true) => 20.0,
+        (None, false) => 0.0,
+    };
+    Ok((hold, gains))
+}
+
+fn main() -> Res<()> {
+    // 1. Eq. (2) as printed.
+    let paper = model::paper_model(TS_S)?;
+    let started = std::time::Instant::now();
+    let g = tuned_pid(&paper)?;
+    println!(
+        "Eq. (2): Taguchi-tuned PID kp = {:.4}, ki = {:.4}, kd = {:.5} (tuned in {:.0} ms)",
+        g.0,
+        g.1,
+        g.2,
+        started.elapsed().as_secs_f64() * 1e3
+    );
+    let free = run(&paper, g, 100.0, Saturation::none())?;
+    let at = |t: f64| free.u[((t / TS_S) as usize).min(free.u.len() - 1)];
+    println!(
+        "  without the limit, 100 s: u = {:.4} V at 1 s, {:.4} V at 10 s, {:.4} V at 50 s, {:.4} V at 100 s (falling)",
+        at(1.0),
+        at(10.0),
+        at(50.0),
+        at(99.999)
+    );
+    let limited = run(&paper, g, 20.0, Saturation::default())?;
+    let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
+    println!(
+        "  with ±3 V, 20 s: held to the end: {}, saturated: {}",
+        h.held_to_end,
+        h.saturation_time_s
+            .map_or("never".into(), |t| format!("at {t:.2} s"))
+    );
+
+    // 2. The relaxing strip, τr calibrated to the paper's 12.3 s PID hold. Tuning and
+    // calibration alternate: tune at τr, then bisect τr with those gains fixed (the hold time
+    // grows with τr for fixed gains), three rounds.
+    let strip = |tau_r: f64| -> Res<TransferFunction> {
+        Ok(IpmcModel::builder()
+            .tau_r_s(tau_r)
+            .build()?
+            .discretize(TS_S)?)
+    };
+    let target = 12.3;
+    let mut tau_r = ipmc::plant::model::DEFAULT_TAU_R_S;
+    for _ in 0..3 {
+        let gains = tuned_pid(&strip(tau_r)?)?;
+        let (mut lo, mut hi) = (0.5, 20.0);
+        for _ in 0..30 {
+            let mid = 0.5 * (lo + hi);
+            let trace = run(&strip(mid)?, gains, 20.0, Saturation::default())?;
+            let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+            let hold = h
+                .hold_time_s
+                .unwrap_or(if h.held_to_end { 20.0 } else { 0.0 });
+            if hold < target {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        tau_r = 0.5 * (lo + hi);
+    }
+    let plant = strip(tau_r)?;
+    let (hold, g) = hold_of(&plant)?;
+    println!("\nRelaxing strip (K = 6 mm/V, τ1 = 0.114 s, β = 1): τr calibrated to {tau_r:.3} s");
+    println!(
+        "  Taguchi-tuned PID kp = {:.4}, ki = {:.4}, kd = {:.5}: hold {hold:.2} s (paper, Fig. 9: 12.3 s)",
+        g.0, g.1, g.2
+    );
+    let free = run(&plant, g, 100.0, Saturation::none())?;
+    let s = summarize(&free);
+    println!(
+        "  without the limit, 100 s: the voltage climbs to {:.1} V (paper, Fig. 13 for MRAC: ~20 V)",
+        s.peak_voltage_v
+    );
+    let limited = run(&plant, g, 20.0, Saturation::default())?;
+    let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
+    println!(
+        "  with ±3 V: the command first reaches the limit at {} s",
+        h.saturation_time_s
+            .map_or("never".into(), |t| format!("{t:.2}"))
+    );
+    Ok(())
+}
