@@ -10,6 +10,8 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use ipmc::control::closed_loop::{LoopConfig, simulate};
 use ipmc::control::pid::Pid;
+use ipmc::control::taguchi::TaguchiSearch;
+use ipmc::control::tune::{Cost, default_pid_factors, tune_pid};
 use ipmc::plant::{IpmcModel, model};
 
 fn bench(c: &mut Criterion) {
@@ -33,6 +35,20 @@ fn bench(c: &mut Criterion) {
                 let mut plant: Box<dyn ipmc::plant::DiscreteSystem> = Box::new(h.simulator());
                 let mut pid = Pid::paper(0.5, 20.0, 0.0, ts).expect("valid");
                 black_box(simulate(plant.as_mut(), &mut pid, black_box(&r), &config).expect("runs"))
+            })
+        });
+    }
+    group.finish();
+
+    // A full Taguchi tune of the paper's PID: L9, 8 refinement rounds, 20 s runs at 1 kHz.
+    let mut group = c.benchmark_group("tune_pid_20s");
+    group.sample_size(10);
+    let factors = default_pid_factors().expect("valid");
+    let search = TaguchiSearch::new().with_iterations(8).expect("valid");
+    for (name, h) in [("paper_eq2", &paper), ("relaxing", &relaxing)] {
+        group.bench_function(format!("{name}/hold_cost"), |b| {
+            b.iter(|| {
+                black_box(tune_pid(h, &r, &config, &factors, Cost::Hold, &search).expect("tunes"))
             })
         });
     }

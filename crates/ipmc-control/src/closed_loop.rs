@@ -248,7 +248,11 @@ where
             measured = q.quantize(measured);
         }
         delay_line[head] = measured;
-        head = (head + 1) % delay_line.len();
+        // A wrap-around instead of `%`: a division per sample costs more than the plant.
+        head += 1;
+        if head == delay_line.len() {
+            head = 0;
+        }
         // After the write, `head` is the oldest entry: the one `latency` samples back.
         let delayed = delay_line[head];
         let run_controller = match sensor.rate_hz {

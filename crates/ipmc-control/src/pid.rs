@@ -120,6 +120,7 @@ impl PidBuilder {
             last_d_input: None,
             last_output: 0.0,
             nan_measurements: 0,
+            inv_ts: 1.0 / self.ts_s,
         })
     }
 }
@@ -134,6 +135,8 @@ pub struct Pid {
     last_d_input: Option<f64>,
     last_output: f64,
     nan_measurements: usize,
+    /// `1/ts`, so that the per-sample derivative multiplies instead of divides.
+    inv_ts: f64,
 }
 
 impl Pid {
@@ -236,7 +239,7 @@ impl Controller for Pid {
             e
         };
         let raw_derivative = match self.last_d_input {
-            Some(prev) => (d_input - prev) / c.ts_s,
+            Some(prev) => (d_input - prev) * self.inv_ts,
             None => 0.0, // D[0] = 0
         };
         self.derivative = if c.derivative_filter_s > 0.0 {
