@@ -36,13 +36,18 @@
 //! - [`taguchi`]: orthogonal arrays L9/L18/L27, S/N ratios, main effects and iterative range
 //!   refinement ([`taguchi::TaguchiSearch`]), rows evaluated in parallel.
 //!
-//! Still to come (see the control issue): the MRAC with four adaptation gains and the
-//! reproduction of the paper's Figs. 6–14 with their plots.
+//! - [`mrac::Mrac`]: a model-reference adaptive controller with four parameters and one
+//!   adaptation gain each (MIT rule, or a normalised law that stays bounded for any gain), the
+//!   reference model and the projection documented in the module.
+//!
+//! Still to come (see the control issue): Taguchi tuning of the MRAC's γ, plots of the
+//! paper's Figs. 6–14 and the `ipmc tune` command.
 
 pub mod closed_loop;
 pub mod controller;
 mod error;
 pub mod metrics;
+pub mod mrac;
 pub mod pid;
 pub mod taguchi;
 pub mod tune;
