@@ -17,9 +17,10 @@
 
 use ipmc::control::closed_loop::{LoopConfig, simulate};
 use ipmc::control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc::control::mrac::Mrac;
 use ipmc::control::pid::Pid;
 use ipmc::control::taguchi::TaguchiSearch;
-use ipmc::control::tune::{Cost, default_pid_factors, tune_pid};
+use ipmc::control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
 use ipmc::plant::{IpmcModel, Saturation, TransferFunction, model};
 
 const TS_S: f64 = 1e-3;
@@ -90,6 +91,7 @@ fn main() -> Res<()> {
     );
     let free = run(&paper, g, 100.0, Saturation::none())?;
     let at = |t: f64| free.u[((t / TS_S) as usize).min(free.u.len() - 1)];
+    let (paper_u1, paper_u100) = (at(1.0), at(99.999));
     println!(
         "  without the limit, 100 s: u = {:.4} V at 1 s, {:.4} V at 10 s, {:.4} V at 50 s, {:.4} V at 100 s (falling)",
         at(1.0),
@@ -154,6 +156,50 @@ fn main() -> Res<()> {
         "  with ±3 V: the command first reaches the limit at {} s",
         h.saturation_time_s
             .map_or("never".into(), |t| format!("{t:.2}"))
+    );
+
+    // 3. The MRAC on the same calibrated plant, tuned the same way, no further fitting.
+    let r = vec![R_MM; (20.0 / TS_S) as usize];
+    let config = LoopConfig::new(TS_S)?;
+    let search = TaguchiSearch::new().with_iterations(6)?;
+    let tuned = tune_mrac(
+        &plant,
+        &r,
+        &config,
+        &Mrac::builder(TS_S),
+        &default_mrac_factors()?,
+        Cost::Hold,
+        &search,
+    )?;
+    let mut mrac = Mrac::builder(TS_S).gammas(tuned.gammas).build()?;
+    let mut sim = plant.simulator();
+    let trace = simulate(&mut sim, &mut mrac, &r, &config)?;
+    let mrac_hold = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S)
+        .hold_time_s
+        .unwrap_or(f64::NAN);
+    let mut mrac = Mrac::builder(TS_S)
+        .gammas(tuned.gammas)
+        .saturation(Saturation::none())
+        .build()?;
+    let mut sim = plant.simulator();
+    let free_r = vec![R_MM; (100.0 / TS_S) as usize];
+    let unlimited = LoopConfig::new(TS_S)?.with_limit(Saturation::none());
+    let mrac_peak = summarize(&simulate(&mut sim, &mut mrac, &free_r, &unlimited)?).peak_voltage_v;
+    println!(
+        "  Taguchi-tuned MRAC γ = {:.2e}, {:.2e}, {:.2e}, {:.2e}: hold {mrac_hold:.2} s (paper, Fig. 14: 13.8 s); unlimited, 100 s: {mrac_peak:.1} V",
+        tuned.gammas[0], tuned.gammas[1], tuned.gammas[2], tuned.gammas[3]
+    );
+
+    println!("\n| paper (simulated) | ours |");
+    println!("|---|---|");
+    println!("| PID holds 12.3 s (Fig. 9) | {hold:.2} s (τr calibrated to {tau_r:.2} s) |");
+    println!(
+        "| MRAC holds 13.8 s (Fig. 14) | {mrac_hold:.2} s on the same plant, no further fitting |"
+    );
+    println!("| MRAC without limit: up to 20 V in 100 s (Fig. 13) | {mrac_peak:.1} V |");
+    println!(
+        "| eq. (2) as printed saturates (Fig. 9) | it cannot: its holding voltage falls, {:.3} → {:.3} V over 100 s |",
+        paper_u1, paper_u100
     );
     Ok(())
 }

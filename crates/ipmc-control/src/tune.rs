@@ -10,7 +10,9 @@
 use ipmc_plant::TransferFunction;
 
 use crate::closed_loop::{LoopConfig, simulate};
+use crate::controller::Controller;
 use crate::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use crate::mrac::Mrac;
 use crate::pid::Pid;
 use crate::taguchi::{Factor, SignalToNoise, TaguchiResult, TaguchiSearch};
 use crate::{Error, Result};
@@ -70,16 +72,13 @@ pub fn default_pid_factors() -> Result<Vec<Factor>> {
 /// limit, or the run fails.
 fn score(
     plant: &TransferFunction,
-    pid: &mut Pid,
+    controller: &mut dyn Controller,
     r: &[f64],
     config: &LoopConfig,
     cost: Cost,
 ) -> Option<f64> {
-    if !pid.stabilizes(plant).ok()? {
-        return None;
-    }
     let mut sim = plant.simulator();
-    let trace = simulate(&mut sim, pid, r, config).ok()?;
+    let trace = simulate(&mut sim, controller, r, config).ok()?;
     Some(match cost {
         Cost::Mse => summarize(&trace).mse,
         Cost::Hold => {
@@ -127,6 +126,7 @@ pub fn tune_pid(
             .limit(config.limit())
             .build()
             .ok()
+            .filter(|pid| pid.stabilizes(plant).unwrap_or(false))
             .and_then(|mut pid| score(plant, &mut pid, r, config, cost));
         // A failed run is ranked worst by the search (NaN).
         vec![value.unwrap_or(f64::NAN)]
@@ -134,6 +134,74 @@ pub fn tune_pid(
     let result = search.run(factors, objective)?;
     Ok(PidTuning {
         gains: (result.best[0], result.best[1], result.best[2]),
+        cost: result.best_response,
+        search: result,
+    })
+}
+
+/// The outcome of [`tune_mrac`].
+#[derive(Debug, Clone)]
+pub struct MracTuning {
+    /// The best `γ1..γ4` found.
+    pub gammas: [f64; 4],
+    /// Its cost (in the cost's own unit).
+    pub cost: f64,
+    /// The whole search, for the S/N tables.
+    pub search: TaguchiResult,
+}
+
+/// The default search ranges of the MRAC's adaptation gains: each `γ ∈ [1e-5, 1e-1]` on a log
+/// scale (the MIT rule overshoots the strip's 5 mm step from about 1e-2, see [`crate::mrac`]).
+///
+/// # Errors
+/// Never for these constants; the signature follows [`Factor::new`].
+pub fn default_mrac_factors() -> Result<Vec<Factor>> {
+    (1..=4)
+        .map(|i| Factor::log(format!("gamma{i}"), 1e-5, 1e-1))
+        .collect()
+}
+
+/// Tunes the four adaptation gains of [`Mrac`] (its other settings from `template`, which
+/// must use the loop's sample period, α and limit) on `plant` over `r` by the Taguchi method.
+/// Runs that diverge are ranked worst.
+///
+/// # Errors
+/// [`Error::Tuning`] when `factors` is not four gains or every run fails.
+pub fn tune_mrac(
+    plant: &TransferFunction,
+    r: &[f64],
+    config: &LoopConfig,
+    template: &crate::mrac::MracBuilder,
+    factors: &[Factor],
+    cost: Cost,
+    search: &TaguchiSearch,
+) -> Result<MracTuning> {
+    if factors.len() != 4 {
+        return Err(Error::Tuning {
+            reason: format!(
+                "an MRAC has 4 adaptation gains, {} factors given",
+                factors.len()
+            ),
+        });
+    }
+    let search = search.with_sn(cost.signal_to_noise());
+    let objective = |g: &[f64]| {
+        let value = template
+            .clone()
+            .gammas([g[0], g[1], g[2], g[3]])
+            .build()
+            .ok()
+            .and_then(|mut mrac| score(plant, &mut mrac, r, config, cost));
+        vec![value.unwrap_or(f64::NAN)]
+    };
+    let result = search.run(factors, objective)?;
+    Ok(MracTuning {
+        gammas: [
+            result.best[0],
+            result.best[1],
+            result.best[2],
+            result.best[3],
+        ],
         cost: result.best_response,
         search: result,
     })
@@ -189,6 +257,40 @@ mod tests {
                 &config,
                 &default_pid_factors().unwrap()[..2],
                 Cost::Mse,
+                &search
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn tunes_the_mrac_gains() {
+        let ts = 1e-3;
+        let plant = IpmcModel::default().discretize(ts).unwrap();
+        let r = vec![5.0; 20_000];
+        let config = LoopConfig::new(ts).unwrap();
+        let search = TaguchiSearch::new().with_iterations(3).unwrap();
+        let factors = default_mrac_factors().unwrap();
+        let t = tune_mrac(
+            &plant,
+            &r,
+            &config,
+            &Mrac::builder(ts),
+            &factors,
+            Cost::Hold,
+            &search,
+        )
+        .unwrap();
+        assert!(t.cost > 10.0, "hold {}", t.cost);
+        assert!(t.gammas.iter().all(|g| (1e-5..=1e-1).contains(g)));
+        assert!(
+            tune_mrac(
+                &plant,
+                &r,
+                &config,
+                &Mrac::builder(ts),
+                &factors[..3],
+                Cost::Hold,
                 &search
             )
             .is_err()
