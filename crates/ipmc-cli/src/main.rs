@@ -36,6 +36,8 @@ enum Command {
 enum ControllerKind {
     /// The paper's discrete PID (Fig. 5): e = r − α·y, no anti-windup.
     Pid,
+    /// Model-reference adaptive control with four adaptation gains (see --gammas).
+    Mrac,
 }
 
 #[derive(Debug, clap::Args)]
@@ -52,6 +54,9 @@ struct SimulateArgs {
     /// Derivative gain (V per mm/s).
     #[arg(long, default_value_t = 0.0)]
     kd: f64,
+    /// MRAC adaptation gains γ1,γ2,γ3,γ4 (comma-separated).
+    #[arg(long, default_value = "1e-3,1e-3,1e-3,1e-3")]
+    gammas: String,
     /// Output scaling α: e = r − α·y.
     #[arg(long, default_value_t = ipmc::plant::PAPER_ALPHA)]
     alpha: f64,
@@ -466,6 +471,20 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 .limit(limit)
                 .build()?,
         ),
+        ControllerKind::Mrac => {
+            let g = parse_coefficients("--gammas", &args.gammas)?;
+            let gammas: [f64; 4] = g
+                .as_slice()
+                .try_into()
+                .map_err(|_| CliError(format!("--gammas: expected 4 values, got {}", g.len())))?;
+            Box::new(
+                control::mrac::Mrac::builder(args.ts)
+                    .gammas(gammas)
+                    .alpha(args.alpha)
+                    .saturation(limit)
+                    .build()?,
+            )
+        }
     };
     let reference: Signal = args.reference.parse()?;
     let r = reference.sample(args.ts, args.duration)?;

@@ -347,3 +347,42 @@ fn simulate_errors_are_one_line() {
     ]);
     assert_one_line_error(&unstable, "diverged");
 }
+
+#[test]
+fn simulate_mrac() {
+    let out = ipmc(&[
+        "simulate",
+        "--controller",
+        "mrac",
+        "--gammas",
+        "1e-3,1e-3,1e-3,1e-3",
+        "--plant",
+        "relaxing",
+        "--reference",
+        "step:5",
+        "--duration",
+        "20",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    let hold = v["hold_time_s"].as_f64().unwrap();
+    assert!(hold > 10.0 && hold < 15.0, "{v}");
+    let three = ipmc(&[
+        "simulate",
+        "--controller",
+        "mrac",
+        "--gammas",
+        "1,2,3",
+        "--reference",
+        "step:5",
+        "--duration",
+        "1",
+    ]);
+    assert_one_line_error(&three, "expected 4 values");
+}

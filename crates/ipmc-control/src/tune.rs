@@ -12,7 +12,6 @@ use ipmc_plant::TransferFunction;
 use crate::closed_loop::{LoopConfig, simulate};
 use crate::controller::Controller;
 use crate::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
-use crate::mrac::Mrac;
 use crate::pid::Pid;
 use crate::taguchi::{Factor, SignalToNoise, TaguchiResult, TaguchiSearch};
 use crate::{Error, Result};
@@ -161,7 +160,7 @@ pub fn default_mrac_factors() -> Result<Vec<Factor>> {
         .collect()
 }
 
-/// Tunes the four adaptation gains of [`Mrac`] (its other settings from `template`, which
+/// Tunes the four adaptation gains of [`crate::mrac::Mrac`] (its other settings from `template`, which
 /// must use the loop's sample period, α and limit) on `plant` over `r` by the Taguchi method.
 /// Runs that diverge are ranked worst.
 ///
@@ -210,6 +209,7 @@ pub fn tune_mrac(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mrac::Mrac;
     use ipmc_plant::{IpmcModel, model};
 
     #[test]
