@@ -30,6 +30,67 @@ enum Command {
     /// Simulate a closed loop (the paper's PID) on an IPMC plant, write `t_s,r,y,e,u` as CSV
     /// and report the hold time.
     Simulate(SimulateArgs),
+    /// Tune the PID gains or the MRAC adaptation gains by the Taguchi method on a closed-loop
+    /// simulation, and print the chosen gains, the cost and the S/N table.
+    Tune(TuneArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum TuneMethod {
+    /// Orthogonal arrays with S/N ratios and iterative range refinement.
+    Taguchi,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum ArrayKind {
+    /// L9(3⁴): 9 runs per round.
+    L9,
+    /// L18(2¹×3⁷): 18 runs per round (its 3-level columns).
+    L18,
+    /// L27(3¹³): 27 runs per round.
+    L27,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum CostKind {
+    /// Mean squared error of r − α·y (smaller the better).
+    Mse,
+    /// Hold time within ±2 % (larger the better).
+    Hold,
+}
+
+#[derive(Debug, clap::Args)]
+struct TuneArgs {
+    /// The controller to tune.
+    #[arg(long, value_enum, default_value = "pid")]
+    controller: ControllerKind,
+    /// The tuning method.
+    #[arg(long, value_enum, default_value = "taguchi")]
+    method: TuneMethod,
+    /// The orthogonal array.
+    #[arg(long, value_enum, default_value = "l9")]
+    array: ArrayKind,
+    /// What to optimise.
+    #[arg(long, value_enum, default_value = "hold")]
+    cost: CostKind,
+    /// Refinement rounds.
+    #[arg(long, default_value_t = 8)]
+    iterations: usize,
+    /// Plant model.
+    #[arg(long, value_enum, default_value = "relaxing")]
+    plant: ModelKind,
+    /// Sample period in seconds.
+    #[arg(long, default_value_t = model::DEFAULT_TS_S)]
+    ts: f64,
+    /// Reference, e.g. `step:5` (mm).
+    #[arg(long, default_value = "step:5")]
+    reference: String,
+    /// Simulated time of each run, seconds.
+    #[arg(long, default_value_t = 20.0)]
+    duration: f64,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -221,6 +282,7 @@ fn main() -> ExitCode {
         Command::Plant(args) => run_plant(&args),
         Command::Identify(args) => run_identify(&args),
         Command::Simulate(args) => run_simulate(&args),
+        Command::Tune(args) => run_tune(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -550,5 +612,129 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
         "MSE {:.6} mm², IAE {:.6} mm·s, peak |u| {:.3} V",
         summary.mse, summary.iae, summary.peak_voltage_v
     );
+    Ok(())
+}
+
+fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
+    use control::taguchi::{Array, TaguchiSearch};
+    use control::tune;
+    let TuneMethod::Taguchi = args.method;
+    let tf = match args.plant {
+        ModelKind::Paper => model::paper_model(args.ts)?,
+        ModelKind::Relaxing => IpmcModel::default().discretize(args.ts)?,
+    };
+    let r = args
+        .reference
+        .parse::<Signal>()?
+        .sample(args.ts, args.duration)?;
+    let config = closed_loop::LoopConfig::new(args.ts)?;
+    let array = match args.array {
+        ArrayKind::L9 => Array::L9,
+        ArrayKind::L18 => Array::L18,
+        ArrayKind::L27 => Array::L27,
+    };
+    let search = TaguchiSearch::new()
+        .with_array(array)
+        .with_iterations(args.iterations)?;
+    let cost = match args.cost {
+        CostKind::Mse => tune::Cost::Mse,
+        CostKind::Hold => tune::Cost::Hold,
+    };
+    eprintln!(
+        "ipmc tune: {} rounds of {} runs of {} s",
+        args.iterations,
+        array.runs(),
+        args.duration
+    );
+    let started = std::time::Instant::now();
+    let (names, best, best_cost, result): (Vec<&str>, Vec<f64>, f64, _) = match args.controller {
+        ControllerKind::Pid => {
+            let t = tune::tune_pid(
+                &tf,
+                &r,
+                &config,
+                &tune::default_pid_factors()?,
+                cost,
+                &search,
+            )?;
+            (
+                vec!["kp", "ki", "kd"],
+                vec![t.gains.0, t.gains.1, t.gains.2],
+                t.cost,
+                t.search,
+            )
+        }
+        ControllerKind::Mrac => {
+            let t = tune::tune_mrac(
+                &tf,
+                &r,
+                &config,
+                &control::mrac::Mrac::builder(args.ts),
+                &tune::default_mrac_factors()?,
+                cost,
+                &search,
+            )?;
+            (
+                vec!["gamma1", "gamma2", "gamma3", "gamma4"],
+                t.gammas.to_vec(),
+                t.cost,
+                t.search,
+            )
+        }
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    let last = result.history.last();
+    if args.json {
+        let gains: serde_json::Map<String, serde_json::Value> = names
+            .iter()
+            .zip(&best)
+            .map(|(n, v)| (n.to_string(), serde_json::json!(v)))
+            .collect();
+        let sn_table: Vec<serde_json::Value> = last
+            .map(|rec| {
+                rec.effects
+                    .iter()
+                    .zip(&names)
+                    .map(|(e, n)| {
+                        serde_json::json!({"factor": n, "mean_sn_db": e.mean_sn, "best_level": e.best_level, "delta_db": e.delta, "rank": e.rank})
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        let out = serde_json::json!({
+            "gains": gains,
+            "cost": best_cost,
+            "sn_db": result.best_sn,
+            "evaluations": result.evaluations,
+            "iterations": result.iterations,
+            "seconds": seconds,
+            "sn_table": sn_table,
+        });
+        println!("{out}");
+        return Ok(());
+    }
+    for (n, v) in names.iter().zip(&best) {
+        println!("{n} = {v:.6e}");
+    }
+    println!(
+        "cost ({:?}) = {best_cost:.6}, S/N {:.3} dB, {} runs in {:.0} ms",
+        args.cost,
+        result.best_sn,
+        result.evaluations,
+        seconds * 1e3
+    );
+    if let Some(rec) = last {
+        println!("S/N table of the last round (mean S/N in dB per level):");
+        println!(
+            "  {:<8} {:>12} {:>12} {:>12} {:>8} {:>5}",
+            "factor", "level 0", "level 1", "level 2", "delta", "rank"
+        );
+        for (e, n) in rec.effects.iter().zip(&names) {
+            println!(
+                "  {n:<8} {:>12.4} {:>12.4} {:>12.4} {:>8.4} {:>5}",
+                e.mean_sn[0], e.mean_sn[1], e.mean_sn[2], e.delta, e.rank
+            );
+        }
+    }
     Ok(())
 }

@@ -386,3 +386,31 @@ fn simulate_mrac() {
     ]);
     assert_one_line_error(&three, "expected 4 values");
 }
+
+#[test]
+fn tune_prints_gains_and_the_sn_table() {
+    let out = ipmc(&["tune", "--controller", "pid", "--iterations", "3", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert!(v["gains"]["kp"].is_number());
+    assert!(v["cost"].as_f64().unwrap() > 10.0, "{v}");
+    assert_eq!(v["sn_table"].as_array().unwrap().len(), 3);
+    let human = ipmc(&[
+        "tune",
+        "--controller",
+        "mrac",
+        "--iterations",
+        "1",
+        "--duration",
+        "5",
+    ]);
+    assert!(human.status.success());
+    assert!(String::from_utf8_lossy(&human.stdout).contains("S/N table"));
+    let bad = ipmc(&["tune", "--iterations", "0"]);
+    assert_one_line_error(&bad, "iterations");
+}
