@@ -40,8 +40,12 @@
 //!   adaptation gain each (MIT rule, or a normalised law that stays bounded for any gain), the
 //!   reference model and the projection documented in the module.
 //!
-//! Still to come (see the control issue): Taguchi tuning of the MRAC's γ, plots of the
-//! paper's Figs. 6–14 and the `ipmc tune` command.
+//! - [`tune`]: Taguchi tuning of the PID gains and the MRAC's γ against the MSE, the hold time
+//!   or a saturation-penalised MSE, on closed-loop runs (linearly unstable PID gains rejected).
+//!
+//! `examples/paper_control.rs` reproduces the paper's simulated findings (and shows that eq. (2)
+//! as printed cannot saturate). Still to come (see the control issue): the PNG/SVG figures of
+//! Figs. 6–14.
 
 pub mod closed_loop;
 pub mod controller;
