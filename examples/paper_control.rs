@@ -190,6 +190,49 @@ fn main() -> Res<()> {
         tuned.gammas[0], tuned.gammas[1], tuned.gammas[2], tuned.gammas[3]
     );
 
+    // Figs. 8, 10, 11: the PID on periodic references, same plant and gains.
+    println!("\nPeriodic references (PID, calibrated strip, 20 s):");
+    for (label, spec, limit) in [
+        (
+            "100 mHz square, no limit (Fig. 8)",
+            "square:0.1:5",
+            Saturation::none(),
+        ),
+        (
+            "100 mHz square, ±3 V (Fig. 10)",
+            "square:0.1:5",
+            Saturation::default(),
+        ),
+        (
+            "1 Hz sine, ±3 V (Fig. 11)",
+            "sine:1:5",
+            Saturation::default(),
+        ),
+    ] {
+        let r = spec
+            .parse::<ipmc::plant::signals::Signal>()?
+            .sample(TS_S, 20.0)?;
+        let mut pid = Pid::builder(TS_S)
+            .gains(g.0, g.1, g.2)
+            .limit(limit)
+            .build()?;
+        let mut sim = plant.simulator();
+        let trace = simulate(
+            &mut sim,
+            &mut pid,
+            &r,
+            &LoopConfig::new(TS_S)?.with_limit(limit),
+        )?;
+        let s = summarize(&trace);
+        let saturated = trace.saturated.iter().filter(|&&x| x).count() as f64 / r.len() as f64;
+        println!(
+            "  {label:<36} peak |u| {:>6.2} V, at the limit {:>5.1} % of the time, RMS error {:.3} mm",
+            s.peak_voltage_v,
+            100.0 * saturated,
+            s.mse.sqrt()
+        );
+    }
+
     println!("\n| paper (simulated) | ours |");
     println!("|---|---|");
     println!("| PID holds 12.3 s (Fig. 9) | {hold:.2} s (τr calibrated to {tau_r:.2} s) |");
