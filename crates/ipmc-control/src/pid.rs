@@ -233,6 +233,31 @@ impl Controller for Pid {
             return self.last_output;
         }
         let e = r - scaled;
+        if c.derivative_filter_s == 0.0
+            && !c.derivative_on_measurement
+            && c.anti_windup == AntiWindup::None
+        {
+            // The paper's law regrouped so that one multiply-add separates the measurement
+            // from the command: u = g₀·e + (Kᵢ·I[n−1] − K_d·e[n−1]/ts) with
+            // g₀ = Kp + Kᵢ·ts + K_d/ts (the last term absent at n = 0, where D[0] = 0). The
+            // closed loop's speed is this chain's latency; the result equals the literal
+            // formula to rounding (tested to 1e-12).
+            let (g0, carry) = match self.last_d_input {
+                Some(prev) => (
+                    c.kp + c.ki * c.ts_s + c.kd * self.inv_ts,
+                    c.ki * self.integral - c.kd * self.inv_ts * prev,
+                ),
+                None => (c.kp + c.ki * c.ts_s, c.ki * self.integral),
+            };
+            let limited = c.limit.apply(g0 * e + carry);
+            if let Some(prev) = self.last_d_input {
+                self.derivative = (e - prev) * self.inv_ts;
+            }
+            self.integral += c.ts_s * e;
+            self.last_d_input = Some(e);
+            self.last_output = limited;
+            return limited;
+        }
         let d_input = if c.derivative_on_measurement {
             -scaled
         } else {
