@@ -11,16 +11,20 @@
 //!    12.3 s (the paper's Fig. 9); then the same plant, without a limit for 100 s, shows the
 //!    voltage climb the paper describes.
 //!
+//! Every run is also drawn as the paper does — displacement, error, applied voltage — to
+//! `target/paper_control/figNN_*.png` and `.svg`.
+//!
 //! Assumptions (the paper is silent): ts = 1 ms, r = 5 mm, band ±2 % held ≥ 1 s, tuning cost
 //! = the hold time of a 20 s run with the ±3 V limit (larger the better: the paper's aim
 //! "to extend the period during which the IPMC actuator can be effectively controlled").
 
-use ipmc::control::closed_loop::{LoopConfig, simulate};
+use ipmc::control::closed_loop::{LoopConfig, Trace, simulate};
 use ipmc::control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc::control::mrac::Mrac;
 use ipmc::control::pid::Pid;
 use ipmc::control::taguchi::TaguchiSearch;
 use ipmc::control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
+use ipmc::figure::{Figure, Panel, Series};
 use ipmc::plant::{IpmcModel, Saturation, TransferFunction, model};
 
 const TS_S: f64 = 1e-3;
@@ -64,6 +68,32 @@ fn run(
     )?)
 }
 
+/// Draws a run as the paper does: displacement, error and applied voltage over time.
+fn draw(name: &str, title: &str, trace: &Trace) -> Res<()> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/paper_control");
+    std::fs::create_dir_all(&dir)?;
+    let ym: Vec<f64> = trace.y.iter().map(|y| y * trace.alpha).collect();
+    let fig = Figure::new(title, "time (s)")
+        .panel(
+            Panel::new("displacement (mm)")
+                .series(Series::new("α·y", trace.t_s.clone(), ym))
+                .series(Series::new("r", trace.t_s.clone(), trace.r.clone())),
+        )
+        .panel(Panel::new("error r − α·y (mm)").series(Series::new(
+            "e",
+            trace.t_s.clone(),
+            trace.e.clone(),
+        )))
+        .panel(Panel::new("applied voltage (V)").series(Series::new(
+            "u",
+            trace.t_s.clone(),
+            trace.u.clone(),
+        )));
+    fig.write_png(dir.join(format!("{name}.png")))?;
+    fig.write_svg(dir.join(format!("{name}.svg")))?;
+    Ok(())
+}
+
 fn hold_of(plant: &TransferFunction) -> Res<(f64, (f64, f64, f64))> {
     let gains = tuned_pid(plant)?;
     let trace = run(plant, gains, 20.0, Saturation::default())?;
@@ -92,6 +122,11 @@ fn main() -> Res<()> {
     let free = run(&paper, g, 100.0, Saturation::none())?;
     let at = |t: f64| free.u[((t / TS_S) as usize).min(free.u.len() - 1)];
     let (paper_u1, paper_u100) = (at(1.0), at(99.999));
+    draw(
+        "eq2_pid_step_100s_nolimit",
+        "Eq. (2) as printed: PID step, 100 s, no limit — the voltage falls",
+        &free,
+    )?;
     println!(
         "  without the limit, 100 s: u = {:.4} V at 1 s, {:.4} V at 10 s, {:.4} V at 50 s, {:.4} V at 100 s (falling)",
         at(1.0),
@@ -145,12 +180,27 @@ fn main() -> Res<()> {
         g.0, g.1, g.2
     );
     let free = run(&plant, g, 100.0, Saturation::none())?;
+    draw(
+        "fig06_pid_step_100s_nolimit",
+        "Fig. 6: PID step, 100 s, no limit (relaxing strip)",
+        &free,
+    )?;
+    draw(
+        "fig07_pid_step_1s_nolimit",
+        "Fig. 7: PID step, 1 s, no limit (relaxing strip)",
+        &run(&plant, g, 1.0, Saturation::none())?,
+    )?;
     let s = summarize(&free);
     println!(
         "  without the limit, 100 s: the voltage climbs to {:.1} V (paper, Fig. 13 for MRAC: ~20 V)",
         s.peak_voltage_v
     );
     let limited = run(&plant, g, 20.0, Saturation::default())?;
+    draw(
+        "fig09_pid_step_20s_limit",
+        "Fig. 9: PID step, 20 s, ±3 V (relaxing strip)",
+        &limited,
+    )?;
     let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
     println!(
         "  with ±3 V: the command first reaches the limit at {} s",
@@ -174,6 +224,11 @@ fn main() -> Res<()> {
     let mut mrac = Mrac::builder(TS_S).gammas(tuned.gammas).build()?;
     let mut sim = plant.simulator();
     let trace = simulate(&mut sim, &mut mrac, &r, &config)?;
+    draw(
+        "fig14_mrac_step_20s_limit",
+        "Fig. 14: MRAC step, 20 s, ±3 V (relaxing strip)",
+        &trace,
+    )?;
     let mrac_hold = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S)
         .hold_time_s
         .unwrap_or(f64::NAN);
@@ -184,7 +239,13 @@ fn main() -> Res<()> {
     let mut sim = plant.simulator();
     let free_r = vec![R_MM; (100.0 / TS_S) as usize];
     let unlimited = LoopConfig::new(TS_S)?.with_limit(Saturation::none());
-    let mrac_peak = summarize(&simulate(&mut sim, &mut mrac, &free_r, &unlimited)?).peak_voltage_v;
+    let mrac_free = simulate(&mut sim, &mut mrac, &free_r, &unlimited)?;
+    draw(
+        "fig13_mrac_step_100s_nolimit",
+        "Fig. 13: MRAC step, 100 s, no limit (relaxing strip)",
+        &mrac_free,
+    )?;
+    let mrac_peak = summarize(&mrac_free).peak_voltage_v;
     println!(
         "  Taguchi-tuned MRAC γ = {:.2e}, {:.2e}, {:.2e}, {:.2e}: hold {mrac_hold:.2} s (paper, Fig. 14: 13.8 s); unlimited, 100 s: {mrac_peak:.1} V",
         tuned.gammas[0], tuned.gammas[1], tuned.gammas[2], tuned.gammas[3]
@@ -192,18 +253,21 @@ fn main() -> Res<()> {
 
     // Figs. 8, 10, 11: the PID on periodic references, same plant and gains.
     println!("\nPeriodic references (PID, calibrated strip, 20 s):");
-    for (label, spec, limit) in [
+    for (name, label, spec, limit) in [
         (
+            "fig08_pid_square_nolimit",
             "100 mHz square, no limit (Fig. 8)",
             "square:0.1:5",
             Saturation::none(),
         ),
         (
+            "fig10_pid_square_limit",
             "100 mHz square, ±3 V (Fig. 10)",
             "square:0.1:5",
             Saturation::default(),
         ),
         (
+            "fig11_pid_sine_limit",
             "1 Hz sine, ±3 V (Fig. 11)",
             "sine:1:5",
             Saturation::default(),
@@ -223,6 +287,7 @@ fn main() -> Res<()> {
             &r,
             &LoopConfig::new(TS_S)?.with_limit(limit),
         )?;
+        draw(name, &format!("PID, {label}, relaxing strip"), &trace)?;
         let s = summarize(&trace);
         let saturated = trace.saturated.iter().filter(|&&x| x).count() as f64 / r.len() as f64;
         println!(
@@ -233,6 +298,16 @@ fn main() -> Res<()> {
         );
     }
 
+    println!(
+        "\nWhy the MRAC does not reach the paper's 13.8 s here: both controllers track the 5 mm \
+         setpoint almost exactly, and a strip that relaxes fully needs u(t) ≈ (r/K)(1 + t/τr) to \
+         stay there whatever computes it, so both reach 3 V at nearly the same instant (the tuned \
+         γ sit at the bottom of their range: adaptation cannot buy time). A longer hold needs the \
+         output to sit low in the ±2 % band, spending less voltage — the hold-time bound of the \
+         'beyond the paper' issue. The paper's 1.5 s gap must come from how its loops sit in the \
+         band, which its figures do not resolve."
+    );
+    println!("\nFigures: target/paper_control/*.png and *.svg");
     println!("\n| paper (simulated) | ours |");
     println!("|---|---|");
     println!("| PID holds 12.3 s (Fig. 9) | {hold:.2} s (τr calibrated to {tau_r:.2} s) |");

@@ -1,5 +1,7 @@
 #![doc = include_str!("../README.md")]
 
+pub mod figure;
+
 pub use ipmc_control as control;
 pub use ipmc_ident as ident;
 pub use ipmc_plant as plant;
