@@ -43,9 +43,8 @@
 //! - [`tune`]: Taguchi tuning of the PID gains and the MRAC's γ against the MSE, the hold time
 //!   or a saturation-penalised MSE, on closed-loop runs (linearly unstable PID gains rejected).
 //!
-//! `examples/paper_control.rs` reproduces the paper's simulated findings (and shows that eq. (2)
-//! as printed cannot saturate). Still to come (see the control issue): the PNG/SVG figures of
-//! Figs. 6–14.
+//! `examples/paper_control.rs` reproduces the paper's simulated findings — and shows that
+//! eq. (2) as printed cannot saturate — with the figures drawn by `ipmc::figure`.
 
 pub mod closed_loop;
 pub mod controller;
