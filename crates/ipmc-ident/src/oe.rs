@@ -156,7 +156,7 @@ pub fn output_error(data: &Dataset, spec: &ModelSpec, options: &OeOptions) -> Re
     let mut sim = Simulation::new(u.len());
     let start = crate::arx::arx(data, spec)?;
     let arx_cost = sim.cost(&start, u, y);
-    let arx_fit = fit_of(&sim, &start, u, y)?;
+    let arx_fit = fit_of(&mut sim, &start, u, y)?;
 
     // Stage 2: Steiglitz–McBride, keeping the best stable iterate.
     let mut best = (start.clone(), arx_cost);
@@ -191,7 +191,7 @@ pub fn output_error(data: &Dataset, spec: &ModelSpec, options: &OeOptions) -> Re
             what: "output-error start (no stable model)",
         });
     }
-    let sm_fit = fit_of(&sim, &best.0, u, y)?;
+    let sm_fit = fit_of(&mut sim, &best.0, u, y)?;
 
     // Stage 3: Levenberg–Marquardt on eq. (1).
     let (model, lm_iterations, termination) = levenberg_marquardt(best.0, best.1, u, y, options)?;
@@ -247,13 +247,12 @@ impl Simulation {
     }
 }
 
-fn fit_of(sim: &Simulation, model: &PolyModel, u: &[f64], y: &[f64]) -> Result<f64> {
-    let mut s = Simulation::new(u.len());
-    let _ = sim;
-    if !is_stable(&model.f) || !s.run(model, u) {
+/// Fit % of `model`'s simulation, reusing `sim`'s buffer (−∞ for an unusable model).
+fn fit_of(sim: &mut Simulation, model: &PolyModel, u: &[f64], y: &[f64]) -> Result<f64> {
+    if !is_stable(&model.f) || !sim.run(model, u) {
         return Ok(f64::NEG_INFINITY);
     }
-    metrics::fit_percent(y, &s.yhat)
+    metrics::fit_percent(y, &sim.yhat)
 }
 
 fn denominator(f: &[f64]) -> Vec<f64> {
