@@ -47,6 +47,8 @@ import time
 from math import comb
 from pathlib import Path
 
+from peer_common import cpu_model
+
 import numpy as np
 import scipy
 from scipy.optimize import least_squares
@@ -252,17 +254,6 @@ def timed(fn, runs: int, slow: float):
         fn()
         times.append(time.perf_counter() - t0)
     return result, statistics.median(times), runs
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main() -> int:

@@ -32,6 +32,8 @@ import statistics
 import sys
 import timeit
 
+from peer_common import cpu_model
+
 import numpy as np
 import scipy
 from scipy.signal import lfilter
@@ -103,17 +105,6 @@ def bench(fn, n_samples: int, repeats: int, warmup: int) -> dict:
         "warmup": warmup,
         "samples": n_samples,
     }
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main() -> int:

@@ -9,6 +9,18 @@ fn ipmc(args: &[&str]) -> std::process::Output {
         .expect("run ipmc")
 }
 
+/// A successful run's stdout, which must be exactly one JSON object.
+fn json_of(out: &std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(stdout.trim().lines().count(), 1, "{stdout}");
+    serde_json::from_str(stdout.trim()).unwrap()
+}
+
 fn tmp(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("ipmc-cli-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -240,13 +252,7 @@ fn simulate_reports_the_hold_time() {
         path.to_str().unwrap(),
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    let v = json_of(&out);
     // The relaxing strip needs an ever-growing voltage: it saturates and lets go near 12.5 s.
     let hold = v["hold_time_s"].as_f64().unwrap();
     let sat = v["saturation_time_s"].as_f64().unwrap();
@@ -268,8 +274,7 @@ fn simulate_reports_the_hold_time() {
         "5",
         "--json",
     ]);
-    let v: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    let v = json_of(&out);
     assert_eq!(v["hold_time_s"], serde_json::Value::Null);
     assert_eq!(v["held_to_end"], true);
 }
@@ -364,13 +369,7 @@ fn simulate_mrac() {
         "20",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    let v = json_of(&out);
     let hold = v["hold_time_s"].as_f64().unwrap();
     assert!(hold > 10.0 && hold < 15.0, "{v}");
     let three = ipmc(&[
@@ -390,13 +389,7 @@ fn simulate_mrac() {
 #[test]
 fn tune_prints_gains_and_the_sn_table() {
     let out = ipmc(&["tune", "--controller", "pid", "--iterations", "3", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    let v = json_of(&out);
     assert!(v["gains"]["kp"].is_number());
     assert!(v["cost"].as_f64().unwrap() > 10.0, "{v}");
     assert_eq!(v["sn_table"].as_array().unwrap().len(), 3);
