@@ -12,6 +12,8 @@ use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, p
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
 use ipmc::plant::{self, DiscreteSystem, IpmcModel, Saturation, model, signals::Signal};
 
+mod vision;
+
 /// Identify, control and film ionic polymer-metal composite (IPMC) actuators.
 #[derive(Debug, Parser)]
 #[command(name = "ipmc", version, about, long_about = None)]
@@ -33,6 +35,14 @@ enum Command {
     /// Tune the PID gains or the MRAC adaptation gains by the Taguchi method on a closed-loop
     /// simulation, and print the chosen gains, the cost and the S/N table.
     Tune(TuneArgs),
+    /// Track the strip's free end in camera frames (images or Y4M video) and write
+    /// `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status` as CSV.
+    Track(vision::TrackArgs),
+    /// Render a synthetic camera sequence of a driven strip: `frames/`, `signals.csv`,
+    /// `truth.csv`.
+    Render(vision::RenderArgs),
+    /// Calibrate the camera from checkerboard images (Zhang's method with distortion).
+    Calibrate(vision::CalibrateArgs),
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -256,7 +266,7 @@ struct PlantArgs {
 
 /// A one-line error for the user.
 #[derive(Debug)]
-struct CliError(String);
+pub(crate) struct CliError(pub(crate) String);
 
 impl From<plant::Error> for CliError {
     fn from(e: plant::Error) -> Self {
@@ -283,6 +293,9 @@ fn main() -> ExitCode {
         Command::Identify(args) => run_identify(&args),
         Command::Simulate(args) => run_simulate(&args),
         Command::Tune(args) => run_tune(&args),
+        Command::Track(args) => vision::run_track(&args),
+        Command::Render(args) => vision::run_render(&args),
+        Command::Calibrate(args) => vision::run_calibrate(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -356,7 +369,7 @@ fn run_plant(args: &PlantArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn finite_or_null(v: f64) -> serde_json::Value {
+pub(crate) fn finite_or_null(v: f64) -> serde_json::Value {
     if v.is_finite() {
         serde_json::json!(v)
     } else {
@@ -364,7 +377,7 @@ fn finite_or_null(v: f64) -> serde_json::Value {
     }
 }
 
-fn open_out(path: &Path) -> Result<Box<dyn Write>, CliError> {
+pub(crate) fn open_out(path: &Path) -> Result<Box<dyn Write>, CliError> {
     if path == Path::new("-") {
         return Ok(Box::new(std::io::BufWriter::new(std::io::stdout().lock())));
     }

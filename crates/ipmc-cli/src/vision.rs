@@ -1,0 +1,514 @@
+//! `ipmc render`, `ipmc track` and `ipmc calibrate`: the camera side of the toolkit.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use clap::ValueEnum;
+use ipmc::plant::signals::Signal;
+use ipmc::vision::calib::{self, Calibration, Checkerboard, PixelScale};
+use ipmc::vision::pipeline::{LearnLength, SideData, TrackOptions, track_source};
+use ipmc::vision::route::RouteConfig;
+use ipmc::vision::signals::Signals;
+use ipmc::vision::source::{self, FrameSource, ImageSequence};
+use ipmc::vision::synth::{self, Renderer, Scene, SequenceSpec, TruthRow};
+use ipmc::vision::tracker::{SearchMode, Status};
+use ipmc::vision::{self as vision, overlay};
+use rayon::prelude::*;
+
+use crate::{CliError, finite_or_null, open_out};
+
+impl From<vision::Error> for CliError {
+    fn from(e: vision::Error) -> Self {
+        CliError(e.to_string())
+    }
+}
+
+/// Where the strip is clamped in the image (its free end points the other way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum ClampSide {
+    /// Clamped at the top, hanging down.
+    Top,
+    /// Clamped at the bottom, standing up.
+    Bottom,
+    /// Clamped on the left, pointing right.
+    Left,
+    /// Clamped on the right, pointing left.
+    Right,
+}
+
+impl ClampSide {
+    /// Unit direction from the clamp to the free end in image coordinates (y down).
+    fn outward(self) -> [f64; 2] {
+        match self {
+            ClampSide::Top => [0.0, 1.0],
+            ClampSide::Bottom => [0.0, -1.0],
+            ClampSide::Left => [1.0, 0.0],
+            ClampSide::Right => [-1.0, 0.0],
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum SearchKind {
+    /// Small overlapping regions along the learnt route, chosen from the current (the paper's).
+    Small,
+    /// The whole frame every frame (the baseline).
+    Full,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct RenderArgs {
+    /// Output directory: gets `frames/`, `signals.csv` and `truth.csv`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Length of the sequence in seconds.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Camera frame rate (frames per second).
+    #[arg(long, default_value_t = 60.0)]
+    fps: f64,
+    /// Pixel noise σ in grey levels.
+    #[arg(long, default_value_t = 4.0)]
+    noise: f64,
+    /// Hard mode: ±10 % flicker, a bubble crossing the route, dropped frames, a 3 mm jump.
+    #[arg(long)]
+    hard: bool,
+    /// Drive voltage, e.g. `sine:0.5:1.5` (Hz, V; the default), `square:0.1:1`, `step:1`.
+    #[arg(long, default_value = "sine:0.5:1.5")]
+    drive: String,
+    /// Where the strip is clamped.
+    #[arg(long, value_enum, default_value = "top")]
+    clamp: ClampSide,
+    /// Seed of the texture, noise and flicker.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct TrackArgs {
+    /// The frames: a directory of images (png, jpg, tif, bmp; natural order), a .y4m file, or
+    /// `-` for a YUV4MPEG2 stream on stdin (`ffmpeg -i clip.mp4 -pix_fmt gray -f
+    /// yuv4mpegpipe -`).
+    #[arg(long)]
+    frames: PathBuf,
+    /// Drive signals recorded with the frames: CSV `t_s,voltage_v,current_ma`, one row per
+    /// frame. Its t_s are the frame times (unless --timestamps is given); its current picks
+    /// the regions to search. Without it the tracker predicts from motion alone.
+    #[arg(long)]
+    signals: Option<PathBuf>,
+    /// Frame times: CSV with a `t_s` column, one row per frame.
+    #[arg(long)]
+    timestamps: Option<PathBuf>,
+    /// Frame rate when no file gives the times (default: the video's, else 60).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Learn the route from the first S seconds (default: until the swept area settles,
+    /// 1–5 s).
+    #[arg(long)]
+    learn_seconds: Option<f64>,
+    /// Scale in mm per pixel (the paper's 0.09 by default).
+    #[arg(long, conflicts_with = "calibration")]
+    mm_per_px: Option<f64>,
+    /// A camera calibration from `ipmc calibrate` (board laid in the strip's plane in its
+    /// first view).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Search small regions (the paper's method) or the full frame.
+    #[arg(long, value_enum, default_value = "small")]
+    search: SearchKind,
+    /// Side of a search region (px).
+    #[arg(long, default_value_t = 48.0)]
+    region_px: f64,
+    /// Fraction of a region's side shared with its neighbour.
+    #[arg(long, default_value_t = 0.5)]
+    overlap: f64,
+    /// Where the strip is clamped (default: learnt from the motion).
+    #[arg(long, value_enum)]
+    clamp: Option<ClampSide>,
+    /// Output CSV `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status` (`-` for stdout).
+    #[arg(long)]
+    out: PathBuf,
+    /// Write annotated frames (route, regions, searched window, edges, tip) as PNG here.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct CalibrateArgs {
+    /// Directory of checkerboard images (natural order; the first is the measurement plane).
+    #[arg(long)]
+    images: PathBuf,
+    /// Inner corners per row x per column, e.g. 9x6 (OpenCV's convention).
+    #[arg(long)]
+    board: String,
+    /// Side of a square in mm.
+    #[arg(long)]
+    square_mm: f64,
+    /// Write the calibration as JSON here (for `ipmc track --calibration`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Also estimate the third radial coefficient k3.
+    #[arg(long)]
+    k3: bool,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> CliError + '_ {
+    move |e| CliError(format!("{}: {e}", path.display()))
+}
+
+pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
+    let mut scene = if args.hard {
+        Scene::hard()
+    } else {
+        Scene::default()
+    };
+    scene.noise_sigma = args.noise;
+    scene.seed = args.seed;
+    let (w, h) = (f64::from(scene.width_px), f64::from(scene.height_px));
+    let (clamp_px, angle) = match args.clamp {
+        ClampSide::Top => (scene.clamp_px, std::f64::consts::FRAC_PI_2),
+        ClampSide::Bottom => (
+            [0.5 * w, h - scene.clamp_px[1]],
+            -std::f64::consts::FRAC_PI_2,
+        ),
+        ClampSide::Left => ([scene.clamp_px[1] + 100.0, 0.5 * h], 0.0),
+        ClampSide::Right => (
+            [w - scene.clamp_px[1] - 100.0, 0.5 * h],
+            std::f64::consts::PI,
+        ),
+    };
+    scene.clamp_px = clamp_px;
+    scene.rest_angle_rad = angle;
+    if args.clamp != ClampSide::Top {
+        // The hard mode's bubble path is laid out for the hanging strip.
+        scene.bubble = None;
+    }
+    let drive: Signal = args.drive.parse()?;
+    let spec = SequenceSpec {
+        fps: args.fps,
+        duration_s: args.seconds,
+        drive,
+        ..SequenceSpec::with_scene(scene)
+    };
+    let samples = synth::simulate_sequence(&spec)?;
+    let frames_dir = args.out.join("frames");
+    std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
+    let delivered: Vec<_> = samples.iter().filter(|s| !s.dropped).copied().collect();
+    eprintln!(
+        "ipmc render: {} frames ({} dropped) at {} fps into {}",
+        delivered.len(),
+        samples.len() - delivered.len(),
+        args.fps,
+        frames_dir.display()
+    );
+    let renderer = Renderer::new(spec.scene.clone())?;
+    // Frames are independent: render and encode them in parallel, one renderer per chunk.
+    let truth: Vec<TruthRow> = delivered
+        .par_chunks(16)
+        .map(|chunk| -> Result<Vec<TruthRow>, CliError> {
+            let mut r = renderer.clone();
+            let mut img = synth::GrayImage::new(1, 1);
+            let mut rows = Vec::with_capacity(chunk.len());
+            for s in chunk {
+                let t = r.render_into(s.frame, s.tip_lateral_mm, &mut img)?;
+                let path = frames_dir.join(format!("frame_{:05}.png", s.frame));
+                img.save(&path)
+                    .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+                rows.push(TruthRow::new(s.frame, s.t_s, &t));
+            }
+            Ok(rows)
+        })
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .flatten()
+        .collect();
+    let signals = Signals::from_columns(
+        delivered.iter().map(|s| s.t_s).collect(),
+        delivered.iter().map(|s| s.voltage_v).collect(),
+        delivered.iter().map(|s| s.current_ma).collect(),
+    )?;
+    let signals_path = args.out.join("signals.csv");
+    signals.write_csv(&signals_path)?;
+    let truth_path = args.out.join("truth.csv");
+    synth::write_truth_csv(&truth_path, &truth)?;
+    eprintln!(
+        "ipmc render: wrote {} and {}",
+        signals_path.display(),
+        truth_path.display()
+    );
+    if args.json {
+        let occluded = truth.iter().filter(|t| t.occluded).count();
+        println!(
+            "{}",
+            serde_json::json!({
+                "frames": delivered.len(),
+                "dropped": samples.len() - delivered.len(),
+                "occluded": occluded,
+                "fps": args.fps,
+                "mm_per_px": spec.scene.mm_per_px,
+                "frames_dir": frames_dir.display().to_string(),
+                "signals": signals_path.display().to_string(),
+                "truth": truth_path.display().to_string(),
+            })
+        );
+    }
+    Ok(())
+}
+
+/// Pixel → mm for the displacement column.
+enum Scale {
+    Uniform(PixelScale),
+    Camera(Box<Calibration>),
+}
+
+impl Scale {
+    /// Displacement (mm) of `p` from `p0` along the image direction `lateral`.
+    fn displacement_mm(&self, p0: [f64; 2], p: [f64; 2], lateral: [f64; 2]) -> f64 {
+        match self {
+            Scale::Uniform(s) => s.to_mm((p[0] - p0[0]) * lateral[0] + (p[1] - p0[1]) * lateral[1]),
+            Scale::Camera(c) => {
+                // The lateral direction in the plane: where a pixel step along it lands.
+                let a = c.plane_mm(p0);
+                let b = c.plane_mm([p0[0] + lateral[0], p0[1] + lateral[1]]);
+                let q = c.plane_mm(p);
+                let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+                let n = dx.hypot(dy);
+                ((q[0] - a[0]) * dx + (q[1] - a[1]) * dy) / n
+            }
+        }
+    }
+}
+
+pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
+    if args.json && args.out == Path::new("-") {
+        return Err(CliError(
+            "--json and --out - both want stdout: write the CSV to a file".into(),
+        ));
+    }
+    let scale = match (&args.calibration, args.mm_per_px) {
+        (Some(path), _) => Scale::Camera(Box::new(Calibration::load_json(path)?)),
+        (None, Some(mm)) => Scale::Uniform(PixelScale::new(mm)?),
+        (None, None) => Scale::Uniform(PixelScale::paper()),
+    };
+    let mut frames = source::open_frames(&args.frames)?;
+    let fps = args.fps.or(frames.fps()).unwrap_or(60.0);
+    let signals = match &args.signals {
+        Some(p) => Some((p.clone(), Signals::read_csv(p)?)),
+        None => None,
+    };
+    let timestamps = match &args.timestamps {
+        Some(p) => {
+            let t = match frames.frame_count() {
+                Some(n) => source::read_timestamps_csv(p, n)?,
+                None => source::Timestamps::read_csv_any(p)?.into_vec(),
+            };
+            Some((p.clone(), t))
+        }
+        None => None,
+    };
+    // Frame times: the timestamps file, else the signals' t_s, else i/fps.
+    let times: Option<(PathBuf, Vec<f64>)> = match (&timestamps, &signals) {
+        (Some((p, t)), _) => Some((p.clone(), t.clone())),
+        (None, Some((p, s))) => Some((p.clone(), s.t_s().to_vec())),
+        (None, None) => None,
+    };
+    if let (Some(n), Some((p, s))) = (frames.frame_count(), &signals) {
+        let frame_times: Vec<f64> = match &timestamps {
+            Some((_, t)) => t.clone(),
+            None => s.t_s().to_vec(),
+        };
+        if frame_times.len() != n {
+            return Err(vision::Error::FramesMismatch {
+                path: p.clone(),
+                message: format!(
+                    "{} has {} rows for {n} frames",
+                    p.file_name().map_or_else(
+                        || p.display().to_string(),
+                        |f| f.to_string_lossy().into_owned()
+                    ),
+                    frame_times.len()
+                ),
+            }
+            .into());
+        }
+        s.check_frames(p, &frame_times)?;
+    }
+    let mut options = TrackOptions {
+        route: RouteConfig {
+            region_px: args.region_px,
+            overlap: args.overlap,
+            outward: args.clamp.map(ClampSide::outward),
+        },
+        learn: args
+            .learn_seconds
+            .map_or(LearnLength::Auto, LearnLength::Seconds),
+        ..TrackOptions::default()
+    };
+    options.tracker.search = match args.search {
+        SearchKind::Small => SearchMode::Small,
+        SearchKind::Full => SearchMode::Full,
+    };
+    if let Some(dir) = &args.overlay {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+    }
+    let side = SideData {
+        times: times.as_ref().map(|(p, t)| (p.as_path(), t.as_slice())),
+        current_ma: signals.as_ref().map(|(p, s)| (p.as_path(), s.current_ma())),
+    };
+    let mut writer = open_out(&args.out)?;
+    let out_err = io(&args.out);
+    writeln!(writer, "frame,t_s,tip_x_px,tip_y_px,displacement_mm,status").map_err(&out_err)?;
+    let mut reference: Option<[f64; 2]> = None;
+    let mut rgb = image::RgbImage::new(1, 1);
+    eprintln!(
+        "ipmc track: {} ({}x{} px), {} search",
+        frames.path().display(),
+        frames.width(),
+        frames.height(),
+        match args.search {
+            SearchKind::Small => "small-region",
+            SearchKind::Full => "full-frame",
+        }
+    );
+    let summary = track_source(
+        frames.as_mut(),
+        fps,
+        side,
+        &options,
+        |record, img, tracker| {
+            let m = &record.measurement;
+            let lateral = tracker.route().lateral();
+            let has_pos = m.status != Status::Lost;
+            if m.status == Status::Ok && reference.is_none() {
+                reference = Some([m.x_px, m.y_px]);
+            }
+            let disp = match (reference, has_pos) {
+                (Some(p0), true) => {
+                    format!("{}", scale.displacement_mm(p0, [m.x_px, m.y_px], lateral))
+                }
+                _ => String::new(),
+            };
+            let (x, y) = if has_pos {
+                (format!("{}", m.x_px), format!("{}", m.y_px))
+            } else {
+                (String::new(), String::new())
+            };
+            writeln!(
+                writer,
+                "{},{},{x},{y},{disp},{}",
+                record.index, record.t_s, m.status
+            )
+            .map_err(|e| vision::Error::Io {
+                path: args.out.clone(),
+                message: e.to_string(),
+            })?;
+            if let Some(dir) = &args.overlay {
+                overlay::draw_overlay(img, tracker.route(), m, &mut rgb);
+                let path = dir.join(format!("overlay_{:05}.png", record.index));
+                rgb.save(&path).map_err(|e| vision::Error::Io {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })?;
+            }
+            Ok(())
+        },
+    )?;
+    writer.flush().map_err(&out_err)?;
+    eprintln!(
+        "ipmc track: {} frames ({} learning), {} lost, {} predicted; median {:.4} ms/frame, \
+         decode {:.3} ms/frame; wrote {}",
+        summary.frames,
+        summary.learn_frames,
+        summary.lost,
+        summary.predicted,
+        summary.process_ms_quantile(0.5),
+        summary.decode_ms_mean(),
+        args.out.display()
+    );
+    if args.json {
+        let route = &summary.route;
+        println!(
+            "{}",
+            serde_json::json!({
+                "frames": summary.frames,
+                "lost": summary.lost,
+                "predicted": summary.predicted,
+                "median_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.5)),
+                "p95_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.95)),
+                "decode_ms_per_frame": finite_or_null(summary.decode_ms_mean()),
+                "learn_frames": summary.learn_frames,
+                "learn_ms": 1e3 * summary.learn_s,
+                "search": match args.search { SearchKind::Small => "small", SearchKind::Full => "full" },
+                "regions": route.regions().len(),
+                "outward": route.outward(),
+                "out": args.out.display().to_string(),
+            })
+        );
+    }
+    Ok(())
+}
+
+pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
+    let board = Checkerboard::parse(&args.board, args.square_mm)?;
+    let mut seq = ImageSequence::open(&args.images)?;
+    let mut views = Vec::new();
+    let mut names = Vec::new();
+    while let Some((i, img)) = seq.read_next()? {
+        let name = seq.frame_name(i);
+        let corners =
+            calib::find_corners(&img, &board).map_err(|e| CliError(format!("{name}: {e}")))?;
+        eprintln!("ipmc calibrate: {name}: {} corners", corners.len());
+        views.push(corners);
+        names.push(name);
+    }
+    let options = calib::CalibrateOptions {
+        estimate_k3: args.k3,
+        ..calib::CalibrateOptions::default()
+    };
+    let c = calib::calibrate_with(&views, &board, seq.width(), seq.height(), &options)?;
+    if let Some(out) = &args.out {
+        c.save_json(out)?;
+        eprintln!("ipmc calibrate: wrote {}", out.display());
+    }
+    let cam = &c.camera;
+    eprintln!(
+        "ipmc calibrate: {} views, RMS {:.4} px; fx {:.3} fy {:.3} cx {:.3} cy {:.3}; \
+         k1 {:.5} k2 {:.5} p1 {:.6} p2 {:.6}; {:.5} mm/px at the image centre",
+        views.len(),
+        c.rms_px,
+        cam.fx,
+        cam.fy,
+        cam.cx,
+        cam.cy,
+        cam.k1,
+        cam.k2,
+        cam.p1,
+        cam.p2,
+        c.mm_per_px_at([cam.cx, cam.cy])
+    );
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "views": views.len(),
+                "rms_px": c.rms_px,
+                "per_view_rms_px": c.per_view_rms_px,
+                "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
+                "k1": cam.k1, "k2": cam.k2, "k3": cam.k3, "p1": cam.p1, "p2": cam.p2,
+                "mm_per_px_centre": c.mm_per_px_at([cam.cx, cam.cy]),
+                "images": names,
+                "out": args.out.as_ref().map(|p| p.display().to_string()),
+            })
+        );
+    }
+    Ok(())
+}

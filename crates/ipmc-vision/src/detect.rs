@@ -1,0 +1,837 @@
+//! The detector: edges in a search window, then the sub-pixel free end of the strip.
+//!
+//! Two steps, both free functions over `image::GrayImage`:
+//!
+//! 1. [`find_extreme_edge`]: the L1 gradient `|I(x+1) − I(x−1)| + |I(y+1) − I(y−1)|` in a
+//!    [`Window`] only, thresholded (feature edges), and the edge pixel farthest along the
+//!    outward direction of the strip (from clamp to free end) — the coarse free edge. Noise
+//!    pixels are rejected by requiring two edge neighbours (edges are connected, noise is not).
+//!    [`edge_axis`] gives the strip's direction there from the principal axis of the nearby edges.
+//! 2. [`refine_tip`]: the centre of the free-edge region, sub-pixel. In a small box aligned with
+//!    the strip (s along it, t across), a plane fitted to the background *flanks* on both sides
+//!    is subtracted, leaving the strip's darkness `w` (its contrast × coverage). Then
+//!    - the centreline is the `w`-weighted regression of t on s over the last
+//!      [`DetectorParams::fit_length_px`] before the end — the edge centre, so the strip's
+//!      thickness cancels (the paper's thickness correction);
+//!    - the end is where the mass runs out: with λ the mass per pixel of length just before
+//!      the end and `M` the mass beyond a line s₀ inside the strip, the end is s₀ + M/λ.
+//!      Mass is conserved by anti-aliasing and optical blur, so this is unbiased for any blur.
+//!
+//!    Both are iterated in the updated frame until the tip moves < 0.005 px. The result is
+//!    checked ([`Miss`] says why it was rejected): clutter in the flanks (a bubble), a mass per
+//!    length unlike the learnt strip (occlusion), mass beyond the end (another object), or no
+//!    convergence.
+//!
+//! # Pixel convention
+//! The centre of pixel column c is x = c, of row r is y = r (0-based, y down).
+//!
+//! ```
+//! use image::GrayImage;
+//! use ipmc_vision::detect::{find_extreme_edge, refine_tip, DetectorParams, Window};
+//!
+//! // A dark vertical bar 3 px wide (x in 18.5..21.5) ending at y = 30.5 on a bright background.
+//! let img = GrayImage::from_fn(40, 48, |x, y| {
+//!     image::Luma([if (19..=21).contains(&x) && y <= 30 { 40 } else { 200 }])
+//! });
+//! let outward = [0.0, 1.0]; // the strip hangs down: its free end points to +y
+//! let params = DetectorParams::default();
+//! let (cx, cy) = find_extreme_edge(&img, Window::full(&img), params.edge_threshold, outward)
+//!     .expect("an edge");
+//! let fit = refine_tip(&img, &params, [cx as f64, cy as f64], outward).expect("a tip");
+//! assert!((fit.x_px - 20.0).abs() < 0.01 && (fit.y_px - 30.5).abs() < 0.01);
+//! ```
+
+use image::GrayImage;
+
+/// A rectangle of pixels, half-open: columns `x0..x1`, rows `y0..y1`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Window {
+    /// First column.
+    pub x0: u32,
+    /// First row.
+    pub y0: u32,
+    /// One past the last column.
+    pub x1: u32,
+    /// One past the last row.
+    pub y1: u32,
+}
+
+impl Window {
+    /// The whole image.
+    pub fn full(img: &GrayImage) -> Self {
+        Self {
+            x0: 0,
+            y0: 0,
+            x1: img.width(),
+            y1: img.height(),
+        }
+    }
+
+    /// The square of side `size_px` centred on `centre_px`, clipped to a `width`×`height`
+    /// image (possibly empty if it lies outside).
+    pub fn centred(centre_px: [f64; 2], size_px: f64, width: u32, height: u32) -> Self {
+        let half = 0.5 * size_px;
+        let clip = |v: f64, max: u32| -> u32 {
+            if v.is_nan() || v <= 0.0 {
+                0
+            } else {
+                (v.round() as u64).min(u64::from(max)) as u32
+            }
+        };
+        Self {
+            x0: clip(centre_px[0] - half, width),
+            y0: clip(centre_px[1] - half, height),
+            x1: clip(centre_px[0] + half, width),
+            y1: clip(centre_px[1] + half, height),
+        }
+    }
+
+    /// The smallest window holding both.
+    pub fn union(&self, other: &Window) -> Window {
+        if self.is_empty() {
+            return *other;
+        }
+        if other.is_empty() {
+            return *self;
+        }
+        Window {
+            x0: self.x0.min(other.x0),
+            y0: self.y0.min(other.y0),
+            x1: self.x1.max(other.x1),
+            y1: self.y1.max(other.y1),
+        }
+    }
+
+    /// Width (px).
+    pub fn width(&self) -> u32 {
+        self.x1.saturating_sub(self.x0)
+    }
+
+    /// Height (px).
+    pub fn height(&self) -> u32 {
+        self.y1.saturating_sub(self.y0)
+    }
+
+    /// Number of pixels.
+    pub fn area(&self) -> u64 {
+        u64::from(self.width()) * u64::from(self.height())
+    }
+
+    /// True when it holds no pixel.
+    pub fn is_empty(&self) -> bool {
+        self.width() == 0 || self.height() == 0
+    }
+
+    /// Whether the point (x, y) in pixel coordinates lies inside (pixel footprints included).
+    pub fn contains(&self, p: [f64; 2]) -> bool {
+        p[0] >= f64::from(self.x0) - 0.5
+            && p[0] < f64::from(self.x1) - 0.5
+            && p[1] >= f64::from(self.y0) - 0.5
+            && p[1] < f64::from(self.y1) - 0.5
+    }
+}
+
+/// Whether the strip is darker (back-lit, the usual case) or brighter than its background.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Polarity {
+    /// The strip is darker than the background.
+    #[default]
+    Dark,
+    /// The strip is brighter than the background.
+    Bright,
+}
+
+impl Polarity {
+    /// +1 for dark (darkness = background − intensity), −1 for bright.
+    pub fn sign(self) -> f64 {
+        match self {
+            Polarity::Dark => 1.0,
+            Polarity::Bright => -1.0,
+        }
+    }
+}
+
+/// Settings of the detector. Most are learnt from the footage by the route learner
+/// ([`crate::route`]); the defaults suit a ~3 px thick strip and are only a starting point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorParams {
+    /// Strip darker or brighter than the background.
+    pub polarity: Polarity,
+    /// L1 gradient threshold in grey levels for a pixel to be a feature edge. The route
+    /// learner sets it to the larger of 6 noise σ of the L1 gradient (a false edge per ~10⁷
+    /// pixels) and 30 % of the strip's edge gradient (texture and flicker stay below it).
+    pub edge_threshold: i32,
+    /// Half-width of the band around the centreline holding the strip (px): half the strip's
+    /// measured width plus 1.5 px for the blur tails and anti-aliasing.
+    pub half_band_px: f64,
+    /// Width of the background flanks each side of the band (px) used for the background plane.
+    pub flank_px: f64,
+    /// Length of strip before the end over which the centreline parabola is fitted (px): long
+    /// enough to average the noise of ~24 cross-sections, short enough to stay in a search
+    /// region and for the strip's arc to be a parabola to < 0.001 px.
+    pub fit_length_px: f64,
+    /// How far beyond the end the box reaches (px): the end's blur plus room to see clutter.
+    pub beyond_px: f64,
+    /// Learnt strip mass per pixel of length divided by the local background level (flicker
+    /// cancels in the ratio); `None` before learning (no mass check).
+    pub mass_ratio: Option<f64>,
+    /// Allowed relative deviation of the mass ratio from the learnt one (0.3 = ±30 %): partial
+    /// occlusion or a merged object changes it by more; flicker and noise change it by less.
+    pub mass_tolerance: f64,
+    /// Noise σ of the footage in grey levels (sets the clutter test).
+    pub noise_sigma: f64,
+    /// Learnt strip contrast (grey levels, positive).
+    pub contrast: f64,
+    /// Largest RMS (grey levels) of the background flanks about their fitted surface before a
+    /// detection is rejected as [`Miss::Clutter`]. `None` uses 2σ + 6 % of the contrast; the
+    /// route learner sets 1.5 × the median seen while learning + 1 grey level, so it adapts
+    /// to the footage's own noise and texture (a bubble rim beside the end adds far more).
+    pub flank_rms_limit: Option<f64>,
+}
+
+impl Default for DetectorParams {
+    fn default() -> Self {
+        Self {
+            polarity: Polarity::Dark,
+            edge_threshold: 40,
+            half_band_px: 4.0,
+            flank_px: 4.0,
+            fit_length_px: 24.0,
+            beyond_px: 6.0,
+            mass_ratio: None,
+            mass_tolerance: 0.3,
+            noise_sigma: 4.0,
+            contrast: 100.0,
+            flank_rms_limit: None,
+        }
+    }
+}
+
+/// Why a detection was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Miss {
+    /// No feature edge in the window.
+    NoEdges,
+    /// The fitting box around the candidate leaves the frame.
+    OutOfFrame,
+    /// No strip mass where the edges are (wrong polarity, or an edge of something else).
+    NoStrip,
+    /// The background flanks are not smooth: something (a bubble) is next to the end.
+    Clutter,
+    /// Mass per length unlike the learnt strip: the end is partly hidden or merged.
+    Mass,
+    /// Mass beyond the end: another object continues past it.
+    Beyond,
+    /// The iteration did not settle.
+    NoConvergence,
+}
+
+impl std::fmt::Display for Miss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Miss::NoEdges => "no edges",
+            Miss::OutOfFrame => "fit box leaves the frame",
+            Miss::NoStrip => "no strip mass",
+            Miss::Clutter => "clutter next to the end",
+            Miss::Mass => "mass per length unlike the strip",
+            Miss::Beyond => "mass beyond the end",
+            Miss::NoConvergence => "no convergence",
+        })
+    }
+}
+
+/// A located free end.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TipFit {
+    /// Tip x (px): the centre of the free end, on the centreline.
+    pub x_px: f64,
+    /// Tip y (px).
+    pub y_px: f64,
+    /// Unit direction of the strip at its end, pointing out of the free end.
+    pub axis: [f64; 2],
+    /// Strip mass per pixel of length (grey levels × px).
+    pub mass_per_px: f64,
+    /// Local background level (grey levels).
+    pub background: f64,
+    /// RMS of the flank pixels about their plane (grey levels).
+    pub flank_rms: f64,
+    /// Width of the strip's cross-section: √12 × its weighted standard deviation (px); blur
+    /// widens it slightly.
+    pub width_px: f64,
+    /// Iterations used.
+    pub iterations: u32,
+}
+
+impl TipFit {
+    /// Mass per length over background, the flicker-free signature of the strip.
+    pub fn mass_ratio(&self) -> f64 {
+        self.mass_per_px / self.background.abs().max(1.0)
+    }
+}
+
+#[inline]
+fn at(raw: &[u8], stride: usize, x: usize, y: usize) -> i32 {
+    i32::from(raw[y * stride + x])
+}
+
+/// L1 gradient at an interior pixel.
+#[inline]
+fn grad_l1(raw: &[u8], stride: usize, x: usize, y: usize) -> i32 {
+    (at(raw, stride, x + 1, y) - at(raw, stride, x - 1, y)).abs()
+        + (at(raw, stride, x, y + 1) - at(raw, stride, x, y - 1)).abs()
+}
+
+/// The feature edge pixel farthest along `outward` in `window`, as (column, row).
+///
+/// Feature edges: interior pixels whose L1 gradient exceeds `threshold` (grey levels) and that
+/// have at least two such pixels among their 8 neighbours. `outward` need not be normalised.
+/// Does not allocate; cost ≈ one gradient per pixel of the window.
+pub fn find_extreme_edge(
+    img: &GrayImage,
+    window: Window,
+    threshold: i32,
+    outward: [f64; 2],
+) -> Option<(u32, u32)> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if w < 3 || h < 3 {
+        return None;
+    }
+    let raw = img.as_raw().as_slice();
+    let x0 = (window.x0 as usize).max(1);
+    let y0 = (window.y0 as usize).max(1);
+    let x1 = (window.x1 as usize).min(w - 1);
+    let y1 = (window.y1 as usize).min(h - 1);
+    let mut best: Option<(u32, u32)> = None;
+    let mut best_p = f64::NEG_INFINITY;
+    for y in y0..y1 {
+        let row = &raw[y * w..(y + 1) * w];
+        let up = &raw[(y - 1) * w..y * w];
+        let down = &raw[(y + 1) * w..(y + 2) * w];
+        let py = outward[1] * y as f64;
+        for x in x0..x1 {
+            let g = (i32::from(row[x + 1]) - i32::from(row[x - 1])).abs()
+                + (i32::from(down[x]) - i32::from(up[x])).abs();
+            if g <= threshold {
+                continue;
+            }
+            let p = outward[0] * x as f64 + py;
+            if p <= best_p {
+                continue;
+            }
+            if edge_neighbours(raw, w, h, x, y, threshold) >= 2 {
+                best_p = p;
+                best = Some((x as u32, y as u32));
+            }
+        }
+    }
+    best
+}
+
+/// The most outward feature edge pixel of each separate structure in `window`: up to
+/// `out.len()` candidates (column, row), most outward first; returns how many were found.
+///
+/// Edge pixels within `merge_px` of a candidate belong to its structure (the candidate moves to
+/// the most outward of them); a new structure replaces the least outward candidate when the
+/// list is full. Same cost as [`find_extreme_edge`] and no allocation.
+pub fn find_extreme_edges(
+    img: &GrayImage,
+    window: Window,
+    threshold: i32,
+    outward: [f64; 2],
+    merge_px: f64,
+    out: &mut [(u32, u32)],
+) -> usize {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let k_max = out.len();
+    if w < 3 || h < 3 || k_max == 0 {
+        return 0;
+    }
+    let raw = img.as_raw().as_slice();
+    let x0 = (window.x0 as usize).max(1);
+    let y0 = (window.y0 as usize).max(1);
+    let x1 = (window.x1 as usize).min(w - 1);
+    let y1 = (window.y1 as usize).min(h - 1);
+    let merge2 = merge_px * merge_px;
+    let mut proj = [f64::NEG_INFINITY; 16];
+    let k_max = k_max.min(proj.len());
+    let mut count = 0usize;
+    for y in y0..y1 {
+        let row = &raw[y * w..(y + 1) * w];
+        let up = &raw[(y - 1) * w..y * w];
+        let down = &raw[(y + 1) * w..(y + 2) * w];
+        let py = outward[1] * y as f64;
+        for x in x0..x1 {
+            let g = (i32::from(row[x + 1]) - i32::from(row[x - 1])).abs()
+                + (i32::from(down[x]) - i32::from(up[x])).abs();
+            if g <= threshold {
+                continue;
+            }
+            let p = outward[0] * x as f64 + py;
+            // Worst kept candidate: a pixel below it (list full) cannot matter.
+            let worst = (0..count).min_by(|&a, &b| proj[a].total_cmp(&proj[b]));
+            if count == k_max && worst.is_some_and(|i| p <= proj[i]) {
+                // It may still extend a structure whose candidate is better: only if more
+                // outward than that candidate, which then is > worst too — handled below.
+                let near = (0..count).find(|&i| {
+                    let (cx, cy) = (f64::from(out[i].0), f64::from(out[i].1));
+                    (cx - x as f64).powi(2) + (cy - y as f64).powi(2) <= merge2
+                });
+                if near.is_none_or(|i| p <= proj[i]) {
+                    continue;
+                }
+            }
+            let near = (0..count).find(|&i| {
+                let (cx, cy) = (f64::from(out[i].0), f64::from(out[i].1));
+                (cx - x as f64).powi(2) + (cy - y as f64).powi(2) <= merge2
+            });
+            if let Some(i) = near {
+                if p <= proj[i] || edge_neighbours(raw, w, h, x, y, threshold) < 2 {
+                    continue;
+                }
+                out[i] = (x as u32, y as u32);
+                proj[i] = p;
+            } else {
+                if edge_neighbours(raw, w, h, x, y, threshold) < 2 {
+                    continue;
+                }
+                if count < k_max {
+                    out[count] = (x as u32, y as u32);
+                    proj[count] = p;
+                    count += 1;
+                } else if let Some(i) = worst {
+                    out[i] = (x as u32, y as u32);
+                    proj[i] = p;
+                }
+            }
+        }
+    }
+    // Most outward first.
+    for i in 1..count {
+        let mut j = i;
+        while j > 0 && proj[j] > proj[j - 1] {
+            proj.swap(j, j - 1);
+            out.swap(j, j - 1);
+            j -= 1;
+        }
+    }
+    count
+}
+
+/// Number of the 8 neighbours of (x, y) that are edge pixels (interior pixels only).
+fn edge_neighbours(raw: &[u8], w: usize, h: usize, x: usize, y: usize, threshold: i32) -> u32 {
+    let mut n = 0;
+    for dy in [-1i64, 0, 1] {
+        for dx in [-1i64, 0, 1] {
+            if dx == 0 && dy == 0 {
+                continue;
+            }
+            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+            if nx < 1 || ny < 1 || nx as usize >= w - 1 || ny as usize >= h - 1 {
+                continue;
+            }
+            if grad_l1(raw, w, nx as usize, ny as usize) > threshold {
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+/// The strip's direction at the coarse tip `(cx, cy)`: the principal axis of the feature edges
+/// within `radius_px`, signed to point along `outward`. `None` if fewer than 4 edges.
+///
+/// Used when there is no previous direction (first detection, re-acquisition): the two long
+/// sides of the strip dominate the edge cloud, so its axis is the strip's whatever corner of
+/// the end face the coarse tip is.
+pub fn edge_axis(
+    img: &GrayImage,
+    tip: (u32, u32),
+    radius_px: f64,
+    threshold: i32,
+    outward: [f64; 2],
+) -> Option<[f64; 2]> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if w < 3 || h < 3 {
+        return None;
+    }
+    let raw = img.as_raw().as_slice();
+    let r = radius_px.ceil().max(1.0) as i64;
+    let (cx, cy) = (i64::from(tip.0), i64::from(tip.1));
+    let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for y in (cy - r).max(1)..=(cy + r).min(h as i64 - 2) {
+        for x in (cx - r).max(1)..=(cx + r).min(w as i64 - 2) {
+            let (dx, dy) = ((x - cx) as f64, (y - cy) as f64);
+            if dx * dx + dy * dy > radius_px * radius_px {
+                continue;
+            }
+            if grad_l1(raw, w, x as usize, y as usize) > threshold {
+                n += 1.0;
+                sx += dx;
+                sy += dy;
+                sxx += dx * dx;
+                sxy += dx * dy;
+                syy += dy * dy;
+            }
+        }
+    }
+    if n < 4.0 {
+        return None;
+    }
+    let (mx, my) = (sx / n, sy / n);
+    let (cxx, cxy, cyy) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
+    // Major eigenvector of the 2×2 covariance.
+    let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    let mut axis = [angle.cos(), angle.sin()];
+    if axis[0] * outward[0] + axis[1] * outward[1] < 0.0 {
+        axis = [-axis[0], -axis[1]];
+    }
+    Some(axis)
+}
+
+/// Weight of the part of a pixel's footprint beyond the line s = s₀, with the footprint's
+/// extent along the axis `2·half` (a linear ramp: exact for an axis-aligned strip, within a
+/// few 1/100 px of exact for tilted ones).
+#[inline]
+fn ramp(s: f64, s0: f64, half: f64) -> f64 {
+    ((s - s0) / (2.0 * half) + 0.5).clamp(0.0, 1.0)
+}
+
+/// Maximum refinement iterations; in practice 2–4 are needed.
+const MAX_ITERATIONS: u32 = 8;
+/// The iteration stops when the tip moves less than this (px): well below the noise of one
+/// estimate (~0.03 px), so a further step would only re-sample the noise.
+const CONVERGED_PX: f64 = 0.02;
+/// After [`MAX_ITERATIONS`], a last step larger than this (px) means no convergence.
+const STALLED_PX: f64 = 0.1;
+/// Distance inside the end where the strip is at full mass (px): anti-aliasing (½ px) plus
+/// 3σ of a typical optical blur (σ ≈ 0.6 px).
+const END_GAP_PX: f64 = 2.5;
+/// How far past the current end estimate the mass is summed (px): the same blur tail.
+const END_TAIL_PX: f64 = 3.0;
+/// Length of strip before [`END_GAP_PX`] over which the mass per length λ is measured (px).
+const MASS_LENGTH_PX: f64 = 8.0;
+
+/// The sub-pixel free end, starting from a coarse tip `start` (px) and a strip direction `axis`
+/// (toward the free end). See the module docs for the method and [`Miss`] for rejections.
+/// Reads only a box of about `(fit_length + beyond) × 2(half_band + flank)` px around the end;
+/// does not allocate.
+///
+/// The centreline is fitted as a parabola t = α + βs + γs² (s along the current axis, t
+/// across, both from the current estimate) over the last `fit_length_px` up to the end: a bent
+/// strip's arc needs the γ term (a straight-line fit over 24 px would be off by κL²/12 ≈
+/// 0.08 px at the strip's largest bending), and the end face, cut square, is symmetric in t so
+/// its rows count too. The background under the band is a 5-term surface
+/// (1, s, t, st, s²) fitted to the flanks, which follows smooth texture and vignetting.
+#[allow(clippy::needless_range_loop)] // index loops mirror the normal equations
+pub fn refine_tip(
+    img: &GrayImage,
+    params: &DetectorParams,
+    start: [f64; 2],
+    axis: [f64; 2],
+) -> Result<TipFit, Miss> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let raw = img.as_raw().as_slice();
+    let norm = (axis[0] * axis[0] + axis[1] * axis[1]).sqrt();
+    if !(norm > 0.0 && norm.is_finite() && start[0].is_finite() && start[1].is_finite()) {
+        return Err(Miss::NoStrip);
+    }
+    let mut u = [axis[0] / norm, axis[1] / norm];
+    let mut tip = start;
+    let pol = params.polarity.sign();
+    let fit_a = -params.fit_length_px;
+    let s0 = -END_GAP_PX;
+    let lam_a = s0 - MASS_LENGTH_PX;
+    let s_lo = fit_a.min(lam_a) - 1.0;
+    let s_hi = END_TAIL_PX;
+    let mut last_shift = f64::INFINITY;
+    let mut fit = None;
+    for iteration in 1..=MAX_ITERATIONS {
+        // The start may sit on a corner of the end face, beside the centreline: the first pass
+        // uses a band 2.5 px wider so the whole cross-section is in it.
+        let hb = params.half_band_px + if iteration == 1 { 2.5 } else { 0.0 };
+        let outer = hb + params.flank_px;
+        let n = [-u[1], u[0]];
+        // Bounding box of the rotated rectangle s ∈ [s_lo, s_hi], t ∈ [−outer, outer].
+        let mut bx = [f64::INFINITY, f64::NEG_INFINITY];
+        let mut by = [f64::INFINITY, f64::NEG_INFINITY];
+        for s in [s_lo, s_hi] {
+            for t in [-outer, outer] {
+                let x = tip[0] + s * u[0] + t * n[0];
+                let y = tip[1] + s * u[1] + t * n[1];
+                bx = [bx[0].min(x), bx[1].max(x)];
+                by = [by[0].min(y), by[1].max(y)];
+            }
+        }
+        if bx[0] < 0.0 || by[0] < 0.0 || bx[1] > (w - 1) as f64 || by[1] > (h - 1) as f64 {
+            return Err(Miss::OutOfFrame);
+        }
+        let (xa, xb) = (bx[0].ceil() as usize, bx[1].floor() as usize);
+        let (ya, yb) = (by[0].ceil() as usize, by[1].floor() as usize);
+
+        // Pass 1: the background surface on the flanks (normal equations).
+        let mut ata = [[0.0f64; 5]; 5];
+        let mut atb = [0.0f64; 5];
+        let mut sum_ii = 0.0;
+        let mut n_flank = 0.0f64;
+        for y in ya..=yb {
+            let dy = y as f64 - tip[1];
+            for x in xa..=xb {
+                let dx = x as f64 - tip[0];
+                let s = dx * u[0] + dy * u[1];
+                let t = dx * n[0] + dy * n[1];
+                if s < s_lo || s > s_hi || t.abs() <= hb || t.abs() > outer {
+                    continue;
+                }
+                let v = f64::from(raw[y * w + x]);
+                let row = [1.0, s, t, s * t, s * s];
+                for i in 0..5 {
+                    for j in i..5 {
+                        ata[i][j] += row[i] * row[j];
+                    }
+                    atb[i] += row[i] * v;
+                }
+                sum_ii += v * v;
+                n_flank += 1.0;
+            }
+        }
+        for i in 0..5 {
+            for j in 0..i {
+                ata[i][j] = ata[j][i];
+            }
+        }
+        let Some(c) = solve(ata, atb) else {
+            return Err(Miss::NoStrip);
+        };
+        let resid_ss = (sum_ii - (0..5).map(|i| c[i] * atb[i]).sum::<f64>()).max(0.0);
+        let flank_rms = (resid_ss / (n_flank - 5.0).max(1.0)).sqrt();
+
+        // Pass 2: darkness in the band: the centreline parabola, λ, the mass past s0.
+        let half = 0.5 * (u[0].abs() + u[1].abs());
+        let mut m = [0.0f64; 5]; // Σ w s^k
+        let mut tm = [0.0f64; 3]; // Σ w t s^k
+        let mut mtt = 0.0;
+        let (mut mass_lambda, mut mass_beyond) = (0.0, 0.0);
+        for y in ya..=yb {
+            let dy = y as f64 - tip[1];
+            for x in xa..=xb {
+                let dx = x as f64 - tip[0];
+                let s = dx * u[0] + dy * u[1];
+                let t = dx * n[0] + dy * n[1];
+                if s < s_lo || s > s_hi || t.abs() > hb {
+                    continue;
+                }
+                let v = f64::from(raw[y * w + x]);
+                let bg = c[0] + c[1] * s + c[2] * t + c[3] * s * t + c[4] * s * s;
+                let wgt = pol * (bg - v);
+                if s >= fit_a {
+                    let s2 = s * s;
+                    m[0] += wgt;
+                    m[1] += wgt * s;
+                    m[2] += wgt * s2;
+                    m[3] += wgt * s2 * s;
+                    m[4] += wgt * s2 * s2;
+                    tm[0] += wgt * t;
+                    tm[1] += wgt * t * s;
+                    tm[2] += wgt * t * s2;
+                    mtt += wgt * t * t;
+                }
+                let beyond = ramp(s, s0, half);
+                mass_beyond += wgt * beyond;
+                mass_lambda += wgt * (ramp(s, lam_a, half) - beyond);
+            }
+        }
+        let lambda = mass_lambda / MASS_LENGTH_PX;
+        if !(lambda > 0.0 && m[0] > 0.0) || lambda < 3.0 * params.noise_sigma {
+            return Err(Miss::NoStrip);
+        }
+        let normal = [[m[0], m[1], m[2]], [m[1], m[2], m[3]], [m[2], m[3], m[4]]];
+        let Some([alpha, beta, gamma]) = solve(normal, tm) else {
+            return Err(Miss::NoStrip);
+        };
+        let s_end = s0 + mass_beyond / lambda;
+        let t_end = alpha + (beta + gamma * s_end) * s_end;
+        let slope = beta + 2.0 * gamma * s_end;
+        let new_tip = [
+            tip[0] + s_end * u[0] + t_end * n[0],
+            tip[1] + s_end * u[1] + t_end * n[1],
+        ];
+        let (ux, uy) = (u[0] + slope * n[0], u[1] + slope * n[1]);
+        let un = (ux * ux + uy * uy).sqrt();
+        last_shift = ((new_tip[0] - tip[0]).powi(2) + (new_tip[1] - tip[1]).powi(2)).sqrt();
+        // Cross-section variance about the fitted parabola: Σw(t − f)² = Σwt² − cᵀ(Σw t s^k).
+        let var_t = (mtt - alpha * tm[0] - beta * tm[1] - gamma * tm[2]) / m[0];
+        tip = new_tip;
+        u = [ux / un, uy / un];
+        fit = Some(TipFit {
+            x_px: tip[0],
+            y_px: tip[1],
+            axis: u,
+            mass_per_px: lambda,
+            background: c[0],
+            flank_rms,
+            width_px: (12.0 * var_t.max(0.0)).sqrt(),
+            iterations: iteration,
+        });
+        if last_shift < CONVERGED_PX {
+            break;
+        }
+        // A candidate that runs away is not the strip.
+        let reach = params.fit_length_px + params.half_band_px + params.flank_px;
+        if (tip[0] - start[0]).abs() > reach || (tip[1] - start[1]).abs() > reach {
+            return Err(Miss::NoStrip);
+        }
+    }
+    if last_shift > STALLED_PX {
+        return Err(Miss::NoConvergence);
+    }
+    let fit = fit.ok_or(Miss::NoConvergence)?;
+    validate(img, params, &fit)?;
+    Ok(fit)
+}
+
+/// The checks a located end must pass (see [`Miss`]).
+fn validate(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Result<(), Miss> {
+    // Flanks: noise plus a little texture; a bubble rim or another object adds far more.
+    let clutter_limit = params
+        .flank_rms_limit
+        .unwrap_or(2.0 * params.noise_sigma + 0.06 * params.contrast);
+    if fit.flank_rms > clutter_limit {
+        return Err(Miss::Clutter);
+    }
+    if let Some(expected) = params.mass_ratio {
+        let ratio = fit.mass_ratio();
+        if (ratio - expected).abs() > params.mass_tolerance * expected {
+            return Err(Miss::Mass);
+        }
+    }
+    // Mass beyond the end (from END_GAP_PX past it to the box edge) must be noise only.
+    let beyond = mass_in_box(img, params, fit, END_GAP_PX, params.beyond_px + END_GAP_PX);
+    if beyond > 0.5 * fit.mass_per_px {
+        return Err(Miss::Beyond);
+    }
+    Ok(())
+}
+
+/// Darkness (background = the fit's level) in the band between s_a and s_b past the end.
+fn mass_in_box(img: &GrayImage, params: &DetectorParams, fit: &TipFit, s_a: f64, s_b: f64) -> f64 {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let raw = img.as_raw().as_slice();
+    let u = fit.axis;
+    let n = [-u[1], u[0]];
+    let hb = params.half_band_px;
+    let pol = params.polarity.sign();
+    let r = (s_b.abs().max(s_a.abs()) + hb).ceil() as i64 + 1;
+    let (cx, cy) = (fit.x_px.round() as i64, fit.y_px.round() as i64);
+    let mut mass = 0.0;
+    for y in (cy - r).max(0)..=(cy + r).min(h - 1) {
+        let dy = y as f64 - fit.y_px;
+        for x in (cx - r).max(0)..=(cx + r).min(w - 1) {
+            let dx = x as f64 - fit.x_px;
+            let s = dx * u[0] + dy * u[1];
+            let t = dx * n[0] + dy * n[1];
+            if s < s_a || s > s_b || t.abs() > hb {
+                continue;
+            }
+            mass += pol * (fit.background - f64::from(raw[y as usize * w as usize + x as usize]));
+        }
+    }
+    mass
+}
+
+/// Solves the N×N system by Gaussian elimination with partial pivoting; `None` if singular.
+#[allow(clippy::needless_range_loop)]
+fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    for k in 0..N {
+        let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
+        if a[p][k].abs() <= 1e-13 * scale {
+            return None;
+        }
+        a.swap(k, p);
+        b.swap(k, p);
+        for i in k + 1..N {
+            let f = a[i][k] / a[k][k];
+            for j in k..N {
+                a[i][j] -= f * a[k][j];
+            }
+            b[i] -= f * b[k];
+        }
+    }
+    let mut x = [0.0; N];
+    for k in (0..N).rev() {
+        let mut acc = b[k];
+        for j in k + 1..N {
+            acc -= a[k][j] * x[j];
+        }
+        x[k] = acc / a[k][k];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    /// A bar from the top edge down to `end_y` (exclusive pixel coverage computed exactly for an
+    /// axis-aligned bar x ∈ [xa, xb], y ≤ end_y) on a flat background.
+    fn bar(width: u32, height: u32, xa: f64, xb: f64, end_y: f64) -> GrayImage {
+        GrayImage::from_fn(width, height, |x, y| {
+            let cov_x = ((x as f64 + 0.5).min(xb) - (x as f64 - 0.5).max(xa)).clamp(0.0, 1.0);
+            let cov_y = ((y as f64 + 0.5).min(end_y) - (y as f64 - 0.5)).clamp(0.0, 1.0);
+            let v = 200.0 - 160.0 * cov_x * cov_y;
+            image::Luma([v.round() as u8])
+        })
+    }
+
+    #[test]
+    fn axis_aligned_bar_sub_pixel() {
+        for (xa, end) in [(18.3, 30.2), (18.75, 30.9), (19.1, 31.45)] {
+            let img = bar(40, 48, xa, xa + 2.8, end);
+            let params = DetectorParams::default();
+            let (cx, cy) =
+                find_extreme_edge(&img, Window::full(&img), 40, [0.0, 1.0]).expect("edge");
+            let fit =
+                refine_tip(&img, &params, [f64::from(cx), f64::from(cy)], [0.0, 1.0]).expect("fit");
+            // 8-bit rounding of the coverage limits the accuracy to ~0.01 px here.
+            assert_abs_diff_eq!(fit.x_px, xa + 1.4, epsilon = 0.03);
+            assert_abs_diff_eq!(fit.y_px, end, epsilon = 0.02);
+            assert_abs_diff_eq!(fit.mass_per_px, 160.0 * 2.8, epsilon = 3.0);
+        }
+    }
+
+    #[test]
+    fn empty_image_has_no_edges() {
+        let img = GrayImage::from_pixel(32, 32, image::Luma([128]));
+        assert!(find_extreme_edge(&img, Window::full(&img), 40, [0.0, 1.0]).is_none());
+        let tiny = GrayImage::new(2, 2);
+        assert!(find_extreme_edge(&tiny, Window::full(&tiny), 40, [0.0, 1.0]).is_none());
+    }
+
+    #[test]
+    fn flat_image_is_no_strip_and_edges_out_of_frame_are_reported() {
+        let img = GrayImage::from_pixel(64, 64, image::Luma([128]));
+        let params = DetectorParams::default();
+        assert_eq!(
+            refine_tip(&img, &params, [32.0, 32.0], [0.0, 1.0]),
+            Err(Miss::NoStrip)
+        );
+        assert_eq!(
+            refine_tip(&img, &params, [1.0, 32.0], [0.0, 1.0]),
+            Err(Miss::OutOfFrame)
+        );
+    }
+
+    #[test]
+    fn window_geometry() {
+        let w = Window::centred([10.0, 10.0], 8.0, 100, 100);
+        assert_eq!((w.x0, w.y0, w.x1, w.y1), (6, 6, 14, 14));
+        let clipped = Window::centred([2.0, 98.0], 8.0, 100, 100);
+        assert_eq!((clipped.x0, clipped.y1), (0, 100));
+        assert_eq!(w.union(&clipped).area(), 14 * 94);
+        assert!(w.contains([10.0, 10.0]) && !w.contains([20.0, 10.0]));
+    }
+}

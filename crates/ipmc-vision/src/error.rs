@@ -1,0 +1,137 @@
+//! The one error type of `ipmc-vision`.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in `ipmc-vision`.
+///
+/// Variants about files name the file (or directory); a frame source read from standard input
+/// names it `-`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An error from the plant layer (an invalid geometry, signal or parameter).
+    #[error(transparent)]
+    Plant {
+        /// The underlying `ipmc-plant` error.
+        #[from]
+        source: ipmc_plant::Error,
+    },
+    /// A scalar setting outside its allowed range.
+    #[error("{name} = {value} is invalid: expected {expected}")]
+    InvalidParameter {
+        /// Name of the setting, with its unit, e.g. `"region_px"`.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+        /// The allowed range in words.
+        expected: &'static str,
+    },
+    /// A file or directory could not be opened, read or written (or does not exist).
+    #[error("{}: {message}", path.display())]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The operating system's message.
+        message: String,
+    },
+    /// A frame directory that holds no image files.
+    #[error("{}: no image files (png, jpg, jpeg, tif, tiff, bmp)", dir.display())]
+    NoImages {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// An image or video file that could not be decoded: unreadable, truncated or not an image.
+    #[error("{}: cannot decode: {message}", path.display())]
+    Decode {
+        /// The file (`-` for standard input).
+        path: PathBuf,
+        /// What the decoder reported.
+        message: String,
+    },
+    /// A frame whose size differs from the first frame's.
+    #[error(
+        "{}: frame is {found_width}x{found_height} px, the first frame was {width}x{height} px",
+        path.display()
+    )]
+    FrameSize {
+        /// The frame's file (or the video file).
+        path: PathBuf,
+        /// Width of the first frame (px).
+        width: u32,
+        /// Height of the first frame (px).
+        height: u32,
+        /// Width of this frame (px).
+        found_width: u32,
+        /// Height of this frame (px).
+        found_height: u32,
+    },
+    /// An image with no pixels, or smaller than the operation needs.
+    #[error("{what}: image is {width}x{height} px, too small")]
+    ImageTooSmall {
+        /// What the image was for.
+        what: &'static str,
+        /// Width (px).
+        width: u32,
+        /// Height (px).
+        height: u32,
+    },
+    /// A CSV file (signals, timestamps) with a bad header, cell or row.
+    #[error("{}: line {line}: {message}", path.display())]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number (1 is the header).
+        line: usize,
+        /// What is wrong there.
+        message: String,
+    },
+    /// Side data (signals, timestamps) that does not match the frames.
+    #[error("{}: {message}", path.display())]
+    FramesMismatch {
+        /// The side-data file.
+        path: PathBuf,
+        /// What does not match (counts, times).
+        message: String,
+    },
+    /// The route could not be learnt from the frames given.
+    #[error("cannot learn the route: {reason}")]
+    RouteLearning {
+        /// Why, in words (e.g. no motion in the learning frames).
+        reason: String,
+    },
+    /// Camera calibration failed.
+    #[error("calibration failed: {reason}")]
+    Calibration {
+        /// Why, in words, naming the image where there is one.
+        reason: String,
+    },
+}
+
+/// `Result` with [`Error`] as the error type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// `Err(InvalidParameter)` unless `value` is finite and `ok(value)` holds.
+pub(crate) fn check_param(
+    name: &'static str,
+    value: f64,
+    expected: &'static str,
+    ok: impl Fn(f64) -> bool,
+) -> Result<()> {
+    if value.is_finite() && ok(value) {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            expected,
+        })
+    }
+}
+
+/// An [`Error::Io`] for `path` from an `std::io::Error`.
+pub(crate) fn io_error(path: impl Into<PathBuf>, err: &std::io::Error) -> Error {
+    Error::Io {
+        path: path.into(),
+        message: err.to_string(),
+    }
+}

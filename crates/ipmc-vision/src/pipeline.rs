@@ -1,0 +1,257 @@
+//! A whole recording tracked: learn the route from its first seconds, then track every frame
+//! (the learning frames included), timing processing apart from decoding.
+//!
+//! [`track_source`] drives a [`FrameSource`] through a [`RouteLearner`] and a [`Tracker`] and
+//! hands each [`FrameRecord`] to a callback (to write a CSV row, draw an overlay); it returns a
+//! [`TrackSummary`] with the counts and per-frame timings.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use image::GrayImage;
+
+use crate::error::check_param;
+use crate::route::{Route, RouteConfig, RouteLearner};
+use crate::source::FrameSource;
+use crate::tracker::{Status, TipMeasurement, Tracker, TrackerConfig};
+use crate::{Error, Result};
+
+/// How many of the first frames the route is learnt from.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum LearnLength {
+    /// Until the swept area stops growing: at least [`AUTO_MIN_LEARN_S`], settled for
+    /// [`AUTO_SETTLE_S`], at most [`AUTO_MAX_LEARN_S`].
+    #[default]
+    Auto,
+    /// The first `seconds` of frames (at least 10 frames).
+    Seconds(f64),
+}
+
+/// Shortest automatic learning (s): a 0.5 Hz sinusoid has swept half its range by then.
+pub const AUTO_MIN_LEARN_S: f64 = 1.0;
+/// The swept area must have grown < 2 % over this long (s) for automatic learning to stop.
+pub const AUTO_SETTLE_S: f64 = 0.5;
+/// Longest automatic learning (s).
+pub const AUTO_MAX_LEARN_S: f64 = 5.0;
+
+/// Settings of a tracking run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackOptions {
+    /// Route learning.
+    pub route: RouteConfig,
+    /// Tracking.
+    pub tracker: TrackerConfig,
+    /// Learning length.
+    pub learn: LearnLength,
+}
+
+/// Per-frame side data, all optional.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SideData<'a> {
+    /// Frame times (s), one per frame, and the file they came from (named in errors).
+    pub times: Option<(&'a Path, &'a [f64])>,
+    /// Drive current (mA), one per frame, and the file it came from.
+    pub current_ma: Option<(&'a Path, &'a [f64])>,
+}
+
+/// One tracked frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameRecord {
+    /// 0-based frame index in the source.
+    pub index: usize,
+    /// Frame time (s).
+    pub t_s: f64,
+    /// The tracker's answer.
+    pub measurement: TipMeasurement,
+    /// Processing time of this frame (s), decoding excluded.
+    pub process_s: f64,
+    /// Decoding time of this frame (s).
+    pub decode_s: f64,
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct TrackSummary {
+    /// Frames tracked.
+    pub frames: usize,
+    /// Frames with status `lost`.
+    pub lost: usize,
+    /// Frames with status `predicted`.
+    pub predicted: usize,
+    /// Frames the route was learnt from.
+    pub learn_frames: usize,
+    /// Time spent learning the route (s).
+    pub learn_s: f64,
+    /// The route at the end of the run (it grows when the strip leaves it).
+    pub route: Route,
+    /// Processing time per frame (s), decoding excluded.
+    pub process_s: Vec<f64>,
+    /// Decoding time per frame (s).
+    pub decode_s: Vec<f64>,
+}
+
+impl TrackSummary {
+    /// The `q`-quantile (0..=1) of the processing time per frame, in milliseconds.
+    pub fn process_ms_quantile(&self, q: f64) -> f64 {
+        quantile_ms(&self.process_s, q)
+    }
+
+    /// Mean decoding time per frame in milliseconds.
+    pub fn decode_ms_mean(&self) -> f64 {
+        if self.decode_s.is_empty() {
+            return 0.0;
+        }
+        1e3 * self.decode_s.iter().sum::<f64>() / self.decode_s.len() as f64
+    }
+}
+
+fn quantile_ms(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let i = ((q.clamp(0.0, 1.0) * (s.len() - 1) as f64).round()) as usize;
+    1e3 * s[i]
+}
+
+/// Tracks every frame of `source`: learns the route from the first frames (see
+/// [`LearnLength`]), then tracks from frame 0, calling `sink` for each frame in order.
+///
+/// Frame times come from `side.times` if given, else frame i is at i/`fps_hz`.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for a bad `fps_hz` or learning length; the source's errors
+/// (decode, size); [`Error::FramesMismatch`] naming the side file when it has fewer or more
+/// rows than there are frames; [`Error::RouteLearning`]; and whatever `sink` returns.
+pub fn track_source(
+    source: &mut dyn FrameSource,
+    fps_hz: f64,
+    side: SideData<'_>,
+    options: &TrackOptions,
+    mut sink: impl FnMut(&FrameRecord, &GrayImage, &Tracker) -> Result<()>,
+) -> Result<TrackSummary> {
+    check_param("fps_hz", fps_hz, "a finite value > 0", |v| v > 0.0)?;
+    options.tracker.validate()?;
+    let learn_frames_max = match options.learn {
+        LearnLength::Auto => (AUTO_MAX_LEARN_S * fps_hz).ceil() as usize,
+        LearnLength::Seconds(s) => {
+            check_param("learn_seconds", s, "a finite value > 0", |v| v > 0.0)?;
+            ((s * fps_hz).round() as usize).max(10)
+        }
+    };
+    let time_of = |i: usize| -> Result<f64> {
+        match side.times {
+            Some((path, t)) => t.get(i).copied().ok_or_else(|| too_few(path, t.len(), i)),
+            None => Ok(i as f64 / fps_hz),
+        }
+    };
+    let current_of = |i: usize| -> Result<Option<f64>> {
+        match side.current_ma {
+            Some((path, c)) => c
+                .get(i)
+                .copied()
+                .map(Some)
+                .ok_or_else(|| too_few(path, c.len(), i)),
+            None => Ok(None),
+        }
+    };
+
+    // Learning: read frames until the learner is satisfied (or the source ends).
+    let learn_start = Instant::now();
+    let mut learner = RouteLearner::new(options.route)?;
+    let mut decode_s = Vec::new();
+    let mut frame = GrayImage::new(0, 0);
+    let mut ended = false;
+    let min_frames = (AUTO_MIN_LEARN_S * fps_hz).ceil() as usize;
+    let settle_frames = (AUTO_SETTLE_S * fps_hz).ceil() as usize;
+    while learner.len() < learn_frames_max {
+        let t0 = Instant::now();
+        let Some(_) = source.read_next_into(&mut frame)? else {
+            ended = true;
+            break;
+        };
+        decode_s.push(t0.elapsed().as_secs_f64());
+        learner.push(&frame)?;
+        if options.learn == LearnLength::Auto && learner.is_complete(min_frames, settle_frames) {
+            break;
+        }
+    }
+    let learn_frames = learner.len();
+    let (route, stored) = learner.finish()?;
+    let learn_s = learn_start.elapsed().as_secs_f64() - decode_s.iter().sum::<f64>();
+    let mut tracker = Tracker::new(route, options.tracker)?;
+
+    let mut process_s = Vec::with_capacity(decode_s.len());
+    let (mut lost, mut predicted) = (0, 0);
+    let mut index = 0;
+    let mut step = |tracker: &mut Tracker, img: &GrayImage, index: usize, decode: f64| {
+        let t_s = time_of(index)?;
+        let current = current_of(index)?;
+        let t0 = Instant::now();
+        let measurement = tracker.track(img, t_s, current);
+        let process = t0.elapsed().as_secs_f64();
+        process_s.push(process);
+        match measurement.status {
+            Status::Lost => lost += 1,
+            Status::Predicted => predicted += 1,
+            Status::Ok => {}
+        }
+        let record = FrameRecord {
+            index,
+            t_s,
+            measurement,
+            process_s: process,
+            decode_s: decode,
+        };
+        sink(&record, img, tracker)
+    };
+    for img in &stored {
+        step(&mut tracker, img, index, decode_s[index])?;
+        index += 1;
+    }
+    drop(stored);
+    while !ended {
+        let t0 = Instant::now();
+        if source.read_next_into(&mut frame)?.is_none() {
+            ended = true;
+            continue;
+        }
+        let decode = t0.elapsed().as_secs_f64();
+        decode_s.push(decode);
+        step(&mut tracker, &frame, index, decode)?;
+        index += 1;
+    }
+    let frames = index;
+    for (path, n) in [
+        side.times.map(|(p, t)| (p, t.len())),
+        side.current_ma.map(|(p, c)| (p, c.len())),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        if n != frames {
+            return Err(Error::FramesMismatch {
+                path: path.to_path_buf(),
+                message: format!("{n} rows for {frames} frames"),
+            });
+        }
+    }
+    Ok(TrackSummary {
+        frames,
+        lost,
+        predicted,
+        learn_frames,
+        learn_s,
+        route: tracker.route().clone(),
+        process_s,
+        decode_s,
+    })
+}
+
+fn too_few(path: &Path, rows: usize, frame: usize) -> Error {
+    Error::FramesMismatch {
+        path: PathBuf::from(path),
+        message: format!("{rows} rows, but there is a frame {frame} (0-based): one row per frame"),
+    }
+}

@@ -1,0 +1,1310 @@
+//! Frame sources: the camera's frames in, as 8-bit grayscale images.
+//!
+//! A [`FrameSource`] hands out frames one at a time into a caller-owned [`GrayImage`], so a
+//! tracker can reuse one buffer for the whole recording. Two sources exist:
+//!
+//! - [`ImageSequence`]: a directory of numbered image files (PNG, JPEG, TIFF, BMP), in natural
+//!   order (`frame_2.png` before `frame_10.png`);
+//! - [`Y4mSource`]: a YUV4MPEG2 stream (a `.y4m` file or standard input), the format `ffmpeg`
+//!   writes for any video: `ffmpeg -i clip.mp4 -pix_fmt gray -f yuv4mpegpipe - | …`.
+//!
+//! [`open_frames`] picks one from a path. [`Timestamps`] gives each frame its time, from a frame
+//! rate or from a `timestamps.csv` with a `t_s` column.
+//!
+//! **Pixel convention.** The centre of pixel column `c` is at `x = c` and the centre of row `r`
+//! at `y = r` (0-based), with `y` pointing down; pixel `(c, r)` covers `[c − ½, c + ½] ×
+//! [r − ½, r + ½]`. Every position in px in this crate uses it.
+//!
+//! **Grayscale.** Colour frames become luma (Rec. 709 weights, as `image` computes them) and
+//! 16-bit samples are scaled to 8 bits, `round(v / 257)`.
+//!
+//! ```
+//! use ipmc_vision::source::{open_frames, GrayImage};
+//!
+//! let dir = std::env::temp_dir().join(format!("ipmc-vision-doc-source-{}", std::process::id()));
+//! std::fs::create_dir_all(&dir).unwrap();
+//! for i in [10, 2] {
+//!     GrayImage::from_pixel(4, 3, image::Luma([i as u8])).save(dir.join(format!("f_{i}.png"))).unwrap();
+//! }
+//!
+//! let mut frames = open_frames(&dir)?;
+//! assert_eq!((frames.width(), frames.height(), frames.frame_count()), (4, 3, Some(2)));
+//! let mut frame = GrayImage::new(0, 0);
+//! let mut values = Vec::new();
+//! while let Some(index) = frames.read_next_into(&mut frame)? {
+//!     values.push((index, frame[(0, 0)][0], frames.frame_name(index)));
+//! }
+//! // Natural order: f_2 before f_10.
+//! assert_eq!(values, [(0, 2, "f_2.png".to_string()), (1, 10, "f_10.png".to_string())]);
+//! # std::fs::remove_dir_all(&dir).unwrap();
+//! # Ok::<(), ipmc_vision::Error>(())
+//! ```
+
+use std::cmp::Ordering;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+
+pub use image::GrayImage;
+
+use crate::error::{check_param, io_error};
+use crate::signals::{check_row_count, read_columns};
+use crate::{Error, Result};
+
+/// File extensions [`ImageSequence`] reads (compared case-insensitively).
+pub const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "tif", "tiff", "bmp"];
+
+/// A sequence of frames of one size, read in order into a caller-owned buffer.
+pub trait FrameSource {
+    /// Frame width (px).
+    fn width(&self) -> u32;
+
+    /// Frame height (px).
+    fn height(&self) -> u32;
+
+    /// Number of frames, when known up front (image directories); `None` for streams.
+    fn frame_count(&self) -> Option<usize>;
+
+    /// Frame rate (frames per second) the source declares (a Y4M header); `None` when it
+    /// declares none (image files).
+    fn fps(&self) -> Option<f64>;
+
+    /// The directory or file the frames come from (`-` for standard input).
+    fn path(&self) -> &Path;
+
+    /// A short human name for frame `index` (0-based), for messages and overlays: the file name
+    /// in an image directory, `clip.y4m#12` in a stream.
+    fn frame_name(&self, index: usize) -> String;
+
+    /// Decodes the next frame into `frame`, resizing it only when its size differs, and returns
+    /// the frame's 0-based index, or `Ok(None)` after the last frame.
+    ///
+    /// # Errors
+    /// [`Error::Decode`] for a frame that cannot be decoded, [`Error::FrameSize`] for a frame
+    /// whose size differs from the first, [`Error::Io`] for a read failure. After an error the
+    /// source's position is unspecified.
+    fn read_next_into(&mut self, frame: &mut GrayImage) -> Result<Option<usize>>;
+
+    /// Like [`FrameSource::read_next_into`], into a newly allocated image.
+    ///
+    /// # Errors
+    /// As [`FrameSource::read_next_into`].
+    fn read_next(&mut self) -> Result<Option<(usize, GrayImage)>> {
+        let mut frame = GrayImage::new(self.width(), self.height());
+        Ok(self.read_next_into(&mut frame)?.map(|i| (i, frame)))
+    }
+}
+
+/// Opens the frames at `path`: a directory → [`ImageSequence`]; `-` (standard input) or a file
+/// ending in `.y4m` → [`Y4mSource`].
+///
+/// # Errors
+/// [`Error::Io`] if `path` does not exist or cannot be read; [`Error::Decode`] if it is a file
+/// of another kind (or a bad first frame); the errors of [`ImageSequence::open`] and
+/// [`Y4mSource::open`].
+pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource>> {
+    if path == Path::new("-") {
+        return Ok(Box::new(Y4mSource::open(path)?));
+    }
+    let meta = std::fs::metadata(path).map_err(|e| io_error(path, &e))?;
+    if meta.is_dir() {
+        return Ok(Box::new(ImageSequence::open(path)?));
+    }
+    let is_y4m = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("y4m"));
+    if is_y4m {
+        return Ok(Box::new(Y4mSource::open(path)?));
+    }
+    Err(Error::Decode {
+        path: path.to_path_buf(),
+        message: "not a frame source: expected a directory of images (png, jpg, jpeg, tif, \
+                  tiff, bmp), a .y4m file, or - for a YUV4MPEG2 stream on standard input"
+            .to_owned(),
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Image directories
+
+/// The frames of a directory of image files, in natural order of their file names.
+///
+/// Files with the extensions of [`IMAGE_EXTENSIONS`] (any case) are frames; other files and
+/// subdirectories are ignored. Names are sorted with digit runs compared as numbers
+/// (`frame_2` before `frame_10`), ties broken lexicographically. The format is sniffed from the
+/// file's content (falling back to its extension).
+///
+/// Decoding allocates inside `image` (one buffer per frame, moved into the caller's frame);
+/// an 8-bit grayscale file is not converted again.
+pub struct ImageSequence {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+    width: u32,
+    height: u32,
+    /// Index of the next frame to read.
+    next: usize,
+    /// The first frame, decoded at open to learn the size and handed out by the first read.
+    first: Option<GrayImage>,
+}
+
+impl std::fmt::Debug for ImageSequence {
+    // Not derived: it would print every pixel of the cached first frame.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ImageSequence")
+            .field("dir", &self.dir)
+            .field("frames", &self.files.len())
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("next", &self.next)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ImageSequence {
+    /// Lists the image files of `dir` and decodes the first to learn the frame size.
+    ///
+    /// # Errors
+    /// [`Error::Io`] if `dir` is missing, not a directory or unreadable; [`Error::NoImages`] if
+    /// it holds no image files; [`Error::Decode`] or [`Error::ImageTooSmall`] for a bad first
+    /// frame.
+    pub fn open(dir: impl AsRef<Path>) -> Result<Self> {
+        let dir = dir.as_ref();
+        let entries = std::fs::read_dir(dir).map_err(|e| io_error(dir, &e))?;
+        let mut files = Vec::new();
+        for entry in entries {
+            let path = entry.map_err(|e| io_error(dir, &e))?.path();
+            let is_image = path.extension().is_some_and(|ext| {
+                IMAGE_EXTENSIONS
+                    .iter()
+                    .any(|known| ext.eq_ignore_ascii_case(known))
+            });
+            if is_image && path.is_file() {
+                files.push(path);
+            }
+        }
+        if files.is_empty() {
+            return Err(Error::NoImages {
+                dir: dir.to_path_buf(),
+            });
+        }
+        files.sort_by(|a, b| natural_cmp(&file_name(a), &file_name(b)));
+        let first = decode_gray(&files[0], 0)?;
+        let (width, height) = first.dimensions();
+        if width == 0 || height == 0 {
+            return Err(Error::ImageTooSmall {
+                what: "frame",
+                width,
+                height,
+            });
+        }
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            files,
+            width,
+            height,
+            next: 0,
+            first: Some(first),
+        })
+    }
+
+    /// The frame files, in reading order.
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+}
+
+impl FrameSource for ImageSequence {
+    fn width(&self) -> u32 {
+        self.width
+    }
+
+    fn height(&self) -> u32 {
+        self.height
+    }
+
+    fn frame_count(&self) -> Option<usize> {
+        Some(self.files.len())
+    }
+
+    fn fps(&self) -> Option<f64> {
+        None
+    }
+
+    fn path(&self) -> &Path {
+        &self.dir
+    }
+
+    fn frame_name(&self, index: usize) -> String {
+        self.files.get(index).map_or_else(
+            || format!("{}#{index}", self.dir.display()),
+            |f| file_name(f),
+        )
+    }
+
+    fn read_next_into(&mut self, frame: &mut GrayImage) -> Result<Option<usize>> {
+        let index = self.next;
+        let Some(path) = self.files.get(index) else {
+            return Ok(None);
+        };
+        let image = match self.first.take() {
+            Some(first) if index == 0 => first,
+            _ => decode_gray(path, index)?,
+        };
+        let (found_width, found_height) = image.dimensions();
+        if (found_width, found_height) != (self.width, self.height) {
+            return Err(Error::FrameSize {
+                path: path.clone(),
+                width: self.width,
+                height: self.height,
+                found_width,
+                found_height,
+            });
+        }
+        // The decoder allocated anyway: move its buffer in rather than copy.
+        *frame = image;
+        self.next += 1;
+        Ok(Some(index))
+    }
+}
+
+/// Decodes the image file `path` (frame `index`) to 8-bit luma.
+fn decode_gray(path: &Path, index: usize) -> Result<GrayImage> {
+    let reader = image::ImageReader::open(path)
+        .and_then(image::ImageReader::with_guessed_format)
+        .map_err(|e| io_error(path, &e))?;
+    let image = reader.decode().map_err(|e| Error::Decode {
+        path: path.to_path_buf(),
+        message: format!("frame {index}: {e}"),
+    })?;
+    Ok(image.into_luma8())
+}
+
+/// The file name of `path` as text (lossy), for sorting and messages.
+fn file_name(path: &Path) -> String {
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+/// Natural order: runs of ASCII digits compare as numbers (of any length), other text
+/// character by character; names equal that way fall back to plain lexicographic order, so
+/// `f_02` and `f_2` still have a fixed order.
+fn natural_cmp(a: &str, b: &str) -> Ordering {
+    let (mut x, mut y) = (a.as_bytes(), b.as_bytes());
+    loop {
+        match (x.first(), y.first()) {
+            (None, None) => return a.cmp(b),
+            (None, Some(_)) => return Ordering::Less,
+            (Some(_), None) => return Ordering::Greater,
+            (Some(p), Some(q)) if p.is_ascii_digit() && q.is_ascii_digit() => {
+                let (dx, rx) = split_digits(x);
+                let (dy, ry) = split_digits(y);
+                // Without leading zeros, a longer run is a larger number; equal lengths compare
+                // digit by digit. No parsing, so no overflow.
+                let (nx, ny) = (trim_zeros(dx), trim_zeros(dy));
+                let by_value = nx.len().cmp(&ny.len()).then_with(|| nx.cmp(ny));
+                if by_value != Ordering::Equal {
+                    return by_value;
+                }
+                (x, y) = (rx, ry);
+            }
+            (Some(p), Some(q)) => {
+                if p != q {
+                    return p.cmp(q);
+                }
+                (x, y) = (&x[1..], &y[1..]);
+            }
+        }
+    }
+}
+
+/// Splits off the leading run of ASCII digits.
+fn split_digits(s: &[u8]) -> (&[u8], &[u8]) {
+    let n = s.iter().take_while(|c| c.is_ascii_digit()).count();
+    s.split_at(n)
+}
+
+/// Drops leading `0`s.
+fn trim_zeros(digits: &[u8]) -> &[u8] {
+    let n = digits.iter().take_while(|&&c| c == b'0').count();
+    &digits[n..]
+}
+
+// ---------------------------------------------------------------------------------------------
+// YUV4MPEG2
+
+/// Longest stream or frame header line accepted (bytes), so garbage input fails fast.
+const Y4M_MAX_LINE: u64 = 4096;
+
+/// Largest frame accepted (px): 2²⁶ (8192 × 8192), beyond any lab camera, so a corrupt header cannot make us
+/// allocate gigabytes.
+const Y4M_MAX_PIXELS: usize = 1 << 26;
+
+/// The colourspace (`C` tag) of a YUV4MPEG2 stream; only the luma plane is used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Y4mColourspace {
+    /// `Cmono`: 8-bit luma only (`ffmpeg -pix_fmt gray`).
+    Mono,
+    /// `Cmono16`: 16-bit little-endian luma only (`ffmpeg -pix_fmt gray16le`).
+    Mono16,
+    /// `C420jpeg`: 4:2:0, JPEG chroma siting (the default when `C` is absent).
+    C420Jpeg,
+    /// `C420paldv`: 4:2:0, PAL-DV siting.
+    C420Paldv,
+    /// `C420mpeg2`: 4:2:0, MPEG-2 siting.
+    C420Mpeg2,
+    /// `C420`: 4:2:0.
+    C420,
+    /// `C422`: 4:2:2.
+    C422,
+    /// `C444`: 4:4:4.
+    C444,
+    /// `C444alpha`: 4:4:4 plus an alpha plane.
+    C444Alpha,
+}
+
+impl Y4mColourspace {
+    /// The header tag without the `C`, e.g. `"420jpeg"`.
+    pub fn tag(self) -> &'static str {
+        match self {
+            Self::Mono => "mono",
+            Self::Mono16 => "mono16",
+            Self::C420Jpeg => "420jpeg",
+            Self::C420Paldv => "420paldv",
+            Self::C420Mpeg2 => "420mpeg2",
+            Self::C420 => "420",
+            Self::C422 => "422",
+            Self::C444 => "444",
+            Self::C444Alpha => "444alpha",
+        }
+    }
+
+    fn from_tag(tag: &str) -> Option<Self> {
+        Some(match tag {
+            "mono" => Self::Mono,
+            "mono16" => Self::Mono16,
+            "420jpeg" => Self::C420Jpeg,
+            "420paldv" => Self::C420Paldv,
+            "420mpeg2" => Self::C420Mpeg2,
+            "420" => Self::C420,
+            "422" => Self::C422,
+            "444" => Self::C444,
+            "444alpha" => Self::C444Alpha,
+            _ => return None,
+        })
+    }
+
+    /// Bytes of the luma plane and of everything after it in one frame of `w × h` px.
+    fn plane_bytes(self, w: usize, h: usize) -> (usize, usize) {
+        let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+        let luma = w * h;
+        match self {
+            Self::Mono => (luma, 0),
+            Self::Mono16 => (2 * luma, 0),
+            Self::C420Jpeg | Self::C420Paldv | Self::C420Mpeg2 | Self::C420 => (luma, 2 * cw * ch),
+            Self::C422 => (luma, 2 * cw * h),
+            Self::C444 => (luma, 2 * luma),
+            Self::C444Alpha => (luma, 3 * luma),
+        }
+    }
+}
+
+/// A YUV4MPEG2 (`.y4m`) stream: a header line, then per frame a `FRAME` line and the planes.
+///
+/// The luma plane is read straight into the caller's frame; chroma is skipped through one
+/// scratch buffer allocated at open, so reading allocates nothing per frame. A clean end of
+/// stream at a frame boundary ends the sequence; a frame cut short is an error naming it.
+pub struct Y4mSource {
+    name: PathBuf,
+    reader: BufReader<Box<dyn Read + Send>>,
+    width: u32,
+    height: u32,
+    fps: Option<f64>,
+    colourspace: Y4mColourspace,
+    /// Bytes of the luma plane as stored (twice the pixels for mono16).
+    luma_bytes: usize,
+    /// Bytes after the luma plane (chroma, alpha).
+    rest_bytes: usize,
+    /// Holds the skipped planes, and the 16-bit luma of mono16.
+    scratch: Vec<u8>,
+    /// The current `FRAME` line.
+    line: Vec<u8>,
+    next: usize,
+    finished: bool,
+}
+
+impl std::fmt::Debug for Y4mSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Y4mSource")
+            .field("name", &self.name)
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("fps", &self.fps)
+            .field("colourspace", &self.colourspace)
+            .field("next", &self.next)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Y4mSource {
+    /// Opens a `.y4m` file, or standard input when `path` is `-`, and reads its header.
+    ///
+    /// # Errors
+    /// [`Error::Io`] if the file cannot be opened; those of [`Y4mSource::from_reader`].
+    pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        if path == Path::new("-") {
+            return Self::from_reader(std::io::stdin(), path);
+        }
+        let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+        Self::from_reader(file, path)
+    }
+
+    /// Reads a YUV4MPEG2 header from `reader`; `name` names the stream in errors (`-` for
+    /// standard input).
+    ///
+    /// # Errors
+    /// [`Error::Decode`] for a missing or bad header (no `YUV4MPEG2` magic, no `W` or `H`, a bad
+    /// `F` rate, an unknown `C` colourspace); [`Error::ImageTooSmall`] for a zero width or
+    /// height; [`Error::Io`] for a read failure.
+    pub fn from_reader(
+        reader: impl Read + Send + 'static,
+        name: impl Into<PathBuf>,
+    ) -> Result<Self> {
+        let name = name.into();
+        let mut reader = BufReader::new(Box::new(reader) as Box<dyn Read + Send>);
+        let bad = |message: String| Error::Decode {
+            path: name.clone(),
+            message,
+        };
+        let mut line = Vec::new();
+        let n = read_line(&mut reader, &mut line).map_err(|e| io_error(&name, &e))?;
+        if n == 0 {
+            return Err(bad("empty stream: expected a YUV4MPEG2 header".to_owned()));
+        }
+        let Some(text) = line.strip_suffix(b"\n") else {
+            return Err(bad(
+                "the YUV4MPEG2 header line is truncated or too long".to_owned()
+            ));
+        };
+        let text = String::from_utf8_lossy(text);
+        let mut tokens = text.split(' ').filter(|t| !t.is_empty());
+        if tokens.next() != Some("YUV4MPEG2") {
+            let start: String = text.chars().take(16).collect();
+            return Err(bad(format!("not a YUV4MPEG2 stream (it starts {start:?})")));
+        }
+        let (mut width, mut height, mut fps) = (None, None, None);
+        let mut colourspace = Y4mColourspace::C420Jpeg;
+        for token in tokens {
+            // Tags are one ASCII letter; split by bytes only there (the lossy text may hold
+            // multi-byte U+FFFD).
+            let Some(&tag) = token.as_bytes().first().filter(|c| c.is_ascii()) else {
+                continue;
+            };
+            let value = &token[1..];
+            let bad_value = |what: &str| bad(format!("bad {what} {token:?}"));
+            match tag {
+                b'W' => width = Some(parse_dim(value).ok_or_else(|| bad_value("width"))?),
+                b'H' => height = Some(parse_dim(value).ok_or_else(|| bad_value("height"))?),
+                b'F' => fps = parse_rate(value).ok_or_else(|| bad_value("frame rate"))?,
+                b'C' => {
+                    colourspace = Y4mColourspace::from_tag(value).ok_or_else(|| {
+                        bad(format!(
+                            "unsupported colourspace {token:?}: expected Cmono, Cmono16, \
+                             C420jpeg, C420paldv, C420mpeg2, C420, C422, C444 or C444alpha"
+                        ))
+                    })?;
+                }
+                // Interlacing, aspect ratio and X extensions do not change the luma plane.
+                _ => {}
+            }
+        }
+        let width = width.ok_or_else(|| bad("the header has no W (width)".to_owned()))?;
+        let height = height.ok_or_else(|| bad("the header has no H (height)".to_owned()))?;
+        if width == 0 || height == 0 {
+            return Err(Error::ImageTooSmall {
+                what: "Y4M frame",
+                width,
+                height,
+            });
+        }
+        let (w, h) = (width as usize, height as usize);
+        if w.checked_mul(h).is_none_or(|px| px > Y4M_MAX_PIXELS) {
+            return Err(bad(format!("frame size {width}x{height} px is too large")));
+        }
+        let (luma_bytes, rest_bytes) = colourspace.plane_bytes(w, h);
+        let scratch_len = if colourspace == Y4mColourspace::Mono16 {
+            luma_bytes
+        } else {
+            rest_bytes
+        };
+        Ok(Self {
+            name,
+            reader,
+            width,
+            height,
+            fps,
+            colourspace,
+            luma_bytes,
+            rest_bytes,
+            scratch: vec![0; scratch_len],
+            line,
+            next: 0,
+            finished: false,
+        })
+    }
+
+    /// The stream's colourspace.
+    pub fn colourspace(&self) -> Y4mColourspace {
+        self.colourspace
+    }
+
+    /// A `Decode` error about frame `index`.
+    fn frame_error(&self, index: usize, message: &str) -> Error {
+        Error::Decode {
+            path: self.name.clone(),
+            message: format!("frame {index}: {message}"),
+        }
+    }
+
+    /// Fills `buf` from the stream, calling a short read a truncated `what` of frame `index`.
+    fn read_plane(
+        reader: &mut BufReader<Box<dyn Read + Send>>,
+        buf: &mut [u8],
+        name: &Path,
+        index: usize,
+        what: &str,
+    ) -> Result<()> {
+        reader.read_exact(buf).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                Error::Decode {
+                    path: name.to_path_buf(),
+                    message: format!(
+                        "frame {index}: truncated: the stream ends inside its {what} ({} bytes expected)",
+                        buf.len()
+                    ),
+                }
+            } else {
+                io_error(name, &e)
+            }
+        })
+    }
+}
+
+impl FrameSource for Y4mSource {
+    fn width(&self) -> u32 {
+        self.width
+    }
+
+    fn height(&self) -> u32 {
+        self.height
+    }
+
+    fn frame_count(&self) -> Option<usize> {
+        None
+    }
+
+    fn fps(&self) -> Option<f64> {
+        self.fps
+    }
+
+    fn path(&self) -> &Path {
+        &self.name
+    }
+
+    fn frame_name(&self, index: usize) -> String {
+        format!("{}#{index}", file_name(&self.name))
+    }
+
+    fn read_next_into(&mut self, frame: &mut GrayImage) -> Result<Option<usize>> {
+        if self.finished {
+            return Ok(None);
+        }
+        let index = self.next;
+        let n =
+            read_line(&mut self.reader, &mut self.line).map_err(|e| io_error(&self.name, &e))?;
+        if n == 0 {
+            self.finished = true;
+            return Ok(None);
+        }
+        if !self.line.ends_with(b"\n") {
+            // A cut-off `FRAME` line is a truncated stream; anything else is not Y4M.
+            let cut_frame_line =
+                b"FRAME".starts_with(&self.line) || self.line.starts_with(b"FRAME ");
+            if cut_frame_line {
+                return Err(
+                    self.frame_error(index, "truncated: the stream ends inside its FRAME header")
+                );
+            }
+        }
+        let is_frame = self
+            .line
+            .strip_prefix(b"FRAME")
+            .is_some_and(|rest| rest.first().is_some_and(|&c| c == b' ' || c == b'\n'));
+        if !is_frame {
+            let start: String = String::from_utf8_lossy(&self.line)
+                .chars()
+                .take(16)
+                .collect();
+            return Err(
+                self.frame_error(index, &format!("expected a FRAME header, found {start:?}"))
+            );
+        }
+        if frame.dimensions() != (self.width, self.height) {
+            *frame = GrayImage::new(self.width, self.height);
+        }
+        if self.colourspace == Y4mColourspace::Mono16 {
+            let raw = &mut self.scratch[..self.luma_bytes];
+            Self::read_plane(&mut self.reader, raw, &self.name, index, "luma plane")?;
+            for (dst, src) in frame.iter_mut().zip(raw.chunks_exact(2)) {
+                let v = u32::from(u16::from_le_bytes([src[0], src[1]]));
+                // round(v / 257): 65535 ↦ 255; fits in u8 since v ≤ 65535.
+                *dst = ((v + 128) / 257) as u8;
+            }
+        } else {
+            let luma: &mut [u8] = frame;
+            Self::read_plane(&mut self.reader, luma, &self.name, index, "luma plane")?;
+            let rest = &mut self.scratch[..self.rest_bytes];
+            Self::read_plane(&mut self.reader, rest, &self.name, index, "chroma planes")?;
+        }
+        self.next += 1;
+        Ok(Some(index))
+    }
+}
+
+/// Reads one header line (with its `\n`, at most [`Y4M_MAX_LINE`] bytes) into `line`,
+/// returning the bytes read (0 at end of stream).
+fn read_line(reader: &mut impl BufRead, line: &mut Vec<u8>) -> std::io::Result<usize> {
+    line.clear();
+    reader.take(Y4M_MAX_LINE).read_until(b'\n', line)
+}
+
+/// A Y4M `W` or `H` value.
+fn parse_dim(value: &str) -> Option<u32> {
+    value.parse().ok()
+}
+
+/// A Y4M `F` value `num:den`: `Some(None)` for the “unknown” `0:0`, `None` if malformed.
+fn parse_rate(value: &str) -> Option<Option<f64>> {
+    let (num, den) = value.split_once(':')?;
+    let (num, den): (u64, u64) = (num.parse().ok()?, den.parse().ok()?);
+    match (num, den) {
+        (0, 0) => Some(None),
+        (0, _) | (_, 0) => None,
+        _ => Some(Some(num as f64 / den as f64)),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Timestamps
+
+/// The time of each frame (s): finite and strictly increasing.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Timestamps {
+    t_s: Vec<f64>,
+}
+
+impl Timestamps {
+    /// `n_frames` frames at a steady rate: frame `i` at `i / fps_hz` s.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless `fps_hz` is finite and positive.
+    pub fn from_fps(fps_hz: f64, n_frames: usize) -> Result<Self> {
+        check_param("fps_hz", fps_hz, "a finite frame rate > 0 (1/s)", |f| {
+            f > 0.0
+        })?;
+        Ok(Self {
+            t_s: (0..n_frames).map(|i| i as f64 / fps_hz).collect(),
+        })
+    }
+
+    /// Checks and wraps frame times (s).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if a time is not finite or the times do not strictly
+    /// increase.
+    pub fn new(t_s: Vec<f64>) -> Result<Self> {
+        if let Some(&value) = t_s.iter().find(|t| !t.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "t_s",
+                value,
+                expected: "finite times (s)",
+            });
+        }
+        if let Some(w) = t_s.windows(2).find(|w| w[1] <= w[0]) {
+            return Err(Error::InvalidParameter {
+                name: "t_s",
+                value: w[1],
+                expected: "strictly increasing times (s)",
+            });
+        }
+        Ok(Self { t_s })
+    }
+
+    /// Reads the `t_s` column (s) of a CSV (other columns ignored), one row per frame.
+    ///
+    /// # Errors
+    /// [`Error::Io`] if the file cannot be read; [`Error::Csv`] naming the line for a missing
+    /// `t_s` column, a cell that is not a finite number or a time that does not exceed the
+    /// previous one; [`Error::FramesMismatch`] (“timestamps.csv has N rows for M frames”)
+    /// unless there are exactly `n_frames` rows.
+    pub fn read_csv(path: impl AsRef<Path>, n_frames: usize) -> Result<Self> {
+        let path = path.as_ref();
+        let [t_s] = read_columns(path, ["t_s"])?;
+        check_row_count(path, t_s.len(), n_frames)?;
+        Ok(Self { t_s })
+    }
+
+    /// Reads the `t_s` column like [`Timestamps::read_csv`], for a stream whose frame count is
+    /// not known yet: the count is checked when the stream ends
+    /// ([`crate::pipeline::track_source`] does).
+    ///
+    /// # Errors
+    /// As [`Timestamps::read_csv`], without the row-count check.
+    pub fn read_csv_any(path: impl AsRef<Path>) -> Result<Self> {
+        let [t_s] = read_columns(path.as_ref(), ["t_s"])?;
+        Ok(Self { t_s })
+    }
+
+    /// The times (s).
+    pub fn t_s(&self) -> &[f64] {
+        &self.t_s
+    }
+
+    /// The times (s), unwrapped.
+    pub fn into_vec(self) -> Vec<f64> {
+        self.t_s
+    }
+
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    /// Whether there are no frames.
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+}
+
+/// Reads the `t_s` column (s) of a timestamps CSV with exactly `n_frames` rows; see
+/// [`Timestamps::read_csv`].
+///
+/// # Errors
+/// As [`Timestamps::read_csv`].
+pub fn read_timestamps_csv(path: impl AsRef<Path>, n_frames: usize) -> Result<Vec<f64>> {
+    Timestamps::read_csv(path, n_frames).map(Timestamps::into_vec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::{ImageBuffer, Luma, Rgb, RgbImage};
+    use std::io::Cursor;
+    use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
+
+    /// A fresh temporary directory, removed on drop.
+    struct TempDir(PathBuf);
+
+    impl TempDir {
+        fn new(tag: &str) -> Self {
+            static NEXT: AtomicUsize = AtomicUsize::new(0);
+            let n = NEXT.fetch_add(1, AtomicOrdering::Relaxed);
+            let dir = std::env::temp_dir().join(format!(
+                "ipmc-vision-test-source-{tag}-{}-{n}",
+                std::process::id()
+            ));
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).unwrap();
+            Self(dir)
+        }
+
+        fn join(&self, name: &str) -> PathBuf {
+            self.0.join(name)
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    /// A 5×3 gradient, different per `seed`.
+    fn gradient(seed: u8) -> GrayImage {
+        GrayImage::from_fn(5, 3, |x, y| {
+            Luma([seed.wrapping_add((10 * x + 50 * y) as u8)])
+        })
+    }
+
+    fn read_all(source: &mut dyn FrameSource) -> Vec<GrayImage> {
+        let mut frame = GrayImage::new(0, 0);
+        let mut out = Vec::new();
+        while let Some(i) = source.read_next_into(&mut frame).unwrap() {
+            assert_eq!(i, out.len());
+            out.push(frame.clone());
+        }
+        out
+    }
+
+    #[test]
+    fn natural_order() {
+        let mut names = vec![
+            "frame_10.png",
+            "frame_2.png",
+            "frame_1.png",
+            "frame_02.png",
+            "frame_002.png",
+            "Frame_3.png",
+            "frame_99999999999999999999999.png",
+            "frame_100.png",
+            "a.png",
+            "frame_2a.png",
+            "frame_2.jpg",
+        ];
+        names.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(
+            names,
+            [
+                "Frame_3.png",
+                "a.png",
+                "frame_1.png",
+                // Equal numbers, so the text after them decides; only then the leading zeros.
+                "frame_2.jpg",
+                "frame_002.png",
+                "frame_02.png",
+                "frame_2.png",
+                "frame_2a.png",
+                "frame_10.png",
+                "frame_100.png",
+                "frame_99999999999999999999999.png",
+            ]
+        );
+    }
+
+    #[test]
+    fn directory_in_natural_order_ignoring_other_files() {
+        let dir = TempDir::new("order");
+        for (i, name) in ["f_10.png", "f_2.PNG", "f_1.png"].iter().enumerate() {
+            gradient(i as u8)
+                .save_with_format(dir.join(name), image::ImageFormat::Png)
+                .unwrap();
+        }
+        std::fs::write(dir.join("notes.txt"), "not a frame").unwrap();
+        std::fs::write(dir.join("f_0.csv"), "t_s\n").unwrap();
+        std::fs::create_dir(dir.join("sub.png")).unwrap();
+
+        let mut seq = ImageSequence::open(&dir.0).unwrap();
+        let names: Vec<_> = seq.files().iter().map(|f| file_name(f)).collect();
+        assert_eq!(names, ["f_1.png", "f_2.PNG", "f_10.png"]);
+        assert_eq!((seq.width(), seq.height()), (5, 3));
+        assert_eq!(seq.frame_count(), Some(3));
+        assert_eq!(seq.fps(), None);
+        assert_eq!(seq.path(), dir.0);
+        assert_eq!(seq.frame_name(1), "f_2.PNG");
+        let frames = read_all(&mut seq);
+        assert_eq!(frames, [gradient(2), gradient(1), gradient(0)]);
+        // The end is sticky.
+        assert_eq!(seq.read_next_into(&mut GrayImage::new(1, 1)).unwrap(), None);
+    }
+
+    #[test]
+    fn gray_rgb_and_16_bit_png() {
+        let dir = TempDir::new("png");
+        gradient(7).save(dir.join("a_0.png")).unwrap();
+        let rgb = RgbImage::from_fn(5, 3, |x, _| match x {
+            0 => Rgb([255, 0, 0]),
+            1 => Rgb([0, 255, 0]),
+            2 => Rgb([0, 0, 255]),
+            _ => Rgb([77, 77, 77]),
+        });
+        rgb.save(dir.join("a_1.png")).unwrap();
+        let deep: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_fn(5, 3, |x, _| {
+            Luma([[0, 25_700, 65_535, 1000, 128][x as usize]])
+        });
+        deep.save(dir.join("a_2.png")).unwrap();
+
+        let mut seq = open_frames(&dir.0).unwrap();
+        let frames = read_all(seq.as_mut());
+        assert_eq!(frames[0], gradient(7));
+        let row: Vec<u8> = (0..5).map(|x| frames[1][(x, 1)][0]).collect();
+        // Rec. 709 luma: 0.2126 R + 0.7152 G + 0.0722 B, truncated.
+        assert_eq!(row, [54, 182, 18, 77, 77]);
+        let row: Vec<u8> = (0..5).map(|x| frames[2][(x, 2)][0]).collect();
+        // round(v / 257)
+        assert_eq!(row, [0, 100, 255, 4, 0]);
+    }
+
+    #[test]
+    fn jpeg_bmp_and_tiff_decode() {
+        let dir = TempDir::new("formats");
+        let flat = GrayImage::from_pixel(16, 8, Luma([120]));
+        flat.save(dir.join("b_1.jpg")).unwrap();
+        RgbImage::from_pixel(16, 8, Rgb([120, 120, 120]))
+            .save(dir.join("b_2.jpeg"))
+            .unwrap();
+        let bmp = GrayImage::from_fn(16, 8, |x, y| Luma([(x * 8 + y) as u8]));
+        RgbImage::from_fn(16, 8, |x, y| {
+            let v = (x * 8 + y) as u8;
+            Rgb([v, v, v])
+        })
+        .save(dir.join("b_3.bmp"))
+        .unwrap();
+        bmp.save(dir.join("b_4.tif")).unwrap();
+        bmp.save(dir.join("b_5.TIFF")).unwrap();
+
+        let mut seq = ImageSequence::open(&dir.0).unwrap();
+        assert_eq!(seq.files().len(), 5);
+        let frames = read_all(&mut seq);
+        for jpeg in &frames[..2] {
+            assert!(jpeg.pixels().all(|p| p[0].abs_diff(120) <= 1), "{jpeg:?}");
+        }
+        assert_eq!(frames[2], bmp);
+        assert_eq!(frames[3], bmp);
+        assert_eq!(frames[4], bmp);
+    }
+
+    #[test]
+    fn missing_or_not_a_directory_is_io() {
+        let dir = TempDir::new("missing");
+        let missing = dir.join("nope");
+        assert!(matches!(
+            ImageSequence::open(&missing),
+            Err(Error::Io { path, .. }) if path == missing
+        ));
+        assert!(matches!(open_frames(&missing), Err(Error::Io { path, .. }) if path == missing));
+        let file = dir.join("file.png");
+        gradient(0).save(&file).unwrap();
+        assert!(matches!(ImageSequence::open(&file), Err(Error::Io { path, .. }) if path == file));
+    }
+
+    #[test]
+    fn directory_without_images() {
+        let dir = TempDir::new("empty");
+        assert!(matches!(
+            ImageSequence::open(&dir.0),
+            Err(Error::NoImages { dir: d }) if d == dir.0
+        ));
+        std::fs::write(dir.join("readme.md"), "# frames go here").unwrap();
+        assert!(matches!(open_frames(&dir.0), Err(Error::NoImages { .. })));
+    }
+
+    #[test]
+    fn truncated_png_names_the_file() {
+        let dir = TempDir::new("truncated");
+        gradient(0).save(dir.join("c_1.png")).unwrap();
+        gradient(1).save(dir.join("c_2.png")).unwrap();
+        let bytes = std::fs::read(dir.join("c_2.png")).unwrap();
+        std::fs::write(dir.join("c_2.png"), &bytes[..bytes.len() / 2]).unwrap();
+
+        let mut seq = ImageSequence::open(&dir.0).unwrap();
+        let mut frame = GrayImage::new(0, 0);
+        assert_eq!(seq.read_next_into(&mut frame).unwrap(), Some(0));
+        match seq.read_next_into(&mut frame) {
+            Err(Error::Decode { path, message }) => {
+                assert_eq!(path, dir.join("c_2.png"));
+                assert!(message.contains("frame 1"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+
+        // A bad first frame fails at open; so does a text file named like an image.
+        std::fs::write(dir.join("c_0.png"), "not a png").unwrap();
+        assert!(matches!(
+            ImageSequence::open(&dir.0),
+            Err(Error::Decode { path, .. }) if path == dir.join("c_0.png")
+        ));
+    }
+
+    #[test]
+    fn different_frame_size_names_the_file() {
+        let dir = TempDir::new("size");
+        gradient(0).save(dir.join("d_1.png")).unwrap();
+        GrayImage::new(6, 3).save(dir.join("d_2.png")).unwrap();
+        let mut seq = ImageSequence::open(&dir.0).unwrap();
+        let mut frame = GrayImage::new(0, 0);
+        seq.read_next_into(&mut frame).unwrap();
+        assert_eq!(
+            seq.read_next_into(&mut frame),
+            Err(Error::FrameSize {
+                path: dir.join("d_2.png"),
+                width: 5,
+                height: 3,
+                found_width: 6,
+                found_height: 3,
+            })
+        );
+    }
+
+    #[test]
+    fn read_next_allocates_a_frame() {
+        let dir = TempDir::new("next");
+        gradient(3).save(dir.join("e.bmp")).unwrap();
+        let mut seq = ImageSequence::open(&dir.0).unwrap();
+        assert_eq!(seq.read_next().unwrap(), Some((0, gradient(3))));
+        assert_eq!(seq.read_next().unwrap(), None);
+    }
+
+    /// A Y4M stream of `frames` frames, each with luma `luma(i)` and `chroma` bytes of 0x80.
+    fn y4m(header: &str, frames: &[Vec<u8>], chroma: usize) -> Vec<u8> {
+        let mut out = format!("{header}\n").into_bytes();
+        for (i, luma) in frames.iter().enumerate() {
+            out.extend_from_slice(if i % 2 == 0 {
+                b"FRAME\n"
+            } else {
+                b"FRAME Ixyz\n"
+            });
+            out.extend_from_slice(luma);
+            out.extend(std::iter::repeat_n(0x80, chroma));
+        }
+        out
+    }
+
+    fn y4m_source(bytes: Vec<u8>) -> Result<Y4mSource> {
+        Y4mSource::from_reader(Cursor::new(bytes), "clip.y4m")
+    }
+
+    fn planes(n: usize, len: usize) -> Vec<Vec<u8>> {
+        (0..n)
+            .map(|i| (0..len).map(|j| (i * 40 + j) as u8).collect())
+            .collect()
+    }
+
+    #[test]
+    fn y4m_mono_like_ffmpeg_gray() {
+        let luma = planes(3, 4 * 3);
+        let bytes = y4m(
+            "YUV4MPEG2 W4 H3 F30000:1001 Ip A1:1 Cmono XYSCSS=mono",
+            &luma,
+            0,
+        );
+        let mut src = y4m_source(bytes).unwrap();
+        assert_eq!((src.width(), src.height()), (4, 3));
+        assert_eq!(src.colourspace(), Y4mColourspace::Mono);
+        assert!((src.fps().unwrap() - 29.97).abs() < 1e-3);
+        assert_eq!(src.frame_count(), None);
+        assert_eq!(src.path(), Path::new("clip.y4m"));
+        assert_eq!(src.frame_name(2), "clip.y4m#2");
+        let frames = read_all(&mut src);
+        assert_eq!(frames.len(), 3);
+        for (f, l) in frames.iter().zip(&luma) {
+            assert_eq!(f.as_raw(), l);
+        }
+        assert_eq!(src.read_next_into(&mut GrayImage::new(4, 3)).unwrap(), None);
+    }
+
+    #[test]
+    fn y4m_420jpeg_skips_chroma_and_reuses_the_frame() {
+        // Odd sizes: chroma planes are ceil(w/2) × ceil(h/2) = 3 × 2.
+        let luma = planes(2, 5 * 3);
+        let bytes = y4m("YUV4MPEG2 W5 H3 F60:1 C420jpeg", &luma, 2 * 3 * 2);
+        let mut src = y4m_source(bytes).unwrap();
+        assert_eq!(src.fps(), Some(60.0));
+        let mut frame = GrayImage::new(5, 3);
+        let buffer = frame.as_ptr();
+        for l in &luma {
+            src.read_next_into(&mut frame).unwrap().unwrap();
+            assert_eq!(frame.as_raw(), l);
+            assert_eq!(frame.as_ptr(), buffer, "the frame's buffer is reused");
+        }
+        assert_eq!(src.read_next_into(&mut frame).unwrap(), None);
+
+        // No C tag means 420jpeg; no F means no rate; 0:0 is "unknown".
+        let bytes = y4m("YUV4MPEG2 W5 H3", &luma, 12);
+        let mut src = y4m_source(bytes).unwrap();
+        assert_eq!(
+            (src.colourspace(), src.fps()),
+            (Y4mColourspace::C420Jpeg, None)
+        );
+        assert_eq!(read_all(&mut src).len(), 2);
+        let src = y4m_source(y4m("YUV4MPEG2 W5 H3 F0:0", &luma, 12)).unwrap();
+        assert_eq!(src.fps(), None);
+    }
+
+    #[test]
+    fn y4m_other_colourspaces() {
+        let luma = planes(2, 4 * 2);
+        for (c, rest) in [
+            ("422", 2 * 2 * 2),
+            ("444", 16),
+            ("444alpha", 24),
+            ("420mpeg2", 4),
+        ] {
+            let bytes = y4m(&format!("YUV4MPEG2 W4 H2 C{c}"), &luma, rest);
+            let mut src = y4m_source(bytes).unwrap();
+            assert_eq!(src.colourspace().tag(), c);
+            let frames = read_all(&mut src);
+            assert_eq!(frames.len(), 2, "{c}");
+            assert_eq!(frames[1].as_raw(), &luma[1], "{c}");
+        }
+    }
+
+    #[test]
+    fn y4m_mono16_scales_to_8_bits() {
+        let values: [u16; 4] = [0, 25_700, 65_535, 1000];
+        let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let bytes = y4m("YUV4MPEG2 W2 H2 F25:1 Cmono16", &[raw.clone(), raw], 0);
+        let mut src = y4m_source(bytes).unwrap();
+        let frames = read_all(&mut src);
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[1].as_raw(), &[0, 100, 255, 4]);
+    }
+
+    fn decode_message(result: Result<impl std::fmt::Debug>) -> String {
+        match result {
+            Err(Error::Decode { path, message }) => {
+                assert_eq!(path, Path::new("clip.y4m"));
+                message
+            }
+            other => panic!("expected Decode, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn truncated_y4m_names_the_frame() {
+        let luma = planes(3, 4 * 2);
+        let full = y4m("YUV4MPEG2 W4 H2 C420", &luma, 4);
+        let header = "YUV4MPEG2 W4 H2 C420\n".len();
+        let frame_len = "FRAME\n".len() + 8 + 4;
+        // Cut inside frame 2's luma, inside its chroma, and inside its FRAME line.
+        for (cut, what) in [(6 + 3, "luma"), (6 + 8 + 1, "chroma"), (3, "truncated")] {
+            let end = header + 2 * frame_len + "FRAME Ixyz\n".len() - 6 + cut;
+            let mut src = y4m_source(full[..end].to_vec()).unwrap();
+            let mut frame = GrayImage::new(0, 0);
+            assert_eq!(src.read_next_into(&mut frame).unwrap(), Some(0));
+            assert_eq!(src.read_next_into(&mut frame).unwrap(), Some(1));
+            let message = decode_message(src.read_next_into(&mut frame));
+            assert!(
+                message.contains("frame 2") && message.contains(what),
+                "{message}"
+            );
+        }
+        // Garbage where a frame should start.
+        let mut bytes = y4m("YUV4MPEG2 W4 H2 Cmono", &luma[..1], 0);
+        bytes.extend_from_slice(b"JUNK\n");
+        let mut src = y4m_source(bytes).unwrap();
+        let mut frame = GrayImage::new(0, 0);
+        src.read_next_into(&mut frame).unwrap();
+        let message = decode_message(src.read_next_into(&mut frame));
+        assert!(
+            message.contains("frame 1") && message.contains("FRAME"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn bad_y4m_headers() {
+        for (header, expect) in [
+            ("", "empty"),
+            ("YUV4MPEG2 W4 H2", "truncated"),
+            ("P5\n4 2\n255\n", "not a YUV4MPEG2"),
+            ("YUV4MPEG2 H2\n", "no W"),
+            ("YUV4MPEG2 W4\n", "no H"),
+            ("YUV4MPEG2 W4x H2\n", "width"),
+            ("YUV4MPEG2 H2 \u{e9}x\n", "no W"),
+            ("YUV4MPEG2 W4 H2 F30\n", "frame rate"),
+            ("YUV4MPEG2 W4 H2 F30:0\n", "frame rate"),
+            ("YUV4MPEG2 W4 H2 C420p10\n", "colourspace"),
+            ("YUV4MPEG2 W100000 H100000\n", "too large"),
+        ] {
+            let message = decode_message(y4m_source(header.as_bytes().to_vec()));
+            assert!(message.contains(expect), "{header:?}: {message}");
+        }
+        assert!(matches!(
+            y4m_source(b"YUV4MPEG2 W0 H2\n".to_vec()),
+            Err(Error::ImageTooSmall {
+                width: 0,
+                height: 2,
+                ..
+            })
+        ));
+        // A header line with no newline for kilobytes is garbage, not a long header.
+        let mut long = b"YUV4MPEG2 W4 H2 ".to_vec();
+        long.extend(std::iter::repeat_n(b'X', 10_000));
+        assert!(decode_message(y4m_source(long)).contains("too long"));
+    }
+
+    #[test]
+    fn open_frames_dispatches_on_the_path() {
+        let dir = TempDir::new("open");
+        let clip = dir.join("clip.Y4M");
+        std::fs::write(&clip, y4m("YUV4MPEG2 W4 H2 Cmono", &planes(2, 8), 0)).unwrap();
+        let mut src = open_frames(&clip).unwrap();
+        assert_eq!(src.path(), clip);
+        assert_eq!(read_all(src.as_mut()).len(), 2);
+        assert!(matches!(
+            Y4mSource::open(dir.join("none.y4m")),
+            Err(Error::Io { .. })
+        ));
+
+        let other = dir.join("clip.mp4");
+        std::fs::write(&other, "mp4").unwrap();
+        match open_frames(&other) {
+            Err(Error::Decode { path, message }) => {
+                assert_eq!(path, other);
+                assert!(message.contains(".y4m"), "{message}");
+            }
+            Err(e) => panic!("{e:?}"),
+            Ok(_) => panic!("a .mp4 file opened as frames"),
+        }
+    }
+
+    #[test]
+    fn timestamps_from_fps() {
+        let t = Timestamps::from_fps(60.0, 4).unwrap();
+        assert_eq!(t.len(), 4);
+        approx::assert_abs_diff_eq!(t.t_s()[3], 0.05, epsilon = 1e-15);
+        assert!(Timestamps::from_fps(25.0, 0).unwrap().is_empty());
+        for fps in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(matches!(
+                Timestamps::from_fps(fps, 3),
+                Err(Error::InvalidParameter { name: "fps_hz", .. })
+            ));
+        }
+        assert!(Timestamps::new(vec![0.0, 0.0]).is_err());
+        assert!(Timestamps::new(vec![0.0, f64::NAN]).is_err());
+        assert_eq!(
+            Timestamps::new(vec![0.0, 0.5]).unwrap().into_vec(),
+            [0.0, 0.5]
+        );
+    }
+
+    #[test]
+    fn timestamps_csv() {
+        let dir = TempDir::new("timestamps");
+        let path = dir.join("timestamps.csv");
+        std::fs::write(&path, "frame,t_s\n0,0.0\n1,0.0166\n2,0.0334\n").unwrap();
+        assert_eq!(
+            read_timestamps_csv(&path, 3).unwrap(),
+            [0.0, 0.0166, 0.0334]
+        );
+        assert_eq!(
+            Timestamps::read_csv(&path, 4),
+            Err(Error::FramesMismatch {
+                path: path.clone(),
+                message: "timestamps.csv has 3 rows for 4 frames".to_owned(),
+            })
+        );
+
+        let csv_line = |text: &str| {
+            std::fs::write(&path, text).unwrap();
+            match read_timestamps_csv(&path, 3) {
+                Err(Error::Csv { line, message, .. }) => (line, message),
+                other => panic!("{other:?}"),
+            }
+        };
+        let (line, message) = csv_line("time\n0\n1\n2\n");
+        assert!(line == 1 && message.contains("t_s"), "{message}");
+        let (line, message) = csv_line("t_s\n0\n1\n1\n");
+        assert!(line == 4 && message.contains("previous"), "{message}");
+        let (line, message) = csv_line("t_s\n0\nabc\n2\n");
+        assert!(line == 3 && message.contains("t_s"), "{message}");
+        let (line, _) = csv_line("t_s\n0\n1\ninf\n");
+        assert_eq!(line, 4);
+        assert!(matches!(
+            read_timestamps_csv(dir.join("none.csv"), 3),
+            Err(Error::Io { .. })
+        ));
+    }
+}

@@ -1,0 +1,112 @@
+//! # Synthetic camera footage of a bending IPMC strip, with exact ground truth
+//!
+//! Test and demo frames for the tip tracker, and the camera of the camera-in-the-loop
+//! simulation. The main types:
+//!
+//! - [`Scene`]: the camera's view — image size and scale, where the strip is clamped and how it
+//!   hangs, grey levels, clamp block, vignetting, background texture, blur, noise, and the
+//!   hard-mode disturbances ([`Scene::hard`]: flicker, a [`Bubble`], dropped frames, a
+//!   [`Jump`]).
+//! - [`Renderer`]: precomputes the background once, then [`Renderer::render_into`] draws a
+//!   frame for a tip displacement (mm) into a reused [`GrayImage`] and returns its
+//!   [`TruthTip`], without allocating (about 1 ms per 640×480 frame in release, one thread).
+//! - [`SequenceSpec`], [`simulate_sequence`], [`render_sequence`]: the plant driven at 1 kHz,
+//!   filmed at 60 fps, frame by frame through a callback; [`write_truth_csv`] and
+//!   [`read_truth_csv`] for the ground truth (`frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded`).
+//!
+//! ```
+//! use ipmc_vision::synth::{Renderer, Scene};
+//!
+//! let scene = Scene::default(); // 640×480, 0.09 mm/px, clamped at (320, 70), hanging down
+//! let mut renderer = Renderer::new(scene)?;
+//! let mut frame = image::GrayImage::new(1, 1); // resized to 640×480 on first use
+//! let truth = renderer.render_into(0, 2.0, &mut frame)?; // tip 2 mm toward +lateral
+//! assert_eq!(frame.dimensions(), (640, 480));
+//! // +lateral is image right for the hanging strip: x = 320 + 2 mm / 0.09 mm/px.
+//! assert!((truth.x_px - (320.0 + 2.0 / 0.09)).abs() < 1e-9);
+//! assert!(truth.y_px > 340.0 && truth.y_px < 347.8); // a bent strip is a little shorter
+//! assert!(frame.get_pixel(truth.x_px.round() as u32, 200).0[0] > 100); // background
+//! assert!(frame.get_pixel(320, 75).0[0] < 100); // the strip near the clamp
+//! # Ok::<(), ipmc_vision::Error>(())
+//! ```
+//!
+//! # Pixel convention and image mapping
+//! **The centre of pixel column `c` is at `x = c`, of row `r` at `y = r`** (0-based, `y`
+//! down); pixel `(c, r)` covers `[c − ½, c + ½] × [r − ½, r + ½]` — as everywhere in this
+//! crate. All truth positions are `f64` pixel coordinates in this convention.
+//!
+//! The strip-local frame of [`ipmc_plant::geometry`] (mm; clamp at the origin, rest along
+//! +axial, bending toward +lateral for κ > 0) maps to the image by
+//! `p = clamp_px + (axial·a + lateral·n)/mm_per_px` with `a = (cos φ, sin φ)`,
+//! `n = (sin φ, −cos φ)`, φ = [`Scene::rest_angle_rad`]. For the default hanging strip
+//! (φ = π/2) the rest axis points down and **+lateral is image right (+x)**; clamped on the
+//! left (φ = 0) the strip points right and +lateral is up; on the right (φ = π), left and
+//! down. The truth tip is the centreline point at s = L mapped this way.
+//!
+//! # What is drawn, and how exactly
+//! The strip is the set of points within ±h/2 of the centreline (along its normal) for
+//! 0 ≤ s ≤ L, tested with [`strip_coordinates`]. Each pixel's **coverage is its exact area
+//! fraction**: within a pixel the long edges are straight to ≤ 0.003 px (radius ≥ 10.7 mm at
+//! the largest reachable bend), so the area between the two tangent lines at the foot point
+//! is computed in closed form (the CDF of the sum of two uniforms). Only pixels near an end
+//! face, where two edges meet, are split into `supersample²` cells, each integrated the same
+//! way. Pixels more than 0.75 px from every edge are classified from their centre. Total
+//! darkness therefore equals (background − strip level) × L·h/mm_per_px² to ~1e-4, and the
+//! strip's darkness centroid lies on the centreline (tested to 0.02 px).
+//!
+//! Composition, per pixel: `gain_flicker · [B(1 − c) + g·Σ levelᵢcᵢ]` for the strip and the
+//! clamp block (disjoint, so their coverages add), then the bubble "over" that, plus
+//! N(0, σ²) noise, rounded half up and clamped to 0..=255. `B` is the background level plus
+//! the value-noise texture, times the vignetting gain `g` (precomputed once); the coverages
+//! `c` are blurred by the optical Gaussian (sampled, normalised, radius ⌈3σ⌉) before
+//! compositing, only over the boxes and row spans they occupy.
+//!
+//! Noise: xoshiro256++ seeded from (seed, frame) and a 256-layer ziggurat — genuinely
+//! Gaussian, ~2 ns per pixel. Frames are deterministic functions of (scene, frame index, tip
+//! displacement), so they can be rendered in any order or in parallel (clone the renderer).
+//!
+//! # Defaults (assumptions)
+//! | setting | default | why |
+//! |---|---|---|
+//! | image | 640×480 | a VGA lab camera at 60 fps |
+//! | scale | 0.09 mm/px | the paper's resolution |
+//! | clamp, rest direction | (320, 70) px, π/2 | hanging down, centred; the tip at rest is at y ≈ 347.8 |
+//! | strip | 25 mm × 0.25 mm | [`StripGeometry::default`](ipmc_plant::geometry::StripGeometry) (2.78 px thick) |
+//! | levels | background 185, strip 40, clamp 30 | a dark strip on a bright back light, no clipping |
+//! | clamp block | 50 px across, 40 px along, behind s < 0 | the clamp's jaws; ends exactly at s = 0 |
+//! | vignetting | 0.25 | gain 1 − v(r/r_corner)², an uncorrected lens |
+//! | texture | 5 levels, 30 px features | uneven back light; far larger than the strip |
+//! | noise | σ = 4 levels | the issue's default |
+//! | blur | σ = 0.6 px | a focused lens spreads an edge over ~2 px |
+//! | supersampling | 4×4 at corners | the end faces' corners |
+//! | sequence | 60 fps, 10 s, 0.5 Hz 1.5 V sine, [`IpmcModel::default`](ipmc_plant::IpmcModel), 1 kHz plant | the paper's camera; a slow swing of ±8.5 mm the tracker can learn its route from |
+//!
+//! Hard mode ([`Scene::hard`], [`SequenceSpec::hard`]) adds ±10 % flicker, a 14 px bubble
+//! that rises across the tip's route around 3–4 s, dropped frames 97, 233, 301–302 and 410,
+//! and a 3 mm jump from frame 360.
+
+mod coverage;
+mod noise;
+mod profile;
+mod render;
+mod scene;
+mod sequence;
+
+#[cfg(test)]
+mod tests;
+
+pub use coverage::{StripCoordinates, strip_coordinates};
+pub use image::GrayImage;
+pub use render::{Renderer, TruthTip};
+pub use scene::{
+    Bubble, ClampBlock, DEFAULT_BACKGROUND_LEVEL, DEFAULT_BLUR_SIGMA_PX, DEFAULT_CLAMP_PX,
+    DEFAULT_HEIGHT_PX, DEFAULT_MM_PER_PX, DEFAULT_NOISE_SIGMA, DEFAULT_REST_ANGLE_RAD,
+    DEFAULT_SEED, DEFAULT_STRIP_LEVEL, DEFAULT_SUPERSAMPLE, DEFAULT_TEXTURE_AMPLITUDE,
+    DEFAULT_TEXTURE_FEATURE_PX, DEFAULT_VIGNETTING, DEFAULT_WIDTH_PX, HARD_DROPPED_FRAMES,
+    HARD_FLICKER, HARD_JUMP, Jump, Scene,
+};
+pub use sequence::{
+    DEFAULT_DRIVE_AMPLITUDE_V, DEFAULT_DRIVE_FREQUENCY_HZ, DEFAULT_DURATION_S, DEFAULT_FPS,
+    DEFAULT_PLANT_TS_S, FrameSample, SequenceSpec, TRUTH_CSV_HEADER, TruthRow, read_truth_csv,
+    render_sequence, simulate_sequence, write_truth_csv,
+};

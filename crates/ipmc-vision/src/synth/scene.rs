@@ -1,0 +1,446 @@
+//! The scene: where the strip is in the image, how it and its surroundings look, and the
+//! hard-mode disturbances.
+
+use std::f64::consts::FRAC_PI_2;
+
+use ipmc_plant::geometry::{Point, StripGeometry};
+
+use crate::Result;
+use crate::error::check_param;
+
+/// **Assumption.** Frame width (px): a VGA camera, the usual resolution of lab cameras at
+/// 60 fps.
+pub const DEFAULT_WIDTH_PX: u32 = 640;
+
+/// **Assumption.** Frame height (px), VGA.
+pub const DEFAULT_HEIGHT_PX: u32 = 480;
+
+/// The paper's image resolution, 0.09 mm per pixel.
+pub const DEFAULT_MM_PER_PX: f64 = 0.09;
+
+/// **Assumption.** Image position of the clamp (the centreline at s = 0): centred across,
+/// 70 px from the top, so the hanging 25 mm strip (278 px) ends near y ≈ 348 and swings
+/// freely inside the frame.
+pub const DEFAULT_CLAMP_PX: [f64; 2] = [320.0, 70.0];
+
+/// **Assumption.** Direction of the strip's rest axis in the image: π/2, hanging straight
+/// down (the paper's strip hangs from its clamp).
+pub const DEFAULT_REST_ANGLE_RAD: f64 = FRAC_PI_2;
+
+/// **Assumption.** Grey level of the back-lit background: bright but well below saturation,
+/// so flicker and noise do not clip.
+pub const DEFAULT_BACKGROUND_LEVEL: f64 = 185.0;
+
+/// **Assumption.** Grey level of the strip: the opaque, dark strip seen against the back
+/// light (contrast 145 levels).
+pub const DEFAULT_STRIP_LEVEL: f64 = 40.0;
+
+/// **Assumption.** Relative gain drop at the image corners from vignetting: gain
+/// `1 − v·(r/r_corner)²`, a typical uncorrected lens.
+pub const DEFAULT_VIGNETTING: f64 = 0.25;
+
+/// **Assumption.** Amplitude of the smooth background texture (grey levels): uneven back
+/// light and diffuser, strong enough to defeat a fixed global threshold's exactness.
+pub const DEFAULT_TEXTURE_AMPLITUDE: f64 = 5.0;
+
+/// **Assumption.** Feature size of the background texture (px): the lattice spacing of the
+/// value noise, much larger than the strip's thickness so it never looks like an edge.
+pub const DEFAULT_TEXTURE_FEATURE_PX: f64 = 30.0;
+
+/// Standard deviation of the Gaussian pixel noise (grey levels): the default.
+pub const DEFAULT_NOISE_SIGMA: f64 = 4.0;
+
+/// **Assumption.** Optical blur (px, Gaussian σ): a well-focused lens at this resolution
+/// spreads an edge over about two pixels.
+pub const DEFAULT_BLUR_SIGMA_PX: f64 = 0.6;
+
+/// **Assumption.** Sub-cells per pixel side near the strip's end faces, where two edges meet
+/// (the corners): 8 × 8. Straight edges elsewhere are integrated exactly at any setting. With
+/// the default blur, 4 × 4 leaves errors up to 2.6e-3 of a pixel's coverage at the tip's
+/// corners (against 16 × 16), 8 × 8 leaves 3e-4 for +0.3 ms per frame.
+pub const DEFAULT_SUPERSAMPLE: u32 = 8;
+
+/// Default seed of every random element of the scene.
+pub const DEFAULT_SEED: u64 = 0x1f3d_5b79;
+
+/// **Assumption.** Hard mode's lighting flicker: ±10 % whole-image gain per frame (mains
+/// lighting beating against the frame rate).
+pub const HARD_FLICKER: f64 = 0.10;
+
+/// **Assumption.** Hard mode's dropped frames at 60 fps: three isolated frames and one
+/// consecutive pair.
+pub const HARD_DROPPED_FRAMES: [usize; 5] = [97, 233, 301, 302, 410];
+
+/// **Assumption.** Hard mode's jump: from frame 360 (6 s at 60 fps) the tip is 3 mm further
+/// toward +lateral, as if the strip slipped in its clamp.
+pub const HARD_JUMP: Jump = Jump {
+    from_frame: 360,
+    offset_mm: 3.0,
+};
+
+/// The clamp block drawn behind the strip's fixed end, in the rest frame of the strip.
+///
+/// A rectangle centred on the rest axis, `width_px` across it and `length_px` along it,
+/// covering `−length_px ≤ axial ≤ 0`: it ends exactly where the strip begins (s = 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClampBlock {
+    /// Extent across the rest axis (px), > 0.
+    pub width_px: f64,
+    /// Extent along the rest axis, behind s = 0 (px), > 0.
+    pub length_px: f64,
+    /// Grey level, in [0, 255].
+    pub level: f64,
+}
+
+impl Default for ClampBlock {
+    /// **Assumption.** A dark (level 30) block 50 px across, 40 px along the axis: the jaws
+    /// of a small clamp at 0.09 mm/px (4.5 mm × 3.6 mm).
+    fn default() -> Self {
+        Self {
+            width_px: 50.0,
+            length_px: 40.0,
+            level: 30.0,
+        }
+    }
+}
+
+/// A gas bubble drifting in front of the strip (hard mode): a disc with a dark rim and a
+/// bright core, composited over the strip (it occludes).
+///
+/// Its centre is `start_px + velocity_px_per_frame · (frame − first_frame)` from
+/// `first_frame` on; before that it is absent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bubble {
+    /// Outer radius (px), > `rim_width_px`.
+    pub radius_px: f64,
+    /// Centre at `first_frame` (px).
+    pub start_px: [f64; 2],
+    /// Motion of the centre per frame (px).
+    pub velocity_px_per_frame: [f64; 2],
+    /// First frame the bubble is in.
+    pub first_frame: usize,
+    /// Width of the dark rim (px), > 0.
+    pub rim_width_px: f64,
+    /// Grey level of the rim, in [0, 255].
+    pub rim_level: f64,
+    /// Grey level of the core, in [0, 255].
+    pub core_level: f64,
+}
+
+impl Bubble {
+    /// **Assumption.** A bubble with a 2 px rim at level 60 and a core at level 225 (a
+    /// bubble refracts the back light: dark outline, bright centre).
+    pub fn new(
+        radius_px: f64,
+        start_px: [f64; 2],
+        velocity_px_per_frame: [f64; 2],
+        first_frame: usize,
+    ) -> Self {
+        Self {
+            radius_px,
+            start_px,
+            velocity_px_per_frame,
+            first_frame,
+            rim_width_px: 2.0,
+            rim_level: 60.0,
+            core_level: 225.0,
+        }
+    }
+
+    /// The centre at `frame` (px), or `None` before `first_frame`.
+    pub fn centre_px(&self, frame: usize) -> Option<[f64; 2]> {
+        let k = frame.checked_sub(self.first_frame)? as f64;
+        Some([
+            self.start_px[0] + self.velocity_px_per_frame[0] * k,
+            self.start_px[1] + self.velocity_px_per_frame[1] * k,
+        ])
+    }
+
+    fn validate(&self) -> Result<()> {
+        check_param(
+            "bubble.rim_width_px",
+            self.rim_width_px,
+            "a finite width > 0 px",
+            |w| w > 0.0,
+        )?;
+        check_param(
+            "bubble.radius_px",
+            self.radius_px,
+            "a finite radius > rim_width_px and <= 1000 px",
+            |r| r > self.rim_width_px && r <= 1000.0,
+        )?;
+        for v in self.start_px {
+            check_param("bubble.start_px", v, "finite coordinates", |_| true)?;
+        }
+        for v in self.velocity_px_per_frame {
+            check_param(
+                "bubble.velocity_px_per_frame",
+                v,
+                "a finite velocity",
+                |_| true,
+            )?;
+        }
+        check_level("bubble.rim_level", self.rim_level)?;
+        check_level("bubble.core_level", self.core_level)
+    }
+}
+
+/// A sudden jump of the tip (hard mode): from `from_frame` on, the tip's lateral displacement
+/// gets `offset_mm` added.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Jump {
+    /// First frame with the offset.
+    pub from_frame: usize,
+    /// Extra lateral displacement (mm), finite.
+    pub offset_mm: f64,
+}
+
+/// Everything about the camera's view: image size and scale, where the strip hangs, the grey
+/// levels, the optics and noise, and the optional hard-mode disturbances.
+///
+/// Build one with struct-update syntax from [`Scene::default`] or [`Scene::hard`], e.g.
+/// `Scene { noise_sigma: 0.0, ..Scene::default() }`; [`Scene::validate`] (called by
+/// [`Renderer::new`](super::Renderer::new)) checks it.
+///
+/// # Image mapping
+/// The rest axis points along `a = (cos φ, sin φ)` in the image (φ = `rest_angle_rad`, from
+/// +x toward +y), the strip's +lateral along `n = (sin φ, −cos φ)`: for the hanging strip
+/// (φ = π/2) `a` is down (+y) and `n` is image right (+x); clamped on the left (φ = 0) +lateral
+/// is up. A strip-local point (axial, lateral) in mm is at
+/// `clamp_px + (axial·a + lateral·n)/mm_per_px`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// Image width (px), 1 to 16384.
+    pub width_px: u32,
+    /// Image height (px), 1 to 16384.
+    pub height_px: u32,
+    /// Scale: millimetres per pixel, finite and > 0. Default [`DEFAULT_MM_PER_PX`].
+    pub mm_per_px: f64,
+    /// Image position of the centreline at s = 0 (px). Default [`DEFAULT_CLAMP_PX`].
+    pub clamp_px: [f64; 2],
+    /// Direction φ of the rest axis (rad from +x toward +y). Default π/2 (hanging down).
+    pub rest_angle_rad: f64,
+    /// Length and thickness of the strip.
+    pub geometry: StripGeometry,
+    /// Background grey level, in [0, 255]. Default [`DEFAULT_BACKGROUND_LEVEL`].
+    pub background_level: f64,
+    /// Strip grey level, in [0, 255]. Default [`DEFAULT_STRIP_LEVEL`].
+    pub strip_level: f64,
+    /// The clamp block behind s < 0, or `None`. Default [`ClampBlock::default`].
+    pub clamp: Option<ClampBlock>,
+    /// Vignetting v in [0, 1): gain `1 − v·(r/r_corner)²` about the image centre, r the
+    /// distance from it, r_corner that of the corner pixels. Default [`DEFAULT_VIGNETTING`].
+    pub vignetting: f64,
+    /// Background texture amplitude (grey levels), ≥ 0. Default
+    /// [`DEFAULT_TEXTURE_AMPLITUDE`].
+    pub texture_amplitude: f64,
+    /// Background texture feature size (px), ≥ 1. Default [`DEFAULT_TEXTURE_FEATURE_PX`].
+    pub texture_feature_px: f64,
+    /// Gaussian pixel noise σ (grey levels), in [0, 100]. Default [`DEFAULT_NOISE_SIGMA`].
+    pub noise_sigma: f64,
+    /// Optical blur σ (px), in [0, 10]; 0 for none. Default [`DEFAULT_BLUR_SIGMA_PX`].
+    pub blur_sigma_px: f64,
+    /// Sub-cells per axis at the strip's corners, 1 to 16. Default [`DEFAULT_SUPERSAMPLE`].
+    pub supersample: u32,
+    /// Seed of the texture, noise and flicker.
+    pub seed: u64,
+    /// Lighting flicker f in [0, 1): each frame's whole-image gain is uniform in
+    /// [1 − f, 1 + f], from the seed and the frame index. Default 0 (off).
+    pub flicker: f64,
+    /// A bubble drifting in front of the strip. Default `None`.
+    pub bubble: Option<Bubble>,
+    /// Indices of frames the camera never delivers (used by
+    /// [`render_sequence`](super::render_sequence); the renderer itself ignores them).
+    /// Default empty.
+    pub dropped_frames: Vec<usize>,
+    /// A sudden jump of the tip (applied by [`simulate_sequence`](super::simulate_sequence)).
+    /// Default `None`.
+    pub jump: Option<Jump>,
+}
+
+impl Default for Scene {
+    /// The defaults above: a 640×480 camera at 0.09 mm/px, the 25 mm strip hanging from
+    /// (320, 70), a dark strip on a bright, slightly uneven back light, σ = 4 noise, σ = 0.6 px
+    /// blur, no hard-mode disturbances.
+    fn default() -> Self {
+        Self {
+            width_px: DEFAULT_WIDTH_PX,
+            height_px: DEFAULT_HEIGHT_PX,
+            mm_per_px: DEFAULT_MM_PER_PX,
+            clamp_px: DEFAULT_CLAMP_PX,
+            rest_angle_rad: DEFAULT_REST_ANGLE_RAD,
+            geometry: StripGeometry::default(),
+            background_level: DEFAULT_BACKGROUND_LEVEL,
+            strip_level: DEFAULT_STRIP_LEVEL,
+            clamp: Some(ClampBlock::default()),
+            vignetting: DEFAULT_VIGNETTING,
+            texture_amplitude: DEFAULT_TEXTURE_AMPLITUDE,
+            texture_feature_px: DEFAULT_TEXTURE_FEATURE_PX,
+            noise_sigma: DEFAULT_NOISE_SIGMA,
+            blur_sigma_px: DEFAULT_BLUR_SIGMA_PX,
+            supersample: DEFAULT_SUPERSAMPLE,
+            seed: DEFAULT_SEED,
+            flicker: 0.0,
+            bubble: None,
+            dropped_frames: Vec::new(),
+            jump: None,
+        }
+    }
+}
+
+impl Scene {
+    /// Hard mode: the default scene plus every disturbance.
+    ///
+    /// - flicker ±10 % ([`HARD_FLICKER`]);
+    /// - a 14 px bubble rising straight up from below the image (centre (342, 500) px at
+    ///   frame 0, 0.85 px/frame): it reaches the tip's route (y ≈ 347 px near the rest
+    ///   position) at frame 180 (3 s at 60 fps) just as the default ±8 mm swing carries the
+    ///   tip through x ≈ 342 px, so the tip is occluded for a few frames around 180; it then
+    ///   rises across the strip's body and leaves the top of the image near frame 600;
+    /// - dropped frames [`HARD_DROPPED_FRAMES`] (97, 233, the pair 301–302, 410);
+    /// - a 3 mm jump from frame 360 ([`HARD_JUMP`]).
+    pub fn hard() -> Self {
+        Self {
+            flicker: HARD_FLICKER,
+            bubble: Some(Bubble::new(14.0, [342.0, 500.0], [0.0, -0.85], 0)),
+            dropped_frames: HARD_DROPPED_FRAMES.to_vec(),
+            jump: Some(HARD_JUMP),
+            ..Self::default()
+        }
+    }
+
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first bad
+    /// setting (ranges in the field docs; NaN and infinities are always rejected).
+    pub fn validate(&self) -> Result<()> {
+        check_param("width_px", f64::from(self.width_px), "1 to 16384 px", |w| {
+            (1.0..=16384.0).contains(&w)
+        })?;
+        check_param(
+            "height_px",
+            f64::from(self.height_px),
+            "1 to 16384 px",
+            |h| (1.0..=16384.0).contains(&h),
+        )?;
+        check_param(
+            "mm_per_px",
+            self.mm_per_px,
+            "a finite scale > 0 mm/px",
+            |m| m > 0.0,
+        )?;
+        for v in self.clamp_px {
+            check_param("clamp_px", v, "finite coordinates", |_| true)?;
+        }
+        check_param(
+            "rest_angle_rad",
+            self.rest_angle_rad,
+            "a finite angle",
+            |_| true,
+        )?;
+        // The strip in pixels must stay a sane size for the per-frame buffers.
+        check_param(
+            "mm_per_px",
+            self.geometry.length_mm() / self.mm_per_px,
+            "a scale at which the strip is at most 100000 px long",
+            |l| l <= 1e5,
+        )?;
+        check_level("background_level", self.background_level)?;
+        check_level("strip_level", self.strip_level)?;
+        if let Some(c) = &self.clamp {
+            check_param("clamp.width_px", c.width_px, "a finite width > 0 px", |w| {
+                w > 0.0 && w <= 1e5
+            })?;
+            check_param(
+                "clamp.length_px",
+                c.length_px,
+                "a finite length > 0 px",
+                |l| l > 0.0 && l <= 1e5,
+            )?;
+            check_level("clamp.level", c.level)?;
+        }
+        check_param("vignetting", self.vignetting, "a value in [0, 1)", |v| {
+            (0.0..1.0).contains(&v)
+        })?;
+        check_param(
+            "texture_amplitude",
+            self.texture_amplitude,
+            "a finite amplitude >= 0 grey levels",
+            |a| a >= 0.0,
+        )?;
+        check_param(
+            "texture_feature_px",
+            self.texture_feature_px,
+            "a finite size >= 1 px",
+            |f| f >= 1.0,
+        )?;
+        check_param(
+            "noise_sigma",
+            self.noise_sigma,
+            "a value in [0, 100] grey levels",
+            |s| (0.0..=100.0).contains(&s),
+        )?;
+        check_param(
+            "blur_sigma_px",
+            self.blur_sigma_px,
+            "a value in [0, 10] px",
+            |s| (0.0..=10.0).contains(&s),
+        )?;
+        check_param(
+            "supersample",
+            f64::from(self.supersample),
+            "1 to 16 sub-cells per axis",
+            |n| (1.0..=16.0).contains(&n),
+        )?;
+        check_param("flicker", self.flicker, "a value in [0, 1)", |f| {
+            (0.0..1.0).contains(&f)
+        })?;
+        if let Some(b) = &self.bubble {
+            b.validate()?;
+        }
+        if let Some(j) = &self.jump {
+            check_param("jump.offset_mm", j.offset_mm, "a finite offset", |_| true)?;
+        }
+        Ok(())
+    }
+
+    /// Unit vectors of the rest axis `a` and of +lateral `n` in the image.
+    pub(crate) fn axes(&self) -> ([f64; 2], [f64; 2]) {
+        let (s, c) = self.rest_angle_rad.sin_cos();
+        ([c, s], [s, -c])
+    }
+
+    /// Image position (px) of the strip-local point `point` (mm).
+    pub fn image_point_px(&self, point: Point) -> [f64; 2] {
+        let (a, n) = self.axes();
+        let inv = 1.0 / self.mm_per_px;
+        [
+            self.clamp_px[0] + (point.axial_mm * a[0] + point.lateral_mm * n[0]) * inv,
+            self.clamp_px[1] + (point.axial_mm * a[1] + point.lateral_mm * n[1]) * inv,
+        ]
+    }
+
+    /// Strip-local coordinates (mm) of the image position `px`: the inverse of
+    /// [`Scene::image_point_px`].
+    pub fn strip_point_mm(&self, px: [f64; 2]) -> Point {
+        let (a, n) = self.axes();
+        let dx = (px[0] - self.clamp_px[0]) * self.mm_per_px;
+        let dy = (px[1] - self.clamp_px[1]) * self.mm_per_px;
+        Point {
+            axial_mm: dx * a[0] + dy * a[1],
+            lateral_mm: dx * n[0] + dy * n[1],
+        }
+    }
+
+    /// Whether `frame` is one the camera never delivers.
+    pub fn is_dropped(&self, frame: usize) -> bool {
+        self.dropped_frames.contains(&frame)
+    }
+}
+
+fn check_level(name: &'static str, level: f64) -> Result<()> {
+    check_param(name, level, "a grey level in [0, 255]", |l| {
+        (0.0..=255.0).contains(&l)
+    })
+}

@@ -1,0 +1,348 @@
+//! Sequences: the plant simulated at 1 kHz, sampled at the camera's frame times, rendered
+//! frame by frame, and the ground-truth CSV.
+
+use std::path::Path;
+
+use image::GrayImage;
+use ipmc_plant::model::IpmcModel;
+use ipmc_plant::sensors::{DriveCircuit, DriveCurrent};
+use ipmc_plant::signals::{Signal, sample_count};
+use ipmc_plant::{DiscreteSystem, PAPER_ALPHA};
+
+use super::render::{Renderer, TruthTip};
+use super::scene::Scene;
+use crate::error::{check_param, io_error};
+use crate::{Error, Result};
+
+/// **Assumption.** Camera frame rate (frames per second): the paper's 60 fps camera.
+pub const DEFAULT_FPS: f64 = 60.0;
+
+/// **Assumption.** Length of a rendered sequence (s): five periods of the default drive.
+pub const DEFAULT_DURATION_S: f64 = 10.0;
+
+/// **Assumption.** Frequency of the default drive (Hz): a slow sine the tracker can learn the
+/// tip's route from, well below the strip's 1.4 Hz corner (τ1 = 0.114 s).
+pub const DEFAULT_DRIVE_FREQUENCY_HZ: f64 = 0.5;
+
+/// **Assumption.** Amplitude of the default drive (V): half the ±3 V limit; with the default
+/// model the tip swings about ±8.5 mm (±94 px).
+pub const DEFAULT_DRIVE_AMPLITUDE_V: f64 = 1.5;
+
+/// **Assumption.** Sample period of the plant simulation (s): 1 ms, as
+/// [`ipmc_plant::model::DEFAULT_TS_S`].
+pub const DEFAULT_PLANT_TS_S: f64 = 1e-3;
+
+/// The header of the ground-truth CSV written by [`write_truth_csv`].
+pub const TRUTH_CSV_HEADER: [&str; 6] = [
+    "frame",
+    "t_s",
+    "tip_x_px",
+    "tip_y_px",
+    "lateral_mm",
+    "occluded",
+];
+
+/// What to film: the scene, the camera's timing, the drive and the plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceSpec {
+    /// The scene (its dropped frames and jump apply to the sequence).
+    pub scene: Scene,
+    /// Frame rate (frames per second), finite and > 0. Default [`DEFAULT_FPS`].
+    pub fps: f64,
+    /// Duration (s), finite and ≥ 0: frames at `k/fps` for `k < round(duration_s·fps)`.
+    /// Default [`DEFAULT_DURATION_S`].
+    pub duration_s: f64,
+    /// Drive voltage (V). Default a 0.5 Hz, 1.5 V sine.
+    pub drive: Signal,
+    /// The strip's dynamics; output in metres per volt (×1000 for mm, the model's
+    /// convention). Default [`IpmcModel::default`].
+    pub model: IpmcModel,
+    /// Sample period of the plant simulation (s). Default [`DEFAULT_PLANT_TS_S`].
+    pub plant_ts_s: f64,
+    /// The drive circuit whose current is recorded. Default [`DriveCircuit::default`].
+    pub circuit: DriveCircuit,
+}
+
+impl Default for SequenceSpec {
+    /// The default scene filmed at 60 fps for 10 s under a 0.5 Hz, 1.5 V sine.
+    fn default() -> Self {
+        Self::with_scene(Scene::default())
+    }
+}
+
+impl SequenceSpec {
+    /// The defaults with `scene`.
+    pub fn with_scene(scene: Scene) -> Self {
+        let drive = Signal::sine(DEFAULT_DRIVE_FREQUENCY_HZ, DEFAULT_DRIVE_AMPLITUDE_V, 0.0)
+            .expect("the default drive's constants are valid");
+        Self {
+            scene,
+            fps: DEFAULT_FPS,
+            duration_s: DEFAULT_DURATION_S,
+            drive,
+            model: IpmcModel::default(),
+            plant_ts_s: DEFAULT_PLANT_TS_S,
+            circuit: DriveCircuit::default(),
+        }
+    }
+
+    /// The defaults with [`Scene::hard`]: flicker, a bubble crossing the tip's route, dropped
+    /// frames and a 3 mm jump.
+    pub fn hard() -> Self {
+        Self::with_scene(Scene::hard())
+    }
+
+    /// Number of frames, `round(duration_s·fps)`, dropped ones included.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `"fps"` or `"duration_s"`.
+    pub fn frame_count(&self) -> Result<usize> {
+        check_param("fps", self.fps, "a finite frame rate > 0", |f| f > 0.0)?;
+        Ok(sample_count(self.duration_s, 1.0 / self.fps)?)
+    }
+}
+
+/// One camera frame's instant of a simulated sequence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSample {
+    /// Frame index (dropped frames keep theirs).
+    pub frame: usize,
+    /// Frame time `frame/fps` (s).
+    pub t_s: f64,
+    /// Drive voltage at the plant sample nearest `t_s` (V).
+    pub voltage_v: f64,
+    /// Drive current at that sample (mA).
+    pub current_ma: f64,
+    /// Tip lateral displacement (mm), the jump included.
+    pub tip_lateral_mm: f64,
+    /// Whether the camera drops this frame.
+    pub dropped: bool,
+}
+
+/// Simulates the plant and the drive circuit every `plant_ts_s` and samples them at every
+/// frame time `t_k = k/fps` (plant sample `round(t_k/ts)`), adding the scene's jump.
+///
+/// The model's output (m) is scaled to mm by [`PAPER_ALPHA`]. The plant is strictly proper, so
+/// the displacement at a sample depends on the voltages before it.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for a bad `fps` or `duration_s`;
+/// [`Error::Plant`] for a bad `plant_ts_s`, model or circuit; and, for a frame whose tip lies
+/// beyond the strip's reach, [`Error::InvalidParameter`] naming `"tip_lateral_mm"` with the
+/// offending value (the first such frame's). The scene is validated too.
+pub fn simulate_sequence(spec: &SequenceSpec) -> Result<Vec<FrameSample>> {
+    spec.scene.validate()?;
+    let n_frames = spec.frame_count()?;
+    let ts = spec.plant_ts_s;
+    let plant = spec.model.discretize(ts)?;
+    let mut plant_sim = plant.simulator();
+    let mut circuit = DriveCurrent::new(spec.circuit, ts)?;
+    let mut drive = spec.drive.iter(ts)?;
+    let max_mm = spec.scene.geometry.max_tip_lateral_mm();
+
+    let mut frames = Vec::with_capacity(n_frames);
+    // The plant sample simulated last (its values) and the index of the next one.
+    let mut next_n = 0usize;
+    let mut last = (0.0, 0.0, 0.0);
+    for k in 0..n_frames {
+        let t_s = k as f64 / spec.fps;
+        let n_k = (t_s / ts).round() as usize;
+        while next_n <= n_k {
+            let u = drive.next().unwrap_or(0.0);
+            let y = plant_sim.step(u);
+            let i = circuit.step(u);
+            last = (u, i, y);
+            next_n += 1;
+        }
+        let (voltage_v, current_ma, y) = last;
+        let jump = spec
+            .scene
+            .jump
+            .filter(|j| k >= j.from_frame)
+            .map_or(0.0, |j| j.offset_mm);
+        let tip_lateral_mm = PAPER_ALPHA * y + jump;
+        if !(tip_lateral_mm.is_finite() && tip_lateral_mm.abs() <= max_mm) {
+            return Err(Error::InvalidParameter {
+                name: "tip_lateral_mm",
+                value: tip_lateral_mm,
+                expected: "a tip displacement within the strip's reach (0.7246 × length_mm): \
+                           reduce the drive, the model gain or the jump",
+            });
+        }
+        frames.push(FrameSample {
+            frame: k,
+            t_s,
+            voltage_v,
+            current_ma,
+            tip_lateral_mm,
+            dropped: spec.scene.is_dropped(k),
+        });
+    }
+    Ok(frames)
+}
+
+/// One row of the ground truth: a delivered frame's tip.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthRow {
+    /// Frame index.
+    pub frame: usize,
+    /// Frame time (s).
+    pub t_s: f64,
+    /// Image x of the tip (px).
+    pub tip_x_px: f64,
+    /// Image y of the tip (px).
+    pub tip_y_px: f64,
+    /// Tip lateral displacement (mm).
+    pub lateral_mm: f64,
+    /// Whether the bubble covers the tip.
+    pub occluded: bool,
+}
+
+impl TruthRow {
+    /// The row of frame `frame` at `t_s` with tip `truth`.
+    pub fn new(frame: usize, t_s: f64, truth: &TruthTip) -> Self {
+        Self {
+            frame,
+            t_s,
+            tip_x_px: truth.x_px,
+            tip_y_px: truth.y_px,
+            lateral_mm: truth.lateral_mm,
+            occluded: truth.occluded,
+        }
+    }
+}
+
+/// Simulates `spec` ([`simulate_sequence`]), renders every delivered frame into one reused
+/// image and hands it to `on_frame(frame_index, t_s, image, truth)`; returns the ground truth
+/// of the delivered frames.
+///
+/// Dropped frames are skipped: the callback sees the original indices and times, so the gaps
+/// show. An error from the callback stops the sequence and is returned.
+///
+/// # Errors
+/// As [`simulate_sequence`] and [`Renderer::new`]; whatever `on_frame` returns.
+pub fn render_sequence<F>(spec: &SequenceSpec, mut on_frame: F) -> Result<Vec<TruthRow>>
+where
+    F: FnMut(usize, f64, &GrayImage, &TruthTip) -> Result<()>,
+{
+    let frames = simulate_sequence(spec)?;
+    let mut renderer = Renderer::new(spec.scene.clone())?;
+    let mut image = GrayImage::new(spec.scene.width_px, spec.scene.height_px);
+    let mut rows = Vec::with_capacity(frames.len());
+    for f in frames.iter().filter(|f| !f.dropped) {
+        let truth = renderer.render_into(f.frame, f.tip_lateral_mm, &mut image)?;
+        on_frame(f.frame, f.t_s, &image, &truth)?;
+        rows.push(TruthRow::new(f.frame, f.t_s, &truth));
+    }
+    Ok(rows)
+}
+
+/// Writes the ground truth as CSV with the header [`TRUTH_CSV_HEADER`]
+/// (`frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded`), `occluded` as 0/1, numbers in
+/// shortest round-trip form.
+///
+/// # Errors
+/// [`Error::Io`] naming `path` if it cannot be created or written.
+pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> {
+    let path = path.as_ref();
+    let file = std::fs::File::create(path).map_err(|e| io_error(path, &e))?;
+    let mut w = csv::Writer::from_writer(std::io::BufWriter::new(file));
+    let to_io = |e: csv::Error| match e.into_kind() {
+        csv::ErrorKind::Io(io) => io_error(path, &io),
+        other => Error::Io {
+            path: path.to_path_buf(),
+            message: format!("{other:?}"),
+        },
+    };
+    w.write_record(TRUTH_CSV_HEADER).map_err(to_io)?;
+    for r in rows {
+        w.write_record([
+            r.frame.to_string(),
+            r.t_s.to_string(),
+            r.tip_x_px.to_string(),
+            r.tip_y_px.to_string(),
+            r.lateral_mm.to_string(),
+            u8::from(r.occluded).to_string(),
+        ])
+        .map_err(to_io)?;
+    }
+    w.flush().map_err(|e| io_error(path, &e))
+}
+
+/// Reads a ground-truth CSV written by [`write_truth_csv`].
+///
+/// # Errors
+/// [`Error::Io`] if the file cannot be read; [`Error::Csv`] naming the line for a header other
+/// than [`TRUTH_CSV_HEADER`], a row of the wrong length or a cell that does not parse.
+pub fn read_truth_csv(path: impl AsRef<Path>) -> Result<Vec<TruthRow>> {
+    let path = path.as_ref();
+    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(std::io::BufReader::new(file));
+    let csv_error = |line: usize, message: String| Error::Csv {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    let mut rows = Vec::new();
+    let mut saw_header = false;
+    for (i, record) in reader.records().enumerate() {
+        let line = i + 1;
+        let record = record.map_err(|e| match e.kind() {
+            csv::ErrorKind::Io(io) => io_error(path, io),
+            _ => csv_error(line, e.to_string()),
+        })?;
+        if line == 1 {
+            if record.iter().map(str::trim).ne(TRUTH_CSV_HEADER) {
+                return Err(csv_error(
+                    line,
+                    format!("expected the header {}", TRUTH_CSV_HEADER.join(",")),
+                ));
+            }
+            saw_header = true;
+            continue;
+        }
+        if record.len() != TRUTH_CSV_HEADER.len() {
+            return Err(csv_error(
+                line,
+                format!("expected 6 cells, found {}", record.len()),
+            ));
+        }
+        let cell = |k: usize| record[k].trim();
+        let number = |k: usize| {
+            cell(k).parse::<f64>().map_err(|_| {
+                csv_error(
+                    line,
+                    format!("{}: not a number: {:?}", TRUTH_CSV_HEADER[k], cell(k)),
+                )
+            })
+        };
+        let frame = cell(0)
+            .parse::<usize>()
+            .map_err(|_| csv_error(line, format!("frame: not a frame index: {:?}", cell(0))))?;
+        let occluded = match cell(5) {
+            "0" => false,
+            "1" => true,
+            other => {
+                return Err(csv_error(
+                    line,
+                    format!("occluded: expected 0 or 1, found {other:?}"),
+                ));
+            }
+        };
+        rows.push(TruthRow {
+            frame,
+            t_s: number(1)?,
+            tip_x_px: number(2)?,
+            tip_y_px: number(3)?,
+            lateral_mm: number(4)?,
+            occluded,
+        });
+    }
+    if !saw_header {
+        return Err(csv_error(1, "empty file: expected the header".to_string()));
+    }
+    Ok(rows)
+}
