@@ -522,12 +522,25 @@ const MASS_LENGTH_PX: f64 = 8.0;
 /// 0.08 px at the strip's largest bending), and the end face, cut square, is symmetric in t so
 /// its rows count too. The background under the band is a 5-term surface
 /// (1, s, t, st, s²) fitted to the flanks, which follows smooth texture and vignetting.
-#[allow(clippy::needless_range_loop)] // index loops mirror the normal equations
 pub fn refine_tip(
     img: &GrayImage,
     params: &DetectorParams,
     start: [f64; 2],
     axis: [f64; 2],
+) -> Result<TipFit, Miss> {
+    refine_tip_from(img, params, start, axis, true)
+}
+
+/// [`refine_tip`] with control of the first pass: `widen_first` widens its band by 2.5 px for
+/// a start that may lie beside the centreline (a coarse edge pixel); a start predicted from
+/// the previous frame's fit lies on it, and the normal band saves a pass.
+#[allow(clippy::needless_range_loop)] // index loops mirror the normal equations
+pub fn refine_tip_from(
+    img: &GrayImage,
+    params: &DetectorParams,
+    start: [f64; 2],
+    axis: [f64; 2],
+    widen_first: bool,
 ) -> Result<TipFit, Miss> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = img.as_raw().as_slice();
@@ -545,10 +558,18 @@ pub fn refine_tip(
     let s_hi = END_TAIL_PX;
     let mut last_shift = f64::INFINITY;
     let mut fit = None;
+    // The centreline's curvature term (px⁻¹) from the previous pass: the band and flanks
+    // follow the bent strip (t measured from the parabola), not its tangent at the end.
+    let mut curv = 0.0f64;
     for iteration in 1..=MAX_ITERATIONS {
         // The start may sit on a corner of the end face, beside the centreline: the first pass
         // uses a band 2.5 px wider so the whole cross-section is in it.
-        let hb = params.half_band_px + if iteration == 1 { 2.5 } else { 0.0 };
+        let hb = params.half_band_px
+            + if widen_first && iteration == 1 {
+                2.5
+            } else {
+                0.0
+            };
         let outer = hb + params.flank_px;
         let n = [-u[1], u[0]];
         // Bounding box of the rotated rectangle s ∈ [s_lo, s_hi], t ∈ [−outer, outer].
@@ -565,35 +586,29 @@ pub fn refine_tip(
         if bx[0] < 0.0 || by[0] < 0.0 || bx[1] > (w - 1) as f64 || by[1] > (h - 1) as f64 {
             return Err(Miss::OutOfFrame);
         }
-        let (xa, xb) = (bx[0].ceil() as usize, bx[1].floor() as usize);
-        let (ya, yb) = (by[0].ceil() as usize, by[1].floor() as usize);
 
         // Pass 1: the background surface on the flanks (normal equations).
         let mut ata = [[0.0f64; 5]; 5];
         let mut atb = [0.0f64; 5];
         let mut sum_ii = 0.0;
         let mut n_flank = 0.0f64;
-        for y in ya..=yb {
-            let dy = y as f64 - tip[1];
-            for x in xa..=xb {
-                let dx = x as f64 - tip[0];
-                let s = dx * u[0] + dy * u[1];
-                let t = dx * n[0] + dy * n[1];
-                if s < s_lo || s > s_hi || t.abs() <= hb || t.abs() > outer {
-                    continue;
-                }
-                let v = f64::from(raw[y * w + x]);
-                let row = [1.0, s, t, s * t, s * s];
-                for i in 0..5 {
-                    for j in i..5 {
-                        ata[i][j] += row[i] * row[j];
-                    }
-                    atb[i] += row[i] * v;
-                }
-                sum_ii += v * v;
-                n_flank += 1.0;
+        let bend = curv.abs() * s_lo * s_lo;
+        for_each_in_rect(tip, u, [s_lo, s_hi], outer + bend, w, h, |k, s, t| {
+            let t = t - curv * s * s;
+            if t.abs() <= hb || t.abs() > outer {
+                return;
             }
-        }
+            let v = f64::from(raw[k]);
+            let row = [1.0, s, t, s * t, s * s];
+            for i in 0..5 {
+                for j in i..5 {
+                    ata[i][j] += row[i] * row[j];
+                }
+                atb[i] += row[i] * v;
+            }
+            sum_ii += v * v;
+            n_flank += 1.0;
+        });
         for i in 0..5 {
             for j in 0..i {
                 ata[i][j] = ata[j][i];
@@ -611,35 +626,30 @@ pub fn refine_tip(
         let mut tm = [0.0f64; 3]; // Σ w t s^k
         let mut mtt = 0.0;
         let (mut mass_lambda, mut mass_beyond) = (0.0, 0.0);
-        for y in ya..=yb {
-            let dy = y as f64 - tip[1];
-            for x in xa..=xb {
-                let dx = x as f64 - tip[0];
-                let s = dx * u[0] + dy * u[1];
-                let t = dx * n[0] + dy * n[1];
-                if s < s_lo || s > s_hi || t.abs() > hb {
-                    continue;
-                }
-                let v = f64::from(raw[y * w + x]);
-                let bg = c[0] + c[1] * s + c[2] * t + c[3] * s * t + c[4] * s * s;
-                let wgt = pol * (bg - v);
-                if s >= fit_a {
-                    let s2 = s * s;
-                    m[0] += wgt;
-                    m[1] += wgt * s;
-                    m[2] += wgt * s2;
-                    m[3] += wgt * s2 * s;
-                    m[4] += wgt * s2 * s2;
-                    tm[0] += wgt * t;
-                    tm[1] += wgt * t * s;
-                    tm[2] += wgt * t * s2;
-                    mtt += wgt * t * t;
-                }
-                let beyond = ramp(s, s0, half);
-                mass_beyond += wgt * beyond;
-                mass_lambda += wgt * (ramp(s, lam_a, half) - beyond);
+        for_each_in_rect(tip, u, [s_lo, s_hi], hb + bend, w, h, |k, s, t| {
+            let t = t - curv * s * s;
+            if t.abs() > hb {
+                return;
             }
-        }
+            let v = f64::from(raw[k]);
+            let bg = c[0] + c[1] * s + c[2] * t + c[3] * s * t + c[4] * s * s;
+            let wgt = pol * (bg - v);
+            if s >= fit_a {
+                let s2 = s * s;
+                m[0] += wgt;
+                m[1] += wgt * s;
+                m[2] += wgt * s2;
+                m[3] += wgt * s2 * s;
+                m[4] += wgt * s2 * s2;
+                tm[0] += wgt * t;
+                tm[1] += wgt * t * s;
+                tm[2] += wgt * t * s2;
+                mtt += wgt * t * t;
+            }
+            let beyond = ramp(s, s0, half);
+            mass_beyond += wgt * beyond;
+            mass_lambda += wgt * (ramp(s, lam_a, half) - beyond);
+        });
         let lambda = mass_lambda / MASS_LENGTH_PX;
         if !(lambda > 0.0 && m[0] > 0.0) || lambda < 3.0 * params.noise_sigma {
             return Err(Miss::NoStrip);
@@ -649,8 +659,9 @@ pub fn refine_tip(
             return Err(Miss::NoStrip);
         };
         let s_end = s0 + mass_beyond / lambda;
-        let t_end = alpha + (beta + gamma * s_end) * s_end;
-        let slope = beta + 2.0 * gamma * s_end;
+        let gamma_total = gamma + curv;
+        let t_end = alpha + (beta + gamma_total * s_end) * s_end;
+        let slope = beta + 2.0 * gamma_total * s_end;
         let new_tip = [
             tip[0] + s_end * u[0] + t_end * n[0],
             tip[1] + s_end * u[1] + t_end * n[1],
@@ -661,6 +672,8 @@ pub fn refine_tip(
         // Cross-section variance about the fitted parabola: Σw(t − f)² = Σwt² − cᵀ(Σw t s^k).
         let var_t = (mtt - alpha * tm[0] - beta * tm[1] - gamma * tm[2]) / m[0];
         tip = new_tip;
+        // In the frame of the new end and tangent the parabola is t = γ s² again.
+        curv = gamma_total;
         u = [ux / un, uy / un];
         fit = Some(TipFit {
             x_px: tip[0],
@@ -736,6 +749,68 @@ fn mass_in_box(img: &GrayImage, params: &DetectorParams, fit: &TipFit, s_a: f64,
         }
     }
     mass
+}
+
+/// Calls `f(index, s, t)` for every pixel of a `w`-wide, `h`-high image whose centre lies in
+/// the rectangle `s ∈ [s_range]`, `|t| ≤ t_max` of the frame at `tip` with axis `u` (s along
+/// it, t across: n = (−u_y, u_x)). Rows are cut to the rectangle's span, so no pixel outside
+/// it is visited; s and t advance by one addition per pixel.
+#[inline(always)]
+fn for_each_in_rect(
+    tip: [f64; 2],
+    u: [f64; 2],
+    s_range: [f64; 2],
+    t_max: f64,
+    w: usize,
+    h: usize,
+    mut f: impl FnMut(usize, f64, f64),
+) {
+    let [s_lo, s_hi] = s_range;
+    let (u0, u1) = (u[0], u[1]);
+    let reach = s_lo.abs().max(s_hi.abs()) + t_max;
+    let ya = (tip[1] - reach).ceil().max(0.0) as usize;
+    let yb = ((tip[1] + reach).floor().max(0.0) as usize).min(h.saturating_sub(1));
+    // The dx interval where a·dx + b lies in [lo, hi].
+    let span = |a: f64, b: f64, lo: f64, hi: f64| -> (f64, f64) {
+        if a.abs() < 1e-12 {
+            if (lo..=hi).contains(&b) {
+                (f64::NEG_INFINITY, f64::INFINITY)
+            } else {
+                (1.0, -1.0)
+            }
+        } else {
+            let (p, q) = ((lo - b) / a, (hi - b) / a);
+            (p.min(q), p.max(q))
+        }
+    };
+    for y in ya..=yb {
+        let dy = y as f64 - tip[1];
+        // s = u0·dx + u1·dy, t = −u1·dx + u0·dy.
+        let (a0, a1) = span(u0, u1 * dy, s_lo, s_hi);
+        let (b0, b1) = span(-u1, u0 * dy, -t_max, t_max);
+        let (lo, hi) = (a0.max(b0), a1.min(b1));
+        if lo > hi {
+            continue;
+        }
+        let xa = (tip[0] + lo).ceil().max(0.0) as usize;
+        let xb = (tip[0] + hi).floor().max(-1.0) as i64;
+        if xb < 0 {
+            continue;
+        }
+        let xb = (xb as usize).min(w.saturating_sub(1));
+        if xa > xb {
+            continue;
+        }
+        let dx = xa as f64 - tip[0];
+        let mut s = u0 * dx + u1 * dy;
+        let mut t = -u1 * dx + u0 * dy;
+        let row = y * w;
+        for x in xa..=xb {
+            f(row + x, s, t);
+            s += u0;
+            t -= u1;
+        }
+    }
 }
 
 /// Solves the N×N system by Gaussian elimination with partial pivoting; `None` if singular.

@@ -27,6 +27,7 @@ use image::GrayImage;
 
 use crate::detect::{
     DetectorParams, Miss, Polarity, TipFit, Window, edge_axis, find_extreme_edges, refine_tip,
+    refine_tip_from,
 };
 use crate::error::check_param;
 use crate::{Error, Result};
@@ -462,7 +463,10 @@ impl RouteLearner {
                 ),
             });
         }
-        let outward = best.1;
+        let outward = match self.config.outward {
+            Some(_) => best.1,
+            None => snap_to_image_axis(best.1),
+        };
         params.polarity = best.2;
 
         let mut fits: Vec<TipFit> = self
@@ -534,12 +538,31 @@ impl RouteLearner {
 /// any. The candidates (the most outward feature edge of each separate structure, up to
 /// [`MAX_CANDIDATES`]) are tried most outward first; the first that passes the detector's
 /// checks is the end. So a bubble or a frame edge beyond the tip costs a try, not the frame.
+///
+/// `hint`, the end predicted from the previous frame with its direction, starts the refinement
+/// when the most outward candidate lies within [`HINT_PX`] of it (fewer iterations); the
+/// candidates are still found by the edge search, so a wrong hint cannot invent an end.
 pub(crate) fn detect_in(
     img: &GrayImage,
     params: &DetectorParams,
     window: Window,
     outward: [f64; 2],
     axis: Option<[f64; 2]>,
+) -> std::result::Result<TipFit, Miss> {
+    detect_with_hint(img, params, window, outward, axis, None)
+}
+
+/// Distance (px) within which a predicted end may start the refinement of a coarse candidate.
+const HINT_PX: f64 = 4.0;
+
+/// [`detect_in`] with a predicted end position.
+pub(crate) fn detect_with_hint(
+    img: &GrayImage,
+    params: &DetectorParams,
+    window: Window,
+    outward: [f64; 2],
+    axis: Option<[f64; 2]>,
+    hint: Option<[f64; 2]>,
 ) -> std::result::Result<TipFit, Miss> {
     let mut candidates = [(0u32, 0u32); MAX_CANDIDATES];
     let found = find_extreme_edges(
@@ -553,6 +576,12 @@ pub(crate) fn detect_in(
     );
     let mut first_miss = Miss::NoEdges;
     for (k, &(cx, cy)) in candidates[..found].iter().enumerate() {
+        if let (Some(p), Some(a)) = (hint, axis)
+            && (p[0] - f64::from(cx)).hypot(p[1] - f64::from(cy)) <= HINT_PX
+            && let Ok(fit) = refine_tip_from(img, params, p, a, false)
+        {
+            return Ok(fit);
+        }
         // Initial directions: the previous frame's; else the principal axis of the edges
         // within AXIS_RADIUS_PX (short, so a neighbouring object does not tilt it), then the
         // learnt outward direction.
@@ -611,6 +640,21 @@ const SHORT_FIT_PX: f64 = 12.0;
 
 /// Most coarse candidates [`detect_in`] tries.
 const MAX_CANDIDATES: usize = 6;
+
+/// Within this angle (rad, 10°) of an image axis, a learnt outward direction is taken to be
+/// that axis: cameras are usually squared to the rig, and the swept area's principal axis is
+/// only as exact as the sweep is symmetric (a 1.7° tilt would leak 0.07 mm of the tip's axial
+/// shortening into a 10 mm displacement). [`RouteConfig::outward`] gives any other direction.
+const SNAP_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
+
+fn snap_to_image_axis(d: [f64; 2]) -> [f64; 2] {
+    for axis in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
+        if d[0] * axis[0] + d[1] * axis[1] >= SNAP_RAD.cos() {
+            return axis;
+        }
+    }
+    d
+}
 
 /// The major principal axis of a point set.
 fn principal_axis(pts: &[[f64; 2]]) -> [f64; 2] {

@@ -20,7 +20,7 @@ use image::GrayImage;
 
 use crate::detect::{Miss, TipFit, Window};
 use crate::error::check_param;
-use crate::route::{Route, detect_in};
+use crate::route::{Route, detect_in, detect_with_hint};
 use crate::{Error, Result};
 
 /// Where to search in each frame.
@@ -251,14 +251,16 @@ impl Tracker {
             _ => full,
         };
         let axis = self.last.map(|l| l.axis);
-        let result = detect_in(frame, &params, searched, outward, axis).or_else(|miss| {
-            // A stale direction can fail a good end: retry from the edges' own axis.
-            if axis.is_some() {
-                detect_in(frame, &params, searched, outward, None)
-            } else {
-                Err(miss)
-            }
-        });
+        let hint = if self.misses == 0 { predicted } else { None };
+        let result =
+            detect_with_hint(frame, &params, searched, outward, axis, hint).or_else(|miss| {
+                // A stale direction can fail a good end: retry from the edges' own axis.
+                if axis.is_some() {
+                    detect_in(frame, &params, searched, outward, None)
+                } else {
+                    Err(miss)
+                }
+            });
         match result {
             Ok(fit) => {
                 let pos = [fit.x_px, fit.y_px];

@@ -72,6 +72,7 @@ struct Outcome {
     lost: usize,
     predicted: usize,
     statuses: Vec<Status>,
+    misses: Vec<(usize, ipmc_vision::detect::Miss)>,
     errors: Vec<f64>,
     truth: Vec<(FrameSample, TruthTip)>,
 }
@@ -115,6 +116,10 @@ fn track(spec: &SequenceSpec, search: SearchMode) -> Outcome {
         lost: summary.lost,
         predicted: summary.predicted,
         statuses: rows.iter().map(|r| r.measurement.status).collect(),
+        misses: rows
+            .iter()
+            .filter_map(|r| r.measurement.miss.map(|m| (r.index, m)))
+            .collect(),
         errors,
         truth,
     }
@@ -227,7 +232,7 @@ fn any_clamp_side() {
             "clamp at {clamp_px:?}, angle {angle:.2}: rms x {:.4} y {:.4} px, lost {}",
             out.rms_x, out.rms_y, out.lost
         );
-        assert_eq!(out.lost + out.predicted, 0);
+        assert_eq!(out.lost + out.predicted, 0, "{:?}", out.misses);
         // Sideways strips swap the roles of x and y: the lateral one is held to 0.1 px.
         let (lateral, axial) = if angle.cos().abs() > 0.5 {
             (out.rms_y, out.rms_x)
@@ -318,4 +323,63 @@ fn bad_settings_are_typed_errors() {
         err,
         ipmc_vision::Error::InvalidParameter { name: "fps_hz", .. }
     ));
+}
+
+#[test]
+#[ignore]
+fn debug_right_clamp() {
+    let mut spec = spec_seconds(3.0);
+    spec.scene.clamp_px = [170.0, 240.0];
+    spec.scene.rest_angle_rad = 0.0;
+    let mut source = Rendered::new(&spec);
+    let options = TrackOptions::default();
+    let times: Vec<f64> = source.samples.iter().map(|s| s.t_s).collect();
+    let currents: Vec<f64> = source.samples.iter().map(|s| s.current_ma).collect();
+    let side = SideData {
+        times: Some((Path::new("signals.csv"), &times)),
+        current_ma: Some((Path::new("signals.csv"), &currents)),
+    };
+    track_source(&mut source, 60.0, side, &options, |r, img, tr| {
+        if (97..=100).contains(&r.index) {
+            let p = tr.route().params();
+            let m = &r.measurement;
+            eprintln!(
+                "{} {:?} {:?} fit {:?} win {:?}",
+                r.index, m.status, m.miss, m.fit, m.searched
+            );
+            let mut c = [(0u32, 0u32); 6];
+            let n = ipmc_vision::detect::find_extreme_edges(
+                img,
+                m.searched,
+                p.edge_threshold,
+                tr.route().outward(),
+                2.0 * (p.half_band_px + p.flank_px),
+                &mut c,
+            );
+            for &(cx, cy) in &c[..n] {
+                let ax = ipmc_vision::detect::edge_axis(
+                    img,
+                    (cx, cy),
+                    12.0,
+                    p.edge_threshold,
+                    tr.route().outward(),
+                );
+                let a = ax.unwrap_or([-1.0, 0.0]);
+                let fit = ipmc_vision::detect::refine_tip(
+                    img,
+                    p,
+                    [cx as f64 - a[0], cy as f64 - a[1]],
+                    a,
+                );
+                eprintln!(
+                    "  cand {:?} axis {:?} fit {:?}",
+                    (cx, cy),
+                    ax,
+                    fit.map(|f| (f.x_px, f.y_px, f.iterations))
+                );
+            }
+        }
+        Ok(())
+    })
+    .expect("ok");
 }

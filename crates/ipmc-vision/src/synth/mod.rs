@@ -9,7 +9,7 @@
 //!   [`Jump`]).
 //! - [`Renderer`]: precomputes the background once, then [`Renderer::render_into`] draws a
 //!   frame for a tip displacement (mm) into a reused [`GrayImage`] and returns its
-//!   [`TruthTip`], without allocating (about 1 ms per 640×480 frame in release, one thread).
+//!   [`TruthTip`], without allocating (≈ 1.2 ms per 640×480 frame in release, one thread).
 //! - [`SequenceSpec`], [`simulate_sequence`], [`render_sequence`]: the plant driven at 1 kHz,
 //!   filmed at 60 fps, frame by frame through a callback; [`write_truth_csv`] and
 //!   [`read_truth_csv`] for the ground truth (`frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded`).
@@ -45,25 +45,48 @@
 //!
 //! # What is drawn, and how exactly
 //! The strip is the set of points within ±h/2 of the centreline (along its normal) for
-//! 0 ≤ s ≤ L, tested with [`strip_coordinates`]. Each pixel's **coverage is its exact area
-//! fraction**: within a pixel the long edges are straight to ≤ 0.003 px (radius ≥ 10.7 mm at
-//! the largest reachable bend), so the area between the two tangent lines at the foot point
-//! is computed in closed form (the CDF of the sum of two uniforms). Only pixels near an end
-//! face, where two edges meet, are split into `supersample²` cells, each integrated the same
-//! way. Pixels more than 0.75 px from every edge are classified from their centre. Total
-//! darkness therefore equals (background − strip level) × L·h/mm_per_px² to ~1e-4, and the
-//! strip's darkness centroid lies on the centreline (tested to 0.02 px).
+//! 0 ≤ s ≤ L, tested with [`strip_coordinates`]; its end faces are straight cuts
+//! perpendicular to the centreline. A pixel's value is **the exact integral of the scene
+//! against the pixel's response**: its unit square (the sensor integrates over the pixel)
+//! convolved with the optical blur, a Gaussian of σ = [`Scene::blur_sigma_px`]. The blur acts
+//! on the continuous image *before* the pixels sample it, as in a camera — blurring already
+//! sampled pixels would keep their sampling bias: a discrete convolution preserves the
+//! pixel-centre centroid of a box-sampled edge, which is off by up to 0.04 px with the edge's
+//! sub-pixel phase.
+//!
+//! - Away from the end faces, over a pixel and its blur footprint (±(0.5 + 4.5σ) px) the long
+//!   edges are straight to ≤ 0.003 px (radius ≥ 10.7 mm at the largest reachable bend), so a
+//!   pixel is the response to the slab between the tangents at its foot point:
+//!   `F(h/2 − t) + F(h/2 + t) − 1`, with F the CDF of (projection of the pixel square on the
+//!   edge normal) + (blur), in closed form through the normal CDF's antiderivatives, tabulated
+//!   once per renderer (error < 1e-5). Without blur F is the exact area.
+//! - Near an end face, where two edges meet, pixels are integrated by quadrature over
+//!   `supersample`² sub-cells per pixel (4 × 4 by default; more if σ < 1/4 px): each
+//!   sub-cell's exact area times the exact integral of the response over it (with the
+//!   sub-cells' own second moment taken out of the Gaussian). Against a brute-force
+//!   integration these pixels are right to 2.6e-3 of full coverage at 4 × 4 and to 3e-4 at
+//!   8 × 8 (+0.3 ms per frame).
+//! - Pixels farther than the reach (0.75 + 4.5σ px) from every edge are classified from
+//!   their centre; only the row spans around the centreline are visited.
+//!
+//! Hence the total darkness equals (background − strip level) × L·h/mm_per_px² to ~1e-4, and
+//! the darkness-weighted centroid across the strip near the tip lies on the centreline to
+//! < 0.01 px (tested; the residual is the annular sector's own area centroid, h²/12R).
 //!
 //! Composition, per pixel: `gain_flicker · [B(1 − c) + g·Σ levelᵢcᵢ]` for the strip and the
 //! clamp block (disjoint, so their coverages add), then the bubble "over" that, plus
-//! N(0, σ²) noise, rounded half up and clamped to 0..=255. `B` is the background level plus
-//! the value-noise texture, times the vignetting gain `g` (precomputed once); the coverages
-//! `c` are blurred by the optical Gaussian (sampled, normalised, radius ⌈3σ⌉) before
-//! compositing, only over the boxes and row spans they occupy.
+//! N(0, σ_noise²), rounded half up and clamped to 0..=255. `B` is the background level plus
+//! the smooth value-noise texture, times the vignetting gain `g` (precomputed once). The clamp
+//! block and the bubble use the same edge profile (exact along their edges; the block's
+//! corners and the bubble's curvature are approximate to ~0.01 px, they are not measured).
 //!
 //! Noise: xoshiro256++ seeded from (seed, frame) and a 256-layer ziggurat — genuinely
-//! Gaussian, ~2 ns per pixel. Frames are deterministic functions of (scene, frame index, tip
+//! Gaussian, ~1.5 ns per pixel. Frames are deterministic functions of (scene, frame index, tip
 //! displacement), so they can be rendered in any order or in parallel (clone the renderer).
+//!
+//! Speed (release, one thread, 640×480, default scene): ≈ 1.2 ms per frame, of which noise
+//! ≈ 0.5 ms (1.1–1.4 ms measured on a loaded 2-core machine); [`Renderer::new`] ≈ 15 ms (the
+//! edge-profile table and background).
 //!
 //! # Defaults (assumptions)
 //! | setting | default | why |
@@ -78,7 +101,7 @@
 //! | texture | 5 levels, 30 px features | uneven back light; far larger than the strip |
 //! | noise | σ = 4 levels | the default |
 //! | blur | σ = 0.6 px | a focused lens spreads an edge over ~2 px |
-//! | supersampling | 4×4 at corners | the end faces' corners |
+//! | supersampling | 4×4 near the end faces | the issue's; 8×8 cuts the corner errors from 2.6e-3 to 3e-4 of a pixel |
 //! | sequence | 60 fps, 10 s, 0.5 Hz 1.5 V sine, [`IpmcModel::default`](ipmc_plant::IpmcModel), 1 kHz plant | the paper's camera; a slow swing of ±8.5 mm the tracker can learn its route from |
 //!
 //! Hard mode ([`Scene::hard`], [`SequenceSpec::hard`]) adds ±10 % flicker, a 14 px bubble

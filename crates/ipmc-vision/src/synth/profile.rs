@@ -200,7 +200,7 @@ mod tests {
         assert_abs_diff_eq!(normal_cdf(0.0), 0.5, epsilon = 1e-15);
         assert_abs_diff_eq!(normal_cdf(1.0), 0.841_344_746_068_542_9, epsilon = 1e-14);
         assert_abs_diff_eq!(normal_cdf(-2.0), 0.022_750_131_948_179_2, epsilon = 1e-14);
-        assert_abs_diff_eq!(normal_cdf(3.5), 0.999_767_370_920_964_0, epsilon = 1e-14);
+        assert_abs_diff_eq!(normal_cdf(3.5), 0.999_767_370_920_964, epsilon = 1e-14);
         assert_abs_diff_eq!(normal_cdf(-5.0), 2.866_515_718_791_939e-7, epsilon = 1e-17);
         // Continuity where the two methods meet (x/√2 = 2.5).
         let t = 2.5 * std::f64::consts::SQRT_2;

@@ -55,10 +55,11 @@ pub const DEFAULT_NOISE_SIGMA: f64 = 4.0;
 pub const DEFAULT_BLUR_SIGMA_PX: f64 = 0.6;
 
 /// **Assumption.** Sub-cells per pixel side near the strip's end faces, where two edges meet
-/// (the corners): 8 × 8. Straight edges elsewhere are integrated exactly at any setting. With
-/// the default blur, 4 × 4 leaves errors up to 2.6e-3 of a pixel's coverage at the tip's
-/// corners (against 16 × 16), 8 × 8 leaves 3e-4 for +0.3 ms per frame.
-pub const DEFAULT_SUPERSAMPLE: u32 = 8;
+/// (the corners): 4 × 4, the issue's. Straight edges elsewhere are integrated exactly at any
+/// setting. With the default blur, 4 × 4 leaves errors up to 2.6e-3 of a pixel's coverage at
+/// the tip's corners (≈ 0.004 px of edge position; against 16 × 16), 8 × 8 leaves 3e-4 for
+/// +0.3 ms per frame.
+pub const DEFAULT_SUPERSAMPLE: u32 = 4;
 
 /// Default seed of every random element of the scene.
 pub const DEFAULT_SEED: u64 = 0x1f3d_5b79;
@@ -238,9 +239,11 @@ pub struct Scene {
     pub texture_feature_px: f64,
     /// Gaussian pixel noise σ (grey levels), in [0, 100]. Default [`DEFAULT_NOISE_SIGMA`].
     pub noise_sigma: f64,
-    /// Optical blur σ (px), in [0, 10]; 0 for none. Default [`DEFAULT_BLUR_SIGMA_PX`].
+    /// Optical blur σ (px), in [0, 10]; 0 for none: a Gaussian applied to the continuous
+    /// image before the pixels integrate it. Default [`DEFAULT_BLUR_SIGMA_PX`].
     pub blur_sigma_px: f64,
-    /// Sub-cells per axis at the strip's corners, 1 to 16. Default [`DEFAULT_SUPERSAMPLE`].
+    /// Sub-cells per pixel side near the strip's end faces, 1 to 16 (raised to ⌈1/σ⌉, at
+    /// most 16, under a blur narrower than a sub-cell). Default [`DEFAULT_SUPERSAMPLE`].
     pub supersample: u32,
     /// Seed of the texture, noise and flicker.
     pub seed: u64,

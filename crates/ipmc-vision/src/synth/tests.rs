@@ -712,74 +712,16 @@ fn render_time_per_frame() {
 }
 
 #[test]
-#[ignore = "exploration"]
-fn print_route() {
-    let spec = SequenceSpec::hard();
-    let frames = simulate_sequence(&spec).unwrap();
-    let r = Renderer::new(spec.scene.clone()).unwrap();
-    for f in frames.iter().step_by(5) {
-        let t = r.truth_tip(f.frame, f.tip_lateral_mm).unwrap();
-        let b = spec.scene.bubble.unwrap().centre_px(f.frame).unwrap();
-        println!(
-            "{} {:.2} lat {:.2} tip {:.1} {:.1} bubble {:.1} {:.1} d {:.1}",
-            f.frame,
-            f.t_s,
-            f.tip_lateral_mm,
-            t.x_px,
-            t.y_px,
-            b[0],
-            b[1],
-            (t.x_px - b[0]).hypot(t.y_px - b[1])
-        );
-    }
-}
-
-#[test]
-#[ignore = "exploration"]
-fn debug_centroid() {
-    for blur in [0.0, 0.6] {
-        let scene = Scene {
-            blur_sigma_px: blur,
-            ..clean()
-        };
-        let mut r = Renderer::new(scene.clone()).unwrap();
-        let lateral = 0.4;
-        r.render(0, lateral).unwrap();
-        let levels = r.levels_of_last_frame();
-        let g = scene.geometry;
-        let kappa = g.curvature_for_tip(lateral).unwrap();
-        let tip = r.truth_tip(0, lateral).unwrap();
-        println!("blur {blur} tip {:.4} {:.4}", tip.x_px, tip.y_px);
-        for y in (tip.y_px.round() as usize - 12)..(tip.y_px.round() as usize + 3) {
-            let (mut sw, mut sx) = (0.0, 0.0);
-            let mut row = String::new();
-            for x in 315..335 {
-                let d = 185.0 - f64::from(levels[y * 640 + x]);
-                sw += d;
-                sx += d * x as f64;
-                if d > 0.01 {
-                    row += &format!("{x}:{:.3} ", d / 145.0);
-                }
-            }
-            // centreline x at this row: solve lateral_at_axial
-            let axial = (y as f64 - 70.0) * 0.09;
-            let cl = g.lateral_at_axial(kappa, axial).map(|l| 320.0 + l / 0.09);
-            println!("y {y} centroid {:.4} centreline {:?} | {row}", sx / sw, cl);
-        }
-    }
-}
-
-#[test]
 fn blurred_pixels_match_brute_force_integration() {
     // With blur, a pixel is the integral of the strip against its response
-    // P(x, y) = p(x)p(y), p(x) = Φ((x + ½)/σ) − Φ((x − ½)/σ): brute force on a 1/24 px grid
-    // around the tip, covering the end-face zone and the body beyond it.
+    // P(x, y) = p(x)p(y), p(x) = Φ((x + ½)/σ) − Φ((x − ½)/σ): brute force on a 1/48 px grid
+    // (itself good to ~1e-4) around the tip, the end-face zone and the body next to it.
     use super::profile::normal_cdf;
     let sigma = DEFAULT_BLUR_SIGMA_PX;
     let g = StripGeometry::default();
     let h_mm = g.thickness_mm();
     let p = |x: f64| normal_cdf((x + 0.5) / sigma) - normal_cdf((x - 0.5) / sigma);
-    let (n, half) = (24usize, 3.25_f64);
+    let (n, half) = (48usize, 3.25_f64);
     let steps = (2.0 * half * n as f64) as usize;
     let offsets: Vec<f64> = (0..steps)
         .map(|k| -half + (k as f64 + 0.5) / n as f64)
@@ -793,6 +735,7 @@ fn blurred_pixels_match_brute_force_integration() {
             rest_angle_rad: phi,
             clamp_px: clamp,
             blur_sigma_px: sigma,
+            supersample: 8,
             ..clean()
         };
         let mut r = Renderer::new(scene.clone()).unwrap();
@@ -834,13 +777,13 @@ fn blurred_pixels_match_brute_force_integration() {
             }
         }
         assert!(count > 40, "{count}");
-        assert!(worst < 2e-3, "phi {phi} lateral {lateral}: worst {worst}");
+        assert!(worst < 6e-4, "phi {phi} lateral {lateral}: worst {worst}");
     }
 }
 
 #[test]
 fn end_face_quadrature_converges() {
-    // The default 8 × 8 sub-cells against 16 × 16 around the tip, blurred.
+    // 4 × 4 (the default) and 8 × 8 sub-cells against 16 × 16 around the tip, blurred.
     for (phi, clamp, lateral) in [
         (std::f64::consts::FRAC_PI_2, [320.0, 70.0], 0.4),
         (0.9, [200.3, 60.6], -9.7),
@@ -858,14 +801,21 @@ fn end_face_quadrature_converges() {
             (r.levels_of_last_frame(), r.truth_tip(0, lateral).unwrap())
         };
         let (fine, tip) = render(16);
-        let (default, _) = render(DEFAULT_SUPERSAMPLE);
-        let mut worst: f64 = 0.0;
-        for dy in -9..=9 {
-            for dx in -9..=9 {
-                let i = (tip.y_px.round() as i64 + dy) as usize * 640 + (tip.x_px.round() as i64 + dx) as usize;
-                worst = worst.max(f64::from((default[i] - fine[i]).abs()) / 145.0);
+        for (supersample, tolerance) in [(DEFAULT_SUPERSAMPLE, 3e-3), (8, 5e-4)] {
+            let (coarse, _) = render(supersample);
+            let mut worst: f64 = 0.0;
+            for dy in -9..=9 {
+                for dx in -9..=9 {
+                    let x = tip.x_px.round() as i64 + dx;
+                    let y = tip.y_px.round() as i64 + dy;
+                    let i = y as usize * 640 + x as usize;
+                    worst = worst.max(f64::from((coarse[i] - fine[i]).abs()) / 145.0);
+                }
             }
+            assert!(
+                worst < tolerance,
+                "{supersample}: lateral {lateral}: {worst}"
+            );
         }
-        assert!(worst < 5e-4, "lateral {lateral}: {worst}");
     }
 }
