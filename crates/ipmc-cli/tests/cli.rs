@@ -33,6 +33,9 @@ fn help_on_every_subcommand() {
         vec!["--help"],
         vec!["plant", "--help"],
         vec!["identify", "--help"],
+        vec!["track", "--help"],
+        vec!["render", "--help"],
+        vec!["calibrate", "--help"],
     ] {
         let out = ipmc(&args);
         assert!(out.status.success());
@@ -406,4 +409,226 @@ fn tune_prints_gains_and_the_sn_table() {
     assert!(String::from_utf8_lossy(&human.stdout).contains("S/N table"));
     let bad = ipmc(&["tune", "--iterations", "0"]);
     assert_one_line_error(&bad, "iterations");
+}
+
+/// A rendered 2 s scene (shared by the vision tests; rendered once per test binary).
+fn scene() -> &'static std::path::Path {
+    static SCENE: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    SCENE.get_or_init(|| {
+        let dir = tmp("scene");
+        let out = ipmc(&[
+            "render",
+            "--out",
+            dir.to_str().unwrap(),
+            "--seconds",
+            "2",
+            "--json",
+        ]);
+        let v = json_of(&out);
+        assert_eq!(v["frames"], 120);
+        dir
+    })
+}
+
+#[test]
+fn render_then_track_small_and_full() {
+    let dir = scene();
+    let frames = dir.join("frames");
+    let signals = dir.join("signals.csv");
+    assert!(frames.join("frame_00119.png").exists());
+    for search in ["small", "full"] {
+        let csv = tmp(&format!("tip_{search}.csv"));
+        let out = ipmc(&[
+            "track",
+            "--frames",
+            frames.to_str().unwrap(),
+            "--signals",
+            signals.to_str().unwrap(),
+            "--search",
+            search,
+            "--out",
+            csv.to_str().unwrap(),
+            "--json",
+        ]);
+        let v = json_of(&out);
+        assert_eq!(v["frames"], 120);
+        assert_eq!(v["lost"], 0);
+        assert!(v["median_ms_per_frame"].as_f64().unwrap() > 0.0);
+        assert!(v["decode_ms_per_frame"].as_f64().unwrap() > 0.0);
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(
+            lines.next(),
+            Some("frame,t_s,tip_x_px,tip_y_px,displacement_mm,status")
+        );
+        let first: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!((first[0], first[4], first[5]), ("0", "0", "ok"));
+        // Against the renderer's truth: every row within half a pixel.
+        let truth = std::fs::read_to_string(dir.join("truth.csv")).unwrap();
+        for (row, t) in text.lines().skip(1).zip(truth.lines().skip(1)) {
+            let r: Vec<f64> = row.split(',').take(4).map(|v| v.parse().unwrap()).collect();
+            let t: Vec<f64> = t.split(',').take(4).map(|v| v.parse().unwrap()).collect();
+            assert!((r[2] - t[2]).hypot(r[3] - t[3]) < 0.5, "{row} vs {t:?}");
+        }
+    }
+}
+
+#[test]
+fn track_reads_y4m_from_stdin() {
+    use std::io::Write as _;
+    let dir = scene();
+    let mut y4m = b"YUV4MPEG2 W640 H480 F60:1 Ip A1:1 Cmono\n".to_vec();
+    for i in 0..90 {
+        let img = image::open(dir.join(format!("frames/frame_{i:05}.png")))
+            .unwrap()
+            .into_luma8();
+        y4m.extend_from_slice(b"FRAME\n");
+        y4m.extend_from_slice(img.as_raw());
+    }
+    let csv = tmp("tip_y4m.csv");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ipmc"))
+        .args([
+            "track",
+            "--frames",
+            "-",
+            "--out",
+            csv.to_str().unwrap(),
+            "--json",
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(&y4m).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let v = json_of(&out);
+    assert_eq!(v["frames"], 90);
+    assert_eq!(v["lost"], 0);
+}
+
+#[test]
+fn track_errors_name_the_file() {
+    let dir = scene();
+    let frames = dir.join("frames");
+    let out_csv = tmp("err.csv");
+    let out_csv = out_csv.to_str().unwrap();
+    let missing = ipmc(&["track", "--frames", "/no/such/dir", "--out", out_csv]);
+    assert_one_line_error(&missing, "/no/such/dir");
+    let empty = tmp("empty_frames");
+    std::fs::create_dir_all(&empty).unwrap();
+    let none = ipmc(&[
+        "track",
+        "--frames",
+        empty.to_str().unwrap(),
+        "--out",
+        out_csv,
+    ]);
+    assert_one_line_error(&none, "no image files");
+    // Signals with a row missing.
+    let text = std::fs::read_to_string(dir.join("signals.csv")).unwrap();
+    let short: Vec<&str> = text.lines().take(100).collect();
+    let short_path = tmp("short_signals.csv");
+    std::fs::write(&short_path, short.join("\n")).unwrap();
+    let mismatch = ipmc(&[
+        "track",
+        "--frames",
+        frames.to_str().unwrap(),
+        "--signals",
+        short_path.to_str().unwrap(),
+        "--out",
+        out_csv,
+    ]);
+    assert_one_line_error(&mismatch, "short_signals.csv has 99 rows for 120 frames");
+    // A truncated frame and a frame of another size, in copies of the sequence.
+    for (name, bad) in [("truncated", 0), ("resized", 1)] {
+        let copy = tmp(&format!("frames_{name}"));
+        std::fs::create_dir_all(&copy).unwrap();
+        for i in 0..30 {
+            let f = format!("frame_{i:05}.png");
+            std::fs::copy(frames.join(&f), copy.join(&f)).unwrap();
+        }
+        let victim = copy.join("frame_00020.png");
+        if bad == 0 {
+            let bytes = std::fs::read(&victim).unwrap();
+            std::fs::write(&victim, &bytes[..bytes.len() / 2]).unwrap();
+        } else {
+            image::GrayImage::new(320, 240).save(&victim).unwrap();
+        }
+        let out = ipmc(&[
+            "track",
+            "--frames",
+            copy.to_str().unwrap(),
+            "--out",
+            out_csv,
+        ]);
+        assert_one_line_error(&out, "frame_00020.png");
+    }
+}
+
+#[test]
+fn calibrate_rendered_checkerboards() {
+    use ipmc::vision::calib::{CameraModel, Checkerboard, render_board, standard_poses};
+    let camera = CameraModel {
+        k1: -0.2,
+        k2: 0.05,
+        p1: 0.0008,
+        p2: -0.0005,
+        ..CameraModel::pinhole(800.0, 805.0, 322.5, 238.0)
+    };
+    let board = Checkerboard::parse("9x6", 2.0).unwrap();
+    let dir = tmp("boards");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (i, pose) in standard_poses(&camera, &board, 640, 480).iter().enumerate() {
+        render_board(&camera, pose, &board, 640, 480, 2.0, i as u64)
+            .unwrap()
+            .save(dir.join(format!("view_{i}.png")))
+            .unwrap();
+    }
+    let calib = tmp("calib.json");
+    let out = ipmc(&[
+        "calibrate",
+        "--images",
+        dir.to_str().unwrap(),
+        "--board",
+        "9x6",
+        "--square-mm",
+        "2",
+        "--out",
+        calib.to_str().unwrap(),
+        "--json",
+    ]);
+    let v = json_of(&out);
+    assert!(v["rms_px"].as_f64().unwrap() < 0.1, "{v}");
+    assert!(
+        (v["fx"].as_f64().unwrap() / 800.0 - 1.0).abs() < 0.005,
+        "{v}"
+    );
+    // The calibration drives the tracker's mm column.
+    let scene = scene();
+    let csv = tmp("tip_calib.csv");
+    let out = ipmc(&[
+        "track",
+        "--frames",
+        scene.join("frames").to_str().unwrap(),
+        "--calibration",
+        calib.to_str().unwrap(),
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bad = ipmc(&[
+        "calibrate",
+        "--images",
+        dir.to_str().unwrap(),
+        "--board",
+        "9x",
+        "--square-mm",
+        "2",
+    ]);
+    assert_one_line_error(&bad, "board");
 }
