@@ -151,7 +151,7 @@ def track_subpixel(frame: np.ndarray):
         s = float(wts.sum())
         if s <= 0.0:
             continue
-        xcen = lo + float((wts * np.arange(lo - lo, hi - lo)).sum()) / s
+        xcen = lo + float((wts * np.arange(hi - lo)).sum()) / s
         cy.append(float(yr))
         cx.append(xcen)
         x_guess = xcen
@@ -230,12 +230,18 @@ def score(tips: dict, truth: dict) -> dict:
     }
 
 
-def load_ours(path: str) -> dict:
+def load_ours(path: str, truth: dict) -> dict:
+    """Our CSV's `frame` is the index in the frame source (0, 1, 2, ... over the delivered
+    frames); truth.csv numbers frames as the camera did (gaps at dropped frames). The k-th
+    delivered frame is the k-th truth row."""
+    numbers = sorted(truth)
     tips = {}
     with open(path, newline="", encoding="utf-8") as f:
         for row in csv.DictReader(f):
             if row["status"].strip() == "ok":
-                tips[int(row["frame"])] = (float(row["tip_x_px"]), float(row["tip_y_px"]))
+                k = int(row["frame"])
+                if k < len(numbers):
+                    tips[numbers[k]] = (float(row["tip_x_px"]), float(row["tip_y_px"]))
     return tips
 
 
@@ -351,7 +357,7 @@ def main() -> int:
                     f"{timing['median_ms_per_frame']:.3f} | {timing['p95_ms_per_frame']:.3f} |")
 
         for path in args.ours:
-            s = score(load_ours(path), truth)
+            s = score(load_ours(path, truth), truth)
             rec = {"peer": "ipmc", "variant": os.path.basename(path), "csv": os.path.abspath(path),
                    **s, **common}
             out.append(rec)
