@@ -1,6 +1,8 @@
 #![doc = include_str!("../README.md")]
 
+pub mod experiment;
 pub mod figure;
+pub mod reproduce;
 
 pub use ipmc_control as control;
 pub use ipmc_ident as ident;

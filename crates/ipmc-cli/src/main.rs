@@ -43,6 +43,22 @@ enum Command {
     Render(vision::RenderArgs),
     /// Calibrate the camera from checkerboard images (Zhang's method with distortion).
     Calibrate(vision::CalibrateArgs),
+    /// Reproduce the paper end to end: identification, the control simulations, the camera,
+    /// the virtual experiment; writes REPORT.md, figures (PNG, SVG) and their data (CSV).
+    Reproduce(ReproduceArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ReproduceArgs {
+    /// Output directory.
+    #[arg(long, default_value = "target/ipmc-reproduce")]
+    out: PathBuf,
+    /// Shorter runs and searches (≤ 20 s in all); the same steps, figures and table.
+    #[arg(long)]
+    quick: bool,
+    /// Print one JSON object on stdout (the headline numbers and the files).
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -296,6 +312,7 @@ fn main() -> ExitCode {
         Command::Track(args) => vision::run_track(&args),
         Command::Render(args) => vision::run_render(&args),
         Command::Calibrate(args) => vision::run_calibrate(&args),
+        Command::Reproduce(args) => run_reproduce(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -748,6 +765,69 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                 e.mean_sn[0], e.mean_sn[1], e.mean_sn[2], e.delta, e.rank
             );
         }
+    }
+    Ok(())
+}
+
+fn run_reproduce(args: &ReproduceArgs) -> Result<(), CliError> {
+    use ipmc::reproduce::{self, Options, STEPS};
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(STEPS.len() as u64),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "ipmc reproduce: [{bar:30}] {pos}/{len} {msg} ({elapsed})",
+        )
+        .map_err(|e| CliError(e.to_string()))?
+        .progress_chars("=> "),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    let options = Options {
+        out_dir: args.out.clone(),
+        quick: args.quick,
+    };
+    let report = reproduce::run(&options, &mut |step, _of, name| {
+        bar.set_position(step as u64 - 1);
+        bar.set_message(name.to_string());
+    })
+    .map_err(|e| CliError(e.to_string()))?;
+    bar.set_position(STEPS.len() as u64);
+    bar.finish_with_message("done");
+    eprintln!(
+        "ipmc reproduce: {} files in {} ({:.1} s); the table is in {}",
+        report.files.len(),
+        args.out.display(),
+        report.seconds,
+        report.report_path.display()
+    );
+    if args.json {
+        let h = &report.headline;
+        println!(
+            "{}",
+            serde_json::json!({
+                "report": report.report_path.display().to_string(),
+                "files": report.files.len(),
+                "seconds": report.seconds,
+                "quick": args.quick,
+                "ident_fit_4th_percent": finite_or_null(h.ident_fit_4th_percent),
+                "ident_fit_2nd_validation_percent": finite_or_null(h.ident_fit_2nd_validation_percent),
+                "tau_r_s": finite_or_null(h.tau_r_s),
+                "pid_hold_s": finite_or_null(h.pid_hold_s),
+                "mrac_hold_s": finite_or_null(h.mrac_hold_s),
+                "mrac_unlimited_peak_v": finite_or_null(h.mrac_unlimited_peak_v),
+                "tip_rms_x_px": finite_or_null(h.tip_rms_x_px),
+                "tip_rms_y_px": finite_or_null(h.tip_rms_y_px),
+                "small_ms_per_frame": finite_or_null(h.small_ms_per_frame),
+                "full_ms_per_frame": finite_or_null(h.full_ms_per_frame),
+                "time_saved_percent": finite_or_null(h.time_saved_percent),
+                "camera_pid_hold_s": finite_or_null(h.camera_pid_hold_s),
+                "laser_mrac_hold_s": finite_or_null(h.laser_mrac_hold_s),
+                "laser_to_tip_peak_ratio": finite_or_null(h.laser_to_tip_peak_ratio),
+                "camera_model_fit_percent": finite_or_null(h.camera_model_fit_percent),
+                "truth_model_fit_percent": finite_or_null(h.truth_model_fit_percent),
+            })
+        );
     }
     Ok(())
 }

@@ -1,0 +1,996 @@
+//! `ipmc reproduce`: the paper end to end, one command, every figure and a paper-vs-ours
+//! table.
+//!
+//! [`run`] goes through the paper in order — identification (its §3, Fig. 4), the simulated
+//! control results (Figs. 6–14), the camera measurement (accuracy and the small-region
+//! speed-up), and the virtual experiment with the tracker in the loop (Figs. 15–18) — writing
+//! into [`Options::out_dir`]:
+//!
+//! - `REPORT.md`: one row per headline number of the paper, ours beside it, and the
+//!   assumptions made where the paper is silent;
+//! - `figures/*.png` and `*.svg` (pure Rust, embedded font);
+//! - `data/*.csv`: the data behind each figure.
+//!
+//! [`Options::quick`] shortens every run (for the integration test, ≤ 20 s); the full run takes
+//! about a minute on two cores.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use ipmc_control::closed_loop::{LoopConfig, Sensor, Trace, simulate};
+use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc_control::mrac::Mrac;
+use ipmc_control::pid::Pid;
+use ipmc_control::taguchi::TaguchiSearch;
+use ipmc_control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
+use ipmc_ident::dataset::Dataset;
+use ipmc_ident::oe::{OeOptions, output_error};
+use ipmc_ident::{ModelSpec, metrics};
+use ipmc_plant::sensors::{GaussianNoise, Quantizer};
+use ipmc_plant::signals::Signal;
+use ipmc_plant::{IpmcModel, Saturation, TransferFunction, model};
+use ipmc_vision::route::{RouteConfig, RouteLearner};
+use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
+use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
+
+use crate::experiment::{self, CameraSensor, ExperimentConfig, Feedback};
+use crate::figure::{Figure, FigureError, Panel, Series};
+
+/// Everything that can stop a reproduction.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// From the plant layer.
+    #[error(transparent)]
+    Plant(#[from] ipmc_plant::Error),
+    /// From identification.
+    #[error(transparent)]
+    Ident(#[from] ipmc_ident::Error),
+    /// From control.
+    #[error(transparent)]
+    Control(#[from] ipmc_control::Error),
+    /// From vision.
+    #[error(transparent)]
+    Vision(#[from] ipmc_vision::Error),
+    /// From the virtual experiment.
+    #[error(transparent)]
+    Experiment(#[from] experiment::Error),
+    /// A figure could not be drawn or written.
+    #[error(transparent)]
+    Figure(#[from] FigureError),
+    /// A file or directory could not be written.
+    #[error("{}: {message}", path.display())]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The operating system's message.
+        message: String,
+    },
+}
+
+/// `Result` of this module.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// What to run and where to write.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Options {
+    /// Output directory (created). The CLI's default is `target/ipmc-reproduce`.
+    pub out_dir: PathBuf,
+    /// Shorter runs and searches (≤ 20 s in all), same steps and outputs.
+    pub quick: bool,
+}
+
+/// One line of the paper-vs-ours table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    /// What is compared.
+    pub quantity: String,
+    /// The paper's figure, as printed.
+    pub paper: String,
+    /// Ours.
+    pub ours: String,
+    /// The figure file (stem) that shows it, if any.
+    pub figure: Option<String>,
+}
+
+/// The headline numbers, for programs (the CLI's `--json`, the integration test).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Headline {
+    /// 4th-order output-error fit on the identification data (%).
+    pub ident_fit_4th_percent: f64,
+    /// 2nd-order (modal) model's fit on the 0.1 Hz square validation (%).
+    pub ident_fit_2nd_validation_percent: f64,
+    /// τr of the relaxing strip, calibrated so the simulated PID holds 12.3 s (s).
+    pub tau_r_s: f64,
+    /// Simulated PID hold (s), paper 12.3.
+    pub pid_hold_s: f64,
+    /// Simulated MRAC hold (s), paper 13.8.
+    pub mrac_hold_s: f64,
+    /// MRAC without limit: peak voltage in 100 s (V), paper ~20.
+    pub mrac_unlimited_peak_v: f64,
+    /// Tracker accuracy across the strip (px RMS), paper 1 px.
+    pub tip_rms_x_px: f64,
+    /// Tracker accuracy along the strip (px RMS).
+    pub tip_rms_y_px: f64,
+    /// Small-region processing time per frame (ms).
+    pub small_ms_per_frame: f64,
+    /// Full-frame processing time per frame (ms).
+    pub full_ms_per_frame: f64,
+    /// Time saved by the small regions (%), paper 17.
+    pub time_saved_percent: f64,
+    /// PID with camera feedback at 60 fps: hold (s), paper 12.2.
+    pub camera_pid_hold_s: f64,
+    /// MRAC with laser feedback: hold (s), paper 13.5.
+    pub laser_mrac_hold_s: f64,
+    /// Laser peak / tip peak on the 0.5 V sinusoid (Fig. 15).
+    pub laser_to_tip_peak_ratio: f64,
+    /// Fit of the model identified from camera data, on the true tip (validation, %).
+    pub camera_model_fit_percent: f64,
+    /// Fit of the model identified from the true tip, same validation (%).
+    pub truth_model_fit_percent: f64,
+}
+
+/// What [`run`] produced.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// The table, in the order of the paper.
+    pub rows: Vec<Row>,
+    /// The same numbers as fields.
+    pub headline: Headline,
+    /// Every file written (figures, data, the report).
+    pub files: Vec<PathBuf>,
+    /// `REPORT.md`.
+    pub report_path: PathBuf,
+    /// Wall time (s).
+    pub seconds: f64,
+}
+
+/// The steps [`run`] reports progress on, in order.
+pub const STEPS: [&str; 5] = [
+    "identification",
+    "control simulations",
+    "camera measurement",
+    "virtual experiment",
+    "report",
+];
+
+/// Plant sample period of every simulation (s): 1 ms (the paper gives none).
+const TS_S: f64 = 1e-3;
+/// The setpoint (mm): 5 mm (the paper gives none).
+const R_MM: f64 = 5.0;
+/// τr that makes the Taguchi-tuned PID hold 12.3 s, found by the full run's calibration; the
+/// quick run uses it instead of calibrating.
+const CALIBRATED_TAU_R_S: f64 = 4.64;
+
+struct Out {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+}
+
+impl Out {
+    fn figure(&mut self, stem: &str, fig: &Figure) -> Result<()> {
+        let png = self.dir.join("figures").join(format!("{stem}.png"));
+        let svg = self.dir.join("figures").join(format!("{stem}.svg"));
+        fig.write_png(&png)?;
+        fig.write_svg(&svg)?;
+        self.files.push(png);
+        self.files.push(svg);
+        Ok(())
+    }
+
+    /// Writes `columns` (name, values; equal lengths) as `data/{stem}.csv`.
+    fn csv(&mut self, stem: &str, columns: &[(&str, &[f64])]) -> Result<()> {
+        let path = self.dir.join("data").join(format!("{stem}.csv"));
+        let mut text = String::new();
+        let names: Vec<&str> = columns.iter().map(|c| c.0).collect();
+        text.push_str(&names.join(","));
+        text.push('\n');
+        let n = columns.iter().map(|c| c.1.len()).min().unwrap_or(0);
+        for i in 0..n {
+            for (j, c) in columns.iter().enumerate() {
+                if j > 0 {
+                    text.push(',');
+                }
+                let v = c.1[i];
+                if v.is_finite() {
+                    let _ = write!(text, "{v}");
+                }
+            }
+            text.push('\n');
+        }
+        write_file(&path, &text)?;
+        self.files.push(path);
+        Ok(())
+    }
+
+    /// A closed-loop trace as the paper draws it (displacement, error, voltage) + its CSV.
+    fn trace(
+        &mut self,
+        stem: &str,
+        title: &str,
+        trace: &Trace,
+        measured: Option<&[f64]>,
+    ) -> Result<()> {
+        let tip: Vec<f64> = trace.y.iter().map(|y| y * trace.alpha).collect();
+        let mut disp = Panel::new("displacement (mm)")
+            .series(Series::new("tip", trace.t_s.clone(), tip.clone()))
+            .series(Series::new("r", trace.t_s.clone(), trace.r.clone()));
+        if let Some(m) = measured {
+            disp = disp.series(Series::new("measured", trace.t_s.clone(), m.to_vec()));
+        }
+        let fig = Figure::new(title, "time (s)")
+            .panel(disp)
+            .panel(Panel::new("error r − tip (mm)").series(Series::new(
+                "e",
+                trace.t_s.clone(),
+                trace.e.clone(),
+            )))
+            .panel(Panel::new("applied voltage (V)").series(Series::new(
+                "u",
+                trace.t_s.clone(),
+                trace.u.clone(),
+            )));
+        self.figure(stem, &fig)?;
+        // Data every 10th sample (10 ms): the figures' resolution, a tenth of the size.
+        let every = |v: &[f64]| v.iter().step_by(10).copied().collect::<Vec<f64>>();
+        let (t, r, e, u) = (
+            every(&trace.t_s),
+            every(&trace.r),
+            every(&trace.e),
+            every(&trace.u),
+        );
+        let tip = every(&tip);
+        let m = measured.map(every);
+        let mut cols: Vec<(&str, &[f64])> = vec![
+            ("t_s", &t),
+            ("r_mm", &r),
+            ("tip_mm", &tip),
+            ("e_mm", &e),
+            ("u_v", &u),
+        ];
+        if let Some(m) = &m {
+            cols.push(("measured_mm", m));
+        }
+        self.csv(stem, &cols)
+    }
+}
+
+fn write_file(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).map_err(|e| Error::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+fn hold_s(trace: &Trace, run_s: f64) -> f64 {
+    let h = hold_time(trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+    match (h.hold_time_s, h.held_to_end) {
+        (Some(t), _) => t,
+        (None, true) => run_s,
+        (None, false) => 0.0,
+    }
+}
+
+fn pid_run(
+    plant: &TransferFunction,
+    g: (f64, f64, f64),
+    duration_s: f64,
+    limit: Saturation,
+    r: &Signal,
+) -> Result<Trace> {
+    let r = r.sample(TS_S, duration_s)?;
+    let mut pid = Pid::builder(TS_S)
+        .gains(g.0, g.1, g.2)
+        .limit(limit)
+        .build()?;
+    let mut sim = plant.simulator();
+    Ok(simulate(
+        &mut sim,
+        &mut pid,
+        &r,
+        &LoopConfig::new(TS_S)?.with_limit(limit),
+    )?)
+}
+
+fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<(f64, f64, f64)> {
+    let r = vec![R_MM; (20.0 / TS_S) as usize];
+    let search = TaguchiSearch::new().with_iterations(iterations)?;
+    Ok(tune_pid(
+        plant,
+        &r,
+        &LoopConfig::new(TS_S)?,
+        &default_pid_factors()?,
+        Cost::Hold,
+        &search,
+    )?
+    .gains)
+}
+
+fn strip(tau_r_s: f64) -> Result<IpmcModel> {
+    Ok(IpmcModel::builder().tau_r_s(tau_r_s).build()?)
+}
+
+/// Runs the reproduction (see the module docs), calling `progress(step, of, name)` before
+/// each of the [`STEPS`].
+///
+/// # Errors
+/// Any layer's error, and [`Error::Io`] naming a file that could not be written.
+pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> Result<Report> {
+    let started = Instant::now();
+    for sub in ["figures", "data"] {
+        let d = options.out_dir.join(sub);
+        std::fs::create_dir_all(&d).map_err(|e| Error::Io {
+            path: d.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    let mut out = Out {
+        dir: options.out_dir.clone(),
+        files: Vec::new(),
+    };
+    let quick = options.quick;
+    let mut h = Headline::default();
+    let mut rows = Vec::new();
+
+    // 1. Identification (§3): sweep + step on a resonant, partly relaxing strip measured with
+    // camera-like noise and pixels; 4th order by eq. (1), then 2nd order.
+    progress(1, STEPS.len(), STEPS[0]);
+    let truth = IpmcModel::builder()
+        .gain(9.0)
+        .tau1_s(0.114)
+        .beta(1.0 / 3.0)
+        .tau_r_s(4.0)
+        .resonance(8.0, 0.15)
+        .build()?
+        .discretize(TS_S)?;
+    let ident_s = if quick { 10.0 } else { 20.0 };
+    let excitation = Signal::concat(vec![
+        (
+            Signal::linear_sweep(0.05, 20.0, 0.5 * ident_s, 0.5)?,
+            0.5 * ident_s,
+        ),
+        (Signal::constant(0.5)?, 0.5 * ident_s),
+    ])?;
+    let measure = |u: &[f64], seed: u64| -> Result<Vec<f64>> {
+        let mut noise = GaussianNoise::new(0.02, seed)?;
+        let q = Quantizer::new(0.09)?;
+        Ok(truth
+            .forced_response(u)?
+            .iter()
+            .map(|y| q.quantize(y + noise.sample()))
+            .collect())
+    };
+    let u = excitation.sample(TS_S, ident_s)?;
+    let y = measure(&u, 1)?;
+    let data = Dataset::new(u.clone(), y.clone(), TS_S)?;
+    let fit = output_error(&data, &ModelSpec::new(4)?, &OeOptions::default())?;
+    let second = ipmc_ident::modal::modal_reduction(&fit.tf, 2)?;
+    let t: Vec<f64> = (0..u.len()).map(|i| i as f64 * TS_S).collect();
+    let y4 = fit.tf.forced_response(&u)?;
+    let y2 = second.model.forced_response(&u)?;
+    let square = Signal::square(0.1, 0.5)?.sample(TS_S, 20.0)?;
+    let y_val = measure(&square, 100)?;
+    let fit2_val = metrics::fit_percent(&y_val, &second.model.forced_response(&square)?)?;
+    h.ident_fit_4th_percent = fit.fit_percent;
+    h.ident_fit_2nd_validation_percent = fit2_val;
+    out.figure(
+        "fig04_identification",
+        &Figure::new(
+            "Identification: sweep + step, measured vs models",
+            "time (s)",
+        )
+        .panel(
+            Panel::new("displacement (mm)")
+                .series(Series::new("measured", t.clone(), y.clone()))
+                .series(Series::new("4th order", t.clone(), y4.clone()))
+                .series(Series::new("2nd order", t.clone(), y2.clone())),
+        )
+        .panel(Panel::new("drive (V)").series(Series::new("u", t.clone(), u.clone()))),
+    )?;
+    out.csv(
+        "fig04_identification",
+        &[
+            ("t_s", &t),
+            ("u_v", &u),
+            ("y_mm", &y),
+            ("y4_mm", &y4),
+            ("y2_mm", &y2),
+        ],
+    )?;
+    rows.push(Row {
+        quantity: "identified model (§3)".into(),
+        paper: "4th-order TF from sweep + step by eq. (1), reduced to 2nd order (eq. 2)".into(),
+        ours: format!(
+            "4th order fit {:.2} %; 2nd order (modal) {:.1} % on a fresh 0.1 Hz square; den {}",
+            fit.fit_percent,
+            fit2_val,
+            fmt_poly(second.model.den())
+        ),
+        figure: Some("fig04_identification".into()),
+    });
+
+    // 2. Control simulations (Figs. 6–14).
+    progress(2, STEPS.len(), STEPS[1]);
+    let iterations = if quick { 3 } else { 8 };
+    let paper = model::paper_model(TS_S)?;
+    let g_paper = tuned_pid(&paper, iterations)?;
+    let step = Signal::constant(R_MM)?;
+    let free = pid_run(
+        &paper,
+        g_paper,
+        if quick { 30.0 } else { 100.0 },
+        Saturation::none(),
+        &step,
+    )?;
+    let u_start = free.u[(1.0 / TS_S) as usize];
+    let u_end = free.u[free.u.len() - 1];
+    out.trace(
+        "eq2_pid_step_nolimit",
+        "Eq. (2) as printed: PID step, no limit — the voltage falls",
+        &free,
+        None,
+    )?;
+    rows.push(Row {
+        quantity: "eq. (2) under the PID".into(),
+        paper: "saturates at ±3 V (Fig. 9)".into(),
+        ours: format!("cannot saturate: the holding voltage falls, {u_start:.3} → {u_end:.3} V"),
+        figure: Some("eq2_pid_step_nolimit".into()),
+    });
+
+    let tau_r = if quick {
+        CALIBRATED_TAU_R_S
+    } else {
+        let target = 12.3;
+        let mut tau_r = model::DEFAULT_TAU_R_S;
+        for _ in 0..2 {
+            let g = tuned_pid(&strip(tau_r)?.discretize(TS_S)?, iterations)?;
+            let (mut lo, mut hi) = (0.5, 20.0);
+            for _ in 0..22 {
+                let mid = 0.5 * (lo + hi);
+                let trace = pid_run(
+                    &strip(mid)?.discretize(TS_S)?,
+                    g,
+                    20.0,
+                    Saturation::default(),
+                    &step,
+                )?;
+                if hold_s(&trace, 20.0) < target {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            tau_r = 0.5 * (lo + hi);
+        }
+        tau_r
+    };
+    h.tau_r_s = tau_r;
+    let relaxing = strip(tau_r)?;
+    let plant = relaxing.discretize(TS_S)?;
+    let g = tuned_pid(&plant, iterations)?;
+    let long_s = if quick { 30.0 } else { 100.0 };
+    let fig9 = pid_run(&plant, g, 20.0, Saturation::default(), &step)?;
+    h.pid_hold_s = hold_s(&fig9, 20.0);
+    out.trace(
+        "fig09_pid_step_limit",
+        "Fig. 9: PID step, ±3 V (relaxing strip)",
+        &fig9,
+        None,
+    )?;
+    out.trace(
+        "fig06_pid_step_nolimit",
+        "Fig. 6: PID step, no limit (relaxing strip)",
+        &pid_run(&plant, g, long_s, Saturation::none(), &step)?,
+        None,
+    )?;
+    out.trace(
+        "fig07_pid_step_1s_nolimit",
+        "Fig. 7: PID step, first second, no limit",
+        &pid_run(&plant, g, 1.0, Saturation::none(), &step)?,
+        None,
+    )?;
+    let sq = Signal::square(0.1, R_MM)?;
+    out.trace(
+        "fig08_pid_square_nolimit",
+        "Fig. 8: PID, 100 mHz square, no limit",
+        &pid_run(&plant, g, 20.0, Saturation::none(), &sq)?,
+        None,
+    )?;
+    out.trace(
+        "fig10_pid_square_limit",
+        "Fig. 10: PID, 100 mHz square, ±3 V",
+        &pid_run(&plant, g, 20.0, Saturation::default(), &sq)?,
+        None,
+    )?;
+    let sine_trace = pid_run(
+        &plant,
+        g,
+        20.0,
+        Saturation::default(),
+        &Signal::sine(1.0, R_MM, 0.0)?,
+    )?;
+    let sine_sat =
+        sine_trace.saturated.iter().filter(|&&s| s).count() as f64 / sine_trace.u.len() as f64;
+    out.trace(
+        "fig11_pid_sine_limit",
+        "Fig. 11: PID, 1 Hz sine, ±3 V",
+        &sine_trace,
+        None,
+    )?;
+    rows.push(Row {
+        quantity: "PID hold, simulated (Fig. 9)".into(),
+        paper: "12.3 s".into(),
+        ours: format!(
+            "{:.2} s (relaxing strip K = 6 mm/V, τ1 = 0.114 s, β = 1, τr {} {tau_r:.2} s; kp {:.3}, ki {:.2}, kd {:.4})",
+            h.pid_hold_s,
+            if quick { "=" } else { "calibrated to" },
+            g.0,
+            g.1,
+            g.2
+        ),
+        figure: Some("fig09_pid_step_limit".into()),
+    });
+    rows.push(Row {
+        quantity: "1 Hz sine under ±3 V (Fig. 11)".into(),
+        paper: "tracked without saturating".into(),
+        ours: format!("{:.1} % of samples at the limit", 100.0 * sine_sat),
+        figure: Some("fig11_pid_sine_limit".into()),
+    });
+
+    let r20 = vec![R_MM; (20.0 / TS_S) as usize];
+    let mrac_search = TaguchiSearch::new().with_iterations(if quick { 2 } else { 6 })?;
+    let tuned = tune_mrac(
+        &plant,
+        &r20,
+        &LoopConfig::new(TS_S)?,
+        &Mrac::builder(TS_S),
+        &default_mrac_factors()?,
+        Cost::Hold,
+        &mrac_search,
+    )?;
+    let mut mrac = Mrac::builder(TS_S).gammas(tuned.gammas).build()?;
+    let fig14 = simulate(
+        &mut plant.simulator(),
+        &mut mrac,
+        &r20,
+        &LoopConfig::new(TS_S)?,
+    )?;
+    h.mrac_hold_s = hold_s(&fig14, 20.0);
+    out.trace(
+        "fig14_mrac_step_limit",
+        "Fig. 14: MRAC step, ±3 V (relaxing strip)",
+        &fig14,
+        None,
+    )?;
+    let mut mrac_free = Mrac::builder(TS_S)
+        .gammas(tuned.gammas)
+        .saturation(Saturation::none())
+        .build()?;
+    let r_long = vec![R_MM; (long_s / TS_S) as usize];
+    let fig13 = simulate(
+        &mut plant.simulator(),
+        &mut mrac_free,
+        &r_long,
+        &LoopConfig::new(TS_S)?.with_limit(Saturation::none()),
+    )?;
+    h.mrac_unlimited_peak_v = summarize(&fig13).peak_voltage_v;
+    out.trace(
+        "fig13_mrac_step_nolimit",
+        "Fig. 13: MRAC step, no limit",
+        &fig13,
+        None,
+    )?;
+    rows.push(Row {
+        quantity: "MRAC hold, simulated (Fig. 14)".into(),
+        paper: "13.8 s".into(),
+        ours: format!(
+            "{:.2} s on the same strip (γ {:.1e}, {:.1e}, {:.1e}, {:.1e}): both controllers track almost exactly, and a fully relaxing strip needs (r/K)(1 + t/τr) to stay put whatever computes it",
+            h.mrac_hold_s, tuned.gammas[0], tuned.gammas[1], tuned.gammas[2], tuned.gammas[3]
+        ),
+        figure: Some("fig14_mrac_step_limit".into()),
+    });
+    rows.push(Row {
+        quantity: format!("MRAC without limit, peak voltage in {long_s:.0} s (Fig. 13)"),
+        paper: "up to ~20 V in 100 s".into(),
+        ours: format!("{:.1} V", h.mrac_unlimited_peak_v),
+        figure: Some("fig13_mrac_step_nolimit".into()),
+    });
+
+    // 3. The camera measurement: accuracy on the rendered scene, small regions vs full frame.
+    progress(3, STEPS.len(), STEPS[2]);
+    let vision_s = if quick { 3.0 } else { 10.0 };
+    let spec = SequenceSpec {
+        duration_s: vision_s,
+        ..SequenceSpec::default()
+    };
+    let samples = simulate_sequence(&spec)?;
+    let mut renderer = Renderer::new(spec.scene.clone())?;
+    let mut frames = Vec::with_capacity(samples.len());
+    let mut truth_px = Vec::with_capacity(samples.len());
+    for s in &samples {
+        let (img, tip) = renderer.render(s.frame, s.tip_lateral_mm)?;
+        frames.push(img);
+        truth_px.push([tip.x_px, tip.y_px]);
+    }
+    let mut learner = RouteLearner::new(RouteConfig::default())?;
+    for f in frames.iter().take(90) {
+        learner.push(f)?;
+    }
+    let (route, _) = learner.finish()?;
+    let mut per_mode = Vec::new();
+    for search in [SearchMode::Small, SearchMode::Full] {
+        let mut best = f64::INFINITY;
+        let mut errs = (0.0, 0.0, 0usize);
+        let mut xs = Vec::new();
+        for _pass in 0..3 {
+            let mut tracker = Tracker::new(
+                route.clone(),
+                TrackerConfig {
+                    search,
+                    ..TrackerConfig::default()
+                },
+            )?;
+            let mut times = Vec::with_capacity(frames.len());
+            errs = (0.0, 0.0, 0);
+            xs.clear();
+            for ((f, s), t) in frames.iter().zip(&samples).zip(&truth_px) {
+                let t0 = Instant::now();
+                let m = tracker.track(f, s.t_s, Some(s.current_ma));
+                times.push(t0.elapsed().as_secs_f64());
+                xs.push(m.x_px);
+                if m.status == Status::Ok {
+                    errs.0 += (m.x_px - t[0]).powi(2);
+                    errs.1 += (m.y_px - t[1]).powi(2);
+                    errs.2 += 1;
+                }
+            }
+            times.sort_by(f64::total_cmp);
+            best = best.min(1e3 * times[times.len() / 2]);
+        }
+        per_mode.push((
+            best,
+            (errs.0 / errs.2.max(1) as f64).sqrt(),
+            (errs.1 / errs.2.max(1) as f64).sqrt(),
+            xs,
+        ));
+    }
+    h.small_ms_per_frame = per_mode[0].0;
+    h.full_ms_per_frame = per_mode[1].0;
+    h.time_saved_percent = 100.0 * (1.0 - h.small_ms_per_frame / h.full_ms_per_frame);
+    h.tip_rms_x_px = per_mode[0].1;
+    h.tip_rms_y_px = per_mode[0].2;
+    let tv: Vec<f64> = samples.iter().map(|s| s.t_s).collect();
+    let ex: Vec<f64> = per_mode[0]
+        .3
+        .iter()
+        .zip(&truth_px)
+        .map(|(x, t)| x - t[0])
+        .collect();
+    let tx: Vec<f64> = truth_px.iter().map(|t| t[0]).collect();
+    out.figure(
+        "vision_accuracy",
+        &Figure::new(
+            "Camera: tracked tip vs the renderer's truth (σ = 4 grey levels)",
+            "time (s)",
+        )
+        .panel(
+            Panel::new("tip x (px)")
+                .series(Series::new("truth", tv.clone(), tx.clone()))
+                .series(Series::new("tracked", tv.clone(), per_mode[0].3.clone())),
+        )
+        .panel(Panel::new("error in x (px)").series(Series::new(
+            "tracked − truth",
+            tv.clone(),
+            ex.clone(),
+        ))),
+    )?;
+    out.csv(
+        "vision_accuracy",
+        &[
+            ("t_s", &tv),
+            ("truth_x_px", &tx),
+            ("tracked_x_px", &per_mode[0].3),
+            ("error_x_px", &ex),
+        ],
+    )?;
+    let mm_per_px = spec.scene.mm_per_px;
+    rows.push(Row {
+        quantity: "camera accuracy".into(),
+        paper: "1 px (±0.09 mm)".into(),
+        ours: format!(
+            "{:.3} px ({:.4} mm) RMS across the strip, {:.3} px along it, σ = 4 grey-level noise",
+            h.tip_rms_x_px,
+            h.tip_rms_x_px * mm_per_px,
+            h.tip_rms_y_px
+        ),
+        figure: Some("vision_accuracy".into()),
+    });
+    rows.push(Row {
+        quantity: "small regions vs full frame".into(),
+        paper: "17 % faster".into(),
+        ours: format!(
+            "{:.3} vs {:.3} ms per frame: {:.1}× faster, {:.0} % less time (same detector both ways)",
+            h.small_ms_per_frame,
+            h.full_ms_per_frame,
+            h.full_ms_per_frame / h.small_ms_per_frame,
+            h.time_saved_percent
+        ),
+        figure: None,
+    });
+    drop(frames);
+
+    // 4. The virtual experiment: tracker in the loop at 60 fps (Figs. 15–18).
+    progress(4, STEPS.len(), STEPS[3]);
+    let config = ExperimentConfig::new(relaxing);
+    let fps = config.fps;
+    let mut camera = CameraSensor::learn(&config)?;
+    // Re-tune for the camera loop: the plant seen every frame (ZOH at 1/60 s), one frame late,
+    // with the tracker's noise (0.05 px = 0.0045 mm).
+    let ts_c = 1.0 / fps;
+    let plant_c = relaxing.discretize(ts_c)?;
+    let rc = vec![R_MM; (20.0 * fps) as usize];
+    let sensor = Sensor::ideal()
+        .with_latency(config.delay_frames)
+        .with_noise(0.05 * mm_per_px / 1e3, 7)?;
+    let loop_c = LoopConfig::new(ts_c)?.with_sensor(sensor);
+    let search = TaguchiSearch::new().with_iterations(iterations)?;
+    let gc = tune_pid(
+        &plant_c,
+        &rc,
+        &loop_c,
+        &default_pid_factors()?,
+        Cost::Hold,
+        &search,
+    )?
+    .gains;
+    let exp_s = if quick { 14.0 } else { 20.0 };
+    let mut pid = Pid::builder(ts_c).gains(gc.0, gc.1, gc.2).build()?;
+    let r_frames = vec![R_MM; (exp_s * fps) as usize];
+    let fig16 = experiment::run(&config, &mut pid, &r_frames, Feedback::Camera(&mut camera))?;
+    h.camera_pid_hold_s = hold_s(&fig16.trace, exp_s);
+    out.trace(
+        "fig16_camera_pid_step",
+        "Fig. 16: PID step with camera feedback at 60 fps, ±3 V",
+        &fig16.trace,
+        Some(&fig16.measured_mm),
+    )?;
+    rows.push(Row {
+        quantity: "PID hold with camera feedback (Fig. 16)".into(),
+        paper: "12.2 s".into(),
+        ours: format!(
+            "{:.2} s (re-tuned for the 60 fps loop, one frame late: kp {:.3}, ki {:.2}, kd {:.4}); {} of {} frames lost",
+            h.camera_pid_hold_s, gc.0, gc.1, gc.2, fig16.lost_frames, fig16.frames
+        ),
+        figure: Some("fig16_camera_pid_step".into()),
+    });
+    let mut mrac = Mrac::builder(TS_S).gammas(tuned.gammas).build()?;
+    let r_laser = vec![R_MM; (exp_s / TS_S) as usize];
+    let fig17 = experiment::run(&config, &mut mrac, &r_laser, Feedback::Laser)?;
+    // Held is about what the controller sees: the laser spot's position.
+    let mut laser_view = fig17.trace.clone();
+    for (e, (r, m)) in laser_view
+        .e
+        .iter_mut()
+        .zip(laser_view.r.iter().zip(&fig17.measured_mm))
+    {
+        *e = r - m;
+    }
+    h.laser_mrac_hold_s = hold_s(&laser_view, exp_s);
+    out.trace(
+        "fig17_laser_mrac_step",
+        "Fig. 17: MRAC step with laser feedback, ±3 V",
+        &fig17.trace,
+        Some(&fig17.measured_mm),
+    )?;
+    rows.push(Row {
+        quantity: "MRAC hold with laser feedback (Fig. 17)".into(),
+        paper: "13.5 s".into(),
+        ours: format!(
+            "{:.2} s holding the laser spot (20 mm from the clamp) at 5 mm: the tip is then further out and needs more voltage",
+            h.laser_mrac_hold_s
+        ),
+        figure: Some("fig17_laser_mrac_step".into()),
+    });
+    let mut pid = Pid::builder(ts_c).gains(gc.0, gc.1, gc.2).build()?;
+    camera.rezero()?;
+    let sq_frames = Signal::square(0.1, R_MM)?.sample(ts_c, exp_s)?;
+    let fig18 = experiment::run(&config, &mut pid, &sq_frames, Feedback::Camera(&mut camera))?;
+    let s18 = summarize(&fig18.trace);
+    out.trace(
+        "fig18_camera_pid_square",
+        "Fig. 18: PID, 100 mHz square with camera feedback, ±3 V",
+        &fig18.trace,
+        Some(&fig18.measured_mm),
+    )?;
+    rows.push(Row {
+        quantity: "PID 100 mHz square with camera feedback (Fig. 18)".into(),
+        paper: "tracked, with the camera's delay".into(),
+        ours: format!(
+            "RMS error {:.2} mm, peak |u| {:.2} V, {} frames lost",
+            s18.mse.sqrt(),
+            s18.peak_voltage_v,
+            fig18.lost_frames
+        ),
+        figure: Some("fig18_camera_pid_square".into()),
+    });
+
+    // Fig. 15: camera vs laser on a 0.5 V sinusoid (0.5 Hz; the paper gives no frequency).
+    let film = experiment::film_open_loop(
+        &config,
+        &mut camera,
+        &Signal::sine(0.5, 0.5, 0.0)?,
+        if quick { 4.0 } else { 10.0 },
+    )?;
+    let col = |k: usize| film.iter().map(|r| r[k]).collect::<Vec<f64>>();
+    let (ft, fu, ftip, fcam, flaser) = (col(0), col(1), col(2), col(3), col(4));
+    let peak = |v: &[f64]| {
+        v.iter()
+            .filter(|x| x.is_finite())
+            .fold(0.0f64, |m, x| m.max(x.abs()))
+    };
+    h.laser_to_tip_peak_ratio = peak(&flaser) / peak(&ftip);
+    let cam_peak_err = (peak(&fcam) - peak(&ftip)).abs();
+    out.figure(
+        "fig15_camera_vs_laser",
+        &Figure::new(
+            "Fig. 15: 0.5 V sinusoid, camera and laser on the same run",
+            "time (s)",
+        )
+        .panel(
+            Panel::new("displacement (mm)")
+                .series(Series::new("tip (truth)", ft.clone(), ftip.clone()))
+                .series(Series::new("camera", ft.clone(), fcam.clone()))
+                .series(Series::new("laser (20 mm)", ft.clone(), flaser.clone())),
+        )
+        .panel(Panel::new("drive (V)").series(Series::new("u", ft.clone(), fu.clone()))),
+    )?;
+    out.csv(
+        "fig15_camera_vs_laser",
+        &[
+            ("t_s", &ft),
+            ("u_v", &fu),
+            ("tip_mm", &ftip),
+            ("camera_mm", &fcam),
+            ("laser_mm", &flaser),
+        ],
+    )?;
+    rows.push(Row {
+        quantity: "camera vs laser (Fig. 15)".into(),
+        paper: "the laser reads less than the tip at the peaks".into(),
+        ours: format!(
+            "laser peak = {:.0} % of the tip's (it reads 20 mm from the clamp, the tip is at 25 mm); camera peak within {:.3} mm of the tip's",
+            100.0 * h.laser_to_tip_peak_ratio,
+            cam_peak_err
+        ),
+        figure: Some("fig15_camera_vs_laser".into()),
+    });
+
+    // Fig. 4 from the camera: identify from tracker data and from the true tip (same frames).
+    let id_s = if quick { 12.0 } else { 30.0 };
+    let drive = Signal::concat(vec![
+        (Signal::log_sweep(0.05, 5.0, 0.5 * id_s, 1.0)?, 0.5 * id_s),
+        (Signal::constant(1.0)?, 0.5 * id_s),
+    ])?;
+    let rec = experiment::film_open_loop(&config, &mut camera, &drive, id_s)?;
+    let u_c: Vec<f64> = rec.iter().map(|r| r[1]).collect();
+    let tip_c: Vec<f64> = rec.iter().map(|r| r[2]).collect();
+    // A lost frame keeps the previous measurement (the tracker marks it; none expected here).
+    let mut last = 0.0;
+    let cam_c: Vec<f64> = rec
+        .iter()
+        .map(|r| {
+            if r[3].is_finite() {
+                last = r[3];
+            }
+            last
+        })
+        .collect();
+    let spec2 = ModelSpec::new(2)?;
+    let from_camera = output_error(
+        &Dataset::new(u_c.clone(), cam_c.clone(), ts_c)?,
+        &spec2,
+        &OeOptions::default(),
+    )?;
+    let from_truth = output_error(
+        &Dataset::new(u_c.clone(), tip_c.clone(), ts_c)?,
+        &spec2,
+        &OeOptions::default(),
+    )?;
+    let val_u = Signal::square(0.1, 1.0)?.sample(ts_c, 20.0)?;
+    let val_y = relaxing.discretize(ts_c)?.forced_response(&val_u)?;
+    let val_y: Vec<f64> = val_y.iter().map(|y| y * ipmc_plant::PAPER_ALPHA).collect();
+    h.camera_model_fit_percent =
+        metrics::fit_percent(&val_y, &from_camera.tf.forced_response(&val_u)?)?;
+    h.truth_model_fit_percent =
+        metrics::fit_percent(&val_y, &from_truth.tf.forced_response(&val_u)?)?;
+    let tc: Vec<f64> = rec.iter().map(|r| r[0]).collect();
+    let yc = from_camera.tf.forced_response(&u_c)?;
+    out.figure(
+        "fig04_camera_identification",
+        &Figure::new(
+            "Fig. 4: identification from the tracker (60 fps) vs from the true tip",
+            "time (s)",
+        )
+        .panel(
+            Panel::new("displacement (mm)")
+                .series(Series::new("tip (truth)", tc.clone(), tip_c.clone()))
+                .series(Series::new("camera", tc.clone(), cam_c.clone()))
+                .series(Series::new("model from camera", tc.clone(), yc.clone())),
+        )
+        .panel(Panel::new("drive (V)").series(Series::new("u", tc.clone(), u_c.clone()))),
+    )?;
+    out.csv(
+        "fig04_camera_identification",
+        &[
+            ("t_s", &tc),
+            ("u_v", &u_c),
+            ("tip_mm", &tip_c),
+            ("camera_mm", &cam_c),
+            ("model_mm", &yc),
+        ],
+    )?;
+    rows.push(Row {
+        quantity: "identification from the camera (Fig. 4)".into(),
+        paper: "the model is identified from camera measurements".into(),
+        ours: format!(
+            "2nd-order models at 60 fps: from the tracker {:.2} %, from the true tip {:.2} % (fit on a fresh 0.1 Hz square, truth as reference)",
+            h.camera_model_fit_percent, h.truth_model_fit_percent
+        ),
+        figure: Some("fig04_camera_identification".into()),
+    });
+
+    // 5. The report.
+    progress(5, STEPS.len(), STEPS[4]);
+    let seconds = started.elapsed().as_secs_f64();
+    let report_path = options.out_dir.join("REPORT.md");
+    write_file(&report_path, &report_markdown(&rows, quick, seconds))?;
+    out.files.push(report_path.clone());
+    Ok(Report {
+        rows,
+        headline: h,
+        files: out.files,
+        report_path,
+        seconds,
+    })
+}
+
+fn fmt_poly(c: &[f64]) -> String {
+    let parts: Vec<String> = c.iter().map(|v| format!("{v:.5}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+fn report_markdown(rows: &[Row], quick: bool, seconds: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# ipmc reproduce: Tsiakmakis et al. (2023), end to end\n"
+    );
+    let _ = writeln!(
+        s,
+        "Written by `ipmc reproduce{}` in {seconds:.1} s. Figures in `figures/` (PNG and SVG), the data behind each in `data/` (CSV).\n",
+        if quick { " --quick" } else { "" }
+    );
+    let _ = writeln!(s, "| quantity | paper | ours | figure |");
+    let _ = writeln!(s, "|---|---|---|---|");
+    for r in rows {
+        let fig = r
+            .figure
+            .as_ref()
+            .map_or(String::new(), |f| format!("[{f}](figures/{f}.png)"));
+        let _ = writeln!(s, "| {} | {} | {} | {fig} |", r.quantity, r.paper, r.ours);
+    }
+    let _ = writeln!(
+        s,
+        "\n## Assumptions where the paper is silent\n\n\
+         - Sample period 1 ms for the plant and every controller except the camera loop's, which runs once per frame (60 fps).\n\
+         - Setpoint 5 mm; hold = the time the tip stays within ±2 % after settling ≥ 1 s.\n\
+         - The simulated strip: K = 6 mm/V, τ1 = 0.114 s, fully relaxing (β = 1) with τr calibrated so the Taguchi-tuned PID holds 12.3 s; eq. (2) as printed cannot saturate, so it is shown but not used for hold times.\n\
+         - Tuning: Taguchi L9 with iterative refinement, the cost = the hold time of a 20 s run.\n\
+         - The camera: 640×480 at 0.09 mm/px, the rendered scene of `ipmc_vision::synth` (σ = 4 grey levels of noise, blur 0.6 px); measurements reach the controller one frame late.\n\
+         - The laser reads the strip 20 mm from the clamp (80 % of its length); Fig. 15's sinusoid is 0.5 Hz.\n\
+         - Identification (§3): a resonant, partly relaxing strip (8 Hz, β = 1/3) measured with 0.02 mm noise and 0.09 mm pixels; from the camera, the calibrated strip filmed at 60 fps.\n\n\
+         Every assumption is a named constant; the full list is in the repository's ASSUMPTIONS.md.\n"
+    );
+    s
+}
