@@ -307,6 +307,18 @@ fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<(f64, f64, f
     .gains)
 }
 
+/// Gain ranges for the camera loop, a decade narrower than [`default_pid_factors`]: with a
+/// frame of delay the wide ranges' upper levels (kp = 10, ki = 1000, kd = 0.05) destabilise
+/// the loop, every row of the first L9 round fails, and the search has nothing to rank.
+fn camera_pid_factors() -> Result<Vec<ipmc_control::taguchi::Factor>> {
+    use ipmc_control::taguchi::Factor;
+    Ok(vec![
+        Factor::log("kp", 1e-3, 1.0)?,
+        Factor::log("ki", 0.1, 30.0)?,
+        Factor::linear("kd", 0.0, 0.002)?,
+    ])
+}
+
 fn strip(tau_r_s: f64) -> Result<IpmcModel> {
     Ok(IpmcModel::builder().tau_r_s(tau_r_s).build()?)
 }
@@ -739,7 +751,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &plant_c,
         &rc,
         &loop_c,
-        &default_pid_factors()?,
+        &camera_pid_factors()?,
         Cost::Hold,
         &search,
     )?
@@ -807,7 +819,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         quantity: "PID 100 mHz square with camera feedback (Fig. 18)".into(),
         paper: "tracked, with the camera's delay".into(),
         ours: format!(
-            "RMS error {:.2} mm, peak |u| {:.2} V, {} frames lost",
+            "RMS error {:.2} mm, peak voltage {:.2} V, {} frames lost",
             s18.mse.sqrt(),
             s18.peak_voltage_v,
             fig18.lost_frames

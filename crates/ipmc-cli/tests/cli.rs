@@ -36,6 +36,7 @@ fn help_on_every_subcommand() {
         vec!["track", "--help"],
         vec!["render", "--help"],
         vec!["calibrate", "--help"],
+        vec!["reproduce", "--help"],
     ] {
         let out = ipmc(&args);
         assert!(out.status.success());
@@ -631,4 +632,59 @@ fn calibrate_rendered_checkerboards() {
         "2",
     ]);
     assert_one_line_error(&bad, "board");
+}
+
+#[test]
+fn reproduce_quick_writes_the_report_and_figures() {
+    let dir = tmp("reproduce");
+    let out = ipmc(&[
+        "reproduce",
+        "--quick",
+        "--out",
+        dir.to_str().unwrap(),
+        "--json",
+    ]);
+    let v = json_of(&out);
+    let num = |k: &str| {
+        v[k].as_f64()
+            .unwrap_or_else(|| panic!("{k} missing in {v}"))
+    };
+    // The paper's headline numbers, reproduced within reason (the quick run is shorter).
+    assert!((11.0..14.0).contains(&num("pid_hold_s")), "{v}");
+    assert!((10.0..14.0).contains(&num("mrac_hold_s")), "{v}");
+    assert!((10.0..14.0).contains(&num("camera_pid_hold_s")), "{v}");
+    assert!(num("laser_mrac_hold_s") > 0.0, "{v}");
+    assert!(
+        num("tip_rms_x_px") < 0.1 && num("tip_rms_y_px") < 0.3,
+        "{v}"
+    );
+    assert!(num("time_saved_percent") > 17.0, "{v}");
+    assert!((0.5..0.8).contains(&num("laser_to_tip_peak_ratio")), "{v}");
+    assert!(num("ident_fit_4th_percent") > 95.0, "{v}");
+    assert!(num("camera_model_fit_percent") > 90.0, "{v}");
+    let report = std::fs::read_to_string(dir.join("REPORT.md")).unwrap();
+    for needle in [
+        "12.3 s",
+        "13.8 s",
+        "12.2 s",
+        "13.5 s",
+        "17 %",
+        "±0.09 mm",
+        "Assumptions",
+    ] {
+        assert!(report.contains(needle), "{needle} missing from REPORT.md");
+    }
+    for fig in [
+        "fig04_identification",
+        "fig09_pid_step_limit",
+        "fig14_mrac_step_limit",
+        "fig15_camera_vs_laser",
+        "fig16_camera_pid_step",
+        "fig17_laser_mrac_step",
+        "fig18_camera_pid_square",
+    ] {
+        assert!(dir.join(format!("figures/{fig}.png")).exists(), "{fig}.png");
+        assert!(dir.join(format!("figures/{fig}.svg")).exists(), "{fig}.svg");
+    }
+    assert!(dir.join("data/fig16_camera_pid_step.csv").exists());
 }
