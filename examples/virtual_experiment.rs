@@ -1,0 +1,59 @@
+//! The virtual experiment: the paper's §4.2 with the real tracker in the loop.
+//!
+//! ```sh
+//! cargo run --release --example virtual_experiment
+//! ```
+//!
+//! The calibrated relaxing strip at 1 kHz, filmed at 60 fps by the renderer, measured by the
+//! tracker one frame late; the paper's PID (its gains for the camera loop) runs once per frame
+//! and holds its ±3 V command in between. Beside it: the same gains with the true tip at the
+//! frame rate (what the tuning saw), and the laser read every millisecond. `ipmc reproduce`
+//! runs this with Taguchi-tuned gains and draws it (Figs. 15–18).
+
+use ipmc::control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time};
+use ipmc::control::pid::Pid;
+use ipmc::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
+use ipmc::plant::IpmcModel;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // τr calibrated so that the simulated PID holds 12.3 s (see `ipmc reproduce`).
+    let strip = IpmcModel::builder().tau_r_s(4.64).build()?;
+    let config = ExperimentConfig::new(strip);
+    let ts = 1.0 / config.fps;
+    // The camera loop's gains from `ipmc reproduce` (Taguchi, hold-time cost, one frame late).
+    let gains = (0.013, 3.53, 0.0008);
+    let r = vec![5.0; (20.0 * config.fps) as usize];
+    let started = std::time::Instant::now();
+    let mut camera = CameraSensor::learn(&config)?;
+    println!(
+        "route learnt in {:.0} ms",
+        started.elapsed().as_secs_f64() * 1e3
+    );
+    for (label, feedback) in [
+        (
+            "camera + tracker, 60 fps, 1 frame late",
+            Feedback::Camera(&mut camera),
+        ),
+        (
+            "true tip at 60 fps, 1 frame late",
+            Feedback::TrueTipAtFrameRate,
+        ),
+    ] {
+        let mut pid = Pid::builder(ts).gains(gains.0, gains.1, gains.2).build()?;
+        let t0 = std::time::Instant::now();
+        let out = run(&config, &mut pid, &r, feedback)?;
+        let h = hold_time(&out.trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+        println!(
+            "{label:<40} hold {:>6} s, saturation at {:>6} s; {} frames, {} lost, {} predicted ({:.2} s)",
+            h.hold_time_s.map_or("—".into(), |t| format!("{t:.2}")),
+            h.saturation_time_s
+                .map_or("never".into(), |t| format!("{t:.2}")),
+            out.frames,
+            out.lost_frames,
+            out.predicted_frames,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    println!("(the paper, Fig. 16: the PID with camera feedback holds 12.2 s)");
+    Ok(())
+}
