@@ -35,6 +35,13 @@ pub enum Error {
         /// Why, in words.
         reason: String,
     },
+    /// The optimisation solver (LP/QP) failed: neither a solution nor a proof of
+    /// infeasibility.
+    #[error("solver: {reason}")]
+    Solver {
+        /// What it reported.
+        reason: String,
+    },
 }
 
 /// `Result` with [`Error`] as the error type.

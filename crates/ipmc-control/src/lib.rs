@@ -46,6 +46,7 @@
 //! `examples/paper_control.rs` reproduces the paper's simulated findings — and shows that
 //! eq. (2) as printed cannot saturate — with the figures drawn by `ipmc::figure`.
 
+pub mod bound;
 pub mod closed_loop;
 pub mod controller;
 mod error;
