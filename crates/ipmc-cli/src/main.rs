@@ -12,6 +12,7 @@ use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, p
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
 use ipmc::plant::{self, DiscreteSystem, IpmcModel, Saturation, model, signals::Signal};
 
+mod hold;
 mod vision;
 
 /// Identify, control and film ionic polymer-metal composite (IPMC) actuators.
@@ -43,6 +44,11 @@ enum Command {
     Render(vision::RenderArgs),
     /// Calibrate the camera from checkerboard images (Zhang's method with distortion).
     Calibrate(vision::CalibrateArgs),
+    /// The hold-time bound: the longest any controller can keep a setpoint within a band under
+    /// the drive limit (a linear program per horizon); `bound_s` null when it cannot be held.
+    HoldBound(hold::HoldBoundArgs),
+    /// The bound over setpoints and bands: which positions can be held for how long.
+    HoldMap(hold::HoldMapArgs),
     /// Reproduce the paper end to end: identification, the control simulations, the camera,
     /// the virtual experiment; writes REPORT.md, figures (PNG, SVG) and their data (CSV).
     Reproduce(ReproduceArgs),
@@ -229,7 +235,7 @@ struct IdentifyArgs {
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
-enum ModelKind {
+pub(crate) enum ModelKind {
     /// The paper's reduced model, eq. (2) (output in metres).
     Paper,
     /// The grey-box relaxing strip K/(τ1 s+1)·(τr s+1−β)/(τr s+1), ZOH-discretised.
@@ -313,6 +319,8 @@ fn main() -> ExitCode {
         Command::Render(args) => vision::run_render(&args),
         Command::Calibrate(args) => vision::run_calibrate(&args),
         Command::Reproduce(args) => run_reproduce(&args),
+        Command::HoldBound(args) => hold::run_hold_bound(&args),
+        Command::HoldMap(args) => hold::run_hold_map(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -521,7 +529,7 @@ fn run_identify(args: &IdentifyArgs) -> Result<(), CliError> {
 }
 
 /// Parses `b0,b1,…`, naming the offending token.
-fn parse_coefficients(flag: &str, text: &str) -> Result<Vec<f64>, CliError> {
+pub(crate) fn parse_coefficients(flag: &str, text: &str) -> Result<Vec<f64>, CliError> {
     text.split(',')
         .map(|tok| {
             tok.trim()

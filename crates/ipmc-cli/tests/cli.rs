@@ -688,3 +688,43 @@ fn reproduce_quick_writes_the_report_and_figures() {
     }
     assert!(dir.join("data/fig16_camera_pid_step.csv").exists());
 }
+
+#[test]
+fn hold_bound_json_and_errors() {
+    let v = json_of(&ipmc(&[
+        "hold-bound",
+        "--reference",
+        "step:5",
+        "--band",
+        "2",
+        "--json",
+    ]));
+    approx::assert_abs_diff_eq!(v["bound_s"].as_f64().unwrap(), 14.41, epsilon = 1e-9);
+    assert_eq!(v["held_to_horizon"], false);
+    // 3 V × 6 mm/V = 18 mm: 20 mm cannot be held at all — a clear null, not a zero.
+    let v = json_of(&ipmc(&["hold-bound", "--reference", "step:20", "--json"]));
+    assert!(v["bound_s"].is_null(), "{v}");
+    assert_one_line_error(&ipmc(&["hold-bound", "--band", "0"]), "band");
+    assert_one_line_error(
+        &ipmc(&["hold-bound", "--reference", "sine:1:5"]),
+        "constant setpoint",
+    );
+    let csv = tmp("map.csv");
+    let out = ipmc(&[
+        "hold-map",
+        "--setpoints",
+        "4:6:1",
+        "--bands",
+        "2",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 4, "{text}");
+    assert!(text.contains("5,2,14.41"), "{text}");
+}

@@ -107,3 +107,84 @@ proptest! {
         }
     }
 }
+
+/// The hold-time bound against scipy's HiGHS on the same problem (tests/data/gen_hold_bound.py,
+/// bisection to the exact 10 ms sample): every case's K*, and our optimal input re-simulated
+/// stays within the limit and the band from the settling instant to T*.
+#[test]
+fn hold_bound_matches_highs() {
+    use ipmc_control::bound::{HoldProblem, hold_bound};
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/hold_bound_highs.json"
+    ))
+    .expect("reference file");
+    let reference: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let p = &reference["plant"];
+    let plant = IpmcModel::builder()
+        .gain(p["gain_m_per_v"].as_f64().unwrap())
+        .tau1_s(p["tau1_s"].as_f64().unwrap())
+        .beta(p["beta"].as_f64().unwrap())
+        .tau_r_s(p["tau_r_s"].as_f64().unwrap())
+        .build()
+        .unwrap()
+        .discretize(p["ts_s"].as_f64().unwrap())
+        .unwrap();
+    let cases = reference["cases"].as_array().unwrap();
+    assert!(cases.len() >= 6);
+    for case in cases {
+        let f = |k: &str| case[k].as_f64().unwrap();
+        let problem = HoldProblem::new(plant.clone(), f("r_mm"))
+            .unwrap()
+            .with_band_mm(f("delta_mm"))
+            .unwrap()
+            .with_settle_s(f("settle_s"))
+            .unwrap()
+            .with_limit_v(f("limit_v"))
+            .unwrap();
+        let b = hold_bound(&problem).unwrap();
+        let name = case["name"].as_str().unwrap();
+        match case["bound_samples"].as_u64() {
+            None => assert_eq!(b.bound_s, None, "{name}"),
+            Some(k) => {
+                assert_eq!(b.samples as u64, k, "{name}: K*");
+                approx::assert_abs_diff_eq!(b.bound_s.unwrap(), f("bound_s"), epsilon = 1e-9);
+                // Our own optimum, re-simulated: in the limit (to the solver's 1e-7) and the
+                // band (to 1e-6 mm) on every held sample.
+                assert!(b.u.iter().all(|u| u.abs() <= 3.0 + 1e-6), "{name}");
+                let k_s = case["first_constrained_sample"].as_u64().unwrap() as usize;
+                let mut sim = plant.simulator();
+                for (i, &u) in b.u.iter().enumerate() {
+                    let y = 1e3 * ipmc_plant::DiscreteSystem::output(&sim);
+                    if i >= k_s {
+                        assert!(
+                            (y - f("r_mm")).abs() <= f("delta_mm") + 1e-6,
+                            "{name}: y[{i}] = {y}"
+                        );
+                    }
+                    ipmc_plant::DiscreteSystem::step(&mut sim, u.clamp(-3.0, 3.0));
+                }
+            }
+        }
+    }
+}
+
+/// A case with an answer in closed form: exact tracking of the fully relaxing strip from t = 0
+/// needs u(t) = (r/K)(1 + t/τr), 3 V at τr(L·K/r − 1) = 12.48 s; the optimum, free to pre-bias
+/// the slow relaxation during the settling window, must do at least that well, and a vanishing
+/// band cannot beat a ±2 % one.
+#[test]
+fn hold_bound_beats_exact_tracking_and_grows_with_the_band() {
+    use ipmc_control::bound::{HoldProblem, hold_bound};
+    let plant = IpmcModel::default().discretize(0.01).unwrap();
+    let at = |band: f64| {
+        let p = HoldProblem::new(plant.clone(), 5.0)
+            .unwrap()
+            .with_band_mm(band)
+            .unwrap();
+        hold_bound(&p).unwrap().bound_s.unwrap()
+    };
+    let (tight, two, five) = (at(1e-4), at(0.1), at(0.25));
+    assert!(tight >= 4.8 * (3.0 * 6.0 / 5.0 - 1.0), "{tight}");
+    assert!(tight <= two && two <= five, "{tight} {two} {five}");
+}

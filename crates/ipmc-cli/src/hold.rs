@@ -1,0 +1,295 @@
+//! `ipmc hold-bound` and `ipmc hold-map`: how long any controller can hold a setpoint.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use ipmc::control::bound::{HoldProblem, hold_bound};
+use ipmc::figure::{Figure, Panel, Series};
+use ipmc::plant::signals::Signal;
+use ipmc::plant::{IpmcModel, TransferFunction, model};
+
+use crate::{CliError, ModelKind, finite_or_null, open_out, parse_coefficients};
+
+/// The plant flags shared by both subcommands.
+#[derive(Debug, clap::Args)]
+pub(crate) struct PlantChoice {
+    /// Plant model (ignored when --num/--den are given): eq. (2), or the fully relaxing strip
+    /// (K = 6 mm/V, τ1 = 0.114 s, β = 1, τr = 4.8 s).
+    #[arg(long, value_enum, default_value = "relaxing")]
+    plant: ModelKind,
+    /// Plant numerator, descending powers of z, comma-separated.
+    #[arg(long, requires = "den", allow_hyphen_values = true)]
+    num: Option<String>,
+    /// Plant denominator, descending powers of z, comma-separated.
+    #[arg(long, requires = "num", allow_hyphen_values = true)]
+    den: Option<String>,
+    /// Sample period (s) of the bound's linear program (the plant is ZOH-discretised at it).
+    #[arg(long, default_value_t = 0.01)]
+    ts: f64,
+    /// Output scaling α: the band applies to α·y (mm).
+    #[arg(long, default_value_t = ipmc::plant::PAPER_ALPHA)]
+    alpha: f64,
+    /// Drive limit (V), symmetric.
+    #[arg(long, default_value_t = 3.0)]
+    limit: f64,
+    /// Settling allowance (s): the output is free before it.
+    #[arg(long, default_value_t = 0.5)]
+    settle: f64,
+    /// Longest hold searched (s).
+    #[arg(long, default_value_t = 120.0)]
+    horizon: f64,
+}
+
+impl PlantChoice {
+    fn plant(&self) -> Result<TransferFunction, CliError> {
+        Ok(match (&self.num, &self.den) {
+            (Some(num), Some(den)) => TransferFunction::new(
+                parse_coefficients("--num", num)?,
+                parse_coefficients("--den", den)?,
+                self.ts,
+            )?,
+            _ => match self.plant {
+                ModelKind::Paper => model::paper_model(self.ts)?,
+                ModelKind::Relaxing => IpmcModel::default().discretize(self.ts)?,
+            },
+        })
+    }
+
+    fn problem(
+        &self,
+        plant: TransferFunction,
+        r_mm: f64,
+        band_percent: f64,
+    ) -> Result<HoldProblem, CliError> {
+        Ok(HoldProblem::new(plant, r_mm)?
+            .with_band_percent(band_percent)?
+            .with_settle_s(self.settle)?
+            .with_limit_v(self.limit)?
+            .with_alpha(self.alpha)?
+            .with_max_horizon_s(self.horizon)?)
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct HoldBoundArgs {
+    #[command(flatten)]
+    plant: PlantChoice,
+    /// The setpoint, a step: `step:5` (mm) or `const:5`.
+    #[arg(long, default_value = "step:5")]
+    reference: String,
+    /// Band half-width in % of the setpoint.
+    #[arg(long, default_value_t = 2.0)]
+    band: f64,
+    /// Write the optimal trajectory `t_s,u_v,y_mm` as CSV here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct HoldMapArgs {
+    #[command(flatten)]
+    plant: PlantChoice,
+    /// Setpoints (mm): `from:to:step`, e.g. `1:8:0.5`.
+    #[arg(long, default_value = "1:8:0.5")]
+    setpoints: String,
+    /// Bands in % of the setpoint, comma-separated.
+    #[arg(long, default_value = "1,2,5")]
+    bands: String,
+    /// Write the table as CSV here (`-` for stdout): `r_mm,band_percent,bound_s`.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Draw the map (PNG and SVG) to this path without extension.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The constant value of a step/constant reference spec after `settle_s`.
+fn setpoint(spec: &str, settle_s: f64) -> Result<f64, CliError> {
+    let signal: Signal = spec.parse()?;
+    let v = signal.sample(0.01, settle_s + 20.0)?;
+    let start = ((settle_s / 0.01).ceil() as usize).min(v.len() - 1);
+    let r = v[start];
+    if v[start..]
+        .iter()
+        .any(|x| (x - r).abs() > 1e-12 * r.abs().max(1.0))
+    {
+        return Err(CliError(format!(
+            "--reference {spec}: the bound needs a constant setpoint after the settling allowance (use step:A)"
+        )));
+    }
+    Ok(r)
+}
+
+pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
+    let plant = args.plant.plant()?;
+    let r = setpoint(&args.reference, args.plant.settle)?;
+    let problem = args.plant.problem(plant, r, args.band)?;
+    let started = std::time::Instant::now();
+    let b = hold_bound(&problem)?;
+    let elapsed = started.elapsed().as_secs_f64();
+    let ts = problem.plant().ts_s();
+    match b.bound_s {
+        Some(t) if b.held_to_horizon => eprintln!(
+            "ipmc hold-bound: r = {r} mm ±{} % can be held at least {t:.2} s (the whole horizon searched) ({} LPs, {:.0} ms)",
+            args.band,
+            b.solves,
+            1e3 * elapsed
+        ),
+        Some(t) => eprintln!(
+            "ipmc hold-bound: r = {r} mm ±{} % can be held at most until t = {t:.2} s under ±{} V ({} LPs, {:.0} ms)",
+            args.band,
+            args.plant.limit,
+            b.solves,
+            1e3 * elapsed
+        ),
+        None => eprintln!(
+            "ipmc hold-bound: r = {r} mm ±{} % cannot be held at all under ±{} V (not reachable by t = {} s)",
+            args.band, args.plant.limit, args.plant.settle
+        ),
+    }
+    if let Some(path) = &args.out {
+        let mut w = open_out(path)?;
+        let err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
+        writeln!(w, "t_s,u_v,y_mm").map_err(err)?;
+        for (i, y) in b.y_mm.iter().enumerate() {
+            let u = b.u.get(i).map_or(String::new(), |u| u.to_string());
+            writeln!(w, "{},{u},{y}", i as f64 * ts).map_err(err)?;
+        }
+        w.flush().map_err(err)?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "bound_s": b.bound_s.map(finite_or_null),
+                "held_to_horizon": b.held_to_horizon,
+                "samples": b.samples,
+                "r_mm": r,
+                "band_percent": args.band,
+                "band_mm": problem.band_mm(),
+                "settle_s": problem.settle_s(),
+                "limit_v": problem.limit_v(),
+                "ts_s": ts,
+                "solves": b.solves,
+                "solve_ms": 1e3 * elapsed,
+                "u_peak_v": b.u.iter().fold(0.0f64, |m, u| m.max(u.abs())),
+            })
+        );
+    }
+    Ok(())
+}
+
+fn parse_range(text: &str) -> Result<Vec<f64>, CliError> {
+    let parts = parse_coefficients_sep("--setpoints", text, ':')?;
+    let [from, to, step] = parts[..] else {
+        return Err(CliError(format!(
+            "--setpoints {text}: expected from:to:step"
+        )));
+    };
+    if !(step > 0.0 && to >= from) {
+        return Err(CliError(format!(
+            "--setpoints {text}: expected from ≤ to and a step > 0"
+        )));
+    }
+    let n = ((to - from) / step + 1e-9).floor() as usize;
+    Ok((0..=n).map(|i| from + step * i as f64).collect())
+}
+
+fn parse_coefficients_sep(flag: &str, text: &str, sep: char) -> Result<Vec<f64>, CliError> {
+    parse_coefficients(flag, &text.replace(sep, ","))
+}
+
+pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
+    let plant = args.plant.plant()?;
+    let setpoints = parse_range(&args.setpoints)?;
+    let bands = parse_coefficients("--bands", &args.bands)?;
+    let started = std::time::Instant::now();
+    let mut table: Vec<(f64, f64, Option<f64>, bool)> = Vec::new();
+    for &band in &bands {
+        for &r in &setpoints {
+            let b = hold_bound(&args.plant.problem(plant.clone(), r, band)?)?;
+            table.push((r, band, b.bound_s, b.held_to_horizon));
+        }
+        eprintln!(
+            "ipmc hold-map: ±{band} % done ({:.1} s)",
+            started.elapsed().as_secs_f64()
+        );
+    }
+    if let Some(path) = &args.out {
+        let mut w = open_out(path)?;
+        let err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
+        writeln!(w, "r_mm,band_percent,bound_s,held_to_horizon").map_err(err)?;
+        for (r, band, t, h) in &table {
+            let t = t.map_or(String::new(), |t| t.to_string());
+            writeln!(w, "{r},{band},{t},{h}").map_err(err)?;
+        }
+        w.flush().map_err(err)?;
+    }
+    if !args.json && args.out.is_none() {
+        // A human table on stderr: rows setpoints, columns bands.
+        let mut line = String::from("r (mm)");
+        for b in &bands {
+            line.push_str(&format!("  ±{b} % (s)"));
+        }
+        eprintln!("{line}");
+        for &r in &setpoints {
+            let mut line = format!("{r:>6.2}");
+            for &b in &bands {
+                let cell = table
+                    .iter()
+                    .find(|(rr, bb, _, _)| *rr == r && *bb == b)
+                    .and_then(|(_, _, t, _)| *t)
+                    .map_or("—".to_string(), |t| format!("{t:.2}"));
+                line.push_str(&format!("  {cell:>10}"));
+            }
+            eprintln!("{line}");
+        }
+    }
+    if let Some(stem) = &args.plot {
+        let mut panel = Panel::new("longest hold T* (s)");
+        for &b in &bands {
+            let (x, y): (Vec<f64>, Vec<f64>) = table
+                .iter()
+                .filter(|(_, bb, t, _)| *bb == b && t.is_some())
+                .map(|(r, _, t, _)| (*r, t.unwrap_or(f64::NAN)))
+                .unzip();
+            panel = panel.series(Series::new(format!("±{b} %"), x, y));
+        }
+        let fig = Figure::new(
+            format!(
+                "Hold-time map: the longest any controller holds r under ±{} V",
+                args.plant.limit
+            ),
+            "setpoint r (mm)",
+        )
+        .panel(panel);
+        let png = stem.with_extension("png");
+        let svg = stem.with_extension("svg");
+        fig.write_png(&png).map_err(|e| CliError(e.to_string()))?;
+        fig.write_svg(&svg).map_err(|e| CliError(e.to_string()))?;
+        eprintln!(
+            "ipmc hold-map: drew {} and {}",
+            png.display(),
+            svg.display()
+        );
+    }
+    if args.json {
+        let rows: Vec<serde_json::Value> = table
+            .iter()
+            .map(|(r, b, t, h)| {
+                serde_json::json!({"r_mm": r, "band_percent": b, "bound_s": t, "held_to_horizon": h})
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({"rows": rows, "seconds": started.elapsed().as_secs_f64()})
+        );
+    }
+    Ok(())
+}
