@@ -238,13 +238,12 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             line.push_str(&format!("  ±{b} % (s)"));
         }
         eprintln!("{line}");
-        for &r in &setpoints {
+        // The table is ordered by band, then setpoint.
+        for (si, &r) in setpoints.iter().enumerate() {
             let mut line = format!("{r:>6.2}");
-            for &b in &bands {
-                let cell = table
-                    .iter()
-                    .find(|(rr, bb, _, _)| *rr == r && *bb == b)
-                    .and_then(|(_, _, t, _)| *t)
+            for bi in 0..bands.len() {
+                let cell = table[bi * setpoints.len() + si]
+                    .2
                     .map_or("—".to_string(), |t| format!("{t:.2}"));
                 line.push_str(&format!("  {cell:>10}"));
             }
@@ -253,11 +252,11 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     }
     if let Some(stem) = &args.plot {
         let mut panel = Panel::new("longest hold T* (s)");
-        for &b in &bands {
-            let (x, y): (Vec<f64>, Vec<f64>) = table
+        for (bi, &b) in bands.iter().enumerate() {
+            let rows = &table[bi * setpoints.len()..(bi + 1) * setpoints.len()];
+            let (x, y): (Vec<f64>, Vec<f64>) = rows
                 .iter()
-                .filter(|(_, bb, t, _)| *bb == b && t.is_some())
-                .map(|(r, _, t, _)| (*r, t.unwrap_or(f64::NAN)))
+                .filter_map(|(r, _, t, _)| t.map(|t| (*r, t)))
                 .unzip();
             panel = panel.series(Series::new(format!("±{b} %"), x, y));
         }
