@@ -1,5 +1,6 @@
 //! Criterion benchmark of the closed loop: the paper's PID on the 2nd-order plant, 20 s at
-//! 1 kHz (20 000 steps), recorded.
+//! 1 kHz (20 000 steps), recorded; the Taguchi tune; the hold-time bound; one MPC step at the
+//! camera rate.
 //!
 //! ```sh
 //! cargo bench --bench control
@@ -55,5 +56,49 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+/// The hold-time bound (a few LPs) and one MPC step at the camera rate.
+fn bench_bound_and_mpc(c: &mut Criterion) {
+    use ipmc::control::Controller;
+    use ipmc::control::bound::{HoldProblem, hold_bound};
+    use ipmc::control::mpc::Mpc;
+    let mut group = c.benchmark_group("hold_bound");
+    group.sample_size(10);
+    let strip = IpmcModel::default();
+    let plant_10ms = strip.discretize(0.01).expect("valid");
+    for (name, band) in [("r5_2pct_ts10ms", 0.1), ("r5_vanishing_ts10ms", 1e-4)] {
+        let problem = HoldProblem::new(plant_10ms.clone(), 5.0)
+            .and_then(|p| p.with_band_mm(band))
+            .expect("valid");
+        group.bench_function(name, |b| {
+            b.iter(|| black_box(hold_bound(&problem).expect("solves")))
+        });
+    }
+    group.finish();
+    let mut group = c.benchmark_group("mpc_60hz");
+    let plant = strip.discretize(1.0 / 60.0).expect("valid");
+    let mut sim = plant.simulator();
+    let mut mpc = Mpc::builder(plant.clone())
+        .band_mm(0.1)
+        .build()
+        .expect("valid");
+    let mut k = 0usize;
+    // One control step per iteration along a real closed loop (restarted every 10 s, before
+    // the hold ends), so the QP sees the states it meets in use.
+    group.bench_function("step_horizon_4s_20_blocks", |b| {
+        b.iter(|| {
+            if k % 600 == 0 {
+                mpc.reset();
+                ipmc::plant::DiscreteSystem::reset(&mut sim);
+            }
+            k += 1;
+            let y = ipmc::plant::DiscreteSystem::output(&sim);
+            let u = mpc.update(5.0, y);
+            ipmc::plant::DiscreteSystem::step(&mut sim, u);
+            black_box(u)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench, bench_bound_and_mpc);
 criterion_main!(benches);

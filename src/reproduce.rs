@@ -18,6 +18,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use ipmc_control::bound::{HoldProblem, hold_bound};
 use ipmc_control::closed_loop::{LoopConfig, Sensor, Trace, simulate};
 use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
@@ -129,6 +130,12 @@ pub struct Headline {
     pub camera_model_fit_percent: f64,
     /// Fit of the model identified from the true tip, same validation (%).
     pub truth_model_fit_percent: f64,
+    /// The hold-time bound T* (s) for r = 5 mm ±2 % on the calibrated strip at 60 fps.
+    pub bound_s: f64,
+    /// MPC hold on the model at 60 fps (s), measured like the bound.
+    pub mpc_hold_s: f64,
+    /// MPC hold with the camera in the loop (s), measured like the bound.
+    pub camera_mpc_hold_s: f64,
 }
 
 /// What [`run`] produced.
@@ -147,11 +154,12 @@ pub struct Report {
 }
 
 /// The steps [`run`] reports progress on, in order.
-pub const STEPS: [&str; 5] = [
+pub const STEPS: [&str; 6] = [
     "identification",
     "control simulations",
     "camera measurement",
     "virtual experiment",
+    "hold-time bound and MPC",
     "report",
 ];
 
@@ -261,6 +269,17 @@ fn write_file(path: &Path, text: &str) -> Result<()> {
         path: path.to_path_buf(),
         message: e.to_string(),
     })
+}
+
+/// The bound's measure of a run at its own sample period: the last instant the tip is still in
+/// the band, counting from the settling instant `settle_s` (0 if it is out then).
+fn bound_hold(trace: &Trace, band_mm: f64, settle_s: f64) -> f64 {
+    let k_s = (settle_s / trace.ts_s - 1e-9).ceil() as usize;
+    match (k_s..trace.e.len()).find(|&k| trace.e[k].abs() > band_mm) {
+        Some(k) if k > k_s => (k - 1) as f64 * trace.ts_s,
+        Some(_) => 0.0,
+        None => trace.e.len().saturating_sub(1) as f64 * trace.ts_s,
+    }
 }
 
 fn hold_s(trace: &Trace, run_s: f64) -> f64 {
@@ -953,7 +972,109 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     });
 
     // 5. The report.
+    // 5. Beyond the paper: the longest any controller can hold, and an MPC that gets there.
     progress(5, STEPS.len(), STEPS[4]);
+    let band_mm = DEFAULT_BAND * R_MM;
+    let bound_c = hold_bound(&HoldProblem::new(plant_c.clone(), R_MM)?.with_band_mm(band_mm)?)?;
+    h.bound_s = bound_c.bound_s.unwrap_or(0.0);
+    let mut mpc = ipmc_control::mpc::Mpc::builder(plant_c.clone())
+        .band_mm(band_mm)
+        .build()?;
+    let r_mpc = vec![R_MM; ((h.bound_s + 3.0) * fps) as usize];
+    let mpc_model = simulate(
+        &mut plant_c.simulator(),
+        &mut mpc,
+        &r_mpc,
+        &LoopConfig::new(ts_c)?,
+    )?;
+    h.mpc_hold_s = bound_hold(&mpc_model, band_mm, 0.5);
+    // With the camera: one frame late, and aiming 20 % inside the band (the tracker's noise
+    // and the delay would otherwise step out of it at the edge).
+    let mut mpc_cam = ipmc_control::mpc::Mpc::builder(plant_c.clone())
+        .band_mm(band_mm)
+        .latency_samples(config.delay_frames)
+        .margin(0.2)
+        .build()?;
+    camera.rezero()?;
+    let mpc_run = experiment::run(&config, &mut mpc_cam, &r_mpc, Feedback::Camera(&mut camera))?;
+    // With the camera the loop acts at frame instants, one frame late: measured like the
+    // paper's holds (settled ≥ 1 s, first exit), as the PID's row above.
+    h.camera_mpc_hold_s = hold_s(&mpc_run.trace, r_mpc.len() as f64 / fps);
+    out.trace(
+        "mpc_camera_step",
+        "MPC step with camera feedback at 60 fps, ±3 V",
+        &mpc_run.trace,
+        Some(&mpc_run.measured_mm),
+    )?;
+    let pid_bound_style = h.camera_pid_hold_s;
+    rows.push(Row {
+        quantity: "longest possible hold (the bound, beyond the paper)".into(),
+        paper: "— (PID 12.3 s, MRAC 13.8 s)".into(),
+        ours: format!(
+            "T* = {:.2} s for r = 5 mm ±2 %, ±3 V, output free for 0.5 s (the calibrated strip at 60 fps; {} LPs): no controller can hold longer",
+            h.bound_s, bound_c.solves
+        ),
+        figure: Some("hold_map".into()),
+    });
+    rows.push(Row {
+        quantity: "MPC hold (beyond the paper)".into(),
+        paper: "—".into(),
+        ours: format!(
+            "{:.2} s on the model ({:.1} % of T*, in the band from 0.5 s as the bound counts), {:.2} s with the camera in the loop (the PID's 12.x s measure; PID: {:.2} s)",
+            h.mpc_hold_s,
+            100.0 * h.mpc_hold_s / h.bound_s.max(1e-9),
+            h.camera_mpc_hold_s,
+            pid_bound_style
+        ),
+        figure: Some("mpc_camera_step".into()),
+    });
+    // The hold map: T* over setpoints and bands.
+    let setpoints: Vec<f64> = if quick {
+        vec![2.0, 4.0, 5.0, 6.0, 8.0]
+    } else {
+        (2..=16).map(|k| 0.5 * k as f64).collect()
+    };
+    let mut fig = Panel::new("longest hold T* (s)");
+    let mut cols: Vec<(String, Vec<f64>)> = Vec::new();
+    for pct in [1.0, 2.0, 5.0] {
+        let mut t = Vec::new();
+        for &r in &setpoints {
+            let b = hold_bound(&HoldProblem::new(plant_c.clone(), r)?.with_band_percent(pct)?)?;
+            t.push(b.bound_s.unwrap_or(f64::NAN));
+        }
+        fig = fig.series(Series::new(
+            format!("T*, ±{pct} %"),
+            setpoints.clone(),
+            t.clone(),
+        ));
+        cols.push((format!("bound_s_{pct}pct"), t));
+    }
+    fig = fig
+        .series(Series::new(
+            "PID (camera), 5 mm",
+            vec![R_MM],
+            vec![pid_bound_style],
+        ))
+        .series(Series::new(
+            "MPC (camera), 5 mm",
+            vec![R_MM],
+            vec![h.camera_mpc_hold_s],
+        ));
+    out.figure(
+        "hold_map",
+        &Figure::new(
+            "Hold-time map: the longest any controller keeps r under ±3 V",
+            "setpoint r (mm)",
+        )
+        .panel(fig),
+    )?;
+    let mut csv_cols: Vec<(&str, &[f64])> = vec![("r_mm", &setpoints)];
+    for (name, v) in &cols {
+        csv_cols.push((name.as_str(), v.as_slice()));
+    }
+    out.csv("hold_map", &csv_cols)?;
+
+    progress(6, STEPS.len(), STEPS[5]);
     let seconds = started.elapsed().as_secs_f64();
     let report_path = options.out_dir.join("REPORT.md");
     write_file(&report_path, &report_markdown(&rows, quick, seconds))?;

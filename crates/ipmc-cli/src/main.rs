@@ -131,6 +131,9 @@ enum ControllerKind {
     Pid,
     /// Model-reference adaptive control with four adaptation gains (see --gammas).
     Mrac,
+    /// Constrained model-predictive control that spends the least voltage the band allows
+    /// (see --horizon, --blocks, --band, --settle); it approaches the hold-time bound.
+    Mpc,
 }
 
 #[derive(Debug, clap::Args)]
@@ -150,6 +153,18 @@ struct SimulateArgs {
     /// MRAC adaptation gains γ1,γ2,γ3,γ4 (comma-separated).
     #[arg(long, default_value = "1e-3,1e-3,1e-3,1e-3")]
     gammas: String,
+    /// MPC prediction horizon (s).
+    #[arg(long, default_value_t = 4.0)]
+    horizon: f64,
+    /// MPC input blocks over the horizon.
+    #[arg(long, default_value_t = 20)]
+    blocks: usize,
+    /// MPC band half-width in % of the setpoint (soft constraint).
+    #[arg(long, default_value_t = 2.0)]
+    band: f64,
+    /// MPC settling allowance (s): the band is not enforced before it.
+    #[arg(long, default_value_t = 0.5)]
+    settle: f64,
     /// Output scaling α: e = r − α·y.
     #[arg(long, default_value_t = ipmc::plant::PAPER_ALPHA)]
     alpha: f64,
@@ -585,6 +600,25 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                     .build()?,
             )
         }
+        ControllerKind::Mpc => {
+            let reference: Signal = args.reference.parse()?;
+            let r0 = reference
+                .sample(args.ts, args.duration)?
+                .last()
+                .copied()
+                .unwrap_or(0.0);
+            let lim = if args.no_limit { 1e3 } else { args.limit };
+            Box::new(
+                control::mpc::Mpc::builder(tf.clone())
+                    .horizon_s(args.horizon)
+                    .blocks(args.blocks)
+                    .band_mm((args.band / 100.0 * r0.abs()).max(1e-6))
+                    .settle_s(args.settle)
+                    .limit_v(lim)
+                    .alpha(args.alpha)
+                    .build()?,
+            )
+        }
     };
     let reference: Signal = args.reference.parse()?;
     let r = reference.sample(args.ts, args.duration)?;
@@ -686,6 +720,13 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
     );
     let started = std::time::Instant::now();
     let (names, best, best_cost, result): (Vec<&str>, Vec<f64>, f64, _) = match args.controller {
+        ControllerKind::Mpc => {
+            return Err(CliError(
+                "ipmc tune tunes the PID and the MRAC; the MPC needs no tuning (its cost is the \
+                 voltage, its constraint the band): use `ipmc simulate --controller mpc`"
+                    .into(),
+            ));
+        }
         ControllerKind::Pid => {
             let t = tune::tune_pid(
                 &tf,
@@ -834,6 +875,9 @@ fn run_reproduce(args: &ReproduceArgs) -> Result<(), CliError> {
                 "laser_to_tip_peak_ratio": finite_or_null(h.laser_to_tip_peak_ratio),
                 "camera_model_fit_percent": finite_or_null(h.camera_model_fit_percent),
                 "truth_model_fit_percent": finite_or_null(h.truth_model_fit_percent),
+                "bound_s": finite_or_null(h.bound_s),
+                "mpc_hold_s": finite_or_null(h.mpc_hold_s),
+                "camera_mpc_hold_s": finite_or_null(h.camera_mpc_hold_s),
             })
         );
     }

@@ -662,6 +662,17 @@ fn reproduce_quick_writes_the_report_and_figures() {
     assert!((0.5..0.8).contains(&num("laser_to_tip_peak_ratio")), "{v}");
     assert!(num("ident_fit_4th_percent") > 95.0, "{v}");
     assert!(num("camera_model_fit_percent") > 90.0, "{v}");
+    // Beyond the paper: the bound exceeds every controller, and the MPC comes within 1 %.
+    let bound = num("bound_s");
+    assert!(
+        bound > num("pid_hold_s") && bound > num("camera_pid_hold_s"),
+        "{v}"
+    );
+    assert!(
+        num("mpc_hold_s") >= 0.99 * bound && num("mpc_hold_s") <= bound + 1e-9,
+        "{v}"
+    );
+    assert!(num("camera_mpc_hold_s") > num("camera_pid_hold_s"), "{v}");
     let report = std::fs::read_to_string(dir.join("REPORT.md")).unwrap();
     for needle in [
         "12.3 s",
@@ -682,6 +693,8 @@ fn reproduce_quick_writes_the_report_and_figures() {
         "fig16_camera_pid_step",
         "fig17_laser_mrac_step",
         "fig18_camera_pid_square",
+        "hold_map",
+        "mpc_camera_step",
     ] {
         assert!(dir.join(format!("figures/{fig}.png")).exists(), "{fig}.png");
         assert!(dir.join(format!("figures/{fig}.svg")).exists(), "{fig}.svg");

@@ -51,6 +51,7 @@ pub mod closed_loop;
 pub mod controller;
 mod error;
 pub mod metrics;
+pub mod mpc;
 pub mod mrac;
 pub mod pid;
 pub mod taguchi;

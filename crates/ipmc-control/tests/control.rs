@@ -188,3 +188,48 @@ fn hold_bound_beats_exact_tracking_and_grows_with_the_band() {
     assert!(tight >= 4.8 * (3.0 * 6.0 / 5.0 - 1.0), "{tight}");
     assert!(tight <= two && two <= five, "{tight} {two} {five}");
 }
+
+/// The MPC on the calibrated relaxing strip at the camera rate holds within 1 % of the bound
+/// computed for the same plant, setpoint, band and settling allowance.
+#[test]
+fn mpc_reaches_the_hold_bound() {
+    use ipmc_control::bound::{HoldProblem, hold_bound};
+    use ipmc_control::mpc::Mpc;
+    let ts = 1.0 / 60.0;
+    let plant = IpmcModel::builder()
+        .tau_r_s(4.64)
+        .build()
+        .unwrap()
+        .discretize(ts)
+        .unwrap();
+    let bound = hold_bound(
+        &HoldProblem::new(plant.clone(), 5.0)
+            .unwrap()
+            .with_band_mm(0.1)
+            .unwrap(),
+    )
+    .unwrap()
+    .bound_s
+    .unwrap();
+    let mut mpc = Mpc::builder(plant.clone()).band_mm(0.1).build().unwrap();
+    let r = vec![5.0; (16.0 / ts) as usize];
+    let trace = simulate(
+        &mut plant.simulator(),
+        &mut mpc,
+        &r,
+        &LoopConfig::new(ts).unwrap(),
+    )
+    .unwrap();
+    // The bound's definition: in the band from the settling instant (0.5 s) to T.
+    let k_s = (0.5 / ts).ceil() as usize;
+    let first_out = (k_s..trace.e.len())
+        .find(|&k| trace.e[k].abs() > 0.1)
+        .expect("the hold ends within the run");
+    let hold = (first_out - 1) as f64 * ts;
+    assert!(
+        hold >= 0.99 * bound,
+        "MPC holds {hold} s, the bound is {bound} s"
+    );
+    assert!(hold <= bound + 1e-9, "{hold} > {bound}: the bound is wrong");
+    assert_eq!(mpc.solve_counts().1, 0);
+}

@@ -1,0 +1,596 @@
+//! A constrained linear model-predictive controller that spends as little voltage as the band
+//! allows — the controller that approaches the hold-time bound ([`crate::bound`]).
+//!
+//! Each sample, [`Mpc`] predicts the output over [`MpcBuilder::horizon_s`] from its internal
+//! model (run in parallel with the plant on the applied input; the difference between the
+//! measured and the modelled output is an output disturbance held constant over the horizon,
+//! which makes it offset-free), and solves a condensed quadratic program over the input held
+//! piecewise constant on [`MpcBuilder::blocks`] blocks (move blocking keeps the QP small):
+//!
+//! - the input limit is hard, `|u| ≤ L`;
+//! - the band `|α·ŷ − r| ≤ δ` is soft (an exact L1 penalty on its violation, so it is met
+//!   whenever it can be), and only after the settling allowance;
+//! - the cost is the peak |u| over the blocks after the settling instant (a relaxing strip's
+//!   hold ends when the voltage it needs reaches the limit), with the output's distance from
+//!   zero and the input energy as small tie-breakers: so the controller keeps the output at the
+//!   band's edge nearer zero (2 % of the band in reserve) and, while the output is still free,
+//!   drives the slow relaxation the other way at full voltage — what the bound's optimum does.
+//!
+//! The QP is set up once (clarabel, pure Rust); each sample only its right-hand side changes,
+//! so no allocation happens in [`Controller::update`].
+//!
+//! ```
+//! use ipmc_control::Controller;
+//! use ipmc_control::mpc::Mpc;
+//! use ipmc_plant::IpmcModel;
+//!
+//! let plant = IpmcModel::default().discretize(1.0 / 60.0)?;
+//! let mut mpc = Mpc::builder(plant).band_mm(0.1).build()?;
+//! let u = mpc.update(5.0, 0.0); // r = 5 mm, the tip at rest
+//! assert!(u.abs() <= 3.0);
+//! # Ok::<(), ipmc_control::Error>(())
+//! ```
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use ipmc_plant::{PAPER_ALPHA, StateSpace, TransferFunction};
+
+use crate::controller::Controller;
+use crate::error::check;
+use crate::{Error, Result};
+
+/// Builder of [`Mpc`]; [`MpcBuilder::build`] validates every setting.
+#[derive(Debug, Clone)]
+pub struct MpcBuilder {
+    plant: TransferFunction,
+    horizon_s: f64,
+    blocks: usize,
+    band_mm: Option<f64>,
+    settle_s: f64,
+    limit_v: f64,
+    alpha: f64,
+    latency_samples: usize,
+    slack_weight: f64,
+    terminal_weight: f64,
+    margin: f64,
+}
+
+impl MpcBuilder {
+    /// Fraction of the band kept in reserve, in [0, 1): the controller aims inside
+    /// `±(1 − margin)·δ`. Default 0.02 — enough for the solver's tolerance and the points
+    /// between constraint samples; a noisy or late measurement (a camera) needs more.
+    pub fn margin(mut self, margin: f64) -> Self {
+        self.margin = margin;
+        self
+    }
+
+    /// Prediction horizon (s). Default 4 s: it spans the settling allowance and most of a
+    /// relaxation time constant of the paper-scale strip (shorter horizons pre-bias less).
+    pub fn horizon_s(mut self, horizon_s: f64) -> Self {
+        self.horizon_s = horizon_s;
+        self
+    }
+
+    /// Number of input blocks over the horizon (move blocking): the first half one sample
+    /// each, the rest evenly over the remaining horizon. Default 20.
+    pub fn blocks(mut self, blocks: usize) -> Self {
+        self.blocks = blocks;
+        self
+    }
+
+    /// Band half-width δ (mm). Default ±2 % of the first reference seen.
+    pub fn band_mm(mut self, band_mm: f64) -> Self {
+        self.band_mm = Some(band_mm);
+        self
+    }
+
+    /// Settling allowance (s) from the first update: the band is not enforced before it.
+    /// Default 0.5 s.
+    pub fn settle_s(mut self, settle_s: f64) -> Self {
+        self.settle_s = settle_s;
+        self
+    }
+
+    /// Drive limit L (V). Default 3 V.
+    pub fn limit_v(mut self, limit_v: f64) -> Self {
+        self.limit_v = limit_v;
+        self
+    }
+
+    /// Output scaling α (plant units → mm). Default 1000.
+    pub fn alpha(mut self, alpha: f64) -> Self {
+        self.alpha = alpha;
+        self
+    }
+
+    /// Samples by which measurements arrive late (e.g. 1 for a camera frame): the model
+    /// output the measurement is compared with is taken that many samples back. Default 0.
+    pub fn latency_samples(mut self, samples: usize) -> Self {
+        self.latency_samples = samples;
+        self
+    }
+
+    /// Weight of the band's violation (per mm) against the input energy. Default 1e4: the
+    /// band wins whenever it can be kept.
+    pub fn slack_weight(mut self, weight: f64) -> Self {
+        self.slack_weight = weight;
+        self
+    }
+
+    /// How much more the last block's input energy counts than the first's (the weights rise
+    /// linearly between). Default 20: the voltage at the end of the horizon is what ends a hold.
+    pub fn terminal_weight(mut self, weight: f64) -> Self {
+        self.terminal_weight = weight;
+        self
+    }
+
+    /// Builds the controller and its QP.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `horizon_s` (finite, > 0, at least one sample per
+    /// block), `blocks` (≥ 1), `band_mm` (> 0), `settle_s` (≥ 0), `limit_v` (> 0), `alpha`
+    /// (≠ 0), `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), or `plant`
+    /// (not strictly proper);
+    /// [`Error::Solver`] if the QP cannot be set up.
+    pub fn build(self) -> Result<Mpc> {
+        let ts = self.plant.ts_s();
+        check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
+            v > 0.0
+        })?;
+        let n_steps = (self.horizon_s / ts).round() as usize;
+        check(
+            "blocks",
+            self.blocks as f64,
+            "at least 1 and at most the horizon's samples",
+            |b| b >= 1.0 && b as usize <= n_steps,
+        )?;
+        if let Some(b) = self.band_mm {
+            check("band_mm", b, "a finite value > 0 (mm)", |v| v > 0.0)?;
+        }
+        check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
+            v >= 0.0
+        })?;
+        check("limit_v", self.limit_v, "a finite value > 0 (V)", |v| {
+            v > 0.0
+        })?;
+        check("alpha", self.alpha, "a finite, non-zero scale", |v| {
+            v != 0.0
+        })?;
+        check(
+            "slack_weight",
+            self.slack_weight,
+            "a finite value > 0",
+            |v| v > 0.0,
+        )?;
+        check("margin", self.margin, "a value in [0, 1)", |v| {
+            (0.0..1.0).contains(&v)
+        })?;
+        check(
+            "terminal_weight",
+            self.terminal_weight,
+            "a finite value > 0",
+            |v| v > 0.0,
+        )?;
+        let ss = StateSpace::from_tf(&self.plant);
+        if ss.d() != 0.0 {
+            return Err(Error::InvalidParameter {
+                name: "plant",
+                value: ss.d(),
+                expected: "a strictly proper plant",
+            });
+        }
+        Mpc::new(self, ss, n_steps)
+    }
+}
+
+/// The constrained MPC (see the module docs). Built by [`Mpc::builder`].
+pub struct Mpc {
+    config: MpcBuilder,
+    ss: StateSpace,
+    n_steps: usize,
+    /// Predicted outputs at the constraint points: y = F x + G v (rows: points).
+    free: Vec<Vec<f64>>,
+    /// Step index (from the first update) of each constraint point, relative to now.
+    points: Vec<usize>,
+    solver: DefaultSolver<f64>,
+    rhs: Vec<f64>,
+    block_start: Vec<usize>,
+    q: Vec<f64>,
+    q_sign: f64,
+    /// Internal model state and its recent outputs (for the latency).
+    x: Vec<f64>,
+    x_next: Vec<f64>,
+    y_history: Vec<f64>,
+    head: usize,
+    step: usize,
+    last_u: f64,
+    band_mm: Option<f64>,
+    solves: u64,
+    failures: u64,
+}
+
+impl std::fmt::Debug for Mpc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Mpc")
+            .field("horizon_steps", &self.n_steps)
+            .field("blocks", &self.config.blocks)
+            .field("step", &self.step)
+            .finish()
+    }
+}
+
+/// Constraint points beyond the fine blocks: every `POINT_STRIDE`-th step of the horizon (and
+/// its last). Enough to keep a slow output in its band between points; a third of the rows of
+/// one per step.
+const POINT_STRIDE: usize = 6;
+
+/// Bound of a band row that is not enforced (mm): beyond any displacement of a strip.
+const FREE_BOUND_MM: f64 = 1e3;
+
+/// Default fraction of the band kept in reserve ([`MpcBuilder::margin`]).
+const BAND_MARGIN: f64 = 0.02;
+
+/// Weight (per mm, per constraint point) of the output's distance from zero: breaks the tie
+/// inside the band toward the edge that needs less voltage, far below the peak's weight.
+const OUTPUT_WEIGHT: f64 = 1e-4;
+
+/// Weight of the input energy against the peak: a tie-breaker that makes the QP strictly
+/// convex in the inputs without pulling them off the least-peak solution.
+const ENERGY_WEIGHT: f64 = 1e-3;
+
+impl Mpc {
+    /// A builder for `plant` (its sample period is the controller's).
+    pub fn builder(plant: TransferFunction) -> MpcBuilder {
+        MpcBuilder {
+            plant,
+            horizon_s: 4.0,
+            blocks: 20,
+            band_mm: None,
+            settle_s: 0.5,
+            limit_v: 3.0,
+            alpha: PAPER_ALPHA,
+            latency_samples: 0,
+            slack_weight: 1e4,
+            terminal_weight: 20.0,
+            margin: BAND_MARGIN,
+        }
+    }
+
+    fn new(config: MpcBuilder, ss: StateSpace, n_steps: usize) -> Result<Self> {
+        let n = ss.order();
+        let m = config.blocks;
+        // Blocks: the first half one sample each (the input applied next, and the moment of a
+        // switch, need the resolution), the rest sharing the remaining horizon evenly.
+        let fine = (m / 2).min(n_steps.saturating_sub(m - m / 2));
+        let coarse = m - fine;
+        let rest = n_steps - fine;
+        let block_of = move |i: usize| {
+            if i < fine {
+                i
+            } else {
+                (fine + (i - fine) * coarse / rest.max(1)).min(m - 1)
+            }
+        };
+        let block_start: Vec<usize> = (0..m)
+            .map(|k| (0..n_steps).find(|&i| block_of(i) == k).unwrap_or(0))
+            .collect();
+        // Every sample while the fine blocks act (else the controller could keep deferring
+        // the correction to samples it never reaches), then every POINT_STRIDE-th.
+        let mut points: Vec<usize> = (1..=(fine + 1).min(n_steps)).collect();
+        let next = points.last().copied().unwrap_or(0) + POINT_STRIDE;
+        points.extend((next..=n_steps).step_by(POINT_STRIDE));
+        if points.last() != Some(&n_steps) {
+            points.push(n_steps);
+        }
+        // Markov parameters h_j = α C A^{j−1} B and free responses α C A^j.
+        let (a, b, c) = (ss.a(), ss.b(), ss.c());
+        let mut markov = vec![0.0; n_steps + 1];
+        let mut free_rows = vec![vec![0.0; n]; n_steps + 1];
+        let mut ab = b.clone();
+        let mut ca = c.clone_owned();
+        for j in 1..=n_steps {
+            markov[j] = config.alpha * (c * &ab)[(0, 0)];
+            ab = a * &ab;
+            ca = &ca * a;
+            free_rows[j] = ca.iter().map(|v| config.alpha * v).collect();
+        }
+        let mut forced = Vec::with_capacity(points.len());
+        let mut free = Vec::with_capacity(points.len());
+        for &j in &points {
+            // y_j = Σ_{i<j} h_{j−i} u_i, with u_i = v_{block(i)}.
+            let mut row = vec![0.0; m];
+            for i in 0..j {
+                row[block_of(i)] += markov[j - i];
+            }
+            forced.push(row);
+            free.push(free_rows[j].clone());
+        }
+        // Variables: v (m), slack s (points), peak t. Cost w_t·t + ½ vᵀ W v + w_s Σ s + ½ ε Σ s²:
+        // the peak |v| over the horizon first (the voltage a hold will need), the energy as a
+        // small tie-breaker.
+        let np = points.len();
+        let nv = m + np + 1;
+        let mut p_col = Vec::with_capacity(nv + 1);
+        let mut p_row = Vec::with_capacity(nv);
+        let mut p_val = Vec::with_capacity(nv);
+        p_col.push(0);
+        for k in 0..m {
+            let len = (0..n_steps).filter(|&i| block_of(i) == k).count() as f64;
+            let w = 1.0 + (config.terminal_weight - 1.0) * k as f64 / (m.max(2) - 1) as f64;
+            p_row.push(k);
+            p_val.push(ENERGY_WEIGHT * w * len);
+            p_col.push(p_row.len());
+        }
+        for k in 0..np {
+            p_row.push(m + k);
+            p_val.push(1e-2);
+            p_col.push(p_row.len());
+        }
+        p_col.push(p_row.len()); // t: no quadratic term
+        let p_mat = CscMatrix::new(nv, nv, p_col, p_row, p_val);
+        let mut q = vec![0.0; nv];
+        for qk in q.iter_mut().skip(m).take(np) {
+            *qk = config.slack_weight;
+        }
+        q[nv - 1] = 1.0;
+        // Prefer the output nearer zero within the band (it needs less voltage to keep): a
+        // small linear cost on the predicted outputs, signed by the setpoint at run time.
+        for (k, qk) in q.iter_mut().take(m).enumerate() {
+            *qk = OUTPUT_WEIGHT * forced.iter().map(|row| row[k]).sum::<f64>();
+        }
+        // Rows: ±v ≤ L (2m), ±(G v) − s ≤ … (2 per point), −s ≤ 0 (np), ±v − t ≤ 0 (2m).
+        let rows = 2 * m + 3 * np + 2 * m;
+        let peak_row = 2 * m + 3 * np;
+        let mut col = Vec::with_capacity(nv + 1);
+        let mut rv = Vec::new();
+        let mut nz = Vec::new();
+        col.push(0);
+        for k in 0..m {
+            rv.push(2 * k);
+            nz.push(1.0);
+            rv.push(2 * k + 1);
+            nz.push(-1.0);
+            for (pi, row) in forced.iter().enumerate() {
+                if row[k] != 0.0 {
+                    rv.push(2 * m + 2 * pi);
+                    nz.push(row[k]);
+                    rv.push(2 * m + 2 * pi + 1);
+                    nz.push(-row[k]);
+                }
+            }
+            rv.push(peak_row + 2 * k);
+            nz.push(1.0);
+            rv.push(peak_row + 2 * k + 1);
+            nz.push(-1.0);
+            col.push(rv.len());
+        }
+        for pi in 0..np {
+            rv.push(2 * m + 2 * pi);
+            nz.push(-1.0);
+            rv.push(2 * m + 2 * pi + 1);
+            nz.push(-1.0);
+            rv.push(2 * m + 2 * np + pi);
+            nz.push(-1.0);
+            col.push(rv.len());
+        }
+        for k in 0..2 * m {
+            rv.push(peak_row + k);
+            nz.push(-1.0);
+        }
+        col.push(rv.len());
+        let a_mat = CscMatrix::new(rows, nv, col, rv, nz);
+        let mut rhs = vec![0.0; rows];
+        for k in 0..m {
+            rhs[2 * k] = config.limit_v;
+            rhs[2 * k + 1] = config.limit_v;
+        }
+        for pi in 0..np {
+            rhs[2 * m + 2 * pi] = FREE_BOUND_MM;
+            rhs[2 * m + 2 * pi + 1] = FREE_BOUND_MM;
+        }
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .presolve_enable(false)
+            .input_sparse_dropzeros(false)
+            .max_iter(50)
+            // 1e-6 (V, mm): far below the band's reserve; looser than the default saves
+            // interior-point iterations every sample.
+            .tol_feas(1e-6)
+            .tol_gap_abs(1e-6)
+            .tol_gap_rel(1e-6)
+            .build()
+            .map_err(|e| Error::Solver {
+                reason: e.to_string(),
+            })?;
+        let cones = [SupportedConeT::NonnegativeConeT(rows)];
+        let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &rhs, &cones, settings.clone())
+            .map_err(|e| Error::Solver {
+                reason: format!("MPC setup: {e}"),
+            })?;
+        let latency = config.latency_samples;
+        let band_mm = config.band_mm;
+        Ok(Self {
+            config,
+            ss,
+            n_steps,
+            free,
+            points,
+            solver,
+            rhs,
+            block_start,
+            q,
+            q_sign: 1.0,
+            x: vec![0.0; n],
+            x_next: vec![0.0; n],
+            y_history: vec![0.0; latency + 1],
+            head: 0,
+            step: 0,
+            last_u: 0.0,
+            band_mm,
+            solves: 0,
+            failures: 0,
+        })
+    }
+
+    /// QPs solved so far, and how many of them failed (the previous input was held then).
+    pub fn solve_counts(&self) -> (u64, u64) {
+        (self.solves, self.failures)
+    }
+
+    /// Prediction horizon in samples.
+    pub fn horizon_steps(&self) -> usize {
+        self.n_steps
+    }
+
+    fn model_output_mm(&self) -> f64 {
+        let c = self.ss.c();
+        self.config.alpha * (0..self.x.len()).map(|i| c[i] * self.x[i]).sum::<f64>()
+    }
+}
+
+impl Controller for Mpc {
+    /// `r` in mm, `y` in plant units (the loop's α·y is the tip in mm).
+    fn update(&mut self, r: f64, y: f64) -> f64 {
+        let ts = self.ss.ts_s();
+        let delta = *self.band_mm.get_or_insert(0.02 * r.abs().max(1e-9));
+        // Output disturbance: measurement minus the model output it corresponds to.
+        let y_model_now = self.model_output_mm();
+        self.y_history[self.head] = y_model_now;
+        let lag = self.y_history.len();
+        let compared = self.y_history[(self.head + 1) % lag];
+        self.head = (self.head + 1) % lag;
+        let d = if y.is_finite() {
+            self.config.alpha * y - compared
+        } else {
+            0.0
+        };
+        let m = self.config.blocks;
+        let np = self.points.len();
+        for (pi, &j) in self.points.iter().enumerate() {
+            let t_j = (self.step + j) as f64 * ts;
+            let free: f64 = self.free[pi]
+                .iter()
+                .zip(&self.x)
+                .map(|(f, x)| f * x)
+                .sum::<f64>()
+                + d;
+            // Before the settling instant the output is free.
+            // Kept a little inside the band: the prediction is only checked at the points and
+            // the solver's answer is exact to its tolerance, so riding the edge itself would
+            // step out of it between points.
+            let inner = (1.0 - self.config.margin) * delta;
+            // An inactive row's bound is large but moderate: huge values (1e6) spoil the
+            // interior-point scaling and with it the accuracy of the active rows.
+            let (hi, lo) = if t_j + 1e-9 >= self.config.settle_s {
+                (r + inner - free, -(r - inner - free))
+            } else {
+                (FREE_BOUND_MM, FREE_BOUND_MM)
+            };
+            self.rhs[2 * m + 2 * pi] = hi;
+            self.rhs[2 * m + 2 * pi + 1] = lo;
+        }
+        // The peak counts only blocks after the settling instant: before it the output is free
+        // and the input may pre-bias the slow relaxation at full voltage.
+        let peak_row = 2 * m + 3 * np;
+        for (k, &start) in self.block_start.iter().enumerate() {
+            let t_b = (self.step + start) as f64 * ts;
+            // |v| ≤ L anyway: a bound of L frees the row.
+            let relax = if t_b + 1e-9 >= self.config.settle_s {
+                0.0
+            } else {
+                self.config.limit_v
+            };
+            self.rhs[peak_row + 2 * k] = relax;
+            self.rhs[peak_row + 2 * k + 1] = relax;
+        }
+        let sign = if r < 0.0 { -1.0 } else { 1.0 };
+        if (sign > 0.0) != (self.q_sign > 0.0) {
+            for qk in self.q.iter_mut().take(m) {
+                *qk = -*qk;
+            }
+            self.q_sign = sign;
+            if self.solver.update_q(&self.q).is_err() {
+                self.failures += 1;
+            }
+        }
+        debug_assert_eq!(self.rhs.len(), 4 * m + 3 * np);
+        self.solves += 1;
+        let u = match self.solver.update_b(&self.rhs) {
+            Ok(()) => {
+                self.solver.solve();
+                match self.solver.solution.status {
+                    SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                        self.solver.solution.x[0].clamp(-self.config.limit_v, self.config.limit_v)
+                    }
+                    _ => {
+                        self.failures += 1;
+                        self.last_u
+                    }
+                }
+            }
+            Err(_) => {
+                self.failures += 1;
+                self.last_u
+            }
+        };
+        // Advance the internal model with the applied input.
+        let (a, b) = (self.ss.a(), self.ss.b());
+        let n = self.x.len();
+        for i in 0..n {
+            self.x_next[i] = (0..n).map(|k| a[(i, k)] * self.x[k]).sum::<f64>() + b[i] * u;
+        }
+        std::mem::swap(&mut self.x, &mut self.x_next);
+        self.step += 1;
+        self.last_u = u;
+        u
+    }
+
+    fn reset(&mut self) {
+        self.x.iter_mut().for_each(|v| *v = 0.0);
+        self.y_history.iter_mut().for_each(|v| *v = 0.0);
+        self.head = 0;
+        self.step = 0;
+        self.last_u = 0.0;
+        self.band_mm = self.config.band_mm;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipmc_plant::IpmcModel;
+
+    fn plant() -> TransferFunction {
+        IpmcModel::default().discretize(1.0 / 60.0).unwrap()
+    }
+
+    #[test]
+    fn settings_are_checked() {
+        let bad = |b: MpcBuilder| b.build().is_err();
+        assert!(bad(Mpc::builder(plant()).horizon_s(0.0)));
+        assert!(bad(Mpc::builder(plant()).horizon_s(-1.0)));
+        assert!(bad(Mpc::builder(plant()).blocks(0)));
+        assert!(bad(Mpc::builder(plant()).band_mm(0.0)));
+        assert!(bad(Mpc::builder(plant()).limit_v(f64::NAN)));
+        assert!(bad(Mpc::builder(plant()).settle_s(-0.1)));
+        assert!(matches!(
+            Mpc::builder(plant()).horizon_s(0.0).build(),
+            Err(Error::InvalidParameter {
+                name: "horizon_s",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn commands_stay_in_the_limit() {
+        let mut mpc = Mpc::builder(plant()).build().unwrap();
+        for k in 0..30 {
+            let u = mpc.update(5.0, 1e-3 * k as f64 * 0.1);
+            assert!(u.abs() <= 3.0 + 1e-12, "{u}");
+        }
+        assert_eq!(mpc.solve_counts().1, 0);
+    }
+}
