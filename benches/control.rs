@@ -86,7 +86,7 @@ fn bench_bound_and_mpc(c: &mut Criterion) {
     // the hold ends), so the QP sees the states it meets in use.
     group.bench_function("step_horizon_4s_20_blocks", |b| {
         b.iter(|| {
-            if k % 600 == 0 {
+            if k.is_multiple_of(600) {
                 mpc.reset();
                 ipmc::plant::DiscreteSystem::reset(&mut sim);
             }
