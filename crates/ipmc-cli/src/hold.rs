@@ -104,6 +104,15 @@ pub(crate) struct HoldMapArgs {
     /// Draw the map (PNG and SVG) to this path without extension.
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Also simulate the MPC (horizon 4 s, 20 blocks) on every cell and report its hold.
+    #[arg(long)]
+    mpc: bool,
+    /// Also simulate the paper's PID with these gains `kp,ki,kd` (at --ts) on every cell.
+    #[arg(long, allow_hyphen_values = true)]
+    pid: Option<String>,
+    /// Also simulate the MRAC with these adaptation gains `γ1,γ2,γ3,γ4` (at --ts).
+    #[arg(long)]
+    mrac: Option<String>,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -211,9 +220,83 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     let bands = parse_coefficients("--bands", &args.bands)?;
     let started = std::time::Instant::now();
     let mut table: Vec<(f64, f64, Option<f64>, bool)> = Vec::new();
+    let pid = args
+        .pid
+        .as_ref()
+        .map(|g| parse_coefficients("--pid", g))
+        .transpose()?;
+    if pid.as_ref().is_some_and(|g| g.len() != 3) {
+        return Err(CliError("--pid: expected kp,ki,kd".into()));
+    }
+    let mrac = args
+        .mrac
+        .as_ref()
+        .map(|g| parse_coefficients("--mrac", g))
+        .transpose()?;
+    let mrac: Option<[f64; 4]> = match mrac {
+        Some(g) => Some(
+            g.as_slice()
+                .try_into()
+                .map_err(|_| CliError("--mrac: expected γ1,γ2,γ3,γ4".into()))?,
+        ),
+        None => None,
+    };
+    // Controllers' holds per cell, measured like the bound (in the band from the settling
+    // allowance to the first exit).
+    let mut achieved: Vec<[Option<f64>; 3]> = Vec::new();
     for &band in &bands {
         for &r in &setpoints {
             let b = hold_bound(&args.plant.problem(plant.clone(), r, band)?)?;
+            let run_s = b.bound_s.unwrap_or(args.plant.settle) + 3.0;
+            let delta = band / 100.0 * r.abs();
+            let mut cells = [None; 3];
+            if args.mpc {
+                let mut c = ipmc::control::mpc::Mpc::builder(plant.clone())
+                    .band_mm(delta)
+                    .settle_s(args.plant.settle)
+                    .limit_v(args.plant.limit)
+                    .alpha(args.plant.alpha)
+                    .build()?;
+                cells[0] = Some(controller_hold(
+                    &plant,
+                    &mut c,
+                    r,
+                    delta,
+                    run_s,
+                    &args.plant,
+                )?);
+            }
+            if let Some(g) = &pid {
+                let mut c = ipmc::control::pid::Pid::builder(args.plant.ts)
+                    .gains(g[0], g[1], g[2])
+                    .alpha(args.plant.alpha)
+                    .limit(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
+                    .build()?;
+                cells[1] = Some(controller_hold(
+                    &plant,
+                    &mut c,
+                    r,
+                    delta,
+                    run_s,
+                    &args.plant,
+                )?);
+            }
+            if let Some(g) = mrac {
+                let mut c = ipmc::control::mrac::Mrac::builder(args.plant.ts)
+                    .gammas(g)
+                    .alpha(args.plant.alpha)
+                    .saturation(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
+                    .build()?;
+                cells[2] = Some(controller_hold(
+                    &plant,
+                    &mut c,
+                    r,
+                    delta,
+                    run_s,
+                    &args.plant,
+                )?);
+            }
+            achieved.push(cells);
             table.push((r, band, b.bound_s, b.held_to_horizon));
         }
         eprintln!(
@@ -224,10 +307,15 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     if let Some(path) = &args.out {
         let mut w = open_out(path)?;
         let err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
-        writeln!(w, "r_mm,band_percent,bound_s,held_to_horizon").map_err(err)?;
-        for (r, band, t, h) in &table {
+        writeln!(
+            w,
+            "r_mm,band_percent,bound_s,held_to_horizon,mpc_s,pid_s,mrac_s"
+        )
+        .map_err(err)?;
+        for ((r, band, t, h), a) in table.iter().zip(&achieved) {
             let t = t.map_or(String::new(), |t| t.to_string());
-            writeln!(w, "{r},{band},{t},{h}").map_err(err)?;
+            let c = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+            writeln!(w, "{r},{band},{t},{h},{},{},{}", c(a[0]), c(a[1]), c(a[2])).map_err(err)?;
         }
         w.flush().map_err(err)?;
     }
@@ -258,7 +346,17 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
                 .iter()
                 .filter_map(|(r, _, t, _)| t.map(|t| (*r, t)))
                 .unzip();
-            panel = panel.series(Series::new(format!("±{b} %"), x, y));
+            panel = panel.series(Series::new(format!("T*, ±{b} %"), x, y));
+            for (ci, name) in ["MPC", "PID", "MRAC"].iter().enumerate() {
+                let (x, y): (Vec<f64>, Vec<f64>) = rows
+                    .iter()
+                    .zip(&achieved[bi * setpoints.len()..(bi + 1) * setpoints.len()])
+                    .filter_map(|((r, _, _, _), a)| a[ci].map(|t| (*r, t)))
+                    .unzip();
+                if !x.is_empty() {
+                    panel = panel.series(Series::new(format!("{name}, ±{b} %"), x, y));
+                }
+            }
         }
         let fig = Figure::new(
             format!(
@@ -281,8 +379,10 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     if args.json {
         let rows: Vec<serde_json::Value> = table
             .iter()
-            .map(|(r, b, t, h)| {
-                serde_json::json!({"r_mm": r, "band_percent": b, "bound_s": t, "held_to_horizon": h})
+            .zip(&achieved)
+            .map(|((r, b, t, h), a)| {
+                serde_json::json!({"r_mm": r, "band_percent": b, "bound_s": t, "held_to_horizon": h,
+                    "mpc_s": a[0], "pid_s": a[1], "mrac_s": a[2]})
             })
             .collect();
         println!(
@@ -291,4 +391,35 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+/// A controller's hold on `plant` for setpoint `r` (mm), measured like the bound: the last
+/// instant the output is in the band, counting from the settling allowance.
+fn controller_hold(
+    plant: &TransferFunction,
+    controller: &mut dyn ipmc::control::Controller,
+    r: f64,
+    delta: f64,
+    run_s: f64,
+    choice: &PlantChoice,
+) -> Result<f64, CliError> {
+    use ipmc::control::closed_loop::{LoopConfig, simulate};
+    let ts = plant.ts_s();
+    let reference = vec![r; (run_s / ts).ceil() as usize];
+    let config = LoopConfig::new(ts)?
+        .with_alpha(choice.alpha)?
+        .with_limit(ipmc::plant::Saturation::symmetric(choice.limit)?);
+    let trace = match simulate(&mut plant.simulator(), controller, &reference, &config) {
+        Ok(t) => t,
+        Err(ipmc::control::Error::Diverged { .. }) => return Ok(0.0),
+        Err(e) => return Err(e.into()),
+    };
+    let k_s = (choice.settle / ts - 1e-9).ceil() as usize;
+    Ok(
+        match (k_s..trace.e.len()).find(|&k| trace.e[k].abs() > delta) {
+            Some(k) if k > k_s => (k - 1) as f64 * ts,
+            Some(_) => 0.0,
+            None => (trace.e.len() - 1) as f64 * ts,
+        },
+    )
 }
