@@ -233,3 +233,35 @@ fn mpc_reaches_the_hold_bound() {
     assert!(hold <= bound + 1e-9, "{hold} > {bound}: the bound is wrong");
     assert_eq!(mpc.solve_counts().1, 0);
 }
+
+/// Closed form: a strip that does not relax (β = 0, static gain K = 6 mm/V) holds r for ever
+/// iff r − δ ≤ K·L (it needs u → (r − δ)/K at the band's lower edge); just above that it
+/// cannot be held at all, just below it holds to the horizon (±0.2 mm, 1 % of the edge: the
+/// interior-point solver answers to ~1e-7, but a margin of 0.01 mm leaves 1.7 mV to spare).
+#[test]
+fn hold_bound_closed_form_threshold_of_a_non_relaxing_strip() {
+    use ipmc_control::bound::{HoldProblem, hold_bound};
+    let plant = IpmcModel::builder()
+        .beta(0.0)
+        .build()
+        .unwrap()
+        .discretize(0.02)
+        .unwrap();
+    let (k_mm_per_v, limit, delta) = (6.0, 3.0, 0.1);
+    let edge = k_mm_per_v * limit + delta; // 18.1 mm
+    let run = |r: f64| {
+        let p = HoldProblem::new(plant.clone(), r)
+            .unwrap()
+            .with_band_mm(delta)
+            .unwrap()
+            .with_settle_s(2.0)
+            .unwrap()
+            .with_max_horizon_s(30.0)
+            .unwrap();
+        hold_bound(&p).unwrap()
+    };
+    let below = run(edge - 0.2);
+    assert!(below.held_to_horizon, "{below:?}");
+    let above = run(edge + 0.2);
+    assert_eq!(above.bound_s, None);
+}
