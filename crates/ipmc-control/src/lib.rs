@@ -43,6 +43,13 @@
 //! - [`tune`]: Taguchi tuning of the PID gains and the MRAC's γ against the MSE, the hold time
 //!   or a saturation-penalised MSE, on closed-loop runs (linearly unstable PID gains rejected).
 //!
+//! - [`bound::hold_bound`]: beyond the paper, the longest *any* controller can hold a setpoint
+//!   within a band under the limit — a least-peak-voltage LP per horizon on clarabel, closed
+//!   on by regula falsi — with the optimal input; `None` when the setpoint cannot be held.
+//!
+//! - [`mpc::Mpc`]: a constrained MPC (hard input limits, soft band, move blocking, the QP set
+//!   up once) whose cost is the peak voltage after settling: it reaches the bound to < 1 %.
+//!
 //! `examples/paper_control.rs` reproduces the paper's simulated findings — and shows that
 //! eq. (2) as printed cannot saturate — with the figures drawn by `ipmc::figure`.
 
