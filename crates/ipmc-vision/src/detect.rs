@@ -292,39 +292,10 @@ pub fn find_extreme_edge(
     threshold: i32,
     outward: [f64; 2],
 ) -> Option<(u32, u32)> {
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    if w < 3 || h < 3 {
-        return None;
-    }
-    let raw = img.as_raw().as_slice();
-    let x0 = (window.x0 as usize).max(1);
-    let y0 = (window.y0 as usize).max(1);
-    let x1 = (window.x1 as usize).min(w - 1);
-    let y1 = (window.y1 as usize).min(h - 1);
-    let mut best: Option<(u32, u32)> = None;
-    let mut best_p = f64::NEG_INFINITY;
-    for y in y0..y1 {
-        let row = &raw[y * w..(y + 1) * w];
-        let up = &raw[(y - 1) * w..y * w];
-        let down = &raw[(y + 1) * w..(y + 2) * w];
-        let py = outward[1] * y as f64;
-        for x in x0..x1 {
-            let g = (i32::from(row[x + 1]) - i32::from(row[x - 1])).abs()
-                + (i32::from(down[x]) - i32::from(up[x])).abs();
-            if g <= threshold {
-                continue;
-            }
-            let p = outward[0] * x as f64 + py;
-            if p <= best_p {
-                continue;
-            }
-            if edge_neighbours(raw, w, h, x, y, threshold) >= 2 {
-                best_p = p;
-                best = Some((x as u32, y as u32));
-            }
-        }
-    }
-    best
+    // One candidate with an unbounded merge radius: the most outward edge of all.
+    let mut one = [(0, 0)];
+    (find_extreme_edges(img, window, threshold, outward, f64::INFINITY, &mut one) == 1)
+        .then_some(one[0])
 }
 
 /// The most outward feature edge pixel of each separate structure in `window`: up to

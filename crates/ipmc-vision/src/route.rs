@@ -469,20 +469,25 @@ impl RouteLearner {
         };
         params.polarity = best.2;
 
-        let mut fits: Vec<TipFit> = self
-            .frames
-            .iter()
-            .filter_map(|f| detect_in(f, &params, swept, outward, None).ok())
-            .collect();
-        if fits.len() < 10 {
-            return Err(Error::RouteLearning {
-                reason: format!(
-                    "the free end was found in only {} of {} learning frames",
-                    fits.len(),
-                    self.frames.len()
-                ),
-            });
-        }
+        // The free end in every learning frame; too few finds is an error.
+        let detect_all = |params: &DetectorParams| -> Result<Vec<TipFit>> {
+            let fits: Vec<TipFit> = self
+                .frames
+                .iter()
+                .filter_map(|f| detect_in(f, params, swept, outward, None).ok())
+                .collect();
+            if fits.len() < 10 {
+                return Err(Error::RouteLearning {
+                    reason: format!(
+                        "the free end was found in only {} of {} learning frames",
+                        fits.len(),
+                        self.frames.len()
+                    ),
+                });
+            }
+            Ok(fits)
+        };
+        let fits = detect_all(&params)?;
         // Learn the strip: width, then the band from it, and the mass per length.
         let width_px = median(fits.iter().map(|f| f.width_px).collect());
         // The band holds the cross-section and its blur tails (the measured width includes the
@@ -494,20 +499,7 @@ impl RouteLearner {
         params.edge_threshold = (6.0 * std::f64::consts::SQRT_2 * sigma)
             .max(0.3 * params.contrast)
             .round() as i32;
-        fits = self
-            .frames
-            .iter()
-            .filter_map(|f| detect_in(f, &params, swept, outward, None).ok())
-            .collect();
-        if fits.len() < 10 {
-            return Err(Error::RouteLearning {
-                reason: format!(
-                    "the free end was found in only {} of {} learning frames",
-                    fits.len(),
-                    self.frames.len()
-                ),
-            });
-        }
+        let fits = detect_all(&params)?;
         params.mass_ratio = Some(median(fits.iter().map(TipFit::mass_ratio).collect()));
         params.flank_rms_limit =
             Some(1.5 * median(fits.iter().map(|f| f.flank_rms).collect()) + 1.0);

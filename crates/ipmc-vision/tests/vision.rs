@@ -325,6 +325,117 @@ fn bad_settings_are_typed_errors() {
     ));
 }
 
+/// The tracker learns where the free end points: strips clamped left and right (pointing
+/// sideways, bending up and down) and standing up are tracked as well as the hanging one.
+#[test]
+fn any_clamp_side() {
+    use std::f64::consts::PI;
+    for (clamp_px, angle) in [
+        ([170.0, 240.0], 0.0),
+        ([470.0, 240.0], PI),
+        ([320.0, 410.0], -0.5 * PI),
+    ] {
+        let mut spec = spec_seconds(3.0);
+        spec.scene.clamp_px = clamp_px;
+        spec.scene.rest_angle_rad = angle;
+        let out = track(&spec, SearchMode::Small);
+        eprintln!(
+            "clamp at {clamp_px:?}, angle {angle:.2}: rms x {:.4} y {:.4} px, lost {}",
+            out.rms_x, out.rms_y, out.lost
+        );
+        assert_eq!(out.lost + out.predicted, 0, "{:?}", out.misses);
+        // Sideways strips swap the roles of x and y: the lateral one is held to 0.1 px.
+        let (lateral, axial) = if angle.cos().abs() > 0.5 {
+            (out.rms_y, out.rms_x)
+        } else {
+            (out.rms_x, out.rms_y)
+        };
+        assert!(lateral <= 0.1 && axial <= 0.3, "{lateral} {axial}");
+    }
+}
+
+#[test]
+fn static_footage_is_a_route_learning_error() {
+    let spec = SequenceSpec {
+        duration_s: 1.0,
+        drive: ipmc_vision::ipmc_plant::signals::Signal::constant(0.0).expect("signal"),
+        ..SequenceSpec::default()
+    };
+    let mut source = Rendered::new(&spec);
+    let err = track_source(
+        &mut source,
+        60.0,
+        SideData::default(),
+        &TrackOptions::default(),
+        |_, _, _| Ok(()),
+    )
+    .expect_err("no motion");
+    assert!(
+        matches!(err, ipmc_vision::Error::RouteLearning { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("did not move"), "{err}");
+}
+
+#[test]
+fn side_data_with_too_few_rows_names_the_file() {
+    let spec = spec_seconds(2.0);
+    let mut source = Rendered::new(&spec);
+    let currents = vec![0.0; 50]; // 120 frames
+    let side = SideData {
+        times: None,
+        current_ma: Some((Path::new("signals.csv"), &currents)),
+    };
+    let err = track_source(
+        &mut source,
+        60.0,
+        side,
+        &TrackOptions::default(),
+        |_, _, _| Ok(()),
+    )
+    .expect_err("short signals");
+    assert!(
+        matches!(err, ipmc_vision::Error::FramesMismatch { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("signals.csv"), "{err}");
+}
+
+#[test]
+fn bad_settings_are_typed_errors() {
+    let spec = spec_seconds(1.0);
+    let mut source = Rendered::new(&spec);
+    let mut options = TrackOptions::default();
+    options.route.region_px = f64::NAN;
+    let err = track_source(
+        &mut source,
+        60.0,
+        SideData::default(),
+        &options,
+        |_, _, _| Ok(()),
+    )
+    .expect_err("bad region");
+    assert!(matches!(
+        err,
+        ipmc_vision::Error::InvalidParameter {
+            name: "region_px",
+            ..
+        }
+    ));
+    let err = track_source(
+        &mut source,
+        0.0,
+        SideData::default(),
+        &TrackOptions::default(),
+        |_, _, _| Ok(()),
+    )
+    .expect_err("bad fps");
+    assert!(matches!(
+        err,
+        ipmc_vision::Error::InvalidParameter { name: "fps_hz", .. }
+    ));
+}
+
 #[test]
 #[ignore]
 fn debug_right_clamp() {
