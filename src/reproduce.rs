@@ -20,7 +20,7 @@ use std::time::Instant;
 
 use ipmc_control::bound::{HoldProblem, hold_bound};
 use ipmc_control::closed_loop::{LoopConfig, Sensor, Trace, simulate};
-use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, held_in_band_s, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::Pid;
 use ipmc_control::taguchi::TaguchiSearch;
@@ -269,17 +269,6 @@ fn write_file(path: &Path, text: &str) -> Result<()> {
         path: path.to_path_buf(),
         message: e.to_string(),
     })
-}
-
-/// The bound's measure of a run at its own sample period: the last instant the tip is still in
-/// the band, counting from the settling instant `settle_s` (0 if it is out then).
-fn bound_hold(trace: &Trace, band_mm: f64, settle_s: f64) -> f64 {
-    let k_s = (settle_s / trace.ts_s - 1e-9).ceil() as usize;
-    match (k_s..trace.e.len()).find(|&k| trace.e[k].abs() > band_mm) {
-        Some(k) if k > k_s => (k - 1) as f64 * trace.ts_s,
-        Some(_) => 0.0,
-        None => trace.e.len().saturating_sub(1) as f64 * trace.ts_s,
-    }
 }
 
 fn hold_s(trace: &Trace, run_s: f64) -> f64 {
@@ -987,7 +976,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &r_mpc,
         &LoopConfig::new(ts_c)?,
     )?;
-    h.mpc_hold_s = bound_hold(&mpc_model, band_mm, 0.5);
+    h.mpc_hold_s = held_in_band_s(&mpc_model, band_mm, 0.5);
     // With the camera: one frame late, and aiming 20 % inside the band (the tracker's noise
     // and the delay would otherwise step out of it at the edge).
     let mut mpc_cam = ipmc_control::mpc::Mpc::builder(plant_c.clone())

@@ -249,52 +249,48 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             let b = hold_bound(&args.plant.problem(plant.clone(), r, band)?)?;
             let run_s = b.bound_s.unwrap_or(args.plant.settle) + 3.0;
             let delta = band / 100.0 * r.abs();
-            let mut cells = [None; 3];
+            let mut controllers: [Option<Box<dyn ipmc::control::Controller>>; 3] =
+                [None, None, None];
             if args.mpc {
-                let mut c = ipmc::control::mpc::Mpc::builder(plant.clone())
-                    .band_mm(delta)
-                    .settle_s(args.plant.settle)
-                    .limit_v(args.plant.limit)
-                    .alpha(args.plant.alpha)
-                    .build()?;
-                cells[0] = Some(controller_hold(
-                    &plant,
-                    &mut c,
-                    r,
-                    delta,
-                    run_s,
-                    &args.plant,
-                )?);
+                controllers[0] = Some(Box::new(
+                    ipmc::control::mpc::Mpc::builder(plant.clone())
+                        .band_mm(delta)
+                        .settle_s(args.plant.settle)
+                        .limit_v(args.plant.limit)
+                        .alpha(args.plant.alpha)
+                        .build()?,
+                ));
             }
             if let Some(g) = &pid {
-                let mut c = ipmc::control::pid::Pid::builder(args.plant.ts)
-                    .gains(g[0], g[1], g[2])
-                    .alpha(args.plant.alpha)
-                    .limit(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
-                    .build()?;
-                cells[1] = Some(controller_hold(
-                    &plant,
-                    &mut c,
-                    r,
-                    delta,
-                    run_s,
-                    &args.plant,
-                )?);
+                controllers[1] = Some(Box::new(
+                    ipmc::control::pid::Pid::builder(args.plant.ts)
+                        .gains(g[0], g[1], g[2])
+                        .alpha(args.plant.alpha)
+                        .limit(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
+                        .build()?,
+                ));
             }
             if let Some(g) = mrac {
-                let mut c = ipmc::control::mrac::Mrac::builder(args.plant.ts)
-                    .gammas(g)
-                    .alpha(args.plant.alpha)
-                    .saturation(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
-                    .build()?;
-                cells[2] = Some(controller_hold(
-                    &plant,
-                    &mut c,
-                    r,
-                    delta,
-                    run_s,
-                    &args.plant,
-                )?);
+                controllers[2] = Some(Box::new(
+                    ipmc::control::mrac::Mrac::builder(args.plant.ts)
+                        .gammas(g)
+                        .alpha(args.plant.alpha)
+                        .saturation(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
+                        .build()?,
+                ));
+            }
+            let mut cells = [None; 3];
+            for (cell, c) in cells.iter_mut().zip(controllers.iter_mut()) {
+                if let Some(c) = c {
+                    *cell = Some(controller_hold(
+                        &plant,
+                        c.as_mut(),
+                        r,
+                        delta,
+                        run_s,
+                        &args.plant,
+                    )?);
+                }
             }
             achieved.push(cells);
             table.push((r, band, b.bound_s, b.held_to_horizon));
@@ -414,12 +410,9 @@ fn controller_hold(
         Err(ipmc::control::Error::Diverged { .. }) => return Ok(0.0),
         Err(e) => return Err(e.into()),
     };
-    let k_s = (choice.settle / ts - 1e-9).ceil() as usize;
-    Ok(
-        match (k_s..trace.e.len()).find(|&k| trace.e[k].abs() > delta) {
-            Some(k) if k > k_s => (k - 1) as f64 * ts,
-            Some(_) => 0.0,
-            None => (trace.e.len() - 1) as f64 * ts,
-        },
-    )
+    Ok(ipmc::control::metrics::held_in_band_s(
+        &trace,
+        delta,
+        choice.settle,
+    ))
 }

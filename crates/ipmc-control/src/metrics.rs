@@ -35,6 +35,19 @@ pub struct HoldTime {
     pub first_saturation_s: Option<f64>,
 }
 
+/// The hold as the hold-time bound ([`crate::bound`]) counts it: the last instant the output is
+/// within `±band_mm` of the reference on every sample from the settling allowance `settle_s`
+/// on (0 if it is out at that instant; the run's end if it never leaves). Use it to set a
+/// controller beside the bound; [`hold_time`] is the paper-style measure.
+pub fn held_in_band_s(trace: &Trace, band_mm: f64, settle_s: f64) -> f64 {
+    let k_s = (settle_s / trace.ts_s - 1e-9).ceil().max(0.0) as usize;
+    match (k_s..trace.e.len()).find(|&k| trace.e[k].abs() > band_mm) {
+        Some(k) if k > k_s => (k - 1) as f64 * trace.ts_s,
+        Some(_) => 0.0,
+        None => trace.e.len().saturating_sub(1) as f64 * trace.ts_s,
+    }
+}
+
 /// The hold time of `trace` for a band of `band`·|r| (fraction) and a settling dwell of
 /// `dwell_s` seconds.
 pub fn hold_time(trace: &Trace, band: f64, dwell_s: f64) -> HoldTime {
@@ -135,6 +148,29 @@ pub fn summarize(trace: &Trace) -> Summary {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn held_in_band_counts_from_the_settling_instant() {
+        let e = [3.0, 1.0, 0.05, 0.0, -0.08, 0.2, 0.0];
+        let trace = Trace {
+            ts_s: 0.5,
+            alpha: 1.0,
+            t_s: (0..e.len()).map(|k| 0.5 * k as f64).collect(),
+            r: vec![5.0; e.len()],
+            y: vec![0.0; e.len()],
+            e: e.to_vec(),
+            u: vec![0.0; e.len()],
+            saturated: vec![false; e.len()],
+            parameters: Vec::new(),
+            parameter_count: 0,
+        };
+        // In the band on samples 2..=4, out at 5: held until 4 × 0.5 s.
+        approx::assert_abs_diff_eq!(held_in_band_s(&trace, 0.1, 1.0), 2.0);
+        // Out at the settling instant itself: no hold.
+        assert_eq!(held_in_band_s(&trace, 0.1, 0.5).to_bits(), 0.0f64.to_bits());
+        // Never out after settling: the run's end.
+        approx::assert_abs_diff_eq!(held_in_band_s(&trace, 1.0, 0.5), 3.0);
+    }
     use approx::assert_relative_eq;
 
     fn trace(e: Vec<f64>, u: Vec<f64>, limit: f64) -> Trace {
