@@ -49,10 +49,11 @@ fn footage() -> Footage {
 
 fn route(f: &Footage) -> Route {
     let mut learner = RouteLearner::new(RouteConfig::default()).expect("config");
-    for frame in &f.frames[..(1.5 * f.fps) as usize] {
+    let mut learning = f.frames[..(1.5 * f.fps) as usize].to_vec();
+    for frame in &learning {
         learner.push(frame).expect("frame");
     }
-    learner.finish().expect("route").0
+    learner.finish(&mut learning).expect("route")
 }
 
 /// A tracker that walks the footage in a loop, time always increasing.

@@ -58,7 +58,7 @@ fn track(f: &Footage, search: SearchMode, overlay_dir: Option<&Path>) -> Result<
     for frame in f.frames.iter().take(90) {
         learner.push(frame)?;
     }
-    let (route, _) = learner.finish()?;
+    let route = learner.finish(&mut &f.frames[..90.min(f.frames.len())])?;
     let config = TrackerConfig {
         search,
         ..TrackerConfig::default()

@@ -155,12 +155,14 @@ impl CameraSensor {
         };
         let mut renderer = Renderer::new(config.scene.clone())?;
         let mut learner = RouteLearner::new(RouteConfig::default())?;
-        let mut frame = GrayImage::new(1, 1);
+        let mut frames = Vec::new();
         for s in simulate_sequence(&spec)? {
-            renderer.render_into(s.frame, s.tip_lateral_mm, &mut frame)?;
+            let (frame, _) = renderer.render(s.frame, s.tip_lateral_mm)?;
             learner.push(&frame)?;
+            frames.push(frame);
         }
-        let (route, _) = learner.finish()?;
+        let route = learner.finish(&mut frames)?;
+        let frame = GrayImage::new(1, 1);
         let tracker = Tracker::new(route, TrackerConfig::default())?;
         Ok(Self {
             renderer,

@@ -637,7 +637,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     for f in frames.iter().take(90) {
         learner.push(f)?;
     }
-    let (route, _) = learner.finish()?;
+    let route = learner.finish(&mut &frames[..90.min(frames.len())])?;
     let mut per_mode = Vec::new();
     for search in [SearchMode::Small, SearchMode::Full] {
         let mut best = f64::INFINITY;

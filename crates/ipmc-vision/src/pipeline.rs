@@ -163,6 +163,7 @@ pub fn track_source(
     let mut decode_s = Vec::new();
     let mut frame = GrayImage::new(0, 0);
     let mut ended = false;
+    let mut stored: Vec<GrayImage> = Vec::new();
     let min_frames = (AUTO_MIN_LEARN_S * fps_hz).ceil() as usize;
     let settle_frames = (AUTO_SETTLE_S * fps_hz).ceil() as usize;
     while learner.len() < learn_frames_max {
@@ -173,12 +174,13 @@ pub fn track_source(
         };
         decode_s.push(t0.elapsed().as_secs_f64());
         learner.push(&frame)?;
+        stored.push(frame.clone());
         if options.learn == LearnLength::Auto && learner.is_complete(min_frames, settle_frames) {
             break;
         }
     }
     let learn_frames = learner.len();
-    let (route, stored) = learner.finish()?;
+    let route = learner.finish(&mut stored)?;
     let learn_s = learn_start.elapsed().as_secs_f64() - decode_s.iter().sum::<f64>();
     let mut tracker = Tracker::new(route, options.tracker)?;
 

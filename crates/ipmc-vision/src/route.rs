@@ -220,10 +220,40 @@ impl Route {
     }
 }
 
-/// Collects the learning frames and learns the [`Route`] from them.
+/// The learning frames, read again: [`RouteLearner::finish`] visits them more than once
+/// (the direction and polarity, then the path), so the learner itself keeps no frame.
 ///
-/// Keeps a copy of each frame (so a stream read once can still be tracked from its first
-/// frame: [`RouteLearner::finish`] hands them back).
+/// A `Vec` or a slice of frames (`&mut &frames[..n]`) is one; a stream read once is replayed
+/// from a spool ([`crate::pipeline`] does that).
+pub trait LearningFrames {
+    /// Calls `f(index, frame)` for every `step`-th learning frame (`step` ≥ 1) in order, from
+    /// the first (index 0).
+    ///
+    /// # Errors
+    /// Whatever reading a frame again can fail with.
+    fn visit(&mut self, step: usize, f: &mut dyn FnMut(usize, &GrayImage)) -> Result<()>;
+}
+
+impl LearningFrames for &[GrayImage] {
+    fn visit(&mut self, step: usize, f: &mut dyn FnMut(usize, &GrayImage)) -> Result<()> {
+        for (i, frame) in self.iter().enumerate().step_by(step.max(1)) {
+            f(i, frame);
+        }
+        Ok(())
+    }
+}
+
+impl LearningFrames for Vec<GrayImage> {
+    fn visit(&mut self, step: usize, f: &mut dyn FnMut(usize, &GrayImage)) -> Result<()> {
+        self.as_slice().visit(step, f)
+    }
+}
+
+/// Learns the [`Route`] from the first frames of a run.
+///
+/// [`RouteLearner::push`] takes each learning frame as it streams and keeps only per-pixel
+/// statistics (two bytes per pixel), never the frame; [`RouteLearner::finish`] then reads the
+/// frames again through [`LearningFrames`].
 #[derive(Debug, Clone)]
 pub struct RouteLearner {
     config: RouteConfig,
@@ -231,7 +261,8 @@ pub struct RouteLearner {
     height: u32,
     min: Vec<u8>,
     max: Vec<u8>,
-    frames: Vec<GrayImage>,
+    count: usize,
+    sigma: f64,
     swept_history: Vec<usize>,
 }
 
@@ -254,7 +285,8 @@ impl RouteLearner {
             height: 0,
             min: Vec::new(),
             max: Vec::new(),
-            frames: Vec::new(),
+            count: 0,
+            sigma: 0.0,
             swept_history: Vec::new(),
         })
     }
@@ -266,7 +298,7 @@ impl RouteLearner {
     /// `frame N`) for a frame whose size differs from the first.
     pub fn push(&mut self, frame: &GrayImage) -> Result<()> {
         let (w, h) = frame.dimensions();
-        if self.frames.is_empty() {
+        if self.count == 0 {
             if w < 32 || h < 32 {
                 return Err(Error::ImageTooSmall {
                     what: "route learning frame",
@@ -278,9 +310,10 @@ impl RouteLearner {
             self.height = h;
             self.min = frame.as_raw().clone();
             self.max = frame.as_raw().clone();
+            self.sigma = noise_sigma(frame);
         } else if (w, h) != (self.width, self.height) {
             return Err(Error::FrameSize {
-                path: format!("frame {}", self.frames.len()).into(),
+                path: format!("frame {}", self.count).into(),
                 width: self.width,
                 height: self.height,
                 found_width: w,
@@ -292,8 +325,8 @@ impl RouteLearner {
                 *hi = (*hi).max(v);
             }
         }
-        self.frames.push(frame.clone());
-        if self.frames.len().is_multiple_of(SWEPT_CHECK_FRAMES) {
+        self.count += 1;
+        if self.count.is_multiple_of(SWEPT_CHECK_FRAMES) {
             let (area, _) = self.swept_mask_stats();
             self.swept_history.push(area);
         }
@@ -302,18 +335,18 @@ impl RouteLearner {
 
     /// Frames collected so far.
     pub fn len(&self) -> usize {
-        self.frames.len()
+        self.count
     }
 
     /// True before the first frame.
     pub fn is_empty(&self) -> bool {
-        self.frames.is_empty()
+        self.count == 0
     }
 
     /// Automatic learning length: true once at least `min_frames` were seen and the swept area
     /// grew by less than 2 % over the last `settle_frames` (the strip has covered its range).
     pub fn is_complete(&self, min_frames: usize, settle_frames: usize) -> bool {
-        if self.frames.len() < min_frames.max(2 * SWEPT_CHECK_FRAMES) {
+        if self.count < min_frames.max(2 * SWEPT_CHECK_FRAMES) {
             return false;
         }
         let back = settle_frames.div_ceil(SWEPT_CHECK_FRAMES).max(1);
@@ -325,24 +358,6 @@ impl RouteLearner {
         now > 0 && (now - then) as f64 <= 0.02 * now as f64
     }
 
-    /// Noise σ (grey levels) of the first frame: 1.4826 × the median |I(x+1) − I(x)| / √2.
-    fn noise_sigma(&self) -> f64 {
-        let Some(f) = self.frames.first() else {
-            return 0.0;
-        };
-        let raw = f.as_raw();
-        let w = self.width as usize;
-        let mut hist = [0u64; 256];
-        for row in raw.chunks_exact(w) {
-            for pair in row.windows(2) {
-                hist[usize::from(pair[0].abs_diff(pair[1]))] += 1;
-            }
-        }
-        let median = percentile(&hist, 0.5);
-        // Integer differences: a median of 0 means σ below ~0.5; keep a floor of 0.5.
-        (1.4826 * median / std::f64::consts::SQRT_2).max(0.5)
-    }
-
     /// Threshold on max − min, and the number of pixels above it.
     fn swept_mask_stats(&self) -> (usize, u8) {
         let mut hist = [0u64; 256];
@@ -350,35 +365,34 @@ impl RouteLearner {
             hist[usize::from(hi - lo)] += 1;
         }
         let hi = percentile(&hist, 0.999);
-        let sigma = self.noise_sigma();
+        let sigma = self.sigma;
         let threshold = (8.0 * sigma).max(0.4 * hi).min(254.0) as u8;
         let area = hist[usize::from(threshold) + 1..].iter().sum::<u64>() as usize;
         (area, threshold)
     }
 
-    /// Learns the route; hands back the learning frames for tracking.
+    /// Learns the route from the statistics pushed and the same learning frames read again
+    /// through `frames` (in the order they were pushed).
     ///
     /// # Errors
     /// [`Error::RouteLearning`] when there are fewer than 10 frames, the strip did not move
     /// enough to see its sweep, the free end's direction is ambiguous (set
-    /// [`RouteConfig::outward`]), or the free end was found in fewer than 10 frames.
-    pub fn finish(self) -> Result<(Route, Vec<GrayImage>)> {
-        if self.frames.len() < 10 {
+    /// [`RouteConfig::outward`]), or the free end was found in fewer than 10 frames; what
+    /// `frames` fails with.
+    pub fn finish(self, frames: &mut dyn LearningFrames) -> Result<Route> {
+        let n_frames = self.count;
+        if n_frames < 10 {
             return Err(Error::RouteLearning {
-                reason: format!(
-                    "{} learning frames; at least 10 are needed",
-                    self.frames.len()
-                ),
+                reason: format!("{n_frames} learning frames; at least 10 are needed"),
             });
         }
-        let sigma = self.noise_sigma();
+        let sigma = self.sigma;
         let (area, threshold) = self.swept_mask_stats();
         if area < 50 {
             return Err(Error::RouteLearning {
                 reason: format!(
-                    "the strip did not move in {} frames (only {area} pixels changed by more \
-                     than {threshold} grey levels); learn over a sinusoid run",
-                    self.frames.len()
+                    "the strip did not move in {n_frames} frames (only {area} pixels changed by \
+                     more than {threshold} grey levels); learn over a sinusoid run"
                 ),
             });
         }
@@ -410,8 +424,7 @@ impl RouteLearner {
         // that way in the most probe frames. Candidates are the swept area's principal axes
         // and the image axes, both signs; other moving things (a bubble's trail) do not
         // produce strip ends, so they cannot win.
-        let step = (self.frames.len() / PROBE_FRAMES).max(1);
-        let probe: Vec<&GrayImage> = self.frames.iter().step_by(step).collect();
+        let step = (n_frames / PROBE_FRAMES).max(1);
         let candidates: Vec<[f64; 2]> = match self.config.outward {
             Some(o) => {
                 let n = (o[0] * o[0] + o[1] * o[1]).sqrt();
@@ -432,34 +445,39 @@ impl RouteLearner {
                 ]
             }
         };
+        let pols = [Polarity::Dark, Polarity::Bright];
+        let mut found = vec![[0usize; 2]; candidates.len()];
+        let mut probed = 0usize;
+        frames.visit(step, &mut |_, f| {
+            probed += 1;
+            for (&d, count) in candidates.iter().zip(&mut found) {
+                for (pol, c) in pols.iter().zip(count.iter_mut()) {
+                    let p = DetectorParams {
+                        polarity: *pol,
+                        ..params
+                    };
+                    // The end must point the candidate way (within 45°).
+                    if detect_in(f, &p, swept, d, None).is_ok_and(|fit| {
+                        fit.axis[0] * d[0] + fit.axis[1] * d[1] > std::f64::consts::FRAC_1_SQRT_2
+                    }) {
+                        *c += 1;
+                    }
+                }
+            }
+        })?;
         let mut best = (0usize, [0.0, 1.0], Polarity::Dark);
-        for &d in &candidates {
-            for pol in [Polarity::Dark, Polarity::Bright] {
-                let p = DetectorParams {
-                    polarity: pol,
-                    ..params
-                };
-                let found = probe
-                    .iter()
-                    .filter(|f| {
-                        detect_in(f, &p, swept, d, None).is_ok_and(|fit| {
-                            // The end must point the candidate way (within 45°).
-                            fit.axis[0] * d[0] + fit.axis[1] * d[1]
-                                > std::f64::consts::FRAC_1_SQRT_2
-                        })
-                    })
-                    .count();
-                if found > best.0 {
-                    best = (found, d, pol);
+        for (&d, count) in candidates.iter().zip(&found) {
+            for (&pol, &c) in pols.iter().zip(count) {
+                if c > best.0 {
+                    best = (c, d, pol);
                 }
             }
         }
         if best.0 < 3 {
             return Err(Error::RouteLearning {
                 reason: format!(
-                    "no strip end found in {} probe frames (looked in every direction, dark and \
-                     bright strips)",
-                    probe.len()
+                    "no strip end found in {probed} probe frames (looked in every direction, \
+                     dark and bright strips)"
                 ),
             });
         }
@@ -470,18 +488,16 @@ impl RouteLearner {
         params.polarity = best.2;
 
         // The free end in every learning frame; too few finds is an error.
-        let detect_all = |params: &DetectorParams| -> Result<Vec<TipFit>> {
-            let fits: Vec<TipFit> = self
-                .frames
-                .iter()
-                .filter_map(|f| detect_in(f, params, swept, outward, None).ok())
-                .collect();
+        let mut detect_all = |params: &DetectorParams| -> Result<Vec<TipFit>> {
+            let mut fits = Vec::with_capacity(n_frames);
+            frames.visit(1, &mut |_, f| {
+                fits.extend(detect_in(f, params, swept, outward, None).ok());
+            })?;
             if fits.len() < 10 {
                 return Err(Error::RouteLearning {
                     reason: format!(
-                        "the free end was found in only {} of {} learning frames",
-                        fits.len(),
-                        self.frames.len()
+                        "the free end was found in only {} of {n_frames} learning frames",
+                        fits.len()
                     ),
                 });
             }
@@ -520,9 +536,9 @@ impl RouteLearner {
             regions,
             spacing_px,
             params,
-            learnt_frames: self.frames.len(),
+            learnt_frames: n_frames,
         };
-        Ok((route, self.frames))
+        Ok(route)
     }
 }
 
@@ -664,6 +680,22 @@ fn principal_axis(pts: &[[f64; 2]]) -> [f64; 2] {
     }
     let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
     [angle.cos(), angle.sin()]
+}
+
+/// Noise σ (grey levels) of a frame: 1.4826 × the median |I(x+1) − I(x)| / √2 (robust to the
+/// strip and to smooth texture).
+fn noise_sigma(f: &GrayImage) -> f64 {
+    let raw = f.as_raw();
+    let w = f.width() as usize;
+    let mut hist = [0u64; 256];
+    for row in raw.chunks_exact(w) {
+        for pair in row.windows(2) {
+            hist[usize::from(pair[0].abs_diff(pair[1]))] += 1;
+        }
+    }
+    let median = percentile(&hist, 0.5);
+    // Integer differences: a median of 0 means σ below ~0.5; keep a floor of 0.5.
+    (1.4826 * median / std::f64::consts::SQRT_2).max(0.5)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -809,13 +841,15 @@ mod tests {
             learner.push(&frame).expect("push");
         }
         assert!(matches!(
-            learner.clone().finish(),
+            learner.clone().finish(&mut vec![frame.clone(); 5]),
             Err(Error::RouteLearning { .. })
         ));
         for _ in 0..10 {
             learner.push(&frame).expect("push");
         }
-        let err = learner.finish().expect_err("static");
+        let err = learner
+            .finish(&mut vec![frame.clone(); 15])
+            .expect_err("static");
         assert!(err.to_string().contains("did not move"), "{err}");
         let mut learner = RouteLearner::new(RouteConfig::default()).expect("config");
         assert!(matches!(
