@@ -40,6 +40,16 @@ pub enum Error {
         /// The directory.
         dir: PathBuf,
     },
+    /// The spool — the temporary file that keeps the learning frames on disk while the route is
+    /// learnt ([`crate::spool::Spool`]) — could not be created, written or read back: a missing
+    /// or read-only directory, a full disk. Names the spool file.
+    #[error("{}: learning-frame spool: {message}", path.display())]
+    Spool {
+        /// The spool file (in the directory it was, or was to be, created in).
+        path: PathBuf,
+        /// What failed, with the operating system's message.
+        message: String,
+    },
     /// An image or video file that could not be decoded: unreadable, truncated or not an image.
     #[error("{}: cannot decode: {message}", path.display())]
     Decode {

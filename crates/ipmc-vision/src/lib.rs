@@ -20,7 +20,8 @@
 //!   ([`tracker::SearchMode::Small`]) or the whole frame ([`tracker::SearchMode::Full`]), with
 //!   the paper's failure handling; every frame gets a [`tracker::Status`].
 //! - [`pipeline`]: a whole recording, learning included, with per-frame timings
-//!   ([`pipeline::track_source`]).
+//!   ([`pipeline::track_source`]), in bounded memory: the learning frames wait on disk in a
+//!   [`spool::Spool`].
 //! - [`calib`]: pixels → mm — [`calib::PixelScale`] from a known length, or a checkerboard
 //!   camera calibration ([`calib::calibrate`]: Zhang's method, radial + tangential distortion,
 //!   Levenberg–Marquardt) whose board plane maps pixels to mm.
@@ -92,6 +93,7 @@ pub mod pipeline;
 pub mod route;
 pub mod signals;
 pub mod source;
+pub mod spool;
 pub mod synth;
 pub mod tracker;
 

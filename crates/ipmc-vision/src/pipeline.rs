@@ -4,6 +4,10 @@
 //! [`track_source`] drives a [`FrameSource`] through a [`RouteLearner`] and a [`Tracker`] and
 //! hands each [`FrameRecord`] to a callback (to write a CSV row, draw an overlay); it returns a
 //! [`TrackSummary`] with the counts and per-frame timings.
+//!
+//! It runs in memory bounded by a few frames whatever the length of the recording or of the
+//! learning: the learning frames are appended to a [`Spool`] on disk
+//! ([`TrackOptions::spool_dir`]), read back by the learner, then once more to track them.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -13,6 +17,7 @@ use image::GrayImage;
 use crate::error::check_param;
 use crate::route::{Route, RouteConfig, RouteLearner};
 use crate::source::FrameSource;
+use crate::spool::Spool;
 use crate::tracker::{Status, TipMeasurement, Tracker, TrackerConfig};
 use crate::{Error, Result};
 
@@ -35,7 +40,7 @@ pub const AUTO_SETTLE_S: f64 = 0.5;
 pub const AUTO_MAX_LEARN_S: f64 = 5.0;
 
 /// Settings of a tracking run.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrackOptions {
     /// Route learning.
     pub route: RouteConfig,
@@ -43,6 +48,9 @@ pub struct TrackOptions {
     pub tracker: TrackerConfig,
     /// Learning length.
     pub learn: LearnLength,
+    /// Directory of the learning frames' temporary [`Spool`] file (width × height bytes per
+    /// learning frame, removed when the run ends); `None` for [`std::env::temp_dir`].
+    pub spool_dir: Option<PathBuf>,
 }
 
 /// Per-frame side data, all optional.
@@ -120,10 +128,14 @@ fn quantile_ms(v: &[f64], q: f64) -> f64 {
 ///
 /// Frame times come from `side.times` if given, else frame i is at i/`fps_hz`.
 ///
+/// The learning frames wait in a [`Spool`] in [`TrackOptions::spool_dir`] until the route is
+/// learnt; the process holds a few frames at a time, never the learning frames.
+///
 /// # Errors
 /// [`Error::InvalidParameter`] for a bad `fps_hz` or learning length; the source's errors
-/// (decode, size); [`Error::FramesMismatch`] naming the side file when it has fewer or more
-/// rows than there are frames; [`Error::RouteLearning`]; and whatever `sink` returns.
+/// (decode, size); [`Error::Spool`] when the spool cannot be created, written (a full disk) or
+/// read back; [`Error::FramesMismatch`] naming the side file when it has fewer or more rows
+/// than there are frames; [`Error::RouteLearning`]; and whatever `sink` returns.
 pub fn track_source(
     source: &mut dyn FrameSource,
     fps_hz: f64,
@@ -160,10 +172,13 @@ pub fn track_source(
     // Learning: read frames until the learner is satisfied (or the source ends).
     let learn_start = Instant::now();
     let mut learner = RouteLearner::new(options.route)?;
+    let mut spool = match &options.spool_dir {
+        Some(dir) => Spool::new(dir)?,
+        None => Spool::new(std::env::temp_dir())?,
+    };
     let mut decode_s = Vec::new();
     let mut frame = GrayImage::new(0, 0);
     let mut ended = false;
-    let mut stored: Vec<GrayImage> = Vec::new();
     let min_frames = (AUTO_MIN_LEARN_S * fps_hz).ceil() as usize;
     let settle_frames = (AUTO_SETTLE_S * fps_hz).ceil() as usize;
     while learner.len() < learn_frames_max {
@@ -174,13 +189,13 @@ pub fn track_source(
         };
         decode_s.push(t0.elapsed().as_secs_f64());
         learner.push(&frame)?;
-        stored.push(frame.clone());
+        spool.push(&frame)?;
         if options.learn == LearnLength::Auto && learner.is_complete(min_frames, settle_frames) {
             break;
         }
     }
     let learn_frames = learner.len();
-    let route = learner.finish(&mut stored)?;
+    let route = learner.finish(&mut spool)?;
     let learn_s = learn_start.elapsed().as_secs_f64() - decode_s.iter().sum::<f64>();
     let mut tracker = Tracker::new(route, options.tracker)?;
 
@@ -208,11 +223,9 @@ pub fn track_source(
         };
         sink(&record, img, tracker)
     };
-    for img in &stored {
-        step(&mut tracker, img, index, decode_s[index])?;
-        index += 1;
-    }
-    drop(stored);
+    spool.replay(1, |i, img| step(&mut tracker, img, i, decode_s[i]))?;
+    index += spool.len();
+    drop(spool);
     while !ended {
         let t0 = Instant::now();
         if source.read_next_into(&mut frame)?.is_none() {
