@@ -134,6 +134,16 @@ pub(crate) struct TrackArgs {
     /// Write annotated frames (route, regions, searched window, edges, tip) as PNG here.
     #[arg(long)]
     overlay: Option<PathBuf>,
+    /// Threads reading and decoding frames ahead of the tracker (default: one per core). An
+    /// image directory is decoded N files at a time, each thread at most two frames ahead; a
+    /// .y4m stream is read by one thread ahead when N ≥ 2. 1 decodes on the tracker's thread.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1024))]
+    decode_threads: Option<u32>,
+    /// Directory of the temporary file that holds the learning frames while the route is
+    /// learnt (width × height bytes per learning frame: 2 MB per 1080p frame; removed when the
+    /// run ends). Default: the system's temporary directory.
+    #[arg(long, value_name = "DIR")]
+    spool_dir: Option<PathBuf>,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -299,7 +309,12 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         (None, Some(mm)) => Scale::Uniform(PixelScale::new(mm)?),
         (None, None) => Scale::Uniform(PixelScale::paper()),
     };
-    let mut frames = source::open_frames(&args.frames)?;
+    let source_options = source::SourceOptions {
+        decode_threads: args
+            .decode_threads
+            .map_or_else(source::default_decode_threads, |n| n as usize),
+    };
+    let mut frames = source::open_frames_with(&args.frames, &source_options)?;
     let fps = args.fps.or(frames.fps()).unwrap_or(60.0);
     let signals = match &args.signals {
         Some(p) => Some((p.clone(), Signals::read_csv(p)?)),
@@ -351,6 +366,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         learn: args
             .learn_seconds
             .map_or(LearnLength::Auto, LearnLength::Seconds),
+        spool_dir: args.spool_dir.clone(),
         ..TrackOptions::default()
     };
     options.tracker.search = match args.search {
@@ -370,15 +386,22 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
     let mut reference: Option<[f64; 2]> = None;
     let mut rgb = image::RgbImage::new(1, 1);
     eprintln!(
-        "ipmc track: {} ({}x{} px), {} search",
+        "ipmc track: {} ({}x{} px), {} search, {} decode thread{}",
         frames.path().display(),
         frames.width(),
         frames.height(),
         match args.search {
             SearchKind::Small => "small-region",
             SearchKind::Full => "full-frame",
+        },
+        source_options.decode_threads,
+        if source_options.decode_threads == 1 {
+            ""
+        } else {
+            "s"
         }
     );
+    let started = std::time::Instant::now();
     let summary = track_source(
         frames.as_mut(),
         fps,
@@ -423,9 +446,12 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         },
     )?;
     writer.flush().map_err(&out_err)?;
+    // End to end: reading, learning, tracking and writing, as the user waits for it.
+    let frames_per_s = summary.frames as f64 / started.elapsed().as_secs_f64();
     eprintln!(
         "ipmc track: {} frames ({} learning), {} lost, {} predicted; median {:.4} ms/frame, \
-         decode {:.3} ms/frame; wrote {}",
+         decode {:.3} ms/frame (the wait for it, with threads decoding ahead); \
+         {frames_per_s:.0} frames/s end to end; wrote {}",
         summary.frames,
         summary.learn_frames,
         summary.lost,
@@ -445,6 +471,8 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                 "median_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.5)),
                 "p95_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.95)),
                 "decode_ms_per_frame": finite_or_null(summary.decode_ms_mean()),
+                "decode_threads": source_options.decode_threads,
+                "frames_per_s": finite_or_null(frames_per_s),
                 "learn_frames": summary.learn_frames,
                 "learn_ms": 1e3 * summary.learn_s,
                 "search": match args.search { SearchKind::Small => "small", SearchKind::Full => "full" },

@@ -73,7 +73,8 @@ pub struct FrameRecord {
     pub measurement: TipMeasurement,
     /// Processing time of this frame (s), decoding excluded.
     pub process_s: f64,
-    /// Decoding time of this frame (s).
+    /// Time the source took to hand this frame over (s): its decoding, or, with threads
+    /// decoding ahead ([`crate::source::SourceOptions`]), the wait for them.
     pub decode_s: f64,
 }
 
@@ -94,7 +95,7 @@ pub struct TrackSummary {
     pub route: Route,
     /// Processing time per frame (s), decoding excluded.
     pub process_s: Vec<f64>,
-    /// Decoding time per frame (s).
+    /// Time the source took to hand each frame over (s); see [`FrameRecord::decode_s`].
     pub decode_s: Vec<f64>,
 }
 
@@ -104,7 +105,8 @@ impl TrackSummary {
         quantile_ms(&self.process_s, q)
     }
 
-    /// Mean decoding time per frame in milliseconds.
+    /// Mean time per frame the source took to hand it over (decoding, or waiting for the
+    /// threads decoding ahead), in milliseconds.
     pub fn decode_ms_mean(&self) -> f64 {
         if self.decode_s.is_empty() {
             return 0.0;

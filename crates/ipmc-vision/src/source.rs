@@ -43,8 +43,12 @@
 use std::cmp::Ordering;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, SyncSender};
+use std::thread::JoinHandle;
 
 pub use image::GrayImage;
+use image::ImageDecoder;
 
 use crate::error::{check_param, io_error};
 use crate::signals::{check_row_count, read_columns};
@@ -94,26 +98,35 @@ pub trait FrameSource {
     }
 }
 
-/// Opens the frames at `path`: a directory → [`ImageSequence`]; `-` (standard input) or a file
-/// ending in `.y4m` → [`Y4mSource`].
+/// Opens the frames at `path` with the default [`SourceOptions`]: a directory →
+/// [`ImageSequence`]; `-` (standard input) or a file ending in `.y4m` → [`Y4mSource`].
 ///
 /// # Errors
 /// [`Error::Io`] if `path` does not exist or cannot be read; [`Error::Decode`] if it is a file
 /// of another kind (or a bad first frame); the errors of [`ImageSequence::open`] and
 /// [`Y4mSource::open`].
 pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource>> {
+    open_frames_with(path, &SourceOptions::default())
+}
+
+/// [`open_frames`] with `options` (how many threads decode ahead).
+///
+/// # Errors
+/// As [`open_frames`]; [`SourceOptions::validate`]'s.
+pub fn open_frames_with(path: &Path, options: &SourceOptions) -> Result<Box<dyn FrameSource>> {
+    options.validate()?;
     if path == Path::new("-") {
-        return Ok(Box::new(Y4mSource::open(path)?));
+        return Ok(Box::new(Y4mSource::open_with(path, options)?));
     }
     let meta = std::fs::metadata(path).map_err(|e| io_error(path, &e))?;
     if meta.is_dir() {
-        return Ok(Box::new(ImageSequence::open(path)?));
+        return Ok(Box::new(ImageSequence::open_with(path, options)?));
     }
     let is_y4m = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("y4m"));
     if is_y4m {
-        return Ok(Box::new(Y4mSource::open(path)?));
+        return Ok(Box::new(Y4mSource::open_with(path, options)?));
     }
     Err(Error::Decode {
         path: path.to_path_buf(),
@@ -126,6 +139,48 @@ pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource>> {
 // ---------------------------------------------------------------------------------------------
 // Image directories
 
+/// How a frame source reads: see [`open_frames_with`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SourceOptions {
+    /// Threads that read and decode frames ahead of the caller, ≥ 1: an image directory's
+    /// files are decoded by this many threads at once, a YUV4MPEG2 stream is read by one
+    /// thread ahead (for any value ≥ 2). 1 does everything on the calling thread. Default
+    /// [`default_decode_threads`].
+    pub decode_threads: usize,
+}
+
+impl Default for SourceOptions {
+    fn default() -> Self {
+        Self {
+            decode_threads: default_decode_threads(),
+        }
+    }
+}
+
+impl SourceOptions {
+    /// Checks the settings.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `decode_threads` when it is 0.
+    pub fn validate(&self) -> Result<()> {
+        check_param(
+            "decode_threads",
+            self.decode_threads as f64,
+            "at least 1 thread",
+            |n| n >= 1.0,
+        )
+    }
+}
+
+/// One decoding thread per core ([`std::thread::available_parallelism`]; 1 when unknown).
+pub fn default_decode_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
+}
+
+/// Largest decoded image accepted (bytes, all channels and bit depths): `image`'s own default
+/// allocation limit, so a corrupt header cannot make us allocate gigabytes.
+const MAX_DECODED_BYTES: u64 = 512 << 20;
+
 /// The frames of a directory of image files, in natural order of their file names.
 ///
 /// Files with the extensions of [`IMAGE_EXTENSIONS`] (any case) are frames; other files and
@@ -133,17 +188,30 @@ pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource>> {
 /// (`frame_2` before `frame_10`), ties broken lexicographically. The format is sniffed from the
 /// file's content (falling back to its extension).
 ///
-/// Decoding allocates inside `image` (one buffer per frame, moved into the caller's frame);
-/// an 8-bit grayscale file is not converted again.
+/// **Decoding ahead.** With [`SourceOptions::decode_threads`] = N ≥ 2 (the default: one per
+/// core), N threads decode the frames after the one being read, thread k the frames
+/// ≡ k (mod N), each one frame ahead of the caller (N frames ready, one buffer per thread),
+/// so that tracking does not wait for the decoder and decoding runs on every core. Frames,
+/// and errors, still arrive in order; the threads stop when the sequence is dropped. With N = 1
+/// each frame is decoded on the calling thread when it is read.
+///
+/// 8- and 16-bit grayscale files are decoded into reused buffers (no allocation per frame
+/// besides the decoder's own state); colour files are converted to luma through one image
+/// allocated by `image`.
 pub struct ImageSequence {
     dir: PathBuf,
-    files: Vec<PathBuf>,
+    files: Arc<[PathBuf]>,
     width: u32,
     height: u32,
     /// Index of the next frame to read.
     next: usize,
     /// The first frame, decoded at open to learn the size and handed out by the first read.
     first: Option<GrayImage>,
+    decode_threads: usize,
+    /// Buffers for decoding on the calling thread.
+    scratch: DecodeScratch,
+    /// The threads decoding ahead, from the first read on (N ≥ 2).
+    prefetch: Option<Prefetch>,
 }
 
 impl std::fmt::Debug for ImageSequence {
@@ -155,18 +223,29 @@ impl std::fmt::Debug for ImageSequence {
             .field("width", &self.width)
             .field("height", &self.height)
             .field("next", &self.next)
+            .field("decode_threads", &self.decode_threads)
             .finish_non_exhaustive()
     }
 }
 
 impl ImageSequence {
-    /// Lists the image files of `dir` and decodes the first to learn the frame size.
+    /// Lists the image files of `dir` and decodes the first to learn the frame size; decodes
+    /// ahead with the default [`SourceOptions`].
     ///
     /// # Errors
     /// [`Error::Io`] if `dir` is missing, not a directory or unreadable; [`Error::NoImages`] if
     /// it holds no image files; [`Error::Decode`] or [`Error::ImageTooSmall`] for a bad first
     /// frame.
     pub fn open(dir: impl AsRef<Path>) -> Result<Self> {
+        Self::open_with(dir, &SourceOptions::default())
+    }
+
+    /// [`ImageSequence::open`] with `options`.
+    ///
+    /// # Errors
+    /// As [`ImageSequence::open`]; [`SourceOptions::validate`]'s.
+    pub fn open_with(dir: impl AsRef<Path>, options: &SourceOptions) -> Result<Self> {
+        options.validate()?;
         let dir = dir.as_ref();
         let entries = std::fs::read_dir(dir).map_err(|e| io_error(dir, &e))?;
         let mut files = Vec::new();
@@ -187,7 +266,9 @@ impl ImageSequence {
             });
         }
         files.sort_by(|a, b| natural_cmp(&file_name(a), &file_name(b)));
-        let first = decode_gray(&files[0], 0)?;
+        let mut scratch = DecodeScratch::default();
+        let mut first = GrayImage::new(0, 0);
+        decode_gray_into(&files[0], 0, &mut first, &mut scratch)?;
         let (width, height) = first.dimensions();
         if width == 0 || height == 0 {
             return Err(Error::ImageTooSmall {
@@ -198,17 +279,44 @@ impl ImageSequence {
         }
         Ok(Self {
             dir: dir.to_path_buf(),
-            files,
+            files: files.into(),
             width,
             height,
             next: 0,
             first: Some(first),
+            decode_threads: options.decode_threads,
+            scratch,
+            prefetch: None,
         })
     }
 
     /// The frame files, in reading order.
     pub fn files(&self) -> &[PathBuf] {
         &self.files
+    }
+
+    /// Threads decoding frames (1: the calling thread only).
+    pub fn decode_threads(&self) -> usize {
+        self.decode_threads
+    }
+
+    /// Decodes frame `index` (never the cached first) into `frame`, from the decoding threads
+    /// when there are any.
+    fn decode_next(&mut self, index: usize, frame: &mut GrayImage) -> Result<()> {
+        if self.decode_threads < 2 {
+            return decode_gray_into(&self.files[index], index, frame, &mut self.scratch);
+        }
+        let prefetch = match &mut self.prefetch {
+            Some(p) => p,
+            None => match Prefetch::start(&self.files, index, self.decode_threads) {
+                Some(p) => self.prefetch.insert(p),
+                // No thread could be started: decode here.
+                None => {
+                    return decode_gray_into(&self.files[index], index, frame, &mut self.scratch);
+                }
+            },
+        };
+        prefetch.take(index, frame, &self.files[index])
     }
 }
 
@@ -242,40 +350,216 @@ impl FrameSource for ImageSequence {
 
     fn read_next_into(&mut self, frame: &mut GrayImage) -> Result<Option<usize>> {
         let index = self.next;
-        let Some(path) = self.files.get(index) else {
+        if index >= self.files.len() {
             return Ok(None);
-        };
-        let image = match self.first.take() {
-            Some(first) if index == 0 => first,
-            _ => decode_gray(path, index)?,
-        };
-        let (found_width, found_height) = image.dimensions();
-        if (found_width, found_height) != (self.width, self.height) {
-            return Err(Error::FrameSize {
-                path: path.clone(),
-                width: self.width,
-                height: self.height,
-                found_width,
-                found_height,
-            });
         }
-        // The decoder allocated anyway: move its buffer in rather than copy.
-        *frame = image;
+        let decoded = match self.first.take() {
+            Some(first) if index == 0 => {
+                // Moved, not copied; start the decoding threads on the frames after it.
+                *frame = first;
+                if self.decode_threads >= 2 && self.files.len() > 1 && self.prefetch.is_none() {
+                    self.prefetch = Prefetch::start(&self.files, 1, self.decode_threads);
+                }
+                Ok(())
+            }
+            _ => self.decode_next(index, frame),
+        };
+        let checked = decoded.and_then(|()| {
+            let (found_width, found_height) = frame.dimensions();
+            if (found_width, found_height) == (self.width, self.height) {
+                Ok(())
+            } else {
+                Err(Error::FrameSize {
+                    path: self.files[index].clone(),
+                    width: self.width,
+                    height: self.height,
+                    found_width,
+                    found_height,
+                })
+            }
+        });
+        if let Err(e) = checked {
+            // The threads have gone past the failed frame: stop them, so that a retry reads
+            // this frame again (and fails again), as without them.
+            self.prefetch = None;
+            return Err(e);
+        }
         self.next += 1;
         Ok(Some(index))
     }
 }
 
-/// Decodes the image file `path` (frame `index`) to 8-bit luma.
-fn decode_gray(path: &Path, index: usize) -> Result<GrayImage> {
-    let reader = image::ImageReader::open(path)
-        .and_then(image::ImageReader::with_guessed_format)
-        .map_err(|e| io_error(path, &e))?;
-    let image = reader.decode().map_err(|e| Error::Decode {
+/// Reusable buffers of one decoding thread.
+#[derive(Debug, Default)]
+struct DecodeScratch {
+    /// 16-bit samples before they are scaled to 8 bits.
+    wide: Vec<u8>,
+}
+
+/// Bytes read from an image file at a time: few system calls, a small fraction of a frame.
+const FILE_BUFFER_BYTES: usize = 64 << 10;
+
+/// Decodes the image file `path` (frame `index`) to 8-bit luma into `frame`, reusing its
+/// buffer for 8- and 16-bit grayscale files.
+fn decode_gray_into(
+    path: &Path,
+    index: usize,
+    frame: &mut GrayImage,
+    scratch: &mut DecodeScratch,
+) -> Result<()> {
+    let bad = |message: String| Error::Decode {
         path: path.to_path_buf(),
-        message: format!("frame {index}: {e}"),
-    })?;
-    Ok(image.into_luma8())
+        message: format!("frame {index}: {message}"),
+    };
+    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+    let mut reader = image::ImageReader::new(BufReader::with_capacity(FILE_BUFFER_BYTES, file));
+    if let Ok(format) = image::ImageFormat::from_path(path) {
+        reader.set_format(format);
+    }
+    let reader = reader
+        .with_guessed_format()
+        .map_err(|e| io_error(path, &e))?;
+    let decoder = reader.into_decoder().map_err(|e| bad(e.to_string()))?;
+    let (w, h) = decoder.dimensions();
+    let total = decoder.total_bytes();
+    if total > MAX_DECODED_BYTES {
+        return Err(bad(format!("a {w}x{h} px image is too large to decode")));
+    }
+    let (pixels, total) = (w as usize * h as usize, total as usize);
+    match decoder.color_type() {
+        image::ColorType::L8 => {
+            let mut buf = std::mem::take(frame).into_raw();
+            buf.resize(pixels, 0);
+            decoder
+                .read_image(&mut buf)
+                .map_err(|e| bad(e.to_string()))?;
+            *frame = GrayImage::from_raw(w, h, buf)
+                .ok_or_else(|| bad("the decoder returned too few pixels".to_owned()))?;
+        }
+        image::ColorType::L16 => {
+            scratch.wide.resize(total, 0);
+            decoder
+                .read_image(&mut scratch.wide)
+                .map_err(|e| bad(e.to_string()))?;
+            if frame.dimensions() != (w, h) {
+                *frame = GrayImage::new(w, h);
+            }
+            // `read_image` writes native-endian samples; round(v / 257) as `image` scales.
+            for (dst, src) in frame.iter_mut().zip(scratch.wide.chunks_exact(2)) {
+                let v = u32::from(u16::from_ne_bytes([src[0], src[1]]));
+                *dst = ((v + 128) / 257) as u8;
+            }
+        }
+        _ => {
+            let image =
+                image::DynamicImage::from_decoder(decoder).map_err(|e| bad(e.to_string()))?;
+            *frame = image.into_luma8();
+        }
+    }
+    Ok(())
+}
+
+/// A decoded frame, or why it could not be.
+type Decoded = Result<GrayImage>;
+
+/// The threads decoding an image directory ahead of the reader.
+///
+/// Thread k decodes frames `start + k`, `start + k + N`, … and hands each over on its own
+/// channel with no slot (the hand-over waits for the reader), so the reader, taking the
+/// threads in turn, gets the frames in order. In exchange the reader gives the thread the
+/// buffer of the frame it replaces, into which the thread decodes its next frame: each thread
+/// holds one frame buffer, none is allocated per frame, and N threads keep N frames ready.
+struct Prefetch {
+    /// The first frame decoded ahead.
+    start: usize,
+    frames: Vec<Receiver<Decoded>>,
+    buffers: Vec<SyncSender<GrayImage>>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl Prefetch {
+    /// Starts `threads` threads (fewer when fewer frames remain) decoding `files[start..]`;
+    /// `None` when the system would not start them.
+    fn start(files: &Arc<[PathBuf]>, start: usize, threads: usize) -> Option<Self> {
+        let n = threads.min(files.len().saturating_sub(start)).max(1);
+        let mut prefetch = Self {
+            start,
+            frames: Vec::with_capacity(n),
+            buffers: Vec::with_capacity(n),
+            threads: Vec::with_capacity(n),
+        };
+        for k in 0..n {
+            let (frame_tx, frame_rx) = std::sync::mpsc::sync_channel(0);
+            let (buffer_tx, buffer_rx) = std::sync::mpsc::sync_channel(1);
+            let files = Arc::clone(files);
+            let spawned = std::thread::Builder::new()
+                .name(format!("ipmc-decode-{k}"))
+                .spawn(move || decode_ahead(&files, start + k, n, &frame_tx, &buffer_rx));
+            // Dropping `prefetch` stops the threads already started.
+            let Ok(handle) = spawned else { return None };
+            prefetch.frames.push(frame_rx);
+            prefetch.buffers.push(buffer_tx);
+            prefetch.threads.push(handle);
+        }
+        Some(prefetch)
+    }
+
+    /// Frame `index` (the next in order) into `frame`, whose previous buffer goes to the
+    /// thread that decoded this one.
+    fn take(&mut self, index: usize, frame: &mut GrayImage, path: &Path) -> Result<()> {
+        let k = (index - self.start) % self.frames.len();
+        match self.frames[k].recv() {
+            Ok(Ok(image)) => {
+                let previous = std::mem::replace(frame, image);
+                // Fails only when the thread has no frame left to decode.
+                let _ = self.buffers[k].try_send(previous);
+                Ok(())
+            }
+            Ok(Err(e)) => Err(e),
+            // The thread ended without a word: the decoder panicked on this file.
+            Err(_) => Err(Error::Decode {
+                path: path.to_path_buf(),
+                message: format!("frame {index}: the decoder failed (its thread stopped)"),
+            }),
+        }
+    }
+}
+
+impl Drop for Prefetch {
+    fn drop(&mut self) {
+        // Without the reader's ends of the channels, a thread's next hand-over (or wait for
+        // a buffer) fails and it returns, after at most the frame it is decoding.
+        self.frames.clear();
+        self.buffers.clear();
+        for handle in self.threads.drain(..) {
+            let _ = handle.join();
+        }
+    }
+}
+
+/// One decoding thread: frames `first`, `first + step`, … of `files`, each sent on `out` in
+/// exchange for a buffer from `buffers`, until the files end, a frame fails (its error is
+/// sent) or the reader is gone.
+fn decode_ahead(
+    files: &[PathBuf],
+    first: usize,
+    step: usize,
+    out: &SyncSender<Decoded>,
+    buffers: &Receiver<GrayImage>,
+) {
+    let mut scratch = DecodeScratch::default();
+    let mut frame = GrayImage::new(0, 0);
+    for index in (first..files.len()).step_by(step) {
+        let decoded = decode_gray_into(&files[index], index, &mut frame, &mut scratch);
+        let failed = decoded.is_err();
+        if out.send(decoded.map(|()| frame)).is_err() || failed {
+            return;
+        }
+        match buffers.recv() {
+            Ok(buffer) => frame = buffer,
+            Err(_) => return,
+        }
+    }
 }
 
 /// The file name of `path` as text (lossy), for sorting and messages.
@@ -412,15 +696,40 @@ impl Y4mColourspace {
 
 /// A YUV4MPEG2 (`.y4m`) stream: a header line, then per frame a `FRAME` line and the planes.
 ///
-/// The luma plane is read straight into the caller's frame; chroma is skipped through one
+/// The luma plane is read straight into a frame buffer; chroma is skipped through one
 /// scratch buffer allocated at open, so reading allocates nothing per frame. A clean end of
 /// stream at a frame boundary ends the sequence; a frame cut short is an error naming it.
+///
+/// **Reading ahead.** With [`SourceOptions::decode_threads`] ≥ 2 (the default on a multi-core
+/// machine) one thread reads the next frame while the caller works on the current one, into a
+/// second buffer that the two swap at each frame (double buffering); after an error every
+/// later read returns it again. Dropping the source stops the thread at its next hand-over,
+/// waiting for it when reading a file (at most one frame's read), not when reading standard
+/// input or another reader, so that a stalled pipe cannot hang the caller. With 1 the caller's
+/// thread reads, into the caller's buffer.
 pub struct Y4mSource {
+    name: PathBuf,
+    width: u32,
+    height: u32,
+    fps: Option<f64>,
+    colourspace: Y4mColourspace,
+    reading: Reading,
+}
+
+/// Where a [`Y4mSource`]'s frames are read.
+enum Reading {
+    /// On the caller's thread.
+    Here(Y4mFrames),
+    /// On a thread of its own, one frame ahead.
+    Ahead(ReadAhead),
+}
+
+/// The frames of a YUV4MPEG2 stream, after its header.
+struct Y4mFrames {
     name: PathBuf,
     reader: BufReader<Box<dyn Read + Send>>,
     width: u32,
     height: u32,
-    fps: Option<f64>,
     colourspace: Y4mColourspace,
     /// Bytes of the luma plane as stored (twice the pixels for mono16).
     luma_bytes: usize,
@@ -442,27 +751,36 @@ impl std::fmt::Debug for Y4mSource {
             .field("height", &self.height)
             .field("fps", &self.fps)
             .field("colourspace", &self.colourspace)
-            .field("next", &self.next)
+            .field("read_ahead", &matches!(self.reading, Reading::Ahead(_)))
             .finish_non_exhaustive()
     }
 }
 
 impl Y4mSource {
-    /// Opens a `.y4m` file, or standard input when `path` is `-`, and reads its header.
+    /// Opens a `.y4m` file, or standard input when `path` is `-`, and reads its header; reads
+    /// ahead with the default [`SourceOptions`].
     ///
     /// # Errors
     /// [`Error::Io`] if the file cannot be opened; those of [`Y4mSource::from_reader`].
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        Self::open_with(path, &SourceOptions::default())
+    }
+
+    /// [`Y4mSource::open`] with `options`.
+    ///
+    /// # Errors
+    /// As [`Y4mSource::open`]; [`SourceOptions::validate`]'s.
+    pub fn open_with(path: impl AsRef<Path>, options: &SourceOptions) -> Result<Self> {
         let path = path.as_ref();
         if path == Path::new("-") {
-            return Self::from_reader(std::io::stdin(), path);
+            return Self::from_reader_with(std::io::stdin(), path, options);
         }
         let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
-        Self::from_reader(file, path)
+        Self::start(file, path.to_path_buf(), options, true)
     }
 
     /// Reads a YUV4MPEG2 header from `reader`; `name` names the stream in errors (`-` for
-    /// standard input).
+    /// standard input). Reads ahead with the default [`SourceOptions`].
     ///
     /// # Errors
     /// [`Error::Decode`] for a missing or bad header (no `YUV4MPEG2` magic, no `W` or `H`, a bad
@@ -472,7 +790,31 @@ impl Y4mSource {
         reader: impl Read + Send + 'static,
         name: impl Into<PathBuf>,
     ) -> Result<Self> {
-        let name = name.into();
+        Self::from_reader_with(reader, name, &SourceOptions::default())
+    }
+
+    /// [`Y4mSource::from_reader`] with `options`.
+    ///
+    /// # Errors
+    /// As [`Y4mSource::from_reader`]; [`SourceOptions::validate`]'s; [`Error::Io`] when the
+    /// reading thread cannot be started.
+    pub fn from_reader_with(
+        reader: impl Read + Send + 'static,
+        name: impl Into<PathBuf>,
+        options: &SourceOptions,
+    ) -> Result<Self> {
+        Self::start(reader, name.into(), options, false)
+    }
+
+    /// Reads the header, then starts reading ahead if `options` ask for it (joining the thread
+    /// on drop if `wait_on_drop`).
+    fn start(
+        reader: impl Read + Send + 'static,
+        name: PathBuf,
+        options: &SourceOptions,
+        wait_on_drop: bool,
+    ) -> Result<Self> {
+        options.validate()?;
         let mut reader = BufReader::new(Box::new(reader) as Box<dyn Read + Send>);
         let bad = |message: String| Error::Decode {
             path: name.clone(),
@@ -539,12 +881,11 @@ impl Y4mSource {
         } else {
             rest_bytes
         };
-        Ok(Self {
-            name,
+        let frames = Y4mFrames {
+            name: name.clone(),
             reader,
             width,
             height,
-            fps,
             colourspace,
             luma_bytes,
             rest_bytes,
@@ -552,6 +893,19 @@ impl Y4mSource {
             line,
             next: 0,
             finished: false,
+        };
+        let reading = if options.decode_threads >= 2 {
+            Reading::Ahead(ReadAhead::start(frames, wait_on_drop)?)
+        } else {
+            Reading::Here(frames)
+        };
+        Ok(Self {
+            name,
+            width,
+            height,
+            fps,
+            colourspace,
+            reading,
         })
     }
 
@@ -559,7 +913,9 @@ impl Y4mSource {
     pub fn colourspace(&self) -> Y4mColourspace {
         self.colourspace
     }
+}
 
+impl Y4mFrames {
     /// A `Decode` error about frame `index`.
     fn frame_error(&self, index: usize, message: &str) -> Error {
         Error::Decode {
@@ -618,6 +974,17 @@ impl FrameSource for Y4mSource {
     }
 
     fn read_next_into(&mut self, frame: &mut GrayImage) -> Result<Option<usize>> {
+        match &mut self.reading {
+            Reading::Here(frames) => frames.read_next_into(frame),
+            Reading::Ahead(ahead) => ahead.read_next_into(frame),
+        }
+    }
+}
+
+impl Y4mFrames {
+    /// The next frame into `frame` (resized only when its size differs): its index, or `None`
+    /// at the end of the stream.
+    fn read_next_into(&mut self, frame: &mut GrayImage) -> Result<Option<usize>> {
         if self.finished {
             return Ok(None);
         }
@@ -670,6 +1037,116 @@ impl FrameSource for Y4mSource {
         }
         self.next += 1;
         Ok(Some(index))
+    }
+}
+
+/// A message of the reading thread: the next frame, the end, or an error.
+type Ahead = Result<Option<(usize, GrayImage)>>;
+
+/// The thread reading a YUV4MPEG2 stream one frame ahead (see [`Y4mSource`]).
+///
+/// It hands each frame over on a channel with no slot (the hand-over waits for the reader)
+/// and gets the buffer of the frame it replaces back, so two buffers alternate.
+struct ReadAhead {
+    frames: Option<Receiver<Ahead>>,
+    buffers: Option<SyncSender<GrayImage>>,
+    thread: Option<JoinHandle<()>>,
+    wait_on_drop: bool,
+    /// The stream's name and the next frame's index (for a thread that stopped unannounced).
+    name: PathBuf,
+    next: usize,
+    /// Set once the thread has said its last: the end (`Ok`) or an error, returned again.
+    over: Option<Result<()>>,
+}
+
+impl ReadAhead {
+    fn start(frames: Y4mFrames, wait_on_drop: bool) -> Result<Self> {
+        let name = frames.name.clone();
+        let (frame_tx, frame_rx) = std::sync::mpsc::sync_channel(0);
+        let (buffer_tx, buffer_rx) = std::sync::mpsc::sync_channel(1);
+        let thread = std::thread::Builder::new()
+            .name("ipmc-y4m-read".to_owned())
+            .spawn(move || read_ahead(frames, &frame_tx, &buffer_rx))
+            .map_err(|e| Error::Io {
+                path: name.clone(),
+                message: format!("cannot start the thread reading it: {e}"),
+            })?;
+        Ok(Self {
+            frames: Some(frame_rx),
+            buffers: Some(buffer_tx),
+            thread: Some(thread),
+            wait_on_drop,
+            name,
+            next: 0,
+            over: None,
+        })
+    }
+
+    fn read_next_into(&mut self, frame: &mut GrayImage) -> Result<Option<usize>> {
+        if let Some(over) = &self.over {
+            return over.clone().map(|()| None);
+        }
+        let Some(frames) = &self.frames else {
+            return Ok(None);
+        };
+        let message = frames.recv().unwrap_or_else(|_| {
+            // The thread ended without a word: it panicked.
+            Err(Error::Decode {
+                path: self.name.clone(),
+                message: format!("frame {}: the reading thread stopped", self.next),
+            })
+        });
+        match message {
+            Ok(Some((index, image))) => {
+                let previous = std::mem::replace(frame, image);
+                if let Some(buffers) = &self.buffers {
+                    // The thread waits for it; it fails only if the thread is gone.
+                    let _ = buffers.try_send(previous);
+                }
+                self.next = index + 1;
+                Ok(Some(index))
+            }
+            Ok(None) => {
+                self.over = Some(Ok(()));
+                Ok(None)
+            }
+            Err(e) => {
+                self.over = Some(Err(e.clone()));
+                Err(e)
+            }
+        }
+    }
+}
+
+impl Drop for ReadAhead {
+    fn drop(&mut self) {
+        // Without the reader's ends of the channels the thread returns at its next hand-over.
+        self.frames = None;
+        self.buffers = None;
+        if let Some(thread) = self.thread.take()
+            && self.wait_on_drop
+        {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// The reading thread: every frame of `frames` sent on `out` in exchange for a buffer from
+/// `buffers`, until the end, an error (both sent) or the reader is gone.
+fn read_ahead(mut frames: Y4mFrames, out: &SyncSender<Ahead>, buffers: &Receiver<GrayImage>) {
+    let mut frame = GrayImage::new(0, 0);
+    loop {
+        let message = frames
+            .read_next_into(&mut frame)
+            .map(|read| read.map(|index| (index, std::mem::take(&mut frame))));
+        let more = matches!(message, Ok(Some(_)));
+        if out.send(message).is_err() || !more {
+            return;
+        }
+        match buffers.recv() {
+            Ok(buffer) => frame = buffer,
+            Err(_) => return,
+        }
     }
 }
 
@@ -1037,6 +1514,176 @@ mod tests {
         );
     }
 
+    /// `n` frames of 24×16 in `dir` (`p_0.png` …), in the formats a lab's camera writes, in
+    /// turn: 8-bit gray PNG, 16-bit gray PNG, RGB PNG, BMP, TIFF, JPEG.
+    fn mixed_frames(dir: &TempDir, n: usize) -> Vec<PathBuf> {
+        (0..n)
+            .map(|i| {
+                let seed = (i * 37) as u32;
+                let gray = GrayImage::from_fn(24, 16, |x, y| Luma([(x * 9 + y * 5 + seed) as u8]));
+                let ext = ["png", "png", "png", "bmp", "tif", "jpg"][i % 6];
+                let path = dir.join(&format!("p_{i}.{ext}"));
+                match i % 6 {
+                    1 => ImageBuffer::<Luma<u16>, Vec<u16>>::from_fn(24, 16, |x, y| {
+                        Luma([(x * 2711 + y * 1013 + seed * 97) as u16])
+                    })
+                    .save(&path)
+                    .unwrap(),
+                    2 | 3 => RgbImage::from_fn(24, 16, |x, y| {
+                        Rgb([(x * 9 + seed) as u8, (y * 13) as u8, (x + y + seed) as u8])
+                    })
+                    .save(&path)
+                    .unwrap(),
+                    _ => gray.save(&path).unwrap(),
+                }
+                path
+            })
+            .collect()
+    }
+
+    fn open_threads(dir: &TempDir, threads: usize) -> ImageSequence {
+        ImageSequence::open_with(
+            &dir.0,
+            &SourceOptions {
+                decode_threads: threads,
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn decoding_ahead_gives_the_same_frames_in_order() {
+        let dir = TempDir::new("prefetch");
+        let files = mixed_frames(&dir, 23);
+        // What `image` itself makes of each file: the reused-buffer paths must agree.
+        let expected: Vec<GrayImage> = files
+            .iter()
+            .map(|f| image::open(f).unwrap().into_luma8())
+            .collect();
+        for threads in [1, 2, 3, 8, 64] {
+            let mut seq = open_threads(&dir, threads);
+            assert_eq!(seq.decode_threads(), threads);
+            assert!(read_all(&mut seq) == expected, "{threads} threads");
+            assert_eq!(seq.read_next_into(&mut GrayImage::new(0, 0)).unwrap(), None);
+        }
+        assert!(matches!(
+            ImageSequence::open_with(&dir.0, &SourceOptions { decode_threads: 0 }),
+            Err(Error::InvalidParameter {
+                name: "decode_threads",
+                ..
+            })
+        ));
+        assert!(SourceOptions::default().decode_threads >= 1);
+    }
+
+    #[test]
+    fn sixteen_bit_gray_scales_as_image_does() {
+        let dir = TempDir::new("deep");
+        // Every 16-bit value once.
+        let deep: ImageBuffer<Luma<u16>, Vec<u16>> =
+            ImageBuffer::from_fn(256, 256, |x, y| Luma([(y * 256 + x) as u16]));
+        deep.save(dir.join("deep.png")).unwrap();
+        let mut frame = GrayImage::new(0, 0);
+        let mut scratch = DecodeScratch::default();
+        decode_gray_into(&dir.join("deep.png"), 0, &mut frame, &mut scratch).unwrap();
+        let via_image = image::DynamicImage::ImageLuma16(deep).into_luma8();
+        assert!(frame == via_image);
+    }
+
+    #[test]
+    fn one_thread_reuses_the_callers_buffer() {
+        let dir = TempDir::new("reuse");
+        for i in 0..4 {
+            gradient(i).save(dir.join(&format!("r_{i}.png"))).unwrap();
+        }
+        let mut seq = open_threads(&dir, 1);
+        let mut frame = GrayImage::new(0, 0);
+        seq.read_next_into(&mut frame).unwrap();
+        let buffer = frame.as_ptr();
+        for i in 1..4 {
+            assert_eq!(seq.read_next_into(&mut frame).unwrap(), Some(i));
+            assert_eq!(frame, gradient(i as u8));
+            assert_eq!(
+                frame.as_ptr(),
+                buffer,
+                "frame {i} was decoded into a new buffer"
+            );
+        }
+    }
+
+    #[test]
+    fn a_bad_file_mid_sequence_is_reported_in_order() {
+        let dir = TempDir::new("corrupt");
+        let files = mixed_frames(&dir, 14);
+        // Frame 7 truncated (a 16-bit PNG cut in half), frame 10 of another size.
+        let bytes = std::fs::read(&files[7]).unwrap();
+        std::fs::write(&files[7], &bytes[..bytes.len() / 2]).unwrap();
+        for threads in [1, 2, 3, 5] {
+            let mut seq = open_threads(&dir, threads);
+            let mut frame = GrayImage::new(0, 0);
+            for i in 0..7 {
+                assert_eq!(
+                    seq.read_next_into(&mut frame).unwrap(),
+                    Some(i),
+                    "{threads}"
+                );
+            }
+            // The error names the file and the frame, and a retry fails the same way.
+            for _ in 0..2 {
+                match seq.read_next_into(&mut frame) {
+                    Err(Error::Decode { path, message }) => {
+                        assert_eq!(path, files[7], "{threads} threads");
+                        assert!(message.contains("frame 7"), "{message}");
+                    }
+                    other => panic!("{threads} threads: {other:?}"),
+                }
+            }
+        }
+        std::fs::write(&files[7], &bytes).unwrap();
+        GrayImage::new(5, 5).save(&files[10]).unwrap();
+        for threads in [1, 2, 4] {
+            let mut seq = open_threads(&dir, threads);
+            let mut frame = GrayImage::new(0, 0);
+            for i in 0..10 {
+                assert_eq!(
+                    seq.read_next_into(&mut frame).unwrap(),
+                    Some(i),
+                    "{threads}"
+                );
+            }
+            assert!(matches!(
+                seq.read_next_into(&mut frame),
+                Err(Error::FrameSize { path, found_width: 5, .. }) if path == files[10]
+            ));
+        }
+    }
+
+    #[test]
+    fn dropping_mid_stream_stops_the_threads() {
+        let dir = TempDir::new("drop");
+        mixed_frames(&dir, 40);
+        let (done_tx, done_rx) = std::sync::mpsc::channel();
+        let dir_path = dir.0.clone();
+        std::thread::spawn(move || {
+            let options = SourceOptions { decode_threads: 4 };
+            // Dropped before reading, after the first frame (the threads fill their slots
+            // and wait), and in the middle.
+            for reads in [0, 1, 2, 9] {
+                let mut seq = ImageSequence::open_with(&dir_path, &options).unwrap();
+                let mut frame = GrayImage::new(0, 0);
+                for _ in 0..reads {
+                    seq.read_next_into(&mut frame).unwrap();
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+                drop(seq);
+            }
+            done_tx.send(()).unwrap();
+        });
+        done_rx
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .expect("dropping an ImageSequence mid-stream hangs");
+    }
+
     #[test]
     fn read_next_allocates_a_frame() {
         let dir = TempDir::new("next");
@@ -1061,8 +1708,17 @@ mod tests {
         out
     }
 
+    /// A Y4M source read on the calling thread (the buffer tests below rely on it).
     fn y4m_source(bytes: Vec<u8>) -> Result<Y4mSource> {
-        Y4mSource::from_reader(Cursor::new(bytes), "clip.y4m")
+        y4m_source_with(bytes, 1)
+    }
+
+    fn y4m_source_with(bytes: Vec<u8>, decode_threads: usize) -> Result<Y4mSource> {
+        Y4mSource::from_reader_with(
+            Cursor::new(bytes),
+            "clip.y4m",
+            &SourceOptions { decode_threads },
+        )
     }
 
     fn planes(n: usize, len: usize) -> Vec<Vec<u8>> {
@@ -1191,6 +1847,119 @@ mod tests {
             message.contains("frame 1") && message.contains("FRAME"),
             "{message}"
         );
+    }
+
+    /// Every read of `src` until the end or the first error: (index, luma) or the error.
+    fn y4m_reads(src: &mut Y4mSource) -> Vec<Result<(usize, Vec<u8>)>> {
+        let mut frame = GrayImage::new(0, 0);
+        let mut out = Vec::new();
+        loop {
+            match src.read_next_into(&mut frame) {
+                Ok(Some(i)) => out.push(Ok((i, frame.as_raw().clone()))),
+                Ok(None) => return out,
+                Err(e) => {
+                    out.push(Err(e));
+                    return out;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn y4m_reading_ahead_reads_the_same() {
+        let luma = planes(4, 5 * 3);
+        let mut streams = vec![
+            y4m("YUV4MPEG2 W5 H3 Cmono", &luma, 0),
+            y4m("YUV4MPEG2 W5 H3 C420jpeg", &luma, 12),
+            y4m("YUV4MPEG2 W5 H3", &[], 12),
+        ];
+        let full = y4m("YUV4MPEG2 W5 H3 C420", &luma, 12);
+        // Cut inside frame 2's FRAME line, luma and chroma; garbage for frame 3.
+        let frame_2 = "YUV4MPEG2 W5 H3 C420\n".len() + 2 * ("FRAME\n".len() + 15 + 12) + 5;
+        for cut in [frame_2 + 2, frame_2 + 5 + 10, frame_2 + 5 + 15 + 6] {
+            streams.push(full[..cut].to_vec());
+        }
+        let mut junk = y4m("YUV4MPEG2 W5 H3 Cmono", &luma[..3], 0);
+        junk.extend_from_slice(b"JUNK\n");
+        streams.push(junk);
+        for bytes in streams {
+            let here = y4m_reads(&mut y4m_source(bytes.clone()).unwrap());
+            let mut src = y4m_source_with(bytes, 2).unwrap();
+            assert!(format!("{src:?}").contains("read_ahead: true"));
+            let ahead = y4m_reads(&mut src);
+            assert_eq!(ahead, here);
+            // The end, or the error, again.
+            let again = src.read_next_into(&mut GrayImage::new(0, 0));
+            match here.last() {
+                Some(Err(e)) => assert_eq!(again.as_ref(), Err(e)),
+                _ => assert_eq!(again, Ok(None)),
+            }
+        }
+    }
+
+    #[test]
+    fn y4m_reading_ahead_swaps_two_buffers() {
+        let luma = planes(8, 4 * 2);
+        let mut src = y4m_source_with(y4m("YUV4MPEG2 W4 H2 Cmono", &luma, 0), 3).unwrap();
+        let mut frame = GrayImage::new(4, 2);
+        let mut buffers = vec![frame.as_ptr()];
+        for l in &luma {
+            src.read_next_into(&mut frame).unwrap().unwrap();
+            assert_eq!(frame.as_raw(), l);
+            if !buffers.contains(&frame.as_ptr()) {
+                buffers.push(frame.as_ptr());
+            }
+        }
+        assert_eq!(buffers.len(), 2, "one buffer per frame, not two in turn");
+    }
+
+    /// Serves `bytes`, then blocks forever: a pipe whose writer stalled.
+    struct StalledPipe(Cursor<Vec<u8>>, std::sync::mpsc::Receiver<()>);
+
+    impl Read for StalledPipe {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            match self.0.read(buf)? {
+                0 => {
+                    // Never sent: wait until the test ends.
+                    let _ = self.1.recv();
+                    Ok(0)
+                }
+                n => Ok(n),
+            }
+        }
+    }
+
+    #[test]
+    fn y4m_dropping_mid_stream_does_not_hang() {
+        let dir = TempDir::new("y4m-drop");
+        let luma = planes(6, 4 * 2);
+        let clip = dir.join("clip.y4m");
+        std::fs::write(&clip, y4m("YUV4MPEG2 W4 H2 Cmono", &luma, 0)).unwrap();
+        let bytes = y4m("YUV4MPEG2 W4 H2 Cmono", &luma[..2], 0);
+        let (done_tx, done_rx) = std::sync::mpsc::channel();
+        let (_never_tx, never_rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let options = SourceOptions { decode_threads: 2 };
+            for reads in [0, 1, 3] {
+                let mut src = Y4mSource::open_with(&clip, &options).unwrap();
+                let mut frame = GrayImage::new(0, 0);
+                for _ in 0..reads {
+                    src.read_next_into(&mut frame).unwrap();
+                }
+                drop(src);
+            }
+            // The thread reading a stalled pipe is left to end with it.
+            let pipe = StalledPipe(Cursor::new(bytes), never_rx);
+            let mut src = Y4mSource::from_reader_with(pipe, "-", &options).unwrap();
+            let mut frame = GrayImage::new(0, 0);
+            src.read_next_into(&mut frame).unwrap();
+            src.read_next_into(&mut frame).unwrap();
+            drop(src);
+            done_tx.send(()).unwrap();
+        });
+        done_rx
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .expect("dropping a Y4mSource mid-stream hangs");
     }
 
     #[test]
