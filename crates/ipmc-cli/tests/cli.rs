@@ -509,6 +509,60 @@ fn track_reads_y4m_from_stdin() {
 }
 
 #[test]
+fn track_decode_threads_and_spool_dir_change_no_row() {
+    let dir = scene();
+    let frames = dir.join("frames");
+    let spool_dir = tmp("spool");
+    std::fs::create_dir_all(&spool_dir).unwrap();
+    let mut csvs = Vec::new();
+    for threads in ["1", "3"] {
+        let csv = tmp(&format!("tip_threads_{threads}.csv"));
+        let out = ipmc(&[
+            "track",
+            "--frames",
+            frames.to_str().unwrap(),
+            "--decode-threads",
+            threads,
+            "--spool-dir",
+            spool_dir.to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+            "--json",
+        ]);
+        let v = json_of(&out);
+        assert_eq!(v["decode_threads"].to_string(), threads);
+        assert!(v["frames_per_s"].as_f64().unwrap() > 0.0);
+        csvs.push(std::fs::read_to_string(&csv).unwrap());
+    }
+    assert_eq!(csvs[0], csvs[1]);
+    // The learning frames' spool is gone with the run.
+    assert_eq!(std::fs::read_dir(&spool_dir).unwrap().count(), 0);
+
+    let csv = tmp("tip_threads_bad.csv");
+    let zero = ipmc(&[
+        "track",
+        "--frames",
+        frames.to_str().unwrap(),
+        "--decode-threads",
+        "0",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(!zero.status.success());
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--decode-threads"));
+    let missing = ipmc(&[
+        "track",
+        "--frames",
+        frames.to_str().unwrap(),
+        "--spool-dir",
+        "/no/such/dir",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert_one_line_error(&missing, "/no/such/dir");
+}
+
+#[test]
 fn track_errors_name_the_file() {
     let dir = scene();
     let frames = dir.join("frames");
