@@ -135,7 +135,7 @@ pub(crate) struct TrackArgs {
     #[arg(long)]
     overlay: Option<PathBuf>,
     /// Threads reading and decoding frames ahead of the tracker (default: one per core). An
-    /// image directory is decoded N files at a time, each thread at most two frames ahead; a
+    /// image directory is decoded N files at a time, each thread one frame ahead; a
     /// .y4m stream is read by one thread ahead when N ≥ 2. 1 decodes on the tracker's thread.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1024))]
     decode_threads: Option<u32>,

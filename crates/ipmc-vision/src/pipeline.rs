@@ -93,36 +93,130 @@ pub struct TrackSummary {
     pub learn_s: f64,
     /// The route at the end of the run (it grows when the strip leaves it).
     pub route: Route,
-    /// Processing time per frame (s), decoding excluded.
-    pub process_s: Vec<f64>,
-    /// Time the source took to hand each frame over (s); see [`FrameRecord::decode_s`].
-    pub decode_s: Vec<f64>,
+    /// Processing time per frame, decoding excluded.
+    pub process: TimeStats,
+    /// Time the source took to hand each frame over; see [`FrameRecord::decode_s`].
+    pub decode: TimeStats,
 }
 
 impl TrackSummary {
-    /// The `q`-quantile (0..=1) of the processing time per frame, in milliseconds.
+    /// The `q`-quantile (0..=1) of the processing time per frame, in milliseconds (NaN before
+    /// the first frame); see [`TimeStats::quantile_s`].
     pub fn process_ms_quantile(&self, q: f64) -> f64 {
-        quantile_ms(&self.process_s, q)
+        1e3 * self.process.quantile_s(q)
     }
 
     /// Mean time per frame the source took to hand it over (decoding, or waiting for the
-    /// threads decoding ahead), in milliseconds.
+    /// threads decoding ahead), in milliseconds; 0 before the first frame.
     pub fn decode_ms_mean(&self) -> f64 {
-        if self.decode_s.is_empty() {
+        if self.decode.is_empty() {
             return 0.0;
         }
-        1e3 * self.decode_s.iter().sum::<f64>() / self.decode_s.len() as f64
+        1e3 * self.decode.mean_s()
     }
 }
 
-fn quantile_ms(v: &[f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
+/// Smallest time [`TimeStats`] tells apart (s); shorter ones count as this.
+const TIME_MIN_S: f64 = 1e-8;
+/// Width of a [`TimeStats`] bin: each is 1 % longer than the one before.
+const TIME_BIN_RATIO: f64 = 1.01;
+/// Bins from [`TIME_MIN_S`] to 1000 s; longer times go into the last.
+const TIME_BINS: usize = 2546;
+
+/// Per-frame times in constant memory, however long the run: their count, sum, extremes and a
+/// histogram of 1 %-wide logarithmic bins from 10 ns to 1000 s (20 kB) for the quantiles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimeStats {
+    count: u64,
+    sum_s: f64,
+    min_s: f64,
+    max_s: f64,
+    bins: Box<[u64]>,
+}
+
+impl Default for TimeStats {
+    fn default() -> Self {
+        Self {
+            count: 0,
+            sum_s: 0.0,
+            min_s: f64::INFINITY,
+            max_s: 0.0,
+            bins: vec![0; TIME_BINS].into_boxed_slice(),
+        }
     }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let i = ((q.clamp(0.0, 1.0) * (s.len() - 1) as f64).round()) as usize;
-    1e3 * s[i]
+}
+
+impl TimeStats {
+    /// No time yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a time (s); a negative or NaN one counts as 0.
+    pub fn push(&mut self, t_s: f64) {
+        let t = if t_s > 0.0 { t_s } else { 0.0 };
+        self.count += 1;
+        self.sum_s += t;
+        self.min_s = self.min_s.min(t);
+        self.max_s = self.max_s.max(t);
+        let bin = ((t.max(TIME_MIN_S) / TIME_MIN_S).ln() / TIME_BIN_RATIO.ln()) as usize;
+        self.bins[bin.min(TIME_BINS - 1)] += 1;
+    }
+
+    /// Times added.
+    pub fn len(&self) -> usize {
+        self.count as usize
+    }
+
+    /// True before the first time.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// The sum of the times (s).
+    pub fn sum_s(&self) -> f64 {
+        self.sum_s
+    }
+
+    /// The mean time (s); NaN when empty.
+    pub fn mean_s(&self) -> f64 {
+        self.sum_s / self.count as f64
+    }
+
+    /// The longest time (s); NaN when empty.
+    pub fn max_s(&self) -> f64 {
+        if self.is_empty() {
+            f64::NAN
+        } else {
+            self.max_s
+        }
+    }
+
+    /// The `q`-quantile (0..=1) of the times (s): the `round(q·(n − 1))`-th shortest of the
+    /// `n` times to within 1 % (the geometric middle of its bin, kept within the shortest and
+    /// the longest time, which are exact: q = 0 and 1 give them); NaN when empty.
+    pub fn quantile_s(&self, q: f64) -> f64 {
+        if self.is_empty() {
+            return f64::NAN;
+        }
+        let q = if q.is_nan() { 0.5 } else { q.clamp(0.0, 1.0) };
+        let rank = (q * (self.count - 1) as f64).round() as u64;
+        if rank == 0 {
+            return self.min_s;
+        }
+        if rank == self.count - 1 {
+            return self.max_s;
+        }
+        let mut below = 0u64;
+        for (i, &n) in self.bins.iter().enumerate() {
+            below += n;
+            if below > rank {
+                let middle = TIME_MIN_S * TIME_BIN_RATIO.powf(i as f64 + 0.5);
+                return middle.clamp(self.min_s, self.max_s);
+            }
+        }
+        self.max_s
+    }
 }
 
 /// Tracks every frame of `source`: learns the route from the first frames (see
@@ -178,7 +272,8 @@ pub fn track_source(
         Some(dir) => Spool::new(dir)?,
         None => Spool::new(std::env::temp_dir())?,
     };
-    let mut decode_s = Vec::new();
+    // The learning frames' decoding times, for their records when they are tracked.
+    let mut learn_decode_s = Vec::new();
     let mut frame = GrayImage::new(0, 0);
     let mut ended = false;
     let min_frames = (AUTO_MIN_LEARN_S * fps_hz).ceil() as usize;
@@ -189,7 +284,7 @@ pub fn track_source(
             ended = true;
             break;
         };
-        decode_s.push(t0.elapsed().as_secs_f64());
+        learn_decode_s.push(t0.elapsed().as_secs_f64());
         learner.push(&frame)?;
         spool.push(&frame)?;
         if options.learn == LearnLength::Auto && learner.is_complete(min_frames, settle_frames) {
@@ -198,10 +293,11 @@ pub fn track_source(
     }
     let learn_frames = learner.len();
     let route = learner.finish(&mut spool)?;
-    let learn_s = learn_start.elapsed().as_secs_f64() - decode_s.iter().sum::<f64>();
+    let learn_s = learn_start.elapsed().as_secs_f64() - learn_decode_s.iter().sum::<f64>();
     let mut tracker = Tracker::new(route, options.tracker)?;
 
-    let mut process_s = Vec::with_capacity(decode_s.len());
+    let mut process_s = TimeStats::new();
+    let mut decode_s = TimeStats::new();
     let (mut lost, mut predicted) = (0, 0);
     let mut index = 0;
     let mut step = |tracker: &mut Tracker, img: &GrayImage, index: usize, decode: f64| {
@@ -211,6 +307,7 @@ pub fn track_source(
         let measurement = tracker.track(img, t_s, current);
         let process = t0.elapsed().as_secs_f64();
         process_s.push(process);
+        decode_s.push(decode);
         match measurement.status {
             Status::Lost => lost += 1,
             Status::Predicted => predicted += 1,
@@ -225,9 +322,9 @@ pub fn track_source(
         };
         sink(&record, img, tracker)
     };
-    spool.replay(1, |i, img| step(&mut tracker, img, i, decode_s[i]))?;
+    spool.replay(1, |i, img| step(&mut tracker, img, i, learn_decode_s[i]))?;
     index += spool.len();
-    drop(spool);
+    drop((spool, learn_decode_s));
     while !ended {
         let t0 = Instant::now();
         if source.read_next_into(&mut frame)?.is_none() {
@@ -235,7 +332,6 @@ pub fn track_source(
             continue;
         }
         let decode = t0.elapsed().as_secs_f64();
-        decode_s.push(decode);
         step(&mut tracker, &frame, index, decode)?;
         index += 1;
     }
@@ -261,8 +357,8 @@ pub fn track_source(
         learn_frames,
         learn_s,
         route: tracker.route().clone(),
-        process_s,
-        decode_s,
+        process: process_s,
+        decode: decode_s,
     })
 }
 
@@ -270,5 +366,50 @@ fn too_few(path: &Path, rows: usize, frame: usize) -> Error {
     Error::FramesMismatch {
         path: PathBuf::from(path),
         message: format!("{rows} rows, but there is a frame {frame} (0-based): one row per frame"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_stats_quantiles_within_one_percent() {
+        let mut stats = TimeStats::new();
+        assert!(stats.is_empty() && stats.quantile_s(0.5).is_nan() && stats.max_s().is_nan());
+        // 10 000 times from 20 µs to 40 ms, spread unevenly.
+        let mut times: Vec<f64> = (0..10_000u64)
+            .map(|i| 2e-5 * (1.0 + ((i * 7919) % 10_000) as f64 / 5.0))
+            .collect();
+        for &t in &times {
+            stats.push(t);
+        }
+        times.sort_by(f64::total_cmp);
+        assert_eq!(stats.len(), 10_000);
+        approx::assert_relative_eq!(
+            stats.mean_s(),
+            times.iter().sum::<f64>() / 1e4,
+            max_relative = 1e-12
+        );
+        for q in [0.0, 0.01, 0.25, 0.5, 0.9, 0.95, 0.999, 1.0] {
+            let exact = times[(q * 9999.0_f64).round() as usize];
+            let got = stats.quantile_s(q);
+            assert!(
+                (got / exact - 1.0).abs() <= 0.006,
+                "q {q}: {got} vs {exact}"
+            );
+        }
+        // The extremes are exact.
+        assert_eq!(stats.quantile_s(0.0).to_bits(), times[0].to_bits());
+        assert_eq!(stats.quantile_s(1.0).to_bits(), times[9999].to_bits());
+        assert_eq!(stats.max_s().to_bits(), times[9999].to_bits());
+        // Out-of-range and odd inputs fall into the end bins.
+        stats.push(-1.0);
+        stats.push(f64::NAN);
+        stats.push(1e6);
+        assert_eq!(stats.len(), 10_003);
+        assert_eq!(stats.quantile_s(0.0).to_bits(), 0.0f64.to_bits());
+        assert_eq!(stats.quantile_s(1.0).to_bits(), 1e6f64.to_bits());
+        assert_eq!(stats.bins.len(), TIME_BINS);
     }
 }
