@@ -7,8 +7,9 @@
 //! precisely and faster, and tells you when it could not see the strip.
 //!
 //! - [`source`]: frames in — image directories ([`source::ImageSequence`]: PNG, JPEG, TIFF,
-//!   BMP, natural order, 8/16-bit, colour → gray) and YUV4MPEG2 video
-//!   ([`source::Y4mSource`], a file or stdin); [`source::Timestamps`].
+//!   BMP, natural order, 8/16-bit, colour → gray; decoded ahead on every core) and YUV4MPEG2
+//!   video ([`source::Y4mSource`], a file or stdin; read one frame ahead on a thread of its
+//!   own), in bounded memory ([`source::SourceOptions`]); [`source::Timestamps`].
 //! - [`signals`]: the drive recorded beside the frames ([`signals::Signals`]:
 //!   `t_s,voltage_v,current_ma`).
 //! - [`detect`]: the detector — feature edges in a [`detect::Window`] only, then the sub-pixel

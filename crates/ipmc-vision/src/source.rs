@@ -11,6 +11,12 @@
 //! [`open_frames`] picks one from a path. [`Timestamps`] gives each frame its time, from a frame
 //! rate or from a `timestamps.csv` with a `t_s` column.
 //!
+//! **Off the critical path.** Decoding a 1080p PNG takes ~6–8 ms, tracking it ~0.1 ms: by
+//! default ([`SourceOptions`], [`open_frames_with`]) an image directory is decoded by one
+//! thread per core, each one frame ahead of the caller, and a Y4M stream is read one frame
+//! ahead by a thread of its own. Either holds a few frames at a time (one per thread, plus the
+//! caller's), however long the recording.
+//!
 //! **Pixel convention.** The centre of pixel column `c` is at `x = c` and the centre of row `r`
 //! at `y = r` (0-based), with `y` pointing down; pixel `(c, r)` covers `[c − ½, c + ½] ×
 //! [r − ½, r + ½]`. Every position in px in this crate uses it.
