@@ -135,8 +135,8 @@ pub(crate) struct TrackArgs {
     #[arg(long)]
     overlay: Option<PathBuf>,
     /// Threads reading and decoding frames ahead of the tracker (default: one per core). An
-    /// image directory is decoded N files at a time, each thread one frame ahead; a
-    /// .y4m stream is read by one thread ahead when N ≥ 2. 1 decodes on the tracker's thread.
+    /// image directory is decoded N files at a time, a .y4m stream is read by one thread
+    /// when N ≥ 2, each thread at most two frames ahead. 1 decodes on the tracker's thread.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1024))]
     decode_threads: Option<u32>,
     /// Directory of the temporary file that holds the learning frames while the route is
@@ -444,7 +444,14 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             }
             Ok(())
         },
-    )?;
+    )
+    .map_err(|e| match e {
+        // A full disk or a missing directory: say where else the spool can go.
+        vision::Error::Spool { .. } => {
+            CliError(format!("{e} (choose a directory with --spool-dir)"))
+        }
+        e => e.into(),
+    })?;
     writer.flush().map_err(&out_err)?;
     // End to end: reading, learning, tracking and writing, as the user waits for it.
     let frames_per_s = summary.frames as f64 / started.elapsed().as_secs_f64();

@@ -560,6 +560,7 @@ fn track_decode_threads_and_spool_dir_change_no_row() {
         csv.to_str().unwrap(),
     ]);
     assert_one_line_error(&missing, "/no/such/dir");
+    assert_one_line_error(&missing, "--spool-dir");
 }
 
 #[test]

@@ -13,9 +13,9 @@
 //!
 //! **Off the critical path.** Decoding a 1080p PNG takes ~6–8 ms, tracking it ~0.1 ms: by
 //! default ([`SourceOptions`], [`open_frames_with`]) an image directory is decoded by one
-//! thread per core, each one frame ahead of the caller, and a Y4M stream is read one frame
-//! ahead by a thread of its own. Either holds a few frames at a time (one per thread, plus the
-//! caller's), however long the recording.
+//! thread per core, and a Y4M stream is read ahead by a thread of its own, each thread at most
+//! two frames ahead of the caller. Either holds a few frames at a time (two per thread, plus
+//! the caller's), however long the recording.
 //!
 //! **Pixel convention.** The centre of pixel column `c` is at `x = c` and the centre of row `r`
 //! at `y = r` (0-based), with `y` pointing down; pixel `(c, r)` covers `[c − ½, c + ½] ×
@@ -50,7 +50,7 @@ use std::cmp::Ordering;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, SyncSender};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::thread::JoinHandle;
 
 pub use image::GrayImage;
@@ -196,10 +196,11 @@ const MAX_DECODED_BYTES: u64 = 512 << 20;
 ///
 /// **Decoding ahead.** With [`SourceOptions::decode_threads`] = N ≥ 2 (the default: one per
 /// core), N threads decode the frames after the one being read, thread k the frames
-/// ≡ k (mod N), each one frame ahead of the caller (N frames ready, one buffer per thread),
-/// so that tracking does not wait for the decoder and decoding runs on every core. Frames,
-/// and errors, still arrive in order; the threads stop when the sequence is dropped. With N = 1
-/// each frame is decoded on the calling thread when it is read.
+/// ≡ k (mod N), each at most two frames ahead (one ready, one in decoding: 2N frame buffers
+/// in all, none allocated per frame), so that tracking does not wait for the decoder and
+/// decoding runs on every core. Frames, and errors, still arrive in order; the threads stop
+/// when the sequence is dropped (each after the file it is decoding). With N = 1 each frame
+/// is decoded on the calling thread when it is read.
 ///
 /// 8- and 16-bit grayscale files are decoded into reused buffers (no allocation per frame
 /// besides the decoder's own state); colour files are converted to luma through one image
@@ -465,22 +466,14 @@ fn decode_gray_into(
     Ok(())
 }
 
-/// A decoded frame, or why it could not be.
-type Decoded = Result<GrayImage>;
-
 /// The threads decoding an image directory ahead of the reader.
 ///
-/// Thread k decodes frames `start + k`, `start + k + N`, … and hands each over on its own
-/// channel with no slot (the hand-over waits for the reader), so the reader, taking the
-/// threads in turn, gets the frames in order. In exchange the reader gives the thread the
-/// buffer of the frame it replaces, into which the thread decodes its next frame: each thread
-/// holds one frame buffer, none is allocated per frame, and N threads keep N frames ready.
+/// Thread k decodes frames `start + k`, `start + k + N`, … (a [`Producer`] each), so the
+/// reader, taking the threads in turn, gets the frames in order.
 struct Prefetch {
     /// The first frame decoded ahead.
     start: usize,
-    frames: Vec<Receiver<Decoded>>,
-    buffers: Vec<SyncSender<GrayImage>>,
-    threads: Vec<JoinHandle<()>>,
+    threads: Vec<Producer>,
 }
 
 impl Prefetch {
@@ -488,82 +481,37 @@ impl Prefetch {
     /// `None` when the system would not start them.
     fn start(files: &Arc<[PathBuf]>, start: usize, threads: usize) -> Option<Self> {
         let n = threads.min(files.len().saturating_sub(start)).max(1);
-        let mut prefetch = Self {
-            start,
-            frames: Vec::with_capacity(n),
-            buffers: Vec::with_capacity(n),
-            threads: Vec::with_capacity(n),
-        };
+        let mut producers = Vec::with_capacity(n);
         for k in 0..n {
-            let (frame_tx, frame_rx) = std::sync::mpsc::sync_channel(0);
-            let (buffer_tx, buffer_rx) = std::sync::mpsc::sync_channel(1);
             let files = Arc::clone(files);
-            let spawned = std::thread::Builder::new()
-                .name(format!("ipmc-decode-{k}"))
-                .spawn(move || decode_ahead(&files, start + k, n, &frame_tx, &buffer_rx));
-            // Dropping `prefetch` stops the threads already started.
-            let Ok(handle) = spawned else { return None };
-            prefetch.frames.push(frame_rx);
-            prefetch.buffers.push(buffer_tx);
-            prefetch.threads.push(handle);
+            let mut indices = (start + k..files.len()).step_by(n);
+            let mut scratch = DecodeScratch::default();
+            let producer = Producer::spawn(format!("ipmc-decode-{k}"), true, move |frame| {
+                let Some(index) = indices.next() else {
+                    return Ok(None);
+                };
+                decode_gray_into(&files[index], index, frame, &mut scratch).map(|()| Some(index))
+            });
+            // Dropping `producers` stops the threads already started.
+            producers.push(producer.ok()?);
         }
-        Some(prefetch)
+        Some(Self {
+            start,
+            threads: producers,
+        })
     }
 
-    /// Frame `index` (the next in order) into `frame`, whose previous buffer goes to the
-    /// thread that decoded this one.
+    /// Frame `index` (the next in order) into `frame`.
     fn take(&mut self, index: usize, frame: &mut GrayImage, path: &Path) -> Result<()> {
-        let k = (index - self.start) % self.frames.len();
-        match self.frames[k].recv() {
-            Ok(Ok(image)) => {
-                let previous = std::mem::replace(frame, image);
-                // Fails only when the thread has no frame left to decode.
-                let _ = self.buffers[k].try_send(previous);
-                Ok(())
-            }
-            Ok(Err(e)) => Err(e),
-            // The thread ended without a word: the decoder panicked on this file.
-            Err(_) => Err(Error::Decode {
+        let k = (index - self.start) % self.threads.len();
+        match self.threads[k].take(frame) {
+            Some(Ok(Some(i))) if i == index => Ok(()),
+            Some(Err(e)) => Err(e),
+            // The thread ended early or out of turn: it panicked on this file.
+            _ => Err(Error::Decode {
                 path: path.to_path_buf(),
                 message: format!("frame {index}: the decoder failed (its thread stopped)"),
             }),
-        }
-    }
-}
-
-impl Drop for Prefetch {
-    fn drop(&mut self) {
-        // Without the reader's ends of the channels, a thread's next hand-over (or wait for
-        // a buffer) fails and it returns, after at most the frame it is decoding.
-        self.frames.clear();
-        self.buffers.clear();
-        for handle in self.threads.drain(..) {
-            let _ = handle.join();
-        }
-    }
-}
-
-/// One decoding thread: frames `first`, `first + step`, … of `files`, each sent on `out` in
-/// exchange for a buffer from `buffers`, until the files end, a frame fails (its error is
-/// sent) or the reader is gone.
-fn decode_ahead(
-    files: &[PathBuf],
-    first: usize,
-    step: usize,
-    out: &SyncSender<Decoded>,
-    buffers: &Receiver<GrayImage>,
-) {
-    let mut scratch = DecodeScratch::default();
-    let mut frame = GrayImage::new(0, 0);
-    for index in (first..files.len()).step_by(step) {
-        let decoded = decode_gray_into(&files[index], index, &mut frame, &mut scratch);
-        let failed = decoded.is_err();
-        if out.send(decoded.map(|()| frame)).is_err() || failed {
-            return;
-        }
-        match buffers.recv() {
-            Ok(buffer) => frame = buffer,
-            Err(_) => return,
         }
     }
 }
@@ -707,9 +655,9 @@ impl Y4mColourspace {
 /// stream at a frame boundary ends the sequence; a frame cut short is an error naming it.
 ///
 /// **Reading ahead.** With [`SourceOptions::decode_threads`] ≥ 2 (the default on a multi-core
-/// machine) one thread reads the next frame while the caller works on the current one, into a
-/// second buffer that the two swap at each frame (double buffering); after an error every
-/// later read returns it again. Dropping the source stops the thread at its next hand-over,
+/// machine) one thread reads the next frames while the caller works on the current one, at
+/// most two ahead, into buffers that it and the caller exchange (three in all, none allocated
+/// per frame); after an error every later read returns it again. Dropping the source stops the thread at its next hand-over,
 /// waiting for it when reading a file (at most one frame's read), not when reading standard
 /// input or another reader, so that a stalled pipe cannot hang the caller. With 1 the caller's
 /// thread reads, into the caller's buffer.
@@ -1046,18 +994,9 @@ impl Y4mFrames {
     }
 }
 
-/// A message of the reading thread: the next frame, the end, or an error.
-type Ahead = Result<Option<(usize, GrayImage)>>;
-
-/// The thread reading a YUV4MPEG2 stream one frame ahead (see [`Y4mSource`]).
-///
-/// It hands each frame over on a channel with no slot (the hand-over waits for the reader)
-/// and gets the buffer of the frame it replaces back, so two buffers alternate.
+/// The thread reading a YUV4MPEG2 stream ahead (see [`Y4mSource`]).
 struct ReadAhead {
-    frames: Option<Receiver<Ahead>>,
-    buffers: Option<SyncSender<GrayImage>>,
-    thread: Option<JoinHandle<()>>,
-    wait_on_drop: bool,
+    thread: Producer,
     /// The stream's name and the next frame's index (for a thread that stopped unannounced).
     name: PathBuf,
     next: usize,
@@ -1066,22 +1005,17 @@ struct ReadAhead {
 }
 
 impl ReadAhead {
-    fn start(frames: Y4mFrames, wait_on_drop: bool) -> Result<Self> {
+    fn start(mut frames: Y4mFrames, join_on_drop: bool) -> Result<Self> {
         let name = frames.name.clone();
-        let (frame_tx, frame_rx) = std::sync::mpsc::sync_channel(0);
-        let (buffer_tx, buffer_rx) = std::sync::mpsc::sync_channel(1);
-        let thread = std::thread::Builder::new()
-            .name("ipmc-y4m-read".to_owned())
-            .spawn(move || read_ahead(frames, &frame_tx, &buffer_rx))
-            .map_err(|e| Error::Io {
-                path: name.clone(),
-                message: format!("cannot start the thread reading it: {e}"),
-            })?;
+        let thread = Producer::spawn("ipmc-y4m-read".to_owned(), join_on_drop, move |frame| {
+            frames.read_next_into(frame)
+        })
+        .map_err(|e| Error::Io {
+            path: name.clone(),
+            message: format!("cannot start the thread reading it: {e}"),
+        })?;
         Ok(Self {
-            frames: Some(frame_rx),
-            buffers: Some(buffer_tx),
-            thread: Some(thread),
-            wait_on_drop,
+            thread,
             name,
             next: 0,
             over: None,
@@ -1092,23 +1026,14 @@ impl ReadAhead {
         if let Some(over) = &self.over {
             return over.clone().map(|()| None);
         }
-        let Some(frames) = &self.frames else {
-            return Ok(None);
-        };
-        let message = frames.recv().unwrap_or_else(|_| {
-            // The thread ended without a word: it panicked.
+        let taken = self.thread.take(frame).unwrap_or_else(|| {
             Err(Error::Decode {
                 path: self.name.clone(),
                 message: format!("frame {}: the reading thread stopped", self.next),
             })
         });
-        match message {
-            Ok(Some((index, image))) => {
-                let previous = std::mem::replace(frame, image);
-                if let Some(buffers) = &self.buffers {
-                    // The thread waits for it; it fails only if the thread is gone.
-                    let _ = buffers.try_send(previous);
-                }
+        match taken {
+            Ok(Some(index)) => {
                 self.next = index + 1;
                 Ok(Some(index))
             }
@@ -1120,38 +1045,6 @@ impl ReadAhead {
                 self.over = Some(Err(e.clone()));
                 Err(e)
             }
-        }
-    }
-}
-
-impl Drop for ReadAhead {
-    fn drop(&mut self) {
-        // Without the reader's ends of the channels the thread returns at its next hand-over.
-        self.frames = None;
-        self.buffers = None;
-        if let Some(thread) = self.thread.take()
-            && self.wait_on_drop
-        {
-            let _ = thread.join();
-        }
-    }
-}
-
-/// The reading thread: every frame of `frames` sent on `out` in exchange for a buffer from
-/// `buffers`, until the end, an error (both sent) or the reader is gone.
-fn read_ahead(mut frames: Y4mFrames, out: &SyncSender<Ahead>, buffers: &Receiver<GrayImage>) {
-    let mut frame = GrayImage::new(0, 0);
-    loop {
-        let message = frames
-            .read_next_into(&mut frame)
-            .map(|read| read.map(|index| (index, std::mem::take(&mut frame))));
-        let more = matches!(message, Ok(Some(_)));
-        if out.send(message).is_err() || !more {
-            return;
-        }
-        match buffers.recv() {
-            Ok(buffer) => frame = buffer,
-            Err(_) => return,
         }
     }
 }
@@ -1176,6 +1069,102 @@ fn parse_rate(value: &str) -> Option<Option<f64>> {
         (0, 0) => Some(None),
         (0, _) | (_, 0) => None,
         _ => Some(Some(num as f64 / den as f64)),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reading ahead
+
+/// Frame buffers a reading thread may own: one it fills while the reader holds the one before
+/// and the next waits in the channel. With one, every frame would wait for its buffer to come
+/// back (two thread wake-ups, ~0.1 ms on a VM, per frame); more would only hold more memory.
+const BUFFERS_PER_THREAD: usize = 2;
+
+/// What a reading thread hands over: a frame and its index, the end, or an error.
+type Produced = Result<Option<(usize, GrayImage)>>;
+
+/// A thread filling frame buffers ahead of the reader, in order: it sends each frame on a
+/// one-slot channel and gets a buffer back for each one taken, so it owns at most
+/// [`BUFFERS_PER_THREAD`] and allocates none after the first.
+struct Producer {
+    frames: Option<Receiver<Produced>>,
+    buffers: Option<SyncSender<GrayImage>>,
+    thread: Option<JoinHandle<()>>,
+    /// Join the thread on drop (it must not be able to block for long).
+    join_on_drop: bool,
+}
+
+impl Producer {
+    /// Starts a thread calling `fill` for each frame until it returns the end or an error (both
+    /// handed over) or the reader is gone.
+    fn spawn(
+        name: String,
+        join_on_drop: bool,
+        mut fill: impl FnMut(&mut GrayImage) -> Result<Option<usize>> + Send + 'static,
+    ) -> std::io::Result<Self> {
+        let (frame_tx, frame_rx) = std::sync::mpsc::sync_channel(1);
+        let (buffer_tx, buffer_rx) = std::sync::mpsc::sync_channel(BUFFERS_PER_THREAD);
+        let thread = std::thread::Builder::new().name(name).spawn(move || {
+            let mut owned = 0;
+            loop {
+                let mut frame = match buffer_rx.try_recv() {
+                    Ok(buffer) => buffer,
+                    Err(TryRecvError::Empty) if owned < BUFFERS_PER_THREAD => {
+                        owned += 1;
+                        GrayImage::new(0, 0)
+                    }
+                    // Every buffer is out: one comes back as soon as the reader takes a frame.
+                    Err(TryRecvError::Empty) => match buffer_rx.recv() {
+                        Ok(buffer) => buffer,
+                        Err(_) => return,
+                    },
+                    Err(TryRecvError::Disconnected) => return,
+                };
+                let produced = fill(&mut frame).map(|read| read.map(|index| (index, frame)));
+                let more = matches!(produced, Ok(Some(_)));
+                if frame_tx.send(produced).is_err() || !more {
+                    return;
+                }
+            }
+        })?;
+        Ok(Self {
+            frames: Some(frame_rx),
+            buffers: Some(buffer_tx),
+            thread: Some(thread),
+            join_on_drop,
+        })
+    }
+
+    /// The next thing the thread hands over, with a frame moved into `frame`, whose previous
+    /// buffer goes back to the thread; `None` if the thread stopped without a word (it
+    /// panicked).
+    fn take(&mut self, frame: &mut GrayImage) -> Option<Result<Option<usize>>> {
+        let produced = self.frames.as_ref()?.recv().ok()?;
+        Some(produced.map(|read| {
+            read.map(|(index, image)| {
+                let previous = std::mem::replace(frame, image);
+                if let Some(buffers) = &self.buffers {
+                    // Never full (the thread owns at most that many); fails only if the
+                    // thread is gone.
+                    let _ = buffers.try_send(previous);
+                }
+                index
+            })
+        }))
+    }
+}
+
+impl Drop for Producer {
+    fn drop(&mut self) {
+        // Without the reader's ends of the channels the thread's next hand-over (or wait for a
+        // buffer) fails and it returns, after at most the frame it is filling.
+        self.frames = None;
+        self.buffers = None;
+        if let Some(thread) = self.thread.take()
+            && self.join_on_drop
+        {
+            let _ = thread.join();
+        }
     }
 }
 
@@ -1904,7 +1893,7 @@ mod tests {
     }
 
     #[test]
-    fn y4m_reading_ahead_swaps_two_buffers() {
+    fn y4m_reading_ahead_exchanges_three_buffers() {
         let luma = planes(8, 4 * 2);
         let mut src = y4m_source_with(y4m("YUV4MPEG2 W4 H2 Cmono", &luma, 0), 3).unwrap();
         let mut frame = GrayImage::new(4, 2);
@@ -1916,7 +1905,8 @@ mod tests {
                 buffers.push(frame.as_ptr());
             }
         }
-        assert_eq!(buffers.len(), 2, "one buffer per frame, not two in turn");
+        // At most the caller's and the thread's two, in turn: none allocated per frame.
+        assert!(buffers.len() <= 1 + BUFFERS_PER_THREAD, "{buffers:?}");
     }
 
     /// Serves `bytes`, then blocks forever: a pipe whose writer stalled.
