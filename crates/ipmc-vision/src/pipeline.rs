@@ -292,6 +292,8 @@ pub fn track_source(
         }
     }
     let learn_frames = learner.len();
+    // The spool reads into a buffer of its own until the source is read again: free ours.
+    frame = GrayImage::new(0, 0);
     let route = learner.finish(&mut spool)?;
     let learn_s = learn_start.elapsed().as_secs_f64() - learn_decode_s.iter().sum::<f64>();
     let mut tracker = Tracker::new(route, options.tracker)?;

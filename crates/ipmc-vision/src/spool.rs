@@ -50,7 +50,8 @@ pub struct Spool {
     height: u32,
     /// Frames written.
     len: usize,
-    /// Holds a frame read back (its size is fixed by the first frame pushed).
+    /// Holds a frame read back, from the first [`Spool::replay`] on (not before: while frames
+    /// are pushed the caller has one of its own).
     buffer: GrayImage,
 }
 
@@ -154,7 +155,6 @@ impl Spool {
                 });
             }
             (self.width, self.height) = (w, h);
-            self.buffer = GrayImage::new(w, h);
         } else if (w, h) != (self.width, self.height) {
             return Err(Error::FrameSize {
                 path: format!("frame {}", self.len).into(),
@@ -198,6 +198,9 @@ impl Spool {
         step: usize,
         mut f: impl FnMut(usize, &GrayImage) -> Result<()>,
     ) -> Result<()> {
+        if self.buffer.dimensions() != (self.width, self.height) {
+            self.buffer = GrayImage::new(self.width, self.height);
+        }
         let Self {
             path,
             file,
