@@ -1,12 +1,13 @@
-//! The detector: edges in a search window, then the sub-pixel free end of the strip.
+//! The detector: strip evidence in a search window, then the sub-pixel free end of the strip.
 //!
-//! Two steps, both free functions over `image::GrayImage`:
+//! [`Detector::detect`] runs two steps:
 //!
-//! 1. [`find_extreme_edge`]: the L1 gradient `|I(x+1) − I(x−1)| + |I(y+1) − I(y−1)|` in a
-//!    [`Window`] only, thresholded (feature edges), and the edge pixel farthest along the
-//!    outward direction of the strip (from clamp to free end) — the coarse free edge. Noise
-//!    pixels are rejected by requiring two edge neighbours (edges are connected, noise is not).
-//!    [`edge_axis`] gives the strip's direction there from the principal axis of the nearby edges.
+//! 1. The coarse end: the centre-surround evidence of [`crate::evidence`], integrated over
+//!    the strip's cross-section (a strip the eye sees is found at 4 noise σ of contrast, where
+//!    a per-pixel gradient threshold sees nothing), and its ends along the outward direction
+//!    (from clamp to free end) — local extremes, so a bubble beside the tip does not hide it;
+//!    each end is the middle of its end face. (The per-pixel gradient search of the first
+//!    version, [`find_extreme_edge`], stays as a free function.)
 //! 2. [`refine_tip`]: the centre of the free-edge region, sub-pixel. In a small box aligned with
 //!    the strip (s along it, t across), a plane fitted to the background *flanks* on both sides
 //!    is subtracted, leaving the strip's darkness `w` (its contrast × coverage). Then
@@ -17,7 +18,11 @@
 //!      the end and `M` the mass beyond a line s₀ inside the strip, the end is s₀ + M/λ.
 //!      Mass is conserved by anti-aliasing and optical blur, so this is unbiased for any blur.
 //!
-//!    Both are iterated in the updated frame until the tip moves < 0.005 px. The result is
+//!    Both are iterated in the updated frame until the tip moves < 0.02 px. Every size (band,
+//!    flanks, fit length, the end's gap) comes from the measured strip
+//!    ([`DetectorParams::for_strip`]); a strip hundreds of pixels wide is read on every
+//!    `stride`-th line across it, and only the end's part of the box must be in the frame (a
+//!    strip entering from a frame edge). [`TipFit::snr`] is the quality figure. The result is
 //!    checked ([`Miss`] says why it was rejected): clutter in the flanks (a bubble), a mass per
 //!    length unlike the learnt strip (occlusion), mass beyond the end (another object), or no
 //!    convergence.
@@ -35,13 +40,15 @@
 //! });
 //! let outward = [0.0, 1.0]; // the strip hangs down: its free end points to +y
 //! let params = DetectorParams::default();
-//! let (cx, cy) = find_extreme_edge(&img, Window::full(&img), params.edge_threshold, outward)
+//! let (cx, cy) = find_extreme_edge(&img, Window::full(&img), 40, outward)
 //!     .expect("an edge");
 //! let fit = refine_tip(&img, &params, [cx as f64, cy as f64], outward).expect("a tip");
 //! assert!((fit.x_px - 20.0).abs() < 0.01 && (fit.y_px - 30.5).abs() < 0.01);
 //! ```
 
 use image::GrayImage;
+
+use crate::evidence::{EvidenceMap, EvidenceParams};
 
 /// A rectangle of pixels, half-open: columns `x0..x1`, rows `y0..y1`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,28 +164,38 @@ impl Polarity {
 pub struct DetectorParams {
     /// Strip darker or brighter than the background.
     pub polarity: Polarity,
-    /// L1 gradient threshold in grey levels for a pixel to be a feature edge. The route
-    /// learner sets it to the larger of 6 noise σ of the L1 gradient (a false edge per ~10⁷
-    /// pixels) and 30 % of the strip's edge gradient (texture and flicker stay below it).
-    pub edge_threshold: i32,
+    /// The coarse search: the centre-surround evidence filter ([`crate::evidence`]); its
+    /// polarity is kept equal to [`DetectorParams::polarity`] by the detector.
+    pub evidence: EvidenceParams,
     /// Half-width of the band around the centreline holding the strip (px): half the strip's
-    /// measured width plus 1.5 px for the blur tails and anti-aliasing.
+    /// measured width plus the edges' blur.
     pub half_band_px: f64,
     /// Width of the background flanks each side of the band (px) used for the background plane.
     pub flank_px: f64,
     /// Length of strip before the end over which the centreline parabola is fitted (px): long
-    /// enough to average the noise of ~24 cross-sections, short enough to stay in a search
-    /// region and for the strip's arc to be a parabola to < 0.001 px.
+    /// enough to average the noise of many cross-sections, short enough for the strip's arc to
+    /// be a parabola; the part outside the frame is left out.
     pub fit_length_px: f64,
     /// How far beyond the end the box reaches (px): the end's blur plus room to see clutter.
     pub beyond_px: f64,
+    /// Distance inside the end where the strip is at full mass (px): anti-aliasing (½ px) plus
+    /// 3σ of the optical blur. The mass beyond it, over the mass per length just before it,
+    /// places the end.
+    pub end_gap_px: f64,
+    /// Length of strip before [`DetectorParams::end_gap_px`] over which the mass per length is
+    /// measured (px).
+    pub mass_length_px: f64,
+    /// Sampling stride across the strip (px, ≥ 1): a strip hundreds of pixels wide is read on
+    /// every `stride`-th line across it (every pixel along it), so the work grows with its
+    /// length, not its area.
+    pub stride_px: u32,
     /// Learnt strip mass per pixel of length divided by the local background level (flicker
     /// cancels in the ratio); `None` before learning (no mass check).
     pub mass_ratio: Option<f64>,
     /// Allowed relative deviation of the mass ratio from the learnt one (0.3 = ±30 %): partial
     /// occlusion or a merged object changes it by more; flicker and noise change it by less.
     pub mass_tolerance: f64,
-    /// Noise σ of the footage in grey levels (sets the clutter test).
+    /// Noise σ of the footage in grey levels (sets the clutter test and the quality figure).
     pub noise_sigma: f64,
     /// Learnt strip contrast (grey levels, positive).
     pub contrast: f64,
@@ -187,22 +204,65 @@ pub struct DetectorParams {
     /// route learner sets 1.5 × the median seen while learning + 1 grey level, so it adapts
     /// to the footage's own noise and texture (a bubble rim beside the end adds far more).
     pub flank_rms_limit: Option<f64>,
+    /// Least [`TipFit::snr`] of an accepted end: below it the evidence is too weak to be
+    /// trusted and the detection is a [`Miss::NoStrip`]. Default 3.
+    pub min_snr: f64,
 }
 
 impl Default for DetectorParams {
     fn default() -> Self {
         Self {
             polarity: Polarity::Dark,
-            edge_threshold: 40,
+            evidence: EvidenceParams {
+                box_px: 4,
+                threshold: 20.0,
+                polarity: Polarity::Dark,
+            },
             half_band_px: 4.0,
             flank_px: 4.0,
             fit_length_px: 24.0,
             beyond_px: 6.0,
+            end_gap_px: 2.5,
+            mass_length_px: 8.0,
+            stride_px: 1,
             mass_ratio: None,
             mass_tolerance: 0.3,
             noise_sigma: 4.0,
             contrast: 100.0,
             flank_rms_limit: None,
+            min_snr: 3.0,
+        }
+    }
+}
+
+impl DetectorParams {
+    /// The settings for a strip `width_px` wide whose edges spread over `edge_sigma_px` (the
+    /// optical blur's σ with the pixel's own ½ px folded in), with footage noise
+    /// `noise_sigma`: every size derived from the two.
+    pub fn for_strip(width_px: f64, edge_sigma_px: f64, noise_sigma: f64) -> Self {
+        let w = width_px.max(1.0);
+        let blur = edge_sigma_px.clamp(0.3, 5.0);
+        // Full mass 3σ of blur inside the end (plus the anti-aliased half pixel).
+        let end_gap_px = (0.5 + 3.0 * blur).max(2.5);
+        // The band: the cross-section and its blur tails (the measured width holds the blur
+        // once; 2σ + ⅓ px more covers the tails and the anti-aliased rim).
+        let half_band_px = 0.5 * w + (0.3 + 2.0 * blur).max(1.5);
+        // Wide strips are read on every stride-th line: ~24 lines across the band.
+        let stride_px = ((2.0 * half_band_px / 24.0).floor() as u32).max(1);
+        let flank_px = (4.0f64).max(0.15 * w).max(2.0 * f64::from(stride_px));
+        // Thin strips need many cross-sections (8 widths, ≥ 36 px); a wide one's
+        // cross-sections each hold many pixels, so a length of about its width suffices.
+        let fit_length_px = (8.0 * w).min(24.0 + 1.5 * w).max(36.0);
+        Self {
+            half_band_px,
+            flank_px,
+            fit_length_px,
+            beyond_px: (half_band_px + 2.0).max(6.0).max(2.0 * end_gap_px),
+            end_gap_px,
+            mass_length_px: (8.0f64).max(2.0 * end_gap_px).max(0.25 * w),
+            stride_px,
+            noise_sigma,
+            ..Self::default()
         }
     }
 }
@@ -260,6 +320,9 @@ pub struct TipFit {
     pub width_px: f64,
     /// Iterations used.
     pub iterations: u32,
+    /// The quality figure: the strip's mass per length over its noise, `λ / (σ·√(2·half
+    /// band))` — the cross-section's contrast in noise σ. Weak evidence has a low value.
+    pub snr: f64,
 }
 
 impl TipFit {
@@ -474,13 +537,6 @@ const MAX_ITERATIONS: u32 = 8;
 const CONVERGED_PX: f64 = 0.02;
 /// After [`MAX_ITERATIONS`], a last step larger than this (px) means no convergence.
 const STALLED_PX: f64 = 0.1;
-/// Distance inside the end where the strip is at full mass (px): anti-aliasing (½ px) plus
-/// 3σ of a typical optical blur (σ ≈ 0.6 px).
-const END_GAP_PX: f64 = 2.5;
-/// How far past the current end estimate the mass is summed (px): the same blur tail.
-const END_TAIL_PX: f64 = 3.0;
-/// Length of strip before [`END_GAP_PX`] over which the mass per length λ is measured (px).
-const MASS_LENGTH_PX: f64 = 8.0;
 
 /// The sub-pixel free end, starting from a coarse tip `start` (px) and a strip direction `axis`
 /// (toward the free end). See the module docs for the method and [`Miss`] for rejections.
@@ -502,9 +558,10 @@ pub fn refine_tip(
     refine_tip_from(img, params, start, axis, true)
 }
 
-/// [`refine_tip`] with control of the first pass: `widen_first` widens its band by 2.5 px for
-/// a start that may lie beside the centreline (a coarse edge pixel); a start predicted from
-/// the previous frame's fit lies on it, and the normal band saves a pass.
+/// [`refine_tip`] with control of the first pass: `widen_first` widens its band (by 2.5 px or
+/// an evidence cell) and its reach past the start (two cells) for a coarse start that may lie
+/// beside the centreline or short of the end; a start predicted from the previous frame's fit
+/// lies on it, and the normal box saves a pass.
 #[allow(clippy::needless_range_loop)] // index loops mirror the normal equations
 pub fn refine_tip_from(
     img: &GrayImage,
@@ -523,10 +580,21 @@ pub fn refine_tip_from(
     let mut tip = start;
     let pol = params.polarity.sign();
     let fit_a = -params.fit_length_px;
-    let s0 = -END_GAP_PX;
-    let lam_a = s0 - MASS_LENGTH_PX;
+    let s0 = -params.end_gap_px;
+    let mass_length = params.mass_length_px;
+    let lam_a = s0 - mass_length;
     let s_lo = fit_a.min(lam_a) - 1.0;
-    let s_hi = END_TAIL_PX;
+    // How far past the current end estimate the mass is summed: the same blur tail; a coarse
+    // start may lie up to an evidence cell or two short of the end, so its first pass reaches
+    // that much farther (mass conservation places the end in one step from there).
+    let tail = params.end_gap_px + 0.5;
+    let capture = if widen_first {
+        2.0 * f64::from(params.evidence.cell_px())
+    } else {
+        0.0
+    };
+    let stride = params.stride_px.max(1);
+    let k_w = f64::from(stride);
     let mut last_shift = f64::INFINITY;
     let mut fit = None;
     // The centreline's curvature term (px⁻¹) from the previous pass: the band and flanks
@@ -535,18 +603,21 @@ pub fn refine_tip_from(
     for iteration in 1..=MAX_ITERATIONS {
         // The start may sit on a corner of the end face, beside the centreline: the first pass
         // uses a band 2.5 px wider so the whole cross-section is in it.
+        let s_hi = tail + if iteration == 1 { capture } else { 0.0 };
         let hb = params.half_band_px
             + if widen_first && iteration == 1 {
-                2.5
+                // A coarse start lies within about one evidence cell of the centreline.
+                2.5f64.max(f64::from(params.evidence.cell_px()))
             } else {
                 0.0
             };
         let outer = hb + params.flank_px;
         let n = [-u[1], u[0]];
-        // Bounding box of the rotated rectangle s ∈ [s_lo, s_hi], t ∈ [−outer, outer].
+        // The end's part of the box (the mass per length and beyond) must be in the frame; the
+        // centreline fit behind it uses what is in view (a strip entering from a frame edge).
         let mut bx = [f64::INFINITY, f64::NEG_INFINITY];
         let mut by = [f64::INFINITY, f64::NEG_INFINITY];
-        for s in [s_lo, s_hi] {
+        for s in [lam_a - 1.0, s_hi] {
             for t in [-outer, outer] {
                 let x = tip[0] + s * u[0] + t * n[0];
                 let y = tip[1] + s * u[1] + t * n[1];
@@ -564,22 +635,29 @@ pub fn refine_tip_from(
         let mut sum_ii = 0.0;
         let mut n_flank = 0.0f64;
         let bend = curv.abs() * s_lo * s_lo;
-        for_each_in_rect(tip, u, [s_lo, s_hi], outer + bend, w, h, |k, s, t| {
-            let t = t - curv * s * s;
-            if t.abs() <= hb || t.abs() > outer {
-                return;
-            }
-            let v = f64::from(raw[k]);
-            let row = [1.0, s, t, s * t, s * s];
-            for i in 0..5 {
-                for j in i..5 {
-                    ata[i][j] += row[i] * row[j];
+        for_each_in_rect(
+            tip,
+            u,
+            [s_lo, s_hi],
+            outer + bend,
+            (w, h, stride),
+            |k, s, t| {
+                let t = t - curv * s * s;
+                if t.abs() <= hb || t.abs() > outer {
+                    return;
                 }
-                atb[i] += row[i] * v;
-            }
-            sum_ii += v * v;
-            n_flank += 1.0;
-        });
+                let v = f64::from(raw[k]);
+                let row = [1.0, s, t, s * t, s * s];
+                for i in 0..5 {
+                    for j in i..5 {
+                        ata[i][j] += row[i] * row[j];
+                    }
+                    atb[i] += row[i] * v;
+                }
+                sum_ii += v * v;
+                n_flank += 1.0;
+            },
+        );
         for i in 0..5 {
             for j in 0..i {
                 ata[i][j] = ata[j][i];
@@ -597,32 +675,41 @@ pub fn refine_tip_from(
         let mut tm = [0.0f64; 3]; // Σ w t s^k
         let mut mtt = 0.0;
         let (mut mass_lambda, mut mass_beyond) = (0.0, 0.0);
-        for_each_in_rect(tip, u, [s_lo, s_hi], hb + bend, w, h, |k, s, t| {
-            let t = t - curv * s * s;
-            if t.abs() > hb {
-                return;
-            }
-            let v = f64::from(raw[k]);
-            let bg = c[0] + c[1] * s + c[2] * t + c[3] * s * t + c[4] * s * s;
-            let wgt = pol * (bg - v);
-            if s >= fit_a {
-                let s2 = s * s;
-                m[0] += wgt;
-                m[1] += wgt * s;
-                m[2] += wgt * s2;
-                m[3] += wgt * s2 * s;
-                m[4] += wgt * s2 * s2;
-                tm[0] += wgt * t;
-                tm[1] += wgt * t * s;
-                tm[2] += wgt * t * s2;
-                mtt += wgt * t * t;
-            }
-            let beyond = ramp(s, s0, half);
-            mass_beyond += wgt * beyond;
-            mass_lambda += wgt * (ramp(s, lam_a, half) - beyond);
-        });
-        let lambda = mass_lambda / MASS_LENGTH_PX;
-        if !(lambda > 0.0 && m[0] > 0.0) || lambda < 3.0 * params.noise_sigma {
+        for_each_in_rect(
+            tip,
+            u,
+            [s_lo, s_hi],
+            hb + bend,
+            (w, h, stride),
+            |k, s, t| {
+                let t = t - curv * s * s;
+                if t.abs() > hb {
+                    return;
+                }
+                let v = f64::from(raw[k]);
+                let bg = c[0] + c[1] * s + c[2] * t + c[3] * s * t + c[4] * s * s;
+                let wgt = pol * (bg - v);
+                if s >= fit_a {
+                    // Weighted by darkness only: the common stride factor cancels in the fit.
+                    let s2 = s * s;
+                    m[0] += wgt;
+                    m[1] += wgt * s;
+                    m[2] += wgt * s2;
+                    m[3] += wgt * s2 * s;
+                    m[4] += wgt * s2 * s2;
+                    tm[0] += wgt * t;
+                    tm[1] += wgt * t * s;
+                    tm[2] += wgt * t * s2;
+                    mtt += wgt * t * t;
+                }
+                let beyond = ramp(s, s0, half);
+                mass_beyond += k_w * wgt * beyond;
+                mass_lambda += k_w * wgt * (ramp(s, lam_a, half) - beyond);
+            },
+        );
+        let lambda = mass_lambda / mass_length;
+        let snr = lambda / (params.noise_sigma.max(0.5) * (2.0 * hb).sqrt());
+        if !(lambda > 0.0 && m[0] > 0.0) || snr < params.min_snr {
             return Err(Miss::NoStrip);
         }
         let normal = [[m[0], m[1], m[2]], [m[1], m[2], m[3]], [m[2], m[3], m[4]]];
@@ -655,12 +742,13 @@ pub fn refine_tip_from(
             flank_rms,
             width_px: (12.0 * var_t.max(0.0)).sqrt(),
             iterations: iteration,
+            snr,
         });
         if last_shift < CONVERGED_PX {
             break;
         }
         // A candidate that runs away is not the strip.
-        let reach = params.fit_length_px + params.half_band_px + params.flank_px;
+        let reach = params.fit_length_px + params.half_band_px + params.flank_px + capture;
         if (tip[0] - start[0]).abs() > reach || (tip[1] - start[1]).abs() > reach {
             return Err(Miss::NoStrip);
         }
@@ -671,6 +759,118 @@ pub fn refine_tip_from(
     let fit = fit.ok_or(Miss::NoConvergence)?;
     validate(img, params, &fit)?;
     Ok(fit)
+}
+
+/// The whole detector in a window: the evidence ([`crate::evidence`]), its candidates — the
+/// most outward strip evidence of each separate structure, tried most outward first — and the
+/// sub-pixel end ([`refine_tip`]). The first candidate that passes the checks is the end, so a
+/// bubble or a frame edge beyond the tip costs a try, not the frame.
+///
+/// Holds the evidence buffers: reuse one per tracker (no allocation per frame at a steady
+/// window size).
+#[derive(Debug, Clone, Default)]
+pub struct Detector {
+    map: EvidenceMap,
+}
+
+/// Most coarse candidates [`Detector::detect`] tries.
+const MAX_CANDIDATES: usize = 6;
+
+impl Detector {
+    /// A detector with empty buffers.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The evidence map of the last [`Detector::detect`] (for overlays and diagnostics).
+    pub fn evidence(&self) -> &EvidenceMap {
+        &self.map
+    }
+
+    /// The free end in `window`. `outward` is the learnt direction from clamp to free end;
+    /// `axis` the strip's direction in the previous frame, if any; `hint` the end predicted
+    /// from the previous frame — it starts the refinement when the most outward candidate lies
+    /// near it (fewer iterations), but candidates still come from the evidence, so a wrong hint
+    /// cannot invent an end.
+    ///
+    /// # Errors
+    /// The first candidate's [`Miss`], or [`Miss::NoEdges`] when no evidence passes.
+    pub fn detect(
+        &mut self,
+        img: &GrayImage,
+        params: &DetectorParams,
+        window: Window,
+        outward: [f64; 2],
+        axis: Option<[f64; 2]>,
+        hint: Option<[f64; 2]>,
+    ) -> Result<TipFit, Miss> {
+        let evidence = EvidenceParams {
+            polarity: params.polarity,
+            ..params.evidence
+        };
+        self.map.compute(img, window, &evidence);
+        let cell = f64::from(evidence.cell_px());
+        let mut candidates = [[0.0f64; 2]; MAX_CANDIDATES];
+        // Ends this close are one end face (the band is the face's width plus its blur).
+        let face_px = 2.0 * params.half_band_px + cell;
+        let found = self.map.candidates(outward, face_px, &mut candidates);
+        let hint_px = 4.0f64.max(2.0 * cell);
+        let axis_radius_px = 12.0f64.max(3.0 * f64::from(evidence.box_px));
+        let mut first_miss = Miss::NoEdges;
+        for (k, &c) in candidates[..found].iter().enumerate() {
+            if let (Some(p), Some(a)) = (hint, axis)
+                && (p[0] - c[0]).hypot(p[1] - c[1]) <= hint_px
+                && let Ok(fit) = refine_tip_from(img, params, p, a, false)
+            {
+                return Ok(fit);
+            }
+            // Initial directions: the previous frame's; else the principal axis of the strip's
+            // evidence near the candidate, then the learnt outward direction.
+            let guesses = match axis {
+                Some(a) => [Some(a), None],
+                None => [
+                    self.map.axis_near(c, axis_radius_px, outward),
+                    Some(outward),
+                ],
+            };
+            for a in guesses.into_iter().flatten() {
+                match refine_robust(img, params, c, a, cell) {
+                    Ok(fit) => return Ok(fit),
+                    Err(miss) if k == 0 && first_miss == Miss::NoEdges => first_miss = miss,
+                    Err(_) => {}
+                }
+            }
+        }
+        Err(first_miss)
+    }
+}
+
+/// [`refine_tip`] from a coarse candidate, with a short-fit fallback.
+fn refine_robust(
+    img: &GrayImage,
+    params: &DetectorParams,
+    c: [f64; 2],
+    a: [f64; 2],
+    cell_px: f64,
+) -> Result<TipFit, Miss> {
+    // Start a cell inside the end: the candidate is the middle of the last boxes holding the
+    // strip, which may reach past its end.
+    let start = [c[0] - cell_px * a[0], c[1] - cell_px * a[1]];
+    refine_tip(img, params, start, a).or_else(|miss| {
+        // Something next to the strip (a bubble by its side) spoils the long fit: a third of
+        // it (at least 12 px) still locates the end, a little less precisely.
+        let short_px = (params.fit_length_px / 3.0).max(12.0);
+        match miss {
+            Miss::Clutter | Miss::NoConvergence | Miss::Mass if params.fit_length_px > short_px => {
+                let short = DetectorParams {
+                    fit_length_px: short_px,
+                    ..*params
+                };
+                refine_tip(img, &short, start, a).map_err(|_| miss)
+            }
+            _ => Err(miss),
+        }
+    })
 }
 
 /// The checks a located end must pass (see [`Miss`]).
@@ -688,8 +888,9 @@ fn validate(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Result<()
             return Err(Miss::Mass);
         }
     }
-    // Mass beyond the end (from END_GAP_PX past it to the box edge) must be noise only.
-    let beyond = mass_in_box(img, params, fit, END_GAP_PX, params.beyond_px + END_GAP_PX);
+    // Mass beyond the end (from the blur's reach past it to the box edge) must be noise only.
+    let gap = params.end_gap_px;
+    let beyond = mass_in_box(img, params, fit, gap, params.beyond_px + gap);
     if beyond > 0.5 * fit.mass_per_px {
         return Err(Miss::Beyond);
     }
@@ -698,46 +899,47 @@ fn validate(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Result<()
 
 /// Darkness (background = the fit's level) in the band between s_a and s_b past the end.
 fn mass_in_box(img: &GrayImage, params: &DetectorParams, fit: &TipFit, s_a: f64, s_b: f64) -> f64 {
-    let (w, h) = (img.width() as i64, img.height() as i64);
+    let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = img.as_raw().as_slice();
-    let u = fit.axis;
-    let n = [-u[1], u[0]];
-    let hb = params.half_band_px;
     let pol = params.polarity.sign();
-    let r = (s_b.abs().max(s_a.abs()) + hb).ceil() as i64 + 1;
-    let (cx, cy) = (fit.x_px.round() as i64, fit.y_px.round() as i64);
+    let stride = params.stride_px.max(1);
     let mut mass = 0.0;
-    for y in (cy - r).max(0)..=(cy + r).min(h - 1) {
-        let dy = y as f64 - fit.y_px;
-        for x in (cx - r).max(0)..=(cx + r).min(w - 1) {
-            let dx = x as f64 - fit.x_px;
-            let s = dx * u[0] + dy * u[1];
-            let t = dx * n[0] + dy * n[1];
-            if s < s_a || s > s_b || t.abs() > hb {
-                continue;
-            }
-            mass += pol * (fit.background - f64::from(raw[y as usize * w as usize + x as usize]));
-        }
-    }
-    mass
+    let tip = [fit.x_px, fit.y_px];
+    for_each_in_rect(
+        tip,
+        fit.axis,
+        [s_a, s_b],
+        params.half_band_px,
+        (w, h, stride),
+        |k, _, _| {
+            mass += pol * (fit.background - f64::from(raw[k]));
+        },
+    );
+    mass * f64::from(stride)
 }
 
 /// Calls `f(index, s, t)` for every pixel of a `w`-wide, `h`-high image whose centre lies in
 /// the rectangle `s ∈ [s_range]`, `|t| ≤ t_max` of the frame at `tip` with axis `u` (s along
 /// it, t across: n = (−u_y, u_x)). Rows are cut to the rectangle's span, so no pixel outside
 /// it is visited; s and t advance by one addition per pixel.
+///
+/// With `stride` > 1 only every `stride`-th line across the strip is visited — image columns
+/// `x ≡ 0 (mod stride)` when the strip runs closer to vertical, rows `y ≡ 0` otherwise — so
+/// every sample still sweeps s pixel by pixel (the end stays sub-pixel) and the lattice is the
+/// same in every frame.
 #[inline(always)]
 fn for_each_in_rect(
     tip: [f64; 2],
     u: [f64; 2],
     s_range: [f64; 2],
     t_max: f64,
-    w: usize,
-    h: usize,
+    (w, h, stride): (usize, usize, u32),
     mut f: impl FnMut(usize, f64, f64),
 ) {
     let [s_lo, s_hi] = s_range;
     let (u0, u1) = (u[0], u[1]);
+    let stride = stride.max(1) as usize;
+    let vertical = u1.abs() >= u0.abs();
     let reach = s_lo.abs().max(s_hi.abs()) + t_max;
     let ya = (tip[1] - reach).ceil().max(0.0) as usize;
     let yb = ((tip[1] + reach).floor().max(0.0) as usize).min(h.saturating_sub(1));
@@ -755,6 +957,9 @@ fn for_each_in_rect(
         }
     };
     for y in ya..=yb {
+        if !vertical && stride > 1 && y % stride != 0 {
+            continue;
+        }
         let dy = y as f64 - tip[1];
         // s = u0·dx + u1·dy, t = −u1·dx + u0·dy.
         let (a0, a1) = span(u0, u1 * dy, s_lo, s_hi);
@@ -763,25 +968,35 @@ fn for_each_in_rect(
         if lo > hi {
             continue;
         }
-        let xa = (tip[0] + lo).ceil().max(0.0) as usize;
+        let mut xa = (tip[0] + lo).ceil().max(0.0) as usize;
         let xb = (tip[0] + hi).floor().max(-1.0) as i64;
         if xb < 0 {
             continue;
         }
         let xb = (xb as usize).min(w.saturating_sub(1));
+        let step = if vertical { stride } else { 1 };
+        if step > 1 {
+            xa = xa.div_ceil(step) * step;
+        }
         if xa > xb {
             continue;
         }
         let dx = xa as f64 - tip[0];
         let mut s = u0 * dx + u1 * dy;
         let mut t = -u1 * dx + u0 * dy;
+        let (ds, dt) = (u0 * step as f64, -u1 * step as f64);
         let row = y * w;
-        for x in xa..=xb {
+        for x in (xa..=xb).step_by(step) {
             f(row + x, s, t);
-            s += u0;
-            t -= u1;
+            s += ds;
+            t += dt;
         }
     }
+}
+
+/// Solves the N×N system by Gaussian elimination with partial pivoting; `None` if singular.
+pub(crate) fn solve_small<const N: usize>(a: [[f64; N]; N], b: [f64; N]) -> Option<[f64; N]> {
+    solve(a, b)
 }
 
 /// Solves the N×N system by Gaussian elimination with partial pivoting; `None` if singular.

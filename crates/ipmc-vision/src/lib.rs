@@ -87,6 +87,7 @@ mod error;
 
 pub mod calib;
 pub mod detect;
+pub mod evidence;
 pub mod overlay;
 pub mod pipeline;
 pub mod route;

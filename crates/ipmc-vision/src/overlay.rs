@@ -69,16 +69,28 @@ pub fn draw_overlay(
     if let Some(rc) = rect(s) {
         draw_hollow_rect_mut(out, rc, SEARCHED);
     }
-    // Feature edges in the searched window (bounded so a full-frame search stays readable).
-    let threshold = route.params().edge_threshold;
-    let (w, h) = (frame.width(), frame.height());
-    if s.area() <= 200_000 && w >= 3 && h >= 3 {
-        for y in s.y0.max(1)..s.y1.min(h - 1) {
-            for x in s.x0.max(1)..s.x1.min(w - 1) {
-                let g = (i32::from(frame[(x + 1, y)][0]) - i32::from(frame[(x - 1, y)][0])).abs()
-                    + (i32::from(frame[(x, y + 1)][0]) - i32::from(frame[(x, y - 1)][0])).abs();
-                if g > threshold {
-                    out.put_pixel(x, y, EDGE);
+    // Strip evidence in the searched window (bounded so a full-frame search stays readable):
+    // the cells whose centre-surround evidence passes the detector's threshold.
+    if s.area() <= 4_000_000 {
+        let params = route.params();
+        let e = crate::evidence::EvidenceParams {
+            polarity: params.polarity,
+            ..params.evidence
+        };
+        let mut map = crate::evidence::EvidenceMap::new();
+        map.compute(frame, s, &e);
+        let (gw, gh) = map.grid();
+        let (x0, y0, cell) = map.origin();
+        let values = map.values();
+        for gy in 0..gh.saturating_sub(1) {
+            for gx in 0..gw.saturating_sub(1) {
+                if f64::from(values[gy * gw + gx]) > e.threshold {
+                    // The middle of the centre box.
+                    let x = x0 + (gx as u32 + 1) * cell;
+                    let y = y0 + (gy as u32 + 1) * cell;
+                    if x < out.width() && y < out.height() {
+                        out.put_pixel(x, y, EDGE);
+                    }
                 }
             }
         }

@@ -25,19 +25,18 @@
 
 use image::GrayImage;
 
-use crate::detect::{
-    DetectorParams, Miss, Polarity, TipFit, Window, edge_axis, find_extreme_edges, refine_tip,
-    refine_tip_from,
-};
+use crate::detect::{Detector, DetectorParams, Polarity, TipFit, Window};
 use crate::error::check_param;
+use crate::evidence::{EvidenceMap, EvidenceParams};
 use crate::{Error, Result};
 
 /// Settings of route learning, checked by [`RouteConfig::validate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RouteConfig {
-    /// Side of a search region (px), default 48: the end plus ~20 px of strip behind it and
-    /// room for a few frames of motion at 60 fps.
-    pub region_px: f64,
+    /// Side of a search region (px); `None` (the default) derives it from the measured strip:
+    /// twice the refinement's box across the end, or four evidence boxes, plus 24 px of
+    /// motion.
+    pub region_px: Option<f64>,
     /// Fraction of a region's side shared with its neighbour, in [0, 0.9]; default 0.5.
     pub overlap: f64,
     /// Unit direction from the clamp to the free end in the image, if known (e.g. `[0, 1]` for
@@ -48,7 +47,7 @@ pub struct RouteConfig {
 impl Default for RouteConfig {
     fn default() -> Self {
         Self {
-            region_px: 48.0,
+            region_px: None,
             overlap: 0.5,
             outward: None,
         }
@@ -62,9 +61,9 @@ impl RouteConfig {
     /// [`Error::InvalidParameter`] naming `region_px` (finite, ≥ 16), `overlap` (in
     /// [0, 0.9]) or `outward` (finite, non-zero).
     pub fn validate(&self) -> Result<()> {
-        check_param("region_px", self.region_px, "a finite value >= 16", |v| {
-            v >= 16.0
-        })?;
+        if let Some(r) = self.region_px {
+            check_param("region_px", r, "a finite value >= 16", |v| v >= 16.0)?;
+        }
         check_param("overlap", self.overlap, "a value in [0, 0.9]", |v| {
             (0.0..=0.9).contains(&v)
         })?;
@@ -396,42 +395,67 @@ impl RouteLearner {
                 ),
             });
         }
-        let w = self.width as usize;
-        // Moments of the swept mask.
-        let mut pts: Vec<[f64; 2]> = Vec::with_capacity(area);
-        for (i, (&lo, &hi)) in self.min.iter().zip(&self.max).enumerate() {
-            if hi - lo > threshold {
-                pts.push([(i % w) as f64, (i / w) as f64]);
-            }
-        }
-        let mut swept = bounding(&pts, self.width, self.height);
-        let contrast = f64::from(percentile_of(&self.min, &self.max, 0.999));
-
-        let mut params = DetectorParams {
-            noise_sigma: sigma,
-            contrast,
-            // 6 σ of each gradient component (σ√2 each), summed in L1; or 30 % of the edge.
-            edge_threshold: (6.0 * std::f64::consts::SQRT_2 * sigma)
-                .max(0.3 * contrast)
-                .round() as i32,
-            half_band_px: 6.0,
-            ..DetectorParams::default()
-        };
-        let grow = params.fit_length_px + params.half_band_px + params.flank_px + 4.0;
-        swept = grow_window(swept, grow, self.width, self.height);
-
-        // Direction and polarity: the pair with which the detector finds a strip end pointing
-        // that way in the most probe frames. Candidates are the swept area's principal axes
-        // and the image axes, both signs; other moving things (a bubble's trail) do not
-        // produce strip ends, so they cannot win.
+        let mask = MaskMoments::of(&self.min, &self.max, threshold, self.width as usize);
+        let (w, h) = (self.width, self.height);
+        let swept0 = mask.bounding(w, h);
         let step = (n_frames / PROBE_FRAMES).max(1);
+
+        // 1. Scale and polarity: the evidence filter's signal-to-noise on the moving pixels
+        // rises with its box until the box holds the strip's width, then levels off; the
+        // smallest box reaching 70 % of the best is about the strip's width.
+        let max_box = (w.min(h) / 3).max(2);
+        let boxes: Vec<u32> = std::iter::successors(Some(2u32), |b| Some(b * 2))
+            .take_while(|&b| b <= max_box)
+            .collect();
+        let scan_window = grow_window(swept0, f64::from(max_box), w, h);
+        let mut snr = vec![[Vec::new(), Vec::new()]; boxes.len()];
+        let mut map = EvidenceMap::new();
+        frames.visit(step, &mut |_, f| {
+            for (&b, per) in boxes.iter().zip(&mut snr) {
+                let p = EvidenceParams {
+                    box_px: b,
+                    threshold: 0.0,
+                    polarity: Polarity::Dark,
+                };
+                map.compute(f, scan_window, &p);
+                // The filter's noise measured on the frame itself (pixel noise, texture and
+                // vignetting alike), not assumed white.
+                let noise = measured_noise(&map).max(p.noise_of(sigma));
+                let [dark, bright] = peak_evidence(&map, &self.min, &self.max, threshold, w);
+                per[0].push(dark / noise);
+                per[1].push(bright / noise);
+            }
+        })?;
+        let curve =
+            |pol: usize| -> Vec<f64> { snr.iter().map(|per| median(per[pol].clone())).collect() };
+        let (dark, bright) = (curve(0), curve(1));
+        let best_of = |c: &[f64]| c.iter().copied().fold(0.0f64, f64::max);
+        let (pol_first, curve) = if best_of(&dark) >= best_of(&bright) {
+            (Polarity::Dark, dark)
+        } else {
+            (Polarity::Bright, bright)
+        };
+        let top = best_of(&curve);
+        let box0 = boxes
+            .iter()
+            .zip(&curve)
+            .find(|(_, s)| **s >= 0.7 * top)
+            .map_or(2, |(&b, _)| b);
+
+        // 2. Direction and polarity: the pair with which the detector finds a strip end
+        // pointing that way in the most probe frames. Candidates are the swept area's
+        // principal axes and the image axes, both signs; other moving things (a bubble's
+        // trail) do not produce strip ends, so they cannot win.
+        let mut params = self.provisional(f64::from(box0), pol_first, top);
+        let grow = params.fit_length_px + params.half_band_px + params.flank_px + 4.0;
+        let mut swept = grow_window(swept0, grow, w, h);
         let candidates: Vec<[f64; 2]> = match self.config.outward {
             Some(o) => {
                 let n = (o[0] * o[0] + o[1] * o[1]).sqrt();
                 vec![[o[0] / n, o[1] / n]]
             }
             None => {
-                let e1 = principal_axis(&pts);
+                let e1 = mask.principal_axis();
                 let e2 = [-e1[1], e1[0]];
                 vec![
                     e1,
@@ -448,6 +472,7 @@ impl RouteLearner {
         let pols = [Polarity::Dark, Polarity::Bright];
         let mut found = vec![[0usize; 2]; candidates.len()];
         let mut probed = 0usize;
+        let mut detector = Detector::new();
         frames.visit(step, &mut |_, f| {
             probed += 1;
             for (&d, count) in candidates.iter().zip(&mut found) {
@@ -457,9 +482,13 @@ impl RouteLearner {
                         ..params
                     };
                     // The end must point the candidate way (within 45°).
-                    if detect_in(f, &p, swept, d, None).is_ok_and(|fit| {
-                        fit.axis[0] * d[0] + fit.axis[1] * d[1] > std::f64::consts::FRAC_1_SQRT_2
-                    }) {
+                    if detector
+                        .detect(f, &p, swept, d, None, None)
+                        .is_ok_and(|fit| {
+                            fit.axis[0] * d[0] + fit.axis[1] * d[1]
+                                > std::f64::consts::FRAC_1_SQRT_2
+                        })
+                    {
                         *c += 1;
                     }
                 }
@@ -481,17 +510,18 @@ impl RouteLearner {
                 ),
             });
         }
-        let outward = match self.config.outward {
-            Some(_) => best.1,
-            None => snap_to_image_axis(best.1),
-        };
+        let probe_dir = best.1;
         params.polarity = best.2;
 
-        // The free end in every learning frame; too few finds is an error.
-        let mut detect_all = |params: &DetectorParams| -> Result<Vec<TipFit>> {
+        // 3. The free end in every learning frame; too few finds is an error.
+        let mut detect_all = |params: &DetectorParams, swept: Window| -> Result<Vec<TipFit>> {
             let mut fits = Vec::with_capacity(n_frames);
             frames.visit(1, &mut |_, f| {
-                fits.extend(detect_in(f, params, swept, outward, None).ok());
+                fits.extend(
+                    detector
+                        .detect(f, params, swept, probe_dir, None, None)
+                        .ok(),
+                );
             })?;
             if fits.len() < 10 {
                 return Err(Error::RouteLearning {
@@ -503,33 +533,40 @@ impl RouteLearner {
             }
             Ok(fits)
         };
-        let fits = detect_all(&params)?;
-        // Learn the strip: width, then the band from it, and the mass per length.
+        let fits = detect_all(&params, swept)?;
+        // 4. The strip measured: its width (the cross-section's), contrast, the edges' blur;
+        // every size derived from them, then the end found again with those.
         let width_px = median(fits.iter().map(|f| f.width_px).collect());
-        // The band holds the cross-section and its blur tails (the measured width includes the
-        // blur once; 1.5 px more covers its tails and the anti-aliased rim).
-        params.half_band_px = (0.5 * width_px + 1.5).max(2.5);
-        params.fit_length_px = (8.0 * width_px).max(36.0);
-        params.beyond_px = (params.half_band_px + 2.0).max(6.0);
-        params.contrast = median(fits.iter().map(|f| f.mass_per_px / width_px).collect());
-        params.edge_threshold = (6.0 * std::f64::consts::SQRT_2 * sigma)
-            .max(0.3 * params.contrast)
-            .round() as i32;
-        let fits = detect_all(&params)?;
+        let contrast = median(fits.iter().map(|f| f.mass_per_px / width_px).collect());
+        params = self.for_measured_strip(width_px, contrast, params.polarity);
+        let grow = params.fit_length_px + params.half_band_px + params.flank_px + 4.0;
+        swept = grow_window(swept0, grow, w, h);
+        let fits = detect_all(&params, swept)?;
         params.mass_ratio = Some(median(fits.iter().map(TipFit::mass_ratio).collect()));
         params.flank_rms_limit =
             Some(1.5 * median(fits.iter().map(|f| f.flank_rms).collect()) + 1.0);
 
+        // 5. The rest axis, measured (not snapped to the image's axes): the free end's path
+        // runs across it, so the path's principal axis is the lateral direction (exact for a
+        // sweep symmetric about rest); the strip points out along the fits' own axes.
+        let outward = match self.config.outward {
+            Some(_) => probe_dir,
+            None => rest_outward(&fits, probe_dir, width_px),
+        };
         let lateral = [outward[1], -outward[0]];
         let path = path_of(&fits, lateral);
-        let spacing_px = self.config.region_px * (1.0 - self.config.overlap);
-        let regions = cover(&path, spacing_px, self.config.region_px);
+        let region_px = match self.config.region_px {
+            Some(r) => r,
+            None => region_for(&params, &fits),
+        };
+        let spacing_px = region_px * (1.0 - self.config.overlap);
+        let regions = cover(&path, spacing_px, region_px);
         for r in &regions {
-            swept = swept.union(&r.window(self.width, self.height));
+            swept = swept.union(&r.window(w, h));
         }
         let route = Route {
-            width: self.width,
-            height: self.height,
+            width: w,
+            height: h,
             outward,
             swept,
             path,
@@ -540,128 +577,294 @@ impl RouteLearner {
         };
         Ok(route)
     }
-}
 
-/// Coarse edges → axis → sub-pixel end in `window`, with `axis` from the previous frame if
-/// any. The candidates (the most outward feature edge of each separate structure, up to
-/// [`MAX_CANDIDATES`]) are tried most outward first; the first that passes the detector's
-/// checks is the end. So a bubble or a frame edge beyond the tip costs a try, not the frame.
-///
-/// `hint`, the end predicted from the previous frame with its direction, starts the refinement
-/// when the most outward candidate lies within [`HINT_PX`] of it (fewer iterations); the
-/// candidates are still found by the edge search, so a wrong hint cannot invent an end.
-pub(crate) fn detect_in(
-    img: &GrayImage,
-    params: &DetectorParams,
-    window: Window,
-    outward: [f64; 2],
-    axis: Option<[f64; 2]>,
-) -> std::result::Result<TipFit, Miss> {
-    detect_with_hint(img, params, window, outward, axis, None)
-}
-
-/// Distance (px) within which a predicted end may start the refinement of a coarse candidate.
-const HINT_PX: f64 = 4.0;
-
-/// [`detect_in`] with a predicted end position.
-pub(crate) fn detect_with_hint(
-    img: &GrayImage,
-    params: &DetectorParams,
-    window: Window,
-    outward: [f64; 2],
-    axis: Option<[f64; 2]>,
-    hint: Option<[f64; 2]>,
-) -> std::result::Result<TipFit, Miss> {
-    let mut candidates = [(0u32, 0u32); MAX_CANDIDATES];
-    let found = find_extreme_edges(
-        img,
-        window,
-        params.edge_threshold,
-        outward,
-        // Edges this close belong to one structure: the strip's cross-section and its flanks.
-        2.0 * (params.half_band_px + params.flank_px),
-        &mut candidates,
-    );
-    let mut first_miss = Miss::NoEdges;
-    for (k, &(cx, cy)) in candidates[..found].iter().enumerate() {
-        if let (Some(p), Some(a)) = (hint, axis)
-            && (p[0] - f64::from(cx)).hypot(p[1] - f64::from(cy)) <= HINT_PX
-            && let Ok(fit) = refine_tip_from(img, params, p, a, false)
-        {
-            return Ok(fit);
-        }
-        // Initial directions: the previous frame's; else the principal axis of the edges
-        // within AXIS_RADIUS_PX (short, so a neighbouring object does not tilt it), then the
-        // learnt outward direction.
-        let guesses = match axis {
-            Some(a) => [Some(a), None],
-            None => [
-                edge_axis(
-                    img,
-                    (cx, cy),
-                    AXIS_RADIUS_PX,
-                    params.edge_threshold,
-                    outward,
-                ),
-                Some(outward),
-            ],
+    /// Detector settings from the evidence scan alone: a strip about `box_px` wide.
+    fn provisional(&self, box_px: f64, polarity: Polarity, snr: f64) -> DetectorParams {
+        let mut p = DetectorParams::for_strip(box_px, 0.8, self.sigma);
+        p.polarity = polarity;
+        let b = (box_px.round() as u32).max(2);
+        let e = EvidenceParams {
+            box_px: b,
+            threshold: 0.0,
+            polarity,
         };
-        for a in guesses.into_iter().flatten() {
-            match refine_robust(img, params, (cx, cy), a) {
-                Ok(fit) => return Ok(fit),
-                Err(miss) if k == 0 && first_miss == Miss::NoEdges => first_miss = miss,
-                Err(_) => {}
+        let noise = e.noise_of(self.sigma);
+        p.evidence = EvidenceParams {
+            // Above 5σ of the filter's noise, and a fifth of the strip's own evidence.
+            threshold: (5.0 * noise).max(0.2 * snr * noise),
+            ..e
+        };
+        p.contrast = snr * noise;
+        p
+    }
+
+    /// Detector settings for the measured strip.
+    fn for_measured_strip(
+        &self,
+        width_px: f64,
+        contrast: f64,
+        polarity: Polarity,
+    ) -> DetectorParams {
+        // The measured width is the cross-section's √12·std: the strip's own width widened by
+        // the blur; its excess over the width of the mass (λ / contrast) bounds the blur.
+        let edge_sigma = 0.6;
+        let mut p = DetectorParams::for_strip(width_px, edge_sigma, self.sigma);
+        p.polarity = polarity;
+        p.contrast = contrast;
+        let b = ((width_px.round() as u32).max(2) / 2 * 2).max(2);
+        let e = EvidenceParams {
+            box_px: b,
+            threshold: 0.0,
+            polarity,
+        };
+        let noise = e.noise_of(self.sigma);
+        // The strip's evidence in a box of its width: C·w/b·(1 − 1/3).
+        let signal = contrast * width_px.min(f64::from(b)) / f64::from(b) * (2.0 / 3.0);
+        p.evidence = EvidenceParams {
+            threshold: (5.0 * noise).max(0.25 * signal),
+            ..e
+        };
+        p
+    }
+}
+
+/// The evidence's noise σ over a map: 1.4826 × the median absolute deviation of its cells
+/// (most cells are background; sampled to at most ~20000 cells).
+fn measured_noise(map: &EvidenceMap) -> f64 {
+    let v = map.values();
+    let (gw, gh) = map.grid();
+    if gw < 2 || gh < 2 {
+        return 0.0;
+    }
+    let step = (v.len() / 20_000).max(1);
+    let mut sample: Vec<f32> = (0..gh - 1)
+        .flat_map(|gy| (0..gw - 1).map(move |gx| gy * gw + gx))
+        .step_by(step)
+        .map(|i| v[i])
+        .collect();
+    if sample.is_empty() {
+        return 0.0;
+    }
+    let mid = sample.len() / 2;
+    let med = *sample.select_nth_unstable_by(mid, f32::total_cmp).1;
+    for x in &mut sample {
+        *x = (*x - med).abs();
+    }
+    let mad = *sample.select_nth_unstable_by(mid, f32::total_cmp).1;
+    1.4826 * f64::from(mad)
+}
+
+/// The largest evidence of each polarity on the pixels the strip swept (a cell and a neighbour
+/// both above it, so one noisy cell does not count).
+fn peak_evidence(map: &EvidenceMap, min: &[u8], max: &[u8], threshold: u8, width: u32) -> [f64; 2] {
+    let (gw, gh) = map.grid();
+    let v = map.values();
+    let (x0, y0, cell) = map.origin();
+    let mut best = [0.0f64; 2];
+    for gy in 0..gh.saturating_sub(2) {
+        for gx in 0..gw.saturating_sub(2) {
+            let (px, py) = (
+                (x0 + (gx as u32 + 1) * cell) as usize,
+                (y0 + (gy as u32 + 1) * cell) as usize,
+            );
+            let i = py * width as usize + px;
+            if i >= min.len() || max[i] - min[i] <= threshold {
+                continue;
+            }
+            let a = v[gy * gw + gx];
+            let right = v[gy * gw + gx + 1];
+            let down = v[(gy + 1) * gw + gx];
+            let pair_dark = a.min(right.max(down));
+            let pair_bright = (-a).min((-right).max(-down));
+            best[0] = best[0].max(f64::from(pair_dark));
+            best[1] = best[1].max(f64::from(pair_bright));
+        }
+    }
+    best
+}
+
+/// The rest axis (outward, from clamp to free end) from the fits, measured rather than
+/// assumed square to the image.
+///
+/// A bent strip's tip axis turns by θ from the rest axis while its path turns by −2θ/3
+/// (constant curvature), so the tip axis is perpendicular to the path exactly where the strip
+/// is straight. In the frame of the path's principal axis `e` (≈ lateral) the path is fitted
+/// as a parabola; the angle between tip axis and path normal, linear in the position along
+/// `e`, gives the straight position by its root, and the tip axis there is the rest axis. This
+/// holds for one-sided sweeps too. When the path is too short or too straight to place the
+/// root (a microscope view sees 10⁻³ rad of turning), the fits' mean axis is the rest axis.
+fn rest_outward(fits: &[TipFit], probe: [f64; 2], width_px: f64) -> [f64; 2] {
+    let (mut ax, mut ay) = (0.0, 0.0);
+    for f in fits {
+        ax += f.axis[0];
+        ay += f.axis[1];
+    }
+    let n = ax.hypot(ay);
+    let mean_axis = if n > 0.0 { [ax / n, ay / n] } else { probe };
+    let pts: Vec<[f64; 2]> = fits.iter().map(|f| [f.x_px, f.y_px]).collect();
+    let e = principal_axis(&pts);
+    // v: the path's normal, pointing out along the strip.
+    let mut v = [-e[1], e[0]];
+    if v[0] * mean_axis[0] + v[1] * mean_axis[1] < 0.0 {
+        v = [-v[0], -v[1]];
+    }
+    let e = [v[1], -v[0]];
+    let u: Vec<f64> = pts.iter().map(|p| p[0] * e[0] + p[1] * e[1]).collect();
+    let (lo, hi) = u
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+            (l.min(x), h.max(x))
+        });
+    if hi - lo < (2.0 * width_px).max(5.0) {
+        return mean_axis;
+    }
+    let mid = 0.5 * (lo + hi);
+    let half = 0.5 * (hi - lo);
+    // Positions scaled to [−1, 1] keep the normal equations well conditioned.
+    let z: Vec<f64> = u.iter().map(|x| (x - mid) / half).collect();
+    let wv: Vec<f64> = pts.iter().map(|p| p[0] * v[0] + p[1] * v[1]).collect();
+    let Some([_, c1, c2]) = least_squares::<3>(&z, &wv) else {
+        return mean_axis;
+    };
+    // Angles from the (e, v) frame: the tip axis's turn from v, the path tangent's from e.
+    let alpha: Vec<f64> = fits
+        .iter()
+        .map(|f| {
+            (-(f.axis[0] * e[0] + f.axis[1] * e[1])).atan2(f.axis[0] * v[0] + f.axis[1] * v[1])
+        })
+        .collect();
+    let g: Vec<f64> = z
+        .iter()
+        .zip(&alpha)
+        .map(|(&zi, &ai)| ai - ((c1 + 2.0 * c2 * zi) / half).atan())
+        .collect();
+    let (Some([g0, g1]), Some([a0, a1])) =
+        (least_squares::<2>(&z, &g), least_squares::<2>(&z, &alpha))
+    else {
+        return mean_axis;
+    };
+    // The root must be resolved: g's change over the path well above its scatter.
+    let resid = (g
+        .iter()
+        .zip(&z)
+        .map(|(gi, zi)| (gi - g0 - g1 * zi).powi(2))
+        .sum::<f64>()
+        / g.len() as f64)
+        .sqrt();
+    let z0 = if g1.abs() > 3.0 * resid / (g.len() as f64).sqrt() && g1.abs() > 1e-9 {
+        (-g0 / g1).clamp(-3.0, 3.0)
+    } else {
+        0.0
+    };
+    let phi = a0 + a1 * z0;
+    let (sin, cos) = phi.sin_cos();
+    [-sin * e[0] + cos * v[0], -sin * e[1] + cos * v[1]]
+}
+
+/// Least-squares polynomial `y ≈ Σ c_k x^k` (k < N) by the normal equations; `None` if
+/// singular.
+fn least_squares<const N: usize>(x: &[f64], y: &[f64]) -> Option<[f64; N]> {
+    let mut ata = [[0.0f64; N]; N];
+    let mut atb = [0.0f64; N];
+    for (&xi, &yi) in x.iter().zip(y) {
+        let mut row = [1.0f64; N];
+        for k in 1..N {
+            row[k] = row[k - 1] * xi;
+        }
+        for i in 0..N {
+            for j in 0..N {
+                ata[i][j] += row[i] * row[j];
+            }
+            atb[i] += row[i] * yi;
+        }
+    }
+    crate::detect::solve_small(ata, atb)
+}
+
+/// The side of a search region (px) for the measured strip: twice the refinement's box across
+/// the end (band and flanks) or four evidence boxes, plus twice the largest step between
+/// consecutive detections while learning (at least 12 px): the tracker adds the neighbouring
+/// region the strip moves into, so a region need only hold the end and one step of motion.
+fn region_for(params: &DetectorParams, fits: &[TipFit]) -> f64 {
+    let across = 2.0 * (params.half_band_px + params.flank_px);
+    // A high quantile, not the largest: a step across missed frames is not one frame's motion.
+    let mut steps: Vec<f64> = fits
+        .windows(2)
+        .map(|p| (p[1].x_px - p[0].x_px).hypot(p[1].y_px - p[0].y_px))
+        .collect();
+    let step = if steps.is_empty() {
+        0.0
+    } else {
+        let k = (steps.len() * 9 / 10).min(steps.len() - 1);
+        *steps.select_nth_unstable_by(k, f64::total_cmp).1
+    };
+    (2.0 * across).max(4.0 * f64::from(params.evidence.box_px)) + (2.0 * step).max(12.0)
+}
+
+/// Moments and bounding box of the swept mask (pixels whose max − min exceeds a threshold),
+/// computed without storing the pixels.
+struct MaskMoments {
+    n: f64,
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    sxy: f64,
+    syy: f64,
+    bbox: [usize; 4],
+}
+
+impl MaskMoments {
+    fn of(min: &[u8], max: &[u8], threshold: u8, width: usize) -> Self {
+        let mut m = Self {
+            n: 0.0,
+            sx: 0.0,
+            sy: 0.0,
+            sxx: 0.0,
+            sxy: 0.0,
+            syy: 0.0,
+            bbox: [usize::MAX, usize::MAX, 0, 0],
+        };
+        for (i, (&lo, &hi)) in min.iter().zip(max).enumerate() {
+            if hi - lo > threshold {
+                let (x, y) = (i % width, i / width);
+                let (fx, fy) = (x as f64, y as f64);
+                m.n += 1.0;
+                m.sx += fx;
+                m.sy += fy;
+                m.sxx += fx * fx;
+                m.sxy += fx * fy;
+                m.syy += fy * fy;
+                m.bbox = [
+                    m.bbox[0].min(x),
+                    m.bbox[1].min(y),
+                    m.bbox[2].max(x),
+                    m.bbox[3].max(y),
+                ];
             }
         }
+        m
     }
-    Err(first_miss)
-}
 
-/// [`refine_tip`] from a coarse edge pixel, with a short-fit fallback.
-fn refine_robust(
-    img: &GrayImage,
-    params: &DetectorParams,
-    (cx, cy): (u32, u32),
-    a: [f64; 2],
-) -> std::result::Result<TipFit, Miss> {
-    // Start a pixel inside the end: the coarse edge pixel sits on the end face's blur.
-    let start = [f64::from(cx) - a[0], f64::from(cy) - a[1]];
-    refine_tip(img, params, start, a).or_else(|miss| match miss {
-        // Something next to the strip (a bubble by its side) spoils the long fit: the last
-        // SHORT_FIT_PX alone still locate the end, a little less precisely.
-        Miss::Clutter | Miss::NoConvergence | Miss::Mass if params.fit_length_px > SHORT_FIT_PX => {
-            let short = DetectorParams {
-                fit_length_px: SHORT_FIT_PX,
-                ..*params
-            };
-            refine_tip(img, &short, start, a).map_err(|_| miss)
-        }
-        _ => Err(miss),
-    })
-}
-
-/// Radius (px) of the edges whose principal axis gives the first direction guess.
-const AXIS_RADIUS_PX: f64 = 12.0;
-
-/// Centreline fit length (px) of the fallback when clutter spoils the full-length fit.
-const SHORT_FIT_PX: f64 = 12.0;
-
-/// Most coarse candidates [`detect_in`] tries.
-const MAX_CANDIDATES: usize = 6;
-
-/// Within this angle (rad, 10°) of an image axis, a learnt outward direction is taken to be
-/// that axis: cameras are usually squared to the rig, and the swept area's principal axis is
-/// only as exact as the sweep is symmetric (a 1.7° tilt would leak 0.07 mm of the tip's axial
-/// shortening into a 10 mm displacement). [`RouteConfig::outward`] gives any other direction.
-const SNAP_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
-
-fn snap_to_image_axis(d: [f64; 2]) -> [f64; 2] {
-    for axis in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
-        if d[0] * axis[0] + d[1] * axis[1] >= SNAP_RAD.cos() {
-            return axis;
+    fn bounding(&self, width: u32, height: u32) -> Window {
+        Window {
+            x0: self.bbox[0].min(width as usize) as u32,
+            y0: self.bbox[1].min(height as usize) as u32,
+            x1: (self.bbox[2] + 1).min(width as usize) as u32,
+            y1: (self.bbox[3] + 1).min(height as usize) as u32,
         }
     }
-    d
+
+    fn principal_axis(&self) -> [f64; 2] {
+        let n = self.n.max(1.0);
+        let (mx, my) = (self.sx / n, self.sy / n);
+        let (cxx, cxy, cyy) = (
+            self.sxx / n - mx * mx,
+            self.sxy / n - mx * my,
+            self.syy / n - my * my,
+        );
+        let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+        [angle.cos(), angle.sin()]
+    }
 }
 
 /// The major principal axis of a point set.
@@ -715,30 +918,6 @@ fn percentile(hist: &[u64; 256], q: f64) -> f64 {
         }
     }
     255.0
-}
-
-fn percentile_of(min: &[u8], max: &[u8], q: f64) -> u8 {
-    let mut hist = [0u64; 256];
-    for (&lo, &hi) in min.iter().zip(max) {
-        hist[usize::from(hi - lo)] += 1;
-    }
-    percentile(&hist, q) as u8
-}
-
-fn bounding(pts: &[[f64; 2]], width: u32, height: u32) -> Window {
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, 0.0f64, 0.0f64);
-    for p in pts {
-        x0 = x0.min(p[0]);
-        y0 = y0.min(p[1]);
-        x1 = x1.max(p[0]);
-        y1 = y1.max(p[1]);
-    }
-    Window {
-        x0: x0.max(0.0) as u32,
-        y0: y0.max(0.0) as u32,
-        x1: ((x1 + 1.0) as u32).min(width),
-        y1: ((y1 + 1.0) as u32).min(height),
-    }
 }
 
 fn grow_window(w: Window, by: f64, width: u32, height: u32) -> Window {
@@ -811,7 +990,7 @@ mod tests {
     #[test]
     fn config_is_checked() {
         let bad = RouteConfig {
-            region_px: 4.0,
+            region_px: Some(4.0),
             ..RouteConfig::default()
         };
         assert!(matches!(

@@ -18,9 +18,9 @@
 
 use image::GrayImage;
 
-use crate::detect::{Miss, TipFit, Window};
+use crate::detect::{Detector, Miss, TipFit, Window};
 use crate::error::check_param;
-use crate::route::{Route, detect_in, detect_with_hint};
+use crate::route::Route;
 use crate::{Error, Result};
 
 /// Where to search in each frame.
@@ -169,6 +169,7 @@ pub struct Tracker {
     current_velocity: f64,
     max_abs_current_ma: f64,
     frames: u64,
+    detector: Detector,
 }
 
 impl Tracker {
@@ -188,6 +189,7 @@ impl Tracker {
             current_velocity: 0.0,
             max_abs_current_ma: 0.0,
             frames: 0,
+            detector: Detector::new(),
         })
     }
 
@@ -252,11 +254,13 @@ impl Tracker {
         };
         let axis = self.last.map(|l| l.axis);
         let hint = if self.misses == 0 { predicted } else { None };
-        let result =
-            detect_with_hint(frame, &params, searched, outward, axis, hint).or_else(|miss| {
-                // A stale direction can fail a good end: retry from the edges' own axis.
+        let detector = &mut self.detector;
+        let result = detector
+            .detect(frame, &params, searched, outward, axis, hint)
+            .or_else(|miss| {
+                // A stale direction can fail a good end: retry from the evidence's own axis.
                 if axis.is_some() {
-                    detect_in(frame, &params, searched, outward, None)
+                    detector.detect(frame, &params, searched, outward, None, None)
                 } else {
                     Err(miss)
                 }

@@ -295,7 +295,7 @@ fn bad_settings_are_typed_errors() {
     let spec = spec_seconds(1.0);
     let mut source = Rendered::new(&spec);
     let mut options = TrackOptions::default();
-    options.route.region_px = f64::NAN;
+    options.route.region_px = Some(f64::NAN);
     let err = track_source(
         &mut source,
         60.0,
