@@ -37,7 +37,7 @@ enum Command {
     /// simulation, and print the chosen gains, the cost and the S/N table.
     Tune(TuneArgs),
     /// Track the strip's free end in camera frames (images or Y4M video) and write
-    /// `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status` as CSV.
+    /// `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality` as CSV.
     Track(vision::TrackArgs),
     /// Render a synthetic camera sequence of a driven strip: `frames/`, `signals.csv`,
     /// `truth.csv`.

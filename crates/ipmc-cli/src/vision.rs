@@ -109,9 +109,10 @@ pub(crate) struct TrackArgs {
     /// 1–5 s).
     #[arg(long)]
     learn_seconds: Option<f64>,
-    /// Scale in mm per pixel (the paper's 0.09 by default).
+    /// Scale in mm per pixel (the paper's 0.09 by default); `X,Y` for pixels that are not
+    /// square (e.g. a microscope calibrated at `0.000536,0.000518`).
     #[arg(long, conflicts_with = "calibration")]
-    mm_per_px: Option<f64>,
+    mm_per_px: Option<String>,
     /// A camera calibration from `ipmc calibrate` (board laid in the strip's plane in its
     /// first view).
     #[arg(long)]
@@ -119,16 +120,17 @@ pub(crate) struct TrackArgs {
     /// Search small regions (the paper's method) or the full frame.
     #[arg(long, value_enum, default_value = "small")]
     search: SearchKind,
-    /// Side of a search region (px).
-    #[arg(long, default_value_t = 48.0)]
-    region_px: f64,
+    /// Side of a search region (px) (default: from the measured strip's width and motion).
+    #[arg(long)]
+    region_px: Option<f64>,
     /// Fraction of a region's side shared with its neighbour.
     #[arg(long, default_value_t = 0.5)]
     overlap: f64,
     /// Where the strip is clamped (default: learnt from the motion).
     #[arg(long, value_enum)]
     clamp: Option<ClampSide>,
-    /// Output CSV `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status` (`-` for stdout).
+    /// Output CSV `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality` (`-` for
+    /// stdout); quality is the strip's cross-section contrast in noise σ (filter on it).
     #[arg(long)]
     out: PathBuf,
     /// Write annotated frames (route, regions, searched window, edges, tip) as PNG here.
@@ -267,7 +269,31 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
 /// Pixel → mm for the displacement column.
 enum Scale {
     Uniform(PixelScale),
+    /// Non-square pixels: mm per pixel along x and along y.
+    Anisotropic([f64; 2]),
     Camera(Box<Calibration>),
+}
+
+/// `X` or `X,Y` mm per pixel, each finite and > 0.
+fn parse_mm_per_px(text: &str) -> Result<Scale, CliError> {
+    let bad = || {
+        CliError(format!(
+            "--mm-per-px {text:?}: expected a scale in mm per pixel (> 0), or X,Y for non-square \
+             pixels"
+        ))
+    };
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|v| v.trim().parse::<f64>().map_err(|_| bad()))
+        .collect::<Result<_, _>>()?;
+    if !values.iter().all(|v| v.is_finite() && *v > 0.0) {
+        return Err(bad());
+    }
+    match values[..] {
+        [mm] => Ok(Scale::Uniform(PixelScale::new(mm)?)),
+        [x, y] => Ok(Scale::Anisotropic([x, y])),
+        _ => Err(bad()),
+    }
 }
 
 impl Scale {
@@ -275,6 +301,12 @@ impl Scale {
     fn displacement_mm(&self, p0: [f64; 2], p: [f64; 2], lateral: [f64; 2]) -> f64 {
         match self {
             Scale::Uniform(s) => s.to_mm((p[0] - p0[0]) * lateral[0] + (p[1] - p0[1]) * lateral[1]),
+            Scale::Anisotropic([sx, sy]) => {
+                // The lateral direction in mm, where a pixel step along it lands.
+                let (dx, dy) = (lateral[0] * sx, lateral[1] * sy);
+                let n = dx.hypot(dy);
+                ((p[0] - p0[0]) * sx * dx + (p[1] - p0[1]) * sy * dy) / n
+            }
             Scale::Camera(c) => {
                 // The lateral direction in the plane: where a pixel step along it lands.
                 let a = c.plane_mm(p0);
@@ -294,9 +326,9 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             "--json and --out - both want stdout: write the CSV to a file".into(),
         ));
     }
-    let scale = match (&args.calibration, args.mm_per_px) {
+    let scale = match (&args.calibration, &args.mm_per_px) {
         (Some(path), _) => Scale::Camera(Box::new(Calibration::load_json(path)?)),
-        (None, Some(mm)) => Scale::Uniform(PixelScale::new(mm)?),
+        (None, Some(mm)) => parse_mm_per_px(mm)?,
         (None, None) => Scale::Uniform(PixelScale::paper()),
     };
     let mut frames = source::open_frames(&args.frames)?;
@@ -366,7 +398,11 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
     };
     let mut writer = open_out(&args.out)?;
     let out_err = io(&args.out);
-    writeln!(writer, "frame,t_s,tip_x_px,tip_y_px,displacement_mm,status").map_err(&out_err)?;
+    writeln!(
+        writer,
+        "frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality"
+    )
+    .map_err(&out_err)?;
     let mut reference: Option<[f64; 2]> = None;
     let mut rgb = image::RgbImage::new(1, 1);
     eprintln!(
@@ -402,9 +438,11 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             } else {
                 (String::new(), String::new())
             };
+            // The quality figure: the cross-section's contrast in noise σ (empty when unseen).
+            let quality = m.fit.map_or(String::new(), |f| format!("{:.1}", f.snr));
             writeln!(
                 writer,
-                "{},{},{x},{y},{disp},{}",
+                "{},{},{x},{y},{disp},{},{quality}",
                 record.index, record.t_s, m.status
             )
             .map_err(|e| vision::Error::Io {

@@ -460,7 +460,7 @@ fn render_then_track_small_and_full() {
         let mut lines = text.lines();
         assert_eq!(
             lines.next(),
-            Some("frame,t_s,tip_x_px,tip_y_px,displacement_mm,status")
+            Some("frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality")
         );
         let first: Vec<&str> = lines.next().unwrap().split(',').collect();
         assert_eq!((first[0], first[4], first[5]), ("0", "0", "ok"));
