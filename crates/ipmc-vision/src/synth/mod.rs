@@ -4,9 +4,13 @@
 //! simulation. The main types:
 //!
 //! - [`Scene`]: the camera's view — image size and scale, where the strip is clamped and how it
-//!   hangs, grey levels, clamp block, vignetting, background texture, blur, noise, and the
-//!   hard-mode disturbances ([`Scene::hard`]: flicker, a [`Bubble`], dropped frames, a
-//!   [`Jump`]).
+//!   hangs (any direction, the clamp in the frame or far outside it), grey levels of either
+//!   polarity, a specular [`Highlight`] along the strip, clamp block, vignetting, an
+//!   illumination gradient, background texture, blur, noise, and the hard-mode disturbances
+//!   ([`Scene::hard`]: flicker, a [`Bubble`], dropped frames, a [`Jump`]).
+//!   [`Scene::microscope`] is the view through a 10× microscope (1920×1080 at 0.53 µm/px,
+//!   only the end of a 377 px thick strip in view, entering from the top edge);
+//!   [`Scene::with_rest_tip_px`] lays out any such view.
 //! - [`Renderer`]: precomputes the background once, then [`Renderer::render_into`] draws a
 //!   frame for a tip displacement (mm) into a reused [`GrayImage`] and returns its
 //!   [`TruthTip`], without allocating (≈ 1.2 ms per 640×480 frame in release, one thread).
@@ -60,14 +64,23 @@
 //!   `F(h/2 − t) + F(h/2 + t) − 1`, with F the CDF of (projection of the pixel square on the
 //!   edge normal) + (blur), in closed form through the normal CDF's antiderivatives, tabulated
 //!   once per renderer (error < 1e-5). Without blur F is the exact area.
-//! - Near an end face, where two edges meet, pixels are integrated by quadrature over
+//! - Within reach of an end face but of neither long edge (along the middle of a face wider
+//!   than twice the reach), a pixel sees one straight edge: the same profile F of its
+//!   distance from the face.
+//! - Near an end face's corners, where two edges meet, pixels are integrated by quadrature over
 //!   `supersample`² sub-cells per pixel (4 × 4 by default; more if σ < 1/4 px): each
 //!   sub-cell's exact area times the exact integral of the response over it (with the
 //!   sub-cells' own second moment taken out of the Gaussian). Against a brute-force
 //!   integration these pixels are right to 2.6e-3 of full coverage at 4 × 4 and to 3e-4 at
 //!   8 × 8 (+0.3 ms per frame).
 //! - Pixels farther than the reach (0.75 + 4.5σ px) from every edge are classified from
-//!   their centre; only the row spans around the centreline are visited.
+//!   their centre; only the row spans around the centreline are visited, and on a strip
+//!   ≥ 32 px thick whole runs of 16 pixels are classified at once from their centre (a
+//!   Lipschitz bound on the distances makes that exact: the same image bit for bit).
+//!
+//! So the work per frame grows with the strip's outline and the frame's area, not with the
+//! width of its end face: the microscope view (a 377 px face) renders in ≈ 10 ms per
+//! 1920×1080 frame, most of it the frame-wide noise and compositing.
 //!
 //! Hence the total darkness equals (background − strip level) × L·h/mm_per_px² to ~1e-4, and
 //! the darkness-weighted centroid across the strip near the tip lies on the centreline to
@@ -76,7 +89,9 @@
 //! Composition, per pixel: `gain_flicker · [B(1 − c) + g·Σ levelᵢcᵢ]` for the strip and the
 //! clamp block (disjoint, so their coverages add), then the bubble "over" that, plus
 //! N(0, σ_noise²), rounded half up and clamped to 0..=255. `B` is the background level plus
-//! the smooth value-noise texture, times the vignetting gain `g` (precomputed once). The clamp
+//! the smooth value-noise texture, times the lighting gain `g` = vignetting × illumination
+//! gradient (precomputed once). With a [`Highlight`] the strip's level varies across it
+//! (sampled at each pixel's centre, weighted by its exact coverage). The clamp
 //! block and the bubble use the same edge profile (exact along their edges; the block's
 //! corners and the bubble's curvature are approximate to ~0.01 px, they are not measured).
 //!
@@ -96,6 +111,7 @@
 //! | clamp, rest direction | (320, 70) px, π/2 | hanging down, centred; the tip at rest is at y ≈ 347.8 |
 //! | strip | 25 mm × 0.25 mm | [`StripGeometry::default`](ipmc_plant::geometry::StripGeometry) (2.78 px thick) |
 //! | levels | background 185, strip 40, clamp 30 | a dark strip on a bright back light, no clipping |
+//! | highlight, gradient | none, [0, 0] | a matte strip, even lighting |
 //! | clamp block | 50 px across, 40 px along, behind s < 0 | the clamp's jaws; ends exactly at s = 0 |
 //! | vignetting | 0.25 | gain 1 − v(r/r_corner)², an uncorrected lens |
 //! | texture | 5 levels, 30 px features | uneven back light; far larger than the strip |
@@ -103,6 +119,10 @@
 //! | blur | σ = 0.6 px | a focused lens spreads an edge over ~2 px |
 //! | supersampling | 4×4 near the end faces | the issue's; 8×8 cuts the corner errors from 2.6e-3 to 3e-4 of a pixel |
 //! | sequence | 60 fps, 10 s, 0.5 Hz 1.5 V sine, [`IpmcModel::default`](ipmc_plant::IpmcModel), 1 kHz plant | the paper's camera; a slow swing of ±8.5 mm the tracker can learn its route from |
+//!
+//! The microscope view ([`Scene::microscope`], [`SequenceSpec::microscope`]): 1920×1080 at
+//! 0.53 µm/px, a 0.2 mm thick strip (377 px) whose end rests at (960, 648), no clamp block,
+//! driven at 15 mV (±0.085 mm, ±160 px, ≤ 8.4 px per frame at 60 fps).
 //!
 //! Hard mode ([`Scene::hard`], [`SequenceSpec::hard`]) adds ±10 % flicker, a 14 px bubble
 //! that rises across the tip's route around 3–4 s, dropped frames 97, 233, 301–302 and 410,
@@ -126,10 +146,11 @@ pub use scene::{
     DEFAULT_HEIGHT_PX, DEFAULT_MM_PER_PX, DEFAULT_NOISE_SIGMA, DEFAULT_REST_ANGLE_RAD,
     DEFAULT_SEED, DEFAULT_STRIP_LEVEL, DEFAULT_SUPERSAMPLE, DEFAULT_TEXTURE_AMPLITUDE,
     DEFAULT_TEXTURE_FEATURE_PX, DEFAULT_VIGNETTING, DEFAULT_WIDTH_PX, HARD_DROPPED_FRAMES,
-    HARD_FLICKER, HARD_JUMP, Jump, Scene,
+    HARD_FLICKER, HARD_JUMP, Highlight, Jump, MICROSCOPE_HEIGHT_PX, MICROSCOPE_MM_PER_PX,
+    MICROSCOPE_REST_TIP_PX, MICROSCOPE_THICKNESS_MM, MICROSCOPE_WIDTH_PX, Scene,
 };
 pub use sequence::{
     DEFAULT_DRIVE_AMPLITUDE_V, DEFAULT_DRIVE_FREQUENCY_HZ, DEFAULT_DURATION_S, DEFAULT_FPS,
-    DEFAULT_PLANT_TS_S, FrameSample, SequenceSpec, TRUTH_CSV_HEADER, TruthRow, read_truth_csv,
-    render_sequence, simulate_sequence, write_truth_csv,
+    DEFAULT_PLANT_TS_S, FrameSample, MICROSCOPE_DRIVE_AMPLITUDE_V, SequenceSpec, TRUTH_CSV_HEADER,
+    TruthRow, read_truth_csv, render_sequence, simulate_sequence, write_truth_csv,
 };

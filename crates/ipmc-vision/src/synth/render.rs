@@ -18,6 +18,9 @@ const OUTLINE_STEP_PX: f64 = 2.0;
 /// Most centreline samples used to bound the strip's rows.
 const MAX_OUTLINE_POINTS: usize = 4096;
 
+/// Pixels per run of the body pass on wide strips (see `StripFrame::run`).
+const RUN_PX: i64 = 16;
+
 /// Random streams of [`hash3`]: independent per purpose.
 const STREAM_NOISE: u64 = 1;
 const STREAM_FLICKER: u64 = 2;
@@ -49,10 +52,10 @@ pub struct Renderer {
     /// Rest axis and +lateral unit vectors in the image.
     axis: [f64; 2],
     normal: [f64; 2],
-    /// (background level + texture) × vignetting gain, row-major.
+    /// (background level + texture) × lighting gain, row-major.
     background: Vec<f32>,
-    /// Vignetting gain, row-major.
-    vignette: Vec<f32>,
+    /// Lighting gain (vignetting × illumination gradient), row-major.
+    gain: Vec<f32>,
     /// A pixel's (blurred) response to a straight edge.
     profile: EdgeProfile,
     /// Distance from an edge beyond which a pixel does not see it (px).
@@ -66,6 +69,15 @@ pub struct Renderer {
     /// Sub-cell coverages and their row sums of the end-face quadrature.
     zone_cells: Vec<f64>,
     zone_rows: Vec<f64>,
+    /// The current frame's quadrature zones around the end faces' corners: pixel boxes
+    /// `(x_lo, x_hi, y_lo, y_hi)`.
+    zone_boxes: Vec<(f64, f64, f64, f64)>,
+    /// Whether pixels that see an end face but no long edge take the face's closed form
+    /// (tests compare against quadrature over the whole face).
+    face_closed_form: bool,
+    /// Whether the body pass may classify wide strips run by run (tests compare against
+    /// pixel by pixel).
+    body_runs: bool,
     strip_layer: Layer,
     bubble_layer: Layer,
     /// Per image row: the columns the strip and clamp may touch, `[start, end)`.
@@ -89,13 +101,27 @@ struct StripFrame {
     length_mm: f64,
     half_thickness_px: f64,
     reach_px: f64,
+    /// The end faces at s = 0 and s = L: a point on each (image px) and its unit normal
+    /// pointing into the strip.
+    faces: [([f64; 2], [f64; 2]); 2],
+    face_closed_form: bool,
+}
+
+/// What the body pass found for a run of pixels along a row.
+enum Run {
+    /// Every pixel is fully inside the strip, away from its end faces.
+    Inside,
+    /// Every pixel is outside it, beyond the reach of its edges.
+    Outside,
+    /// Neither: pixel by pixel.
+    Mixed,
 }
 
 /// What the body pass found at a pixel.
 enum Body {
     /// The pixel's value.
     Value(f64),
-    /// Near an end face: left to the end-face quadrature.
+    /// Near a corner of an end face: left to the quadrature.
     EndZone,
 }
 
@@ -122,11 +148,14 @@ impl StripFrame {
         )
     }
 
-    /// The pixel at (x, y) away from the end faces: the response to the two long edges.
+    /// The pixel at (x, y) away from the end faces' corners: the response to the two long
+    /// edges, or to one end face.
     ///
     /// Over a pixel and its blur footprint the long edges are straight to ≤ 0.003 px for
     /// every reachable curvature at the default scale, so the response is the profile of the
-    /// slab between the tangents at the foot point.
+    /// slab between the tangents at the foot point; the end faces are straight cuts, so a
+    /// pixel that sees one of them and neither long edge is the profile of that half-plane.
+    /// Pixels within reach of a corner are [`Body::EndZone`].
     #[inline]
     fn body(&self, x: f64, y: f64, profile: &EdgeProfile) -> Body {
         let (a, l) = self.local_mm(x, y);
@@ -146,13 +175,52 @@ impl StripFrame {
             return Body::Value(0.0);
         }
         if d_end < self.reach_px || d_start < self.reach_px {
-            return Body::EndZone;
+            if side_px < self.reach_px || !self.face_closed_form {
+                return Body::EndZone;
+            }
+            // Within reach of a face but of no long edge (the middle of a wide face): the
+            // footprint sees one straight edge, the face, whose response is the profile.
+            let (q, e) = self.faces[usize::from(d_end < d_start)];
+            let d = (x - q[0]) * e[0] + (y - q[1]) * e[1];
+            return Body::Value(profile.coverage(d, e[0], e[1]));
         }
         if side_px >= self.reach_px {
             return Body::Value(1.0);
         }
         let (nx, ny) = self.edge_normal(&p);
         Body::Value(profile.slab(t_px, self.half_thickness_px, nx, ny))
+    }
+
+    /// Classifies the pixels within `radius_px` of (x, y) along the row from (x, y) alone.
+    ///
+    /// The pixel tests of [`StripFrame::body`] are on `h/2 − |t|`, which is 1-Lipschitz in
+    /// image px (`t` is the distance from the centreline's circle), and on the end distances
+    /// `(L − s)(1 − κt)` and `s(1 − κt)`, whose gradients are at most `√(1 + (κs')²)` px per px
+    /// (s' the arc from the face): `lipschitz` bounds that over the row spans. A run passes
+    /// only when every pixel in it gives the same answer as alone, so the image is the same
+    /// bit for bit.
+    #[inline]
+    fn run(&self, x: f64, y: f64, radius_px: f64, lipschitz: f64) -> Run {
+        let (a, l) = self.local_mm(x, y);
+        let p = Local::new(self.kappa, a, l);
+        let side_px = self.half_thickness_px - (p.t_mm * self.px_per_mm).abs();
+        if side_px <= -self.reach_px - radius_px {
+            return Run::Outside;
+        }
+        let s_mm = p.arc_mm(self.kappa, a);
+        let stretch_px = (1.0 - self.kappa * p.t_mm) * self.px_per_mm;
+        let d_end = (self.length_mm - s_mm) * stretch_px;
+        let d_start = s_mm * stretch_px;
+        let end_radius_px = radius_px * lipschitz;
+        if d_end.min(d_start) <= -self.reach_px - end_radius_px {
+            return Run::Outside;
+        }
+        if side_px >= self.reach_px + radius_px
+            && d_end.min(d_start) >= self.reach_px + end_radius_px
+        {
+            return Run::Inside;
+        }
+        Run::Mixed
     }
 
     /// Exact area fraction of the strip in the square cell of side `size` centred at (x, y):
@@ -276,19 +344,24 @@ impl Renderer {
         );
         let (cx, cy) = (0.5 * (width as f64 - 1.0), 0.5 * (height as f64 - 1.0));
         let r2_corner = cx * cx + cy * cy;
+        // The gradient's ±1 falls on the frame's edges (x = −½ and W − ½), not on the outer
+        // pixels' centres.
+        let [gx, gy] = scene.gradient;
+        let (gx, gy) = (gx / (0.5 * width as f64), gy / (0.5 * height as f64));
         let mut background = Vec::with_capacity(width * height);
-        let mut vignette = Vec::with_capacity(width * height);
+        let mut gains = Vec::with_capacity(width * height);
         for y in 0..height {
             for x in 0..width {
                 let (dx, dy) = (x as f64 - cx, y as f64 - cy);
-                let gain = if r2_corner > 0.0 {
+                let vignette = if r2_corner > 0.0 {
                     1.0 - scene.vignetting * (dx * dx + dy * dy) / r2_corner
                 } else {
                     1.0
                 };
+                let gain = vignette * (1.0 + gx * dx + gy * dy);
                 let tex = scene.texture_amplitude * f64::from(texture[y * width + x]);
                 background.push(((scene.background_level + tex) * gain) as f32);
-                vignette.push(gain as f32);
+                gains.push(gain as f32);
             }
         }
 
@@ -317,11 +390,9 @@ impl Renderer {
         cell_weights.iter_mut().for_each(|w| *w /= total);
 
         let reach = reach_px(sigma);
-        let half_thickness_px = 0.5 * scene.geometry.thickness_mm() / scene.mm_per_px;
-        // The end-face zone: the face's bounding box grown by √2·reach + 1 (see draw_zone).
-        let zone_side_px = (2.0 * (half_thickness_px + std::f64::consts::SQRT_2 * reach + 1.0))
-            .ceil() as usize
-            + 3;
+        // The largest quadrature zone (see `end_zones`): a face's two corner boxes merged,
+        // at most 4 growths plus the rounding on a side.
+        let zone_side_px = (4.0 * zone_grow_px(reach)).ceil() as usize + 3;
         let zone_cells_side = (zone_side_px + 2 * zone_margin_px) * n;
 
         let n_pixels = width * height;
@@ -334,7 +405,7 @@ impl Renderer {
             axis,
             normal,
             background,
-            vignette,
+            gain: gains,
             profile: EdgeProfile::new(sigma),
             reach_px: reach,
             cell_weights,
@@ -342,8 +413,12 @@ impl Renderer {
             zone_subcells: n,
             zone_cells: Vec::with_capacity(zone_cells_side * zone_cells_side),
             zone_rows: Vec::with_capacity(zone_cells_side * zone_side_px),
+            zone_boxes: Vec::with_capacity(4),
+            face_closed_form: true,
+            body_runs: true,
             strip_layer: Layer::with_capacity(n_pixels, height),
-            bubble_layer: Layer::with_capacity(n_pixels, height),
+            // The bubble's box is small: its buffers grow on first use.
+            bubble_layer: Layer::with_capacity(0, height),
             row_spans: vec![(0, 0); height],
             outline: Vec::with_capacity(n_outline),
             outline_points: n_outline,
@@ -439,25 +514,42 @@ impl Renderer {
         Ok((out, truth))
     }
 
-    /// The end faces' zones for curvature κ: per face, the pixel box `(x0, x1, y0, y1)` whose
-    /// pixels see the face, and the face's end points for bounding.
-    fn end_zones(&self, frame: &StripFrame) -> [(f64, f64, f64, f64); 2] {
+    /// The quadrature zones for curvature κ into `zone_boxes`: pixel boxes
+    /// `(x_lo, x_hi, y_lo, y_hi)` holding every pixel within reach of an end face's corner.
+    ///
+    /// A pixel within reach of a long edge and of a face is within √2·reach of their corner,
+    /// so a box grown by √2·reach + 1 around each corner holds them all (the pixels along the
+    /// middle of a wide face take the face's closed form in [`StripFrame::body`]). The zones'
+    /// cost is then independent of the face's width: a box around a whole 377 px face at 45°
+    /// would be ~270 × 270 px of quadrature. When a face's two corner boxes overlap (a thin
+    /// strip) they are merged into the box around the face.
+    fn end_zones(&mut self, frame: &StripFrame) {
         let g = &self.scene.geometry;
-        let grow = std::f64::consts::SQRT_2 * self.reach_px + 1.0;
-        [0.0, g.length_mm()].map(|s_mm| {
+        let grow = zone_grow_px(self.reach_px);
+        self.zone_boxes.clear();
+        for s_mm in [0.0, g.length_mm()] {
             let c = self.scene.image_point_px(g.point_at(frame.kappa, s_mm));
             let psi = frame.kappa * s_mm;
             let (sp, cp) = psi.sin_cos();
             let nx = -sp * self.axis[0] + cp * self.normal[0];
             let ny = -sp * self.axis[1] + cp * self.normal[1];
             let (hx, hy) = (frame.half_thickness_px * nx, frame.half_thickness_px * ny);
-            (
-                c[0] - hx.abs() - grow,
-                c[0] + hx.abs() + grow,
-                c[1] - hy.abs() - grow,
-                c[1] + hy.abs() + grow,
-            )
-        })
+            let overlap = hx.abs() < grow && hy.abs() < grow;
+            if overlap || !frame.face_closed_form {
+                self.zone_boxes.push((
+                    c[0] - hx.abs() - grow,
+                    c[0] + hx.abs() + grow,
+                    c[1] - hy.abs() - grow,
+                    c[1] + hy.abs() + grow,
+                ));
+            } else {
+                for sign in [-1.0, 1.0] {
+                    let (x, y) = (c[0] + sign * hx, c[1] + sign * hy);
+                    self.zone_boxes
+                        .push((x - grow, x + grow, y - grow, y + grow));
+                }
+            }
+        }
     }
 
     /// Coverage of the strip and clamp block into the strip layer.
@@ -474,6 +566,17 @@ impl Renderer {
             length_mm: g.length_mm(),
             half_thickness_px: 0.5 * g.thickness_mm() * px_per_mm,
             reach_px: self.reach_px,
+            faces: [(self.scene.clamp_px, self.axis), {
+                let end = self.scene.image_point_px(g.point_at(kappa, g.length_mm()));
+                // The tangent at s = L, cos ψ·a + sin ψ·n, reversed to point inward.
+                let (sp, cp) = (kappa * g.length_mm()).sin_cos();
+                let tangent = [
+                    cp * self.axis[0] + sp * self.normal[0],
+                    cp * self.axis[1] + sp * self.normal[1],
+                ];
+                (end, [-tangent[0], -tangent[1]])
+            }],
+            face_closed_form: self.face_closed_form,
         };
         let (w, h) = (self.width as i64, self.height as i64);
         for span in &mut self.row_spans {
@@ -502,8 +605,8 @@ impl Renderer {
             );
             add_box(&mut self.row_spans, boxed, w, h);
         }
-        let zones = self.end_zones(&frame);
-        for z in zones {
+        self.end_zones(&frame);
+        for &z in &self.zone_boxes {
             add_box(&mut self.row_spans, z, w, h);
         }
         let clamp_box = self.scene.clamp.map(|c| {
@@ -548,7 +651,14 @@ impl Renderer {
         let layer = &mut self.strip_layer;
         layer.begin(cx0, cx1, cy0, cy1);
 
-        // 1. The body: the two long edges' profile, pixel by pixel.
+        // 1. The body: the two long edges' profile, pixel by pixel — or, on a strip wide
+        // enough for whole runs of a row to be inside it (or outside), run by run: a 377 px
+        // strip would otherwise cost ~10 ms of per-pixel arc lengths per frame.
+        let use_runs = self.body_runs && frame.half_thickness_px >= RUN_PX as f64;
+        let run_radius_px = 0.5 * (RUN_PX - 1) as f64;
+        // Bounds √(1 + (κs')²) with s' up to the strip's length plus the spans' margin;
+        // 1 % for rounding.
+        let lipschitz = 1.01 * (1.0 + kappa.abs() * (g.length_mm() + margin * frame.mm_per_px));
         for y in cy0..cy1 {
             let (a, b) = self.row_spans[y as usize];
             if a >= b {
@@ -556,15 +666,36 @@ impl Renderer {
             }
             let ly = (y - cy0) as usize;
             layer.spans[ly] = ((a - cx0) as usize, (b - cx0) as usize);
-            for x in a..b {
-                if let Body::Value(c) = frame.body(x as f64, y as f64, &self.profile) {
-                    let i = layer.index(x, y);
-                    layer.cov[i] = c as f32;
+            let mut x = a;
+            while x < b {
+                let end = (x + RUN_PX).min(b);
+                if use_runs && end - x == RUN_PX {
+                    let centre = x as f64 + run_radius_px;
+                    match frame.run(centre, y as f64, run_radius_px, lipschitz) {
+                        Run::Inside => {
+                            let i = layer.index(x, y);
+                            layer.cov[i..i + RUN_PX as usize].fill(1.0);
+                            x = end;
+                            continue;
+                        }
+                        Run::Outside => {
+                            x = end;
+                            continue;
+                        }
+                        Run::Mixed => {}
+                    }
                 }
+                for xx in x..end {
+                    if let Body::Value(c) = frame.body(xx as f64, y as f64, &self.profile) {
+                        let i = layer.index(xx, y);
+                        layer.cov[i] = c as f32;
+                    }
+                }
+                x = end;
             }
         }
         // 2. Near the end faces, where two edges meet: quadrature over sub-cells.
-        for z in zones {
+        for &z in &self.zone_boxes {
             draw_zone(
                 layer,
                 &frame,
@@ -577,11 +708,35 @@ impl Renderer {
                 &mut self.zone_rows,
             );
         }
-        // 3. Levels, then the clamp block: disjoint from the strip (axial < 0 against ≥ 0),
-        // so the coverages add; the product of its two slabs is exact away from its corners.
-        let strip_level = self.scene.strip_level as f32;
-        for (c, v) in layer.cov.iter().zip(layer.val.iter_mut()) {
-            *v = c * strip_level;
+        // 3. Levels (the highlight's sampled at the pixel centre), then the clamp block:
+        // disjoint from the strip (axial < 0 against ≥ 0), so the coverages add; the product
+        // of its two slabs is exact away from its corners.
+        match self.scene.highlight {
+            None => {
+                let strip_level = self.scene.strip_level as f32;
+                for (c, v) in layer.cov.iter().zip(layer.val.iter_mut()) {
+                    *v = c * strip_level;
+                }
+            }
+            Some(hl) => {
+                let strip_level = self.scene.strip_level;
+                let sigma_px = hl.width_frac * 2.0 * frame.half_thickness_px;
+                let centre_px = hl.offset_frac * frame.half_thickness_px;
+                let k = -0.5 / (sigma_px * sigma_px);
+                let rise = hl.level - strip_level;
+                let lw = layer.w;
+                for (i, (&c, v)) in layer.cov.iter().zip(layer.val.iter_mut()).enumerate() {
+                    if c <= 0.0 {
+                        *v = 0.0;
+                        continue;
+                    }
+                    let x = (layer.x0 + (i % lw) as i64) as f64;
+                    let y = (layer.y0 + (i / lw) as i64) as f64;
+                    let (a, l) = frame.local_mm(x, y);
+                    let d = Local::new(kappa, a, l).t_mm * px_per_mm - centre_px;
+                    *v = (f64::from(c) * (strip_level + rise * (k * d * d).exp())) as f32;
+                }
+            }
         }
         if let (Some(c), Some((x_lo, x_hi, y_lo, y_hi))) = (self.scene.clamp, clamp_box) {
             let (xa, xb) = pixel_range(x_lo, x_hi, w);
@@ -663,7 +818,7 @@ impl Renderer {
         for (y, out_row) in buf.chunks_exact_mut(width).enumerate() {
             let levels = &mut self.levels;
             levels.copy_from_slice(&self.background[y * width..(y + 1) * width]);
-            let vig = &self.vignette[y * width..(y + 1) * width];
+            let vig = &self.gain[y * width..(y + 1) * width];
             // Strip and clamp, then the bubble in front ("over" what is behind it):
             // L = L(1 − c) + g·(level × c).
             for layer in [&self.strip_layer, &self.bubble_layer] {
@@ -701,6 +856,19 @@ impl Renderer {
         }
     }
 
+    /// Lets pixels that see an end face but no long edge take the face's closed form (the
+    /// default), or integrates every pixel near a face by quadrature in one box around it.
+    #[cfg(test)]
+    pub(crate) fn set_face_closed_form(&mut self, on: bool) {
+        self.face_closed_form = on;
+    }
+
+    /// Lets the body pass classify wide strips run by run (the default), or not.
+    #[cfg(test)]
+    pub(crate) fn set_body_runs(&mut self, on: bool) {
+        self.body_runs = on;
+    }
+
     /// The noiseless level (before flicker, noise and quantisation) of every pixel of the
     /// last drawn frame; for tests.
     #[cfg(test)]
@@ -709,7 +877,7 @@ impl Renderer {
         let mut all = Vec::with_capacity(width * self.height);
         for y in 0..self.height {
             let mut levels = self.background[y * width..(y + 1) * width].to_vec();
-            let vig = &self.vignette[y * width..(y + 1) * width];
+            let vig = &self.gain[y * width..(y + 1) * width];
             for layer in [&self.strip_layer, &self.bubble_layer] {
                 if let Some((x0, cov, val)) = layer.row(y) {
                     for (k, (&c, &v)) in cov.iter().zip(val).enumerate() {
@@ -780,6 +948,12 @@ fn draw_zone(
             layer.cov[i] = value.clamp(0.0, 1.0) as f32;
         }
     }
+}
+
+/// How far an end-face zone extends beyond the face's segment (px): √2·reach (the reach
+/// measured along either image axis at any angle) plus a pixel.
+fn zone_grow_px(reach_px: f64) -> f64 {
+    std::f64::consts::SQRT_2 * reach_px + 1.0
 }
 
 /// Sub-cells per pixel side in the end-face zones: the scene's `supersample`, raised so that

@@ -79,6 +79,67 @@ pub const HARD_JUMP: Jump = Jump {
     offset_mm: 3.0,
 };
 
+/// Image width of [`Scene::microscope`] (px): the 1920×1080 camera of Minas et al.,
+/// *Optical Microscopy for High-Resolution IPMC Displacement Measurement* (Sensors 26(2):436,
+/// 2026).
+pub const MICROSCOPE_WIDTH_PX: u32 = 1920;
+
+/// Image height of [`Scene::microscope`] (px).
+pub const MICROSCOPE_HEIGHT_PX: u32 = 1080;
+
+/// Scale of [`Scene::microscope`]: 0.53 µm per pixel, the ~0.53 µm/px of Minas et al.'s 10×
+/// microscope (their calibration gives 0.536 × 0.518 µm/px; the renderer's pixels are square).
+pub const MICROSCOPE_MM_PER_PX: f64 = 0.00053;
+
+/// **Assumption.** Thickness of the strip in [`Scene::microscope`] (mm): 0.2 mm, a thin
+/// Nafion IPMC, which at [`MICROSCOPE_MM_PER_PX`] is 377 px across — the widest strip of the
+/// issue's envelope (≤ 400 px).
+pub const MICROSCOPE_THICKNESS_MM: f64 = 0.2;
+
+/// **Assumption.** Where [`Scene::microscope`] puts the straight strip's free end: centred
+/// across the frame, 60 % of the way down (px), so the hanging strip's body fills the top of
+/// the view and the background shows 432 px below its end.
+pub const MICROSCOPE_REST_TIP_PX: [f64; 2] = [960.0, 648.0];
+
+/// One of the issue's envelope's nuisances: a specular stripe along a shiny electrode.
+///
+/// The strip's emitted level at a pixel becomes
+/// `strip_level + (level − strip_level)·exp(−½((t − offset)/σ)²)`, with `t` the across-strip
+/// coordinate of the pixel's centre (px, positive toward +lateral), `σ = width_frac × thickness`
+/// and `offset = offset_frac × thickness/2` (both px). The stripe's level is sampled at the
+/// pixel centre and weighted by the pixel's (exactly integrated) coverage of the strip: it is
+/// not integrated over the pixel and the blur as the strip's outline is. It is a nuisance for
+/// the tracker, not something measured, so that is enough.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Highlight {
+    /// Grey level at the stripe's centre, in [0, 255] (above the background for a mirror-like
+    /// electrode, or anywhere else).
+    pub level: f64,
+    /// Gaussian σ of the stripe as a fraction of the strip's thickness, in (0, 1].
+    pub width_frac: f64,
+    /// Centre of the stripe across the strip as a fraction of the half-thickness, in [−1, 1]
+    /// (0: on the centreline; +1: on the +lateral edge).
+    pub offset_frac: f64,
+}
+
+impl Highlight {
+    fn validate(&self) -> Result<()> {
+        check_level("highlight.level", self.level)?;
+        check_param(
+            "highlight.width_frac",
+            self.width_frac,
+            "a fraction of the thickness in (0, 1]",
+            |w| w > 0.0 && w <= 1.0,
+        )?;
+        check_param(
+            "highlight.offset_frac",
+            self.offset_frac,
+            "a fraction of the half-thickness in [-1, 1]",
+            |o| (-1.0..=1.0).contains(&o),
+        )
+    }
+}
+
 /// The clamp block drawn behind the strip's fixed end, in the rest frame of the strip.
 ///
 /// A rectangle centred on the rest axis, `width_px` across it and `length_px` along it,
@@ -199,7 +260,8 @@ pub struct Jump {
 /// Everything about the camera's view: image size and scale, where the strip hangs, the grey
 /// levels, the optics and noise, and the optional hard-mode disturbances.
 ///
-/// Build one with struct-update syntax from [`Scene::default`] or [`Scene::hard`], e.g.
+/// Build one with struct-update syntax from [`Scene::default`], [`Scene::hard`] or
+/// [`Scene::microscope`], e.g.
 /// `Scene { noise_sigma: 0.0, ..Scene::default() }`; [`Scene::validate`] (called by
 /// [`Renderer::new`](super::Renderer::new)) checks it.
 ///
@@ -225,13 +287,22 @@ pub struct Scene {
     pub geometry: StripGeometry,
     /// Background grey level, in [0, 255]. Default [`DEFAULT_BACKGROUND_LEVEL`].
     pub background_level: f64,
-    /// Strip grey level, in [0, 255]. Default [`DEFAULT_STRIP_LEVEL`].
+    /// Strip grey level, in [0, 255]: below `background_level` for a back-lit (dark) strip,
+    /// above it for a front-lit bright electrode. Default [`DEFAULT_STRIP_LEVEL`].
     pub strip_level: f64,
+    /// A specular stripe along the strip, or `None`. Default `None`.
+    pub highlight: Option<Highlight>,
     /// The clamp block behind s < 0, or `None`. Default [`ClampBlock::default`].
     pub clamp: Option<ClampBlock>,
     /// Vignetting v in [0, 1): gain `1 − v·(r/r_corner)²` about the image centre, r the
     /// distance from it, r_corner that of the corner pixels. Default [`DEFAULT_VIGNETTING`].
     pub vignetting: f64,
+    /// Illumination gradient `[gx, gy]`: the lighting gain (background and strip alike, as
+    /// vignetting) is multiplied by `1 + gx·(x − cx)/(W/2) + gy·(y − cy)/(H/2)`, (cx, cy) the
+    /// image centre and W × H the image: `[0.2, 0.0]` is 20 % brighter at the right edge and
+    /// 20 % darker at the left. `|gx| + |gy| < 1`, so the gain stays > 0 to the corners.
+    /// Default `[0, 0]`.
+    pub gradient: [f64; 2],
     /// Background texture amplitude (grey levels), ≥ 0. Default
     /// [`DEFAULT_TEXTURE_AMPLITUDE`].
     pub texture_amplitude: f64,
@@ -275,8 +346,10 @@ impl Default for Scene {
             geometry: StripGeometry::default(),
             background_level: DEFAULT_BACKGROUND_LEVEL,
             strip_level: DEFAULT_STRIP_LEVEL,
+            highlight: None,
             clamp: Some(ClampBlock::default()),
             vignetting: DEFAULT_VIGNETTING,
+            gradient: [0.0, 0.0],
             texture_amplitude: DEFAULT_TEXTURE_AMPLITUDE,
             texture_feature_px: DEFAULT_TEXTURE_FEATURE_PX,
             noise_sigma: DEFAULT_NOISE_SIGMA,
@@ -310,6 +383,73 @@ impl Scene {
             jump: Some(HARD_JUMP),
             ..Self::default()
         }
+    }
+
+    /// The microscope view (the issue's anchor, Minas et al. 2026): a 1920×1080 frame at
+    /// 0.53 µm/px ([`MICROSCOPE_MM_PER_PX`]) where only the end of the strip is in view.
+    ///
+    /// - The default 25 mm strip, [`MICROSCOPE_THICKNESS_MM`] = 0.2 mm thick: 377 px across
+    ///   and 47 170 px long, so the clamp is 46 500 px above the frame and the strip enters
+    ///   from the top edge; no clamp block.
+    /// - At rest its free end is at [`MICROSCOPE_REST_TIP_PX`] (960, 648); with
+    ///   [`SequenceSpec::microscope`](super::SequenceSpec::microscope)'s drive it swings
+    ///   ±0.085 mm (±160 px), at most 8.4 px per frame at 60 fps.
+    /// - Levels, noise, blur, vignetting and texture as [`Scene::default`].
+    ///
+    /// ```
+    /// use ipmc_vision::synth::{Renderer, Scene};
+    ///
+    /// let scene = Scene::microscope();
+    /// let thickness_px = scene.geometry.thickness_mm() / scene.mm_per_px;
+    /// assert!((thickness_px - 377.4).abs() < 0.1);
+    /// assert!(scene.clamp_px[1] < -46_000.0); // far above the frame
+    /// let tip = Renderer::new(scene)?.truth_tip(0, 0.0)?;
+    /// assert!((tip.x_px - 960.0).abs() < 1e-6 && (tip.y_px - 648.0).abs() < 1e-6);
+    /// # Ok::<(), ipmc_vision::Error>(())
+    /// ```
+    pub fn microscope() -> Self {
+        let geometry = StripGeometry::new(
+            ipmc_plant::geometry::DEFAULT_LENGTH_MM,
+            MICROSCOPE_THICKNESS_MM,
+        )
+        .expect("the microscope strip's constants are valid");
+        Self {
+            width_px: MICROSCOPE_WIDTH_PX,
+            height_px: MICROSCOPE_HEIGHT_PX,
+            mm_per_px: MICROSCOPE_MM_PER_PX,
+            geometry,
+            clamp: None,
+            ..Self::default()
+        }
+        .with_rest_tip_px(MICROSCOPE_REST_TIP_PX)
+    }
+
+    /// Image position (px) of the free end of the straight (unbent) strip:
+    /// `clamp_px + (length/mm_per_px)·a`.
+    pub fn rest_tip_px(&self) -> [f64; 2] {
+        self.image_point_px(Point {
+            axial_mm: self.geometry.length_mm(),
+            lateral_mm: 0.0,
+        })
+    }
+
+    /// This scene with `clamp_px` moved so that the straight strip's free end is at `tip_px`
+    /// (its rest direction unchanged): the way to lay out a view where only the end is in the
+    /// frame, e.g. the strip entering from the left edge with `rest_angle_rad = 0`.
+    ///
+    /// ```
+    /// use ipmc_vision::synth::Scene;
+    ///
+    /// let scene = Scene { rest_angle_rad: 0.0, ..Scene::microscope() }.with_rest_tip_px([1152.0, 540.0]);
+    /// let tip = scene.rest_tip_px();
+    /// assert!((tip[0] - 1152.0).abs() < 1e-6 && (tip[1] - 540.0).abs() < 1e-6);
+    /// assert!(scene.clamp_px[0] < 0.0); // the strip enters from the left edge
+    /// ```
+    pub fn with_rest_tip_px(mut self, tip_px: [f64; 2]) -> Self {
+        let (a, _) = self.axes();
+        let length_px = self.geometry.length_mm() / self.mm_per_px;
+        self.clamp_px = [tip_px[0] - length_px * a[0], tip_px[1] - length_px * a[1]];
+        self
     }
 
     /// Checks every setting.
@@ -351,6 +491,9 @@ impl Scene {
         )?;
         check_level("background_level", self.background_level)?;
         check_level("strip_level", self.strip_level)?;
+        if let Some(h) = &self.highlight {
+            h.validate()?;
+        }
         if let Some(c) = &self.clamp {
             check_param("clamp.width_px", c.width_px, "a finite width > 0 px", |w| {
                 w > 0.0 && w <= 1e5
@@ -366,6 +509,15 @@ impl Scene {
         check_param("vignetting", self.vignetting, "a value in [0, 1)", |v| {
             (0.0..1.0).contains(&v)
         })?;
+        for g in self.gradient {
+            check_param("gradient", g, "finite components", |_| true)?;
+        }
+        check_param(
+            "gradient",
+            self.gradient[0].abs() + self.gradient[1].abs(),
+            "|gx| + |gy| < 1, so the lighting gain stays > 0 at the corners",
+            |s| s < 1.0,
+        )?;
         check_param(
             "texture_amplitude",
             self.texture_amplitude,
@@ -408,8 +560,9 @@ impl Scene {
         Ok(())
     }
 
-    /// Unit vectors of the rest axis `a` and of +lateral `n` in the image.
-    pub(crate) fn axes(&self) -> ([f64; 2], [f64; 2]) {
+    /// Unit vectors in the image of the rest axis `a = (cos φ, sin φ)` (outward: from the
+    /// clamp toward the free end) and of +lateral `n = (sin φ, −cos φ)`.
+    pub fn axes(&self) -> ([f64; 2], [f64; 2]) {
         let (s, c) = self.rest_angle_rad.sin_cos();
         ([c, s], [s, -c])
     }

@@ -28,6 +28,14 @@ pub const DEFAULT_DRIVE_FREQUENCY_HZ: f64 = 0.5;
 /// model the tip swings about ±8.5 mm (±94 px).
 pub const DEFAULT_DRIVE_AMPLITUDE_V: f64 = 1.5;
 
+/// **Assumption.** Amplitude of [`SequenceSpec::microscope`]'s drive (V): 1 % of the default's
+/// 1.5 V. The drive is linear in amplitude and the default plant swings the tip about
+/// ±8.5 mm at 1.5 V (0.5 Hz), so this is ±0.085 mm: ±160 px at
+/// [`MICROSCOPE_MM_PER_PX`](super::MICROSCOPE_MM_PER_PX), at most 160·π/60 ≈ 8.4 px per frame
+/// at 60 fps (the envelope's limit is 10), and the 377 px wide end stays > 400 px from the
+/// frame's sides.
+pub const MICROSCOPE_DRIVE_AMPLITUDE_V: f64 = 0.015;
+
 /// **Assumption.** Sample period of the plant simulation (s): 1 ms, as
 /// [`ipmc_plant::model::DEFAULT_TS_S`].
 pub const DEFAULT_PLANT_TS_S: f64 = 1e-3;
@@ -90,6 +98,34 @@ impl SequenceSpec {
     /// frames and a 3 mm jump.
     pub fn hard() -> Self {
         Self::with_scene(Scene::hard())
+    }
+
+    /// [`Scene::microscope`] under a 0.5 Hz sine of [`MICROSCOPE_DRIVE_AMPLITUDE_V`]
+    /// (±0.085 mm, ±160 px at the tip), 60 fps, 10 s.
+    ///
+    /// ```
+    /// use ipmc_vision::synth::{SequenceSpec, simulate_sequence};
+    ///
+    /// let spec = SequenceSpec { duration_s: 2.0, ..SequenceSpec::microscope() };
+    /// let frames = simulate_sequence(&spec)?;
+    /// let px = |mm: f64| mm / spec.scene.mm_per_px;
+    /// let swing = frames.iter().map(|f| px(f.tip_lateral_mm).abs()).fold(0.0, f64::max);
+    /// let step = frames.windows(2).map(|w| px(w[1].tip_lateral_mm - w[0].tip_lateral_mm).abs()).fold(0.0, f64::max);
+    /// assert!(swing > 100.0 && swing < 170.0, "{swing}");
+    /// assert!(step < 10.0, "{step}");
+    /// # Ok::<(), ipmc_vision::Error>(())
+    /// ```
+    pub fn microscope() -> Self {
+        let drive = Signal::sine(
+            DEFAULT_DRIVE_FREQUENCY_HZ,
+            MICROSCOPE_DRIVE_AMPLITUDE_V,
+            0.0,
+        )
+        .expect("the microscope drive's constants are valid");
+        Self {
+            drive,
+            ..Self::with_scene(Scene::microscope())
+        }
     }
 
     /// Number of frames, `round(duration_s·fps)`, dropped ones included.

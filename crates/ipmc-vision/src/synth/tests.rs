@@ -819,3 +819,404 @@ fn end_face_quadrature_converges() {
         }
     }
 }
+
+#[test]
+fn highlight_adds_a_gaussian_stripe_across_the_strip() {
+    // A 25 px thick strip (0.01 mm/px) hanging down: t = x − 320 px across it.
+    let highlight = Highlight {
+        level: 250.0,
+        width_frac: 0.1,
+        offset_frac: 0.5,
+    };
+    let scene = Scene {
+        mm_per_px: 0.01,
+        highlight: Some(highlight),
+        ..clean()
+    }
+    .with_rest_tip_px([320.0, 400.0]);
+    let mut r = Renderer::new(scene.clone()).unwrap();
+    r.render(0, 0.0).unwrap();
+    let levels = r.levels_of_last_frame();
+    let (sigma, centre) = (0.1 * 25.0, 0.5 * 12.5);
+    for x in 309..=331 {
+        let t = f64::from(x) - 320.0;
+        let want = 40.0 + (250.0 - 40.0) * (-0.5 * ((t - centre) / sigma).powi(2)).exp();
+        let got = f64::from(levels[200 * 640 + x as usize]);
+        assert!((got - want).abs() < 2e-3, "x {x}: {got} against {want}");
+    }
+    // The peak is on the +lateral side (image right for the hanging strip).
+    let row = &levels[200 * 640..201 * 640];
+    let peak = (300..340)
+        .max_by(|&a, &b| row[a].total_cmp(&row[b]))
+        .unwrap();
+    assert_eq!(peak, 326);
+    // Edge pixels are weighted by their coverage: the strip's total darkness below the
+    // background is unchanged far from the stripe (offset −1 moves it to the −lateral edge).
+    for bad in [
+        Highlight {
+            width_frac: 0.0,
+            ..highlight
+        },
+        Highlight {
+            width_frac: 1.5,
+            ..highlight
+        },
+        Highlight {
+            offset_frac: -1.2,
+            ..highlight
+        },
+        Highlight {
+            level: 256.0,
+            ..highlight
+        },
+        Highlight {
+            level: f64::NAN,
+            ..highlight
+        },
+    ] {
+        let err = Renderer::new(Scene {
+            highlight: Some(bad),
+            ..scene.clone()
+        })
+        .err();
+        assert!(
+            matches!(err, Some(Error::InvalidParameter { name, .. }) if name.starts_with("highlight.")),
+            "{bad:?}: {err:?}"
+        );
+    }
+}
+
+#[test]
+fn gradient_scales_background_and_strip_linearly() {
+    let scene = Scene {
+        gradient: [0.2, -0.1],
+        ..clean()
+    };
+    let mut r = Renderer::new(scene.clone()).unwrap();
+    r.render(0, 0.0).unwrap();
+    let levels = r.levels_of_last_frame();
+    let gain = |x: f64, y: f64| 1.0 + 0.2 * (x - 319.5) / 320.0 - 0.1 * (y - 239.5) / 240.0;
+    for (x, y) in [
+        (0u32, 0u32),
+        (639, 0),
+        (0, 479),
+        (639, 479),
+        (100, 300),
+        (500, 100),
+    ] {
+        let want = 185.0 * gain(f64::from(x), f64::from(y));
+        let got = f64::from(levels[y as usize * 640 + x as usize]);
+        assert!(
+            (got - want).abs() < 1e-3,
+            "({x}, {y}): {got} against {want}"
+        );
+    }
+    // The strip is lit alike: its level scales with the same gain.
+    let want = 40.0 * gain(320.0, 200.0);
+    assert!((f64::from(levels[200 * 640 + 320]) - want).abs() < 1e-3);
+    // 20 % at the frame's right edge (x = 639.5), the left edge 20 % darker.
+    assert_abs_diff_eq!(gain(639.5, 239.5), 1.2, epsilon = 1e-12);
+    assert_abs_diff_eq!(gain(-0.5, 239.5), 0.8, epsilon = 1e-12);
+    for bad in [
+        [0.6, 0.4],
+        [-1.0, 0.0],
+        [f64::NAN, 0.0],
+        [0.0, f64::INFINITY],
+    ] {
+        assert!(matches!(
+            Renderer::new(Scene {
+                gradient: bad,
+                ..Scene::default()
+            })
+            .err(),
+            Some(Error::InvalidParameter {
+                name: "gradient",
+                ..
+            })
+        ));
+    }
+}
+
+#[test]
+fn a_bright_strip_on_a_dark_background_has_its_area() {
+    // Either polarity: Σ(background − level) is the area times (background − strip).
+    let scene = Scene {
+        background_level: 40.0,
+        strip_level: 200.0,
+        rest_angle_rad: 0.0,
+        clamp_px: [170.3, 240.6],
+        blur_sigma_px: 0.6,
+        ..clean()
+    };
+    let mut r = Renderer::new(scene).unwrap();
+    let mut img = GrayImage::new(1, 1);
+    let area_px2 = 25.0 * 0.25 / (0.09 * 0.09);
+    for lateral in [0.0, 3.3, -8.0] {
+        r.render_into(0, lateral, &mut img).unwrap();
+        let rel = total_darkness(&r, 40.0) / ((40.0 - 200.0) * area_px2) - 1.0;
+        assert!(rel.abs() < 1e-3, "lateral {lateral}: {rel}");
+    }
+    // Straight, pointing right: bright 10 px inside the tip, dark 10 px beyond it.
+    let t = r.render_into(0, 0.0, &mut img).unwrap();
+    let y = t.y_px.round() as u32;
+    assert!(img.get_pixel(t.x_px.round() as u32 - 10, y).0[0] > 180);
+    assert_eq!(img.get_pixel(t.x_px.round() as u32 + 10, y).0[0], 40);
+}
+
+/// Brute-force blurred coverage of pixel (x, y): the inside test on a 1/48 px grid weighted
+/// by the pixel's response (box ⊗ Gaussian of σ = `sigma`), as in
+/// `blurred_pixels_match_brute_force_integration`.
+fn brute_blurred_coverage(scene: &Scene, kappa: f64, x: f64, y: f64, sigma: f64) -> f64 {
+    use super::profile::normal_cdf;
+    let g = scene.geometry;
+    let h_mm = g.thickness_mm();
+    let p = |o: f64| normal_cdf((o + 0.5) / sigma) - normal_cdf((o - 0.5) / sigma);
+    let n = 48usize;
+    let half = 0.5 + 4.5 * sigma;
+    let steps = (2.0 * half * n as f64).ceil() as usize;
+    let offsets: Vec<f64> = (0..steps)
+        .map(|k| -half + (k as f64 + 0.5) / n as f64)
+        .collect();
+    let weights: Vec<f64> = offsets.iter().map(|&o| p(o) / n as f64).collect();
+    let mut brute = 0.0;
+    for (oy, wy) in offsets.iter().zip(&weights) {
+        for (ox, wx) in offsets.iter().zip(&weights) {
+            let c = strip_coordinates(kappa, scene.strip_point_mm([x + ox, y + oy]));
+            if c.offset_mm.abs() <= 0.5 * h_mm && (0.0..=g.length_mm()).contains(&c.arc_mm) {
+                brute += wx * wy;
+            }
+        }
+    }
+    brute
+}
+
+#[test]
+fn the_microscope_views_end_face_is_exact_at_any_angle() {
+    // A 377 px wide end face, the strip entering from the top edge (rolled 0.2 rad: a face
+    // within a few mrad of a pixel row would alias the brute force's 1/48 px grid), then
+    // from a corner at 45° (the face cut into many quadrature tiles): pixels at the face's
+    // centre, quarters and corners against brute-force integration.
+    let sigma = DEFAULT_BLUR_SIGMA_PX;
+    let quiet = Scene {
+        noise_sigma: 0.0,
+        texture_amplitude: 0.0,
+        vignetting: 0.0,
+        ..Scene::microscope()
+    };
+    let rolled = Scene {
+        rest_angle_rad: std::f64::consts::FRAC_PI_2 + 0.2,
+        ..quiet.clone()
+    }
+    .with_rest_tip_px([960.0, 648.0]);
+    let diagonal = Scene {
+        rest_angle_rad: std::f64::consts::FRAC_PI_4,
+        ..quiet.clone()
+    }
+    .with_rest_tip_px([1100.0, 700.0]);
+    for (scene, lateral) in [(rolled, 0.0613), (diagonal, -0.0437)] {
+        let mut r = Renderer::new(scene.clone()).unwrap();
+        let mut img = GrayImage::new(1, 1);
+        let truth = r.render_into(0, lateral, &mut img).unwrap();
+        assert_eq!(img.dimensions(), (1920, 1080));
+        let levels = r.levels_of_last_frame();
+        let g = scene.geometry;
+        let kappa = g.curvature_for_tip(lateral).unwrap();
+        // The face's direction across the strip at s = L.
+        let (a, n) = scene.axes();
+        let psi = kappa * g.length_mm();
+        let e = [
+            -psi.sin() * a[0] + psi.cos() * n[0],
+            -psi.sin() * a[1] + psi.cos() * n[1],
+        ];
+        let h_px = 0.5 * g.thickness_mm() / scene.mm_per_px;
+        let mut worst: f64 = 0.0;
+        for f in [-1.0, -0.5, 0.0, 0.5, 1.0] {
+            let c = [truth.x_px + f * h_px * e[0], truth.y_px + f * h_px * e[1]];
+            for dy in -2..=2 {
+                for dx in -2..=2 {
+                    let (x, y) = (c[0].round() + f64::from(dx), c[1].round() + f64::from(dy));
+                    let brute = brute_blurred_coverage(&scene, kappa, x, y, sigma);
+                    let level = f64::from(levels[y as usize * 1920 + x as usize]);
+                    let rendered = (185.0 - level) / 145.0;
+                    worst = worst.max((rendered - brute).abs());
+                }
+            }
+        }
+        // 4 × 4 sub-cells: 2.6e-3 at the corners, as in the default scene.
+        assert!(worst < 3e-3, "phi {}: worst {worst}", scene.rest_angle_rad);
+        // Deep inside the strip it is the strip; beyond the end the background.
+        let at = |k: f64| {
+            let x = (truth.x_px + k * a[0]).round() as usize;
+            let y = (truth.y_px + k * a[1]).round() as usize;
+            levels[y * 1920 + x]
+        };
+        assert_abs_diff_eq!(f64::from(at(-100.0)), 40.0, epsilon = 1e-3);
+        assert_abs_diff_eq!(f64::from(at(100.0)), 185.0, epsilon = 1e-3);
+        // The corner zones and the face's closed form against quadrature over the whole
+        // face: no hole, and within the quadrature's own error (2.6e-3 of 145 levels).
+        let mut one_box = Renderer::new(scene.clone()).unwrap();
+        one_box.set_face_closed_form(false);
+        one_box.render_into(0, lateral, &mut img).unwrap();
+        let reference = one_box.levels_of_last_frame();
+        let diff = levels
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            diff < 0.4,
+            "phi {}: {diff} grey levels",
+            scene.rest_angle_rad
+        );
+    }
+}
+
+#[test]
+fn the_strip_can_enter_from_any_edge_with_or_without_a_clamp_block() {
+    let base = Scene {
+        noise_sigma: 0.0,
+        ..Scene::microscope()
+    };
+    let centre = [960.0, 540.0];
+    for phi in [
+        0.0,
+        std::f64::consts::FRAC_PI_2,
+        std::f64::consts::PI,
+        -std::f64::consts::FRAC_PI_2,
+        0.35,
+    ] {
+        let scene = Scene {
+            rest_angle_rad: phi,
+            ..base.clone()
+        }
+        .with_rest_tip_px(centre);
+        let mut r = Renderer::new(scene.clone()).unwrap();
+        let (img, t) = r.render(0, 0.0).unwrap();
+        assert_abs_diff_eq!(t.x_px, centre[0], epsilon = 1e-6);
+        assert_abs_diff_eq!(t.y_px, centre[1], epsilon = 1e-6);
+        let (a, _) = scene.axes();
+        let at = |k: f64| {
+            img.get_pixel(
+                (centre[0] + k * a[0]).round() as u32,
+                (centre[1] + k * a[1]).round() as u32,
+            )
+            .0[0]
+        };
+        assert!(at(-150.0) < 60, "phi {phi}: inside {}", at(-150.0));
+        assert!(at(150.0) > 150, "phi {phi}: beyond {}", at(150.0));
+        // A clamp block 47 000 px away changes nothing.
+        let with_block = Scene {
+            clamp: Some(ClampBlock::default()),
+            ..scene
+        };
+        let (img2, _) = Renderer::new(with_block).unwrap().render(0, 0.0).unwrap();
+        assert_eq!(img.as_raw(), img2.as_raw(), "phi {phi}");
+    }
+}
+
+#[test]
+fn wide_strips_render_the_same_run_by_run_as_pixel_by_pixel() {
+    // The microscope view (straight-ish, and at 45°), and a short 40 px thick strip bent
+    // hard with both ends in view: the body pass's runs change no pixel.
+    let bent = Scene {
+        mm_per_px: 0.00625,
+        geometry: StripGeometry::new(2.0, 0.25).unwrap(),
+        clamp_px: [150.3, 80.7],
+        rest_angle_rad: 0.5,
+        clamp: None,
+        ..Scene::default()
+    };
+    let diagonal = Scene {
+        rest_angle_rad: std::f64::consts::FRAC_PI_4,
+        ..Scene::microscope()
+    }
+    .with_rest_tip_px([1100.0, 700.0]);
+    for (scene, laterals) in [
+        (Scene::microscope(), [0.0, 0.08, -0.05]),
+        (diagonal, [0.0, 0.03, -0.08]),
+        (bent, [0.0, 1.0, -1.35]),
+    ] {
+        let mut fast = Renderer::new(scene.clone()).unwrap();
+        let mut slow = fast.clone();
+        slow.set_body_runs(false);
+        let (mut a, mut b) = (GrayImage::new(1, 1), GrayImage::new(1, 1));
+        for lateral in laterals {
+            fast.render_into(3, lateral, &mut a).unwrap();
+            slow.render_into(3, lateral, &mut b).unwrap();
+            assert!(
+                fast.levels_of_last_frame() == slow.levels_of_last_frame(),
+                "phi {} lateral {lateral}",
+                scene.rest_angle_rad
+            );
+            assert_eq!(a.as_raw(), b.as_raw());
+        }
+    }
+}
+
+/// Release timing of the envelope's large scenes:
+/// `cargo test -p ipmc-vision --release -- --ignored --nocapture envelope_render_time`.
+#[test]
+#[ignore = "timing, run in release"]
+fn envelope_render_time_per_frame() {
+    let diagonal = Scene {
+        rest_angle_rad: std::f64::consts::FRAC_PI_4,
+        ..Scene::microscope()
+    }
+    .with_rest_tip_px([1100.0, 700.0]);
+    for (name, scene, lateral_mm) in [
+        ("default 640x480", Scene::default(), 5.0),
+        ("microscope, from the top", Scene::microscope(), 0.05),
+        ("microscope, face at 45°", diagonal, 0.05),
+        (
+            "microscope, blur 2 px",
+            Scene {
+                blur_sigma_px: 2.0,
+                ..Scene::microscope()
+            },
+            0.05,
+        ),
+        (
+            "1920x1080 at 0.03 mm/px, highlight",
+            Scene {
+                width_px: 1920,
+                height_px: 1080,
+                mm_per_px: 0.03,
+                clamp_px: [960.0, 150.0],
+                highlight: Some(Highlight {
+                    level: 235.0,
+                    width_frac: 0.12,
+                    offset_frac: 0.2,
+                }),
+                ..Scene::default()
+            },
+            5.0,
+        ),
+        (
+            "3840x2160 at 0.015 mm/px",
+            Scene {
+                width_px: 3840,
+                height_px: 2160,
+                mm_per_px: 0.015,
+                clamp_px: [1920.0, 200.0],
+                ..Scene::default()
+            },
+            2.5,
+        ),
+    ] {
+        let start = std::time::Instant::now();
+        let mut r = Renderer::new(scene).unwrap();
+        let new_ms = start.elapsed().as_secs_f64() * 1e3;
+        let mut img = GrayImage::new(1, 1);
+        let n = 40;
+        let start = std::time::Instant::now();
+        for k in 0..n {
+            let lateral = lateral_mm * (k as f64 * 0.15).sin();
+            r.render_into(k, lateral, &mut img).unwrap();
+        }
+        let per = start.elapsed().as_secs_f64() / n as f64;
+        println!(
+            "{name}: {:.2} ms per frame (Renderer::new {new_ms:.1} ms)",
+            per * 1e3
+        );
+    }
+}
