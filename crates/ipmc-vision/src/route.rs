@@ -545,6 +545,11 @@ impl RouteLearner {
         params.mass_ratio = Some(median(fits.iter().map(TipFit::mass_ratio).collect()));
         params.flank_rms_limit =
             Some(1.5 * median(fits.iter().map(|f| f.flank_rms).collect()) + 1.0);
+        // Weak evidence is no measurement: an end whose cross-section stands out of the noise
+        // by much less than the strip's usually does is a `predicted` row, not a guess.
+        params.min_snr = params
+            .min_snr
+            .max(0.6 * median(fits.iter().map(|f| f.snr).collect()));
 
         // 5. The rest axis, measured (not snapped to the image's axes): the free end's path
         // runs across it, so the path's principal axis is the lateral direction (exact for a
