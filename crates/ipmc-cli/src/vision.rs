@@ -4,18 +4,22 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
+use ipmc::plant::geometry::StripGeometry;
 use ipmc::plant::signals::Signal;
 use ipmc::vision::calib::{self, Calibration, Checkerboard, PixelScale};
 use ipmc::vision::pipeline::{LearnLength, SideData, TrackOptions, track_source};
 use ipmc::vision::route::RouteConfig;
 use ipmc::vision::signals::Signals;
 use ipmc::vision::source::{self, FrameSource, ImageSequence};
-use ipmc::vision::synth::{self, Renderer, Scene, SequenceSpec, TruthRow};
+use ipmc::vision::synth::{
+    self, HARD_DROPPED_FRAMES, HARD_FLICKER, HARD_JUMP, Highlight, MICROSCOPE_DRIVE_AMPLITUDE_V,
+    Renderer, SCENE_JSON, Scene, SceneDescription, SequenceSpec, TruthRow,
+};
 use ipmc::vision::tracker::{SearchMode, Status};
 use ipmc::vision::{self as vision, overlay};
 use rayon::prelude::*;
 
-use crate::{CliError, finite_or_null, open_out};
+use crate::{CliError, finite_or_null, open_out, parse_coefficients};
 
 impl From<vision::Error> for CliError {
     fn from(e: vision::Error) -> Self {
@@ -48,6 +52,18 @@ impl ClampSide {
     }
 }
 
+/// The scene the other `ipmc render` flags adjust.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum Preset {
+    /// The paper's camera: 640×480 at 0.09 mm/px, the whole 25 mm strip and its clamp in
+    /// view.
+    Default,
+    /// A 10× microscope: 1920×1080 at 0.53 µm/px, only the end of a 0.2 mm (377 px) thick
+    /// strip in view, entering from the --clamp edge, no clamp block; driven at 15 mV
+    /// (±160 px at the tip).
+    Microscope,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum SearchKind {
     /// Small overlapping regions along the learnt route, chosen from the current (the paper's).
@@ -70,18 +86,81 @@ pub(crate) struct RenderArgs {
     /// Pixel noise σ in grey levels.
     #[arg(long, default_value_t = 4.0)]
     noise: f64,
-    /// Hard mode: ±10 % flicker, a bubble crossing the route, dropped frames, a 3 mm jump.
+    /// Hard mode: ±10 % flicker, a bubble crossing the route (default preset, clamped at the
+    /// top), dropped frames, a jump of the tip by 33 px (3 mm at 0.09 mm/px).
     #[arg(long)]
     hard: bool,
-    /// Drive voltage, e.g. `sine:0.5:1.5` (Hz, V; the default), `square:0.1:1`, `step:1`.
-    #[arg(long, default_value = "sine:0.5:1.5")]
-    drive: String,
-    /// Where the strip is clamped.
+    /// Drive voltage, e.g. `sine:0.5:1.5` (Hz, V), `square:0.1:1`, `step:1`. Default
+    /// `sine:0.5:1.5`; `sine:0.5:0.015` with `--preset microscope`.
+    #[arg(long)]
+    drive: Option<String>,
+    /// Where the strip is clamped (with `--preset microscope`: the frame edge it enters
+    /// from).
     #[arg(long, value_enum, default_value = "top")]
     clamp: ClampSide,
     /// Seed of the texture, noise and flicker.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The scene the other flags adjust.
+    #[arg(long, value_enum, default_value = "default")]
+    preset: Preset,
+    /// Frame width (px). Default 640 (1920 with the microscope preset).
+    #[arg(long)]
+    width: Option<u32>,
+    /// Frame height (px). Default 480 (1080 with the microscope preset).
+    #[arg(long)]
+    height: Option<u32>,
+    /// Scale (mm per pixel). Default 0.09 (0.00053 with the microscope preset).
+    #[arg(long, allow_negative_numbers = true)]
+    mm_per_px: Option<f64>,
+    /// Image position of the clamp, `X,Y` px (may lie outside the frame). Default: centred
+    /// across the frame, 70 px (of 480) from the top edge or 170 px (of 640) from a side
+    /// edge, in proportion for other sizes; with the microscope preset, where the strip's
+    /// end comes to rest 60 % of the way across the frame.
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    clamp_px: Option<String>,
+    /// Camera roll (degrees), added to the --clamp side's rest direction: about the clamp,
+    /// or, with the microscope preset, about the strip's end at rest.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    roll_deg: f64,
+    /// Background grey level (default 185).
+    #[arg(long, allow_negative_numbers = true)]
+    background_level: Option<f64>,
+    /// Strip grey level (default 40; above the background for a bright strip on a dark
+    /// background).
+    #[arg(long, allow_negative_numbers = true)]
+    strip_level: Option<f64>,
+    /// Optical blur σ (px, default 0.6).
+    #[arg(long, allow_negative_numbers = true)]
+    blur: Option<f64>,
+    /// Vignetting: relative gain drop at the corners, in [0, 1) (default 0.25).
+    #[arg(long, allow_negative_numbers = true)]
+    vignetting: Option<f64>,
+    /// Background texture amplitude (grey levels, default 5).
+    #[arg(long, allow_negative_numbers = true)]
+    texture: Option<f64>,
+    /// Lighting flicker: each frame's gain is uniform in [1 − f, 1 + f] (default 0, 0.1 with
+    /// --hard).
+    #[arg(long, allow_negative_numbers = true)]
+    flicker: Option<f64>,
+    /// Illumination gradient `GX,GY`: gain × (1 + GX·(x − cx)/(W/2) + GY·(y − cy)/(H/2)), so
+    /// `0.2,0` is 20 % brighter at the right edge; |GX| + |GY| < 1. Default `0,0`.
+    #[arg(long, value_name = "GX,GY", allow_hyphen_values = true)]
+    gradient: Option<String>,
+    /// A specular stripe along the strip, `LEVEL[,WIDTH_FRAC[,OFFSET_FRAC]]`: its grey level,
+    /// its Gaussian σ as a fraction of the thickness (default 0.15) and its centre as a
+    /// fraction of the half-thickness toward +lateral (default 0).
+    #[arg(long, value_name = "LEVEL[,WIDTH_FRAC[,OFFSET_FRAC]]")]
+    highlight: Option<String>,
+    /// Strip thickness (mm). Default 0.25 (0.2 with the microscope preset).
+    #[arg(long, allow_negative_numbers = true)]
+    thickness_mm: Option<f64>,
+    /// Strip length (mm). Default 25.
+    #[arg(long, allow_negative_numbers = true)]
+    length_mm: Option<f64>,
+    /// Draw no clamp block behind the clamp.
+    #[arg(long)]
+    no_clamp_block: bool,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -167,34 +246,158 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> CliError + '_ {
     move |e| CliError(format!("{}: {e}", path.display()))
 }
 
-pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
-    let mut scene = if args.hard {
-        Scene::hard()
-    } else {
-        Scene::default()
+/// Default width of a `--highlight` stripe (fraction of the thickness).
+const DEFAULT_HIGHLIGHT_WIDTH_FRAC: f64 = 0.15;
+
+/// `X,Y` (or `GX,GY`): two numbers.
+fn parse_pair(flag: &str, text: &str) -> Result<[f64; 2], CliError> {
+    match parse_coefficients(flag, text)?[..] {
+        [x, y] => Ok([x, y]),
+        ref v => Err(CliError(format!(
+            "{flag}: expected two numbers X,Y, got {}",
+            v.len()
+        ))),
+    }
+}
+
+/// `LEVEL[,WIDTH_FRAC[,OFFSET_FRAC]]`.
+fn parse_highlight(text: &str) -> Result<Highlight, CliError> {
+    let v = parse_coefficients("--highlight", text)?;
+    if v.is_empty() || v.len() > 3 {
+        return Err(CliError(format!(
+            "--highlight: expected LEVEL[,WIDTH_FRAC[,OFFSET_FRAC]], got {} numbers",
+            v.len()
+        )));
+    }
+    Ok(Highlight {
+        level: v[0],
+        width_frac: v.get(1).copied().unwrap_or(DEFAULT_HIGHLIGHT_WIDTH_FRAC),
+        offset_frac: v.get(2).copied().unwrap_or(0.0),
+    })
+}
+
+/// The scene `ipmc render`'s flags describe, validated, its strip's end in the frame.
+fn render_scene(args: &RenderArgs) -> Result<Scene, CliError> {
+    let mut scene = match args.preset {
+        Preset::Default => Scene::default(),
+        Preset::Microscope => Scene::microscope(),
     };
     scene.noise_sigma = args.noise;
     scene.seed = args.seed;
-    let (w, h) = (f64::from(scene.width_px), f64::from(scene.height_px));
-    let (clamp_px, angle) = match args.clamp {
-        ClampSide::Top => (scene.clamp_px, std::f64::consts::FRAC_PI_2),
-        ClampSide::Bottom => (
-            [0.5 * w, h - scene.clamp_px[1]],
-            -std::f64::consts::FRAC_PI_2,
-        ),
-        ClampSide::Left => ([scene.clamp_px[1] + 100.0, 0.5 * h], 0.0),
-        ClampSide::Right => (
-            [w - scene.clamp_px[1] - 100.0, 0.5 * h],
-            std::f64::consts::PI,
-        ),
-    };
-    scene.clamp_px = clamp_px;
-    scene.rest_angle_rad = angle;
-    if args.clamp != ClampSide::Top {
-        // The hard mode's bubble path is laid out for the hanging strip.
-        scene.bubble = None;
+    if let Some(w) = args.width {
+        scene.width_px = w;
     }
-    let drive: Signal = args.drive.parse()?;
+    if let Some(h) = args.height {
+        scene.height_px = h;
+    }
+    if let Some(m) = args.mm_per_px {
+        scene.mm_per_px = m;
+    }
+    if args.length_mm.is_some() || args.thickness_mm.is_some() {
+        let g = scene.geometry;
+        scene.geometry = StripGeometry::new(
+            args.length_mm.unwrap_or(g.length_mm()),
+            args.thickness_mm.unwrap_or(g.thickness_mm()),
+        )?;
+    }
+    let set = |field: &mut f64, value: Option<f64>| {
+        if let Some(v) = value {
+            *field = v;
+        }
+    };
+    set(&mut scene.background_level, args.background_level);
+    set(&mut scene.strip_level, args.strip_level);
+    set(&mut scene.blur_sigma_px, args.blur);
+    set(&mut scene.vignetting, args.vignetting);
+    set(&mut scene.texture_amplitude, args.texture);
+    if let Some(g) = &args.gradient {
+        scene.gradient = parse_pair("--gradient", g)?;
+    }
+    if let Some(h) = &args.highlight {
+        scene.highlight = Some(parse_highlight(h)?);
+    }
+    if args.no_clamp_block {
+        scene.clamp = None;
+    }
+    if args.hard {
+        scene.flicker = HARD_FLICKER;
+        scene.dropped_frames = HARD_DROPPED_FRAMES.to_vec();
+        // The same jump in pixels at any scale (3 mm at 0.09 mm/px).
+        scene.jump = Some(synth::Jump {
+            offset_mm: HARD_JUMP.offset_mm * (scene.mm_per_px / synth::DEFAULT_MM_PER_PX),
+            ..HARD_JUMP
+        });
+        // The bubble's path is laid out for the default hanging strip.
+        if args.preset == Preset::Default && args.clamp == ClampSide::Top {
+            scene.bubble = Scene::hard().bubble;
+        }
+    }
+    set(&mut scene.flicker, args.flicker);
+    // Catch bad sizes and scales before laying the strip out with them.
+    scene.validate()?;
+
+    let (w, h) = (f64::from(scene.width_px), f64::from(scene.height_px));
+    let side_angle = match args.clamp {
+        ClampSide::Top => std::f64::consts::FRAC_PI_2,
+        ClampSide::Bottom => -std::f64::consts::FRAC_PI_2,
+        ClampSide::Left => 0.0,
+        ClampSide::Right => std::f64::consts::PI,
+    };
+    check_finite("--roll-deg", args.roll_deg)?;
+    scene.rest_angle_rad = side_angle + args.roll_deg.to_radians();
+    match (&args.clamp_px, args.preset) {
+        (Some(text), _) => scene.clamp_px = parse_pair("--clamp-px", text)?,
+        // The clamp in the frame, as the paper's camera sees it: 70 of 480 px from the top,
+        // 170 of 640 px from a side, in proportion for other sizes.
+        (None, Preset::Default) => {
+            let (top, side) = (70.0 * h / 480.0, 170.0 * w / 640.0);
+            scene.clamp_px = match args.clamp {
+                ClampSide::Top => [0.5 * w, top],
+                ClampSide::Bottom => [0.5 * w, h - top],
+                ClampSide::Left => [side, 0.5 * h],
+                ClampSide::Right => [w - side, 0.5 * h],
+            };
+        }
+        // Only the end in view: it rests 60 % of the way from the edge the strip enters by.
+        (None, Preset::Microscope) => {
+            let tip = match args.clamp {
+                ClampSide::Top => [0.5 * w, 0.6 * h],
+                ClampSide::Bottom => [0.5 * w, 0.4 * h],
+                ClampSide::Left => [0.6 * w, 0.5 * h],
+                ClampSide::Right => [0.4 * w, 0.5 * h],
+            };
+            scene = scene.with_rest_tip_px(tip);
+        }
+    }
+    scene.validate()?;
+    let [x, y] = scene.rest_tip_px();
+    if !((-0.5..w - 0.5).contains(&x) && (-0.5..h - 0.5).contains(&y)) {
+        return Err(CliError(format!(
+            "the strip's free end at rest, ({x:.1}, {y:.1}) px, lies outside the {}x{} frame: \
+             place the clamp with --clamp-px, or change --mm-per-px or --length-mm",
+            scene.width_px, scene.height_px
+        )));
+    }
+    Ok(scene)
+}
+
+fn check_finite(flag: &str, v: f64) -> Result<(), CliError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(CliError(format!(
+            "{flag}: expected a finite number, got {v}"
+        )))
+    }
+}
+
+pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
+    let scene = render_scene(args)?;
+    let drive: Signal = match (&args.drive, args.preset) {
+        (Some(d), _) => d.parse()?,
+        (None, Preset::Default) => "sine:0.5:1.5".parse()?,
+        (None, Preset::Microscope) => Signal::sine(0.5, MICROSCOPE_DRIVE_AMPLITUDE_V, 0.0)?,
+    };
     let spec = SequenceSpec {
         fps: args.fps,
         duration_s: args.seconds,
@@ -242,10 +445,13 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
     signals.write_csv(&signals_path)?;
     let truth_path = args.out.join("truth.csv");
     synth::write_truth_csv(&truth_path, &truth)?;
+    let scene_path = args.out.join(SCENE_JSON);
+    SceneDescription::new(&spec)?.save_json(&scene_path)?;
     eprintln!(
-        "ipmc render: wrote {} and {}",
+        "ipmc render: wrote {}, {} and {}",
         signals_path.display(),
-        truth_path.display()
+        truth_path.display(),
+        scene_path.display()
     );
     if args.json {
         let occluded = truth.iter().filter(|t| t.occluded).count();
@@ -260,6 +466,9 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
                 "frames_dir": frames_dir.display().to_string(),
                 "signals": signals_path.display().to_string(),
                 "truth": truth_path.display().to_string(),
+                "scene": scene_path.display().to_string(),
+                "width_px": spec.scene.width_px,
+                "height_px": spec.scene.height_px,
             })
         );
     }

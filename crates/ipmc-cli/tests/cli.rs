@@ -432,6 +432,119 @@ fn scene() -> &'static std::path::Path {
 }
 
 #[test]
+fn render_exposes_the_scene_knobs_and_describes_the_scene() {
+    // The microscope view: 1920×1080, a 377 px strip entering from the top edge.
+    let dir = tmp("microscope");
+    let v = json_of(&ipmc(&[
+        "render",
+        "--out",
+        dir.to_str().unwrap(),
+        "--preset",
+        "microscope",
+        "--seconds",
+        "0.1",
+        "--json",
+    ]));
+    assert_eq!(
+        (v["frames"].as_u64(), v["width_px"].as_u64()),
+        (Some(6), Some(1920))
+    );
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("scene.json")).unwrap()).unwrap();
+    assert!((scene["outward"][1].as_f64().unwrap() - 1.0).abs() < 1e-12);
+    assert!((scene["thickness_px"].as_f64().unwrap() - 377.36).abs() < 0.01);
+    assert_eq!(scene["clamp_in_view"], false);
+    assert_eq!(scene["clamp_block"], false);
+    let frame = image::open(dir.join("frames/frame_00005.png")).unwrap();
+    assert_eq!((frame.width(), frame.height()), (1920, 1080));
+
+    // A small bright strip on a dark background, clamped on the left, the camera rolled.
+    let dir = tmp("knobs");
+    let v = json_of(&ipmc(&[
+        "render",
+        "--out",
+        dir.to_str().unwrap(),
+        "--width",
+        "320",
+        "--height",
+        "240",
+        "--mm-per-px",
+        "0.17",
+        "--clamp",
+        "left",
+        "--roll-deg",
+        "-15",
+        "--background-level",
+        "50",
+        "--strip-level",
+        "200",
+        "--gradient",
+        "0.1,-0.1",
+        "--highlight",
+        "240,0.2",
+        "--blur",
+        "1",
+        "--no-clamp-block",
+        "--seconds",
+        "0.5",
+        "--json",
+    ]));
+    assert_eq!(v["frames"], 30);
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["polarity"], "bright_strip");
+    assert!((scene["rest_angle_rad"].as_f64().unwrap() + 15f64.to_radians()).abs() < 1e-12);
+    assert_eq!(scene["clamp_px"][0].as_f64(), Some(85.0));
+    assert_eq!(scene["highlight"]["width_frac"].as_f64(), Some(0.2));
+    assert_eq!(scene["highlight"]["offset_frac"].as_f64(), Some(0.0));
+    assert_eq!(scene["blur_sigma_px"].as_f64(), Some(1.0));
+    let frame = image::open(dir.join("frames/frame_00000.png"))
+        .unwrap()
+        .to_luma8();
+    assert_eq!(frame.dimensions(), (320, 240));
+    // Bright at the strip's end at rest, dark beyond it.
+    let tip = [
+        scene["rest_tip_px"][0].as_f64().unwrap(),
+        scene["rest_tip_px"][1].as_f64().unwrap(),
+    ];
+    let out = [
+        scene["outward"][0].as_f64().unwrap(),
+        scene["outward"][1].as_f64().unwrap(),
+    ];
+    let at = |k: f64| {
+        frame
+            .get_pixel(
+                (tip[0] + k * out[0]).round() as u32,
+                (tip[1] + k * out[1]).round() as u32,
+            )
+            .0[0]
+    };
+    // (1.5 px thick under a 1 px blur: its peak is ~55 % of the contrast above the dark.)
+    assert!(
+        at(-10.0) > 110 && at(10.0) < 80,
+        "{} {}",
+        at(-10.0),
+        at(10.0)
+    );
+
+    // Bad values: one-line typed errors.
+    let bad = |extra: &[&str], needle: &str| {
+        let dir = tmp("bad-render");
+        let mut args = vec!["render", "--out", dir.to_str().unwrap(), "--seconds", "0.1"];
+        args.extend_from_slice(extra);
+        assert_one_line_error(&ipmc(&args), needle);
+    };
+    bad(&["--gradient", "0.7,0.5"], "gradient");
+    bad(&["--gradient", "0.7"], "--gradient");
+    bad(&["--highlight", "200,0.1,0.2,4"], "--highlight");
+    bad(&["--highlight", "200,0"], "highlight.width_frac");
+    bad(&["--blur", "-1"], "blur_sigma_px");
+    bad(&["--clamp-px", "1,x"], "--clamp-px");
+    bad(&["--mm-per-px", "0.01"], "outside the 640x480 frame");
+    bad(&["--thickness-mm", "30"], "thickness_mm");
+}
+
+#[test]
 fn render_then_track_small_and_full() {
     let dir = scene();
     let frames = dir.join("frames");

@@ -16,7 +16,8 @@
 //!   [`TruthTip`], without allocating (≈ 1.2 ms per 640×480 frame in release, one thread).
 //! - [`SequenceSpec`], [`simulate_sequence`], [`render_sequence`]: the plant driven at 1 kHz,
 //!   filmed at 60 fps, frame by frame through a callback; [`write_truth_csv`] and
-//!   [`read_truth_csv`] for the ground truth (`frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded`).
+//!   [`read_truth_csv`] for the ground truth (`frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded`);
+//!   [`SceneDescription`] for `scene.json`, what the footage shows (for other trackers).
 //!
 //! ```
 //! use ipmc_vision::synth::{Renderer, Scene};
@@ -129,6 +130,7 @@
 //! and a 3 mm jump from frame 360.
 
 mod coverage;
+mod describe;
 mod noise;
 mod profile;
 mod render;
@@ -139,6 +141,7 @@ mod sequence;
 mod tests;
 
 pub use coverage::{StripCoordinates, strip_coordinates};
+pub use describe::{Polarity, SCENE_JSON, SceneDescription};
 pub use image::GrayImage;
 pub use render::{Renderer, TruthTip};
 pub use scene::{

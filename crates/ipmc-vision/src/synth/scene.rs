@@ -110,7 +110,7 @@ pub const MICROSCOPE_REST_TIP_PX: [f64; 2] = [960.0, 648.0];
 /// pixel centre and weighted by the pixel's (exactly integrated) coverage of the strip: it is
 /// not integrated over the pixel and the blur as the strip's outline is. It is a nuisance for
 /// the tracker, not something measured, so that is enough.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Highlight {
     /// Grey level at the stripe's centre, in [0, 255] (above the background for a mirror-like
     /// electrode, or anywhere else).

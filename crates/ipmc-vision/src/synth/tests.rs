@@ -1220,3 +1220,45 @@ fn envelope_render_time_per_frame() {
         );
     }
 }
+
+#[test]
+fn the_scene_description_round_trips_and_describes_the_view() {
+    let spec = SequenceSpec {
+        duration_s: 7.0,
+        scene: Scene {
+            rest_angle_rad: 0.0,
+            clamp_px: [170.0, 240.0],
+            background_level: 40.0,
+            strip_level: 200.0,
+            highlight: Some(Highlight {
+                level: 250.0,
+                width_frac: 0.2,
+                offset_frac: -0.3,
+            }),
+            ..Scene::hard()
+        },
+        ..SequenceSpec::default()
+    };
+    let d = SceneDescription::new(&spec).unwrap();
+    assert_eq!(d.frames, 420 - 5);
+    assert_eq!(d.dropped_frames, HARD_DROPPED_FRAMES);
+    assert_eq!(d.polarity, Polarity::BrightStrip);
+    assert_abs_diff_eq!(d.contrast_levels, 160.0);
+    assert_abs_diff_eq!(d.outward[0], 1.0);
+    assert_abs_diff_eq!(d.lateral[1], -1.0); // clamped on the left, +lateral is up
+    assert!(d.clamp_in_view && d.clamp_block && d.bubble);
+    assert_abs_diff_eq!(d.rest_tip_px[0], 170.0 + 25.0 / 0.09, epsilon = 1e-9);
+    let dir = std::env::temp_dir().join(format!("ipmc-synth-scene-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(SCENE_JSON);
+    d.save_json(&path).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("\"polarity\": \"bright_strip\""), "{text}");
+    assert_eq!(SceneDescription::load_json(&path).unwrap(), d);
+    std::fs::write(&path, "{}").unwrap();
+    assert!(matches!(
+        SceneDescription::load_json(&path),
+        Err(Error::Decode { .. })
+    ));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
