@@ -1,22 +1,30 @@
 #!/usr/bin/env python3
-"""Peer benchmark: a plain OpenCV full-frame Canny tip tracker on the crate's synthetic scene.
+"""Peer benchmark: a plain OpenCV full-frame Canny tip tracker on the crate's synthetic scenes.
 
 Not used by the library or its tests; see benches/peers/README.md.
 
 The peer is the kind of pipeline a lab would write with OpenCV, run on every
-frame, on the full 640x480 frame (no region of interest, no prediction):
+frame, on the full frame (no region of interest, no prediction), told only which
+way the strip points (``outward`` in the scene's ``scene.json``: the unit vector
+from the clamp toward the free end; without the file, hanging down, (0, 1)):
 
   plain (the headline):
     1. ``cv2.GaussianBlur(frame, (5, 5), 0)``
     2. ``cv2.Canny(blurred, 30, 90)`` on the full frame (integer-pixel edges)
-    3. edge pixels within 2 px of the image border are dropped; the tip row is
-       the lowest edge row (max y; the strip hangs down, so its free end is the
-       lowest edge and the clamp needs no masking)
-    4. tip x = mean x of the edge pixels in the 3 lowest edge rows (the tip row
-       and the 2 above it: the "centre of the edge region", the paper's
-       thickness correction); tip y = the tip row.
+    3. edge pixels within 2 px of the image border are dropped; each edge pixel is
+       projected on the outward direction, and the most outward projection is
+       the tip's (the free end is the strip's most outward edge; the clamp, behind
+       it, needs no masking)
+    4. tip = that projection along the outward direction, and across it the mean
+       of the edge pixels within 2 px behind the most outward one (the "centre
+       of the edge region", the paper's thickness correction). For a hanging
+       strip this is: tip y = the lowest edge row, tip x = the mean x of the edge
+       pixels in the 3 lowest edge rows. Blur kernel and thresholds are the same
+       for every scene: a plain lab pipeline, not tuned per scene.
 
   subpixel (optional, what a careful user might add; labelled as such):
+    only for a strip along an image axis (the frame is turned so the strip
+    hangs, and inverted for a bright strip, inside the timed step);
     steps 1-3 as above for a coarse tip, then, on the blurred frame,
     an intensity-weighted centroid across the strip (weight = local background
     minus grey level, clipped at 0, in a +/-7 px window) on each of the rows 4
@@ -27,7 +35,8 @@ frame, on the full 640x480 frame (no region of interest, no prediction):
     beyond it. Tip = the centreline point at the crossing.
 
 Inputs: a scene written by ``ipmc render`` (``frames/frame_*.png``, 8-bit
-grey, and ``truth.csv``: frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded).
+grey, ``truth.csv``: frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded, and
+``scene.json``, of which ``outward`` and ``polarity`` are read).
 Pixel convention: the centre of column c is x = c, of row r is y = r.
 
 Timing: all frames are decoded into memory first (decoding is not timed);
@@ -74,7 +83,9 @@ BLUR_KSIZE = (5, 5)
 CANNY_LOW = 30
 CANNY_HIGH = 90
 BORDER_PX = 2
-TIP_ROWS = 3  # the tip row and the 2 above it
+# Edge pixels within this far behind the most outward one make the tip's "edge region";
+# for a hanging strip, the tip row and the 2 above it.
+TIP_BAND_PX = 2.0
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 IPMC_BIN = os.path.join(REPO_ROOT, "target", "release", "ipmc")
@@ -82,24 +93,32 @@ IPMC_BIN = os.path.join(REPO_ROOT, "target", "release", "ipmc")
 
 # ---------------------------------------------------------------- trackers
 
-def _coarse(frame: np.ndarray):
-    """Blur + Canny + lowest-edge tip. Returns (x, y, blurred) or None."""
+HANGING = (0.0, 1.0)
+
+
+def _coarse(frame: np.ndarray, outward=HANGING):
+    """Blur + Canny + most-outward-edge tip. Returns (x, y, blurred) or None."""
     blurred = cv2.GaussianBlur(frame, BLUR_KSIZE, 0)
     edges = cv2.Canny(blurred, CANNY_LOW, CANNY_HIGH)
     h, w = edges.shape
     inner = edges[BORDER_PX:h - BORDER_PX, BORDER_PX:w - BORDER_PX]
-    rows = np.flatnonzero(inner.any(axis=1))
-    if rows.size == 0:
+    ys, xs = np.nonzero(inner)
+    if xs.size == 0:
         return None
-    y_tip = int(rows[-1])
-    band = inner[max(0, y_tip - TIP_ROWS + 1):y_tip + 1]
-    xs = np.nonzero(band)[1]
-    x = float(xs.mean()) + BORDER_PX
-    return x, float(y_tip + BORDER_PX), blurred
+    xs = xs.astype(np.float64) + BORDER_PX
+    ys = ys.astype(np.float64) + BORDER_PX
+    ox, oy = outward
+    nx, ny = -oy, ox                        # across the strip
+    along = xs * ox + ys * oy
+    tip_along = float(along.max())
+    # 1e-6: a direction like (6e-17, 1) must pick whole rows.
+    band = along >= tip_along - TIP_BAND_PX - 1e-6
+    across = float((xs[band] * nx + ys[band] * ny).mean())
+    return (tip_along * ox + across * nx, tip_along * oy + across * ny, blurred)
 
 
-def track_plain(frame: np.ndarray):
-    r = _coarse(frame)
+def track_plain(frame: np.ndarray, outward=HANGING, polarity="dark_strip"):
+    r = _coarse(frame, outward)
     if r is None:
         return None
     return r[0], r[1]
@@ -125,7 +144,41 @@ _ROW_OFFSETS = np.arange(4, 13)          # rows above the coarse tip for centroi
 _S = np.arange(-12.0, 10.0 + 1e-9, 0.25)  # samples along the centreline
 
 
-def track_subpixel(frame: np.ndarray):
+def _axis_turn(outward):
+    """The quarter turn that makes a strip along an image axis hang down: a function from
+    the frame to the turned frame, and one mapping a point back; None if the strip is not
+    within 1 degree of an image axis."""
+    ox, oy = outward
+    tol = np.sin(np.radians(1.0))
+    if abs(ox) < tol and oy > 0:
+        return (lambda f: f), (lambda x, y, shape: (x, y))
+    if abs(ox) < tol and oy < 0:
+        return (lambda f: np.ascontiguousarray(f[::-1, ::-1]),
+                lambda x, y, shape: (shape[1] - 1 - x, shape[0] - 1 - y))
+    if abs(oy) < tol and ox > 0:
+        return (lambda f: np.ascontiguousarray(f.T),
+                lambda x, y, shape: (y, x))
+    if abs(oy) < tol and ox < 0:
+        return (lambda f: np.ascontiguousarray(f[:, ::-1].T),
+                lambda x, y, shape: (shape[1] - 1 - y, x))
+    return None
+
+
+def track_subpixel(frame: np.ndarray, outward=HANGING, polarity="dark_strip"):
+    turn = _axis_turn(outward)
+    if turn is None:
+        return None
+    to_hanging, back = turn
+    g = to_hanging(frame)
+    if polarity == "bright_strip":
+        g = 255 - g
+    r = _subpixel_hanging(g)
+    if r is None:
+        return None
+    return back(r[0], r[1], frame.shape)
+
+
+def _subpixel_hanging(frame: np.ndarray):
     r = _coarse(frame)
     if r is None:
         return None
@@ -182,11 +235,25 @@ def track_subpixel(frame: np.ndarray):
 TRACKERS = {"plain": track_plain, "subpixel": track_subpixel}
 DESCRIPTIONS = {
     "plain": "OpenCV plain: GaussianBlur 5x5 -> Canny 30/90 full frame -> "
-             "lowest edge row, x = mean of edge x in the 3 lowest edge rows",
-    "subpixel": "OpenCV + sub-pixel (careful user): plain coarse tip -> weighted "
-                "centroid across the strip on rows 4-12 above -> line fit -> "
-                "half-contrast crossing along the centreline",
+             "most outward edge along scene.json's outward direction, across it the "
+             "mean of the edge pixels within 2 px behind (hanging: lowest edge row, "
+             "x = mean of edge x in the 3 lowest edge rows)",
+    "subpixel": "OpenCV + sub-pixel (careful user; strips along an image axis): plain "
+                "coarse tip -> weighted centroid across the strip on rows 4-12 behind "
+                "-> line fit -> half-contrast crossing along the centreline",
 }
+
+
+def load_scene(scene: str):
+    """(outward, polarity) from scene.json; hanging and dark without one."""
+    path = os.path.join(scene, "scene.json")
+    if not os.path.exists(path):
+        return HANGING, "dark_strip"
+    with open(path, encoding="utf-8") as f:
+        d = json.load(f)
+    ox, oy = (float(v) for v in d["outward"])
+    norm = float(np.hypot(ox, oy))
+    return (ox / norm, oy / norm), d.get("polarity", "dark_strip")
 
 
 # ---------------------------------------------------------------- scoring
@@ -267,7 +334,7 @@ def load_frames(scene: str):
     return frames
 
 
-def run_variant(fn, frames, passes: int):
+def run_variant(fn, frames, passes: int, outward=HANGING, polarity="dark_strip"):
     best = None
     tips = {}
     for p in range(passes):
@@ -275,7 +342,7 @@ def run_variant(fn, frames, passes: int):
         pass_tips = {}
         for num, img in frames:
             t0 = time.perf_counter()
-            r = fn(img)
+            r = fn(img, outward, polarity)
             t1 = time.perf_counter()
             times.append((t1 - t0) * 1e3)
             if r is not None:
@@ -319,7 +386,10 @@ def main() -> int:
 
     try:
         truth = load_truth(os.path.join(scene, "truth.csv"))
+        outward, polarity = load_scene(scene)
         common = {
+            "outward": list(outward),
+            "polarity": polarity,
             "scene": os.path.abspath(scene) if tmp is None else "(rendered: ipmc render --seconds 10)",
             "cpu_model": cpu_model(),
             "nproc": os.cpu_count(),
@@ -345,7 +415,11 @@ def main() -> int:
                 return 1
             variants = ["plain", "subpixel"] if args.variant == "both" else [args.variant]
             for v in variants:
-                tips, timing = run_variant(TRACKERS[v], frames, args.passes)
+                if v == "subpixel" and _axis_turn(outward) is None:
+                    print("note: the subpixel variant only handles strips along an image "
+                          "axis; skipped", file=sys.stderr)
+                    continue
+                tips, timing = run_variant(TRACKERS[v], frames, args.passes, outward, polarity)
                 s = score(tips, truth)
                 rec = {"peer": "opencv", "variant": v, "pipeline": DESCRIPTIONS[v],
                        "threads": cv2.getNumThreads(), **s, **timing, **common}
