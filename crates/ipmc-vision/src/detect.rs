@@ -596,6 +596,7 @@ pub fn refine_tip_from(
     let stride = params.stride_px.max(1);
     let k_w = f64::from(stride);
     let mut last_shift = f64::INFINITY;
+    let mut end_noise_px = 0.0f64;
     let mut fit = None;
     // The centreline's curvature term (px⁻¹) from the previous pass: the band and flanks
     // follow the bent strip (t measured from the parabola), not its tangent at the end.
@@ -708,6 +709,10 @@ pub fn refine_tip_from(
             },
         );
         let lambda = mass_lambda / mass_length;
+        // The end's own noise (px): that of the mass summed past s0 over λ. The iteration
+        // re-samples the band each pass, so it cannot settle much below it.
+        end_noise_px = params.noise_sigma * ((tail + params.end_gap_px) * 2.0 * hb * k_w).sqrt()
+            / lambda.max(1e-9);
         let snr = lambda / (params.noise_sigma.max(0.5) * (2.0 * hb).sqrt());
         if !(lambda > 0.0 && m[0] > 0.0) || snr < params.min_snr {
             return Err(Miss::NoStrip);
@@ -744,7 +749,7 @@ pub fn refine_tip_from(
             iterations: iteration,
             snr,
         });
-        if last_shift < CONVERGED_PX {
+        if last_shift < CONVERGED_PX.max(0.3 * end_noise_px) {
             break;
         }
         // A candidate that runs away is not the strip.
@@ -753,7 +758,7 @@ pub fn refine_tip_from(
             return Err(Miss::NoStrip);
         }
     }
-    if last_shift > STALLED_PX {
+    if last_shift > STALLED_PX.max(2.0 * end_noise_px) {
         return Err(Miss::NoConvergence);
     }
     let fit = fit.ok_or(Miss::NoConvergence)?;
@@ -890,20 +895,29 @@ fn validate(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Result<()
     }
     // Mass beyond the end (from the blur's reach past it to the box edge) must be noise only.
     let gap = params.end_gap_px;
-    let beyond = mass_in_box(img, params, fit, gap, params.beyond_px + gap);
-    if beyond > 0.5 * fit.mass_per_px {
+    let (beyond, samples) = mass_in_box(img, params, fit, gap, params.beyond_px + gap);
+    // Half a pixel's length of strip, or 4σ of the sum's own noise when the strip is faint.
+    let noise = params.noise_sigma * (samples * f64::from(params.stride_px.max(1))).sqrt();
+    if beyond > (0.5 * fit.mass_per_px).max(4.0 * noise) {
         return Err(Miss::Beyond);
     }
     Ok(())
 }
 
-/// Darkness (background = the fit's level) in the band between s_a and s_b past the end.
-fn mass_in_box(img: &GrayImage, params: &DetectorParams, fit: &TipFit, s_a: f64, s_b: f64) -> f64 {
+/// Darkness (background = the fit's level) in the band between s_a and s_b past the end, and
+/// the number of pixels summed.
+fn mass_in_box(
+    img: &GrayImage,
+    params: &DetectorParams,
+    fit: &TipFit,
+    s_a: f64,
+    s_b: f64,
+) -> (f64, f64) {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = img.as_raw().as_slice();
     let pol = params.polarity.sign();
     let stride = params.stride_px.max(1);
-    let mut mass = 0.0;
+    let (mut mass, mut n) = (0.0, 0.0);
     let tip = [fit.x_px, fit.y_px];
     for_each_in_rect(
         tip,
@@ -913,9 +927,10 @@ fn mass_in_box(img: &GrayImage, params: &DetectorParams, fit: &TipFit, s_a: f64,
         (w, h, stride),
         |k, _, _| {
             mass += pol * (fit.background - f64::from(raw[k]));
+            n += 1.0;
         },
     );
-    mass * f64::from(stride)
+    (mass * f64::from(stride), n)
 }
 
 /// Calls `f(index, s, t)` for every pixel of a `w`-wide, `h`-high image whose centre lies in

@@ -1,7 +1,7 @@
 //! Annotated frames: the paper's "graphical display of the points".
 //!
 //! [`draw_overlay`] paints, over a grayscale frame: the learnt route's regions (dark grey), the
-//! free end's path (blue), the window searched in this frame (yellow), the feature edges found
+//! free end's path (blue), the window searched in this frame (yellow), the strip evidence found
 //! there (cyan) and the tip (a green cross when measured, orange when predicted).
 //!
 //! ```
@@ -43,8 +43,8 @@ fn rect(w: Window) -> Option<Rect> {
     (!w.is_empty()).then(|| Rect::at(w.x0 as i32, w.y0 as i32).of_size(w.width(), w.height()))
 }
 
-/// Draws the annotated frame into `out` (see the module docs). `edge_threshold` is the
-/// detector's (the route's [`crate::detect::DetectorParams::edge_threshold`]).
+/// Draws the annotated frame into `out` (see the module docs); the strip evidence drawn is the
+/// route's detector's ([`crate::detect::DetectorParams::evidence`]).
 pub fn draw_overlay(
     frame: &GrayImage,
     route: &Route,
