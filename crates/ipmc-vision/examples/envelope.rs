@@ -163,6 +163,16 @@ fn main() {
                     Status::Lost => lost += 1,
                     Status::Predicted => pred += 1,
                 }
+                if m.status == Status::Ok && std::env::var("VERBOSE").is_ok() {
+                    let e = (m.x_px - t.x_px).hypot(m.y_px - t.y_px);
+                    if e > 0.8 {
+                        let f = m.fit.unwrap();
+                        eprintln!(
+                            "frame {} OK err {e:.2} snr {:.1} width {:.2} iters {} flank {:.1}",
+                            rec.index, f.snr, f.width_px, f.iterations, f.flank_rms
+                        );
+                    }
+                }
                 if m.status != Status::Ok && std::env::var("VERBOSE").is_ok() {
                     eprintln!(
                         "frame {} {:?} {:?} occl {} searched {:?}",

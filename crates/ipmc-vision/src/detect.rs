@@ -170,6 +170,11 @@ pub struct DetectorParams {
     /// Half-width of the band around the centreline holding the strip (px): half the strip's
     /// measured width plus the edges' blur.
     pub half_band_px: f64,
+    /// Half-width of the band's core (px), ≤ `half_band_px`: the centreline and the masses are
+    /// summed over `|t| ≤ core` only — the cross-section with its blur, without the band's
+    /// margin of pure noise. Truncating the same profile for the mass per length and the mass
+    /// past the end leaves their ratio, the end, unbiased. 0 uses the whole band.
+    pub core_half_px: f64,
     /// Width of the background flanks each side of the band (px) used for the background plane.
     pub flank_px: f64,
     /// Length of strip before the end over which the centreline parabola is fitted (px): long
@@ -219,6 +224,7 @@ impl Default for DetectorParams {
                 polarity: Polarity::Dark,
             },
             half_band_px: 4.0,
+            core_half_px: 0.0,
             flank_px: 4.0,
             fit_length_px: 24.0,
             beyond_px: 6.0,
@@ -284,6 +290,11 @@ pub enum Miss {
     Beyond,
     /// The iteration did not settle.
     NoConvergence,
+    /// An end far from where the strip was predicted, not yet confirmed by the next frame:
+    /// a faint strip's noise can pass every check once, the strip's end passes twice.
+    Unconfirmed,
+    /// An end off the learnt path of the free end (along the strip, inside or beyond it).
+    OffPath,
 }
 
 impl std::fmt::Display for Miss {
@@ -296,6 +307,8 @@ impl std::fmt::Display for Miss {
             Miss::Mass => "mass per length unlike the strip",
             Miss::Beyond => "mass beyond the end",
             Miss::NoConvergence => "no convergence",
+            Miss::Unconfirmed => "far from the prediction, awaiting confirmation",
+            Miss::OffPath => "off the learnt path of the free end",
         })
     }
 }
@@ -587,7 +600,8 @@ pub fn refine_tip_from(
     // How far past the current end estimate the mass is summed: the same blur tail; a coarse
     // start may lie up to an evidence cell or two short of the end, so its first pass reaches
     // that much farther (mass conservation places the end in one step from there).
-    let tail = params.end_gap_px + 0.5;
+    // (2σ of blur past the end: the gap is ½ + 3σ.)
+    let tail = 0.5 + 2.0 * (params.end_gap_px - 0.5) / 3.0 + 0.5;
     let capture = if widen_first {
         2.0 * f64::from(params.evidence.cell_px())
     } else {
@@ -613,6 +627,11 @@ pub fn refine_tip_from(
                 0.0
             };
         let outer = hb + params.flank_px;
+        let core = if params.core_half_px > 0.0 {
+            params.core_half_px.min(params.half_band_px) + (hb - params.half_band_px)
+        } else {
+            hb
+        };
         let n = [-u[1], u[0]];
         // The end's part of the box (the mass per length and beyond) must be in the frame; the
         // centreline fit behind it uses what is in view (a strip entering from a frame edge).
@@ -684,7 +703,7 @@ pub fn refine_tip_from(
             (w, h, stride),
             |k, s, t| {
                 let t = t - curv * s * s;
-                if t.abs() > hb {
+                if t.abs() > core {
                     return;
                 }
                 let v = f64::from(raw[k]);
@@ -711,9 +730,9 @@ pub fn refine_tip_from(
         let lambda = mass_lambda / mass_length;
         // The end's own noise (px): that of the mass summed past s0 over λ. The iteration
         // re-samples the band each pass, so it cannot settle much below it.
-        end_noise_px = params.noise_sigma * ((tail + params.end_gap_px) * 2.0 * hb * k_w).sqrt()
+        end_noise_px = params.noise_sigma * ((tail + params.end_gap_px) * 2.0 * core * k_w).sqrt()
             / lambda.max(1e-9);
-        let snr = lambda / (params.noise_sigma.max(0.5) * (2.0 * hb).sqrt());
+        let snr = lambda / (params.noise_sigma.max(0.5) * (2.0 * core).sqrt());
         if !(lambda > 0.0 && m[0] > 0.0) || snr < params.min_snr {
             return Err(Miss::NoStrip);
         }
@@ -758,10 +777,17 @@ pub fn refine_tip_from(
             return Err(Miss::NoStrip);
         }
     }
-    if last_shift > STALLED_PX.max(2.0 * end_noise_px) {
+    let fit = fit.ok_or(Miss::NoConvergence)?;
+    // Still moving after every iteration: a faint end wandering in the noise, not found.
+    let settled = last_shift < CONVERGED_PX.max(0.3 * end_noise_px);
+    if last_shift > STALLED_PX.max(2.0 * end_noise_px)
+        || (!settled
+            && fit.iterations == MAX_ITERATIONS
+            && params.min_snr > 0.0
+            && fit.snr < 3.0 * params.min_snr)
+    {
         return Err(Miss::NoConvergence);
     }
-    let fit = fit.ok_or(Miss::NoConvergence)?;
     validate(img, params, &fit)?;
     Ok(fit)
 }

@@ -42,6 +42,11 @@ pub struct RouteConfig {
     /// Unit direction from the clamp to the free end in the image, if known (e.g. `[0, 1]` for
     /// a strip hanging down); `None` learns it from the motion.
     pub outward: Option<[f64; 2]>,
+    /// Least usual [`TipFit::snr`] of the strip (its cross-section's contrast in noise σ) for
+    /// the route to be learnt; default 6. Below it single frames cannot place the end to a
+    /// pixel and the noise passes for the strip now and then: learning refuses rather than
+    /// measure garbage.
+    pub min_strip_snr: f64,
 }
 
 impl Default for RouteConfig {
@@ -50,6 +55,7 @@ impl Default for RouteConfig {
             region_px: None,
             overlap: 0.5,
             outward: None,
+            min_strip_snr: 6.0,
         }
     }
 }
@@ -67,6 +73,12 @@ impl RouteConfig {
         check_param("overlap", self.overlap, "a value in [0, 0.9]", |v| {
             (0.0..=0.9).contains(&v)
         })?;
+        check_param(
+            "min_strip_snr",
+            self.min_strip_snr,
+            "a finite value >= 0",
+            |v| v >= 0.0,
+        )?;
         if let Some(o) = self.outward {
             let n = (o[0] * o[0] + o[1] * o[1]).sqrt();
             check_param("outward", n, "a finite, non-zero direction", |v| v > 0.0)?;
@@ -103,6 +115,8 @@ pub struct Route {
     spacing_px: f64,
     params: DetectorParams,
     learnt_frames: usize,
+    step_px: f64,
+    typical_snr: f64,
 }
 
 impl Route {
@@ -150,6 +164,35 @@ impl Route {
     /// The detector settings learnt with the route.
     pub fn params(&self) -> &DetectorParams {
         &self.params
+    }
+
+    /// The free end's step between consecutive learning frames (px, 90th percentile): the
+    /// motion the tracker expects per frame.
+    pub fn step_px(&self) -> f64 {
+        self.step_px
+    }
+
+    /// How far `p` (px) lies from the learnt path along [`Route::outward`] (px), where the path
+    /// spans `p`'s lateral position; `None` beyond its ends (the route extends there).
+    pub fn off_path_px(&self, p: [f64; 2]) -> Option<f64> {
+        let lat = self.lateral();
+        let out = self.outward;
+        let key = |q: [f64; 2]| q[0] * lat[0] + q[1] * lat[1];
+        let k = key(p);
+        let i = self.path.partition_point(|q| key(*q) < k);
+        if i == 0 || i >= self.path.len() {
+            return None;
+        }
+        let (a, b) = (self.path[i - 1], self.path[i]);
+        let (ka, kb) = (key(a), key(b));
+        let f = if kb > ka { (k - ka) / (kb - ka) } else { 0.5 };
+        let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])];
+        Some(((p[0] - q[0]) * out[0] + (p[1] - q[1]) * out[1]).abs())
+    }
+
+    /// The strip's usual [`TipFit::snr`] while learning (median).
+    pub fn typical_snr(&self) -> f64 {
+        self.typical_snr
     }
 
     /// How many frames the route was learnt from.
@@ -542,9 +585,20 @@ impl RouteLearner {
         let grow = params.fit_length_px + params.half_band_px + params.flank_px + 4.0;
         swept = grow_window(swept0, grow, w, h);
         let fits = detect_all(&params, swept)?;
+        let typical_snr = median(fits.iter().map(|f| f.snr).collect());
+        if typical_snr < self.config.min_strip_snr {
+            return Err(Error::RouteLearning {
+                reason: format!(
+                    "the strip stands out of the noise by only {typical_snr:.1} σ per \
+                     cross-section (at least {} is needed to place its end to a pixel in one \
+                     frame): more light or contrast, less noise",
+                    self.config.min_strip_snr
+                ),
+            });
+        }
         params.mass_ratio = Some(median(fits.iter().map(TipFit::mass_ratio).collect()));
         params.flank_rms_limit =
-            Some(1.5 * median(fits.iter().map(|f| f.flank_rms).collect()) + 1.0);
+            Some(1.3 * median(fits.iter().map(|f| f.flank_rms).collect()) + 0.5);
         // Weak evidence is no measurement: an end whose cross-section stands out of the noise
         // by much less than the strip's usually does is a `predicted` row, not a guess.
         params.min_snr = params
@@ -579,6 +633,8 @@ impl RouteLearner {
             spacing_px,
             params,
             learnt_frames: n_frames,
+            step_px: step_of(&fits),
+            typical_snr,
         };
         Ok(route)
     }
@@ -616,6 +672,8 @@ impl RouteLearner {
         let mut p = DetectorParams::for_strip(width_px, edge_sigma, self.sigma);
         p.polarity = polarity;
         p.contrast = contrast;
+        // The measured width holds the blur already: its half and half a pixel is the core.
+        p.core_half_px = 0.5 * width_px + 0.5;
         let b = ((width_px.round() as u32).max(2) / 2 * 2).max(2);
         let e = EvidenceParams {
             box_px: b,
@@ -792,18 +850,24 @@ fn least_squares<const N: usize>(x: &[f64], y: &[f64]) -> Option<[f64; N]> {
 /// region the strip moves into, so a region need only hold the end and one step of motion.
 fn region_for(params: &DetectorParams, fits: &[TipFit]) -> f64 {
     let across = 2.0 * (params.half_band_px + params.flank_px);
+    let step = step_of(fits);
+    (2.0 * across).max(4.0 * f64::from(params.evidence.box_px)) + (2.0 * step).max(12.0)
+}
+
+/// The free end's step between consecutive detections (px), 90th percentile: one frame's
+/// motion (a step across missed frames is not, hence not the largest).
+fn step_of(fits: &[TipFit]) -> f64 {
     // A high quantile, not the largest: a step across missed frames is not one frame's motion.
     let mut steps: Vec<f64> = fits
         .windows(2)
         .map(|p| (p[1].x_px - p[0].x_px).hypot(p[1].y_px - p[0].y_px))
         .collect();
-    let step = if steps.is_empty() {
+    if steps.is_empty() {
         0.0
     } else {
         let k = (steps.len() * 9 / 10).min(steps.len() - 1);
         *steps.select_nth_unstable_by(k, f64::total_cmp).1
-    };
-    (2.0 * across).max(4.0 * f64::from(params.evidence.box_px)) + (2.0 * step).max(12.0)
+    }
 }
 
 /// Moments and bounding box of the swept mask (pixels whose max − min exceeds a threshold),

@@ -170,6 +170,8 @@ pub struct Tracker {
     max_abs_current_ma: f64,
     frames: u64,
     detector: Detector,
+    /// An end found far from the prediction, waiting for the next frame to confirm it.
+    pending: Option<[f64; 2]>,
 }
 
 impl Tracker {
@@ -190,6 +192,7 @@ impl Tracker {
             max_abs_current_ma: 0.0,
             frames: 0,
             detector: Detector::new(),
+            pending: None,
         })
     }
 
@@ -265,6 +268,35 @@ impl Tracker {
                     Err(miss)
                 }
             });
+        // A find far from where the strip should be is taken only when the next frame finds
+        // the end near it too (or it is as strong as the strip usually is, for the first).
+        let jump_px = (4.0 * self.route.step_px())
+            .max(2.0 * (params.half_band_px + params.flank_px))
+            .max(4.0);
+        // The end lies on the learnt path (the strip bends, it does not stretch): a find well
+        // inside or beyond it is something else.
+        let off_path_px = (2.0 * params.half_band_px).max(4.0);
+        let result = result.and_then(|fit| {
+            let pos = [fit.x_px, fit.y_px];
+            if self.route.off_path_px(pos).is_some_and(|d| d > off_path_px) {
+                return Err(Miss::OffPath);
+            }
+            let near = |p: [f64; 2]| (p[0] - pos[0]).hypot(p[1] - pos[1]) <= jump_px;
+            let expected = predicted.filter(|_| self.misses < self.config.relearn_after);
+            let confirmed = match (expected, self.pending) {
+                (Some(p), _) if near(p) => true,
+                (_, Some(q)) if near(q) => true,
+                (None, None) if self.last.is_none() => fit.snr >= 0.7 * self.route.typical_snr(),
+                _ => false,
+            };
+            if confirmed {
+                self.pending = None;
+                Ok(fit)
+            } else {
+                self.pending = Some(pos);
+                Err(Miss::Unconfirmed)
+            }
+        });
         match result {
             Ok(fit) => {
                 let pos = [fit.x_px, fit.y_px];
