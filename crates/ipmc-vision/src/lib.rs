@@ -91,6 +91,7 @@ pub mod detect;
 pub mod evidence;
 pub mod overlay;
 pub mod pipeline;
+pub mod robustness;
 pub mod route;
 pub mod signals;
 pub mod source;
