@@ -51,10 +51,12 @@ fn main() {
     let started = Instant::now();
     println!("# Robustness matrix (issue 11)\n");
     println!(
-        "Machine: {} ({} logical CPUs); small = small-region search, full = full frame; \
-         ms per frame = median [p95], processing only, one thread.\n",
+        "Machine: {} ({} logical CPUs, load average {} at the start); small = small-region \
+         search, full = full frame; ms per frame = median [p95], processing only, one \
+         thread.\n",
         cpu_model(),
-        std::thread::available_parallelism().map_or(0, usize::from)
+        std::thread::available_parallelism().map_or(0, usize::from),
+        load_average()
     );
     if !peer {
         println!(
@@ -244,4 +246,12 @@ fn cpu_model() -> String {
                 .map(|m| m.trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".to_string())
+}
+
+/// The 1-minute load average (Linux), for the record: timings on a loaded machine are slower.
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".to_string())
 }
