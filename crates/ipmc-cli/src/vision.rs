@@ -603,6 +603,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             region_px: args.region_px,
             overlap: args.overlap,
             outward: args.clamp.map(ClampSide::outward),
+            ..RouteConfig::default()
         },
         learn: args
             .learn_seconds
