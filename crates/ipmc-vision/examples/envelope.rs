@@ -125,6 +125,41 @@ fn main() {
     if let Ok(p) = std::env::var("SAVE") {
         frames[frames.len() / 2].save(p).unwrap();
     }
+    if let Ok(b) = std::env::var("TRYBOX") {
+        // Diagnostics: the detector with a given strip width on the middle frame.
+        let b: f64 = b.parse().unwrap_or(8.0);
+        let mut params = ipmc_vision::detect::DetectorParams::for_strip(b, 0.8, 4.0);
+        params.evidence = ipmc_vision::evidence::EvidenceParams {
+            box_px: (b as u32).max(2),
+            threshold: 10.0,
+            polarity: ipmc_vision::detect::Polarity::Dark,
+        };
+        let k = frames.len() / 2;
+        let f = &frames[k];
+        let mut map = ipmc_vision::evidence::EvidenceMap::new();
+        map.compute(f, ipmc_vision::detect::Window::full(f), &params.evidence);
+        let mut out = [[0.0; 2]; 6];
+        let n = map.candidates([0.0, 1.0], 2.0 * params.half_band_px + 2.0, &mut out);
+        eprintln!("truth {:?} params {params:?}", truth[k]);
+        for c in &out[..n] {
+            let cell = f64::from(params.evidence.cell_px());
+            let r = ipmc_vision::detect::refine_tip(f, &params, [c[0], c[1] - cell], [0.0, 1.0]);
+            eprintln!("cand {c:?} -> {r:?}");
+        }
+        let mut det = ipmc_vision::detect::Detector::new();
+        eprintln!(
+            "detect: {:?}",
+            det.detect(
+                f,
+                &params,
+                ipmc_vision::detect::Window::full(f),
+                [0.0, 1.0],
+                None,
+                None
+            )
+        );
+        return;
+    }
     let current: Vec<f64> = samples.iter().map(|s| s.current_ma).collect();
     let (sa, ca) = angle.sin_cos();
     let a = [ca, sa];

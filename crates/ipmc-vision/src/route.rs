@@ -446,7 +446,7 @@ impl RouteLearner {
         // 1. Scale and polarity: the evidence filter's signal-to-noise on the moving pixels
         // rises with its box until the box holds the strip's width, then levels off; the
         // smallest box reaching 70 % of the best is about the strip's width.
-        let max_box = (w.min(h) / 3).max(2);
+        let max_box = (w.min(h) / 2).max(2);
         let boxes: Vec<u32> = std::iter::successors(Some(2u32), |b| Some(b * 2))
             .take_while(|&b| b <= max_box)
             .collect();
@@ -488,10 +488,9 @@ impl RouteLearner {
         // 2. Direction and polarity: the pair with which the detector finds a strip end
         // pointing that way in the most probe frames. Candidates are the swept area's
         // principal axes and the image axes, both signs; other moving things (a bubble's
-        // trail) do not produce strip ends, so they cannot win.
-        let mut params = self.provisional(f64::from(box0), pol_first, top);
-        let grow = params.fit_length_px + params.half_band_px + params.flank_px + 4.0;
-        let mut swept = grow_window(swept0, grow, w, h);
+        // trail) do not produce strip ends, so they cannot win. A strip far wider than the
+        // scan's box (its edges look like thin strips to small boxes) finds no end at that
+        // scale: the next larger boxes are tried.
         let candidates: Vec<[f64; 2]> = match self.config.outward {
             Some(o) => {
                 let n = (o[0] * o[0] + o[1] * o[1]).sqrt();
@@ -513,46 +512,62 @@ impl RouteLearner {
             }
         };
         let pols = [Polarity::Dark, Polarity::Bright];
-        let mut found = vec![[0usize; 2]; candidates.len()];
-        let mut probed = 0usize;
         let mut detector = Detector::new();
-        frames.visit(step, &mut |_, f| {
-            probed += 1;
-            for (&d, count) in candidates.iter().zip(&mut found) {
-                for (pol, c) in pols.iter().zip(count.iter_mut()) {
-                    let p = DetectorParams {
-                        polarity: *pol,
-                        ..params
-                    };
-                    // The end must point the candidate way (within 45°).
-                    if detector
-                        .detect(f, &p, swept, d, None, None)
-                        .is_ok_and(|fit| {
-                            fit.axis[0] * d[0] + fit.axis[1] * d[1]
-                                > std::f64::consts::FRAC_1_SQRT_2
-                        })
-                    {
-                        *c += 1;
+        let mut probed = 0usize;
+        let mut chosen = None;
+        // Widths from the scan's box up in steps of 1.5 (a wide strip's band must hold it).
+        let ladder: Vec<u32> = std::iter::successors(Some(f64::from(box0)), |b| Some(b * 1.5))
+            .map(|b| (b.round() as u32 / 2 * 2).max(2))
+            .take_while(|&b| b <= max_box)
+            .collect();
+        for &b in &ladder {
+            let params = self.provisional(f64::from(b), pol_first, top);
+            let grow = params.fit_length_px + params.half_band_px + params.flank_px + 4.0;
+            let swept = grow_window(swept0, grow, w, h);
+            let mut found = vec![[0usize; 2]; candidates.len()];
+            probed = 0;
+            frames.visit(step, &mut |_, f| {
+                probed += 1;
+                for (&d, count) in candidates.iter().zip(&mut found) {
+                    for (pol, c) in pols.iter().zip(count.iter_mut()) {
+                        let p = DetectorParams {
+                            polarity: *pol,
+                            ..params
+                        };
+                        // The end must point the candidate way (within 45°).
+                        if detector
+                            .detect(f, &p, swept, d, None, None)
+                            .is_ok_and(|fit| {
+                                fit.axis[0] * d[0] + fit.axis[1] * d[1]
+                                    > std::f64::consts::FRAC_1_SQRT_2
+                            })
+                        {
+                            *c += 1;
+                        }
+                    }
+                }
+            })?;
+            let mut best = (0usize, [0.0, 1.0], Polarity::Dark);
+            for (&d, count) in candidates.iter().zip(&found) {
+                for (&pol, &c) in pols.iter().zip(count) {
+                    if c > best.0 {
+                        best = (c, d, pol);
                     }
                 }
             }
-        })?;
-        let mut best = (0usize, [0.0, 1.0], Polarity::Dark);
-        for (&d, count) in candidates.iter().zip(&found) {
-            for (&pol, &c) in pols.iter().zip(count) {
-                if c > best.0 {
-                    best = (c, d, pol);
-                }
+            if best.0 >= 3 {
+                chosen = Some((best, params, swept));
+                break;
             }
         }
-        if best.0 < 3 {
+        let Some((best, mut params, mut swept)) = chosen else {
             return Err(Error::RouteLearning {
                 reason: format!(
                     "no strip end found in {probed} probe frames (looked in every direction, \
-                     dark and bright strips)"
+                     dark and bright strips, strips {box0} to {max_box} px wide)"
                 ),
             });
-        }
+        };
         let probe_dir = best.1;
         params.polarity = best.2;
 
