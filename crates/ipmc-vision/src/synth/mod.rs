@@ -80,8 +80,11 @@
 //!   Lipschitz bound on the distances makes that exact: the same image bit for bit).
 //!
 //! So the work per frame grows with the strip's outline and the frame's area, not with the
-//! width of its end face: the microscope view (a 377 px face) renders in ≈ 10 ms per
-//! 1920×1080 frame, most of it the frame-wide noise and compositing.
+//! width of its end face: the microscope view (a 377 px face) renders in 10–15 ms per
+//! 1920×1080 frame (release, one thread, a loaded 2-core machine on which the default scene
+//! took 1.6 ms), most of it the frame-wide noise and compositing; with one quadrature box
+//! around the whole face, pixel by pixel, a face at 45° took 5× as long. 3840×2160 frames
+//! take ≈ 40 ms (`envelope_render_time_per_frame`, an ignored test, prints these).
 //!
 //! Hence the total darkness equals (background − strip level) × L·h/mm_per_px² to ~1e-4, and
 //! the darkness-weighted centroid across the strip near the tip lies on the centreline to

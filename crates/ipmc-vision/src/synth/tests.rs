@@ -1166,7 +1166,12 @@ fn envelope_render_time_per_frame() {
     for (name, scene, lateral_mm) in [
         ("default 640x480", Scene::default(), 5.0),
         ("microscope, from the top", Scene::microscope(), 0.05),
-        ("microscope, face at 45°", diagonal, 0.05),
+        ("microscope, face at 45°", diagonal.clone(), 0.05),
+        (
+            "microscope, face at 45°, one quadrature box per face, pixel by pixel",
+            diagonal,
+            0.05,
+        ),
         (
             "microscope, blur 2 px",
             Scene {
@@ -1206,6 +1211,11 @@ fn envelope_render_time_per_frame() {
         let start = std::time::Instant::now();
         let mut r = Renderer::new(scene).unwrap();
         let new_ms = start.elapsed().as_secs_f64() * 1e3;
+        if name.contains("pixel by pixel") {
+            // The renderer before the corner zones and the body runs, for comparison.
+            r.set_face_closed_form(false);
+            r.set_body_runs(false);
+        }
         let mut img = GrayImage::new(1, 1);
         let n = 40;
         let start = std::time::Instant::now();
