@@ -396,6 +396,10 @@ impl Renderer {
         let zone_cells_side = (zone_side_px + 2 * zone_margin_px) * n;
 
         let n_pixels = width * height;
+        let bubble_pixels = scene.bubble.map_or(0, |b| {
+            let side = (2.0 * (b.radius_px + reach)).ceil() as usize + 3;
+            (side * side).min(n_pixels)
+        });
         let length_px = scene.geometry.length_mm() / scene.mm_per_px;
         let n_outline =
             ((length_px / OUTLINE_STEP_PX).ceil() as usize + 1).clamp(2, MAX_OUTLINE_POINTS);
@@ -417,8 +421,8 @@ impl Renderer {
             face_closed_form: true,
             body_runs: true,
             strip_layer: Layer::with_capacity(n_pixels, height),
-            // The bubble's box is small: its buffers grow on first use.
-            bubble_layer: Layer::with_capacity(0, height),
+            // The bubble's box, not the frame: 4K frames would hold 66 MB of it otherwise.
+            bubble_layer: Layer::with_capacity(bubble_pixels, height),
             row_spans: vec![(0, 0); height],
             outline: Vec::with_capacity(n_outline),
             outline_points: n_outline,

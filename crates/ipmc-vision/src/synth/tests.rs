@@ -1013,7 +1013,14 @@ fn the_microscope_views_end_face_is_exact_at_any_angle() {
         ..quiet.clone()
     }
     .with_rest_tip_px([1100.0, 700.0]);
-    for (scene, lateral) in [(rolled, 0.0613), (diagonal, -0.0437)] {
+    // 0.5 µm/px: 400 px thick, 50 000 px long, no clamp block.
+    let finest = Scene {
+        mm_per_px: 0.0005,
+        rest_angle_rad: std::f64::consts::FRAC_PI_2 + 0.5,
+        ..quiet.clone()
+    }
+    .with_rest_tip_px([960.0, 540.0]);
+    for (scene, lateral) in [(rolled, 0.0613), (diagonal, -0.0437), (finest, 0.071)] {
         let mut r = Renderer::new(scene.clone()).unwrap();
         let mut img = GrayImage::new(1, 1);
         let truth = r.render_into(0, lateral, &mut img).unwrap();
