@@ -1013,7 +1013,14 @@ fn the_microscope_views_end_face_is_exact_at_any_angle() {
         ..quiet.clone()
     }
     .with_rest_tip_px([1100.0, 700.0]);
-    for (scene, lateral) in [(rolled, 0.0613), (diagonal, -0.0437)] {
+    // 0.5 µm/px: 400 px thick, 50 000 px long, no clamp block.
+    let finest = Scene {
+        mm_per_px: 0.0005,
+        rest_angle_rad: std::f64::consts::FRAC_PI_2 + 0.5,
+        ..quiet.clone()
+    }
+    .with_rest_tip_px([960.0, 540.0]);
+    for (scene, lateral) in [(rolled, 0.0613), (diagonal, -0.0437), (finest, 0.071)] {
         let mut r = Renderer::new(scene.clone()).unwrap();
         let mut img = GrayImage::new(1, 1);
         let truth = r.render_into(0, lateral, &mut img).unwrap();
@@ -1166,7 +1173,12 @@ fn envelope_render_time_per_frame() {
     for (name, scene, lateral_mm) in [
         ("default 640x480", Scene::default(), 5.0),
         ("microscope, from the top", Scene::microscope(), 0.05),
-        ("microscope, face at 45°", diagonal, 0.05),
+        ("microscope, face at 45°", diagonal.clone(), 0.05),
+        (
+            "microscope, face at 45°, one quadrature box per face, pixel by pixel",
+            diagonal,
+            0.05,
+        ),
         (
             "microscope, blur 2 px",
             Scene {
@@ -1206,6 +1218,11 @@ fn envelope_render_time_per_frame() {
         let start = std::time::Instant::now();
         let mut r = Renderer::new(scene).unwrap();
         let new_ms = start.elapsed().as_secs_f64() * 1e3;
+        if name.contains("pixel by pixel") {
+            // The renderer before the corner zones and the body runs, for comparison.
+            r.set_face_closed_form(false);
+            r.set_body_runs(false);
+        }
         let mut img = GrayImage::new(1, 1);
         let n = 40;
         let start = std::time::Instant::now();
