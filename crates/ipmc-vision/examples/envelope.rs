@@ -146,6 +146,24 @@ fn main() {
             let r = ipmc_vision::detect::refine_tip(f, &params, [c[0], c[1] - cell], [0.0, 1.0]);
             eprintln!("cand {c:?} -> {r:?}");
         }
+        let face = 2.0 * params.half_band_px + f64::from(params.evidence.cell_px());
+        let n = map.candidates([0.0, 1.0], face, &mut out);
+        for c in &out[..n] {
+            let cell = f64::from(params.evidence.cell_px());
+            let ax = map.axis_near(*c, 3.0 * f64::from(params.evidence.box_px), [0.0, 1.0]);
+            for a in [ax, Some([0.0, 1.0])].into_iter().flatten() {
+                let r = ipmc_vision::detect::refine_tip(
+                    f,
+                    &params,
+                    [c[0] - cell * a[0], c[1] - cell * a[1]],
+                    a,
+                );
+                eprintln!(
+                    "detect-like cand {c:?} axis {a:?} -> {:?}",
+                    r.map(|f| (f.x_px, f.y_px))
+                );
+            }
+        }
         let mut det = ipmc_vision::detect::Detector::new();
         eprintln!(
             "detect: {:?}",

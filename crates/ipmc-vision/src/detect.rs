@@ -638,7 +638,8 @@ pub fn refine_tip_from(
         let mut bx = [f64::INFINITY, f64::NEG_INFINITY];
         let mut by = [f64::INFINITY, f64::NEG_INFINITY];
         for s in [lam_a - 1.0, s_hi] {
-            for t in [-outer, outer] {
+            // The band itself; flank pixels outside the frame are only fewer flank pixels.
+            for t in [-hb, hb] {
                 let x = tip[0] + s * u[0] + t * n[0];
                 let y = tip[1] + s * u[1] + t * n[1];
                 bx = [bx[0].min(x), bx[1].max(x)];
@@ -748,6 +749,9 @@ pub fn refine_tip_from(
             tip[0] + s_end * u[0] + t_end * n[0],
             tip[1] + s_end * u[1] + t_end * n[1],
         ];
+        // A first pass from a coarse start can tilt the axis wildly; a wide box turned by much
+        // leaves the frame at its corners. The axis turns by at most 0.15 rad per pass.
+        let slope = slope.clamp(-0.15, 0.15);
         let (ux, uy) = (u[0] + slope * n[0], u[1] + slope * n[1]);
         let un = (ux * ux + uy * uy).sqrt();
         last_shift = ((new_tip[0] - tip[0]).powi(2) + (new_tip[1] - tip[1]).powi(2)).sqrt();
@@ -884,9 +888,14 @@ fn refine_robust(
     a: [f64; 2],
     cell_px: f64,
 ) -> Result<TipFit, Miss> {
-    // Start a cell inside the end: the candidate is the middle of the last boxes holding the
-    // strip, which may reach past its end.
-    let start = [c[0] - cell_px * a[0], c[1] - cell_px * a[1]];
+    // Start inside the end: the candidate is the middle of the last boxes holding the strip,
+    // which may reach past its end by up to half a box; the first pass reaches two cells out.
+    let back = if cell_px <= 4.0 {
+        cell_px
+    } else {
+        0.5 * cell_px
+    };
+    let start = [c[0] - back * a[0], c[1] - back * a[1]];
     refine_tip(img, params, start, a).or_else(|miss| {
         // Something next to the strip (a bubble by its side) spoils the long fit: a third of
         // it (at least 12 px) still locates the end, a little less precisely.

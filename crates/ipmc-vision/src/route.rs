@@ -521,7 +521,26 @@ impl RouteLearner {
             .take_while(|&b| b <= max_box)
             .collect();
         for &b in &ladder {
-            let params = self.provisional(f64::from(b), pol_first, top);
+            // The filter's noise and the strip's evidence at this box, measured on the middle
+            // learning frame (the scan's figures belong to its own boxes).
+            let (mut noise_b, mut peak_b) = (0.0f64, 0.0f64);
+            let pol_index = usize::from(pol_first == Polarity::Bright);
+            frames.visit(n_frames / 2, &mut |i, f| {
+                if i > 0 {
+                    let e = EvidenceParams {
+                        box_px: b,
+                        threshold: 0.0,
+                        polarity: Polarity::Dark,
+                    };
+                    map.compute(f, scan_window, &e);
+                    // The white-noise figure: the measured spread of a map over a wide strip
+                    // is the strip itself, not noise.
+                    noise_b = e.noise_of(sigma);
+                    peak_b = peak_evidence(&map, &self.min, &self.max, threshold, w)[pol_index];
+                }
+            })?;
+            let params =
+                self.provisional(f64::from(b), pol_first, peak_b / noise_b.max(1e-9), noise_b);
             let grow = params.fit_length_px + params.half_band_px + params.flank_px + 4.0;
             let swept = grow_window(swept0, grow, w, h);
             let mut found = vec![[0usize; 2]; candidates.len()];
@@ -654,8 +673,9 @@ impl RouteLearner {
         Ok(route)
     }
 
-    /// Detector settings from the evidence scan alone: a strip about `box_px` wide.
-    fn provisional(&self, box_px: f64, polarity: Polarity, snr: f64) -> DetectorParams {
+    /// Detector settings from the evidence scan alone: a strip about `box_px` wide whose
+    /// evidence stands `snr` times above the filter's measured noise `noise` (grey levels).
+    fn provisional(&self, box_px: f64, polarity: Polarity, snr: f64, noise: f64) -> DetectorParams {
         let mut p = DetectorParams::for_strip(box_px, 0.8, self.sigma);
         p.polarity = polarity;
         let b = (box_px.round() as u32).max(2);
@@ -664,10 +684,10 @@ impl RouteLearner {
             threshold: 0.0,
             polarity,
         };
-        let noise = e.noise_of(self.sigma);
         p.evidence = EvidenceParams {
-            // Above 5σ of the filter's noise, and a fifth of the strip's own evidence.
-            threshold: (5.0 * noise).max(0.2 * snr * noise),
+            // Above 5σ of the filter's noise, and 30 % of the strip's own evidence (smooth
+            // texture and flicker stay below it).
+            threshold: (5.0 * noise).max(0.3 * snr * noise),
             ..e
         };
         p.contrast = snr * noise;
