@@ -268,8 +268,10 @@ impl Tracker {
                     Err(miss)
                 }
             });
-        // A find far from where the strip should be is taken only when the next frame finds
-        // the end near it too (or it is as strong as the strip usually is, for the first).
+        // A find far from where the strip should be and under half as strong as the strip
+        // usually is, is taken only when the next frame finds the end near it too (or where it
+        // would be at the speed it implies): faint noise can pass every check once, the strip
+        // passes twice.
         let jump_px = (4.0 * self.route.step_px())
             .max(2.0 * (params.half_band_px + params.flank_px))
             .max(4.0);
@@ -283,12 +285,15 @@ impl Tracker {
             }
             let near = |p: [f64; 2]| (p[0] - pos[0]).hypot(p[1] - pos[1]) <= jump_px;
             let expected = predicted.filter(|_| self.misses < self.config.relearn_after);
-            let confirmed = match (expected, self.pending) {
-                (Some(p), _) if near(p) => true,
-                (_, Some(q)) if near(q) => true,
-                (None, None) if self.last.is_none() => fit.snr >= 0.7 * self.route.typical_snr(),
-                _ => false,
-            };
+            // Through the pending find at constant velocity from the last measured end.
+            let through = self
+                .pending
+                .zip(self.last)
+                .map(|(q, l)| [2.0 * q[0] - l.pos[0], 2.0 * q[1] - l.pos[1]]);
+            let confirmed = fit.snr >= 0.5 * self.route.typical_snr()
+                || expected.is_some_and(near)
+                || self.pending.is_some_and(near)
+                || through.is_some_and(near);
             if confirmed {
                 self.pending = None;
                 Ok(fit)

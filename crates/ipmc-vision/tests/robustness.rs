@@ -44,13 +44,13 @@ fn default_scene_meets_the_targets() {
 }
 
 #[test]
-#[ignore = "fails with today's detector: a row marked ok 1.35 px from the truth, across RMS 0.235 px, 38 of 180 frames predicted"]
+#[ignore = "not reached yet: across-strip RMS 0.17 px at 8σ (target 0.1); 0 lost, max ok error 0.81 px"]
 fn contrast_at_8_sigma_meets_the_targets() {
     assert_targets(&report("contrast-8sigma"));
 }
 
 #[test]
-#[ignore = "fails with today's detector: the route is not learnt (no strip end found in 12 probe frames)"]
+#[ignore = "not reached yet: at 4σ the route is refused (about 5σ per cross-section, 6 needed), see contrast_at_4_sigma_is_refused_not_measured"]
 fn contrast_at_4_sigma_meets_the_targets() {
     // At the envelope's 4σ edge the across-strip target is 0.3 px.
     let r = report("contrast-4sigma");
@@ -75,4 +75,21 @@ fn bright_strip_clamped_on_the_left_meets_the_targets() {
 #[test]
 fn camera_rolled_20_degrees_under_a_gradient_meets_the_targets() {
     assert_targets(&report("roll-20-gradient"));
+}
+
+/// Below the strip's least trustworthy contrast the answer is a clear refusal, never rows of
+/// garbage marked `ok` (before the refusal, 4σ gave `ok` rows 20 px off).
+#[test]
+fn contrast_at_4_sigma_is_refused_not_measured() {
+    let cell = tuning_cells()
+        .into_iter()
+        .find(|c| c.name == "contrast-4sigma")
+        .expect("the 4σ cell");
+    match run_cell(&cell, SearchMode::Small) {
+        Err(e) => assert!(e.to_string().contains("stands out of the noise"), "{e}"),
+        Ok(r) => assert!(
+            r.max_ok_err_px <= 1.0,
+            "no refusal and a wrong ok row: {r:?}"
+        ),
+    }
 }
