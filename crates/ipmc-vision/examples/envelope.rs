@@ -3,7 +3,8 @@
 //!
 //! Knobs (defaults = the default scene): `W H` (px), `MM` (mm/px), `ANGLE` (rest axis, degrees
 //! from +x toward +y; 90 hangs down), `CX CY` (clamp, px), `THICK LEN` (mm), `BG FG` (grey
-//! levels), `NOISE`, `BLUR` (px), `VIG`, `TEX`, `SEED`, `FLICKER`, `NOCLAMP=1`, `FPS`, `SECS`,
+//! levels), `NOISE`, `BLUR` (px), `VIG`, `TEX`, `SEED`, `FLICKER`, `HL HLW HLO` (a
+//! highlight's level, width and offset as fractions of the thickness), `NOCLAMP=1`, `FPS`, `SECS`,
 //! `FREQ` (Hz) and `AMP` (V) of the sine drive, `HARD=1` for the hard mode; `VERBOSE=1` lists the
 //! rows not `ok`, `DUMP=k` the candidates of frame k.
 //!
@@ -81,6 +82,11 @@ fn main() {
         texture_amplitude: env("TEX", 5.0),
         seed: env("SEED", 1.0) as u64,
         flicker: env("FLICKER", 0.0),
+        highlight: (env("HL", -1.0) >= 0.0).then(|| ipmc_vision::synth::Highlight {
+            level: env("HL", 0.0),
+            width_frac: env("HLW", 0.12),
+            offset_frac: env("HLO", 0.2),
+        }),
         clamp: if env("NOCLAMP", 0.0) > 0.0 {
             None
         } else {
