@@ -333,6 +333,9 @@ pub struct TipFit {
     pub width_px: f64,
     /// Iterations used.
     pub iterations: u32,
+    /// The centreline's curvature at the end (px⁻¹): t = γ·s² in the frame of the end and
+    /// [`TipFit::axis`].
+    pub curvature_per_px: f64,
     /// The quality figure: the strip's mass per length over its noise, `λ / (σ·√(2·half
     /// band))` — the cross-section's contrast in noise σ. Weak evidence has a low value.
     pub snr: f64,
@@ -778,6 +781,7 @@ pub fn refine_tip_from(
             flank_rms,
             width_px: (12.0 * var_t.max(0.0)).sqrt(),
             iterations: iteration,
+            curvature_per_px: gamma_total,
             snr,
         });
         if last_shift < CONVERGED_PX.max(0.3 * end_noise_px) {
@@ -801,7 +805,111 @@ pub fn refine_tip_from(
         return Err(Miss::NoConvergence);
     }
     validate(img, params, &fit)?;
+    // A strip wide enough to have edges of its own: the tip is the middle of its edges, which
+    // a highlight or a reflection inside it does not move (the darkness-weighted centreline
+    // does).
+    let mut fit = fit;
+    if params.stride_px == 1
+        && params.core_half_px >= EDGE_CENTRE_MIN_HALF_PX
+        && let Some(d) = edge_offset(img, params, &fit)
+    {
+        let n = [-fit.axis[1], fit.axis[0]];
+        fit.x_px += d * n[0];
+        fit.y_px += d * n[1];
+    }
     Ok(fit)
+}
+
+/// Half-width of the core (px) from which the tip is placed between the strip's edges rather
+/// than at its darkness-weighted centre: a strip 6 px wide or more.
+const EDGE_CENTRE_MIN_HALF_PX: f64 = 3.5;
+
+/// The offset (px, along the normal) of the middle between the strip's two edges from the
+/// fit's centreline: the cross-section profile over the fit length (following the fitted
+/// curvature) in 1 px bins, a line through its flanks as background, and the outermost
+/// half-maximum crossings each side, interpolated.
+fn edge_offset(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Option<f64> {
+    const BINS: usize = 128;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let raw = img.as_raw().as_slice();
+    let outer = params.half_band_px + params.flank_px;
+    let nb = (2.0 * outer).ceil() as usize + 1;
+    if nb > BINS {
+        return None;
+    }
+    let mut sum_v = [0.0f64; BINS];
+    let mut sum_t = [0.0f64; BINS];
+    let mut count = [0.0f64; BINS];
+    let tip = [fit.x_px, fit.y_px];
+    let curv = fit.curvature_per_px;
+    let bend = curv.abs() * params.fit_length_px * params.fit_length_px;
+    for_each_in_rect(
+        tip,
+        fit.axis,
+        [-params.fit_length_px, -params.end_gap_px],
+        outer + bend,
+        (w, h, 1),
+        |k, s, t| {
+            let t = t - curv * s * s;
+            if t.abs() > outer {
+                return;
+            }
+            let b = ((t + outer).floor() as usize).min(nb - 1);
+            sum_v[b] += f64::from(raw[k]);
+            sum_t[b] += t;
+            count[b] += 1.0;
+        },
+    );
+    // Background: a line through the flank bins (|t| > half band).
+    let (mut n, mut st, mut sv, mut stt, mut stv) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for b in 0..nb {
+        if count[b] == 0.0 {
+            continue;
+        }
+        let t = sum_t[b] / count[b];
+        if t.abs() <= params.half_band_px {
+            continue;
+        }
+        let v = sum_v[b] / count[b];
+        n += 1.0;
+        st += t;
+        sv += v;
+        stt += t * t;
+        stv += t * v;
+    }
+    let det = n * stt - st * st;
+    if n < 2.0 || det.abs() < 1e-9 {
+        return None;
+    }
+    let slope = (n * stv - st * sv) / det;
+    let level = (sv - slope * st) / n;
+    let pol = params.polarity.sign();
+    let mut prof = [(0.0f64, 0.0f64); BINS];
+    let mut m = 0usize;
+    for b in 0..nb {
+        if count[b] > 0.0 {
+            let t = sum_t[b] / count[b];
+            prof[m] = (t, pol * (level + slope * t - sum_v[b] / count[b]));
+            m += 1;
+        }
+    }
+    let prof = &prof[..m];
+    let peak = prof.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    if peak.is_nan() || peak <= 0.0 {
+        return None;
+    }
+    let half = 0.5 * peak;
+    let cross = |a: (f64, f64), b: (f64, f64)| a.0 + (half - a.1) / (b.1 - a.1) * (b.0 - a.0);
+    let left = (1..m)
+        .find(|&i| prof[i].1 >= half)
+        .map(|i| cross(prof[i - 1], prof[i]))?;
+    let right = (0..m - 1)
+        .rev()
+        .find(|&i| prof[i].1 >= half)
+        .map(|i| cross(prof[i + 1], prof[i]))?;
+    let mid = 0.5 * (left + right);
+    // Only a correction within the band: anything larger is not this strip's edges.
+    (mid.abs() < 0.5 * params.half_band_px).then_some(mid)
 }
 
 /// The whole detector in a window: the evidence ([`crate::evidence`]), its candidates — the
