@@ -93,3 +93,10 @@ fn contrast_at_4_sigma_is_refused_not_measured() {
         ),
     }
 }
+
+#[test]
+fn shiny_electrode_at_1080p_meets_the_targets() {
+    // A specular stripe brighter than the background along an 8 px strip: the tip comes from
+    // the strip's edges, which the stripe does not move.
+    assert_targets(&report("1080p-highlight"));
+}
