@@ -20,7 +20,9 @@
 //!
 //!    Both are iterated in the updated frame until the tip moves < 0.02 px. Every size (band,
 //!    flanks, fit length, the end's gap) comes from the measured strip
-//!    ([`DetectorParams::for_strip`]); a strip hundreds of pixels wide is read on every
+//!    ([`DetectorParams::for_strip`]); a strip 6 px wide or more is then centred between its
+//!    edges (a highlight inside it moves its darkness centroid, not its edges); a strip
+//!    hundreds of pixels wide is read on every
 //!    `stride`-th line across it, and only the end's part of the box must be in the frame (a
 //!    strip entering from a frame edge). [`TipFit::snr`] is the quality figure. The result is
 //!    checked ([`Miss`] says why it was rejected): clutter in the flanks (a bubble), a mass per
