@@ -632,16 +632,8 @@ pub fn refine_tip_from(
                 0.0
             };
         let outer = hb + params.flank_px;
-        // The core follows a moving estimate: widened by twice the last step, so an estimate
-        // off the centreline still sums the whole cross-section (no lagging, truncated
-        // centroid), and narrow again once it settles.
         let core = if params.core_half_px > 0.0 {
-            let moving = if last_shift.is_finite() {
-                2.0 * last_shift
-            } else {
-                hb
-            };
-            (params.core_half_px + moving).min(params.half_band_px) + (hb - params.half_band_px)
+            params.core_half_px.min(params.half_band_px) + (hb - params.half_band_px)
         } else {
             hb
         };

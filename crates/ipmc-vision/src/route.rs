@@ -637,7 +637,7 @@ impl RouteLearner {
         // by much less than the strip's usually does is a `predicted` row, not a guess.
         params.min_snr = params
             .min_snr
-            .max(0.6 * median(fits.iter().map(|f| f.snr).collect()));
+            .max(0.4 * median(fits.iter().map(|f| f.snr).collect()));
 
         // 5. The rest axis, measured (not snapped to the image's axes): the free end's path
         // runs across it, so the path's principal axis is the lateral direction (exact for a
