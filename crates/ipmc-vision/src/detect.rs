@@ -51,6 +51,7 @@
 use image::GrayImage;
 
 use crate::evidence::{EvidenceMap, EvidenceParams};
+use crate::moments::Moments;
 
 /// A rectangle of pixels, half-open: columns `x0..x1`, rows `y0..y1`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -509,7 +510,7 @@ pub fn edge_axis(
     let raw = img.as_raw().as_slice();
     let r = radius_px.ceil().max(1.0) as i64;
     let (cx, cy) = (i64::from(tip.0), i64::from(tip.1));
-    let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut m = Moments::default();
     for y in (cy - r).max(1)..=(cy + r).min(h as i64 - 2) {
         for x in (cx - r).max(1)..=(cx + r).min(w as i64 - 2) {
             let (dx, dy) = ((x - cx) as f64, (y - cy) as f64);
@@ -517,27 +518,11 @@ pub fn edge_axis(
                 continue;
             }
             if grad_l1(raw, w, x as usize, y as usize) > threshold {
-                n += 1.0;
-                sx += dx;
-                sy += dy;
-                sxx += dx * dx;
-                sxy += dx * dy;
-                syy += dy * dy;
+                m.add(dx, dy);
             }
         }
     }
-    if n < 4.0 {
-        return None;
-    }
-    let (mx, my) = (sx / n, sy / n);
-    let (cxx, cxy, cyy) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
-    // Major eigenvector of the 2×2 covariance.
-    let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
-    let mut axis = [angle.cos(), angle.sin()];
-    if axis[0] * outward[0] + axis[1] * outward[1] < 0.0 {
-        axis = [-axis[0], -axis[1]];
-    }
-    Some(axis)
+    (m.count() >= 4.0).then(|| m.major_axis_along(outward))
 }
 
 /// Weight of the part of a pixel's footprint beyond the line s = s₀, with the footprint's

@@ -42,6 +42,7 @@
 use image::GrayImage;
 
 use crate::detect::{Polarity, Window};
+use crate::moments::Moments;
 
 /// Settings of the evidence filter; the route learner derives them from the footage.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -348,7 +349,7 @@ impl EvidenceMap {
             ((p[0] + 0.5 - f64::from(self.x0)) / c - 1.0).round() as i64,
             ((p[1] + 0.5 - f64::from(self.y0)) / c - 1.0).round() as i64,
         );
-        let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut m = Moments::default();
         for gy in (cy - r).max(0)..=(cy + r).min(self.gh as i64 - 2) {
             for gx in (cx - r).max(0)..=(cx + r).min(self.gw as i64 - 2) {
                 let (gx, gy) = (gx as usize, gy as usize);
@@ -360,25 +361,10 @@ impl EvidenceMap {
                 if dx * dx + dy * dy > radius_px * radius_px {
                     continue;
                 }
-                n += 1.0;
-                sx += dx;
-                sy += dy;
-                sxx += dx * dx;
-                sxy += dx * dy;
-                syy += dy * dy;
+                m.add(dx, dy);
             }
         }
-        if n < 3.0 {
-            return None;
-        }
-        let (mx, my) = (sx / n, sy / n);
-        let (cxx, cxy, cyy) = (sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my);
-        let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
-        let mut axis = [angle.cos(), angle.sin()];
-        if axis[0] * outward[0] + axis[1] * outward[1] < 0.0 {
-            axis = [-axis[0], -axis[1]];
-        }
-        Some(axis)
+        (m.count() >= 3.0).then(|| m.major_axis_along(outward))
     }
 }
 

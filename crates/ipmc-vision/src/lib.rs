@@ -86,6 +86,7 @@
 pub use ipmc_plant;
 
 mod error;
+mod moments;
 
 pub mod calib;
 pub mod detect;

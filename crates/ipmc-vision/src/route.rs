@@ -28,6 +28,7 @@ use image::GrayImage;
 use crate::detect::{Detector, DetectorParams, Polarity, TipFit, Window};
 use crate::error::check_param;
 use crate::evidence::{EvidenceMap, EvidenceParams};
+use crate::moments::Moments;
 use crate::{Error, Result};
 
 /// Settings of route learning, checked by [`RouteConfig::validate`].
@@ -908,36 +909,20 @@ fn step_of(fits: &[TipFit]) -> f64 {
 /// Moments and bounding box of the swept mask (pixels whose max − min exceeds a threshold),
 /// computed without storing the pixels.
 struct MaskMoments {
-    n: f64,
-    sx: f64,
-    sy: f64,
-    sxx: f64,
-    sxy: f64,
-    syy: f64,
+    moments: Moments,
     bbox: [usize; 4],
 }
 
 impl MaskMoments {
     fn of(min: &[u8], max: &[u8], threshold: u8, width: usize) -> Self {
         let mut m = Self {
-            n: 0.0,
-            sx: 0.0,
-            sy: 0.0,
-            sxx: 0.0,
-            sxy: 0.0,
-            syy: 0.0,
+            moments: Moments::default(),
             bbox: [usize::MAX, usize::MAX, 0, 0],
         };
         for (i, (&lo, &hi)) in min.iter().zip(max).enumerate() {
             if hi - lo > threshold {
                 let (x, y) = (i % width, i / width);
-                let (fx, fy) = (x as f64, y as f64);
-                m.n += 1.0;
-                m.sx += fx;
-                m.sy += fy;
-                m.sxx += fx * fx;
-                m.sxy += fx * fy;
-                m.syy += fy * fy;
+                m.moments.add(x as f64, y as f64);
                 m.bbox = [
                     m.bbox[0].min(x),
                     m.bbox[1].min(y),
@@ -959,34 +944,17 @@ impl MaskMoments {
     }
 
     fn principal_axis(&self) -> [f64; 2] {
-        let n = self.n.max(1.0);
-        let (mx, my) = (self.sx / n, self.sy / n);
-        let (cxx, cxy, cyy) = (
-            self.sxx / n - mx * mx,
-            self.sxy / n - mx * my,
-            self.syy / n - my * my,
-        );
-        let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
-        [angle.cos(), angle.sin()]
+        self.moments.major_axis()
     }
 }
 
 /// The major principal axis of a point set.
 fn principal_axis(pts: &[[f64; 2]]) -> [f64; 2] {
-    let n = pts.len() as f64;
-    let (mx, my) = (
-        pts.iter().map(|p| p[0]).sum::<f64>() / n,
-        pts.iter().map(|p| p[1]).sum::<f64>() / n,
-    );
-    let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
+    let mut m = Moments::default();
     for p in pts {
-        let (dx, dy) = (p[0] - mx, p[1] - my);
-        cxx += dx * dx;
-        cxy += dx * dy;
-        cyy += dy * dy;
+        m.add(p[0], p[1]);
     }
-    let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
-    [angle.cos(), angle.sin()]
+    m.major_axis()
 }
 
 /// Noise σ (grey levels) of a frame: 1.4826 × the median |I(x+1) − I(x)| / √2 (robust to the
