@@ -86,11 +86,14 @@
 pub use ipmc_plant;
 
 mod error;
+mod moments;
 
 pub mod calib;
 pub mod detect;
+pub mod evidence;
 pub mod overlay;
 pub mod pipeline;
+pub mod robustness;
 pub mod route;
 pub mod signals;
 pub mod source;

@@ -18,9 +18,9 @@
 
 use image::GrayImage;
 
-use crate::detect::{Miss, TipFit, Window};
+use crate::detect::{Detector, Miss, TipFit, Window};
 use crate::error::check_param;
-use crate::route::{Route, detect_in, detect_with_hint};
+use crate::route::Route;
 use crate::{Error, Result};
 
 /// Where to search in each frame.
@@ -169,6 +169,9 @@ pub struct Tracker {
     current_velocity: f64,
     max_abs_current_ma: f64,
     frames: u64,
+    detector: Detector,
+    /// An end found far from the prediction, waiting for the next frame to confirm it.
+    pending: Option<[f64; 2]>,
 }
 
 impl Tracker {
@@ -188,6 +191,8 @@ impl Tracker {
             current_velocity: 0.0,
             max_abs_current_ma: 0.0,
             frames: 0,
+            detector: Detector::new(),
+            pending: None,
         })
     }
 
@@ -252,15 +257,51 @@ impl Tracker {
         };
         let axis = self.last.map(|l| l.axis);
         let hint = if self.misses == 0 { predicted } else { None };
-        let result =
-            detect_with_hint(frame, &params, searched, outward, axis, hint).or_else(|miss| {
-                // A stale direction can fail a good end: retry from the edges' own axis.
+        let detector = &mut self.detector;
+        let result = detector
+            .detect(frame, &params, searched, outward, axis, hint)
+            .or_else(|miss| {
+                // A stale direction can fail a good end: retry from the evidence's own axis.
                 if axis.is_some() {
-                    detect_in(frame, &params, searched, outward, None)
+                    detector.detect(frame, &params, searched, outward, None, None)
                 } else {
                     Err(miss)
                 }
             });
+        // A find far from where the strip should be and under half as strong as the strip
+        // usually is, is taken only when the next frame finds the end near it too (or where it
+        // would be at the speed it implies): faint noise can pass every check once, the strip
+        // passes twice.
+        let jump_px = (4.0 * self.route.step_px())
+            .max(2.0 * (params.half_band_px + params.flank_px))
+            .max(4.0);
+        // The end lies on the learnt path (the strip bends, it does not stretch): a find well
+        // inside or beyond it is something else.
+        let off_path_px = (2.0 * params.half_band_px).max(4.0);
+        let result = result.and_then(|fit| {
+            let pos = [fit.x_px, fit.y_px];
+            if self.route.off_path_px(pos).is_some_and(|d| d > off_path_px) {
+                return Err(Miss::OffPath);
+            }
+            let near = |p: [f64; 2]| (p[0] - pos[0]).hypot(p[1] - pos[1]) <= jump_px;
+            let expected = predicted.filter(|_| self.misses < self.config.relearn_after);
+            // Through the pending find at constant velocity from the last measured end.
+            let through = self
+                .pending
+                .zip(self.last)
+                .map(|(q, l)| [2.0 * q[0] - l.pos[0], 2.0 * q[1] - l.pos[1]]);
+            let confirmed = fit.snr >= 0.5 * self.route.typical_snr()
+                || expected.is_some_and(near)
+                || self.pending.is_some_and(near)
+                || through.is_some_and(near);
+            if confirmed {
+                self.pending = None;
+                Ok(fit)
+            } else {
+                self.pending = Some(pos);
+                Err(Miss::Unconfirmed)
+            }
+        });
         match result {
             Ok(fit) => {
                 let pos = [fit.x_px, fit.y_px];
