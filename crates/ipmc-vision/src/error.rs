@@ -145,3 +145,50 @@ pub(crate) fn io_error(path: impl Into<PathBuf>, err: &std::io::Error) -> Error 
         message: err.to_string(),
     }
 }
+
+/// Writes `value` as pretty JSON to `path` through a temporary file beside it, renamed on
+/// success: a failed write leaves an existing file as it was.
+///
+/// # Errors
+/// [`Error::Io`] naming `path` if it cannot be serialised or written.
+pub(crate) fn save_json_atomic(
+    path: &std::path::Path,
+    value: &impl serde::Serialize,
+) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, text + "\n")
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io_error(path, &e)
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_is_written_whole_or_not_at_all() {
+        let dir = std::env::temp_dir().join(format!("ipmc-json-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("a.json");
+        save_json_atomic(&path, &[1, 2, 3]).expect("write");
+        assert_eq!(
+            std::fs::read_to_string(&path).expect("read"),
+            "[\n  1,\n  2,\n  3\n]\n"
+        );
+        // A target that cannot be replaced (a directory) fails and leaves no temporary file.
+        let sub = dir.join("sub");
+        std::fs::create_dir_all(&sub).expect("sub");
+        assert!(save_json_atomic(&sub, &[4]).is_err());
+        assert!(sub.is_dir() && !dir.join("sub.tmp").exists());
+        std::fs::remove_dir_all(&dir).expect("clean");
+    }
+}

@@ -459,12 +459,7 @@ impl Calibration {
     /// # Errors
     /// [`Error::Io`] naming `path` if it cannot be written.
     pub fn save_json(&self, path: impl AsRef<Path>) -> Result<()> {
-        let path = path.as_ref();
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::Decode {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        std::fs::write(path, text + "\n").map_err(|e| io_error(path, &e))
+        crate::error::save_json_atomic(path.as_ref(), self)
     }
 
     /// Reads a calibration written by [`Calibration::save_json`].

@@ -164,12 +164,7 @@ impl SceneDescription {
     /// # Errors
     /// [`Error::Io`] naming `path` if it cannot be written.
     pub fn save_json(&self, path: impl AsRef<Path>) -> Result<()> {
-        let path = path.as_ref();
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        std::fs::write(path, text + "\n").map_err(|e| io_error(path, &e))
+        crate::error::save_json_atomic(path.as_ref(), self)
     }
 
     /// Reads a description written by [`SceneDescription::save_json`].
