@@ -170,6 +170,8 @@ pub struct DetectorParams {
     /// The coarse search: the centre-surround evidence filter ([`crate::evidence`]); its
     /// polarity is kept equal to [`DetectorParams::polarity`] by the detector.
     pub evidence: EvidenceParams,
+    /// The strip's width across (px) the other sizes were derived from.
+    pub width_px: f64,
     /// Half-width of the band around the centreline holding the strip (px): half the strip's
     /// measured width plus the edges' blur.
     pub half_band_px: f64,
@@ -226,6 +228,7 @@ impl Default for DetectorParams {
                 threshold: 20.0,
                 polarity: Polarity::Dark,
             },
+            width_px: 3.0,
             half_band_px: 4.0,
             core_half_px: 0.0,
             flank_px: 4.0,
@@ -254,19 +257,32 @@ impl DetectorParams {
         // Full mass 3σ of blur inside the end (plus the anti-aliased half pixel).
         let end_gap_px = (0.5 + 3.0 * blur).max(2.5);
         // The band: the cross-section and its blur tails (the measured width holds the blur
-        // once; 2σ + ⅓ px more covers the tails and the anti-aliased rim).
-        let half_band_px = 0.5 * w + (0.3 + 2.0 * blur).max(1.5);
+        // once; 2σ + ⅓ px more covers the tails and the anti-aliased rim) — or, for a wide
+        // strip, a tenth of its width ([`LATERAL_CAPTURE_FRAC`]): a band that truncates the
+        // cross-section moves the centreline only half way per pass, and the lateral miss of
+        // a start (the motion left unpredicted) grows with the strip's size in pixels.
+        let half_band_px = 0.5 * w + (0.3 + 2.0 * blur).max(1.5).max(lateral_capture_px(w));
         // Wide strips are read on every stride-th line: ~24 lines across the band.
         let stride_px = ((2.0 * half_band_px / 24.0).floor() as u32).max(1);
         let flank_px = (4.0f64).max(0.15 * w).max(2.0 * f64::from(stride_px));
         // Thin strips need many cross-sections (8 widths, ≥ 36 px); a wide one's
-        // cross-sections each hold many pixels, so a length of about its width suffices.
-        let fit_length_px = (8.0 * w).min(24.0 + 1.5 * w).max(36.0);
+        // cross-sections each hold many pixels, so a length of about half its width suffices
+        // — and a frame tilted by θ moves the strip's far end θ·L across, which the band's
+        // lateral capture (a tenth of the width) must hold.
+        let fit_length_px = (8.0 * w)
+            .min(24.0 + (1.5 * w).min(48.0 + 0.5 * w))
+            .max(36.0);
         Self {
+            width_px: w,
             half_band_px,
             flank_px,
             fit_length_px,
-            beyond_px: (half_band_px + 2.0).max(6.0).max(2.0 * end_gap_px),
+            // Past the end: the band's half-width (a quarter of the width for a wide strip:
+            // another object continuing the strip shows within that), at least the blur's reach.
+            beyond_px: (half_band_px + 2.0)
+                .min(0.25 * w + 10.0)
+                .max(6.0)
+                .max(2.0 * end_gap_px),
             end_gap_px,
             mass_length_px: (8.0f64).max(2.0 * end_gap_px).max(0.25 * w),
             stride_px,
@@ -274,6 +290,15 @@ impl DetectorParams {
             ..Self::default()
         }
     }
+}
+
+/// Fraction of a strip's width by which a start may miss its centreline and still hold the
+/// whole cross-section in the band (the band's margin for wide strips).
+pub const LATERAL_CAPTURE_FRAC: f64 = 0.1;
+
+/// The band's lateral margin for capture (px): [`LATERAL_CAPTURE_FRAC`] of the width.
+pub fn lateral_capture_px(width_px: f64) -> f64 {
+    LATERAL_CAPTURE_FRAC * width_px.max(0.0)
 }
 
 /// Why a detection was rejected.
@@ -533,6 +558,10 @@ fn ramp(s: f64, s0: f64, half: f64) -> f64 {
     ((s - s0) / (2.0 * half) + 0.5).clamp(0.0, 1.0)
 }
 
+/// The misalignment (rad) of a refinement's frame from the strip up to which the end face's
+/// rows are left out of a wide strip's centreline fit.
+const FACE_TILT_RAD: f64 = 0.05;
+
 /// Maximum refinement iterations; in practice 2–4 are needed.
 const MAX_ITERATIONS: u32 = 8;
 /// The iteration stops when the tip moves less than this (px): well below the noise of one
@@ -558,20 +587,46 @@ pub fn refine_tip(
     start: [f64; 2],
     axis: [f64; 2],
 ) -> Result<TipFit, Miss> {
-    refine_tip_from(img, params, start, axis, true)
+    refine_tip_from(img, params, start, axis, Capture::coarse(params))
 }
 
-/// [`refine_tip`] with control of the first pass: `widen_first` widens its band (by 2.5 px or
-/// an evidence cell) and its reach past the start (two cells) for a coarse start that may lie
-/// beside the centreline or short of the end; a start predicted from the previous frame's fit
-/// lies on it, and the normal box saves a pass.
+/// How far the first pass of a refinement reaches beyond its start: a start may lie beside
+/// the centreline or short of the end by about this much.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Capture {
+    /// Reach past the start along the strip (px, ≥ 0), clipped to the frame.
+    pub along_px: f64,
+    /// Widening of the band each side (px, ≥ 0).
+    pub across_px: f64,
+}
+
+impl Capture {
+    /// No widening: a start predicted from the previous frame's fit lies on the end, and the
+    /// normal box saves a pass.
+    pub const NONE: Capture = Capture {
+        along_px: 0.0,
+        across_px: 0.0,
+    };
+
+    /// For a coarse start from the evidence: two evidence cells along, one (at least 2.5 px)
+    /// across.
+    pub fn coarse(params: &DetectorParams) -> Self {
+        let cell = f64::from(params.evidence.cell_px());
+        Self {
+            along_px: 2.0 * cell,
+            across_px: 2.5f64.max(cell),
+        }
+    }
+}
+
+/// [`refine_tip`] with control of the first pass ([`Capture`]).
 #[allow(clippy::needless_range_loop)] // index loops mirror the normal equations
 pub fn refine_tip_from(
     img: &GrayImage,
     params: &DetectorParams,
     start: [f64; 2],
     axis: [f64; 2],
-    widen_first: bool,
+    first: Capture,
 ) -> Result<TipFit, Miss> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = img.as_raw().as_slice();
@@ -586,39 +641,80 @@ pub fn refine_tip_from(
     let s0 = -params.end_gap_px;
     let mass_length = params.mass_length_px;
     let lam_a = s0 - mass_length;
+    // The end face, cut square, is symmetric in t only in the strip's own frame: in a frame
+    // tilted by θ its corners end θ·w/2 apart, pulling the centroid of its rows toward the
+    // tilt. A thin strip's face is a pixel or two and its rows help; a wide one's would feed
+    // the tilt back (a 400 px face at 0.01 rad runs away), so its rows are left out once
+    // the smear at FACE_TILT_RAD exceeds half a pixel.
+    let face_smear = 0.5 * params.width_px * FACE_TILT_RAD;
+    let fit_b = if face_smear <= 0.5 {
+        f64::INFINITY
+    } else {
+        s0 - face_smear
+    };
     let s_lo = fit_a.min(lam_a) - 1.0;
     // How far past the current end estimate the mass is summed: the same blur tail; a coarse
     // start may lie up to an evidence cell or two short of the end, so its first pass reaches
     // that much farther (mass conservation places the end in one step from there).
     // (2σ of blur past the end: the gap is ½ + 3σ.)
     let tail = 0.5 + 2.0 * (params.end_gap_px - 0.5) / 3.0 + 0.5;
-    let capture = if widen_first {
-        2.0 * f64::from(params.evidence.cell_px())
+    let widen = first.across_px.max(0.0);
+    let capture = if first.along_px > 0.0 {
+        // As far as asked, or as the frame lets the band reach: an end that close to the
+        // frame's edge is still found (a later pass checks the end's own box is in view).
+        let n = [-axis[1] / norm, axis[0] / norm];
+        let hb = params.half_band_px + widen;
+        let room = reach_in_frame(start, [axis[0] / norm, axis[1] / norm], n, hb, w, h);
+        first.along_px.min((room - tail).max(0.0))
     } else {
         0.0
     };
     let stride = params.stride_px.max(1);
-    let k_w = f64::from(stride);
+    // Every pixel is read from just before the mass per length on (the end's own box); the
+    // strip behind it on every stride-th line across it.
+    let dense_s = lam_a - 2.0;
+    // The centreline is fitted on the pixels read densely: a wide strip's sparse lines would
+    // each stand for `stride` lines, and the lattice's phase against the box would move its
+    // weight along s from pass to pass. (A thin strip, stride 1, is read densely throughout.)
+    let line_a = if stride > 1 {
+        fit_a.max(dense_s + 1.0)
+    } else {
+        fit_a
+    };
+    // Its curvature term only where the fit is longer than the strip is wide: over a shorter
+    // length a strip bent at 1 % strain (radius ≥ 50 widths) departs from a line by less than
+    // L²/(400 w) < 0.01 w px — nothing to fit, and a free γ makes the end's slope noisy.
+    let line_length = (fit_b.min(0.0) - line_a).max(0.0);
+    let fit_curvature = line_length >= params.width_px;
     let mut last_shift = f64::INFINITY;
     let mut end_noise_px = 0.0f64;
     let mut fit = None;
     // The centreline's curvature term (px⁻¹) from the previous pass: the band and flanks
     // follow the bent strip (t measured from the parabola), not its tangent at the end.
     let mut curv = 0.0f64;
+    // How far the strip may lie beside the band (px): unknown at the start. The core widens
+    // by it only within the band's capture margin (a wide strip's; a thin strip's band is its
+    // cross-section and blur, and its core stays the cross-section).
+    let mut lateral_miss = f64::INFINITY;
+    let capture_px = lateral_capture_px(params.width_px);
+    let capture_margin = if params.half_band_px - 0.5 * params.width_px <= capture_px + 1e-9 {
+        (params.half_band_px - params.core_half_px).max(0.0)
+    } else {
+        0.0
+    };
     for iteration in 1..=MAX_ITERATIONS {
         // The start may sit on a corner of the end face, beside the centreline: the first pass
         // uses a band 2.5 px wider so the whole cross-section is in it.
         let s_hi = tail + if iteration == 1 { capture } else { 0.0 };
-        let hb = params.half_band_px
-            + if widen_first && iteration == 1 {
-                // A coarse start lies within about one evidence cell of the centreline.
-                2.5f64.max(f64::from(params.evidence.cell_px()))
-            } else {
-                0.0
-            };
+        let hb = params.half_band_px + if iteration == 1 { widen } else { 0.0 };
         let outer = hb + params.flank_px;
+        // The core holds the cross-section and the lateral miss still possible: the whole
+        // band (its capture margin) at first, then the last pass's lateral move twice over —
+        // beyond that, the band's margin is pure noise with a long lever arm in t.
         let core = if params.core_half_px > 0.0 {
-            params.core_half_px.min(params.half_band_px) + (hb - params.half_band_px)
+            let tight = params.core_half_px.min(params.half_band_px);
+            (tight + lateral_miss.min(capture_margin)).min(params.half_band_px)
+                + (hb - params.half_band_px)
         } else {
             hb
         };
@@ -651,8 +747,8 @@ pub fn refine_tip_from(
             u,
             [s_lo, s_hi],
             outer + bend,
-            (w, h, stride),
-            |k, s, t| {
+            (w, h, stride, dense_s),
+            |k, s, t, kw| {
                 let t = t - curv * s * s;
                 if t.abs() <= hb || t.abs() > outer {
                     return;
@@ -661,12 +757,12 @@ pub fn refine_tip_from(
                 let row = [1.0, s, t, s * t, s * s];
                 for i in 0..5 {
                     for j in i..5 {
-                        ata[i][j] += row[i] * row[j];
+                        ata[i][j] += kw * row[i] * row[j];
                     }
-                    atb[i] += row[i] * v;
+                    atb[i] += kw * row[i] * v;
                 }
-                sum_ii += v * v;
-                n_flank += 1.0;
+                sum_ii += kw * v * v;
+                n_flank += kw;
             },
         );
         for i in 0..5 {
@@ -691,17 +787,22 @@ pub fn refine_tip_from(
             u,
             [s_lo, s_hi],
             hb + bend,
-            (w, h, stride),
-            |k, s, t| {
+            (w, h, stride, dense_s),
+            |k, s, t, kw| {
                 let t = t - curv * s * s;
                 if t.abs() > core {
                     return;
                 }
                 let v = f64::from(raw[k]);
                 let bg = c[0] + c[1] * s + c[2] * t + c[3] * s * t + c[4] * s * s;
-                let wgt = pol * (bg - v);
-                if s >= fit_a {
-                    // Weighted by darkness only: the common stride factor cancels in the fit.
+                let dark = pol * (bg - v);
+                let wgt = kw * dark;
+                // The fit's ends cut across the strip at sub-pixel positions (a pixel weighs
+                // what of it lies inside): a hard cut of a wide strip in a tilted frame keeps
+                // one row more on one side than the other, a bias of a pixel across.
+                let inside = ramp(s, line_a, half) - ramp(s, fit_b, half);
+                if inside > 0.0 {
+                    let wgt = wgt * inside;
                     let s2 = s * s;
                     m[0] += wgt;
                     m[1] += wgt * s;
@@ -714,21 +815,26 @@ pub fn refine_tip_from(
                     mtt += wgt * t * t;
                 }
                 let beyond = ramp(s, s0, half);
-                mass_beyond += k_w * wgt * beyond;
-                mass_lambda += k_w * wgt * (ramp(s, lam_a, half) - beyond);
+                mass_beyond += wgt * beyond;
+                mass_lambda += wgt * (ramp(s, lam_a, half) - beyond);
             },
         );
         let lambda = mass_lambda / mass_length;
         // The end's own noise (px): that of the mass summed past s0 over λ. The iteration
         // re-samples the band each pass, so it cannot settle much below it.
-        end_noise_px = params.noise_sigma * ((tail + params.end_gap_px) * 2.0 * core * k_w).sqrt()
+        end_noise_px = params.noise_sigma * ((tail + params.end_gap_px) * 2.0 * core).sqrt()
             / lambda.max(1e-9);
         let snr = lambda / (params.noise_sigma.max(0.5) * (2.0 * core).sqrt());
         if !(lambda > 0.0 && m[0] > 0.0) || snr < params.min_snr {
             return Err(Miss::NoStrip);
         }
         let normal = [[m[0], m[1], m[2]], [m[1], m[2], m[3]], [m[2], m[3], m[4]]];
-        let Some([alpha, beta, gamma]) = solve(normal, tm) else {
+        let line = if fit_curvature {
+            solve(normal, tm)
+        } else {
+            solve([[m[0], m[1]], [m[1], m[2]]], [tm[0], tm[1]]).map(|[a, b]| [a, b, 0.0])
+        };
+        let Some([alpha, beta, gamma]) = line else {
             return Err(Miss::NoStrip);
         };
         let s_end = s0 + mass_beyond / lambda;
@@ -751,6 +857,7 @@ pub fn refine_tip_from(
         // In the frame of the new end and tangent the parabola is t = γ s² again.
         curv = gamma_total;
         u = [ux / un, uy / un];
+        lateral_miss = 2.0 * (t_end.abs() + slope.abs() * params.fit_length_px) + 0.5;
         fit = Some(TipFit {
             x_px: tip[0],
             y_px: tip[1],
@@ -788,15 +895,61 @@ pub fn refine_tip_from(
     // a highlight or a reflection inside it does not move (the darkness-weighted centreline
     // does).
     let mut fit = fit;
-    if params.stride_px == 1
-        && params.core_half_px >= EDGE_CENTRE_MIN_HALF_PX
-        && let Some(d) = edge_offset(img, params, &fit)
-    {
+    if params.core_half_px >= EDGE_CENTRE_MIN_HALF_PX {
         let n = [-fit.axis[1], fit.axis[0]];
-        fit.x_px += d * n[0];
-        fit.y_px += d * n[1];
+        if params.stride_px == 1 {
+            let range = [-params.fit_length_px, -params.end_gap_px];
+            if let Some((d, _)) = edge_offset(img, params, &fit, range) {
+                fit.x_px += d * n[0];
+                fit.y_px += d * n[1];
+            }
+        } else {
+            // A strip hundreds of pixels wide: its darkness centroid carries the texture of
+            // its whole face (a lever arm of half the width), so both the centre and the axis
+            // come from its edges, in two halves of the densely read end zone (the face's own
+            // rows left out).
+            let a = (-params.fit_length_px).max(-(params.mass_length_px + params.end_gap_px));
+            let b = -params.end_gap_px - 0.5 * params.width_px * FACE_TILT_RAD;
+            let mid = 0.5 * (a + b);
+            if b - a > 8.0
+                && let (Some((d1, s1)), Some((d2, s2))) = (
+                    edge_offset(img, params, &fit, [a, mid]),
+                    edge_offset(img, params, &fit, [mid, b]),
+                )
+                && s2 > s1
+            {
+                let slope = ((d2 - d1) / (s2 - s1)).clamp(-0.15, 0.15);
+                let d = d2 - slope * s2;
+                fit.x_px += d * n[0];
+                fit.y_px += d * n[1];
+                let (ux, uy) = (fit.axis[0] + slope * n[0], fit.axis[1] + slope * n[1]);
+                let un = ux.hypot(uy);
+                fit.axis = [ux / un, uy / un];
+            }
+        }
     }
     Ok(fit)
+}
+
+/// How far (px) from `p` along `u` a segment `hb` wide each side along `n` stays in a `w`×`h`
+/// frame (0 when `p`'s own segment does not).
+fn reach_in_frame(p: [f64; 2], u: [f64; 2], n: [f64; 2], hb: f64, w: usize, h: usize) -> f64 {
+    let (xmax, ymax) = ((w - 1) as f64, (h - 1) as f64);
+    let mut reach = f64::INFINITY;
+    for side in [-hb, hb] {
+        let q = [p[0] + side * n[0], p[1] + side * n[1]];
+        for (c, d, hi) in [(q[0], u[0], xmax), (q[1], u[1], ymax)] {
+            if !(0.0..=hi).contains(&c) {
+                return 0.0;
+            }
+            if d > 1e-12 {
+                reach = reach.min((hi - c) / d);
+            } else if d < -1e-12 {
+                reach = reach.min(c / -d);
+            }
+        }
+    }
+    reach
 }
 
 /// Half-width of the core (px) from which the tip is placed between the strip's edges rather
@@ -804,11 +957,16 @@ pub fn refine_tip_from(
 const EDGE_CENTRE_MIN_HALF_PX: f64 = 3.5;
 
 /// The offset (px, along the normal) of the middle between the strip's two edges from the
-/// fit's centreline: the cross-section profile over the fit length (following the fitted
+/// fit's centreline, and the mean s of the pixels read: the cross-section profile over `s_range` (following the fitted
 /// curvature) in 1 px bins, a line through its flanks as background, and the outermost
 /// half-maximum crossings each side, interpolated.
-fn edge_offset(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Option<f64> {
-    const BINS: usize = 128;
+fn edge_offset(
+    img: &GrayImage,
+    params: &DetectorParams,
+    fit: &TipFit,
+    s_range: [f64; 2],
+) -> Option<(f64, f64)> {
+    const BINS: usize = 1024;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = img.as_raw().as_slice();
     let outer = params.half_band_px + params.flank_px;
@@ -821,18 +979,21 @@ fn edge_offset(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Option
     let mut count = [0.0f64; BINS];
     let tip = [fit.x_px, fit.y_px];
     let curv = fit.curvature_per_px;
-    let bend = curv.abs() * params.fit_length_px * params.fit_length_px;
+    let bend = curv.abs() * s_range[0] * s_range[0];
+    let (mut sum_s, mut n_s) = (0.0f64, 0.0f64);
     for_each_in_rect(
         tip,
         fit.axis,
-        [-params.fit_length_px, -params.end_gap_px],
+        s_range,
         outer + bend,
-        (w, h, 1),
-        |k, s, t| {
+        (w, h, 1, f64::NEG_INFINITY),
+        |k, s, t, _| {
             let t = t - curv * s * s;
             if t.abs() > outer {
                 return;
             }
+            sum_s += s;
+            n_s += 1.0;
             let b = ((t + outer).floor() as usize).min(nb - 1);
             sum_v[b] += f64::from(raw[k]);
             sum_t[b] += t;
@@ -888,7 +1049,7 @@ fn edge_offset(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Option
         .map(|i| cross(prof[i + 1], prof[i]))?;
     let mid = 0.5 * (left + right);
     // Only a correction within the band: anything larger is not this strip's edges.
-    (mid.abs() < 0.5 * params.half_band_px).then_some(mid)
+    (mid.abs() < 0.5 * params.half_band_px).then_some((mid, sum_s / n_s.max(1.0)))
 }
 
 /// The whole detector in a window: the evidence ([`crate::evidence`]), its candidates — the
@@ -898,9 +1059,78 @@ fn edge_offset(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Option
 ///
 /// Holds the evidence buffers: reuse one per tracker (no allocation per frame at a steady
 /// window size).
+///
+/// A strip [`COARSE_MIN_WIDTH_PX`] wide or more (a microscope view's is hundreds of pixels) is
+/// found coarse to fine: the frame is averaged over f×f blocks (f a power of two that leaves
+/// the strip [`COARSE_MIN_WIDTH_PX`]/2 to [`COARSE_MIN_WIDTH_PX`] px wide), the whole detector
+/// runs there with every size divided by f, and its end and axis start the refinement in the
+/// full frame. The evidence cells of a 400 px strip are 200 px across; its coarse end, refined
+/// at 1/f of the scale, lies within a pixel or two of the end instead.
 #[derive(Debug, Clone, Default)]
 pub struct Detector {
     map: EvidenceMap,
+    coarse: GrayImage,
+}
+
+/// Strip width (px, [`DetectorParams::width_px`]) from which [`Detector::detect`]
+/// works coarse to fine.
+pub const COARSE_MIN_WIDTH_PX: f64 = 48.0;
+
+/// The block size f of the coarse level for a strip `width_px` wide: the largest power of two
+/// with `width_px / f ≥ COARSE_MIN_WIDTH_PX / 2`; 1 below [`COARSE_MIN_WIDTH_PX`].
+pub fn coarse_factor(width_px: f64) -> u32 {
+    let mut f = 1u32;
+    while f < 64 && width_px / f64::from(2 * f) >= 0.5 * COARSE_MIN_WIDTH_PX {
+        f *= 2;
+    }
+    f
+}
+
+/// `img` averaged over `f`×`f` blocks into `out` (`⌊w/f⌋ × ⌊h/f⌋`, resized only when that
+/// changes): coarse pixel (i, j) is the mean of full pixels `[i·f, i·f+f) × [j·f, j·f+f)`,
+/// centred at full `(i·f + (f−1)/2, j·f + (f−1)/2)`.
+fn block_mean_into(img: &GrayImage, f: u32, out: &mut GrayImage) {
+    let (w, h) = ((img.width() / f) as usize, (img.height() / f) as usize);
+    if out.dimensions() != (w as u32, h as u32) {
+        *out = GrayImage::new(w as u32, h as u32);
+    }
+    let f = f as usize;
+    let stride = img.width() as usize;
+    let raw = img.as_raw();
+    let area = (f * f) as u32;
+    let dst = &mut **out;
+    for j in 0..h {
+        let row = &mut dst[j * w..(j + 1) * w];
+        for (i, o) in row.iter_mut().enumerate() {
+            let mut sum = 0u32;
+            for y in j * f..(j + 1) * f {
+                let line = &raw[y * stride + i * f..y * stride + (i + 1) * f];
+                sum += line.iter().map(|&v| u32::from(v)).sum::<u32>();
+            }
+            *o = ((sum + area / 2) / area) as u8;
+        }
+    }
+}
+
+impl DetectorParams {
+    /// The settings for the coarse level of block size `f`: every size divided by f, the
+    /// noise by f (a block mean of f² pixels), the same contrast; no mass or clutter test of
+    /// its own (the full-resolution refinement checks the end).
+    pub fn coarse(&self, f: u32) -> DetectorParams {
+        let k = f64::from(f.max(1));
+        let mut p = DetectorParams::for_strip(self.width_px / k, 0.6, self.noise_sigma / k);
+        let b = ((f64::from(self.evidence.box_px) / k).round() as u32 / 2 * 2).max(2);
+        p.polarity = self.polarity;
+        p.evidence = EvidenceParams {
+            box_px: b,
+            ..self.evidence
+        };
+        p.contrast = self.contrast;
+        p.mass_ratio = None;
+        p.flank_rms_limit = Some(f64::INFINITY);
+        p.min_snr = self.min_snr;
+        p
+    }
 }
 
 /// Most coarse candidates [`Detector::detect`] tries.
@@ -934,6 +1164,60 @@ impl Detector {
         axis: Option<[f64; 2]>,
         hint: Option<[f64; 2]>,
     ) -> Result<TipFit, Miss> {
+        let f = coarse_factor(params.width_px);
+        if f > 1 && img.width() / f >= 16 && img.height() / f >= 16 {
+            return self.detect_coarse_to_fine(img, params, f, window, outward, axis, hint);
+        }
+        self.detect_at(img, params, window, outward, axis, hint)
+    }
+
+    /// [`Detector::detect`] at the coarse level of block size `f`, then the refinement in the
+    /// full frame from its end and axis.
+    #[allow(clippy::too_many_arguments)]
+    fn detect_coarse_to_fine(
+        &mut self,
+        img: &GrayImage,
+        params: &DetectorParams,
+        f: u32,
+        window: Window,
+        outward: [f64; 2],
+        axis: Option<[f64; 2]>,
+        hint: Option<[f64; 2]>,
+    ) -> Result<TipFit, Miss> {
+        let mut coarse = std::mem::take(&mut self.coarse);
+        block_mean_into(img, f, &mut coarse);
+        let k = f64::from(f);
+        let off = 0.5 * (k - 1.0);
+        let to_coarse = |p: [f64; 2]| [(p[0] - off) / k, (p[1] - off) / k];
+        let cw = Window {
+            x0: window.x0 / f,
+            y0: window.y0 / f,
+            x1: window.x1.div_ceil(f).min(coarse.width()),
+            y1: window.y1.div_ceil(f).min(coarse.height()),
+        };
+        let low = params.coarse(f);
+        let found = self.detect_at(&coarse, &low, cw, outward, axis, hint.map(to_coarse));
+        self.coarse = coarse;
+        let fit = found?;
+        let start = [fit.x_px * k + off, fit.y_px * k + off];
+        // The coarse end is good to a coarse pixel or two: that much capture each way.
+        let capture = Capture {
+            along_px: 2.0 * k,
+            across_px: 2.0 * k,
+        };
+        refine_tip_from(img, params, start, fit.axis, capture)
+    }
+
+    /// [`Detector::detect`] at the frame's own resolution.
+    fn detect_at(
+        &mut self,
+        img: &GrayImage,
+        params: &DetectorParams,
+        window: Window,
+        outward: [f64; 2],
+        axis: Option<[f64; 2]>,
+        hint: Option<[f64; 2]>,
+    ) -> Result<TipFit, Miss> {
         let evidence = EvidenceParams {
             polarity: params.polarity,
             ..params.evidence
@@ -950,7 +1234,7 @@ impl Detector {
         for (k, &c) in candidates[..found].iter().enumerate() {
             if let (Some(p), Some(a)) = (hint, axis)
                 && (p[0] - c[0]).hypot(p[1] - c[1]) <= hint_px
-                && let Ok(fit) = refine_tip_from(img, params, p, a, false)
+                && let Ok(fit) = refine_tip_from(img, params, p, a, Capture::NONE)
             {
                 return Ok(fit);
             }
@@ -964,7 +1248,8 @@ impl Detector {
                 ],
             };
             for a in guesses.into_iter().flatten() {
-                match refine_robust(img, params, c, a, cell) {
+                let r = refine_robust(img, params, c, a, cell);
+                match r {
                     Ok(fit) => return Ok(fit),
                     Err(miss) if k == 0 && first_miss == Miss::NoEdges => first_miss = miss,
                     Err(_) => {}
@@ -1026,9 +1311,11 @@ fn validate(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Result<()
     // Mass beyond the end (from the blur's reach past it to the box edge) must be noise only.
     let gap = params.end_gap_px;
     let (beyond, samples) = mass_in_box(img, params, fit, gap, params.beyond_px + gap);
-    // Half a pixel's length of strip, or 4σ of the sum's own noise when the strip is faint.
-    let noise = params.noise_sigma * (samples * f64::from(params.stride_px.max(1))).sqrt();
-    if beyond > (0.5 * fit.mass_per_px).max(4.0 * noise) {
+    // Half a pixel's length of strip (a twentieth of the box's depth for a wide strip's deep
+    // box), or 4σ of the sum's own noise when the strip is faint.
+    let noise = params.noise_sigma * samples.sqrt();
+    let length = 0.5f64.max(0.05 * params.beyond_px);
+    if beyond > (length * fit.mass_per_px).max(4.0 * noise) {
         return Err(Miss::Beyond);
     }
     Ok(())
@@ -1046,40 +1333,72 @@ fn mass_in_box(
     let (w, h) = (img.width() as usize, img.height() as usize);
     let raw = img.as_raw().as_slice();
     let pol = params.polarity.sign();
-    let stride = params.stride_px.max(1);
     let (mut mass, mut n) = (0.0, 0.0);
     let tip = [fit.x_px, fit.y_px];
+    let hb = params.half_band_px;
+    // The background: for a wide strip's box (hundreds of pixels across, read on a stride), a
+    // plane (1, s, t) through the box's own flanks, so vignetting and a gradient do not pass
+    // for mass; else (and where the flanks are out of view) the fit's level.
+    let (mut ata, mut atb) = ([[0.0f64; 3]; 3], [0.0f64; 3]);
     for_each_in_rect(
         tip,
         fit.axis,
         [s_a, s_b],
-        params.half_band_px,
-        (w, h, stride),
-        |k, _, _| {
-            mass += pol * (fit.background - f64::from(raw[k]));
+        hb + params.flank_px,
+        (w, h, 1, s_a),
+        |k, s, t, _| {
+            if t.abs() <= hb {
+                return;
+            }
+            let row = [1.0, s, t];
+            for i in 0..3 {
+                for j in 0..3 {
+                    ata[i][j] += row[i] * row[j];
+                }
+                atb[i] += row[i] * f64::from(raw[k]);
+            }
+        },
+    );
+    let plane = if params.stride_px > 1 && ata[0][0] >= 12.0 {
+        solve(ata, atb).unwrap_or([fit.background, 0.0, 0.0])
+    } else {
+        [fit.background, 0.0, 0.0]
+    };
+    // Past the end every pixel is read (the box is the end's own).
+    for_each_in_rect(
+        tip,
+        fit.axis,
+        [s_a, s_b],
+        hb,
+        (w, h, 1, s_a),
+        |k, s, t, _| {
+            let bg = plane[0] + plane[1] * s + plane[2] * t;
+            mass += pol * (bg - f64::from(raw[k]));
             n += 1.0;
         },
     );
-    (mass * f64::from(stride), n)
+    (mass, n)
 }
 
-/// Calls `f(index, s, t)` for every pixel of a `w`-wide, `h`-high image whose centre lies in
-/// the rectangle `s ∈ [s_range]`, `|t| ≤ t_max` of the frame at `tip` with axis `u` (s along
-/// it, t across: n = (−u_y, u_x)). Rows are cut to the rectangle's span, so no pixel outside
-/// it is visited; s and t advance by one addition per pixel.
+/// Calls `f(index, s, t, weight)` for every pixel of a `w`-wide, `h`-high image whose centre
+/// lies in the rectangle `s ∈ [s_range]`, `|t| ≤ t_max` of the frame at `tip` with axis `u` (s
+/// along it, t across: n = (−u_y, u_x)). Rows are cut to the rectangle's span, so no pixel
+/// outside it is visited; s and t advance by one addition per pixel.
 ///
-/// With `stride` > 1 only every `stride`-th line across the strip is visited — image columns
-/// `x ≡ 0 (mod stride)` when the strip runs closer to vertical, rows `y ≡ 0` otherwise — so
-/// every sample still sweeps s pixel by pixel (the end stays sub-pixel) and the lattice is the
-/// same in every frame.
+/// With `stride` > 1, pixels with `s < dense_s` are visited only on every `stride`-th line
+/// across the strip — image rows `y ≡ 0 (mod stride)` when the strip runs closer to vertical,
+/// columns `x ≡ 0` otherwise — with weight `stride`; those with `s ≥ dense_s` (the end's box)
+/// all, with weight 1. Each line visited crosses the strip pixel by pixel, so its edges (its
+/// centreline) stay sub-pixel, and so does the end; the weighted sums estimate the full ones
+/// without bias, and the lattice is the same in every frame.
 #[inline(always)]
 fn for_each_in_rect(
     tip: [f64; 2],
     u: [f64; 2],
     s_range: [f64; 2],
     t_max: f64,
-    (w, h, stride): (usize, usize, u32),
-    mut f: impl FnMut(usize, f64, f64),
+    (w, h, stride, dense_s): (usize, usize, u32, f64),
+    mut f: impl FnMut(usize, f64, f64, f64),
 ) {
     let [s_lo, s_hi] = s_range;
     let (u0, u1) = (u[0], u[1]);
@@ -1101,10 +1420,17 @@ fn for_each_in_rect(
             (p.min(q), p.max(q))
         }
     };
-    for y in ya..=yb {
-        if !vertical && stride > 1 && y % stride != 0 {
-            continue;
+    // Pixel columns [xa, xb] of a dx interval, clipped to the image (xa > xb when empty).
+    let columns = |lo: f64, hi: f64| -> (i64, i64) {
+        if lo > hi {
+            return (1, 0);
         }
+        let xa = (tip[0] + lo).ceil().max(0.0) as i64;
+        let xb = ((tip[0] + hi).floor() as i64).min(w as i64 - 1);
+        (xa, xb)
+    };
+    let sparse_w = stride as f64;
+    for y in ya..=yb {
         let dy = y as f64 - tip[1];
         // s = u0·dx + u1·dy, t = −u1·dx + u0·dy.
         let (a0, a1) = span(u0, u1 * dy, s_lo, s_hi);
@@ -1113,28 +1439,52 @@ fn for_each_in_rect(
         if lo > hi {
             continue;
         }
-        let mut xa = (tip[0] + lo).ceil().max(0.0) as usize;
-        let xb = (tip[0] + hi).floor().max(-1.0) as i64;
-        if xb < 0 {
-            continue;
-        }
-        let xb = (xb as usize).min(w.saturating_sub(1));
-        let step = if vertical { stride } else { 1 };
-        if step > 1 {
-            xa = xa.div_ceil(step) * step;
-        }
+        let (xa, xb) = columns(lo, hi);
         if xa > xb {
             continue;
         }
-        let dx = xa as f64 - tip[0];
-        let mut s = u0 * dx + u1 * dy;
-        let mut t = -u1 * dx + u0 * dy;
-        let (ds, dt) = (u0 * step as f64, -u1 * step as f64);
         let row = y * w;
-        for x in (xa..=xb).step_by(step) {
-            f(row + x, s, t);
-            s += ds;
-            t += dt;
+        let mut visit = |from: i64, to: i64, step: usize, weight: f64| {
+            let mut x = from;
+            if step > 1 {
+                x = (x + step as i64 - 1).div_euclid(step as i64) * step as i64;
+            }
+            if x > to {
+                return;
+            }
+            let dx = x as f64 - tip[0];
+            let mut s = u0 * dx + u1 * dy;
+            let mut t = -u1 * dx + u0 * dy;
+            let (ds, dt) = (u0 * step as f64, -u1 * step as f64);
+            while x <= to {
+                f(row + x as usize, s, t, weight);
+                s += ds;
+                t += dt;
+                x += step as i64;
+            }
+        };
+        if stride == 1 {
+            visit(xa, xb, 1, 1.0);
+            continue;
+        }
+        // The dense columns (s ≥ dense_s) of this row, then the sparse ones either side.
+        let (d0, d1) = span(u0, u1 * dy, dense_s, f64::INFINITY);
+        let (da, db) = columns(lo.max(d0), hi.min(d1));
+        let (da, db) = (da.max(xa), db.min(xb));
+        let sparse_row = !vertical || y % stride == 0;
+        let step = if vertical { 1 } else { stride };
+        if da > db {
+            if sparse_row {
+                visit(xa, xb, step, sparse_w);
+            }
+            continue;
+        }
+        if sparse_row {
+            visit(xa, da - 1, step, sparse_w);
+        }
+        visit(da, db, 1, 1.0);
+        if sparse_row {
+            visit(db + 1, xb, step, sparse_w);
         }
     }
 }

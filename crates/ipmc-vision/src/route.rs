@@ -312,6 +312,9 @@ pub struct RouteLearner {
 /// Learning frames probed when choosing the free end's direction and the strip's polarity.
 const PROBE_FRAMES: usize = 12;
 
+/// Ratio of consecutive evidence boxes tried when looking for the strip's end.
+const LADDER_STEP: f64 = 1.5;
+
 /// Frames between two measurements of the swept area (for [`RouteLearner::is_complete`]).
 const SWEPT_CHECK_FRAMES: usize = 6;
 
@@ -517,11 +520,20 @@ impl RouteLearner {
         let mut probed = 0usize;
         let mut chosen = None;
         // Widths from the scan's box up in steps of 1.5 (a wide strip's band must hold it).
-        let ladder: Vec<u32> = std::iter::successors(Some(f64::from(box0)), |b| Some(b * 1.5))
-            .map(|b| (b.round() as u32 / 2 * 2).max(2))
-            .take_while(|&b| b <= max_box)
-            .collect();
-        for &b in &ladder {
+        let ladder: Vec<u32> =
+            std::iter::successors(Some(f64::from(box0)), |b| Some(b * LADDER_STEP))
+                .map(|b| (b.round() as u32 / 2 * 2).max(2))
+                .take_while(|&b| b <= max_box)
+                .collect();
+        let mut ladder = ladder;
+        let mut rung = 0;
+        // Widths of the ends found on a rung that did not win: a strip far wider than the box
+        // (a microscope view) is found now and then, and its width says which box to try.
+        let mut widths_seen: Vec<f64> = Vec::new();
+        let mut jumps = 0;
+        while rung < ladder.len() {
+            let b = ladder[rung];
+            rung += 1;
             // The filter's noise and the strip's evidence at this box, measured on the middle
             // learning frame (the scan's figures belong to its own boxes).
             let (mut noise_b, mut peak_b) = (0.0f64, 0.0f64);
@@ -555,14 +567,12 @@ impl RouteLearner {
                             ..params
                         };
                         // The end must point the candidate way (within 45°).
-                        if detector
-                            .detect(f, &p, swept, d, None, None)
-                            .is_ok_and(|fit| {
-                                fit.axis[0] * d[0] + fit.axis[1] * d[1]
-                                    > std::f64::consts::FRAC_1_SQRT_2
-                            })
+                        if let Ok(fit) = detector.detect(f, &p, swept, d, None, None)
+                            && fit.axis[0] * d[0] + fit.axis[1] * d[1]
+                                > std::f64::consts::FRAC_1_SQRT_2
                         {
                             *c += 1;
+                            widths_seen.push(fit.width_px);
                         }
                     }
                 }
@@ -579,6 +589,18 @@ impl RouteLearner {
                 chosen = Some((best, params, swept));
                 break;
             }
+            // Ends found, too few, and wider than this rung's strip: next, the box their width
+            // asks for (at most three such jumps), unless a rung tried is it.
+            if jumps < 3 && !widths_seen.is_empty() {
+                let wanted = median(std::mem::take(&mut widths_seen)) / LADDER_STEP;
+                let b_new = ((wanted.round() as u32) / 2 * 2).clamp(2, max_box);
+                let near = |t: u32| (f64::from(t) / f64::from(b_new)).ln().abs() < 0.1;
+                if b_new > b && !ladder[..rung].iter().any(|&t| near(t)) {
+                    jumps += 1;
+                    ladder.insert(rung, b_new);
+                }
+            }
+            widths_seen.clear();
         }
         let Some((best, mut params, mut swept)) = chosen else {
             return Err(Error::RouteLearning {
@@ -677,7 +699,9 @@ impl RouteLearner {
     /// Detector settings from the evidence scan alone: a strip about `box_px` wide whose
     /// evidence stands `snr` times above the filter's measured noise `noise` (grey levels).
     fn provisional(&self, box_px: f64, polarity: Polarity, snr: f64, noise: f64) -> DetectorParams {
-        let mut p = DetectorParams::for_strip(box_px, 0.8, self.sigma);
+        // The box ladder steps by 1.5: the strip may be up to that much wider than the box,
+        // and a band narrower than the strip puts its flanks on the strip (no background).
+        let mut p = DetectorParams::for_strip(LADDER_STEP * box_px, 0.8, self.sigma);
         p.polarity = polarity;
         let b = (box_px.round() as u32).max(2);
         let e = EvidenceParams {
@@ -708,7 +732,8 @@ impl RouteLearner {
         let mut p = DetectorParams::for_strip(width_px, edge_sigma, self.sigma);
         p.polarity = polarity;
         p.contrast = contrast;
-        // The measured width holds the blur already: its half and half a pixel is the core.
+        // The measured width holds the blur already: its half and half a pixel is the core
+        // (the refinement widens it by the lateral miss still possible).
         p.core_half_px = 0.5 * width_px + 0.5;
         let b = ((width_px.round() as u32).max(2) / 2 * 2).max(2);
         let e = EvidenceParams {

@@ -100,3 +100,11 @@ fn shiny_electrode_at_1080p_meets_the_targets() {
     // the strip's edges, which the stripe does not move.
     assert_targets(&report("1080p-highlight"));
 }
+
+/// The microscope view (Minas et al. 2026): 1920×1080 at 0.53 µm/px, only the end of a strip
+/// 377 px thick in view, entering from the top edge — found coarse to fine, centred between
+/// its edges.
+#[test]
+fn microscope_view_meets_the_targets() {
+    assert_targets(&report("microscope"));
+}
