@@ -658,7 +658,19 @@ pub fn refine_tip_from(
     // that much farther (mass conservation places the end in one step from there).
     // (2σ of blur past the end: the gap is ½ + 3σ.)
     let tail = 0.5 + 2.0 * (params.end_gap_px - 0.5) / 3.0 + 0.5;
-    let widen = first.across_px.max(0.0);
+    // The first pass's widening, halved until the end's box fits in the frame (an end near a
+    // frame edge is found; the passes after it check the end's own box).
+    let mut widen = first.across_px.max(0.0);
+    {
+        let u0 = [axis[0] / norm, axis[1] / norm];
+        let fits = |hb: f64| end_box_in_frame(start, u0, [lam_a - 1.0, tail], hb, w, h);
+        while widen > 0.5 && !fits(params.half_band_px + widen) {
+            widen *= 0.5;
+        }
+        if widen <= 0.5 {
+            widen = 0.0;
+        }
+    }
     let capture = if first.along_px > 0.0 {
         // As far as asked, or as the frame lets the band reach: an end that close to the
         // frame's edge is still found (a later pass checks the end's own box is in view).
@@ -696,6 +708,8 @@ pub fn refine_tip_from(
     // by it only within the band's capture margin (a wide strip's; a thin strip's band is its
     // cross-section and blur, and its core stays the cross-section).
     let mut lateral_miss = f64::INFINITY;
+    // A wide strip read on a stride is centred on its edges once the iteration stops.
+    let centred_on_edges = params.stride_px > 1 && params.core_half_px >= EDGE_CENTRE_MIN_HALF_PX;
     let capture_px = lateral_capture_px(params.width_px);
     let capture_margin = if params.half_band_px - 0.5 * params.width_px <= capture_px + 1e-9 {
         (params.half_band_px - params.core_half_px).max(0.0)
@@ -721,18 +735,7 @@ pub fn refine_tip_from(
         let n = [-u[1], u[0]];
         // The end's part of the box (the mass per length and beyond) must be in the frame; the
         // centreline fit behind it uses what is in view (a strip entering from a frame edge).
-        let mut bx = [f64::INFINITY, f64::NEG_INFINITY];
-        let mut by = [f64::INFINITY, f64::NEG_INFINITY];
-        for s in [lam_a - 1.0, s_hi] {
-            // The band itself; flank pixels outside the frame are only fewer flank pixels.
-            for t in [-hb, hb] {
-                let x = tip[0] + s * u[0] + t * n[0];
-                let y = tip[1] + s * u[1] + t * n[1];
-                bx = [bx[0].min(x), bx[1].max(x)];
-                by = [by[0].min(y), by[1].max(y)];
-            }
-        }
-        if bx[0] < 0.0 || by[0] < 0.0 || bx[1] > (w - 1) as f64 || by[1] > (h - 1) as f64 {
+        if !end_box_in_frame(tip, u, [lam_a - 1.0, s_hi], hb, w, h) {
             return Err(Miss::OutOfFrame);
         }
 
@@ -850,7 +853,15 @@ pub fn refine_tip_from(
         let slope = slope.clamp(-0.15, 0.15);
         let (ux, uy) = (u[0] + slope * n[0], u[1] + slope * n[1]);
         let un = (ux * ux + uy * uy).sqrt();
-        last_shift = ((new_tip[0] - tip[0]).powi(2) + (new_tip[1] - tip[1]).powi(2)).sqrt();
+        let lateral_move = t_end.abs() + slope.abs() * params.fit_length_px;
+        last_shift = if centred_on_edges && iteration > 1 && lateral_move < 0.25 * capture_margin {
+            // A wide strip is centred on its edges after the iteration: its darkness
+            // centroid's lateral wander (the face's texture re-sampled) does not matter while
+            // well inside the band's capture; the end's position along it does.
+            s_end.abs()
+        } else {
+            ((new_tip[0] - tip[0]).powi(2) + (new_tip[1] - tip[1]).powi(2)).sqrt()
+        };
         // Cross-section variance about the fitted parabola: Σw(t − f)² = Σwt² − cᵀ(Σw t s^k).
         let var_t = (mtt - alpha * tm[0] - beta * tm[1] - gamma * tm[2]) / m[0];
         tip = new_tip;
@@ -929,6 +940,30 @@ pub fn refine_tip_from(
         }
     }
     Ok(fit)
+}
+
+/// Whether the band `|t| ≤ hb` over `s ∈ s_range` of the frame at `tip` with axis `u` lies in
+/// a `w`×`h` image (flank pixels outside the frame are only fewer flank pixels).
+fn end_box_in_frame(
+    tip: [f64; 2],
+    u: [f64; 2],
+    s_range: [f64; 2],
+    hb: f64,
+    w: usize,
+    h: usize,
+) -> bool {
+    let n = [-u[1], u[0]];
+    let mut bx = [f64::INFINITY, f64::NEG_INFINITY];
+    let mut by = [f64::INFINITY, f64::NEG_INFINITY];
+    for s in s_range {
+        for t in [-hb, hb] {
+            let x = tip[0] + s * u[0] + t * n[0];
+            let y = tip[1] + s * u[1] + t * n[1];
+            bx = [bx[0].min(x), bx[1].max(x)];
+            by = [by[0].min(y), by[1].max(y)];
+        }
+    }
+    bx[0] >= 0.0 && by[0] >= 0.0 && bx[1] <= (w - 1) as f64 && by[1] <= (h - 1) as f64
 }
 
 /// How far (px) from `p` along `u` a segment `hb` wide each side along `n` stays in a `w`×`h`

@@ -138,6 +138,7 @@ fn camera(
 /// | `bright-left` | a bright strip (200) on a dark background (50), clamped on the left |
 /// | `1080p-highlight` | 1920×1080 at 0.03 mm/px (8.3 px thick), a specular stripe brighter than the background; 1 V drive (≤ 10 px/frame) |
 /// | `microscope` | [`SequenceSpec::microscope`]: 377 px thick, entering from the top edge |
+/// | `microscope-right` | the microscope view, the strip entering from the right edge |
 /// | `thin-1.5px` | 320×240 at 0.17 mm/px: 1.47 px thick |
 /// | `roll-20-gradient` | the camera rolled 20°, gradient (0.2, 0.1), vignetting 0.4 |
 /// | `blur-2px` | blur σ = 2 px |
@@ -196,6 +197,23 @@ pub fn tuning_cells() -> Vec<Cell> {
             SequenceSpec {
                 duration_s: CELL_DURATION_S,
                 ..SequenceSpec::microscope()
+            },
+            false,
+        ),
+        Cell::new(
+            "microscope-right",
+            {
+                let scene = Scene {
+                    rest_angle_rad: std::f64::consts::PI,
+                    seed: 7,
+                    ..Scene::microscope()
+                }
+                .with_rest_tip_px([768.0, 540.0]);
+                SequenceSpec {
+                    scene,
+                    duration_s: CELL_DURATION_S,
+                    ..SequenceSpec::microscope()
+                }
             },
             false,
         ),

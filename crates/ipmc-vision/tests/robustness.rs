@@ -108,3 +108,10 @@ fn shiny_electrode_at_1080p_meets_the_targets() {
 fn microscope_view_meets_the_targets() {
     assert_targets(&report("microscope"));
 }
+
+/// The microscope view with the strip entering from the right edge: the strip lies along the
+/// image rows, so the stride runs over columns.
+#[test]
+fn microscope_view_from_the_right_meets_the_targets() {
+    assert_targets(&report("microscope-right"));
+}
