@@ -76,10 +76,10 @@ impl EvidenceParams {
 /// reused: no allocation per frame at a steady window size).
 #[derive(Debug, Clone, Default)]
 pub struct EvidenceMap {
-    /// Cell sums, row-major, `gw × gh`.
-    cells: Vec<u32>,
-    /// Integral image of the cell sums, `(gw + 1) × (gh + 1)`.
-    integral: Vec<u64>,
+    /// One row of cell sums, `gw`.
+    row: Vec<u32>,
+    /// Integral image of the cell sums, `(gw + 1) × (gh + 1)`, modulo 2³².
+    integral: Vec<u32>,
     /// The evidence per cell, `gw × gh`.
     value: Vec<f32>,
     gw: usize,
@@ -114,46 +114,48 @@ impl EvidenceMap {
         self.cell = cell;
         self.threshold = params.threshold as f32;
         let n = gw * gh;
-        self.cells.clear();
-        self.cells.resize(n, 0);
         self.value.clear();
         self.value.resize(n, 0.0);
         if n == 0 {
             return;
         }
-        // Cell sums: each image row of the window adds its run of `cell` pixels to its cell.
+        // The integral image over the cells, a row of cells at a time: each image row of the
+        // window adds its runs of `cell` pixels to one row of cell sums. It is kept modulo 2³²
+        // (wrapping): a box's sum, far below 2³², comes out exact from the wrapped corners, at
+        // half the memory of 64-bit sums for any frame size.
         let raw = img.as_raw().as_slice();
         let stride = w as usize;
         let c = cell as usize;
-        for gy in 0..gh {
-            let sums = &mut self.cells[gy * gw..(gy + 1) * gw];
-            for dy in 0..c {
-                let y = window.y0 as usize + gy * c + dy;
-                let start = y * stride + window.x0 as usize;
-                let row = &raw[start..start + gw * c];
-                for (sum, run) in sums.iter_mut().zip(row.chunks_exact(c)) {
-                    *sum += run.iter().map(|&v| u32::from(v)).sum::<u32>();
-                }
-            }
-        }
-        // Integral image over the cells.
         let iw = gw + 1;
         self.integral.clear();
         self.integral.resize(iw * (gh + 1), 0);
+        self.row.clear();
+        self.row.resize(gw, 0);
         for gy in 0..gh {
-            let mut acc = 0u64;
+            self.row.fill(0);
+            for dy in 0..c {
+                let y = window.y0 as usize + gy * c + dy;
+                let start = y * stride + window.x0 as usize;
+                let line = &raw[start..start + gw * c];
+                for (sum, run) in self.row.iter_mut().zip(line.chunks_exact(c)) {
+                    *sum += run.iter().map(|&v| u32::from(v)).sum::<u32>();
+                }
+            }
+            let mut acc = 0u32;
             for gx in 0..gw {
-                acc += u64::from(self.cells[gy * gw + gx]);
-                self.integral[(gy + 1) * iw + gx + 1] = self.integral[gy * iw + gx + 1] + acc;
+                acc = acc.wrapping_add(self.row[gx]);
+                self.integral[(gy + 1) * iw + gx + 1] =
+                    self.integral[gy * iw + gx + 1].wrapping_add(acc);
             }
         }
         // Centre box: 2×2 cells; surround: 6×6 cells centred on it (clipped to the window).
         let pol = params.polarity.sign() as f32;
         let px_per_cell = (c * c) as f64;
-        let box_sum = |ax: usize, ay: usize, bx: usize, by: usize| -> u64 {
-            self.integral[by * iw + bx] + self.integral[ay * iw + ax]
-                - self.integral[ay * iw + bx]
-                - self.integral[by * iw + ax]
+        let box_sum = |ax: usize, ay: usize, bx: usize, by: usize| -> u32 {
+            self.integral[by * iw + bx]
+                .wrapping_add(self.integral[ay * iw + ax])
+                .wrapping_sub(self.integral[ay * iw + bx])
+                .wrapping_sub(self.integral[by * iw + ax])
         };
         for gy in 0..gh.saturating_sub(1) {
             for gx in 0..gw.saturating_sub(1) {
