@@ -806,7 +806,7 @@ fn scan_in_tiles(
         for ty in first..last {
             let gy = gy0 as usize + (ty - first);
             for gx in 0..tw.saturating_sub(1) {
-                if (gy * gw + gx) % step == 0 {
+                if (gy * gw + gx).is_multiple_of(step) {
                     sample.push(v[ty * tw + gx]);
                 }
             }
