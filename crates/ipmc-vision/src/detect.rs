@@ -18,7 +18,10 @@
 //!      the end and `M` the mass beyond a line s₀ inside the strip, the end is s₀ + M/λ.
 //!      Mass is conserved by anti-aliasing and optical blur, so this is unbiased for any blur.
 //!
-//!    Both are iterated in the updated frame until the tip moves < 0.02 px. Every size (band,
+//!    Both are iterated in the updated frame until the tip moves < 0.02 px. A strip 48 px wide
+//!    or more is found coarse to fine ([`Detector`]: the frame averaged over blocks first), read
+//!    densely near its end and on a stride of lines behind it, and its centre and axis taken
+//!    from its edges (its face's texture would pull a darkness centroid). Every size (band,
 //!    flanks, fit length, the end's gap) comes from the measured strip
 //!    ([`DetectorParams::for_strip`]); a strip 6 px wide or more is then centred between its
 //!    edges (a highlight inside it moves its darkness centroid, not its edges); a strip
@@ -1576,6 +1579,55 @@ mod tests {
             let v = 200.0 - 160.0 * cov_x * cov_y;
             image::Luma([v.round() as u8])
         })
+    }
+
+    /// A strip 300 px wide (read on a stride of lines) from a start 6 px beside it and an
+    /// axis tilted by 0.01 rad: found to a few hundredths of a pixel, and coarse to fine by the
+    /// detector from the whole frame.
+    #[test]
+    fn wide_strip_is_found_to_sub_pixel_from_a_poor_start() {
+        let (xa, end) = (150.3, 240.6);
+        // Blurred as optics blur (σ = 0.8 px): a sharp step's half-maximum crossing,
+        // interpolated linearly between two pixels, would be off by up to 0.1 px.
+        let img = image::imageops::blur(&bar(640, 300, xa, xa + 300.0, end), 0.8);
+        let mut params = DetectorParams::for_strip(300.0, 0.6, 1.0);
+        params.core_half_px = 150.5;
+        assert!(params.stride_px > 1);
+        let truth = [xa + 150.0, end];
+        let fit = refine_tip_from(
+            &img,
+            &params,
+            [truth[0] + 6.0, truth[1] - 3.0],
+            [0.01, 1.0],
+            Capture::coarse(&params),
+        )
+        .expect("fit");
+        assert_abs_diff_eq!(fit.x_px, truth[0], epsilon = 0.05);
+        assert_abs_diff_eq!(fit.y_px, truth[1], epsilon = 0.05);
+        assert!(fit.axis[0].abs() < 1e-3, "{:?}", fit.axis);
+        let fit = Detector::new()
+            .detect(&img, &params, Window::full(&img), [0.0, 1.0], None, None)
+            .expect("coarse to fine");
+        assert_abs_diff_eq!(fit.x_px, truth[0], epsilon = 0.05);
+        assert_abs_diff_eq!(fit.y_px, truth[1], epsilon = 0.05);
+    }
+
+    #[test]
+    fn coarse_level_keeps_the_strip_24_to_48_px_wide() {
+        assert_eq!(coarse_factor(3.0), 1);
+        assert_eq!(coarse_factor(47.9), 1);
+        assert_eq!(coarse_factor(48.0), 2);
+        assert_eq!(coarse_factor(377.0), 8);
+        for w in [48.0, 60.0, 100.0, 377.0, 1000.0] {
+            let k = f64::from(coarse_factor(w));
+            assert!((24.0..48.0).contains(&(w / k)) || k == 64.0, "{w}: {k}");
+        }
+        let img = GrayImage::from_fn(9, 5, |x, y| image::Luma([(x + 10 * y) as u8]));
+        let mut out = GrayImage::new(1, 1);
+        block_mean_into(&img, 2, &mut out);
+        assert_eq!(out.dimensions(), (4, 2));
+        // (0+1+10+11)/4 = 5.5 → 6 (rounded half up).
+        assert_eq!(out.get_pixel(0, 0).0[0], 6);
     }
 
     #[test]
