@@ -1620,7 +1620,7 @@ mod tests {
         assert_eq!(coarse_factor(377.0), 8);
         for w in [48.0, 60.0, 100.0, 377.0, 1000.0] {
             let k = f64::from(coarse_factor(w));
-            assert!((24.0..48.0).contains(&(w / k)) || k == 64.0, "{w}: {k}");
+            assert!((24.0..48.0).contains(&(w / k)), "{w}: {k}");
         }
         let img = GrayImage::from_fn(9, 5, |x, y| image::Luma([(x + 10 * y) as u8]));
         let mut out = GrayImage::new(1, 1);
