@@ -12,7 +12,7 @@ pub enum Error {
         source: ipmc_plant::Error,
     },
     /// A gain or setting that is NaN, infinite or outside its range.
-    #[error("{name} = {value} is invalid: expected {expected}")]
+    #[error("{name} = {} is invalid: expected {expected}", ipmc_plant::Num(*value))]
     InvalidParameter {
         /// The setting, with its unit (`"kp"`, `"ts_s"`, `"gamma1"`…).
         name: &'static str,
@@ -22,7 +22,7 @@ pub enum Error {
         expected: &'static str,
     },
     /// The closed loop diverged: the output left any plausible range.
-    #[error("the closed loop diverged at t = {t_s} s (|y| = {magnitude:e})")]
+    #[error("the closed loop diverged at t = {} s (|y| = {magnitude:e})", ipmc_plant::Num(*t_s))]
     Diverged {
         /// When, in seconds.
         t_s: f64,

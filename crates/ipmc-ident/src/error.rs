@@ -41,7 +41,7 @@ pub enum Error {
         message: String,
     },
     /// A sample is NaN or infinite.
-    #[error("{column}[{index}] is not finite ({value})")]
+    #[error("{column}[{index}] is not finite ({})", ipmc_plant::Num(*value))]
     NonFiniteSample {
         /// `"u"`, `"y"` or `"t_s"`.
         column: &'static str,
@@ -93,7 +93,7 @@ pub enum Error {
         reason: &'static str,
     },
     /// A scalar setting outside its allowed range.
-    #[error("{name} = {value} is invalid: expected {expected}")]
+    #[error("{name} = {} is invalid: expected {expected}", ipmc_plant::Num(*value))]
     InvalidParameter {
         /// The setting, with its unit.
         name: &'static str,

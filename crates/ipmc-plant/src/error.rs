@@ -14,7 +14,7 @@ pub enum Error {
         what: &'static str,
     },
     /// A value that must be finite was NaN or infinite.
-    #[error("{what}[{index}] is not finite ({value})")]
+    #[error("{what}[{index}] is not finite ({})", crate::Num(*value))]
     NonFinite {
         /// What held the value, e.g. `"numerator"`.
         what: &'static str,
@@ -37,13 +37,13 @@ pub enum Error {
         den_degree: usize,
     },
     /// A sample period that is not strictly positive and finite.
-    #[error("sample period ts_s must be finite and > 0, got {ts_s}")]
+    #[error("sample period ts_s must be finite and > 0, got {}", crate::Num(*ts_s))]
     InvalidSamplePeriod {
         /// The offending sample period in seconds.
         ts_s: f64,
     },
     /// Two systems with different sample periods were combined.
-    #[error("sample periods differ: {left_s} s and {right_s} s")]
+    #[error("sample periods differ: {} s and {} s", crate::Num(*left_s), crate::Num(*right_s))]
     SamplePeriodMismatch {
         /// Sample period of the left operand in seconds.
         left_s: f64,
@@ -51,7 +51,7 @@ pub enum Error {
         right_s: f64,
     },
     /// A scalar parameter outside its allowed range.
-    #[error("{name} = {value} is invalid: expected {expected}")]
+    #[error("{name} = {} is invalid: expected {expected}", crate::Num(*value))]
     InvalidParameter {
         /// Name of the parameter, with its unit, e.g. `"frequency_hz"`.
         name: &'static str,

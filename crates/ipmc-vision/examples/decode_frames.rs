@@ -21,6 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let options = match args.next() {
         Some(n) => SourceOptions {
             decode_threads: n.parse()?,
+            ..SourceOptions::default()
         },
         None => SourceOptions::default(),
     };

@@ -17,7 +17,7 @@ pub enum Error {
         source: ipmc_plant::Error,
     },
     /// A scalar setting outside its allowed range.
-    #[error("{name} = {value} is invalid: expected {expected}")]
+    #[error("{name} = {} is invalid: expected {expected}", ipmc_plant::Num(*value))]
     InvalidParameter {
         /// Name of the setting, with its unit, e.g. `"region_px"`.
         name: &'static str,
@@ -57,6 +57,26 @@ pub enum Error {
         path: PathBuf,
         /// What the decoder reported.
         message: String,
+    },
+    /// Frames too large for the memory budget ([`crate::source::SourceOptions`]): refused before
+    /// their buffers are allocated.
+    #[error(
+        "{}: {width}x{height} px frames need {} MB of frame buffers, over the memory budget of {} MB (raise it with --memory-budget-mb, or use fewer --decode-threads)",
+        path.display(),
+        needed_bytes.div_ceil(1 << 20),
+        budget_bytes / (1 << 20)
+    )]
+    MemoryBudget {
+        /// The frame file or the stream.
+        path: PathBuf,
+        /// Width of the frames (px).
+        width: u32,
+        /// Height of the frames (px).
+        height: u32,
+        /// Bytes the frame buffers would take.
+        needed_bytes: u64,
+        /// The budget (bytes).
+        budget_bytes: u64,
     },
     /// A frame whose size differs from the first frame's.
     #[error(
@@ -159,15 +179,7 @@ pub(crate) fn save_json_atomic(
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, text + "\n")
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io_error(path, &e)
-        })
+    crate::atomic::write_atomic(path, (text + "\n").as_bytes())
 }
 
 #[cfg(test)]
@@ -188,7 +200,12 @@ mod tests {
         let sub = dir.join("sub");
         std::fs::create_dir_all(&sub).expect("sub");
         assert!(save_json_atomic(&sub, &[4]).is_err());
-        assert!(sub.is_dir() && !dir.join("sub.tmp").exists());
+        assert!(sub.is_dir());
+        assert_eq!(
+            std::fs::read_dir(&dir).expect("ls").count(),
+            2,
+            "no temporary file left"
+        );
         std::fs::remove_dir_all(&dir).expect("clean");
     }
 }

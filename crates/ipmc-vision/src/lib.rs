@@ -88,6 +88,7 @@ pub use ipmc_plant;
 mod error;
 mod moments;
 
+pub mod atomic;
 pub mod calib;
 pub mod detect;
 pub mod evidence;

@@ -155,7 +155,7 @@ impl Signals {
             path: path.to_path_buf(),
             message: e.to_string(),
         };
-        let file = std::fs::File::create(path).map_err(|e| io_error(path, &e))?;
+        let file = crate::atomic::AtomicFile::create(path)?;
         // Serialising the struct writes the header from its field names.
         let mut writer = csv::Writer::from_writer(file);
         if self.is_empty() {
@@ -164,7 +164,10 @@ impl Signals {
         for row in self.rows() {
             writer.serialize(row).map_err(io)?;
         }
-        writer.flush().map_err(|e| io_error(path, &e))
+        writer
+            .into_inner()
+            .map_err(|e| io_error(path, e.error()))?
+            .commit()
     }
 
     /// Number of rows.

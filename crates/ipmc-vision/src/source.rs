@@ -153,12 +153,32 @@ pub struct SourceOptions {
     /// thread ahead (for any value ≥ 2). 1 does everything on the calling thread. Default
     /// [`default_decode_threads`].
     pub decode_threads: usize,
+    /// Memory the frame buffers may take (bytes), ≥ 1: a source whose frames would need more
+    /// ([`frame_memory_bytes`]: the decoding threads' buffers and the caller's) is refused with
+    /// [`Error::MemoryBudget`] before any of them is allocated, and no single image is decoded
+    /// into more than this. Default [`DEFAULT_MEMORY_BUDGET_BYTES`].
+    pub memory_budget_bytes: u64,
+}
+
+/// The default [`SourceOptions::memory_budget_bytes`]: 1 GiB (a 1080p sequence needs 20 MB
+/// with two decoding threads, an 8192² one 512 MB).
+pub const DEFAULT_MEMORY_BUDGET_BYTES: u64 = 1 << 30;
+
+/// Frame buffers of `width` × `height` px a source with `decode_threads` threads and its
+/// caller hold at once (bytes): two per decoding thread (one ready, one being decoded) and
+/// four for the caller (the frame read, the tracker's and the learner's working images).
+pub fn frame_memory_bytes(width: u32, height: u32, decode_threads: usize) -> u64 {
+    let buffers = 2 * decode_threads.max(1) as u64 + 4;
+    u64::from(width)
+        .saturating_mul(u64::from(height))
+        .saturating_mul(buffers)
 }
 
 impl Default for SourceOptions {
     fn default() -> Self {
         Self {
             decode_threads: default_decode_threads(),
+            memory_budget_bytes: DEFAULT_MEMORY_BUDGET_BYTES,
         }
     }
 }
@@ -167,14 +187,40 @@ impl SourceOptions {
     /// Checks the settings.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] naming `decode_threads` when it is 0.
+    /// [`Error::InvalidParameter`] naming `decode_threads` when it is 0, or
+    /// `memory_budget_bytes` when it is 0.
     pub fn validate(&self) -> Result<()> {
         check_param(
             "decode_threads",
             self.decode_threads as f64,
             "at least 1 thread",
             |n| n >= 1.0,
+        )?;
+        check_param(
+            "memory_budget_bytes",
+            self.memory_budget_bytes as f64,
+            "at least 1 byte",
+            |n| n >= 1.0,
         )
+    }
+
+    /// `Err(MemoryBudget)` naming `path` when frames of `width` × `height` px would need more
+    /// than [`SourceOptions::memory_budget_bytes`] ([`frame_memory_bytes`]).
+    ///
+    /// # Errors
+    /// [`Error::MemoryBudget`].
+    pub fn check_budget(&self, path: &Path, width: u32, height: u32) -> Result<()> {
+        let needed = frame_memory_bytes(width, height, self.decode_threads);
+        if needed > self.memory_budget_bytes {
+            return Err(Error::MemoryBudget {
+                path: path.to_path_buf(),
+                width,
+                height,
+                needed_bytes: needed,
+                budget_bytes: self.memory_budget_bytes,
+            });
+        }
+        Ok(())
     }
 }
 
@@ -186,6 +232,18 @@ pub fn default_decode_threads() -> usize {
 /// Largest decoded image accepted (bytes, all channels and bit depths): `image`'s own default
 /// allocation limit, so a corrupt header cannot make us allocate gigabytes.
 const MAX_DECODED_BYTES: u64 = 512 << 20;
+
+/// What an image file may decode to: the size of the sequence's frames once known (a file
+/// of another size is refused before it is decoded), and a cap on the decoded bytes.
+#[derive(Debug, Clone, Copy)]
+struct DecodeLimit {
+    /// The sequence's frame size (px), once the first frame is decoded.
+    size: Option<(u32, u32)>,
+    /// Largest decoded image (bytes, all channels and bit depths).
+    max_bytes: u64,
+    /// The budget the source was opened with, for the messages.
+    budget: SourceOptions,
+}
 
 /// The frames of a directory of image files, in natural order of their file names.
 ///
@@ -215,6 +273,8 @@ pub struct ImageSequence {
     /// The first frame, decoded at open to learn the size and handed out by the first read.
     first: Option<GrayImage>,
     decode_threads: usize,
+    /// What each file may decode to.
+    limit: DecodeLimit,
     /// Buffers for decoding on the calling thread.
     scratch: DecodeScratch,
     /// The threads decoding ahead, from the first read on (N ≥ 2).
@@ -275,7 +335,12 @@ impl ImageSequence {
         files.sort_by(|a, b| natural_cmp(&file_name(a), &file_name(b)));
         let mut scratch = DecodeScratch::default();
         let mut first = GrayImage::new(0, 0);
-        decode_gray_into(&files[0], 0, &mut first, &mut scratch)?;
+        let first_limit = DecodeLimit {
+            size: None,
+            max_bytes: MAX_DECODED_BYTES.min(options.memory_budget_bytes),
+            budget: *options,
+        };
+        decode_gray_into(&files[0], 0, &mut first, &mut scratch, first_limit)?;
         let (width, height) = first.dimensions();
         if width == 0 || height == 0 {
             return Err(Error::ImageTooSmall {
@@ -284,6 +349,7 @@ impl ImageSequence {
                 height,
             });
         }
+        options.check_budget(dir, width, height)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             files: files.into(),
@@ -292,6 +358,10 @@ impl ImageSequence {
             next: 0,
             first: Some(first),
             decode_threads: options.decode_threads,
+            limit: DecodeLimit {
+                size: Some((width, height)),
+                ..first_limit
+            },
             scratch,
             prefetch: None,
         })
@@ -311,15 +381,27 @@ impl ImageSequence {
     /// when there are any.
     fn decode_next(&mut self, index: usize, frame: &mut GrayImage) -> Result<()> {
         if self.decode_threads < 2 {
-            return decode_gray_into(&self.files[index], index, frame, &mut self.scratch);
+            return decode_gray_into(
+                &self.files[index],
+                index,
+                frame,
+                &mut self.scratch,
+                self.limit,
+            );
         }
         let prefetch = match &mut self.prefetch {
             Some(p) => p,
-            None => match Prefetch::start(&self.files, index, self.decode_threads) {
+            None => match Prefetch::start(&self.files, index, self.decode_threads, self.limit) {
                 Some(p) => self.prefetch.insert(p),
                 // No thread could be started: decode here.
                 None => {
-                    return decode_gray_into(&self.files[index], index, frame, &mut self.scratch);
+                    return decode_gray_into(
+                        &self.files[index],
+                        index,
+                        frame,
+                        &mut self.scratch,
+                        self.limit,
+                    );
                 }
             },
         };
@@ -365,7 +447,8 @@ impl FrameSource for ImageSequence {
                 // Moved, not copied; start the decoding threads on the frames after it.
                 *frame = first;
                 if self.decode_threads >= 2 && self.files.len() > 1 && self.prefetch.is_none() {
-                    self.prefetch = Prefetch::start(&self.files, 1, self.decode_threads);
+                    self.prefetch =
+                        Prefetch::start(&self.files, 1, self.decode_threads, self.limit);
                 }
                 Ok(())
             }
@@ -413,6 +496,7 @@ fn decode_gray_into(
     index: usize,
     frame: &mut GrayImage,
     scratch: &mut DecodeScratch,
+    limit: DecodeLimit,
 ) -> Result<()> {
     let bad = |message: String| Error::Decode {
         path: path.to_path_buf(),
@@ -428,8 +512,29 @@ fn decode_gray_into(
         .map_err(|e| io_error(path, &e))?;
     let decoder = reader.into_decoder().map_err(|e| bad(e.to_string()))?;
     let (w, h) = decoder.dimensions();
+    if let Some((width, height)) = limit.size
+        && (w, h) != (width, height)
+    {
+        // Refused before decoding: a huge odd frame costs no memory.
+        return Err(Error::FrameSize {
+            path: path.to_path_buf(),
+            width,
+            height,
+            found_width: w,
+            found_height: h,
+        });
+    }
     let total = decoder.total_bytes();
-    if total > MAX_DECODED_BYTES {
+    if total > limit.max_bytes {
+        if limit.max_bytes < MAX_DECODED_BYTES {
+            return Err(Error::MemoryBudget {
+                path: path.to_path_buf(),
+                width: w,
+                height: h,
+                needed_bytes: total,
+                budget_bytes: limit.budget.memory_budget_bytes,
+            });
+        }
         return Err(bad(format!("a {w}x{h} px image is too large to decode")));
     }
     let (pixels, total) = (w as usize * h as usize, total as usize);
@@ -479,7 +584,12 @@ struct Prefetch {
 impl Prefetch {
     /// Starts `threads` threads (fewer when fewer frames remain) decoding `files[start..]`;
     /// `None` when the system would not start them.
-    fn start(files: &Arc<[PathBuf]>, start: usize, threads: usize) -> Option<Self> {
+    fn start(
+        files: &Arc<[PathBuf]>,
+        start: usize,
+        threads: usize,
+        limit: DecodeLimit,
+    ) -> Option<Self> {
         let n = threads.min(files.len().saturating_sub(start)).max(1);
         let mut producers = Vec::with_capacity(n);
         for k in 0..n {
@@ -490,7 +600,8 @@ impl Prefetch {
                 let Some(index) = indices.next() else {
                     return Ok(None);
                 };
-                decode_gray_into(&files[index], index, frame, &mut scratch).map(|()| Some(index))
+                decode_gray_into(&files[index], index, frame, &mut scratch, limit)
+                    .map(|()| Some(index))
             });
             // Dropping `producers` stops the threads already started.
             producers.push(producer.ok()?);
@@ -829,6 +940,7 @@ impl Y4mSource {
         if w.checked_mul(h).is_none_or(|px| px > Y4M_MAX_PIXELS) {
             return Err(bad(format!("frame size {width}x{height} px is too large")));
         }
+        options.check_budget(&name, width, height)?;
         let (luma_bytes, rest_bytes) = colourspace.plane_bytes(w, h);
         let scratch_len = if colourspace == Y4mColourspace::Mono16 {
             luma_bytes
@@ -1541,6 +1653,7 @@ mod tests {
             &dir.0,
             &SourceOptions {
                 decode_threads: threads,
+                ..SourceOptions::default()
             },
         )
         .unwrap()
@@ -1562,7 +1675,13 @@ mod tests {
             assert_eq!(seq.read_next_into(&mut GrayImage::new(0, 0)).unwrap(), None);
         }
         assert!(matches!(
-            ImageSequence::open_with(&dir.0, &SourceOptions { decode_threads: 0 }),
+            ImageSequence::open_with(
+                &dir.0,
+                &SourceOptions {
+                    decode_threads: 0,
+                    ..SourceOptions::default()
+                }
+            ),
             Err(Error::InvalidParameter {
                 name: "decode_threads",
                 ..
@@ -1580,7 +1699,18 @@ mod tests {
         deep.save(dir.join("deep.png")).unwrap();
         let mut frame = GrayImage::new(0, 0);
         let mut scratch = DecodeScratch::default();
-        decode_gray_into(&dir.join("deep.png"), 0, &mut frame, &mut scratch).unwrap();
+        decode_gray_into(
+            &dir.join("deep.png"),
+            0,
+            &mut frame,
+            &mut scratch,
+            DecodeLimit {
+                size: None,
+                max_bytes: MAX_DECODED_BYTES,
+                budget: SourceOptions::default(),
+            },
+        )
+        .unwrap();
         let via_image = image::DynamicImage::ImageLuma16(deep).into_luma8();
         assert!(frame == via_image);
     }
@@ -1660,7 +1790,10 @@ mod tests {
         let (done_tx, done_rx) = std::sync::mpsc::channel();
         let dir_path = dir.0.clone();
         std::thread::spawn(move || {
-            let options = SourceOptions { decode_threads: 4 };
+            let options = SourceOptions {
+                decode_threads: 4,
+                ..SourceOptions::default()
+            };
             // Dropped before reading, after the first frame (the threads fill their slots
             // and wait), and in the middle.
             for reads in [0, 1, 2, 9] {
@@ -1712,7 +1845,10 @@ mod tests {
         Y4mSource::from_reader_with(
             Cursor::new(bytes),
             "clip.y4m",
-            &SourceOptions { decode_threads },
+            &SourceOptions {
+                decode_threads,
+                ..SourceOptions::default()
+            },
         )
     }
 
@@ -1935,7 +2071,10 @@ mod tests {
         let (done_tx, done_rx) = std::sync::mpsc::channel();
         let (_never_tx, never_rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
-            let options = SourceOptions { decode_threads: 2 };
+            let options = SourceOptions {
+                decode_threads: 2,
+                ..SourceOptions::default()
+            };
             for reads in [0, 1, 3] {
                 let mut src = Y4mSource::open_with(&clip, &options).unwrap();
                 let mut frame = GrayImage::new(0, 0);

@@ -488,7 +488,84 @@ impl Calibration {
                 "no views: view 0 defines the measurement plane".into(),
             ));
         }
+        cal.check_geometry().map_err(decode)?;
         Ok(cal)
+    }
+
+    /// Whether the calibration describes a camera that can measure in view 0's plane: every
+    /// number of moderate size (|v| ≤ 1e9, so products cannot overflow), every view's board
+    /// in front of the camera, view 0's plane not seen edge-on (its normal within 85° of the
+    /// optical axis), and the image centre and corners landing on that plane at a finite,
+    /// positive scale.
+    fn check_geometry(&self) -> std::result::Result<(), String> {
+        const MAX_MAGNITUDE: f64 = 1e9;
+        let cam = &self.camera;
+        let camera = [cam.fx, cam.fy, cam.cx, cam.cy, cam.k1, cam.k2, cam.k3, cam.p1, cam.p2];
+        if let Some(v) = camera.iter().find(|v| v.abs() > MAX_MAGNITUDE) {
+            return Err(format!(
+                "invalid camera: parameter {v} is beyond ±{MAX_MAGNITUDE:e}"
+            ));
+        }
+        if self.image_width == 0 || self.image_height == 0 {
+            return Err(format!(
+                "invalid image size {}x{} px",
+                self.image_width, self.image_height
+            ));
+        }
+        for (i, pose) in self.views.iter().enumerate() {
+            let values = pose.rotation.iter().chain(&pose.translation_mm);
+            if let Some(v) = values
+                .clone()
+                .find(|v| !v.is_finite() || v.abs() > MAX_MAGNITUDE)
+            {
+                return Err(format!(
+                    "view {i}: pose entry {v} is not a finite number within ±{MAX_MAGNITUDE:e}"
+                ));
+            }
+            // The board's origin in the camera frame must lie in front of the camera.
+            if !(pose.translation_mm[2] > 0.0) {
+                return Err(format!(
+                    "view {i}: the board lies behind or beside the camera (its origin at z = {} mm; \
+                     expected z > 0)",
+                    pose.translation_mm[2]
+                ));
+            }
+        }
+        let pose = self.views[0];
+        let r = pose.rotation_matrix();
+        // The plane's normal in the camera frame, against the optical axis.
+        let normal_z = r.matrix()[(2, 2)];
+        let min_cos = 5f64.to_radians().sin();
+        if !(normal_z.abs() >= min_cos) {
+            return Err(format!(
+                "view 0: the board plane is seen edge-on (its normal {:.1}° from the optical \
+                 axis; at most 85° measures)",
+                normal_z.abs().min(1.0).acos().to_degrees()
+            ));
+        }
+        let t = nalgebra::Vector3::from(pose.translation_mm);
+        let distance = (r.matrix().column(2).dot(&t)).abs();
+        if !(distance > 1e-6 * t.norm().max(1.0)) {
+            return Err(
+                "view 0: the camera lies in the board's plane (it cannot see the plane)".into(),
+            );
+        }
+        let (w, h) = (
+            f64::from(self.image_width) - 1.0,
+            f64::from(self.image_height) - 1.0,
+        );
+        for px in [[cam.cx, cam.cy], [0.0, 0.0], [w, 0.0], [0.0, h], [w, h]] {
+            let p = self.plane_mm(px);
+            let scale = self.mm_per_px_at(px);
+            if !(p.iter().all(|v| v.is_finite()) && scale.is_finite() && scale > 0.0) {
+                return Err(format!(
+                    "view 0: pixel ({:.1}, {:.1}) does not land on the board plane in front of \
+                     the camera (the camera looks past or behind the plane)",
+                    px[0], px[1]
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The point (mm, board frame x and y) on the board plane of view 0 seen at pixel `px`:

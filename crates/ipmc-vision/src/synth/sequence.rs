@@ -281,8 +281,8 @@ where
 /// [`Error::Io`] naming `path` if it cannot be created or written.
 pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> {
     let path = path.as_ref();
-    let file = std::fs::File::create(path).map_err(|e| io_error(path, &e))?;
-    let mut w = csv::Writer::from_writer(std::io::BufWriter::new(file));
+    let file = crate::atomic::AtomicFile::create(path)?;
+    let mut w = csv::Writer::from_writer(file);
     let to_io = |e: csv::Error| match e.into_kind() {
         csv::ErrorKind::Io(io) => io_error(path, &io),
         other => Error::Io {
@@ -302,7 +302,9 @@ pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> 
         ])
         .map_err(to_io)?;
     }
-    w.flush().map_err(|e| io_error(path, &e))
+    w.into_inner()
+        .map_err(|e| io_error(path, e.error()))?
+        .commit()
 }
 
 /// Reads a ground-truth CSV written by [`write_truth_csv`].
