@@ -8,7 +8,18 @@ use ipmc::figure::{Figure, Panel, Series};
 use ipmc::plant::signals::Signal;
 use ipmc::plant::{IpmcModel, TransferFunction, model};
 
-use crate::{CliError, ModelKind, finite_or_null, open_out, parse_coefficients};
+use ipmc::plant::Num;
+
+use crate::{
+    CliError, ModelKind, check_out_path, finite_or_null, open_out, parse_coefficients,
+    refuse_json_with_stdout,
+};
+
+/// Most cells (setpoints × bands) of a hold map: each is a search over linear programs.
+const MAX_MAP_CELLS: usize = 2000;
+
+/// Longest horizon searched, in samples of the bound's program.
+const MAX_HORIZON_SAMPLES: f64 = 1e6;
 
 /// The plant flags shared by both subcommands.
 #[derive(Debug, clap::Args)]
@@ -42,6 +53,16 @@ pub(crate) struct PlantChoice {
 
 impl PlantChoice {
     fn plant(&self) -> Result<TransferFunction, CliError> {
+        let n = (self.horizon / self.ts).round();
+        if self.ts.is_finite() && self.ts > 0.0 && n > MAX_HORIZON_SAMPLES {
+            return Err(CliError(format!(
+                "--horizon {} s at --ts {} is {} samples, over the limit of {}",
+                Num(self.horizon),
+                Num(self.ts),
+                Num(n),
+                Num(MAX_HORIZON_SAMPLES)
+            )));
+        }
         Ok(match (&self.num, &self.den) {
             (Some(num), Some(den)) => TransferFunction::new(
                 parse_coefficients("--num", num)?,
@@ -136,6 +157,10 @@ fn setpoint(spec: &str, settle_s: f64) -> Result<f64, CliError> {
 }
 
 pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
+    refuse_json_with_stdout(args.json, args.out.as_deref())?;
+    if let Some(path) = &args.out {
+        check_out_path("--out", path)?;
+    }
     let plant = args.plant.plant()?;
     let r = setpoint(&args.reference, args.plant.settle)?;
     let problem = args.plant.problem(plant, r, args.band)?;
@@ -166,11 +191,13 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
         let mut w = open_out(path)?;
         let err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
         writeln!(w, "t_s,u_v,y_mm").map_err(err)?;
+        crate::check_all_finite("y_mm", &b.y_mm, "the bound's program failed numerically")?;
+        crate::check_all_finite("u_v", &b.u, "the bound's program failed numerically")?;
         for (i, y) in b.y_mm.iter().enumerate() {
-            let u = b.u.get(i).map_or(String::new(), |u| u.to_string());
-            writeln!(w, "{},{u},{y}", i as f64 * ts).map_err(err)?;
+            let u = b.u.get(i).map_or(String::new(), |u| Num(*u).to_string());
+            writeln!(w, "{},{u},{}", Num(i as f64 * ts), Num(*y)).map_err(err)?;
         }
-        w.flush().map_err(err)?;
+        w.finish()?;
     }
     if args.json {
         println!(
@@ -201,12 +228,24 @@ fn parse_range(text: &str) -> Result<Vec<f64>, CliError> {
             "--setpoints {text}: expected from:to:step"
         )));
     };
+    if !(from.is_finite() && to.is_finite() && step.is_finite()) {
+        return Err(CliError(format!(
+            "--setpoints {text}: expected finite numbers"
+        )));
+    }
     if !(step > 0.0 && to >= from) {
         return Err(CliError(format!(
             "--setpoints {text}: expected from ≤ to and a step > 0"
         )));
     }
-    let n = ((to - from) / step + 1e-9).floor() as usize;
+    let n = ((to - from) / step + 1e-9).floor();
+    if n + 1.0 > MAX_MAP_CELLS as f64 {
+        return Err(CliError(format!(
+            "--setpoints {text}: {} setpoints, over the limit of {MAX_MAP_CELLS}",
+            Num(n + 1.0)
+        )));
+    }
+    let n = n as usize;
     Ok((0..=n).map(|i| from + step * i as f64).collect())
 }
 
@@ -215,9 +254,26 @@ fn parse_coefficients_sep(flag: &str, text: &str, sep: char) -> Result<Vec<f64>,
 }
 
 pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
+    refuse_json_with_stdout(args.json, args.out.as_deref())?;
+    // Every output checked before the work, all written at its end.
+    if let Some(path) = &args.out {
+        check_out_path("--out", path)?;
+    }
+    if let Some(stem) = &args.plot {
+        check_out_path("--plot", &stem.with_extension("png"))?;
+    }
     let plant = args.plant.plant()?;
     let setpoints = parse_range(&args.setpoints)?;
     let bands = parse_coefficients("--bands", &args.bands)?;
+    if bands.len() * setpoints.len() > MAX_MAP_CELLS {
+        return Err(CliError(format!(
+            "--setpoints {} × --bands {}: {} cells, over the limit of {MAX_MAP_CELLS}",
+            args.setpoints,
+            args.bands,
+            bands.len() * setpoints.len()
+        )));
+    }
+    let bar = crate::progress_bar((bands.len() * setpoints.len()) as u64, "hold-map");
     let started = std::time::Instant::now();
     let mut table: Vec<(f64, f64, Option<f64>, bool)> = Vec::new();
     let pid = args
@@ -294,12 +350,17 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             }
             achieved.push(cells);
             table.push((r, band, b.bound_s, b.held_to_horizon));
+            bar.inc(1);
         }
-        eprintln!(
-            "ipmc hold-map: ±{band} % done ({:.1} s)",
-            started.elapsed().as_secs_f64()
-        );
+        bar.suspend(|| {
+            eprintln!(
+                "ipmc hold-map: ±{band} % done ({:.1} s)",
+                started.elapsed().as_secs_f64()
+            );
+        });
     }
+    bar.finish_and_clear();
+    let mut pending_table = None;
     if let Some(path) = &args.out {
         let mut w = open_out(path)?;
         let err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
@@ -309,11 +370,20 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
         )
         .map_err(err)?;
         for ((r, band, t, h), a) in table.iter().zip(&achieved) {
-            let t = t.map_or(String::new(), |t| t.to_string());
-            let c = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
-            writeln!(w, "{r},{band},{t},{h},{},{},{}", c(a[0]), c(a[1]), c(a[2])).map_err(err)?;
+            let t = t.map_or(String::new(), |t| Num(t).to_string());
+            let c = |v: Option<f64>| v.map_or(String::new(), |v| Num(v).to_string());
+            writeln!(
+                w,
+                "{},{},{t},{h},{},{},{}",
+                Num(*r),
+                Num(*band),
+                c(a[0]),
+                c(a[1]),
+                c(a[2])
+            )
+            .map_err(err)?;
         }
-        w.flush().map_err(err)?;
+        pending_table = Some(w);
     }
     if !args.json && args.out.is_none() {
         // A human table on stderr: rows setpoints, columns bands.
@@ -364,13 +434,40 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
         .panel(panel);
         let png = stem.with_extension("png");
         let svg = stem.with_extension("svg");
-        fig.write_png(&png).map_err(|e| CliError(e.to_string()))?;
-        fig.write_svg(&svg).map_err(|e| CliError(e.to_string()))?;
+        // Drawn beside their targets, renamed into place with the table once all are drawn.
+        let tmp = |p: &std::path::Path, ext: &str| {
+            let name = p
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+            p.with_file_name(format!(".{name}.{}.tmp.{ext}", std::process::id()))
+        };
+        let (png_tmp, svg_tmp) = (tmp(&png, "png"), tmp(&svg, "svg"));
+        let drawn = fig
+            .write_png(&png_tmp)
+            .and_then(|()| fig.write_svg(&svg_tmp))
+            .map_err(|e| CliError(e.to_string()))
+            .and_then(|()| match pending_table.take() {
+                Some(w) => w.finish(),
+                None => Ok(()),
+            })
+            .and_then(|()| {
+                std::fs::rename(&png_tmp, &png)
+                    .and_then(|()| std::fs::rename(&svg_tmp, &svg))
+                    .map_err(|e| CliError(format!("{}: {e}", png.display())))
+            });
+        if let Err(e) = drawn {
+            let _ = std::fs::remove_file(&png_tmp);
+            let _ = std::fs::remove_file(&svg_tmp);
+            return Err(e);
+        }
         eprintln!(
             "ipmc hold-map: drew {} and {}",
             png.display(),
             svg.display()
         );
+    }
+    if let Some(w) = pending_table {
+        w.finish()?;
     }
     if args.json {
         let rows: Vec<serde_json::Value> = table

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, pid::Pid};
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
-use ipmc::plant::{self, DiscreteSystem, IpmcModel, Saturation, model, signals::Signal};
+use ipmc::plant::{self, DiscreteSystem, IpmcModel, Num, Saturation, model, signals::Signal};
 
 mod hold;
 mod vision;
@@ -26,31 +26,41 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Simulate an IPMC plant model in open loop and write `t_s,u_v,y` as CSV.
+    #[command(allow_negative_numbers = true)]
     Plant(PlantArgs),
     /// Identify a discrete transfer function from a recording (CSV `t_s,u,y`) by minimising
     /// the simulated output MSE (the paper's eq. 1), and optionally reduce its order.
+    #[command(allow_negative_numbers = true)]
     Identify(IdentifyArgs),
     /// Simulate a closed loop (the paper's PID) on an IPMC plant, write `t_s,r,y,e,u` as CSV
     /// and report the hold time.
+    #[command(allow_negative_numbers = true)]
     Simulate(SimulateArgs),
     /// Tune the PID gains or the MRAC adaptation gains by the Taguchi method on a closed-loop
     /// simulation, and print the chosen gains, the cost and the S/N table.
+    #[command(allow_negative_numbers = true)]
     Tune(TuneArgs),
     /// Track the strip's free end in camera frames (images or Y4M video) and write
     /// `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality` as CSV.
+    #[command(allow_negative_numbers = true)]
     Track(vision::TrackArgs),
     /// Render a synthetic camera sequence of a driven strip: `frames/`, `signals.csv`,
     /// `truth.csv`.
+    #[command(allow_negative_numbers = true)]
     Render(vision::RenderArgs),
     /// Calibrate the camera from checkerboard images (Zhang's method with distortion).
+    #[command(allow_negative_numbers = true)]
     Calibrate(vision::CalibrateArgs),
     /// The hold-time bound: the longest any controller can keep a setpoint within a band under
     /// the drive limit (a linear program per horizon); `bound_s` null when it cannot be held.
+    #[command(allow_negative_numbers = true)]
     HoldBound(hold::HoldBoundArgs),
     /// The bound over setpoints and bands: which positions can be held for how long.
+    #[command(allow_negative_numbers = true)]
     HoldMap(hold::HoldMapArgs),
     /// Reproduce the paper end to end: identification, the control simulations, the camera,
     /// the virtual experiment; writes REPORT.md, figures (PNG, SVG) and their data (CSV).
+    #[command(allow_negative_numbers = true)]
     Reproduce(ReproduceArgs),
 }
 
@@ -361,31 +371,50 @@ fn run_plant(args: &PlantArgs) -> Result<(), CliError> {
             b.build()?.discretize(args.ts)?
         }
     };
+    refuse_json_with_stdout(args.json, Some(&args.out))?;
+    check_out_path("--out", &args.out)?;
     let signal: Signal = args.input.parse()?;
+    check_samples(args.duration, args.ts)?;
     let u = signal.sample(args.ts, args.duration)?;
     let sat = match args.limit {
         Some(l) => Saturation::symmetric(l)?,
         None => Saturation::none(),
     };
-    if args.json && args.out == Path::new("-") {
-        return Err(CliError(
-            "--json and --out - both want stdout: write the CSV to a file".into(),
-        ));
-    }
     let mut sim = tf.simulator();
-    let mut writer = open_out(&args.out)?;
-    let io_err = |e: std::io::Error| CliError(format!("{}: {e}", args.out.display()));
-    writeln!(writer, "t_s,u_v,y").map_err(io_err)?;
     let (mut y_min, mut y_max, mut y_last) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+    let mut rows = Vec::with_capacity(u.len());
     for (n, &un) in u.iter().enumerate() {
         let uv = sat.apply(un);
         let y = sim.step(uv);
+        if !(uv.is_finite() && y.is_finite()) {
+            return Err(CliError(format!(
+                "--input {}: at t = {} s the drive is {} V and the output {}: not finite \
+                 (the input or the model overflows)",
+                args.input,
+                Num(n as f64 * args.ts),
+                Num(uv),
+                Num(y)
+            )));
+        }
         y_min = y_min.min(y);
         y_max = y_max.max(y);
         y_last = y;
-        writeln!(writer, "{},{},{}", n as f64 * args.ts, uv, y).map_err(io_err)?;
+        rows.push((uv, y));
     }
-    writer.flush().map_err(io_err)?;
+    let mut writer = open_out(&args.out)?;
+    let io_err = |e: std::io::Error| CliError(format!("{}: {e}", args.out.display()));
+    writeln!(writer, "t_s,u_v,y").map_err(io_err)?;
+    for (n, (uv, y)) in rows.iter().enumerate() {
+        writeln!(
+            writer,
+            "{},{},{}",
+            Num(n as f64 * args.ts),
+            Num(*uv),
+            Num(*y)
+        )
+        .map_err(io_err)?;
+    }
+    writer.finish()?;
     eprintln!(
         "ipmc plant: {} samples at ts = {} s written to {}",
         u.len(),
@@ -417,13 +446,169 @@ pub(crate) fn finite_or_null(v: f64) -> serde_json::Value {
     }
 }
 
-pub(crate) fn open_out(path: &Path) -> Result<Box<dyn Write>, CliError> {
-    if path == Path::new("-") {
-        return Ok(Box::new(std::io::BufWriter::new(std::io::stdout().lock())));
+/// An output: standard output, or a file written beside its target and renamed over it by
+/// [`Out::finish`] (dropped unfinished, on an error, it leaves the target as it was).
+pub(crate) enum Out {
+    Stdout(std::io::BufWriter<std::io::StdoutLock<'static>>),
+    File(ipmc::vision::atomic::AtomicFile),
+}
+
+impl Write for Out {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Out::Stdout(w) => w.write(buf),
+            Out::File(f) => f.write(buf),
+        }
     }
-    let file = std::fs::File::create(path)
-        .map_err(|e| CliError(format!("cannot create {}: {e}", path.display())))?;
-    Ok(Box::new(std::io::BufWriter::new(file)))
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self {
+            Out::Stdout(w) => w.flush(),
+            Out::File(f) => f.flush(),
+        }
+    }
+}
+
+impl Out {
+    /// Flushes standard output, or renames the finished file into place.
+    pub(crate) fn finish(self) -> Result<(), CliError> {
+        match self {
+            Out::Stdout(mut w) => w
+                .flush()
+                .map_err(|e| CliError(format!("standard output: {e}"))),
+            Out::File(f) => f.commit().map_err(CliError::from),
+        }
+    }
+}
+
+/// Opens `path` (`-`: standard output) for writing; a file appears only on [`Out::finish`].
+pub(crate) fn open_out(path: &Path) -> Result<Out, CliError> {
+    if path == Path::new("-") {
+        return Ok(Out::Stdout(std::io::BufWriter::new(
+            std::io::stdout().lock(),
+        )));
+    }
+    Ok(Out::File(ipmc::vision::atomic::AtomicFile::create(path)?))
+}
+
+/// Checks, before any work, that `path` (`-` passes) can be written as a file: its directory
+/// exists and it is not a directory itself.
+pub(crate) fn check_out_path(flag: &str, path: &Path) -> Result<(), CliError> {
+    if path == Path::new("-") {
+        return Ok(());
+    }
+    if path.is_dir() {
+        return Err(CliError(format!(
+            "{flag} {}: is a directory, not a file",
+            path.display()
+        )));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(CliError(format!(
+            "{flag} {}: directory {} does not exist",
+            path.display(),
+            dir.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Whether `a` and `b` are the same existing file (the same device and inode; canonical paths
+/// where inodes are not available).
+pub(crate) fn same_file(a: &Path, b: &Path) -> bool {
+    let (Ok(ma), Ok(mb)) = (std::fs::metadata(a), std::fs::metadata(b)) else {
+        return false;
+    };
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let _ = (&ma, &mb);
+        ma.dev() == mb.dev() && ma.ino() == mb.ino()
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (ma, mb);
+        matches!(
+            (std::fs::canonicalize(a), std::fs::canonicalize(b)),
+            (Ok(x), Ok(y)) if x == y
+        )
+    }
+}
+
+/// Refuses an output `out` (given as `out_flag`) that is one of the `inputs` (flag, path),
+/// so that a run never overwrites what it reads.
+pub(crate) fn refuse_input_as_output(
+    out_flag: &str,
+    out: &Path,
+    inputs: &[(&str, Option<&Path>)],
+) -> Result<(), CliError> {
+    if out == Path::new("-") {
+        return Ok(());
+    }
+    for (flag, input) in inputs {
+        if let Some(input) = input
+            && same_file(out, input)
+        {
+            return Err(CliError(format!(
+                "{out_flag} {} is the {flag} input: choose another output path",
+                out.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The most samples a run may have (2·10⁷: 5.5 h at 1 ms), so that a mistyped duration or
+/// sample period is an error, not an exhausted memory.
+pub(crate) const MAX_SAMPLES: f64 = 2e7;
+
+/// Checks that `duration_s / ts_s` samples is at least one and at most [`MAX_SAMPLES`].
+pub(crate) fn check_samples(duration_s: f64, ts_s: f64) -> Result<usize, CliError> {
+    let n = plant::signals::sample_count(duration_s, ts_s)?;
+    if n == 0 {
+        return Err(CliError(format!(
+            "--duration {} at --ts {} gives no samples: the duration must be at least one \
+             sample period",
+            Num(duration_s),
+            Num(ts_s)
+        )));
+    }
+    if n as f64 > MAX_SAMPLES {
+        return Err(CliError(format!(
+            "--duration {} at --ts {} is {} samples, over the limit of {}",
+            Num(duration_s),
+            Num(ts_s),
+            Num(n as f64),
+            Num(MAX_SAMPLES)
+        )));
+    }
+    Ok(n)
+}
+
+/// `Err` naming `what` and `cause` unless every value is finite: nothing non-finite reaches
+/// a CSV file.
+pub(crate) fn check_all_finite(what: &str, values: &[f64], cause: &str) -> Result<(), CliError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(CliError(format!(
+            "{what}[{i}] = {} is not finite: {cause}",
+            Num(values[i])
+        ))),
+    }
+}
+
+/// Refuses `--json` with `--out -`: both would write to standard output.
+pub(crate) fn refuse_json_with_stdout(json: bool, out: Option<&Path>) -> Result<(), CliError> {
+    if json && out == Some(Path::new("-")) {
+        return Err(CliError(
+            "--json and --out - both want stdout: write the CSV to a file".into(),
+        ));
+    }
+    Ok(())
 }
 
 fn run_identify(args: &IdentifyArgs) -> Result<(), CliError> {
@@ -554,7 +739,84 @@ pub(crate) fn parse_coefficients(flag: &str, text: &str) -> Result<Vec<f64>, Cli
         .collect()
 }
 
+/// Longest MPC prediction horizon (samples): its programs grow with it.
+pub(crate) const MAX_MPC_HORIZON_SAMPLES: f64 = 20_000.0;
+
+/// Most MPC input blocks.
+pub(crate) const MAX_MPC_BLOCKS: usize = 500;
+
+/// Checks the MPC's horizon (s at `ts`) and blocks against their limits.
+pub(crate) fn check_mpc_size(horizon_s: f64, blocks: usize, ts: f64) -> Result<(), CliError> {
+    if !(horizon_s.is_finite() && horizon_s > 0.0) {
+        return Err(CliError(format!(
+            "--horizon {}: expected a finite horizon > 0 s",
+            Num(horizon_s)
+        )));
+    }
+    let n = (horizon_s / ts).round();
+    if n > MAX_MPC_HORIZON_SAMPLES {
+        return Err(CliError(format!(
+            "--horizon {} s at --ts {} is {} samples, over the MPC's limit of {} samples",
+            Num(horizon_s),
+            Num(ts),
+            Num(n),
+            Num(MAX_MPC_HORIZON_SAMPLES)
+        )));
+    }
+    if blocks > MAX_MPC_BLOCKS {
+        return Err(CliError(format!(
+            "--blocks {blocks}: over the MPC's limit of {MAX_MPC_BLOCKS} blocks"
+        )));
+    }
+    Ok(())
+}
+
+/// A progress bar on stderr for a loop of `len` steps (hidden when stderr is not a terminal).
+pub(crate) fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(len),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "ipmc {what}: [{{bar:30}}] {{pos}}/{{len}} ({{elapsed}}, about {{eta}} left)"
+    )) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
+}
+
+/// A controller that advances a progress bar every 256 samples.
+struct WithProgress<'a> {
+    inner: &'a mut dyn Controller,
+    bar: indicatif::ProgressBar,
+    n: u64,
+}
+
+impl Controller for WithProgress<'_> {
+    fn update(&mut self, r: f64, y: f64) -> f64 {
+        self.n += 1;
+        if self.n.is_multiple_of(256) {
+            self.bar.set_position(self.n);
+        }
+        self.inner.update(r, y)
+    }
+
+    fn reset(&mut self) {
+        self.n = 0;
+        self.inner.reset();
+    }
+
+    fn parameters(&self) -> &[f64] {
+        self.inner.parameters()
+    }
+}
+
 fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
+    refuse_json_with_stdout(args.json, args.out.as_deref())?;
+    if let Some(path) = &args.out {
+        check_out_path("--out", path)?;
+    }
+    check_samples(args.duration, args.ts)?;
     let tf = match (&args.num, &args.den) {
         (Some(num), Some(den)) => plant::TransferFunction::new(
             parse_coefficients("--num", num)?,
@@ -601,6 +863,13 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
             )
         }
         ControllerKind::Mpc => {
+            check_mpc_size(args.horizon, args.blocks, args.ts)?;
+            if !(args.band.is_finite() && args.band > 0.0) {
+                return Err(CliError(format!(
+                    "--band {}: expected a finite band > 0 (% of the setpoint)",
+                    Num(args.band)
+                )));
+            }
             let reference: Signal = args.reference.parse()?;
             let r0 = reference
                 .sample(args.ts, args.duration)?
@@ -626,8 +895,21 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
         .with_limit(limit)
         .with_alpha(args.alpha)?;
     let mut plant_sim = tf.simulator();
-    let trace = closed_loop::simulate(&mut plant_sim, controller.as_mut(), &r, &config)?;
+    let bar = progress_bar(r.len() as u64, "simulate");
+    let mut with_progress = WithProgress {
+        inner: controller.as_mut(),
+        bar: bar.clone(),
+        n: 0,
+    };
+    let trace = closed_loop::simulate(&mut plant_sim, &mut with_progress, &r, &config);
+    bar.finish_and_clear();
+    let trace = trace?;
     if let Some(path) = &args.out {
+        let cause = "the reference, gains or plant overflow";
+        check_all_finite("r", &trace.r, cause)?;
+        check_all_finite("y", &trace.y, cause)?;
+        check_all_finite("e", &trace.e, cause)?;
+        check_all_finite("u", &trace.u, cause)?;
         let mut w = open_out(path)?;
         let io_err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
         writeln!(w, "t_s,r,y,e,u").map_err(io_err)?;
@@ -635,11 +917,15 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
             writeln!(
                 w,
                 "{},{},{},{},{}",
-                trace.t_s[i], trace.r[i], trace.y[i], trace.e[i], trace.u[i]
+                Num(trace.t_s[i]),
+                Num(trace.r[i]),
+                Num(trace.y[i]),
+                Num(trace.e[i]),
+                Num(trace.u[i])
             )
             .map_err(io_err)?;
         }
-        w.flush().map_err(io_err)?;
+        w.finish()?;
         eprintln!(
             "ipmc simulate: {} samples written to {}",
             r.len(),
@@ -687,6 +973,9 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Most Taguchi refinement rounds.
+const MAX_TUNE_ITERATIONS: usize = 1000;
+
 fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
     use control::taguchi::{Array, TaguchiSearch};
     use control::tune;
@@ -695,6 +984,13 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
         ModelKind::Paper => model::paper_model(args.ts)?,
         ModelKind::Relaxing => IpmcModel::default().discretize(args.ts)?,
     };
+    check_samples(args.duration, args.ts)?;
+    if args.iterations > MAX_TUNE_ITERATIONS {
+        return Err(CliError(format!(
+            "--iterations {}: over the limit of {MAX_TUNE_ITERATIONS} rounds",
+            args.iterations
+        )));
+    }
     let r = args
         .reference
         .parse::<Signal>()?
@@ -762,7 +1058,28 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
         }
     };
     let seconds = started.elapsed().as_secs_f64();
+    if !result.best_sn.is_finite() {
+        return Err(CliError(format!(
+            "tune: none of the {} runs gave a usable {:?} cost (S/N {} dB: every run failed, \
+             e.g. never held the band): no gains to choose; try more --iterations, a longer \
+             --duration or another --reference",
+            result.evaluations,
+            args.cost,
+            Num(result.best_sn)
+        )));
+    }
     let last = result.history.last();
+    // A level's mean S/N counts a failed run (S/N −∞) as −SN_CAP_DB (10⁶ dB): how many of its
+    // runs failed, so that the table says so instead of printing −333318.66 dB.
+    let per_level = (array.runs() / 3).max(1) as f64;
+    let failed_runs = |mean_sn: f64| -> usize {
+        let k = (-mean_sn * per_level / control::taguchi::SN_CAP_DB).round();
+        if mean_sn < -control::taguchi::SN_CAP_DB / (2.0 * per_level) && k >= 1.0 {
+            k as usize
+        } else {
+            0
+        }
+    };
     if args.json {
         let gains: serde_json::Map<String, serde_json::Value> = names
             .iter()
@@ -775,7 +1092,14 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                     .iter()
                     .zip(&names)
                     .map(|(e, n)| {
-                        serde_json::json!({"factor": n, "mean_sn_db": e.mean_sn, "best_level": e.best_level, "delta_db": e.delta, "rank": e.rank})
+                        let failed: Vec<usize> = e.mean_sn.iter().map(|&m| failed_runs(m)).collect();
+                        let mean: Vec<serde_json::Value> = e
+                            .mean_sn
+                            .iter()
+                            .zip(&failed)
+                            .map(|(&m, &f)| if f > 0 { serde_json::Value::Null } else { finite_or_null(m) })
+                            .collect();
+                        serde_json::json!({"factor": n, "mean_sn_db": mean, "failed_runs": failed, "best_level": e.best_level, "delta_db": finite_or_null(e.delta), "rank": e.rank})
                     })
                     .collect()
             })
@@ -808,10 +1132,30 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
             "  {:<8} {:>12} {:>12} {:>12} {:>8} {:>5}",
             "factor", "level 0", "level 1", "level 2", "delta", "rank"
         );
+        let mut any_failed = false;
         for (e, n) in rec.effects.iter().zip(&names) {
+            let mut cell = |m: f64| match failed_runs(m) {
+                0 => format!("{m:.4}"),
+                k => {
+                    any_failed = true;
+                    format!("{k}/{per_level} failed")
+                }
+            };
+            let cells = [cell(e.mean_sn[0]), cell(e.mean_sn[1]), cell(e.mean_sn[2])];
+            let delta = if e.delta.abs() < control::taguchi::SN_CAP_DB / (2.0 * per_level) {
+                format!("{:.4}", e.delta)
+            } else {
+                "—".to_string()
+            };
             println!(
-                "  {n:<8} {:>12.4} {:>12.4} {:>12.4} {:>8.4} {:>5}",
-                e.mean_sn[0], e.mean_sn[1], e.mean_sn[2], e.delta, e.rank
+                "  {n:<8} {:>12} {:>12} {:>12} {delta:>8} {:>5}",
+                cells[0], cells[1], cells[2], e.rank
+            );
+        }
+        if any_failed {
+            println!(
+                "  (\"k/n failed\": k of the level's n runs gave no usable cost, S/N −∞; the \
+                 level ranks below every level without failures)"
             );
         }
     }

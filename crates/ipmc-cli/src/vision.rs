@@ -19,7 +19,12 @@ use ipmc::vision::tracker::{SearchMode, Status};
 use ipmc::vision::{self as vision, overlay};
 use rayon::prelude::*;
 
-use crate::{CliError, finite_or_null, open_out, parse_coefficients};
+use ipmc::plant::Num;
+
+use crate::{
+    CliError, check_out_path, finite_or_null, open_out, parse_coefficients, refuse_input_as_output,
+    refuse_json_with_stdout, same_file,
+};
 
 impl From<vision::Error> for CliError {
     fn from(e: vision::Error) -> Self {
@@ -161,6 +166,10 @@ pub(crate) struct RenderArgs {
     /// Draw no clamp block behind the clamp.
     #[arg(long)]
     no_clamp_block: bool,
+    /// Render into a directory whose `frames/` already holds images: delete them first
+    /// (otherwise refused, so that no stale frame sits beside the new `signals.csv`).
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -225,6 +234,11 @@ pub(crate) struct TrackArgs {
     /// run ends). Default: the system's temporary directory.
     #[arg(long, value_name = "DIR")]
     spool_dir: Option<PathBuf>,
+    /// Memory the frame buffers may take (MB): larger frames (× decode threads) are refused
+    /// before they are allocated.
+    #[arg(long, value_name = "MB", default_value_t = 1024,
+          value_parser = clap::value_parser!(u64).range(1..=(1u64 << 24)))]
+    memory_budget_mb: u64,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -251,6 +265,47 @@ pub(crate) struct CalibrateArgs {
     #[arg(long)]
     json: bool,
 }
+
+/// The frame memory budget in bytes from `--memory-budget-mb`.
+fn memory_budget(mb: u64) -> Result<u64, CliError> {
+    mb.checked_mul(1 << 20)
+        .ok_or_else(|| CliError(format!("--memory-budget-mb {mb}: too large")))
+}
+
+/// Whether `path` has one of the image extensions frame directories are read by.
+fn is_image_path(path: &Path) -> bool {
+    path.extension().is_some_and(|e| {
+        source::IMAGE_EXTENSIONS
+            .iter()
+            .any(|k| e.eq_ignore_ascii_case(k))
+    })
+}
+
+/// Whether `inner` is `outer` or lies inside it (compared canonically; `inner` need not exist
+/// yet: its nearest existing ancestor is compared).
+fn is_inside(inner: &Path, outer: &Path) -> bool {
+    let Ok(outer) = std::fs::canonicalize(outer) else {
+        return false;
+    };
+    let mut probe = if inner.is_absolute() {
+        inner.to_path_buf()
+    } else {
+        std::env::current_dir()
+            .map(|d| d.join(inner))
+            .unwrap_or_else(|_| inner.to_path_buf())
+    };
+    loop {
+        if let Ok(c) = std::fs::canonicalize(&probe) {
+            return c.starts_with(&outer);
+        }
+        if !probe.pop() {
+            return false;
+        }
+    }
+}
+
+/// The most frames `ipmc render` writes (10⁵: 28 min at 60 fps, several GB of PNG).
+const MAX_RENDER_FRAMES: f64 = 1e5;
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> CliError + '_ {
     move |e| CliError(format!("{}: {e}", path.display()))
@@ -402,6 +457,41 @@ fn check_finite(flag: &str, v: f64) -> Result<(), CliError> {
 }
 
 pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
+    if !(args.fps.is_finite() && args.fps > 0.0) {
+        return Err(CliError(format!(
+            "--fps {}: expected a finite frame rate > 0",
+            Num(args.fps)
+        )));
+    }
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        return Err(CliError(format!(
+            "--seconds {}: expected a finite duration > 0",
+            Num(args.seconds)
+        )));
+    }
+    let n_frames = (args.seconds * args.fps).round();
+    if n_frames < 1.0 {
+        return Err(CliError(format!(
+            "--seconds {} at --fps {} gives no frames: render at least one frame period",
+            Num(args.seconds),
+            Num(args.fps)
+        )));
+    }
+    if n_frames > MAX_RENDER_FRAMES {
+        return Err(CliError(format!(
+            "--seconds {} at --fps {} is {} frames, over the limit of {}",
+            Num(args.seconds),
+            Num(args.fps),
+            Num(n_frames),
+            Num(MAX_RENDER_FRAMES)
+        )));
+    }
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(CliError(format!(
+            "--out {}: is a file, expected a directory",
+            args.out.display()
+        )));
+    }
     let scene = render_scene(args)?;
     let drive: Signal = match (&args.drive, args.preset) {
         (Some(d), _) => d.parse()?,
@@ -416,6 +506,32 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
     };
     let samples = synth::simulate_sequence(&spec)?;
     let frames_dir = args.out.join("frames");
+    // Frames of an earlier render would be read with the new signals: refuse, or clear them.
+    let stale: Vec<PathBuf> = match std::fs::read_dir(&frames_dir) {
+        Ok(entries) => entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file() && is_image_path(p))
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    if !stale.is_empty() {
+        if !args.force {
+            return Err(CliError(format!(
+                "{} already holds {} frames: render into an empty directory, or pass --force \
+                 to delete them",
+                frames_dir.display(),
+                stale.len()
+            )));
+        }
+        for p in &stale {
+            std::fs::remove_file(p).map_err(io(p))?;
+        }
+        eprintln!(
+            "ipmc render: --force: deleted {} frames from {}",
+            stale.len(),
+            frames_dir.display()
+        );
+    }
     std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
     let delivered: Vec<_> = samples.iter().filter(|s| !s.dropped).copied().collect();
     eprintln!(
@@ -508,6 +624,14 @@ fn parse_mm_per_px(text: &str) -> Result<Scale, CliError> {
     if !values.iter().all(|v| v.is_finite() && *v > 0.0) {
         return Err(bad());
     }
+    // Beyond a metre per pixel (or below a picometre) no camera is meant, and products of
+    // pixel offsets with the scale could overflow.
+    if let Some(v) = values.iter().find(|v| !(1e-9..=1e3).contains(*v)) {
+        return Err(CliError(format!(
+            "--mm-per-px {text:?}: {} mm per pixel is outside [1e-9, 1000]",
+            Num(*v)
+        )));
+    }
     match values[..] {
         [mm] => Ok(Scale::Uniform(PixelScale::new(mm)?)),
         [x, y] => Ok(Scale::Anisotropic([x, y])),
@@ -540,10 +664,43 @@ impl Scale {
 }
 
 pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
-    if args.json && args.out == Path::new("-") {
-        return Err(CliError(
-            "--json and --out - both want stdout: write the CSV to a file".into(),
-        ));
+    refuse_json_with_stdout(args.json, Some(&args.out))?;
+    check_out_path("--out", &args.out)?;
+    refuse_input_as_output(
+        "--out",
+        &args.out,
+        &[
+            ("--signals", args.signals.as_deref()),
+            ("--timestamps", args.timestamps.as_deref()),
+            ("--calibration", args.calibration.as_deref()),
+            ("--frames", Some(args.frames.as_path())),
+        ],
+    )?;
+    if args.frames.is_dir() && is_image_path(&args.out) && is_inside(&args.out, &args.frames) {
+        return Err(CliError(format!(
+            "--out {} is an image inside the --frames directory: the next run would read it \
+             as a frame",
+            args.out.display()
+        )));
+    }
+    if let Some(dir) = &args.overlay
+        && args.frames.is_dir()
+        && is_inside(dir, &args.frames)
+    {
+        return Err(CliError(format!(
+            "--overlay {} is inside the --frames directory {}: its PNGs would be read as \
+             frames; choose another directory",
+            dir.display(),
+            args.frames.display()
+        )));
+    }
+    if let Some(fps) = args.fps
+        && !(fps.is_finite() && fps > 0.0)
+    {
+        return Err(CliError(format!(
+            "--fps {}: expected a finite frame rate > 0",
+            Num(fps)
+        )));
     }
     let scale = match (&args.calibration, &args.mm_per_px) {
         (Some(path), _) => Scale::Camera(Box::new(Calibration::load_json(path)?)),
@@ -551,6 +708,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         (None, None) => Scale::Uniform(PixelScale::paper()),
     };
     let source_options = source::SourceOptions {
+        memory_budget_bytes: memory_budget(args.memory_budget_mb)?,
         decode_threads: args
             .decode_threads
             .map_or_else(source::default_decode_threads, |n| n as usize),
@@ -662,12 +820,21 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             }
             let disp = match (reference, has_pos) {
                 (Some(p0), true) => {
-                    format!("{}", scale.displacement_mm(p0, [m.x_px, m.y_px], lateral))
+                    let d = scale.displacement_mm(p0, [m.x_px, m.y_px], lateral);
+                    if !d.is_finite() {
+                        return Err(vision::Error::InvalidParameter {
+                            name: "displacement_mm (from the scale: check --mm-per-px or \
+                                   --calibration)",
+                            value: d,
+                            expected: "a finite displacement",
+                        });
+                    }
+                    format!("{}", Num(d))
                 }
                 _ => String::new(),
             };
             let (x, y) = if has_pos {
-                (format!("{}", m.x_px), format!("{}", m.y_px))
+                (format!("{}", Num(m.x_px)), format!("{}", Num(m.y_px)))
             } else {
                 (String::new(), String::new())
             };
@@ -676,7 +843,9 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             writeln!(
                 writer,
                 "{},{},{x},{y},{disp},{},{quality}",
-                record.index, record.t_s, m.status
+                record.index,
+                Num(record.t_s),
+                m.status
             )
             .map_err(|e| vision::Error::Io {
                 path: args.out.clone(),
@@ -701,6 +870,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         e => e.into(),
     })?;
     writer.flush().map_err(&out_err)?;
+    writer.finish()?;
     // End to end: reading, learning, tracking and writing, as the user waits for it.
     let frames_per_s = summary.frames as f64 / started.elapsed().as_secs_f64();
     eprintln!(
@@ -743,6 +913,22 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
 pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
     let board = Checkerboard::parse(&args.board, args.square_mm)?;
     let mut seq = ImageSequence::open(&args.images)?;
+    if let Some(out) = &args.out {
+        check_out_path("--out", out)?;
+        if let Some(f) = seq.files().iter().find(|f| same_file(out, f)) {
+            return Err(CliError(format!(
+                "--out {} is the board image {}: choose another path for the JSON",
+                out.display(),
+                f.display()
+            )));
+        }
+        if is_image_path(out) {
+            return Err(CliError(format!(
+                "--out {}: the calibration is JSON, not an image (use a .json path)",
+                out.display()
+            )));
+        }
+    }
     let mut views = Vec::new();
     let mut names = Vec::new();
     while let Some((i, img)) = seq.read_next()? {

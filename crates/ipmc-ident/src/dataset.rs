@@ -439,7 +439,7 @@ fn read_csv(
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
-        .from_reader(reader);
+        .from_reader(ipmc_plant::text::LineLimited::with_default_limit(reader));
     let header = rdr.headers().map_err(|e| csv_error(e, source, 1))?.clone();
     let find = |name: &str| {
         header

@@ -57,6 +57,7 @@ pub mod sensors;
 pub mod signals;
 mod sim;
 mod ss;
+pub mod text;
 mod tf;
 
 pub use c2d::{ContinuousTf, Discretization};

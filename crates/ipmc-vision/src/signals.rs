@@ -307,7 +307,7 @@ pub(crate) fn read_columns<const N: usize>(
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
-        .from_reader(file);
+        .from_reader(ipmc_plant::text::LineLimited::with_default_limit(file));
     let header = reader.headers().map_err(|e| csv_error(e, path, 1))?.clone();
     let mut index = [0_usize; N];
     for (slot, name) in index.iter_mut().zip(names) {

@@ -500,7 +500,9 @@ impl Calibration {
     fn check_geometry(&self) -> std::result::Result<(), String> {
         const MAX_MAGNITUDE: f64 = 1e9;
         let cam = &self.camera;
-        let camera = [cam.fx, cam.fy, cam.cx, cam.cy, cam.k1, cam.k2, cam.k3, cam.p1, cam.p2];
+        let camera = [
+            cam.fx, cam.fy, cam.cx, cam.cy, cam.k1, cam.k2, cam.k3, cam.p1, cam.p2,
+        ];
         if let Some(v) = camera.iter().find(|v| v.abs() > MAX_MAGNITUDE) {
             return Err(format!(
                 "invalid camera: parameter {v} is beyond ±{MAX_MAGNITUDE:e}"
