@@ -236,6 +236,31 @@ impl Figure {
             mesh.draw().map_err(|e| self.draw_error(e))?;
             for (k, s) in panel.series.iter().enumerate() {
                 let color = COLORS[k % COLORS.len()];
+                // A series of one point (a single measurement) would be a line of zero length,
+                // invisible: draw its points as markers, and the legend entry as one.
+                let finite =
+                    s.x.iter()
+                        .zip(&s.y)
+                        .filter(|(x, y)| x.is_finite() && y.is_finite())
+                        .count();
+                if finite < 2 {
+                    let points: Vec<(f64, f64)> =
+                        s.x.iter()
+                            .zip(&s.y)
+                            .filter(|(x, y)| x.is_finite() && y.is_finite())
+                            .map(|(&x, &y)| (x, y))
+                            .collect();
+                    chart
+                        .draw_series(
+                            points
+                                .into_iter()
+                                .map(|p| Circle::new(p, 5, color.filled())),
+                        )
+                        .map_err(|e| self.draw_error(e))?
+                        .label(s.label.as_str())
+                        .legend(move |(x, y)| Circle::new((x + 9, y), 5, color.filled()));
+                    continue;
+                }
                 chart
                     .draw_series(LineSeries::new(decimate(&s.x, &s.y), color.stroke_width(2)))
                     .map_err(|e| self.draw_error(e))?

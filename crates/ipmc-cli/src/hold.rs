@@ -15,6 +15,18 @@ use crate::{
     refuse_json_with_stdout,
 };
 
+/// `Err` unless the band (% of the setpoint) is finite and in (0, 100].
+pub(crate) fn check_band(band_percent: f64) -> Result<(), CliError> {
+    if band_percent.is_finite() && band_percent > 0.0 && band_percent <= 100.0 {
+        Ok(())
+    } else {
+        Err(CliError(format!(
+            "--band {}: expected a band in (0, 100] % of the setpoint",
+            Num(band_percent)
+        )))
+    }
+}
+
 /// Most cells (setpoints × bands) of a hold map: each is a search over linear programs.
 const MAX_MAP_CELLS: usize = 2000;
 
@@ -82,6 +94,7 @@ impl PlantChoice {
         r_mm: f64,
         band_percent: f64,
     ) -> Result<HoldProblem, CliError> {
+        check_band(band_percent)?;
         Ok(HoldProblem::new(plant, r_mm)?
             .with_band_percent(band_percent)?
             .with_settle_s(self.settle)?
@@ -161,6 +174,7 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
     if let Some(path) = &args.out {
         check_out_path("--out", path)?;
     }
+    check_band(args.band)?;
     let plant = args.plant.plant()?;
     let r = setpoint(&args.reference, args.plant.settle)?;
     let problem = args.plant.problem(plant, r, args.band)?;
@@ -170,21 +184,26 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
     let ts = problem.plant().ts_s();
     match b.bound_s {
         Some(t) if b.held_to_horizon => eprintln!(
-            "ipmc hold-bound: r = {r} mm ±{} % can be held at least {t:.2} s (the whole horizon searched) ({} LPs, {:.0} ms)",
-            args.band,
+            "ipmc hold-bound: r = {} mm ±{} % can be held at least {t:.2} s (the whole horizon searched) ({} LPs, {:.0} ms)",
+            Num(r),
+            Num(args.band),
             b.solves,
             1e3 * elapsed
         ),
         Some(t) => eprintln!(
-            "ipmc hold-bound: r = {r} mm ±{} % can be held at most until t = {t:.2} s under ±{} V ({} LPs, {:.0} ms)",
-            args.band,
-            args.plant.limit,
+            "ipmc hold-bound: r = {} mm ±{} % can be held at most until t = {t:.2} s under ±{} V ({} LPs, {:.0} ms)",
+            Num(r),
+            Num(args.band),
+            Num(args.plant.limit),
             b.solves,
             1e3 * elapsed
         ),
         None => eprintln!(
-            "ipmc hold-bound: r = {r} mm ±{} % cannot be held at all under ±{} V (not reachable by t = {} s)",
-            args.band, args.plant.limit, args.plant.settle
+            "ipmc hold-bound: r = {} mm ±{} % cannot be held at all under ±{} V (not reachable by t = {} s)",
+            Num(r),
+            Num(args.band),
+            Num(args.plant.limit),
+            Num(args.plant.settle)
         ),
     }
     if let Some(path) = &args.out {
@@ -272,6 +291,9 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             args.bands,
             bands.len() * setpoints.len()
         )));
+    }
+    for &b in &bands {
+        check_band(b).map_err(|e| CliError(e.0.replacen("--band", "--bands", 1)))?;
     }
     let bar = crate::progress_bar((bands.len() * setpoints.len()) as u64, "hold-map");
     let started = std::time::Instant::now();

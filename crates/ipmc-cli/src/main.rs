@@ -864,12 +864,7 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
         }
         ControllerKind::Mpc => {
             check_mpc_size(args.horizon, args.blocks, args.ts)?;
-            if !(args.band.is_finite() && args.band > 0.0) {
-                return Err(CliError(format!(
-                    "--band {}: expected a finite band > 0 (% of the setpoint)",
-                    Num(args.band)
-                )));
-            }
+            hold::check_band(args.band)?;
             let reference: Signal = args.reference.parse()?;
             let r0 = reference
                 .sample(args.ts, args.duration)?

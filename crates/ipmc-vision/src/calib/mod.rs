@@ -505,7 +505,8 @@ impl Calibration {
         ];
         if let Some(v) = camera.iter().find(|v| v.abs() > MAX_MAGNITUDE) {
             return Err(format!(
-                "invalid camera: parameter {v} is beyond ±{MAX_MAGNITUDE:e}"
+                "invalid camera: parameter {} is beyond ±{MAX_MAGNITUDE:e}",
+                ipmc_plant::Num(*v)
             ));
         }
         if self.image_width == 0 || self.image_height == 0 {
@@ -521,7 +522,8 @@ impl Calibration {
                 .find(|v| !v.is_finite() || v.abs() > MAX_MAGNITUDE)
             {
                 return Err(format!(
-                    "view {i}: pose entry {v} is not a finite number within ±{MAX_MAGNITUDE:e}"
+                    "view {i}: pose entry {} is not a finite number within ±{MAX_MAGNITUDE:e}",
+                    ipmc_plant::Num(*v)
                 ));
             }
             // The board's origin in the camera frame must lie in front of the camera.
@@ -529,7 +531,7 @@ impl Calibration {
                 return Err(format!(
                     "view {i}: the board lies behind or beside the camera (its origin at z = {} mm; \
                      expected z > 0)",
-                    pose.translation_mm[2]
+                    ipmc_plant::Num(pose.translation_mm[2])
                 ));
             }
         }
