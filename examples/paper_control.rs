@@ -143,35 +143,16 @@ fn main() -> Res<()> {
             .map_or("never".into(), |t| format!("at {t:.2} s"))
     );
 
-    // 2. The relaxing strip, τr calibrated to the paper's 12.3 s PID hold. Tuning and
-    // calibration alternate: tune at τr, then bisect τr with those gains fixed (the hold time
-    // grows with τr for fixed gains), three rounds.
+    // 2. The relaxing strip, τr calibrated to the paper's 12.3 s PID hold, by the same
+    // procedure (and so to the same value) as `ipmc reproduce`: tuning and calibration
+    // alternate, tune at τr, then bisect τr with those gains fixed.
     let strip = |tau_r: f64| -> Res<TransferFunction> {
         Ok(IpmcModel::builder()
             .tau_r_s(tau_r)
             .build()?
             .discretize(TS_S)?)
     };
-    let target = 12.3;
-    let mut tau_r = ipmc::plant::model::DEFAULT_TAU_R_S;
-    for _ in 0..3 {
-        let gains = tuned_pid(&strip(tau_r)?)?;
-        let (mut lo, mut hi) = (0.5, 20.0);
-        for _ in 0..30 {
-            let mid = 0.5 * (lo + hi);
-            let trace = run(&strip(mid)?, gains, 20.0, Saturation::default())?;
-            let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
-            let hold = h
-                .hold_time_s
-                .unwrap_or(if h.held_to_end { 20.0 } else { 0.0 });
-            if hold < target {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        tau_r = 0.5 * (lo + hi);
-    }
+    let tau_r = ipmc::reproduce::calibrate_tau_r(8)?;
     let plant = strip(tau_r)?;
     let (hold, g) = hold_of(&plant)?;
     println!("\nRelaxing strip (K = 6 mm/V, τ1 = 0.114 s, β = 1): τr calibrated to {tau_r:.3} s");

@@ -301,6 +301,45 @@ fn pid_run(
     )?)
 }
 
+/// The paper's PID hold (Fig. 9) that [`calibrate_tau_r`] calibrates the strip to (s).
+pub const TARGET_PID_HOLD_S: f64 = 12.3;
+
+/// The relaxing strip's τr (K = 6 mm/V, τ1 = 0.114 s, β = 1, at 1 ms) calibrated so that the
+/// Taguchi-tuned PID (`iterations` rounds, hold cost) holds 5 mm within ±2 % for
+/// [`TARGET_PID_HOLD_S`] under ±3 V: two rounds of tuning at τr, then bisecting τr on
+/// [0.5, 20] s (22 steps) with those gains fixed. `ipmc reproduce` and
+/// `examples/paper_control` both use it, so that they report the same τr and hold (the
+/// `--quick` reproduction skips it and uses the value it gives, 4.64 s, with 3 tuning rounds
+/// instead of 8).
+///
+/// # Errors
+/// The errors of tuning and simulating.
+pub fn calibrate_tau_r(iterations: usize) -> Result<f64> {
+    let step = Signal::constant(R_MM)?;
+    let mut tau_r = model::DEFAULT_TAU_R_S;
+    for _ in 0..2 {
+        let g = tuned_pid(&strip(tau_r)?.discretize(TS_S)?, iterations)?;
+        let (mut lo, mut hi) = (0.5, 20.0);
+        for _ in 0..22 {
+            let mid = 0.5 * (lo + hi);
+            let trace = pid_run(
+                &strip(mid)?.discretize(TS_S)?,
+                g,
+                20.0,
+                Saturation::default(),
+                &step,
+            )?;
+            if hold_s(&trace, 20.0) < TARGET_PID_HOLD_S {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        tau_r = 0.5 * (lo + hi);
+    }
+    Ok(tau_r)
+}
+
 fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<(f64, f64, f64)> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
     let search = TaguchiSearch::new().with_iterations(iterations)?;
@@ -461,29 +500,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let tau_r = if quick {
         CALIBRATED_TAU_R_S
     } else {
-        let target = 12.3;
-        let mut tau_r = model::DEFAULT_TAU_R_S;
-        for _ in 0..2 {
-            let g = tuned_pid(&strip(tau_r)?.discretize(TS_S)?, iterations)?;
-            let (mut lo, mut hi) = (0.5, 20.0);
-            for _ in 0..22 {
-                let mid = 0.5 * (lo + hi);
-                let trace = pid_run(
-                    &strip(mid)?.discretize(TS_S)?,
-                    g,
-                    20.0,
-                    Saturation::default(),
-                    &step,
-                )?;
-                if hold_s(&trace, 20.0) < target {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            tau_r = 0.5 * (lo + hi);
-        }
-        tau_r
+        calibrate_tau_r(iterations)?
     };
     h.tau_r_s = tau_r;
     let relaxing = strip(tau_r)?;
@@ -542,9 +559,13 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         quantity: "PID hold, simulated (Fig. 9)".into(),
         paper: "12.3 s".into(),
         ours: format!(
-            "{:.2} s (relaxing strip K = 6 mm/V, τ1 = 0.114 s, β = 1, τr {} {tau_r:.2} s; kp {:.3}, ki {:.2}, kd {:.4})",
+            "{:.2} s (relaxing strip K = 6 mm/V, τ1 = 0.114 s, β = 1, τr {} {tau_r:.3} s; kp {:.3}, ki {:.2}, kd {:.4})",
             h.pid_hold_s,
-            if quick { "=" } else { "calibrated to" },
+            if quick {
+                "= (the full run's calibration, fixed in --quick; 3 tuning rounds, not 8)"
+            } else {
+                "calibrated to"
+            },
             g.0,
             g.1,
             g.2
