@@ -464,6 +464,8 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             p.with_file_name(format!(".{name}.{}.tmp.{ext}", std::process::id()))
         };
         let (png_tmp, svg_tmp) = (tmp(&png, "png"), tmp(&svg, "svg"));
+        crate::pending_temporary(&png_tmp, false);
+        crate::pending_temporary(&svg_tmp, false);
         let drawn = fig
             .write_png(&png_tmp)
             .and_then(|()| fig.write_svg(&svg_tmp))
@@ -477,11 +479,13 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
                     .and_then(|()| std::fs::rename(&svg_tmp, &svg))
                     .map_err(|e| CliError(format!("{}: {e}", png.display())))
             });
-        if let Err(e) = drawn {
+        if drawn.is_err() {
             let _ = std::fs::remove_file(&png_tmp);
             let _ = std::fs::remove_file(&svg_tmp);
-            return Err(e);
         }
+        crate::pending_temporary(&png_tmp, true);
+        crate::pending_temporary(&svg_tmp, true);
+        drawn?;
         eprintln!(
             "ipmc hold-map: drew {} and {}",
             png.display(),
@@ -534,4 +538,47 @@ fn controller_hold(
         delta,
         choice.settle,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        /// Any `--setpoints` text: a bounded, finite, increasing list, or an error naming it.
+        #[test]
+        fn setpoint_ranges_are_bounded(text in "[-+0-9.eEinfa:,]{0,24}") {
+            match parse_range(&text) {
+                Ok(v) => {
+                    prop_assert!(!v.is_empty() && v.len() <= MAX_MAP_CELLS);
+                    prop_assert!(v.iter().all(|x| x.is_finite()));
+                    prop_assert!(v.windows(2).all(|w| w[0] <= w[1]));
+                }
+                Err(CliError(msg)) => prop_assert!(msg.contains("--setpoints")),
+            }
+        }
+
+        /// Ranges from numbers, including huge and tiny ones.
+        #[test]
+        fn numeric_ranges_are_bounded(
+            from in prop::num::f64::ANY,
+            to in prop::num::f64::ANY,
+            step in prop::num::f64::ANY,
+        ) {
+            let text = format!("{from:e}:{to:e}:{step:e}");
+            if let Ok(v) = parse_range(&text) {
+                prop_assert!(v.len() <= MAX_MAP_CELLS);
+                prop_assert!(v.iter().all(|x| x.is_finite()));
+            }
+        }
+
+        /// Bands: accepted exactly in (0, 100].
+        #[test]
+        fn bands_are_checked(b in prop::num::f64::ANY) {
+            prop_assert_eq!(check_band(b).is_ok(), b > 0.0 && b <= 100.0);
+        }
+    }
 }

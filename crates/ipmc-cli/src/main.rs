@@ -333,8 +333,36 @@ impl From<ident::Error> for CliError {
     }
 }
 
+/// The temporary files of outputs being written: removed if the run is interrupted.
+static PENDING: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+fn pending() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    PENDING
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Registers a temporary file for removal on Ctrl-C (`remove`: unregisters it).
+pub(crate) fn pending_temporary(path: &Path, remove: bool) {
+    let mut p = pending();
+    if remove {
+        p.retain(|q| q != path);
+    } else {
+        p.push(path.to_path_buf());
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Ctrl-C: no output is replaced by a partial one (they are renamed into place only when
+    // complete); remove the temporary files and stop with the shell's 130.
+    let _ = ctrlc::set_handler(|| {
+        for tmp in pending().drain(..) {
+            let _ = std::fs::remove_file(tmp);
+        }
+        eprintln!("ipmc: interrupted; no output was replaced");
+        std::process::exit(130);
+    });
     let result = match cli.command {
         Command::Plant(args) => run_plant(&args),
         Command::Identify(args) => run_identify(&args),
@@ -476,7 +504,12 @@ impl Out {
             Out::Stdout(mut w) => w
                 .flush()
                 .map_err(|e| CliError(format!("standard output: {e}"))),
-            Out::File(f) => f.commit().map_err(CliError::from),
+            Out::File(f) => {
+                let tmp = f.temporary_path().to_path_buf();
+                let result = f.commit().map_err(CliError::from);
+                pending().retain(|p| *p != tmp);
+                result
+            }
         }
     }
 }
@@ -488,7 +521,9 @@ pub(crate) fn open_out(path: &Path) -> Result<Out, CliError> {
             std::io::stdout().lock(),
         )));
     }
-    Ok(Out::File(ipmc::vision::atomic::AtomicFile::create(path)?))
+    let file = ipmc::vision::atomic::AtomicFile::create(path)?;
+    pending().push(file.temporary_path().to_path_buf());
+    Ok(Out::File(file))
 }
 
 /// Checks, before any work, that `path` (`-` passes) can be written as a file: its directory

@@ -839,7 +839,13 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                 (String::new(), String::new())
             };
             // The quality figure: the cross-section's contrast in noise σ (empty when unseen).
-            let quality = m.fit.map_or(String::new(), |f| format!("{:.1}", f.snr));
+            let quality = m.fit.map_or(String::new(), |f| {
+                if f.snr.abs() < 1e9 {
+                    format!("{:.1}", f.snr)
+                } else {
+                    Num(f.snr).to_string()
+                }
+            });
             writeln!(
                 writer,
                 "{},{},{x},{y},{disp},{},{quality}",

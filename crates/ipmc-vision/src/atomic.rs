@@ -80,6 +80,12 @@ impl AtomicFile {
         &self.path
     }
 
+    /// The temporary file being written (renamed to [`AtomicFile::path`] on commit), e.g. for
+    /// an interrupt handler to remove.
+    pub fn temporary_path(&self) -> &Path {
+        &self.tmp
+    }
+
     /// Flushes the temporary file and renames it over the target.
     ///
     /// # Errors
