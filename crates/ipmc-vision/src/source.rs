@@ -2130,6 +2130,51 @@ mod tests {
     }
 
     #[test]
+    fn frames_beyond_the_memory_budget_are_refused_before_they_are_allocated() {
+        let dir = TempDir::new("budget");
+        for i in 0..2 {
+            GrayImage::new(100, 50)
+                .save(dir.0.join(format!("f_{i}.png")))
+                .unwrap();
+        }
+        let options = |threads, budget| SourceOptions {
+            decode_threads: threads,
+            memory_budget_bytes: budget,
+        };
+        // 100 × 50 px × (2 · 2 + 4) buffers = 40 000 bytes.
+        assert_eq!(frame_memory_bytes(100, 50, 2), 40_000);
+        assert!(ImageSequence::open_with(&dir.0, &options(2, 40_000)).is_ok());
+        assert!(matches!(
+            ImageSequence::open_with(&dir.0, &options(2, 39_999)),
+            Err(Error::MemoryBudget {
+                width: 100,
+                height: 50,
+                needed_bytes: 40_000,
+                budget_bytes: 39_999,
+                ..
+            })
+        ));
+        // Below one decoded image: refused while decoding the first.
+        assert!(matches!(
+            ImageSequence::open_with(&dir.0, &options(1, 1000)),
+            Err(Error::MemoryBudget { .. })
+        ));
+        assert!(matches!(
+            ImageSequence::open_with(&dir.0, &options(1, 0)),
+            Err(Error::InvalidParameter {
+                name: "memory_budget_bytes",
+                ..
+            })
+        ));
+        // A stream: refused at its header.
+        let header = b"YUV4MPEG2 W100 H50 Cmono\n".to_vec();
+        assert!(matches!(
+            Y4mSource::from_reader_with(std::io::Cursor::new(header), "-", &options(1, 10_000)),
+            Err(Error::MemoryBudget { .. })
+        ));
+    }
+
+    #[test]
     fn open_frames_dispatches_on_the_path() {
         let dir = TempDir::new("open");
         let clip = dir.join("clip.Y4M");
