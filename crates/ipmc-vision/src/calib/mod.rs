@@ -527,7 +527,7 @@ impl Calibration {
                 ));
             }
             // The board's origin in the camera frame must lie in front of the camera.
-            if !(pose.translation_mm[2] > 0.0) {
+            if pose.translation_mm[2] <= 0.0 {
                 return Err(format!(
                     "view {i}: the board lies behind or beside the camera (its origin at z = {} mm; \
                      expected z > 0)",
@@ -540,7 +540,7 @@ impl Calibration {
         // The plane's normal in the camera frame, against the optical axis.
         let normal_z = r.matrix()[(2, 2)];
         let min_cos = 5f64.to_radians().sin();
-        if !(normal_z.abs() >= min_cos) {
+        if normal_z.is_nan() || normal_z.abs() < min_cos {
             return Err(format!(
                 "view 0: the board plane is seen edge-on (its normal {:.1}° from the optical \
                  axis; at most 85° measures)",
@@ -549,7 +549,7 @@ impl Calibration {
         }
         let t = nalgebra::Vector3::from(pose.translation_mm);
         let distance = (r.matrix().column(2).dot(&t)).abs();
-        if !(distance > 1e-6 * t.norm().max(1.0)) {
+        if distance.is_nan() || distance <= 1e-6 * t.norm().max(1.0) {
             return Err(
                 "view 0: the camera lies in the board's plane (it cannot see the plane)".into(),
             );
