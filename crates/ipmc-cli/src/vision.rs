@@ -543,7 +543,8 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
     );
     let renderer = Renderer::new(spec.scene.clone())?;
     // Frames are independent: render and encode them in parallel, one renderer per chunk.
-    let truth: Vec<TruthRow> = delivered
+    let frame_path = |frame: usize| frames_dir.join(format!("frame_{frame:05}.png"));
+    let rendered: Result<Vec<TruthRow>, CliError> = delivered
         .par_chunks(16)
         .map(|chunk| -> Result<Vec<TruthRow>, CliError> {
             let mut r = renderer.clone();
@@ -551,17 +552,25 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
             let mut rows = Vec::with_capacity(chunk.len());
             for s in chunk {
                 let t = r.render_into(s.frame, s.tip_lateral_mm, &mut img)?;
-                let path = frames_dir.join(format!("frame_{:05}.png", s.frame));
+                let path = frame_path(s.frame);
                 img.save(&path)
                     .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
                 rows.push(TruthRow::new(s.frame, s.t_s, &t));
             }
             Ok(rows)
         })
-        .collect::<Result<Vec<_>, _>>()?
-        .into_iter()
-        .flatten()
-        .collect();
+        .collect::<Result<Vec<_>, _>>()
+        .map(|v| v.into_iter().flatten().collect());
+    let truth = match rendered {
+        Ok(t) => t,
+        Err(e) => {
+            // No half sequence is left behind: the frames of this run go with it.
+            for s in &delivered {
+                let _ = std::fs::remove_file(frame_path(s.frame));
+            }
+            return Err(e);
+        }
+    };
     let signals = Signals::from_columns(
         delivered.iter().map(|s| s.t_s).collect(),
         delivered.iter().map(|s| s.voltage_v).collect(),
