@@ -30,8 +30,9 @@ pub(crate) fn check_band(band_percent: f64) -> Result<(), CliError> {
 /// Most cells (setpoints × bands) of a hold map: each is a search over linear programs.
 const MAX_MAP_CELLS: usize = 2000;
 
-/// Longest horizon searched, in samples of the bound's program.
-const MAX_HORIZON_SAMPLES: f64 = 1e6;
+/// Longest horizon searched, in samples of the bound's program (the default 120 s down to
+/// ts = 60 µs).
+const MAX_HORIZON_SAMPLES: f64 = 2e6;
 
 /// The plant flags shared by both subcommands.
 #[derive(Debug, clap::Args)]
@@ -294,6 +295,11 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     }
     for &b in &bands {
         check_band(b).map_err(|e| CliError(e.0.replacen("--band", "--bands", 1)))?;
+    }
+    if args.mpc {
+        // The MPC's own defaults (4 s, 20 blocks) at --ts.
+        crate::check_mpc_size(4.0, 20, args.plant.ts)
+            .map_err(|e| CliError(e.0.replacen("--horizon", "--mpc: the MPC's horizon", 1)))?;
     }
     let bar = crate::progress_bar((bands.len() * setpoints.len()) as u64, "hold-map");
     let started = std::time::Instant::now();
