@@ -641,6 +641,18 @@ mod tests {
     }
 
     #[test]
+    fn a_line_without_end_is_refused_not_buffered() {
+        // `/dev/zero` as a recording: 2 MiB and no newline.
+        let zeros = vec![0u8; 2 << 20];
+        let err = Dataset::from_csv_reader(&zeros[..], &Columns::default()).unwrap_err();
+        assert!(err.to_string().contains("line longer than"), "{err}");
+        let mut long = good_csv(12);
+        long.push_str(&"7".repeat(2 << 20));
+        let err = read(&long).unwrap_err();
+        assert!(err.to_string().contains("line longer than"), "{err}");
+    }
+
+    #[test]
     fn non_numeric_cell_names_line_and_column() {
         let s = with_line(12, 5, "0.3,abc,1.5");
         let err = read(&s).unwrap_err();
