@@ -234,8 +234,63 @@ fn sizes_are_bounded_before_they_are_allocated() {
     );
 }
 
+/// CRC-32 (PNG's), bit by bit: enough for a few header bytes.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 == 1 {
+                0xedb8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+/// A small PNG file that announces a `w`×`h` 8-bit gray image (its pixel data is cut short):
+/// what a decoder would allocate for, if it trusted the header.
+fn png_announcing(w: u32, h: u32) -> Vec<u8> {
+    let chunk = |kind: &[u8], data: &[u8]| {
+        let mut c = (data.len() as u32).to_be_bytes().to_vec();
+        let mut body = kind.to_vec();
+        body.extend_from_slice(data);
+        c.extend_from_slice(&body);
+        c.extend_from_slice(&crc32(&body).to_be_bytes());
+        c
+    };
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(b"IDAT", &[0x78, 0x9c, 0, 0]));
+    png.extend(chunk(b"IEND", &[]));
+    png
+}
+
 #[test]
 fn frames_beyond_the_memory_budget_are_refused_before_decoding() {
+    // 12 small files, each announcing 20000² px (400 MB decoded): refused from the header.
+    let root = dir("huge_png");
+    let out = precious(&root, "tip.csv");
+    let huge = root.join("frames");
+    std::fs::create_dir_all(&huge).expect("dir");
+    for i in 0..12 {
+        std::fs::write(
+            huge.join(format!("f_{i:02}.png")),
+            png_announcing(20_000, 20_000),
+        )
+        .expect("write");
+    }
+    refused(
+        &root,
+        &["track", "--frames", s(&huge), "--out", s(&out)],
+        &["20000x20000", "memory budget"],
+    );
+
     let root = dir("budget");
     let out = precious(&root, "tip.csv");
     let frames_dir = frames(&root, "frames", 3, 640, 480, 100);

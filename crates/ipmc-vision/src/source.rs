@@ -524,6 +524,11 @@ fn decode_gray_into(
             found_height: h,
         });
     }
+    if limit.size.is_none() {
+        // The first frame: refused from its header, before its pixels are allocated, when a
+        // sequence of its size would not fit the budget.
+        limit.budget.check_budget(path, w, h)?;
+    }
     let total = decoder.total_bytes();
     if total > limit.max_bytes {
         if limit.max_bytes < MAX_DECODED_BYTES {
