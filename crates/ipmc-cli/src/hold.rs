@@ -180,7 +180,19 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
     let r = setpoint(&args.reference, args.plant.settle)?;
     let problem = args.plant.problem(plant, r, args.band)?;
     let started = std::time::Instant::now();
-    let b = hold_bound(&problem)?;
+    // One search of linear programs, long at fine sample periods: a spinner with the time
+    // spent (on a terminal only).
+    let spinner =
+        indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("ipmc hold-bound: {spinner} solving ({elapsed})")
+    {
+        spinner.set_style(style);
+    }
+    spinner.enable_steady_tick(std::time::Duration::from_millis(200));
+    let b = hold_bound(&problem);
+    spinner.finish_and_clear();
+    let b = b?;
     let elapsed = started.elapsed().as_secs_f64();
     let ts = problem.plant().ts_s();
     match b.bound_s {
