@@ -167,8 +167,8 @@ pub const STEPS: [&str; 6] = [
 const TS_S: f64 = 1e-3;
 /// The setpoint (mm): 5 mm (the paper gives none).
 const R_MM: f64 = 5.0;
-/// τr that makes the Taguchi-tuned PID hold 12.3 s, found by the full run's calibration; the
-/// quick run uses it instead of calibrating.
+/// τr of the quick run, which does not calibrate: near the 4.651 s the full run's
+/// [`calibrate_tau_r`] finds.
 const CALIBRATED_TAU_R_S: f64 = 4.64;
 
 struct Out {
@@ -309,8 +309,8 @@ pub const TARGET_PID_HOLD_S: f64 = 12.3;
 /// [`TARGET_PID_HOLD_S`] under ±3 V: two rounds of tuning at τr, then bisecting τr on
 /// [0.5, 20] s (22 steps) with those gains fixed. `ipmc reproduce` and
 /// `examples/paper_control` both use it, so that they report the same τr and hold (the
-/// `--quick` reproduction skips it and uses the value it gives, 4.64 s, with 3 tuning rounds
-/// instead of 8).
+/// `--quick` reproduction skips it and uses a fixed 4.64 s, near the 4.651 s it gives, with 3
+/// tuning rounds instead of 8).
 ///
 /// # Errors
 /// The errors of tuning and simulating.
@@ -562,7 +562,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
             "{:.2} s (relaxing strip K = 6 mm/V, τ1 = 0.114 s, β = 1, τr {} {tau_r:.3} s; kp {:.3}, ki {:.2}, kd {:.4})",
             h.pid_hold_s,
             if quick {
-                "= (the full run's calibration, fixed in --quick; 3 tuning rounds, not 8)"
+                "= (fixed in --quick, near the full run's calibrated 4.651 s; 3 tuning rounds, not 8)"
             } else {
                 "calibrated to"
             },
