@@ -439,7 +439,7 @@ fn read_csv(
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
-        .from_reader(reader);
+        .from_reader(ipmc_plant::text::LineLimited::with_default_limit(reader));
     let header = rdr.headers().map_err(|e| csv_error(e, source, 1))?.clone();
     let find = |name: &str| {
         header
@@ -638,6 +638,18 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn a_line_without_end_is_refused_not_buffered() {
+        // `/dev/zero` as a recording: 2 MiB and no newline.
+        let zeros = vec![0u8; 2 << 20];
+        let err = Dataset::from_csv_reader(&zeros[..], &Columns::default()).unwrap_err();
+        assert!(err.to_string().contains("line longer than"), "{err}");
+        let mut long = good_csv(12);
+        long.push_str(&"7".repeat(2 << 20));
+        let err = read(&long).unwrap_err();
+        assert!(err.to_string().contains("line longer than"), "{err}");
     }
 
     #[test]

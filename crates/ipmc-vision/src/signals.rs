@@ -155,7 +155,7 @@ impl Signals {
             path: path.to_path_buf(),
             message: e.to_string(),
         };
-        let file = std::fs::File::create(path).map_err(|e| io_error(path, &e))?;
+        let file = crate::atomic::AtomicFile::create(path)?;
         // Serialising the struct writes the header from its field names.
         let mut writer = csv::Writer::from_writer(file);
         if self.is_empty() {
@@ -164,7 +164,10 @@ impl Signals {
         for row in self.rows() {
             writer.serialize(row).map_err(io)?;
         }
-        writer.flush().map_err(|e| io_error(path, &e))
+        writer
+            .into_inner()
+            .map_err(|e| io_error(path, e.error()))?
+            .commit()
     }
 
     /// Number of rows.
@@ -304,7 +307,7 @@ pub(crate) fn read_columns<const N: usize>(
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
-        .from_reader(file);
+        .from_reader(ipmc_plant::text::LineLimited::with_default_limit(file));
     let header = reader.headers().map_err(|e| csv_error(e, path, 1))?.clone();
     let mut index = [0_usize; N];
     for (slot, name) in index.iter_mut().zip(names) {
