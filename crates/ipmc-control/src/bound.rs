@@ -34,9 +34,10 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use ipmc_plant::{PAPER_ALPHA, StateSpace, TransferFunction};
+use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, StateSpace, TransferFunction};
 
 use crate::error::check;
+use crate::realization::DeltaRealization;
 use crate::{Error, Result};
 
 /// Longest horizon searched by default (s): beyond it a hold is reported as
@@ -178,7 +179,38 @@ impl HoldProblem {
     }
 }
 
-/// The answer of [`hold_bound`].
+/// Relative accuracy claimed for the plant's own simulation ([`TransferFunction::simulator`])
+/// of a convolution `Σ h[k−j] v[j]`: its error is at most `SIMULATION_REL_TOL·‖h‖₁·max|v|`.
+/// The transposed direct form and the delta-operator realisation agree to ~1e-11 of the output
+/// on the order-2 strips even at 0.1 ms (the realisation's test), so 1e-9 leaves a factor 100.
+/// It sets the tolerance of the witness check and the margin of the certificate.
+pub const SIMULATION_REL_TOL: f64 = 1e-9;
+
+/// The evidence that no input within the limit holds the band to sample `samples`: band-row
+/// multipliers `w` (a dual ray of the linear program) such that
+/// `(r·Σw − δ·‖w‖₁) / ‖Tᵀw‖₁ > L`, with `T` the plant's convolution (Toeplitz) matrix.
+///
+/// Why it proves infeasibility: for any input held in the band, `Σ w_k y_k ≥ r·Σw − δ‖w‖₁`
+/// (each `y_k` is within δ of r) while `Σ w_k y_k = Σ_j (Tᵀw)_j u_j ≤ max|u|·‖Tᵀw‖₁`; so
+/// every such input has `max|u|` at least the ratio. The check ([`certified_peak_v`]) computes
+/// `Tᵀw` by running the plant's own simulator on `w` reversed in time — not from the linear
+/// program's matrix — and takes the simulation's error bound off the ratio.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Certificate {
+    /// The horizon proved infeasible (K* + 1, or the first held sample when nothing can be
+    /// held).
+    pub samples: usize,
+    /// The first held sample: `w[i]` multiplies the band row of sample `first_sample + i`.
+    pub first_sample: usize,
+    /// The multipliers, one per held sample `first_sample..=samples`.
+    pub w: Vec<f64>,
+    /// The least peak voltage the certificate proves necessary ([`certified_peak_v`]): more
+    /// than the limit.
+    pub peak_lower_bound_v: f64,
+}
+
+/// The answer of [`hold_bound`]: the bound with its evidence, both checked before it is
+/// returned.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HoldBound {
     /// T* (s): the last instant the output can be kept in the band, `K*·ts`; `None` when the
@@ -186,12 +218,24 @@ pub struct HoldBound {
     pub bound_s: Option<f64>,
     /// K*: the last sample index held (0 with `bound_s = None`).
     pub samples: usize,
-    /// True when the hold reached the longest horizon searched (the bound is at least that).
+    /// True when the hold reached the longest horizon searched (the bound is at least that;
+    /// there is no certificate then).
     pub held_to_horizon: bool,
-    /// An optimal input (V), `u[0..K*)`; empty when nothing can be held.
+    /// The witness (V), `u[0..K*)`: the least-peak input that holds the band to K*, clamped
+    /// to the limit; empty when nothing can be held.
     pub u: Vec<f64>,
-    /// Its output α·y (mm), `y[0..=K*]`.
+    /// Its output α·y (mm), `y[0..=K*]`, simulated by the plant's own simulator.
     pub y_mm: Vec<f64>,
+    /// The witness's peak |u| (V), ≤ the limit.
+    pub witness_peak_v: f64,
+    /// The witness's worst band excursion over the held samples, `max |α·y − r| − δ` (mm):
+    /// ≤ [`HoldBound::witness_tolerance_mm`] (negative: strictly inside the band).
+    pub witness_excursion_mm: f64,
+    /// The tolerance the witness was checked to (mm): the simulator's error bound
+    /// `SIMULATION_REL_TOL·‖α·h‖₁·L` ([`SIMULATION_REL_TOL`]).
+    pub witness_tolerance_mm: f64,
+    /// The proof that K* + 1 cannot be held (`None` with [`HoldBound::held_to_horizon`]).
+    pub certificate: Option<Certificate>,
     /// Linear programs solved.
     pub solves: usize,
 }
@@ -201,133 +245,541 @@ fn first_held(problem: &HoldProblem, ts: f64) -> usize {
     (problem.settle_s / ts - 1e-9).ceil().max(0.0) as usize
 }
 
-/// Computes the hold-time bound of `problem` (see the module docs).
+/// `α·y[0..=u.len()]` (mm) of `u` through the plant's own simulator.
+fn simulate_mm(problem: &HoldProblem, u: &[f64]) -> Vec<f64> {
+    let mut sim = problem.plant.simulator();
+    let mut y = Vec::with_capacity(u.len() + 1);
+    for &v in u {
+        y.push(problem.alpha * DiscreteSystem::output(&sim));
+        DiscreteSystem::step(&mut sim, v);
+    }
+    y.push(problem.alpha * DiscreteSystem::output(&sim));
+    y
+}
+
+/// `‖α·h‖₁` over the first `k` Markov parameters (mm per V), from the plant's simulator.
+fn impulse_l1_mm(problem: &HoldProblem, k: usize) -> f64 {
+    let mut sim = problem.plant.simulator();
+    DiscreteSystem::step(&mut sim, 1.0);
+    let mut sum = 0.0;
+    for _ in 0..k {
+        sum += (problem.alpha * DiscreteSystem::output(&sim)).abs();
+        DiscreteSystem::step(&mut sim, 0.0);
+    }
+    sum
+}
+
+/// The worst band excursion `max |y_mm[k] − r| − δ` over the held samples `first..=K`
+/// (`−δ` … if none).
+fn excursion_mm(problem: &HoldProblem, y_mm: &[f64], first: usize) -> f64 {
+    y_mm.iter()
+        .skip(first)
+        .map(|y| (y - problem.r_mm).abs() - problem.band_mm)
+        .fold(-problem.band_mm, f64::max)
+}
+
+/// Checks `certificate` against `problem` from scratch and returns the least peak voltage it
+/// proves necessary to hold the band to `certificate.samples` (compare with the limit).
 ///
-/// # Errors
-/// [`Error::Solver`] if the solver reports neither a solution nor infeasibility (numerical
-/// trouble); it names the horizon and the status.
-pub fn hold_bound(problem: &HoldProblem) -> Result<HoldBound> {
-    let ts = problem.plant.ts_s();
-    let ss = StateSpace::from_tf(&problem.plant);
-    let k_s = first_held(problem, ts);
-    let k_max = ((problem.max_horizon_s / ts) + 1e-9).floor() as usize;
-    let mut solves = 0;
-    let limit = problem.limit_v;
-    let mut peak = |k: usize| -> Result<(f64, Vec<f64>)> {
-        solves += 1;
-        min_peak(&ss, problem, k_s, k)
-    };
-    // k_s = 0 constrains y[0] = 0 itself: the first held sample is 1 at the earliest.
-    let start = k_s.max(1);
-    let (v_start, u_start) = peak(start)?;
-    if v_start > limit {
-        return Ok(HoldBound {
-            bound_s: None,
-            samples: 0,
-            held_to_horizon: false,
-            u: Vec::new(),
-            y_mm: Vec::new(),
-            solves,
-        });
+/// `Tᵀw` is the plant's response to `w` reversed in time (`(Tᵀw)_j = Σ_k h[k−j] w_k`), run
+/// through the plant's own simulator; the ratio is taken conservatively: the numerator
+/// lowered by the rounding of its sums, the denominator raised by the simulator's error
+/// bound ([`SIMULATION_REL_TOL`]). Returns 0 when the certificate proves nothing (wrong
+/// length, a first sample before 1, a non-positive numerator).
+pub fn certified_peak_v(problem: &HoldProblem, certificate: &Certificate) -> f64 {
+    let k = certificate.samples;
+    let first = certificate.first_sample;
+    let w = &certificate.w;
+    if first == 0 || first > k || w.len() != k + 1 - first || w.iter().any(|v| !v.is_finite()) {
+        return 0.0;
     }
-    // v(K), the least peak voltage that holds to sample K, grows with K; T* is the last K
-    // with v(K) ≤ L. Bracket it by doubling, then close the bracket by regula falsi on v
-    // (nearly linear in K for a relaxing strip, so a handful of solves), bisecting whenever
-    // a side is kept twice (the Illinois rule's purpose).
-    let (mut lo, mut v_lo, mut best_u) = (start, v_start, u_start);
-    let mut step = ((1.0 / ts).round() as usize).max(1);
-    let mut hi: Option<(usize, f64)> = None;
-    while hi.is_none() {
-        let k = (lo + step).min(k_max);
-        if k <= lo {
-            break;
+    // Reversed in time: v[i] = w at sample K − i (zero before the first held sample).
+    let mut sim = problem.plant.simulator();
+    let mut den = 0.0;
+    for i in 0..=k {
+        // g_j for j = K − i is the output before the i-th input (strictly proper plant).
+        if i >= 1 {
+            den += (problem.alpha * DiscreteSystem::output(&sim)).abs();
         }
-        let (v, u) = peak(k)?;
-        if v <= limit {
-            // Extrapolate the next try from the slope seen so far (at least doubling).
-            let slope = (v - v_lo) / (k - lo) as f64;
-            lo = k;
-            v_lo = v;
-            best_u = u;
-            let guess = if slope > 0.0 {
-                ((limit - v) / slope * 1.2).ceil() as usize
-            } else {
-                2 * step
-            };
-            // Growing by at most ×4: the slope of the initial transient underestimates the
-            // later one less than an overshoot to a long horizon costs.
-            step = guess.clamp(step, 4 * step).max(1);
+        let sample = k - i;
+        let v = if sample >= first {
+            w[sample - first]
         } else {
-            hi = Some((k, v));
-        }
+            0.0
+        };
+        DiscreteSystem::step(&mut sim, v);
     }
-    let held_to_horizon = hi.is_none();
-    if let Some((mut k_hi, mut v_hi)) = hi {
-        let mut kept = 0i32; // +: lo kept repeatedly, −: hi kept repeatedly
-        while k_hi - lo > 1 {
-            let frac = ((limit - v_lo) / (v_hi - v_lo)).clamp(0.0, 1.0);
-            let mut k = lo + (frac * (k_hi - lo) as f64).round() as usize;
-            if kept.abs() >= 2 {
-                k = lo + (k_hi - lo) / 2;
-                kept = 0;
+    let w_l1: f64 = w.iter().map(|v| v.abs()).sum();
+    let w_sum: f64 = w.iter().sum();
+    let (r, delta) = (problem.r_mm, problem.band_mm);
+    let n = (k + 1) as f64;
+    let num = r * w_sum - delta * w_l1 - 4.0 * n * f64::EPSILON * (r.abs() + delta) * w_l1;
+    let den = den * (1.0 + 4.0 * n * f64::EPSILON)
+        + SIMULATION_REL_TOL * w_l1 * impulse_l1_mm(problem, k);
+    if !(num > 0.0) {
+        0.0
+    } else if den > 0.0 {
+        num / den
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// An input that holds the band, its simulated output, peak and worst excursion.
+struct Witness {
+    u: Vec<f64>,
+    y_mm: Vec<f64>,
+    peak: f64,
+    excursion: f64,
+}
+
+/// What one horizon's linear program established.
+enum Verdict {
+    /// Held, with the witness.
+    Held(Witness),
+    /// Not held, with the certificate.
+    NotHeld(Certificate),
+}
+
+/// One horizon's answer: the verdict and the least peak voltage the solver found (for the
+/// search's interpolation; infinite when no input at all holds the band).
+struct Step {
+    verdict: Verdict,
+    v: f64,
+}
+
+/// The hold problem at one horizon after another: the realisation, and the check of every
+/// answer.
+struct Oracle<'a> {
+    problem: &'a HoldProblem,
+    real: DeltaRealization,
+    first: usize,
+    tolerance_mm: f64,
+    solves: usize,
+}
+
+/// Solver settings tried in turn at a horizon until its answer is certified.
+const ATTEMPTS: [Attempt; 3] = [
+    // Fast: iterative refinement of the KKT solves off (it is half the time of a solve at
+    // 1 ms, and the answer is checked anyway).
+    Attempt {
+        tol: 1e-8,
+        shrink: 1.0,
+        refine: false,
+    },
+    Attempt {
+        tol: 1e-10,
+        shrink: 1.0,
+        refine: true,
+    },
+    Attempt {
+        tol: 1e-10,
+        shrink: 2.0,
+        refine: true,
+    },
+];
+
+/// One set of solver settings ([`ATTEMPTS`]).
+#[derive(Debug, Clone, Copy)]
+struct Attempt {
+    /// Clarabel's feasibility and gap tolerances.
+    tol: f64,
+    /// The band is tightened by this many witness tolerances for the witness's solve.
+    shrink: f64,
+    /// Iterative refinement of the KKT solves.
+    refine: bool,
+}
+
+impl Oracle<'_> {
+    /// Decides horizon `k`, certified either way.
+    fn decide(&mut self, k: usize) -> Result<Step> {
+        let limit = self.problem.limit_v;
+        let mut last = String::new();
+        let scale = self.problem.r_mm.abs() + self.problem.band_mm;
+        // The band of the witness's solve is tightened by the witness tolerance and the
+        // solver's own (relative to the band rows' right-hand side), and by what a previous
+        // attempt's input was found to overshoot in simulation.
+        let mut overshoot = 0.0;
+        for attempt in ATTEMPTS {
+            let (tol, shrink) = (attempt.tol, attempt.shrink);
+            self.solves += 1;
+            let tighten = shrink * self.tolerance_mm + 4.0 * tol * scale + 2.0 * overshoot;
+            let band = (self.problem.band_mm - tighten).max(0.5 * self.problem.band_mm);
+            let lp = min_peak(&self.real, self.problem, self.first, k, band, attempt)?;
+            let v = lp.peak;
+            if let Some(u) = lp.u {
+                let peak = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                // A peak above the limit by no more than the solver's tolerance is clamped:
+                // the simulated output then says whether it still holds.
+                if peak <= limit * (1.0 + 10.0 * tol) {
+                    let u: Vec<f64> = u.iter().map(|v| v.clamp(-limit, limit)).collect();
+                    let y_mm = simulate_mm(self.problem, &u);
+                    let excursion = excursion_mm(self.problem, &y_mm, self.first);
+                    if excursion <= self.tolerance_mm {
+                        let peak = u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        return Ok(Step {
+                            verdict: Verdict::Held(Witness {
+                                u,
+                                y_mm,
+                                peak,
+                                excursion,
+                            }),
+                            v,
+                        });
+                    }
+                    overshoot += excursion.max(0.0);
+                    last = format!(
+                        "the solver's input (peak {peak} V) leaves the band by {excursion:e} mm in simulation"
+                    );
+                }
             }
-            let k = k.clamp(lo + 1, k_hi - 1);
-            let (v, u) = peak(k)?;
-            if v <= limit {
+            if let Some(w) = lp.w {
+                let mut cert = Certificate {
+                    samples: k,
+                    first_sample: self.first,
+                    w,
+                    peak_lower_bound_v: 0.0,
+                };
+                let bound = certified_peak_v(self.problem, &cert);
+                if bound > limit {
+                    cert.peak_lower_bound_v = bound;
+                    return Ok(Step {
+                        verdict: Verdict::NotHeld(cert),
+                        v,
+                    });
+                }
+                if last.is_empty() {
+                    last = format!(
+                        "least peak {v} V, but the dual proves only {bound} V against the limit {limit} V"
+                    );
+                }
+            }
+        }
+        Err(Error::Solver {
+            reason: format!(
+                "horizon {k} samples could not be certified either way ({last}): the least peak voltage is within the solver's tolerance of the limit"
+            ),
+        })
+    }
+}
+
+/// One side of a horizon: held (with `H`) or not held (with `N`).
+enum Side<H, N> {
+    Held(H),
+    NotHeld(N),
+}
+
+/// The search's outcome: the last held horizon and its evidence, and the first not held one
+/// (`None` when the longest horizon is held).
+struct Bracket<H, N> {
+    lo: usize,
+    held: H,
+    hi: Option<(usize, N)>,
+}
+
+/// Finds the last K in `start..=k_max` that `eval` holds, `start` being held (`v_start` its
+/// least peak). `eval(k)` returns the least peak found at k (for interpolation) and the side.
+/// v(K) grows with K; from `guess` (a horizon and the slope dv/dK) or else from `start` with a
+/// first step of `step`, the search extrapolates v to the limit until the answer changes, then
+/// closes the bracket by regula falsi on v (nearly linear in K for a relaxing strip), bisecting
+/// whenever a side is kept twice (the Illinois rule's purpose). Only a decided side moves the
+/// bracket, so the search cannot stop while the held side stays below the limit.
+#[allow(clippy::too_many_arguments)]
+fn search<H, N>(
+    start: usize,
+    v_start: f64,
+    held_start: H,
+    k_max: usize,
+    limit: f64,
+    guess: Option<(usize, f64)>,
+    mut step: usize,
+    mut eval: impl FnMut(usize) -> Result<(f64, Side<H, N>)>,
+) -> Result<Bracket<H, N>> {
+    let (mut lo, mut v_lo, mut held) = (start, v_start, held_start);
+    let mut hi: Option<(usize, f64, N)> = None;
+    let mut slope = guess.map_or(f64::NAN, |g| g.1);
+    let mut next = guess.map(|g| g.0.clamp(start + 1, k_max.max(start + 1)));
+    // Extrapolation until the answer changes.
+    while hi.is_none() && lo < k_max {
+        let k = next.take().unwrap_or(lo + step).clamp(lo + 1, k_max);
+        let (v, side) = eval(k)?;
+        match side {
+            Side::Held(h) => {
+                let seen = (v - v_lo) / (k - lo) as f64;
+                if seen.is_finite() && seen > 0.0 && !(slope > 0.0) {
+                    slope = seen;
+                }
                 lo = k;
                 v_lo = v;
-                best_u = u;
-                kept = if kept < 0 { -1 } else { kept - 1 };
+                held = h;
+                let jump = if slope > 0.0 && v.is_finite() {
+                    ((limit - v) / slope).ceil().max(1.0) as usize
+                } else {
+                    2 * step
+                };
+                // Growing by at most ×4 per try: the slope of the initial transient
+                // underestimates the later one less than an overshoot to a long horizon costs.
+                step = jump.min(4 * step).max(1);
+            }
+            Side::NotHeld(n) => {
+                hi = Some((k, v, n));
+            }
+        }
+        // A guess that lands above the bound: step down from it by the slope, doubling.
+        let mut down = 1usize;
+        while let Some((k_hi, v_hi, _)) = &hi {
+            if *k_hi - lo <= 1 || guess.is_none() || lo != start {
+                break;
+            }
+            let back = if slope > 0.0 && v_hi.is_finite() {
+                (((v_hi - limit) / slope).ceil().max(1.0) as usize).saturating_mul(down)
             } else {
+                (k_hi - lo) / 2
+            };
+            let k = k_hi.saturating_sub(back.max(1)).max(lo + 1);
+            let (v, side) = eval(k)?;
+            match side {
+                Side::Held(h) => {
+                    lo = k;
+                    v_lo = v;
+                    held = h;
+                }
+                Side::NotHeld(n) => hi = Some((k, v, n)),
+            }
+            down *= 2;
+        }
+    }
+    let Some((mut k_hi, mut v_hi, mut n_hi)) = hi else {
+        return Ok(Bracket { lo, held, hi: None });
+    };
+    let mut kept = 0i32; // +: lo kept repeatedly, −: hi kept repeatedly
+    while k_hi - lo > 1 {
+        let frac = if v_hi.is_finite() && v_hi > v_lo && v_lo.is_finite() {
+            ((limit - v_lo) / (v_hi - v_lo)).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
+        let mut k = lo + (frac * (k_hi - lo) as f64).round() as usize;
+        if kept.abs() >= 2 {
+            k = lo + (k_hi - lo) / 2;
+            kept = 0;
+        }
+        let k = k.clamp(lo + 1, k_hi - 1);
+        let (v, side) = eval(k)?;
+        match side {
+            Side::Held(h) => {
+                lo = k;
+                v_lo = v;
+                held = h;
+                kept = if kept < 0 { -1 } else { kept - 1 };
+            }
+            Side::NotHeld(n) => {
                 k_hi = k;
                 v_hi = v;
+                n_hi = n;
                 kept = if kept > 0 { 1 } else { kept + 1 };
             }
         }
     }
-    let mut sim = problem.plant.simulator();
-    let mut y_mm = Vec::with_capacity(lo + 1);
-    for &u in &best_u {
-        y_mm.push(problem.alpha * ipmc_plant::DiscreteSystem::output(&sim));
-        ipmc_plant::DiscreteSystem::step(&mut sim, u);
-    }
-    y_mm.push(problem.alpha * ipmc_plant::DiscreteSystem::output(&sim));
-    Ok(HoldBound {
-        bound_s: Some(lo as f64 * ts),
-        samples: lo,
-        held_to_horizon,
-        u: best_u,
-        y_mm,
-        solves,
+    Ok(Bracket {
+        lo,
+        held,
+        hi: Some((k_hi, n_hi)),
     })
 }
 
-/// The least peak voltage max|u| with which the band can be held on samples `k_s..=k`
-/// (k ≥ 1), and an input `u[0..k)` achieving it; `f64::INFINITY` when no input at all can
-/// (e.g. a band that cannot be reached by `k_s` through the plant's delay).
-fn min_peak(ss: &StateSpace, p: &HoldProblem, k_s: usize, k: usize) -> Result<(f64, Vec<f64>)> {
-    let n = ss.order();
-    let (a, b, c) = (ss.a(), ss.b(), ss.c());
-    // Variables: u[0..k), x[1..=k] (n each), then the peak t. Rows: k·n equalities, then
-    // ±u[j] − t ≤ 0, then two band rows per held sample. Minimise t.
-    let held: Vec<usize> = (k_s.max(1)..=k).collect();
+/// Sample periods below this get a first, uncertified estimate of K* from the same plant
+/// driven by an input held over blocks of `COARSE_PERIOD_S` (and the band checked at block
+/// ends only): ~1 500 variables instead of 14 400 at 1 ms.
+const COARSE_PERIOD_S: f64 = 0.01;
+
+/// An estimate of K* and of dv/dK near it (per fine sample) from the blocked problem, or
+/// `None` when it gives none (the search then starts from the first held sample).
+fn coarse_estimate(
+    problem: &HoldProblem,
+    real: &DeltaRealization,
+    first: usize,
+    k_max: usize,
+) -> Result<Option<(usize, f64)>> {
+    let ts = problem.plant.ts_s();
+    let m = (COARSE_PERIOD_S / ts).round() as usize;
+    if m < 2 {
+        return Ok(None);
+    }
+    let coarse = real.blocked(m);
+    let first_c = first.div_ceil(m).max(1);
+    let k_max_c = k_max / m;
+    if k_max_c <= first_c {
+        return Ok(None);
+    }
+    let attempt = Attempt {
+        tol: 1e-7,
+        shrink: 0.0,
+        refine: false,
+    };
+    let peak = |k: usize| -> Result<f64> {
+        let lp = min_peak(&coarse, problem, first_c, k, problem.band_mm, attempt)?;
+        Ok(if lp.u.is_some() { lp.peak } else { f64::NAN })
+    };
+    let limit = problem.limit_v;
+    let v0 = peak(first_c)?;
+    if !(v0 <= limit) {
+        return Ok(None);
+    }
+    let mut values = std::collections::BTreeMap::new();
+    values.insert(first_c, v0);
+    let step = ((1.0 / (ts * m as f64)).round() as usize).max(1);
+    let bracket = search(first_c, v0, (), k_max_c, limit, None, step, |k| {
+        let v = peak(k)?;
+        if v.is_nan() {
+            return Err(Error::Solver {
+                reason: "coarse estimate".into(),
+            });
+        }
+        values.insert(k, v);
+        Ok((
+            v,
+            if v <= limit {
+                Side::Held(())
+            } else {
+                Side::NotHeld(())
+            },
+        ))
+    });
+    let Ok(Bracket {
+        lo,
+        hi: Some((hi, ())),
+        ..
+    }) = bracket
+    else {
+        return Ok(None);
+    };
+    let (v_lo, v_hi) = (values[&lo], values[&hi]);
+    if !(v_hi.is_finite() && v_hi > v_lo) {
+        return Ok(None);
+    }
+    let slope = (v_hi - v_lo) / m as f64;
+    let k = (lo as f64 + (limit - v_lo) / (v_hi - v_lo)) * m as f64;
+    Ok(Some((k.floor() as usize, slope)))
+}
+
+/// Computes the hold-time bound of `problem` (see the module docs): every horizon the search
+/// decides is certified — held by a witness simulated through the plant, or not held by a
+/// [`Certificate`] checked against the plant ([`certified_peak_v`]).
+///
+/// # Errors
+/// [`Error::Solver`] if a horizon can be neither certified held nor certified not held (the
+/// solver failed, or the least peak voltage is within its tolerance of the limit); it names
+/// the horizon and what was found. Never a shorter bound.
+pub fn hold_bound(problem: &HoldProblem) -> Result<HoldBound> {
+    let ts = problem.plant.ts_s();
+    let k_s = first_held(problem, ts);
+    let k_max = ((problem.max_horizon_s / ts) + 1e-9).floor() as usize;
+    // k_s = 0 constrains y[0] = 0 itself: the first held sample is 1 at the earliest.
+    let start = k_s.max(1);
+    let real = DeltaRealization::from_tf(&problem.plant, k_max)?;
+    let tolerance_mm =
+        SIMULATION_REL_TOL * impulse_l1_mm(problem, k_max.min(1 << 22)) * problem.limit_v;
+    let mut oracle = Oracle {
+        problem,
+        real,
+        first: start,
+        tolerance_mm,
+        solves: 0,
+    };
+    let limit = problem.limit_v;
+    let first = oracle.decide(start)?;
+    let (v_start, witness) = match first.verdict {
+        Verdict::NotHeld(cert) => {
+            return Ok(HoldBound {
+                bound_s: None,
+                samples: 0,
+                held_to_horizon: false,
+                u: Vec::new(),
+                y_mm: Vec::new(),
+                witness_peak_v: 0.0,
+                witness_excursion_mm: 0.0,
+                witness_tolerance_mm: tolerance_mm,
+                certificate: Some(cert),
+                solves: oracle.solves,
+            });
+        }
+        Verdict::Held(w) => (first.v, w),
+    };
+    let guess = coarse_estimate(problem, &oracle.real, start, k_max)?;
+    let step = ((1.0 / ts).round() as usize).max(1);
+    let bracket = search(start, v_start, witness, k_max, limit, guess, step, |k| {
+        let s = oracle.decide(k)?;
+        Ok((
+            s.v,
+            match s.verdict {
+                Verdict::Held(w) => Side::Held(w),
+                Verdict::NotHeld(c) => Side::NotHeld(c),
+            },
+        ))
+    })?;
+    let Witness {
+        u,
+        y_mm,
+        peak,
+        excursion,
+    } = bracket.held;
+    Ok(HoldBound {
+        bound_s: Some(bracket.lo as f64 * ts),
+        samples: bracket.lo,
+        held_to_horizon: bracket.hi.is_none(),
+        u,
+        y_mm,
+        witness_peak_v: peak,
+        witness_excursion_mm: excursion,
+        witness_tolerance_mm: tolerance_mm,
+        certificate: bracket.hi.map(|(_, c)| c),
+        solves: oracle.solves,
+    })
+}
+
+/// A horizon's linear program, solved: the least peak found, the input (when solved) and the
+/// band rows' multipliers (a dual solution or a Farkas ray), `w_k = z⁻_k − z⁺_k`.
+struct LpAnswer {
+    peak: f64,
+    u: Option<Vec<f64>>,
+    w: Option<Vec<f64>>,
+}
+
+/// The least peak voltage max|u| with which a band of half-width `band_mm` can be held on
+/// samples `first..=k` (1 ≤ first ≤ k), posed on the delta-operator realisation `real`.
+fn min_peak(
+    real: &DeltaRealization,
+    p: &HoldProblem,
+    first: usize,
+    k: usize,
+    band_mm: f64,
+    attempt: Attempt,
+) -> Result<LpAnswer> {
+    let tol = attempt.tol;
+    let n = real.n;
+    let (e, b, c) = (&real.e, &real.b, &real.c);
+    // Variables: u[0..k), x[1..=k] (n each), then the peak t. Rows: k·n equalities
+    // x[j+1] − (I + E) x[j] − B u[j] = 0, then ±u[j] − t ≤ 0, then two band rows per held
+    // sample. Minimise t.
+    let n_held = k + 1 - first;
     let n_var = k + k * n + 1;
     let n_eq = k * n;
     let n_box = 2 * k;
-    let n_band = 2 * held.len();
+    let n_band = 2 * n_held;
     let m = n_eq + n_box + n_band;
-    let band_row = |j: usize| held.binary_search(&j).ok().map(|i| n_eq + n_box + 2 * i);
+    let band_row = |j: usize| (j >= first).then(|| n_eq + n_box + 2 * (j - first));
     let alpha = p.alpha;
     let mut colptr = Vec::with_capacity(n_var + 1);
-    let mut rowval = Vec::new();
-    let mut nzval = Vec::new();
+    let nnz = k * (n + 2) + k * n * (n + 3) + n_box;
+    let mut rowval = Vec::with_capacity(nnz);
+    let mut nzval = Vec::with_capacity(nnz);
     colptr.push(0);
-    // u[j]: −B in equality block j; ±1 in its bound rows.
     for j in 0..k {
-        for r in 0..n {
-            if b[r] != 0.0 {
+        for (r, &br) in b.iter().enumerate() {
+            if br != 0.0 {
                 rowval.push(j * n + r);
-                nzval.push(-b[r]);
+                nzval.push(-br);
             }
         }
         rowval.push(n_eq + 2 * j);
@@ -336,17 +788,16 @@ fn min_peak(ss: &StateSpace, p: &HoldProblem, k_s: usize, k: usize) -> Result<(f
         nzval.push(-1.0);
         colptr.push(rowval.len());
     }
-    // x[j] component q (j = 1..=k): +1 in block j−1 row q; −A[r][q] in block j; ±α·C[q] in the
-    // band rows of sample j.
     for j in 1..=k {
         for q in 0..n {
             rowval.push((j - 1) * n + q);
             nzval.push(1.0);
             if j < k {
                 for r in 0..n {
-                    if a[(r, q)] != 0.0 {
+                    let a_rq = e[r * n + q] + if r == q { 1.0 } else { 0.0 };
+                    if a_rq != 0.0 {
                         rowval.push(j * n + r);
-                        nzval.push(-a[(r, q)]);
+                        nzval.push(-a_rq);
                     }
                 }
             }
@@ -361,7 +812,6 @@ fn min_peak(ss: &StateSpace, p: &HoldProblem, k_s: usize, k: usize) -> Result<(f
             colptr.push(rowval.len());
         }
     }
-    // t: −1 in every bound row.
     for j in 0..n_box {
         rowval.push(n_eq + j);
         nzval.push(-1.0);
@@ -369,9 +819,9 @@ fn min_peak(ss: &StateSpace, p: &HoldProblem, k_s: usize, k: usize) -> Result<(f
     colptr.push(rowval.len());
     let a_mat = CscMatrix::new(m, n_var, colptr, rowval, nzval);
     let mut rhs = vec![0.0; m];
-    for i in 0..held.len() {
-        rhs[n_eq + n_box + 2 * i] = p.r_mm + p.band_mm;
-        rhs[n_eq + n_box + 2 * i + 1] = -(p.r_mm - p.band_mm);
+    for i in 0..n_held {
+        rhs[n_eq + n_box + 2 * i] = p.r_mm + band_mm;
+        rhs[n_eq + n_box + 2 * i + 1] = -(p.r_mm - band_mm);
     }
     let p_mat = CscMatrix::<f64>::zeros((n_var, n_var));
     let mut q = vec![0.0; n_var];
@@ -380,14 +830,15 @@ fn min_peak(ss: &StateSpace, p: &HoldProblem, k_s: usize, k: usize) -> Result<(f
         SupportedConeT::ZeroConeT(n_eq),
         SupportedConeT::NonnegativeConeT(n_box + n_band),
     ];
-    // Feasibility to 1e-7 of the band (mm) and the limit (V): far finer than any δ worth asking
-    // for, and looser than clarabel's 1e-8 default, which costs iterations near the boundary.
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
-        .max_iter(100)
-        .tol_feas(1e-7)
-        .tol_gap_abs(1e-7)
-        .tol_gap_rel(1e-7)
+        .max_iter(200)
+        .tol_feas(tol)
+        .tol_gap_abs(tol)
+        .tol_gap_rel(tol)
+        .tol_infeas_abs(tol)
+        .tol_infeas_rel(tol)
+        .iterative_refinement_enable(attempt.refine)
         .build()
         .map_err(|e| Error::Solver {
             reason: e.to_string(),
@@ -399,18 +850,34 @@ fn min_peak(ss: &StateSpace, p: &HoldProblem, k_s: usize, k: usize) -> Result<(f
             }
         })?;
     solver.solve();
-    match solver.solution.status {
+    let z = &solver.solution.z;
+    let w = || -> Vec<f64> {
+        (0..n_held)
+            .map(|i| z[n_eq + n_box + 2 * i + 1] - z[n_eq + n_box + 2 * i])
+            .collect()
+    };
+    Ok(match solver.solution.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => {
             let x = &solver.solution.x;
-            Ok((x[n_var - 1], x[..k].to_vec()))
+            LpAnswer {
+                peak: x[n_var - 1],
+                u: Some(x[..k].to_vec()),
+                w: Some(w()),
+            }
         }
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-            Ok((f64::INFINITY, Vec::new()))
-        }
-        status => Err(Error::Solver {
-            reason: format!("horizon {k} samples: {status:?}"),
-        }),
-    }
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => LpAnswer {
+            peak: f64::INFINITY,
+            u: None,
+            w: Some(w()),
+        },
+        // Anything else (iteration limit, numerical trouble): no evidence either way, but the
+        // iterate's multipliers may still certify; the caller decides.
+        _ => LpAnswer {
+            peak: f64::NAN,
+            u: None,
+            w: Some(w()),
+        },
+    })
 }
 
 #[cfg(test)]

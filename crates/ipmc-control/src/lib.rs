@@ -61,6 +61,7 @@ pub mod metrics;
 pub mod mpc;
 pub mod mrac;
 pub mod pid;
+mod realization;
 pub mod taguchi;
 pub mod tune;
 

@@ -166,9 +166,23 @@ fn companion_roots(p: &[f64]) -> Result<Vec<Complex64>> {
         .collect()
 }
 
-/// The coefficients of `q(w) = p(w + 1)`, by the additions-only Taylor shift carried out in
-/// double-double arithmetic and rounded once at the end.
-fn taylor_shift_to_one(p: &[f64]) -> Vec<f64> {
+/// The coefficients of `q(w) = p(w + 1)` (descending powers of `w = z − 1`), by the
+/// additions-only Taylor shift carried out in double-double arithmetic and rounded once at the
+/// end: each coefficient is the exact shift of the given `p`, rounded once.
+///
+/// This is the basis in which a polynomial with roots next to `z = 1` keeps its information
+/// (see [`roots`]); the delta-operator realisation of a slow plant starts from it. An empty
+/// `p` gives an empty result.
+///
+/// ```
+/// // (z − 1)(z − 0.5) = z² − 1.5 z + 0.5 → w (w + 0.5) = w² + 0.5 w.
+/// let q = ipmc_plant::poly::taylor_shift_to_one(&[1.0, -1.5, 0.5]);
+/// assert_eq!(q, vec![1.0, 0.5, 0.0]);
+/// ```
+pub fn taylor_shift_to_one(p: &[f64]) -> Vec<f64> {
+    if p.is_empty() {
+        return Vec::new();
+    }
     let deg = p.len() - 1;
     let mut hi = p.to_vec();
     let mut lo = vec![0.0; p.len()];
