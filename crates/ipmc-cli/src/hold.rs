@@ -151,15 +151,24 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
             1e3 * elapsed
         ),
         Some(t) => eprintln!(
-            "ipmc hold-bound: r = {r} mm ±{} % can be held at most until t = {t:.2} s under ±{} V ({} LPs, {:.0} ms)",
+            "ipmc hold-bound: r = {r} mm ±{} % can be held at most until t = {t:.2} s under ±{} V ({} LPs, {:.0} ms)\n  certified: a witness of peak {:.4} V holds to {t:.2} s in simulation; holding one sample longer needs at least {:.4} V (dual certificate)",
             args.band,
             args.plant.limit,
             b.solves,
-            1e3 * elapsed
+            1e3 * elapsed,
+            b.witness_peak_v,
+            b.certificate
+                .as_ref()
+                .map_or(f64::NAN, |c| c.peak_lower_bound_v),
         ),
         None => eprintln!(
-            "ipmc hold-bound: r = {r} mm ±{} % cannot be held at all under ±{} V (not reachable by t = {} s)",
-            args.band, args.plant.limit, args.plant.settle
+            "ipmc hold-bound: r = {r} mm ±{} % cannot be held at all under ±{} V (not reachable by t = {} s; certified: it needs at least {:.4} V)",
+            args.band,
+            args.plant.limit,
+            args.plant.settle,
+            b.certificate
+                .as_ref()
+                .map_or(f64::NAN, |c| c.peak_lower_bound_v),
         ),
     }
     if let Some(path) = &args.out {
@@ -187,7 +196,15 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
                 "ts_s": ts,
                 "solves": b.solves,
                 "solve_ms": 1e3 * elapsed,
-                "u_peak_v": b.u.iter().fold(0.0f64, |m, u| m.max(u.abs())),
+                "u_peak_v": b.witness_peak_v,
+                // Every decided horizon was checked: a witness simulated through the plant,
+                // a dual certificate recomputed from it (an uncertifiable step is an error).
+                "certified": true,
+                "witness_peak_v": b.witness_peak_v,
+                "witness_excursion_mm": b.witness_excursion_mm,
+                "witness_tolerance_mm": b.witness_tolerance_mm,
+                "certificate_samples": b.certificate.as_ref().map(|c| c.samples),
+                "certificate_peak_lower_bound_v": b.certificate.as_ref().map(|c| finite_or_null(c.peak_lower_bound_v)),
             })
         );
     }

@@ -612,7 +612,7 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 control::mpc::Mpc::builder(tf.clone())
                     .horizon_s(args.horizon)
                     .blocks(args.blocks)
-                    .band_mm((args.band / 100.0 * r0.abs()).max(1e-6))
+                    .band_percent(args.band, r0)
                     .settle_s(args.settle)
                     .limit_v(lim)
                     .alpha(args.alpha)

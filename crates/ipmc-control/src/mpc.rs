@@ -37,6 +37,8 @@ use clarabel::solver::{
 };
 use ipmc_plant::{PAPER_ALPHA, StateSpace, TransferFunction};
 
+use crate::realization::DeltaRealization;
+
 use crate::controller::Controller;
 use crate::error::check;
 use crate::{Error, Result};
@@ -48,6 +50,7 @@ pub struct MpcBuilder {
     horizon_s: f64,
     blocks: usize,
     band_mm: Option<f64>,
+    band_percent: Option<(f64, f64)>,
     settle_s: f64,
     limit_v: f64,
     alpha: f64,
@@ -83,6 +86,16 @@ impl MpcBuilder {
     /// Band half-width δ (mm). Default ±2 % of the first reference seen.
     pub fn band_mm(mut self, band_mm: f64) -> Self {
         self.band_mm = Some(band_mm);
+        self.band_percent = None;
+        self
+    }
+
+    /// Band half-width as `percent` % of the setpoint `r_mm` (replaces
+    /// [`MpcBuilder::band_mm`]); checked in [`MpcBuilder::build`]: a percentage that is not
+    /// finite and > 0, or a zero setpoint, is an error, never a substitute band.
+    pub fn band_percent(mut self, percent: f64, r_mm: f64) -> Self {
+        self.band_percent = Some((percent, r_mm));
+        self.band_mm = None;
         self
     }
 
@@ -134,7 +147,7 @@ impl MpcBuilder {
     /// (≠ 0), `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), or `plant`
     /// (not strictly proper);
     /// [`Error::Solver`] if the QP cannot be set up.
-    pub fn build(self) -> Result<Mpc> {
+    pub fn build(mut self) -> Result<Mpc> {
         let ts = self.plant.ts_s();
         check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
             v > 0.0
@@ -146,6 +159,15 @@ impl MpcBuilder {
             "at least 1 and at most the horizon's samples",
             |b| b >= 1.0 && b as usize <= n_steps,
         )?;
+        if let Some((percent, r_mm)) = self.band_percent {
+            check("band_percent", percent, "a finite value > 0 (%)", |v| {
+                v > 0.0
+            })?;
+            check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
+                v != 0.0
+            })?;
+            self.band_mm = Some(percent / 100.0 * r_mm.abs());
+        }
         if let Some(b) = self.band_mm {
             check("band_mm", b, "a finite value > 0 (mm)", |v| v > 0.0)?;
         }
@@ -181,14 +203,17 @@ impl MpcBuilder {
                 expected: "a strictly proper plant",
             });
         }
-        Mpc::new(self, ss, n_steps)
+        let real = DeltaRealization::from_tf(&self.plant, n_steps)?;
+        Mpc::new(self, real, n_steps)
     }
 }
 
 /// The constrained MPC (see the module docs). Built by [`Mpc::builder`].
 pub struct Mpc {
     config: MpcBuilder,
-    ss: StateSpace,
+    /// The internal model: the delta-operator realisation (conditioned at any sample period).
+    real: DeltaRealization,
+    ts_s: f64,
     n_steps: usize,
     /// Predicted outputs at the constraint points: y = F x + G v (rows: points).
     free: Vec<Vec<f64>>,
@@ -248,6 +273,7 @@ impl Mpc {
             horizon_s: 4.0,
             blocks: 20,
             band_mm: None,
+            band_percent: None,
             settle_s: 0.5,
             limit_v: 3.0,
             alpha: PAPER_ALPHA,
@@ -258,8 +284,8 @@ impl Mpc {
         }
     }
 
-    fn new(config: MpcBuilder, ss: StateSpace, n_steps: usize) -> Result<Self> {
-        let n = ss.order();
+    fn new(config: MpcBuilder, real: DeltaRealization, n_steps: usize) -> Result<Self> {
+        let n = real.n;
         let m = config.blocks;
         // Blocks: the first half one sample each (the input applied next, and the moment of a
         // switch, need the resolution), the rest sharing the remaining horizon evenly.
@@ -284,16 +310,24 @@ impl Mpc {
         if points.last() != Some(&n_steps) {
             points.push(n_steps);
         }
-        // Markov parameters h_j = α C A^{j−1} B and free responses α C A^j.
-        let (a, b, c) = (ss.a(), ss.b(), ss.c());
+        // Markov parameters h_j = α C A^{j−1} B and free responses α C A^j, with A = I + E of
+        // the delta-operator realisation (no cancellation of large states at fine periods).
+        let (e, c) = (&real.e, &real.c);
         let mut markov = vec![0.0; n_steps + 1];
         let mut free_rows = vec![vec![0.0; n]; n_steps + 1];
-        let mut ab = b.clone();
-        let mut ca = c.clone_owned();
+        let mut ab = real.b.clone();
+        let mut tmp = vec![0.0; n];
+        let mut ca = c.clone();
         for j in 1..=n_steps {
-            markov[j] = config.alpha * (c * &ab)[(0, 0)];
-            ab = a * &ab;
-            ca = &ca * a;
+            markov[j] = config.alpha * real.output(&ab);
+            real.step(&mut ab, &mut tmp, 0.0);
+            // ca ← ca (I + E).
+            for (q, t) in tmp.iter_mut().enumerate() {
+                *t = (0..n).map(|i| ca[i] * e[i * n + q]).sum::<f64>();
+            }
+            for (v, t) in ca.iter_mut().zip(&tmp) {
+                *v += t;
+            }
             free_rows[j] = ca.iter().map(|v| config.alpha * v).collect();
         }
         let mut forced = Vec::with_capacity(points.len());
@@ -411,9 +445,11 @@ impl Mpc {
             })?;
         let latency = config.latency_samples;
         let band_mm = config.band_mm;
+        let ts_s = config.plant.ts_s();
         Ok(Self {
             config,
-            ss,
+            ts_s,
+            real,
             n_steps,
             free,
             points,
@@ -445,15 +481,14 @@ impl Mpc {
     }
 
     fn model_output_mm(&self) -> f64 {
-        let c = self.ss.c();
-        self.config.alpha * (0..self.x.len()).map(|i| c[i] * self.x[i]).sum::<f64>()
+        self.config.alpha * self.real.output(&self.x)
     }
 }
 
 impl Controller for Mpc {
     /// `r` in mm, `y` in plant units (the loop's α·y is the tip in mm).
     fn update(&mut self, r: f64, y: f64) -> f64 {
-        let ts = self.ss.ts_s();
+        let ts = self.ts_s;
         let delta = *self.band_mm.get_or_insert(0.02 * r.abs().max(1e-9));
         // Output disturbance: measurement minus the model output it corresponds to.
         let y_model_now = self.model_output_mm();
@@ -536,12 +571,7 @@ impl Controller for Mpc {
             }
         };
         // Advance the internal model with the applied input.
-        let (a, b) = (self.ss.a(), self.ss.b());
-        let n = self.x.len();
-        for i in 0..n {
-            self.x_next[i] = (0..n).map(|k| a[(i, k)] * self.x[k]).sum::<f64>() + b[i] * u;
-        }
-        std::mem::swap(&mut self.x, &mut self.x_next);
+        self.real.step(&mut self.x, &mut self.x_next, u);
         self.step += 1;
         self.last_u = u;
         u
@@ -582,6 +612,31 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    /// A band given in percent is checked, never replaced: the CLI's `--band -1` or NaN used
+    /// to become a 1e-6 mm band.
+    #[test]
+    fn a_band_in_percent_is_checked() {
+        for bad in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
+            assert!(matches!(
+                Mpc::builder(plant()).band_percent(bad, 5.0).build(),
+                Err(Error::InvalidParameter {
+                    name: "band_percent",
+                    ..
+                })
+            ));
+        }
+        assert!(matches!(
+            Mpc::builder(plant()).band_percent(2.0, 0.0).build(),
+            Err(Error::InvalidParameter { name: "r_mm", .. })
+        ));
+        assert!(
+            Mpc::builder(plant())
+                .band_percent(2.0, -5.0)
+                .build()
+                .is_ok()
+        );
     }
 
     #[test]
