@@ -169,6 +169,7 @@ impl DeltaRealization {
     }
 
     /// The response `y[0..=u.len()]` to `u` from rest.
+    #[cfg(test)]
     pub fn simulate(&self, u: &[f64]) -> Vec<f64> {
         let mut x = vec![0.0; self.n];
         let mut tmp = vec![0.0; self.n];
