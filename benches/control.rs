@@ -73,6 +73,19 @@ fn bench_bound_and_mpc(c: &mut Criterion) {
             b.iter(|| black_box(hold_bound(&problem).expect("solves")))
         });
     }
+    // Issue 12: the same bound at finer sample periods (1 ms: 14 414 samples), certified.
+    for (name, ts) in [
+        ("r5_2pct_ts5ms", 0.005),
+        ("r5_2pct_ts2ms", 0.002),
+        ("r5_2pct_ts1ms", 0.001),
+    ] {
+        let problem = HoldProblem::new(strip.discretize(ts).expect("valid"), 5.0)
+            .and_then(|p| p.with_band_mm(0.1))
+            .expect("valid");
+        group.bench_function(name, |b| {
+            b.iter(|| black_box(hold_bound(&problem).expect("solves")))
+        });
+    }
     group.finish();
     let mut group = c.benchmark_group("mpc_60hz");
     let plant = strip.discretize(1.0 / 60.0).expect("valid");

@@ -7,13 +7,49 @@
 //! longer on that plant, so it says whether a better controller can help at all.
 //!
 //! [`hold_bound`] computes, for a horizon of K samples, the least peak voltage `v(K)` that keeps
-//! the band to sample K — a linear program posed sparsely in state space
-//! (`x[k+1] = A x[k] + B u[k]` as equalities, `|u| ≤ t`, the band on `C x`, minimise `t`),
+//! the band to sample K — a linear program (minimise `t` subject to `|u| ≤ t` and the band)
 //! solved by the pure-Rust interior-point solver [clarabel]. `v(K)` grows with K (an input that
 //! holds to K holds to any earlier sample), and `T*` is the last K with `v(K) ≤ L`: found by
-//! doubling, then regula falsi on `v` — a handful of solves, where a bisection on feasibility
-//! alone would need one per bit. It returns `T*` with an optimal input (the least-peak one) and
-//! its output, or `None` when the setpoint cannot be brought into the band at all.
+//! extrapolation, then regula falsi on `v` — a handful of solves, where a bisection on
+//! feasibility alone would need one per bit.
+//!
+//! # Conditioned at any sample period
+//! The program is posed sparsely in state space (`x[k+1] = x[k] + E x[k] + B u[k]` as
+//! equalities, the band on `C x`) on the **delta-operator realisation** of the plant
+//! (`δ = (z − 1)/ts`, from the exact double-double Taylor shift of its polynomials to
+//! `w = z − 1`, states scaled to order one). The `z`-domain controllable canonical form used
+//! before makes the output the difference of states `τ/ts` times larger than it (5 000× at
+//! 1 ms for τr = 4.8 s): the interior-point method lost the output, reported a numerically
+//! failed solve as infeasible, and the search took it for the end of the hold (9.1 s at 5 ms,
+//! 1.9 s at 1 ms, "cannot be held" at 0.1 ms, for a true 14.4 s). In `δ` the states are the
+//! continuous-time companion form's, whatever `ts`.
+//!
+//! Why this and not the alternatives: the input-only (Toeplitz, `y = T(h)·u`) program has no
+//! ill-conditioned states but is dense — `K²/2` ≈ 10⁸ non-zeros at 1 ms, beyond any interior-
+//! point budget here; a time-scaled (coarser) problem is a different plant. The delta basis
+//! keeps the sparse program (O(K) non-zeros) and the exact plant. A blocked coarse problem (the
+//! same plant, input held over 10 ms blocks, band at block ends) is still used, but only to
+//! *guess* where T* is at fine periods; it decides nothing.
+//!
+//! # Checked, not believed
+//! Every horizon the search decides is decided by evidence checked against the plant itself,
+//! not by a solver status:
+//! - **held**: the solver's input, clamped to `|u| ≤ L`, is simulated by the plant's own
+//!   simulator ([`TransferFunction::simulator`], not the program's matrix) and must stay within
+//!   `δ` + [`HoldBound::witness_tolerance_mm`] on every held sample (the simulator's error bound,
+//!   ~3e-8 mm on the strips; the program is solved for a band tightened by that and by its own
+//!   tolerance, so the witness is normally strictly inside);
+//! - **not held**: the band rows' multipliers `w` (a dual solution, or a Farkas ray when no
+//!   input at all holds) form a [`Certificate`]: any input held in the band has
+//!   `max|u| ≥ (r·Σw − δ‖w‖₁)/‖Tᵀw‖₁`, with `Tᵀw` recomputed by the plant's simulator run on `w`
+//!   reversed in time and the simulator's error bound taken off; it must exceed L
+//!   ([`certified_peak_v`]).
+//!
+//! If neither check passes (after retries with tighter tolerances and iterative refinement),
+//! the answer is [`Error::Solver`] naming the horizon — never a shorter bound. So `T*` comes
+//! with a witness that holds to `T*` and a certificate that `T* + ts` cannot be held (none when
+//! the longest horizon searched is held: [`HoldBound::held_to_horizon`]). The search only
+//! moves on decided sides, so it cannot stop while the witness is below the limit.
 //!
 //! ```
 //! use ipmc_control::bound::{HoldProblem, hold_bound};
@@ -316,7 +352,7 @@ pub fn certified_peak_v(problem: &HoldProblem, certificate: &Certificate) -> f64
     let num = r * w_sum - delta * w_l1 - 4.0 * n * f64::EPSILON * (r.abs() + delta) * w_l1;
     let den = den * (1.0 + 4.0 * n * f64::EPSILON)
         + SIMULATION_REL_TOL * w_l1 * impulse_l1_mm(problem, k);
-    if !(num > 0.0) {
+    if num.is_nan() || num <= 0.0 {
         0.0
     } else if den > 0.0 {
         num / den
@@ -506,7 +542,7 @@ fn search<H, N>(
         match side {
             Side::Held(h) => {
                 let seen = (v - v_lo) / (k - lo) as f64;
-                if seen.is_finite() && seen > 0.0 && !(slope > 0.0) {
+                if seen.is_finite() && seen > 0.0 && (slope.is_nan() || slope <= 0.0) {
                     slope = seen;
                 }
                 lo = k;
@@ -623,7 +659,7 @@ fn coarse_estimate(
     };
     let limit = problem.limit_v;
     let v0 = peak(first_c)?;
-    if !(v0 <= limit) {
+    if v0.is_nan() || v0 > limit {
         return Ok(None);
     }
     let mut values = std::collections::BTreeMap::new();

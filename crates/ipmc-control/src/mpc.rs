@@ -16,6 +16,11 @@
 //!   band's edge nearer zero (2 % of the band in reserve) and, while the output is still free,
 //!   drives the slow relaxation the other way at full voltage — what the bound's optimum does.
 //!
+//! Its internal model is the plant's delta-operator realisation (as the bound's, see
+//! [`crate::bound`]), so the predictions do not cancel large states at fine sample periods.
+//! A QP that clarabel does not solve is counted ([`Mpc::solve_counts`]) and the previous input
+//! held.
+//!
 //! The QP is set up once (clarabel, pure Rust); each sample only its right-hand side changes,
 //! so no allocation happens in [`Controller::update`].
 //!

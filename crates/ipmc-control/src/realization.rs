@@ -154,9 +154,8 @@ impl DeltaRealization {
     /// One update of `x` (by `E x + B u`); `tmp` is scratch of length n.
     pub fn step(&self, x: &mut [f64], tmp: &mut [f64], u: f64) {
         let n = self.n;
-        for i in 0..n {
-            let row = &self.e[i * n..(i + 1) * n];
-            tmp[i] = row.iter().zip(x.iter()).map(|(a, v)| a * v).sum::<f64>() + self.b[i] * u;
+        for ((t, row), b) in tmp.iter_mut().zip(self.e.chunks_exact(n)).zip(&self.b) {
+            *t = row.iter().zip(x.iter()).map(|(a, v)| a * v).sum::<f64>() + b * u;
         }
         for (v, d) in x.iter_mut().zip(tmp.iter()) {
             *v += d;

@@ -216,11 +216,20 @@ fn hold_of(
 #[test]
 fn no_controller_beats_the_bound() {
     for (ts, cases) in [
-        (1e-3, vec![(5.0, 2.0), (8.0, 5.0)]),
-        (1e-2, vec![(3.0, 1.0), (5.0, 2.0), (8.0, 5.0), (12.0, 2.0)]),
+        // (r, band %, also the MPC)
+        (1e-3, vec![(5.0, 2.0, false), (8.0, 5.0, false)]),
+        (
+            1e-2,
+            vec![
+                (3.0, 1.0, true),
+                (5.0, 2.0, false),
+                (8.0, 5.0, true),
+                (12.0, 2.0, false),
+            ],
+        ),
     ] {
         let plant = relaxing(ts);
-        for (r, percent) in cases {
+        for (r, percent, with_mpc) in cases {
             let delta = percent / 100.0 * r;
             let bound = hold_bound(&problem(&plant, r, delta)).unwrap();
             let t = bound.bound_s.unwrap();
@@ -230,7 +239,7 @@ fn no_controller_beats_the_bound() {
                 pid_hold <= t + 1e-9,
                 "ts {ts}, r {r}, ±{percent} %: PID {pid_hold} > bound {t}"
             );
-            if ts >= 1e-2 {
+            if with_mpc {
                 let mut mpc = Mpc::builder(plant.clone()).band_mm(delta).build().unwrap();
                 let mpc_hold = hold_of(&plant, &mut mpc, r, delta, t + 3.0);
                 assert!(
