@@ -882,9 +882,39 @@ fn hold_bound_json_and_errors() {
     ]));
     approx::assert_abs_diff_eq!(v["bound_s"].as_f64().unwrap(), 14.41, epsilon = 1e-9);
     assert_eq!(v["held_to_horizon"], false);
+    // The evidence: a witness within the limit, a certificate for the next sample above it.
+    assert_eq!(v["certified"], true);
+    assert!(v["witness_peak_v"].as_f64().unwrap() <= 3.0, "{v}");
+    assert_eq!(v["certificate_samples"].as_u64(), Some(1442));
+    assert!(
+        v["certificate_peak_lower_bound_v"].as_f64().unwrap() > 3.0,
+        "{v}"
+    );
     // 3 V × 6 mm/V = 18 mm: 20 mm cannot be held at all — a clear null, not a zero.
     let v = json_of(&ipmc(&["hold-bound", "--reference", "step:20", "--json"]));
     assert!(v["bound_s"].is_null(), "{v}");
+    assert!(
+        v["certificate_peak_lower_bound_v"].as_f64().unwrap() > 3.0,
+        "{v}"
+    );
+    // The MPC's band in percent is checked like the bound's (it used to become 1e-6 mm).
+    for band in ["--band=-1", "--band=NaN"] {
+        assert_one_line_error(
+            &ipmc(&[
+                "simulate",
+                "--controller",
+                "mpc",
+                "--reference",
+                "step:5",
+                "--duration",
+                "0.1",
+                "--ts",
+                "0.01",
+                band,
+            ]),
+            "band_percent",
+        );
+    }
     assert_one_line_error(&ipmc(&["hold-bound", "--band", "0"]), "band");
     assert_one_line_error(
         &ipmc(&["hold-bound", "--reference", "sine:1:5"]),

@@ -103,11 +103,6 @@ fn hold_bound_matches_highs_at_every_sample_period() {
         .build()
         .unwrap();
     let cases = reference["cases"].as_array().unwrap();
-    let mut sample_periods: Vec<f64> = cases.iter().map(|c| c["ts_s"].as_f64().unwrap()).collect();
-    sample_periods.dedup();
-    for ts in [1e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2] {
-        assert!(sample_periods.contains(&ts), "no reference at ts = {ts}");
-    }
     for case in cases {
         let f = |k: &str| case[k].as_f64().unwrap();
         let (ts, r, delta) = (f("ts_s"), f("r_mm"), f("delta_mm"));
@@ -139,6 +134,11 @@ fn hold_bound_matches_highs_at_every_sample_period() {
                 check_certificate(&plant, &b, r, delta);
             }
         }
+    }
+    let mut sample_periods: Vec<f64> = cases.iter().map(|c| c["ts_s"].as_f64().unwrap()).collect();
+    sample_periods.dedup();
+    for ts in [1e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2] {
+        assert!(sample_periods.contains(&ts), "no reference at ts = {ts}");
     }
 }
 
