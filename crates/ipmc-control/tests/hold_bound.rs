@@ -125,6 +125,7 @@ fn hold_bound_matches_highs_at_every_sample_period() {
             }
             Some(k) => {
                 let ours = b.samples as i64;
+                eprintln!("{name}: K* = {ours} (HiGHS {k})");
                 assert!(
                     (ours - k as i64).abs() <= 1,
                     "{name}: K* = {ours}, HiGHS {k}"
