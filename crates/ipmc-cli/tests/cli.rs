@@ -912,7 +912,7 @@ fn hold_bound_json_and_errors() {
                 "0.01",
                 band,
             ]),
-            "band_percent",
+            "band",
         );
     }
     assert_one_line_error(&ipmc(&["hold-bound", "--band", "0"]), "band");
