@@ -380,32 +380,22 @@ impl ImageSequence {
     /// Decodes frame `index` (never the cached first) into `frame`, from the decoding threads
     /// when there are any.
     fn decode_next(&mut self, index: usize, frame: &mut GrayImage) -> Result<()> {
-        if self.decode_threads < 2 {
-            return decode_gray_into(
+        if self.decode_threads >= 2 && self.prefetch.is_none() {
+            self.prefetch = Prefetch::start(&self.files, index, self.decode_threads, self.limit);
+        }
+        match &mut self.prefetch {
+            Some(prefetch) if self.decode_threads >= 2 => {
+                prefetch.take(index, frame, &self.files[index])
+            }
+            // One thread, or no thread could be started: decode here.
+            _ => decode_gray_into(
                 &self.files[index],
                 index,
                 frame,
                 &mut self.scratch,
                 self.limit,
-            );
+            ),
         }
-        let prefetch = match &mut self.prefetch {
-            Some(p) => p,
-            None => match Prefetch::start(&self.files, index, self.decode_threads, self.limit) {
-                Some(p) => self.prefetch.insert(p),
-                // No thread could be started: decode here.
-                None => {
-                    return decode_gray_into(
-                        &self.files[index],
-                        index,
-                        frame,
-                        &mut self.scratch,
-                        self.limit,
-                    );
-                }
-            },
-        };
-        prefetch.take(index, frame, &self.files[index])
     }
 }
 
