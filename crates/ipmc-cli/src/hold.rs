@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use ipmc::control::bound::{HoldProblem, hold_bound};
-use ipmc::figure::{Figure, Panel, Series};
+use ipmc_paper::figure::{Figure, Panel, Series};
 use ipmc::plant::signals::Signal;
 use ipmc::plant::{IpmcModel, TransferFunction, model};
 

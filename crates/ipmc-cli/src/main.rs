@@ -1193,7 +1193,7 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
 }
 
 fn run_reproduce(args: &ReproduceArgs) -> Result<(), CliError> {
-    use ipmc::reproduce::{self, Options, STEPS};
+    use ipmc_paper::reproduce::{self, Options, STEPS};
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(STEPS.len() as u64),
         indicatif::ProgressDrawTarget::stderr(),

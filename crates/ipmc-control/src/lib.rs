@@ -50,8 +50,8 @@
 //! - [`mpc::Mpc`]: a constrained MPC (hard input limits, soft band, move blocking, the QP set
 //!   up once) whose cost is the peak voltage after settling: it reaches the bound to < 1 %.
 //!
-//! `examples/paper_control.rs` reproduces the paper's simulated findings — and shows that
-//! eq. (2) as printed cannot saturate — with the figures drawn by `ipmc::figure`.
+//! `crates/ipmc-paper/examples/paper_control.rs` reproduces the paper's simulated findings — and shows that
+//! eq. (2) as printed cannot saturate — with the figures drawn by `ipmc_paper::figure`.
 
 pub mod bound;
 pub mod closed_loop;

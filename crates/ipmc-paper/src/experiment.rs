@@ -11,9 +11,9 @@
 //! does before its experiments.
 //!
 //! ```no_run
-//! use ipmc::control::pid::Pid;
-//! use ipmc::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
-//! use ipmc::plant::IpmcModel;
+//! use ipmc_control::pid::Pid;
+//! use ipmc_paper::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
+//! use ipmc_plant::IpmcModel;
 //!
 //! let strip = IpmcModel::builder().tau_r_s(4.64).build()?;
 //! let config = ExperimentConfig::new(strip);

@@ -1,7 +1,7 @@
 //! The virtual experiment: the paper's §4.2 with the real tracker in the loop.
 //!
 //! ```sh
-//! cargo run --release --example virtual_experiment
+//! cargo run --release -p ipmc-paper --example virtual_experiment
 //! ```
 //!
 //! The calibrated relaxing strip at 1 kHz, filmed at 60 fps by the renderer, measured by the
@@ -10,10 +10,10 @@
 //! frame rate (what the tuning saw), and the laser read every millisecond. `ipmc reproduce`
 //! runs this with Taguchi-tuned gains and draws it (Figs. 15–18).
 
-use ipmc::control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time};
-use ipmc::control::pid::Pid;
-use ipmc::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
-use ipmc::plant::IpmcModel;
+use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time};
+use ipmc_control::pid::Pid;
+use ipmc_paper::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
+use ipmc_plant::IpmcModel;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // τr calibrated so that the simulated PID holds 12.3 s (see `ipmc reproduce`).

@@ -3,14 +3,14 @@
 //! (`assets/fonts`, Bitstream Vera licence), so no system font is needed.
 //!
 //! ```
-//! use ipmc::figure::{Figure, Panel, Series};
+//! use ipmc_paper::figure::{Figure, Panel, Series};
 //! let t: Vec<f64> = (0..100).map(|k| k as f64 * 0.01).collect();
 //! let y: Vec<f64> = t.iter().map(|t| t.sin()).collect();
 //! let fig = Figure::new("A sine", "time (s)")
 //!     .panel(Panel::new("y (mm)").series(Series::new("y", t.clone(), y)));
 //! let dir = std::env::temp_dir();
 //! fig.write_svg(dir.join("ipmc-figure-doc.svg"))?;
-//! # Ok::<(), ipmc::figure::FigureError>(())
+//! # Ok::<(), ipmc_paper::figure::FigureError>(())
 //! ```
 
 use std::path::{Path, PathBuf};

@@ -1,7 +1,7 @@
 //! The paper's simulated control results (its Figs. 6–14), reproduced honestly.
 //!
 //! ```sh
-//! cargo run --release --example paper_control
+//! cargo run --release -p ipmc-paper --example paper_control
 //! ```
 //!
 //! 1. Eq. (2) as printed: a Taguchi-tuned PID holds 5 mm with a voltage that *falls* over
@@ -18,14 +18,14 @@
 //! = the hold time of a 20 s run with the ±3 V limit (larger the better: the paper's aim
 //! "to extend the period during which the IPMC actuator can be effectively controlled").
 
-use ipmc::control::closed_loop::{LoopConfig, Trace, simulate};
-use ipmc::control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
-use ipmc::control::mrac::Mrac;
-use ipmc::control::pid::Pid;
-use ipmc::control::taguchi::TaguchiSearch;
-use ipmc::control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
-use ipmc::figure::{Figure, Panel, Series};
-use ipmc::plant::{IpmcModel, Saturation, TransferFunction, model};
+use ipmc_control::closed_loop::{LoopConfig, Trace, simulate};
+use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc_control::mrac::Mrac;
+use ipmc_control::pid::Pid;
+use ipmc_control::taguchi::TaguchiSearch;
+use ipmc_control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
+use ipmc_paper::figure::{Figure, Panel, Series};
+use ipmc_plant::{IpmcModel, Saturation, TransferFunction, model};
 
 const TS_S: f64 = 1e-3;
 const R_MM: f64 = 5.0;
@@ -53,7 +53,7 @@ fn run(
     gains: (f64, f64, f64),
     duration_s: f64,
     limit: Saturation,
-) -> Res<ipmc::control::closed_loop::Trace> {
+) -> Res<ipmc_control::closed_loop::Trace> {
     let r = vec![R_MM; (duration_s / TS_S) as usize];
     let mut pid = Pid::builder(TS_S)
         .gains(gains.0, gains.1, gains.2)
@@ -152,7 +152,7 @@ fn main() -> Res<()> {
             .build()?
             .discretize(TS_S)?)
     };
-    let tau_r = ipmc::reproduce::calibrate_tau_r(8)?;
+    let tau_r = ipmc_paper::reproduce::calibrate_tau_r(8)?;
     let plant = strip(tau_r)?;
     let (hold, g) = hold_of(&plant)?;
     println!("\nRelaxing strip (K = 6 mm/V, τ1 = 0.114 s, β = 1): τr calibrated to {tau_r:.3} s");
@@ -255,7 +255,7 @@ fn main() -> Res<()> {
         ),
     ] {
         let r = spec
-            .parse::<ipmc::plant::signals::Signal>()?
+            .parse::<ipmc_plant::signals::Signal>()?
             .sample(TS_S, 20.0)?;
         let mut pid = Pid::builder(TS_S)
             .gains(g.0, g.1, g.2)

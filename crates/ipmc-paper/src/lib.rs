@@ -1,0 +1,5 @@
+#![doc = include_str!("../README.md")]
+
+pub mod experiment;
+pub mod figure;
+pub mod reproduce;
