@@ -1,19 +1,69 @@
 //! `ipmc hold-bound` and `ipmc hold-map`: how long any controller can hold a setpoint.
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use ipmc::control::bound::{HoldProblem, hold_bound};
-use ipmc_paper::figure::{Figure, Panel, Series};
 use ipmc::plant::signals::Signal;
 use ipmc::plant::{IpmcModel, TransferFunction, model};
+use ipmc_paper::figure::{Figure, Panel, Series};
 
 use ipmc::plant::Num;
 
+use crate::csv_out::{CsvNum, CsvOut, CsvRow};
+use crate::flags::{MracGammas, PidGains};
 use crate::{
-    CliError, ModelKind, check_out_path, finite_or_null, open_out, parse_coefficients,
+    CliError, ModelKind, check_out_path, finite_or_null, parse_coefficients,
     refuse_json_with_stdout,
 };
+
+/// A row of `ipmc hold-bound --out`: the optimal trajectory `t_s,u_v,y_mm` (`u_v` empty past
+/// the last input).
+#[derive(Debug, serde::Serialize)]
+struct TrajectoryRow {
+    t_s: CsvNum,
+    u_v: Option<CsvNum>,
+    y_mm: CsvNum,
+}
+
+impl CsvRow for TrajectoryRow {
+    const HEADER: &'static [&'static str] = &["t_s", "u_v", "y_mm"];
+}
+
+/// One cell of the hold map: the bound for a setpoint and a band.
+#[derive(Debug, Clone, Copy)]
+struct MapCell {
+    r_mm: f64,
+    band_percent: f64,
+    /// T* (s); `None` when the setpoint cannot be held at all.
+    bound_s: Option<f64>,
+    /// Held to the longest horizon searched (T* is then a lower bound).
+    held_to_horizon: bool,
+}
+
+/// A row of `ipmc hold-map --out`: `r_mm,band_percent,bound_s,held_to_horizon,mpc_s,pid_s,mrac_s`
+/// (a controller's column empty when it was not run).
+#[derive(Debug, serde::Serialize)]
+struct MapRow {
+    r_mm: CsvNum,
+    band_percent: CsvNum,
+    bound_s: Option<CsvNum>,
+    held_to_horizon: bool,
+    mpc_s: Option<CsvNum>,
+    pid_s: Option<CsvNum>,
+    mrac_s: Option<CsvNum>,
+}
+
+impl CsvRow for MapRow {
+    const HEADER: &'static [&'static str] = &[
+        "r_mm",
+        "band_percent",
+        "bound_s",
+        "held_to_horizon",
+        "mpc_s",
+        "pid_s",
+        "mrac_s",
+    ];
+}
 
 /// `Err` unless the band (% of the setpoint) is finite and in (0, 100].
 pub(crate) fn check_band(band_percent: f64) -> Result<(), CliError> {
@@ -227,14 +277,15 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
         ),
     }
     if let Some(path) = &args.out {
-        let mut w = open_out(path)?;
-        let err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
-        writeln!(w, "t_s,u_v,y_mm").map_err(err)?;
         crate::check_all_finite("y_mm", &b.y_mm, "the bound's program failed numerically")?;
         crate::check_all_finite("u_v", &b.u, "the bound's program failed numerically")?;
-        for (i, y) in b.y_mm.iter().enumerate() {
-            let u = b.u.get(i).map_or(String::new(), |u| Num(*u).to_string());
-            writeln!(w, "{},{u},{}", Num(i as f64 * ts), Num(*y)).map_err(err)?;
+        let mut w = CsvOut::create::<TrajectoryRow>(path)?;
+        for (i, &y) in b.y_mm.iter().enumerate() {
+            w.row(&TrajectoryRow {
+                t_s: CsvNum(i as f64 * ts),
+                u_v: b.u.get(i).copied().map(CsvNum),
+                y_mm: CsvNum(y),
+            })?;
         }
         w.finish()?;
     }
@@ -330,28 +381,17 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     }
     let bar = crate::progress_bar((bands.len() * setpoints.len()) as u64, "hold-map");
     let started = std::time::Instant::now();
-    let mut table: Vec<(f64, f64, Option<f64>, bool)> = Vec::new();
+    let mut table: Vec<MapCell> = Vec::new();
     let pid = args
         .pid
         .as_ref()
-        .map(|g| parse_coefficients("--pid", g))
+        .map(|g| PidGains::parse("--pid", g))
         .transpose()?;
-    if pid.as_ref().is_some_and(|g| g.len() != 3) {
-        return Err(CliError("--pid: expected kp,ki,kd".into()));
-    }
     let mrac = args
         .mrac
         .as_ref()
-        .map(|g| parse_coefficients("--mrac", g))
+        .map(|g| MracGammas::parse("--mrac", g))
         .transpose()?;
-    let mrac: Option<[f64; 4]> = match mrac {
-        Some(g) => Some(
-            g.as_slice()
-                .try_into()
-                .map_err(|_| CliError("--mrac: expected γ1,γ2,γ3,γ4".into()))?,
-        ),
-        None => None,
-    };
     // Controllers' holds per cell, measured like the bound (in the band from the settling
     // allowance to the first exit).
     let mut achieved: Vec<[Option<f64>; 3]> = Vec::new();
@@ -375,13 +415,13 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             if let Some(g) = &pid {
                 controllers[1] = Some(Box::new(
                     ipmc::control::pid::Pid::builder(args.plant.ts)
-                        .gains(g[0], g[1], g[2])
+                        .gains(g.kp, g.ki, g.kd)
                         .alpha(args.plant.alpha)
                         .limit(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
                         .build()?,
                 ));
             }
-            if let Some(g) = mrac {
+            if let Some(MracGammas(g)) = mrac {
                 controllers[2] = Some(Box::new(
                     ipmc::control::mrac::Mrac::builder(args.plant.ts)
                         .gammas(g)
@@ -404,7 +444,12 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
                 }
             }
             achieved.push(cells);
-            table.push((r, band, b.bound_s, b.held_to_horizon));
+            table.push(MapCell {
+                r_mm: r,
+                band_percent: band,
+                bound_s: b.bound_s,
+                held_to_horizon: b.held_to_horizon,
+            });
             bar.inc(1);
         }
         bar.suspend(|| {
@@ -417,26 +462,17 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     bar.finish_and_clear();
     let mut pending_table = None;
     if let Some(path) = &args.out {
-        let mut w = open_out(path)?;
-        let err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
-        writeln!(
-            w,
-            "r_mm,band_percent,bound_s,held_to_horizon,mpc_s,pid_s,mrac_s"
-        )
-        .map_err(err)?;
-        for ((r, band, t, h), a) in table.iter().zip(&achieved) {
-            let t = t.map_or(String::new(), |t| Num(t).to_string());
-            let c = |v: Option<f64>| v.map_or(String::new(), |v| Num(v).to_string());
-            writeln!(
-                w,
-                "{},{},{t},{h},{},{},{}",
-                Num(*r),
-                Num(*band),
-                c(a[0]),
-                c(a[1]),
-                c(a[2])
-            )
-            .map_err(err)?;
+        let mut w = CsvOut::create::<MapRow>(path)?;
+        for (c, a) in table.iter().zip(&achieved) {
+            w.row(&MapRow {
+                r_mm: CsvNum(c.r_mm),
+                band_percent: CsvNum(c.band_percent),
+                bound_s: c.bound_s.map(CsvNum),
+                held_to_horizon: c.held_to_horizon,
+                mpc_s: a[0].map(CsvNum),
+                pid_s: a[1].map(CsvNum),
+                mrac_s: a[2].map(CsvNum),
+            })?;
         }
         pending_table = Some(w);
     }
@@ -452,7 +488,7 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             let mut line = format!("{r:>6.2}");
             for bi in 0..bands.len() {
                 let cell = table[bi * setpoints.len() + si]
-                    .2
+                    .bound_s
                     .map_or("—".to_string(), |t| format!("{t:.2}"));
                 line.push_str(&format!("  {cell:>10}"));
             }
@@ -465,14 +501,14 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             let rows = &table[bi * setpoints.len()..(bi + 1) * setpoints.len()];
             let (x, y): (Vec<f64>, Vec<f64>) = rows
                 .iter()
-                .filter_map(|(r, _, t, _)| t.map(|t| (*r, t)))
+                .filter_map(|c| c.bound_s.map(|t| (c.r_mm, t)))
                 .unzip();
             panel = panel.series(Series::new(format!("T*, ±{b} %"), x, y));
             for (ci, name) in ["MPC", "PID", "MRAC"].iter().enumerate() {
                 let (x, y): (Vec<f64>, Vec<f64>) = rows
                     .iter()
                     .zip(&achieved[bi * setpoints.len()..(bi + 1) * setpoints.len()])
-                    .filter_map(|((r, _, _, _), a)| a[ci].map(|t| (*r, t)))
+                    .filter_map(|(c, a)| a[ci].map(|t| (c.r_mm, t)))
                     .unzip();
                 if !x.is_empty() {
                     panel = panel.series(Series::new(format!("{name}, ±{b} %"), x, y));
@@ -532,8 +568,9 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
         let rows: Vec<serde_json::Value> = table
             .iter()
             .zip(&achieved)
-            .map(|((r, b, t, h), a)| {
-                serde_json::json!({"r_mm": r, "band_percent": b, "bound_s": t, "held_to_horizon": h,
+            .map(|(c, a)| {
+                serde_json::json!({"r_mm": c.r_mm, "band_percent": c.band_percent,
+                    "bound_s": c.bound_s, "held_to_horizon": c.held_to_horizon,
                     "mpc_s": a[0], "pid_s": a[1], "mrac_s": a[2]})
             })
             .collect();
@@ -576,7 +613,33 @@ fn controller_hold(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::csv_out::tests::{serde_header, to_text};
     use proptest::prelude::*;
+
+    #[test]
+    fn csv_rows_match_their_headers_and_the_old_format() {
+        let row = MapRow {
+            r_mm: CsvNum(5.0),
+            band_percent: CsvNum(2.0),
+            bound_s: Some(CsvNum(14.41)),
+            held_to_horizon: false,
+            mpc_s: None,
+            pid_s: Some(CsvNum(12.0)),
+            mrac_s: None,
+        };
+        assert_eq!(serde_header(&row), MapRow::HEADER);
+        assert_eq!(
+            to_text(&[row]),
+            "r_mm,band_percent,bound_s,held_to_horizon,mpc_s,pid_s,mrac_s\n5,2,14.41,false,,12,\n"
+        );
+        let row = TrajectoryRow {
+            t_s: CsvNum(0.01),
+            u_v: None,
+            y_mm: CsvNum(-3e-7),
+        };
+        assert_eq!(serde_header(&row), TrajectoryRow::HEADER);
+        assert_eq!(to_text(&[row]), "t_s,u_v,y_mm\n0.01,,-3e-7\n");
+    }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(2000))]

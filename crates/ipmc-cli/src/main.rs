@@ -12,8 +12,13 @@ use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, p
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
 use ipmc::plant::{self, DiscreteSystem, IpmcModel, Num, Saturation, model, signals::Signal};
 
+mod csv_out;
+mod flags;
 mod hold;
 mod vision;
+
+use csv_out::{CsvNum, CsvOut, CsvRow};
+use flags::{MracGammas, PidGains};
 
 /// Identify, control and film ionic polymer-metal composite (IPMC) actuators.
 #[derive(Debug, Parser)]
@@ -384,6 +389,32 @@ fn main() -> ExitCode {
     }
 }
 
+/// A row of `ipmc plant --out`: `t_s,u_v,y`.
+#[derive(Debug, serde::Serialize)]
+struct PlantRow {
+    t_s: CsvNum,
+    u_v: CsvNum,
+    y: CsvNum,
+}
+
+impl CsvRow for PlantRow {
+    const HEADER: &'static [&'static str] = &["t_s", "u_v", "y"];
+}
+
+/// A row of `ipmc simulate --out`: `t_s,r,y,e,u`.
+#[derive(Debug, serde::Serialize)]
+struct LoopRow {
+    t_s: CsvNum,
+    r: CsvNum,
+    y: CsvNum,
+    e: CsvNum,
+    u: CsvNum,
+}
+
+impl CsvRow for LoopRow {
+    const HEADER: &'static [&'static str] = &["t_s", "r", "y", "e", "u"];
+}
+
 fn run_plant(args: &PlantArgs) -> Result<(), CliError> {
     let tf = match args.model {
         ModelKind::Paper => model::paper_model(args.ts)?,
@@ -429,18 +460,13 @@ fn run_plant(args: &PlantArgs) -> Result<(), CliError> {
         y_last = y;
         rows.push((uv, y));
     }
-    let mut writer = open_out(&args.out)?;
-    let io_err = |e: std::io::Error| CliError(format!("{}: {e}", args.out.display()));
-    writeln!(writer, "t_s,u_v,y").map_err(io_err)?;
-    for (n, (uv, y)) in rows.iter().enumerate() {
-        writeln!(
-            writer,
-            "{},{},{}",
-            Num(n as f64 * args.ts),
-            Num(*uv),
-            Num(*y)
-        )
-        .map_err(io_err)?;
+    let mut writer = CsvOut::create::<PlantRow>(&args.out)?;
+    for (n, &(u_v, y)) in rows.iter().enumerate() {
+        writer.row(&PlantRow {
+            t_s: CsvNum(n as f64 * args.ts),
+            u_v: CsvNum(u_v),
+            y: CsvNum(y),
+        })?;
     }
     writer.finish()?;
     eprintln!(
@@ -846,6 +872,17 @@ impl Controller for WithProgress<'_> {
     }
 }
 
+impl SimulateArgs {
+    /// `--kp --ki --kd`.
+    fn gains(&self) -> PidGains {
+        PidGains {
+            kp: self.kp,
+            ki: self.ki,
+            kd: self.kd,
+        }
+    }
+}
+
 fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     refuse_json_with_stdout(args.json, args.out.as_deref())?;
     if let Some(path) = &args.out {
@@ -870,25 +907,25 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 .into(),
         ));
     }
+    // `--no-limit`: no clamp at all, in the controller and in the loop (not a large bound).
     let limit = if args.no_limit {
         Saturation::none()
     } else {
         Saturation::symmetric(args.limit)?
     };
     let mut controller: Box<dyn Controller> = match args.controller {
-        ControllerKind::Pid => Box::new(
-            Pid::builder(args.ts)
-                .gains(args.kp, args.ki, args.kd)
-                .alpha(args.alpha)
-                .limit(limit)
-                .build()?,
-        ),
+        ControllerKind::Pid => {
+            let g = args.gains();
+            Box::new(
+                Pid::builder(args.ts)
+                    .gains(g.kp, g.ki, g.kd)
+                    .alpha(args.alpha)
+                    .limit(limit)
+                    .build()?,
+            )
+        }
         ControllerKind::Mrac => {
-            let g = parse_coefficients("--gammas", &args.gammas)?;
-            let gammas: [f64; 4] = g
-                .as_slice()
-                .try_into()
-                .map_err(|_| CliError(format!("--gammas: expected 4 values, got {}", g.len())))?;
+            let MracGammas(gammas) = MracGammas::parse("--gammas", &args.gammas)?;
             Box::new(
                 control::mrac::Mrac::builder(args.ts)
                     .gammas(gammas)
@@ -896,6 +933,15 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                     .saturation(limit)
                     .build()?,
             )
+        }
+        ControllerKind::Mpc if args.no_limit => {
+            // The MPC's programs are built on the limit (|u| ≤ L rows, its cost the peak
+            // voltage under it): there is no MPC without one, and no bound is invented.
+            return Err(CliError(
+                "--no-limit with --controller mpc: the MPC needs a drive limit (its programs \
+                 constrain |u| ≤ --limit); give --limit instead"
+                    .into(),
+            ));
         }
         ControllerKind::Mpc => {
             check_mpc_size(args.horizon, args.blocks, args.ts)?;
@@ -906,14 +952,13 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 .last()
                 .copied()
                 .unwrap_or(0.0);
-            let lim = if args.no_limit { 1e3 } else { args.limit };
             Box::new(
                 control::mpc::Mpc::builder(tf.clone())
                     .horizon_s(args.horizon)
                     .blocks(args.blocks)
                     .band_percent(args.band, r0)
                     .settle_s(args.settle)
-                    .limit_v(lim)
+                    .limit_v(args.limit)
                     .alpha(args.alpha)
                     .build()?,
             )
@@ -940,20 +985,15 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
         check_all_finite("y", &trace.y, cause)?;
         check_all_finite("e", &trace.e, cause)?;
         check_all_finite("u", &trace.u, cause)?;
-        let mut w = open_out(path)?;
-        let io_err = |e: std::io::Error| CliError(format!("{}: {e}", path.display()));
-        writeln!(w, "t_s,r,y,e,u").map_err(io_err)?;
+        let mut w = CsvOut::create::<LoopRow>(path)?;
         for i in 0..trace.t_s.len() {
-            writeln!(
-                w,
-                "{},{},{},{},{}",
-                Num(trace.t_s[i]),
-                Num(trace.r[i]),
-                Num(trace.y[i]),
-                Num(trace.e[i]),
-                Num(trace.u[i])
-            )
-            .map_err(io_err)?;
+            w.row(&LoopRow {
+                t_s: CsvNum(trace.t_s[i]),
+                r: CsvNum(trace.r[i]),
+                y: CsvNum(trace.y[i]),
+                e: CsvNum(trace.e[i]),
+                u: CsvNum(trace.u[i]),
+            })?;
         }
         w.finish()?;
         eprintln!(
@@ -1062,12 +1102,9 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                 cost,
                 &search,
             )?;
-            (
-                vec!["kp", "ki", "kd"],
-                vec![t.gains.0, t.gains.1, t.gains.2],
-                t.cost,
-                t.search,
-            )
+            let (kp, ki, kd) = t.gains;
+            let (names, values) = PidGains { kp, ki, kd }.named().into_iter().unzip();
+            (names, values, t.cost, t.search)
         }
         ControllerKind::Mrac => {
             let t = tune::tune_mrac(
@@ -1079,12 +1116,8 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                 cost,
                 &search,
             )?;
-            (
-                vec!["gamma1", "gamma2", "gamma3", "gamma4"],
-                t.gammas.to_vec(),
-                t.cost,
-                t.search,
-            )
+            let (names, values) = MracGammas(t.gammas).named().into_iter().unzip();
+            (names, values, t.cost, t.search)
         }
     };
     let seconds = started.elapsed().as_secs_f64();
@@ -1256,4 +1289,30 @@ fn run_reproduce(args: &ReproduceArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::csv_out::tests::{serde_header, to_text};
+
+    #[test]
+    fn csv_rows_match_their_headers_and_the_old_format() {
+        let row = PlantRow {
+            t_s: CsvNum(0.001),
+            u_v: CsvNum(3.0),
+            y: CsvNum(1.5e-9),
+        };
+        assert_eq!(serde_header(&row), PlantRow::HEADER);
+        assert_eq!(to_text(&[row]), "t_s,u_v,y\n0.001,3,1.5e-9\n");
+        let row = LoopRow {
+            t_s: CsvNum(20.0),
+            r: CsvNum(5.0),
+            y: CsvNum(0.004999),
+            e: CsvNum(0.001),
+            u: CsvNum(-2.5),
+        };
+        assert_eq!(serde_header(&row), LoopRow::HEADER);
+        assert_eq!(to_text(&[row]), "t_s,r,y,e,u\n20,5,0.004999,0.001,-2.5\n");
+    }
 }

@@ -1,6 +1,5 @@
 //! `ipmc render`, `ipmc track` and `ipmc calibrate`: the camera side of the toolkit.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
@@ -21,8 +20,9 @@ use rayon::prelude::*;
 
 use ipmc::plant::Num;
 
+use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::{
-    CliError, check_out_path, finite_or_null, open_out, parse_coefficients, refuse_input_as_output,
+    CliError, check_out_path, finite_or_null, parse_coefficients, refuse_input_as_output,
     refuse_json_with_stdout, same_file,
 };
 
@@ -672,6 +672,46 @@ impl Scale {
     }
 }
 
+/// A row of `ipmc track --out`: `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality`
+/// (positions empty for a lost frame, the displacement until the first `ok` one).
+#[derive(Debug, serde::Serialize)]
+struct TipRow {
+    frame: usize,
+    t_s: CsvNum,
+    tip_x_px: Option<CsvNum>,
+    tip_y_px: Option<CsvNum>,
+    displacement_mm: Option<CsvNum>,
+    status: &'static str,
+    quality: Option<Quality>,
+}
+
+impl CsvRow for TipRow {
+    const HEADER: &'static [&'static str] = &[
+        "frame",
+        "t_s",
+        "tip_x_px",
+        "tip_y_px",
+        "displacement_mm",
+        "status",
+        "quality",
+    ];
+}
+
+/// The quality figure, the cross-section's contrast in noise σ: one decimal (a figure to
+/// filter on, not a measurement), or as [`Num`] writes it when beyond 1e9.
+#[derive(Debug, Clone, Copy)]
+struct Quality(f64);
+
+impl serde::Serialize for Quality {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        if self.0.abs() < 1e9 {
+            s.collect_str(&format_args!("{:.1}", self.0))
+        } else {
+            s.collect_str(&Num(self.0))
+        }
+    }
+}
+
 pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
     refuse_json_with_stdout(args.json, Some(&args.out))?;
     check_out_path("--out", &args.out)?;
@@ -789,13 +829,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         times: times.as_ref().map(|(p, t)| (p.as_path(), t.as_slice())),
         current_ma: signals.as_ref().map(|(p, s)| (p.as_path(), s.current_ma())),
     };
-    let mut writer = open_out(&args.out)?;
-    let out_err = io(&args.out);
-    writeln!(
-        writer,
-        "frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality"
-    )
-    .map_err(&out_err)?;
+    let mut writer = CsvOut::create::<TipRow>(&args.out)?;
     let mut reference: Option<[f64; 2]> = None;
     let mut rgb = image::RgbImage::new(1, 1);
     eprintln!(
@@ -838,34 +872,24 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                             expected: "a finite displacement",
                         });
                     }
-                    format!("{}", Num(d))
+                    Some(CsvNum(d))
                 }
-                _ => String::new(),
+                _ => None,
             };
-            let (x, y) = if has_pos {
-                (format!("{}", Num(m.x_px)), format!("{}", Num(m.y_px)))
-            } else {
-                (String::new(), String::new())
-            };
-            // The quality figure: the cross-section's contrast in noise σ (empty when unseen).
-            let quality = m.fit.map_or(String::new(), |f| {
-                if f.snr.abs() < 1e9 {
-                    format!("{:.1}", f.snr)
-                } else {
-                    Num(f.snr).to_string()
-                }
-            });
-            writeln!(
-                writer,
-                "{},{},{x},{y},{disp},{},{quality}",
-                record.index,
-                Num(record.t_s),
-                m.status
-            )
-            .map_err(|e| vision::Error::Io {
-                path: args.out.clone(),
-                message: e.to_string(),
-            })?;
+            writer
+                .row_or_cause(&TipRow {
+                    frame: record.index,
+                    t_s: CsvNum(record.t_s),
+                    tip_x_px: has_pos.then_some(CsvNum(m.x_px)),
+                    tip_y_px: has_pos.then_some(CsvNum(m.y_px)),
+                    displacement_mm: disp,
+                    status: m.status.as_str(),
+                    quality: m.fit.map(|f| Quality(f.snr)),
+                })
+                .map_err(|message| vision::Error::Io {
+                    path: args.out.clone(),
+                    message,
+                })?;
             if let Some(dir) = &args.overlay {
                 overlay::draw_overlay(img, tracker.route(), m, &mut rgb);
                 let path = dir.join(format!("overlay_{:05}.png", record.index));
@@ -884,7 +908,6 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         }
         e => e.into(),
     })?;
-    writer.flush().map_err(&out_err)?;
     writer.finish()?;
     // End to end: reading, learning, tracking and writing, as the user waits for it.
     let frames_per_s = summary.frames as f64 / started.elapsed().as_secs_f64();
@@ -995,4 +1018,43 @@ pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::csv_out::tests::{serde_header, to_text};
+
+    #[test]
+    fn tip_rows_match_their_header_and_the_old_format() {
+        let rows = [
+            TipRow {
+                frame: 0,
+                t_s: CsvNum(0.0),
+                tip_x_px: Some(CsvNum(320.25)),
+                tip_y_px: Some(CsvNum(400.0)),
+                displacement_mm: Some(CsvNum(0.0)),
+                status: Status::Ok.as_str(),
+                quality: Some(Quality(41.26)),
+            },
+            TipRow {
+                frame: 1,
+                t_s: CsvNum(1.0 / 60.0),
+                tip_x_px: None,
+                tip_y_px: None,
+                displacement_mm: None,
+                status: Status::Lost.as_str(),
+                quality: None,
+            },
+        ];
+        assert_eq!(serde_header(&rows[0]), TipRow::HEADER);
+        assert_eq!(
+            to_text(&rows),
+            format!(
+                "frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality\n\
+                 0,0,320.25,400,0,ok,41.3\n1,{},,,,lost,\n",
+                1.0 / 60.0
+            )
+        );
+    }
 }

@@ -283,6 +283,25 @@ fn simulate_reports_the_hold_time() {
     assert_eq!(v["held_to_end"], true);
 }
 
+/// `--no-limit` is no clamp at all; the MPC cannot run without one and says so (it used to get
+/// a silent 1000 V bound).
+#[test]
+fn no_limit_is_refused_for_the_mpc() {
+    let out = ipmc(&[
+        "simulate",
+        "--controller",
+        "mpc",
+        "--plant",
+        "relaxing",
+        "--no-limit",
+        "--reference",
+        "step:5",
+        "--duration",
+        "1",
+    ]);
+    assert_one_line_error(&out, "--no-limit with --controller mpc");
+}
+
 #[test]
 fn simulate_errors_are_one_line() {
     let bad_ref = ipmc(&[
