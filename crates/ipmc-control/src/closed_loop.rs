@@ -1,11 +1,19 @@
-//! Closed-loop simulation: plant, controller, drive limit and sensor, one sample at a time
-//! ([`simulate`], [`LoopConfig`], [`Sensor`], [`Trace`]).
+//! The closed loop: plant, controller, drive limit and sensor, one plant sample at a time —
+//! the one engine behind plain simulation ([`simulate`]), the virtual camera experiment and the
+//! rig ([`run`] with a [`Sensor`] of their own).
 //!
-//! At each plant sample `n` (period `ts_s`): the plant's output `y[n]` (it is strictly proper,
-//! so `y[n]` exists before `u[n]`) goes through the [`Sensor`] (noise, quantisation, a latency
-//! in samples, and an optional slower rate such as a 60 fps camera: between camera frames the
-//! controller is not run and the last command is held); the controller computes `u[n]` from
-//! `r[n]` and the measurement; the limit clamps it; the plant steps. Everything is recorded.
+//! At each plant sample `n` (period `ts_s`, time `t = n·ts_s`): the plant's output `y[n]` (it
+//! is strictly proper, so `y[n]` exists before `u[n]`) is offered to the [`Sensor`]. When a
+//! measurement is due — every sample, or at the sensor's rate such as a 60 fps camera — the
+//! sensor measures, its reading joins a line of [`Sensor::latency`] readings in flight, the
+//! controller computes `u[n]` from `r[n]` and the reading that leaves the line, and the limit
+//! clamps it. Between measurements the controller is not run and the last command is held.
+//! A missed measurement (`None`: a lost frame) repeats the last reading taken. The applied
+//! voltage goes to the sensor ([`Sensor::drive`]: a camera that chooses its regions from the
+//! drive current) and to the plant, which steps. Everything is recorded.
+//!
+//! **The reference** is given one value per plant sample; the controller reads `r[n]` at the
+//! samples where it runs.
 //!
 //! ```
 //! use ipmc_control::closed_loop::{LoopConfig, simulate};
@@ -19,6 +27,28 @@
 //! assert!((trace.e.last().unwrap()).abs() < 0.02); // within 2 % of the 1 mm setpoint
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
+//!
+//! A sensor of one's own — here one that misses every third measurement:
+//!
+//! ```
+//! use ipmc_control::closed_loop::{LoopConfig, Sensor, SensorError, run};
+//! use ipmc_control::pid::Pid;
+//! use ipmc_plant::model;
+//!
+//! struct Flaky(usize);
+//! impl Sensor for Flaky {
+//!     fn rate_hz(&self) -> Option<f64> { Some(60.0) }
+//!     fn measure(&mut self, _t_s: f64, y: f64) -> Result<Option<f64>, SensorError> {
+//!         self.0 += 1;
+//!         Ok((self.0 % 3 != 0).then_some(y))
+//!     }
+//! }
+//! let mut plant = model::paper_model(1e-3)?.simulator();
+//! let mut pid = Pid::paper(0.05, 30.0, 0.0, 1.0 / 60.0)?;
+//! let trace = run(&mut plant, &mut pid, &mut Flaky(0), &vec![1.0; 3000], &LoopConfig::new(1e-3)?)?;
+//! assert_eq!((trace.measurements, trace.missed), (180, 60));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, Saturation};
@@ -27,16 +57,53 @@ use crate::controller::Controller;
 use crate::error::check;
 use crate::{Error, Result};
 
-/// What the controller sees of the plant's output.
+/// What a [`Sensor`] reports when it cannot measure for a reason of its own (a renderer or
+/// tracker failure, a broken link): the loop stops with [`Error::Sensor`].
+pub type SensorError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// What the controller sees of the plant, and when.
+///
+/// The loop ([`run`]) owns the timing: it asks for a measurement at the sensor's rate, keeps the
+/// [`latency`](Sensor::latency) line and holds the command in between. A sensor only measures.
+pub trait Sensor {
+    /// Measurements per second, or `None` for one at every plant sample (the default). The
+    /// first is taken at `t = 0`; the controller runs only when one is taken.
+    fn rate_hz(&self) -> Option<f64> {
+        None
+    }
+
+    /// How many measurements late a reading reaches the controller (default 0: the reading
+    /// taken now). A camera read one frame late has latency 1.
+    fn latency(&self) -> usize {
+        0
+    }
+
+    /// The reading at `t_s` of a plant whose true output is `y` (plant units), in plant units;
+    /// `None` for a missed measurement (the loop repeats the last reading).
+    ///
+    /// # Errors
+    /// Whatever stops the sensor for good; the loop ends with [`Error::Sensor`].
+    fn measure(&mut self, t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError>;
+
+    /// The voltage applied to the plant over the coming sample, at every plant sample (for a
+    /// sensor that follows the drive, such as a camera choosing its regions from the current).
+    /// The default ignores it.
+    fn drive(&mut self, u_v: f64) {
+        let _ = u_v;
+    }
+}
+
+/// The modelled sensor of [`simulate`]: the plant's true output with optional noise and
+/// quantisation, at every plant sample or at a slower rate, and a latency.
 #[derive(Debug, Clone, Default)]
-pub struct Sensor {
+pub struct ModelSensor {
     noise: Option<GaussianNoise>,
     quantizer: Option<Quantizer>,
-    latency_samples: usize,
+    latency: usize,
     rate_hz: Option<f64>,
 }
 
-impl Sensor {
+impl ModelSensor {
     /// A perfect sensor: the plant's output, at every sample, without delay.
     pub fn ideal() -> Self {
         Self::default()
@@ -60,9 +127,10 @@ impl Sensor {
         Ok(self)
     }
 
-    /// The measurement arrives `samples` plant samples late (processing time, transport).
-    pub fn with_latency(mut self, samples: usize) -> Self {
-        self.latency_samples = samples;
+    /// The reading reaches the controller `measurements` measurements late (plant samples
+    /// when the sensor reads every sample; frames at a camera's rate).
+    pub fn with_latency(mut self, measurements: usize) -> Self {
+        self.latency = measurements;
         self
     }
 
@@ -78,13 +146,52 @@ impl Sensor {
     }
 }
 
-/// Settings of [`simulate`].
+impl Sensor for ModelSensor {
+    fn rate_hz(&self) -> Option<f64> {
+        self.rate_hz
+    }
+
+    fn latency(&self) -> usize {
+        self.latency
+    }
+
+    fn measure(&mut self, _t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
+        let mut measured = y;
+        if let Some(noise) = self.noise.as_mut() {
+            measured += noise.sample();
+        }
+        if let Some(q) = self.quantizer.as_ref() {
+            measured = q.quantize(measured);
+        }
+        Ok(Some(measured))
+    }
+}
+
+impl<S: Sensor + ?Sized> Sensor for &mut S {
+    fn rate_hz(&self) -> Option<f64> {
+        (**self).rate_hz()
+    }
+
+    fn latency(&self) -> usize {
+        (**self).latency()
+    }
+
+    fn measure(&mut self, t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
+        (**self).measure(t_s, y)
+    }
+
+    fn drive(&mut self, u_v: f64) {
+        (**self).drive(u_v);
+    }
+}
+
+/// Settings of the loop ([`simulate`], [`run`]).
 #[derive(Debug, Clone)]
 pub struct LoopConfig {
     ts_s: f64,
     limit: Saturation,
     alpha: f64,
-    sensor: Sensor,
+    sensor: ModelSensor,
     divergence: f64,
 }
 
@@ -99,7 +206,7 @@ impl LoopConfig {
             ts_s,
             limit: Saturation::default(),
             alpha: PAPER_ALPHA,
-            sensor: Sensor::ideal(),
+            sensor: ModelSensor::ideal(),
             divergence: 1e6,
         })
     }
@@ -119,8 +226,9 @@ impl LoopConfig {
         Ok(self)
     }
 
-    /// The sensor model.
-    pub fn with_sensor(mut self, sensor: Sensor) -> Self {
+    /// The modelled sensor [`simulate`] measures with (a fresh copy each run, so noise
+    /// streams restart); [`run`] takes its sensor as an argument instead.
+    pub fn with_sensor(mut self, sensor: ModelSensor) -> Self {
         self.sensor = sensor;
         self
     }
@@ -149,9 +257,14 @@ impl LoopConfig {
     pub fn alpha(&self) -> f64 {
         self.alpha
     }
+
+    /// The modelled sensor of [`simulate`].
+    pub fn sensor(&self) -> &ModelSensor {
+        &self.sensor
+    }
 }
 
-/// Everything recorded by [`simulate`], one entry per plant sample.
+/// Everything recorded by the loop, one entry per plant sample.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Trace {
     /// Sample period in seconds.
@@ -170,22 +283,24 @@ pub struct Trace {
     pub u: Vec<f64>,
     /// True where the controller's command was at or beyond the limit.
     pub saturated: Vec<bool>,
+    /// What the controller last read (plant units; 0 before its first reading arrives).
+    pub measured: Vec<f64>,
     /// The controller's adaptive parameters, `parameters().len()` values per sample
     /// (empty for fixed-gain controllers).
     pub parameters: Vec<f64>,
     /// Number of adaptive parameters per sample in [`Trace::parameters`].
     pub parameter_count: usize,
+    /// Measurements the sensor was asked for (controller updates).
+    pub measurements: usize,
+    /// Of those, the ones it missed (`None`).
+    pub missed: usize,
 }
 
-/// Runs the closed loop over the reference `r` (one value per plant sample) from rest.
-///
-/// The loop allocates only the trace, before it starts; each step is a plant step, a sensor
-/// read and a controller update.
+/// Runs the closed loop from rest with `config`'s modelled sensor ([`LoopConfig::with_sensor`],
+/// a fresh copy) over the reference `r`, one value per plant sample.
 ///
 /// # Errors
-/// [`Error::InvalidParameter`] for an empty or non-finite reference (naming the first bad
-/// sample's value); [`Error::Diverged`] when `|α·y|` exceeds the divergence limit (reported,
-/// not left to overflow).
+/// As [`run`].
 pub fn simulate<P, C>(
     plant: &mut P,
     controller: &mut C,
@@ -195,6 +310,33 @@ pub fn simulate<P, C>(
 where
     P: DiscreteSystem + ?Sized,
     C: Controller + ?Sized,
+{
+    run(plant, controller, &mut config.sensor.clone(), r, config)
+}
+
+/// Runs the closed loop from rest with the caller's `sensor` (a camera and tracker, a rig's
+/// measurement) over the reference `r`, one value per plant sample. The modelled sensor in
+/// `config` is not used.
+///
+/// The loop allocates only the trace and the latency line, before it starts; each step is a
+/// plant step, at most one measurement and one controller update.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for an empty or non-finite reference (naming the first bad
+/// sample's value) or a sensor rate that is not finite and > 0; [`Error::Diverged`] when
+/// `|α·y|` exceeds the divergence limit (reported, not left to overflow); [`Error::Sensor`]
+/// when the sensor fails.
+pub fn run<P, C, S>(
+    plant: &mut P,
+    controller: &mut C,
+    sensor: &mut S,
+    r: &[f64],
+    config: &LoopConfig,
+) -> Result<Trace>
+where
+    P: DiscreteSystem + ?Sized,
+    C: Controller + ?Sized,
+    S: Sensor + ?Sized,
 {
     if r.is_empty() {
         return Err(Error::InvalidParameter {
@@ -210,6 +352,10 @@ where
             expected: "finite samples",
         });
     }
+    let period_s = match sensor.rate_hz() {
+        None => None,
+        Some(rate) => Some(1.0 / check("sensor rate_hz", rate, "a rate > 0", |r| r > 0.0)?),
+    };
     let n = r.len();
     let k = controller.parameters().len();
     let mut trace = Trace {
@@ -221,13 +367,17 @@ where
         e: Vec::with_capacity(n),
         u: Vec::with_capacity(n),
         saturated: Vec::with_capacity(n),
+        measured: Vec::with_capacity(n),
         parameters: Vec::with_capacity(n * k),
         parameter_count: k,
+        measurements: 0,
+        missed: 0,
     };
-    let mut sensor = config.sensor.clone();
-    // The latency line: measurements taken `latency` samples ago (zero before the start).
-    let mut delay_line = vec![0.0; sensor.latency_samples + 1];
+    // The latency line: the last `latency + 1` readings (zero before the first).
+    let mut in_flight = vec![0.0; sensor.latency().saturating_add(1).min(n + 1)];
     let mut head = 0;
+    let mut last_reading = 0.0;
+    let mut seen = 0.0;
     let mut next_read_s = 0.0;
     let mut u_applied = 0.0;
     let mut saturated = false;
@@ -240,44 +390,41 @@ where
                 magnitude: (config.alpha * y).abs(),
             });
         }
-        let mut measured = y;
-        if let Some(noise) = sensor.noise.as_mut() {
-            measured += noise.sample();
-        }
-        if let Some(q) = sensor.quantizer.as_ref() {
-            measured = q.quantize(measured);
-        }
-        delay_line[head] = measured;
-        // A wrap-around instead of `%`: a division per sample costs more than the plant.
-        head += 1;
-        if head == delay_line.len() {
-            head = 0;
-        }
-        // After the write, `head` is the oldest entry: the one `latency` samples back.
-        let delayed = delay_line[head];
-        let run_controller = match sensor.rate_hz {
+        let due = match period_s {
             None => true,
-            Some(rate) => {
-                // Half a plant sample of slack absorbs rounding in the frame times.
-                if t + 0.5 * config.ts_s >= next_read_s {
-                    next_read_s += 1.0 / rate;
-                    true
-                } else {
-                    false
-                }
+            // Half a plant sample of slack absorbs rounding in the frame times.
+            Some(period) if t + 0.5 * config.ts_s >= next_read_s => {
+                next_read_s += period;
+                true
             }
+            Some(_) => false,
         };
-        if run_controller {
-            let command = controller.update(ri, delayed);
+        if due {
+            trace.measurements += 1;
+            match sensor.measure(t, y).map_err(Error::Sensor)? {
+                Some(reading) => last_reading = reading,
+                None => trace.missed += 1,
+            }
+            in_flight[head] = last_reading;
+            // A wrap-around instead of `%`: a division per sample costs more than the plant.
+            head += 1;
+            if head == in_flight.len() {
+                head = 0;
+            }
+            // After the write, `head` is the oldest entry: the one `latency` readings back.
+            seen = in_flight[head];
+            let command = controller.update(ri, seen);
             saturated = config.limit.is_saturated(command);
             u_applied = config.limit.apply(command);
         }
+        sensor.drive(u_applied);
         plant.step(u_applied);
         trace.t_s.push(t);
         trace.y.push(y);
         trace.e.push(ri - config.alpha * y);
         trace.u.push(u_applied);
         trace.saturated.push(saturated);
+        trace.measured.push(seen);
         trace.parameters.extend_from_slice(controller.parameters());
     }
     Ok(trace)
@@ -320,7 +467,7 @@ mod tests {
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
         let config = LoopConfig::new(ts)
             .unwrap()
-            .with_sensor(Sensor::ideal().with_rate_hz(60.0).unwrap().with_latency(17));
+            .with_sensor(ModelSensor::ideal().with_rate_hz(60.0).unwrap().with_latency(17));
         let trace = simulate(&mut plant, &mut pid, &vec![1.0; 1000], &config).unwrap();
         let changes = trace
             .u
@@ -357,8 +504,8 @@ mod tests {
         assert!(simulate(&mut plant, &mut pid, &[1.0, f64::NAN], &config).is_err());
         assert!(LoopConfig::new(0.0).is_err());
         assert!(LoopConfig::new(1e-3).unwrap().with_alpha(f64::NAN).is_err());
-        assert!(Sensor::ideal().with_rate_hz(-60.0).is_err());
-        assert!(Sensor::ideal().with_noise(-1.0, 1).is_err());
+        assert!(ModelSensor::ideal().with_rate_hz(-60.0).is_err());
+        assert!(ModelSensor::ideal().with_noise(-1.0, 1).is_err());
     }
 
     #[test]
@@ -366,7 +513,7 @@ mod tests {
         let ts = 1e-3;
         let mut plant = model::paper_model(ts).unwrap().simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
-        let sensor = Sensor::ideal()
+        let sensor = ModelSensor::ideal()
             .with_noise(2e-5, 3)
             .unwrap()
             .with_quantization(9e-5)

@@ -1,7 +1,7 @@
 //! The one error type of `ipmc-control`.
 
 /// Everything that can go wrong in `ipmc-control`. Every variant names the offending value.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
     /// An error from the plant layer (an invalid model, signal or limit).
@@ -29,6 +29,10 @@ pub enum Error {
         /// The magnitude reached.
         magnitude: f64,
     },
+    /// The loop's sensor failed ([`crate::closed_loop::Sensor::measure`]); its error is the
+    /// source.
+    #[error("sensor: {0}")]
+    Sensor(#[source] crate::closed_loop::SensorError),
     /// A tuning problem that cannot be set up (e.g. too few factors for the array).
     #[error("tuning: {reason}")]
     Tuning {

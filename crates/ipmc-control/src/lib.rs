@@ -9,7 +9,7 @@
 //!   clamped to ±3 V, no anti-windup — plus derivative filter, derivative on measurement,
 //!   anti-windup and bumpless gain changes.
 //! - [`closed_loop::simulate`]: plant (any [`ipmc_plant::DiscreteSystem`]), controller, limit
-//!   and [`closed_loop::Sensor`] (noise, quantisation, latency, a 60 fps camera rate),
+//!   and a [`closed_loop::Sensor`] (modelled: noise, quantisation, latency, a 60 fps camera rate; or the caller's own, through [`closed_loop::run`]),
 //!   recorded into a [`closed_loop::Trace`]; a diverging loop is reported, not left to
 //!   overflow.
 //! - [`metrics::hold_time`]: settled into ±2 % for ≥ 1 s, then the first exit — and when the

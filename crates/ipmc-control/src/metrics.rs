@@ -161,8 +161,7 @@ mod tests {
             e: e.to_vec(),
             u: vec![0.0; e.len()],
             saturated: vec![false; e.len()],
-            parameters: Vec::new(),
-            parameter_count: 0,
+            ..Trace::default()
         };
         // In the band on samples 2..=4, out at 5: held until 4 × 0.5 s.
         approx::assert_abs_diff_eq!(held_in_band_s(&trace, 0.1, 1.0), 2.0);
@@ -184,8 +183,7 @@ mod tests {
             saturated: u.iter().map(|u: &f64| u.abs() >= limit).collect(),
             e,
             u,
-            parameters: Vec::new(),
-            parameter_count: 0,
+            ..Trace::default()
         }
     }
 

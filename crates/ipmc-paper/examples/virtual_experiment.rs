@@ -10,9 +10,10 @@
 //! frame rate (what the tuning saw), and the laser read every millisecond. `ipmc reproduce`
 //! runs this with Taguchi-tuned gains and draws it (Figs. 15–18).
 
+use ipmc_control::closed_loop::{Sensor, run};
 use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time};
 use ipmc_control::pid::Pid;
-use ipmc_paper::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
+use ipmc_paper::experiment::{CameraSensor, ExperimentConfig};
 use ipmc_plant::IpmcModel;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -21,39 +22,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let config = ExperimentConfig::new(strip);
     let ts = 1.0 / config.fps;
     // The camera loop's gains from `ipmc reproduce` (Taguchi, hold-time cost, one frame late).
-    let gains = (0.013, 3.53, 0.0008);
-    let r = vec![5.0; (20.0 * config.fps) as usize];
+    let (kp, ki, kd) = (0.013, 3.53, 0.0008);
+    let r = config.reference_mm(5.0, 20.0);
     let started = std::time::Instant::now();
     let mut camera = CameraSensor::learn(&config)?;
     println!(
         "route learnt in {:.0} ms",
         started.elapsed().as_secs_f64() * 1e3
     );
-    for (label, feedback) in [
-        (
-            "camera + tracker, 60 fps, 1 frame late",
-            Feedback::Camera(&mut camera),
-        ),
-        (
-            "true tip at 60 fps, 1 frame late",
-            Feedback::TrueTipAtFrameRate,
-        ),
-    ] {
-        let mut pid = Pid::builder(ts).gains(gains.0, gains.1, gains.2).build()?;
+    let mut model = config.model_camera()?;
+    let sensors: [(&str, &mut dyn Sensor); 2] = [
+        ("camera + tracker, 60 fps, 1 frame late", &mut camera),
+        ("true tip at 60 fps, 1 frame late", &mut model),
+    ];
+    for (label, sensor) in sensors {
+        let mut pid = Pid::builder(ts).gains(kp, ki, kd).build()?;
         let t0 = std::time::Instant::now();
-        let out = run(&config, &mut pid, &r, feedback)?;
-        let h = hold_time(&out.trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+        let trace = run(&mut config.plant()?, &mut pid, sensor, &r, &config.loop_config()?)?;
+        let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
         println!(
-            "{label:<40} hold {:>6} s, saturation at {:>6} s; {} frames, {} lost, {} predicted ({:.2} s)",
+            "{label:<40} hold {:>6} s, saturation at {:>6} s; {} frames, {} missed ({:.2} s)",
             h.hold_time_s.map_or("—".into(), |t| format!("{t:.2}")),
             h.saturation_time_s
                 .map_or("never".into(), |t| format!("{t:.2}")),
-            out.frames,
-            out.lost_frames,
-            out.predicted_frames,
+            trace.measurements,
+            trace.missed,
             t0.elapsed().as_secs_f64()
         );
     }
-    println!("(the paper, Fig. 16: the PID with camera feedback holds 12.2 s)");
+    println!(
+        "camera: {:?} (the paper, Fig. 16: the PID with camera feedback holds 12.2 s)",
+        camera.counts()
+    );
     Ok(())
 }

@@ -3,34 +3,37 @@
 //! The plant runs at 1 kHz; every camera frame (60 fps) the renderer ([`ipmc_vision::synth`])
 //! draws the strip as it is, the tracker ([`ipmc_vision::tracker`]) measures its tip, and the
 //! measurement reaches the controller [`ExperimentConfig::delay_frames`] frames later (the
-//! paper's camera loop); the controller runs once per frame and its command, limited to ±3 V,
-//! is held until the next. With [`Feedback::Laser`] the controller instead reads a laser spot
-//! 20 mm from the clamp every plant sample, as in the paper's Fig. 17.
+//! paper's camera loop). The camera and tracker are a [`Sensor`] ([`CameraSensor`]) of the one
+//! closed-loop engine, [`ipmc_control::closed_loop::run`], which runs the controller once per
+//! frame and holds its command, limited to ±3 V, until the next. [`LaserFeedback`] instead
+//! reads a laser spot 20 mm from the clamp every plant sample, as in the paper's Fig. 17;
+//! [`ExperimentConfig::model_camera`] is the true tip at the camera's rate and delay (the model
+//! the gains are tuned on).
 //!
 //! [`CameraSensor::learn`] first learns the route from a short open-loop sinusoid, as the paper
 //! does before its experiments.
 //!
 //! ```no_run
+//! use ipmc_control::closed_loop::run;
 //! use ipmc_control::pid::Pid;
-//! use ipmc_paper::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
+//! use ipmc_paper::experiment::{CameraSensor, ExperimentConfig};
 //! use ipmc_plant::IpmcModel;
 //!
 //! let strip = IpmcModel::builder().tau_r_s(4.64).build()?;
 //! let config = ExperimentConfig::new(strip);
 //! let mut camera = CameraSensor::learn(&config)?;
 //! let mut pid = Pid::paper(0.3, 10.0, 0.0, 1.0 / config.fps)?;
-//! let r = vec![5.0; 20 * 60]; // one value per frame: 5 mm for 20 s
-//! let out = run(&config, &mut pid, &r, Feedback::Camera(&mut camera))?;
-//! println!("lost {} of {} frames", out.lost_frames, out.frames);
+//! let r = config.reference_mm(5.0, 20.0); // 5 mm for 20 s, one value per plant sample
+//! let trace = run(&mut config.plant()?, &mut pid, &mut camera, &r, &config.loop_config()?)?;
+//! println!("lost {} of {} frames", trace.missed, trace.measurements);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-use ipmc_control::Controller;
-use ipmc_control::closed_loop::Trace;
+use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Sensor, SensorError, Trace};
 use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{DiscreteSystem, IpmcModel, Saturation, TransferFunction};
+use ipmc_plant::{DiscreteSystem, Filter, IpmcModel, PAPER_ALPHA, Saturation};
 use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene, SequenceSpec, simulate_sequence};
@@ -105,6 +108,54 @@ impl ExperimentConfig {
         self.scene.geometry
     }
 
+    /// The strip's simulator at [`ExperimentConfig::plant_ts_s`], at rest.
+    ///
+    /// # Errors
+    /// Plant errors (discretisation).
+    pub fn plant(&self) -> Result<Filter> {
+        self.check()?;
+        Ok(self.strip.discretize(self.plant_ts_s)?.simulator())
+    }
+
+    /// The loop's settings: the plant sample period and the drive limit.
+    ///
+    /// # Errors
+    /// Bad settings.
+    pub fn loop_config(&self) -> Result<LoopConfig> {
+        self.check()?;
+        Ok(LoopConfig::new(self.plant_ts_s)?.with_limit(self.limit))
+    }
+
+    /// A constant reference of `r_mm` for `duration_s`, one value per plant sample.
+    pub fn reference_mm(&self, r_mm: f64, duration_s: f64) -> Vec<f64> {
+        vec![r_mm; (duration_s / self.plant_ts_s).round().max(0.0) as usize]
+    }
+
+    /// The true tip at the camera's rate and delay: the model the gains are tuned on.
+    ///
+    /// # Errors
+    /// A frame rate that is not > 0.
+    pub fn model_camera(&self) -> Result<ModelSensor> {
+        Ok(ModelSensor::ideal()
+            .with_rate_hz(self.fps)?
+            .with_latency(self.delay_frames))
+    }
+
+    /// What the laser ([`ExperimentConfig::laser`]) read over a run, per plant sample (mm; NaN
+    /// where the spot left its range).
+    pub fn laser_mm(&self, trace: &Trace) -> Vec<f64> {
+        let geometry = self.geometry();
+        trace
+            .y
+            .iter()
+            .map(|&y| {
+                self.laser
+                    .read_mm(&geometry, PAPER_ALPHA * y)
+                    .unwrap_or(f64::NAN)
+            })
+            .collect()
+    }
+
     fn check(&self) -> Result<()> {
         for (name, v) in [("plant_ts_s", self.plant_ts_s), ("fps", self.fps)] {
             if !(v.is_finite() && v > 0.0) {
@@ -126,7 +177,8 @@ impl ExperimentConfig {
     }
 }
 
-/// The camera as a sensor: renderer + tracker, with the reference position of the tip.
+/// The camera as a sensor: renderer + tracker, with the reference position of the tip and the
+/// drive current the tracker chooses its regions from.
 pub struct CameraSensor {
     renderer: Renderer,
     tracker: Tracker,
@@ -134,6 +186,22 @@ pub struct CameraSensor {
     reference_px: Option<[f64; 2]>,
     frame_index: usize,
     mm_per_px: f64,
+    fps: f64,
+    delay_frames: usize,
+    current: DriveCurrent,
+    current_ma: f64,
+    counts: FrameCounts,
+}
+
+/// What the tracker made of the frames since the last [`CameraSensor::rest`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FrameCounts {
+    /// Frames filmed.
+    pub frames: usize,
+    /// Frames marked `lost` (the loop repeated the last reading).
+    pub lost: usize,
+    /// Frames marked `predicted`.
+    pub predicted: usize,
 }
 
 impl CameraSensor {
@@ -171,16 +239,21 @@ impl CameraSensor {
             reference_px: None,
             frame_index: 0,
             mm_per_px: config.scene.mm_per_px,
+            fps: config.fps,
+            delay_frames: config.delay_frames,
+            current: DriveCurrent::new(config.circuit, config.plant_ts_s)?,
+            current_ma: 0.0,
+            counts: FrameCounts::default(),
         })
     }
 
-    /// Films the strip with its tip at `tip_lateral_mm` at `t_s` and measures the tip's lateral
-    /// displacement (mm) from the first frame it measured, or `None` when the tracker did not
-    /// see it (the status says how).
+    /// Films the strip with its tip at `tip_lateral_mm` at `t_s`, the drive current being
+    /// `current_ma`, and measures the tip's lateral displacement (mm) from the first frame it
+    /// measured, or `None` when the tracker did not see it (the status says how).
     ///
     /// # Errors
     /// A tip beyond the strip's reach (the renderer cannot draw it).
-    pub fn measure(
+    pub fn film(
         &mut self,
         t_s: f64,
         tip_lateral_mm: f64,
@@ -190,8 +263,14 @@ impl CameraSensor {
             .render_into(self.frame_index, tip_lateral_mm, &mut self.frame)?;
         self.frame_index += 1;
         let m = self.tracker.track(&self.frame, t_s, Some(current_ma));
-        if m.status == Status::Lost {
-            return Ok((None, m.status));
+        self.counts.frames += 1;
+        match m.status {
+            Status::Lost => {
+                self.counts.lost += 1;
+                return Ok((None, m.status));
+            }
+            Status::Predicted => self.counts.predicted += 1,
+            Status::Ok => {}
         }
         let p = [m.x_px, m.y_px];
         let p0 = *self.reference_px.get_or_insert(p);
@@ -200,171 +279,93 @@ impl CameraSensor {
         Ok((Some(d_mm), m.status))
     }
 
-    /// Starts a new run: a fresh tracker on the learnt route, and the next measured frame is
-    /// the new zero.
-    ///
-    /// # Errors
-    /// None in practice (the tracker's settings were valid when it was made).
-    pub fn rezero(&mut self) -> Result<()> {
-        self.tracker = Tracker::new(self.tracker.route().clone(), *self.tracker.config())?;
+    /// The strip is at rest and undriven: the drive-current model and the frame counts start
+    /// afresh (the tracker and its zero are kept). Call it before each closed-loop run.
+    pub fn rest(&mut self) {
+        self.current.reset();
+        self.current_ma = 0.0;
+        self.counts = FrameCounts::default();
+    }
+
+    /// Starts a new run as [`CameraSensor::rest`] does, with a fresh tracker on the learnt
+    /// route, and the next measured frame the new zero.
+    pub fn rezero(&mut self) {
+        self.rest();
+        self.tracker = self.tracker.restarted();
         self.reference_px = None;
-        Ok(())
+    }
+
+    /// The frame counts since the last [`CameraSensor::rest`].
+    pub fn counts(&self) -> FrameCounts {
+        self.counts
     }
 }
 
-/// What the controller reads.
-pub enum Feedback<'a> {
-    /// The camera and tracker, at the frame rate, [`ExperimentConfig::delay_frames`] late.
-    Camera(&'a mut CameraSensor),
-    /// The laser spot at its axial distance, every plant sample (no delay).
-    Laser,
-    /// The true tip, at the frame rate and delay of the camera (the model the gains were
-    /// tuned on, for comparison).
-    TrueTipAtFrameRate,
-}
-
-/// A virtual experiment's record.
-#[derive(Debug, Clone)]
-pub struct ExperimentTrace {
-    /// Per plant sample: time, reference (mm), true output (m), error of the true tip
-    /// `r − α·y`, applied voltage, saturation — the control crate's [`Trace`], so its hold
-    /// time and summaries apply.
-    pub trace: Trace,
-    /// Per plant sample: what the controller last read (mm).
-    pub measured_mm: Vec<f64>,
-    /// Per plant sample: the laser's reading (mm), for the camera-vs-laser comparison.
-    pub laser_mm: Vec<f64>,
-    /// Camera frames taken.
-    pub frames: usize,
-    /// Frames the tracker marked `lost`.
-    pub lost_frames: usize,
-    /// Frames the tracker marked `predicted`.
-    pub predicted_frames: usize,
-}
-
-/// Runs `controller` against the strip with `feedback`, from rest, over the reference `r`
-/// given **one value per controller update** (per frame for the camera and the true tip at
-/// frame rate, per plant sample for the laser), in mm.
-///
-/// # Errors
-/// [`Error::InvalidParameter`] for an empty or non-finite reference or bad settings; plant
-/// and vision errors (a tip driven beyond the strip's reach cannot be rendered).
-pub fn run(
-    config: &ExperimentConfig,
-    controller: &mut dyn Controller,
-    r: &[f64],
-    mut feedback: Feedback<'_>,
-) -> Result<ExperimentTrace> {
-    config.check()?;
-    if r.is_empty() || r.iter().any(|v| !v.is_finite()) {
-        return Err(Error::InvalidParameter {
-            name: "reference",
-            value: r.iter().copied().find(|v| !v.is_finite()).unwrap_or(0.0),
-            expected: "a non-empty list of finite values (mm)",
-        });
+impl Sensor for CameraSensor {
+    fn rate_hz(&self) -> Option<f64> {
+        Some(self.fps)
     }
-    let ts = config.plant_ts_s;
-    let plant: TransferFunction = config.strip.discretize(ts)?;
-    let mut sim = plant.simulator();
-    let mut current = DriveCurrent::new(config.circuit, ts)?;
-    let geometry = config.geometry();
-    let per_sample = matches!(feedback, Feedback::Laser);
-    let frame_s = 1.0 / config.fps;
-    let n = if per_sample {
-        r.len()
-    } else {
-        (r.len() as f64 * frame_s / ts).round() as usize
-    };
-    let mut trace = Trace {
-        ts_s: ts,
-        alpha: ipmc_plant::PAPER_ALPHA,
-        t_s: Vec::with_capacity(n),
-        r: Vec::with_capacity(n),
-        y: Vec::with_capacity(n),
-        e: Vec::with_capacity(n),
-        u: Vec::with_capacity(n),
-        saturated: Vec::with_capacity(n),
-        parameters: Vec::new(),
-        parameter_count: 0,
-    };
-    let mut measured_mm = Vec::with_capacity(n);
-    let mut laser_mm = Vec::with_capacity(n);
-    // Measurements in flight: the last `delay_frames + 1` frames' readings.
-    let mut in_flight = vec![0.0; config.delay_frames + 1];
-    let mut head = 0;
-    let (mut frames, mut lost, mut predicted) = (0usize, 0usize, 0usize);
-    let mut next_frame_s = 0.0;
-    let mut update = 0usize;
-    let mut seen = 0.0; // what the controller last read (mm)
-    let mut u = 0.0;
-    let mut saturated = false;
-    let mut i_ma = 0.0;
-    for k in 0..n {
-        let t = k as f64 * ts;
-        let y = sim.output();
-        let tip_mm = ipmc_plant::PAPER_ALPHA * y;
-        let laser = config.laser.read_mm(&geometry, tip_mm).unwrap_or(f64::NAN);
-        let mut r_now = r[update.min(r.len() - 1)];
-        let run_controller = if per_sample {
-            seen = laser;
-            r_now = r[k];
-            true
-        } else if t + 0.5 * ts >= next_frame_s {
-            next_frame_s += frame_s;
-            frames += 1;
-            let reading = match &mut feedback {
-                Feedback::Camera(cam) => {
-                    let (m, status) = cam.measure(t, tip_mm, i_ma)?;
-                    match status {
-                        Status::Lost => lost += 1,
-                        Status::Predicted => predicted += 1,
-                        Status::Ok => {}
-                    }
-                    // A lost frame leaves the controller with its last reading.
-                    m.unwrap_or(in_flight[(head + config.delay_frames) % in_flight.len()])
-                }
-                _ => tip_mm,
-            };
-            in_flight[head] = reading;
-            head = (head + 1) % in_flight.len();
-            // After the write, `head` holds the reading taken `delay_frames` frames ago.
-            seen = in_flight[head];
-            r_now = r[update.min(r.len() - 1)];
-            update += 1;
-            true
-        } else {
-            false
-        };
-        if run_controller {
-            let command = controller.update(r_now, seen / ipmc_plant::PAPER_ALPHA);
-            saturated = config.limit.is_saturated(command);
-            u = config.limit.apply(command);
+
+    fn latency(&self) -> usize {
+        self.delay_frames
+    }
+
+    fn measure(&mut self, t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
+        let (mm, _) = self.film(t_s, PAPER_ALPHA * y, self.current_ma)?;
+        Ok(mm.map(|mm| mm / PAPER_ALPHA))
+    }
+
+    fn drive(&mut self, u_v: f64) {
+        self.current_ma = self.current.step(u_v);
+    }
+}
+
+/// The laser spot as the loop's sensor, every plant sample without delay (the paper's Fig. 17):
+/// it reads the strip at the laser's axial distance, so the loop holds the spot, not the tip.
+#[derive(Debug, Clone, Copy)]
+pub struct LaserFeedback {
+    laser: LaserSensor,
+    geometry: StripGeometry,
+}
+
+impl LaserFeedback {
+    /// The laser and strip of `config`.
+    pub fn new(config: &ExperimentConfig) -> Self {
+        Self {
+            laser: config.laser,
+            geometry: config.geometry(),
         }
-        i_ma = current.step(u);
-        sim.step(u);
-        trace.t_s.push(t);
-        trace.r.push(r_now);
-        trace.y.push(y);
-        trace.e.push(r_now - tip_mm);
-        trace.u.push(u);
-        trace.saturated.push(saturated);
-        measured_mm.push(seen);
-        laser_mm.push(laser);
     }
-    Ok(ExperimentTrace {
-        trace,
-        measured_mm,
-        laser_mm,
-        frames,
-        lost_frames: lost,
-        predicted_frames: predicted,
-    })
+}
+
+impl Sensor for LaserFeedback {
+    fn measure(&mut self, _t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
+        // A spot beyond the laser's range is a missed reading, not a failure.
+        Ok(self
+            .laser
+            .read_mm(&self.geometry, PAPER_ALPHA * y)
+            .ok()
+            .map(|mm| mm / PAPER_ALPHA))
+    }
+}
+
+/// One camera frame of [`film_open_loop`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilmedFrame {
+    /// Capture time (s).
+    pub t_s: f64,
+    /// The drive (V).
+    pub voltage_v: f64,
+    /// The true tip's lateral displacement (mm).
+    pub tip_mm: f64,
+    /// The camera's measurement of it (mm), `None` when the tracker lost it.
+    pub camera_mm: Option<f64>,
+    /// The laser's reading (mm; NaN where the spot left its range).
+    pub laser_mm: f64,
 }
 
 /// An open-loop run filmed by the camera and read by the laser at once (the paper's Fig. 15
-/// and its identification from camera data, Fig. 4): per camera frame, the time (s), the
-/// drive (V), the true tip (mm), the camera's measurement (mm, NaN when lost) and the laser's
-/// reading (mm).
+/// and its identification from camera data, Fig. 4), one row per camera frame.
 ///
 /// # Errors
 /// Plant and vision errors.
@@ -373,7 +374,7 @@ pub fn film_open_loop(
     camera: &mut CameraSensor,
     drive: &Signal,
     duration_s: f64,
-) -> Result<Vec<[f64; 5]>> {
+) -> Result<Vec<FilmedFrame>> {
     config.check()?;
     let spec = SequenceSpec {
         fps: config.fps,
@@ -389,21 +390,21 @@ pub fn film_open_loop(
         })
     };
     let geometry = config.geometry();
-    camera.rezero()?;
+    camera.rezero();
     let mut rows = Vec::new();
     for s in simulate_sequence(&spec)? {
-        let (m, _) = camera.measure(s.t_s, s.tip_lateral_mm, s.current_ma)?;
-        let laser = config
+        let (m, _) = camera.film(s.t_s, s.tip_lateral_mm, s.current_ma)?;
+        let laser_mm = config
             .laser
             .read_mm(&geometry, s.tip_lateral_mm)
             .unwrap_or(f64::NAN);
-        rows.push([
-            s.t_s,
-            s.voltage_v,
-            s.tip_lateral_mm,
-            m.unwrap_or(f64::NAN),
-            laser,
-        ]);
+        rows.push(FilmedFrame {
+            t_s: s.t_s,
+            voltage_v: s.voltage_v,
+            tip_mm: s.tip_lateral_mm,
+            camera_mm: m,
+            laser_mm,
+        });
     }
     Ok(rows)
 }

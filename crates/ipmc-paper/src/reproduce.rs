@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use ipmc_control::bound::{HoldProblem, hold_bound};
-use ipmc_control::closed_loop::{LoopConfig, Sensor, Trace, simulate};
+use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Trace, run as run_loop, simulate};
 use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, held_in_band_s, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::Pid;
@@ -35,7 +35,7 @@ use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
 use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
 
-use crate::experiment::{self, CameraSensor, ExperimentConfig, Feedback};
+use crate::experiment::{self, CameraSensor, ExperimentConfig, LaserFeedback};
 use crate::figure::{Figure, FigureError, Panel, Series};
 
 /// Everything that can stop a reproduction.
@@ -269,6 +269,11 @@ fn write_file(path: &Path, text: &str) -> Result<()> {
         path: path.to_path_buf(),
         message: e.to_string(),
     })
+}
+
+/// What the controller read over a run, in mm.
+fn measured_mm(trace: &Trace) -> Vec<f64> {
+    trace.measured.iter().map(|m| m * trace.alpha).collect()
 }
 
 fn hold_s(trace: &Trace, run_s: f64) -> f64 {
@@ -771,7 +776,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let ts_c = 1.0 / fps;
     let plant_c = relaxing.discretize(ts_c)?;
     let rc = vec![R_MM; (20.0 * fps) as usize];
-    let sensor = Sensor::ideal()
+    let sensor = ModelSensor::ideal()
         .with_latency(config.delay_frames)
         .with_noise(0.05 * mm_per_px / 1e3, 7)?;
     let loop_c = LoopConfig::new(ts_c)?.with_sensor(sensor);
@@ -787,33 +792,37 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     .gains;
     let exp_s = if quick { 14.0 } else { 20.0 };
     let mut pid = Pid::builder(ts_c).gains(gc.0, gc.1, gc.2).build()?;
-    let r_frames = vec![R_MM; (exp_s * fps) as usize];
-    let fig16 = experiment::run(&config, &mut pid, &r_frames, Feedback::Camera(&mut camera))?;
-    h.camera_pid_hold_s = hold_s(&fig16.trace, exp_s);
+    let loop_x = config.loop_config()?;
+    let r_exp = config.reference_mm(R_MM, exp_s);
+    camera.rest();
+    let fig16 = run_loop(&mut config.plant()?, &mut pid, &mut camera, &r_exp, &loop_x)?;
+    let fig16_frames = camera.counts();
+    h.camera_pid_hold_s = hold_s(&fig16, exp_s);
     out.trace(
         "fig16_camera_pid_step",
         "Fig. 16: PID step with camera feedback at 60 fps, ±3 V",
-        &fig16.trace,
-        Some(&fig16.measured_mm),
+        &fig16,
+        Some(&measured_mm(&fig16)),
     )?;
     rows.push(Row {
         quantity: "PID hold with camera feedback (Fig. 16)".into(),
         paper: "12.2 s".into(),
         ours: format!(
             "{:.2} s (re-tuned for the 60 fps loop, one frame late: kp {:.3}, ki {:.2}, kd {:.4}); {} of {} frames lost",
-            h.camera_pid_hold_s, gc.0, gc.1, gc.2, fig16.lost_frames, fig16.frames
+            h.camera_pid_hold_s, gc.0, gc.1, gc.2, fig16_frames.lost, fig16_frames.frames
         ),
         figure: Some("fig16_camera_pid_step".into()),
     });
     let mut mrac = Mrac::builder(TS_S).gammas(tuned.gammas).build()?;
-    let r_laser = vec![R_MM; (exp_s / TS_S) as usize];
-    let fig17 = experiment::run(&config, &mut mrac, &r_laser, Feedback::Laser)?;
+    let mut laser = LaserFeedback::new(&config);
+    let fig17 = run_loop(&mut config.plant()?, &mut mrac, &mut laser, &r_exp, &loop_x)?;
+    let fig17_measured = measured_mm(&fig17);
     // Held is about what the controller sees: the laser spot's position.
-    let mut laser_view = fig17.trace.clone();
+    let mut laser_view = fig17.clone();
     for (e, (r, m)) in laser_view
         .e
         .iter_mut()
-        .zip(laser_view.r.iter().zip(&fig17.measured_mm))
+        .zip(laser_view.r.iter().zip(&fig17_measured))
     {
         *e = r - m;
     }
@@ -821,8 +830,8 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     out.trace(
         "fig17_laser_mrac_step",
         "Fig. 17: MRAC step with laser feedback, ±3 V",
-        &fig17.trace,
-        Some(&fig17.measured_mm),
+        &fig17,
+        Some(&fig17_measured),
     )?;
     rows.push(Row {
         quantity: "MRAC hold with laser feedback (Fig. 17)".into(),
@@ -834,15 +843,16 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         figure: Some("fig17_laser_mrac_step".into()),
     });
     let mut pid = Pid::builder(ts_c).gains(gc.0, gc.1, gc.2).build()?;
-    camera.rezero()?;
-    let sq_frames = Signal::square(0.1, R_MM)?.sample(ts_c, exp_s)?;
-    let fig18 = experiment::run(&config, &mut pid, &sq_frames, Feedback::Camera(&mut camera))?;
-    let s18 = summarize(&fig18.trace);
+    camera.rezero();
+    let square = Signal::square(0.1, R_MM)?.sample(config.plant_ts_s, exp_s)?;
+    let fig18 = run_loop(&mut config.plant()?, &mut pid, &mut camera, &square, &loop_x)?;
+    let fig18_frames = camera.counts();
+    let s18 = summarize(&fig18);
     out.trace(
         "fig18_camera_pid_square",
         "Fig. 18: PID, 100 mHz square with camera feedback, ±3 V",
-        &fig18.trace,
-        Some(&fig18.measured_mm),
+        &fig18,
+        Some(&measured_mm(&fig18)),
     )?;
     rows.push(Row {
         quantity: "PID 100 mHz square with camera feedback (Fig. 18)".into(),
@@ -851,7 +861,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
             "RMS error {:.2} mm, peak voltage {:.2} V, {} frames lost",
             s18.mse.sqrt(),
             s18.peak_voltage_v,
-            fig18.lost_frames
+            fig18_frames.lost
         ),
         figure: Some("fig18_camera_pid_square".into()),
     });
@@ -863,8 +873,14 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &Signal::sine(0.5, 0.5, 0.0)?,
         if quick { 4.0 } else { 10.0 },
     )?;
-    let col = |k: usize| film.iter().map(|r| r[k]).collect::<Vec<f64>>();
-    let (ft, fu, ftip, fcam, flaser) = (col(0), col(1), col(2), col(3), col(4));
+    let col = |f: fn(&experiment::FilmedFrame) -> f64| film.iter().map(f).collect::<Vec<f64>>();
+    let (ft, fu, ftip, fcam, flaser) = (
+        col(|f| f.t_s),
+        col(|f| f.voltage_v),
+        col(|f| f.tip_mm),
+        col(|f| f.camera_mm.unwrap_or(f64::NAN)),
+        col(|f| f.laser_mm),
+    );
     let peak = |v: &[f64]| {
         v.iter()
             .filter(|x| x.is_finite())
@@ -914,15 +930,15 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         (Signal::constant(1.0)?, 0.5 * id_s),
     ])?;
     let rec = experiment::film_open_loop(&config, &mut camera, &drive, id_s)?;
-    let u_c: Vec<f64> = rec.iter().map(|r| r[1]).collect();
-    let tip_c: Vec<f64> = rec.iter().map(|r| r[2]).collect();
+    let u_c: Vec<f64> = rec.iter().map(|f| f.voltage_v).collect();
+    let tip_c: Vec<f64> = rec.iter().map(|f| f.tip_mm).collect();
     // A lost frame keeps the previous measurement (the tracker marks it; none expected here).
     let mut last = 0.0;
     let cam_c: Vec<f64> = rec
         .iter()
-        .map(|r| {
-            if r[3].is_finite() {
-                last = r[3];
+        .map(|f| {
+            if let Some(m) = f.camera_mm {
+                last = m;
             }
             last
         })
@@ -945,7 +961,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         metrics::fit_percent(&val_y, &from_camera.tf.forced_response(&val_u)?)?;
     h.truth_model_fit_percent =
         metrics::fit_percent(&val_y, &from_truth.tf.forced_response(&val_u)?)?;
-    let tc: Vec<f64> = rec.iter().map(|r| r[0]).collect();
+    let tc: Vec<f64> = rec.iter().map(|f| f.t_s).collect();
     let yc = from_camera.tf.forced_response(&u_c)?;
     out.figure(
         "fig04_camera_identification",
@@ -1005,16 +1021,18 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         .latency_samples(config.delay_frames)
         .margin(0.2)
         .build()?;
-    camera.rezero()?;
-    let mpc_run = experiment::run(&config, &mut mpc_cam, &r_mpc, Feedback::Camera(&mut camera))?;
+    camera.rezero();
+    let mpc_run_s = r_mpc.len() as f64 / fps;
+    let r_mpc_exp = config.reference_mm(R_MM, mpc_run_s);
+    let mpc_run = run_loop(&mut config.plant()?, &mut mpc_cam, &mut camera, &r_mpc_exp, &loop_x)?;
     // With the camera the loop acts at frame instants, one frame late: measured like the
     // paper's holds (settled ≥ 1 s, first exit), as the PID's row above.
-    h.camera_mpc_hold_s = hold_s(&mpc_run.trace, r_mpc.len() as f64 / fps);
+    h.camera_mpc_hold_s = hold_s(&mpc_run, mpc_run_s);
     out.trace(
         "mpc_camera_step",
         "MPC step with camera feedback at 60 fps, ±3 V",
-        &mpc_run.trace,
-        Some(&mpc_run.measured_mm),
+        &mpc_run,
+        Some(&measured_mm(&mpc_run)),
     )?;
     let pid_bound_style = h.camera_pid_hold_s;
     rows.push(Row {

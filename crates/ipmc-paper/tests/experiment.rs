@@ -1,78 +1,64 @@
 //! The virtual experiment end to end: bad settings refused, the camera loop against the
 //! frame-rate model and the laser.
 
+use ipmc_control::closed_loop::run;
+use ipmc_control::pid::Pid;
+use ipmc_paper::experiment::{CameraSensor, Error, ExperimentConfig, LaserFeedback};
+
 #[test]
-fn experiment_rejects_bad_settings_and_references() {
-    use ipmc_control::pid::Pid;
-    use ipmc_paper::experiment::{Error, ExperimentConfig, Feedback, run};
-    let strip = ipmc_plant::IpmcModel::default();
-    let mut pid = Pid::paper(0.01, 3.0, 0.0, 1.0 / 60.0).expect("pid");
-    let mut config = ExperimentConfig::new(strip);
-    let err = run(&config, &mut pid, &[], Feedback::TrueTipAtFrameRate).expect_err("empty");
-    assert!(
-        matches!(
-            err,
-            Error::InvalidParameter {
-                name: "reference",
-                ..
-            }
-        ),
-        "{err}"
-    );
-    let err = run(&config, &mut pid, &[f64::NAN], Feedback::Laser).expect_err("nan");
-    assert!(
-        matches!(
-            err,
-            Error::InvalidParameter {
-                name: "reference",
-                ..
-            }
-        ),
-        "{err}"
-    );
-    config.fps = 0.0;
-    let err = run(&config, &mut pid, &[5.0], Feedback::TrueTipAtFrameRate).expect_err("fps");
-    assert!(
-        matches!(err, Error::InvalidParameter { name: "fps", .. }),
-        "{err}"
-    );
-    config.fps = 5000.0;
-    let err = run(&config, &mut pid, &[5.0], Feedback::TrueTipAtFrameRate).expect_err("fps");
-    assert!(
-        matches!(err, Error::InvalidParameter { name: "fps", .. }),
-        "{err}"
-    );
+fn experiment_rejects_bad_settings() {
+    let mut config = ExperimentConfig::new(ipmc_plant::IpmcModel::default());
+    for fps in [0.0, f64::NAN, 5000.0] {
+        config.fps = fps;
+        let err = config.loop_config().expect_err("fps");
+        assert!(
+            matches!(err, Error::InvalidParameter { name: "fps", .. }),
+            "{err}"
+        );
+        assert!(CameraSensor::learn(&config).is_err());
+    }
+    config.fps = 60.0;
+    config.plant_ts_s = -1.0;
+    assert!(config.plant().is_err());
 }
 
 #[test]
 fn camera_in_the_loop_matches_the_frame_rate_model() {
-    use ipmc_control::pid::Pid;
-    use ipmc_paper::experiment::{CameraSensor, ExperimentConfig, Feedback, run};
     let strip = ipmc_plant::IpmcModel::builder()
         .tau_r_s(4.64)
         .build()
         .expect("strip");
     let config = ExperimentConfig::new(strip);
-    let r = vec![5.0; 3 * 60];
+    let r = config.reference_mm(5.0, 3.0);
+    let loop_x = config.loop_config().expect("loop");
     let mut camera = CameraSensor::learn(&config).expect("route");
     let mut pid = Pid::paper(0.013, 3.53, 0.0008, 1.0 / 60.0).expect("pid");
-    let cam = run(&config, &mut pid, &r, Feedback::Camera(&mut camera)).expect("camera loop");
+    let mut plant = config.plant().expect("plant");
+    let cam = run(&mut plant, &mut pid, &mut camera, &r, &loop_x).expect("camera loop");
     let mut pid = Pid::paper(0.013, 3.53, 0.0008, 1.0 / 60.0).expect("pid");
-    let model = run(&config, &mut pid, &r, Feedback::TrueTipAtFrameRate).expect("model loop");
-    assert_eq!(cam.frames, 180);
-    assert_eq!(cam.lost_frames, 0);
+    let mut model_camera = config.model_camera().expect("model camera");
+    let mut plant = config.plant().expect("plant");
+    let model = run(&mut plant, &mut pid, &mut model_camera, &r, &loop_x).expect("model loop");
+    assert_eq!((cam.measurements, cam.missed), (180, 0));
+    assert_eq!(camera.counts().frames, 180);
+    assert_eq!(camera.counts().lost, 0);
     // The tracker's error (~0.005 mm) barely moves the loop: tips agree to a few µm.
     let worst = cam
-        .trace
         .y
         .iter()
-        .zip(&model.trace.y)
+        .zip(&model.y)
         .map(|(a, b)| (a - b).abs() * 1e3)
         .fold(0.0, f64::max);
     assert!(worst < 0.05, "camera and model loops differ by {worst} mm");
+    // What the controller read is the camera's measurement, one frame behind the tip.
+    assert!((cam.measured[2999] * 1e3 - cam.y[2999 - 17] * 1e3).abs() < 0.05);
     // The laser, 20 mm out on a 25 mm strip, reads about (20/25)² of the tip.
     let mut pid = Pid::paper(0.013, 3.53, 0.0, 1e-3).expect("pid");
-    let laser = run(&config, &mut pid, &vec![2.0; 2000], Feedback::Laser).expect("laser");
-    let (tip, spot) = (laser.trace.y[1999] * 1e3, laser.laser_mm[1999]);
+    let mut plant = config.plant().expect("plant");
+    let r = config.reference_mm(2.0, 2.0);
+    let laser = run(&mut plant, &mut pid, &mut LaserFeedback::new(&config), &r, &loop_x)
+        .expect("laser");
+    let (tip, spot) = (laser.y[1999] * 1e3, config.laser_mm(&laser)[1999]);
     assert!((spot / tip - 0.64).abs() < 0.03, "{spot} / {tip}");
+    assert!((laser.measured[1999] * 1e3 - spot).abs() < 1e-9);
 }

@@ -191,6 +191,11 @@ impl DriveCurrent {
         })
     }
 
+    /// Back to rest: no charge on the double layer, no current.
+    pub fn reset(&mut self) {
+        self.capacitor_voltage_v = 0.0;
+    }
+
     /// The circuit parameters.
     pub fn circuit(&self) -> DriveCircuit {
         self.circuit

@@ -181,7 +181,17 @@ impl Tracker {
     /// The [`TrackerConfig::validate`] errors.
     pub fn new(route: Route, config: TrackerConfig) -> Result<Self> {
         config.validate()?;
-        Ok(Self {
+        Ok(Self::fresh(route, config))
+    }
+
+    /// A fresh tracker on this one's route (as extended so far) and settings: no last
+    /// position, no motion, no misses.
+    pub fn restarted(&self) -> Self {
+        Self::fresh(self.route.clone(), self.config)
+    }
+
+    fn fresh(route: Route, config: TrackerConfig) -> Self {
+        Self {
             route,
             config,
             last: None,
@@ -193,7 +203,7 @@ impl Tracker {
             frames: 0,
             detector: Detector::new(),
             pending: None,
-        })
+        }
     }
 
     /// The route (extended as the tracker re-learns it).
