@@ -4,7 +4,7 @@
 use ipmc::plant::geometry::StripGeometry;
 use ipmc::plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc::plant::signals::Signal;
-use ipmc::plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, Saturation, model};
+use ipmc::plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, Limit, model};
 
 #[test]
 fn a_sine_through_the_strip_seen_by_laser_and_current() {
@@ -22,7 +22,7 @@ fn a_sine_through_the_strip_seen_by_laser_and_current() {
         .unwrap();
     let mut current = DriveCurrent::new(DriveCircuit::default(), ts_s).unwrap();
     let (sat, strip, laser) = (
-        Saturation::default(),
+        Limit::default(),
         StripGeometry::default(),
         LaserSensor::default(),
     );

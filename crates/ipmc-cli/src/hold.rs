@@ -377,7 +377,7 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
                     ipmc::control::pid::Pid::builder(args.plant.ts)
                         .gains(g[0], g[1], g[2])
                         .alpha(args.plant.alpha)
-                        .limit(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
+                        .limit(ipmc::plant::Limit::symmetric(args.plant.limit)?)
                         .build()?,
                 ));
             }
@@ -386,7 +386,7 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
                     ipmc::control::mrac::Mrac::builder(args.plant.ts)
                         .gammas(g)
                         .alpha(args.plant.alpha)
-                        .saturation(ipmc::plant::Saturation::symmetric(args.plant.limit)?)
+                        .limit(ipmc::plant::Limit::symmetric(args.plant.limit)?)
                         .build()?,
                 ));
             }
@@ -560,7 +560,7 @@ fn controller_hold(
     let reference = vec![r; (run_s / ts).ceil() as usize];
     let config = LoopConfig::new(ts)?
         .with_alpha(choice.alpha)?
-        .with_limit(ipmc::plant::Saturation::symmetric(choice.limit)?);
+        .with_limit(ipmc::plant::Limit::symmetric(choice.limit)?);
     let trace = match simulate(&mut plant.simulator(), controller, &reference, &config) {
         Ok(t) => t,
         Err(ipmc::control::Error::Diverged { .. }) => return Ok(0.0),

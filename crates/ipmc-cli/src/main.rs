@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, pid::Pid};
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
-use ipmc::plant::{self, DiscreteSystem, IpmcModel, Num, Saturation, model, signals::Signal};
+use ipmc::plant::{self, DiscreteSystem, IpmcModel, Num, Limit, model, signals::Signal};
 
 mod hold;
 mod vision;
@@ -405,8 +405,8 @@ fn run_plant(args: &PlantArgs) -> Result<(), CliError> {
     check_samples(args.duration, args.ts)?;
     let u = signal.sample(args.ts, args.duration)?;
     let sat = match args.limit {
-        Some(l) => Saturation::symmetric(l)?,
-        None => Saturation::none(),
+        Some(l) => Limit::symmetric(l)?,
+        None => Limit::none(),
     };
     let mut sim = tf.simulator();
     let (mut y_min, mut y_max, mut y_last) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
@@ -871,9 +871,9 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
         ));
     }
     let limit = if args.no_limit {
-        Saturation::none()
+        Limit::none()
     } else {
-        Saturation::symmetric(args.limit)?
+        Limit::symmetric(args.limit)?
     };
     let mut controller: Box<dyn Controller> = match args.controller {
         ControllerKind::Pid => Box::new(
@@ -893,7 +893,7 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 control::mrac::Mrac::builder(args.ts)
                     .gammas(gammas)
                     .alpha(args.alpha)
-                    .saturation(limit)
+                    .limit(limit)
                     .build()?,
             )
         }

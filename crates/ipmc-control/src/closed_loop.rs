@@ -51,7 +51,7 @@
 //! ```
 
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
-use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, Saturation};
+use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, Limit};
 
 use crate::controller::Controller;
 use crate::error::check;
@@ -189,7 +189,7 @@ impl<S: Sensor + ?Sized> Sensor for &mut S {
 #[derive(Debug, Clone)]
 pub struct LoopConfig {
     ts_s: f64,
-    limit: Saturation,
+    limit: Limit,
     alpha: f64,
     sensor: ModelSensor,
     divergence: f64,
@@ -204,15 +204,15 @@ impl LoopConfig {
         check("ts_s", ts_s, "a sample period > 0", |t| t > 0.0)?;
         Ok(Self {
             ts_s,
-            limit: Saturation::default(),
+            limit: Limit::default(),
             alpha: PAPER_ALPHA,
             sensor: ModelSensor::ideal(),
             divergence: 1e6,
         })
     }
 
-    /// The drive limit (use [`Saturation::none`] for the paper's runs "without saturation").
-    pub fn with_limit(mut self, limit: Saturation) -> Self {
+    /// The drive limit (use [`Limit::none`] for the paper's runs "without saturation").
+    pub fn with_limit(mut self, limit: Limit) -> Self {
         self.limit = limit;
         self
     }
@@ -249,7 +249,7 @@ impl LoopConfig {
     }
 
     /// The drive limit.
-    pub fn limit(&self) -> Saturation {
+    pub fn limit(&self) -> Limit {
         self.limit
     }
 
@@ -485,10 +485,10 @@ mod tests {
         // Positive feedback: a negative proportional gain and no limit.
         let mut pid = Pid::builder(ts)
             .gains(-50.0, 0.0, 0.0)
-            .limit(Saturation::none())
+            .limit(Limit::none())
             .build()
             .unwrap();
-        let config = LoopConfig::new(ts).unwrap().with_limit(Saturation::none());
+        let config = LoopConfig::new(ts).unwrap().with_limit(Limit::none());
         assert!(matches!(
             simulate(&mut plant, &mut pid, &vec![1.0; 200_000], &config),
             Err(Error::Diverged { .. })

@@ -81,7 +81,7 @@
 //! # Saturation
 //! The controller returns the *unclamped* command (the loop clamps it), but its `u[n−1]`
 //! regressor, and the `M·u` of the augmented error, use the *applied* voltage: it clamps its
-//! own command with the [`Saturation`] it is given ([`MracBuilder::saturation`], default the
+//! own command with the [`Limit`] it is given ([`MracBuilder::limit`], default the
 //! paper's ±3 V). A law fed the unclamped `u` winds up under saturation (with θ4 ≈ 1 the
 //! `θ4 u[n−1]` term is an integrator and would grow without bound while the strip sees 3 V).
 //! Taking the limit at build time rather than through a separate "applied" call keeps
@@ -99,7 +99,7 @@
 //! ```
 //! use ipmc_control::Controller;
 //! use ipmc_control::mrac::{AdaptationLaw, Mrac};
-//! use ipmc_plant::{DiscreteSystem, Saturation, model};
+//! use ipmc_plant::{DiscreteSystem, Limit, model};
 //!
 //! let ts_s = 1e-3;
 //! let mut mrac = Mrac::builder(ts_s)
@@ -107,7 +107,7 @@
 //!     .law(AdaptationLaw::Normalized)
 //!     .build()?;
 //! let mut plant = model::paper_model(ts_s)?.simulator();
-//! let sat = Saturation::default(); // the same ±3 V the controller was given
+//! let sat = Limit::default(); // the same ±3 V the controller was given
 //! for _ in 0..2000 {
 //!     let y_m = plant.output(); // metres; the controller scales by α = 1000
 //!     let u_v = mrac.update(1.0, y_m); // hold 1 mm
@@ -118,7 +118,7 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{PAPER_ALPHA, Saturation, TransferFunction};
+use ipmc_plant::{PAPER_ALPHA, Limit, TransferFunction};
 
 use crate::controller::Controller;
 use crate::error::check;
@@ -176,7 +176,7 @@ pub struct MracBuilder {
     nominal_plant: Option<TransferFunction>,
     initial_theta: Option<[f64; 4]>,
     theta_bounds: [(f64, f64); 4],
-    saturation: Saturation,
+    limit: Limit,
     freeze_when_saturated: bool,
 }
 
@@ -236,10 +236,10 @@ impl MracBuilder {
     }
 
     /// The drive limit the loop applies (default the paper's ±3 V); the controller clamps its
-    /// own command with it for its `u[n−1]` regressor. Use [`Saturation::none`] for an
+    /// own command with it for its `u[n−1]` regressor. Use [`Limit::none`] for an
     /// unlimited drive.
-    pub fn saturation(mut self, saturation: Saturation) -> Self {
-        self.saturation = saturation;
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.limit = limit;
         self
     }
 
@@ -312,7 +312,7 @@ impl MracBuilder {
             nominal_theta,
             theta0,
             bounds: self.theta_bounds,
-            saturation: self.saturation,
+            limit: self.limit,
             freeze_when_saturated: self.freeze_when_saturated,
             model,
             rho,
@@ -495,7 +495,7 @@ pub struct Mrac {
     nominal_theta: [f64; 4],
     theta0: [f64; 4],
     bounds: [(f64, f64); 4],
-    saturation: Saturation,
+    limit: Limit,
     freeze_when_saturated: bool,
     model: ModelFilter,
     rho: f64,
@@ -520,7 +520,7 @@ impl Mrac {
                 (-DEFAULT_THETA_BOUND, DEFAULT_THETA_BOUND),
                 DEFAULT_THETA4_BOUNDS,
             ],
-            saturation: Saturation::default(),
+            limit: Limit::default(),
             freeze_when_saturated: true,
         }
     }
@@ -581,8 +581,8 @@ impl Mrac {
     }
 
     /// The drive limit the controller assumes for its regressor.
-    pub fn saturation(&self) -> Saturation {
-        self.saturation
+    pub fn limit(&self) -> Limit {
+        self.limit
     }
 
     /// Whether adaptation stops while the previous command was clipped.
@@ -676,7 +676,7 @@ impl Controller for Mrac {
         let y_ref = st.reference[0];
         let e = ym - y_ref;
         let phi_f = st.sensitivity.map(|s| s[0]);
-        let clipped = st.u_prev > self.saturation.max_v() || st.u_prev < self.saturation.min_v();
+        let clipped = st.u_prev > self.limit.max_v() || st.u_prev < self.limit.min_v();
         if valid && !(self.freeze_when_saturated && clipped) {
             self.adapt(e, &phi_f);
         }
@@ -688,7 +688,7 @@ impl Controller for Mrac {
         } else {
             st.u_prev
         };
-        let u_applied = self.saturation.apply(u);
+        let u_applied = self.limit.apply(u);
         let m = &self.model;
         m.advance(&mut st.reference, r);
         for (s, &p) in st.sensitivity.iter_mut().zip(&phi) {
@@ -743,7 +743,7 @@ mod tests {
     fn simulate(
         ctrl: &mut Mrac,
         plant: &TransferFunction,
-        sat: Saturation,
+        sat: Limit,
         r: impl Fn(usize) -> f64,
         n: usize,
     ) -> Run {
@@ -809,13 +809,13 @@ mod tests {
             Mrac::builder(TS_S)
                 .gammas([0.0; 4])
                 .initial_theta(theta)
-                .saturation(sat)
+                .limit(sat)
                 .build()
                 .unwrap()
         };
         // (r, y in metres): ym = 1000 y = 0, 1, 2, −1 mm.
         let samples = [(1.0, 0.0), (1.0, 0.001), (2.0, 0.002), (0.5, -0.001)];
-        let mut c = build(Saturation::none());
+        let mut c = build(Limit::none());
         let got: Vec<f64> = samples.iter().map(|&(r, y)| c.update(r, y)).collect();
         // u0 = 0.5·1; u1 = 0.5·1 − 0.2·1 + 0.1·0 + 0.3·0.5; u2 = 0.5·2 − 0.2·2 + 0.1·1 + 0.3·0.45;
         // u3 = 0.5·0.5 + 0.2·1 + 0.1·2 + 0.3·0.835.
@@ -827,7 +827,7 @@ mod tests {
         }
         // With a ±0.6 V limit the command is returned unclamped but the u[n−1] regressor is
         // the applied 0.6 V: u3 = 0.65 + 0.3·0.6.
-        let mut c = build(Saturation::symmetric(0.6).unwrap());
+        let mut c = build(Limit::symmetric(0.6).unwrap());
         let got: Vec<f64> = samples.iter().map(|&(r, y)| c.update(r, y)).collect();
         for (g, w) in got.iter().zip([0.5, 0.45, 0.835, 0.83]) {
             assert_relative_eq!(*g, w, max_relative = 1e-12);
@@ -857,7 +857,7 @@ mod tests {
         let run = simulate(
             &mut c,
             &model::paper_model(TS_S).unwrap(),
-            Saturation::default(),
+            Limit::default(),
             square_1mm,
             5000,
         );
@@ -908,13 +908,13 @@ mod tests {
             let mut c = Mrac::builder(TS_S)
                 .gammas([0.0; 4])
                 .reference_model(wn, 1.0)
-                .saturation(Saturation::none())
+                .limit(Limit::none())
                 .build()
                 .unwrap();
             let run = simulate(
                 &mut c,
                 &model::paper_model(TS_S).unwrap(),
-                Saturation::none(),
+                Limit::none(),
                 |_| 5.0,
                 3000,
             );
@@ -937,10 +937,10 @@ mod tests {
                         .gammas([gamma; 4])
                         .law(law)
                         .nominal_plant(eq2_with_gain(scale))
-                        .saturation(Saturation::none())
+                        .limit(Limit::none())
                         .build()
                         .unwrap();
-                    let run = simulate(&mut c, &eq2, Saturation::none(), |_| 1.0, 20_000);
+                    let run = simulate(&mut c, &eq2, Limit::none(), |_| 1.0, 20_000);
                     let e_last: Vec<f64> = run.ym[15_000..].iter().map(|y| 1.0 - y).collect();
                     // Observed ≤ 3e-5 mm; the transient peaks at ≤ 1.05 mm.
                     assert!(max_abs(&e_last) < 0.02, "{law:?} {gamma} {scale}");
@@ -964,10 +964,10 @@ mod tests {
                 .gammas([gamma; 4])
                 .law(law)
                 .nominal_plant(eq2_with_gain(2.0))
-                .saturation(Saturation::none())
+                .limit(Limit::none())
                 .build()
                 .unwrap();
-            let run = simulate(&mut c, &eq2, Saturation::none(), square_1mm, 60_000);
+            let run = simulate(&mut c, &eq2, Limit::none(), square_1mm, 60_000);
             rms(&run.e_model[56_000..])
         };
         let fixed = last_rms(AdaptationLaw::MitRule, 0.0); // ≈ 0.102 mm
@@ -982,7 +982,7 @@ mod tests {
         let strip = relaxing_strip();
         for law in [AdaptationLaw::MitRule, AdaptationLaw::Normalized] {
             let mut c = Mrac::builder(TS_S).law(law).build().unwrap();
-            let run = simulate(&mut c, &strip, Saturation::default(), |_| 5.0, 30_000);
+            let run = simulate(&mut c, &strip, Limit::default(), |_| 5.0, 30_000);
             let hit = run
                 .u_applied
                 .iter()
@@ -1011,10 +1011,10 @@ mod tests {
                 .gammas([1e6; 4])
                 .law(law)
                 .nominal_plant(eq2_with_gain(scale))
-                .saturation(Saturation::none())
+                .limit(Limit::none())
                 .build()
                 .unwrap();
-            let run = simulate(&mut c, &eq2, Saturation::none(), |_| 1.0, 20_000);
+            let run = simulate(&mut c, &eq2, Limit::none(), |_| 1.0, 20_000);
             (run, c)
         };
         // MIT: θ is driven onto the projection bounds and the tip runs away (to ∞ here).
@@ -1076,7 +1076,7 @@ mod tests {
     fn reset_restores_the_initial_state() {
         let strip = relaxing_strip();
         let mut c = Mrac::builder(TS_S).gammas([0.01; 4]).build().unwrap();
-        let first = simulate(&mut c, &strip, Saturation::default(), |_| 5.0, 3000);
+        let first = simulate(&mut c, &strip, Limit::default(), |_| 5.0, 3000);
         assert!(
             c.theta()
                 .iter()
@@ -1088,7 +1088,7 @@ mod tests {
         for (t, w) in c.theta().iter().zip(c.initial_theta()) {
             assert_relative_eq!(*t, w);
         }
-        let second = simulate(&mut c, &strip, Saturation::default(), |_| 5.0, 3000);
+        let second = simulate(&mut c, &strip, Limit::default(), |_| 5.0, 3000);
         for (a, b) in first.u.iter().zip(&second.u) {
             assert_relative_eq!(*a, *b);
         }
@@ -1135,7 +1135,7 @@ mod tests {
                 .freeze_when_saturated(freeze)
                 .build()
                 .unwrap();
-            simulate(&mut c, &strip, Saturation::default(), |_| 5.0, n);
+            simulate(&mut c, &strip, Limit::default(), |_| 5.0, n);
             c.theta()
         };
         // Saturated from ≈ 12.5 s on.
@@ -1234,7 +1234,7 @@ mod tests {
         assert_relative_eq!(c.natural_frequency_rad_s(), 15.0);
         assert_relative_eq!(c.damping(), 0.8);
         assert!(!c.freezes_when_saturated());
-        assert_eq!(c.saturation(), Saturation::default());
+        assert_eq!(c.limit(), Limit::default());
         assert_eq!(c.nominal_plant(), &model::paper_model(TS_S).unwrap());
         assert_eq!(c.theta_bounds()[3], DEFAULT_THETA4_BOUNDS);
         assert_eq!(c.parameters().len(), 4);
@@ -1259,11 +1259,11 @@ mod tests {
             samples in prop::collection::vec((-10.0..10.0, measurement()), 1..300),
         ) {
             let law = if normalized { AdaptationLaw::Normalized } else { AdaptationLaw::MitRule };
-            let sat = if limited { Saturation::default() } else { Saturation::none() };
+            let sat = if limited { Limit::default() } else { Limit::none() };
             let mut c = Mrac::builder(TS_S)
                 .gammas(gammas)
                 .law(law)
-                .saturation(sat)
+                .limit(sat)
                 .build()
                 .unwrap();
             let bounds = c.theta_bounds();

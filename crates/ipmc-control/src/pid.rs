@@ -23,7 +23,7 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{PAPER_ALPHA, Saturation, TransferFunction};
+use ipmc_plant::{PAPER_ALPHA, Limit, TransferFunction};
 
 use crate::Result;
 use crate::controller::Controller;
@@ -53,7 +53,7 @@ pub struct PidBuilder {
     kd: f64,
     ts_s: f64,
     alpha: f64,
-    limit: Saturation,
+    limit: Limit,
     derivative_filter_s: f64,
     derivative_on_measurement: bool,
     anti_windup: AntiWindup,
@@ -70,8 +70,8 @@ impl PidBuilder {
         self.alpha = alpha;
         self
     }
-    /// The output limit (default ±3 V; [`Saturation::none`] for the paper's unlimited runs).
-    pub fn limit(mut self, limit: Saturation) -> Self {
+    /// The output limit (default ±3 V; [`Limit::none`] for the paper's unlimited runs).
+    pub fn limit(mut self, limit: Limit) -> Self {
         self.limit = limit;
         self
     }
@@ -156,7 +156,7 @@ impl Pid {
             kd: 0.0,
             ts_s,
             alpha: PAPER_ALPHA,
-            limit: Saturation::default(),
+            limit: Limit::default(),
             derivative_filter_s: 0.0,
             derivative_on_measurement: false,
             anti_windup: AntiWindup::None,
@@ -396,7 +396,7 @@ mod tests {
         let mut smooth = Pid::builder(1e-3)
             .gains(0.0, 0.0, 1.0)
             .derivative_on_measurement(true)
-            .limit(Saturation::none())
+            .limit(Limit::none())
             .build()
             .unwrap();
         kick.update(0.0, 0.0);
@@ -407,7 +407,7 @@ mod tests {
         let mut filtered = Pid::builder(1e-3)
             .gains(0.0, 0.0, 1.0)
             .derivative_filter_s(0.01)
-            .limit(Saturation::none())
+            .limit(Limit::none())
             .build()
             .unwrap();
         filtered.update(0.0, 0.0);
@@ -419,7 +419,7 @@ mod tests {
     fn transfer_function_matches_the_recursion() {
         let mut pid = Pid::builder(1e-3)
             .gains(0.3, 12.0, 0.002)
-            .limit(Saturation::none())
+            .limit(Limit::none())
             .build()
             .unwrap();
         let c = pid.transfer_function().unwrap();

@@ -5,7 +5,7 @@ use ipmc_control::closed_loop::{LoopConfig, simulate};
 use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::Pid;
-use ipmc_plant::{IpmcModel, Saturation, model};
+use ipmc_plant::{IpmcModel, Limit, model};
 use proptest::prelude::*;
 
 const TS: f64 = 1e-3;
@@ -17,11 +17,11 @@ fn eq2_holds_with_a_falling_voltage() {
     let mut sim = plant.fixed_simulator::<2>().unwrap();
     let mut pid = Pid::builder(TS)
         .gains(0.1, 30.0, 0.0)
-        .limit(Saturation::none())
+        .limit(Limit::none())
         .build()
         .unwrap();
     let r = vec![5.0; 100_000];
-    let config = LoopConfig::new(TS).unwrap().with_limit(Saturation::none());
+    let config = LoopConfig::new(TS).unwrap().with_limit(Limit::none());
     let trace = simulate(&mut sim, &mut pid, &r, &config).unwrap();
     let (u10, u99) = (trace.u[10_000], trace.u[99_000]);
     assert!(u99 < u10, "{u10} -> {u99}");
@@ -65,14 +65,14 @@ fn relaxing_strip_is_held_until_the_drive_saturates() {
     let mut sim = plant.fixed_simulator::<2>().unwrap();
     let mut pid = Pid::builder(TS)
         .gains(0.0032, 11.14, 0.00625)
-        .limit(Saturation::none())
+        .limit(Limit::none())
         .build()
         .unwrap();
     let free = simulate(
         &mut sim,
         &mut pid,
         &vec![5.0; 100_000],
-        &LoopConfig::new(TS).unwrap().with_limit(Saturation::none()),
+        &LoopConfig::new(TS).unwrap().with_limit(Limit::none()),
     )
     .unwrap();
     let peak = summarize(&free).peak_voltage_v;
@@ -92,7 +92,7 @@ proptest! {
     ) {
         let plant = model::paper_model(TS).unwrap();
         let mut sim = plant.fixed_simulator::<2>().unwrap();
-        let sat = Saturation::symmetric(limit).unwrap();
+        let sat = Limit::symmetric(limit).unwrap();
         let mut pid = Pid::builder(TS).gains(kp, ki, kd).limit(sat).build().unwrap();
         let config = LoopConfig::new(TS).unwrap().with_limit(sat);
         let r = vec![level; 2000];
@@ -101,7 +101,7 @@ proptest! {
             prop_assert!(trace.u.iter().all(|u| u.abs() <= limit));
         }
         let mut sim = plant.fixed_simulator::<2>().unwrap();
-        let mut mrac = Mrac::builder(TS).gammas([kp.abs(); 4]).saturation(sat).build().unwrap();
+        let mut mrac = Mrac::builder(TS).gammas([kp.abs(); 4]).limit(sat).build().unwrap();
         if let Ok(trace) = simulate(&mut sim, &mut mrac, &r, &config) {
             prop_assert!(trace.u.iter().all(|u| u.abs() <= limit));
         }

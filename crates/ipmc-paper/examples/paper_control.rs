@@ -25,7 +25,7 @@ use ipmc_control::pid::Pid;
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
 use ipmc_paper::figure::{Figure, Panel, Series};
-use ipmc_plant::{IpmcModel, Saturation, TransferFunction, model};
+use ipmc_plant::{IpmcModel, Limit, TransferFunction, model};
 
 const TS_S: f64 = 1e-3;
 const R_MM: f64 = 5.0;
@@ -52,7 +52,7 @@ fn run(
     plant: &TransferFunction,
     gains: (f64, f64, f64),
     duration_s: f64,
-    limit: Saturation,
+    limit: Limit,
 ) -> Res<ipmc_control::closed_loop::Trace> {
     let r = vec![R_MM; (duration_s / TS_S) as usize];
     let mut pid = Pid::builder(TS_S)
@@ -96,7 +96,7 @@ fn draw(name: &str, title: &str, trace: &Trace) -> Res<()> {
 
 fn hold_of(plant: &TransferFunction) -> Res<(f64, (f64, f64, f64))> {
     let gains = tuned_pid(plant)?;
-    let trace = run(plant, gains, 20.0, Saturation::default())?;
+    let trace = run(plant, gains, 20.0, Limit::default())?;
     let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
     // Never settled counts as no hold; held to the end as the whole run.
     let hold = match (h.hold_time_s, h.held_to_end) {
@@ -119,7 +119,7 @@ fn main() -> Res<()> {
         g.2,
         started.elapsed().as_secs_f64() * 1e3
     );
-    let free = run(&paper, g, 100.0, Saturation::none())?;
+    let free = run(&paper, g, 100.0, Limit::none())?;
     let at = |t: f64| free.u[((t / TS_S) as usize).min(free.u.len() - 1)];
     let (paper_u1, paper_u100) = (at(1.0), at(99.999));
     draw(
@@ -134,7 +134,7 @@ fn main() -> Res<()> {
         at(50.0),
         at(99.999)
     );
-    let limited = run(&paper, g, 20.0, Saturation::default())?;
+    let limited = run(&paper, g, 20.0, Limit::default())?;
     let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
     println!(
         "  with ±3 V, 20 s: held to the end: {}, saturated: {}",
@@ -160,7 +160,7 @@ fn main() -> Res<()> {
         "  Taguchi-tuned PID kp = {:.4}, ki = {:.4}, kd = {:.5}: hold {hold:.2} s (paper, Fig. 9: 12.3 s)",
         g.0, g.1, g.2
     );
-    let free = run(&plant, g, 100.0, Saturation::none())?;
+    let free = run(&plant, g, 100.0, Limit::none())?;
     draw(
         "fig06_pid_step_100s_nolimit",
         "Fig. 6: PID step, 100 s, no limit (relaxing strip)",
@@ -169,14 +169,14 @@ fn main() -> Res<()> {
     draw(
         "fig07_pid_step_1s_nolimit",
         "Fig. 7: PID step, 1 s, no limit (relaxing strip)",
-        &run(&plant, g, 1.0, Saturation::none())?,
+        &run(&plant, g, 1.0, Limit::none())?,
     )?;
     let s = summarize(&free);
     println!(
         "  without the limit, 100 s: the voltage climbs to {:.1} V (paper, Fig. 13 for MRAC: ~20 V)",
         s.peak_voltage_v
     );
-    let limited = run(&plant, g, 20.0, Saturation::default())?;
+    let limited = run(&plant, g, 20.0, Limit::default())?;
     draw(
         "fig09_pid_step_20s_limit",
         "Fig. 9: PID step, 20 s, ±3 V (relaxing strip)",
@@ -215,11 +215,11 @@ fn main() -> Res<()> {
         .unwrap_or(f64::NAN);
     let mut mrac = Mrac::builder(TS_S)
         .gammas(tuned.gammas)
-        .saturation(Saturation::none())
+        .limit(Limit::none())
         .build()?;
     let mut sim = plant.simulator();
     let free_r = vec![R_MM; (100.0 / TS_S) as usize];
-    let unlimited = LoopConfig::new(TS_S)?.with_limit(Saturation::none());
+    let unlimited = LoopConfig::new(TS_S)?.with_limit(Limit::none());
     let mrac_free = simulate(&mut sim, &mut mrac, &free_r, &unlimited)?;
     draw(
         "fig13_mrac_step_100s_nolimit",
@@ -239,19 +239,19 @@ fn main() -> Res<()> {
             "fig08_pid_square_nolimit",
             "100 mHz square, no limit (Fig. 8)",
             "square:0.1:5",
-            Saturation::none(),
+            Limit::none(),
         ),
         (
             "fig10_pid_square_limit",
             "100 mHz square, ±3 V (Fig. 10)",
             "square:0.1:5",
-            Saturation::default(),
+            Limit::default(),
         ),
         (
             "fig11_pid_sine_limit",
             "1 Hz sine, ±3 V (Fig. 11)",
             "sine:1:5",
-            Saturation::default(),
+            Limit::default(),
         ),
     ] {
         let r = spec

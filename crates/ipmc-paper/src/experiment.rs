@@ -33,7 +33,7 @@ use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Sensor, SensorError, Tr
 use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{DiscreteSystem, Filter, IpmcModel, PAPER_ALPHA, Saturation};
+use ipmc_plant::{DiscreteSystem, Filter, IpmcModel, PAPER_ALPHA, Limit};
 use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene, SequenceSpec, simulate_sequence};
@@ -86,7 +86,7 @@ pub struct ExperimentConfig {
     /// The laser of [`Feedback::Laser`] and of the camera-vs-laser comparison.
     pub laser: LaserSensor,
     /// The drive limit. Default ±3 V.
-    pub limit: Saturation,
+    pub limit: Limit,
 }
 
 impl ExperimentConfig {
@@ -100,7 +100,7 @@ impl ExperimentConfig {
             scene: Scene::default(),
             circuit: DriveCircuit::default(),
             laser: LaserSensor::default(),
-            limit: Saturation::default(),
+            limit: Limit::default(),
         }
     }
 

@@ -30,7 +30,7 @@ use ipmc_ident::oe::{OeOptions, output_error};
 use ipmc_ident::{ModelSpec, metrics};
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{IpmcModel, Saturation, TransferFunction, model};
+use ipmc_plant::{IpmcModel, Limit, TransferFunction, model};
 use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
 use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
@@ -289,7 +289,7 @@ fn pid_run(
     plant: &TransferFunction,
     g: (f64, f64, f64),
     duration_s: f64,
-    limit: Saturation,
+    limit: Limit,
     r: &Signal,
 ) -> Result<Trace> {
     let r = r.sample(TS_S, duration_s)?;
@@ -331,7 +331,7 @@ pub fn calibrate_tau_r(iterations: usize) -> Result<f64> {
                 &strip(mid)?.discretize(TS_S)?,
                 g,
                 20.0,
-                Saturation::default(),
+                Limit::default(),
                 &step,
             )?;
             if hold_s(&trace, 20.0) < TARGET_PID_HOLD_S {
@@ -484,7 +484,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &paper,
         g_paper,
         if quick { 30.0 } else { 100.0 },
-        Saturation::none(),
+        Limit::none(),
         &step,
     )?;
     let u_start = free.u[(1.0 / TS_S) as usize];
@@ -512,7 +512,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let plant = relaxing.discretize(TS_S)?;
     let g = tuned_pid(&plant, iterations)?;
     let long_s = if quick { 30.0 } else { 100.0 };
-    let fig9 = pid_run(&plant, g, 20.0, Saturation::default(), &step)?;
+    let fig9 = pid_run(&plant, g, 20.0, Limit::default(), &step)?;
     h.pid_hold_s = hold_s(&fig9, 20.0);
     out.trace(
         "fig09_pid_step_limit",
@@ -523,33 +523,33 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     out.trace(
         "fig06_pid_step_nolimit",
         "Fig. 6: PID step, no limit (relaxing strip)",
-        &pid_run(&plant, g, long_s, Saturation::none(), &step)?,
+        &pid_run(&plant, g, long_s, Limit::none(), &step)?,
         None,
     )?;
     out.trace(
         "fig07_pid_step_1s_nolimit",
         "Fig. 7: PID step, first second, no limit",
-        &pid_run(&plant, g, 1.0, Saturation::none(), &step)?,
+        &pid_run(&plant, g, 1.0, Limit::none(), &step)?,
         None,
     )?;
     let sq = Signal::square(0.1, R_MM)?;
     out.trace(
         "fig08_pid_square_nolimit",
         "Fig. 8: PID, 100 mHz square, no limit",
-        &pid_run(&plant, g, 20.0, Saturation::none(), &sq)?,
+        &pid_run(&plant, g, 20.0, Limit::none(), &sq)?,
         None,
     )?;
     out.trace(
         "fig10_pid_square_limit",
         "Fig. 10: PID, 100 mHz square, ±3 V",
-        &pid_run(&plant, g, 20.0, Saturation::default(), &sq)?,
+        &pid_run(&plant, g, 20.0, Limit::default(), &sq)?,
         None,
     )?;
     let sine_trace = pid_run(
         &plant,
         g,
         20.0,
-        Saturation::default(),
+        Limit::default(),
         &Signal::sine(1.0, R_MM, 0.0)?,
     )?;
     let sine_sat =
@@ -611,14 +611,14 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     )?;
     let mut mrac_free = Mrac::builder(TS_S)
         .gammas(tuned.gammas)
-        .saturation(Saturation::none())
+        .limit(Limit::none())
         .build()?;
     let r_long = vec![R_MM; (long_s / TS_S) as usize];
     let fig13 = simulate(
         &mut plant.simulator(),
         &mut mrac_free,
         &r_long,
-        &LoopConfig::new(TS_S)?.with_limit(Saturation::none()),
+        &LoopConfig::new(TS_S)?.with_limit(Limit::none()),
     )?;
     h.mrac_unlimited_peak_v = summarize(&fig13).peak_voltage_v;
     out.trace(

@@ -12,18 +12,18 @@
 //! - [`ContinuousTf`] and [`Discretization`]: zero-order hold, Tustin (optionally prewarped),
 //!   matched pole-zero.
 //! - [`model`]: the paper's eq. (2) ([`model::paper_model`]) and the grey-box [`IpmcModel`]
-//!   (gain, fast lag, back-relaxation, optional resonance); [`Saturation`] (±3 V) and
+//!   (gain, fast lag, back-relaxation, optional resonance); [`Limit`] (±3 V) and
 //!   [`PAPER_ALPHA`].
 //! - [`signals`]: step, square, sine, sweeps, PRBS, sums and concatenations, sampled at `ts_s`.
 //! - [`geometry`]: the constant-curvature centreline of a clamped strip.
 //! - [`sensors`]: a laser displacement sensor, the drive current, noise and quantisation.
 //!
 //! ```
-//! use ipmc_plant::{DiscreteSystem, IpmcModel, Saturation, model};
+//! use ipmc_plant::{DiscreteSystem, IpmcModel, Limit, model};
 //!
 //! // The paper's eq. (2) at the assumed 1 ms sample period, driven by a clamped 1 V step.
 //! let plant = model::paper_model(model::DEFAULT_TS_S)?;
-//! let sat = Saturation::default();
+//! let sat = Limit::default();
 //! let mut sim = plant.simulator();
 //! let mut y = 0.0;
 //! for _ in 0..2000 {
@@ -52,7 +52,7 @@ pub mod geometry;
 pub mod model;
 mod num;
 pub mod poly;
-mod saturation;
+mod limit;
 pub mod sensors;
 pub mod signals;
 mod sim;
@@ -65,7 +65,7 @@ pub use error::{Error, Result};
 pub use model::{IpmcModel, PAPER_ALPHA};
 pub use num::Num;
 pub use poly::Complex64;
-pub use saturation::{PAPER_LIMIT_V, Saturation};
+pub use limit::{Limit, PAPER_LIMIT_V};
 pub use sim::{DiscreteSystem, Filter, FixedFilter};
 pub use ss::{StateSpace, StateSpaceSimulator};
 pub use tf::{FeedbackSign, TransferFunction};

@@ -270,7 +270,7 @@ fn tustin_matches_exact_arithmetic() {
 
 mod properties {
     use super::*;
-    use ipmc_plant::Saturation;
+    use ipmc_plant::Limit;
     use proptest::prelude::*;
 
     /// A stable second-order system from two real poles in (−0.99, 0.99) and a gain.
@@ -283,7 +283,7 @@ mod properties {
     proptest! {
         #[test]
         fn saturation_never_leaves_its_limits(u in proptest::num::f64::ANY, l in 1e-3..1e3f64) {
-            let s = Saturation::symmetric(l).unwrap();
+            let s = Limit::symmetric(l).unwrap();
             let v = s.apply(u);
             prop_assert!((-l..=l).contains(&v));
         }

@@ -1,4 +1,4 @@
-//! The drive-voltage limit: [`Saturation`].
+//! The drive-voltage limit: [`Limit`].
 
 use crate::{Error, Result};
 
@@ -9,19 +9,19 @@ pub const PAPER_LIMIT_V: f64 = 3.0;
 /// A voltage clamp `[min_v, max_v]` applied before the drive reaches the strip.
 ///
 /// ```
-/// use ipmc_plant::Saturation;
-/// let sat = Saturation::default(); // ±3 V
+/// use ipmc_plant::Limit;
+/// let sat = Limit::default(); // ±3 V
 /// assert!((sat.apply(5.0) - 3.0).abs() < 1e-15);
 /// assert!(sat.is_saturated(-3.0));
-/// assert!(Saturation::new(1.0, -1.0).is_err());
+/// assert!(Limit::new(1.0, -1.0).is_err());
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Saturation {
+pub struct Limit {
     min_v: f64,
     max_v: f64,
 }
 
-impl Default for Saturation {
+impl Default for Limit {
     /// The paper's ±3 V ([`PAPER_LIMIT_V`]).
     fn default() -> Self {
         Self {
@@ -31,7 +31,7 @@ impl Default for Saturation {
     }
 }
 
-impl Saturation {
+impl Limit {
     /// A clamp to `[min_v, max_v]`.
     ///
     /// # Errors
@@ -113,29 +113,29 @@ mod tests {
 
     #[test]
     fn clamps_and_flags() {
-        let s = Saturation::symmetric(2.0).unwrap();
+        let s = Limit::symmetric(2.0).unwrap();
         assert_relative_eq!(s.apply(-7.0), -2.0);
         assert_relative_eq!(s.apply(1.5), 1.5);
         assert_relative_eq!(s.apply(f64::NAN), 0.0);
         assert!(s.is_saturated(2.0));
         assert!(!s.is_saturated(1.999));
-        assert_relative_eq!(Saturation::none().apply(1e9), 1e9);
+        assert_relative_eq!(Limit::none().apply(1e9), 1e9);
     }
 
     #[test]
     fn rejects_bad_bounds() {
         assert!(matches!(
-            Saturation::new(3.0, 3.0),
+            Limit::new(3.0, 3.0),
             Err(Error::InvalidParameter { .. })
         ));
         assert!(matches!(
-            Saturation::new(f64::NAN, 3.0),
+            Limit::new(f64::NAN, 3.0),
             Err(Error::NonFinite { index: 0, .. })
         ));
         assert!(matches!(
-            Saturation::symmetric(0.0),
+            Limit::symmetric(0.0),
             Err(Error::InvalidParameter { .. })
         ));
-        assert!(Saturation::symmetric(f64::NAN).is_err());
+        assert!(Limit::symmetric(f64::NAN).is_err());
     }
 }
