@@ -10,6 +10,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use ipmc::control::closed_loop::{LoopConfig, simulate};
+use ipmc::control::metrics::Band;
 use ipmc::control::pid::Pid;
 use ipmc::control::taguchi::TaguchiSearch;
 use ipmc::control::tune::{Cost, default_pid_factors, tune_pid};
@@ -44,7 +45,7 @@ fn bench(c: &mut Criterion) {
     // A full Taguchi tune of the paper's PID: L9, 8 refinement rounds, 20 s runs at 1 kHz.
     let mut group = c.benchmark_group("tune_pid_20s");
     group.sample_size(10);
-    let factors = default_pid_factors().expect("valid");
+    let factors = default_pid_factors();
     let search = TaguchiSearch::new().with_iterations(8).expect("valid");
     for (name, h) in [("paper_eq2", &paper), ("relaxing", &relaxing)] {
         group.bench_function(format!("{name}/hold_cost"), |b| {
@@ -66,8 +67,9 @@ fn bench_bound_and_mpc(c: &mut Criterion) {
     let strip = IpmcModel::default();
     let plant_10ms = strip.discretize(0.01).expect("valid");
     for (name, band) in [("r5_2pct_ts10ms", 0.1), ("r5_vanishing_ts10ms", 1e-4)] {
-        let problem = HoldProblem::new(plant_10ms.clone(), 5.0)
-            .and_then(|p| p.with_band_mm(band))
+        let problem = HoldProblem::builder(plant_10ms.clone(), 5.0)
+            .band(Band::mm(band).expect("valid"))
+            .build()
             .expect("valid");
         group.bench_function(name, |b| {
             b.iter(|| black_box(hold_bound(&problem).expect("solves")))
@@ -79,8 +81,9 @@ fn bench_bound_and_mpc(c: &mut Criterion) {
         ("r5_2pct_ts2ms", 0.002),
         ("r5_2pct_ts1ms", 0.001),
     ] {
-        let problem = HoldProblem::new(strip.discretize(ts).expect("valid"), 5.0)
-            .and_then(|p| p.with_band_mm(0.1))
+        let problem = HoldProblem::builder(strip.discretize(ts).expect("valid"), 5.0)
+            .band(Band::mm(0.1).expect("valid"))
+            .build()
             .expect("valid");
         group.bench_function(name, |b| {
             b.iter(|| black_box(hold_bound(&problem).expect("solves")))
@@ -91,7 +94,7 @@ fn bench_bound_and_mpc(c: &mut Criterion) {
     let plant = strip.discretize(1.0 / 60.0).expect("valid");
     let mut sim = plant.simulator();
     let mut mpc = Mpc::builder(plant.clone())
-        .band_mm(0.1)
+        .band(Band::mm(0.1).expect("valid"))
         .build()
         .expect("valid");
     let mut k = 0usize;

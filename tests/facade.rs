@@ -4,7 +4,7 @@
 use ipmc::plant::geometry::StripGeometry;
 use ipmc::plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc::plant::signals::Signal;
-use ipmc::plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, Limit, model};
+use ipmc::plant::{DiscreteSystem, IpmcModel, Limit, PAPER_ALPHA, model};
 
 #[test]
 fn a_sine_through_the_strip_seen_by_laser_and_current() {

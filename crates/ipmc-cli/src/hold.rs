@@ -4,9 +4,10 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use ipmc::control::bound::{HoldProblem, hold_bound};
-use ipmc_paper::figure::{Figure, Panel, Series};
+use ipmc::control::metrics::Band;
 use ipmc::plant::signals::Signal;
-use ipmc::plant::{IpmcModel, TransferFunction, model};
+use ipmc::plant::{IpmcModel, Limit, TransferFunction, model};
+use ipmc_paper::figure::{Figure, Panel, Series};
 
 use ipmc::plant::Num;
 
@@ -96,12 +97,13 @@ impl PlantChoice {
         band_percent: f64,
     ) -> Result<HoldProblem, CliError> {
         check_band(band_percent)?;
-        Ok(HoldProblem::new(plant, r_mm)?
-            .with_band_percent(band_percent)?
-            .with_settle_s(self.settle)?
-            .with_limit_v(self.limit)?
-            .with_alpha(self.alpha)?
-            .with_max_horizon_s(self.horizon)?)
+        Ok(HoldProblem::builder(plant, r_mm)
+            .band(Band::percent(band_percent)?)
+            .settle_s(self.settle)
+            .limit(Limit::symmetric(self.limit)?)
+            .alpha(self.alpha)
+            .max_horizon_s(self.horizon)
+            .build()?)
     }
 }
 
@@ -365,9 +367,9 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             if args.mpc {
                 controllers[0] = Some(Box::new(
                     ipmc::control::mpc::Mpc::builder(plant.clone())
-                        .band_mm(delta)
+                        .band(Band::mm(delta)?)
                         .settle_s(args.plant.settle)
-                        .limit_v(args.plant.limit)
+                        .limit(Limit::symmetric(args.plant.limit)?)
                         .alpha(args.plant.alpha)
                         .build()?,
                 ));
@@ -558,9 +560,10 @@ fn controller_hold(
     use ipmc::control::closed_loop::{LoopConfig, simulate};
     let ts = plant.ts_s();
     let reference = vec![r; (run_s / ts).ceil() as usize];
-    let config = LoopConfig::new(ts)?
-        .with_alpha(choice.alpha)?
-        .with_limit(ipmc::plant::Limit::symmetric(choice.limit)?);
+    let config = LoopConfig::builder(ts)
+        .alpha(choice.alpha)
+        .limit(Limit::symmetric(choice.limit)?)
+        .build()?;
     let trace = match simulate(&mut plant.simulator(), controller, &reference, &config) {
         Ok(t) => t,
         Err(ipmc::control::Error::Diverged { .. }) => return Ok(0.0),
@@ -568,7 +571,7 @@ fn controller_hold(
     };
     Ok(ipmc::control::metrics::held_in_band_s(
         &trace,
-        delta,
+        Band::mm(delta)?,
         choice.settle,
     ))
 }

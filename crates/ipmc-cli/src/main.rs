@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, pid::Pid};
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
-use ipmc::plant::{self, DiscreteSystem, IpmcModel, Num, Limit, model, signals::Signal};
+use ipmc::plant::{self, DiscreteSystem, IpmcModel, Limit, Num, model, signals::Signal};
 
 mod hold;
 mod vision;
@@ -911,9 +911,12 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 control::mpc::Mpc::builder(tf.clone())
                     .horizon_s(args.horizon)
                     .blocks(args.blocks)
-                    .band_percent(args.band, r0)
+                    // ±band % of the setpoint the reference ends at (a delayed step starts at 0).
+                    .band(control_metrics::Band::mm(
+                        control_metrics::Band::percent(args.band)?.half_width_mm(r0),
+                    )?)
                     .settle_s(args.settle)
-                    .limit_v(lim)
+                    .limit(Limit::symmetric(lim)?)
                     .alpha(args.alpha)
                     .build()?,
             )
@@ -921,9 +924,10 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     };
     let reference: Signal = args.reference.parse()?;
     let r = reference.sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopConfig::new(args.ts)?
-        .with_limit(limit)
-        .with_alpha(args.alpha)?;
+    let config = closed_loop::LoopConfig::builder(args.ts)
+        .limit(limit)
+        .alpha(args.alpha)
+        .build()?;
     let mut plant_sim = tf.simulator();
     let bar = progress_bar(r.len() as u64, "simulate");
     let mut with_progress = WithProgress {
@@ -964,7 +968,7 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     }
     let hold = control_metrics::hold_time(
         &trace,
-        control_metrics::DEFAULT_BAND,
+        control_metrics::Band::PAPER,
         control_metrics::DEFAULT_DWELL_S,
     );
     let summary = control_metrics::summarize(&trace);
@@ -1058,7 +1062,7 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                 &tf,
                 &r,
                 &config,
-                &tune::default_pid_factors()?,
+                &tune::default_pid_factors(),
                 cost,
                 &search,
             )?;
@@ -1075,7 +1079,7 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                 &r,
                 &config,
                 &control::mrac::Mrac::builder(args.ts),
-                &tune::default_mrac_factors()?,
+                &tune::default_mrac_factors(),
                 cost,
                 &search,
             )?;

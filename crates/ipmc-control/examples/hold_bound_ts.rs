@@ -2,6 +2,7 @@
 //! timing: `cargo run --release -p ipmc-control --example hold_bound_ts -- [r_mm] [band_%] [ts…]`.
 
 use ipmc_control::bound::{HoldProblem, hold_bound};
+use ipmc_control::metrics::Band;
 use ipmc_plant::IpmcModel;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -18,7 +19,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     for ts in ts_list {
         let plant = IpmcModel::default().discretize(ts)?;
-        let p = HoldProblem::new(plant, r)?.with_band_percent(band)?;
+        let p = HoldProblem::builder(plant, r)
+            .band(Band::percent(band)?)
+            .build()?;
         let t0 = std::time::Instant::now();
         let b = hold_bound(&p)?;
         let dt = t0.elapsed().as_secs_f64();

@@ -3,7 +3,7 @@
 
 use ipmc_control::bound::{HoldProblem, hold_bound};
 use ipmc_control::closed_loop::{LoopConfig, simulate};
-use ipmc_control::metrics::held_in_band_s;
+use ipmc_control::metrics::{Band, held_in_band_s};
 use ipmc_control::mpc::Mpc;
 use ipmc_plant::IpmcModel;
 
@@ -22,9 +22,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for ts in ts_list {
         let plant = IpmcModel::default().discretize(ts)?;
         let delta = band / 100.0 * r;
-        let bound = hold_bound(&HoldProblem::new(plant.clone(), r)?.with_band_mm(delta)?)?;
+        let bound = hold_bound(
+            &HoldProblem::builder(plant.clone(), r)
+                .band(Band::mm(delta)?)
+                .build()?,
+        )?;
         let t = bound.bound_s.unwrap_or(0.0);
-        let mut mpc = Mpc::builder(plant.clone()).band_mm(delta).build()?;
+        let mut mpc = Mpc::builder(plant.clone()).band(Band::mm(delta)?).build()?;
         let reference = vec![r; ((t + 3.0) / ts).ceil() as usize];
         let t0 = std::time::Instant::now();
         let trace = simulate(
@@ -34,7 +38,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &LoopConfig::new(ts)?,
         )?;
         let dt = t0.elapsed().as_secs_f64();
-        let hold = held_in_band_s(&trace, delta, 0.5);
+        let hold = held_in_band_s(&trace, Band::mm(delta)?, 0.5);
         println!(
             "ts {ts:.5}: bound {t:.4} s, MPC holds {hold:.4} s, QPs {:?} (solved, failed), {:.1} µs per sample",
             mpc.solve_counts(),

@@ -52,12 +52,15 @@
 //! moves on decided sides, so it cannot stop while the witness is below the limit.
 //!
 //! ```
-//! use ipmc_control::bound::{HoldProblem, hold_bound};
+//! use ipmc_control::{bound::{HoldProblem, hold_bound}, metrics::Band};
 //! use ipmc_plant::IpmcModel;
 //!
 //! // The fully relaxing strip: K = 6 mm/V, τ1 = 0.114 s, β = 1, τr = 4.8 s, at 10 ms.
 //! let plant = IpmcModel::default().discretize(0.01)?;
-//! let problem = HoldProblem::new(plant, 5.0)?.with_band_mm(0.1)?.with_settle_s(0.5)?;
+//! let problem = HoldProblem::builder(plant, 5.0)
+//!     .band(Band::mm(0.1)?)
+//!     .settle_s(0.5)
+//!     .build()?;
 //! let b = hold_bound(&problem)?;
 //! let t = b.bound_s.expect("5 mm can be held");
 //! // Exact tracking from t = 0 would reach 3 V at τr(L·K/r − 1) = 12.48 s; pre-biasing the
@@ -70,9 +73,10 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, StateSpace, TransferFunction};
+use ipmc_plant::{DiscreteSystem, Limit, PAPER_ALPHA, StateSpace, TransferFunction};
 
 use crate::error::check;
+use crate::metrics::Band;
 use crate::realization::DeltaRealization;
 use crate::{Error, Result};
 
@@ -80,31 +84,77 @@ use crate::{Error, Result};
 /// [`HoldBound::held_to_horizon`].
 pub const DEFAULT_MAX_HORIZON_S: f64 = 120.0;
 
-/// A hold-time problem, checked when built and when each setting is changed.
+/// A hold-time problem, checked once when built ([`HoldProblem::builder`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HoldProblem {
     plant: TransferFunction,
     r_mm: f64,
+    band: Band,
     band_mm: f64,
     settle_s: f64,
+    limit: Limit,
     limit_v: f64,
     alpha: f64,
     max_horizon_s: f64,
 }
 
-impl HoldProblem {
-    /// The plant (strictly proper, output in plant units scaled to mm by α) and the setpoint
-    /// (mm); defaults: band ±2 % of |r|, settle 0.5 s, limit 3 V, α = 1000 (the paper's),
-    /// horizon [`DEFAULT_MAX_HORIZON_S`].
+/// The settings of a [`HoldProblem`]: plain setters, checked together by
+/// [`HoldProblemBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct HoldProblemBuilder {
+    plant: TransferFunction,
+    r_mm: f64,
+    band: Band,
+    settle_s: f64,
+    limit: Limit,
+    alpha: f64,
+    max_horizon_s: f64,
+}
+
+impl HoldProblemBuilder {
+    /// The hold band (default [`Band::PAPER`], ±2 % of |r|).
+    pub fn band(mut self, band: Band) -> Self {
+        self.band = band;
+        self
+    }
+
+    /// The settling allowance (s): the output is free before it. Default 0.5 s.
+    pub fn settle_s(mut self, settle_s: f64) -> Self {
+        self.settle_s = settle_s;
+        self
+    }
+
+    /// The drive limit, symmetric: |u| ≤ L. Default the paper's ±3 V.
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.limit = limit;
+        self
+    }
+
+    /// The output scaling α (plant units → mm). Default [`PAPER_ALPHA`].
+    pub fn alpha(mut self, alpha: f64) -> Self {
+        self.alpha = alpha;
+        self
+    }
+
+    /// The longest horizon searched (s). Default [`DEFAULT_MAX_HORIZON_S`].
+    pub fn max_horizon_s(mut self, max_horizon_s: f64) -> Self {
+        self.max_horizon_s = max_horizon_s;
+        self
+    }
+
+    /// Checks every setting.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] naming `r_mm` (finite, ≠ 0) or `plant` (strictly proper:
-    /// its output may not depend on the present input).
-    pub fn new(plant: TransferFunction, r_mm: f64) -> Result<Self> {
+    /// [`Error::InvalidParameter`] naming `r_mm` (finite, ≠ 0), `plant` (strictly proper:
+    /// its output may not depend on the present input), `settle_s` (finite, ≥ 0), `limit`
+    /// (finite and symmetric, ±L), `alpha` (finite, ≠ 0) or `max_horizon_s` (finite, > the
+    /// settling allowance).
+    pub fn build(self) -> Result<HoldProblem> {
+        let r_mm = self.r_mm;
         check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
             v != 0.0
         })?;
-        let d = StateSpace::from_tf(&plant).d();
+        let d = StateSpace::from_tf(&self.plant).d();
         if d != 0.0 {
             return Err(Error::InvalidParameter {
                 name: "plant",
@@ -112,81 +162,89 @@ impl HoldProblem {
                 expected: "a strictly proper plant (zero direct feedthrough D)",
             });
         }
-        Ok(Self {
-            plant,
-            r_mm,
-            band_mm: 0.02 * r_mm.abs(),
-            settle_s: 0.5,
-            limit_v: 3.0,
-            alpha: PAPER_ALPHA,
-            max_horizon_s: DEFAULT_MAX_HORIZON_S,
-        })
-    }
-
-    /// The band half-width δ (mm).
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] naming `band_mm` unless finite and > 0.
-    pub fn with_band_mm(mut self, band_mm: f64) -> Result<Self> {
-        self.band_mm = check("band_mm", band_mm, "a finite value > 0 (mm)", |v| v > 0.0)?;
-        Ok(self)
-    }
-
-    /// The band as a percentage of |r|.
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] naming `band_percent` unless finite and > 0.
-    pub fn with_band_percent(self, percent: f64) -> Result<Self> {
-        check("band_percent", percent, "a finite value > 0 (%)", |v| {
-            v > 0.0
-        })?;
-        let r = self.r_mm.abs();
-        self.with_band_mm(percent / 100.0 * r)
-    }
-
-    /// The settling allowance (s): the output is free before it.
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] naming `settle_s` unless finite and ≥ 0.
-    pub fn with_settle_s(mut self, settle_s: f64) -> Result<Self> {
-        self.settle_s = check("settle_s", settle_s, "a finite value >= 0 (s)", |v| {
+        let settle_s = check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
             v >= 0.0
         })?;
-        Ok(self)
-    }
-
-    /// The drive limit L (V): |u| ≤ L.
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] naming `limit_v` unless finite and > 0.
-    pub fn with_limit_v(mut self, limit_v: f64) -> Result<Self> {
-        self.limit_v = check("limit_v", limit_v, "a finite value > 0 (V)", |v| v > 0.0)?;
-        Ok(self)
-    }
-
-    /// The output scaling α (plant units → mm).
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] naming `alpha` unless finite and ≠ 0.
-    pub fn with_alpha(mut self, alpha: f64) -> Result<Self> {
-        self.alpha = check("alpha", alpha, "a finite, non-zero scale", |v| v != 0.0)?;
-        Ok(self)
-    }
-
-    /// The longest horizon searched (s).
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] naming `max_horizon_s` unless finite and > the settling
-    /// allowance.
-    pub fn with_max_horizon_s(mut self, max_horizon_s: f64) -> Result<Self> {
-        let settle = self.settle_s;
-        self.max_horizon_s = check(
+        let limit_v = symmetric_limit_v(self.limit)?;
+        let alpha = check("alpha", self.alpha, "a finite, non-zero scale", |v| {
+            v != 0.0
+        })?;
+        let max_horizon_s = check(
             "max_horizon_s",
-            max_horizon_s,
+            self.max_horizon_s,
             "a finite value > settle_s (s)",
-            |v| v > settle,
+            |v| v > settle_s,
         )?;
-        Ok(self)
+        Ok(HoldProblem {
+            band_mm: self.band.half_width_mm(r_mm),
+            plant: self.plant,
+            r_mm,
+            band: self.band,
+            settle_s,
+            limit: self.limit,
+            limit_v,
+            alpha,
+            max_horizon_s,
+        })
+    }
+}
+
+/// L of a limit ±L, finite (the bound's and the MPC's programs need one).
+pub(crate) fn symmetric_limit_v(limit: Limit) -> Result<f64> {
+    let l = limit.max_v();
+    check(
+        "limit",
+        l,
+        "a finite, symmetric limit ±L, L > 0 (V)",
+        |v| v > 0.0 && limit.min_v() == -v,
+    )
+}
+
+impl HoldProblem {
+    /// The settings of the problem for the plant (strictly proper, output in plant units
+    /// scaled to mm by α) and the setpoint (mm); defaults: band ±2 % of |r|, settle 0.5 s,
+    /// limit ±3 V, α = 1000 (the paper's), horizon [`DEFAULT_MAX_HORIZON_S`].
+    pub fn builder(plant: TransferFunction, r_mm: f64) -> HoldProblemBuilder {
+        HoldProblemBuilder {
+            plant,
+            r_mm,
+            band: Band::PAPER,
+            settle_s: 0.5,
+            limit: Limit::default(),
+            alpha: PAPER_ALPHA,
+            max_horizon_s: DEFAULT_MAX_HORIZON_S,
+        }
+    }
+
+    /// The problem with every default ([`HoldProblem::builder`]).
+    ///
+    /// # Errors
+    /// As [`HoldProblemBuilder::build`].
+    pub fn new(plant: TransferFunction, r_mm: f64) -> Result<Self> {
+        Self::builder(plant, r_mm).build()
+    }
+
+    /// These settings, to change some and build again.
+    pub fn to_builder(&self) -> HoldProblemBuilder {
+        HoldProblemBuilder {
+            plant: self.plant.clone(),
+            r_mm: self.r_mm,
+            band: self.band,
+            settle_s: self.settle_s,
+            limit: self.limit,
+            alpha: self.alpha,
+            max_horizon_s: self.max_horizon_s,
+        }
+    }
+
+    /// The band.
+    pub fn band(&self) -> Band {
+        self.band
+    }
+
+    /// The limit.
+    pub fn limit(&self) -> Limit {
+        self.limit
     }
 
     /// The setpoint (mm).
@@ -204,7 +262,7 @@ impl HoldProblem {
         self.settle_s
     }
 
-    /// The limit (V).
+    /// The limit L (V) of ±L.
     pub fn limit_v(&self) -> f64 {
         self.limit_v
     }
@@ -924,18 +982,19 @@ mod tests {
     #[test]
     fn settings_are_checked() {
         let plant = IpmcModel::default().discretize(0.01).unwrap();
-        let p = HoldProblem::new(plant.clone(), 5.0).unwrap();
-        assert!(matches!(
-            p.clone().with_band_mm(0.0),
-            Err(Error::InvalidParameter {
-                name: "band_mm",
-                ..
-            })
-        ));
-        assert!(p.clone().with_band_percent(-1.0).is_err());
-        assert!(p.clone().with_settle_s(f64::NAN).is_err());
-        assert!(p.clone().with_limit_v(0.0).is_err());
-        assert!(p.clone().with_max_horizon_s(0.1).is_err());
+        let p = HoldProblem::builder(plant.clone(), 5.0);
+        let named = |b: HoldProblemBuilder| match b.build() {
+            Err(Error::InvalidParameter { name, .. }) => name,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(named(p.clone().settle_s(f64::NAN)), "settle_s");
+        assert_eq!(named(p.clone().limit(Limit::none())), "limit");
+        assert_eq!(
+            named(p.clone().limit(Limit::new(-1.0, 3.0).unwrap())),
+            "limit"
+        );
+        assert_eq!(named(p.clone().alpha(0.0)), "alpha");
+        assert_eq!(named(p.clone().max_horizon_s(0.1)), "max_horizon_s");
         assert!(HoldProblem::new(plant, 0.0).is_err());
         let improper = TransferFunction::new(vec![1.0, 0.5], vec![1.0, -0.5], 0.01).unwrap();
         assert!(matches!(
@@ -962,9 +1021,9 @@ mod tests {
             .unwrap()
             .discretize(0.05)
             .unwrap();
-        let p = HoldProblem::new(plant, 5.0)
-            .unwrap()
-            .with_max_horizon_s(20.0)
+        let p = HoldProblem::builder(plant, 5.0)
+            .max_horizon_s(20.0)
+            .build()
             .unwrap();
         let b = hold_bound(&p).unwrap();
         assert!(b.held_to_horizon);

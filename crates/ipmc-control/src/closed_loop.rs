@@ -51,7 +51,7 @@
 //! ```
 
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
-use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, Limit};
+use ipmc_plant::{DiscreteSystem, Limit, PAPER_ALPHA};
 
 use crate::controller::Controller;
 use crate::error::check;
@@ -94,7 +94,8 @@ pub trait Sensor {
 }
 
 /// The modelled sensor of [`simulate`]: the plant's true output with optional noise and
-/// quantisation, at every plant sample or at a slower rate, and a latency.
+/// quantisation, at every plant sample or at a slower rate, and a latency. Made by
+/// [`ModelSensor::builder`] (or [`ModelSensor::ideal`]).
 #[derive(Debug, Clone, Default)]
 pub struct ModelSensor {
     noise: Option<GaussianNoise>,
@@ -103,46 +104,76 @@ pub struct ModelSensor {
     rate_hz: Option<f64>,
 }
 
-impl ModelSensor {
-    /// A perfect sensor: the plant's output, at every sample, without delay.
-    pub fn ideal() -> Self {
-        Self::default()
-    }
+/// The settings of a [`ModelSensor`]: plain setters, checked by [`ModelSensorBuilder::build`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ModelSensorBuilder {
+    noise: Option<(f64, u64)>,
+    quantization: Option<f64>,
+    latency: usize,
+    rate_hz: Option<f64>,
+}
 
-    /// Adds Gaussian noise of standard deviation `sigma` (plant units), seeded.
-    ///
-    /// # Errors
-    /// As [`GaussianNoise::new`].
-    pub fn with_noise(mut self, sigma: f64, seed: u64) -> Result<Self> {
-        self.noise = Some(GaussianNoise::new(sigma, seed)?);
-        Ok(self)
+impl ModelSensorBuilder {
+    /// Gaussian noise of standard deviation `sigma` (plant units), seeded.
+    pub fn noise(mut self, sigma: f64, seed: u64) -> Self {
+        self.noise = Some((sigma, seed));
+        self
     }
 
     /// Quantises the measurement to multiples of `step` (plant units), e.g. one camera pixel.
-    ///
-    /// # Errors
-    /// As [`Quantizer::new`].
-    pub fn with_quantization(mut self, step: f64) -> Result<Self> {
-        self.quantizer = Some(Quantizer::new(step)?);
-        Ok(self)
+    pub fn quantization(mut self, step: f64) -> Self {
+        self.quantization = Some(step);
+        self
     }
 
     /// The reading reaches the controller `measurements` measurements late (plant samples
     /// when the sensor reads every sample; frames at a camera's rate).
-    pub fn with_latency(mut self, measurements: usize) -> Self {
+    pub fn latency(mut self, measurements: usize) -> Self {
         self.latency = measurements;
         self
     }
 
     /// The sensor (and so the controller) runs at `rate_hz` instead of every plant sample,
     /// e.g. 60 for the paper's camera; the last command is held in between.
+    pub fn rate_hz(mut self, rate_hz: f64) -> Self {
+        self.rate_hz = Some(rate_hz);
+        self
+    }
+
+    /// Checks the settings.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] unless `rate_hz > 0`.
-    pub fn with_rate_hz(mut self, rate_hz: f64) -> Result<Self> {
-        check("rate_hz", rate_hz, "a rate > 0", |r| r > 0.0)?;
-        self.rate_hz = Some(rate_hz);
-        Ok(self)
+    /// As [`GaussianNoise::new`] and [`Quantizer::new`]; [`Error::InvalidParameter`] naming
+    /// `rate_hz` unless finite and > 0.
+    pub fn build(self) -> Result<ModelSensor> {
+        let rate_hz = match self.rate_hz {
+            Some(r) => Some(check("rate_hz", r, "a rate > 0", |r| r > 0.0)?),
+            None => None,
+        };
+        Ok(ModelSensor {
+            noise: match self.noise {
+                Some((sigma, seed)) => Some(GaussianNoise::new(sigma, seed)?),
+                None => None,
+            },
+            quantizer: match self.quantization {
+                Some(step) => Some(Quantizer::new(step)?),
+                None => None,
+            },
+            latency: self.latency,
+            rate_hz,
+        })
+    }
+}
+
+impl ModelSensor {
+    /// A perfect sensor: the plant's output, at every sample, without delay.
+    pub fn ideal() -> Self {
+        Self::default()
+    }
+
+    /// The settings of a sensor, from a perfect one.
+    pub fn builder() -> ModelSensorBuilder {
+        ModelSensorBuilder::default()
     }
 }
 
@@ -185,7 +216,7 @@ impl<S: Sensor + ?Sized> Sensor for &mut S {
     }
 }
 
-/// Settings of the loop ([`simulate`], [`run`]).
+/// Settings of the loop ([`simulate`], [`run`]), made by [`LoopConfig::builder`].
 #[derive(Debug, Clone)]
 pub struct LoopConfig {
     ts_s: f64,
@@ -195,52 +226,77 @@ pub struct LoopConfig {
     divergence: f64,
 }
 
-impl LoopConfig {
-    /// Plant sample period `ts_s`, the paper's ±3 V limit, α = 1000, an ideal sensor.
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] unless `ts_s > 0`.
-    pub fn new(ts_s: f64) -> Result<Self> {
-        check("ts_s", ts_s, "a sample period > 0", |t| t > 0.0)?;
-        Ok(Self {
-            ts_s,
-            limit: Limit::default(),
-            alpha: PAPER_ALPHA,
-            sensor: ModelSensor::ideal(),
-            divergence: 1e6,
-        })
-    }
+/// The settings of a [`LoopConfig`]: plain setters, checked by [`LoopConfigBuilder::build`].
+#[derive(Debug, Clone)]
+pub struct LoopConfigBuilder {
+    config: LoopConfig,
+}
 
-    /// The drive limit (use [`Limit::none`] for the paper's runs "without saturation").
-    pub fn with_limit(mut self, limit: Limit) -> Self {
-        self.limit = limit;
+impl LoopConfigBuilder {
+    /// The drive limit (default the paper's ±3 V; [`Limit::none`] for its runs "without
+    /// saturation").
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.config.limit = limit;
         self
     }
 
-    /// The output scaling α used to report `e = r − α·y` (default 1000).
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] unless `alpha > 0`.
-    pub fn with_alpha(mut self, alpha: f64) -> Result<Self> {
-        self.alpha = check("alpha", alpha, "a scaling > 0", |a| a > 0.0)?;
-        Ok(self)
+    /// The output scaling α used to report `e = r − α·y` (default [`PAPER_ALPHA`]).
+    pub fn alpha(mut self, alpha: f64) -> Self {
+        self.config.alpha = alpha;
+        self
     }
 
     /// The modelled sensor [`simulate`] measures with (a fresh copy each run, so noise
-    /// streams restart); [`run`] takes its sensor as an argument instead.
-    pub fn with_sensor(mut self, sensor: ModelSensor) -> Self {
-        self.sensor = sensor;
+    /// streams restart); [`run`] takes its sensor as an argument instead. Default ideal.
+    pub fn sensor(mut self, sensor: ModelSensor) -> Self {
+        self.config.sensor = sensor;
         self
     }
 
     /// `|α·y|` above which the loop is declared diverged (default 1e6, i.e. a kilometre
     /// for a plant in metres: far beyond any strip, far below overflow).
+    pub fn divergence_limit(mut self, limit: f64) -> Self {
+        self.config.divergence = limit;
+        self
+    }
+
+    /// Checks the settings.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] unless `limit > 0`.
-    pub fn with_divergence_limit(mut self, limit: f64) -> Result<Self> {
-        self.divergence = check("divergence_limit", limit, "a magnitude > 0", |l| l > 0.0)?;
-        Ok(self)
+    /// [`Error::InvalidParameter`] naming `ts_s`, `alpha` or `divergence_limit` unless
+    /// finite and > 0.
+    pub fn build(self) -> Result<LoopConfig> {
+        let c = self.config;
+        check("ts_s", c.ts_s, "a sample period > 0", |t| t > 0.0)?;
+        check("alpha", c.alpha, "a scaling > 0", |a| a > 0.0)?;
+        check("divergence_limit", c.divergence, "a magnitude > 0", |l| {
+            l > 0.0
+        })?;
+        Ok(c)
+    }
+}
+
+impl LoopConfig {
+    /// The settings of a loop at plant sample period `ts_s`: the paper's ±3 V limit,
+    /// α = 1000, an ideal sensor.
+    pub fn builder(ts_s: f64) -> LoopConfigBuilder {
+        LoopConfigBuilder {
+            config: Self {
+                ts_s,
+                limit: Limit::default(),
+                alpha: PAPER_ALPHA,
+                sensor: ModelSensor::ideal(),
+                divergence: 1e6,
+            },
+        }
+    }
+
+    /// Every default at `ts_s` ([`LoopConfig::builder`]).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless `ts_s > 0`.
+    pub fn new(ts_s: f64) -> Result<Self> {
+        Self::builder(ts_s).build()
     }
 
     /// The plant sample period in seconds.
@@ -261,6 +317,13 @@ impl LoopConfig {
     /// The modelled sensor of [`simulate`].
     pub fn sensor(&self) -> &ModelSensor {
         &self.sensor
+    }
+
+    /// These settings, to change some and build again.
+    pub fn to_builder(&self) -> LoopConfigBuilder {
+        LoopConfigBuilder {
+            config: self.clone(),
+        }
     }
 }
 
@@ -296,7 +359,7 @@ pub struct Trace {
     pub missed: usize,
 }
 
-/// Runs the closed loop from rest with `config`'s modelled sensor ([`LoopConfig::with_sensor`],
+/// Runs the closed loop from rest with `config`'s modelled sensor ([`LoopConfigBuilder::sensor`],
 /// a fresh copy) over the reference `r`, one value per plant sample.
 ///
 /// # Errors
@@ -465,9 +528,16 @@ mod tests {
         let ts = 1e-3;
         let mut plant = model::paper_model(ts).unwrap().simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
-        let config = LoopConfig::new(ts)
-            .unwrap()
-            .with_sensor(ModelSensor::ideal().with_rate_hz(60.0).unwrap().with_latency(17));
+        let config = LoopConfig::builder(ts)
+            .sensor(
+                ModelSensor::builder()
+                    .rate_hz(60.0)
+                    .latency(17)
+                    .build()
+                    .unwrap(),
+            )
+            .build()
+            .unwrap();
         let trace = simulate(&mut plant, &mut pid, &vec![1.0; 1000], &config).unwrap();
         let changes = trace
             .u
@@ -488,7 +558,10 @@ mod tests {
             .limit(Limit::none())
             .build()
             .unwrap();
-        let config = LoopConfig::new(ts).unwrap().with_limit(Limit::none());
+        let config = LoopConfig::builder(ts)
+            .limit(Limit::none())
+            .build()
+            .unwrap();
         assert!(matches!(
             simulate(&mut plant, &mut pid, &vec![1.0; 200_000], &config),
             Err(Error::Diverged { .. })
@@ -503,9 +576,16 @@ mod tests {
         assert!(simulate(&mut plant, &mut pid, &[], &config).is_err());
         assert!(simulate(&mut plant, &mut pid, &[1.0, f64::NAN], &config).is_err());
         assert!(LoopConfig::new(0.0).is_err());
-        assert!(LoopConfig::new(1e-3).unwrap().with_alpha(f64::NAN).is_err());
-        assert!(ModelSensor::ideal().with_rate_hz(-60.0).is_err());
-        assert!(ModelSensor::ideal().with_noise(-1.0, 1).is_err());
+        assert!(LoopConfig::builder(1e-3).alpha(f64::NAN).build().is_err());
+        assert!(
+            LoopConfig::builder(1e-3)
+                .divergence_limit(0.0)
+                .build()
+                .is_err()
+        );
+        assert!(ModelSensor::builder().rate_hz(-60.0).build().is_err());
+        assert!(ModelSensor::builder().noise(-1.0, 1).build().is_err());
+        assert!(ModelSensor::builder().quantization(0.0).build().is_err());
     }
 
     #[test]
@@ -513,12 +593,12 @@ mod tests {
         let ts = 1e-3;
         let mut plant = model::paper_model(ts).unwrap().simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
-        let sensor = ModelSensor::ideal()
-            .with_noise(2e-5, 3)
-            .unwrap()
-            .with_quantization(9e-5)
+        let sensor = ModelSensor::builder()
+            .noise(2e-5, 3)
+            .quantization(9e-5)
+            .build()
             .unwrap();
-        let config = LoopConfig::new(ts).unwrap().with_sensor(sensor);
+        let config = LoopConfig::builder(ts).sensor(sensor).build().unwrap();
         let trace = simulate(&mut plant, &mut pid, &vec![1.0; 3000], &config).unwrap();
         // The loop still holds the setpoint on average within the quantum (0.09 mm).
         let tail: f64 = trace.e[2000..].iter().sum::<f64>() / 1000.0;

@@ -26,7 +26,7 @@
 //! let mut pid = Pid::paper(0.5, 20.0, 0.0, 1e-3)?;
 //! let r = vec![5.0; 20_000];
 //! let trace = simulate(&mut plant, &mut pid, &r, &LoopConfig::new(1e-3)?)?;
-//! let hold = metrics::hold_time(&trace, metrics::DEFAULT_BAND, metrics::DEFAULT_DWELL_S);
+//! let hold = metrics::hold_time(&trace, metrics::Band::PAPER, metrics::DEFAULT_DWELL_S);
 //! // The voltage climbs as (r/K)(1 + t/τr) until it saturates, and the tip lets go.
 //! let t = hold.hold_time_s.unwrap();
 //! assert!(t > 11.0 && t < 14.0);

@@ -4,15 +4,116 @@
 //! # Hold time
 //! The paper: "The output value remains at a constant value up to 12.3 s" before the voltage
 //! saturates. Made precise: the output (scaled, `α·y`) has *settled* once it has been inside a
-//! band around the reference — default ±2 % of `|r|` ([`DEFAULT_BAND`]) — continuously for at
+//! band around the reference — default ±2 % of `|r|` ([`Band::PAPER`]) — continuously for at
 //! least [`DEFAULT_DWELL_S`] = 1 s; the *hold time* is the instant, after settling, at which it
 //! first leaves the band. Reported beside it: the instant the command first reaches the limit.
 //! Times are from the start of the run, as the paper's figures read.
 
+use crate::Result;
 use crate::closed_loop::Trace;
+use crate::error::check;
 
-/// Default half-width of the hold band, as a fraction of `|r|`: ±2 %.
-pub const DEFAULT_BAND: f64 = 0.02;
+/// The hold band: how far from the reference the output (`α·y`, mm) may be and still count
+/// as held. The one band type of every API — the metrics here, the bound
+/// ([`crate::bound::HoldProblemBuilder::band`]), the MPC ([`crate::mpc::MpcBuilder::band`])
+/// and the CLI's `--band` — given either relative to the reference or in millimetres; its unit
+/// is named where it is made and where it is read ([`Band::half_width_mm`]).
+///
+/// ```
+/// use ipmc_control::metrics::Band;
+/// assert_eq!(Band::default(), Band::PAPER); // ±2 % of |r|
+/// assert!((Band::percent(2.0)?.half_width_mm(5.0) - 0.1).abs() < 1e-15);
+/// assert!((Band::mm(0.1)?.half_width_mm(-7.0) - 0.1).abs() < 1e-15);
+/// assert!(Band::percent(-1.0).is_err() && Band::mm(f64::NAN).is_err());
+/// # Ok::<(), ipmc_control::Error>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Band(Width);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Width {
+    /// A fraction of |r|.
+    OfReference(f64),
+    /// Millimetres.
+    Mm(f64),
+}
+
+impl Band {
+    /// The paper's band, ±2 % of |r|.
+    pub const PAPER: Self = Self(Width::OfReference(0.02));
+
+    /// ±`percent` % of |r|.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] naming `band_percent` unless finite and > 0.
+    pub fn percent(percent: f64) -> Result<Self> {
+        check("band_percent", percent, "a finite value > 0 (%)", |v| {
+            v > 0.0
+        })?;
+        Ok(Self(Width::OfReference(percent / 100.0)))
+    }
+
+    /// ±`fraction`·|r|.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] naming `band_fraction` unless finite and > 0.
+    pub fn fraction(fraction: f64) -> Result<Self> {
+        check("band_fraction", fraction, "a finite value > 0", |v| v > 0.0)?;
+        Ok(Self(Width::OfReference(fraction)))
+    }
+
+    /// ±`half_width_mm` whatever the reference.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] naming `band_mm` unless finite and > 0.
+    pub fn mm(half_width_mm: f64) -> Result<Self> {
+        check("band_mm", half_width_mm, "a finite value > 0 (mm)", |v| {
+            v > 0.0
+        })?;
+        Ok(Self(Width::Mm(half_width_mm)))
+    }
+
+    /// The half-width in mm around the reference `r_mm`.
+    #[inline]
+    pub fn half_width_mm(&self, r_mm: f64) -> f64 {
+        match self.0 {
+            Width::OfReference(f) => f * r_mm.abs(),
+            Width::Mm(mm) => mm,
+        }
+    }
+
+    /// The half-width in mm, for a band given in mm (`None` for one relative to |r|).
+    pub fn absolute_mm(&self) -> Option<f64> {
+        match self.0 {
+            Width::OfReference(_) => None,
+            Width::Mm(mm) => Some(mm),
+        }
+    }
+
+    /// The half-width as a fraction of |r|, for a band given relative to the reference.
+    pub fn fraction_of_reference(&self) -> Option<f64> {
+        match self.0 {
+            Width::OfReference(f) => Some(f),
+            Width::Mm(_) => None,
+        }
+    }
+}
+
+impl Default for Band {
+    /// [`Band::PAPER`].
+    fn default() -> Self {
+        Self::PAPER
+    }
+}
+
+impl std::fmt::Display for Band {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Width::OfReference(x) => write!(f, "±{} %", ipmc_plant::Num(100.0 * x)),
+            Width::Mm(mm) => write!(f, "±{} mm", ipmc_plant::Num(mm)),
+        }
+    }
+}
 
 /// Default time the output must stay in the band to count as settled, in seconds.
 pub const DEFAULT_DWELL_S: f64 = 1.0;
@@ -36,23 +137,22 @@ pub struct HoldTime {
 }
 
 /// The hold as the hold-time bound ([`crate::bound`]) counts it: the last instant the output is
-/// within `±band_mm` of the reference on every sample from the settling allowance `settle_s`
+/// within the `band` of the reference on every sample from the settling allowance `settle_s`
 /// on (0 if it is out at that instant; the run's end if it never leaves). Use it to set a
 /// controller beside the bound; [`hold_time`] is the paper-style measure.
-pub fn held_in_band_s(trace: &Trace, band_mm: f64, settle_s: f64) -> f64 {
+pub fn held_in_band_s(trace: &Trace, band: Band, settle_s: f64) -> f64 {
     let k_s = (settle_s / trace.ts_s - 1e-9).ceil().max(0.0) as usize;
-    match (k_s..trace.e.len()).find(|&k| trace.e[k].abs() > band_mm) {
+    match (k_s..trace.e.len()).find(|&k| trace.e[k].abs() > band.half_width_mm(trace.r[k])) {
         Some(k) if k > k_s => (k - 1) as f64 * trace.ts_s,
         Some(_) => 0.0,
         None => trace.e.len().saturating_sub(1) as f64 * trace.ts_s,
     }
 }
 
-/// The hold time of `trace` for a band of `band`·|r| (fraction) and a settling dwell of
-/// `dwell_s` seconds.
-pub fn hold_time(trace: &Trace, band: f64, dwell_s: f64) -> HoldTime {
+/// The hold time of `trace` within `band` and a settling dwell of `dwell_s` seconds.
+pub fn hold_time(trace: &Trace, band: Band, dwell_s: f64) -> HoldTime {
     let dwell = (dwell_s / trace.ts_s).ceil().max(1.0) as usize;
-    let inside = |i: usize| trace.e[i].abs() <= band * trace.r[i].abs();
+    let inside = |i: usize| trace.e[i].abs() <= band.half_width_mm(trace.r[i]);
     let mut run = 0;
     let mut settled_at = None;
     let mut left_at = None;
@@ -97,7 +197,7 @@ pub struct Summary {
     pub mse: f64,
     /// Largest excursion of `α·y` beyond the final reference, in % of `|r|` (0 if none).
     pub overshoot_percent: f64,
-    /// The last instant `|e|` was outside the band (±[`DEFAULT_BAND`]·|r|); `None` if it
+    /// The last instant `|e|` was outside the band ([`Band::PAPER`]); `None` if it
     /// never settled before the end.
     pub settling_time_s: Option<f64>,
     /// Integral of u² dt (V²·s): the drive's effort.
@@ -128,7 +228,7 @@ pub fn summarize(trace: &Trace) -> Summary {
         .e
         .iter()
         .zip(&trace.r)
-        .rposition(|(e, r)| e.abs() > DEFAULT_BAND * r.abs());
+        .rposition(|(e, r)| e.abs() > Band::PAPER.half_width_mm(*r));
     let settling_time_s = match outside {
         Some(i) if i + 1 == trace.e.len() => None,
         Some(i) => Some((i + 1) as f64 * ts),
@@ -164,11 +264,14 @@ mod tests {
             ..Trace::default()
         };
         // In the band on samples 2..=4, out at 5: held until 4 × 0.5 s.
-        approx::assert_abs_diff_eq!(held_in_band_s(&trace, 0.1, 1.0), 2.0);
+        approx::assert_abs_diff_eq!(held_in_band_s(&trace, Band::mm(0.1).unwrap(), 1.0), 2.0);
         // Out at the settling instant itself: no hold.
-        assert_eq!(held_in_band_s(&trace, 0.1, 0.5).to_bits(), 0.0f64.to_bits());
+        assert_eq!(
+            held_in_band_s(&trace, Band::mm(0.1).unwrap(), 0.5).to_bits(),
+            0.0f64.to_bits()
+        );
         // Never out after settling: the run's end.
-        approx::assert_abs_diff_eq!(held_in_band_s(&trace, 1.0, 0.5), 3.0);
+        approx::assert_abs_diff_eq!(held_in_band_s(&trace, Band::mm(1.0).unwrap(), 0.5), 3.0);
     }
     use approx::assert_relative_eq;
 
@@ -194,7 +297,7 @@ mod tests {
         e.extend(vec![0.05; 30]);
         e.extend(vec![0.5; 10]);
         let u: Vec<f64> = (0..50).map(|i| i as f64 * 0.07).collect();
-        let h = hold_time(&trace(e, u, 3.0), DEFAULT_BAND, DEFAULT_DWELL_S);
+        let h = hold_time(&trace(e, u, 3.0), Band::PAPER, DEFAULT_DWELL_S);
         assert_relative_eq!(h.settled_at_s.unwrap(), 1.0);
         assert_relative_eq!(h.hold_time_s.unwrap(), 4.0);
         assert!(!h.held_to_end);
@@ -204,11 +307,11 @@ mod tests {
 
     #[test]
     fn never_settling_and_holding_to_the_end() {
-        let h = hold_time(&trace(vec![1.0; 50], vec![0.0; 50], 3.0), 0.02, 1.0);
+        let h = hold_time(&trace(vec![1.0; 50], vec![0.0; 50], 3.0), Band::PAPER, 1.0);
         assert_eq!(h.settled_at_s, None);
         assert_eq!(h.hold_time_s, None);
         assert!(!h.held_to_end);
-        let h = hold_time(&trace(vec![0.0; 50], vec![0.0; 50], 3.0), 0.02, 1.0);
+        let h = hold_time(&trace(vec![0.0; 50], vec![0.0; 50], 3.0), Band::PAPER, 1.0);
         assert!(h.held_to_end);
         assert_eq!(h.hold_time_s, None);
         assert_eq!(h.saturation_time_s, None);

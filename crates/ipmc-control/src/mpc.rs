@@ -26,11 +26,11 @@
 //!
 //! ```
 //! use ipmc_control::Controller;
-//! use ipmc_control::mpc::Mpc;
+//! use ipmc_control::{metrics::Band, mpc::Mpc};
 //! use ipmc_plant::IpmcModel;
 //!
 //! let plant = IpmcModel::default().discretize(1.0 / 60.0)?;
-//! let mut mpc = Mpc::builder(plant).band_mm(0.1).build()?;
+//! let mut mpc = Mpc::builder(plant).band(Band::mm(0.1)?).build()?;
 //! let u = mpc.update(5.0, 0.0); // r = 5 mm, the tip at rest
 //! assert!(u.abs() <= 3.0);
 //! # Ok::<(), ipmc_control::Error>(())
@@ -40,8 +40,10 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use ipmc_plant::{PAPER_ALPHA, StateSpace, TransferFunction};
+use ipmc_plant::{Limit, PAPER_ALPHA, StateSpace, TransferFunction};
 
+use crate::bound::symmetric_limit_v;
+use crate::metrics::Band;
 use crate::realization::DeltaRealization;
 
 use crate::controller::Controller;
@@ -54,10 +56,9 @@ pub struct MpcBuilder {
     plant: TransferFunction,
     horizon_s: f64,
     blocks: usize,
-    band_mm: Option<f64>,
-    band_percent: Option<(f64, f64)>,
+    band: Band,
     settle_s: f64,
-    limit_v: f64,
+    limit: Limit,
     alpha: f64,
     latency_samples: usize,
     slack_weight: f64,
@@ -88,19 +89,10 @@ impl MpcBuilder {
         self
     }
 
-    /// Band half-width δ (mm). Default ±2 % of the first reference seen.
-    pub fn band_mm(mut self, band_mm: f64) -> Self {
-        self.band_mm = Some(band_mm);
-        self.band_percent = None;
-        self
-    }
-
-    /// Band half-width as `percent` % of the setpoint `r_mm` (replaces
-    /// [`MpcBuilder::band_mm`]); checked in [`MpcBuilder::build`]: a percentage that is not
-    /// finite and > 0, or a zero setpoint, is an error, never a substitute band.
-    pub fn band_percent(mut self, percent: f64, r_mm: f64) -> Self {
-        self.band_percent = Some((percent, r_mm));
-        self.band_mm = None;
+    /// The hold band; its half-width δ (mm) is taken at the first reference seen. Default
+    /// [`Band::PAPER`], ±2 % of that reference.
+    pub fn band(mut self, band: Band) -> Self {
+        self.band = band;
         self
     }
 
@@ -111,9 +103,9 @@ impl MpcBuilder {
         self
     }
 
-    /// Drive limit L (V). Default 3 V.
-    pub fn limit_v(mut self, limit_v: f64) -> Self {
-        self.limit_v = limit_v;
+    /// The drive limit, symmetric and finite: |u| ≤ L. Default the paper's ±3 V.
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.limit = limit;
         self
     }
 
@@ -148,11 +140,11 @@ impl MpcBuilder {
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming `horizon_s` (finite, > 0, at least one sample per
-    /// block), `blocks` (≥ 1), `band_mm` (> 0), `settle_s` (≥ 0), `limit_v` (> 0), `alpha`
+    /// block), `blocks` (≥ 1), `settle_s` (≥ 0), `limit` (finite, symmetric), `alpha`
     /// (≠ 0), `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), or `plant`
     /// (not strictly proper);
     /// [`Error::Solver`] if the QP cannot be set up.
-    pub fn build(mut self) -> Result<Mpc> {
+    pub fn build(self) -> Result<Mpc> {
         let ts = self.plant.ts_s();
         check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
             v > 0.0
@@ -164,24 +156,10 @@ impl MpcBuilder {
             "at least 1 and at most the horizon's samples",
             |b| b >= 1.0 && b as usize <= n_steps,
         )?;
-        if let Some((percent, r_mm)) = self.band_percent {
-            check("band_percent", percent, "a finite value > 0 (%)", |v| {
-                v > 0.0
-            })?;
-            check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
-                v != 0.0
-            })?;
-            self.band_mm = Some(percent / 100.0 * r_mm.abs());
-        }
-        if let Some(b) = self.band_mm {
-            check("band_mm", b, "a finite value > 0 (mm)", |v| v > 0.0)?;
-        }
         check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
             v >= 0.0
         })?;
-        check("limit_v", self.limit_v, "a finite value > 0 (V)", |v| {
-            v > 0.0
-        })?;
+        symmetric_limit_v(self.limit)?;
         check("alpha", self.alpha, "a finite, non-zero scale", |v| {
             v != 0.0
         })?;
@@ -277,10 +255,9 @@ impl Mpc {
             plant,
             horizon_s: 4.0,
             blocks: 20,
-            band_mm: None,
-            band_percent: None,
+            band: Band::PAPER,
             settle_s: 0.5,
-            limit_v: 3.0,
+            limit: Limit::default(),
             alpha: PAPER_ALPHA,
             latency_samples: 0,
             slack_weight: 1e4,
@@ -422,8 +399,8 @@ impl Mpc {
         let a_mat = CscMatrix::new(rows, nv, col, rv, nz);
         let mut rhs = vec![0.0; rows];
         for k in 0..m {
-            rhs[2 * k] = config.limit_v;
-            rhs[2 * k + 1] = config.limit_v;
+            rhs[2 * k] = config.limit.max_v();
+            rhs[2 * k + 1] = config.limit.max_v();
         }
         for pi in 0..np {
             rhs[2 * m + 2 * pi] = FREE_BOUND_MM;
@@ -449,7 +426,7 @@ impl Mpc {
                 reason: format!("MPC setup: {e}"),
             })?;
         let latency = config.latency_samples;
-        let band_mm = config.band_mm;
+        let band_mm = config.band.absolute_mm();
         let ts_s = config.plant.ts_s();
         Ok(Self {
             config,
@@ -494,7 +471,10 @@ impl Controller for Mpc {
     /// `r` in mm, `y` in plant units (the loop's α·y is the tip in mm).
     fn update(&mut self, r: f64, y: f64) -> f64 {
         let ts = self.ts_s;
-        let delta = *self.band_mm.get_or_insert(0.02 * r.abs().max(1e-9));
+        let band = self.config.band;
+        let delta = *self
+            .band_mm
+            .get_or_insert_with(|| band.half_width_mm(r).max(band.half_width_mm(1e-9)));
         // Output disturbance: measurement minus the model output it corresponds to.
         let y_model_now = self.model_output_mm();
         self.y_history[self.head] = y_model_now;
@@ -540,7 +520,7 @@ impl Controller for Mpc {
             let relax = if t_b + 1e-9 >= self.config.settle_s {
                 0.0
             } else {
-                self.config.limit_v
+                self.config.limit.max_v()
             };
             self.rhs[peak_row + 2 * k] = relax;
             self.rhs[peak_row + 2 * k + 1] = relax;
@@ -561,9 +541,8 @@ impl Controller for Mpc {
             Ok(()) => {
                 self.solver.solve();
                 match self.solver.solution.status {
-                    SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                        self.solver.solution.x[0].clamp(-self.config.limit_v, self.config.limit_v)
-                    }
+                    SolverStatus::Solved | SolverStatus::AlmostSolved => self.solver.solution.x[0]
+                        .clamp(-self.config.limit.max_v(), self.config.limit.max_v()),
                     _ => {
                         self.failures += 1;
                         self.last_u
@@ -588,7 +567,7 @@ impl Controller for Mpc {
         self.head = 0;
         self.step = 0;
         self.last_u = 0.0;
-        self.band_mm = self.config.band_mm;
+        self.band_mm = self.config.band.absolute_mm();
     }
 }
 
@@ -607,8 +586,10 @@ mod tests {
         assert!(bad(Mpc::builder(plant()).horizon_s(0.0)));
         assert!(bad(Mpc::builder(plant()).horizon_s(-1.0)));
         assert!(bad(Mpc::builder(plant()).blocks(0)));
-        assert!(bad(Mpc::builder(plant()).band_mm(0.0)));
-        assert!(bad(Mpc::builder(plant()).limit_v(f64::NAN)));
+        assert!(bad(Mpc::builder(plant()).limit(Limit::none())));
+        assert!(bad(
+            Mpc::builder(plant()).limit(Limit::new(0.0, 3.0).unwrap())
+        ));
         assert!(bad(Mpc::builder(plant()).settle_s(-0.1)));
         assert!(matches!(
             Mpc::builder(plant()).horizon_s(0.0).build(),
@@ -619,29 +600,26 @@ mod tests {
         ));
     }
 
-    /// A band given in percent is checked, never replaced: the CLI's `--band -1` or NaN used
-    /// to become a 1e-6 mm band.
+    /// A band given in percent is checked where it is made, never replaced: the CLI's
+    /// `--band -1` or NaN used to become a 1e-6 mm band.
     #[test]
     fn a_band_in_percent_is_checked() {
         for bad in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
-                Mpc::builder(plant()).band_percent(bad, 5.0).build(),
+                Band::percent(bad),
                 Err(Error::InvalidParameter {
                     name: "band_percent",
                     ..
                 })
             ));
         }
-        assert!(matches!(
-            Mpc::builder(plant()).band_percent(2.0, 0.0).build(),
-            Err(Error::InvalidParameter { name: "r_mm", .. })
-        ));
-        assert!(
-            Mpc::builder(plant())
-                .band_percent(2.0, -5.0)
-                .build()
-                .is_ok()
-        );
+        // Relative to the first reference seen, whatever its sign.
+        let mut mpc = Mpc::builder(plant())
+            .band(Band::percent(2.0).unwrap())
+            .build()
+            .unwrap();
+        mpc.update(-5.0, 0.0);
+        assert_eq!(mpc.band_mm, Some(0.1));
     }
 
     #[test]

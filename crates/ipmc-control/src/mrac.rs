@@ -118,7 +118,7 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{PAPER_ALPHA, Limit, TransferFunction};
+use ipmc_plant::{Limit, PAPER_ALPHA, TransferFunction};
 
 use crate::controller::Controller;
 use crate::error::check;
@@ -301,7 +301,10 @@ impl MracBuilder {
                 |t| (lo..=hi).contains(&t),
             )?;
         }
+        let reference_model =
+            TransferFunction::new(vec![model.km, 0.0], vec![1.0, model.a1, model.a2], ts_s)?;
         Ok(Mrac {
+            reference_model,
             ts_s,
             gammas: self.gammas,
             alpha,
@@ -498,6 +501,7 @@ pub struct Mrac {
     limit: Limit,
     freeze_when_saturated: bool,
     model: ModelFilter,
+    reference_model: TransferFunction,
     rho: f64,
     state: State,
 }
@@ -591,17 +595,8 @@ impl Mrac {
     }
 
     /// The reference model `M(z) = km z/(z² + am1 z + am2)` (unit DC gain) at `ts_s`.
-    ///
-    /// # Errors
-    /// None in practice (the coefficients were validated when building); [`Error::Plant`]
-    /// if the transfer function cannot be formed.
-    pub fn reference_model(&self) -> Result<TransferFunction> {
-        let m = &self.model;
-        Ok(TransferFunction::new(
-            vec![m.km, 0.0],
-            vec![1.0, m.a1, m.a2],
-            self.ts_s,
-        )?)
+    pub fn reference_model(&self) -> &TransferFunction {
+        &self.reference_model
     }
 
     /// The reference model's output `y_ref[n]` at the last update (scaled units).
@@ -837,7 +832,7 @@ mod tests {
     #[test]
     fn nominal_theta_is_the_model_matching_solution() {
         let c = Mrac::builder(TS_S).build().unwrap();
-        let m = c.reference_model().unwrap();
+        let m = c.reference_model().clone();
         let (km, am1, am2) = (m.num()[0], m.den()[1], m.den()[2]);
         let b1 = PAPER_ALPHA * model::PAPER_EQ2_NUM[0];
         let want = [
@@ -867,7 +862,7 @@ mod tests {
     #[test]
     fn reference_model_has_unit_gain_and_settles_in_0_29_s() {
         let c = Mrac::builder(TS_S).build().unwrap();
-        let m = c.reference_model().unwrap();
+        let m = c.reference_model().clone();
         assert_relative_eq!(m.dc_gain().unwrap(), 1.0, epsilon = 1e-12);
         let step = m.step_response(2000);
         assert!(
@@ -884,7 +879,7 @@ mod tests {
                 .build()
                 .unwrap()
                 .reference_model()
-                .unwrap();
+                .clone();
             assert_relative_eq!(m.dc_gain().unwrap(), 1.0, epsilon = 1e-9);
         }
         let near = |zeta| {
@@ -893,7 +888,7 @@ mod tests {
                 .build()
                 .unwrap()
                 .reference_model()
-                .unwrap()
+                .clone()
         };
         let (lo, hi) = (near(1.0 - 1e-9), near(1.0 + 1e-9));
         for (a, b) in lo.den().iter().zip(hi.den()) {

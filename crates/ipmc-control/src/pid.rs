@@ -23,7 +23,7 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{PAPER_ALPHA, Limit, TransferFunction};
+use ipmc_plant::{Limit, PAPER_ALPHA, TransferFunction};
 
 use crate::Result;
 use crate::controller::Controller;

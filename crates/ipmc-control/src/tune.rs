@@ -11,7 +11,7 @@ use ipmc_plant::TransferFunction;
 
 use crate::closed_loop::{LoopConfig, simulate};
 use crate::controller::Controller;
-use crate::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use crate::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use crate::pid::Pid;
 use crate::taguchi::{Factor, SignalToNoise, TaguchiResult, TaguchiSearch};
 use crate::{Error, Result};
@@ -56,15 +56,14 @@ pub struct PidTuning {
 /// The default search ranges of the paper's PID gains (V per mm, per mm·s, per mm/s):
 /// `kp ∈ [1e-3, 10]` and `ki ∈ [1e-2, 1e3]` on log scales (a gain's order of magnitude is
 /// what is unknown), `kd ∈ [0, 0.05]` linear (zero must be reachable).
-///
-/// # Errors
-/// Never for these constants; the signature follows [`Factor::new`].
-pub fn default_pid_factors() -> Result<Vec<Factor>> {
-    Ok(vec![
-        Factor::log("kp", 1e-3, 10.0)?,
-        Factor::log("ki", 1e-2, 1e3)?,
-        Factor::linear("kd", 0.0, 0.05)?,
-    ])
+pub fn default_pid_factors() -> Vec<Factor> {
+    // Valid constants (the unit test builds them), so the checks cannot fail.
+    let valid = "valid constant range";
+    vec![
+        Factor::log("kp", 1e-3, 10.0).expect(valid),
+        Factor::log("ki", 1e-2, 1e3).expect(valid),
+        Factor::linear("kd", 0.0, 0.05).expect(valid),
+    ]
 }
 
 /// Scores one closed-loop run; `None` when the gains do not stabilise the loop without the
@@ -81,7 +80,7 @@ fn score(
     Some(match cost {
         Cost::Mse => summarize(&trace).mse,
         Cost::Hold => {
-            let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+            let h = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S);
             match (h.hold_time_s, h.held_to_end) {
                 (Some(t), _) => t,
                 (None, true) => r.len() as f64 * config.ts_s(),
@@ -151,12 +150,10 @@ pub struct MracTuning {
 
 /// The default search ranges of the MRAC's adaptation gains: each `γ ∈ [1e-5, 1e-1]` on a log
 /// scale (the MIT rule overshoots the strip's 5 mm step from about 1e-2, see [`crate::mrac`]).
-///
-/// # Errors
-/// Never for these constants; the signature follows [`Factor::new`].
-pub fn default_mrac_factors() -> Result<Vec<Factor>> {
+pub fn default_mrac_factors() -> Vec<Factor> {
+    // Valid constants (the unit test builds them), so the check cannot fail.
     (1..=4)
-        .map(|i| Factor::log(format!("gamma{i}"), 1e-5, 1e-1))
+        .map(|i| Factor::log(format!("gamma{i}"), 1e-5, 1e-1).expect("valid constant range"))
         .collect()
 }
 
@@ -223,7 +220,7 @@ mod tests {
             &plant,
             &r,
             &config,
-            &default_pid_factors().unwrap(),
+            &default_pid_factors(),
             Cost::Mse,
             &search,
         )
@@ -244,7 +241,7 @@ mod tests {
             &plant,
             &r,
             &config,
-            &default_pid_factors().unwrap(),
+            &default_pid_factors(),
             Cost::Hold,
             &search,
         )
@@ -255,7 +252,7 @@ mod tests {
                 &plant,
                 &r,
                 &config,
-                &default_pid_factors().unwrap()[..2],
+                &default_pid_factors()[..2],
                 Cost::Mse,
                 &search
             )
@@ -270,7 +267,7 @@ mod tests {
         let r = vec![5.0; 20_000];
         let config = LoopConfig::new(ts).unwrap();
         let search = TaguchiSearch::new().with_iterations(3).unwrap();
-        let factors = default_mrac_factors().unwrap();
+        let factors = default_mrac_factors();
         let t = tune_mrac(
             &plant,
             &r,

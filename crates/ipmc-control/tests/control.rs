@@ -2,7 +2,7 @@
 //! guarantee as a property.
 
 use ipmc_control::closed_loop::{LoopConfig, simulate};
-use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::Pid;
 use ipmc_plant::{IpmcModel, Limit, model};
@@ -21,12 +21,15 @@ fn eq2_holds_with_a_falling_voltage() {
         .build()
         .unwrap();
     let r = vec![5.0; 100_000];
-    let config = LoopConfig::new(TS).unwrap().with_limit(Limit::none());
+    let config = LoopConfig::builder(TS)
+        .limit(Limit::none())
+        .build()
+        .unwrap();
     let trace = simulate(&mut sim, &mut pid, &r, &config).unwrap();
     let (u10, u99) = (trace.u[10_000], trace.u[99_000]);
     assert!(u99 < u10, "{u10} -> {u99}");
     assert!(u10 < 1.0 && u99 > 0.5);
-    let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let h = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S);
     assert!(h.held_to_end);
 }
 
@@ -44,7 +47,7 @@ fn relaxing_strip_is_held_until_the_drive_saturates() {
     let mut sim = plant.fixed_simulator::<2>().unwrap();
     let mut pid = Pid::paper(0.0032, 11.14, 0.00625, TS).unwrap();
     let trace = simulate(&mut sim, &mut pid, &r, &config).unwrap();
-    let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let h = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S);
     let (hold, sat) = (h.hold_time_s.unwrap(), h.saturation_time_s.unwrap());
     // The paper's 12.3 s, within the calibration's reach; saturation comes first.
     assert!((hold - 12.2).abs() < 0.5, "hold {hold}");
@@ -54,7 +57,7 @@ fn relaxing_strip_is_held_until_the_drive_saturates() {
     let mut sim = plant.fixed_simulator::<2>().unwrap();
     let mut mrac = Mrac::builder(TS).gammas([1e-5; 4]).build().unwrap();
     let trace = simulate(&mut sim, &mut mrac, &r, &config).unwrap();
-    let mrac_hold = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S)
+    let mrac_hold = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S)
         .hold_time_s
         .unwrap();
     assert!(
@@ -72,7 +75,10 @@ fn relaxing_strip_is_held_until_the_drive_saturates() {
         &mut sim,
         &mut pid,
         &vec![5.0; 100_000],
-        &LoopConfig::new(TS).unwrap().with_limit(Limit::none()),
+        &LoopConfig::builder(TS)
+            .limit(Limit::none())
+            .build()
+            .unwrap(),
     )
     .unwrap();
     let peak = summarize(&free).peak_voltage_v;
@@ -94,7 +100,7 @@ proptest! {
         let mut sim = plant.fixed_simulator::<2>().unwrap();
         let sat = Limit::symmetric(limit).unwrap();
         let mut pid = Pid::builder(TS).gains(kp, ki, kd).limit(sat).build().unwrap();
-        let config = LoopConfig::new(TS).unwrap().with_limit(sat);
+        let config = LoopConfig::builder(TS).limit(sat).build().unwrap();
         let r = vec![level; 2000];
         // A diverging loop is an error, not a limit violation; otherwise check every sample.
         if let Ok(trace) = simulate(&mut sim, &mut pid, &r, &config) {
@@ -134,13 +140,11 @@ fn hold_bound_matches_highs() {
     assert!(cases.len() >= 6);
     for case in cases {
         let f = |k: &str| case[k].as_f64().unwrap();
-        let problem = HoldProblem::new(plant.clone(), f("r_mm"))
-            .unwrap()
-            .with_band_mm(f("delta_mm"))
-            .unwrap()
-            .with_settle_s(f("settle_s"))
-            .unwrap()
-            .with_limit_v(f("limit_v"))
+        let problem = HoldProblem::builder(plant.clone(), f("r_mm"))
+            .band(Band::mm(f("delta_mm")).unwrap())
+            .settle_s(f("settle_s"))
+            .limit(Limit::symmetric(f("limit_v")).unwrap())
+            .build()
             .unwrap();
         let b = hold_bound(&problem).unwrap();
         let name = case["name"].as_str().unwrap();
@@ -178,9 +182,9 @@ fn hold_bound_beats_exact_tracking_and_grows_with_the_band() {
     use ipmc_control::bound::{HoldProblem, hold_bound};
     let plant = IpmcModel::default().discretize(0.01).unwrap();
     let at = |band: f64| {
-        let p = HoldProblem::new(plant.clone(), 5.0)
-            .unwrap()
-            .with_band_mm(band)
+        let p = HoldProblem::builder(plant.clone(), 5.0)
+            .band(Band::mm(band).unwrap())
+            .build()
             .unwrap();
         hold_bound(&p).unwrap().bound_s.unwrap()
     };
@@ -203,15 +207,18 @@ fn mpc_reaches_the_hold_bound() {
         .discretize(ts)
         .unwrap();
     let bound = hold_bound(
-        &HoldProblem::new(plant.clone(), 5.0)
-            .unwrap()
-            .with_band_mm(0.1)
+        &HoldProblem::builder(plant.clone(), 5.0)
+            .band(Band::mm(0.1).unwrap())
+            .build()
             .unwrap(),
     )
     .unwrap()
     .bound_s
     .unwrap();
-    let mut mpc = Mpc::builder(plant.clone()).band_mm(0.1).build().unwrap();
+    let mut mpc = Mpc::builder(plant.clone())
+        .band(Band::mm(0.1).unwrap())
+        .build()
+        .unwrap();
     let r = vec![5.0; (16.0 / ts) as usize];
     let trace = simulate(
         &mut plant.simulator(),
@@ -250,13 +257,11 @@ fn hold_bound_closed_form_threshold_of_a_non_relaxing_strip() {
     let (k_mm_per_v, limit, delta) = (6.0, 3.0, 0.1);
     let edge = k_mm_per_v * limit + delta; // 18.1 mm
     let run = |r: f64| {
-        let p = HoldProblem::new(plant.clone(), r)
-            .unwrap()
-            .with_band_mm(delta)
-            .unwrap()
-            .with_settle_s(2.0)
-            .unwrap()
-            .with_max_horizon_s(30.0)
+        let p = HoldProblem::builder(plant.clone(), r)
+            .band(Band::mm(delta).unwrap())
+            .settle_s(2.0)
+            .max_horizon_s(30.0)
+            .build()
             .unwrap();
         hold_bound(&p).unwrap()
     };

@@ -5,10 +5,10 @@
 
 use ipmc_control::bound::{HoldBound, HoldProblem, hold_bound};
 use ipmc_control::closed_loop::{LoopConfig, simulate};
-use ipmc_control::metrics::held_in_band_s;
+use ipmc_control::metrics::{Band, held_in_band_s};
 use ipmc_control::mpc::Mpc;
 use ipmc_control::pid::Pid;
-use ipmc_plant::{DiscreteSystem, IpmcModel, TransferFunction};
+use ipmc_plant::{DiscreteSystem, IpmcModel, Limit, TransferFunction};
 use proptest::prelude::*;
 
 /// Band excursion (mm) a re-simulated witness may show: the simulator's rounding is ~1e-11 of
@@ -20,9 +20,9 @@ fn relaxing(ts: f64) -> TransferFunction {
 }
 
 fn problem(plant: &TransferFunction, r: f64, delta: f64) -> HoldProblem {
-    HoldProblem::new(plant.clone(), r)
-        .unwrap()
-        .with_band_mm(delta)
+    HoldProblem::builder(plant.clone(), r)
+        .band(Band::mm(delta).unwrap())
+        .build()
         .unwrap()
 }
 
@@ -108,13 +108,11 @@ fn hold_bound_matches_highs_at_every_sample_period() {
         let (ts, r, delta) = (f("ts_s"), f("r_mm"), f("delta_mm"));
         let name = format!("{} at {ts} s", case["name"].as_str().unwrap());
         let plant = model.discretize(ts).unwrap();
-        let p = HoldProblem::new(plant.clone(), r)
-            .unwrap()
-            .with_band_mm(delta)
-            .unwrap()
-            .with_settle_s(f("settle_s"))
-            .unwrap()
-            .with_limit_v(f("limit_v"))
+        let p = HoldProblem::builder(plant.clone(), r)
+            .band(Band::mm(delta).unwrap())
+            .settle_s(f("settle_s"))
+            .limit(Limit::symmetric(f("limit_v")).unwrap())
+            .build()
             .unwrap();
         let b = hold_bound(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
         let first = case["first_constrained_sample"].as_u64().unwrap() as usize;
@@ -208,7 +206,7 @@ fn hold_of(
         &LoopConfig::new(ts).unwrap(),
     )
     .unwrap();
-    held_in_band_s(&trace, delta, 0.5)
+    held_in_band_s(&trace, Band::mm(delta).unwrap(), 0.5)
 }
 
 /// No controller of the project holds longer than the bound: the paper's PID (at 1 ms, where
@@ -241,7 +239,10 @@ fn no_controller_beats_the_bound() {
                 "ts {ts}, r {r}, ±{percent} %: PID {pid_hold} > bound {t}"
             );
             if with_mpc {
-                let mut mpc = Mpc::builder(plant.clone()).band_mm(delta).build().unwrap();
+                let mut mpc = Mpc::builder(plant.clone())
+                    .band(Band::mm(delta).unwrap())
+                    .build()
+                    .unwrap();
                 let mpc_hold = hold_of(&plant, &mut mpc, r, delta, t + 3.0);
                 assert!(
                     mpc_hold <= t + 1e-9,
@@ -263,7 +264,10 @@ fn the_mpc_does_not_beat_the_bound_at_a_small_setpoint() {
         .unwrap()
         .bound_s
         .unwrap();
-    let mut mpc = Mpc::builder(plant.clone()).band_mm(delta).build().unwrap();
+    let mut mpc = Mpc::builder(plant.clone())
+        .band(Band::mm(delta).unwrap())
+        .build()
+        .unwrap();
     let hold = hold_of(&plant, &mut mpc, 1.0, delta, t + 3.0);
     assert!(hold <= t + 1e-9, "MPC {hold} > bound {t}");
 }
@@ -292,7 +296,7 @@ fn the_mpc_at_one_kilohertz_solves_every_qp_and_holds() {
     let plant = relaxing(ts);
     let mut mpc = Mpc::builder(plant.clone())
         .horizon_s(1.0)
-        .band_mm(0.1)
+        .band(Band::mm(0.1).unwrap())
         .build()
         .unwrap();
     let hold = hold_of(&plant, &mut mpc, 5.0, 0.1, 2.0);

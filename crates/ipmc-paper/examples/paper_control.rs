@@ -19,7 +19,7 @@
 //! "to extend the period during which the IPMC actuator can be effectively controlled").
 
 use ipmc_control::closed_loop::{LoopConfig, Trace, simulate};
-use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::Pid;
 use ipmc_control::taguchi::TaguchiSearch;
@@ -40,7 +40,7 @@ fn tuned_pid(plant: &TransferFunction) -> Res<(f64, f64, f64)> {
         plant,
         &r,
         &config,
-        &default_pid_factors()?,
+        &default_pid_factors(),
         Cost::Hold,
         &search,
     )?
@@ -64,7 +64,7 @@ fn run(
         &mut sim,
         &mut pid,
         &r,
-        &LoopConfig::new(TS_S)?.with_limit(limit),
+        &LoopConfig::builder(TS_S).limit(limit).build()?,
     )?)
 }
 
@@ -97,7 +97,7 @@ fn draw(name: &str, title: &str, trace: &Trace) -> Res<()> {
 fn hold_of(plant: &TransferFunction) -> Res<(f64, (f64, f64, f64))> {
     let gains = tuned_pid(plant)?;
     let trace = run(plant, gains, 20.0, Limit::default())?;
-    let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let h = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S);
     // Never settled counts as no hold; held to the end as the whole run.
     let hold = match (h.hold_time_s, h.held_to_end) {
         (Some(t), _) => t,
@@ -135,7 +135,7 @@ fn main() -> Res<()> {
         at(99.999)
     );
     let limited = run(&paper, g, 20.0, Limit::default())?;
-    let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let h = hold_time(&limited, Band::PAPER, DEFAULT_DWELL_S);
     println!(
         "  with ±3 V, 20 s: held to the end: {}, saturated: {}",
         h.held_to_end,
@@ -182,7 +182,7 @@ fn main() -> Res<()> {
         "Fig. 9: PID step, 20 s, ±3 V (relaxing strip)",
         &limited,
     )?;
-    let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let h = hold_time(&limited, Band::PAPER, DEFAULT_DWELL_S);
     println!(
         "  with ±3 V: the command first reaches the limit at {} s",
         h.saturation_time_s
@@ -198,7 +198,7 @@ fn main() -> Res<()> {
         &r,
         &config,
         &Mrac::builder(TS_S),
-        &default_mrac_factors()?,
+        &default_mrac_factors(),
         Cost::Hold,
         &search,
     )?;
@@ -210,7 +210,7 @@ fn main() -> Res<()> {
         "Fig. 14: MRAC step, 20 s, ±3 V (relaxing strip)",
         &trace,
     )?;
-    let mrac_hold = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S)
+    let mrac_hold = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S)
         .hold_time_s
         .unwrap_or(f64::NAN);
     let mut mrac = Mrac::builder(TS_S)
@@ -219,7 +219,7 @@ fn main() -> Res<()> {
         .build()?;
     let mut sim = plant.simulator();
     let free_r = vec![R_MM; (100.0 / TS_S) as usize];
-    let unlimited = LoopConfig::new(TS_S)?.with_limit(Limit::none());
+    let unlimited = LoopConfig::builder(TS_S).limit(Limit::none()).build()?;
     let mrac_free = simulate(&mut sim, &mut mrac, &free_r, &unlimited)?;
     draw(
         "fig13_mrac_step_100s_nolimit",
@@ -266,7 +266,7 @@ fn main() -> Res<()> {
             &mut sim,
             &mut pid,
             &r,
-            &LoopConfig::new(TS_S)?.with_limit(limit),
+            &LoopConfig::builder(TS_S).limit(limit).build()?,
         )?;
         draw(name, &format!("PID, {label}, relaxing strip"), &trace)?;
         let s = summarize(&trace);

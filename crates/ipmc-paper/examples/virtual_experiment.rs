@@ -11,7 +11,7 @@
 //! runs this with Taguchi-tuned gains and draws it (Figs. 15–18).
 
 use ipmc_control::closed_loop::{Sensor, run};
-use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time};
+use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time};
 use ipmc_control::pid::Pid;
 use ipmc_paper::experiment::{CameraSensor, ExperimentConfig};
 use ipmc_plant::IpmcModel;
@@ -38,8 +38,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (label, sensor) in sensors {
         let mut pid = Pid::builder(ts).gains(kp, ki, kd).build()?;
         let t0 = std::time::Instant::now();
-        let trace = run(&mut config.plant()?, &mut pid, sensor, &r, &config.loop_config()?)?;
-        let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+        let trace = run(
+            &mut config.plant()?,
+            &mut pid,
+            sensor,
+            &r,
+            &config.loop_config()?,
+        )?;
+        let h = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S);
         println!(
             "{label:<40} hold {:>6} s, saturation at {:>6} s; {} frames, {} missed ({:.2} s)",
             h.hold_time_s.map_or("—".into(), |t| format!("{t:.2}")),

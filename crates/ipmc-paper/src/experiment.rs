@@ -33,7 +33,7 @@ use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Sensor, SensorError, Tr
 use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{DiscreteSystem, Filter, IpmcModel, PAPER_ALPHA, Limit};
+use ipmc_plant::{DiscreteSystem, Filter, IpmcModel, Limit, PAPER_ALPHA};
 use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene, SequenceSpec, simulate_sequence};
@@ -123,7 +123,9 @@ impl ExperimentConfig {
     /// Bad settings.
     pub fn loop_config(&self) -> Result<LoopConfig> {
         self.check()?;
-        Ok(LoopConfig::new(self.plant_ts_s)?.with_limit(self.limit))
+        Ok(LoopConfig::builder(self.plant_ts_s)
+            .limit(self.limit)
+            .build()?)
     }
 
     /// A constant reference of `r_mm` for `duration_s`, one value per plant sample.
@@ -136,9 +138,10 @@ impl ExperimentConfig {
     /// # Errors
     /// A frame rate that is not > 0.
     pub fn model_camera(&self) -> Result<ModelSensor> {
-        Ok(ModelSensor::ideal()
-            .with_rate_hz(self.fps)?
-            .with_latency(self.delay_frames))
+        Ok(ModelSensor::builder()
+            .rate_hz(self.fps)
+            .latency(self.delay_frames)
+            .build()?)
     }
 
     /// What the laser ([`ExperimentConfig::laser`]) read over a run, per plant sample (mm; NaN

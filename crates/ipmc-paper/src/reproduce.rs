@@ -20,7 +20,7 @@ use std::time::Instant;
 
 use ipmc_control::bound::{HoldProblem, hold_bound};
 use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Trace, run as run_loop, simulate};
-use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, held_in_band_s, hold_time, summarize};
+use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, held_in_band_s, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::Pid;
 use ipmc_control::taguchi::TaguchiSearch;
@@ -277,7 +277,7 @@ fn measured_mm(trace: &Trace) -> Vec<f64> {
 }
 
 fn hold_s(trace: &Trace, run_s: f64) -> f64 {
-    let h = hold_time(trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let h = hold_time(trace, Band::PAPER, DEFAULT_DWELL_S);
     match (h.hold_time_s, h.held_to_end) {
         (Some(t), _) => t,
         (None, true) => run_s,
@@ -302,7 +302,7 @@ fn pid_run(
         &mut sim,
         &mut pid,
         &r,
-        &LoopConfig::new(TS_S)?.with_limit(limit),
+        &LoopConfig::builder(TS_S).limit(limit).build()?,
     )?)
 }
 
@@ -352,7 +352,7 @@ fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<(f64, f64, f
         plant,
         &r,
         &LoopConfig::new(TS_S)?,
-        &default_pid_factors()?,
+        &default_pid_factors(),
         Cost::Hold,
         &search,
     )?
@@ -591,7 +591,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &r20,
         &LoopConfig::new(TS_S)?,
         &Mrac::builder(TS_S),
-        &default_mrac_factors()?,
+        &default_mrac_factors(),
         Cost::Hold,
         &mrac_search,
     )?;
@@ -618,7 +618,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &mut plant.simulator(),
         &mut mrac_free,
         &r_long,
-        &LoopConfig::new(TS_S)?.with_limit(Limit::none()),
+        &LoopConfig::builder(TS_S).limit(Limit::none()).build()?,
     )?;
     h.mrac_unlimited_peak_v = summarize(&fig13).peak_voltage_v;
     out.trace(
@@ -776,10 +776,11 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let ts_c = 1.0 / fps;
     let plant_c = relaxing.discretize(ts_c)?;
     let rc = vec![R_MM; (20.0 * fps) as usize];
-    let sensor = ModelSensor::ideal()
-        .with_latency(config.delay_frames)
-        .with_noise(0.05 * mm_per_px / 1e3, 7)?;
-    let loop_c = LoopConfig::new(ts_c)?.with_sensor(sensor);
+    let sensor = ModelSensor::builder()
+        .latency(config.delay_frames)
+        .noise(0.05 * mm_per_px / 1e3, 7)
+        .build()?;
+    let loop_c = LoopConfig::builder(ts_c).sensor(sensor).build()?;
     let search = TaguchiSearch::new().with_iterations(iterations)?;
     let gc = tune_pid(
         &plant_c,
@@ -845,7 +846,13 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let mut pid = Pid::builder(ts_c).gains(gc.0, gc.1, gc.2).build()?;
     camera.rezero();
     let square = Signal::square(0.1, R_MM)?.sample(config.plant_ts_s, exp_s)?;
-    let fig18 = run_loop(&mut config.plant()?, &mut pid, &mut camera, &square, &loop_x)?;
+    let fig18 = run_loop(
+        &mut config.plant()?,
+        &mut pid,
+        &mut camera,
+        &square,
+        &loop_x,
+    )?;
     let fig18_frames = camera.counts();
     let s18 = summarize(&fig18);
     out.trace(
@@ -997,14 +1004,17 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         figure: Some("fig04_camera_identification".into()),
     });
 
-    // 5. The report.
     // 5. Beyond the paper: the longest any controller can hold, and an MPC that gets there.
     progress(5, STEPS.len(), STEPS[4]);
-    let band_mm = DEFAULT_BAND * R_MM;
-    let bound_c = hold_bound(&HoldProblem::new(plant_c.clone(), R_MM)?.with_band_mm(band_mm)?)?;
+    let band = Band::PAPER;
+    let bound_c = hold_bound(
+        &HoldProblem::builder(plant_c.clone(), R_MM)
+            .band(band)
+            .build()?,
+    )?;
     h.bound_s = bound_c.bound_s.unwrap_or(0.0);
     let mut mpc = ipmc_control::mpc::Mpc::builder(plant_c.clone())
-        .band_mm(band_mm)
+        .band(band)
         .build()?;
     let r_mpc = vec![R_MM; ((h.bound_s + 3.0) * fps) as usize];
     let mpc_model = simulate(
@@ -1013,18 +1023,24 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &r_mpc,
         &LoopConfig::new(ts_c)?,
     )?;
-    h.mpc_hold_s = held_in_band_s(&mpc_model, band_mm, 0.5);
+    h.mpc_hold_s = held_in_band_s(&mpc_model, band, 0.5);
     // With the camera: one frame late, and aiming 20 % inside the band (the tracker's noise
     // and the delay would otherwise step out of it at the edge).
     let mut mpc_cam = ipmc_control::mpc::Mpc::builder(plant_c.clone())
-        .band_mm(band_mm)
+        .band(band)
         .latency_samples(config.delay_frames)
         .margin(0.2)
         .build()?;
     camera.rezero();
     let mpc_run_s = r_mpc.len() as f64 / fps;
     let r_mpc_exp = config.reference_mm(R_MM, mpc_run_s);
-    let mpc_run = run_loop(&mut config.plant()?, &mut mpc_cam, &mut camera, &r_mpc_exp, &loop_x)?;
+    let mpc_run = run_loop(
+        &mut config.plant()?,
+        &mut mpc_cam,
+        &mut camera,
+        &r_mpc_exp,
+        &loop_x,
+    )?;
     // With the camera the loop acts at frame instants, one frame late: measured like the
     // paper's holds (settled ≥ 1 s, first exit), as the PID's row above.
     h.camera_mpc_hold_s = hold_s(&mpc_run, mpc_run_s);
@@ -1067,7 +1083,11 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     for pct in [1.0, 2.0, 5.0] {
         let mut t = Vec::new();
         for &r in &setpoints {
-            let b = hold_bound(&HoldProblem::new(plant_c.clone(), r)?.with_band_percent(pct)?)?;
+            let b = hold_bound(
+                &HoldProblem::builder(plant_c.clone(), r)
+                    .band(Band::percent(pct)?)
+                    .build()?,
+            )?;
             t.push(b.bound_s.unwrap_or(f64::NAN));
         }
         fig = fig.series(Series::new(

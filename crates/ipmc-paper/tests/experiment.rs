@@ -56,8 +56,14 @@ fn camera_in_the_loop_matches_the_frame_rate_model() {
     let mut pid = Pid::paper(0.013, 3.53, 0.0, 1e-3).expect("pid");
     let mut plant = config.plant().expect("plant");
     let r = config.reference_mm(2.0, 2.0);
-    let laser = run(&mut plant, &mut pid, &mut LaserFeedback::new(&config), &r, &loop_x)
-        .expect("laser");
+    let laser = run(
+        &mut plant,
+        &mut pid,
+        &mut LaserFeedback::new(&config),
+        &r,
+        &loop_x,
+    )
+    .expect("laser");
     let (tip, spot) = (laser.y[1999] * 1e3, config.laser_mm(&laser)[1999]);
     assert!((spot / tip - 0.64).abs() < 0.03, "{spot} / {tip}");
     assert!((laser.measured[1999] * 1e3 - spot).abs() < 1e-9);

@@ -49,10 +49,10 @@
 mod c2d;
 mod error;
 pub mod geometry;
+mod limit;
 pub mod model;
 mod num;
 pub mod poly;
-mod limit;
 pub mod sensors;
 pub mod signals;
 mod sim;
@@ -62,10 +62,10 @@ mod tf;
 
 pub use c2d::{ContinuousTf, Discretization};
 pub use error::{Error, Result};
+pub use limit::{Limit, PAPER_LIMIT_V};
 pub use model::{IpmcModel, PAPER_ALPHA};
 pub use num::Num;
 pub use poly::Complex64;
-pub use limit::{Limit, PAPER_LIMIT_V};
 pub use sim::{DiscreteSystem, Filter, FixedFilter};
 pub use ss::{StateSpace, StateSpaceSimulator};
 pub use tf::{FeedbackSign, TransferFunction};
