@@ -30,7 +30,7 @@ use ipmc_ident::oe::{OeOptions, output_error};
 use ipmc_ident::{ModelSpec, metrics};
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{IpmcModel, Limit, TransferFunction, model};
+use ipmc_plant::{IpmcModel, Limit, Num, TransferFunction, model};
 use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
 use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
@@ -153,22 +153,17 @@ pub struct Report {
     pub seconds: f64,
 }
 
-/// The steps [`run`] reports progress on, in order.
+/// The steps [`run`] reports progress on, in order: those of the plan, then the report.
 pub const STEPS: [&str; 6] = [
-    "identification",
-    "control simulations",
-    "camera measurement",
-    "virtual experiment",
-    "hold-time bound and MPC",
-    "report",
+    PLAN[0].0, PLAN[1].0, PLAN[2].0, PLAN[3].0, PLAN[4].0, "report",
 ];
 
 /// Plant sample period of every simulation (s): 1 ms (the paper gives none).
 const TS_S: f64 = 1e-3;
 /// The setpoint (mm): 5 mm (the paper gives none).
 const R_MM: f64 = 5.0;
-/// τr of the quick run, which does not calibrate: near the 4.651 s the full run's
-/// [`calibrate_tau_r`] finds.
+/// τr of the quick run, which does not calibrate: near what the full run's
+/// [`calibrate_tau_r`] finds (see REPORT.md).
 const CALIBRATED_TAU_R_S: f64 = 4.64;
 
 struct Out {
@@ -314,8 +309,8 @@ pub const TARGET_PID_HOLD_S: f64 = 12.3;
 /// [`TARGET_PID_HOLD_S`] under ±3 V: two rounds of tuning at τr, then bisecting τr on
 /// [0.5, 20] s (22 steps) with those gains fixed. `ipmc reproduce` and
 /// `examples/paper_control` both use it, so that they report the same τr and hold (the
-/// `--quick` reproduction skips it and uses a fixed 4.64 s, near the 4.651 s it gives, with 3
-/// tuning rounds instead of 8).
+/// `--quick` reproduction skips it and uses a fixed τr near what it gives, with 3 tuning rounds
+/// instead of 8).
 ///
 /// # Errors
 /// The errors of tuning and simulating.
@@ -375,6 +370,47 @@ fn strip(tau_r_s: f64) -> Result<IpmcModel> {
     Ok(IpmcModel::builder().tau_r_s(tau_r_s).build()?)
 }
 
+/// What the steps share: where they write, how long they run, and what earlier steps found.
+struct Context {
+    out: Out,
+    quick: bool,
+    headline: Headline,
+    /// The relaxing strip the control step calibrates (τr), used from then on.
+    strip: Option<IpmcModel>,
+    /// The MRAC's adaptation gains the control step tunes.
+    mrac_gammas: [f64; 4],
+    /// The virtual experiment's rig, camera and 60 fps plant, for the bound and the MPC.
+    experiment: Option<Rig>,
+    /// One line per assumption, written by the step that makes it.
+    assumptions: Vec<String>,
+}
+
+/// The virtual experiment's parts that the last step reuses.
+struct Rig {
+    config: ExperimentConfig,
+    camera: CameraSensor,
+    plant_c: TransferFunction,
+}
+
+impl Context {
+    /// Taguchi rounds of the PID tuning.
+    fn iterations(&self) -> usize {
+        if self.quick { 3 } else { 8 }
+    }
+}
+
+/// One step of the reproduction: its rows of the table, in the paper's order.
+type Step = fn(&mut Context) -> Result<Vec<Row>>;
+
+/// The steps, in order, with the names [`STEPS`] reports.
+const PLAN: [(&str, Step); 5] = [
+    ("identification", identification),
+    ("control simulations", control_simulations),
+    ("camera measurement", camera_measurement),
+    ("virtual experiment", virtual_experiment),
+    ("hold-time bound and MPC", bound_and_mpc),
+];
+
 /// Runs the reproduction (see the module docs), calling `progress(step, of, name)` before
 /// each of the [`STEPS`].
 ///
@@ -389,25 +425,60 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
             message: e.to_string(),
         })?;
     }
-    let mut out = Out {
-        dir: options.out_dir.clone(),
-        files: Vec::new(),
+    let mut cx = Context {
+        out: Out {
+            dir: options.out_dir.clone(),
+            files: Vec::new(),
+        },
+        quick: options.quick,
+        headline: Headline::default(),
+        strip: None,
+        mrac_gammas: [0.0; 4],
+        experiment: None,
+        assumptions: Vec::new(),
     };
-    let quick = options.quick;
-    let mut h = Headline::default();
     let mut rows = Vec::new();
+    for (k, (name, step)) in PLAN.iter().enumerate() {
+        progress(k + 1, STEPS.len(), name);
+        rows.extend(step(&mut cx)?);
+    }
+    progress(STEPS.len(), STEPS.len(), STEPS[STEPS.len() - 1]);
+    let seconds = started.elapsed().as_secs_f64();
+    let report_path = options.out_dir.join("REPORT.md");
+    write_file(
+        &report_path,
+        &report_markdown(&rows, &cx.assumptions, cx.quick, seconds),
+    )?;
+    cx.out.files.push(report_path.clone());
+    Ok(Report {
+        rows,
+        headline: cx.headline,
+        files: cx.out.files,
+        report_path,
+        seconds,
+    })
+}
 
-    // 1. Identification (§3): sweep + step on a resonant, partly relaxing strip measured with
-    // camera-like noise and pixels; 4th order by eq. (1), then 2nd order.
-    progress(1, STEPS.len(), STEPS[0]);
+/// §3: a sweep + step on a resonant, partly relaxing strip measured with camera-like noise
+/// and pixels; 4th order by eq. (1), then 2nd order (Fig. 4).
+fn identification(cx: &mut Context) -> Result<Vec<Row>> {
+    let quick = cx.quick;
+    let mut rows = Vec::new();
+    let (beta, resonance_hz, noise_mm, quantum_mm) = (1.0 / 3.0, 8.0, 0.02, 0.09);
     let truth = IpmcModel::builder()
         .gain(9.0)
         .tau1_s(0.114)
-        .beta(1.0 / 3.0)
+        .beta(beta)
         .tau_r_s(4.0)
-        .resonance(8.0, 0.15)
+        .resonance(resonance_hz, 0.15)
         .build()?
         .discretize(TS_S)?;
+    cx.assumptions.push(format!(
+        "Identification (§3): a resonant, partly relaxing strip ({} Hz, β = {beta:.3}) measured with {} mm noise and {} mm pixels; from the camera, the calibrated strip filmed at the camera's rate.",
+        Num(resonance_hz),
+        Num(noise_mm),
+        Num(quantum_mm)
+    ));
     let ident_s = if quick { 10.0 } else { 20.0 };
     let excitation = Signal::concat(vec![
         (
@@ -417,8 +488,8 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         (Signal::constant(0.5)?, 0.5 * ident_s),
     ])?;
     let measure = |u: &[f64], seed: u64| -> Result<Vec<f64>> {
-        let mut noise = GaussianNoise::new(0.02, seed)?;
-        let q = Quantizer::new(0.09)?;
+        let mut noise = GaussianNoise::new(noise_mm, seed)?;
+        let q = Quantizer::new(quantum_mm)?;
         Ok(truth
             .forced_response(u)?
             .iter()
@@ -436,9 +507,9 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let square = Signal::square(0.1, 0.5)?.sample(TS_S, 20.0)?;
     let y_val = measure(&square, 100)?;
     let fit2_val = metrics::fit_percent(&y_val, &second.model.forced_response(&square)?)?;
-    h.ident_fit_4th_percent = fit.fit_percent;
-    h.ident_fit_2nd_validation_percent = fit2_val;
-    out.figure(
+    cx.headline.ident_fit_4th_percent = fit.fit_percent;
+    cx.headline.ident_fit_2nd_validation_percent = fit2_val;
+    cx.out.figure(
         "fig04_identification",
         &Figure::new(
             "Identification: sweep + step, measured vs models",
@@ -452,7 +523,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         )
         .panel(Panel::new("drive (V)").series(Series::new("u", t.clone(), u.clone()))),
     )?;
-    out.csv(
+    cx.out.csv(
         "fig04_identification",
         &[
             ("t_s", &t),
@@ -474,9 +545,16 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         figure: Some("fig04_identification".into()),
     });
 
+    Ok(rows)
+}
+
+/// The simulated control results (Figs. 6–14): eq. (2) as printed, then the relaxing strip
+/// calibrated so the tuned PID holds as long as the paper's.
+fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
+    let quick = cx.quick;
+    let mut rows = Vec::new();
     // 2. Control simulations (Figs. 6–14).
-    progress(2, STEPS.len(), STEPS[1]);
-    let iterations = if quick { 3 } else { 8 };
+    let iterations = cx.iterations();
     let paper = model::paper_model(TS_S)?;
     let g_paper = tuned_pid(&paper, iterations)?;
     let step = Signal::constant(R_MM)?;
@@ -489,7 +567,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     )?;
     let u_start = free.u[(1.0 / TS_S) as usize];
     let u_end = free.u[free.u.len() - 1];
-    out.trace(
+    cx.out.trace(
         "eq2_pid_step_nolimit",
         "Eq. (2) as printed: PID step, no limit — the voltage falls",
         &free,
@@ -507,39 +585,56 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     } else {
         calibrate_tau_r(iterations)?
     };
-    h.tau_r_s = tau_r;
+    cx.headline.tau_r_s = tau_r;
     let relaxing = strip(tau_r)?;
+    cx.assumptions.push(format!(
+        "Setpoint {} mm; hold = the time the tip stays within {} after settling ≥ {} s; plant and controllers at {} ms.",
+        Num(R_MM),
+        Band::PAPER,
+        Num(DEFAULT_DWELL_S),
+        Num(TS_S * 1e3)
+    ));
+    cx.assumptions.push(format!(
+        "The simulated strip: K = {} mm/V, τ1 = {} s, β = {} with τr calibrated so the Taguchi-tuned PID holds {} s; eq. (2) as printed cannot saturate, so it is shown but not used for hold times.",
+        Num(relaxing.gain()),
+        Num(relaxing.tau1_s()),
+        Num(relaxing.beta()),
+        Num(TARGET_PID_HOLD_S)
+    ));
+    cx.assumptions.push(format!(
+        "Tuning: Taguchi L9 with iterative refinement ({iterations} rounds), the cost = the hold time of a 20 s run."
+    ));
     let plant = relaxing.discretize(TS_S)?;
     let g = tuned_pid(&plant, iterations)?;
     let long_s = if quick { 30.0 } else { 100.0 };
     let fig9 = pid_run(&plant, g, 20.0, Limit::default(), &step)?;
-    h.pid_hold_s = hold_s(&fig9, 20.0);
-    out.trace(
+    cx.headline.pid_hold_s = hold_s(&fig9, 20.0);
+    cx.out.trace(
         "fig09_pid_step_limit",
         "Fig. 9: PID step, ±3 V (relaxing strip)",
         &fig9,
         None,
     )?;
-    out.trace(
+    cx.out.trace(
         "fig06_pid_step_nolimit",
         "Fig. 6: PID step, no limit (relaxing strip)",
         &pid_run(&plant, g, long_s, Limit::none(), &step)?,
         None,
     )?;
-    out.trace(
+    cx.out.trace(
         "fig07_pid_step_1s_nolimit",
         "Fig. 7: PID step, first second, no limit",
         &pid_run(&plant, g, 1.0, Limit::none(), &step)?,
         None,
     )?;
     let sq = Signal::square(0.1, R_MM)?;
-    out.trace(
+    cx.out.trace(
         "fig08_pid_square_nolimit",
         "Fig. 8: PID, 100 mHz square, no limit",
         &pid_run(&plant, g, 20.0, Limit::none(), &sq)?,
         None,
     )?;
-    out.trace(
+    cx.out.trace(
         "fig10_pid_square_limit",
         "Fig. 10: PID, 100 mHz square, ±3 V",
         &pid_run(&plant, g, 20.0, Limit::default(), &sq)?,
@@ -554,7 +649,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     )?;
     let sine_sat =
         sine_trace.saturated.iter().filter(|&&s| s).count() as f64 / sine_trace.u.len() as f64;
-    out.trace(
+    cx.out.trace(
         "fig11_pid_sine_limit",
         "Fig. 11: PID, 1 Hz sine, ±3 V",
         &sine_trace,
@@ -564,10 +659,13 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         quantity: "PID hold, simulated (Fig. 9)".into(),
         paper: "12.3 s".into(),
         ours: format!(
-            "{:.2} s (relaxing strip K = 6 mm/V, τ1 = 0.114 s, β = 1, τr {} {tau_r:.3} s; kp {:.3}, ki {:.2}, kd {:.4})",
-            h.pid_hold_s,
+            "{:.2} s (relaxing strip K = {} mm/V, τ1 = {} s, β = {}, τr {} {tau_r:.3} s; kp {:.3}, ki {:.2}, kd {:.4})",
+            cx.headline.pid_hold_s,
+            Num(relaxing.gain()),
+            Num(relaxing.tau1_s()),
+            Num(relaxing.beta()),
             if quick {
-                "= (fixed in --quick, near the full run's calibrated 4.651 s; 3 tuning rounds, not 8)"
+                "= (fixed in --quick, which does not calibrate; fewer tuning rounds)"
             } else {
                 "calibrated to"
             },
@@ -602,8 +700,8 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &r20,
         &LoopConfig::new(TS_S)?,
     )?;
-    h.mrac_hold_s = hold_s(&fig14, 20.0);
-    out.trace(
+    cx.headline.mrac_hold_s = hold_s(&fig14, 20.0);
+    cx.out.trace(
         "fig14_mrac_step_limit",
         "Fig. 14: MRAC step, ±3 V (relaxing strip)",
         &fig14,
@@ -620,8 +718,8 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         &r_long,
         &LoopConfig::builder(TS_S).limit(Limit::none()).build()?,
     )?;
-    h.mrac_unlimited_peak_v = summarize(&fig13).peak_voltage_v;
-    out.trace(
+    cx.headline.mrac_unlimited_peak_v = summarize(&fig13).peak_voltage_v;
+    cx.out.trace(
         "fig13_mrac_step_nolimit",
         "Fig. 13: MRAC step, no limit",
         &fig13,
@@ -632,19 +730,27 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         paper: "13.8 s".into(),
         ours: format!(
             "{:.2} s on the same strip (γ {:.1e}, {:.1e}, {:.1e}, {:.1e}): both controllers track almost exactly, and a fully relaxing strip needs (r/K)(1 + t/τr) to stay put whatever computes it",
-            h.mrac_hold_s, tuned.gammas[0], tuned.gammas[1], tuned.gammas[2], tuned.gammas[3]
+            cx.headline.mrac_hold_s, tuned.gammas[0], tuned.gammas[1], tuned.gammas[2], tuned.gammas[3]
         ),
         figure: Some("fig14_mrac_step_limit".into()),
     });
     rows.push(Row {
         quantity: format!("MRAC without limit, peak voltage in {long_s:.0} s (Fig. 13)"),
         paper: "up to ~20 V in 100 s".into(),
-        ours: format!("{:.1} V", h.mrac_unlimited_peak_v),
+        ours: format!("{:.1} V", cx.headline.mrac_unlimited_peak_v),
         figure: Some("fig13_mrac_step_nolimit".into()),
     });
 
+    cx.strip = Some(relaxing);
+    cx.mrac_gammas = tuned.gammas;
+    Ok(rows)
+}
+
+/// The camera measurement: accuracy on the rendered scene, small regions vs full frame.
+fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
+    let quick = cx.quick;
+    let mut rows = Vec::new();
     // 3. The camera measurement: accuracy on the rendered scene, small regions vs full frame.
-    progress(3, STEPS.len(), STEPS[2]);
     let vision_s = if quick { 3.0 } else { 10.0 };
     let spec = SequenceSpec {
         duration_s: vision_s,
@@ -701,11 +807,12 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
             xs,
         ));
     }
-    h.small_ms_per_frame = per_mode[0].0;
-    h.full_ms_per_frame = per_mode[1].0;
-    h.time_saved_percent = 100.0 * (1.0 - h.small_ms_per_frame / h.full_ms_per_frame);
-    h.tip_rms_x_px = per_mode[0].1;
-    h.tip_rms_y_px = per_mode[0].2;
+    cx.headline.small_ms_per_frame = per_mode[0].0;
+    cx.headline.full_ms_per_frame = per_mode[1].0;
+    cx.headline.time_saved_percent =
+        100.0 * (1.0 - cx.headline.small_ms_per_frame / cx.headline.full_ms_per_frame);
+    cx.headline.tip_rms_x_px = per_mode[0].1;
+    cx.headline.tip_rms_y_px = per_mode[0].2;
     let tv: Vec<f64> = samples.iter().map(|s| s.t_s).collect();
     let ex: Vec<f64> = per_mode[0]
         .3
@@ -714,10 +821,13 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         .map(|(x, t)| x - t[0])
         .collect();
     let tx: Vec<f64> = truth_px.iter().map(|t| t[0]).collect();
-    out.figure(
+    cx.out.figure(
         "vision_accuracy",
         &Figure::new(
-            "Camera: tracked tip vs the renderer's truth (σ = 4 grey levels)",
+            &format!(
+                "Camera: tracked tip vs the renderer's truth (σ = {} grey levels)",
+                Num(spec.scene.noise_sigma)
+            ),
             "time (s)",
         )
         .panel(
@@ -731,7 +841,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
             ex.clone(),
         ))),
     )?;
-    out.csv(
+    cx.out.csv(
         "vision_accuracy",
         &[
             ("t_s", &tv),
@@ -741,14 +851,23 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         ],
     )?;
     let mm_per_px = spec.scene.mm_per_px;
+    cx.assumptions.push(format!(
+        "The camera: {}×{} at {} mm/px, the rendered scene of `ipmc_vision::synth` (σ = {} grey levels of noise, blur {} px).",
+        spec.scene.width_px,
+        spec.scene.height_px,
+        Num(mm_per_px),
+        Num(spec.scene.noise_sigma),
+        Num(spec.scene.blur_sigma_px)
+    ));
     rows.push(Row {
         quantity: "camera accuracy".into(),
         paper: "1 px (±0.09 mm)".into(),
         ours: format!(
-            "{:.3} px ({:.4} mm) RMS across the strip, {:.3} px along it, σ = 4 grey-level noise",
-            h.tip_rms_x_px,
-            h.tip_rms_x_px * mm_per_px,
-            h.tip_rms_y_px
+            "{:.3} px ({:.4} mm) RMS across the strip, {:.3} px along it, σ = {} grey-level noise",
+            cx.headline.tip_rms_x_px,
+            cx.headline.tip_rms_x_px * mm_per_px,
+            cx.headline.tip_rms_y_px,
+            Num(spec.scene.noise_sigma)
         ),
         figure: Some("vision_accuracy".into()),
     });
@@ -757,18 +876,34 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         paper: "17 % faster".into(),
         ours: format!(
             "{:.3} vs {:.3} ms per frame: {:.1}× faster, {:.0} % less time (same detector both ways)",
-            h.small_ms_per_frame,
-            h.full_ms_per_frame,
-            h.full_ms_per_frame / h.small_ms_per_frame,
-            h.time_saved_percent
+            cx.headline.small_ms_per_frame,
+            cx.headline.full_ms_per_frame,
+            cx.headline.full_ms_per_frame / cx.headline.small_ms_per_frame,
+            cx.headline.time_saved_percent
         ),
         figure: None,
     });
     drop(frames);
 
+    Ok(rows)
+}
+
+/// The virtual experiment: the tracker in the loop at 60 fps (Figs. 15–18).
+fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
+    let quick = cx.quick;
+    let mut rows = Vec::new();
     // 4. The virtual experiment: tracker in the loop at 60 fps (Figs. 15–18).
-    progress(4, STEPS.len(), STEPS[3]);
+    let relaxing = cx
+        .strip
+        .expect("the control step runs before the experiment");
+    let gammas = cx.mrac_gammas;
+    let iterations = cx.iterations();
     let config = ExperimentConfig::new(relaxing);
+    cx.assumptions.push(format!(
+        "The camera loop runs once per frame ({} fps); its measurements reach the controller {} frame(s) late.",
+        Num(config.fps),
+        config.delay_frames
+    ));
     let fps = config.fps;
     let mut camera = CameraSensor::learn(&config)?;
     // Re-tune for the camera loop: the plant seen every frame (ZOH at 1/60 s), one frame late,
@@ -778,7 +913,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let rc = vec![R_MM; (20.0 * fps) as usize];
     let sensor = ModelSensor::builder()
         .latency(config.delay_frames)
-        .noise(0.05 * mm_per_px / 1e3, 7)
+        .noise(0.05 * config.scene.mm_per_px / 1e3, 7)
         .build()?;
     let loop_c = LoopConfig::builder(ts_c).sensor(sensor).build()?;
     let search = TaguchiSearch::new().with_iterations(iterations)?;
@@ -798,8 +933,8 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     camera.rest();
     let fig16 = run_loop(&mut config.plant()?, &mut pid, &mut camera, &r_exp, &loop_x)?;
     let fig16_frames = camera.counts();
-    h.camera_pid_hold_s = hold_s(&fig16, exp_s);
-    out.trace(
+    cx.headline.camera_pid_hold_s = hold_s(&fig16, exp_s);
+    cx.out.trace(
         "fig16_camera_pid_step",
         "Fig. 16: PID step with camera feedback at 60 fps, ±3 V",
         &fig16,
@@ -810,11 +945,11 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         paper: "12.2 s".into(),
         ours: format!(
             "{:.2} s (re-tuned for the 60 fps loop, one frame late: kp {:.3}, ki {:.2}, kd {:.4}); {} of {} frames lost",
-            h.camera_pid_hold_s, gc.0, gc.1, gc.2, fig16_frames.lost, fig16_frames.frames
+            cx.headline.camera_pid_hold_s, gc.0, gc.1, gc.2, fig16_frames.lost, fig16_frames.frames
         ),
         figure: Some("fig16_camera_pid_step".into()),
     });
-    let mut mrac = Mrac::builder(TS_S).gammas(tuned.gammas).build()?;
+    let mut mrac = Mrac::builder(TS_S).gammas(gammas).build()?;
     let mut laser = LaserFeedback::new(&config);
     let fig17 = run_loop(&mut config.plant()?, &mut mrac, &mut laser, &r_exp, &loop_x)?;
     let fig17_measured = measured_mm(&fig17);
@@ -827,8 +962,8 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     {
         *e = r - m;
     }
-    h.laser_mrac_hold_s = hold_s(&laser_view, exp_s);
-    out.trace(
+    cx.headline.laser_mrac_hold_s = hold_s(&laser_view, exp_s);
+    cx.out.trace(
         "fig17_laser_mrac_step",
         "Fig. 17: MRAC step with laser feedback, ±3 V",
         &fig17,
@@ -838,8 +973,10 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         quantity: "MRAC hold with laser feedback (Fig. 17)".into(),
         paper: "13.5 s".into(),
         ours: format!(
-            "{:.2} s holding the laser spot (20 mm from the clamp) at 5 mm: the tip is then further out and needs more voltage",
-            h.laser_mrac_hold_s
+            "{:.2} s holding the laser spot ({} mm from the clamp) at {} mm: the tip is then further out and needs more voltage",
+            cx.headline.laser_mrac_hold_s,
+            Num(config.laser.beam_axial_mm()),
+            Num(R_MM)
         ),
         figure: Some("fig17_laser_mrac_step".into()),
     });
@@ -855,7 +992,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     )?;
     let fig18_frames = camera.counts();
     let s18 = summarize(&fig18);
-    out.trace(
+    cx.out.trace(
         "fig18_camera_pid_square",
         "Fig. 18: PID, 100 mHz square with camera feedback, ±3 V",
         &fig18,
@@ -873,11 +1010,18 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         figure: Some("fig18_camera_pid_square".into()),
     });
 
-    // Fig. 15: camera vs laser on a 0.5 V sinusoid (0.5 Hz; the paper gives no frequency).
+    // Fig. 15: camera vs laser on a 0.5 V sinusoid (the paper gives no frequency).
+    let fig15_hz = 0.5;
+    cx.assumptions.push(format!(
+        "The laser reads the strip {} mm from the clamp ({:.0} % of its length); Fig. 15's sinusoid is {} Hz.",
+        Num(config.laser.beam_axial_mm()),
+        100.0 * config.laser.beam_axial_mm() / config.scene.geometry.length_mm(),
+        Num(fig15_hz)
+    ));
     let film = experiment::film_open_loop(
         &config,
         &mut camera,
-        &Signal::sine(0.5, 0.5, 0.0)?,
+        &Signal::sine(fig15_hz, 0.5, 0.0)?,
         if quick { 4.0 } else { 10.0 },
     )?;
     let col = |f: fn(&experiment::FilmedFrame) -> f64| film.iter().map(f).collect::<Vec<f64>>();
@@ -893,9 +1037,9 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
             .filter(|x| x.is_finite())
             .fold(0.0f64, |m, x| m.max(x.abs()))
     };
-    h.laser_to_tip_peak_ratio = peak(&flaser) / peak(&ftip);
+    cx.headline.laser_to_tip_peak_ratio = peak(&flaser) / peak(&ftip);
     let cam_peak_err = (peak(&fcam) - peak(&ftip)).abs();
-    out.figure(
+    cx.out.figure(
         "fig15_camera_vs_laser",
         &Figure::new(
             "Fig. 15: 0.5 V sinusoid, camera and laser on the same run",
@@ -909,7 +1053,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         )
         .panel(Panel::new("drive (V)").series(Series::new("u", ft.clone(), fu.clone()))),
     )?;
-    out.csv(
+    cx.out.csv(
         "fig15_camera_vs_laser",
         &[
             ("t_s", &ft),
@@ -923,8 +1067,10 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         quantity: "camera vs laser (Fig. 15)".into(),
         paper: "the laser reads less than the tip at the peaks".into(),
         ours: format!(
-            "laser peak = {:.0} % of the tip's (it reads 20 mm from the clamp, the tip is at 25 mm); camera peak within {:.3} mm of the tip's",
-            100.0 * h.laser_to_tip_peak_ratio,
+            "laser peak = {:.0} % of the tip's (it reads {} mm from the clamp, the tip is at {} mm); camera peak within {:.3} mm of the tip's",
+            100.0 * cx.headline.laser_to_tip_peak_ratio,
+            Num(config.laser.beam_axial_mm()),
+            Num(config.scene.geometry.length_mm()),
             cam_peak_err
         ),
         figure: Some("fig15_camera_vs_laser".into()),
@@ -964,13 +1110,13 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     let val_u = Signal::square(0.1, 1.0)?.sample(ts_c, 20.0)?;
     let val_y = relaxing.discretize(ts_c)?.forced_response(&val_u)?;
     let val_y: Vec<f64> = val_y.iter().map(|y| y * ipmc_plant::PAPER_ALPHA).collect();
-    h.camera_model_fit_percent =
+    cx.headline.camera_model_fit_percent =
         metrics::fit_percent(&val_y, &from_camera.tf.forced_response(&val_u)?)?;
-    h.truth_model_fit_percent =
+    cx.headline.truth_model_fit_percent =
         metrics::fit_percent(&val_y, &from_truth.tf.forced_response(&val_u)?)?;
     let tc: Vec<f64> = rec.iter().map(|f| f.t_s).collect();
     let yc = from_camera.tf.forced_response(&u_c)?;
-    out.figure(
+    cx.out.figure(
         "fig04_camera_identification",
         &Figure::new(
             "Fig. 4: identification from the tracker (60 fps) vs from the true tip",
@@ -984,7 +1130,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         )
         .panel(Panel::new("drive (V)").series(Series::new("u", tc.clone(), u_c.clone()))),
     )?;
-    out.csv(
+    cx.out.csv(
         "fig04_camera_identification",
         &[
             ("t_s", &tc),
@@ -999,31 +1145,52 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         paper: "the model is identified from camera measurements".into(),
         ours: format!(
             "2nd-order models at 60 fps: from the tracker {:.2} %, from the true tip {:.2} % (fit on a fresh 0.1 Hz square, truth as reference)",
-            h.camera_model_fit_percent, h.truth_model_fit_percent
+            cx.headline.camera_model_fit_percent, cx.headline.truth_model_fit_percent
         ),
         figure: Some("fig04_camera_identification".into()),
     });
 
+    cx.experiment = Some(Rig {
+        config,
+        camera,
+        plant_c,
+    });
+    Ok(rows)
+}
+
+/// Beyond the paper: the longest any controller can hold, and an MPC that gets there.
+fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
+    let quick = cx.quick;
+    let Rig {
+        config,
+        mut camera,
+        plant_c,
+    } = cx
+        .experiment
+        .take()
+        .expect("the experiment step runs before the bound");
+    let fps = config.fps;
+    let ts_c = 1.0 / fps;
+    let loop_x = config.loop_config()?;
+    let mut rows = Vec::new();
     // 5. Beyond the paper: the longest any controller can hold, and an MPC that gets there.
-    progress(5, STEPS.len(), STEPS[4]);
     let band = Band::PAPER;
-    let bound_c = hold_bound(
-        &HoldProblem::builder(plant_c.clone(), R_MM)
-            .band(band)
-            .build()?,
-    )?;
-    h.bound_s = bound_c.bound_s.unwrap_or(0.0);
+    let problem = HoldProblem::builder(plant_c.clone(), R_MM)
+        .band(band)
+        .build()?;
+    let bound_c = hold_bound(&problem)?;
+    cx.headline.bound_s = bound_c.bound_s.unwrap_or(0.0);
     let mut mpc = ipmc_control::mpc::Mpc::builder(plant_c.clone())
         .band(band)
         .build()?;
-    let r_mpc = vec![R_MM; ((h.bound_s + 3.0) * fps) as usize];
+    let r_mpc = vec![R_MM; ((cx.headline.bound_s + 3.0) * fps) as usize];
     let mpc_model = simulate(
         &mut plant_c.simulator(),
         &mut mpc,
         &r_mpc,
         &LoopConfig::new(ts_c)?,
     )?;
-    h.mpc_hold_s = held_in_band_s(&mpc_model, band, 0.5);
+    cx.headline.mpc_hold_s = held_in_band_s(&mpc_model, band, problem.settle_s());
     // With the camera: one frame late, and aiming 20 % inside the band (the tracker's noise
     // and the delay would otherwise step out of it at the edge).
     let mut mpc_cam = ipmc_control::mpc::Mpc::builder(plant_c.clone())
@@ -1043,20 +1210,25 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     )?;
     // With the camera the loop acts at frame instants, one frame late: measured like the
     // paper's holds (settled ≥ 1 s, first exit), as the PID's row above.
-    h.camera_mpc_hold_s = hold_s(&mpc_run, mpc_run_s);
-    out.trace(
+    cx.headline.camera_mpc_hold_s = hold_s(&mpc_run, mpc_run_s);
+    cx.out.trace(
         "mpc_camera_step",
         "MPC step with camera feedback at 60 fps, ±3 V",
         &mpc_run,
         Some(&measured_mm(&mpc_run)),
     )?;
-    let pid_bound_style = h.camera_pid_hold_s;
+    let pid_bound_style = cx.headline.camera_pid_hold_s;
     rows.push(Row {
         quantity: "longest possible hold (the bound, beyond the paper)".into(),
         paper: "— (PID 12.3 s, MRAC 13.8 s)".into(),
         ours: format!(
-            "T* = {:.2} s for r = 5 mm ±2 %, ±3 V, output free for 0.5 s (the calibrated strip at 60 fps; {} LPs): no controller can hold longer",
-            h.bound_s, bound_c.solves
+            "T* = {:.2} s for r = {} mm {band}, ±{} V, output free for {} s (the calibrated strip at {} fps; {} LPs): no controller can hold longer",
+            cx.headline.bound_s,
+            Num(R_MM),
+            Num(problem.limit_v()),
+            Num(problem.settle_s()),
+            Num(fps),
+            bound_c.solves
         ),
         figure: Some("hold_map".into()),
     });
@@ -1064,10 +1236,11 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         quantity: "MPC hold (beyond the paper)".into(),
         paper: "—".into(),
         ours: format!(
-            "{:.2} s on the model ({:.1} % of T*, in the band from 0.5 s as the bound counts), {:.2} s with the camera in the loop (the PID's 12.x s measure; PID: {:.2} s)",
-            h.mpc_hold_s,
-            100.0 * h.mpc_hold_s / h.bound_s.max(1e-9),
-            h.camera_mpc_hold_s,
+            "{:.2} s on the model ({:.1} % of T*, in the band from {} s as the bound counts), {:.2} s with the camera in the loop (measured as the paper's holds; PID: {:.2} s)",
+            cx.headline.mpc_hold_s,
+            100.0 * cx.headline.mpc_hold_s / cx.headline.bound_s.max(1e-9),
+            Num(problem.settle_s()),
+            cx.headline.camera_mpc_hold_s,
             pid_bound_style
         ),
         figure: Some("mpc_camera_step".into()),
@@ -1106,9 +1279,9 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         .series(Series::new(
             "MPC (camera), 5 mm",
             vec![R_MM],
-            vec![h.camera_mpc_hold_s],
+            vec![cx.headline.camera_mpc_hold_s],
         ));
-    out.figure(
+    cx.out.figure(
         "hold_map",
         &Figure::new(
             "Hold-time map: the longest any controller keeps r under ±3 V",
@@ -1120,20 +1293,9 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     for (name, v) in &cols {
         csv_cols.push((name.as_str(), v.as_slice()));
     }
-    out.csv("hold_map", &csv_cols)?;
+    cx.out.csv("hold_map", &csv_cols)?;
 
-    progress(6, STEPS.len(), STEPS[5]);
-    let seconds = started.elapsed().as_secs_f64();
-    let report_path = options.out_dir.join("REPORT.md");
-    write_file(&report_path, &report_markdown(&rows, quick, seconds))?;
-    out.files.push(report_path.clone());
-    Ok(Report {
-        rows,
-        headline: h,
-        files: out.files,
-        report_path,
-        seconds,
-    })
+    Ok(rows)
 }
 
 fn fmt_poly(c: &[f64]) -> String {
@@ -1141,7 +1303,7 @@ fn fmt_poly(c: &[f64]) -> String {
     format!("[{}]", parts.join(", "))
 }
 
-fn report_markdown(rows: &[Row], quick: bool, seconds: f64) -> String {
+fn report_markdown(rows: &[Row], assumptions: &[String], quick: bool, seconds: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -1161,17 +1323,13 @@ fn report_markdown(rows: &[Row], quick: bool, seconds: f64) -> String {
             .map_or(String::new(), |f| format!("[{f}](figures/{f}.png)"));
         let _ = writeln!(s, "| {} | {} | {} | {fig} |", r.quantity, r.paper, r.ours);
     }
+    let _ = writeln!(s, "\n## Assumptions where the paper is silent\n");
+    for a in assumptions {
+        let _ = writeln!(s, "- {a}");
+    }
     let _ = writeln!(
         s,
-        "\n## Assumptions where the paper is silent\n\n\
-         - Sample period 1 ms for the plant and every controller except the camera loop's, which runs once per frame (60 fps).\n\
-         - Setpoint 5 mm; hold = the time the tip stays within ±2 % after settling ≥ 1 s.\n\
-         - The simulated strip: K = 6 mm/V, τ1 = 0.114 s, fully relaxing (β = 1) with τr calibrated so the Taguchi-tuned PID holds 12.3 s; eq. (2) as printed cannot saturate, so it is shown but not used for hold times.\n\
-         - Tuning: Taguchi L9 with iterative refinement, the cost = the hold time of a 20 s run.\n\
-         - The camera: 640×480 at 0.09 mm/px, the rendered scene of `ipmc_vision::synth` (σ = 4 grey levels of noise, blur 0.6 px); measurements reach the controller one frame late.\n\
-         - The laser reads the strip 20 mm from the clamp (80 % of its length); Fig. 15's sinusoid is 0.5 Hz.\n\
-         - Identification (§3): a resonant, partly relaxing strip (8 Hz, β = 1/3) measured with 0.02 mm noise and 0.09 mm pixels; from the camera, the calibrated strip filmed at 60 fps.\n\n\
-         Every assumption is a named constant; the full list is in the repository's ASSUMPTIONS.md.\n"
+        "\nEvery assumption is a named constant; the full list is in the repository's ASSUMPTIONS.md."
     );
     s
 }
