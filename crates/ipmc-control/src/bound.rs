@@ -196,7 +196,7 @@ pub(crate) fn symmetric_limit_v(limit: Limit) -> Result<f64> {
         "limit",
         l,
         "a finite, symmetric limit ±L, L > 0 (V)",
-        |v| v > 0.0 && limit.min_v() == -v,
+        |v| v > 0.0 && limit.min_v().to_bits() == (-v).to_bits(),
     )
 }
 

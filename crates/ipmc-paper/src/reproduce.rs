@@ -824,7 +824,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
     cx.out.figure(
         "vision_accuracy",
         &Figure::new(
-            &format!(
+            format!(
                 "Camera: tracked tip vs the renderer's truth (σ = {} grey levels)",
                 Num(spec.scene.noise_sigma)
             ),
