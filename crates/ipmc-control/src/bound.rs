@@ -78,6 +78,7 @@ use ipmc_plant::{DiscreteSystem, Limit, PAPER_ALPHA, StateSpace, TransferFunctio
 use crate::error::check;
 use crate::metrics::Band;
 use crate::realization::DeltaRealization;
+use crate::sparse::Columns;
 use crate::{Error, Result};
 
 /// Longest horizon searched by default (s): beyond it a hold is reported as
@@ -864,54 +865,41 @@ fn min_peak(
     let m = n_eq + n_box + n_band;
     let band_row = |j: usize| (j >= first).then(|| n_eq + n_box + 2 * (j - first));
     let alpha = p.alpha;
-    let mut colptr = Vec::with_capacity(n_var + 1);
     let nnz = k * (n + 2) + k * n * (n + 3) + n_box;
-    let mut rowval = Vec::with_capacity(nnz);
-    let mut nzval = Vec::with_capacity(nnz);
-    colptr.push(0);
+    let mut a_mat = Columns::new(m, n_var, nnz);
     for j in 0..k {
         for (r, &br) in b.iter().enumerate() {
             if br != 0.0 {
-                rowval.push(j * n + r);
-                nzval.push(-br);
+                a_mat.push(j * n + r, -br);
             }
         }
-        rowval.push(n_eq + 2 * j);
-        nzval.push(1.0);
-        rowval.push(n_eq + 2 * j + 1);
-        nzval.push(-1.0);
-        colptr.push(rowval.len());
+        a_mat.push_pair(n_eq + 2 * j, 1.0);
+        a_mat.end_column();
     }
     for j in 1..=k {
         for q in 0..n {
-            rowval.push((j - 1) * n + q);
-            nzval.push(1.0);
+            a_mat.push((j - 1) * n + q, 1.0);
             if j < k {
                 for r in 0..n {
                     let a_rq = e[r * n + q] + if r == q { 1.0 } else { 0.0 };
                     if a_rq != 0.0 {
-                        rowval.push(j * n + r);
-                        nzval.push(-a_rq);
+                        a_mat.push(j * n + r, -a_rq);
                     }
                 }
             }
             if let Some(row) = band_row(j)
                 && c[q] != 0.0
             {
-                rowval.push(row);
-                nzval.push(alpha * c[q]);
-                rowval.push(row + 1);
-                nzval.push(-alpha * c[q]);
+                a_mat.push_pair(row, alpha * c[q]);
             }
-            colptr.push(rowval.len());
+            a_mat.end_column();
         }
     }
     for j in 0..n_box {
-        rowval.push(n_eq + j);
-        nzval.push(-1.0);
+        a_mat.push(n_eq + j, -1.0);
     }
-    colptr.push(rowval.len());
-    let a_mat = CscMatrix::new(m, n_var, colptr, rowval, nzval);
+    a_mat.end_column();
+    let a_mat = a_mat.build();
     let mut rhs = vec![0.0; m];
     for i in 0..n_held {
         rhs[n_eq + n_box + 2 * i] = p.r_mm + band_mm;

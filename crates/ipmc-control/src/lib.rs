@@ -62,6 +62,7 @@ pub mod mpc;
 pub mod mrac;
 pub mod pid;
 mod realization;
+mod sparse;
 pub mod taguchi;
 pub mod tune;
 

@@ -36,13 +36,13 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 use ipmc_plant::{Limit, PAPER_ALPHA, StateSpace, TransferFunction};
 
 use crate::bound::symmetric_limit_v;
+use crate::sparse::Columns;
 use crate::metrics::Band;
 use crate::realization::DeltaRealization;
 
@@ -328,24 +328,19 @@ impl Mpc {
         // small tie-breaker.
         let np = points.len();
         let nv = m + np + 1;
-        let mut p_col = Vec::with_capacity(nv + 1);
-        let mut p_row = Vec::with_capacity(nv);
-        let mut p_val = Vec::with_capacity(nv);
-        p_col.push(0);
+        let mut p_mat = Columns::new(nv, nv, nv);
         for k in 0..m {
             let len = (0..n_steps).filter(|&i| block_of(i) == k).count() as f64;
             let w = 1.0 + (config.terminal_weight - 1.0) * k as f64 / (m.max(2) - 1) as f64;
-            p_row.push(k);
-            p_val.push(ENERGY_WEIGHT * w * len);
-            p_col.push(p_row.len());
+            p_mat.push(k, ENERGY_WEIGHT * w * len);
+            p_mat.end_column();
         }
         for k in 0..np {
-            p_row.push(m + k);
-            p_val.push(1e-2);
-            p_col.push(p_row.len());
+            p_mat.push(m + k, 1e-2);
+            p_mat.end_column();
         }
-        p_col.push(p_row.len()); // t: no quadratic term
-        let p_mat = CscMatrix::new(nv, nv, p_col, p_row, p_val);
+        p_mat.end_column(); // t: no quadratic term
+        let p_mat = p_mat.build();
         let mut q = vec![0.0; nv];
         for qk in q.iter_mut().skip(m).take(np) {
             *qk = config.slack_weight;
@@ -359,44 +354,28 @@ impl Mpc {
         // Rows: ±v ≤ L (2m), ±(G v) − s ≤ … (2 per point), −s ≤ 0 (np), ±v − t ≤ 0 (2m).
         let rows = 2 * m + 3 * np + 2 * m;
         let peak_row = 2 * m + 3 * np;
-        let mut col = Vec::with_capacity(nv + 1);
-        let mut rv = Vec::new();
-        let mut nz = Vec::new();
-        col.push(0);
+        let mut a_mat = Columns::new(rows, nv, 0);
         for k in 0..m {
-            rv.push(2 * k);
-            nz.push(1.0);
-            rv.push(2 * k + 1);
-            nz.push(-1.0);
+            a_mat.push_pair(2 * k, 1.0);
             for (pi, row) in forced.iter().enumerate() {
                 if row[k] != 0.0 {
-                    rv.push(2 * m + 2 * pi);
-                    nz.push(row[k]);
-                    rv.push(2 * m + 2 * pi + 1);
-                    nz.push(-row[k]);
+                    a_mat.push_pair(2 * m + 2 * pi, row[k]);
                 }
             }
-            rv.push(peak_row + 2 * k);
-            nz.push(1.0);
-            rv.push(peak_row + 2 * k + 1);
-            nz.push(-1.0);
-            col.push(rv.len());
+            a_mat.push_pair(peak_row + 2 * k, 1.0);
+            a_mat.end_column();
         }
         for pi in 0..np {
-            rv.push(2 * m + 2 * pi);
-            nz.push(-1.0);
-            rv.push(2 * m + 2 * pi + 1);
-            nz.push(-1.0);
-            rv.push(2 * m + 2 * np + pi);
-            nz.push(-1.0);
-            col.push(rv.len());
+            a_mat.push(2 * m + 2 * pi, -1.0);
+            a_mat.push(2 * m + 2 * pi + 1, -1.0);
+            a_mat.push(2 * m + 2 * np + pi, -1.0);
+            a_mat.end_column();
         }
         for k in 0..2 * m {
-            rv.push(peak_row + k);
-            nz.push(-1.0);
+            a_mat.push(peak_row + k, -1.0);
         }
-        col.push(rv.len());
-        let a_mat = CscMatrix::new(rows, nv, col, rv, nz);
+        a_mat.end_column();
+        let a_mat = a_mat.build();
         let mut rhs = vec![0.0; rows];
         for k in 0..m {
             rhs[2 * k] = config.limit.max_v();
