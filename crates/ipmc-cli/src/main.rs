@@ -1068,7 +1068,7 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
             )?;
             (
                 vec!["kp", "ki", "kd"],
-                vec![t.gains.0, t.gains.1, t.gains.2],
+                vec![t.gains.kp, t.gains.ki, t.gains.kd],
                 t.cost,
                 t.search,
             )

@@ -45,6 +45,18 @@ pub enum AntiWindup {
     },
 }
 
+/// The PID's three gains, in the paper's units for a plant scaled to mm: V/mm, V/(mm·s) and
+/// V·s/mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PidGains {
+    /// Proportional gain.
+    pub kp: f64,
+    /// Integral gain.
+    pub ki: f64,
+    /// Derivative gain.
+    pub kd: f64,
+}
+
 /// Builder of [`Pid`]; [`build`](Self::build) validates every setting.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PidBuilder {
@@ -163,9 +175,13 @@ impl Pid {
         }
     }
 
-    /// The gains `(kp, ki, kd)`.
-    pub fn gains(&self) -> (f64, f64, f64) {
-        (self.cfg.kp, self.cfg.ki, self.cfg.kd)
+    /// The gains.
+    pub fn gains(&self) -> PidGains {
+        PidGains {
+            kp: self.cfg.kp,
+            ki: self.cfg.ki,
+            kd: self.cfg.kd,
+        }
     }
 
     /// Changes the gains without a bump: the integrator is rescaled so that `Ki·I` — the

@@ -12,7 +12,7 @@ use ipmc_plant::TransferFunction;
 use crate::closed_loop::{LoopConfig, simulate};
 use crate::controller::Controller;
 use crate::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
-use crate::pid::Pid;
+use crate::pid::{Pid, PidGains};
 use crate::taguchi::{Factor, SignalToNoise, TaguchiResult, TaguchiSearch};
 use crate::{Error, Result};
 
@@ -45,8 +45,8 @@ impl Cost {
 /// The outcome of [`tune_pid`].
 #[derive(Debug, Clone)]
 pub struct PidTuning {
-    /// The best `(kp, ki, kd)` found.
-    pub gains: (f64, f64, f64),
+    /// The best gains found.
+    pub gains: PidGains,
     /// Its cost (in the cost's own unit).
     pub cost: f64,
     /// The whole search, for the S/N tables.
@@ -131,7 +131,11 @@ pub fn tune_pid(
     };
     let result = search.run(factors, objective)?;
     Ok(PidTuning {
-        gains: (result.best[0], result.best[1], result.best[2]),
+        gains: PidGains {
+            kp: result.best[0],
+            ki: result.best[1],
+            kd: result.best[2],
+        },
         cost: result.best_response,
         search: result,
     })

@@ -21,7 +21,7 @@
 use ipmc_control::closed_loop::{LoopConfig, Trace, simulate};
 use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
-use ipmc_control::pid::Pid;
+use ipmc_control::pid::{Pid, PidGains};
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
 use ipmc_paper::figure::{Figure, Panel, Series};
@@ -32,7 +32,7 @@ const R_MM: f64 = 5.0;
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
-fn tuned_pid(plant: &TransferFunction) -> Res<(f64, f64, f64)> {
+fn tuned_pid(plant: &TransferFunction) -> Res<PidGains> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
     let config = LoopConfig::new(TS_S)?;
     let search = TaguchiSearch::new().with_iterations(8)?;
@@ -50,13 +50,13 @@ fn tuned_pid(plant: &TransferFunction) -> Res<(f64, f64, f64)> {
 /// Hold time of a PID on `plant` over `duration_s` with or without the limit.
 fn run(
     plant: &TransferFunction,
-    gains: (f64, f64, f64),
+    gains: PidGains,
     duration_s: f64,
     limit: Limit,
 ) -> Res<ipmc_control::closed_loop::Trace> {
     let r = vec![R_MM; (duration_s / TS_S) as usize];
     let mut pid = Pid::builder(TS_S)
-        .gains(gains.0, gains.1, gains.2)
+        .gains(gains.kp, gains.ki, gains.kd)
         .limit(limit)
         .build()?;
     let mut sim = plant.simulator();
@@ -94,7 +94,7 @@ fn draw(name: &str, title: &str, trace: &Trace) -> Res<()> {
     Ok(())
 }
 
-fn hold_of(plant: &TransferFunction) -> Res<(f64, (f64, f64, f64))> {
+fn hold_of(plant: &TransferFunction) -> Res<(f64, PidGains)> {
     let gains = tuned_pid(plant)?;
     let trace = run(plant, gains, 20.0, Limit::default())?;
     let h = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S);
@@ -114,9 +114,9 @@ fn main() -> Res<()> {
     let g = tuned_pid(&paper)?;
     println!(
         "Eq. (2): Taguchi-tuned PID kp = {:.4}, ki = {:.4}, kd = {:.5} (tuned in {:.0} ms)",
-        g.0,
-        g.1,
-        g.2,
+        g.kp,
+        g.ki,
+        g.kd,
         started.elapsed().as_secs_f64() * 1e3
     );
     let free = run(&paper, g, 100.0, Limit::none())?;
@@ -158,7 +158,7 @@ fn main() -> Res<()> {
     println!("\nRelaxing strip (K = 6 mm/V, τ1 = 0.114 s, β = 1): τr calibrated to {tau_r:.3} s");
     println!(
         "  Taguchi-tuned PID kp = {:.4}, ki = {:.4}, kd = {:.5}: hold {hold:.2} s (paper, Fig. 9: 12.3 s)",
-        g.0, g.1, g.2
+        g.kp, g.ki, g.kd
     );
     let free = run(&plant, g, 100.0, Limit::none())?;
     draw(
@@ -258,7 +258,7 @@ fn main() -> Res<()> {
             .parse::<ipmc_plant::signals::Signal>()?
             .sample(TS_S, 20.0)?;
         let mut pid = Pid::builder(TS_S)
-            .gains(g.0, g.1, g.2)
+            .gains(g.kp, g.ki, g.kd)
             .limit(limit)
             .build()?;
         let mut sim = plant.simulator();

@@ -22,7 +22,7 @@ use ipmc_control::bound::{HoldProblem, hold_bound};
 use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Trace, run as run_loop, simulate};
 use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, held_in_band_s, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
-use ipmc_control::pid::Pid;
+use ipmc_control::pid::{Pid, PidGains};
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
 use ipmc_ident::dataset::Dataset;
@@ -282,14 +282,14 @@ fn hold_s(trace: &Trace, run_s: f64) -> f64 {
 
 fn pid_run(
     plant: &TransferFunction,
-    g: (f64, f64, f64),
+    g: PidGains,
     duration_s: f64,
     limit: Limit,
     r: &Signal,
 ) -> Result<Trace> {
     let r = r.sample(TS_S, duration_s)?;
     let mut pid = Pid::builder(TS_S)
-        .gains(g.0, g.1, g.2)
+        .gains(g.kp, g.ki, g.kd)
         .limit(limit)
         .build()?;
     let mut sim = plant.simulator();
@@ -340,7 +340,7 @@ pub fn calibrate_tau_r(iterations: usize) -> Result<f64> {
     Ok(tau_r)
 }
 
-fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<(f64, f64, f64)> {
+fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<PidGains> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
     let search = TaguchiSearch::new().with_iterations(iterations)?;
     Ok(tune_pid(
@@ -669,9 +669,9 @@ fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
             } else {
                 "calibrated to"
             },
-            g.0,
-            g.1,
-            g.2
+            g.kp,
+            g.ki,
+            g.kd
         ),
         figure: Some("fig09_pid_step_limit".into()),
     });
@@ -927,7 +927,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     )?
     .gains;
     let exp_s = if quick { 14.0 } else { 20.0 };
-    let mut pid = Pid::builder(ts_c).gains(gc.0, gc.1, gc.2).build()?;
+    let mut pid = Pid::builder(ts_c).gains(gc.kp, gc.ki, gc.kd).build()?;
     let loop_x = config.loop_config()?;
     let r_exp = config.reference_mm(R_MM, exp_s);
     camera.rest();
@@ -945,7 +945,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         paper: "12.2 s".into(),
         ours: format!(
             "{:.2} s (re-tuned for the 60 fps loop, one frame late: kp {:.3}, ki {:.2}, kd {:.4}); {} of {} frames lost",
-            cx.headline.camera_pid_hold_s, gc.0, gc.1, gc.2, fig16_frames.lost, fig16_frames.frames
+            cx.headline.camera_pid_hold_s, gc.kp, gc.ki, gc.kd, fig16_frames.lost, fig16_frames.frames
         ),
         figure: Some("fig16_camera_pid_step".into()),
     });
@@ -980,7 +980,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         ),
         figure: Some("fig17_laser_mrac_step".into()),
     });
-    let mut pid = Pid::builder(ts_c).gains(gc.0, gc.1, gc.2).build()?;
+    let mut pid = Pid::builder(ts_c).gains(gc.kp, gc.ki, gc.kd).build()?;
     camera.rezero();
     let square = Signal::square(0.1, R_MM)?.sample(config.plant_ts_s, exp_s)?;
     let fig18 = run_loop(
