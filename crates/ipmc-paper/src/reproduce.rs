@@ -30,7 +30,7 @@ use ipmc_ident::oe::{OeOptions, output_error};
 use ipmc_ident::{ModelSpec, metrics};
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{IpmcModel, Limit, Num, TransferFunction, model};
+use ipmc_plant::{IpmcModel, Limit, Num, PAPER_ALPHA, TransferFunction, model};
 use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
 use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
@@ -596,7 +596,7 @@ fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
     ));
     cx.assumptions.push(format!(
         "The simulated strip: K = {} mm/V, τ1 = {} s, β = {} with τr calibrated so the Taguchi-tuned PID holds {} s; eq. (2) as printed cannot saturate, so it is shown but not used for hold times.",
-        Num(relaxing.gain()),
+        Num(relaxing.gain() * PAPER_ALPHA),
         Num(relaxing.tau1_s()),
         Num(relaxing.beta()),
         Num(TARGET_PID_HOLD_S)
@@ -661,7 +661,7 @@ fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
         ours: format!(
             "{:.2} s (relaxing strip K = {} mm/V, τ1 = {} s, β = {}, τr {} {tau_r:.3} s; kp {:.3}, ki {:.2}, kd {:.4})",
             cx.headline.pid_hold_s,
-            Num(relaxing.gain()),
+            Num(relaxing.gain() * PAPER_ALPHA),
             Num(relaxing.tau1_s()),
             Num(relaxing.beta()),
             if quick {
