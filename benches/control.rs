@@ -46,7 +46,7 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("tune_pid_20s");
     group.sample_size(10);
     let factors = default_pid_factors();
-    let search = TaguchiSearch::new().with_iterations(8).expect("valid");
+    let search = TaguchiSearch::new().with_iterations(8);
     for (name, h) in [("paper_eq2", &paper), ("relaxing", &relaxing)] {
         group.bench_function(format!("{name}/hold_cost"), |b| {
             b.iter(|| {

@@ -1037,7 +1037,7 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
     };
     let search = TaguchiSearch::new()
         .with_array(array)
-        .with_iterations(args.iterations)?;
+        .with_iterations(args.iterations);
     let cost = match args.cost {
         CostKind::Mse => tune::Cost::Mse,
         CostKind::Hold => tune::Cost::Hold,

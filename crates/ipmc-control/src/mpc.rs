@@ -42,9 +42,9 @@ use clarabel::solver::{
 use ipmc_plant::{Limit, PAPER_ALPHA, StateSpace, TransferFunction};
 
 use crate::bound::symmetric_limit_v;
-use crate::sparse::Columns;
 use crate::metrics::Band;
 use crate::realization::DeltaRealization;
+use crate::sparse::Columns;
 
 use crate::controller::Controller;
 use crate::error::check;

@@ -50,8 +50,8 @@
 //! let search = TaguchiSearch::new()
 //!     .with_array(Array::L9)
 //!     .with_sn(SignalToNoise::SmallerTheBetter)
-//!     .with_iterations(30)?
-//!     .with_shrink(0.5)?;
+//!     .with_iterations(30)
+//!     .with_shrink(0.5);
 //! let result = search.run(&factors, |p| {
 //!     vec![(p[0] - 2.0).powi(2) + (p[1] + 1.0).powi(2)]
 //! })?;
@@ -756,29 +756,19 @@ impl TaguchiSearch {
         self
     }
 
-    /// The most iterations to run.
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] if `iterations` is 0.
-    pub fn with_iterations(mut self, iterations: usize) -> Result<Self> {
-        if iterations == 0 {
-            return Err(Error::InvalidParameter {
-                name: "iterations",
-                value: 0.0,
-                expected: "at least 1",
-            });
-        }
+    /// The most iterations to run (at least 1; checked by [`run`](TaguchiSearch::run)).
+    #[must_use]
+    pub const fn with_iterations(mut self, iterations: usize) -> Self {
         self.iterations = iterations;
-        Ok(self)
+        self
     }
 
-    /// The shrink factor f: the next range is the best level ± f × the current half-width.
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] unless 0 < `shrink` < 1.
-    pub fn with_shrink(mut self, shrink: f64) -> Result<Self> {
-        self.shrink = crate::error::check("shrink", shrink, "in (0, 1)", |f| f > 0.0 && f < 1.0)?;
-        Ok(self)
+    /// The shrink factor f: the next range is the best level ± f × the current half-width
+    /// (0 < f < 1; checked by [`run`](TaguchiSearch::run)).
+    #[must_use]
+    pub const fn with_shrink(mut self, shrink: f64) -> Self {
+        self.shrink = shrink;
+        self
     }
 
     /// The S/N ratio that ranks the runs.
@@ -791,32 +781,45 @@ impl TaguchiSearch {
     /// How many replicate responses the objective returns per parameter vector (e.g. one per
     /// reference signal). [`run`](TaguchiSearch::run) checks every reply against it, and
     /// nominal-the-best needs at least 2 (checked by `run`, as the settings may come in any
-    /// order).
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] if `replicates` is 0.
-    pub fn with_replicates(mut self, replicates: usize) -> Result<Self> {
-        if replicates == 0 {
-            return Err(Error::InvalidParameter {
-                name: "replicates",
-                value: 0.0,
-                expected: "at least 1",
-            });
-        }
+    /// order). At least 1.
+    #[must_use]
+    pub const fn with_replicates(mut self, replicates: usize) -> Self {
         self.replicates = replicates;
-        Ok(self)
+        self
     }
 
     /// The relative tolerance: stop once every factor's range is narrower than this fraction
-    /// of its original width (on the factor's scale). 0 never stops early.
+    /// of its original width (on the factor's scale), in [0, 1); 0 never stops early.
+    /// Checked by [`run`](TaguchiSearch::run).
+    #[must_use]
+    pub const fn with_tolerance(mut self, tolerance: f64) -> Self {
+        self.tolerance = tolerance;
+        self
+    }
+
+    /// Checks the settings together, once ([`run`](TaguchiSearch::run) does).
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] unless 0 ≤ `tolerance` < 1.
-    pub fn with_tolerance(mut self, tolerance: f64) -> Result<Self> {
-        self.tolerance = crate::error::check("tolerance", tolerance, "in [0, 1)", |t| {
+    /// [`Error::InvalidParameter`] naming `iterations` or `replicates` (0), `shrink` (not in
+    /// (0, 1)), `tolerance` (not in [0, 1)), or `replicates` below what the S/N ratio needs.
+    pub fn check(&self) -> Result<()> {
+        for (name, v) in [
+            ("iterations", self.iterations),
+            ("replicates", self.replicates),
+        ] {
+            if v == 0 {
+                return Err(Error::InvalidParameter {
+                    name,
+                    value: 0.0,
+                    expected: "at least 1",
+                });
+            }
+        }
+        crate::error::check("shrink", self.shrink, "in (0, 1)", |f| f > 0.0 && f < 1.0)?;
+        crate::error::check("tolerance", self.tolerance, "in [0, 1)", |t| {
             (0.0..1.0).contains(&t)
         })?;
-        Ok(self)
+        Ok(())
     }
 
     /// The orthogonal array.
@@ -893,12 +896,13 @@ impl TaguchiSearch {
     /// - [`Error::Tuning`] if `factors` is empty or has more entries than the array has
     ///   3-level columns, if the objective returns a number of responses other than the
     ///   replicates setting, or if every evaluation failed (no finite responses at all);
-    /// - [`Error::InvalidParameter`] if the S/N ratio needs more replicates than configured
-    ///   (nominal-the-best with 1).
+    /// - [`Error::InvalidParameter`] for a setting out of range ([`TaguchiSearch::check`]) or
+    ///   if the S/N ratio needs more replicates than configured (nominal-the-best with 1).
     pub fn run<F>(&self, factors: &[Factor], objective: F) -> Result<TaguchiResult>
     where
         F: Fn(&[f64]) -> Vec<f64> + Sync,
     {
+        self.check()?;
         let k = factors.len();
         check_factor_count(self.array, k)?;
         if self.replicates < self.sn.min_replicates() {
@@ -1381,7 +1385,6 @@ mod tests {
             let result = TaguchiSearch::new()
                 .with_array(array)
                 .with_iterations(40)
-                .unwrap()
                 .run(&bowl_factors(), bowl)
                 .unwrap();
             assert_abs_diff_eq!(result.best[0], 2.0, epsilon = 1e-3);
@@ -1427,7 +1430,6 @@ mod tests {
     fn first_iteration_is_the_textbook_experiment() {
         let result = TaguchiSearch::new()
             .with_iterations(1)
-            .unwrap()
             .run(&bowl_factors(), bowl)
             .unwrap();
         assert_eq!(result.termination, Termination::MaxIterations);
@@ -1470,9 +1472,7 @@ mod tests {
         };
         let result = TaguchiSearch::new()
             .with_iterations(40)
-            .unwrap()
             .with_tolerance(1e-6)
-            .unwrap()
             .run(&factors, objective)
             .unwrap();
         assert_eq!(result.termination, Termination::Converged);
@@ -1511,7 +1511,6 @@ mod tests {
         let result = TaguchiSearch::new()
             .with_sn(SignalToNoise::LargerTheBetter)
             .with_replicates(2)
-            .unwrap()
             .run(&factors, |p| {
                 let b = 1.0 / (1.0 + bowl(p)[0]);
                 vec![b, 2.0 * b]
@@ -1535,7 +1534,6 @@ mod tests {
         let result = TaguchiSearch::new()
             .with_sn(SignalToNoise::NominalTheBest)
             .with_replicates(3)
-            .unwrap()
             .run(&factors, |p| {
                 let spread = 0.1 + (p[0] - 1.0).powi(2);
                 vec![10.0 - spread, 10.0, 10.0 + spread]
@@ -1591,7 +1589,6 @@ mod tests {
         let calls = AtomicUsize::new(0);
         let result = TaguchiSearch::new()
             .with_iterations(5)
-            .unwrap()
             .run(&bowl_factors(), |p| {
                 calls.fetch_add(1, Ordering::Relaxed);
                 bowl(p)
@@ -1618,7 +1615,6 @@ mod tests {
         };
         let result = TaguchiSearch::new()
             .with_iterations(40)
-            .unwrap()
             .run(&factors, objective)
             .unwrap();
         assert!(result.best_response.is_finite());
@@ -1647,7 +1643,6 @@ mod tests {
     fn all_failed_is_an_error() {
         let r = TaguchiSearch::new()
             .with_iterations(2)
-            .unwrap()
             .run(&bowl_factors(), |_| vec![f64::NAN]);
         match r {
             Err(Error::Tuning { reason }) => assert!(reason.contains("18 evaluations"), "{reason}"),
@@ -1658,9 +1653,14 @@ mod tests {
     #[test]
     fn bad_settings_are_typed_errors() {
         let s = TaguchiSearch::new();
-        let name_of = |r: Result<TaguchiSearch>| match r {
-            Err(Error::InvalidParameter { name, .. }) => name,
-            other => panic!("expected InvalidParameter, got {other:?}"),
+        // Checked once, by `check` and so by `run`.
+        let x = [Factor::linear("x", 0.0, 1.0).unwrap()];
+        let name_of = |s: TaguchiSearch| {
+            assert!(s.run(&x, |p| vec![p[0]]).is_err());
+            match s.check() {
+                Err(Error::InvalidParameter { name, .. }) => name,
+                other => panic!("expected InvalidParameter, got {other:?}"),
+            }
         };
         assert_eq!(name_of(s.with_iterations(0)), "iterations");
         assert_eq!(name_of(s.with_replicates(0)), "replicates");
@@ -1673,13 +1673,9 @@ mod tests {
         // Good settings are kept.
         let s = s
             .with_iterations(7)
-            .unwrap()
             .with_shrink(0.7)
-            .unwrap()
             .with_replicates(3)
-            .unwrap()
             .with_tolerance(0.0)
-            .unwrap()
             .with_sn(SignalToNoise::NominalTheBest)
             .with_array(Array::L18);
         assert_eq!(s.iterations(), 7);

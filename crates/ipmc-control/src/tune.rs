@@ -219,7 +219,7 @@ mod tests {
         let plant = model::paper_model(ts).unwrap();
         let r = vec![1.0; 3000];
         let config = LoopConfig::new(ts).unwrap();
-        let search = TaguchiSearch::new().with_iterations(6).unwrap();
+        let search = TaguchiSearch::new().with_iterations(6);
         let t = tune_pid(
             &plant,
             &r,
@@ -240,7 +240,7 @@ mod tests {
         let plant = IpmcModel::default().discretize(ts).unwrap();
         let r = vec![5.0; 20_000];
         let config = LoopConfig::new(ts).unwrap();
-        let search = TaguchiSearch::new().with_iterations(4).unwrap();
+        let search = TaguchiSearch::new().with_iterations(4);
         let t = tune_pid(
             &plant,
             &r,
@@ -270,7 +270,7 @@ mod tests {
         let plant = IpmcModel::default().discretize(ts).unwrap();
         let r = vec![5.0; 20_000];
         let config = LoopConfig::new(ts).unwrap();
-        let search = TaguchiSearch::new().with_iterations(3).unwrap();
+        let search = TaguchiSearch::new().with_iterations(3);
         let factors = default_mrac_factors();
         let t = tune_mrac(
             &plant,

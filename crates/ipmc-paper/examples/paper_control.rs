@@ -35,7 +35,7 @@ type Res<T> = Result<T, Box<dyn std::error::Error>>;
 fn tuned_pid(plant: &TransferFunction) -> Res<PidGains> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
     let config = LoopConfig::new(TS_S)?;
-    let search = TaguchiSearch::new().with_iterations(8)?;
+    let search = TaguchiSearch::new().with_iterations(8);
     Ok(tune_pid(
         plant,
         &r,
@@ -192,7 +192,7 @@ fn main() -> Res<()> {
     // 3. The MRAC on the same calibrated plant, tuned the same way, no further fitting.
     let r = vec![R_MM; (20.0 / TS_S) as usize];
     let config = LoopConfig::new(TS_S)?;
-    let search = TaguchiSearch::new().with_iterations(6)?;
+    let search = TaguchiSearch::new().with_iterations(6);
     let tuned = tune_mrac(
         &plant,
         &r,

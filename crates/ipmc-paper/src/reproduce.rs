@@ -342,7 +342,7 @@ pub fn calibrate_tau_r(iterations: usize) -> Result<f64> {
 
 fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<PidGains> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
-    let search = TaguchiSearch::new().with_iterations(iterations)?;
+    let search = TaguchiSearch::new().with_iterations(iterations);
     Ok(tune_pid(
         plant,
         &r,
@@ -683,7 +683,7 @@ fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
     });
 
     let r20 = vec![R_MM; (20.0 / TS_S) as usize];
-    let mrac_search = TaguchiSearch::new().with_iterations(if quick { 2 } else { 6 })?;
+    let mrac_search = TaguchiSearch::new().with_iterations(if quick { 2 } else { 6 });
     let tuned = tune_mrac(
         &plant,
         &r20,
@@ -916,7 +916,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         .noise(0.05 * config.scene.mm_per_px / 1e3, 7)
         .build()?;
     let loop_c = LoopConfig::builder(ts_c).sensor(sensor).build()?;
-    let search = TaguchiSearch::new().with_iterations(iterations)?;
+    let search = TaguchiSearch::new().with_iterations(iterations);
     let gc = tune_pid(
         &plant_c,
         &rc,
