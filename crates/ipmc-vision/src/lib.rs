@@ -85,6 +85,7 @@
 
 pub use ipmc_plant;
 
+mod csv_io;
 mod error;
 mod moments;
 

@@ -36,11 +36,11 @@
 //! # Ok::<(), ipmc_vision::Error>(())
 //! ```
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::io_error;
+use crate::csv_io::{CsvFile, check_row_count, read_timed_columns};
 use crate::{Error, Result};
 
 /// The column names of `signals.csv`, in the order [`Signals::write_csv`] writes them.
@@ -136,7 +136,7 @@ impl Signals {
     /// line 1) for a missing column, a malformed row, a cell that is not a finite number
     /// (naming the column) or a `t_s` that does not exceed the previous one.
     pub fn read_csv(path: impl AsRef<Path>) -> Result<Self> {
-        let [t_s, voltage_v, current_ma] = read_columns(path.as_ref(), SIGNAL_COLUMNS)?;
+        let [t_s, voltage_v, current_ma] = read_timed_columns(path.as_ref(), SIGNAL_COLUMNS)?;
         Ok(Self {
             t_s,
             voltage_v,
@@ -150,24 +150,15 @@ impl Signals {
     /// # Errors
     /// [`Error::Io`] if the file cannot be created or written.
     pub fn write_csv(&self, path: impl AsRef<Path>) -> Result<()> {
-        let path = path.as_ref();
-        let io = |e: csv::Error| Error::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
-        let file = crate::atomic::AtomicFile::create(path)?;
+        let mut file = CsvFile::create(path.as_ref())?;
         // Serialising the struct writes the header from its field names.
-        let mut writer = csv::Writer::from_writer(file);
         if self.is_empty() {
-            writer.write_record(SIGNAL_COLUMNS).map_err(io)?;
+            file.write_record(SIGNAL_COLUMNS)?;
         }
         for row in self.rows() {
-            writer.serialize(row).map_err(io)?;
+            file.serialize(row)?;
         }
-        writer
-            .into_inner()
-            .map_err(|e| io_error(path, e.error()))?
-            .commit()
+        file.commit()
     }
 
     /// Number of rows.
@@ -253,21 +244,6 @@ impl Signals {
     }
 }
 
-/// `Err(FramesMismatch)` “name has N rows for M frames” unless the counts agree.
-pub(crate) fn check_row_count(path: &Path, rows: usize, frames: usize) -> Result<()> {
-    if rows == frames {
-        return Ok(());
-    }
-    let name = path.file_name().map_or_else(
-        || path.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
-    Err(Error::FramesMismatch {
-        path: path.to_path_buf(),
-        message: format!("{name} has {rows} rows for {frames} frames"),
-    })
-}
-
 /// The median step of `t_s` (s), or `None` for fewer than two times.
 fn median_period_s(t_s: &[f64]) -> Result<Option<f64>> {
     if let Some(&value) = t_s.iter().find(|v| !v.is_finite()) {
@@ -297,104 +273,10 @@ fn median_period_s(t_s: &[f64]) -> Result<Option<f64>> {
     }))
 }
 
-/// Reads the columns `names` of the CSV at `path` as finite numbers; the first column is a time
-/// that must strictly increase. Shared by `signals.csv` and the timestamps file.
-pub(crate) fn read_columns<const N: usize>(
-    path: &Path,
-    names: [&'static str; N],
-) -> Result<[Vec<f64>; N]> {
-    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_reader(ipmc_plant::text::LineLimited::with_default_limit(file));
-    let header = reader.headers().map_err(|e| csv_error(e, path, 1))?.clone();
-    let mut index = [0_usize; N];
-    for (slot, name) in index.iter_mut().zip(names) {
-        *slot = header
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| Error::Csv {
-                path: path.to_path_buf(),
-                line: 1,
-                message: if header.iter().all(str::is_empty) {
-                    format!("missing column {name}: the header is empty")
-                } else {
-                    format!(
-                        "missing column {name} (the header has: {})",
-                        header.iter().collect::<Vec<_>>().join(", ")
-                    )
-                },
-            })?;
-    }
-
-    let mut columns: [Vec<f64>; N] = std::array::from_fn(|_| Vec::new());
-    let mut record = csv::StringRecord::new();
-    loop {
-        // Without a position from `csv`, assume one line per row.
-        let fallback_line = columns[0].len() + 2;
-        match reader.read_record(&mut record) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(e) => return Err(csv_error(e, path, fallback_line)),
-        }
-        let line = record.position().map_or(fallback_line, |p| {
-            usize::try_from(p.line()).unwrap_or(usize::MAX)
-        });
-        let bad = |message: String| Error::Csv {
-            path: path.to_path_buf(),
-            line,
-            message,
-        };
-        for (k, (&col, name)) in index.iter().zip(names).enumerate() {
-            // `flexible` is off, so every record has the header's field count.
-            let text = record.get(col).unwrap_or("");
-            let value: f64 = text
-                .parse()
-                .map_err(|_| bad(format!("column {name}: cannot parse {text:?} as a number")))?;
-            if !value.is_finite() {
-                return Err(bad(format!(
-                    "column {name}: {text:?} is not a finite number"
-                )));
-            }
-            if k == 0
-                && let Some(&previous) = columns[0].last()
-                && value <= previous
-            {
-                return Err(bad(format!(
-                    "column {name}: {value} s is not greater than the previous row's {previous} s"
-                )));
-            }
-            columns[k].push(value);
-        }
-    }
-    Ok(columns)
-}
-
-/// Maps a `csv` error to the crate's error; `line` is used when `csv` knows no position.
-fn csv_error(err: csv::Error, path: &Path, line: usize) -> Error {
-    let line = err
-        .position()
-        .map_or(line, |p| usize::try_from(p.line()).unwrap_or(usize::MAX));
-    let path = PathBuf::from(path);
-    let message = match err.into_kind() {
-        csv::ErrorKind::Io(e) => return io_error(path, &e),
-        csv::ErrorKind::UnequalLengths {
-            expected_len, len, ..
-        } => format!("malformed row: {len} fields, but the header has {expected_len}"),
-        csv::ErrorKind::Utf8 { err, .. } => format!("invalid UTF-8: {err}"),
-        other => format!("{other:?}"),
-    };
-    Error::Csv {
-        path,
-        line,
-        message,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     /// A file path in a fresh temporary directory, removed on drop.

@@ -56,8 +56,8 @@ use std::thread::JoinHandle;
 pub use image::GrayImage;
 use image::ImageDecoder;
 
+use crate::csv_io::{check_row_count, read_timed_columns};
 use crate::error::{check_param, io_error};
-use crate::signals::{check_row_count, read_columns};
 use crate::{Error, Result};
 
 /// File extensions [`ImageSequence`] reads (compared case-insensitively).
@@ -1330,7 +1330,7 @@ impl Timestamps {
     /// unless there are exactly `n_frames` rows.
     pub fn read_csv(path: impl AsRef<Path>, n_frames: usize) -> Result<Self> {
         let path = path.as_ref();
-        let [t_s] = read_columns(path, ["t_s"])?;
+        let [t_s] = read_timed_columns(path, ["t_s"])?;
         check_row_count(path, t_s.len(), n_frames)?;
         Ok(Self { t_s })
     }
@@ -1342,7 +1342,7 @@ impl Timestamps {
     /// # Errors
     /// As [`Timestamps::read_csv`], without the row-count check.
     pub fn read_csv_any(path: impl AsRef<Path>) -> Result<Self> {
-        let [t_s] = read_columns(path.as_ref(), ["t_s"])?;
+        let [t_s] = read_timed_columns(path.as_ref(), ["t_s"])?;
         Ok(Self { t_s })
     }
 

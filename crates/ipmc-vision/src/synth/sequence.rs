@@ -11,7 +11,8 @@ use ipmc_plant::{DiscreteSystem, PAPER_ALPHA};
 
 use super::render::{Renderer, TruthTip};
 use super::scene::Scene;
-use crate::error::{check_param, io_error};
+use crate::csv_io::{self, CsvFile};
+use crate::error::check_param;
 use crate::{Error, Result};
 
 /// **Assumption.** Camera frame rate (frames per second): the paper's 60 fps camera.
@@ -280,31 +281,19 @@ where
 /// # Errors
 /// [`Error::Io`] naming `path` if it cannot be created or written.
 pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> {
-    let path = path.as_ref();
-    let file = crate::atomic::AtomicFile::create(path)?;
-    let mut w = csv::Writer::from_writer(file);
-    let to_io = |e: csv::Error| match e.into_kind() {
-        csv::ErrorKind::Io(io) => io_error(path, &io),
-        other => Error::Io {
-            path: path.to_path_buf(),
-            message: format!("{other:?}"),
-        },
-    };
-    w.write_record(TRUTH_CSV_HEADER).map_err(to_io)?;
+    let mut file = CsvFile::create(path.as_ref())?;
+    file.write_record(TRUTH_CSV_HEADER)?;
     for r in rows {
-        w.write_record([
+        file.write_record([
             r.frame.to_string(),
             r.t_s.to_string(),
             r.tip_x_px.to_string(),
             r.tip_y_px.to_string(),
             r.lateral_mm.to_string(),
             u8::from(r.occluded).to_string(),
-        ])
-        .map_err(to_io)?;
+        ])?;
     }
-    w.into_inner()
-        .map_err(|e| io_error(path, e.error()))?
-        .commit()
+    file.commit()
 }
 
 /// Reads a ground-truth CSV written by [`write_truth_csv`].
@@ -314,24 +303,17 @@ pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> 
 /// than [`TRUTH_CSV_HEADER`], a row of the wrong length or a cell that does not parse.
 pub fn read_truth_csv(path: impl AsRef<Path>) -> Result<Vec<TruthRow>> {
     let path = path.as_ref();
-    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .from_reader(std::io::BufReader::new(file));
-    let csv_error = |line: usize, message: String| Error::Csv {
-        path: path.to_path_buf(),
-        line,
-        message,
-    };
+    let mut reader = csv_io::open(
+        path,
+        csv::ReaderBuilder::new().has_headers(false).flexible(true),
+    )?;
+    let csv_error = |line: usize, message: String| csv_io::error(path, line, message);
     let mut rows = Vec::new();
     let mut saw_header = false;
     for (i, record) in reader.records().enumerate() {
         let line = i + 1;
-        let record = record.map_err(|e| match e.kind() {
-            csv::ErrorKind::Io(io) => io_error(path, io),
-            _ => csv_error(line, e.to_string()),
-        })?;
+        let record =
+            record.map_err(|e| csv_io::io_or(&e, path, || csv_error(line, e.to_string())))?;
         if line == 1 {
             if record.iter().map(str::trim).ne(TRUTH_CSV_HEADER) {
                 return Err(csv_error(
@@ -349,17 +331,14 @@ pub fn read_truth_csv(path: impl AsRef<Path>) -> Result<Vec<TruthRow>> {
             ));
         }
         let cell = |k: usize| record[k].trim();
-        let number = |k: usize| {
-            cell(k).parse::<f64>().map_err(|_| {
-                csv_error(
-                    line,
-                    format!("{}: not a number: {:?}", TRUTH_CSV_HEADER[k], cell(k)),
-                )
+        let number = |k: usize| -> Result<f64> {
+            csv_io::cell(path, line, cell(k), || {
+                format!("{}: not a number: {:?}", TRUTH_CSV_HEADER[k], cell(k))
             })
         };
-        let frame = cell(0)
-            .parse::<usize>()
-            .map_err(|_| csv_error(line, format!("frame: not a frame index: {:?}", cell(0))))?;
+        let frame = csv_io::cell(path, line, cell(0), || {
+            format!("frame: not a frame index: {:?}", cell(0))
+        })?;
         let occluded = match cell(5) {
             "0" => false,
             "1" => true,
