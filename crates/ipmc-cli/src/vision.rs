@@ -7,7 +7,7 @@ use clap::ValueEnum;
 use ipmc::plant::geometry::StripGeometry;
 use ipmc::plant::signals::Signal;
 use ipmc::vision::calib::{self, Calibration, Checkerboard, PixelScale};
-use ipmc::vision::pipeline::{LearnLength, SideData, TrackOptions, track_source};
+use ipmc::vision::pipeline::{LearnLength, SideColumn, SideData, TrackOptions, track_source};
 use ipmc::vision::route::RouteConfig;
 use ipmc::vision::signals::Signals;
 use ipmc::vision::source::{self, FrameSource, ImageSequence};
@@ -786,8 +786,10 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
     }
     let side = SideData {
-        times: times.as_ref().map(|(p, t)| (p.as_path(), t.as_slice())),
-        current_ma: signals.as_ref().map(|(p, s)| (p.as_path(), s.current_ma())),
+        times: times.as_ref().map(|(p, t)| SideColumn::new(p, t)),
+        current_ma: signals
+            .as_ref()
+            .map(|(p, s)| SideColumn::new(p, s.current_ma())),
     };
     let mut writer = open_out(&args.out)?;
     let out_err = io(&args.out);

@@ -14,7 +14,7 @@
 #![allow(clippy::too_many_lines)]
 use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::signals::Signal;
-use ipmc_vision::pipeline::{SideData, TrackOptions, track_source};
+use ipmc_vision::pipeline::{SideColumn, SideData, TrackOptions, track_source};
 use ipmc_vision::source::FrameSource;
 use ipmc_vision::synth::{ClampBlock, Renderer, Scene, SequenceSpec, simulate_sequence};
 use ipmc_vision::tracker::{SearchMode, Status};
@@ -191,7 +191,7 @@ fn main() {
     for mode in [SearchMode::Small, SearchMode::Full] {
         let side = SideData {
             times: None,
-            current_ma: Some((Path::new("s"), &current)),
+            current_ma: Some(SideColumn::new(Path::new("s"), &current)),
         };
         let mut opts = TrackOptions::default();
         opts.tracker.search = mode;

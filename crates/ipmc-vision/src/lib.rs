@@ -35,7 +35,7 @@
 //!
 //! ```
 //! use std::path::Path;
-//! use ipmc_vision::pipeline::{track_source, SideData, TrackOptions};
+//! use ipmc_vision::pipeline::{track_source, SideColumn, SideData, TrackOptions};
 //! use ipmc_vision::source::FrameSource;
 //! use ipmc_vision::synth::{simulate_sequence, Renderer, SequenceSpec};
 //! use ipmc_vision::tracker::Status;
@@ -70,7 +70,10 @@
 //! }
 //!
 //! let current: Vec<f64> = samples.iter().map(|s| s.current_ma).collect();
-//! let side = SideData { times: None, current_ma: Some((Path::new("signals.csv"), &current)) };
+//! let side = SideData {
+//!     times: None, // frame i at i / 60 s
+//!     current_ma: Some(SideColumn::new(Path::new("signals.csv"), &current)),
+//! };
 //! let mut worst_px = 0.0f64;
 //! let summary = track_source(&mut Memory(frames, 0), 60.0, side, &TrackOptions::default(), |r, _, _| {
 //!     assert_eq!(r.measurement.status, Status::Ok);

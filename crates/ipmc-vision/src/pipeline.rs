@@ -53,13 +53,61 @@ pub struct TrackOptions {
     pub spool_dir: Option<PathBuf>,
 }
 
-/// Per-frame side data, all optional.
+/// One column recorded beside the frames: a value per frame, and the file it came from.
+#[derive(Debug, Clone, Copy)]
+pub struct SideColumn<'a> {
+    /// The file the values were read from, named in errors (a row count that does not match
+    /// the frames).
+    pub path: &'a Path,
+    /// The values, one per frame, in frame order.
+    pub values: &'a [f64],
+}
+
+impl<'a> SideColumn<'a> {
+    /// The `values` read from `path`, one per frame.
+    pub fn new(path: &'a Path, values: &'a [f64]) -> Self {
+        Self { path, values }
+    }
+
+    /// The value of frame `index` (0-based).
+    ///
+    /// # Errors
+    /// [`Error::FramesMismatch`] naming [`SideColumn::path`] when the column has no row
+    /// `index`.
+    fn at(&self, index: usize) -> Result<f64> {
+        self.values
+            .get(index)
+            .copied()
+            .ok_or_else(|| Error::FramesMismatch {
+                path: self.path.to_path_buf(),
+                message: format!(
+                    "{} rows, but there is a frame {index} (0-based): one row per frame",
+                    self.values.len()
+                ),
+            })
+    }
+
+    /// `Err(FramesMismatch)` naming [`SideColumn::path`] unless there is one row per frame.
+    fn check_len(&self, frames: usize) -> Result<()> {
+        let n = self.values.len();
+        if n == frames {
+            return Ok(());
+        }
+        Err(Error::FramesMismatch {
+            path: self.path.to_path_buf(),
+            message: format!("{n} rows for {frames} frames"),
+        })
+    }
+}
+
+/// Per-frame side data, all optional: columns recorded beside the frames.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SideData<'a> {
-    /// Frame times (s), one per frame, and the file they came from (named in errors).
-    pub times: Option<(&'a Path, &'a [f64])>,
-    /// Drive current (mA), one per frame, and the file it came from.
-    pub current_ma: Option<(&'a Path, &'a [f64])>,
+    /// Frame times (s), strictly increasing, e.g. [`crate::source::Timestamps::t_s`] or
+    /// [`crate::signals::Signals::t_s`].
+    pub times: Option<SideColumn<'a>>,
+    /// Drive current (mA), e.g. [`crate::signals::Signals::current_ma`].
+    pub current_ma: Option<SideColumn<'a>>,
 }
 
 /// One tracked frame.
@@ -250,20 +298,11 @@ pub fn track_source(
     };
     let time_of = |i: usize| -> Result<f64> {
         match side.times {
-            Some((path, t)) => t.get(i).copied().ok_or_else(|| too_few(path, t.len(), i)),
+            Some(times) => times.at(i),
             None => Ok(i as f64 / fps_hz),
         }
     };
-    let current_of = |i: usize| -> Result<Option<f64>> {
-        match side.current_ma {
-            Some((path, c)) => c
-                .get(i)
-                .copied()
-                .map(Some)
-                .ok_or_else(|| too_few(path, c.len(), i)),
-            None => Ok(None),
-        }
-    };
+    let current_of = |i: usize| side.current_ma.map(|c| c.at(i)).transpose();
 
     // Learning: read frames until the learner is satisfied (or the source ends).
     let learn_start = Instant::now();
@@ -338,19 +377,8 @@ pub fn track_source(
         index += 1;
     }
     let frames = index;
-    for (path, n) in [
-        side.times.map(|(p, t)| (p, t.len())),
-        side.current_ma.map(|(p, c)| (p, c.len())),
-    ]
-    .into_iter()
-    .flatten()
-    {
-        if n != frames {
-            return Err(Error::FramesMismatch {
-                path: path.to_path_buf(),
-                message: format!("{n} rows for {frames} frames"),
-            });
-        }
+    for column in [side.times, side.current_ma].into_iter().flatten() {
+        column.check_len(frames)?;
     }
     Ok(TrackSummary {
         frames,
@@ -362,13 +390,6 @@ pub fn track_source(
         process: process_s,
         decode: decode_s,
     })
-}
-
-fn too_few(path: &Path, rows: usize, frame: usize) -> Error {
-    Error::FramesMismatch {
-        path: PathBuf::from(path),
-        message: format!("{rows} rows, but there is a frame {frame} (0-based): one row per frame"),
-    }
 }
 
 #[cfg(test)]

@@ -40,7 +40,7 @@ use std::path::{Path, PathBuf};
 use image::GrayImage;
 use ipmc_plant::signals::Signal;
 
-use crate::pipeline::{self, SideData, TrackOptions};
+use crate::pipeline::{self, SideColumn, SideData, TrackOptions};
 use crate::source::FrameSource;
 use crate::synth::{
     ClampBlock, FrameSample, Highlight, Renderer, Scene, SequenceSpec, TruthTip, simulate_sequence,
@@ -517,8 +517,8 @@ pub fn run_cell(cell: &Cell, search: SearchMode) -> Result<CellReport> {
     let current: Vec<f64> = frames.samples().iter().map(|s| s.current_ma).collect();
     let side_path = PathBuf::from(format!("cell:{}/signals", cell.name));
     let side = SideData {
-        times: Some((&side_path, &times)),
-        current_ma: Some((&side_path, &current)),
+        times: Some(SideColumn::new(&side_path, &times)),
+        current_ma: Some(SideColumn::new(&side_path, &current)),
     };
     let mut options = TrackOptions::default();
     options.tracker.search = search;

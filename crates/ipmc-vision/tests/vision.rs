@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use image::GrayImage;
-use ipmc_vision::pipeline::{SideData, TrackOptions, track_source};
+use ipmc_vision::pipeline::{SideColumn, SideData, TrackOptions, track_source};
 use ipmc_vision::source::FrameSource;
 use ipmc_vision::synth::{FrameSample, Renderer, SequenceSpec, TruthTip, simulate_sequence};
 use ipmc_vision::tracker::{SearchMode, Status};
@@ -84,8 +84,8 @@ fn track(spec: &SequenceSpec, search: SearchMode) -> Outcome {
     let mut options = TrackOptions::default();
     options.tracker.search = search;
     let side = SideData {
-        times: Some((Path::new("signals.csv"), &times)),
-        current_ma: Some((Path::new("signals.csv"), &currents)),
+        times: Some(SideColumn::new(Path::new("signals.csv"), &times)),
+        current_ma: Some(SideColumn::new(Path::new("signals.csv"), &currents)),
     };
     let mut rows = Vec::new();
     let summary = track_source(&mut source, spec.fps, side, &options, |r, _, _| {
@@ -273,7 +273,7 @@ fn side_data_with_too_few_rows_names_the_file() {
     let currents = vec![0.0; 50]; // 120 frames
     let side = SideData {
         times: None,
-        current_ma: Some((Path::new("signals.csv"), &currents)),
+        current_ma: Some(SideColumn::new(Path::new("signals.csv"), &currents)),
     };
     let err = track_source(
         &mut source,
