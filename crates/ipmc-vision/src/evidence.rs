@@ -41,8 +41,8 @@
 
 use image::GrayImage;
 
-use crate::detect::{Polarity, Window};
 use crate::moments::Moments;
+use crate::pixels::{Polarity, Window};
 
 /// Settings of the evidence filter; the route learner derives them from the footage.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -91,6 +91,7 @@ pub use ipmc_plant;
 mod csv_io;
 mod error;
 mod moments;
+mod pixels;
 
 pub mod atomic;
 pub mod calib;

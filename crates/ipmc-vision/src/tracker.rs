@@ -15,6 +15,30 @@
 //!   up to the whole area of interest); after [`TrackerConfig::relearn_after`] misses the whole
 //!   frame is searched and the rows are [`Status::Lost`] until the end is found again; a find off
 //!   the learnt route extends the route (re-learning it).
+//!
+//! # How a frame goes through the tracker
+//!
+//! [`Tracker::track`] reads top to bottom, each module calling only those below it:
+//!
+//! 1. **Where to search** (this module, with [`crate::route`]): the position predicted from the
+//!    last one and its velocity; then the window — the small regions of the [`Route`] chosen
+//!    from the current or the motion (`choose_regions`), a window around the prediction
+//!    growing × 2 per miss, the swept area before the first find, or the whole frame.
+//! 2. **Detect** ([`crate::detect`]): [`Detector::detect`] in that window — the evidence map and
+//!    its candidates ([`crate::evidence`]), then the sub-pixel end ([`crate::detect::refine_tip`])
+//!    and its checks; once more from the evidence's own axis if a stale direction failed it.
+//! 3. **Judge** (this module): a find off the learnt path is a [`Miss::OffPath`]; a faint find
+//!    far from the prediction waits for the next frame to confirm it ([`Miss::Unconfirmed`]).
+//! 4. **Update** (this module, with [`crate::route`]): a find sets the velocity, learns which
+//!    way a positive current moves the end, and after misses extends the route
+//!    ([`Route::extend`]); a miss gives the prediction ([`Status::Predicted`]) or
+//!    [`Status::Lost`].
+//!
+//! No module below the tracker calls back up: `tracker → route` (the route's accessors and
+//! [`Route::extend`], which call only the [`Window`] geometry), `tracker → detect → evidence →
+//! moments`, with [`Window`] and [`crate::detect::Polarity`] in a leaf module that calls
+//! nothing. (Route learning, before tracking, goes `route → detect` through the same
+//! [`Detector`].)
 
 use image::GrayImage;
 
