@@ -831,12 +831,14 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                 (Some(p0), true) => {
                     let d = scale.displacement_mm(p0, [m.x_px, m.y_px], lateral);
                     if !d.is_finite() {
-                        return Err(vision::Error::InvalidParameter {
-                            name: "displacement_mm (from the scale: check --mm-per-px or \
+                        return Err(vision::Error::InvalidParameter(
+                            ipmc::plant::InvalidParameter {
+                                name: "displacement_mm (from the scale: check --mm-per-px or \
                                    --calibration)",
-                            value: d,
-                            expected: "a finite displacement",
-                        });
+                                value: d,
+                                expected: "a finite displacement",
+                            },
+                        ));
                     }
                     format!("{}", Num(d))
                 }

@@ -72,9 +72,9 @@ use clarabel::solver::{
 };
 use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, StateSpace, TransferFunction};
 
-use crate::error::check;
 use crate::realization::DeltaRealization;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Longest horizon searched by default (s): beyond it a hold is reported as
 /// [`HoldBound::held_to_horizon`].
@@ -101,16 +101,16 @@ impl HoldProblem {
     /// [`Error::InvalidParameter`] naming `r_mm` (finite, ≠ 0) or `plant` (strictly proper:
     /// its output may not depend on the present input).
     pub fn new(plant: TransferFunction, r_mm: f64) -> Result<Self> {
-        check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
+        InvalidParameter::check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
             v != 0.0
         })?;
         let d = StateSpace::from_tf(&plant).d();
         if d != 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "plant",
                 value: d,
                 expected: "a strictly proper plant (zero direct feedthrough D)",
-            });
+            }));
         }
         Ok(Self {
             plant,
@@ -128,7 +128,8 @@ impl HoldProblem {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `band_mm` unless finite and > 0.
     pub fn with_band_mm(mut self, band_mm: f64) -> Result<Self> {
-        self.band_mm = check("band_mm", band_mm, "a finite value > 0 (mm)", |v| v > 0.0)?;
+        self.band_mm =
+            InvalidParameter::check("band_mm", band_mm, "a finite value > 0 (mm)", |v| v > 0.0)?;
         Ok(self)
     }
 
@@ -137,7 +138,7 @@ impl HoldProblem {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `band_percent` unless finite and > 0.
     pub fn with_band_percent(self, percent: f64) -> Result<Self> {
-        check("band_percent", percent, "a finite value > 0 (%)", |v| {
+        InvalidParameter::check("band_percent", percent, "a finite value > 0 (%)", |v| {
             v > 0.0
         })?;
         let r = self.r_mm.abs();
@@ -149,9 +150,10 @@ impl HoldProblem {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `settle_s` unless finite and ≥ 0.
     pub fn with_settle_s(mut self, settle_s: f64) -> Result<Self> {
-        self.settle_s = check("settle_s", settle_s, "a finite value >= 0 (s)", |v| {
-            v >= 0.0
-        })?;
+        self.settle_s =
+            InvalidParameter::check("settle_s", settle_s, "a finite value >= 0 (s)", |v| {
+                v >= 0.0
+            })?;
         Ok(self)
     }
 
@@ -160,7 +162,8 @@ impl HoldProblem {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `limit_v` unless finite and > 0.
     pub fn with_limit_v(mut self, limit_v: f64) -> Result<Self> {
-        self.limit_v = check("limit_v", limit_v, "a finite value > 0 (V)", |v| v > 0.0)?;
+        self.limit_v =
+            InvalidParameter::check("limit_v", limit_v, "a finite value > 0 (V)", |v| v > 0.0)?;
         Ok(self)
     }
 
@@ -169,7 +172,8 @@ impl HoldProblem {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `alpha` unless finite and ≠ 0.
     pub fn with_alpha(mut self, alpha: f64) -> Result<Self> {
-        self.alpha = check("alpha", alpha, "a finite, non-zero scale", |v| v != 0.0)?;
+        self.alpha =
+            InvalidParameter::check("alpha", alpha, "a finite, non-zero scale", |v| v != 0.0)?;
         Ok(self)
     }
 
@@ -180,7 +184,7 @@ impl HoldProblem {
     /// allowance.
     pub fn with_max_horizon_s(mut self, max_horizon_s: f64) -> Result<Self> {
         let settle = self.settle_s;
-        self.max_horizon_s = check(
+        self.max_horizon_s = InvalidParameter::check(
             "max_horizon_s",
             max_horizon_s,
             "a finite value > settle_s (s)",
@@ -927,10 +931,10 @@ mod tests {
         let p = HoldProblem::new(plant.clone(), 5.0).unwrap();
         assert!(matches!(
             p.clone().with_band_mm(0.0),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "band_mm",
                 ..
-            })
+            }))
         ));
         assert!(p.clone().with_band_percent(-1.0).is_err());
         assert!(p.clone().with_settle_s(f64::NAN).is_err());
@@ -940,7 +944,10 @@ mod tests {
         let improper = TransferFunction::new(vec![1.0, 0.5], vec![1.0, -0.5], 0.01).unwrap();
         assert!(matches!(
             HoldProblem::new(improper, 5.0),
-            Err(Error::InvalidParameter { name: "plant", .. })
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                name: "plant",
+                ..
+            }))
         ));
     }
 

@@ -24,8 +24,8 @@ use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::{DiscreteSystem, PAPER_ALPHA, Saturation};
 
 use crate::controller::Controller;
-use crate::error::check;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// What the controller sees of the plant's output.
 #[derive(Debug, Clone, Default)]
@@ -72,7 +72,7 @@ impl Sensor {
     /// # Errors
     /// [`Error::InvalidParameter`] unless `rate_hz > 0`.
     pub fn with_rate_hz(mut self, rate_hz: f64) -> Result<Self> {
-        check("rate_hz", rate_hz, "a rate > 0", |r| r > 0.0)?;
+        InvalidParameter::check("rate_hz", rate_hz, "a rate > 0", |r| r > 0.0)?;
         self.rate_hz = Some(rate_hz);
         Ok(self)
     }
@@ -94,7 +94,7 @@ impl LoopConfig {
     /// # Errors
     /// [`Error::InvalidParameter`] unless `ts_s > 0`.
     pub fn new(ts_s: f64) -> Result<Self> {
-        check("ts_s", ts_s, "a sample period > 0", |t| t > 0.0)?;
+        InvalidParameter::check("ts_s", ts_s, "a sample period > 0", |t| t > 0.0)?;
         Ok(Self {
             ts_s,
             limit: Saturation::default(),
@@ -115,7 +115,7 @@ impl LoopConfig {
     /// # Errors
     /// [`Error::InvalidParameter`] unless `alpha > 0`.
     pub fn with_alpha(mut self, alpha: f64) -> Result<Self> {
-        self.alpha = check("alpha", alpha, "a scaling > 0", |a| a > 0.0)?;
+        self.alpha = InvalidParameter::check("alpha", alpha, "a scaling > 0", |a| a > 0.0)?;
         Ok(self)
     }
 
@@ -131,7 +131,8 @@ impl LoopConfig {
     /// # Errors
     /// [`Error::InvalidParameter`] unless `limit > 0`.
     pub fn with_divergence_limit(mut self, limit: f64) -> Result<Self> {
-        self.divergence = check("divergence_limit", limit, "a magnitude > 0", |l| l > 0.0)?;
+        self.divergence =
+            InvalidParameter::check("divergence_limit", limit, "a magnitude > 0", |l| l > 0.0)?;
         Ok(self)
     }
 
@@ -197,18 +198,18 @@ where
     C: Controller + ?Sized,
 {
     if r.is_empty() {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "reference length",
             value: 0.0,
             expected: "at least one sample",
-        });
+        }));
     }
     if let Some(bad) = r.iter().find(|v| !v.is_finite()) {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "reference",
             value: *bad,
             expected: "finite samples",
-        });
+        }));
     }
     let n = r.len();
     let k = controller.parameters().len();

@@ -12,15 +12,8 @@ pub enum Error {
         source: ipmc_plant::Error,
     },
     /// A gain or setting that is NaN, infinite or outside its range.
-    #[error("{name} = {} is invalid: expected {expected}", ipmc_plant::Num(*value))]
-    InvalidParameter {
-        /// The setting, with its unit (`"kp"`, `"ts_s"`, `"gamma1"`…).
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// The allowed range in words.
-        expected: &'static str,
-    },
+    #[error(transparent)]
+    InvalidParameter(#[from] ipmc_plant::InvalidParameter),
     /// The closed loop diverged: the output left any plausible range.
     #[error("the closed loop diverged at t = {} s (|y| = {magnitude:e})", ipmc_plant::Num(*t_s))]
     Diverged {
@@ -46,21 +39,3 @@ pub enum Error {
 
 /// `Result` with [`Error`] as the error type.
 pub type Result<T> = std::result::Result<T, Error>;
-
-/// Checks a scalar setting: finite and satisfying `ok`.
-pub(crate) fn check(
-    name: &'static str,
-    value: f64,
-    expected: &'static str,
-    ok: impl FnOnce(f64) -> bool,
-) -> Result<f64> {
-    if value.is_finite() && ok(value) {
-        Ok(value)
-    } else {
-        Err(Error::InvalidParameter {
-            name,
-            value,
-            expected,
-        })
-    }
-}

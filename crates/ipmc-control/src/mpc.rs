@@ -45,8 +45,8 @@ use ipmc_plant::{PAPER_ALPHA, StateSpace, TransferFunction};
 use crate::realization::DeltaRealization;
 
 use crate::controller::Controller;
-use crate::error::check;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Builder of [`Mpc`]; [`MpcBuilder::build`] validates every setting.
 #[derive(Debug, Clone)]
@@ -154,47 +154,47 @@ impl MpcBuilder {
     /// [`Error::Solver`] if the QP cannot be set up.
     pub fn build(mut self) -> Result<Mpc> {
         let ts = self.plant.ts_s();
-        check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
+        InvalidParameter::check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
             v > 0.0
         })?;
         let n_steps = (self.horizon_s / ts).round() as usize;
-        check(
+        InvalidParameter::check(
             "blocks",
             self.blocks as f64,
             "at least 1 and at most the horizon's samples",
             |b| b >= 1.0 && b as usize <= n_steps,
         )?;
         if let Some((percent, r_mm)) = self.band_percent {
-            check("band_percent", percent, "a finite value > 0 (%)", |v| {
+            InvalidParameter::check("band_percent", percent, "a finite value > 0 (%)", |v| {
                 v > 0.0
             })?;
-            check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
+            InvalidParameter::check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
                 v != 0.0
             })?;
             self.band_mm = Some(percent / 100.0 * r_mm.abs());
         }
         if let Some(b) = self.band_mm {
-            check("band_mm", b, "a finite value > 0 (mm)", |v| v > 0.0)?;
+            InvalidParameter::check("band_mm", b, "a finite value > 0 (mm)", |v| v > 0.0)?;
         }
-        check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
+        InvalidParameter::check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
             v >= 0.0
         })?;
-        check("limit_v", self.limit_v, "a finite value > 0 (V)", |v| {
+        InvalidParameter::check("limit_v", self.limit_v, "a finite value > 0 (V)", |v| {
             v > 0.0
         })?;
-        check("alpha", self.alpha, "a finite, non-zero scale", |v| {
+        InvalidParameter::check("alpha", self.alpha, "a finite, non-zero scale", |v| {
             v != 0.0
         })?;
-        check(
+        InvalidParameter::check(
             "slack_weight",
             self.slack_weight,
             "a finite value > 0",
             |v| v > 0.0,
         )?;
-        check("margin", self.margin, "a value in [0, 1)", |v| {
+        InvalidParameter::check("margin", self.margin, "a value in [0, 1)", |v| {
             (0.0..1.0).contains(&v)
         })?;
-        check(
+        InvalidParameter::check(
             "terminal_weight",
             self.terminal_weight,
             "a finite value > 0",
@@ -202,11 +202,11 @@ impl MpcBuilder {
         )?;
         let ss = StateSpace::from_tf(&self.plant);
         if ss.d() != 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "plant",
                 value: ss.d(),
                 expected: "a strictly proper plant",
-            });
+            }));
         }
         let real = DeltaRealization::from_tf(&self.plant, n_steps)?;
         Mpc::new(self, real, n_steps)
@@ -612,10 +612,10 @@ mod tests {
         assert!(bad(Mpc::builder(plant()).settle_s(-0.1)));
         assert!(matches!(
             Mpc::builder(plant()).horizon_s(0.0).build(),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "horizon_s",
                 ..
-            })
+            }))
         ));
     }
 
@@ -626,15 +626,18 @@ mod tests {
         for bad in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 Mpc::builder(plant()).band_percent(bad, 5.0).build(),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "band_percent",
                     ..
-                })
+                }))
             ));
         }
         assert!(matches!(
             Mpc::builder(plant()).band_percent(2.0, 0.0).build(),
-            Err(Error::InvalidParameter { name: "r_mm", .. })
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                name: "r_mm",
+                ..
+            }))
         ));
         assert!(
             Mpc::builder(plant())

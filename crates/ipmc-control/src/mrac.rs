@@ -121,8 +121,8 @@
 use ipmc_plant::{PAPER_ALPHA, Saturation, TransferFunction};
 
 use crate::controller::Controller;
-use crate::error::check;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// **Assumption.** Default natural frequency ωn of the reference model, rad/s: with ζ = 1 a
 /// 2 % settling time of ≈ 0.29 s, about 2.5 τ1 of the strip's fast mode, which keeps a 5 mm
@@ -262,23 +262,25 @@ impl MracBuilder {
     /// `nominal_plant_b1` (sign) or `nominal_plant_zero` (outside the unit circle).
     /// [`Error::Plant`] if the default nominal plant cannot be built.
     pub fn build(self) -> Result<Mrac> {
-        let ts_s = check("ts_s", self.ts_s, "a sample period > 0 s", |t| t > 0.0)?;
+        let ts_s =
+            InvalidParameter::check("ts_s", self.ts_s, "a sample period > 0 s", |t| t > 0.0)?;
         for (&g, name) in self.gammas.iter().zip(GAMMA_NAMES) {
-            check(name, g, "an adaptation gain >= 0", |g| g >= 0.0)?;
+            InvalidParameter::check(name, g, "an adaptation gain >= 0", |g| g >= 0.0)?;
         }
-        let alpha = check("alpha", self.alpha, "a non-zero output scale", |a| {
+        let alpha = InvalidParameter::check("alpha", self.alpha, "a non-zero output scale", |a| {
             a.abs() > 0.0
         })?;
-        let wn = check(
+        let wn = InvalidParameter::check(
             "natural_frequency_rad_s",
             self.natural_frequency_rad_s,
             "a natural frequency > 0 rad/s",
             |w| w > 0.0,
         )?;
-        let zeta = check("damping", self.damping, "a damping ratio > 0", |z| z > 0.0)?;
+        let zeta =
+            InvalidParameter::check("damping", self.damping, "a damping ratio > 0", |z| z > 0.0)?;
         for (i, &(lo, hi)) in self.theta_bounds.iter().enumerate() {
-            check(THETA_MIN_NAMES[i], lo, "a finite lower bound", |_| true)?;
-            check(
+            InvalidParameter::check(THETA_MIN_NAMES[i], lo, "a finite lower bound", |_| true)?;
+            InvalidParameter::check(
                 THETA_MAX_NAMES[i],
                 hi,
                 "a finite upper bound >= the lower bound",
@@ -294,7 +296,7 @@ impl MracBuilder {
         let theta0 = self.initial_theta.unwrap_or(nominal_theta);
         for (i, &t) in theta0.iter().enumerate() {
             let (lo, hi) = self.theta_bounds[i];
-            check(
+            InvalidParameter::check(
                 THETA_NAMES[i],
                 t,
                 "an initial parameter within its projection bounds",
@@ -329,42 +331,42 @@ fn matching_theta(
     model: &ModelFilter,
 ) -> Result<([f64; 4], f64)> {
     if (plant.ts_s() - ts_s).abs() > 1e-9 * ts_s {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_ts_s",
             value: plant.ts_s(),
             expected: "the controller's sample period ts_s",
-        });
+        }));
     }
     if plant.order() != 2 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_order",
             value: plant.order() as f64,
             expected: "a second-order plant",
-        });
+        }));
     }
     let (num, den) = (plant.num(), plant.den());
     if num.len() != 2 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_relative_degree",
             value: plant.relative_degree() as f64,
             expected: "relative degree 1 (a numerator b1 z + b2 with b1 != 0)",
-        });
+        }));
     }
     let b1 = alpha * num[0];
     if b1.is_nan() || b1 <= 0.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_b1",
             value: num[0],
             expected: "a leading numerator coefficient of the sign of alpha (alpha * b1 > 0)",
-        });
+        }));
     }
     let z0 = -num[1] / num[0];
     if z0.is_nan() || z0.abs() >= 1.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_zero",
             value: z0,
             expected: "a zero strictly inside the unit circle (a minimum-phase plant)",
-        });
+        }));
     }
     let theta = [
         model.km / b1,
@@ -376,11 +378,11 @@ fn matching_theta(
     if theta.iter().all(|t| t.is_finite()) && rho.is_finite() {
         Ok((theta, rho))
     } else {
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "ts_s",
             value: ts_s,
             expected: "a sample period at which the model-matching gains are finite",
-        })
+        }))
     }
 }
 
@@ -415,12 +417,12 @@ impl ModelFilter {
         if km.is_normal() && km > 0.0 && a1.is_finite() && a2.is_finite() {
             Ok(Self { km, a1, a2 })
         } else {
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "ts_s",
                 value: ts_s,
                 expected: "a sample period at which the reference model is representable \
                            (natural_frequency_rad_s * ts_s neither negligible nor huge)",
-            })
+            }))
         }
     }
 
@@ -1150,7 +1152,7 @@ mod tests {
     /// The `name` of the `InvalidParameter` a builder fails with.
     fn rejected(b: MracBuilder) -> &'static str {
         match b.build() {
-            Err(Error::InvalidParameter { name, .. }) => name,
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) => name,
             other => panic!("expected InvalidParameter, got {other:?}"),
         }
     }

@@ -27,7 +27,7 @@ use ipmc_plant::{PAPER_ALPHA, Saturation, TransferFunction};
 
 use crate::Result;
 use crate::controller::Controller;
-use crate::error::check;
+use ipmc_plant::InvalidParameter;
 
 /// How the integrator is kept from winding up while the output is limited.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -97,19 +97,19 @@ impl PidBuilder {
     /// negative filter time or a non-positive tracking time.
     pub fn build(self) -> Result<Pid> {
         let any = |_: f64| true;
-        check("kp", self.kp, "a finite gain", any)?;
-        check("ki", self.ki, "a finite gain", any)?;
-        check("kd", self.kd, "a finite gain", any)?;
-        check("ts_s", self.ts_s, "a sample period > 0", |t| t > 0.0)?;
-        check("alpha", self.alpha, "a scaling > 0", |a| a > 0.0)?;
-        check(
+        InvalidParameter::check("kp", self.kp, "a finite gain", any)?;
+        InvalidParameter::check("ki", self.ki, "a finite gain", any)?;
+        InvalidParameter::check("kd", self.kd, "a finite gain", any)?;
+        InvalidParameter::check("ts_s", self.ts_s, "a sample period > 0", |t| t > 0.0)?;
+        InvalidParameter::check("alpha", self.alpha, "a scaling > 0", |a| a > 0.0)?;
+        InvalidParameter::check(
             "derivative_filter_s",
             self.derivative_filter_s,
             "a time >= 0",
             |t| t >= 0.0,
         )?;
         if let AntiWindup::BackCalculation { tracking_time_s } = self.anti_windup {
-            check("tracking_time_s", tracking_time_s, "a time > 0", |t| {
+            InvalidParameter::check("tracking_time_s", tracking_time_s, "a time > 0", |t| {
                 t > 0.0
             })?;
         }
@@ -175,9 +175,9 @@ impl Pid {
     /// [`crate::Error::InvalidParameter`] for a NaN/infinite gain.
     pub fn set_gains(&mut self, kp: f64, ki: f64, kd: f64) -> Result<()> {
         let any = |_: f64| true;
-        check("kp", kp, "a finite gain", any)?;
-        check("ki", ki, "a finite gain", any)?;
-        check("kd", kd, "a finite gain", any)?;
+        InvalidParameter::check("kp", kp, "a finite gain", any)?;
+        InvalidParameter::check("ki", ki, "a finite gain", any)?;
+        InvalidParameter::check("kd", kd, "a finite gain", any)?;
         let integral_part = self.cfg.ki * self.integral;
         self.integral = if ki != 0.0 { integral_part / ki } else { 0.0 };
         (self.cfg.kp, self.cfg.ki, self.cfg.kd) = (kp, ki, kd);
@@ -479,7 +479,7 @@ mod tests {
                 })
                 .build(),
         ] {
-            assert!(matches!(pid, Err(Error::InvalidParameter { .. })));
+            assert!(matches!(pid, Err(Error::InvalidParameter(_))));
         }
         let mut p = Pid::paper(1.0, 1.0, 0.0, 1e-3).unwrap();
         assert!(p.set_gains(f64::NAN, 0.0, 0.0).is_err());

@@ -48,11 +48,11 @@ impl DeltaRealization {
         let den = tf.den();
         let num = tf.num_padded();
         if n == 0 || num[0] != 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "plant",
                 value: num[0],
                 expected: "a strictly proper plant of order ≥ 1",
-            });
+            }));
         }
         let ts = tf.ts_s();
         let dt = taylor_shift_to_one(den);
@@ -74,11 +74,11 @@ impl DeltaRealization {
         b[0] = ts;
         let mut r = Self { n, e, b, c };
         if r.e.iter().chain(&r.c).any(|v| !v.is_finite()) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "plant",
                 value: f64::NAN,
                 expected: "a plant whose delta-operator coefficients are finite",
-            });
+            }));
         }
         r.scale(scale_samples.clamp(1, 1 << 22));
         Ok(r)

@@ -281,17 +281,20 @@ impl Factor {
     /// [`Error::InvalidParameter`] if `low` or `high` is not finite, `high <= low`, the width
     /// `high − low` overflows, or the scale is [`Scale::Log`] and `low <= 0`.
     pub fn new(name: impl Into<String>, low: f64, high: f64, scale: Scale) -> Result<Self> {
-        let low = crate::error::check("factor.low", low, "finite", |_| true)?;
-        let high = crate::error::check(
+        let low = ipmc_plant::InvalidParameter::check("factor.low", low, "finite", |_| true)?;
+        let high = ipmc_plant::InvalidParameter::check(
             "factor.high",
             high,
             "finite, greater than low, with a finite high − low",
             |h| h > low && (h - low).is_finite(),
         )?;
         if scale == Scale::Log {
-            crate::error::check("factor.low", low, "> 0 for a log-scaled factor", |l| {
-                l > 0.0
-            })?;
+            ipmc_plant::InvalidParameter::check(
+                "factor.low",
+                low,
+                "> 0 for a log-scaled factor",
+                |l| l > 0.0,
+            )?;
         }
         Ok(Self {
             name: name.into(),
@@ -408,11 +411,11 @@ fn check_count(responses: &[f64], min: usize, expected: &'static str) -> Result<
     if responses.len() >= min {
         Ok(())
     } else {
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "responses.len",
             value: responses.len() as f64,
             expected,
-        })
+        }))
     }
 }
 
@@ -762,11 +765,11 @@ impl TaguchiSearch {
     /// [`Error::InvalidParameter`] if `iterations` is 0.
     pub fn with_iterations(mut self, iterations: usize) -> Result<Self> {
         if iterations == 0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "iterations",
                 value: 0.0,
                 expected: "at least 1",
-            });
+            }));
         }
         self.iterations = iterations;
         Ok(self)
@@ -777,7 +780,9 @@ impl TaguchiSearch {
     /// # Errors
     /// [`Error::InvalidParameter`] unless 0 < `shrink` < 1.
     pub fn with_shrink(mut self, shrink: f64) -> Result<Self> {
-        self.shrink = crate::error::check("shrink", shrink, "in (0, 1)", |f| f > 0.0 && f < 1.0)?;
+        self.shrink = ipmc_plant::InvalidParameter::check("shrink", shrink, "in (0, 1)", |f| {
+            f > 0.0 && f < 1.0
+        })?;
         Ok(self)
     }
 
@@ -797,11 +802,11 @@ impl TaguchiSearch {
     /// [`Error::InvalidParameter`] if `replicates` is 0.
     pub fn with_replicates(mut self, replicates: usize) -> Result<Self> {
         if replicates == 0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "replicates",
                 value: 0.0,
                 expected: "at least 1",
-            });
+            }));
         }
         self.replicates = replicates;
         Ok(self)
@@ -813,9 +818,10 @@ impl TaguchiSearch {
     /// # Errors
     /// [`Error::InvalidParameter`] unless 0 ≤ `tolerance` < 1.
     pub fn with_tolerance(mut self, tolerance: f64) -> Result<Self> {
-        self.tolerance = crate::error::check("tolerance", tolerance, "in [0, 1)", |t| {
-            (0.0..1.0).contains(&t)
-        })?;
+        self.tolerance =
+            ipmc_plant::InvalidParameter::check("tolerance", tolerance, "in [0, 1)", |t| {
+                (0.0..1.0).contains(&t)
+            })?;
         Ok(self)
     }
 
@@ -902,11 +908,11 @@ impl TaguchiSearch {
         let k = factors.len();
         check_factor_count(self.array, k)?;
         if self.replicates < self.sn.min_replicates() {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "replicates",
                 value: self.replicates as f64,
                 expected: "at least 2 for nominal-the-best",
-            });
+            }));
         }
         // Level indices of each run for the k factors.
         let design: Vec<Vec<usize>> = (0..self.array.runs())
@@ -1139,7 +1145,9 @@ mod tests {
     #[test]
     fn bad_factors_are_typed_errors() {
         let invalid = |r: Result<Factor>, which: &str| match r {
-            Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, which),
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) => {
+                assert_eq!(name, which)
+            }
             other => panic!("expected InvalidParameter({which}), got {other:?}"),
         };
         invalid(Factor::linear("x", f64::NAN, 1.0), "factor.low");
@@ -1233,19 +1241,19 @@ mod tests {
             }
             assert!(matches!(
                 sn.ratio(&[]),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "responses.len",
                     ..
-                })
+                }))
             ));
         }
         // One replicate: nominal-the-best has no sample variance.
         assert!(matches!(
             nominal_the_best(&[1.0]),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "responses.len",
                 ..
-            })
+            }))
         ));
         assert!(smaller_the_better(&[1.0]).is_ok());
     }
@@ -1659,7 +1667,7 @@ mod tests {
     fn bad_settings_are_typed_errors() {
         let s = TaguchiSearch::new();
         let name_of = |r: Result<TaguchiSearch>| match r {
-            Err(Error::InvalidParameter { name, .. }) => name,
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) => name,
             other => panic!("expected InvalidParameter, got {other:?}"),
         };
         assert_eq!(name_of(s.with_iterations(0)), "iterations");
@@ -1723,10 +1731,10 @@ mod tests {
             TaguchiSearch::new()
                 .with_sn(SignalToNoise::NominalTheBest)
                 .run(std::slice::from_ref(&x), |_| vec![1.0]),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "replicates",
                 ..
-            })
+            }))
         ));
         // The objective returns the wrong number of responses.
         for reply in [vec![], vec![1.0, 2.0]] {

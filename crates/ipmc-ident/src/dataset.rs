@@ -277,11 +277,11 @@ impl Dataset {
     /// [`Error::TooFewSamples`] if either part would hold fewer than [`MIN_SAMPLES`] samples.
     pub fn split_at_fraction(&self, fraction: f64) -> Result<(Dataset, Dataset)> {
         if !(fraction.is_finite() && fraction > 0.0 && fraction < 1.0) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "fraction",
                 value: fraction,
                 expected: "a value in (0, 1), the share of samples used for estimation",
-            });
+            }));
         }
         // fraction is in (0, 1), so the product is in [0, len]: the cast cannot wrap.
         let index = (fraction * self.len() as f64).round() as usize;
@@ -333,18 +333,18 @@ impl Dataset {
             Bound::Unbounded => self.len(),
         };
         if end > self.len() {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "slice end (sample index)",
                 value: end as f64,
                 expected: "an exclusive end <= the number of samples",
-            });
+            }));
         }
         if start > end {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "slice start (sample index)",
                 value: start as f64,
                 expected: "a start <= the end of the range",
-            });
+            }));
         }
         if end - start < MIN_SAMPLES {
             return Err(Error::TooFewSamples {
@@ -430,11 +430,11 @@ fn read_csv(
     source: &Path,
 ) -> Result<Dataset> {
     if !(sampling_tolerance.is_finite() && sampling_tolerance > 0.0 && sampling_tolerance < 1.0) {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "sampling_tolerance",
             value: sampling_tolerance,
             expected: "a relative tolerance in (0, 1)",
-        });
+        }));
     }
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
@@ -765,10 +765,10 @@ mod tests {
         for bad in [0.0, -0.1, 1.0, f64::NAN] {
             assert!(matches!(
                 Dataset::from_csv_reader_with_tolerance(s.as_bytes(), &Columns::default(), bad),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "sampling_tolerance",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -893,13 +893,10 @@ mod tests {
         assert_abs_diff_eq!(s.u()[0], d.u()[100]);
         assert_eq!(d.slice(..).unwrap(), d);
         assert_eq!(d.slice(490..=499).unwrap().len(), 10);
-        assert!(matches!(
-            d.slice(0..501),
-            Err(Error::InvalidParameter { .. })
-        ));
+        assert!(matches!(d.slice(0..501), Err(Error::InvalidParameter(_))));
         assert!(matches!(
             d.slice((Bound::Included(300), Bound::Excluded(200))),
-            Err(Error::InvalidParameter { .. })
+            Err(Error::InvalidParameter(_))
         ));
         assert!(matches!(
             d.slice(0..9),
@@ -913,10 +910,10 @@ mod tests {
         for f in [0.0, 1.0, -0.5, 1.5, f64::NAN] {
             assert!(matches!(
                 d.split_at_fraction(f),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "fraction",
                     ..
-                })
+                }))
             ));
         }
         // Valid fraction, but one part too short.

@@ -93,15 +93,8 @@ pub enum Error {
         reason: &'static str,
     },
     /// A scalar setting outside its allowed range.
-    #[error("{name} = {} is invalid: expected {expected}", ipmc_plant::Num(*value))]
-    InvalidParameter {
-        /// The setting, with its unit.
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// The allowed range in words.
-        expected: &'static str,
-    },
+    #[error(transparent)]
+    InvalidParameter(#[from] ipmc_plant::InvalidParameter),
     /// The input does not excite the requested order: the regression is rank deficient.
     #[error(
         "the input is not persistently exciting of order {order}: the regressor matrix has \

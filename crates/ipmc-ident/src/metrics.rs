@@ -145,11 +145,11 @@ pub fn residual_whiteness(residuals: &[f64], max_lag: usize) -> Result<Correlati
     // The 1/N of the estimator cancels in the ratio and is left out.
     let r0 = lagged_sum(residuals, residuals, 0, s_e, s_e);
     if r0 <= 0.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "residual variance",
             value: r0,
             expected: "> 0: all-zero residuals have no correlation to test",
-        });
+        }));
     }
     // max_lag < N/2 <= isize::MAX, so the casts cannot wrap.
     let lags: Vec<isize> = (1..=max_lag as isize).collect();
@@ -193,19 +193,19 @@ pub fn input_residual_correlation(
     check_max_lag(max_lag, u.len())?;
     let ruu = lagged_sum(u, u, 0, s_u, s_u);
     if ruu <= 0.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "input variance",
             value: ruu,
             expected: "> 0: an all-zero input has no correlation to test",
-        });
+        }));
     }
     let ree = lagged_sum(residuals, residuals, 0, s_e, s_e);
     if ree <= 0.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "residual variance",
             value: ree,
             expected: "> 0: all-zero residuals have no correlation to test",
-        });
+        }));
     }
     let norm = (ruu * ree).sqrt();
     // max_lag < N/2 <= isize::MAX, so the casts cannot wrap.
@@ -260,11 +260,11 @@ fn check_max_lag(max_lag: usize, n: usize) -> Result<()> {
     if max_lag >= 1 && max_lag < n.div_ceil(2) {
         Ok(())
     } else {
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "max_lag",
             value: max_lag as f64,
             expected: ">= 1 and < N/2, half the number of samples",
-        })
+        }))
     }
 }
 
@@ -339,12 +339,12 @@ fn centered_sum_sq(y: &[f64], s: f64) -> Result<f64> {
         });
     // A constant y can leave a rounding residue in `sum`: test the samples themselves.
     if hi <= lo || sum <= 0.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "variance of y",
             value: 0.0,
             expected: "> 0: a constant output has no variation for a model to explain, so \
                        the normalised fit is 0/0",
-        });
+        }));
     }
     Ok(sum)
 }
@@ -522,10 +522,10 @@ mod tests {
         for metric in [fit_percent, vaf_percent] {
             assert!(matches!(
                 metric(&y, &yhat),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "variance of y",
                     ..
-                })
+                }))
             ));
         }
         // The MSE is defined for a constant output.
@@ -603,17 +603,17 @@ mod tests {
         for lag in [0, 50, 1000, usize::MAX] {
             assert!(matches!(
                 residual_whiteness(&e, lag),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "max_lag",
                     ..
-                })
+                }))
             ));
             assert!(matches!(
                 input_residual_correlation(&e, &e, lag),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "max_lag",
                     ..
-                })
+                }))
             ));
         }
         assert!(residual_whiteness(&e, 49).is_ok());
@@ -625,24 +625,24 @@ mod tests {
         ));
         assert!(matches!(
             residual_whiteness(&[0.0; 20], 3),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "residual variance",
                 ..
-            })
+            }))
         ));
         assert!(matches!(
             input_residual_correlation(&[0.0; 100], &e, 3),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "input variance",
                 ..
-            })
+            }))
         ));
         assert!(matches!(
             input_residual_correlation(&e, &[0.0; 100], 3),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "residual variance",
                 ..
-            })
+            }))
         ));
         assert_eq!(
             input_residual_correlation(&e, &e[1..], 3),

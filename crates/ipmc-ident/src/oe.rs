@@ -109,11 +109,11 @@ impl OeOptions {
     /// [`Error::InvalidParameter`] outside (0, 1).
     pub fn with_tolerance(mut self, tolerance: f64) -> Result<Self> {
         if !(tolerance > 0.0 && tolerance < 1.0) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "tolerance",
                 value: tolerance,
                 expected: "a relative tolerance in (0, 1)",
-            });
+            }));
         }
         self.tolerance = tolerance;
         Ok(self)

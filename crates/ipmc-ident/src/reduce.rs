@@ -201,11 +201,11 @@ pub fn balanced_residualization(tf: &TransferFunction, order: usize) -> Result<R
 pub fn cancel_and_reduce(tf: &TransferFunction, order: usize, tolerance: f64) -> Result<Reduction> {
     check_order(tf, order)?;
     if !(tolerance.is_finite() && tolerance >= 0.0) {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "tolerance",
             value: tolerance,
             expected: "a finite distance >= 0 in the z-plane",
-        });
+        }));
     }
     let cancelled = tf.cancel_pole_zero(tolerance)?;
     let split = Split::new(&cancelled)?;
@@ -1223,10 +1223,10 @@ mod tests {
         for tol in [-1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 cancel_and_reduce(&g, 2, tol),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "tolerance",
                     ..
-                })
+                }))
             ));
         }
         // Gramians that overflow.

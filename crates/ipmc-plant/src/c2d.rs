@@ -5,7 +5,8 @@ use std::f64::consts::PI;
 
 use nalgebra::DMatrix;
 
-use crate::error::{check_finite, check_param, check_ts};
+use crate::InvalidParameter;
+use crate::error::{check_finite, check_ts};
 use crate::poly::{self, Complex64};
 use crate::ss::StateSpace;
 use crate::tf::TransferFunction;
@@ -124,7 +125,7 @@ impl ContinuousTf {
         freqs_hz
             .iter()
             .map(|&f| {
-                check_param("frequency_hz", f, "a finite value >= 0", |f| f >= 0.0)?;
+                InvalidParameter::check("frequency_hz", f, "a finite value >= 0", |f| f >= 0.0)?;
                 let s = Complex64::new(0.0, 2.0 * PI * f);
                 let d = poly::eval_complex(&self.den, s);
                 let scale: f64 = self
@@ -192,7 +193,7 @@ impl ContinuousTf {
             None => 2.0 / ts_s,
             Some(f) => {
                 let nyquist = 0.5 / ts_s;
-                check_param(
+                InvalidParameter::check(
                     "prewarp_hz",
                     f,
                     "a frequency in (0, Nyquist = 0.5/ts_s)",
@@ -325,10 +326,10 @@ mod tests {
                     prewarp_hz: Some(50.0)
                 }
             ),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "prewarp_hz",
                 ..
-            })
+            }))
         ));
     }
 

@@ -51,15 +51,8 @@ pub enum Error {
         right_s: f64,
     },
     /// A scalar parameter outside its allowed range.
-    #[error("{name} = {} is invalid: expected {expected}", crate::Num(*value))]
-    InvalidParameter {
-        /// Name of the parameter, with its unit, e.g. `"frequency_hz"`.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-        /// The allowed range in words, e.g. `"a finite value >= 0"`.
-        expected: &'static str,
-    },
+    #[error(transparent)]
+    InvalidParameter(#[from] InvalidParameter),
     /// Matrix or buffer dimensions that do not fit together.
     #[error("dimension mismatch in {what}: expected {expected}, got {got}")]
     DimensionMismatch {
@@ -95,6 +88,63 @@ pub enum Error {
     },
 }
 
+/// A scalar parameter (a gain, a frequency, a length…) outside its allowed range.
+///
+/// The one parameter error of the workspace: `ipmc-plant`'s [`Error`] and the error types of
+/// `ipmc-ident`, `ipmc-control` and `ipmc-vision` each wrap it in their `InvalidParameter`
+/// variant (and convert from it with `?`). Build it with [`InvalidParameter::new`] or check a
+/// value with [`InvalidParameter::check`].
+///
+/// ```
+/// use ipmc_plant::InvalidParameter;
+///
+/// let err = InvalidParameter::check("kp", -1.0, "a finite value >= 0", |v| v >= 0.0)
+///     .expect_err("negative");
+/// assert_eq!(err.name, "kp");
+/// assert_eq!(err.to_string(), "kp = -1 is invalid: expected a finite value >= 0");
+/// assert_eq!(InvalidParameter::check("kp", 2.0, "a finite value >= 0", |v| v >= 0.0), Ok(2.0));
+/// ```
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{name} = {} is invalid: expected {expected}", crate::Num(*value))]
+pub struct InvalidParameter {
+    /// Name of the parameter, with its unit, e.g. `"frequency_hz"`.
+    pub name: &'static str,
+    /// The offending value.
+    pub value: f64,
+    /// The allowed range in words, e.g. `"a finite value >= 0"`.
+    pub expected: &'static str,
+}
+
+impl InvalidParameter {
+    /// The error for parameter `name` with the offending `value` and the allowed range in words.
+    #[must_use]
+    pub const fn new(name: &'static str, value: f64, expected: &'static str) -> Self {
+        Self {
+            name,
+            value,
+            expected,
+        }
+    }
+
+    /// `Ok(value)` if `value` is finite and satisfies `ok`, else the error naming it.
+    ///
+    /// # Errors
+    /// `InvalidParameter { name, value, expected }` if `value` is NaN or infinite or `ok(value)`
+    /// is false (`ok` is not called for a non-finite value).
+    pub fn check(
+        name: &'static str,
+        value: f64,
+        expected: &'static str,
+        ok: impl FnOnce(f64) -> bool,
+    ) -> std::result::Result<f64, Self> {
+        if value.is_finite() && ok(value) {
+            Ok(value)
+        } else {
+            Err(Self::new(name, value, expected))
+        }
+    }
+}
+
 /// `Result` with [`Error`] as the error type.
 pub type Result<T> = std::result::Result<T, Error>;
 
@@ -116,23 +166,5 @@ pub(crate) fn check_ts(ts_s: f64) -> Result<()> {
         Ok(())
     } else {
         Err(Error::InvalidSamplePeriod { ts_s })
-    }
-}
-
-/// Checks that a scalar parameter is finite and satisfies `ok`.
-pub(crate) fn check_param(
-    name: &'static str,
-    value: f64,
-    expected: &'static str,
-    ok: impl FnOnce(f64) -> bool,
-) -> Result<()> {
-    if value.is_finite() && ok(value) {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            name,
-            value,
-            expected,
-        })
     }
 }

@@ -25,8 +25,8 @@
 //! # Ok::<(), ipmc_plant::Error>(())
 //! ```
 
+use crate::InvalidParameter;
 use crate::Result;
-use crate::error::check_param;
 
 /// Default strip length in millimetres.
 ///
@@ -102,8 +102,8 @@ impl StripGeometry {
     /// the length is finite and > 0, or `"thickness_mm"` unless the thickness is finite, > 0
     /// and < the length.
     pub fn new(length_mm: f64, thickness_mm: f64) -> Result<Self> {
-        check_param("length_mm", length_mm, "a finite value > 0", |l| l > 0.0)?;
-        check_param(
+        InvalidParameter::check("length_mm", length_mm, "a finite value > 0", |l| l > 0.0)?;
+        InvalidParameter::check(
             "thickness_mm",
             thickness_mm,
             "a finite value > 0 and < length_mm",
@@ -158,7 +158,7 @@ impl StripGeometry {
     /// accepted as the maximum, so that a tip computed at θ* round-trips despite rounding.
     pub fn curvature_for_tip(&self, tip_lateral_mm: f64) -> Result<f64> {
         let max_mm = self.max_tip_lateral_mm();
-        check_param(
+        InvalidParameter::check(
             "tip_lateral_mm",
             tip_lateral_mm,
             "a finite value with |tip_lateral_mm| <= 0.7246 * length_mm",
@@ -329,10 +329,10 @@ mod tests {
     fn zero_length_is_rejected() {
         assert!(matches!(
             StripGeometry::new(0.0, 0.25),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "length_mm",
                 ..
-            })
+            }))
         ));
     }
 
@@ -340,10 +340,10 @@ mod tests {
     fn negative_length_is_rejected() {
         assert!(matches!(
             StripGeometry::new(-25.0, 0.25),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "length_mm",
                 ..
-            })
+            }))
         ));
     }
 
@@ -352,10 +352,10 @@ mod tests {
         for l in [f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 StripGeometry::new(l, 0.25),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "length_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -365,10 +365,10 @@ mod tests {
         for t in [25.0, 30.0] {
             assert!(matches!(
                 StripGeometry::new(25.0, t),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "thickness_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -378,10 +378,10 @@ mod tests {
         for t in [0.0, -0.1, f64::NAN] {
             assert!(matches!(
                 StripGeometry::new(25.0, t),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "thickness_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -476,10 +476,10 @@ mod tests {
         for d in [0.7247 * 25.0, -0.7247 * 25.0, 30.0] {
             assert!(matches!(
                 g.curvature_for_tip(d),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "tip_lateral_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -489,10 +489,10 @@ mod tests {
         for d in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
             assert!(matches!(
                 strip().curvature_for_tip(d),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "tip_lateral_mm",
                     ..
-                })
+                }))
             ));
         }
     }

@@ -10,9 +10,10 @@
 
 use std::f64::consts::PI;
 
+use crate::InvalidParameter;
 use crate::Result;
 use crate::c2d::{ContinuousTf, Discretization};
-use crate::error::{check_param, check_ts};
+use crate::error::check_ts;
 use crate::tf::TransferFunction;
 
 /// Numerator of the paper's reduced model, eq. (2): `5.25005e-5 z − 5.250045e-5`.
@@ -164,17 +165,17 @@ impl IpmcModelBuilder {
     /// τ1 ≤ 0, β outside [0, 1], τr ≤ 0, a resonance frequency or damping ≤ 0.
     pub fn build(self) -> Result<IpmcModel> {
         let m = self.model;
-        check_param("gain", m.gain, "a finite gain", |_| true)?;
-        check_param("tau1_s", m.tau1_s, "a time constant > 0", |t| t > 0.0)?;
-        check_param("beta", m.beta, "a fraction in [0, 1]", |b| {
+        InvalidParameter::check("gain", m.gain, "a finite gain", |_| true)?;
+        InvalidParameter::check("tau1_s", m.tau1_s, "a time constant > 0", |t| t > 0.0)?;
+        InvalidParameter::check("beta", m.beta, "a fraction in [0, 1]", |b| {
             (0.0..=1.0).contains(&b)
         })?;
-        check_param("tau_r_s", m.tau_r_s, "a time constant > 0", |t| t > 0.0)?;
+        InvalidParameter::check("tau_r_s", m.tau_r_s, "a time constant > 0", |t| t > 0.0)?;
         if let Some(r) = m.resonance {
-            check_param("resonance_hz", r.frequency_hz, "a frequency > 0", |f| {
+            InvalidParameter::check("resonance_hz", r.frequency_hz, "a frequency > 0", |f| {
                 f > 0.0
             })?;
-            check_param("damping", r.damping, "a damping ratio > 0", |z| z > 0.0)?;
+            InvalidParameter::check("damping", r.damping, "a damping ratio > 0", |z| z > 0.0)?;
         }
         Ok(m)
     }

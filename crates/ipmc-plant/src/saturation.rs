@@ -48,11 +48,11 @@ impl Saturation {
             }
         }
         if min_v >= max_v {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "min_v",
                 value: min_v,
                 expected: "a lower bound below max_v",
-            });
+            }));
         }
         Ok(Self { min_v, max_v })
     }
@@ -63,11 +63,11 @@ impl Saturation {
     /// [`Error::InvalidParameter`] unless `limit_v > 0` (and not NaN).
     pub fn symmetric(limit_v: f64) -> Result<Self> {
         if limit_v.is_nan() || limit_v <= 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "limit_v",
                 value: limit_v,
                 expected: "a limit > 0",
-            });
+            }));
         }
         Self::new(-limit_v, limit_v)
     }
@@ -126,7 +126,7 @@ mod tests {
     fn rejects_bad_bounds() {
         assert!(matches!(
             Saturation::new(3.0, 3.0),
-            Err(Error::InvalidParameter { .. })
+            Err(Error::InvalidParameter(_))
         ));
         assert!(matches!(
             Saturation::new(f64::NAN, 3.0),
@@ -134,7 +134,7 @@ mod tests {
         ));
         assert!(matches!(
             Saturation::symmetric(0.0),
-            Err(Error::InvalidParameter { .. })
+            Err(Error::InvalidParameter(_))
         ));
         assert!(Saturation::symmetric(f64::NAN).is_err());
     }

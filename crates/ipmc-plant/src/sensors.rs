@@ -26,7 +26,8 @@
 //! # Ok::<(), ipmc_plant::Error>(())
 //! ```
 
-use crate::error::{check_param, check_ts};
+use crate::InvalidParameter;
+use crate::error::check_ts;
 use crate::geometry::StripGeometry;
 use crate::sim::DiscreteSystem;
 use crate::{Error, Result};
@@ -64,7 +65,7 @@ impl LaserSensor {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `"beam_axial_mm"` unless it is finite and > 0.
     pub fn new(beam_axial_mm: f64) -> Result<Self> {
-        check_param("beam_axial_mm", beam_axial_mm, "a finite value > 0", |h| {
+        InvalidParameter::check("beam_axial_mm", beam_axial_mm, "a finite value > 0", |h| {
             h > 0.0
         })?;
         Ok(Self { beam_axial_mm })
@@ -89,11 +90,11 @@ impl LaserSensor {
         let kappa_per_mm = geometry.curvature_for_tip(tip_lateral_mm)?;
         geometry
             .lateral_at_axial(kappa_per_mm, self.beam_axial_mm)
-            .ok_or(Error::InvalidParameter {
+            .ok_or(Error::InvalidParameter(crate::InvalidParameter {
                 name: "beam_axial_mm",
                 value: self.beam_axial_mm,
                 expected: "an axial distance the bent strip reaches (the beam misses the strip)",
-            })
+            }))
     }
 }
 
@@ -162,16 +163,16 @@ impl DriveCurrent {
             capacitance_f: c,
             leakage_resistance_ohm: r_p,
         } = circuit;
-        check_param("series_resistance_ohm", r_s, "a finite value > 0", |r| {
+        InvalidParameter::check("series_resistance_ohm", r_s, "a finite value > 0", |r| {
             r > 0.0
         })?;
-        check_param("capacitance_f", c, "a finite value > 0", |c| c > 0.0)?;
+        InvalidParameter::check("capacitance_f", c, "a finite value > 0", |c| c > 0.0)?;
         if r_p.is_nan() || r_p <= 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "leakage_resistance_ohm",
                 value: r_p,
                 expected: "a value > 0 (f64::INFINITY for no leakage)",
-            });
+            }));
         }
         check_ts(ts_s)?;
         // Written with r_s/r_p so that R_p = ∞ gives τ = C R_s, g = 1 without overflow or ∞/∞.
@@ -258,7 +259,7 @@ impl GaussianNoise {
     /// [`Error::InvalidParameter`] naming `"sigma"` unless it is finite and ≥ 0 (0 gives
     /// exact zeros).
     pub fn new(sigma: f64, seed: u64) -> Result<Self> {
-        check_param("sigma", sigma, "a finite value >= 0", |s| s >= 0.0)?;
+        InvalidParameter::check("sigma", sigma, "a finite value >= 0", |s| s >= 0.0)?;
         let mut sm = seed;
         let state = [
             splitmix64(&mut sm),
@@ -346,7 +347,7 @@ impl Quantizer {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `"step"` unless it is finite and > 0.
     pub fn new(step: f64) -> Result<Self> {
-        check_param("step", step, "a finite value > 0", |s| s > 0.0)?;
+        InvalidParameter::check("step", step, "a finite value > 0", |s| s > 0.0)?;
         Ok(Self { step })
     }
 
@@ -400,10 +401,10 @@ mod tests {
         for h in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 LaserSensor::new(h),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "beam_axial_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -452,18 +453,18 @@ mod tests {
         let far = LaserSensor::new(26.0).unwrap();
         assert!(matches!(
             far.read_mm(&g, 0.0),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "beam_axial_mm",
                 ..
-            })
+            }))
         ));
         // Bent so far that the tip's axial reach is below 20 mm.
         assert!(matches!(
             LaserSensor::default().read_mm(&g, 15.0),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "beam_axial_mm",
                 ..
-            })
+            }))
         ));
     }
 
@@ -473,10 +474,10 @@ mod tests {
         for tip in [19.0, f64::NAN] {
             assert!(matches!(
                 LaserSensor::default().read_mm(&g, tip),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "tip_lateral_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -579,10 +580,10 @@ mod tests {
             };
             assert!(matches!(
                 DriveCurrent::new(c, TS_S),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "series_resistance_ohm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -596,10 +597,10 @@ mod tests {
             };
             assert!(matches!(
                 DriveCurrent::new(c, TS_S),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "capacitance_f",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -613,10 +614,10 @@ mod tests {
             };
             assert!(matches!(
                 DriveCurrent::new(c, TS_S),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "leakage_resistance_ohm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -716,7 +717,10 @@ mod tests {
         for s in [-1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 GaussianNoise::new(s, 0),
-                Err(Error::InvalidParameter { name: "sigma", .. })
+                Err(Error::InvalidParameter(crate::InvalidParameter {
+                    name: "sigma",
+                    ..
+                }))
             ));
         }
     }
@@ -745,7 +749,10 @@ mod tests {
         for s in [0.0, -0.1, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 Quantizer::new(s),
-                Err(Error::InvalidParameter { name: "step", .. })
+                Err(Error::InvalidParameter(crate::InvalidParameter {
+                    name: "step",
+                    ..
+                }))
             ));
         }
     }

@@ -42,7 +42,8 @@ use std::f64::consts::TAU;
 use std::iter::FusedIterator;
 use std::str::FromStr;
 
-use crate::error::{check_param, check_ts};
+use crate::InvalidParameter;
+use crate::error::check_ts;
 use crate::{Error, Result};
 
 /// Smallest PRBS register length accepted by [`Signal::prbs`].
@@ -124,17 +125,17 @@ pub fn prbs_taps(bits: u32) -> Option<&'static [u32]> {
 /// so long that the count does not fit in a `usize`.
 pub fn sample_count(duration_s: f64, ts_s: f64) -> Result<usize> {
     check_ts(ts_s)?;
-    check_param("duration_s", duration_s, "a finite duration >= 0 s", |d| {
+    InvalidParameter::check("duration_s", duration_s, "a finite duration >= 0 s", |d| {
         d >= 0.0
     })?;
     let n = (duration_s / ts_s).round();
     // `as` would saturate silently; a count this large is a mistake, not a request.
     if n >= usize::MAX as f64 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(crate::InvalidParameter {
             name: "duration_s",
             value: duration_s,
             expected: "a duration of fewer than usize::MAX samples",
-        });
+        }));
     }
     Ok(n as usize)
 }
@@ -363,11 +364,13 @@ fn boundary(start_s: f64, ts_s: f64) -> u64 {
 }
 
 fn check_amplitude(amplitude: f64) -> Result<()> {
-    check_param("amplitude", amplitude, "a finite value", |_| true)
+    InvalidParameter::check("amplitude", amplitude, "a finite value", |_| true)?;
+    Ok(())
 }
 
 fn check_phase(phase_rad: f64) -> Result<()> {
-    check_param("phase_rad", phase_rad, "a finite phase in rad", |_| true)
+    InvalidParameter::check("phase_rad", phase_rad, "a finite phase in rad", |_| true)?;
+    Ok(())
 }
 
 impl Signal {
@@ -384,7 +387,7 @@ impl Signal {
     /// is negative or not finite (`"start_s"`).
     pub fn step(amplitude: f64, start_s: f64) -> Result<Signal> {
         check_amplitude(amplitude)?;
-        check_param("start_s", start_s, "a finite time >= 0 s", |s| s >= 0.0)?;
+        InvalidParameter::check("start_s", start_s, "a finite time >= 0 s", |s| s >= 0.0)?;
         Ok(Signal::shape(Shape::Step { amplitude, start_s }))
     }
 
@@ -406,14 +409,14 @@ impl Signal {
     /// [`Error::InvalidParameter`] if `frequency_hz` is not finite and > 0 (a 0 Hz square
     /// wave has no period), `amplitude` is not finite, or `duty` is not in (0, 1).
     pub fn square_with_duty(frequency_hz: f64, amplitude: f64, duty: f64) -> Result<Signal> {
-        check_param(
+        InvalidParameter::check(
             "frequency_hz",
             frequency_hz,
             "a finite frequency > 0 Hz",
             |f| f > 0.0,
         )?;
         check_amplitude(amplitude)?;
-        check_param("duty", duty, "a fraction strictly between 0 and 1", |d| {
+        InvalidParameter::check("duty", duty, "a fraction strictly between 0 and 1", |d| {
             d > 0.0 && d < 1.0
         })?;
         Ok(Signal::shape(Shape::Square {
@@ -430,7 +433,7 @@ impl Signal {
     /// [`Error::InvalidParameter`] if `frequency_hz` is negative or not finite, or
     /// `amplitude` or `phase_rad` is not finite.
     pub fn sine(frequency_hz: f64, amplitude: f64, phase_rad: f64) -> Result<Signal> {
-        check_param(
+        InvalidParameter::check(
             "frequency_hz",
             frequency_hz,
             "a finite frequency >= 0 Hz",
@@ -453,9 +456,9 @@ impl Signal {
     /// [`Error::InvalidParameter`] if `f0_hz` or `f1_hz` is negative or not finite,
     /// `duration_s` is not finite and > 0, or `amplitude` is not finite.
     pub fn linear_sweep(f0_hz: f64, f1_hz: f64, duration_s: f64, amplitude: f64) -> Result<Signal> {
-        check_param("f0_hz", f0_hz, "a finite frequency >= 0 Hz", |f| f >= 0.0)?;
-        check_param("f1_hz", f1_hz, "a finite frequency >= 0 Hz", |f| f >= 0.0)?;
-        check_param("duration_s", duration_s, "a finite duration > 0 s", |d| {
+        InvalidParameter::check("f0_hz", f0_hz, "a finite frequency >= 0 Hz", |f| f >= 0.0)?;
+        InvalidParameter::check("f1_hz", f1_hz, "a finite frequency >= 0 Hz", |f| f >= 0.0)?;
+        InvalidParameter::check("duration_s", duration_s, "a finite duration > 0 s", |d| {
             d > 0.0
         })?;
         check_amplitude(amplitude)?;
@@ -476,9 +479,9 @@ impl Signal {
     /// [`Error::InvalidParameter`] if `f0_hz` or `f1_hz` is not finite and > 0,
     /// `duration_s` is not finite and > 0, or `amplitude` is not finite.
     pub fn log_sweep(f0_hz: f64, f1_hz: f64, duration_s: f64, amplitude: f64) -> Result<Signal> {
-        check_param("f0_hz", f0_hz, "a finite frequency > 0 Hz", |f| f > 0.0)?;
-        check_param("f1_hz", f1_hz, "a finite frequency > 0 Hz", |f| f > 0.0)?;
-        check_param("duration_s", duration_s, "a finite duration > 0 s", |d| {
+        InvalidParameter::check("f0_hz", f0_hz, "a finite frequency > 0 Hz", |f| f > 0.0)?;
+        InvalidParameter::check("f1_hz", f1_hz, "a finite frequency > 0 Hz", |f| f > 0.0)?;
+        InvalidParameter::check("duration_s", duration_s, "a finite duration > 0 s", |d| {
             d > 0.0
         })?;
         check_amplitude(amplitude)?;
@@ -503,13 +506,13 @@ impl Signal {
     /// finite, `bit_period_s` is not finite and > 0, or `seed` is 0 or has bits set above
     /// the register (`"seed"`).
     pub fn prbs(bits: u32, amplitude: f64, bit_period_s: f64, seed: u32) -> Result<Signal> {
-        let taps = prbs_taps(bits).ok_or(Error::InvalidParameter {
+        let taps = prbs_taps(bits).ok_or(Error::InvalidParameter(crate::InvalidParameter {
             name: "register_bits",
             value: f64::from(bits),
             expected: "a register length in 2..=32",
-        })?;
+        }))?;
         check_amplitude(amplitude)?;
-        check_param(
+        InvalidParameter::check(
             "bit_period_s",
             bit_period_s,
             "a finite bit period > 0 s",
@@ -518,11 +521,11 @@ impl Signal {
         // bits is in 2..=32 here, so the shift is in 0..=30.
         let register = u32::MAX >> (32 - bits);
         if seed == 0 || seed & !register != 0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "seed",
                 value: f64::from(seed),
                 expected: "a nonzero integer below 2^register_bits",
-            });
+            }));
         }
         let mask = taps.iter().fold(0, |mask, &tap| mask | 1 << (bits - tap));
         Ok(Signal {
@@ -541,7 +544,7 @@ impl Signal {
     /// # Errors
     /// [`Error::InvalidParameter`] (`"value"`) if `value` is not finite.
     pub fn constant(value: f64) -> Result<Signal> {
-        check_param("value", value, "a finite value", |_| true)?;
+        InvalidParameter::check("value", value, "a finite value", |_| true)?;
         Ok(Signal::shape(Shape::Const(value)))
     }
 
@@ -562,7 +565,7 @@ impl Signal {
             });
         }
         for &(_, duration_s) in &pieces {
-            check_param("duration_s", duration_s, "a finite duration >= 0 s", |d| {
+            InvalidParameter::check("duration_s", duration_s, "a finite duration >= 0 s", |d| {
                 d >= 0.0
             })?;
         }
@@ -599,7 +602,7 @@ impl Signal {
     /// # Errors
     /// [`Error::InvalidParameter`] (`"factor"`) if `factor` is not finite.
     pub fn scaled(self, factor: f64) -> Result<Signal> {
-        check_param("factor", factor, "a finite value", |_| true)?;
+        InvalidParameter::check("factor", factor, "a finite value", |_| true)?;
         Ok(Signal {
             repr: Repr::Scaled(Box::new(self), factor),
         })
@@ -640,12 +643,13 @@ impl Signal {
     pub fn sample(&self, ts_s: f64, duration_s: f64) -> Result<Vec<f64>> {
         let n = sample_count(duration_s, ts_s)?;
         let mut out = Vec::new();
-        out.try_reserve_exact(n)
-            .map_err(|_| Error::InvalidParameter {
+        out.try_reserve_exact(n).map_err(|_| {
+            Error::InvalidParameter(crate::InvalidParameter {
                 name: "duration_s",
                 value: duration_s,
                 expected: "a duration whose samples fit in memory",
-            })?;
+            })
+        })?;
         out.resize(n, 0.0);
         self.fill(ts_s, &mut out)?;
         Ok(out)
@@ -1000,7 +1004,9 @@ mod tests {
 
     fn assert_invalid(result: Result<Signal>, param: &str) {
         match result {
-            Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, param),
+            Err(Error::InvalidParameter(crate::InvalidParameter { name, .. })) => {
+                assert_eq!(name, param)
+            }
             other => panic!("expected InvalidParameter({param}), got {other:?}"),
         }
     }
@@ -1345,10 +1351,10 @@ mod tests {
         for bad in [-1.0, f64::NAN, f64::INFINITY, 1e300] {
             assert!(matches!(
                 sample_count(bad, 1e-3),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "duration_s",
                     ..
-                })
+                }))
             ));
         }
     }

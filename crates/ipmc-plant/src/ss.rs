@@ -213,7 +213,9 @@ impl StateSpace {
         freqs_hz
             .iter()
             .map(|&f| {
-                crate::error::check_param("frequency_hz", f, "a finite value >= 0", |f| f >= 0.0)?;
+                crate::InvalidParameter::check("frequency_hz", f, "a finite value >= 0", |f| {
+                    f >= 0.0
+                })?;
                 let z = Complex64::from_polar(1.0, 2.0 * std::f64::consts::PI * f * self.ts_s);
                 let m = DMatrix::<Complex64>::identity(n, n) * z - &a;
                 let x = m

@@ -2,7 +2,8 @@
 
 use std::f64::consts::PI;
 
-use crate::error::{check_finite, check_param, check_ts};
+use crate::InvalidParameter;
+use crate::error::{check_finite, check_ts};
 use crate::poly::{self, Complex64};
 use crate::sim::Filter;
 use crate::ss::StateSpace;
@@ -167,7 +168,7 @@ impl TransferFunction {
     /// [`Error::InvalidParameter`] for a negative or non-finite frequency;
     /// [`Error::PoleOnUnitCircle`] where the response is unbounded (e.g. 0 Hz for eq. (2)).
     pub fn freq_response_at(&self, frequency_hz: f64) -> Result<Complex64> {
-        check_param("frequency_hz", frequency_hz, "a finite value >= 0", |f| {
+        InvalidParameter::check("frequency_hz", frequency_hz, "a finite value >= 0", |f| {
             f >= 0.0
         })?;
         let z = Complex64::from_polar(1.0, 2.0 * PI * frequency_hz * self.ts_s);
@@ -312,7 +313,7 @@ impl TransferFunction {
     /// [`Error::InvalidParameter`] for a negative or non-finite tolerance;
     /// [`Error::Numerical`] if the roots cannot be computed.
     pub fn cancel_pole_zero(&self, tolerance: f64) -> Result<Self> {
-        check_param("tolerance", tolerance, "a finite value >= 0", |t| t >= 0.0)?;
+        InvalidParameter::check("tolerance", tolerance, "a finite value >= 0", |t| t >= 0.0)?;
         let mut poles = self.poles()?;
         let mut zeros = self.zeros()?;
         loop {
@@ -424,11 +425,11 @@ mod tests {
         let h = tf(&[1.0], &[1.0, -0.5]);
         assert!(matches!(
             h.freq_response(&[1.0, -2.0]),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "frequency_hz",
                 value: -2.0,
                 ..
-            })
+            }))
         ));
         assert!(h.cancel_pole_zero(-1.0).is_err());
         let integrator = tf(&[1.0], &[1.0, -1.0]);

@@ -17,15 +17,8 @@ pub enum Error {
         source: ipmc_plant::Error,
     },
     /// A scalar setting outside its allowed range.
-    #[error("{name} = {} is invalid: expected {expected}", ipmc_plant::Num(*value))]
-    InvalidParameter {
-        /// Name of the setting, with its unit, e.g. `"region_px"`.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-        /// The allowed range in words.
-        expected: &'static str,
-    },
+    #[error(transparent)]
+    InvalidParameter(#[from] ipmc_plant::InvalidParameter),
     /// A file or directory could not be opened, read or written (or does not exist).
     #[error("{}: {message}", path.display())]
     Io {
@@ -139,24 +132,6 @@ pub enum Error {
 
 /// `Result` with [`Error`] as the error type.
 pub type Result<T> = std::result::Result<T, Error>;
-
-/// `Err(InvalidParameter)` unless `value` is finite and `ok(value)` holds.
-pub(crate) fn check_param(
-    name: &'static str,
-    value: f64,
-    expected: &'static str,
-    ok: impl Fn(f64) -> bool,
-) -> Result<()> {
-    if value.is_finite() && ok(value) {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            name,
-            value,
-            expected,
-        })
-    }
-}
 
 /// An [`Error::Io`] for `path` from an `std::io::Error`.
 pub(crate) fn io_error(path: impl Into<PathBuf>, err: &std::io::Error) -> Error {

@@ -14,12 +14,12 @@ use std::time::Instant;
 
 use image::GrayImage;
 
-use crate::error::check_param;
 use crate::route::{Route, RouteConfig, RouteLearner};
 use crate::source::FrameSource;
 use crate::spool::Spool;
 use crate::tracker::{Status, TipMeasurement, Tracker, TrackerConfig};
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// How many of the first frames the route is learnt from.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -239,12 +239,12 @@ pub fn track_source(
     options: &TrackOptions,
     mut sink: impl FnMut(&FrameRecord, &GrayImage, &Tracker) -> Result<()>,
 ) -> Result<TrackSummary> {
-    check_param("fps_hz", fps_hz, "a finite value > 0", |v| v > 0.0)?;
+    InvalidParameter::check("fps_hz", fps_hz, "a finite value > 0", |v| v > 0.0)?;
     options.tracker.validate()?;
     let learn_frames_max = match options.learn {
         LearnLength::Auto => (AUTO_MAX_LEARN_S * fps_hz).ceil() as usize,
         LearnLength::Seconds(s) => {
-            check_param("learn_seconds", s, "a finite value > 0", |v| v > 0.0)?;
+            InvalidParameter::check("learn_seconds", s, "a finite value > 0", |v| v > 0.0)?;
             ((s * fps_hz).round() as usize).max(10)
         }
     };

@@ -26,10 +26,10 @@
 use image::GrayImage;
 
 use crate::detect::{Detector, DetectorParams, Polarity, TipFit, Window};
-use crate::error::check_param;
 use crate::evidence::{EvidenceMap, EvidenceParams};
 use crate::moments::Moments;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Settings of route learning, checked by [`RouteConfig::validate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -69,12 +69,12 @@ impl RouteConfig {
     /// [0, 0.9]) or `outward` (finite, non-zero).
     pub fn validate(&self) -> Result<()> {
         if let Some(r) = self.region_px {
-            check_param("region_px", r, "a finite value >= 16", |v| v >= 16.0)?;
+            InvalidParameter::check("region_px", r, "a finite value >= 16", |v| v >= 16.0)?;
         }
-        check_param("overlap", self.overlap, "a value in [0, 0.9]", |v| {
+        InvalidParameter::check("overlap", self.overlap, "a value in [0, 0.9]", |v| {
             (0.0..=0.9).contains(&v)
         })?;
-        check_param(
+        InvalidParameter::check(
             "min_strip_snr",
             self.min_strip_snr,
             "a finite value >= 0",
@@ -82,7 +82,7 @@ impl RouteConfig {
         )?;
         if let Some(o) = self.outward {
             let n = (o[0] * o[0] + o[1] * o[1]).sqrt();
-            check_param("outward", n, "a finite, non-zero direction", |v| v > 0.0)?;
+            InvalidParameter::check("outward", n, "a finite, non-zero direction", |v| v > 0.0)?;
         }
         Ok(())
     }
@@ -1148,10 +1148,10 @@ mod tests {
         };
         assert!(matches!(
             bad.validate(),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "region_px",
                 ..
-            })
+            }))
         ));
         let bad = RouteConfig {
             overlap: 1.0,

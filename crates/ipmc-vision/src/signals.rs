@@ -80,11 +80,11 @@ impl Signals {
             ("current_ma.len()", current_ma.len()),
         ] {
             if len != t_s.len() {
-                return Err(Error::InvalidParameter {
+                return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name,
                     value: len as f64,
                     expected: "as many values as t_s",
-                });
+                }));
             }
         }
         for (name, column) in [
@@ -93,19 +93,19 @@ impl Signals {
             ("current_ma", &current_ma),
         ] {
             if let Some(&value) = column.iter().find(|v| !v.is_finite()) {
-                return Err(Error::InvalidParameter {
+                return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name,
                     value,
                     expected: "finite values",
-                });
+                }));
             }
         }
         if let Some(w) = t_s.windows(2).find(|w| w[1] <= w[0]) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "t_s",
                 value: w[1],
                 expected: "strictly increasing times (s)",
-            });
+            }));
         }
         Ok(Self {
             t_s,
@@ -271,19 +271,19 @@ pub(crate) fn check_row_count(path: &Path, rows: usize, frames: usize) -> Result
 /// The median step of `t_s` (s), or `None` for fewer than two times.
 fn median_period_s(t_s: &[f64]) -> Result<Option<f64>> {
     if let Some(&value) = t_s.iter().find(|v| !v.is_finite()) {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "frame_times_s",
             value,
             expected: "finite times (s)",
-        });
+        }));
     }
     let mut steps: Vec<f64> = t_s.windows(2).map(|w| w[1] - w[0]).collect();
     if let Some(&value) = steps.iter().find(|&&d| d <= 0.0) {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "frame_times_s step",
             value,
             expected: "strictly increasing times (s)",
-        });
+        }));
     }
     if steps.is_empty() {
         return Ok(None);
@@ -566,23 +566,26 @@ mod tests {
         let len = Signals::from_columns(vec![0.0, 1.0], vec![0.0; 2], vec![0.0; 3]);
         assert!(matches!(
             len,
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "current_ma.len()",
                 ..
-            })
+            }))
         ));
         let nan = Signals::from_columns(vec![0.0, 1.0], vec![0.0, f64::NAN], vec![0.0; 2]);
         assert!(matches!(
             nan,
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "voltage_v",
                 ..
-            })
+            }))
         ));
         let order = Signals::from_columns(vec![1.0, 1.0], vec![0.0; 2], vec![0.0; 2]);
         assert!(matches!(
             order,
-            Err(Error::InvalidParameter { name: "t_s", .. })
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                name: "t_s",
+                ..
+            }))
         ));
         let rows = Signals::from_rows(ok.rows()).unwrap();
         assert_eq!(rows, ok);
@@ -645,11 +648,11 @@ mod tests {
         let s = Signals::from_columns(vec![0.0, 1.0], vec![0.0; 2], vec![0.0; 2]).unwrap();
         assert!(matches!(
             s.check_frames(Path::new("s.csv"), &[0.0, f64::NAN]),
-            Err(Error::InvalidParameter { .. })
+            Err(Error::InvalidParameter(_))
         ));
         assert!(matches!(
             s.check_frames(Path::new("s.csv"), &[1.0, 0.0]),
-            Err(Error::InvalidParameter { .. })
+            Err(Error::InvalidParameter(_))
         ));
     }
 

@@ -56,9 +56,10 @@ use std::thread::JoinHandle;
 pub use image::GrayImage;
 use image::ImageDecoder;
 
-use crate::error::{check_param, io_error};
+use crate::error::io_error;
 use crate::signals::{check_row_count, read_columns};
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// File extensions [`ImageSequence`] reads (compared case-insensitively).
 pub const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "tif", "tiff", "bmp"];
@@ -190,18 +191,19 @@ impl SourceOptions {
     /// [`Error::InvalidParameter`] naming `decode_threads` when it is 0, or
     /// `memory_budget_bytes` when it is 0.
     pub fn validate(&self) -> Result<()> {
-        check_param(
+        InvalidParameter::check(
             "decode_threads",
             self.decode_threads as f64,
             "at least 1 thread",
             |n| n >= 1.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "memory_budget_bytes",
             self.memory_budget_bytes as f64,
             "at least 1 byte",
             |n| n >= 1.0,
-        )
+        )?;
+        Ok(())
     }
 
     /// `Err(MemoryBudget)` naming `path` when frames of `width` × `height` px would need more
@@ -1290,7 +1292,7 @@ impl Timestamps {
     /// # Errors
     /// [`Error::InvalidParameter`] unless `fps_hz` is finite and positive.
     pub fn from_fps(fps_hz: f64, n_frames: usize) -> Result<Self> {
-        check_param("fps_hz", fps_hz, "a finite frame rate > 0 (1/s)", |f| {
+        InvalidParameter::check("fps_hz", fps_hz, "a finite frame rate > 0 (1/s)", |f| {
             f > 0.0
         })?;
         Ok(Self {
@@ -1305,18 +1307,18 @@ impl Timestamps {
     /// increase.
     pub fn new(t_s: Vec<f64>) -> Result<Self> {
         if let Some(&value) = t_s.iter().find(|t| !t.is_finite()) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "t_s",
                 value,
                 expected: "finite times (s)",
-            });
+            }));
         }
         if let Some(w) = t_s.windows(2).find(|w| w[1] <= w[0]) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "t_s",
                 value: w[1],
                 expected: "strictly increasing times (s)",
-            });
+            }));
         }
         Ok(Self { t_s })
     }
@@ -1677,10 +1679,10 @@ mod tests {
                     ..SourceOptions::default()
                 }
             ),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "decode_threads",
                 ..
-            })
+            }))
         ));
         assert!(SourceOptions::default().decode_threads >= 1);
     }
@@ -2156,10 +2158,10 @@ mod tests {
         ));
         assert!(matches!(
             ImageSequence::open_with(&dir.0, &options(1, 0)),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "memory_budget_bytes",
                 ..
-            })
+            }))
         ));
         // A stream: refused at its header.
         let header = b"YUV4MPEG2 W100 H50 Cmono\n".to_vec();
@@ -2203,7 +2205,10 @@ mod tests {
         for fps in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 Timestamps::from_fps(fps, 3),
-                Err(Error::InvalidParameter { name: "fps_hz", .. })
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                    name: "fps_hz",
+                    ..
+                }))
             ));
         }
         assert!(Timestamps::new(vec![0.0, 0.0]).is_err());

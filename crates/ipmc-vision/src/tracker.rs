@@ -19,9 +19,9 @@
 use image::GrayImage;
 
 use crate::detect::{Detector, Miss, TipFit, Window};
-use crate::error::check_param;
 use crate::route::Route;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Where to search in each frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -39,11 +39,11 @@ impl std::str::FromStr for SearchMode {
         match s {
             "small" => Ok(SearchMode::Small),
             "full" => Ok(SearchMode::Full),
-            _ => Err(Error::InvalidParameter {
+            _ => Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "search",
                 value: f64::NAN,
                 expected: "`small` or `full`",
-            }),
+            })),
         }
     }
 }
@@ -110,24 +110,25 @@ impl TrackerConfig {
     /// [`Error::InvalidParameter`] naming `relearn_after` (≥ 1), `hold_current_fraction` (in
     /// [0, 1]) or `hold_speed_px_per_frame` (finite, ≥ 0).
     pub fn validate(&self) -> Result<()> {
-        check_param(
+        InvalidParameter::check(
             "relearn_after",
             f64::from(self.relearn_after),
             "at least 1",
             |v| v >= 1.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "hold_current_fraction",
             self.hold_current_fraction,
             "a value in [0, 1]",
             |v| (0.0..=1.0).contains(&v),
         )?;
-        check_param(
+        InvalidParameter::check(
             "hold_speed_px_per_frame",
             self.hold_speed_px_per_frame,
             "a finite value >= 0",
             |v| v >= 0.0,
-        )
+        )?;
+        Ok(())
     }
 }
 

@@ -306,10 +306,10 @@ fn bad_settings_are_typed_errors() {
     .expect_err("bad region");
     assert!(matches!(
         err,
-        ipmc_vision::Error::InvalidParameter {
+        ipmc_vision::Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "region_px",
             ..
-        }
+        })
     ));
     let err = track_source(
         &mut source,
@@ -321,6 +321,6 @@ fn bad_settings_are_typed_errors() {
     .expect_err("bad fps");
     assert!(matches!(
         err,
-        ipmc_vision::Error::InvalidParameter { name: "fps_hz", .. }
+        ipmc_vision::Error::InvalidParameter(ipmc_plant::InvalidParameter { name: "fps_hz", .. })
     ));
 }

@@ -74,8 +74,9 @@ use std::str::FromStr;
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_param, io_error};
+use crate::error::io_error;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 pub use corners::{find_corners, find_corners_in_views};
 pub use render::{render_board, standard_poses};
@@ -99,7 +100,7 @@ impl PixelScale {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `"mm_per_px"` unless it is finite and > 0.
     pub fn new(mm_per_px: f64) -> Result<Self> {
-        check_param("mm_per_px", mm_per_px, "a finite value > 0", |v| v > 0.0)?;
+        InvalidParameter::check("mm_per_px", mm_per_px, "a finite value > 0", |v| v > 0.0)?;
         Ok(Self { mm_per_px })
     }
 
@@ -118,12 +119,12 @@ impl PixelScale {
     /// `"reference point (px)"` for a non-finite coordinate, and `"reference length (px)"`
     /// when the two points coincide.
     pub fn from_reference(length_mm: f64, p0_px: [f64; 2], p1_px: [f64; 2]) -> Result<Self> {
-        check_param("length_mm", length_mm, "a finite value > 0", |v| v > 0.0)?;
+        InvalidParameter::check("length_mm", length_mm, "a finite value > 0", |v| v > 0.0)?;
         for &c in p0_px.iter().chain(p1_px.iter()) {
-            check_param("reference point (px)", c, "finite coordinates", |_| true)?;
+            InvalidParameter::check("reference point (px)", c, "finite coordinates", |_| true)?;
         }
         let d_px = (p1_px[0] - p0_px[0]).hypot(p1_px[1] - p0_px[1]);
-        check_param(
+        InvalidParameter::check(
             "reference length (px)",
             d_px,
             "two distinct reference points (> 1e-9 px apart)",
@@ -176,19 +177,19 @@ impl Checkerboard {
     /// 1000, and `"square_mm"` unless it is finite and > 0.
     pub fn new(inner_cols: usize, inner_rows: usize, square_mm: f64) -> Result<Self> {
         let ok = |n: f64| (2.0..=1000.0).contains(&n);
-        check_param(
+        InvalidParameter::check(
             "inner_cols",
             inner_cols as f64,
             "2 to 1000 inner corners",
             ok,
         )?;
-        check_param(
+        InvalidParameter::check(
             "inner_rows",
             inner_rows as f64,
             "2 to 1000 inner corners",
             ok,
         )?;
-        check_param("square_mm", square_mm, "a finite value > 0", |v| v > 0.0)?;
+        InvalidParameter::check("square_mm", square_mm, "a finite value > 0", |v| v > 0.0)?;
         Ok(Self {
             inner_cols,
             inner_rows,
@@ -253,10 +254,12 @@ impl FromStr for Checkerboard {
     /// Parses `"COLSxROWS"` (inner corners, also `X` or `×`), with 1 mm squares; set the
     /// square with [`Checkerboard::with_square_mm`] or use [`Checkerboard::parse`].
     fn from_str(s: &str) -> Result<Self> {
-        let bad = |value: f64| Error::InvalidParameter {
-            name: "board inner corners",
-            value,
-            expected: "COLSxROWS inner corners, e.g. 9x6, each 2 to 1000",
+        let bad = |value: f64| {
+            Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                name: "board inner corners",
+                value,
+                expected: "COLSxROWS inner corners, e.g. 9x6, each 2 to 1000",
+            })
         };
         let mut parts = s.trim().split(['x', 'X', '×']);
         let (Some(a), Some(b), None) = (parts.next(), parts.next(), parts.next()) else {

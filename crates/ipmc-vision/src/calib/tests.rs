@@ -243,10 +243,10 @@ fn board_specs() {
         assert!(
             matches!(
                 bad.parse::<Checkerboard>(),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "board inner corners",
                     ..
-                })
+                }))
             ),
             "{bad:?} accepted"
         );
@@ -254,18 +254,18 @@ fn board_specs() {
     for square in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         assert!(matches!(
             Checkerboard::parse("9x6", square),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "square_mm",
                 ..
-            })
+            }))
         ));
     }
     assert!(matches!(
         Checkerboard::new(1, 6, 1.0),
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "inner_cols",
             ..
-        })
+        }))
     ));
 }
 
@@ -410,32 +410,32 @@ fn pixel_scale() {
     for bad in [0.0, -0.1, f64::NAN, f64::INFINITY] {
         assert!(matches!(
             PixelScale::new(bad),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "mm_per_px",
                 ..
-            })
+            }))
         ));
     }
     assert!(matches!(
         PixelScale::from_reference(25.0, [1.0, 2.0], [1.0, 2.0]),
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "reference length (px)",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         PixelScale::from_reference(25.0, [f64::NAN, 2.0], [1.0, 2.0]),
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "reference point (px)",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         PixelScale::from_reference(0.0, [0.0, 0.0], [1.0, 2.0]),
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "length_mm",
             ..
-        })
+        }))
     ));
 }
 

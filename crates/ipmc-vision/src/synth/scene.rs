@@ -6,7 +6,7 @@ use std::f64::consts::FRAC_PI_2;
 use ipmc_plant::geometry::{Point, StripGeometry};
 
 use crate::Result;
-use crate::error::check_param;
+use ipmc_plant::InvalidParameter;
 
 /// **Assumption.** Frame width (px): a VGA camera, the usual resolution of lab cameras at
 /// 60 fps.
@@ -125,18 +125,19 @@ pub struct Highlight {
 impl Highlight {
     fn validate(&self) -> Result<()> {
         check_level("highlight.level", self.level)?;
-        check_param(
+        InvalidParameter::check(
             "highlight.width_frac",
             self.width_frac,
             "a fraction of the thickness in (0, 1]",
             |w| w > 0.0 && w <= 1.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "highlight.offset_frac",
             self.offset_frac,
             "a fraction of the half-thickness in [-1, 1]",
             |o| (-1.0..=1.0).contains(&o),
-        )
+        )?;
+        Ok(())
     }
 }
 
@@ -219,23 +220,23 @@ impl Bubble {
     }
 
     fn validate(&self) -> Result<()> {
-        check_param(
+        InvalidParameter::check(
             "bubble.rim_width_px",
             self.rim_width_px,
             "a finite width > 0 px",
             |w| w > 0.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "bubble.radius_px",
             self.radius_px,
             "a finite radius > rim_width_px and <= 1000 px",
             |r| r > self.rim_width_px && r <= 1000.0,
         )?;
         for v in self.start_px {
-            check_param("bubble.start_px", v, "finite coordinates", |_| true)?;
+            InvalidParameter::check("bubble.start_px", v, "finite coordinates", |_| true)?;
         }
         for v in self.velocity_px_per_frame {
-            check_param(
+            InvalidParameter::check(
                 "bubble.velocity_px_per_frame",
                 v,
                 "a finite velocity",
@@ -458,32 +459,32 @@ impl Scene {
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first bad
     /// setting (ranges in the field docs; NaN and infinities are always rejected).
     pub fn validate(&self) -> Result<()> {
-        check_param("width_px", f64::from(self.width_px), "1 to 16384 px", |w| {
+        InvalidParameter::check("width_px", f64::from(self.width_px), "1 to 16384 px", |w| {
             (1.0..=16384.0).contains(&w)
         })?;
-        check_param(
+        InvalidParameter::check(
             "height_px",
             f64::from(self.height_px),
             "1 to 16384 px",
             |h| (1.0..=16384.0).contains(&h),
         )?;
-        check_param(
+        InvalidParameter::check(
             "mm_per_px",
             self.mm_per_px,
             "a finite scale > 0 mm/px",
             |m| m > 0.0,
         )?;
         for v in self.clamp_px {
-            check_param("clamp_px", v, "finite coordinates", |_| true)?;
+            InvalidParameter::check("clamp_px", v, "finite coordinates", |_| true)?;
         }
-        check_param(
+        InvalidParameter::check(
             "rest_angle_rad",
             self.rest_angle_rad,
             "a finite angle",
             |_| true,
         )?;
         // The strip in pixels must stay a sane size for the per-frame buffers.
-        check_param(
+        InvalidParameter::check(
             "mm_per_px",
             self.geometry.length_mm() / self.mm_per_px,
             "a scale at which the strip is at most 100000 px long",
@@ -495,10 +496,10 @@ impl Scene {
             h.validate()?;
         }
         if let Some(c) = &self.clamp {
-            check_param("clamp.width_px", c.width_px, "a finite width > 0 px", |w| {
+            InvalidParameter::check("clamp.width_px", c.width_px, "a finite width > 0 px", |w| {
                 w > 0.0 && w <= 1e5
             })?;
-            check_param(
+            InvalidParameter::check(
                 "clamp.length_px",
                 c.length_px,
                 "a finite length > 0 px",
@@ -506,56 +507,56 @@ impl Scene {
             )?;
             check_level("clamp.level", c.level)?;
         }
-        check_param("vignetting", self.vignetting, "a value in [0, 1)", |v| {
+        InvalidParameter::check("vignetting", self.vignetting, "a value in [0, 1)", |v| {
             (0.0..1.0).contains(&v)
         })?;
         for g in self.gradient {
-            check_param("gradient", g, "finite components", |_| true)?;
+            InvalidParameter::check("gradient", g, "finite components", |_| true)?;
         }
-        check_param(
+        InvalidParameter::check(
             "gradient",
             self.gradient[0].abs() + self.gradient[1].abs(),
             "|gx| + |gy| < 1, so the lighting gain stays > 0 at the corners",
             |s| s < 1.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "texture_amplitude",
             self.texture_amplitude,
             "a finite amplitude >= 0 grey levels",
             |a| a >= 0.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "texture_feature_px",
             self.texture_feature_px,
             "a finite size >= 1 px",
             |f| f >= 1.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "noise_sigma",
             self.noise_sigma,
             "a value in [0, 100] grey levels",
             |s| (0.0..=100.0).contains(&s),
         )?;
-        check_param(
+        InvalidParameter::check(
             "blur_sigma_px",
             self.blur_sigma_px,
             "a value in [0, 10] px",
             |s| (0.0..=10.0).contains(&s),
         )?;
-        check_param(
+        InvalidParameter::check(
             "supersample",
             f64::from(self.supersample),
             "1 to 16 sub-cells per axis",
             |n| (1.0..=16.0).contains(&n),
         )?;
-        check_param("flicker", self.flicker, "a value in [0, 1)", |f| {
+        InvalidParameter::check("flicker", self.flicker, "a value in [0, 1)", |f| {
             (0.0..1.0).contains(&f)
         })?;
         if let Some(b) = &self.bubble {
             b.validate()?;
         }
         if let Some(j) = &self.jump {
-            check_param("jump.offset_mm", j.offset_mm, "a finite offset", |_| true)?;
+            InvalidParameter::check("jump.offset_mm", j.offset_mm, "a finite offset", |_| true)?;
         }
         Ok(())
     }
@@ -596,7 +597,8 @@ impl Scene {
 }
 
 fn check_level(name: &'static str, level: f64) -> Result<()> {
-    check_param(name, level, "a grey level in [0, 255]", |l| {
+    InvalidParameter::check(name, level, "a grey level in [0, 255]", |l| {
         (0.0..=255.0).contains(&l)
-    })
+    })?;
+    Ok(())
 }

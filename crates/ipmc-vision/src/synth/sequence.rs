@@ -11,8 +11,9 @@ use ipmc_plant::{DiscreteSystem, PAPER_ALPHA};
 
 use super::render::{Renderer, TruthTip};
 use super::scene::Scene;
-use crate::error::{check_param, io_error};
+use crate::error::io_error;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// **Assumption.** Camera frame rate (frames per second): the paper's 60 fps camera.
 pub const DEFAULT_FPS: f64 = 60.0;
@@ -133,7 +134,7 @@ impl SequenceSpec {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `"fps"` or `"duration_s"`.
     pub fn frame_count(&self) -> Result<usize> {
-        check_param("fps", self.fps, "a finite frame rate > 0", |f| f > 0.0)?;
+        InvalidParameter::check("fps", self.fps, "a finite frame rate > 0", |f| f > 0.0)?;
         Ok(sample_count(self.duration_s, 1.0 / self.fps)?)
     }
 }
@@ -198,12 +199,12 @@ pub fn simulate_sequence(spec: &SequenceSpec) -> Result<Vec<FrameSample>> {
             .map_or(0.0, |j| j.offset_mm);
         let tip_lateral_mm = PAPER_ALPHA * y + jump;
         if !(tip_lateral_mm.is_finite() && tip_lateral_mm.abs() <= max_mm) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "tip_lateral_mm",
                 value: tip_lateral_mm,
                 expected: "a tip displacement within the strip's reach (0.7246 × length_mm): \
                            reduce the drive, the model gain or the jump",
-            });
+            }));
         }
         frames.push(FrameSample {
             frame: k,

@@ -506,10 +506,10 @@ fn bad_input_gives_typed_errors() {
                 mm_per_px: m,
                 ..Scene::default()
             }),
-            Some(Error::InvalidParameter {
+            Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "mm_per_px",
                 ..
-            })
+            }))
         ));
     }
     assert!(matches!(
@@ -517,60 +517,60 @@ fn bad_input_gives_typed_errors() {
             supersample: 0,
             ..Scene::default()
         }),
-        Some(Error::InvalidParameter {
+        Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "supersample",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         bad(Scene {
             clamp_px: [f64::NAN, 0.0],
             ..Scene::default()
         }),
-        Some(Error::InvalidParameter {
+        Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "clamp_px",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         bad(Scene {
             width_px: 0,
             ..Scene::default()
         }),
-        Some(Error::InvalidParameter {
+        Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "width_px",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         bad(Scene {
             noise_sigma: -1.0,
             ..Scene::default()
         }),
-        Some(Error::InvalidParameter {
+        Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "noise_sigma",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         bad(Scene {
             vignetting: 1.0,
             ..Scene::default()
         }),
-        Some(Error::InvalidParameter {
+        Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "vignetting",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         bad(Scene {
             bubble: Some(Bubble::new(1.5, [0.0, 0.0], [0.0, 0.0], 0)),
             ..Scene::default()
         }),
-        Some(Error::InvalidParameter {
+        Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "bubble.radius_px",
             ..
-        })
+        }))
     ));
     // A tip beyond reach: the image is left alone.
     let mut r = Renderer::new(Scene::default()).unwrap();
@@ -579,10 +579,10 @@ fn bad_input_gives_typed_errors() {
         assert!(matches!(
             r.render_into(0, lateral, &mut img),
             Err(Error::Plant {
-                source: ipmc_plant::Error::InvalidParameter {
+                source: ipmc_plant::Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "tip_lateral_mm",
                     ..
-                }
+                })
             })
         ));
     }
@@ -595,17 +595,20 @@ fn bad_input_gives_typed_errors() {
     };
     assert!(matches!(
         simulate_sequence(&spec),
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "tip_lateral_mm",
             ..
-        })
+        }))
     ));
     assert!(matches!(
         simulate_sequence(&SequenceSpec {
             fps: 0.0,
             ..SequenceSpec::default()
         }),
-        Err(Error::InvalidParameter { name: "fps", .. })
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+            name: "fps",
+            ..
+        }))
     ));
 }
 
@@ -880,7 +883,7 @@ fn highlight_adds_a_gaussian_stripe_across_the_strip() {
         })
         .err();
         assert!(
-            matches!(err, Some(Error::InvalidParameter { name, .. }) if name.starts_with("highlight.")),
+            matches!(err, Some(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) if name.starts_with("highlight.")),
             "{bad:?}: {err:?}"
         );
     }
@@ -929,10 +932,10 @@ fn gradient_scales_background_and_strip_linearly() {
                 ..Scene::default()
             })
             .err(),
-            Some(Error::InvalidParameter {
+            Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "gradient",
                 ..
-            })
+            }))
         ));
     }
 }
