@@ -294,7 +294,7 @@ impl Split {
                 (s, se - pe)
             })
             .unzip();
-        let numerator_w = taylor_shift(&hi, &lo, 1.0);
+        let numerator_w = poly::taylor_shift(&hi, &lo, 1.0);
         if !numerator_w.iter().all(|v| v.is_finite()) {
             return Err(Error::Numerical {
                 what: "numerator in w = z - 1 (overflow)",
@@ -327,8 +327,7 @@ impl Split {
         let unstable = if nu == 0 {
             None
         } else {
-            let lo = vec![0.0; unstable_num.len()];
-            let num_z = taylor_shift(&unstable_num, &lo, -1.0);
+            let num_z = poly::taylor_shift(&unstable_num, &[], -1.0);
             Some(TransferFunction::new(
                 num_z,
                 poly::from_roots(&unstable_poles),
@@ -746,30 +745,6 @@ fn two_sum(a: f64, b: f64) -> (f64, f64) {
 fn two_prod(a: f64, b: f64) -> (f64, f64) {
     let p = a * b;
     (p, a.mul_add(b, -p))
-}
-
-/// Double-double addition `(ah + al) + (bh + bl)`, renormalised.
-fn dd_add(ah: f64, al: f64, bh: f64, bl: f64) -> (f64, f64) {
-    let (s, e) = two_sum(ah, bh);
-    let e = e + (al + bl);
-    let h = s + e;
-    (h, e - (h - s))
-}
-
-/// The coefficients of `q(w) = p(w + c)` for `c = ±1`, with `p = hi + lo` given in
-/// double-double: the additions-only Taylor shift, in double-double, rounded once at the end.
-/// (In `w = z − 1` the poles and zeros next to `z = 1` are the leading digits.)
-fn taylor_shift(hi: &[f64], lo: &[f64], c: f64) -> Vec<f64> {
-    let (mut hi, mut lo) = (hi.to_vec(), lo.to_vec());
-    let deg = hi.len().saturating_sub(1);
-    for i in 0..deg {
-        for j in 1..=deg - i {
-            let (h, l) = dd_add(hi[j], lo[j], c * hi[j - 1], c * lo[j - 1]);
-            hi[j] = h;
-            lo[j] = l;
-        }
-    }
-    hi.iter().zip(&lo).map(|(h, l)| h + l).collect()
 }
 
 #[cfg(test)]

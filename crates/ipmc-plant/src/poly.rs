@@ -172,7 +172,7 @@ fn companion_roots(p: &[f64]) -> Result<Vec<Complex64>> {
 ///
 /// This is the basis in which a polynomial with roots next to `z = 1` keeps its information
 /// (see [`roots`]); the delta-operator realisation of a slow plant starts from it. An empty
-/// `p` gives an empty result.
+/// `p` gives an empty result. The same as [`taylor_shift`]`(p, &[], 1.0)`.
 ///
 /// ```
 /// // (z − 1)(z − 0.5) = z² − 1.5 z + 0.5 → w (w + 0.5) = w² + 0.5 w.
@@ -180,20 +180,73 @@ fn companion_roots(p: &[f64]) -> Result<Vec<Complex64>> {
 /// assert_eq!(q, vec![1.0, 0.5, 0.0]);
 /// ```
 pub fn taylor_shift_to_one(p: &[f64]) -> Vec<f64> {
-    if p.is_empty() {
-        return Vec::new();
-    }
-    let deg = p.len() - 1;
-    let mut hi = p.to_vec();
-    let mut lo = vec![0.0; p.len()];
+    taylor_shift(p, &[], 1.0)
+}
+
+/// The coefficients of `q(w) = p(w + c)` (descending powers of `w`), with `p = hi + lo` given
+/// in double-double (`lo` holds the low parts of the coefficients, or is empty when they are
+/// plain `f64`s), by the additions-only Taylor shift carried out in double-double arithmetic
+/// and rounded once at the end.
+///
+/// For `c = ±1` (or a power of two) the scaling by `c` is exact and each step is a
+/// double-double addition, so each coefficient is the shift of `hi + lo` to double-double
+/// accuracy, rounded once; for other `c` the products `c · (hi + lo)` come from an error-free
+/// product of the high part (double-double accurate but for the rounding of `c · lo`).
+/// `c = 1` takes a polynomial in `z` to `w = z − 1`; `c = −1` takes it back. An empty `hi` gives
+/// an empty result.
+///
+/// # Panics
+/// If `lo` is neither empty nor as long as `hi`.
+///
+/// ```
+/// use ipmc_plant::poly::taylor_shift;
+///
+/// // p(z) = z² − 2z + 1 = (z − 1)²; p(w + 1) = w².
+/// assert_eq!(taylor_shift(&[1.0, -2.0, 1.0], &[], 1.0), vec![1.0, 0.0, 0.0]);
+/// // And back: q(w) = w², q(z − 1) = z² − 2z + 1.
+/// assert_eq!(taylor_shift(&[1.0, 0.0, 0.0], &[], -1.0), vec![1.0, -2.0, 1.0]);
+/// // A low part below the high part's precision survives: (1 + 2⁻⁶⁰) z + 0 → (1 + 2⁻⁶⁰) w + 1.
+/// let tiny = 2f64.powi(-60);
+/// assert_eq!(taylor_shift(&[1.0, 0.0], &[tiny, 0.0], 1.0), vec![1.0, 1.0]);
+/// // A general shift: p(z) = z² at z = w + 3 is w² + 6w + 9.
+/// assert_eq!(taylor_shift(&[1.0, 0.0, 0.0], &[], 3.0), vec![1.0, 6.0, 9.0]);
+/// ```
+pub fn taylor_shift(hi: &[f64], lo: &[f64], c: f64) -> Vec<f64> {
+    assert!(
+        lo.is_empty() || lo.len() == hi.len(),
+        "taylor_shift: lo has {} coefficients, hi has {}",
+        lo.len(),
+        hi.len()
+    );
+    let mut h = hi.to_vec();
+    let mut l = if lo.is_empty() {
+        vec![0.0; hi.len()]
+    } else {
+        lo.to_vec()
+    };
+    let deg = h.len().saturating_sub(1);
     for i in 0..deg {
         for j in 1..=deg - i {
-            let (h, l) = dd_add(hi[j], lo[j], hi[j - 1], lo[j - 1]);
-            hi[j] = h;
-            lo[j] = l;
+            let (ch, cl) = dd_scale(h[j - 1], l[j - 1], c);
+            let (sh, sl) = dd_add(h[j], l[j], ch, cl);
+            h[j] = sh;
+            l[j] = sl;
         }
     }
-    hi.iter().zip(&lo).map(|(h, l)| h + l).collect()
+    h.iter().zip(&l).map(|(h, l)| h + l).collect()
+}
+
+/// `c · (hi + lo)` as an (unnormalised) double-double: exact by plain products when `c` is ±1,
+/// else by an error-free product of the high part (exact too when `c` is a power of two,
+/// barring overflow and underflow).
+#[allow(clippy::float_cmp)] // exactly ±1, where the plain products are exact
+fn dd_scale(hi: f64, lo: f64, c: f64) -> (f64, f64) {
+    if c.abs() == 1.0 {
+        (c * hi, c * lo)
+    } else {
+        let p = c * hi;
+        (p, c.mul_add(hi, -p) + c * lo)
+    }
 }
 
 /// Knuth's error-free sum: `a + b = s + e` exactly.
