@@ -866,14 +866,14 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             )
             .map_err(|e| vision::Error::Io {
                 path: args.out.clone(),
-                message: e.to_string(),
+                source: e.into(),
             })?;
             if let Some(dir) = &args.overlay {
                 overlay::draw_overlay(img, tracker.route(), m, &mut rgb);
                 let path = dir.join(format!("overlay_{:05}.png", record.index));
                 rgb.save(&path).map_err(|e| vision::Error::Io {
                     path: path.clone(),
-                    message: e.to_string(),
+                    source: std::io::Error::other(e).into(),
                 })?;
             }
             Ok(())

@@ -162,7 +162,7 @@ impl Dataset {
         let path = path.as_ref();
         let file = std::fs::File::open(path).map_err(|e| Error::Io {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            source: e.into(),
         })?;
         read_csv(file, columns, sampling_tolerance, path)
     }
@@ -400,7 +400,7 @@ fn csv_error(err: csv::Error, source: &Path, line: usize) -> Error {
     match err.into_kind() {
         csv::ErrorKind::Io(e) => Error::Io {
             path: PathBuf::from(source),
-            message: e.to_string(),
+            source: e.into(),
         },
         csv::ErrorKind::UnequalLengths {
             expected_len, len, ..

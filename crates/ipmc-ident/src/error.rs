@@ -14,13 +14,15 @@ pub enum Error {
         #[from]
         source: ipmc_plant::Error,
     },
-    /// A file could not be opened or read.
-    #[error("{}: {message}", path.display())]
+    /// A file could not be opened or read. Displays as the path and the operating system's
+    /// message; the `io::Error` is the `source()`.
+    #[error("{}: {source}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating system's message.
-        message: String,
+        /// The I/O error (the operating system's).
+        #[source]
+        source: ipmc_plant::IoError,
     },
     /// A required column is not in the CSV header.
     #[error("column {name:?} not found; the header has {available:?}")]
@@ -125,3 +127,28 @@ pub enum Error {
 
 /// `Result` with [`Error`] as the error type.
 pub type Result<T> = std::result::Result<T, Error>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::error::Error as _;
+
+    #[test]
+    fn io_error_keeps_its_source() {
+        let err = crate::dataset::Dataset::from_csv_path(
+            "/nonexistent/ipmc-ident-test.csv",
+            &crate::dataset::Columns::default(),
+        )
+        .expect_err("no such file");
+        assert!(matches!(err, Error::Io { .. }), "{err:?}");
+        let source = err.source().expect("the I/O error is the source");
+        let io = source
+            .downcast_ref::<ipmc_plant::IoError>()
+            .expect("an io::Error");
+        assert_eq!(io.kind(), std::io::ErrorKind::NotFound);
+        assert_eq!(
+            err.to_string(),
+            format!("/nonexistent/ipmc-ident-test.csv: {io}")
+        );
+    }
+}

@@ -145,6 +145,69 @@ impl InvalidParameter {
     }
 }
 
+/// An [`std::io::Error`] kept as the cause (`source()`) of another crate's error, behind an
+/// [`Arc`](std::sync::Arc) so that error types holding it stay `Clone` and `PartialEq`.
+///
+/// It is transparent: it displays as the `io::Error` does, its own `source()` is the
+/// `io::Error`'s, and it derefs to the `io::Error` (for [`kind`](std::io::Error::kind),
+/// [`raw_os_error`](std::io::Error::raw_os_error)…). Two are equal when they share the error
+/// or have the same kind and message. `ipmc-ident`'s and `ipmc-vision`'s `Error::Io` hold one
+/// as their `source`.
+///
+/// ```
+/// use std::error::Error as _;
+/// use std::io;
+///
+/// let cause = ipmc_plant::IoError::from(io::Error::new(io::ErrorKind::NotFound, "gone"));
+/// assert_eq!(cause.kind(), io::ErrorKind::NotFound);
+/// assert_eq!(cause.to_string(), "gone");
+/// assert_eq!(cause.clone(), cause);
+/// assert!(cause.source().is_none());
+/// ```
+#[derive(Debug, Clone)]
+pub struct IoError(std::sync::Arc<std::io::Error>);
+
+impl IoError {
+    /// The `io::Error`.
+    #[must_use]
+    pub fn get(&self) -> &std::io::Error {
+        &self.0
+    }
+}
+
+impl From<std::io::Error> for IoError {
+    fn from(err: std::io::Error) -> Self {
+        Self(std::sync::Arc::new(err))
+    }
+}
+
+impl std::ops::Deref for IoError {
+    type Target = std::io::Error;
+
+    fn deref(&self) -> &std::io::Error {
+        &self.0
+    }
+}
+
+impl PartialEq for IoError {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
+            || (self.0.kind() == other.0.kind() && self.0.to_string() == other.0.to_string())
+    }
+}
+
+impl std::fmt::Display for IoError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for IoError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
 /// `Result` with [`Error`] as the error type.
 pub type Result<T> = std::result::Result<T, Error>;
 

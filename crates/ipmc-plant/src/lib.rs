@@ -61,7 +61,7 @@ pub mod text;
 mod tf;
 
 pub use c2d::{ContinuousTf, Discretization};
-pub use error::{Error, InvalidParameter, Result};
+pub use error::{Error, InvalidParameter, IoError, Result};
 pub use model::{IpmcModel, PAPER_ALPHA};
 pub use num::Num;
 pub use poly::Complex64;

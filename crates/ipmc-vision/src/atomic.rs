@@ -28,7 +28,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result, io_error};
+use crate::error::{Result, io_error};
 
 /// A file written beside its target and renamed over it on [`AtomicFile::commit`]; see the
 /// [module](self).
@@ -56,18 +56,21 @@ impl AtomicFile {
     /// Creates the temporary file for `path` (the target itself is not touched yet).
     ///
     /// # Errors
-    /// [`Error::Io`] naming `path` if it is a directory or the temporary file cannot be created
-    /// (a missing or read-only directory).
+    /// [`Error::Io`](crate::Error::Io) naming `path` if it is a directory or the temporary
+    /// file cannot be created (a missing or read-only directory).
     pub fn create(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         if path.is_dir() {
-            return Err(Error::Io {
+            return Err(io_error(
                 path,
-                message: "is a directory, not a file".to_owned(),
-            });
+                std::io::Error::new(
+                    std::io::ErrorKind::IsADirectory,
+                    "is a directory, not a file",
+                ),
+            ));
         }
         let tmp = temporary_beside(&path);
-        let file = File::create(&tmp).map_err(|e| io_error(&path, &e))?;
+        let file = File::create(&tmp).map_err(|e| io_error(&path, e))?;
         Ok(Self {
             path,
             tmp,
@@ -89,8 +92,8 @@ impl AtomicFile {
     /// Flushes the temporary file and renames it over the target.
     ///
     /// # Errors
-    /// [`Error::Io`] naming the target if the data cannot be written or renamed; the target is
-    /// then as it was and the temporary file removed.
+    /// [`Error::Io`](crate::Error::Io) naming the target if the data cannot be written or
+    /// renamed; the target is then as it was and the temporary file removed.
     pub fn commit(mut self) -> Result<()> {
         let Some(writer) = self.file.take() else {
             return Ok(());
@@ -102,7 +105,7 @@ impl AtomicFile {
             .and_then(|()| std::fs::rename(&self.tmp, &self.path));
         result.map_err(|e| {
             let _ = std::fs::remove_file(&self.tmp);
-            io_error(&self.path, &e)
+            io_error(&self.path, e)
         })
     }
 }
@@ -138,7 +141,7 @@ impl Drop for AtomicFile {
 pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     let mut f = AtomicFile::create(path)?;
     let path = f.path().to_path_buf();
-    f.write_all(bytes).map_err(|e| io_error(&path, &e))?;
+    f.write_all(bytes).map_err(|e| io_error(&path, e))?;
     f.commit()
 }
 

@@ -19,13 +19,15 @@ pub enum Error {
     /// A scalar setting outside its allowed range.
     #[error(transparent)]
     InvalidParameter(#[from] ipmc_plant::InvalidParameter),
-    /// A file or directory could not be opened, read or written (or does not exist).
-    #[error("{}: {message}", path.display())]
+    /// A file or directory could not be opened, read or written (or does not exist). Displays
+    /// as the path and the operating system's message; the `io::Error` is the `source()`.
+    #[error("{}: {source}", path.display())]
     Io {
         /// The path.
         path: PathBuf,
-        /// The operating system's message.
-        message: String,
+        /// The I/O error (the operating system's, or a description of what is wrong).
+        #[source]
+        source: ipmc_plant::IoError,
     },
     /// A frame directory that holds no image files.
     #[error("{}: no image files (png, jpg, jpeg, tif, tiff, bmp)", dir.display())]
@@ -36,12 +38,15 @@ pub enum Error {
     /// The spool — the temporary file that keeps the learning frames on disk while the route is
     /// learnt ([`crate::spool::Spool`]) — could not be created, written or read back: a missing
     /// or read-only directory, a full disk. Names the spool file.
-    #[error("{}: learning-frame spool: {message}", path.display())]
+    #[error("{}: learning-frame spool: {message}{}", path.display(), colon_cause(source.as_ref()))]
     Spool {
         /// The spool file (in the directory it was, or was to be, created in).
         path: PathBuf,
-        /// What failed, with the operating system's message.
+        /// What failed (the operating system's message follows it in the display).
         message: String,
+        /// The I/O error, if one caused it (none for a frame asked for beyond the spool's end).
+        #[source]
+        source: Option<ipmc_plant::IoError>,
     },
     /// An image or video file that could not be decoded: unreadable, truncated or not an image.
     #[error("{}: cannot decode: {message}", path.display())]
@@ -133,11 +138,16 @@ pub enum Error {
 /// `Result` with [`Error`] as the error type.
 pub type Result<T> = std::result::Result<T, Error>;
 
-/// An [`Error::Io`] for `path` from an `std::io::Error`.
-pub(crate) fn io_error(path: impl Into<PathBuf>, err: &std::io::Error) -> Error {
+/// `": {cause}"`, or nothing without a cause.
+fn colon_cause(cause: Option<&ipmc_plant::IoError>) -> String {
+    cause.map_or_else(String::new, |e| format!(": {e}"))
+}
+
+/// An [`Error::Io`] for `path` from an `std::io::Error`, kept as its source.
+pub(crate) fn io_error(path: impl Into<PathBuf>, err: std::io::Error) -> Error {
     Error::Io {
         path: path.into(),
-        message: err.to_string(),
+        source: err.into(),
     }
 }
 
@@ -150,16 +160,39 @@ pub(crate) fn save_json_atomic(
     path: &std::path::Path,
     value: &impl serde::Serialize,
 ) -> Result<()> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Io {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    let text = serde_json::to_string_pretty(value).map_err(|e| io_error(path, e.into()))?;
     crate::atomic::write_atomic(path, (text + "\n").as_bytes())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::error::Error as _;
+
+    #[test]
+    fn io_and_spool_errors_keep_their_source() {
+        let missing = std::env::temp_dir().join("ipmc-vision-no-such-file.json");
+        let err = crate::calib::Calibration::load_json(&missing).expect_err("no such file");
+        assert!(matches!(err, Error::Io { .. }), "{err:?}");
+        let source = err.source().expect("the I/O error is the source");
+        let io = source
+            .downcast_ref::<ipmc_plant::IoError>()
+            .expect("an io::Error");
+        assert_eq!(io.kind(), std::io::ErrorKind::NotFound);
+        assert_eq!(err.to_string(), format!("{}: {io}", missing.display()));
+        let spool = Error::Spool {
+            path: PathBuf::from("spool"),
+            message: "cannot create".to_owned(),
+            source: Some(std::io::Error::other("disk full").into()),
+        };
+        assert!(spool.source().is_some());
+        assert_eq!(
+            spool.to_string(),
+            "spool: learning-frame spool: cannot create: disk full"
+        );
+        let cloned = spool.clone();
+        assert_eq!(cloned, spool);
+    }
 
     #[test]
     fn json_is_written_whole_or_not_at_all() {

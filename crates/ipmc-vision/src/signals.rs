@@ -151,10 +151,7 @@ impl Signals {
     /// [`Error::Io`] if the file cannot be created or written.
     pub fn write_csv(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        let io = |e: csv::Error| Error::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
+        let io = |e: csv::Error| io_error(path, e.into());
         let file = crate::atomic::AtomicFile::create(path)?;
         // Serialising the struct writes the header from its field names.
         let mut writer = csv::Writer::from_writer(file);
@@ -166,7 +163,7 @@ impl Signals {
         }
         writer
             .into_inner()
-            .map_err(|e| io_error(path, e.error()))?
+            .map_err(|e| io_error(path, e.into_error()))?
             .commit()
     }
 
@@ -303,7 +300,7 @@ pub(crate) fn read_columns<const N: usize>(
     path: &Path,
     names: [&'static str; N],
 ) -> Result<[Vec<f64>; N]> {
-    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+    let file = std::fs::File::open(path).map_err(|e| io_error(path, e))?;
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
@@ -378,7 +375,7 @@ fn csv_error(err: csv::Error, path: &Path, line: usize) -> Error {
         .map_or(line, |p| usize::try_from(p.line()).unwrap_or(usize::MAX));
     let path = PathBuf::from(path);
     let message = match err.into_kind() {
-        csv::ErrorKind::Io(e) => return io_error(path, &e),
+        csv::ErrorKind::Io(e) => return io_error(path, e),
         csv::ErrorKind::UnequalLengths {
             expected_len, len, ..
         } => format!("malformed row: {len} fields, but the header has {expected_len}"),

@@ -125,7 +125,7 @@ pub fn open_frames_with(path: &Path, options: &SourceOptions) -> Result<Box<dyn 
     if path == Path::new("-") {
         return Ok(Box::new(Y4mSource::open_with(path, options)?));
     }
-    let meta = std::fs::metadata(path).map_err(|e| io_error(path, &e))?;
+    let meta = std::fs::metadata(path).map_err(|e| io_error(path, e))?;
     if meta.is_dir() {
         return Ok(Box::new(ImageSequence::open_with(path, options)?));
     }
@@ -316,10 +316,10 @@ impl ImageSequence {
     pub fn open_with(dir: impl AsRef<Path>, options: &SourceOptions) -> Result<Self> {
         options.validate()?;
         let dir = dir.as_ref();
-        let entries = std::fs::read_dir(dir).map_err(|e| io_error(dir, &e))?;
+        let entries = std::fs::read_dir(dir).map_err(|e| io_error(dir, e))?;
         let mut files = Vec::new();
         for entry in entries {
-            let path = entry.map_err(|e| io_error(dir, &e))?.path();
+            let path = entry.map_err(|e| io_error(dir, e))?.path();
             let is_image = path.extension().is_some_and(|ext| {
                 IMAGE_EXTENSIONS
                     .iter()
@@ -494,14 +494,14 @@ fn decode_gray_into(
         path: path.to_path_buf(),
         message: format!("frame {index}: {message}"),
     };
-    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+    let file = std::fs::File::open(path).map_err(|e| io_error(path, e))?;
     let mut reader = image::ImageReader::new(BufReader::with_capacity(FILE_BUFFER_BYTES, file));
     if let Ok(format) = image::ImageFormat::from_path(path) {
         reader.set_format(format);
     }
     let reader = reader
         .with_guessed_format()
-        .map_err(|e| io_error(path, &e))?;
+        .map_err(|e| io_error(path, e))?;
     let decoder = reader.into_decoder().map_err(|e| bad(e.to_string()))?;
     let (w, h) = decoder.dimensions();
     if let Some((width, height)) = limit.size
@@ -837,7 +837,7 @@ impl Y4mSource {
         if path == Path::new("-") {
             return Self::from_reader_with(std::io::stdin(), path, options);
         }
-        let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+        let file = std::fs::File::open(path).map_err(|e| io_error(path, e))?;
         Self::start(file, path.to_path_buf(), options, true)
     }
 
@@ -883,7 +883,7 @@ impl Y4mSource {
             message,
         };
         let mut line = Vec::new();
-        let n = read_line(&mut reader, &mut line).map_err(|e| io_error(&name, &e))?;
+        let n = read_line(&mut reader, &mut line).map_err(|e| io_error(&name, e))?;
         if n == 0 {
             return Err(bad("empty stream: expected a YUV4MPEG2 header".to_owned()));
         }
@@ -1005,7 +1005,7 @@ impl Y4mFrames {
                     ),
                 }
             } else {
-                io_error(name, &e)
+                io_error(name, e)
             }
         })
     }
@@ -1052,8 +1052,7 @@ impl Y4mFrames {
             return Ok(None);
         }
         let index = self.next;
-        let n =
-            read_line(&mut self.reader, &mut self.line).map_err(|e| io_error(&self.name, &e))?;
+        let n = read_line(&mut self.reader, &mut self.line).map_err(|e| io_error(&self.name, e))?;
         if n == 0 {
             self.finished = true;
             return Ok(None);
@@ -1119,9 +1118,11 @@ impl ReadAhead {
         let thread = Producer::spawn("ipmc-y4m-read".to_owned(), join_on_drop, move |frame| {
             frames.read_next_into(frame)
         })
-        .map_err(|e| Error::Io {
-            path: name.clone(),
-            message: format!("cannot start the thread reading it: {e}"),
+        .map_err(|e| {
+            io_error(
+                name.clone(),
+                std::io::Error::new(e.kind(), format!("cannot start the thread reading it: {e}")),
+            )
         })?;
         Ok(Self {
             thread,

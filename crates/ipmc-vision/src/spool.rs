@@ -93,10 +93,10 @@ impl Spool {
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     attempt += 1;
                     if attempt == NAME_ATTEMPTS {
-                        return Err(spool_error(&path, "cannot create", &e));
+                        return Err(spool_error(&path, "cannot create", e));
                     }
                 }
-                Err(e) => return Err(spool_error(&path, "cannot create", &e)),
+                Err(e) => return Err(spool_error(&path, "cannot create", e)),
             }
         };
         // Unix lets an open file lose its name: do it now, so that no exit (a panic, a kill)
@@ -170,9 +170,7 @@ impl Spool {
         self.file
             .seek(SeekFrom::Start(at))
             .and_then(|_| self.file.write_all(frame.as_raw()))
-            .map_err(|e| {
-                spool_error(&self.path, &format!("cannot write frame {}", self.len), &e)
-            })?;
+            .map_err(|e| spool_error(&self.path, &format!("cannot write frame {}", self.len), e))?;
         self.len += 1;
         Ok(())
     }
@@ -245,19 +243,21 @@ fn read_frame(
         return Err(Error::Spool {
             path: path.to_path_buf(),
             message: format!("no frame {index}: the spool holds {len}"),
+            source: None,
         });
     }
     let bytes: &mut [u8] = frame;
     let at = index as u64 * bytes.len() as u64;
     file.seek(SeekFrom::Start(at))
         .and_then(|_| file.read_exact(bytes))
-        .map_err(|e| spool_error(path, &format!("cannot read frame {index} back"), &e))
+        .map_err(|e| spool_error(path, &format!("cannot read frame {index} back"), e))
 }
 
-fn spool_error(path: &Path, what: &str, err: &std::io::Error) -> Error {
+fn spool_error(path: &Path, what: &str, err: std::io::Error) -> Error {
     Error::Spool {
         path: path.to_path_buf(),
-        message: format!("{what}: {err}"),
+        message: what.to_owned(),
+        source: Some(err.into()),
     }
 }
 
@@ -384,7 +384,7 @@ mod tests {
         let dir = TempDir::new("errors");
         let missing = dir.0.join("no-such-dir");
         match Spool::new(&missing) {
-            Err(Error::Spool { path, message }) => {
+            Err(Error::Spool { path, message, .. }) => {
                 assert!(path.starts_with(&missing), "{path:?}");
                 assert!(message.contains("cannot create"), "{message}");
             }
@@ -397,7 +397,7 @@ mod tests {
         ));
         spool.push(&frame(0)).unwrap();
         match spool.read_into(1, &mut GrayImage::new(0, 0)) {
-            Err(Error::Spool { path, message }) => {
+            Err(Error::Spool { path, message, .. }) => {
                 assert_eq!(path, spool.path());
                 assert!(message.contains("no frame 1"), "{message}");
             }
@@ -422,7 +422,7 @@ mod tests {
             buffer: GrayImage::new(0, 0),
         };
         match spool.push(&frame(0)) {
-            Err(Error::Spool { path, message }) => {
+            Err(Error::Spool { path, message, .. }) => {
                 assert_eq!(path, Path::new("/dev/full"));
                 assert!(message.contains("cannot write frame 0"), "{message}");
             }

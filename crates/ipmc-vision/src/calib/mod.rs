@@ -472,7 +472,7 @@ impl Calibration {
     /// not a valid calibration (bad JSON, missing fields, invalid board or camera).
     pub fn load_json(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
         let decode = |message: String| Error::Decode {
             path: path.to_path_buf(),
             message,

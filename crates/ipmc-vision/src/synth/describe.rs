@@ -174,7 +174,7 @@ impl SceneDescription {
     /// not such a description.
     pub fn load_json(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, &e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
         serde_json::from_str(&text).map_err(|e| Error::Decode {
             path: path.to_path_buf(),
             message: e.to_string(),

@@ -285,11 +285,8 @@ pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> 
     let file = crate::atomic::AtomicFile::create(path)?;
     let mut w = csv::Writer::from_writer(file);
     let to_io = |e: csv::Error| match e.into_kind() {
-        csv::ErrorKind::Io(io) => io_error(path, &io),
-        other => Error::Io {
-            path: path.to_path_buf(),
-            message: format!("{other:?}"),
-        },
+        csv::ErrorKind::Io(io) => io_error(path, io),
+        other => io_error(path, std::io::Error::other(format!("{other:?}"))),
     };
     w.write_record(TRUTH_CSV_HEADER).map_err(to_io)?;
     for r in rows {
@@ -304,7 +301,7 @@ pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> 
         .map_err(to_io)?;
     }
     w.into_inner()
-        .map_err(|e| io_error(path, e.error()))?
+        .map_err(|e| io_error(path, e.into_error()))?
         .commit()
 }
 
@@ -315,7 +312,7 @@ pub fn write_truth_csv(path: impl AsRef<Path>, rows: &[TruthRow]) -> Result<()> 
 /// than [`TRUTH_CSV_HEADER`], a row of the wrong length or a cell that does not parse.
 pub fn read_truth_csv(path: impl AsRef<Path>) -> Result<Vec<TruthRow>> {
     let path = path.as_ref();
-    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+    let file = std::fs::File::open(path).map_err(|e| io_error(path, e))?;
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
@@ -329,9 +326,12 @@ pub fn read_truth_csv(path: impl AsRef<Path>) -> Result<Vec<TruthRow>> {
     let mut saw_header = false;
     for (i, record) in reader.records().enumerate() {
         let line = i + 1;
-        let record = record.map_err(|e| match e.kind() {
-            csv::ErrorKind::Io(io) => io_error(path, io),
-            _ => csv_error(line, e.to_string()),
+        let record = record.map_err(|e| {
+            let message = e.to_string();
+            match e.into_kind() {
+                csv::ErrorKind::Io(io) => io_error(path, io),
+                _ => csv_error(line, message),
+            }
         })?;
         if line == 1 {
             if record.iter().map(str::trim).ne(TRUTH_CSV_HEADER) {
