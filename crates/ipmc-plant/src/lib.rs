@@ -52,6 +52,7 @@ pub mod geometry;
 pub mod model;
 mod num;
 pub mod poly;
+pub mod rng;
 mod saturation;
 pub mod sensors;
 pub mod signals;

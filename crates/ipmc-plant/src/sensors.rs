@@ -29,6 +29,7 @@
 use crate::InvalidParameter;
 use crate::error::check_ts;
 use crate::geometry::StripGeometry;
+use crate::rng::Xoshiro256StarStar;
 use crate::sim::DiscreteSystem;
 use crate::{Error, Result};
 
@@ -240,14 +241,15 @@ impl DiscreteSystem for DriveCurrent {
 
 /// A seeded, deterministic, allocation-free generator of normal noise N(0, σ²).
 ///
-/// Uniforms come from xoshiro256** (Blackman & Vigna), its 256-bit state seeded from the `u64`
-/// seed by SplitMix64 as its authors recommend; normals from the Marsaglia polar method, which
+/// Uniforms come from [`Xoshiro256StarStar`] (xoshiro256**, Blackman & Vigna), its 256-bit state
+/// seeded from the `u64` seed by SplitMix64 as its authors recommend (the exact stream is
+/// documented in [`crate::rng`]); normals from the Marsaglia polar method, which
 /// yields two per accepted pair (the second is kept for the next call). The same seed always
 /// gives the same sequence, on every platform.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GaussianNoise {
     sigma: f64,
-    state: [u64; 4],
+    rng: Xoshiro256StarStar,
     spare: Option<f64>,
 }
 
@@ -260,16 +262,9 @@ impl GaussianNoise {
     /// exact zeros).
     pub fn new(sigma: f64, seed: u64) -> Result<Self> {
         InvalidParameter::check("sigma", sigma, "a finite value >= 0", |s| s >= 0.0)?;
-        let mut sm = seed;
-        let state = [
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-        ];
         Ok(Self {
             sigma,
-            state,
+            rng: Xoshiro256StarStar::new(seed),
             spare: None,
         })
     }
@@ -290,8 +285,8 @@ impl GaussianNoise {
             return z;
         }
         loop {
-            let u = 2.0 * self.uniform() - 1.0;
-            let v = 2.0 * self.uniform() - 1.0;
+            let u = 2.0 * self.rng.next_f64() - 1.0;
+            let v = 2.0 * self.rng.next_f64() - 1.0;
             let s = u * u + v * v;
             // Accepts with probability π/4; s > 0 keeps ln(s)/s finite.
             if s > 0.0 && s < 1.0 {
@@ -301,35 +296,6 @@ impl GaussianNoise {
             }
         }
     }
-
-    /// A uniform sample in [0, 1) with 53 random bits.
-    fn uniform(&mut self) -> f64 {
-        const SCALE: f64 = 1.0 / (1u64 << 53) as f64;
-        (self.next_u64() >> 11) as f64 * SCALE
-    }
-
-    /// xoshiro256**.
-    fn next_u64(&mut self) -> u64 {
-        let s = &mut self.state;
-        let result = s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
-        result
-    }
-}
-
-/// SplitMix64 (Steele, Lea & Flood): advances `x` and returns the next output.
-fn splitmix64(x: &mut u64) -> u64 {
-    *x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    let mut z = *x;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 /// Rounds to a fixed resolution: `quantize(x) = step · round(x / step)`.
@@ -635,22 +601,13 @@ mod tests {
     // ---- noise ----
 
     #[test]
-    fn splitmix64_reference_values() {
-        let mut x = 1_234_567;
-        assert_eq!(splitmix64(&mut x), 6_457_827_717_110_365_317);
-        assert_eq!(splitmix64(&mut x), 3_203_168_211_198_807_973);
-        assert_eq!(splitmix64(&mut x), 9_817_491_932_198_370_423);
-        let mut zero = 0;
-        assert_eq!(splitmix64(&mut zero), 0xe220_a839_7b1d_cdaf);
-    }
-
-    #[test]
-    fn xoshiro_reference_values() {
-        // From an independent Python implementation of SplitMix64-seeded xoshiro256**.
-        let mut n = GaussianNoise::new(1.0, 42).unwrap();
-        assert_eq!(n.next_u64(), 1_546_998_764_402_558_742);
-        assert_eq!(n.next_u64(), 6_990_951_692_964_543_102);
-        assert_eq!(n.next_u64(), 12_544_586_762_248_559_009);
+    fn noise_draws_from_the_documented_stream() {
+        // The generator's own reference values are tested in `crate::rng`; here, that the
+        // noise of seed 42 starts from that stream.
+        let n = GaussianNoise::new(1.0, 42).unwrap();
+        assert_eq!(n.rng, crate::rng::Xoshiro256StarStar::new(42));
+        let mut rng = n.rng.clone();
+        assert_eq!(rng.next_u64(), 1_546_998_764_402_558_742);
     }
 
     #[test]

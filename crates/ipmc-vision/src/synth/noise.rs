@@ -1,14 +1,10 @@
 //! Deterministic randomness for the renderer: a fast seeded generator, a ziggurat normal
 //! sampler, hashing of (seed, index) pairs and the smooth value-noise background texture.
 
-/// SplitMix64 finaliser: a bijective 64-bit mix with good avalanche, used to derive
-/// independent seeds from (seed, stream, index).
-pub(crate) fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
+use ipmc_plant::rng::mix64;
+
+/// The renderer's generator: xoshiro256++ seeded by SplitMix64 ([`ipmc_plant::rng`]).
+pub(crate) type Xoshiro = ipmc_plant::rng::Xoshiro256PlusPlus;
 
 /// A hash of `(seed, stream, index)`: distinct streams (noise, flicker, texture) never share
 /// values for the same seed and index.
@@ -18,50 +14,7 @@ pub(crate) fn hash3(seed: u64, stream: u64, index: u64) -> u64 {
 
 /// A uniform value in [0, 1) from a hash (53 random bits).
 pub(crate) fn unit_from_hash(h: u64) -> f64 {
-    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
-
-/// xoshiro256++ (Blackman & Vigna): ~1 ns per 64 bits, state seeded by SplitMix64 as its
-/// authors recommend.
-#[derive(Debug, Clone)]
-pub(crate) struct Xoshiro {
-    s: [u64; 4],
-}
-
-impl Xoshiro {
-    pub(crate) fn new(seed: u64) -> Self {
-        let mut x = seed;
-        let mut next = || {
-            x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = x;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        };
-        Self {
-            s: [next(), next(), next(), next()],
-        }
-    }
-
-    #[inline(always)]
-    pub(crate) fn next_u64(&mut self) -> u64 {
-        let s = &mut self.s;
-        let result = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
-        result
-    }
-
-    /// A uniform value in the open interval (0, 1), 24 random bits.
-    #[inline]
-    fn open_unit(&mut self) -> f32 {
-        ((self.next_u64() >> 40) as f32 + 0.5) * (1.0 / 16_777_216.0)
-    }
+    ipmc_plant::rng::unit_f64(h)
 }
 
 /// Number of ziggurat layers (a power of two: the layer index is 8 bits).
@@ -128,8 +81,8 @@ impl Ziggurat {
             if i == 0 {
                 // The tail beyond R (Marsaglia 1964).
                 loop {
-                    let a = rng.open_unit().ln() / ZIG_R as f32;
-                    let b = rng.open_unit().ln();
+                    let a = rng.next_f32_nonzero().ln() / ZIG_R as f32;
+                    let b = rng.next_f32_nonzero().ln();
                     if -2.0 * b >= a * a {
                         let r = ZIG_R as f32 - a;
                         return if u < 0.0 { -r } else { r };
@@ -137,7 +90,7 @@ impl Ziggurat {
                 }
             }
             // Wedge of layer i: a uniform height between f(x[i]) and f(x[i+1]).
-            let y = self.f[i + 1] + (self.f[i] - self.f[i + 1]) * rng.open_unit();
+            let y = self.f[i + 1] + (self.f[i] - self.f[i + 1]) * rng.next_f32_nonzero();
             if y < (-0.5 * x * x).exp() {
                 return x;
             }
