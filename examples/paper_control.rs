@@ -97,13 +97,8 @@ fn draw(name: &str, title: &str, trace: &Trace) -> Res<()> {
 fn hold_of(plant: &TransferFunction) -> Res<(f64, (f64, f64, f64))> {
     let gains = tuned_pid(plant)?;
     let trace = run(plant, gains, 20.0, Saturation::default())?;
-    let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
     // Never settled counts as no hold; held to the end as the whole run.
-    let hold = match (h.hold_time_s, h.held_to_end) {
-        (Some(t), _) => t,
-        (None, true) => 20.0,
-        (None, false) => 0.0,
-    };
+    let hold = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S).seconds(20.0);
     Ok((hold, gains))
 }
 

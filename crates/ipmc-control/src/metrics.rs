@@ -35,6 +35,37 @@ pub struct HoldTime {
     pub first_saturation_s: Option<f64>,
 }
 
+impl HoldTime {
+    /// The hold in seconds, as one number: the hold time if the output left the band after
+    /// settling, the whole run (`run_s`, its length in seconds) if it was held to the end, and
+    /// 0 if it never settled.
+    ///
+    /// ```
+    /// use ipmc_control::metrics::HoldTime;
+    ///
+    /// let never = HoldTime {
+    ///     settled_at_s: None,
+    ///     hold_time_s: None,
+    ///     held_to_end: false,
+    ///     saturation_time_s: None,
+    ///     first_saturation_s: None,
+    /// };
+    /// assert_eq!(never.seconds(20.0), 0.0);
+    /// let to_end = HoldTime { settled_at_s: Some(1.5), held_to_end: true, ..never };
+    /// assert_eq!(to_end.seconds(20.0), 20.0);
+    /// let left = HoldTime { settled_at_s: Some(1.5), hold_time_s: Some(12.3), ..never };
+    /// assert_eq!(left.seconds(20.0), 12.3);
+    /// ```
+    #[must_use]
+    pub fn seconds(&self, run_s: f64) -> f64 {
+        match (self.hold_time_s, self.held_to_end) {
+            (Some(t), _) => t,
+            (None, true) => run_s,
+            (None, false) => 0.0,
+        }
+    }
+}
+
 /// The hold as the hold-time bound ([`crate::bound`]) counts it: the last instant the output is
 /// within `±band_mm` of the reference on every sample from the settling allowance `settle_s`
 /// on (0 if it is out at that instant; the run's end if it never leaves). Use it to set a

@@ -81,12 +81,7 @@ fn score(
     Some(match cost {
         Cost::Mse => summarize(&trace).mse,
         Cost::Hold => {
-            let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
-            match (h.hold_time_s, h.held_to_end) {
-                (Some(t), _) => t,
-                (None, true) => r.len() as f64 * config.ts_s(),
-                (None, false) => 0.0,
-            }
+            hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S).seconds(r.len() as f64 * config.ts_s())
         }
         Cost::MseWithSaturation { weight } => {
             let saturated = trace.saturated.iter().filter(|&&s| s).count() as f64;
