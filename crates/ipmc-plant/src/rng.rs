@@ -15,8 +15,8 @@
 //!   from the `u64` seed.
 //!
 //! Uniform floats take the top bits of one 64-bit output: [`Xoshiro256StarStar::next_f64`]
-//! gives `(x >> 11) · 2⁻⁵³` in [0, 1) (53 random bits), `next_f32_nonzero` gives
-//! `((x >> 40) + ½) · 2⁻²⁴` computed in `f32`, in (0, 1] (24 random bits; never 0, but the
+//! gives `(x >> 11) · 2⁻⁵³` in \[0, 1) (53 random bits), `next_f32_nonzero` gives
+//! `((x >> 40) + ½) · 2⁻²⁴` computed in `f32`, in (0, 1\] (24 random bits; never 0, but the
 //! `+ ½` rounds away above 2²³, so 1 itself can occur).
 //!
 //! The plant's sensor noise ([`crate::sensors::GaussianNoise`]) draws from the `**` variant,
@@ -96,7 +96,7 @@ fn advance(s: &mut [u64; 4]) {
     s[3] = s[3].rotate_left(45);
 }
 
-/// `(x >> 11) · 2⁻⁵³`: a uniform in [0, 1) from the top 53 bits of `x` (a generator's output
+/// `(x >> 11) · 2⁻⁵³`: a uniform in \[0, 1) from the top 53 bits of `x` (a generator's output
 /// or a [`mix64`] hash).
 ///
 /// ```
@@ -109,7 +109,7 @@ pub fn unit_f64(x: u64) -> f64 {
     (x >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
-/// `((x >> 40) + ½) · 2⁻²⁴` in `f32`: a uniform in (0, 1] from the top 24 bits. Never 0; the
+/// `((x >> 40) + ½) · 2⁻²⁴` in `f32`: a uniform in (0, 1\] from the top 24 bits. Never 0; the
 /// `+ ½` is lost to rounding (ties to even) when `x >> 40 ≥ 2²³`, so 1 can occur.
 #[inline]
 fn nonzero_unit_f32(x: u64) -> f32 {
@@ -143,13 +143,13 @@ macro_rules! xoshiro256 {
                 result
             }
 
-            /// A uniform sample in [0, 1) with 53 random bits: `(next_u64() >> 11) · 2⁻⁵³`.
+            /// A uniform sample in \[0, 1) with 53 random bits: `(next_u64() >> 11) · 2⁻⁵³`.
             #[inline]
             pub fn next_f64(&mut self) -> f64 {
                 unit_f64(self.next_u64())
             }
 
-            /// A uniform sample in (0, 1] with 24 random bits: `((next_u64() >> 40) + ½) · 2⁻²⁴`
+            /// A uniform sample in (0, 1\] with 24 random bits: `((next_u64() >> 40) + ½) · 2⁻²⁴`
             /// in `f32`. Never 0, so its logarithm is finite; 1 can occur (the `+ ½` rounds
             /// away above 2²³).
             #[inline]
