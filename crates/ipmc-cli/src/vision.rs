@@ -833,12 +833,14 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                 (Some(p0), true) => {
                     let d = scale.displacement_mm(p0, [m.x_px, m.y_px], lateral);
                     if !d.is_finite() {
-                        return Err(vision::Error::InvalidParameter {
-                            name: "displacement_mm (from the scale: check --mm-per-px or \
+                        return Err(vision::Error::InvalidParameter(
+                            ipmc::plant::InvalidParameter {
+                                name: "displacement_mm (from the scale: check --mm-per-px or \
                                    --calibration)",
-                            value: d,
-                            expected: "a finite displacement",
-                        });
+                                value: d,
+                                expected: "a finite displacement",
+                            },
+                        ));
                     }
                     format!("{}", Num(d))
                 }
@@ -866,14 +868,14 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             )
             .map_err(|e| vision::Error::Io {
                 path: args.out.clone(),
-                message: e.to_string(),
+                source: e.into(),
             })?;
             if let Some(dir) = &args.overlay {
                 overlay::draw_overlay(img, tracker.route(), m, &mut rgb);
                 let path = dir.join(format!("overlay_{:05}.png", record.index));
                 rgb.save(&path).map_err(|e| vision::Error::Io {
                     path: path.clone(),
-                    message: e.to_string(),
+                    source: std::io::Error::other(e).into(),
                 })?;
             }
             Ok(())

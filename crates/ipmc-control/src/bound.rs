@@ -75,11 +75,11 @@ use clarabel::solver::{
 };
 use ipmc_plant::{DiscreteSystem, Limit, PAPER_ALPHA, StateSpace, TransferFunction};
 
-use crate::error::check;
 use crate::metrics::Band;
 use crate::realization::DeltaRealization;
 use crate::sparse::Columns;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Longest horizon searched by default (s): beyond it a hold is reported as
 /// [`HoldBound::held_to_horizon`].
@@ -152,25 +152,27 @@ impl HoldProblemBuilder {
     /// settling allowance).
     pub fn build(self) -> Result<HoldProblem> {
         let r_mm = self.r_mm;
-        check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
+        InvalidParameter::check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
             v != 0.0
         })?;
         let d = StateSpace::from_tf(&self.plant).d();
         if d != 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "plant",
                 value: d,
                 expected: "a strictly proper plant (zero direct feedthrough D)",
-            });
+            }));
         }
-        let settle_s = check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
-            v >= 0.0
-        })?;
+        let settle_s =
+            InvalidParameter::check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
+                v >= 0.0
+            })?;
         let limit_v = symmetric_limit_v(self.limit)?;
-        let alpha = check("alpha", self.alpha, "a finite, non-zero scale", |v| {
-            v != 0.0
-        })?;
-        let max_horizon_s = check(
+        let alpha =
+            InvalidParameter::check("alpha", self.alpha, "a finite, non-zero scale", |v| {
+                v != 0.0
+            })?;
+        let max_horizon_s = InvalidParameter::check(
             "max_horizon_s",
             self.max_horizon_s,
             "a finite value > settle_s (s)",
@@ -193,12 +195,12 @@ impl HoldProblemBuilder {
 /// L of a limit ±L, finite (the bound's and the MPC's programs need one).
 pub(crate) fn symmetric_limit_v(limit: Limit) -> Result<f64> {
     let l = limit.max_v();
-    check(
+    Ok(InvalidParameter::check(
         "limit",
         l,
         "a finite, symmetric limit ±L, L > 0 (V)",
         |v| v > 0.0 && limit.min_v().to_bits() == (-v).to_bits(),
-    )
+    )?)
 }
 
 impl HoldProblem {
@@ -972,7 +974,7 @@ mod tests {
         let plant = IpmcModel::default().discretize(0.01).unwrap();
         let p = HoldProblem::builder(plant.clone(), 5.0);
         let named = |b: HoldProblemBuilder| match b.build() {
-            Err(Error::InvalidParameter { name, .. }) => name,
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) => name,
             other => panic!("{other:?}"),
         };
         assert_eq!(named(p.clone().settle_s(f64::NAN)), "settle_s");
@@ -987,7 +989,10 @@ mod tests {
         let improper = TransferFunction::new(vec![1.0, 0.5], vec![1.0, -0.5], 0.01).unwrap();
         assert!(matches!(
             HoldProblem::new(improper, 5.0),
-            Err(Error::InvalidParameter { name: "plant", .. })
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                name: "plant",
+                ..
+            }))
         ));
     }
 

@@ -54,8 +54,8 @@ use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::{DiscreteSystem, Limit, PAPER_ALPHA};
 
 use crate::controller::Controller;
-use crate::error::check;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// What a [`Sensor`] reports when it cannot measure for a reason of its own (a renderer or
 /// tracker failure, a broken link): the loop stops with [`Error::Sensor`].
@@ -147,7 +147,9 @@ impl ModelSensorBuilder {
     /// `rate_hz` unless finite and > 0.
     pub fn build(self) -> Result<ModelSensor> {
         let rate_hz = match self.rate_hz {
-            Some(r) => Some(check("rate_hz", r, "a rate > 0", |r| r > 0.0)?),
+            Some(r) => Some(InvalidParameter::check("rate_hz", r, "a rate > 0", |r| {
+                r > 0.0
+            })?),
             None => None,
         };
         Ok(ModelSensor {
@@ -267,9 +269,9 @@ impl LoopConfigBuilder {
     /// finite and > 0.
     pub fn build(self) -> Result<LoopConfig> {
         let c = self.config;
-        check("ts_s", c.ts_s, "a sample period > 0", |t| t > 0.0)?;
-        check("alpha", c.alpha, "a scaling > 0", |a| a > 0.0)?;
-        check("divergence_limit", c.divergence, "a magnitude > 0", |l| {
+        InvalidParameter::check("ts_s", c.ts_s, "a sample period > 0", |t| t > 0.0)?;
+        InvalidParameter::check("alpha", c.alpha, "a scaling > 0", |a| a > 0.0)?;
+        InvalidParameter::check("divergence_limit", c.divergence, "a magnitude > 0", |l| {
             l > 0.0
         })?;
         Ok(c)
@@ -402,22 +404,24 @@ where
     S: Sensor + ?Sized,
 {
     if r.is_empty() {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "reference length",
             value: 0.0,
             expected: "at least one sample",
-        });
+        }));
     }
     if let Some(bad) = r.iter().find(|v| !v.is_finite()) {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "reference",
             value: *bad,
             expected: "finite samples",
-        });
+        }));
     }
     let period_s = match sensor.rate_hz() {
         None => None,
-        Some(rate) => Some(1.0 / check("sensor rate_hz", rate, "a rate > 0", |r| r > 0.0)?),
+        Some(rate) => {
+            Some(1.0 / InvalidParameter::check("sensor rate_hz", rate, "a rate > 0", |r| r > 0.0)?)
+        }
     };
     let n = r.len();
     let k = controller.parameters().len();

@@ -11,7 +11,7 @@
 
 use crate::Result;
 use crate::closed_loop::Trace;
-use crate::error::check;
+use ipmc_plant::InvalidParameter;
 
 /// The hold band: how far from the reference the output (`α·y`, mm) may be and still count
 /// as held. The one band type of every API — the metrics here, the bound
@@ -47,7 +47,7 @@ impl Band {
     /// # Errors
     /// [`crate::Error::InvalidParameter`] naming `band_percent` unless finite and > 0.
     pub fn percent(percent: f64) -> Result<Self> {
-        check("band_percent", percent, "a finite value > 0 (%)", |v| {
+        InvalidParameter::check("band_percent", percent, "a finite value > 0 (%)", |v| {
             v > 0.0
         })?;
         Ok(Self(Width::OfReference(percent / 100.0)))
@@ -58,7 +58,7 @@ impl Band {
     /// # Errors
     /// [`crate::Error::InvalidParameter`] naming `band_fraction` unless finite and > 0.
     pub fn fraction(fraction: f64) -> Result<Self> {
-        check("band_fraction", fraction, "a finite value > 0", |v| v > 0.0)?;
+        InvalidParameter::check("band_fraction", fraction, "a finite value > 0", |v| v > 0.0)?;
         Ok(Self(Width::OfReference(fraction)))
     }
 
@@ -67,7 +67,7 @@ impl Band {
     /// # Errors
     /// [`crate::Error::InvalidParameter`] naming `band_mm` unless finite and > 0.
     pub fn mm(half_width_mm: f64) -> Result<Self> {
-        check("band_mm", half_width_mm, "a finite value > 0 (mm)", |v| {
+        InvalidParameter::check("band_mm", half_width_mm, "a finite value > 0 (mm)", |v| {
             v > 0.0
         })?;
         Ok(Self(Width::Mm(half_width_mm)))
@@ -134,6 +134,37 @@ pub struct HoldTime {
     /// The first instant the command was at or beyond the limit at all (e.g. during the
     /// initial transient), if ever.
     pub first_saturation_s: Option<f64>,
+}
+
+impl HoldTime {
+    /// The hold in seconds, as one number: the hold time if the output left the band after
+    /// settling, the whole run (`run_s`, its length in seconds) if it was held to the end, and
+    /// 0 if it never settled.
+    ///
+    /// ```
+    /// use ipmc_control::metrics::HoldTime;
+    ///
+    /// let never = HoldTime {
+    ///     settled_at_s: None,
+    ///     hold_time_s: None,
+    ///     held_to_end: false,
+    ///     saturation_time_s: None,
+    ///     first_saturation_s: None,
+    /// };
+    /// assert_eq!(never.seconds(20.0), 0.0);
+    /// let to_end = HoldTime { settled_at_s: Some(1.5), held_to_end: true, ..never };
+    /// assert_eq!(to_end.seconds(20.0), 20.0);
+    /// let left = HoldTime { settled_at_s: Some(1.5), hold_time_s: Some(12.3), ..never };
+    /// assert_eq!(left.seconds(20.0), 12.3);
+    /// ```
+    #[must_use]
+    pub fn seconds(&self, run_s: f64) -> f64 {
+        match (self.hold_time_s, self.held_to_end) {
+            (Some(t), _) => t,
+            (None, true) => run_s,
+            (None, false) => 0.0,
+        }
+    }
 }
 
 /// The hold as the hold-time bound ([`crate::bound`]) counts it: the last instant the output is

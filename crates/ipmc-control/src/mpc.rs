@@ -47,8 +47,8 @@ use crate::realization::DeltaRealization;
 use crate::sparse::Columns;
 
 use crate::controller::Controller;
-use crate::error::check;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Builder of [`Mpc`]; [`MpcBuilder::build`] validates every setting.
 #[derive(Debug, Clone)]
@@ -146,33 +146,33 @@ impl MpcBuilder {
     /// [`Error::Solver`] if the QP cannot be set up.
     pub fn build(self) -> Result<Mpc> {
         let ts = self.plant.ts_s();
-        check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
+        InvalidParameter::check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
             v > 0.0
         })?;
         let n_steps = (self.horizon_s / ts).round() as usize;
-        check(
+        InvalidParameter::check(
             "blocks",
             self.blocks as f64,
             "at least 1 and at most the horizon's samples",
             |b| b >= 1.0 && b as usize <= n_steps,
         )?;
-        check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
+        InvalidParameter::check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
             v >= 0.0
         })?;
         symmetric_limit_v(self.limit)?;
-        check("alpha", self.alpha, "a finite, non-zero scale", |v| {
+        InvalidParameter::check("alpha", self.alpha, "a finite, non-zero scale", |v| {
             v != 0.0
         })?;
-        check(
+        InvalidParameter::check(
             "slack_weight",
             self.slack_weight,
             "a finite value > 0",
             |v| v > 0.0,
         )?;
-        check("margin", self.margin, "a value in [0, 1)", |v| {
+        InvalidParameter::check("margin", self.margin, "a value in [0, 1)", |v| {
             (0.0..1.0).contains(&v)
         })?;
-        check(
+        InvalidParameter::check(
             "terminal_weight",
             self.terminal_weight,
             "a finite value > 0",
@@ -180,11 +180,11 @@ impl MpcBuilder {
         )?;
         let ss = StateSpace::from_tf(&self.plant);
         if ss.d() != 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "plant",
                 value: ss.d(),
                 expected: "a strictly proper plant",
-            });
+            }));
         }
         let real = DeltaRealization::from_tf(&self.plant, n_steps)?;
         Mpc::new(self, real, n_steps)
@@ -572,10 +572,10 @@ mod tests {
         assert!(bad(Mpc::builder(plant()).settle_s(-0.1)));
         assert!(matches!(
             Mpc::builder(plant()).horizon_s(0.0).build(),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "horizon_s",
                 ..
-            })
+            }))
         ));
     }
 
@@ -586,10 +586,10 @@ mod tests {
         for bad in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 Band::percent(bad),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "band_percent",
                     ..
-                })
+                }))
             ));
         }
         // Relative to the first reference seen, whatever its sign.

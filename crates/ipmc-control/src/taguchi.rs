@@ -70,6 +70,7 @@ use std::fmt;
 use rayon::prelude::*;
 
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Number of levels of every factor: low (0), middle (1), high (2).
 pub const LEVELS: usize = 3;
@@ -281,17 +282,20 @@ impl Factor {
     /// [`Error::InvalidParameter`] if `low` or `high` is not finite, `high <= low`, the width
     /// `high − low` overflows, or the scale is [`Scale::Log`] and `low <= 0`.
     pub fn new(name: impl Into<String>, low: f64, high: f64, scale: Scale) -> Result<Self> {
-        let low = crate::error::check("factor.low", low, "finite", |_| true)?;
-        let high = crate::error::check(
+        let low = ipmc_plant::InvalidParameter::check("factor.low", low, "finite", |_| true)?;
+        let high = ipmc_plant::InvalidParameter::check(
             "factor.high",
             high,
             "finite, greater than low, with a finite high − low",
             |h| h > low && (h - low).is_finite(),
         )?;
         if scale == Scale::Log {
-            crate::error::check("factor.low", low, "> 0 for a log-scaled factor", |l| {
-                l > 0.0
-            })?;
+            ipmc_plant::InvalidParameter::check(
+                "factor.low",
+                low,
+                "> 0 for a log-scaled factor",
+                |l| l > 0.0,
+            )?;
         }
         Ok(Self {
             name: name.into(),
@@ -408,11 +412,11 @@ fn check_count(responses: &[f64], min: usize, expected: &'static str) -> Result<
     if responses.len() >= min {
         Ok(())
     } else {
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "responses.len",
             value: responses.len() as f64,
             expected,
-        })
+        }))
     }
 }
 
@@ -808,15 +812,15 @@ impl TaguchiSearch {
             ("replicates", self.replicates),
         ] {
             if v == 0 {
-                return Err(Error::InvalidParameter {
+                return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name,
                     value: 0.0,
                     expected: "at least 1",
-                });
+                }));
             }
         }
-        crate::error::check("shrink", self.shrink, "in (0, 1)", |f| f > 0.0 && f < 1.0)?;
-        crate::error::check("tolerance", self.tolerance, "in [0, 1)", |t| {
+        InvalidParameter::check("shrink", self.shrink, "in (0, 1)", |f| f > 0.0 && f < 1.0)?;
+        InvalidParameter::check("tolerance", self.tolerance, "in [0, 1)", |t| {
             (0.0..1.0).contains(&t)
         })?;
         Ok(())
@@ -906,11 +910,11 @@ impl TaguchiSearch {
         let k = factors.len();
         check_factor_count(self.array, k)?;
         if self.replicates < self.sn.min_replicates() {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "replicates",
                 value: self.replicates as f64,
                 expected: "at least 2 for nominal-the-best",
-            });
+            }));
         }
         // Level indices of each run for the k factors.
         let design: Vec<Vec<usize>> = (0..self.array.runs())
@@ -1143,7 +1147,9 @@ mod tests {
     #[test]
     fn bad_factors_are_typed_errors() {
         let invalid = |r: Result<Factor>, which: &str| match r {
-            Err(Error::InvalidParameter { name, .. }) => assert_eq!(name, which),
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) => {
+                assert_eq!(name, which)
+            }
             other => panic!("expected InvalidParameter({which}), got {other:?}"),
         };
         invalid(Factor::linear("x", f64::NAN, 1.0), "factor.low");
@@ -1237,19 +1243,19 @@ mod tests {
             }
             assert!(matches!(
                 sn.ratio(&[]),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "responses.len",
                     ..
-                })
+                }))
             ));
         }
         // One replicate: nominal-the-best has no sample variance.
         assert!(matches!(
             nominal_the_best(&[1.0]),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "responses.len",
                 ..
-            })
+            }))
         ));
         assert!(smaller_the_better(&[1.0]).is_ok());
     }
@@ -1658,7 +1664,7 @@ mod tests {
         let name_of = |s: TaguchiSearch| {
             assert!(s.run(&x, |p| vec![p[0]]).is_err());
             match s.check() {
-                Err(Error::InvalidParameter { name, .. }) => name,
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) => name,
                 other => panic!("expected InvalidParameter, got {other:?}"),
             }
         };
@@ -1719,10 +1725,10 @@ mod tests {
             TaguchiSearch::new()
                 .with_sn(SignalToNoise::NominalTheBest)
                 .run(std::slice::from_ref(&x), |_| vec![1.0]),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "replicates",
                 ..
-            })
+            }))
         ));
         // The objective returns the wrong number of responses.
         for reply in [vec![], vec![1.0, 2.0]] {

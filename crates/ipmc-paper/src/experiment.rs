@@ -33,7 +33,7 @@ use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Sensor, SensorError, Tr
 use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{DiscreteSystem, Filter, IpmcModel, Limit, PAPER_ALPHA};
+use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, Limit, PAPER_ALPHA};
 use ipmc_vision::route::{RouteConfig, RouteLearner};
 use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene, SequenceSpec, simulate_sequence};
@@ -53,15 +53,8 @@ pub enum Error {
     #[error(transparent)]
     Vision(#[from] ipmc_vision::Error),
     /// A setting of the experiment out of range.
-    #[error("{name} = {value} is invalid: expected {expected}")]
-    InvalidParameter {
-        /// The setting.
-        name: &'static str,
-        /// Its value.
-        value: f64,
-        /// What is allowed.
-        expected: &'static str,
-    },
+    #[error(transparent)]
+    InvalidParameter(#[from] ipmc_plant::InvalidParameter),
 }
 
 /// `Result` of this module.
@@ -161,20 +154,15 @@ impl ExperimentConfig {
 
     fn check(&self) -> Result<()> {
         for (name, v) in [("plant_ts_s", self.plant_ts_s), ("fps", self.fps)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::InvalidParameter {
-                    name,
-                    value: v,
-                    expected: "a finite value > 0",
-                });
-            }
+            InvalidParameter::check(name, v, "a finite value > 0", |v| v > 0.0)?;
         }
         if self.fps * self.plant_ts_s > 1.0 {
-            return Err(Error::InvalidParameter {
-                name: "fps",
-                value: self.fps,
-                expected: "at most one frame per plant sample",
-            });
+            return Err(InvalidParameter::new(
+                "fps",
+                self.fps,
+                "at most one frame per plant sample",
+            )
+            .into());
         }
         Ok(())
     }

@@ -272,12 +272,7 @@ fn measured_mm(trace: &Trace) -> Vec<f64> {
 }
 
 fn hold_s(trace: &Trace, run_s: f64) -> f64 {
-    let h = hold_time(trace, Band::PAPER, DEFAULT_DWELL_S);
-    match (h.hold_time_s, h.held_to_end) {
-        (Some(t), _) => t,
-        (None, true) => run_s,
-        (None, false) => 0.0,
-    }
+    hold_time(trace, Band::PAPER, DEFAULT_DWELL_S).seconds(run_s)
 }
 
 fn pid_run(

@@ -12,7 +12,10 @@ fn experiment_rejects_bad_settings() {
         config.fps = fps;
         let err = config.loop_config().expect_err("fps");
         assert!(
-            matches!(err, Error::InvalidParameter { name: "fps", .. }),
+            matches!(
+                err,
+                Error::InvalidParameter(ipmc_plant::InvalidParameter { name: "fps", .. })
+            ),
             "{err}"
         );
         assert!(CameraSensor::learn(&config).is_err());

@@ -53,6 +53,7 @@ mod limit;
 pub mod model;
 mod num;
 pub mod poly;
+pub mod rng;
 pub mod sensors;
 pub mod signals;
 mod sim;
@@ -61,7 +62,7 @@ pub mod text;
 mod tf;
 
 pub use c2d::{ContinuousTf, Discretization};
-pub use error::{Error, Result};
+pub use error::{Error, InvalidParameter, IoError, Result};
 pub use limit::{Limit, PAPER_LIMIT_V};
 pub use model::{IpmcModel, PAPER_ALPHA};
 pub use num::Num;

@@ -26,8 +26,10 @@
 //! # Ok::<(), ipmc_plant::Error>(())
 //! ```
 
-use crate::error::{check_param, check_ts};
+use crate::InvalidParameter;
+use crate::error::check_ts;
 use crate::geometry::StripGeometry;
+use crate::rng::Xoshiro256StarStar;
 use crate::sim::DiscreteSystem;
 use crate::{Error, Result};
 
@@ -64,7 +66,7 @@ impl LaserSensor {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `"beam_axial_mm"` unless it is finite and > 0.
     pub fn new(beam_axial_mm: f64) -> Result<Self> {
-        check_param("beam_axial_mm", beam_axial_mm, "a finite value > 0", |h| {
+        InvalidParameter::check("beam_axial_mm", beam_axial_mm, "a finite value > 0", |h| {
             h > 0.0
         })?;
         Ok(Self { beam_axial_mm })
@@ -89,11 +91,11 @@ impl LaserSensor {
         let kappa_per_mm = geometry.curvature_for_tip(tip_lateral_mm)?;
         geometry
             .lateral_at_axial(kappa_per_mm, self.beam_axial_mm)
-            .ok_or(Error::InvalidParameter {
+            .ok_or(Error::InvalidParameter(crate::InvalidParameter {
                 name: "beam_axial_mm",
                 value: self.beam_axial_mm,
                 expected: "an axial distance the bent strip reaches (the beam misses the strip)",
-            })
+            }))
     }
 }
 
@@ -162,16 +164,16 @@ impl DriveCurrent {
             capacitance_f: c,
             leakage_resistance_ohm: r_p,
         } = circuit;
-        check_param("series_resistance_ohm", r_s, "a finite value > 0", |r| {
+        InvalidParameter::check("series_resistance_ohm", r_s, "a finite value > 0", |r| {
             r > 0.0
         })?;
-        check_param("capacitance_f", c, "a finite value > 0", |c| c > 0.0)?;
+        InvalidParameter::check("capacitance_f", c, "a finite value > 0", |c| c > 0.0)?;
         if r_p.is_nan() || r_p <= 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "leakage_resistance_ohm",
                 value: r_p,
                 expected: "a value > 0 (f64::INFINITY for no leakage)",
-            });
+            }));
         }
         check_ts(ts_s)?;
         // Written with r_s/r_p so that R_p = ∞ gives τ = C R_s, g = 1 without overflow or ∞/∞.
@@ -244,14 +246,15 @@ impl DiscreteSystem for DriveCurrent {
 
 /// A seeded, deterministic, allocation-free generator of normal noise N(0, σ²).
 ///
-/// Uniforms come from xoshiro256** (Blackman & Vigna), its 256-bit state seeded from the `u64`
-/// seed by SplitMix64 as its authors recommend; normals from the Marsaglia polar method, which
+/// Uniforms come from [`Xoshiro256StarStar`] (xoshiro256**, Blackman & Vigna), its 256-bit state
+/// seeded from the `u64` seed by SplitMix64 as its authors recommend (the exact stream is
+/// documented in [`crate::rng`]); normals from the Marsaglia polar method, which
 /// yields two per accepted pair (the second is kept for the next call). The same seed always
 /// gives the same sequence, on every platform.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GaussianNoise {
     sigma: f64,
-    state: [u64; 4],
+    rng: Xoshiro256StarStar,
     spare: Option<f64>,
 }
 
@@ -263,17 +266,10 @@ impl GaussianNoise {
     /// [`Error::InvalidParameter`] naming `"sigma"` unless it is finite and ≥ 0 (0 gives
     /// exact zeros).
     pub fn new(sigma: f64, seed: u64) -> Result<Self> {
-        check_param("sigma", sigma, "a finite value >= 0", |s| s >= 0.0)?;
-        let mut sm = seed;
-        let state = [
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-        ];
+        InvalidParameter::check("sigma", sigma, "a finite value >= 0", |s| s >= 0.0)?;
         Ok(Self {
             sigma,
-            state,
+            rng: Xoshiro256StarStar::new(seed),
             spare: None,
         })
     }
@@ -294,8 +290,8 @@ impl GaussianNoise {
             return z;
         }
         loop {
-            let u = 2.0 * self.uniform() - 1.0;
-            let v = 2.0 * self.uniform() - 1.0;
+            let u = 2.0 * self.rng.next_f64() - 1.0;
+            let v = 2.0 * self.rng.next_f64() - 1.0;
             let s = u * u + v * v;
             // Accepts with probability π/4; s > 0 keeps ln(s)/s finite.
             if s > 0.0 && s < 1.0 {
@@ -305,35 +301,6 @@ impl GaussianNoise {
             }
         }
     }
-
-    /// A uniform sample in [0, 1) with 53 random bits.
-    fn uniform(&mut self) -> f64 {
-        const SCALE: f64 = 1.0 / (1u64 << 53) as f64;
-        (self.next_u64() >> 11) as f64 * SCALE
-    }
-
-    /// xoshiro256**.
-    fn next_u64(&mut self) -> u64 {
-        let s = &mut self.state;
-        let result = s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
-        result
-    }
-}
-
-/// SplitMix64 (Steele, Lea & Flood): advances `x` and returns the next output.
-fn splitmix64(x: &mut u64) -> u64 {
-    *x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    let mut z = *x;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 /// Rounds to a fixed resolution: `quantize(x) = step · round(x / step)`.
@@ -351,7 +318,7 @@ impl Quantizer {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `"step"` unless it is finite and > 0.
     pub fn new(step: f64) -> Result<Self> {
-        check_param("step", step, "a finite value > 0", |s| s > 0.0)?;
+        InvalidParameter::check("step", step, "a finite value > 0", |s| s > 0.0)?;
         Ok(Self { step })
     }
 
@@ -405,10 +372,10 @@ mod tests {
         for h in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 LaserSensor::new(h),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "beam_axial_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -457,18 +424,18 @@ mod tests {
         let far = LaserSensor::new(26.0).unwrap();
         assert!(matches!(
             far.read_mm(&g, 0.0),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "beam_axial_mm",
                 ..
-            })
+            }))
         ));
         // Bent so far that the tip's axial reach is below 20 mm.
         assert!(matches!(
             LaserSensor::default().read_mm(&g, 15.0),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(crate::InvalidParameter {
                 name: "beam_axial_mm",
                 ..
-            })
+            }))
         ));
     }
 
@@ -478,10 +445,10 @@ mod tests {
         for tip in [19.0, f64::NAN] {
             assert!(matches!(
                 LaserSensor::default().read_mm(&g, tip),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "tip_lateral_mm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -584,10 +551,10 @@ mod tests {
             };
             assert!(matches!(
                 DriveCurrent::new(c, TS_S),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "series_resistance_ohm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -601,10 +568,10 @@ mod tests {
             };
             assert!(matches!(
                 DriveCurrent::new(c, TS_S),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "capacitance_f",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -618,10 +585,10 @@ mod tests {
             };
             assert!(matches!(
                 DriveCurrent::new(c, TS_S),
-                Err(Error::InvalidParameter {
+                Err(Error::InvalidParameter(crate::InvalidParameter {
                     name: "leakage_resistance_ohm",
                     ..
-                })
+                }))
             ));
         }
     }
@@ -639,22 +606,13 @@ mod tests {
     // ---- noise ----
 
     #[test]
-    fn splitmix64_reference_values() {
-        let mut x = 1_234_567;
-        assert_eq!(splitmix64(&mut x), 6_457_827_717_110_365_317);
-        assert_eq!(splitmix64(&mut x), 3_203_168_211_198_807_973);
-        assert_eq!(splitmix64(&mut x), 9_817_491_932_198_370_423);
-        let mut zero = 0;
-        assert_eq!(splitmix64(&mut zero), 0xe220_a839_7b1d_cdaf);
-    }
-
-    #[test]
-    fn xoshiro_reference_values() {
-        // From an independent Python implementation of SplitMix64-seeded xoshiro256**.
-        let mut n = GaussianNoise::new(1.0, 42).unwrap();
-        assert_eq!(n.next_u64(), 1_546_998_764_402_558_742);
-        assert_eq!(n.next_u64(), 6_990_951_692_964_543_102);
-        assert_eq!(n.next_u64(), 12_544_586_762_248_559_009);
+    fn noise_draws_from_the_documented_stream() {
+        // The generator's own reference values are tested in `crate::rng`; here, that the
+        // noise of seed 42 starts from that stream.
+        let n = GaussianNoise::new(1.0, 42).unwrap();
+        assert_eq!(n.rng, crate::rng::Xoshiro256StarStar::new(42));
+        let mut rng = n.rng.clone();
+        assert_eq!(rng.next_u64(), 1_546_998_764_402_558_742);
     }
 
     #[test]
@@ -721,7 +679,10 @@ mod tests {
         for s in [-1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 GaussianNoise::new(s, 0),
-                Err(Error::InvalidParameter { name: "sigma", .. })
+                Err(Error::InvalidParameter(crate::InvalidParameter {
+                    name: "sigma",
+                    ..
+                }))
             ));
         }
     }
@@ -750,7 +711,10 @@ mod tests {
         for s in [0.0, -0.1, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 Quantizer::new(s),
-                Err(Error::InvalidParameter { name: "step", .. })
+                Err(Error::InvalidParameter(crate::InvalidParameter {
+                    name: "step",
+                    ..
+                }))
             ));
         }
     }

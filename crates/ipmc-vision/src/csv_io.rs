@@ -31,7 +31,7 @@ pub(crate) type Reader = csv::Reader<LineLimited<File>>;
 /// # Errors
 /// [`Error::Io`] naming `path` if it cannot be opened.
 pub(crate) fn open(path: &Path, builder: &csv::ReaderBuilder) -> Result<Reader> {
-    let file = File::open(path).map_err(|e| io_error(path, &e))?;
+    let file = File::open(path).map_err(|e| io_error(path, e))?;
     Ok(builder.from_reader(LineLimited::with_default_limit(file)))
 }
 
@@ -45,10 +45,15 @@ pub(crate) fn error(path: &Path, line: usize, message: String) -> Error {
 }
 
 /// `other(err)` unless `err` is an I/O error, which becomes [`Error::Io`] naming `path`.
-pub(crate) fn io_or(err: &csv::Error, path: &Path, other: impl FnOnce() -> Error) -> Error {
-    match err.kind() {
-        csv::ErrorKind::Io(io) => io_error(path, io),
-        _ => other(),
+pub(crate) fn io_or(
+    err: csv::Error,
+    path: &Path,
+    other: impl FnOnce(csv::Error) -> Error,
+) -> Error {
+    if err.is_io_error() {
+        io_error(path, err.into())
+    } else {
+        other(err)
     }
 }
 
@@ -60,7 +65,7 @@ pub(crate) fn read_error(err: csv::Error, path: &Path, line: usize) -> Error {
         .map_or(line, |p| usize::try_from(p.line()).unwrap_or(usize::MAX));
     let path = PathBuf::from(path);
     let message = match err.into_kind() {
-        csv::ErrorKind::Io(e) => return io_error(path, &e),
+        csv::ErrorKind::Io(e) => return io_error(path, e),
         csv::ErrorKind::UnequalLengths {
             expected_len, len, ..
         } => format!("malformed row: {len} fields, but the header has {expected_len}"),
@@ -218,10 +223,7 @@ impl CsvFile {
 
     /// [`Error::Io`] naming the target for a `csv` write error.
     fn write_error(&self, err: csv::Error) -> Error {
-        io_or(&err, &self.path, || Error::Io {
-            path: self.path.clone(),
-            message: err.to_string(),
-        })
+        io_error(&self.path, err.into())
     }
 
     /// Writes one record (a header or a row of cells).
@@ -255,7 +257,7 @@ impl CsvFile {
         let path = self.path;
         self.writer
             .into_inner()
-            .map_err(|e| io_error(&path, e.error()))?
+            .map_err(|e| io_error(&path, e.into_error()))?
             .commit()
     }
 }

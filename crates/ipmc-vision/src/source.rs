@@ -57,8 +57,9 @@ pub use image::GrayImage;
 use image::ImageDecoder;
 
 use crate::csv_io::{check_row_count, read_timed_columns};
-use crate::error::{check_param, io_error};
+use crate::error::io_error;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// File extensions [`ImageSequence`] reads (compared case-insensitively).
 pub const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "tif", "tiff", "bmp"];
@@ -124,7 +125,7 @@ pub fn open_frames_with(path: &Path, options: &SourceOptions) -> Result<Box<dyn 
     if path == Path::new("-") {
         return Ok(Box::new(Y4mSource::open_with(path, options)?));
     }
-    let meta = std::fs::metadata(path).map_err(|e| io_error(path, &e))?;
+    let meta = std::fs::metadata(path).map_err(|e| io_error(path, e))?;
     if meta.is_dir() {
         return Ok(Box::new(ImageSequence::open_with(path, options)?));
     }
@@ -190,18 +191,19 @@ impl SourceOptions {
     /// [`Error::InvalidParameter`] naming `decode_threads` when it is 0, or
     /// `memory_budget_bytes` when it is 0.
     pub fn validate(&self) -> Result<()> {
-        check_param(
+        InvalidParameter::check(
             "decode_threads",
             self.decode_threads as f64,
             "at least 1 thread",
             |n| n >= 1.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "memory_budget_bytes",
             self.memory_budget_bytes as f64,
             "at least 1 byte",
             |n| n >= 1.0,
-        )
+        )?;
+        Ok(())
     }
 
     /// `Err(MemoryBudget)` naming `path` when frames of `width` × `height` px would need more
@@ -314,10 +316,10 @@ impl ImageSequence {
     pub fn open_with(dir: impl AsRef<Path>, options: &SourceOptions) -> Result<Self> {
         options.validate()?;
         let dir = dir.as_ref();
-        let entries = std::fs::read_dir(dir).map_err(|e| io_error(dir, &e))?;
+        let entries = std::fs::read_dir(dir).map_err(|e| io_error(dir, e))?;
         let mut files = Vec::new();
         for entry in entries {
-            let path = entry.map_err(|e| io_error(dir, &e))?.path();
+            let path = entry.map_err(|e| io_error(dir, e))?.path();
             let is_image = path.extension().is_some_and(|ext| {
                 IMAGE_EXTENSIONS
                     .iter()
@@ -492,14 +494,14 @@ fn decode_gray_into(
         path: path.to_path_buf(),
         message: format!("frame {index}: {message}"),
     };
-    let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+    let file = std::fs::File::open(path).map_err(|e| io_error(path, e))?;
     let mut reader = image::ImageReader::new(BufReader::with_capacity(FILE_BUFFER_BYTES, file));
     if let Ok(format) = image::ImageFormat::from_path(path) {
         reader.set_format(format);
     }
     let reader = reader
         .with_guessed_format()
-        .map_err(|e| io_error(path, &e))?;
+        .map_err(|e| io_error(path, e))?;
     let decoder = reader.into_decoder().map_err(|e| bad(e.to_string()))?;
     let (w, h) = decoder.dimensions();
     if let Some((width, height)) = limit.size
@@ -835,7 +837,7 @@ impl Y4mSource {
         if path == Path::new("-") {
             return Self::from_reader_with(std::io::stdin(), path, options);
         }
-        let file = std::fs::File::open(path).map_err(|e| io_error(path, &e))?;
+        let file = std::fs::File::open(path).map_err(|e| io_error(path, e))?;
         Self::start(file, path.to_path_buf(), options, true)
     }
 
@@ -881,7 +883,7 @@ impl Y4mSource {
             message,
         };
         let mut line = Vec::new();
-        let n = read_line(&mut reader, &mut line).map_err(|e| io_error(&name, &e))?;
+        let n = read_line(&mut reader, &mut line).map_err(|e| io_error(&name, e))?;
         if n == 0 {
             return Err(bad("empty stream: expected a YUV4MPEG2 header".to_owned()));
         }
@@ -1003,7 +1005,7 @@ impl Y4mFrames {
                     ),
                 }
             } else {
-                io_error(name, &e)
+                io_error(name, e)
             }
         })
     }
@@ -1050,8 +1052,7 @@ impl Y4mFrames {
             return Ok(None);
         }
         let index = self.next;
-        let n =
-            read_line(&mut self.reader, &mut self.line).map_err(|e| io_error(&self.name, &e))?;
+        let n = read_line(&mut self.reader, &mut self.line).map_err(|e| io_error(&self.name, e))?;
         if n == 0 {
             self.finished = true;
             return Ok(None);
@@ -1117,9 +1118,11 @@ impl ReadAhead {
         let thread = Producer::spawn("ipmc-y4m-read".to_owned(), join_on_drop, move |frame| {
             frames.read_next_into(frame)
         })
-        .map_err(|e| Error::Io {
-            path: name.clone(),
-            message: format!("cannot start the thread reading it: {e}"),
+        .map_err(|e| {
+            io_error(
+                name.clone(),
+                std::io::Error::new(e.kind(), format!("cannot start the thread reading it: {e}")),
+            )
         })?;
         Ok(Self {
             thread,
@@ -1290,7 +1293,7 @@ impl Timestamps {
     /// # Errors
     /// [`Error::InvalidParameter`] unless `fps_hz` is finite and positive.
     pub fn from_fps(fps_hz: f64, n_frames: usize) -> Result<Self> {
-        check_param("fps_hz", fps_hz, "a finite frame rate > 0 (1/s)", |f| {
+        InvalidParameter::check("fps_hz", fps_hz, "a finite frame rate > 0 (1/s)", |f| {
             f > 0.0
         })?;
         Ok(Self {
@@ -1305,18 +1308,18 @@ impl Timestamps {
     /// increase.
     pub fn new(t_s: Vec<f64>) -> Result<Self> {
         if let Some(&value) = t_s.iter().find(|t| !t.is_finite()) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "t_s",
                 value,
                 expected: "finite times (s)",
-            });
+            }));
         }
         if let Some(w) = t_s.windows(2).find(|w| w[1] <= w[0]) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "t_s",
                 value: w[1],
                 expected: "strictly increasing times (s)",
-            });
+            }));
         }
         Ok(Self { t_s })
     }
@@ -1677,10 +1680,10 @@ mod tests {
                     ..SourceOptions::default()
                 }
             ),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "decode_threads",
                 ..
-            })
+            }))
         ));
         assert!(SourceOptions::default().decode_threads >= 1);
     }
@@ -2156,10 +2159,10 @@ mod tests {
         ));
         assert!(matches!(
             ImageSequence::open_with(&dir.0, &options(1, 0)),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "memory_budget_bytes",
                 ..
-            })
+            }))
         ));
         // A stream: refused at its header.
         let header = b"YUV4MPEG2 W100 H50 Cmono\n".to_vec();
@@ -2203,7 +2206,10 @@ mod tests {
         for fps in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 Timestamps::from_fps(fps, 3),
-                Err(Error::InvalidParameter { name: "fps_hz", .. })
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                    name: "fps_hz",
+                    ..
+                }))
             ));
         }
         assert!(Timestamps::new(vec![0.0, 0.0]).is_err());

@@ -12,8 +12,8 @@ use ipmc_plant::{DiscreteSystem, PAPER_ALPHA};
 use super::render::{Renderer, TruthTip};
 use super::scene::Scene;
 use crate::csv_io::{self, CsvFile};
-use crate::error::check_param;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// **Assumption.** Camera frame rate (frames per second): the paper's 60 fps camera.
 pub const DEFAULT_FPS: f64 = 60.0;
@@ -134,7 +134,7 @@ impl SequenceSpec {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `"fps"` or `"duration_s"`.
     pub fn frame_count(&self) -> Result<usize> {
-        check_param("fps", self.fps, "a finite frame rate > 0", |f| f > 0.0)?;
+        InvalidParameter::check("fps", self.fps, "a finite frame rate > 0", |f| f > 0.0)?;
         Ok(sample_count(self.duration_s, 1.0 / self.fps)?)
     }
 }
@@ -199,12 +199,12 @@ pub fn simulate_sequence(spec: &SequenceSpec) -> Result<Vec<FrameSample>> {
             .map_or(0.0, |j| j.offset_mm);
         let tip_lateral_mm = PAPER_ALPHA * y + jump;
         if !(tip_lateral_mm.is_finite() && tip_lateral_mm.abs() <= max_mm) {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "tip_lateral_mm",
                 value: tip_lateral_mm,
                 expected: "a tip displacement within the strip's reach (0.7246 × length_mm): \
                            reduce the drive, the model gain or the jump",
-            });
+            }));
         }
         frames.push(FrameSample {
             frame: k,
@@ -313,7 +313,7 @@ pub fn read_truth_csv(path: impl AsRef<Path>) -> Result<Vec<TruthRow>> {
     for (i, record) in reader.records().enumerate() {
         let line = i + 1;
         let record =
-            record.map_err(|e| csv_io::io_or(&e, path, || csv_error(line, e.to_string())))?;
+            record.map_err(|e| csv_io::io_or(e, path, |e| csv_error(line, e.to_string())))?;
         if line == 1 {
             if record.iter().map(str::trim).ne(TRUTH_CSV_HEADER) {
                 return Err(csv_error(
