@@ -1,31 +1,20 @@
 //! Flags read into named types (instead of bare tuples and arrays).
 
+use ipmc::control::pid::PidGains;
+
 use crate::{CliError, parse_coefficients};
 
-/// The PID's gains, as the flags give them: `--kp --ki --kd` or `--pid kp,ki,kd`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct PidGains {
-    /// Proportional gain (V per mm).
-    pub(crate) kp: f64,
-    /// Integral gain (V per mm·s).
-    pub(crate) ki: f64,
-    /// Derivative gain (V per mm/s).
-    pub(crate) kd: f64,
+/// The PID's gains from `kp,ki,kd` given to `flag` (`--pid`).
+pub(crate) fn parse_pid_gains(flag: &str, text: &str) -> Result<PidGains, CliError> {
+    match parse_coefficients(flag, text)?[..] {
+        [kp, ki, kd] => Ok(PidGains { kp, ki, kd }),
+        _ => Err(CliError(format!("{flag}: expected kp,ki,kd"))),
+    }
 }
 
-impl PidGains {
-    /// Parses `kp,ki,kd` given to `flag`.
-    pub(crate) fn parse(flag: &str, text: &str) -> Result<Self, CliError> {
-        match parse_coefficients(flag, text)?[..] {
-            [kp, ki, kd] => Ok(Self { kp, ki, kd }),
-            _ => Err(CliError(format!("{flag}: expected kp,ki,kd"))),
-        }
-    }
-
-    /// The gains with their names, in the order `kp, ki, kd`.
-    pub(crate) fn named(&self) -> [(&'static str, f64); 3] {
-        [("kp", self.kp), ("ki", self.ki), ("kd", self.kd)]
-    }
+/// The gains with their names, in the order `kp, ki, kd`.
+pub(crate) fn named(g: &PidGains) -> [(&'static str, f64); 3] {
+    [("kp", g.kp), ("ki", g.ki), ("kd", g.kd)]
 }
 
 /// The MRAC's four adaptation gains γ1…γ4: `--gammas` or `--mrac γ1,γ2,γ3,γ4`.
@@ -63,22 +52,22 @@ mod tests {
 
     #[test]
     fn gains_parse_and_name_their_parts() {
-        let g = PidGains::parse("--pid", "0.5, 20,0").unwrap();
-        assert_eq!(g.named().map(|(n, _)| n), ["kp", "ki", "kd"]);
+        let g = parse_pid_gains("--pid", "0.5, 20,0").unwrap();
+        assert_eq!(named(&g).map(|(n, _)| n), ["kp", "ki", "kd"]);
         assert!(
-            g.named()
+            named(&g)
                 .iter()
                 .zip([0.5, 20.0, 0.0])
                 .all(|((_, a), b)| (a - b).abs() < 1e-15)
         );
         assert!(
-            PidGains::parse("--pid", "1,2")
+            parse_pid_gains("--pid", "1,2")
                 .unwrap_err()
                 .0
                 .contains("expected kp,ki,kd")
         );
         assert!(
-            PidGains::parse("--pid", "1,x,2")
+            parse_pid_gains("--pid", "1,x,2")
                 .unwrap_err()
                 .0
                 .contains("\"x\"")

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use ipmc::control::{self, Controller, closed_loop, metrics as control_metrics, pid::Pid};
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
-use ipmc::plant::{self, DiscreteSystem, IpmcModel, Num, Saturation, model, signals::Signal};
+use ipmc::plant::{self, DiscreteSystem, IpmcModel, Limit, Num, model, signals::Signal};
 
 mod csv_out;
 mod flags;
@@ -18,7 +18,8 @@ mod hold;
 mod vision;
 
 use csv_out::{CsvNum, CsvOut, CsvRow};
-use flags::{MracGammas, PidGains};
+use flags::MracGammas;
+use ipmc::control::pid::PidGains;
 
 /// Identify, control and film ionic polymer-metal composite (IPMC) actuators.
 #[derive(Debug, Parser)]
@@ -436,8 +437,8 @@ fn run_plant(args: &PlantArgs) -> Result<(), CliError> {
     check_samples(args.duration, args.ts)?;
     let u = signal.sample(args.ts, args.duration)?;
     let sat = match args.limit {
-        Some(l) => Saturation::symmetric(l)?,
-        None => Saturation::none(),
+        Some(l) => Limit::symmetric(l)?,
+        None => Limit::none(),
     };
     let mut sim = tf.simulator();
     let (mut y_min, mut y_max, mut y_last) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
@@ -909,9 +910,9 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     }
     // `--no-limit`: no clamp at all, in the controller and in the loop (not a large bound).
     let limit = if args.no_limit {
-        Saturation::none()
+        Limit::none()
     } else {
-        Saturation::symmetric(args.limit)?
+        Limit::symmetric(args.limit)?
     };
     let mut controller: Box<dyn Controller> = match args.controller {
         ControllerKind::Pid => {
@@ -930,7 +931,7 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 control::mrac::Mrac::builder(args.ts)
                     .gammas(gammas)
                     .alpha(args.alpha)
-                    .saturation(limit)
+                    .limit(limit)
                     .build()?,
             )
         }
@@ -956,9 +957,12 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
                 control::mpc::Mpc::builder(tf.clone())
                     .horizon_s(args.horizon)
                     .blocks(args.blocks)
-                    .band_percent(args.band, r0)
+                    // ±band % of the setpoint the reference ends at (a delayed step starts at 0).
+                    .band(control_metrics::Band::mm(
+                        control_metrics::Band::percent(args.band)?.half_width_mm(r0),
+                    )?)
                     .settle_s(args.settle)
-                    .limit_v(args.limit)
+                    .limit(Limit::symmetric(args.limit)?)
                     .alpha(args.alpha)
                     .build()?,
             )
@@ -966,9 +970,10 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     };
     let reference: Signal = args.reference.parse()?;
     let r = reference.sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopConfig::new(args.ts)?
-        .with_limit(limit)
-        .with_alpha(args.alpha)?;
+    let config = closed_loop::LoopConfig::builder(args.ts)
+        .limit(limit)
+        .alpha(args.alpha)
+        .build()?;
     let mut plant_sim = tf.simulator();
     let bar = progress_bar(r.len() as u64, "simulate");
     let mut with_progress = WithProgress {
@@ -1004,7 +1009,7 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     }
     let hold = control_metrics::hold_time(
         &trace,
-        control_metrics::DEFAULT_BAND,
+        control_metrics::Band::PAPER,
         control_metrics::DEFAULT_DWELL_S,
     );
     let summary = control_metrics::summarize(&trace);
@@ -1073,7 +1078,7 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
     };
     let search = TaguchiSearch::new()
         .with_array(array)
-        .with_iterations(args.iterations)?;
+        .with_iterations(args.iterations);
     let cost = match args.cost {
         CostKind::Mse => tune::Cost::Mse,
         CostKind::Hold => tune::Cost::Hold,
@@ -1098,12 +1103,11 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                 &tf,
                 &r,
                 &config,
-                &tune::default_pid_factors()?,
+                &tune::default_pid_factors(),
                 cost,
                 &search,
             )?;
-            let (kp, ki, kd) = t.gains;
-            let (names, values) = PidGains { kp, ki, kd }.named().into_iter().unzip();
+            let (names, values) = flags::named(&t.gains).into_iter().unzip();
             (names, values, t.cost, t.search)
         }
         ControllerKind::Mrac => {
@@ -1112,7 +1116,7 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                 &r,
                 &config,
                 &control::mrac::Mrac::builder(args.ts),
-                &tune::default_mrac_factors()?,
+                &tune::default_mrac_factors(),
                 cost,
                 &search,
             )?;

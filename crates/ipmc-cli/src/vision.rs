@@ -6,7 +6,7 @@ use clap::ValueEnum;
 use ipmc::plant::geometry::StripGeometry;
 use ipmc::plant::signals::Signal;
 use ipmc::vision::calib::{self, Calibration, Checkerboard, PixelScale};
-use ipmc::vision::pipeline::{LearnLength, SideData, TrackOptions, track_source};
+use ipmc::vision::pipeline::{LearnLength, SideColumn, SideData, TrackOptions, track_source};
 use ipmc::vision::route::RouteConfig;
 use ipmc::vision::signals::Signals;
 use ipmc::vision::source::{self, FrameSource, ImageSequence};
@@ -826,8 +826,10 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
     }
     let side = SideData {
-        times: times.as_ref().map(|(p, t)| (p.as_path(), t.as_slice())),
-        current_ma: signals.as_ref().map(|(p, s)| (p.as_path(), s.current_ma())),
+        times: times.as_ref().map(|(p, t)| SideColumn::new(p, t)),
+        current_ma: signals
+            .as_ref()
+            .map(|(p, s)| SideColumn::new(p, s.current_ma())),
     };
     let mut writer = CsvOut::create::<TipRow>(&args.out)?;
     let mut reference: Option<[f64; 2]> = None;
@@ -865,12 +867,14 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                 (Some(p0), true) => {
                     let d = scale.displacement_mm(p0, [m.x_px, m.y_px], lateral);
                     if !d.is_finite() {
-                        return Err(vision::Error::InvalidParameter {
-                            name: "displacement_mm (from the scale: check --mm-per-px or \
+                        return Err(vision::Error::InvalidParameter(
+                            ipmc::plant::InvalidParameter {
+                                name: "displacement_mm (from the scale: check --mm-per-px or \
                                    --calibration)",
-                            value: d,
-                            expected: "a finite displacement",
-                        });
+                                value: d,
+                                expected: "a finite displacement",
+                            },
+                        ));
                     }
                     Some(CsvNum(d))
                 }
@@ -888,14 +892,14 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                 })
                 .map_err(|message| vision::Error::Io {
                     path: args.out.clone(),
-                    message,
+                    source: std::io::Error::other(message).into(),
                 })?;
             if let Some(dir) = &args.overlay {
                 overlay::draw_overlay(img, tracker.route(), m, &mut rgb);
                 let path = dir.join(format!("overlay_{:05}.png", record.index));
                 rgb.save(&path).map_err(|e| vision::Error::Io {
                     path: path.clone(),
-                    message: e.to_string(),
+                    source: std::io::Error::other(e).into(),
                 })?;
             }
             Ok(())

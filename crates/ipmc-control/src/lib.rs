@@ -9,7 +9,7 @@
 //!   clamped to ±3 V, no anti-windup — plus derivative filter, derivative on measurement,
 //!   anti-windup and bumpless gain changes.
 //! - [`closed_loop::simulate`]: plant (any [`ipmc_plant::DiscreteSystem`]), controller, limit
-//!   and [`closed_loop::Sensor`] (noise, quantisation, latency, a 60 fps camera rate),
+//!   and a [`closed_loop::Sensor`] (modelled: noise, quantisation, latency, a 60 fps camera rate; or the caller's own, through [`closed_loop::run`]),
 //!   recorded into a [`closed_loop::Trace`]; a diverging loop is reported, not left to
 //!   overflow.
 //! - [`metrics::hold_time`]: settled into ±2 % for ≥ 1 s, then the first exit — and when the
@@ -26,7 +26,7 @@
 //! let mut pid = Pid::paper(0.5, 20.0, 0.0, 1e-3)?;
 //! let r = vec![5.0; 20_000];
 //! let trace = simulate(&mut plant, &mut pid, &r, &LoopConfig::new(1e-3)?)?;
-//! let hold = metrics::hold_time(&trace, metrics::DEFAULT_BAND, metrics::DEFAULT_DWELL_S);
+//! let hold = metrics::hold_time(&trace, metrics::Band::PAPER, metrics::DEFAULT_DWELL_S);
 //! // The voltage climbs as (r/K)(1 + t/τr) until it saturates, and the tip lets go.
 //! let t = hold.hold_time_s.unwrap();
 //! assert!(t > 11.0 && t < 14.0);
@@ -62,6 +62,7 @@ pub mod mpc;
 pub mod mrac;
 pub mod pid;
 mod realization;
+mod sparse;
 pub mod taguchi;
 pub mod tune;
 

@@ -26,27 +26,29 @@
 //!
 //! ```
 //! use ipmc_control::Controller;
-//! use ipmc_control::mpc::Mpc;
+//! use ipmc_control::{metrics::Band, mpc::Mpc};
 //! use ipmc_plant::IpmcModel;
 //!
 //! let plant = IpmcModel::default().discretize(1.0 / 60.0)?;
-//! let mut mpc = Mpc::builder(plant).band_mm(0.1).build()?;
+//! let mut mpc = Mpc::builder(plant).band(Band::mm(0.1)?).build()?;
 //! let u = mpc.update(5.0, 0.0); // r = 5 mm, the tip at rest
 //! assert!(u.abs() <= 3.0);
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use ipmc_plant::{PAPER_ALPHA, StateSpace, TransferFunction};
+use ipmc_plant::{Limit, PAPER_ALPHA, StateSpace, TransferFunction};
 
+use crate::bound::symmetric_limit_v;
+use crate::metrics::Band;
 use crate::realization::DeltaRealization;
+use crate::sparse::Columns;
 
 use crate::controller::Controller;
-use crate::error::check;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Builder of [`Mpc`]; [`MpcBuilder::build`] validates every setting.
 #[derive(Debug, Clone)]
@@ -54,10 +56,9 @@ pub struct MpcBuilder {
     plant: TransferFunction,
     horizon_s: f64,
     blocks: usize,
-    band_mm: Option<f64>,
-    band_percent: Option<(f64, f64)>,
+    band: Band,
     settle_s: f64,
-    limit_v: f64,
+    limit: Limit,
     alpha: f64,
     latency_samples: usize,
     slack_weight: f64,
@@ -88,19 +89,10 @@ impl MpcBuilder {
         self
     }
 
-    /// Band half-width δ (mm). Default ±2 % of the first reference seen.
-    pub fn band_mm(mut self, band_mm: f64) -> Self {
-        self.band_mm = Some(band_mm);
-        self.band_percent = None;
-        self
-    }
-
-    /// Band half-width as `percent` % of the setpoint `r_mm` (replaces
-    /// [`MpcBuilder::band_mm`]); checked in [`MpcBuilder::build`]: a percentage that is not
-    /// finite and > 0, or a zero setpoint, is an error, never a substitute band.
-    pub fn band_percent(mut self, percent: f64, r_mm: f64) -> Self {
-        self.band_percent = Some((percent, r_mm));
-        self.band_mm = None;
+    /// The hold band; its half-width δ (mm) is taken at the first reference seen. Default
+    /// [`Band::PAPER`], ±2 % of that reference.
+    pub fn band(mut self, band: Band) -> Self {
+        self.band = band;
         self
     }
 
@@ -111,9 +103,9 @@ impl MpcBuilder {
         self
     }
 
-    /// Drive limit L (V). Default 3 V.
-    pub fn limit_v(mut self, limit_v: f64) -> Self {
-        self.limit_v = limit_v;
+    /// The drive limit, symmetric and finite: |u| ≤ L. Default the paper's ±3 V.
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.limit = limit;
         self
     }
 
@@ -148,53 +140,39 @@ impl MpcBuilder {
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming `horizon_s` (finite, > 0, at least one sample per
-    /// block), `blocks` (≥ 1), `band_mm` (> 0), `settle_s` (≥ 0), `limit_v` (> 0), `alpha`
+    /// block), `blocks` (≥ 1), `settle_s` (≥ 0), `limit` (finite, symmetric), `alpha`
     /// (≠ 0), `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), or `plant`
     /// (not strictly proper);
     /// [`Error::Solver`] if the QP cannot be set up.
-    pub fn build(mut self) -> Result<Mpc> {
+    pub fn build(self) -> Result<Mpc> {
         let ts = self.plant.ts_s();
-        check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
+        InvalidParameter::check("horizon_s", self.horizon_s, "a finite value > 0 (s)", |v| {
             v > 0.0
         })?;
         let n_steps = (self.horizon_s / ts).round() as usize;
-        check(
+        InvalidParameter::check(
             "blocks",
             self.blocks as f64,
             "at least 1 and at most the horizon's samples",
             |b| b >= 1.0 && b as usize <= n_steps,
         )?;
-        if let Some((percent, r_mm)) = self.band_percent {
-            check("band_percent", percent, "a finite value > 0 (%)", |v| {
-                v > 0.0
-            })?;
-            check("r_mm", r_mm, "a finite, non-zero setpoint (mm)", |v| {
-                v != 0.0
-            })?;
-            self.band_mm = Some(percent / 100.0 * r_mm.abs());
-        }
-        if let Some(b) = self.band_mm {
-            check("band_mm", b, "a finite value > 0 (mm)", |v| v > 0.0)?;
-        }
-        check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
+        InvalidParameter::check("settle_s", self.settle_s, "a finite value >= 0 (s)", |v| {
             v >= 0.0
         })?;
-        check("limit_v", self.limit_v, "a finite value > 0 (V)", |v| {
-            v > 0.0
-        })?;
-        check("alpha", self.alpha, "a finite, non-zero scale", |v| {
+        symmetric_limit_v(self.limit)?;
+        InvalidParameter::check("alpha", self.alpha, "a finite, non-zero scale", |v| {
             v != 0.0
         })?;
-        check(
+        InvalidParameter::check(
             "slack_weight",
             self.slack_weight,
             "a finite value > 0",
             |v| v > 0.0,
         )?;
-        check("margin", self.margin, "a value in [0, 1)", |v| {
+        InvalidParameter::check("margin", self.margin, "a value in [0, 1)", |v| {
             (0.0..1.0).contains(&v)
         })?;
-        check(
+        InvalidParameter::check(
             "terminal_weight",
             self.terminal_weight,
             "a finite value > 0",
@@ -202,11 +180,11 @@ impl MpcBuilder {
         )?;
         let ss = StateSpace::from_tf(&self.plant);
         if ss.d() != 0.0 {
-            return Err(Error::InvalidParameter {
+            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "plant",
                 value: ss.d(),
                 expected: "a strictly proper plant",
-            });
+            }));
         }
         let real = DeltaRealization::from_tf(&self.plant, n_steps)?;
         Mpc::new(self, real, n_steps)
@@ -277,10 +255,9 @@ impl Mpc {
             plant,
             horizon_s: 4.0,
             blocks: 20,
-            band_mm: None,
-            band_percent: None,
+            band: Band::PAPER,
             settle_s: 0.5,
-            limit_v: 3.0,
+            limit: Limit::default(),
             alpha: PAPER_ALPHA,
             latency_samples: 0,
             slack_weight: 1e4,
@@ -351,24 +328,19 @@ impl Mpc {
         // small tie-breaker.
         let np = points.len();
         let nv = m + np + 1;
-        let mut p_col = Vec::with_capacity(nv + 1);
-        let mut p_row = Vec::with_capacity(nv);
-        let mut p_val = Vec::with_capacity(nv);
-        p_col.push(0);
+        let mut p_mat = Columns::new(nv, nv, nv);
         for k in 0..m {
             let len = (0..n_steps).filter(|&i| block_of(i) == k).count() as f64;
             let w = 1.0 + (config.terminal_weight - 1.0) * k as f64 / (m.max(2) - 1) as f64;
-            p_row.push(k);
-            p_val.push(ENERGY_WEIGHT * w * len);
-            p_col.push(p_row.len());
+            p_mat.push(k, ENERGY_WEIGHT * w * len);
+            p_mat.end_column();
         }
         for k in 0..np {
-            p_row.push(m + k);
-            p_val.push(1e-2);
-            p_col.push(p_row.len());
+            p_mat.push(m + k, 1e-2);
+            p_mat.end_column();
         }
-        p_col.push(p_row.len()); // t: no quadratic term
-        let p_mat = CscMatrix::new(nv, nv, p_col, p_row, p_val);
+        p_mat.end_column(); // t: no quadratic term
+        let p_mat = p_mat.build();
         let mut q = vec![0.0; nv];
         for qk in q.iter_mut().skip(m).take(np) {
             *qk = config.slack_weight;
@@ -382,48 +354,32 @@ impl Mpc {
         // Rows: ±v ≤ L (2m), ±(G v) − s ≤ … (2 per point), −s ≤ 0 (np), ±v − t ≤ 0 (2m).
         let rows = 2 * m + 3 * np + 2 * m;
         let peak_row = 2 * m + 3 * np;
-        let mut col = Vec::with_capacity(nv + 1);
-        let mut rv = Vec::new();
-        let mut nz = Vec::new();
-        col.push(0);
+        let mut a_mat = Columns::new(rows, nv, 0);
         for k in 0..m {
-            rv.push(2 * k);
-            nz.push(1.0);
-            rv.push(2 * k + 1);
-            nz.push(-1.0);
+            a_mat.push_pair(2 * k, 1.0);
             for (pi, row) in forced.iter().enumerate() {
                 if row[k] != 0.0 {
-                    rv.push(2 * m + 2 * pi);
-                    nz.push(row[k]);
-                    rv.push(2 * m + 2 * pi + 1);
-                    nz.push(-row[k]);
+                    a_mat.push_pair(2 * m + 2 * pi, row[k]);
                 }
             }
-            rv.push(peak_row + 2 * k);
-            nz.push(1.0);
-            rv.push(peak_row + 2 * k + 1);
-            nz.push(-1.0);
-            col.push(rv.len());
+            a_mat.push_pair(peak_row + 2 * k, 1.0);
+            a_mat.end_column();
         }
         for pi in 0..np {
-            rv.push(2 * m + 2 * pi);
-            nz.push(-1.0);
-            rv.push(2 * m + 2 * pi + 1);
-            nz.push(-1.0);
-            rv.push(2 * m + 2 * np + pi);
-            nz.push(-1.0);
-            col.push(rv.len());
+            a_mat.push(2 * m + 2 * pi, -1.0);
+            a_mat.push(2 * m + 2 * pi + 1, -1.0);
+            a_mat.push(2 * m + 2 * np + pi, -1.0);
+            a_mat.end_column();
         }
         for k in 0..2 * m {
-            rv.push(peak_row + k);
-            nz.push(-1.0);
+            a_mat.push(peak_row + k, -1.0);
         }
-        col.push(rv.len());
-        let a_mat = CscMatrix::new(rows, nv, col, rv, nz);
+        a_mat.end_column();
+        let a_mat = a_mat.build();
         let mut rhs = vec![0.0; rows];
         for k in 0..m {
-            rhs[2 * k] = config.limit_v;
-            rhs[2 * k + 1] = config.limit_v;
+            rhs[2 * k] = config.limit.max_v();
+            rhs[2 * k + 1] = config.limit.max_v();
         }
         for pi in 0..np {
             rhs[2 * m + 2 * pi] = FREE_BOUND_MM;
@@ -449,7 +405,7 @@ impl Mpc {
                 reason: format!("MPC setup: {e}"),
             })?;
         let latency = config.latency_samples;
-        let band_mm = config.band_mm;
+        let band_mm = config.band.absolute_mm();
         let ts_s = config.plant.ts_s();
         Ok(Self {
             config,
@@ -494,7 +450,10 @@ impl Controller for Mpc {
     /// `r` in mm, `y` in plant units (the loop's α·y is the tip in mm).
     fn update(&mut self, r: f64, y: f64) -> f64 {
         let ts = self.ts_s;
-        let delta = *self.band_mm.get_or_insert(0.02 * r.abs().max(1e-9));
+        let band = self.config.band;
+        let delta = *self
+            .band_mm
+            .get_or_insert_with(|| band.half_width_mm(r).max(band.half_width_mm(1e-9)));
         // Output disturbance: measurement minus the model output it corresponds to.
         let y_model_now = self.model_output_mm();
         self.y_history[self.head] = y_model_now;
@@ -540,7 +499,7 @@ impl Controller for Mpc {
             let relax = if t_b + 1e-9 >= self.config.settle_s {
                 0.0
             } else {
-                self.config.limit_v
+                self.config.limit.max_v()
             };
             self.rhs[peak_row + 2 * k] = relax;
             self.rhs[peak_row + 2 * k + 1] = relax;
@@ -561,9 +520,8 @@ impl Controller for Mpc {
             Ok(()) => {
                 self.solver.solve();
                 match self.solver.solution.status {
-                    SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                        self.solver.solution.x[0].clamp(-self.config.limit_v, self.config.limit_v)
-                    }
+                    SolverStatus::Solved | SolverStatus::AlmostSolved => self.solver.solution.x[0]
+                        .clamp(-self.config.limit.max_v(), self.config.limit.max_v()),
                     _ => {
                         self.failures += 1;
                         self.last_u
@@ -588,7 +546,7 @@ impl Controller for Mpc {
         self.head = 0;
         self.step = 0;
         self.last_u = 0.0;
-        self.band_mm = self.config.band_mm;
+        self.band_mm = self.config.band.absolute_mm();
     }
 }
 
@@ -607,41 +565,40 @@ mod tests {
         assert!(bad(Mpc::builder(plant()).horizon_s(0.0)));
         assert!(bad(Mpc::builder(plant()).horizon_s(-1.0)));
         assert!(bad(Mpc::builder(plant()).blocks(0)));
-        assert!(bad(Mpc::builder(plant()).band_mm(0.0)));
-        assert!(bad(Mpc::builder(plant()).limit_v(f64::NAN)));
+        assert!(bad(Mpc::builder(plant()).limit(Limit::none())));
+        assert!(bad(
+            Mpc::builder(plant()).limit(Limit::new(0.0, 3.0).unwrap())
+        ));
         assert!(bad(Mpc::builder(plant()).settle_s(-0.1)));
         assert!(matches!(
             Mpc::builder(plant()).horizon_s(0.0).build(),
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "horizon_s",
                 ..
-            })
+            }))
         ));
     }
 
-    /// A band given in percent is checked, never replaced: the CLI's `--band -1` or NaN used
-    /// to become a 1e-6 mm band.
+    /// A band given in percent is checked where it is made, never replaced: the CLI's
+    /// `--band -1` or NaN used to become a 1e-6 mm band.
     #[test]
     fn a_band_in_percent_is_checked() {
         for bad in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
-                Mpc::builder(plant()).band_percent(bad, 5.0).build(),
-                Err(Error::InvalidParameter {
+                Band::percent(bad),
+                Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                     name: "band_percent",
                     ..
-                })
+                }))
             ));
         }
-        assert!(matches!(
-            Mpc::builder(plant()).band_percent(2.0, 0.0).build(),
-            Err(Error::InvalidParameter { name: "r_mm", .. })
-        ));
-        assert!(
-            Mpc::builder(plant())
-                .band_percent(2.0, -5.0)
-                .build()
-                .is_ok()
-        );
+        // Relative to the first reference seen, whatever its sign.
+        let mut mpc = Mpc::builder(plant())
+            .band(Band::percent(2.0).unwrap())
+            .build()
+            .unwrap();
+        mpc.update(-5.0, 0.0);
+        assert_eq!(mpc.band_mm, Some(0.1));
     }
 
     #[test]

@@ -81,7 +81,7 @@
 //! # Saturation
 //! The controller returns the *unclamped* command (the loop clamps it), but its `u[n−1]`
 //! regressor, and the `M·u` of the augmented error, use the *applied* voltage: it clamps its
-//! own command with the [`Saturation`] it is given ([`MracBuilder::saturation`], default the
+//! own command with the [`Limit`] it is given ([`MracBuilder::limit`], default the
 //! paper's ±3 V). A law fed the unclamped `u` winds up under saturation (with θ4 ≈ 1 the
 //! `θ4 u[n−1]` term is an integrator and would grow without bound while the strip sees 3 V).
 //! Taking the limit at build time rather than through a separate "applied" call keeps
@@ -99,7 +99,7 @@
 //! ```
 //! use ipmc_control::Controller;
 //! use ipmc_control::mrac::{AdaptationLaw, Mrac};
-//! use ipmc_plant::{DiscreteSystem, Saturation, model};
+//! use ipmc_plant::{DiscreteSystem, Limit, model};
 //!
 //! let ts_s = 1e-3;
 //! let mut mrac = Mrac::builder(ts_s)
@@ -107,7 +107,7 @@
 //!     .law(AdaptationLaw::Normalized)
 //!     .build()?;
 //! let mut plant = model::paper_model(ts_s)?.simulator();
-//! let sat = Saturation::default(); // the same ±3 V the controller was given
+//! let sat = Limit::default(); // the same ±3 V the controller was given
 //! for _ in 0..2000 {
 //!     let y_m = plant.output(); // metres; the controller scales by α = 1000
 //!     let u_v = mrac.update(1.0, y_m); // hold 1 mm
@@ -118,11 +118,11 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{PAPER_ALPHA, Saturation, TransferFunction};
+use ipmc_plant::{Limit, PAPER_ALPHA, TransferFunction};
 
 use crate::controller::Controller;
-use crate::error::check;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// **Assumption.** Default natural frequency ωn of the reference model, rad/s: with ζ = 1 a
 /// 2 % settling time of ≈ 0.29 s, about 2.5 τ1 of the strip's fast mode, which keeps a 5 mm
@@ -176,7 +176,7 @@ pub struct MracBuilder {
     nominal_plant: Option<TransferFunction>,
     initial_theta: Option<[f64; 4]>,
     theta_bounds: [(f64, f64); 4],
-    saturation: Saturation,
+    limit: Limit,
     freeze_when_saturated: bool,
 }
 
@@ -236,10 +236,10 @@ impl MracBuilder {
     }
 
     /// The drive limit the loop applies (default the paper's ±3 V); the controller clamps its
-    /// own command with it for its `u[n−1]` regressor. Use [`Saturation::none`] for an
+    /// own command with it for its `u[n−1]` regressor. Use [`Limit::none`] for an
     /// unlimited drive.
-    pub fn saturation(mut self, saturation: Saturation) -> Self {
-        self.saturation = saturation;
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.limit = limit;
         self
     }
 
@@ -262,23 +262,25 @@ impl MracBuilder {
     /// `nominal_plant_b1` (sign) or `nominal_plant_zero` (outside the unit circle).
     /// [`Error::Plant`] if the default nominal plant cannot be built.
     pub fn build(self) -> Result<Mrac> {
-        let ts_s = check("ts_s", self.ts_s, "a sample period > 0 s", |t| t > 0.0)?;
+        let ts_s =
+            InvalidParameter::check("ts_s", self.ts_s, "a sample period > 0 s", |t| t > 0.0)?;
         for (&g, name) in self.gammas.iter().zip(GAMMA_NAMES) {
-            check(name, g, "an adaptation gain >= 0", |g| g >= 0.0)?;
+            InvalidParameter::check(name, g, "an adaptation gain >= 0", |g| g >= 0.0)?;
         }
-        let alpha = check("alpha", self.alpha, "a non-zero output scale", |a| {
+        let alpha = InvalidParameter::check("alpha", self.alpha, "a non-zero output scale", |a| {
             a.abs() > 0.0
         })?;
-        let wn = check(
+        let wn = InvalidParameter::check(
             "natural_frequency_rad_s",
             self.natural_frequency_rad_s,
             "a natural frequency > 0 rad/s",
             |w| w > 0.0,
         )?;
-        let zeta = check("damping", self.damping, "a damping ratio > 0", |z| z > 0.0)?;
+        let zeta =
+            InvalidParameter::check("damping", self.damping, "a damping ratio > 0", |z| z > 0.0)?;
         for (i, &(lo, hi)) in self.theta_bounds.iter().enumerate() {
-            check(THETA_MIN_NAMES[i], lo, "a finite lower bound", |_| true)?;
-            check(
+            InvalidParameter::check(THETA_MIN_NAMES[i], lo, "a finite lower bound", |_| true)?;
+            InvalidParameter::check(
                 THETA_MAX_NAMES[i],
                 hi,
                 "a finite upper bound >= the lower bound",
@@ -294,14 +296,17 @@ impl MracBuilder {
         let theta0 = self.initial_theta.unwrap_or(nominal_theta);
         for (i, &t) in theta0.iter().enumerate() {
             let (lo, hi) = self.theta_bounds[i];
-            check(
+            InvalidParameter::check(
                 THETA_NAMES[i],
                 t,
                 "an initial parameter within its projection bounds",
                 |t| (lo..=hi).contains(&t),
             )?;
         }
+        let reference_model =
+            TransferFunction::new(vec![model.km, 0.0], vec![1.0, model.a1, model.a2], ts_s)?;
         Ok(Mrac {
+            reference_model,
             ts_s,
             gammas: self.gammas,
             alpha,
@@ -312,7 +317,7 @@ impl MracBuilder {
             nominal_theta,
             theta0,
             bounds: self.theta_bounds,
-            saturation: self.saturation,
+            limit: self.limit,
             freeze_when_saturated: self.freeze_when_saturated,
             model,
             rho,
@@ -329,42 +334,42 @@ fn matching_theta(
     model: &ModelFilter,
 ) -> Result<([f64; 4], f64)> {
     if (plant.ts_s() - ts_s).abs() > 1e-9 * ts_s {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_ts_s",
             value: plant.ts_s(),
             expected: "the controller's sample period ts_s",
-        });
+        }));
     }
     if plant.order() != 2 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_order",
             value: plant.order() as f64,
             expected: "a second-order plant",
-        });
+        }));
     }
     let (num, den) = (plant.num(), plant.den());
     if num.len() != 2 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_relative_degree",
             value: plant.relative_degree() as f64,
             expected: "relative degree 1 (a numerator b1 z + b2 with b1 != 0)",
-        });
+        }));
     }
     let b1 = alpha * num[0];
     if b1.is_nan() || b1 <= 0.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_b1",
             value: num[0],
             expected: "a leading numerator coefficient of the sign of alpha (alpha * b1 > 0)",
-        });
+        }));
     }
     let z0 = -num[1] / num[0];
     if z0.is_nan() || z0.abs() >= 1.0 {
-        return Err(Error::InvalidParameter {
+        return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_zero",
             value: z0,
             expected: "a zero strictly inside the unit circle (a minimum-phase plant)",
-        });
+        }));
     }
     let theta = [
         model.km / b1,
@@ -376,11 +381,11 @@ fn matching_theta(
     if theta.iter().all(|t| t.is_finite()) && rho.is_finite() {
         Ok((theta, rho))
     } else {
-        Err(Error::InvalidParameter {
+        Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "ts_s",
             value: ts_s,
             expected: "a sample period at which the model-matching gains are finite",
-        })
+        }))
     }
 }
 
@@ -415,12 +420,12 @@ impl ModelFilter {
         if km.is_normal() && km > 0.0 && a1.is_finite() && a2.is_finite() {
             Ok(Self { km, a1, a2 })
         } else {
-            Err(Error::InvalidParameter {
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "ts_s",
                 value: ts_s,
                 expected: "a sample period at which the reference model is representable \
                            (natural_frequency_rad_s * ts_s neither negligible nor huge)",
-            })
+            }))
         }
     }
 
@@ -495,9 +500,10 @@ pub struct Mrac {
     nominal_theta: [f64; 4],
     theta0: [f64; 4],
     bounds: [(f64, f64); 4],
-    saturation: Saturation,
+    limit: Limit,
     freeze_when_saturated: bool,
     model: ModelFilter,
+    reference_model: TransferFunction,
     rho: f64,
     state: State,
 }
@@ -520,7 +526,7 @@ impl Mrac {
                 (-DEFAULT_THETA_BOUND, DEFAULT_THETA_BOUND),
                 DEFAULT_THETA4_BOUNDS,
             ],
-            saturation: Saturation::default(),
+            limit: Limit::default(),
             freeze_when_saturated: true,
         }
     }
@@ -581,8 +587,8 @@ impl Mrac {
     }
 
     /// The drive limit the controller assumes for its regressor.
-    pub fn saturation(&self) -> Saturation {
-        self.saturation
+    pub fn limit(&self) -> Limit {
+        self.limit
     }
 
     /// Whether adaptation stops while the previous command was clipped.
@@ -591,17 +597,8 @@ impl Mrac {
     }
 
     /// The reference model `M(z) = km z/(z² + am1 z + am2)` (unit DC gain) at `ts_s`.
-    ///
-    /// # Errors
-    /// None in practice (the coefficients were validated when building); [`Error::Plant`]
-    /// if the transfer function cannot be formed.
-    pub fn reference_model(&self) -> Result<TransferFunction> {
-        let m = &self.model;
-        Ok(TransferFunction::new(
-            vec![m.km, 0.0],
-            vec![1.0, m.a1, m.a2],
-            self.ts_s,
-        )?)
+    pub fn reference_model(&self) -> &TransferFunction {
+        &self.reference_model
     }
 
     /// The reference model's output `y_ref[n]` at the last update (scaled units).
@@ -676,7 +673,7 @@ impl Controller for Mrac {
         let y_ref = st.reference[0];
         let e = ym - y_ref;
         let phi_f = st.sensitivity.map(|s| s[0]);
-        let clipped = st.u_prev > self.saturation.max_v() || st.u_prev < self.saturation.min_v();
+        let clipped = st.u_prev > self.limit.max_v() || st.u_prev < self.limit.min_v();
         if valid && !(self.freeze_when_saturated && clipped) {
             self.adapt(e, &phi_f);
         }
@@ -688,7 +685,7 @@ impl Controller for Mrac {
         } else {
             st.u_prev
         };
-        let u_applied = self.saturation.apply(u);
+        let u_applied = self.limit.apply(u);
         let m = &self.model;
         m.advance(&mut st.reference, r);
         for (s, &p) in st.sensitivity.iter_mut().zip(&phi) {
@@ -743,7 +740,7 @@ mod tests {
     fn simulate(
         ctrl: &mut Mrac,
         plant: &TransferFunction,
-        sat: Saturation,
+        sat: Limit,
         r: impl Fn(usize) -> f64,
         n: usize,
     ) -> Run {
@@ -809,13 +806,13 @@ mod tests {
             Mrac::builder(TS_S)
                 .gammas([0.0; 4])
                 .initial_theta(theta)
-                .saturation(sat)
+                .limit(sat)
                 .build()
                 .unwrap()
         };
         // (r, y in metres): ym = 1000 y = 0, 1, 2, −1 mm.
         let samples = [(1.0, 0.0), (1.0, 0.001), (2.0, 0.002), (0.5, -0.001)];
-        let mut c = build(Saturation::none());
+        let mut c = build(Limit::none());
         let got: Vec<f64> = samples.iter().map(|&(r, y)| c.update(r, y)).collect();
         // u0 = 0.5·1; u1 = 0.5·1 − 0.2·1 + 0.1·0 + 0.3·0.5; u2 = 0.5·2 − 0.2·2 + 0.1·1 + 0.3·0.45;
         // u3 = 0.5·0.5 + 0.2·1 + 0.1·2 + 0.3·0.835.
@@ -827,7 +824,7 @@ mod tests {
         }
         // With a ±0.6 V limit the command is returned unclamped but the u[n−1] regressor is
         // the applied 0.6 V: u3 = 0.65 + 0.3·0.6.
-        let mut c = build(Saturation::symmetric(0.6).unwrap());
+        let mut c = build(Limit::symmetric(0.6).unwrap());
         let got: Vec<f64> = samples.iter().map(|&(r, y)| c.update(r, y)).collect();
         for (g, w) in got.iter().zip([0.5, 0.45, 0.835, 0.83]) {
             assert_relative_eq!(*g, w, max_relative = 1e-12);
@@ -837,7 +834,7 @@ mod tests {
     #[test]
     fn nominal_theta_is_the_model_matching_solution() {
         let c = Mrac::builder(TS_S).build().unwrap();
-        let m = c.reference_model().unwrap();
+        let m = c.reference_model().clone();
         let (km, am1, am2) = (m.num()[0], m.den()[1], m.den()[2]);
         let b1 = PAPER_ALPHA * model::PAPER_EQ2_NUM[0];
         let want = [
@@ -857,7 +854,7 @@ mod tests {
         let run = simulate(
             &mut c,
             &model::paper_model(TS_S).unwrap(),
-            Saturation::default(),
+            Limit::default(),
             square_1mm,
             5000,
         );
@@ -867,7 +864,7 @@ mod tests {
     #[test]
     fn reference_model_has_unit_gain_and_settles_in_0_29_s() {
         let c = Mrac::builder(TS_S).build().unwrap();
-        let m = c.reference_model().unwrap();
+        let m = c.reference_model().clone();
         assert_relative_eq!(m.dc_gain().unwrap(), 1.0, epsilon = 1e-12);
         let step = m.step_response(2000);
         assert!(
@@ -884,7 +881,7 @@ mod tests {
                 .build()
                 .unwrap()
                 .reference_model()
-                .unwrap();
+                .clone();
             assert_relative_eq!(m.dc_gain().unwrap(), 1.0, epsilon = 1e-9);
         }
         let near = |zeta| {
@@ -893,7 +890,7 @@ mod tests {
                 .build()
                 .unwrap()
                 .reference_model()
-                .unwrap()
+                .clone()
         };
         let (lo, hi) = (near(1.0 - 1e-9), near(1.0 + 1e-9));
         for (a, b) in lo.den().iter().zip(hi.den()) {
@@ -908,13 +905,13 @@ mod tests {
             let mut c = Mrac::builder(TS_S)
                 .gammas([0.0; 4])
                 .reference_model(wn, 1.0)
-                .saturation(Saturation::none())
+                .limit(Limit::none())
                 .build()
                 .unwrap();
             let run = simulate(
                 &mut c,
                 &model::paper_model(TS_S).unwrap(),
-                Saturation::none(),
+                Limit::none(),
                 |_| 5.0,
                 3000,
             );
@@ -937,10 +934,10 @@ mod tests {
                         .gammas([gamma; 4])
                         .law(law)
                         .nominal_plant(eq2_with_gain(scale))
-                        .saturation(Saturation::none())
+                        .limit(Limit::none())
                         .build()
                         .unwrap();
-                    let run = simulate(&mut c, &eq2, Saturation::none(), |_| 1.0, 20_000);
+                    let run = simulate(&mut c, &eq2, Limit::none(), |_| 1.0, 20_000);
                     let e_last: Vec<f64> = run.ym[15_000..].iter().map(|y| 1.0 - y).collect();
                     // Observed ≤ 3e-5 mm; the transient peaks at ≤ 1.05 mm.
                     assert!(max_abs(&e_last) < 0.02, "{law:?} {gamma} {scale}");
@@ -964,10 +961,10 @@ mod tests {
                 .gammas([gamma; 4])
                 .law(law)
                 .nominal_plant(eq2_with_gain(2.0))
-                .saturation(Saturation::none())
+                .limit(Limit::none())
                 .build()
                 .unwrap();
-            let run = simulate(&mut c, &eq2, Saturation::none(), square_1mm, 60_000);
+            let run = simulate(&mut c, &eq2, Limit::none(), square_1mm, 60_000);
             rms(&run.e_model[56_000..])
         };
         let fixed = last_rms(AdaptationLaw::MitRule, 0.0); // ≈ 0.102 mm
@@ -982,7 +979,7 @@ mod tests {
         let strip = relaxing_strip();
         for law in [AdaptationLaw::MitRule, AdaptationLaw::Normalized] {
             let mut c = Mrac::builder(TS_S).law(law).build().unwrap();
-            let run = simulate(&mut c, &strip, Saturation::default(), |_| 5.0, 30_000);
+            let run = simulate(&mut c, &strip, Limit::default(), |_| 5.0, 30_000);
             let hit = run
                 .u_applied
                 .iter()
@@ -1011,10 +1008,10 @@ mod tests {
                 .gammas([1e6; 4])
                 .law(law)
                 .nominal_plant(eq2_with_gain(scale))
-                .saturation(Saturation::none())
+                .limit(Limit::none())
                 .build()
                 .unwrap();
-            let run = simulate(&mut c, &eq2, Saturation::none(), |_| 1.0, 20_000);
+            let run = simulate(&mut c, &eq2, Limit::none(), |_| 1.0, 20_000);
             (run, c)
         };
         // MIT: θ is driven onto the projection bounds and the tip runs away (to ∞ here).
@@ -1076,7 +1073,7 @@ mod tests {
     fn reset_restores_the_initial_state() {
         let strip = relaxing_strip();
         let mut c = Mrac::builder(TS_S).gammas([0.01; 4]).build().unwrap();
-        let first = simulate(&mut c, &strip, Saturation::default(), |_| 5.0, 3000);
+        let first = simulate(&mut c, &strip, Limit::default(), |_| 5.0, 3000);
         assert!(
             c.theta()
                 .iter()
@@ -1088,7 +1085,7 @@ mod tests {
         for (t, w) in c.theta().iter().zip(c.initial_theta()) {
             assert_relative_eq!(*t, w);
         }
-        let second = simulate(&mut c, &strip, Saturation::default(), |_| 5.0, 3000);
+        let second = simulate(&mut c, &strip, Limit::default(), |_| 5.0, 3000);
         for (a, b) in first.u.iter().zip(&second.u) {
             assert_relative_eq!(*a, *b);
         }
@@ -1135,7 +1132,7 @@ mod tests {
                 .freeze_when_saturated(freeze)
                 .build()
                 .unwrap();
-            simulate(&mut c, &strip, Saturation::default(), |_| 5.0, n);
+            simulate(&mut c, &strip, Limit::default(), |_| 5.0, n);
             c.theta()
         };
         // Saturated from ≈ 12.5 s on.
@@ -1150,7 +1147,7 @@ mod tests {
     /// The `name` of the `InvalidParameter` a builder fails with.
     fn rejected(b: MracBuilder) -> &'static str {
         match b.build() {
-            Err(Error::InvalidParameter { name, .. }) => name,
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) => name,
             other => panic!("expected InvalidParameter, got {other:?}"),
         }
     }
@@ -1234,7 +1231,7 @@ mod tests {
         assert_relative_eq!(c.natural_frequency_rad_s(), 15.0);
         assert_relative_eq!(c.damping(), 0.8);
         assert!(!c.freezes_when_saturated());
-        assert_eq!(c.saturation(), Saturation::default());
+        assert_eq!(c.limit(), Limit::default());
         assert_eq!(c.nominal_plant(), &model::paper_model(TS_S).unwrap());
         assert_eq!(c.theta_bounds()[3], DEFAULT_THETA4_BOUNDS);
         assert_eq!(c.parameters().len(), 4);
@@ -1259,11 +1256,11 @@ mod tests {
             samples in prop::collection::vec((-10.0..10.0, measurement()), 1..300),
         ) {
             let law = if normalized { AdaptationLaw::Normalized } else { AdaptationLaw::MitRule };
-            let sat = if limited { Saturation::default() } else { Saturation::none() };
+            let sat = if limited { Limit::default() } else { Limit::none() };
             let mut c = Mrac::builder(TS_S)
                 .gammas(gammas)
                 .law(law)
-                .saturation(sat)
+                .limit(sat)
                 .build()
                 .unwrap();
             let bounds = c.theta_bounds();

@@ -23,11 +23,11 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{PAPER_ALPHA, Saturation, TransferFunction};
+use ipmc_plant::{Limit, PAPER_ALPHA, TransferFunction};
 
 use crate::Result;
 use crate::controller::Controller;
-use crate::error::check;
+use ipmc_plant::InvalidParameter;
 
 /// How the integrator is kept from winding up while the output is limited.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -45,6 +45,18 @@ pub enum AntiWindup {
     },
 }
 
+/// The PID's three gains, in the paper's units for a plant scaled to mm: V/mm, V/(mm·s) and
+/// V·s/mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PidGains {
+    /// Proportional gain.
+    pub kp: f64,
+    /// Integral gain.
+    pub ki: f64,
+    /// Derivative gain.
+    pub kd: f64,
+}
+
 /// Builder of [`Pid`]; [`build`](Self::build) validates every setting.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PidBuilder {
@@ -53,7 +65,7 @@ pub struct PidBuilder {
     kd: f64,
     ts_s: f64,
     alpha: f64,
-    limit: Saturation,
+    limit: Limit,
     derivative_filter_s: f64,
     derivative_on_measurement: bool,
     anti_windup: AntiWindup,
@@ -70,8 +82,8 @@ impl PidBuilder {
         self.alpha = alpha;
         self
     }
-    /// The output limit (default ±3 V; [`Saturation::none`] for the paper's unlimited runs).
-    pub fn limit(mut self, limit: Saturation) -> Self {
+    /// The output limit (default ±3 V; [`Limit::none`] for the paper's unlimited runs).
+    pub fn limit(mut self, limit: Limit) -> Self {
         self.limit = limit;
         self
     }
@@ -97,19 +109,19 @@ impl PidBuilder {
     /// negative filter time or a non-positive tracking time.
     pub fn build(self) -> Result<Pid> {
         let any = |_: f64| true;
-        check("kp", self.kp, "a finite gain", any)?;
-        check("ki", self.ki, "a finite gain", any)?;
-        check("kd", self.kd, "a finite gain", any)?;
-        check("ts_s", self.ts_s, "a sample period > 0", |t| t > 0.0)?;
-        check("alpha", self.alpha, "a scaling > 0", |a| a > 0.0)?;
-        check(
+        InvalidParameter::check("kp", self.kp, "a finite gain", any)?;
+        InvalidParameter::check("ki", self.ki, "a finite gain", any)?;
+        InvalidParameter::check("kd", self.kd, "a finite gain", any)?;
+        InvalidParameter::check("ts_s", self.ts_s, "a sample period > 0", |t| t > 0.0)?;
+        InvalidParameter::check("alpha", self.alpha, "a scaling > 0", |a| a > 0.0)?;
+        InvalidParameter::check(
             "derivative_filter_s",
             self.derivative_filter_s,
             "a time >= 0",
             |t| t >= 0.0,
         )?;
         if let AntiWindup::BackCalculation { tracking_time_s } = self.anti_windup {
-            check("tracking_time_s", tracking_time_s, "a time > 0", |t| {
+            InvalidParameter::check("tracking_time_s", tracking_time_s, "a time > 0", |t| {
                 t > 0.0
             })?;
         }
@@ -156,16 +168,20 @@ impl Pid {
             kd: 0.0,
             ts_s,
             alpha: PAPER_ALPHA,
-            limit: Saturation::default(),
+            limit: Limit::default(),
             derivative_filter_s: 0.0,
             derivative_on_measurement: false,
             anti_windup: AntiWindup::None,
         }
     }
 
-    /// The gains `(kp, ki, kd)`.
-    pub fn gains(&self) -> (f64, f64, f64) {
-        (self.cfg.kp, self.cfg.ki, self.cfg.kd)
+    /// The gains.
+    pub fn gains(&self) -> PidGains {
+        PidGains {
+            kp: self.cfg.kp,
+            ki: self.cfg.ki,
+            kd: self.cfg.kd,
+        }
     }
 
     /// Changes the gains without a bump: the integrator is rescaled so that `Ki·I` — the
@@ -175,9 +191,9 @@ impl Pid {
     /// [`crate::Error::InvalidParameter`] for a NaN/infinite gain.
     pub fn set_gains(&mut self, kp: f64, ki: f64, kd: f64) -> Result<()> {
         let any = |_: f64| true;
-        check("kp", kp, "a finite gain", any)?;
-        check("ki", ki, "a finite gain", any)?;
-        check("kd", kd, "a finite gain", any)?;
+        InvalidParameter::check("kp", kp, "a finite gain", any)?;
+        InvalidParameter::check("ki", ki, "a finite gain", any)?;
+        InvalidParameter::check("kd", kd, "a finite gain", any)?;
         let integral_part = self.cfg.ki * self.integral;
         self.integral = if ki != 0.0 { integral_part / ki } else { 0.0 };
         (self.cfg.kp, self.cfg.ki, self.cfg.kd) = (kp, ki, kd);
@@ -396,7 +412,7 @@ mod tests {
         let mut smooth = Pid::builder(1e-3)
             .gains(0.0, 0.0, 1.0)
             .derivative_on_measurement(true)
-            .limit(Saturation::none())
+            .limit(Limit::none())
             .build()
             .unwrap();
         kick.update(0.0, 0.0);
@@ -407,7 +423,7 @@ mod tests {
         let mut filtered = Pid::builder(1e-3)
             .gains(0.0, 0.0, 1.0)
             .derivative_filter_s(0.01)
-            .limit(Saturation::none())
+            .limit(Limit::none())
             .build()
             .unwrap();
         filtered.update(0.0, 0.0);
@@ -419,7 +435,7 @@ mod tests {
     fn transfer_function_matches_the_recursion() {
         let mut pid = Pid::builder(1e-3)
             .gains(0.3, 12.0, 0.002)
-            .limit(Saturation::none())
+            .limit(Limit::none())
             .build()
             .unwrap();
         let c = pid.transfer_function().unwrap();
@@ -479,7 +495,7 @@ mod tests {
                 })
                 .build(),
         ] {
-            assert!(matches!(pid, Err(Error::InvalidParameter { .. })));
+            assert!(matches!(pid, Err(Error::InvalidParameter(_))));
         }
         let mut p = Pid::paper(1.0, 1.0, 0.0, 1e-3).unwrap();
         assert!(p.set_gains(f64::NAN, 0.0, 0.0).is_err());

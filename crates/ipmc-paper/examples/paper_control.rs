@@ -19,28 +19,28 @@
 //! "to extend the period during which the IPMC actuator can be effectively controlled").
 
 use ipmc_control::closed_loop::{LoopConfig, Trace, simulate};
-use ipmc_control::metrics::{DEFAULT_BAND, DEFAULT_DWELL_S, hold_time, summarize};
+use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
-use ipmc_control::pid::Pid;
+use ipmc_control::pid::{Pid, PidGains};
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_mrac, tune_pid};
 use ipmc_paper::figure::{Figure, Panel, Series};
-use ipmc_plant::{IpmcModel, Saturation, TransferFunction, model};
+use ipmc_plant::{IpmcModel, Limit, TransferFunction, model};
 
 const TS_S: f64 = 1e-3;
 const R_MM: f64 = 5.0;
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
-fn tuned_pid(plant: &TransferFunction) -> Res<(f64, f64, f64)> {
+fn tuned_pid(plant: &TransferFunction) -> Res<PidGains> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
     let config = LoopConfig::new(TS_S)?;
-    let search = TaguchiSearch::new().with_iterations(8)?;
+    let search = TaguchiSearch::new().with_iterations(8);
     Ok(tune_pid(
         plant,
         &r,
         &config,
-        &default_pid_factors()?,
+        &default_pid_factors(),
         Cost::Hold,
         &search,
     )?
@@ -50,13 +50,13 @@ fn tuned_pid(plant: &TransferFunction) -> Res<(f64, f64, f64)> {
 /// Hold time of a PID on `plant` over `duration_s` with or without the limit.
 fn run(
     plant: &TransferFunction,
-    gains: (f64, f64, f64),
+    gains: PidGains,
     duration_s: f64,
-    limit: Saturation,
+    limit: Limit,
 ) -> Res<ipmc_control::closed_loop::Trace> {
     let r = vec![R_MM; (duration_s / TS_S) as usize];
     let mut pid = Pid::builder(TS_S)
-        .gains(gains.0, gains.1, gains.2)
+        .gains(gains.kp, gains.ki, gains.kd)
         .limit(limit)
         .build()?;
     let mut sim = plant.simulator();
@@ -64,7 +64,7 @@ fn run(
         &mut sim,
         &mut pid,
         &r,
-        &LoopConfig::new(TS_S)?.with_limit(limit),
+        &LoopConfig::builder(TS_S).limit(limit).build()?,
     )?)
 }
 
@@ -94,16 +94,11 @@ fn draw(name: &str, title: &str, trace: &Trace) -> Res<()> {
     Ok(())
 }
 
-fn hold_of(plant: &TransferFunction) -> Res<(f64, (f64, f64, f64))> {
+fn hold_of(plant: &TransferFunction) -> Res<(f64, PidGains)> {
     let gains = tuned_pid(plant)?;
-    let trace = run(plant, gains, 20.0, Saturation::default())?;
-    let h = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let trace = run(plant, gains, 20.0, Limit::default())?;
     // Never settled counts as no hold; held to the end as the whole run.
-    let hold = match (h.hold_time_s, h.held_to_end) {
-        (Some(t), _) => t,
-        (None, true) => 20.0,
-        (None, false) => 0.0,
-    };
+    let hold = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S).seconds(20.0);
     Ok((hold, gains))
 }
 
@@ -114,12 +109,12 @@ fn main() -> Res<()> {
     let g = tuned_pid(&paper)?;
     println!(
         "Eq. (2): Taguchi-tuned PID kp = {:.4}, ki = {:.4}, kd = {:.5} (tuned in {:.0} ms)",
-        g.0,
-        g.1,
-        g.2,
+        g.kp,
+        g.ki,
+        g.kd,
         started.elapsed().as_secs_f64() * 1e3
     );
-    let free = run(&paper, g, 100.0, Saturation::none())?;
+    let free = run(&paper, g, 100.0, Limit::none())?;
     let at = |t: f64| free.u[((t / TS_S) as usize).min(free.u.len() - 1)];
     let (paper_u1, paper_u100) = (at(1.0), at(99.999));
     draw(
@@ -134,8 +129,8 @@ fn main() -> Res<()> {
         at(50.0),
         at(99.999)
     );
-    let limited = run(&paper, g, 20.0, Saturation::default())?;
-    let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let limited = run(&paper, g, 20.0, Limit::default())?;
+    let h = hold_time(&limited, Band::PAPER, DEFAULT_DWELL_S);
     println!(
         "  with ±3 V, 20 s: held to the end: {}, saturated: {}",
         h.held_to_end,
@@ -158,9 +153,9 @@ fn main() -> Res<()> {
     println!("\nRelaxing strip (K = 6 mm/V, τ1 = 0.114 s, β = 1): τr calibrated to {tau_r:.3} s");
     println!(
         "  Taguchi-tuned PID kp = {:.4}, ki = {:.4}, kd = {:.5}: hold {hold:.2} s (paper, Fig. 9: 12.3 s)",
-        g.0, g.1, g.2
+        g.kp, g.ki, g.kd
     );
-    let free = run(&plant, g, 100.0, Saturation::none())?;
+    let free = run(&plant, g, 100.0, Limit::none())?;
     draw(
         "fig06_pid_step_100s_nolimit",
         "Fig. 6: PID step, 100 s, no limit (relaxing strip)",
@@ -169,20 +164,20 @@ fn main() -> Res<()> {
     draw(
         "fig07_pid_step_1s_nolimit",
         "Fig. 7: PID step, 1 s, no limit (relaxing strip)",
-        &run(&plant, g, 1.0, Saturation::none())?,
+        &run(&plant, g, 1.0, Limit::none())?,
     )?;
     let s = summarize(&free);
     println!(
         "  without the limit, 100 s: the voltage climbs to {:.1} V (paper, Fig. 13 for MRAC: ~20 V)",
         s.peak_voltage_v
     );
-    let limited = run(&plant, g, 20.0, Saturation::default())?;
+    let limited = run(&plant, g, 20.0, Limit::default())?;
     draw(
         "fig09_pid_step_20s_limit",
         "Fig. 9: PID step, 20 s, ±3 V (relaxing strip)",
         &limited,
     )?;
-    let h = hold_time(&limited, DEFAULT_BAND, DEFAULT_DWELL_S);
+    let h = hold_time(&limited, Band::PAPER, DEFAULT_DWELL_S);
     println!(
         "  with ±3 V: the command first reaches the limit at {} s",
         h.saturation_time_s
@@ -192,13 +187,13 @@ fn main() -> Res<()> {
     // 3. The MRAC on the same calibrated plant, tuned the same way, no further fitting.
     let r = vec![R_MM; (20.0 / TS_S) as usize];
     let config = LoopConfig::new(TS_S)?;
-    let search = TaguchiSearch::new().with_iterations(6)?;
+    let search = TaguchiSearch::new().with_iterations(6);
     let tuned = tune_mrac(
         &plant,
         &r,
         &config,
         &Mrac::builder(TS_S),
-        &default_mrac_factors()?,
+        &default_mrac_factors(),
         Cost::Hold,
         &search,
     )?;
@@ -210,16 +205,16 @@ fn main() -> Res<()> {
         "Fig. 14: MRAC step, 20 s, ±3 V (relaxing strip)",
         &trace,
     )?;
-    let mrac_hold = hold_time(&trace, DEFAULT_BAND, DEFAULT_DWELL_S)
+    let mrac_hold = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S)
         .hold_time_s
         .unwrap_or(f64::NAN);
     let mut mrac = Mrac::builder(TS_S)
         .gammas(tuned.gammas)
-        .saturation(Saturation::none())
+        .limit(Limit::none())
         .build()?;
     let mut sim = plant.simulator();
     let free_r = vec![R_MM; (100.0 / TS_S) as usize];
-    let unlimited = LoopConfig::new(TS_S)?.with_limit(Saturation::none());
+    let unlimited = LoopConfig::builder(TS_S).limit(Limit::none()).build()?;
     let mrac_free = simulate(&mut sim, &mut mrac, &free_r, &unlimited)?;
     draw(
         "fig13_mrac_step_100s_nolimit",
@@ -239,26 +234,26 @@ fn main() -> Res<()> {
             "fig08_pid_square_nolimit",
             "100 mHz square, no limit (Fig. 8)",
             "square:0.1:5",
-            Saturation::none(),
+            Limit::none(),
         ),
         (
             "fig10_pid_square_limit",
             "100 mHz square, ±3 V (Fig. 10)",
             "square:0.1:5",
-            Saturation::default(),
+            Limit::default(),
         ),
         (
             "fig11_pid_sine_limit",
             "1 Hz sine, ±3 V (Fig. 11)",
             "sine:1:5",
-            Saturation::default(),
+            Limit::default(),
         ),
     ] {
         let r = spec
             .parse::<ipmc_plant::signals::Signal>()?
             .sample(TS_S, 20.0)?;
         let mut pid = Pid::builder(TS_S)
-            .gains(g.0, g.1, g.2)
+            .gains(g.kp, g.ki, g.kd)
             .limit(limit)
             .build()?;
         let mut sim = plant.simulator();
@@ -266,7 +261,7 @@ fn main() -> Res<()> {
             &mut sim,
             &mut pid,
             &r,
-            &LoopConfig::new(TS_S)?.with_limit(limit),
+            &LoopConfig::builder(TS_S).limit(limit).build()?,
         )?;
         draw(name, &format!("PID, {label}, relaxing strip"), &trace)?;
         let s = summarize(&trace);

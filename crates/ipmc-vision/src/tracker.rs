@@ -15,13 +15,37 @@
 //!   up to the whole area of interest); after [`TrackerConfig::relearn_after`] misses the whole
 //!   frame is searched and the rows are [`Status::Lost`] until the end is found again; a find off
 //!   the learnt route extends the route (re-learning it).
+//!
+//! # How a frame goes through the tracker
+//!
+//! [`Tracker::track`] reads top to bottom, each module calling only those below it:
+//!
+//! 1. **Where to search** (this module, with [`crate::route`]): the position predicted from the
+//!    last one and its velocity; then the window — the small regions of the [`Route`] chosen
+//!    from the current or the motion (`choose_regions`), a window around the prediction
+//!    growing × 2 per miss, the swept area before the first find, or the whole frame.
+//! 2. **Detect** ([`crate::detect`]): [`Detector::detect`] in that window — the evidence map and
+//!    its candidates ([`crate::evidence`]), then the sub-pixel end ([`crate::detect::refine_tip`])
+//!    and its checks; once more from the evidence's own axis if a stale direction failed it.
+//! 3. **Judge** (this module): a find off the learnt path is a [`Miss::OffPath`]; a faint find
+//!    far from the prediction waits for the next frame to confirm it ([`Miss::Unconfirmed`]).
+//! 4. **Update** (this module, with [`crate::route`]): a find sets the velocity, learns which
+//!    way a positive current moves the end, and after misses extends the route
+//!    ([`Route::extend`]); a miss gives the prediction ([`Status::Predicted`]) or
+//!    [`Status::Lost`].
+//!
+//! No module below the tracker calls back up: `tracker → route` (the route's accessors and
+//! [`Route::extend`], which call only the [`Window`] geometry), `tracker → detect → evidence →
+//! moments`, with [`Window`] and [`crate::detect::Polarity`] in a leaf module that calls
+//! nothing. (Route learning, before tracking, goes `route → detect` through the same
+//! [`Detector`].)
 
 use image::GrayImage;
 
 use crate::detect::{Detector, Miss, TipFit, Window};
-use crate::error::check_param;
 use crate::route::Route;
 use crate::{Error, Result};
+use ipmc_plant::InvalidParameter;
 
 /// Where to search in each frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -39,11 +63,11 @@ impl std::str::FromStr for SearchMode {
         match s {
             "small" => Ok(SearchMode::Small),
             "full" => Ok(SearchMode::Full),
-            _ => Err(Error::InvalidParameter {
+            _ => Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "search",
                 value: f64::NAN,
                 expected: "`small` or `full`",
-            }),
+            })),
         }
     }
 }
@@ -110,24 +134,25 @@ impl TrackerConfig {
     /// [`Error::InvalidParameter`] naming `relearn_after` (≥ 1), `hold_current_fraction` (in
     /// [0, 1]) or `hold_speed_px_per_frame` (finite, ≥ 0).
     pub fn validate(&self) -> Result<()> {
-        check_param(
+        InvalidParameter::check(
             "relearn_after",
             f64::from(self.relearn_after),
             "at least 1",
             |v| v >= 1.0,
         )?;
-        check_param(
+        InvalidParameter::check(
             "hold_current_fraction",
             self.hold_current_fraction,
             "a value in [0, 1]",
             |v| (0.0..=1.0).contains(&v),
         )?;
-        check_param(
+        InvalidParameter::check(
             "hold_speed_px_per_frame",
             self.hold_speed_px_per_frame,
             "a finite value >= 0",
             |v| v >= 0.0,
-        )
+        )?;
+        Ok(())
     }
 }
 
@@ -181,7 +206,17 @@ impl Tracker {
     /// The [`TrackerConfig::validate`] errors.
     pub fn new(route: Route, config: TrackerConfig) -> Result<Self> {
         config.validate()?;
-        Ok(Self {
+        Ok(Self::fresh(route, config))
+    }
+
+    /// A fresh tracker on this one's route (as extended so far) and settings: no last
+    /// position, no motion, no misses.
+    pub fn restarted(&self) -> Self {
+        Self::fresh(self.route.clone(), self.config)
+    }
+
+    fn fresh(route: Route, config: TrackerConfig) -> Self {
+        Self {
             route,
             config,
             last: None,
@@ -193,7 +228,7 @@ impl Tracker {
             frames: 0,
             detector: Detector::new(),
             pending: None,
-        })
+        }
     }
 
     /// The route (extended as the tracker re-learns it).
