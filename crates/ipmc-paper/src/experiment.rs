@@ -39,26 +39,7 @@ use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene, SequenceSpec, simulate_sequence};
 use ipmc_vision::tracker::{Status, Tracker, TrackerConfig};
 
-/// Errors of the virtual experiment: from the layers it wires together.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum Error {
-    /// From the plant layer.
-    #[error(transparent)]
-    Plant(#[from] ipmc_plant::Error),
-    /// From the control layer.
-    #[error(transparent)]
-    Control(#[from] ipmc_control::Error),
-    /// From the vision layer.
-    #[error(transparent)]
-    Vision(#[from] ipmc_vision::Error),
-    /// A setting of the experiment out of range.
-    #[error(transparent)]
-    InvalidParameter(#[from] ipmc_plant::InvalidParameter),
-}
-
-/// `Result` of this module.
-pub type Result<T> = std::result::Result<T, Error>;
+pub use crate::{Error, Result};
 
 /// The rig: strip, timing, scene and drive.
 #[derive(Debug, Clone)]

@@ -36,42 +36,9 @@ use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
 use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
 
 use crate::experiment::{self, CameraSensor, ExperimentConfig, LaserFeedback};
-use crate::figure::{Figure, FigureError, Panel, Series};
+use crate::figure::{Figure, Panel, Series};
 
-/// Everything that can stop a reproduction.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum Error {
-    /// From the plant layer.
-    #[error(transparent)]
-    Plant(#[from] ipmc_plant::Error),
-    /// From identification.
-    #[error(transparent)]
-    Ident(#[from] ipmc_ident::Error),
-    /// From control.
-    #[error(transparent)]
-    Control(#[from] ipmc_control::Error),
-    /// From vision.
-    #[error(transparent)]
-    Vision(#[from] ipmc_vision::Error),
-    /// From the virtual experiment.
-    #[error(transparent)]
-    Experiment(#[from] experiment::Error),
-    /// A figure could not be drawn or written.
-    #[error(transparent)]
-    Figure(#[from] FigureError),
-    /// A file or directory could not be written.
-    #[error("{}: {message}", path.display())]
-    Io {
-        /// The path.
-        path: PathBuf,
-        /// The operating system's message.
-        message: String,
-    },
-}
-
-/// `Result` of this module.
-pub type Result<T> = std::result::Result<T, Error>;
+pub use crate::{Error, Result};
 
 /// What to run and where to write.
 #[derive(Debug, Clone, PartialEq)]
@@ -262,7 +229,7 @@ impl Out {
 fn write_file(path: &Path, text: &str) -> Result<()> {
     std::fs::write(path, text).map_err(|e| Error::Io {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: e.into(),
     })
 }
 
@@ -417,7 +384,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
         let d = options.out_dir.join(sub);
         std::fs::create_dir_all(&d).map_err(|e| Error::Io {
             path: d.clone(),
-            message: e.to_string(),
+            source: e.into(),
         })?;
     }
     let mut cx = Context {
