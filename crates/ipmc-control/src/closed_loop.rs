@@ -188,6 +188,7 @@ impl Sensor for ModelSensor {
         self.latency
     }
 
+    #[inline]
     fn measure(&mut self, _t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
         let mut measured = y;
         if let Some(noise) = self.noise.as_mut() {
@@ -209,10 +210,12 @@ impl<S: Sensor + ?Sized> Sensor for &mut S {
         (**self).latency()
     }
 
+    #[inline]
     fn measure(&mut self, t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
         (**self).measure(t_s, y)
     }
 
+    #[inline]
     fn drive(&mut self, u_v: f64) {
         (**self).drive(u_v);
     }
@@ -448,6 +451,7 @@ where
     let mut next_read_s = 0.0;
     let mut u_applied = 0.0;
     let mut saturated = false;
+    let (mut measurements, mut missed) = (0, 0);
     for (i, &ri) in r.iter().enumerate() {
         let t = i as f64 * config.ts_s;
         let y = plant.output();
@@ -467,10 +471,11 @@ where
             Some(_) => false,
         };
         if due {
-            trace.measurements += 1;
-            match sensor.measure(t, y).map_err(Error::Sensor)? {
-                Some(reading) => last_reading = reading,
-                None => trace.missed += 1,
+            measurements += 1;
+            match sensor.measure(t, y) {
+                Ok(Some(reading)) => last_reading = reading,
+                Ok(None) => missed += 1,
+                Err(e) => return Err(Error::Sensor(e)),
             }
             in_flight[head] = last_reading;
             // A wrap-around instead of `%`: a division per sample costs more than the plant.
@@ -494,6 +499,8 @@ where
         trace.measured.push(seen);
         trace.parameters.extend_from_slice(controller.parameters());
     }
+    trace.measurements = measurements;
+    trace.missed = missed;
     Ok(trace)
 }
 
