@@ -57,7 +57,7 @@ pub struct ExperimentConfig {
     pub scene: Scene,
     /// The drive circuit (the current the tracker reads).
     pub circuit: DriveCircuit,
-    /// The laser of [`Feedback::Laser`] and of the camera-vs-laser comparison.
+    /// The laser of [`LaserFeedback`] and of the camera-vs-laser comparison.
     pub laser: LaserSensor,
     /// The drive limit. Default ±3 V.
     pub limit: Limit,
