@@ -9,7 +9,7 @@ use ipmc_control::pid::Pid;
 use ipmc_ident::dataset::Dataset;
 use ipmc_ident::{ModelSpec, OeOptions, output_error};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{DiscreteSystem, IpmcModel, Saturation, model};
+use ipmc_plant::{DiscreteSystem, IpmcModel, Limit, model};
 use ipmc_vision::pipeline::{SideData, TrackOptions, track_source};
 use ipmc_vision::source::FrameSource;
 use ipmc_vision::synth::{SequenceSpec, render_sequence};
@@ -28,7 +28,7 @@ fn main() -> AnyResult<()> {
 /// The paper's eq. (2) under a clamped 1 V step: near its 6 mm/V static deflection at 2 s.
 fn plant() -> AnyResult<()> {
     let plant = model::paper_model(model::DEFAULT_TS_S)?;
-    let sat = Saturation::default();
+    let sat = Limit::default();
     let mut sim = plant.simulator();
     let mut y = 0.0;
     for _ in 0..2000 {
@@ -67,7 +67,7 @@ fn control() -> AnyResult<()> {
         trace.u.iter().all(|u| u.abs() <= 3.0 + 1e-12),
         "drive beyond ±3 V"
     );
-    let hold = metrics::hold_time(&trace, metrics::DEFAULT_BAND, metrics::DEFAULT_DWELL_S);
+    let hold = metrics::hold_time(&trace, metrics::Band::PAPER, metrics::DEFAULT_DWELL_S);
     let t = hold.hold_time_s.ok_or("the PID never settled")?;
     assert!(t > 11.0 && t < 14.0, "hold time {t} s");
     println!("control: PID hold {t:.2} s on the relaxing strip");
