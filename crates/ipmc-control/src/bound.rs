@@ -227,19 +227,6 @@ impl HoldProblem {
         Self::builder(plant, r_mm).build()
     }
 
-    /// These settings, to change some and build again.
-    pub fn to_builder(&self) -> HoldProblemBuilder {
-        HoldProblemBuilder {
-            plant: self.plant.clone(),
-            r_mm: self.r_mm,
-            band: self.band,
-            settle_s: self.settle_s,
-            limit: self.limit,
-            alpha: self.alpha,
-            max_horizon_s: self.max_horizon_s,
-        }
-    }
-
     /// The band.
     pub fn band(&self) -> Band {
         self.band

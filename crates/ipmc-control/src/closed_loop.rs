@@ -201,26 +201,6 @@ impl Sensor for ModelSensor {
     }
 }
 
-impl<S: Sensor + ?Sized> Sensor for &mut S {
-    fn rate_hz(&self) -> Option<f64> {
-        (**self).rate_hz()
-    }
-
-    fn latency(&self) -> usize {
-        (**self).latency()
-    }
-
-    #[inline]
-    fn measure(&mut self, t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
-        (**self).measure(t_s, y)
-    }
-
-    #[inline]
-    fn drive(&mut self, u_v: f64) {
-        (**self).drive(u_v);
-    }
-}
-
 /// Settings of the loop ([`simulate`], [`run`]), made by [`LoopConfig::builder`].
 #[derive(Debug, Clone)]
 pub struct LoopConfig {
@@ -317,18 +297,6 @@ impl LoopConfig {
     /// The output scaling α.
     pub fn alpha(&self) -> f64 {
         self.alpha
-    }
-
-    /// The modelled sensor of [`simulate`].
-    pub fn sensor(&self) -> &ModelSensor {
-        &self.sensor
-    }
-
-    /// These settings, to change some and build again.
-    pub fn to_builder(&self) -> LoopConfigBuilder {
-        LoopConfigBuilder {
-            config: self.clone(),
-        }
     }
 }
 

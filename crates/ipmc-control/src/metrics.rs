@@ -89,14 +89,6 @@ impl Band {
             Width::Mm(mm) => Some(mm),
         }
     }
-
-    /// The half-width as a fraction of |r|, for a band given relative to the reference.
-    pub fn fraction_of_reference(&self) -> Option<f64> {
-        match self.0 {
-            Width::OfReference(f) => Some(f),
-            Width::Mm(_) => None,
-        }
-    }
 }
 
 impl Default for Band {

@@ -453,7 +453,7 @@ impl Controller for Mpc {
         let band = self.config.band;
         let delta = *self
             .band_mm
-            .get_or_insert_with(|| band.half_width_mm(r).max(band.half_width_mm(1e-9)));
+            .get_or_insert_with(|| band.half_width_mm(r.abs().max(1e-9)));
         // Output disturbance: measurement minus the model output it corresponds to.
         let y_model_now = self.model_output_mm();
         self.y_history[self.head] = y_model_now;

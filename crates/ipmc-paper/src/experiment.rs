@@ -121,15 +121,11 @@ impl ExperimentConfig {
     /// What the laser ([`ExperimentConfig::laser`]) read over a run, per plant sample (mm; NaN
     /// where the spot left its range).
     pub fn laser_mm(&self, trace: &Trace) -> Vec<f64> {
-        let geometry = self.geometry();
+        let laser = LaserFeedback::new(self);
         trace
             .y
             .iter()
-            .map(|&y| {
-                self.laser
-                    .read_mm(&geometry, PAPER_ALPHA * y)
-                    .unwrap_or(f64::NAN)
-            })
+            .map(|&y| laser.reading_mm(PAPER_ALPHA * y).unwrap_or(f64::NAN))
             .collect()
     }
 
@@ -308,16 +304,18 @@ impl LaserFeedback {
             geometry: config.geometry(),
         }
     }
+
+    /// What the laser reads (mm) with the tip at `tip_mm`; `None` where the spot left its
+    /// range.
+    pub fn reading_mm(&self, tip_mm: f64) -> Option<f64> {
+        self.laser.read_mm(&self.geometry, tip_mm).ok()
+    }
 }
 
 impl Sensor for LaserFeedback {
     fn measure(&mut self, _t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
         // A spot beyond the laser's range is a missed reading, not a failure.
-        Ok(self
-            .laser
-            .read_mm(&self.geometry, PAPER_ALPHA * y)
-            .ok()
-            .map(|mm| mm / PAPER_ALPHA))
+        Ok(self.reading_mm(PAPER_ALPHA * y).map(|mm| mm / PAPER_ALPHA))
     }
 }
 
@@ -361,15 +359,12 @@ pub fn film_open_loop(
             ..config.scene.clone()
         })
     };
-    let geometry = config.geometry();
+    let laser = LaserFeedback::new(config);
     camera.rezero();
     let mut rows = Vec::new();
     for s in simulate_sequence(&spec)? {
         let (m, _) = camera.film(s.t_s, s.tip_lateral_mm, s.current_ma)?;
-        let laser_mm = config
-            .laser
-            .read_mm(&geometry, s.tip_lateral_mm)
-            .unwrap_or(f64::NAN);
+        let laser_mm = laser.reading_mm(s.tip_lateral_mm).unwrap_or(f64::NAN);
         rows.push(FilmedFrame {
             t_s: s.t_s,
             voltage_v: s.voltage_v,
