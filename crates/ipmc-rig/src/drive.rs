@@ -1,0 +1,445 @@
+//! The drive: the [`Drive`] trait, the serial link that implements it ([`SerialDrive`], for the
+//! firmware and for the emulator alike), and the host's safety layer ([`SafeDrive`]).
+//!
+//! Safety has three layers, each enough on its own to keep the strip under its rating:
+//! 1. the controller's own [`ipmc_plant::Limit`];
+//! 2. [`SafeDrive`], which clamps every command to the configured limit, refuses a limit above
+//!    ±3 V unless the strip's own rating is named ([`StripRating`]), and sends 0 V on a
+//!    non-finite command;
+//! 3. the drive's compiled-in hard limit and its 100 ms watchdog ([`crate::device`]).
+
+use crate::protocol::{Decoder, Faults, Info, MAX_FRAME, Message, Telemetry};
+use crate::{Error, Result};
+use std::io::{Read, Write};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::thread;
+use std::time::{Duration, Instant};
+
+/// The highest voltage a command may have without a named strip rating (V).
+pub const DEFAULT_MAX_V: f64 = 3.0;
+
+/// A telemetry sample with the host's arrival time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// What the drive sent.
+    pub telemetry: Telemetry,
+    /// When the host decoded it (monotonic).
+    pub arrival: Instant,
+}
+
+impl Reading {
+    /// The applied voltage (V).
+    pub fn applied_v(&self) -> f64 {
+        f64::from(self.telemetry.applied_mv) * 1e-3
+    }
+
+    /// The strip current (mA).
+    pub fn current_ma(&self) -> f64 {
+        f64::from(self.telemetry.current_ua) * 1e-3
+    }
+}
+
+/// A drive: commands a voltage, streams back what it applied, the current and the laser.
+pub trait Drive {
+    /// What the drive said about itself when connected.
+    fn info(&self) -> Info;
+
+    /// Commands `u_v` volts (rounded to mV) and returns the command's sequence number.
+    ///
+    /// # Errors
+    /// A link failure.
+    fn command(&mut self, u_v: f64) -> Result<u16>;
+
+    /// Keeps the present voltage (feeds the watchdog).
+    ///
+    /// # Errors
+    /// A link failure.
+    fn heartbeat(&mut self) -> Result<()>;
+
+    /// Clears the drive's latched faults (arms it).
+    ///
+    /// # Errors
+    /// A link failure.
+    fn clear_faults(&mut self) -> Result<u16>;
+
+    /// The next telemetry sample, waiting at most `timeout`; `None` when none came.
+    ///
+    /// # Errors
+    /// A link failure or a protocol error reported by the reader.
+    fn next_reading(&mut self, timeout: Duration) -> Result<Option<Reading>>;
+}
+
+/// What the reader thread hands over.
+enum Inbound {
+    Reading(Reading),
+    Info(Info),
+    Failed(Error),
+}
+
+/// The drive on a serial link (a USB serial board, a UART, a pseudo-terminal, or any pair of
+/// byte streams). A thread reads and decodes; commands are written on the caller's thread.
+pub struct SerialDrive {
+    writer: Box<dyn Write + Send>,
+    inbound: Receiver<Inbound>,
+    info: Info,
+    seq: u16,
+    frame: [u8; MAX_FRAME],
+    name: String,
+    overflow: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+/// How long [`SerialDrive::connect`] waits for the drive's `INFO`.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(3);
+
+impl SerialDrive {
+    /// Opens the serial port at `path` (waiting up to `wait` for it to appear, e.g. an
+    /// emulator's link) at `baud`, asks for `INFO` and arms the drive.
+    ///
+    /// # Errors
+    /// [`Error::Link`] if the port cannot be opened or the drive does not answer;
+    /// [`Error::Protocol`] on a version mismatch.
+    pub fn open(path: &str, baud: u32, wait: Duration) -> Result<Self> {
+        let start = Instant::now();
+        let port = loop {
+            match serialport::new(path, baud)
+                .timeout(Duration::from_millis(20))
+                .open()
+            {
+                Ok(p) => break p,
+                Err(e) if start.elapsed() < wait => {
+                    let _ = e;
+                    thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => {
+                    return Err(Error::Link {
+                        what: format!("cannot open serial port {path}: {e}"),
+                    });
+                }
+            }
+        };
+        let writer = port.try_clone().map_err(|e| Error::Link {
+            what: format!("{path}: {e}"),
+        })?;
+        Self::connect(PortReader(port), writer, path)
+    }
+
+    /// Connects over any pair of byte streams: asks for `INFO` (again every 100 ms, up to
+    /// [`CONNECT_TIMEOUT`]) and arms the drive with `CLEAR_FAULTS`.
+    ///
+    /// # Errors
+    /// As [`SerialDrive::open`].
+    pub fn connect(
+        reader: impl Read + Send + 'static,
+        writer: impl Write + Send + 'static,
+        name: &str,
+    ) -> Result<Self> {
+        let (tx, rx) = mpsc::sync_channel(8192);
+        let overflow = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let dropped = overflow.clone();
+        let thread_name = name.to_owned();
+        thread::Builder::new()
+            .name("ipmc-rig-link".into())
+            .spawn(move || read_link(reader, tx, dropped, thread_name))
+            .map_err(|e| Error::Link {
+                what: format!("cannot start the link reader: {e}"),
+            })?;
+        let mut drive = Self {
+            writer: Box::new(writer),
+            inbound: rx,
+            info: Info::default(),
+            seq: 0,
+            frame: [0; MAX_FRAME],
+            name: name.to_owned(),
+            overflow,
+        };
+        let start = Instant::now();
+        let info = 'ask: loop {
+            drive.send(Message::GetInfo)?;
+            let asked = Instant::now();
+            while asked.elapsed() < Duration::from_millis(100) {
+                match drive.inbound.recv_timeout(Duration::from_millis(10)) {
+                    Ok(Inbound::Info(i)) => break 'ask i,
+                    Ok(Inbound::Failed(e)) => return Err(e),
+                    Ok(Inbound::Reading(_)) | Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => {
+                        return Err(Error::Link {
+                            what: format!("{name}: the link closed while connecting"),
+                        });
+                    }
+                }
+            }
+            if start.elapsed() > CONNECT_TIMEOUT {
+                return Err(Error::Link {
+                    what: format!(
+                        "{name}: no INFO from the drive within {} s (is it an ipmc drive at the right baud rate?)",
+                        CONNECT_TIMEOUT.as_secs()
+                    ),
+                });
+            }
+        };
+        if info.hard_limit_mv == 0 || info.telemetry_hz == 0 {
+            return Err(Error::Protocol {
+                what: format!("{name}: the drive reports a hard limit of {} mV and {} Hz telemetry", info.hard_limit_mv, info.telemetry_hz),
+            });
+        }
+        drive.info = info;
+        drive.clear_faults()?;
+        Ok(drive)
+    }
+
+    fn send(&mut self, m: Message) -> Result<()> {
+        let n = m.encode(&mut self.frame);
+        self.writer
+            .write_all(&self.frame[..n])
+            .and_then(|()| self.writer.flush())
+            .map_err(|e| Error::Link {
+                what: format!("{}: write failed: {e}", self.name),
+            })
+    }
+
+    /// Telemetry samples dropped because the caller did not read them in time.
+    pub fn overflowed(&self) -> u64 {
+        self.overflow.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+impl Drive for SerialDrive {
+    fn info(&self) -> Info {
+        self.info
+    }
+
+    fn command(&mut self, u_v: f64) -> Result<u16> {
+        self.seq = self.seq.wrapping_add(1);
+        let mv = (u_v * 1e3).round().clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16;
+        let seq = self.seq;
+        self.send(Message::SetVoltage { seq, mv })?;
+        Ok(seq)
+    }
+
+    fn heartbeat(&mut self) -> Result<()> {
+        self.seq = self.seq.wrapping_add(1);
+        let seq = self.seq;
+        self.send(Message::Heartbeat { seq })
+    }
+
+    fn clear_faults(&mut self) -> Result<u16> {
+        self.seq = self.seq.wrapping_add(1);
+        let seq = self.seq;
+        self.send(Message::ClearFaults { seq })?;
+        Ok(seq)
+    }
+
+    fn next_reading(&mut self, timeout: Duration) -> Result<Option<Reading>> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.inbound.recv_timeout(left) {
+                Ok(Inbound::Reading(r)) => return Ok(Some(r)),
+                Ok(Inbound::Info(i)) => self.info = i,
+                Ok(Inbound::Failed(e)) => return Err(e),
+                Err(RecvTimeoutError::Timeout) => return Ok(None),
+                Err(RecvTimeoutError::Disconnected) => {
+                    return Err(Error::Link {
+                        what: format!("{}: the link closed", self.name),
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// A serial port as a reader whose timeouts are not errors.
+struct PortReader(Box<dyn serialport::SerialPort>);
+
+impl Read for PortReader {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        loop {
+            match self.0.read(buf) {
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+                other => return other,
+            }
+        }
+    }
+}
+
+/// The link reader: decodes frames and hands telemetry over; ends on a link or protocol error.
+fn read_link(
+    mut reader: impl Read,
+    tx: SyncSender<Inbound>,
+    overflow: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    name: String,
+) {
+    let mut decoder = Decoder::new();
+    let mut buf = [0u8; 512];
+    loop {
+        let n = match reader.read(&mut buf) {
+            Ok(0) => {
+                let _ = tx.send(Inbound::Failed(Error::Link {
+                    what: format!("{name}: the drive closed the link"),
+                }));
+                return;
+            }
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => {
+                let _ = tx.send(Inbound::Failed(Error::Link {
+                    what: format!("{name}: read failed: {e}"),
+                }));
+                return;
+            }
+        };
+        let arrival = Instant::now();
+        for m in decoder.feed(&buf[..n]) {
+            let item = match m {
+                Ok(Message::Telemetry(telemetry)) => Inbound::Reading(Reading { telemetry, arrival }),
+                Ok(Message::Info(i)) => Inbound::Info(i),
+                Ok(Message::Error { code, detail }) => Inbound::Failed(Error::Protocol {
+                    what: format!("{name}: the drive rejected a frame: {code:?} ({detail})"),
+                }),
+                Ok(other) => Inbound::Failed(Error::Protocol {
+                    what: format!("{name}: the drive sent a host message (type 0x{:02X})", other.type_code()),
+                }),
+                Err(e) => Inbound::Failed(Error::Protocol {
+                    what: format!("{name}: {e}"),
+                }),
+            };
+            let fatal = matches!(item, Inbound::Failed(_));
+            match tx.try_send(item) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_)) => {
+                    overflow.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+                Err(TrySendError::Disconnected(_)) => return,
+            }
+            if fatal {
+                return;
+            }
+        }
+    }
+}
+
+/// The strip's own voltage rating, which allows a limit above ±3 V.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StripRating {
+    /// The highest |voltage| the strip's maker allows (V).
+    pub max_v: f64,
+}
+
+/// The host's safety layer around a [`Drive`]: every command clamped to the configured limit,
+/// a non-finite command replaced by 0 V and reported.
+pub struct SafeDrive<D: Drive> {
+    drive: D,
+    limit_v: f64,
+    last_seq: u16,
+    last_v: f64,
+}
+
+impl<D: Drive> SafeDrive<D> {
+    /// Wraps `drive` with a symmetric limit of `limit_v`. Above [`DEFAULT_MAX_V`] it needs the
+    /// strip's `rating`, and never exceeds it.
+    ///
+    /// # Errors
+    /// [`Error::Safety`] for a limit that is not finite and > 0, above 3 V without a rating, or
+    /// above the rating; a limit above the drive's hard limit is allowed (the drive clamps) but
+    /// reported by [`SafeDrive::effective_limit_v`].
+    pub fn new(drive: D, limit_v: f64, rating: Option<StripRating>) -> Result<Self> {
+        if !(limit_v.is_finite() && limit_v > 0.0) {
+            return Err(Error::Safety {
+                what: format!("drive limit {limit_v} V: expected a finite value > 0"),
+            });
+        }
+        let max = match rating {
+            Some(r) if r.max_v.is_finite() && r.max_v > 0.0 => r.max_v,
+            Some(r) => {
+                return Err(Error::Safety {
+                    what: format!("strip rating {} V: expected a finite value > 0", r.max_v),
+                });
+            }
+            None => DEFAULT_MAX_V,
+        };
+        if limit_v > max + 1e-12 {
+            return Err(Error::Safety {
+                what: match rating {
+                    None => format!(
+                        "drive limit {limit_v} V is above ±{DEFAULT_MAX_V} V; name the strip's own rating to allow it"
+                    ),
+                    Some(_) => format!("drive limit {limit_v} V is above the strip's rating ±{max} V"),
+                },
+            });
+        }
+        Ok(Self {
+            drive,
+            limit_v,
+            last_seq: 0,
+            last_v: 0.0,
+        })
+    }
+
+    /// The limit commands are clamped to (V): the configured one or the drive's hard limit,
+    /// whichever is lower.
+    pub fn effective_limit_v(&self) -> f64 {
+        self.limit_v
+            .min(f64::from(self.drive.info().hard_limit_mv) * 1e-3)
+    }
+
+    /// Commands `u_v` clamped to the limit; returns the voltage sent.
+    ///
+    /// # Errors
+    /// [`Error::Safety`] for a non-finite command (0 V is sent first); link errors.
+    pub fn command(&mut self, u_v: f64) -> Result<f64> {
+        if !u_v.is_finite() {
+            self.zero()?;
+            return Err(Error::Safety {
+                what: format!("the controller commanded {u_v} V; 0 V sent"),
+            });
+        }
+        let lim = self.limit_v;
+        let v = u_v.clamp(-lim, lim);
+        self.last_seq = self.drive.command(v)?;
+        self.last_v = v;
+        Ok(v)
+    }
+
+    /// Commands 0 V.
+    ///
+    /// # Errors
+    /// Link errors.
+    pub fn zero(&mut self) -> Result<()> {
+        self.last_seq = self.drive.command(0.0)?;
+        self.last_v = 0.0;
+        Ok(())
+    }
+
+    /// The last command's sequence number and voltage.
+    pub fn last_command(&self) -> (u16, f64) {
+        (self.last_seq, self.last_v)
+    }
+
+    /// The drive inside.
+    pub fn inner(&mut self) -> &mut D {
+        &mut self.drive
+    }
+
+    /// Commands 0 V and waits (up to `timeout`) for telemetry that acknowledges it with 0 V
+    /// applied; returns that reading, `None` if none came in time.
+    ///
+    /// # Errors
+    /// Link errors.
+    pub fn stop(&mut self, timeout: Duration) -> Result<Option<Reading>> {
+        self.zero()?;
+        let seq = self.last_seq;
+        let deadline = Instant::now() + timeout;
+        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+            match self.drive.next_reading(left)? {
+                Some(r) if r.telemetry.applied_mv == 0
+                    && (r.telemetry.ack == seq || r.telemetry.faults.intersects(Faults::LATCHED)) =>
+                {
+                    return Ok(Some(r));
+                }
+                Some(_) => {}
+                None => break,
+            }
+        }
+        Ok(None)
+    }
+}

@@ -1,0 +1,565 @@
+//! A virtual rig on a pseudo-terminal: the drive of [`crate::device`] speaking the protocol,
+//! the strip's plant at 1 kHz, the drive circuit's current, the laser, and the camera rendered
+//! by [`ipmc_vision::synth`] at the configured rate into a Y4M stream, all in real time.
+//!
+//! Faults are injected at set times ([`Injection`]); the emulator notes when each began and
+//! when the strip's voltage reached 0 V after it ([`FaultRecord`]), which is the evidence the
+//! hardware-in-the-loop tests check.
+
+use crate::camera::Y4mWriter;
+use crate::device::{Device, DeviceLimits};
+use crate::protocol::{Decoder, MAX_FRAME, Message};
+use crate::{Error, Result};
+use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, GaussianNoise, LaserSensor};
+use ipmc_plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, rng::Xoshiro256PlusPlus};
+use ipmc_vision::source::GrayImage;
+use ipmc_vision::synth::{Renderer, Scene};
+use serialport::{SerialPort, TTYPort};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::{self, JoinHandle};
+use std::time::{Duration, Instant};
+
+/// A fault the emulator injects.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum InjectedFault {
+    /// The strip is disconnected: no current, no drive.
+    Unplug,
+    /// The strip's terminals are shorted: the current is the voltage over 1 Ω.
+    Short,
+    /// The strip is jammed: its tip (camera and laser) stays where it is.
+    Stuck,
+    /// The camera stops sending frames (the stream stays open).
+    CameraStall,
+    /// `bytes` random bytes are written onto the link.
+    Garbage {
+        /// How many.
+        bytes: usize,
+    },
+    /// Every later frame is sent `delay_ms` late.
+    LateFrames {
+        /// The delay (ms).
+        delay_ms: f64,
+    },
+}
+
+impl InjectedFault {
+    /// A short name: `unplug`, `short`, `stuck`, `camera-stall`, `garbage`, `late-frames`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            InjectedFault::Unplug => "unplug",
+            InjectedFault::Short => "short",
+            InjectedFault::Stuck => "stuck",
+            InjectedFault::CameraStall => "camera-stall",
+            InjectedFault::Garbage { .. } => "garbage",
+            InjectedFault::LateFrames { .. } => "late-frames",
+        }
+    }
+}
+
+impl std::str::FromStr for Injection {
+    type Err = Error;
+
+    /// `KIND@SECONDS`, e.g. `unplug@6`, `garbage:200@5`, `late-frames:30@4`.
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = |why: &str| Error::Spec {
+            spec: s.to_owned(),
+            why: format!("{why}; expected KIND@SECONDS with KIND one of unplug, short, stuck, camera-stall, garbage:BYTES, late-frames:MS"),
+        };
+        let (kind, at) = s.split_once('@').ok_or_else(|| bad("no '@'"))?;
+        let at_s: f64 = at.parse().map_err(|_| bad("a bad time"))?;
+        if !(at_s.is_finite() && at_s >= 0.0) {
+            return Err(bad("a negative or non-finite time"));
+        }
+        let (name, arg) = match kind.split_once(':') {
+            Some((n, a)) => (n, Some(a)),
+            None => (kind, None),
+        };
+        let num = |a: Option<&str>| -> Result<f64> {
+            let v: f64 = a.ok_or_else(|| bad("a missing value"))?.parse().map_err(|_| bad("a bad value"))?;
+            if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(bad("a negative value")) }
+        };
+        let fault = match name {
+            "unplug" => InjectedFault::Unplug,
+            "short" => InjectedFault::Short,
+            "stuck" => InjectedFault::Stuck,
+            "camera-stall" => InjectedFault::CameraStall,
+            "garbage" => {
+                let n = num(arg)?;
+                if n > 1e6 {
+                    return Err(bad("more than 10^6 bytes"));
+                }
+                InjectedFault::Garbage { bytes: n as usize }
+            }
+            "late-frames" => InjectedFault::LateFrames { delay_ms: num(arg)?.min(10_000.0) },
+            _ => return Err(bad("an unknown kind")),
+        };
+        Ok(Injection { at_s, fault })
+    }
+}
+
+/// A fault and when it begins (s after the emulator starts).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Injection {
+    /// Onset (s from the emulator's start).
+    pub at_s: f64,
+    /// What.
+    pub fault: InjectedFault,
+}
+
+/// What became of an injected fault.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultRecord {
+    /// The fault.
+    pub injection: Injection,
+    /// When the strip's voltage was first 0 V at or after the onset (s from the start), `None`
+    /// if it never was.
+    pub zero_at_s: Option<f64>,
+}
+
+impl FaultRecord {
+    /// Milliseconds from the onset to 0 V.
+    pub fn zero_after_ms(&self) -> Option<f64> {
+        self.zero_at_s.map(|z| (z - self.injection.at_s) * 1e3)
+    }
+}
+
+/// The virtual rig's settings.
+#[derive(Debug, Clone)]
+pub struct EmulatorConfig {
+    /// The strip (default: the paper's relaxing strip, `IpmcModel::default()`).
+    pub strip: IpmcModel,
+    /// The drive circuit the current follows.
+    pub circuit: DriveCircuit,
+    /// The camera's view (default: `Scene::default()`, 640×480).
+    pub scene: Scene,
+    /// Camera frames per second (default 60).
+    pub fps: f64,
+    /// The laser (default: 20 mm from the clamp).
+    pub laser: LaserSensor,
+    /// The laser's analog range, mapped to 0..=1023 ADC counts.
+    pub laser_scale: LaserScale,
+    /// The drive's compiled-in settings.
+    pub limits: DeviceLimits,
+    /// Current-sense noise, σ (mA). Default 0.05.
+    pub current_noise_ma: f64,
+    /// Noise seed.
+    pub seed: u64,
+    /// The faults to inject.
+    pub faults: Vec<Injection>,
+    /// Where to put a symbolic link to the pseudo-terminal (`None`: none).
+    pub link: Option<PathBuf>,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            strip: IpmcModel::default(),
+            circuit: DriveCircuit::default(),
+            scene: Scene::default(),
+            fps: 60.0,
+            laser: LaserSensor::default(),
+            laser_scale: LaserScale::default(),
+            limits: DeviceLimits::default(),
+            current_noise_ma: 0.05,
+            seed: 1,
+            faults: Vec::new(),
+            link: None,
+        }
+    }
+}
+
+/// A laser's analog range as ADC counts: `min_mm` reads 0, `max_mm` reads `full_scale`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaserScale {
+    /// The reading at 0 counts (mm).
+    pub min_mm: f64,
+    /// The reading at full scale (mm).
+    pub max_mm: f64,
+    /// Counts at `max_mm`.
+    pub full_scale: u16,
+}
+
+impl Default for LaserScale {
+    /// −10…+10 mm over a 10-bit ADC.
+    fn default() -> Self {
+        Self {
+            min_mm: -10.0,
+            max_mm: 10.0,
+            full_scale: 1023,
+        }
+    }
+}
+
+impl LaserScale {
+    /// The counts for a reading (clamped to the range).
+    pub fn counts(&self, mm: f64) -> u16 {
+        let x = (mm - self.min_mm) / (self.max_mm - self.min_mm);
+        (x.clamp(0.0, 1.0) * f64::from(self.full_scale)).round() as u16
+    }
+
+    /// The reading for `counts` (mm).
+    pub fn mm(&self, counts: u16) -> f64 {
+        self.min_mm + (self.max_mm - self.min_mm) * f64::from(counts) / f64::from(self.full_scale)
+    }
+}
+
+/// State shared by the emulator's threads.
+struct Shared {
+    device: Device,
+    outbox: Vec<Message>,
+    garbage: usize,
+}
+
+/// A running virtual rig. Dropping it stops its threads.
+pub struct Emulator {
+    link_path: String,
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    records: Arc<Mutex<Vec<FaultRecord>>>,
+    symlink: Option<PathBuf>,
+    _slave: TTYPort,
+}
+
+impl Emulator {
+    /// Starts the rig: the drive on a new pseudo-terminal, the physics at 1 kHz, and the camera
+    /// writing Y4M into `video`.
+    ///
+    /// # Errors
+    /// Bad settings; [`Error::Link`] when no pseudo-terminal can be made.
+    pub fn start(config: EmulatorConfig, video: impl Write + Send + 'static) -> Result<Self> {
+        ipmc_plant::InvalidParameter::check("fps", config.fps, "a value in (0, 1000]", |f| f > 0.0 && f <= 1000.0)?;
+        ipmc_plant::InvalidParameter::check(
+            "current_noise_ma",
+            config.current_noise_ma,
+            "a finite value ≥ 0",
+            |s| s >= 0.0,
+        )?;
+        let renderer = Renderer::new(config.scene.clone())?;
+        let plant_ts_s = 1.0 / f64::from(config.limits.telemetry_hz.max(1));
+        let plant = config.strip.discretize(plant_ts_s)?.simulator();
+        let current = DriveCurrent::new(config.circuit, plant_ts_s)?;
+        let (master, slave) = TTYPort::pair().map_err(|e| Error::Link {
+            what: format!("cannot make a pseudo-terminal: {e}"),
+        })?;
+        let link_path = slave.name().ok_or_else(|| Error::Link {
+            what: "the pseudo-terminal has no name".into(),
+        })?;
+        if let Some(link) = &config.link {
+            let _ = std::fs::remove_file(link);
+            std::os::unix::fs::symlink(&link_path, link).map_err(|source| Error::Io {
+                what: format!("symbolic link {}", link.display()),
+                source,
+            })?;
+        }
+        let mut reader = master.try_clone_native().map_err(|e| Error::Link {
+            what: format!("{link_path}: {e}"),
+        })?;
+        reader.set_timeout(Duration::from_millis(20)).map_err(|e| Error::Link {
+            what: format!("{link_path}: {e}"),
+        })?;
+        let shared = Arc::new(Mutex::new(Shared {
+            device: Device::new(config.limits),
+            outbox: Vec::new(),
+            garbage: 0,
+        }));
+        let stop = Arc::new(AtomicBool::new(false));
+        let tip_bits = Arc::new(AtomicU64::new(0f64.to_bits()));
+        let t0 = Instant::now();
+        let records = Arc::new(Mutex::new(
+            config
+                .faults
+                .iter()
+                .map(|&injection| FaultRecord { injection, zero_at_s: None })
+                .collect::<Vec<_>>(),
+        ));
+        let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
+            thread::Builder::new().name(name.into()).spawn(f).map_err(|e| Error::Link {
+                what: format!("cannot start the emulator's {name} thread: {e}"),
+            })
+        };
+        let mut threads = Vec::new();
+        {
+            let (shared, stop) = (shared.clone(), stop.clone());
+            threads.push(spawn(
+                "emulator-link",
+                Box::new(move || link_thread(reader, shared, stop, t0)),
+            )?);
+        }
+        {
+            let physics = Physics {
+                config: config.clone(),
+                plant: Box::new(plant),
+                current,
+                ts_s: plant_ts_s,
+                noise: GaussianNoise::new(config.current_noise_ma, config.seed)?,
+                rng: Xoshiro256PlusPlus::new(config.seed),
+            };
+            let (shared, stop, tip, records) =
+                (shared.clone(), stop.clone(), tip_bits.clone(), records.clone());
+            threads.push(spawn(
+                "emulator-physics",
+                Box::new(move || physics.run(master, shared, stop, tip, records, t0)),
+            )?);
+        }
+        {
+            let (stop, tip) = (stop.clone(), tip_bits.clone());
+            let (fps, faults) = (config.fps, config.faults.clone());
+            threads.push(spawn(
+                "emulator-camera",
+                Box::new(move || camera_thread(renderer, video, fps, faults, stop, tip, t0)),
+            )?);
+        }
+        Ok(Self {
+            link_path,
+            stop,
+            threads,
+            records,
+            symlink: config.link.clone(),
+            _slave: slave,
+        })
+    }
+
+    /// [`Emulator::start`] with the camera writing into an in-process pipe, whose reading end
+    /// is returned (for [`crate::camera::LiveCamera::from_reader`]).
+    ///
+    /// # Errors
+    /// As [`Emulator::start`]; [`Error::Io`] when no pipe can be made.
+    pub fn spawn(config: EmulatorConfig) -> Result<(Self, std::io::PipeReader)> {
+        let (r, w) = std::io::pipe().map_err(|source| Error::Io {
+            what: "a pipe for the emulator's camera".into(),
+            source,
+        })?;
+        Ok((Self::start(config, w)?, r))
+    }
+
+    /// The pseudo-terminal the drive answers on (e.g. `/dev/pts/3`).
+    pub fn link_path(&self) -> &str {
+        &self.link_path
+    }
+
+    /// What became of the injected faults so far.
+    pub fn records(&self) -> Vec<FaultRecord> {
+        self.records.lock().map(|r| r.clone()).unwrap_or_default()
+    }
+
+    /// Whether [`Emulator::stop`] was called or a thread ended.
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || self.threads.iter().any(|t| t.is_finished())
+    }
+
+    /// Stops the threads and waits for them.
+    pub fn stop(mut self) -> Vec<FaultRecord> {
+        self.halt();
+        self.records()
+    }
+
+    fn halt(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        if let Some(link) = self.symlink.take() {
+            let _ = std::fs::remove_file(link);
+        }
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        self.halt();
+    }
+}
+
+fn micros(t0: Instant) -> u64 {
+    t0.elapsed().as_micros() as u64
+}
+
+fn sleep_until(deadline: Instant) {
+    let now = Instant::now();
+    if deadline > now {
+        thread::sleep(deadline - now);
+    }
+}
+
+/// Reads the host's frames into the device.
+fn link_thread(mut reader: TTYPort, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>, t0: Instant) {
+    let mut decoder = Decoder::new();
+    let mut buf = [0u8; 256];
+    let mut bad = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let n = match reader.read(&mut buf) {
+            Ok(n) => n,
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted | std::io::ErrorKind::WouldBlock) => continue,
+            // EIO while no host has the terminal open: wait for one.
+            Err(_) => {
+                thread::sleep(Duration::from_millis(5));
+                continue;
+            }
+        };
+        let Ok(mut s) = shared.lock() else { return };
+        let now = micros(t0);
+        for frame in decoder.feed(&buf[..n]) {
+            if let Some(reply) = s.device.on_frame(frame, now) {
+                s.outbox.push(reply);
+            }
+        }
+        let rejected = decoder.stats().bad_frames;
+        while bad < rejected {
+            s.device.bad_frame();
+            bad += 1;
+        }
+    }
+}
+
+struct Physics {
+    config: EmulatorConfig,
+    plant: Box<dyn DiscreteSystem + Send>,
+    current: DriveCurrent,
+    ts_s: f64,
+    noise: GaussianNoise,
+    rng: Xoshiro256PlusPlus,
+}
+
+impl Physics {
+    fn active(&self, t_s: f64, pred: impl Fn(&InjectedFault) -> bool) -> Option<Injection> {
+        self.config
+            .faults
+            .iter()
+            .find(|i| i.at_s <= t_s && pred(&i.fault))
+            .copied()
+    }
+
+    fn run(
+        mut self,
+        mut master: TTYPort,
+        shared: Arc<Mutex<Shared>>,
+        stop: Arc<AtomicBool>,
+        tip: Arc<AtomicU64>,
+        records: Arc<Mutex<Vec<FaultRecord>>>,
+        t0: Instant,
+    ) {
+        let geometry = self.config.scene.geometry;
+        let period = Duration::from_secs_f64(self.ts_s);
+        let mut frame = [0u8; MAX_FRAME];
+        let mut out = Vec::with_capacity(4 * MAX_FRAME);
+        let mut stuck_tip: Option<f64> = None;
+        let mut garbage_sent = vec![false; self.config.faults.len()];
+        let mut k: u64 = 0;
+        while !stop.load(Ordering::Relaxed) {
+            k += 1;
+            sleep_until(t0 + period * k as u32);
+            let t_s = t0.elapsed().as_secs_f64();
+            let Ok(mut s) = shared.lock() else { return };
+            let applied_v = f64::from(s.device.applied_mv()) * 1e-3;
+            let unplugged = self.active(t_s, |f| *f == InjectedFault::Unplug).is_some();
+            let shorted = self.active(t_s, |f| *f == InjectedFault::Short).is_some();
+            let strip_v = if unplugged || shorted { 0.0 } else { applied_v };
+            let noise = self.noise.sample();
+            let current_ma = if unplugged {
+                noise
+            } else if shorted {
+                applied_v * 1e3 + noise
+            } else {
+                self.current.step(strip_v) + noise
+            };
+            let y = self.plant.step(strip_v);
+            let mut tip_mm = PAPER_ALPHA * y;
+            if self.active(t_s, |f| *f == InjectedFault::Stuck).is_some() {
+                tip_mm = *stuck_tip.get_or_insert(tip_mm);
+            }
+            tip.store(tip_mm.to_bits(), Ordering::Relaxed);
+            let laser_mm = self.config.laser.read_mm(&geometry, tip_mm).unwrap_or(f64::NAN);
+            let laser_adc = if laser_mm.is_finite() { self.config.laser_scale.counts(laser_mm) } else { 0 };
+            let current_ua = (current_ma * 1e3).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+            let telemetry = s.device.tick(micros(t0), current_ua, laser_adc);
+            out.clear();
+            for m in s.outbox.drain(..) {
+                let n = m.encode(&mut frame);
+                out.extend_from_slice(&frame[..n]);
+            }
+            let n = Message::Telemetry(telemetry).encode(&mut frame);
+            out.extend_from_slice(&frame[..n]);
+            for (i, inj) in self.config.faults.iter().enumerate() {
+                if let InjectedFault::Garbage { bytes } = inj.fault {
+                    if inj.at_s <= t_s && !garbage_sent[i] {
+                        garbage_sent[i] = true;
+                        s.garbage += bytes;
+                        for _ in 0..bytes {
+                            out.push(self.rng.next_u64() as u8);
+                        }
+                    }
+                }
+            }
+            drop(s);
+            if telemetry.applied_mv == 0 {
+                if let Ok(mut r) = records.lock() {
+                    for rec in r.iter_mut() {
+                        if rec.zero_at_s.is_none() && rec.injection.at_s <= t_s {
+                            rec.zero_at_s = Some(t_s);
+                        }
+                    }
+                }
+            }
+            // A host that is not reading fills the terminal's buffer; drop telemetry then
+            // rather than block the physics.
+            let _ = master.write_all(&out);
+        }
+    }
+}
+
+/// Renders a frame every 1/fps s with the tip where the physics put it.
+fn camera_thread(
+    mut renderer: Renderer,
+    video: impl Write,
+    fps: f64,
+    faults: Vec<Injection>,
+    stop: Arc<AtomicBool>,
+    tip: Arc<AtomicU64>,
+    t0: Instant,
+) {
+    let scene = renderer.scene().clone();
+    let Ok(mut writer) = Y4mWriter::new(video, scene.width_px, scene.height_px, fps) else {
+        return;
+    };
+    let mut image = GrayImage::new(scene.width_px, scene.height_px);
+    let period = Duration::from_secs_f64(1.0 / fps);
+    let mut k: u32 = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let due = t0 + period * k;
+        sleep_until(due);
+        let t_s = due.duration_since(t0).as_secs_f64();
+        let stalled = faults.iter().any(|i| i.at_s <= t_s && i.fault == InjectedFault::CameraStall);
+        let late_ms = faults
+            .iter()
+            .filter(|i| i.at_s <= t_s)
+            .filter_map(|i| match i.fault {
+                InjectedFault::LateFrames { delay_ms } => Some(delay_ms),
+                _ => None,
+            })
+            .fold(0.0, f64::max);
+        let tip_mm = f64::from_bits(tip.load(Ordering::Relaxed));
+        if !stalled {
+            if renderer.render_into(k as usize, tip_mm, &mut image).is_err() {
+                return;
+            }
+            if late_ms > 0.0 {
+                thread::sleep(Duration::from_secs_f64(late_ms * 1e-3));
+            }
+            if writer.write(&image).is_err() {
+                // The reader went away.
+                return;
+            }
+        }
+        k += 1;
+    }
+}
+
+/// The pseudo-terminal's path as a `Path`.
+impl AsRef<Path> for Emulator {
+    fn as_ref(&self) -> &Path {
+        Path::new(&self.link_path)
+    }
+}
