@@ -32,6 +32,7 @@
 //! ```
 
 pub mod camera;
+pub mod conformance;
 pub mod device;
 pub mod drive;
 pub mod emulator;
