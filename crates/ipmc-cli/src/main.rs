@@ -15,6 +15,7 @@ use ipmc::plant::{self, DiscreteSystem, IpmcModel, Limit, Num, model, signals::S
 mod csv_out;
 mod flags;
 mod hold;
+mod rig;
 mod vision;
 
 use csv_out::{CsvNum, CsvOut, CsvRow};
@@ -68,6 +69,13 @@ enum Command {
     /// the virtual experiment; writes REPORT.md, figures (PNG, SVG) and their data (CSV).
     #[command(allow_negative_numbers = true)]
     Reproduce(ReproduceArgs),
+    /// Run the experiment on a rig (a board on a serial port, or `--drive emulate`): route
+    /// learning, then the closed loop (or --open-loop for identification recordings) in real
+    /// time, stopped safely at 0 V on any fault; a CSV log per frame and a JSON summary.
+    #[command(allow_negative_numbers = true)]
+    Run(rig::RunArgs),
+    /// The rig's tools: a virtual rig (`emulate`) and a drive's conformance check (`check`).
+    Rig(rig::RigArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -363,6 +371,14 @@ fn main() -> ExitCode {
     // Ctrl-C: no output is replaced by a partial one (they are renamed into place only when
     // complete); remove the temporary files and stop with the shell's 130.
     let _ = ctrlc::set_handler(|| {
+        // A rig command stops itself at 0 V (a second signal exits at once).
+        if rig::RIG_ACTIVE.load(std::sync::atomic::Ordering::SeqCst) {
+            let stop = rig::stop_flag();
+            if !stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
+                eprintln!("ipmc: stopping: 0 V, then exit");
+                return;
+            }
+        }
         for tmp in pending().drain(..) {
             let _ = std::fs::remove_file(tmp);
         }
@@ -380,6 +396,8 @@ fn main() -> ExitCode {
         Command::Reproduce(args) => run_reproduce(&args),
         Command::HoldBound(args) => hold::run_hold_bound(&args),
         Command::HoldMap(args) => hold::run_hold_map(&args),
+        Command::Run(args) => rig::run_run(&args),
+        Command::Rig(args) => rig::run_rig(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -328,6 +328,15 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
     })
 }
 
+/// [`check`] on the serial port at `path` (waiting up to `wait` for it to appear).
+///
+/// # Errors
+/// As [`check`]; [`Error::Link`] when the port cannot be opened.
+pub fn check_serial(path: &str, baud: u32, wait: Duration) -> Result<Report> {
+    let (reader, writer) = crate::drive::open_port(path, baud, wait)?;
+    check(reader, writer)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

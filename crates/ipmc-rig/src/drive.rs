@@ -99,28 +99,8 @@ impl SerialDrive {
     /// [`Error::Link`] if the port cannot be opened or the drive does not answer;
     /// [`Error::Protocol`] on a version mismatch.
     pub fn open(path: &str, baud: u32, wait: Duration) -> Result<Self> {
-        let start = Instant::now();
-        let port = loop {
-            match serialport::new(path, baud)
-                .timeout(Duration::from_millis(20))
-                .open()
-            {
-                Ok(p) => break p,
-                Err(e) if start.elapsed() < wait => {
-                    let _ = e;
-                    thread::sleep(Duration::from_millis(20));
-                }
-                Err(e) => {
-                    return Err(Error::Link {
-                        what: format!("cannot open serial port {path}: {e}"),
-                    });
-                }
-            }
-        };
-        let writer = port.try_clone().map_err(|e| Error::Link {
-            what: format!("{path}: {e}"),
-        })?;
-        Self::connect(PortReader(port), writer, path)
+        let (reader, writer) = open_port(path, baud, wait)?;
+        Self::connect(reader, writer, path)
     }
 
     /// Connects over any pair of byte streams: asks for `INFO` (again every 100 ms, up to
@@ -183,8 +163,26 @@ impl SerialDrive {
             });
         }
         drive.info = info;
-        drive.clear_faults()?;
-        Ok(drive)
+        // Arm, and wait for the telemetry that says so (older samples still show RESET).
+        let seq = drive.clear_faults()?;
+        let asked = Instant::now();
+        let mut last = None;
+        while asked.elapsed() < Duration::from_millis(200) {
+            if let Some(r) = drive.next_reading(Duration::from_millis(20))? {
+                if r.telemetry.ack == seq {
+                    if r.telemetry.faults.latched() == Faults::default() {
+                        return Ok(drive);
+                    }
+                    last = Some(r.telemetry.faults);
+                }
+            }
+        }
+        Err(Error::Link {
+            what: match last {
+                Some(f) => format!("{name}: the drive did not arm: it still reports {}", f.names()),
+                None => format!("{name}: no telemetry acknowledged CLEAR_FAULTS within 200 ms"),
+            },
+        })
     }
 
     fn send(&mut self, m: Message) -> Result<()> {
@@ -246,6 +244,38 @@ impl Drive for SerialDrive {
             }
         }
     }
+}
+
+/// Opens the serial port at `path` at `baud` (8N1, no flow control), waiting up to `wait` for
+/// it to appear; returns its reading and writing halves. Reads block until data comes (the
+/// port's short timeouts are retried).
+///
+/// # Errors
+/// [`Error::Link`] when it cannot be opened.
+pub fn open_port(
+    path: &str,
+    baud: u32,
+    wait: Duration,
+) -> Result<(impl Read + Send + 'static, impl Write + Send + 'static)> {
+    let start = Instant::now();
+    let port = loop {
+        match serialport::new(path, baud)
+            .timeout(Duration::from_millis(20))
+            .open()
+        {
+            Ok(p) => break p,
+            Err(_) if start.elapsed() < wait => thread::sleep(Duration::from_millis(20)),
+            Err(e) => {
+                return Err(Error::Link {
+                    what: format!("cannot open serial port {path}: {e}"),
+                });
+            }
+        }
+    };
+    let writer = port.try_clone().map_err(|e| Error::Link {
+        what: format!("{path}: {e}"),
+    })?;
+    Ok((PortReader(port), writer))
 }
 
 /// A serial port as a reader whose timeouts are not errors.

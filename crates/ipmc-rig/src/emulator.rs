@@ -230,6 +230,19 @@ impl Emulator {
     /// # Errors
     /// Bad settings; [`Error::Link`] when no pseudo-terminal can be made.
     pub fn start(config: EmulatorConfig, video: impl Write + Send + 'static) -> Result<Self> {
+        Self::start_with(config, move || Ok(video))
+    }
+
+    /// [`Emulator::start`] with the camera's stream opened by `open_video` on the camera's
+    /// thread, so that opening a FIFO (which waits for its reader) holds up nothing else.
+    ///
+    /// # Errors
+    /// As [`Emulator::start`].
+    pub fn start_with<W, F>(config: EmulatorConfig, open_video: F) -> Result<Self>
+    where
+        W: Write + 'static,
+        F: FnOnce() -> std::io::Result<W> + Send + 'static,
+    {
         ipmc_plant::InvalidParameter::check("fps", config.fps, "a value in (0, 1000]", |f| f > 0.0 && f <= 1000.0)?;
         ipmc_plant::InvalidParameter::check(
             "current_noise_ma",
@@ -309,7 +322,10 @@ impl Emulator {
             let (fps, faults) = (config.fps, config.faults.clone());
             threads.push(spawn(
                 "emulator-camera",
-                Box::new(move || camera_thread(renderer, video, fps, faults, stop, tip, t0)),
+                Box::new(move || match open_video() {
+                    Ok(video) => camera_thread(renderer, video, fps, faults, stop, tip, t0),
+                    Err(e) => eprintln!("emulator: cannot open the video stream: {e}"),
+                }),
             )?);
         }
         Ok(Self {
@@ -528,6 +544,12 @@ fn camera_thread(
     let period = Duration::from_secs_f64(1.0 / fps);
     let mut k: u32 = 0;
     while !stop.load(Ordering::Relaxed) {
+        // A camera that could not write (no reader yet) skips the frames it missed rather
+        // than sending them in a burst.
+        let behind = (t0.elapsed().as_secs_f64() / period.as_secs_f64()).floor() as u32;
+        if behind > k + 1 {
+            k = behind;
+        }
         let due = t0 + period * k;
         sleep_until(due);
         let t_s = due.duration_since(t0).as_secs_f64();

@@ -78,7 +78,8 @@ pub struct RunConfig {
     pub stall_s: Option<f64>,
     /// The tip lost for this long stops the run (s). Default 0.25.
     pub lost_s: f64,
-    /// No telemetry for this long is a link failure (s). Default 0.05.
+    /// No telemetry for this long is a link failure (s). Default 0.08: below the drive's
+    /// 100 ms watchdog, above a loaded machine's scheduling hiccups.
     pub link_timeout_s: f64,
     /// The laser's analog range.
     pub laser_scale: LaserScale,
@@ -109,7 +110,7 @@ impl RunConfig {
             rest_s: 1.0,
             stall_s: None,
             lost_s: 0.25,
-            link_timeout_s: 0.05,
+            link_timeout_s: 0.08,
             laser_scale: LaserScale::default(),
             faults: FaultConfig::default(),
             circuit: DriveCircuit::default(),
@@ -588,8 +589,20 @@ fn learn<D: Drive>(
             latency_p99_ms: 0.0,
         });
     }
+    // Learning the route takes longer than the watchdog allows without a command: hold 0 V
+    // and keep the drive alive from this thread while another learns.
     run.drive.command(0.0)?;
-    let route = learner.finish(&mut frames)?;
+    let route = std::thread::scope(|s| -> Result<_> {
+        let job = s.spawn(move || learner.finish(&mut frames));
+        while !job.is_finished() {
+            std::thread::sleep(Duration::from_millis(20));
+            run.drive.command(0.0)?;
+        }
+        job.join().map_err(|_| Error::Camera {
+            what: "route learning panicked".into(),
+        })?
+        .map_err(Error::from)
+    })?;
     Ok(Tracker::new(route, run.config.tracker)?)
 }
 
@@ -675,6 +688,8 @@ fn camera_run<D: Drive>(
     let mut last_index: Option<usize> = None;
     let mut last_progress = Instant::now();
     let limit = run.drive.effective_limit_v();
+    // Frames the reader dropped while learning and resting are not the run's.
+    let dropped_before = cam.dropped();
     run.t0 = Instant::now();
     let stopping: Option<Fault> = loop {
         if run.interrupted() {
@@ -795,7 +810,8 @@ fn camera_run<D: Drive>(
             });
         }
     };
-    finish(run, summary, stopping, hold, period_s, latency, jitter, cam.dropped(), recorder)
+    let dropped = cam.dropped() - dropped_before;
+    finish(run, summary, stopping, hold, period_s, latency, jitter, dropped, recorder)
 }
 
 #[allow(clippy::too_many_arguments)]

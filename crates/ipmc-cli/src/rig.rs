@@ -1,0 +1,714 @@
+//! `ipmc run` (the experiment on a rig) and `ipmc rig emulate|check`.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use clap::{Subcommand, ValueEnum};
+use ipmc::control::{Controller, metrics::Band, mpc::Mpc, mrac::Mrac, pid::Pid};
+use ipmc::plant::{IpmcModel, Limit, Num, signals::Signal};
+use ipmc_rig::camera::LiveCamera;
+use ipmc_rig::drive::{Drive, SafeDrive, SerialDrive, StripRating};
+use ipmc_rig::emulator::{Emulator, EmulatorConfig, FaultRecord, Injection};
+use ipmc_rig::experiment::{self, Feedback, Progress, Recorder, Row, RunConfig, StopReason, Summary, Task};
+
+use crate::csv_out::{CsvNum, CsvOut, CsvRow};
+use crate::flags::MracGammas;
+use crate::{CliError, check_out_path};
+
+impl From<ipmc_rig::Error> for CliError {
+    fn from(e: ipmc_rig::Error) -> Self {
+        CliError(e.to_string())
+    }
+}
+
+/// Set by Ctrl-C/SIGTERM while a rig command runs: the run stops at 0 V instead of the process
+/// exiting at once.
+pub(crate) static RIG_ACTIVE: AtomicBool = AtomicBool::new(false);
+static RIG_STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+
+/// The stop flag Ctrl-C sets during a rig command.
+pub(crate) fn stop_flag() -> Arc<AtomicBool> {
+    RIG_STOP.get_or_init(|| Arc::new(AtomicBool::new(false))).clone()
+}
+
+/// The serial speed on a real UART (a pseudo-terminal ignores it).
+const DEFAULT_BAUD: u32 = 500_000;
+
+#[derive(Debug, Subcommand)]
+pub(crate) enum RigCommand {
+    /// A virtual rig: the drive on a pseudo-terminal speaking the firmware's protocol, the
+    /// strip at 1 kHz, its current and the laser, and the camera rendered in real time as Y4M
+    /// into a FIFO or stdout. Runs until --duration, Ctrl-C, or the camera's reader leaves.
+    #[command(allow_negative_numbers = true)]
+    Emulate(EmulateArgs),
+    /// Check that a drive speaks the protocol and keeps its safety rules (telemetry rate,
+    /// starts disarmed, hard limit, resync after garbage, version mismatch, 100 ms watchdog).
+    Check(CheckArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct RigArgs {
+    #[command(subcommand)]
+    command: RigCommand,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct EmulateArgs {
+    /// Make a symbolic link to the pseudo-terminal here (e.g. /tmp/ipmc-rig), for
+    /// `ipmc run --drive serial:/tmp/ipmc-rig`.
+    #[arg(long)]
+    link: Option<PathBuf>,
+    /// Where the camera's Y4M stream goes: `-` (stdout) or a path (a FIFO made with mkfifo,
+    /// or a file).
+    #[arg(long, default_value = "-")]
+    video: PathBuf,
+    /// Camera frames per second.
+    #[arg(long, default_value_t = 60.0)]
+    fps: f64,
+    /// Inject a fault: KIND@SECONDS after the start, KIND one of unplug, short, stuck,
+    /// camera-stall, garbage:BYTES, late-frames:MS. Repeatable.
+    #[arg(long = "fault")]
+    faults: Vec<String>,
+    /// Stop after this many seconds (default: run until stopped).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// At the end, print one JSON object on stdout: what became of each fault (needs --video
+    /// to be a path).
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct CheckArgs {
+    /// The drive: `serial:PATH[@BAUD]`.
+    #[arg(long)]
+    drive: String,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum FeedbackKind {
+    /// The tracked tip, once per camera frame.
+    Camera,
+    /// The laser's analog input, once per telemetry sample (1 kHz).
+    Laser,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum RunController {
+    /// The paper's discrete PID.
+    Pid,
+    /// The MRAC (see --gammas).
+    Mrac,
+    /// The constrained MPC on the strip model (see --horizon, --blocks).
+    Mpc,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct RunArgs {
+    /// The drive: `serial:PATH[@BAUD]` (a board, or an emulator's link), or `emulate` (a
+    /// virtual rig in this process, on a pseudo-terminal).
+    #[arg(long)]
+    drive: String,
+    /// The camera's Y4M stream: `-` (stdin), a FIFO or file path, or `emulate` (the
+    /// in-process rig's camera; the default with --drive emulate).
+    #[arg(long)]
+    camera: Option<String>,
+    /// What closes the loop.
+    #[arg(long, value_enum, default_value = "camera")]
+    feedback: FeedbackKind,
+    /// The controller.
+    #[arg(long, value_enum, default_value = "pid")]
+    controller: RunController,
+    /// PID proportional gain (V per mm). Default: the gains `ipmc reproduce` tunes for the
+    /// paper's strip — 0.013 with camera feedback (60 fps), 0.010 with the laser (1 kHz).
+    #[arg(long)]
+    kp: Option<f64>,
+    /// PID integral gain (V per mm·s). Default 3.53 (camera), 3.16 (laser).
+    #[arg(long)]
+    ki: Option<f64>,
+    /// PID derivative gain (V per mm/s). Default 0.0008 (camera), 0 (laser).
+    #[arg(long)]
+    kd: Option<f64>,
+    /// MRAC adaptation gains γ1,γ2,γ3,γ4.
+    #[arg(long, default_value = "1e-5,1e-5,1e-5,1e-5")]
+    gammas: String,
+    /// MPC prediction horizon (s).
+    #[arg(long, default_value_t = 4.0)]
+    horizon: f64,
+    /// MPC input blocks over the horizon.
+    #[arg(long, default_value_t = 20)]
+    blocks: usize,
+    /// The reference (mm), e.g. `step:5`, `square:0.1:5`.
+    #[arg(long, default_value = "step:5")]
+    reference: String,
+    /// The run's length (s), after route learning and rest.
+    #[arg(long)]
+    duration: f64,
+    /// Open loop: drive --input and record the response for `ipmc identify` (--out).
+    #[arg(long, requires = "input")]
+    open_loop: bool,
+    /// The open-loop input (V), e.g. `square:0.1:1`.
+    #[arg(long)]
+    input: Option<String>,
+    /// Drive limit (V, symmetric). Above 3 V only with --strip-rating.
+    #[arg(long, default_value_t = 3.0)]
+    limit: f64,
+    /// The strip's own voltage rating (V), which allows --limit above 3 V (never above it).
+    #[arg(long)]
+    strip_rating: Option<f64>,
+    /// The camera's scale (mm per px). Default: the emulator's scene.
+    #[arg(long)]
+    mm_per_px: Option<f64>,
+    /// Route learning (the paper's 0.5 Hz, 1.5 V sinusoid) before the run (s).
+    #[arg(long, default_value_t = 2.0)]
+    learn: f64,
+    /// Rest at 0 V before the run (s).
+    #[arg(long, default_value_t = 1.0)]
+    rest: f64,
+    /// Stop when no frame came for this long (ms). Default: four frame periods, ≥ 50 ms.
+    #[arg(long)]
+    stall_ms: Option<f64>,
+    /// Stop when the tip was lost for this long (ms).
+    #[arg(long, default_value_t = 250.0)]
+    lost_ms: f64,
+    /// The log: one CSV row per frame (camera) or telemetry sample (laser).
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// Open loop: the recording `t_s,u,y` (y in plant units, metres) for `ipmc identify`.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// With --drive emulate: inject a fault, KIND@SECONDS after the emulator starts.
+    #[arg(long = "fault")]
+    faults: Vec<String>,
+    /// With --drive emulate: the camera's frame rate.
+    #[arg(long, default_value_t = 60.0)]
+    fps: f64,
+    /// Print one JSON object on stdout: the summary.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `serial:PATH[@BAUD]`.
+fn parse_serial(spec: &str) -> Result<(String, u32), CliError> {
+    let rest = spec.strip_prefix("serial:").ok_or_else(|| {
+        CliError(format!("--drive {spec:?}: expected serial:PATH[@BAUD] or emulate"))
+    })?;
+    match rest.rsplit_once('@') {
+        Some((path, baud)) => {
+            let baud: u32 = baud
+                .parse()
+                .ok()
+                .filter(|b| (1200..=12_000_000).contains(b))
+                .ok_or_else(|| CliError(format!("--drive {spec:?}: baud {baud:?} is not a rate in 1200..=12000000")))?;
+            Ok((path.to_owned(), baud))
+        }
+        None if rest.is_empty() => Err(CliError(format!("--drive {spec:?}: no port path"))),
+        None => Ok((rest.to_owned(), DEFAULT_BAUD)),
+    }
+}
+
+fn parse_faults(specs: &[String]) -> Result<Vec<Injection>, CliError> {
+    specs
+        .iter()
+        .map(|s| s.parse::<Injection>().map_err(|e| CliError(format!("--fault {e}"))))
+        .collect()
+}
+
+fn record_json(r: &FaultRecord) -> serde_json::Value {
+    serde_json::json!({
+        "fault": r.injection.fault.name(),
+        "at_s": r.injection.at_s,
+        "zero_at_s": r.zero_at_s,
+        "zero_after_ms": r.zero_after_ms(),
+    })
+}
+
+fn log_records(records: &[FaultRecord]) {
+    for r in records {
+        match r.zero_after_ms() {
+            Some(ms) => eprintln!(
+                "emulator: fault {} at {} s: the strip at 0 V {} ms later",
+                r.injection.fault.name(),
+                Num(r.injection.at_s),
+                Num((ms * 10.0).round() / 10.0)
+            ),
+            None => eprintln!(
+                "emulator: fault {} at {} s: the strip never reached 0 V after it",
+                r.injection.fault.name(),
+                Num(r.injection.at_s)
+            ),
+        }
+    }
+}
+
+pub(crate) fn run_rig(args: &RigArgs) -> Result<(), CliError> {
+    match &args.command {
+        RigCommand::Emulate(a) => run_emulate(a),
+        RigCommand::Check(a) => run_check(a),
+    }
+}
+
+fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
+    if args.json && args.video == Path::new("-") {
+        return Err(CliError("--json and --video - both want stdout: give --video a path".into()));
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(CliError(format!("--duration {d}: expected a finite value > 0 s")));
+        }
+    }
+    let config = EmulatorConfig {
+        fps: args.fps,
+        faults: parse_faults(&args.faults)?,
+        link: args.link.clone(),
+        ..EmulatorConfig::default()
+    };
+    RIG_ACTIVE.store(true, Ordering::SeqCst);
+    let stop = stop_flag();
+    let emulator = if args.video == Path::new("-") {
+        Emulator::start(config, std::io::stdout())?
+    } else {
+        let path = args.video.clone();
+        Emulator::start_with(config, move || std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(path))?
+    };
+    eprintln!("emulator: drive on {}{}", emulator.link_path(), match &args.link {
+        Some(l) => format!(" (link {})", l.display()),
+        None => String::new(),
+    });
+    let start = Instant::now();
+    while !stop.load(Ordering::Relaxed)
+        && !emulator.stopped()
+        && args.duration.is_none_or(|d| start.elapsed().as_secs_f64() < d)
+    {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let records = emulator.stop();
+    log_records(&records);
+    if args.json {
+        let out = serde_json::json!({
+            "run_s": start.elapsed().as_secs_f64(),
+            "faults": records.iter().map(record_json).collect::<Vec<_>>(),
+        });
+        println!("{out}");
+    }
+    Ok(())
+}
+
+fn run_check(args: &CheckArgs) -> Result<(), CliError> {
+    let (path, baud) = parse_serial(&args.drive)?;
+    let report = ipmc_rig::conformance::check_serial(&path, baud, Duration::from_secs(5))?;
+    if args.json {
+        let out = serde_json::json!({
+            "drive": path,
+            "passed": report.passed(),
+            "telemetry_hz": report.telemetry_hz,
+            "watchdog_trip_ms": report.watchdog_trip_ms,
+            "hard_limit_mv": report.info.hard_limit_mv,
+            "watchdog_ms": report.info.watchdog_ms,
+            "firmware": format!("{}.{}", report.info.fw_major, report.info.fw_minor),
+            "checks": report.checks.iter().map(|c| serde_json::json!({
+                "name": c.name, "passed": c.passed, "detail": c.detail,
+            })).collect::<Vec<_>>(),
+        });
+        println!("{out}");
+    } else {
+        for c in &report.checks {
+            println!("{:<20} {}  {}", c.name, if c.passed { "pass" } else { "FAIL" }, c.detail);
+        }
+    }
+    if report.passed() {
+        Ok(())
+    } else {
+        let failed: Vec<_> = report.checks.iter().filter(|c| !c.passed).map(|c| c.name).collect();
+        Err(CliError(format!("the drive failed: {}", failed.join(", "))))
+    }
+}
+
+/// A row of `ipmc run --log`.
+#[derive(Debug, serde::Serialize)]
+struct LogRow {
+    t_s: CsvNum,
+    frame: Option<usize>,
+    capture_to_command_ms: CsvNum,
+    tip_mm: CsvNum,
+    r: CsvNum,
+    e: CsvNum,
+    u_cmd: CsvNum,
+    u_applied: CsvNum,
+    current_ma: CsvNum,
+    status: &'static str,
+    fault: &'static str,
+}
+
+impl CsvRow for LogRow {
+    const HEADER: &'static [&'static str] = &[
+        "t_s",
+        "frame",
+        "capture_to_command_ms",
+        "tip_mm",
+        "r",
+        "e",
+        "u_cmd",
+        "u_applied",
+        "current_ma",
+        "status",
+        "fault",
+    ];
+}
+
+/// A row of `ipmc run --open-loop --out`: what `ipmc identify` reads.
+#[derive(Debug, serde::Serialize)]
+struct RecordingRow {
+    t_s: CsvNum,
+    u: CsvNum,
+    y: CsvNum,
+}
+
+impl CsvRow for RecordingRow {
+    const HEADER: &'static [&'static str] = &["t_s", "u", "y"];
+}
+
+/// The log, the recording and the progress line.
+struct CliRecorder {
+    log: Option<CsvOut>,
+    recording: Option<CsvOut>,
+    /// Open loop: the nominal sample period of the recording's time column.
+    period_s: f64,
+    first_frame: Option<usize>,
+    samples: u64,
+    live: bool,
+    last_line: Instant,
+    failed: Option<String>,
+}
+
+impl Recorder for CliRecorder {
+    fn row(&mut self, row: &Row) -> ipmc_rig::Result<()> {
+        if let Some(log) = &mut self.log {
+            let r = LogRow {
+                t_s: CsvNum(row.t_s),
+                frame: row.frame,
+                capture_to_command_ms: CsvNum(row.capture_to_command_ms),
+                tip_mm: CsvNum(row.tip_mm),
+                r: CsvNum(row.r_mm),
+                e: CsvNum(row.e_mm),
+                u_cmd: CsvNum(row.u_cmd_v),
+                u_applied: CsvNum(row.u_applied_v),
+                current_ma: CsvNum(row.current_ma),
+                status: row.status,
+                fault: row.fault.map_or("", |f| f.as_str()),
+            };
+            if let Err(e) = log.row_or_cause(&r) {
+                self.failed = Some(e.clone());
+                return Err(ipmc_rig::Error::Camera { what: format!("the log: {e}") });
+            }
+        }
+        if let (Some(rec), None) = (&mut self.recording, row.fault) {
+            // Uniform time stamps from the frame index (the identification needs them);
+            // a frame the camera dropped leaves a gap that `ipmc identify` reports.
+            let k = match (row.frame, self.first_frame) {
+                (Some(f), None) => {
+                    self.first_frame = Some(f);
+                    0
+                }
+                (Some(f), Some(f0)) => f - f0,
+                (None, _) => self.samples as usize,
+            };
+            self.samples += 1;
+            let r = RecordingRow {
+                t_s: CsvNum(k as f64 * self.period_s),
+                u: CsvNum(row.u_cmd_v),
+                y: CsvNum(row.tip_mm / ipmc::plant::PAPER_ALPHA),
+            };
+            if let Err(e) = rec.row_or_cause(&r) {
+                self.failed = Some(e.clone());
+                return Err(ipmc_rig::Error::Camera { what: format!("the recording: {e}") });
+            }
+        }
+        Ok(())
+    }
+
+    fn progress(&mut self, p: &Progress) {
+        let every = if self.live { 100 } else { 1000 };
+        if self.last_line.elapsed() < Duration::from_millis(every) {
+            return;
+        }
+        self.last_line = Instant::now();
+        let line = match p.row {
+            Some(r) => format!(
+                "{} {:6.2} s  tip {:+7.3} mm  e {:+7.3} mm  u {:+6.3} V  {:6.2} mA  lost {}  p99 {:.2} ms",
+                p.phase, p.t_s, r.tip_mm, r.e_mm, r.u_applied_v, r.current_ma, p.lost_frames, p.latency_p99_ms
+            ),
+            None => format!("{} {:6.2} s", p.phase, p.t_s),
+        };
+        if self.live {
+            eprint!("\r\x1b[2K{line}");
+        } else {
+            eprintln!("{line}");
+        }
+    }
+}
+
+fn pid_defaults(feedback: FeedbackKind) -> (f64, f64, f64) {
+    match feedback {
+        FeedbackKind::Camera => (0.013, 3.53, 0.0008),
+        FeedbackKind::Laser => (0.010, 3.16, 0.0),
+    }
+}
+
+fn controller(args: &RunArgs, ts_s: f64, reference: &Signal) -> Result<Box<dyn Controller>, CliError> {
+    let limit = Limit::symmetric(args.limit)?;
+    Ok(match args.controller {
+        RunController::Pid => {
+            let (kp, ki, kd) = pid_defaults(args.feedback);
+            Box::new(
+                Pid::builder(ts_s)
+                    .gains(args.kp.unwrap_or(kp), args.ki.unwrap_or(ki), args.kd.unwrap_or(kd))
+                    .limit(limit)
+                    .build()?,
+            )
+        }
+        RunController::Mrac => {
+            let MracGammas(gammas) = MracGammas::parse("--gammas", &args.gammas)?;
+            Box::new(Mrac::builder(ts_s).gammas(gammas).limit(limit).build()?)
+        }
+        RunController::Mpc => {
+            crate::check_mpc_size(args.horizon, args.blocks, ts_s)?;
+            let r_end = reference
+                .sample(ts_s, args.duration)?
+                .last()
+                .copied()
+                .unwrap_or(0.0);
+            Box::new(
+                Mpc::builder(IpmcModel::default().discretize(ts_s)?)
+                    .horizon_s(args.horizon)
+                    .blocks(args.blocks)
+                    .band(Band::mm(Band::PAPER.half_width_mm(r_end))?)
+                    .limit(limit)
+                    .build()?,
+            )
+        }
+    })
+}
+
+/// The summary as JSON.
+fn summary_json(s: &Summary, emulator: Option<&[FaultRecord]>) -> serde_json::Value {
+    let pct = |p: &experiment::Percentiles| serde_json::json!({
+        "p50": p.p50_ms, "p99": p.p99_ms, "max": p.max_ms, "count": p.count,
+    });
+    let stop = match &s.stop {
+        StopReason::Completed => serde_json::json!({"reason": "completed"}),
+        StopReason::Fault(f) => serde_json::json!({
+            "reason": "fault", "fault": f.kind.as_str(), "t_s": f.t_s, "detail": f.detail,
+        }),
+    };
+    serde_json::json!({
+        "stop": stop,
+        "run_s": s.run_s,
+        "hold": s.hold.map(|h| serde_json::json!({
+            "settled_at_s": h.settled_at_s,
+            "hold_time_s": h.hold_time_s,
+            "held_to_end": h.held_to_end,
+            "hold_s": h.seconds(s.run_s),
+            "saturation_time_s": h.saturation_time_s,
+        })),
+        "band_mm": s.band_mm,
+        "latency_ms": pct(&s.latency),
+        "jitter_ms": pct(&s.jitter),
+        "deadline_misses": s.deadline_misses,
+        "updates": s.updates,
+        "frames": s.frames,
+        "lost_frames": s.lost_frames,
+        "dropped_frames": s.dropped_frames,
+        "telemetry": s.telemetry,
+        "telemetry_gaps": s.telemetry_gaps,
+        "drive_rx_errors": s.drive_rx_errors,
+        "zero_after_ms": s.zero_after_ms,
+        "peak_applied_v": s.peak_applied_v,
+        "final_applied_v": s.final_applied_v,
+        "emulator_faults": emulator.map(|r| r.iter().map(record_json).collect::<Vec<_>>()),
+    })
+}
+
+pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
+    for (flag, p) in [("--log", &args.log), ("--out", &args.out)] {
+        if let Some(p) = p {
+            if p == Path::new("-") && args.json {
+                return Err(CliError(format!("--json and {flag} - both want stdout: write the CSV to a file")));
+            }
+            check_out_path(flag, p)?;
+        }
+    }
+    if args.out.is_some() && !args.open_loop {
+        return Err(CliError("--out is the open-loop recording: add --open-loop --input".into()));
+    }
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 14_400.0) {
+        return Err(CliError(format!("--duration {}: expected a value in (0, 14400] s", args.duration)));
+    }
+    let emulated = args.drive == "emulate";
+    if !emulated && !args.faults.is_empty() {
+        return Err(CliError("--fault needs --drive emulate (a real rig's faults are not injected)".into()));
+    }
+    let reference: Signal = args.reference.parse()?;
+    let input: Option<Signal> = args.input.as_deref().map(str::parse).transpose()?;
+    let feedback = match args.feedback {
+        FeedbackKind::Camera => Feedback::Camera,
+        FeedbackKind::Laser => Feedback::Laser,
+    };
+    let rating = args.strip_rating.map(|max_v| StripRating { max_v });
+
+    RIG_ACTIVE.store(true, Ordering::SeqCst);
+    // The rig: the in-process emulator's link and camera, or the named ones.
+    let mut emulator = None;
+    let (port, baud) = if emulated {
+        let config = EmulatorConfig {
+            fps: args.fps,
+            faults: parse_faults(&args.faults)?,
+            ..EmulatorConfig::default()
+        };
+        let (e, video) = Emulator::spawn(config)?;
+        let port = e.link_path().to_owned();
+        emulator = Some((e, Some(video)));
+        (port, DEFAULT_BAUD)
+    } else {
+        parse_serial(&args.drive)?
+    };
+    let camera_spec = args
+        .camera
+        .clone()
+        .or_else(|| emulated.then(|| "emulate".to_owned()));
+    eprintln!("run: connecting to the drive on {port}");
+    let link = SerialDrive::open(&port, baud, Duration::from_secs(5))?;
+    let info = link.info();
+    eprintln!(
+        "run: drive firmware {}.{}, hard limit {} mV, watchdog {} ms, telemetry {} Hz",
+        info.fw_major, info.fw_minor, info.hard_limit_mv, info.watchdog_ms, info.telemetry_hz
+    );
+    let mut drive = SafeDrive::new(link, args.limit, rating)?;
+    let mut camera = match camera_spec.as_deref() {
+        Some("emulate") => {
+            let video = emulator
+                .as_mut()
+                .and_then(|(_, v)| v.take())
+                .ok_or_else(|| CliError("--camera emulate needs --drive emulate".into()))?;
+            Some(LiveCamera::from_reader(video, "emulator")?)
+        }
+        Some(path) => {
+            eprintln!("run: waiting for the camera stream {path}");
+            Some(LiveCamera::open_y4m(Path::new(path))?)
+        }
+        None => None,
+    };
+    // An unread in-process camera would block the emulator: drain it.
+    if let Some(mut video) = emulator.as_mut().and_then(|(_, v)| v.take()) {
+        std::thread::spawn(move || std::io::copy(&mut video, &mut std::io::sink()));
+    }
+    let fps = camera.as_ref().and_then(LiveCamera::fps).unwrap_or(args.fps);
+    let ts_s = match feedback {
+        Feedback::Camera => 1.0 / fps,
+        Feedback::Laser => 1.0 / f64::from(info.telemetry_hz),
+    };
+    let mut config = RunConfig::new(args.duration, feedback);
+    config.learn_s = if feedback == Feedback::Camera { args.learn } else { 0.0 };
+    config.rest_s = args.rest;
+    config.stall_s = args.stall_ms.map(|ms| ms * 1e-3);
+    config.lost_s = args.lost_ms * 1e-3;
+    if let Some(s) = args.mm_per_px {
+        config.mm_per_px = s;
+    }
+    config.stop = Some(stop_flag());
+    let mut recorder = CliRecorder {
+        log: args.log.as_deref().map(CsvOut::create::<LogRow>).transpose()?,
+        recording: args.out.as_deref().map(CsvOut::create::<RecordingRow>).transpose()?,
+        period_s: ts_s,
+        first_frame: None,
+        samples: 0,
+        live: std::io::stderr().is_terminal(),
+        last_line: Instant::now(),
+        failed: None,
+    };
+    let mut boxed;
+    let task = if args.open_loop {
+        Task::Open {
+            input: input.expect("clap requires --input with --open-loop"),
+        }
+    } else {
+        boxed = controller(args, ts_s, &reference)?;
+        Task::Closed {
+            controller: boxed.as_mut(),
+            reference,
+        }
+    };
+    eprintln!("run: learning the route, resting, then {} s", Num(args.duration));
+    let summary = experiment::run(&mut drive, camera.as_mut(), task, &config, &mut recorder);
+    if recorder.live {
+        eprintln!();
+    }
+    // The camera's reader goes first, so that the emulator's camera is not left writing.
+    drop(camera);
+    let records = emulator.map(|(e, _)| e.stop());
+    if let Some(r) = &records {
+        log_records(r);
+    }
+    let summary = summary?;
+    let CliRecorder { log, recording, failed, .. } = recorder;
+    if let Some(why) = failed {
+        return Err(CliError(why));
+    }
+    // The log is the evidence of a faulted run too: it is kept either way.
+    if let Some(log) = log {
+        log.finish()?;
+    }
+    if let Some(rec) = recording {
+        rec.finish()?;
+    }
+    if args.json {
+        println!("{}", summary_json(&summary, records.as_deref()));
+    } else {
+        print_summary(&summary);
+    }
+    match &summary.stop {
+        StopReason::Completed => Ok(()),
+        StopReason::Fault(f) => Err(CliError(format!(
+            "stopped at {} s by {}: {} (0 V confirmed {})",
+            Num((f.t_s * 1e3).round() / 1e3),
+            f.kind.as_str(),
+            f.detail,
+            match summary.zero_after_ms {
+                Some(ms) => format!("{} ms later", Num((ms * 10.0).round() / 10.0)),
+                None => "— not within 100 ms".into(),
+            }
+        ))),
+    }
+}
+
+fn print_summary(s: &Summary) {
+    match &s.stop {
+        StopReason::Completed => println!("completed {} s", Num((s.run_s * 100.0).round() / 100.0)),
+        StopReason::Fault(f) => println!("stopped by {} at {:.3} s: {}", f.kind.as_str(), f.t_s, f.detail),
+    }
+    if let Some(h) = s.hold {
+        println!(
+            "hold: settled {} , {}",
+            h.settled_at_s.map_or("never".into(), |t| format!("at {t:.2} s")),
+            match (h.hold_time_s, h.held_to_end) {
+                (Some(t), _) => format!("left the ±{:.3} mm band at {t:.2} s", s.band_mm),
+                (None, true) => format!("held in ±{:.3} mm to the end", s.band_mm),
+                (None, false) => "no hold".into(),
+            }
+        );
+    }
+    println!(
+        "latency (arrival → command): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; deadline misses {} of {}",
+        s.latency.p50_ms, s.latency.p99_ms, s.latency.max_ms, s.deadline_misses, s.updates
+    );
+    println!(
+        "frames {}, lost {}, dropped {}; telemetry {} (gaps {}); peak {:.3} V",
+        s.frames, s.lost_frames, s.dropped_frames, s.telemetry, s.telemetry_gaps, s.peak_applied_v
+    );
+}
