@@ -1,0 +1,60 @@
+# ipmc-drive firmware (ATmega328P, Arduino Uno), its host test and simavr harness.
+#   make        build/ipmc-drive.elf + .hex, prints avr-size
+#   make test   host-compiled protocol test (gcc), runs it
+#   make sim    build/rigsim, the simavr harness (libsimavr)
+# Override the hard limit with e.g. `make EXTRA_CFLAGS=-DHARD_LIMIT_MV=2500`.
+
+BUILD   ?= build
+MCU     := atmega328p
+F_CPU   := 16000000UL
+
+AVR_CC      ?= avr-gcc
+AVR_OBJCOPY ?= avr-objcopy
+AVR_SIZE    ?= avr-size
+AVR_CFLAGS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu99 -Wall -Wextra -Werror \
+               -ffunction-sections -fdata-sections $(EXTRA_CFLAGS)
+AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
+
+HOST_CC     ?= gcc
+HOST_CFLAGS := -O2 -std=c99 -Wall -Wextra -Werror -pedantic
+SIM_CFLAGS  := -O2 -std=gnu99 -Wall -Wextra -Werror
+SIM_PKG     := $(shell pkg-config --exists simavr 2>/dev/null && echo yes)
+ifeq ($(SIM_PKG),yes)
+SIM_INC  := $(shell pkg-config --cflags simavr)
+SIM_LIBS := $(shell pkg-config --libs simavr) -lelf
+else
+SIM_INC  := -I/usr/include/simavr
+SIM_LIBS := -lsimavr -lelf
+endif
+
+ELF := $(BUILD)/ipmc-drive.elf
+HEX := $(BUILD)/ipmc-drive.hex
+SRC := src/main.c src/protocol.c
+HDR := src/protocol.h
+
+.PHONY: all test sim clean
+all: $(HEX)
+	$(AVR_SIZE) $(ELF)
+
+$(BUILD):
+	mkdir -p $@
+
+$(ELF): $(SRC) $(HDR) Makefile | $(BUILD)
+	$(AVR_CC) $(AVR_CFLAGS) $(AVR_LDFLAGS) -o $@ $(SRC)
+
+$(HEX): $(ELF)
+	$(AVR_OBJCOPY) -O ihex -R .eeprom $< $@
+
+test: $(BUILD)/vectors
+	./$(BUILD)/vectors
+
+$(BUILD)/vectors: test/vectors.c src/protocol.c $(HDR) Makefile | $(BUILD)
+	$(HOST_CC) $(HOST_CFLAGS) -Isrc -o $@ test/vectors.c src/protocol.c
+
+sim: $(BUILD)/rigsim
+
+$(BUILD)/rigsim: sim/rigsim.c Makefile | $(BUILD)
+	$(HOST_CC) $(SIM_CFLAGS) $(SIM_INC) -o $@ sim/rigsim.c $(SIM_LIBS) -lm
+
+clean:
+	rm -rf $(BUILD)
