@@ -324,10 +324,12 @@ static void hw_init(void)
     SPSR = _BV(SPI2X);
     dac_write(DAC_MID); /* 0 V as early as possible */
 
-    /* UART0: 500 000 baud = 16 MHz / (8 * (3 + 1)) with U2X; 8N1. */
-    UBRR0 = 3;
+    /* UART0: 500 000 baud = 16 MHz / (8 * (3 + 1)) with U2X; 8N1. U2X and
+     * the frame format go first: simavr derives its byte time when UBRR is
+     * written (the real part does not care about the order). */
     UCSR0A = _BV(U2X0);
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
+    UBRR0 = 3;
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 
     /* ADC: AVCC reference, ADC0 first, prescaler 128, interrupt. */
