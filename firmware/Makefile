@@ -1,6 +1,7 @@
 # ipmc-drive firmware (ATmega328P, Arduino Uno), its host test and simavr harness.
 #   make        build/ipmc-drive.elf + .hex, prints avr-size
 #   make test   host-compiled protocol test (gcc), runs it
+#   make test-avr  the same test built for the ATmega328P, run under simavr
 #   make sim    build/rigsim, the simavr harness (libsimavr)
 # Override the hard limit with e.g. `make EXTRA_CFLAGS=-DHARD_LIMIT_MV=2500`.
 
@@ -32,7 +33,7 @@ HEX := $(BUILD)/ipmc-drive.hex
 SRC := src/main.c src/protocol.c
 HDR := src/protocol.h
 
-.PHONY: all test sim clean
+.PHONY: all test test-avr sim clean
 all: $(HEX)
 	$(AVR_SIZE) $(ELF)
 
@@ -50,6 +51,17 @@ test: $(BUILD)/vectors
 
 $(BUILD)/vectors: test/vectors.c src/protocol.c $(HDR) Makefile | $(BUILD)
 	$(HOST_CC) $(HOST_CFLAGS) -Isrc -o $@ test/vectors.c src/protocol.c
+
+# simavr prints the UART's lines; the test's last line is "N passed, 0 failed".
+test-avr: $(BUILD)/vectors-avr.elf
+	timeout 120 simavr -m $(MCU) -f 16000000 $< > $(BUILD)/vectors-avr.log 2>&1 || \
+	  { cat $(BUILD)/vectors-avr.log; exit 1; }
+	sed 's/\x1b\[[0-9;]*m//g' $(BUILD)/vectors-avr.log
+	grep -Eq '[0-9]+ passed, 0 failed' $(BUILD)/vectors-avr.log
+
+$(BUILD)/vectors-avr.elf: test/vectors.c src/protocol.c $(HDR) Makefile | $(BUILD)
+	$(AVR_CC) $(AVR_CFLAGS) $(AVR_LDFLAGS) -Isrc -o $@ test/vectors.c src/protocol.c
+	$(AVR_SIZE) $@
 
 sim: $(BUILD)/rigsim
 

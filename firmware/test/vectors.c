@@ -8,6 +8,34 @@
 
 #include "protocol.h"
 
+/*
+ * The same file also builds for the ATmega328P (make test-avr) and runs
+ * under simavr: output goes to UART0, and the check texts stay in flash
+ * (2 KB of RAM would not hold them).
+ */
+#ifdef __AVR__
+#include <avr/io.h>
+#include <avr/interrupt.h>
+#include <avr/pgmspace.h>
+#include <avr/sleep.h>
+static int uart_putchar(char c, FILE *f)
+{
+    (void)f;
+    while (!(UCSR0A & _BV(UDRE0)))
+        ;
+    UDR0 = (uint8_t)c;
+    return 0;
+}
+static FILE uart_out = FDEV_SETUP_STREAM(uart_putchar, NULL, _FDEV_SETUP_WRITE);
+#define REPORT(line, text) \
+    printf_P(PSTR("vectors.c:%d: FAILED: %S\n"), line, PSTR(text))
+#define SAY(...) printf(__VA_ARGS__)
+#else
+#define REPORT(line, text) \
+    fprintf(stderr, "%s:%d: FAILED: %s\n", __FILE__, line, text)
+#define SAY(...) printf(__VA_ARGS__)
+#endif
+
 static int failures, checks;
 
 #define CHECK(cond)                                                        \
@@ -15,8 +43,7 @@ static int failures, checks;
         checks++;                                                          \
         if (!(cond)) {                                                     \
             failures++;                                                    \
-            fprintf(stderr, "%s:%d: FAILED: %s\n", __FILE__, __LINE__,     \
-                    #cond);                                                \
+            REPORT(__LINE__, #cond);                                       \
         }                                                                  \
     } while (0)
 
@@ -177,7 +204,8 @@ static void test_resync(void)
 
     /* Random-ish garbage in between many frames: every frame is found. */
     {
-        unsigned seed = 12345, i, frames = 0;
+        uint32_t seed = 12345;
+        unsigned i, frames = 0;
         reset(&d);
         for (i = 0; i < 200; i++) {
             uint8_t g = (uint8_t)((seed = seed * 1103515245u + 12345u) >> 16);
@@ -326,12 +354,25 @@ static void test_round_trips(void)
 
 int main(void)
 {
+#ifdef __AVR__
+    UCSR0B = _BV(TXEN0);
+    stdout = stderr = &uart_out;
+#endif
     test_crc();
     test_vectors();
     test_resync();
     test_cmd_errors();
     test_round_trips();
-    printf("protocol vectors: %d checks\n", checks);
-    printf("%d passed, %d failed\n", checks - failures, failures);
+    SAY("protocol vectors: %d checks\n", checks);
+    SAY("%d passed, %d failed\n", checks - failures, failures);
+#ifdef __AVR__
+    /* Sleeping with interrupts off is how simavr is told to stop (there is
+     * no exit code: make test-avr reads the last line). Let the UART drain. */
+    while (!(UCSR0A & _BV(TXC0)))
+        ;
+    cli();
+    sleep_enable();
+    sleep_cpu();
+#endif
     return failures ? 1 : 0;
 }
