@@ -276,6 +276,8 @@ int main(int argc, char **argv)
     double max_lag_ms = 0;
     int i, state;
 
+    /* simavr's own messages go to stdout: keep them in order with ours. */
+    setvbuf(stdout, NULL, _IOLBF, 0);
     for (i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--link") && i + 1 < argc)
             link_path = argv[++i];
