@@ -102,13 +102,16 @@ ISR(USART_UDRE_vect)
     tx_tail = (uint8_t)((tx_tail + 1u) & (TX_SIZE - 1u));
 }
 
-/* Queues a whole frame or nothing: a frame cut short would only cost the
- * host a resync. Never blocks the tick. */
-static uint8_t tx_frame(const uint8_t *p, uint8_t len)
+/* Queues a whole frame or nothing (a frame cut short would only cost the
+ * host a resync), leaving `reserve` bytes free: answers (INFO, ERROR) keep
+ * room for the next telemetry, so a flood of bad frames cannot starve it.
+ * Never blocks. */
+#define TLM_FRAME_LEN (PROTO_HEADER_LEN + PROTO_LEN_TELEMETRY + 2u)
+static uint8_t tx_frame(const uint8_t *p, uint8_t len, uint8_t reserve)
 {
     uint8_t used = (uint8_t)((tx_head - tx_tail) & (TX_SIZE - 1u));
     uint8_t i;
-    if ((uint8_t)(TX_SIZE - 1u - used) < len)
+    if ((uint8_t)(TX_SIZE - 1u - used) < (uint8_t)(len + reserve))
         return 0;
     for (i = 0; i < len; i++) {
         tx_buf[tx_head] = p[i];
@@ -205,7 +208,7 @@ static void send_info(void)
     info.dac_bits = 12;
     info.adc_bits = 10;
     info.laser_full_scale = LASER_FULL_SCALE;
-    tx_frame(out, proto_encode_info(out, &info));
+    tx_frame(out, proto_encode_info(out, &info), TLM_FRAME_LEN);
 }
 
 static void on_frame(const proto_frame_t *f, void *ctx)
@@ -218,7 +221,7 @@ static void on_frame(const proto_frame_t *f, void *ctx)
     if (err) {
         uint8_t out[PROTO_MAX_FRAME];
         count_rx_error();
-        tx_frame(out, proto_encode_error(out, err, detail));
+        tx_frame(out, proto_encode_error(out, err, detail), TLM_FRAME_LEN);
         return;
     }
     switch (cmd.type) {
@@ -309,7 +312,7 @@ static void tick(void)
         t.faults = (uint8_t)(faults | (clamped ? PROTO_FAULT_CLAMPED : 0) |
                              (rx_bad ? PROTO_FAULT_RX_ERROR : 0));
         t.rx_errors = rx_errors;
-        if (tx_frame(out, proto_encode_telemetry(out, &t)))
+        if (tx_frame(out, proto_encode_telemetry(out, &t), 0))
             rx_bad = 0; /* reported */
     }
 }
