@@ -157,6 +157,12 @@ static size_t rx_r, rx_w;
 static uint8_t tx_q[4096]; /* MCU -> host, written once per chunk */
 static size_t tx_n;
 static int uart_xoff = 1; /* no room until the firmware enables RX */
+/* The wire's pace: 500 000 baud, 8N1 = 10 bits = 320 cycles a byte. simavr's
+ * UART would otherwise hand a firmware two bytes per byte time from its
+ * FIFO (it models the 2-byte receive buffer that way), i.e. twice the line
+ * rate, which no real link delivers. */
+#define RX_BYTE_CYCLES (F_CPU / 500000u * 10u)
+static avr_cycle_count_t rx_next;
 static avr_irq_t *uart_in;
 static unsigned long tx_dropped;
 
@@ -374,9 +380,12 @@ int main(int argc, char **argv)
             avr_cycle_count_t sub = end - CHUNK_CYCLES +
                                     (avr_cycle_count_t)CHUNK_CYCLES * s / SUBSTEPS;
             while (avr->cycle < sub) {
-                /* Hand the UART the next byte while its FIFO has room. */
-                if (rx_r != rx_w && !uart_xoff)
+                /* Hand the UART the next byte at the line rate, while its
+                 * FIFO has room. */
+                if (rx_r != rx_w && !uart_xoff && avr->cycle >= rx_next) {
                     avr_raise_irq(uart_in, rx_q[rx_r++]);
+                    rx_next = avr->cycle + RX_BYTE_CYCLES;
+                }
                 state = avr_run(avr);
                 if (state == cpu_Done || state == cpu_Crashed)
                     break;

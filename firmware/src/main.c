@@ -71,9 +71,9 @@
 
 /* ---- UART: interrupt-driven rings ---------------------------------------
  * Power-of-two sizes so the index wrap is a mask. RX 128 bytes is over 2 ms
- * of input at 500 kbaud; TX 128 bytes holds 4 telemetry frames.           */
+ * of input at 500 kbaud; TX 256 bytes holds 9 telemetry frames.           */
 #define RX_SIZE 128u
-#define TX_SIZE 128u
+#define TX_SIZE 256u
 static volatile uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t rx_head, rx_tail; /* head: ISR writes */
 static volatile uint8_t rx_overflow;      /* bytes lost, set by the ISR */
@@ -104,14 +104,15 @@ ISR(USART_UDRE_vect)
 
 /* Queues a whole frame or nothing (a frame cut short would only cost the
  * host a resync), leaving `reserve` bytes free: answers (INFO, ERROR) keep
- * room for the next telemetry, so a flood of bad frames cannot starve it.
- * Never blocks. */
+ * room for the next two telemetry frames, so a flood of bad frames cannot
+ * starve telemetry. Never blocks. */
 #define TLM_FRAME_LEN (PROTO_HEADER_LEN + PROTO_LEN_TELEMETRY + 2u)
+#define ANSWER_RESERVE (2u * TLM_FRAME_LEN)
 static uint8_t tx_frame(const uint8_t *p, uint8_t len, uint8_t reserve)
 {
     uint8_t used = (uint8_t)((tx_head - tx_tail) & (TX_SIZE - 1u));
     uint8_t i;
-    if ((uint8_t)(TX_SIZE - 1u - used) < (uint8_t)(len + reserve))
+    if ((uint16_t)(TX_SIZE - 1u - used) < (uint16_t)(len + reserve))
         return 0;
     for (i = 0; i < len; i++) {
         tx_buf[tx_head] = p[i];
@@ -153,20 +154,34 @@ ISR(TIMER1_COMPA_vect)
         tick_pending++;
 }
 
-/* ---- DAC ---------------------------------------------------------------- */
+/* ---- DAC ----------------------------------------------------------------
+ * The 16-bit word goes out by the SPI interrupt, so the tick never waits
+ * for the bus: the first byte is written here, the ISR writes the second
+ * and then raises CS (which latches the MCP4921: /LDAC is tied low). */
+static volatile uint8_t spi_state; /* 0 idle, 1 high byte out, 2 low byte out */
+static volatile uint8_t spi_lo;
+
+ISR(SPI_STC_vect)
+{
+    if (spi_state == 1) {
+        spi_state = 2;
+        SPDR = spi_lo;
+    } else {
+        PORTB |= _BV(PB2);
+        spi_state = 0;
+    }
+}
+
 static void dac_write(uint16_t code)
 {
-    /* MCP4921 word: 0 (DAC A), BUF=0, /GA=1 (1x), /SHDN=1 (on), 12 data.
-     * /LDAC is tied low, so the output updates when CS rises. */
+    /* MCP4921 word: 0 (DAC A), BUF=0, /GA=1 (1x), /SHDN=1 (on), 12 data. */
     uint16_t word = (uint16_t)(0x3000u | (code & 0x0FFFu));
+    if (spi_state)
+        return; /* the last word is still on the bus (2 us of a 1 ms tick) */
+    spi_lo = (uint8_t)word;
+    spi_state = 1;
     PORTB &= (uint8_t)~_BV(PB2);
     SPDR = (uint8_t)(word >> 8);
-    while (!(SPSR & _BV(SPIF)))
-        ;
-    SPDR = (uint8_t)word;
-    while (!(SPSR & _BV(SPIF)))
-        ;
-    PORTB |= _BV(PB2);
 }
 
 /* mv must already be within the hard limit. Rounds toward zero, so the
@@ -208,7 +223,7 @@ static void send_info(void)
     info.dac_bits = 12;
     info.adc_bits = 10;
     info.laser_full_scale = LASER_FULL_SCALE;
-    tx_frame(out, proto_encode_info(out, &info), TLM_FRAME_LEN);
+    tx_frame(out, proto_encode_info(out, &info), ANSWER_RESERVE);
 }
 
 static void on_frame(const proto_frame_t *f, void *ctx)
@@ -221,7 +236,7 @@ static void on_frame(const proto_frame_t *f, void *ctx)
     if (err) {
         uint8_t out[PROTO_MAX_FRAME];
         count_rx_error();
-        tx_frame(out, proto_encode_error(out, err, detail), TLM_FRAME_LEN);
+        tx_frame(out, proto_encode_error(out, err, detail), ANSWER_RESERVE);
         return;
     }
     switch (cmd.type) {
@@ -323,9 +338,8 @@ static void hw_init(void)
      * the DAC's CS and an output, so the SPI stays master. */
     PORTB |= _BV(PB2); /* CS high before it becomes an output */
     DDRB |= _BV(PB2) | _BV(PB3) | _BV(PB5);
-    SPCR = _BV(SPE) | _BV(MSTR);
+    SPCR = _BV(SPIE) | _BV(SPE) | _BV(MSTR);
     SPSR = _BV(SPI2X);
-    dac_write(DAC_MID); /* 0 V as early as possible */
 
     /* UART0: 500 000 baud = 16 MHz / (8 * (3 + 1)) with U2X; 8N1. U2X and
      * the frame format go first: simavr derives its byte time when UBRR is
@@ -354,10 +368,14 @@ int main(void)
     hw_init();
     set_sleep_mode(SLEEP_MODE_IDLE);
     sei();
+    dac_write(DAC_MID); /* 0 V first (the DAC powers up at code 0: -4 V) */
 
     for (;;) {
         uint8_t lost;
-        while (rx_tail != rx_head) {
+        /* Input waits while a tick is due: the tick (watchdog, trip, DAC,
+         * telemetry) must not starve behind a flood of bytes; the ring
+         * holds them meanwhile (and counts an overflow if it cannot). */
+        while (rx_tail != rx_head && !tick_pending) {
             uint16_t bad = dec.bad_frames;
             uint8_t b = rx_buf[rx_tail];
             rx_tail = (uint8_t)((rx_tail + 1u) & (RX_SIZE - 1u));

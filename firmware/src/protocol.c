@@ -28,14 +28,17 @@ static uint32_t get_u32(const uint8_t *p)
 
 uint16_t proto_crc16_update(uint16_t crc, uint8_t byte)
 {
-    /* Bitwise: 8 shifts per byte is ~100 cycles on the AVR, cheaper than a
-     * 512-byte table in a 2 KB-RAM / 32 KB-flash part for 1 kHz telemetry. */
-    uint8_t i;
-    crc ^= (uint16_t)byte << 8;
-    for (i = 0; i < 8; i++)
-        crc = (crc & 0x8000u) ? (uint16_t)((crc << 1) ^ 0x1021u)
-                              : (uint16_t)(crc << 1);
-    return crc;
+    /* Byte-wise form of the 0x1021 division, no table and no bit loop:
+     *   x = (crc >> 8) ^ byte; x ^= x >> 4;
+     *   crc = (crc << 8) ^ (x << 12) ^ (x << 5) ^ x
+     * written with 8-bit halves, so the AVR needs no multi-bit 16-bit shifts
+     * (~25 cycles a byte instead of ~100). */
+    uint8_t x = (uint8_t)((crc >> 8) ^ byte);
+    uint8_t hi, lo;
+    x ^= (uint8_t)(x >> 4);
+    hi = (uint8_t)((uint8_t)crc ^ (uint8_t)(x << 4) ^ (uint8_t)(x >> 3));
+    lo = (uint8_t)((uint8_t)(x << 5) ^ x);
+    return (uint16_t)(((uint16_t)hi << 8) | lo);
 }
 
 uint16_t proto_crc16(const uint8_t *data, uint8_t len)

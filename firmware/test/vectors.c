@@ -73,11 +73,39 @@ static void reset(proto_decoder_t *d)
     ngot = 0;
 }
 
+/* The textbook bit-at-a-time CRC-16/CCITT-FALSE, to check the fast one. */
+static uint16_t crc_bitwise(const uint8_t *p, unsigned n)
+{
+    uint16_t crc = 0xFFFF;
+    unsigned i, b;
+    for (i = 0; i < n; i++) {
+        crc ^= (uint16_t)(p[i] << 8);
+        for (b = 0; b < 8; b++)
+            crc = (crc & 0x8000) ? (uint16_t)((crc << 1) ^ 0x1021)
+                                 : (uint16_t)(crc << 1);
+    }
+    return crc;
+}
+
 static void test_crc(void)
 {
     const uint8_t ascii[] = "123456789";
+    uint8_t buf[40];
+    unsigned i, bad = 0;
+    uint32_t seed = 7;
     CHECK(proto_crc16(ascii, 9) == 0x29B1);
     CHECK(proto_crc16(ascii, 0) == 0xFFFF);
+    for (i = 0; i < 256; i++) {
+        buf[0] = (uint8_t)i;
+        bad += proto_crc16(buf, 1) != crc_bitwise(buf, 1);
+    }
+    for (i = 0; i < 200; i++) {
+        unsigned j, n = i % sizeof buf;
+        for (j = 0; j < n; j++)
+            buf[j] = (uint8_t)((seed = seed * 1103515245u + 12345u) >> 16);
+        bad += proto_crc16(buf, (uint8_t)n) != crc_bitwise(buf, n);
+    }
+    CHECK(bad == 0);
 }
 
 static void test_vectors(void)
