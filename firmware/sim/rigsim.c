@@ -9,13 +9,16 @@
  * - UART0 <-> a pseudo-terminal (raw). "pty: /dev/pts/N" goes to stderr and
  *   PATH, if given, becomes a symlink to it.
  * - Decodes the MCP4921 words (SPI output + CS on PB2) into the drive
- *   voltage: Vdac = 4.096 V * code / 4096, Vout = 2 * Vdac - 4.096 V.
+ *   voltage: Vdac = 4.096 V * code / 4096, Vout = 2 * Vdac - 4.096 V. The
+ *   DAC starts at code 0 (-4.096 V); the stage drives only while PB1 (its
+ *   enable) is high, and is open (no current) otherwise.
  * - Models the strip and feeds ADC0 (current sense) and ADC1 (laser):
  *     i = (v - v_c) / R_s,  C dv_c/dt = i - v_c / R_p
  *     R_s = 20 ohm (1 ohm after --short-after), C = 20 mF, R_p = 500 ohm
  *     (--open-circuit-after: i = 0, C discharges through R_p)
  *     current sense: 1 ohm shunt x gain 10 + 2.5 V bias -> ADC0
- *     tip_mm: first order towards K v, K = 6 mm/V, tau = 0.114 s
+ *     tip_mm: first order towards K v, K = 6 mm/V, tau = 0.114 s (v: the
+ *     drive voltage, or the strip's own v_c while it is not driven)
  *     laser: 0..5 V over -10..+10 mm -> ADC1
  * - Runs the MCU in 1 ms chunks, each ended by sleeping until its wall-clock
  *   deadline, so telemetry comes out at the firmware's real 1 kHz.
@@ -64,16 +67,17 @@ static struct {
     double i;      /* strip current, A */
     double tip_mm; /* strip tip deflection */
     double open_after, short_after; /* s; < 0: never */
+    int enabled;   /* the output stage's enable, PB1 */
     unsigned dac_writes;
-} w = {0, 0, 0, 0, -1, -1, 0};
+} w = {-VREF_DAC, 0, 0, 0, -1, -1, 0, 0};
 
 static void model_step(double t, double dt)
 {
     double rs = (w.short_after >= 0 && t >= w.short_after) ? R_S_SHORT : R_S;
-    int open = w.open_after >= 0 && t >= w.open_after;
-    w.i = open ? 0.0 : (w.v - w.v_c) / rs;
+    int driven = w.enabled && !(w.open_after >= 0 && t >= w.open_after);
+    w.i = driven ? (w.v - w.v_c) / rs : 0.0;
     w.v_c += dt * (w.i - w.v_c / R_P) / C_STRIP;
-    w.tip_mm += dt * (K_MM_PER_V * w.v - w.tip_mm) / TAU_S;
+    w.tip_mm += dt * (K_MM_PER_V * (driven ? w.v : w.v_c) - w.tip_mm) / TAU_S;
 }
 
 /*
@@ -139,6 +143,16 @@ static void cs_hook(avr_irq_t *irq, uint32_t value, void *param)
             dac_latch(spi_word); /* /LDAC tied low: latch on CS rising */
         cs_low = 0;
     }
+}
+
+static void enable_hook(avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    /* The firmware's promise: the stage comes on only at 0 V. */
+    if (value && !w.enabled && fabs(w.v) > 0.001)
+        fprintf(stderr, "rigsim: output stage enabled at %+.3f V\n", w.v);
+    w.enabled = value != 0;
 }
 
 static void spi_hook(avr_irq_t *irq, uint32_t value, void *param)
@@ -339,10 +353,11 @@ int main(int argc, char **argv)
         spi_hook, 0);
     avr_irq_register_notify(
         avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 2), cs_hook, 0);
+    avr_irq_register_notify(
+        avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 1), enable_hook, 0);
 
     adc_irq[0] = avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0);
     adc_irq[1] = avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1);
-    w.v = 0.0; /* the firmware writes mid-scale (0 V) first thing */
     feed_adcs();
 
     if (pty_open(pty_name, sizeof pty_name)) {
@@ -402,10 +417,10 @@ int main(int argc, char **argv)
 
         if (verbose && k % 1000 == 0)
             fprintf(stderr,
-                    "t=%.0fs v=%+.3fV i=%+.2fmA v_c=%+.3fV tip=%+.3fmm "
+                    "t=%.0fs v=%+.3fV %s i=%+.2fmA v_c=%+.3fV tip=%+.3fmm "
                     "dac_writes=%u late=%llu\n",
-                    k / 1000.0, w.v, w.i * 1e3, w.v_c, w.tip_mm, w.dac_writes,
-                    (unsigned long long)late);
+                    k / 1000.0, w.v, w.enabled ? "on" : "off", w.i * 1e3,
+                    w.v_c, w.tip_mm, w.dac_writes, (unsigned long long)late);
         if (duration >= 0 && k >= duration * 1000.0)
             break;
 

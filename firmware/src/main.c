@@ -5,6 +5,7 @@
  * Arduino Uno (ATmega328P, 16 MHz):
  *   UART0 500 000 baud (U2X, UBRR 3: exact at 16 MHz)  host link
  *   SPI + PB2 (D10) as CS                             MCP4921 12-bit DAC
+ *   PB1 (D9), high = enabled                          output stage enable
  *   ADC0                                              strip current sense
  *   ADC1                                              laser analog output
  *   Timer1 CTC at 1 kHz                               control tick
@@ -172,6 +173,17 @@ ISR(SPI_STC_vect)
     }
 }
 
+/* The output stage's enable (D9, pulled down on the board: disabled while
+ * the pin floats, i.e. during reset and the bootloader, when the DAC may sit
+ * at code 0 = -4.096 V). */
+static void stage_enable(uint8_t on)
+{
+    if (on)
+        PORTB |= _BV(PB1);
+    else
+        PORTB &= (uint8_t)~_BV(PB1);
+}
+
 static void dac_write(uint16_t code)
 {
     /* MCP4921 word: 0 (DAC A), BUF=0, /GA=1 (1x), /SHDN=1 (on), 12 data. */
@@ -266,6 +278,7 @@ static void on_frame(const proto_frame_t *f, void *ctx)
     case PROTO_CLEAR_FAULTS:
         ack = cmd.seq;
         faults &= (uint8_t)~PROTO_FAULTS_LATCHED;
+        stage_enable(1); /* at 0 V: the DAC has held mid-scale since the trip */
         setpoint_mv = 0; /* stays 0 V until the next SET_VOLTAGE */
         since_feed = 0;  /* restart the watchdog */
         break;
@@ -304,8 +317,12 @@ static void tick(void)
     if (since_feed >= WATCHDOG_MS)
         faults |= PROTO_FAULT_WATCHDOG;
 
-    if (current_ua > OVERCURRENT_UA || current_ua < -OVERCURRENT_UA)
+    if (current_ua > OVERCURRENT_UA || current_ua < -OVERCURRENT_UA) {
+        /* 0 V is not enough into a short (the strip would discharge through
+         * it into the stage): switch the stage off until CLEAR_FAULTS. */
         faults |= PROTO_FAULT_OVERCURRENT;
+        stage_enable(0);
+    }
 
     if (faults & PROTO_FAULTS_LATCHED)
         setpoint_mv = 0;
@@ -337,7 +354,7 @@ static void hw_init(void)
     /* SPI master, mode 0, f/2 = 8 MHz (MCP4921: 20 MHz max). SS (PB2) is
      * the DAC's CS and an output, so the SPI stays master. */
     PORTB |= _BV(PB2); /* CS high before it becomes an output */
-    DDRB |= _BV(PB2) | _BV(PB3) | _BV(PB5);
+    DDRB |= _BV(PB1) | _BV(PB2) | _BV(PB3) | _BV(PB5); /* PB1 low: stage off */
     SPCR = _BV(SPIE) | _BV(SPE) | _BV(MSTR);
     SPSR = _BV(SPI2X);
 
@@ -368,7 +385,11 @@ int main(void)
     hw_init();
     set_sleep_mode(SLEEP_MODE_IDLE);
     sei();
-    dac_write(DAC_MID); /* 0 V first (the DAC powers up at code 0: -4 V) */
+    /* 0 V on the DAC first, then the stage on: never a moment of -4 V. */
+    dac_write(DAC_MID);
+    while (spi_state)
+        ;
+    stage_enable(1);
 
     for (;;) {
         uint8_t lost;
