@@ -18,6 +18,7 @@
 #include <avr/io.h>
 #include <avr/sleep.h>
 #include <stdint.h>
+#include <util/atomic.h>
 
 #include "protocol.h"
 
@@ -37,7 +38,7 @@
 #define STAGE_MIN_MV (-DAC_MID * DAC_MV_PER_CODE)      /* -4096 */
 #define STAGE_MAX_MV ((4095 - DAC_MID) * DAC_MV_PER_CODE) /* +4094 */
 
-/* Safety layer 1: the compiled-in hard limit, |applied_mv| <= this. */
+/* Safety: the compiled-in hard limit, |applied_mv| <= this. */
 #ifndef HARD_LIMIT_MV
 #define HARD_LIMIT_MV 3000
 #endif
@@ -45,7 +46,7 @@
 #error "HARD_LIMIT_MV outside the output stage's range (0..4094 mV)"
 #endif
 
-/* Safety layer 2: no SET_VOLTAGE/HEARTBEAT for this long -> 0 V, latched. */
+/* Safety: no SET_VOLTAGE/HEARTBEAT for this long -> 0 V, latched. */
 #define WATCHDOG_MS 100
 #define TELEMETRY_HZ 1000
 
@@ -57,7 +58,7 @@
 #define CS_UA_NUM 15625L
 #define CS_UA_DEN 32L
 
-/* Safety layer 3: |current| above this trips OVERCURRENT (latched). 200 mA
+/* Safety: |current| above this trips OVERCURRENT (latched). 200 mA
  * is above the largest normal current (3 V into 20 ohm = 150 mA) and inside
  * the sense range, so a saturated reading (a short) also trips. */
 #ifndef OVERCURRENT_UA
@@ -119,7 +120,9 @@ static uint8_t tx_frame(const uint8_t *p, uint8_t len, uint8_t reserve)
         tx_buf[tx_head] = p[i];
         tx_head = (uint8_t)((tx_head + 1u) & (TX_SIZE - 1u));
     }
-    UCSR0B |= _BV(UDRIE0);
+    /* UCSR0B is out of reach of sbi: a read-modify-write the UDRE ISR must
+     * not interleave with. */
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { UCSR0B |= _BV(UDRIE0); }
     return 1;
 }
 
@@ -132,8 +135,9 @@ static volatile uint8_t adc_ch;
 
 ISR(ADC_vect)
 {
-    /* Read the result before touching ADMUX (the result belongs to the
-     * channel that was selected when this conversion started). */
+    /* Read the result before touching ADMUX: on the part the result is the
+     * channel selected at the start of the conversion, but simavr computes
+     * it when ADCL is read, from the ADMUX of that moment. */
     uint16_t v = ADC;
     uint8_t ch = adc_ch;
     if (adc_cnt[ch] < 60) { /* 60 * 1023 fits in 16 bits */
@@ -184,16 +188,20 @@ static void stage_enable(uint8_t on)
         PORTB &= (uint8_t)~_BV(PB1);
 }
 
-static void dac_write(uint16_t code)
+/* Returns 0 if the last word is still on the bus (2 us of a 1 ms tick on
+ * the part, 200 us in simavr: never in practice), so the caller knows what
+ * the DAC really holds. */
+static uint8_t dac_write(uint16_t code)
 {
     /* MCP4921 word: 0 (DAC A), BUF=0, /GA=1 (1x), /SHDN=1 (on), 12 data. */
     uint16_t word = (uint16_t)(0x3000u | (code & 0x0FFFu));
     if (spi_state)
-        return; /* the last word is still on the bus (2 us of a 1 ms tick) */
+        return 0;
     spi_lo = (uint8_t)word;
     spi_state = 1;
     PORTB &= (uint8_t)~_BV(PB2);
     SPDR = (uint8_t)(word >> 8);
+    return 1;
 }
 
 /* mv must already be within the hard limit. Rounds toward zero, so the
@@ -213,6 +221,7 @@ static uint16_t ack;          /* seq of the last accepted command */
 static int16_t commanded_mv;  /* the last SET_VOLTAGE, before clamping */
 static int16_t setpoint_mv;   /* clamped; forced to 0 by latched faults */
 static uint16_t since_feed;   /* ms since the last SET_VOLTAGE/HEARTBEAT */
+static uint16_t dac_code = DAC_MID; /* the word last sent to the DAC */
 static uint16_t tlm_seq;
 static uint32_t t_us;
 
@@ -327,9 +336,11 @@ static void tick(void)
     if (faults & PROTO_FAULTS_LATCHED)
         setpoint_mv = 0;
 
+    /* Rewritten every tick (a word lost to a glitch lasts 1 ms at most). */
     code = mv_to_code(setpoint_mv);
-    dac_write(code);
-    applied_mv = (int16_t)(((int16_t)code - DAC_MID) * DAC_MV_PER_CODE);
+    if (dac_write(code))
+        dac_code = code;
+    applied_mv = (int16_t)(((int16_t)dac_code - DAC_MID) * DAC_MV_PER_CODE);
 
     {
         uint8_t out[PROTO_MAX_FRAME];
