@@ -86,5 +86,5 @@ fi
 kill "$RIGSIM_PID"
 wait "$RIGSIM_PID" 2> /dev/null || true
 RIGSIM_PID=
-cat "$WORK/rigsim.log"
+tail -n 1 "$WORK/rigsim.log" # its run statistics (real-time lag, dropped bytes)
 echo "hardware CI: done"
