@@ -320,10 +320,12 @@ static void tick(void)
     if (n1)
         laser_adc = (uint16_t)((sum1 + n1 / 2u) / n1);
 
-    /* Watchdog: trips on the tick that completes WATCHDOG_MS of silence. */
+    /* Watchdog. A feed lands between two ticks, so at the k-th tick after
+     * it since_feed = k and k - 1 < silence <= k ms: tripping when it
+     * exceeds WATCHDOG_MS trips after 100..101 ms, never before 100. */
     if (since_feed < 0xFFFFu)
         since_feed++;
-    if (since_feed >= WATCHDOG_MS)
+    if (since_feed > WATCHDOG_MS)
         faults |= PROTO_FAULT_WATCHDOG;
 
     if (current_ua > OVERCURRENT_UA || current_ua < -OVERCURRENT_UA) {
