@@ -3,7 +3,8 @@
 #   make test   host-compiled protocol test (gcc), runs it
 #   make test-avr  the same test built for the ATmega328P, run under simavr
 #   make sim    build/rigsim, the simavr harness (libsimavr)
-# Override the hard limit with e.g. `make EXTRA_CFLAGS=-DHARD_LIMIT_MV=2500`.
+# Override the hard limit with e.g. `make BUILD=build-2500 EXTRA_CFLAGS=-DHARD_LIMIT_MV=2500`
+# (its own BUILD dir: make does not see a flag change); above 4094 mV the build fails.
 
 BUILD   ?= build
 MCU     := atmega328p

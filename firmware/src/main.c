@@ -267,11 +267,11 @@ static void on_frame(const proto_frame_t *f, void *ctx)
         commanded_mv = mv;
         since_feed = 0;
         /* Clamp in 16 bits is safe: HARD_LIMIT_MV <= 4094. */
-        clamped = (mv > HARD_LIMIT_MV || mv < -HARD_LIMIT_MV);
+        clamped = (mv > HARD_LIMIT_MV || mv < -(HARD_LIMIT_MV));
         if (mv > HARD_LIMIT_MV)
             mv = HARD_LIMIT_MV;
-        else if (mv < -HARD_LIMIT_MV)
-            mv = -HARD_LIMIT_MV;
+        else if (mv < -(HARD_LIMIT_MV))
+            mv = -(HARD_LIMIT_MV);
         /* Acknowledged but not applied while a latched fault is set. */
         if (!(faults & PROTO_FAULTS_LATCHED))
             setpoint_mv = mv;
@@ -328,7 +328,7 @@ static void tick(void)
     if (since_feed > WATCHDOG_MS)
         faults |= PROTO_FAULT_WATCHDOG;
 
-    if (current_ua > OVERCURRENT_UA || current_ua < -OVERCURRENT_UA) {
+    if (current_ua > OVERCURRENT_UA || current_ua < -(OVERCURRENT_UA)) {
         /* 0 V is not enough into a short (the strip would discharge through
          * it into the stage): switch the stage off until CLEAR_FAULTS. */
         faults |= PROTO_FAULT_OVERCURRENT;
