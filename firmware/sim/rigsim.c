@@ -16,7 +16,7 @@
  *     i = (v - v_c) / R_s,  C dv_c/dt = i - v_c / R_p
  *     R_s = 20 ohm (1 ohm after --short-after), C = 20 mF, R_p = 500 ohm
  *     (--open-circuit-after: i = 0, C discharges through R_p)
- *     current sense: 1 ohm shunt x gain 10 + 2.5 V bias -> ADC0
+ *     current sense: 1 ohm shunt x gain 5 + 2.5 V bias -> ADC0
  *     tip_mm: first order towards K v, K = 6 mm/V, tau = 0.114 s (v: the
  *     drive voltage, or the strip's own v_c while it is not driven)
  *     laser: 0..5 V over -10..+10 mm -> ADC1
@@ -53,7 +53,7 @@
 #define R_S_SHORT 1.0  /* ohm, after --short-after */
 #define C_STRIP 0.020  /* F */
 #define R_P 500.0      /* ohm, leakage */
-#define CS_GAIN 10.0   /* V/A: 1 ohm shunt x instrumentation amp gain 10 */
+#define CS_GAIN 5.0    /* V/A: 1 ohm shunt x instrumentation amp gain 5 */
 #define CS_BIAS 2.5    /* V */
 #define K_MM_PER_V 6.0
 #define TAU_S 0.114

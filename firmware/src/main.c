@@ -51,21 +51,22 @@
 #define TELEMETRY_HZ 1000
 
 /* ---- Current sense -----------------------------------------------------
- * 1 ohm shunt, instrumentation amp gain 10, reference at 2.5 V:
- * Vadc = 2.5 V + 10 V/A * I. ADC ref AVCC = 5 V, 10 bits: 4.8828 mV/count
- * = 488.28125 uA/count = 15625/32 uA. Counts 0..1023 span -250..+249.5 mA. */
+ * 1 ohm shunt, instrumentation amp gain 5, reference at 2.5 V:
+ * Vadc = 2.5 V + 5 V/A * I. ADC ref AVCC = 5 V, 10 bits: 4.8828 mV/count
+ * = 976.5625 uA/count = 15625/16 uA. Counts 0..1023 span -500..+499 mA. */
 #define CS_ZERO_COUNTS 512
 #define CS_UA_NUM 15625L
-#define CS_UA_DEN 32L
+#define CS_UA_DEN 16L
 
-/* Safety: |current| above this trips OVERCURRENT (latched). 200 mA
- * is above the largest normal current (3 V into 20 ohm = 150 mA) and inside
- * the sense range, so a saturated reading (a short) also trips. */
+/* Safety: |current| above this trips OVERCURRENT (latched). A step from
+ * 0 V to 3 V draws 150 mA, but a full reversal (+3 V held, then -3 V, with
+ * the strip charged to +2.9 V) draws up to 295 mA: 300 mA (as the host's
+ * device model, ipmc_rig::device) trips on a short, not on a reversal. */
 #ifndef OVERCURRENT_UA
-#define OVERCURRENT_UA 200000L
+#define OVERCURRENT_UA 300000L
 #endif
-#if OVERCURRENT_UA > 249000L
-#error "OVERCURRENT_UA outside the current-sense range (250 mA)"
+#if OVERCURRENT_UA > 490000L
+#error "OVERCURRENT_UA outside the current-sense range (500 mA)"
 #endif
 
 /* Laser: 0..5 V over -10..+10 mm, read raw; full range = 1023 counts. */
@@ -289,6 +290,7 @@ static void on_frame(const proto_frame_t *f, void *ctx)
         faults &= (uint8_t)~PROTO_FAULTS_LATCHED;
         stage_enable(1); /* at 0 V: the DAC has held mid-scale since the trip */
         setpoint_mv = 0; /* stays 0 V until the next SET_VOLTAGE */
+        commanded_mv = 0; /* as ipmc_rig::device does */
         since_feed = 0;  /* restart the watchdog */
         break;
     }
@@ -320,12 +322,13 @@ static void tick(void)
     if (n1)
         laser_adc = (uint16_t)((sum1 + n1 / 2u) / n1);
 
-    /* Watchdog. A feed lands between two ticks, so at the k-th tick after
-     * it since_feed = k and k - 1 < silence <= k ms: tripping when it
-     * exceeds WATCHDOG_MS trips after 100..101 ms, never before 100. */
+    /* Watchdog, while armed (a latched fault already holds 0 V). A feed
+     * lands between two ticks, so at the k-th tick after it since_feed = k
+     * and k - 1 < silence <= k ms: tripping when it exceeds WATCHDOG_MS
+     * trips after 100..101 ms, never before 100. */
     if (since_feed < 0xFFFFu)
         since_feed++;
-    if (since_feed > WATCHDOG_MS)
+    if (since_feed > WATCHDOG_MS && !(faults & PROTO_FAULTS_LATCHED))
         faults |= PROTO_FAULT_WATCHDOG;
 
     if (current_ua > OVERCURRENT_UA || current_ua < -(OVERCURRENT_UA)) {
