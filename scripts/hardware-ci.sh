@@ -10,7 +10,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 step() { printf '\n== %s\n' "$*"; }
 
-PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config make gcc)
+PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config make gcc ffmpeg)
 
 step "packages: ${PACKAGES[*]}"
 missing=()
@@ -42,10 +42,62 @@ make -C firmware sim
 # rigsim runs ipmc-drive.elf in real time and puts its UART on a pty; $LINK is a
 # symlink to that pty, to be opened by the host side like a serial port.
 
-# Filled in with the Rust CLI (ipmc rig check / ipmc run) against "$1".
+# The host side is the real CLI (built here if CI has not built it yet).
+IPMC=${IPMC:-target/release/ipmc}
+if [[ ! -x $IPMC ]]; then
+    cargo build --quiet --release -p ipmc-cli
+fi
+
+# Passes when the JSON on stdin has the given compact "key":value fragment.
+expect() { grep -q -- "$1" || { echo "expected $1" >&2; return 1; }; }
+
 run_fil_checks() {
     local link=$1
-    echo "todo: ipmc rig check / ipmc run against $link"
+    step "firmware in the loop: ipmc rig check (protocol, disarmed start, hard limit, resync, version, watchdog)"
+    "$IPMC" rig check --drive "serial:$link"
+    step "firmware in the loop: ipmc run, the PID on the laser at 1 kHz, 2 mm step for 5 s"
+    # The check above left the drive tripped by its watchdog: ipmc run re-arms it.
+    "$IPMC" run --drive "serial:$link" --feedback laser --reference step:2 --duration 5 --rest 0.5 \
+        --log "$WORK/fil-log.csv" --json > "$WORK/fil-run.json"
+    cat "$WORK/fil-run.json"
+    expect '"reason":"completed"' < "$WORK/fil-run.json"
+    expect '"held_to_end":true' < "$WORK/fil-run.json"
+    step "firmware in the loop: ipmc run --open-loop, a 0.5 Hz square for identification, then ipmc identify"
+    "$IPMC" run --drive "serial:$link" --feedback laser --open-loop --input square:0.5:1 --duration 4 --rest 0.5 \
+        --out "$WORK/fil-rec.csv" --json > /dev/null
+    "$IPMC" identify --input "$WORK/fil-rec.csv" --order 1
+}
+
+# A second rigsim whose strip comes unplugged: ipmc run must stop at 0 V and say why.
+run_fil_open_circuit() {
+    step "firmware in the loop: the strip unplugged 3 s in (rigsim --open-circuit-after 3)"
+    local link="$WORK/rig-open.pty"
+    firmware/build/rigsim --link "$link" --open-circuit-after 3 firmware/build/ipmc-drive.elf > "$WORK/rigsim-open.log" 2>&1 &
+    local pid=$!
+    for _ in $(seq 100); do [[ -e $link ]] && break; sleep 0.1; done
+    if "$IPMC" run --drive "serial:$link" --feedback laser --reference step:2 --duration 8 --rest 0.5 --json > "$WORK/fil-open.json"; then
+        echo "ipmc run did not stop on the open circuit" >&2
+        kill "$pid"
+        return 1
+    fi
+    kill "$pid" 2> /dev/null || true
+    wait "$pid" 2> /dev/null || true
+    cat "$WORK/fil-open.json"
+    expect '"fault":"open_circuit"' < "$WORK/fil-open.json"
+    expect '"final_applied_v":0.0' < "$WORK/fil-open.json"
+}
+
+# The camera through ffmpeg: the emulator's Y4M (Cmono) decoded and re-encoded by ffmpeg as
+# 4:2:0, as a webcam's `ffmpeg -f v4l2 … -f yuv4mpegpipe -` gives it, into `ipmc run --camera -`.
+run_ffmpeg_camera() {
+    step "camera through ffmpeg: ipmc rig emulate | ffmpeg (yuv420p) | ipmc run --camera -"
+    local link="$WORK/rig-ffmpeg"
+    "$IPMC" rig emulate --link "$link" --video - --duration 30 2> "$WORK/emulate.log" \
+        | ffmpeg -loglevel error -f yuv4mpegpipe -i - -pix_fmt yuv420p -f yuv4mpegpipe - \
+        | "$IPMC" run --drive "serial:$link" --camera - --reference step:5 --duration 4 --rest 0.5 --json > "$WORK/ffmpeg-run.json"
+    cat "$WORK/ffmpeg-run.json"
+    expect '"reason":"completed"' < "$WORK/ffmpeg-run.json"
+    expect '"lost_frames":0' < "$WORK/ffmpeg-run.json"
 }
 
 step "firmware in the loop: rigsim"
@@ -87,4 +139,7 @@ kill "$RIGSIM_PID"
 wait "$RIGSIM_PID" 2> /dev/null || true
 RIGSIM_PID=
 tail -n 1 "$WORK/rigsim.log" # its run statistics (real-time lag, dropped bytes)
+
+run_fil_open_circuit
+run_ffmpeg_camera
 echo "hardware CI: done"

@@ -41,7 +41,8 @@ const DEFAULT_BAUD: u32 = 500_000;
 pub(crate) enum RigCommand {
     /// A virtual rig: the drive on a pseudo-terminal speaking the firmware's protocol, the
     /// strip at 1 kHz, its current and the laser, and the camera rendered in real time as Y4M
-    /// into a FIFO or stdout. Runs until --duration, Ctrl-C, or the camera's reader leaves.
+    /// into a FIFO or stdout. Runs until --duration, Ctrl-C, the camera's reader leaves, or the
+    /// host has been silent for --host-gone.
     #[command(allow_negative_numbers = true)]
     Emulate(EmulateArgs),
     /// Check that a drive speaks the protocol and keeps its safety rules (telemetry rate,
@@ -75,6 +76,9 @@ pub(crate) struct EmulateArgs {
     /// Stop after this many seconds (default: run until stopped).
     #[arg(long)]
     duration: Option<f64>,
+    /// Stop when the host, once connected, has sent nothing for this long (s); 0: never.
+    #[arg(long, default_value_t = 2.0)]
+    host_gone: f64,
     /// At the end, print one JSON object on stdout: what became of each fault (needs --video
     /// to be a path).
     #[arg(long)]
@@ -263,6 +267,9 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
             return Err(CliError(format!("--duration {d}: expected a finite value > 0 s")));
         }
     }
+    if !(args.host_gone.is_finite() && args.host_gone >= 0.0) {
+        return Err(CliError(format!("--host-gone {}: expected a finite value ≥ 0 s", args.host_gone)));
+    }
     let config = EmulatorConfig {
         fps: args.fps,
         faults: parse_faults(&args.faults)?,
@@ -282,9 +289,11 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
         None => String::new(),
     });
     let start = Instant::now();
+    let host_gone = (args.host_gone > 0.0).then(|| Duration::from_secs_f64(args.host_gone));
     while !stop.load(Ordering::Relaxed)
         && !emulator.stopped()
         && args.duration.is_none_or(|d| start.elapsed().as_secs_f64() < d)
+        && !host_gone.is_some_and(|g| emulator.host_silent_for().is_some_and(|s| s > g))
     {
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -521,6 +530,8 @@ fn summary_json(s: &Summary, emulator: Option<&[FaultRecord]>) -> serde_json::Va
         "latency_ms": pct(&s.latency),
         "jitter_ms": pct(&s.jitter),
         "deadline_misses": s.deadline_misses,
+        "late_wakes": s.late_wakes,
+        "stale_readings": s.stale_readings,
         "updates": s.updates,
         "frames": s.frames,
         "lost_frames": s.lost_frames,
@@ -582,14 +593,8 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         .camera
         .clone()
         .or_else(|| emulated.then(|| "emulate".to_owned()));
-    eprintln!("run: connecting to the drive on {port}");
-    let link = SerialDrive::open(&port, baud, Duration::from_secs(5))?;
-    let info = link.info();
-    eprintln!(
-        "run: drive firmware {}.{}, hard limit {} mV, watchdog {} ms, telemetry {} Hz",
-        info.fw_major, info.fw_minor, info.hard_limit_mv, info.watchdog_ms, info.telemetry_hz
-    );
-    let mut drive = SafeDrive::new(link, args.limit, rating)?;
+    // The camera first: a stream that takes a while to start (ffmpeg, a FIFO's writer) does
+    // so before the drive is armed.
     let mut camera = match camera_spec.as_deref() {
         Some("emulate") => {
             let video = emulator
@@ -604,6 +609,14 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         }
         None => None,
     };
+    eprintln!("run: connecting to the drive on {port}");
+    let link = SerialDrive::open(&port, baud, Duration::from_secs(5))?;
+    let info = link.info();
+    eprintln!(
+        "run: drive firmware {}.{}, hard limit {} mV, watchdog {} ms, telemetry {} Hz",
+        info.fw_major, info.fw_minor, info.hard_limit_mv, info.watchdog_ms, info.telemetry_hz
+    );
+    let mut drive = SafeDrive::new(link, args.limit, rating)?;
     // An unread in-process camera would block the emulator: drain it.
     if let Some(mut video) = emulator.as_mut().and_then(|(_, v)| v.take()) {
         std::thread::spawn(move || std::io::copy(&mut video, &mut std::io::sink()));
@@ -644,7 +657,12 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
             reference,
         }
     };
-    eprintln!("run: learning the route, resting, then {} s", Num(args.duration));
+    eprintln!(
+        "run: {}resting {} s, then {} s",
+        if config.learn_s > 0.0 { "learning the route, " } else { "" },
+        Num(args.rest),
+        Num(args.duration)
+    );
     let summary = experiment::run(&mut drive, camera.as_mut(), task, &config, &mut recorder);
     if recorder.live {
         eprintln!();
@@ -694,7 +712,7 @@ fn print_summary(s: &Summary) {
     }
     if let Some(h) = s.hold {
         println!(
-            "hold: settled {} , {}",
+            "hold: settled {}, {}",
             h.settled_at_s.map_or("never".into(), |t| format!("at {t:.2} s")),
             match (h.hold_time_s, h.held_to_end) {
                 (Some(t), _) => format!("left the ±{:.3} mm band at {t:.2} s", s.band_mm),

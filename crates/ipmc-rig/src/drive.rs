@@ -93,7 +93,7 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(3);
 
 impl SerialDrive {
     /// Opens the serial port at `path` (waiting up to `wait` for it to appear, e.g. an
-    /// emulator's link) at `baud`, asks for `INFO` and arms the drive.
+    /// emulator's link) at `baud` and asks for `INFO`; the drive stays disarmed until [`arm`].
     ///
     /// # Errors
     /// [`Error::Link`] if the port cannot be opened or the drive does not answer;
@@ -104,7 +104,7 @@ impl SerialDrive {
     }
 
     /// Connects over any pair of byte streams: asks for `INFO` (again every 100 ms, up to
-    /// [`CONNECT_TIMEOUT`]) and arms the drive with `CLEAR_FAULTS`.
+    /// [`CONNECT_TIMEOUT`]). The drive stays disarmed until [`arm`].
     ///
     /// # Errors
     /// As [`SerialDrive::open`].
@@ -163,26 +163,7 @@ impl SerialDrive {
             });
         }
         drive.info = info;
-        // Arm, and wait for the telemetry that says so (older samples still show RESET).
-        let seq = drive.clear_faults()?;
-        let asked = Instant::now();
-        let mut last = None;
-        while asked.elapsed() < Duration::from_millis(200) {
-            if let Some(r) = drive.next_reading(Duration::from_millis(20))? {
-                if r.telemetry.ack == seq {
-                    if r.telemetry.faults.latched() == Faults::default() {
-                        return Ok(drive);
-                    }
-                    last = Some(r.telemetry.faults);
-                }
-            }
-        }
-        Err(Error::Link {
-            what: match last {
-                Some(f) => format!("{name}: the drive did not arm: it still reports {}", f.names()),
-                None => format!("{name}: no telemetry acknowledged CLEAR_FAULTS within 200 ms"),
-            },
-        })
+        Ok(drive)
     }
 
     fn send(&mut self, m: Message) -> Result<()> {
@@ -348,6 +329,33 @@ fn read_link(
     }
 }
 
+/// Arms `drive` (`CLEAR_FAULTS`) and waits up to 200 ms for telemetry that acknowledges it
+/// with no latched fault (older samples may still show `RESET` or `WATCHDOG`).
+///
+/// # Errors
+/// [`Error::Link`] when the drive does not arm (a fault that persists, no telemetry).
+pub fn arm<D: Drive + ?Sized>(drive: &mut D) -> Result<()> {
+    let seq = drive.clear_faults()?;
+    let asked = Instant::now();
+    let mut last = None;
+    while asked.elapsed() < Duration::from_millis(200) {
+        if let Some(r) = drive.next_reading(Duration::from_millis(20))? {
+            if r.telemetry.ack == seq {
+                if r.telemetry.faults.latched() == Faults::default() {
+                    return Ok(());
+                }
+                last = Some(r.telemetry.faults);
+            }
+        }
+    }
+    Err(Error::Link {
+        what: match last {
+            Some(f) => format!("the drive did not arm: it still reports {}", f.names()),
+            None => "no telemetry acknowledged CLEAR_FAULTS within 200 ms".into(),
+        },
+    })
+}
+
 /// The strip's own voltage rating, which allows a limit above ±3 V.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StripRating {
@@ -362,6 +370,7 @@ pub struct SafeDrive<D: Drive> {
     limit_v: f64,
     last_seq: u16,
     last_v: f64,
+    last_sent: Instant,
 }
 
 impl<D: Drive> SafeDrive<D> {
@@ -402,6 +411,7 @@ impl<D: Drive> SafeDrive<D> {
             limit_v,
             last_seq: 0,
             last_v: 0.0,
+            last_sent: Instant::now(),
         })
     }
 
@@ -427,7 +437,21 @@ impl<D: Drive> SafeDrive<D> {
         let v = u_v.clamp(-lim, lim);
         self.last_seq = self.drive.command(v)?;
         self.last_v = v;
+        self.last_sent = Instant::now();
         Ok(v)
+    }
+
+    /// Sends a heartbeat when nothing was sent for `every`: the host is alive and watching
+    /// (e.g. waiting for a late frame), so the drive keeps its voltage.
+    ///
+    /// # Errors
+    /// Link errors.
+    pub fn keep_alive(&mut self, every: Duration) -> Result<()> {
+        if self.last_sent.elapsed() >= every {
+            self.drive.heartbeat()?;
+            self.last_sent = Instant::now();
+        }
+        Ok(())
     }
 
     /// Commands 0 V.
@@ -437,7 +461,16 @@ impl<D: Drive> SafeDrive<D> {
     pub fn zero(&mut self) -> Result<()> {
         self.last_seq = self.drive.command(0.0)?;
         self.last_v = 0.0;
+        self.last_sent = Instant::now();
         Ok(())
+    }
+
+    /// Arms the drive ([`arm`]); [`crate::experiment::run`] does it first.
+    ///
+    /// # Errors
+    /// As [`arm`].
+    pub fn arm(&mut self) -> Result<()> {
+        arm(&mut self.drive)
     }
 
     /// The last command's sequence number and voltage.

@@ -211,10 +211,13 @@ struct Shared {
     device: Device,
     outbox: Vec<Message>,
     garbage: usize,
+    /// When the host's last frame arrived.
+    last_rx: Option<Instant>,
 }
 
 /// A running virtual rig. Dropping it stops its threads.
 pub struct Emulator {
+    shared: Arc<Mutex<Shared>>,
     link_path: String,
     stop: Arc<AtomicBool>,
     threads: Vec<JoinHandle<()>>,
@@ -277,6 +280,7 @@ impl Emulator {
             device: Device::new(config.limits),
             outbox: Vec::new(),
             garbage: 0,
+            last_rx: None,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let tip_bits = Arc::new(AtomicU64::new(0f64.to_bits()));
@@ -329,6 +333,7 @@ impl Emulator {
             )?);
         }
         Ok(Self {
+            shared,
             link_path,
             stop,
             threads,
@@ -359,6 +364,11 @@ impl Emulator {
     /// What became of the injected faults so far.
     pub fn records(&self) -> Vec<FaultRecord> {
         self.records.lock().map(|r| r.clone()).unwrap_or_default()
+    }
+
+    /// How long since the host last sent anything, `None` before it first did.
+    pub fn host_silent_for(&self) -> Option<Duration> {
+        self.shared.lock().ok()?.last_rx.map(|t| t.elapsed())
     }
 
     /// Whether [`Emulator::stop`] was called or a thread ended.
@@ -416,6 +426,7 @@ fn link_thread(mut reader: TTYPort, shared: Arc<Mutex<Shared>>, stop: Arc<Atomic
             }
         };
         let Ok(mut s) = shared.lock() else { return };
+        s.last_rx = Some(Instant::now());
         let now = micros(t0);
         for frame in decoder.feed(&buf[..n]) {
             if let Some(reply) = s.device.on_frame(frame, now) {

@@ -247,12 +247,18 @@ pub struct Summary {
     pub hold: Option<HoldTime>,
     /// The band it was measured in (mm half-width at the final reference).
     pub band_mm: f64,
-    /// From a reading's arrival to its command written.
+    /// Camera feedback: from a frame's arrival to its command written. Laser feedback: from
+    /// the period's release to its command written.
     pub latency: Percentiles,
-    /// Reading intervals minus the nominal period, absolute (the release jitter).
+    /// Camera feedback: |frame interval − frame period| (the camera's jitter). Laser feedback:
+    /// how late each period's wake came after its release (cyclictest's latency).
     pub jitter: Percentiles,
     /// Readings whose command was written after the next reading was due.
     pub deadline_misses: u64,
+    /// Laser feedback: wakes more than 100 µs after their release time.
+    pub late_wakes: u64,
+    /// Laser feedback: periods in which no new telemetry had arrived (the last one was used).
+    pub stale_readings: u64,
     /// Controller updates (frames or telemetry samples used).
     pub updates: u64,
     /// Camera frames received in the run.
@@ -307,6 +313,24 @@ impl Recorder for Vec<Row> {
     fn row(&mut self, row: &Row) -> Result<()> {
         self.push(*row);
         Ok(())
+    }
+}
+
+/// A heartbeat when nothing was sent for this long (a fifth of the firmware's watchdog).
+const KEEP_ALIVE: Duration = Duration::from_millis(20);
+
+/// How long before a release the executor stops sleeping and spins (the sleep's own
+/// lateness on Linux is typically 50–100 µs).
+const SPIN: Duration = Duration::from_micros(200);
+
+/// Waits until `release`: a sleep to [`SPIN`] before it, then a spin.
+fn wait_until(release: Instant) {
+    let now = Instant::now();
+    if release > now + SPIN {
+        std::thread::sleep(release - now - SPIN);
+    }
+    while Instant::now() < release {
+        std::hint::spin_loop();
     }
 }
 
@@ -480,6 +504,8 @@ pub fn run<D: Drive>(
         telemetry_ts_s,
         rate_hz,
     )?;
+    // Armed here, not at connection: time spent opening a camera must not trip the watchdog.
+    drive.arm()?;
     let mut run = Run {
         drive,
         config: config.clone(),
@@ -529,6 +555,8 @@ fn empty_summary(band_mm: f64) -> Summary {
         latency: Percentiles::default(),
         jitter: Percentiles::default(),
         deadline_misses: 0,
+        late_wakes: 0,
+        stale_readings: 0,
         updates: 0,
         frames: 0,
         lost_frames: 0,
@@ -704,6 +732,9 @@ fn camera_run<D: Drive>(
         let frame = match cam.next_frame(Duration::from_millis(2)) {
             Ok(Some(f)) => f,
             Ok(None) => {
+                if let Err(e) = run.drive.keep_alive(KEEP_ALIVE) {
+                    break Some(run.fault(FaultKind::Link, e.to_string()));
+                }
                 let since = last_frame_at.elapsed().as_secs_f64();
                 if since > stall_s {
                     break Some(run.fault(
@@ -883,15 +914,17 @@ fn laser_run<D: Drive>(
     let scale = run.config.laser_scale;
     let zero_mm = run.last.map_or(0.0, |r| scale.mm(r.telemetry.laser_adc));
     let limit = run.drive.effective_limit_v();
-    let mut last_arrival: Option<Instant> = None;
     let mut last_progress = Instant::now();
-    let timeout = Duration::from_secs_f64(run.config.link_timeout_s);
+    let period = Duration::from_secs_f64(period_s);
+    // The host's own 1 kHz clock (sleep, then spin to the release), reading the latest
+    // telemetry at each release: the loop's timing does not depend on how the link delivers.
     run.t0 = Instant::now();
+    let mut release = run.t0 + period;
     let stopping: Option<Fault> = loop {
         if run.interrupted() {
             break Some(run.fault(FaultKind::Interrupted, "stop requested (Ctrl-C or SIGTERM)".into()));
         }
-        if run.t(Instant::now()) >= run.config.duration_s {
+        if run.t(release) >= run.config.duration_s {
             break None;
         }
         // Frames are not used; keep the pipe flowing.
@@ -900,20 +933,29 @@ fn laser_run<D: Drive>(
                 c.recycle(f);
             }
         }
-        let reading = match run.drive.inner().next_reading(timeout) {
-            Ok(Some(r)) => r,
-            Ok(None) => break Some(run.fault(FaultKind::Link, format!("no telemetry for {:.0} ms", timeout.as_secs_f64() * 1e3))),
-            Err(e) => break Some(run.fault(FaultKind::Link, e.to_string())),
+        wait_until(release);
+        let woke = Instant::now();
+        let late = woke.saturating_duration_since(release);
+        jitter.record(late.as_secs_f64() * 1e3);
+        if late > Duration::from_micros(100) {
+            summary.late_wakes += 1;
+        }
+        let seen = run.telemetry;
+        let fault = match run.drain() {
+            Ok(f) => f,
+            Err(e) => Some(run.fault(FaultKind::Link, e.to_string())),
         };
-        if let Some(f) = run.on_reading(reading) {
+        if let Some(f) = fault {
             break Some(f);
         }
-        if let Some(prev) = last_arrival {
-            let dt = reading.arrival.saturating_duration_since(prev).as_secs_f64();
-            jitter.record((dt - period_s).abs() * 1e3);
+        if run.telemetry == seen {
+            summary.stale_readings += 1;
         }
-        last_arrival = Some(reading.arrival);
-        let t = run.t(reading.arrival);
+        let Some(reading) = run.last else {
+            release += period;
+            continue;
+        };
+        let t = run.t(release);
         let spot_mm = scale.mm(reading.telemetry.laser_adc) - zero_mm;
         let (r_mm, u) = match (&mut *task, reference.as_mut(), input.as_mut()) {
             (Task::Closed { controller, .. }, Some(rs), _) => {
@@ -928,9 +970,10 @@ fn laser_run<D: Drive>(
             Err(e @ Error::Safety { .. }) => break Some(run.fault(FaultKind::Drive, e.to_string())),
             Err(e) => break Some(run.fault(FaultKind::Link, e.to_string())),
         };
-        let lat_ms = reading.arrival.elapsed().as_secs_f64() * 1e3;
+        let done = Instant::now();
+        let lat_ms = done.saturating_duration_since(release).as_secs_f64() * 1e3;
         latency.record(lat_ms);
-        if lat_ms > period_s * 1e3 {
+        if done > release + period {
             summary.deadline_misses += 1;
         }
         summary.updates += 1;
@@ -967,6 +1010,14 @@ fn laser_run<D: Drive>(
                 lost_frames: 0,
                 latency_p99_ms: latency.quantile(0.99),
             });
+        }
+        // The next release; after an overrun, the next one still ahead (missed periods are
+        // deadline misses, not a burst of catch-up updates).
+        release += period;
+        let now = Instant::now();
+        while release + period < now {
+            release += period;
+            summary.deadline_misses += 1;
         }
     };
     let dropped = cam.map_or(0, |c| c.dropped());

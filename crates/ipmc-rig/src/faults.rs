@@ -81,7 +81,9 @@ pub struct FaultConfig {
     pub short_margin_ma: f64,
     /// How long the current must disagree before a fault is reported (s). Default 0.02.
     pub current_confirm_s: f64,
-    /// Stuck strip: the window over which tip motion is compared (s). Default 0.1.
+    /// Stuck strip: the window over which tip motion is compared (s). Default 0.05 (three
+    /// frames at 60 fps), so a stuck strip is stopped within 100 ms of the command that should
+    /// have moved it.
     pub stuck_window_s: f64,
     /// Stuck strip: only when the model's tip moves at least this much over the window (mm).
     /// Default 0.5.
@@ -98,7 +100,7 @@ impl Default for FaultConfig {
             short_factor: 2.0,
             short_margin_ma: 20.0,
             current_confirm_s: 0.02,
-            stuck_window_s: 0.1,
+            stuck_window_s: 0.05,
             stuck_min_mm: 0.5,
             stuck_fraction: 0.2,
         }
@@ -323,7 +325,7 @@ mod tests {
         }
         let (t, f) = found.expect("detected");
         assert_eq!(f.kind, FaultKind::StuckStrip);
-        assert!(t <= 0.15, "{t}");
+        assert!(t <= 0.08, "{t}");
         // A strip that follows the model is not stuck.
         let mut m = monitor();
         for k in 0..1000 {

@@ -27,6 +27,7 @@
 //! let (emulator, _video) = Emulator::spawn(EmulatorConfig::default())?;
 //! let link = SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1))?;
 //! let mut drive = SafeDrive::new(link, 3.0, None)?;
+//! drive.arm()?; // the drive starts disarmed (0 V until armed)
 //! drive.command(1.0)?;
 //! # Ok::<(), ipmc_rig::Error>(())
 //! ```

@@ -6,6 +6,13 @@
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 
+/// One scenario at a time: each runs two real-time processes (a 60 fps renderer and a
+/// tracker), and on a 2-core machine several at once would measure the machine, not the rig.
+pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// A scratch directory for one scenario.
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("ipmc-rig-{}-{name}", std::process::id()));
