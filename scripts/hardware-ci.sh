@@ -92,9 +92,15 @@ run_fil_open_circuit() {
 run_ffmpeg_camera() {
     step "camera through ffmpeg: ipmc rig emulate | ffmpeg (yuv420p) | ipmc run --camera -"
     local link="$WORK/rig-ffmpeg"
+    # When ipmc run ends, ffmpeg and the emulator upstream end on a broken pipe: only
+    # ipmc run's status counts.
+    set +o pipefail
     "$IPMC" rig emulate --link "$link" --video - --duration 30 2> "$WORK/emulate.log" \
-        | ffmpeg -loglevel error -f yuv4mpegpipe -i - -pix_fmt yuv420p -f yuv4mpegpipe - \
+        | ffmpeg -loglevel fatal -f yuv4mpegpipe -i - -pix_fmt yuv420p -f yuv4mpegpipe - \
         | "$IPMC" run --drive "serial:$link" --camera - --reference step:5 --duration 4 --rest 0.5 --json > "$WORK/ffmpeg-run.json"
+    local status=${PIPESTATUS[2]}
+    set -o pipefail
+    [[ $status -eq 0 ]] || { echo "ipmc run exited with $status" >&2; return 1; }
     cat "$WORK/ffmpeg-run.json"
     expect '"reason":"completed"' < "$WORK/ffmpeg-run.json"
     expect '"lost_frames":0' < "$WORK/ffmpeg-run.json"

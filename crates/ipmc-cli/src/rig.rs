@@ -12,7 +12,9 @@ use ipmc::plant::{IpmcModel, Limit, Num, signals::Signal};
 use ipmc_rig::camera::LiveCamera;
 use ipmc_rig::drive::{Drive, SafeDrive, SerialDrive, StripRating};
 use ipmc_rig::emulator::{Emulator, EmulatorConfig, FaultRecord, Injection};
-use ipmc_rig::experiment::{self, Feedback, Progress, Recorder, Row, RunConfig, StopReason, Summary, Task};
+use ipmc_rig::experiment::{
+    self, Feedback, Progress, Recorder, Row, RunConfig, StopReason, Summary, Task,
+};
 
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::flags::MracGammas;
@@ -31,7 +33,9 @@ static RIG_STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new
 
 /// The stop flag Ctrl-C sets during a rig command.
 pub(crate) fn stop_flag() -> Arc<AtomicBool> {
-    RIG_STOP.get_or_init(|| Arc::new(AtomicBool::new(false))).clone()
+    RIG_STOP
+        .get_or_init(|| Arc::new(AtomicBool::new(false)))
+        .clone()
 }
 
 /// The serial speed on a real UART (a pseudo-terminal ignores it).
@@ -201,7 +205,9 @@ pub(crate) struct RunArgs {
 /// `serial:PATH[@BAUD]`.
 fn parse_serial(spec: &str) -> Result<(String, u32), CliError> {
     let rest = spec.strip_prefix("serial:").ok_or_else(|| {
-        CliError(format!("--drive {spec:?}: expected serial:PATH[@BAUD] or emulate"))
+        CliError(format!(
+            "--drive {spec:?}: expected serial:PATH[@BAUD] or emulate"
+        ))
     })?;
     match rest.rsplit_once('@') {
         Some((path, baud)) => {
@@ -209,7 +215,11 @@ fn parse_serial(spec: &str) -> Result<(String, u32), CliError> {
                 .parse()
                 .ok()
                 .filter(|b| (1200..=12_000_000).contains(b))
-                .ok_or_else(|| CliError(format!("--drive {spec:?}: baud {baud:?} is not a rate in 1200..=12000000")))?;
+                .ok_or_else(|| {
+                    CliError(format!(
+                        "--drive {spec:?}: baud {baud:?} is not a rate in 1200..=12000000"
+                    ))
+                })?;
             Ok((path.to_owned(), baud))
         }
         None if rest.is_empty() => Err(CliError(format!("--drive {spec:?}: no port path"))),
@@ -220,7 +230,10 @@ fn parse_serial(spec: &str) -> Result<(String, u32), CliError> {
 fn parse_faults(specs: &[String]) -> Result<Vec<Injection>, CliError> {
     specs
         .iter()
-        .map(|s| s.parse::<Injection>().map_err(|e| CliError(format!("--fault {e}"))))
+        .map(|s| {
+            s.parse::<Injection>()
+                .map_err(|e| CliError(format!("--fault {e}")))
+        })
         .collect()
 }
 
@@ -260,15 +273,22 @@ pub(crate) fn run_rig(args: &RigArgs) -> Result<(), CliError> {
 
 fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
     if args.json && args.video == Path::new("-") {
-        return Err(CliError("--json and --video - both want stdout: give --video a path".into()));
+        return Err(CliError(
+            "--json and --video - both want stdout: give --video a path".into(),
+        ));
     }
-    if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(CliError(format!("--duration {d}: expected a finite value > 0 s")));
-        }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(CliError(format!(
+            "--duration {d}: expected a finite value > 0 s"
+        )));
     }
     if !(args.host_gone.is_finite() && args.host_gone >= 0.0) {
-        return Err(CliError(format!("--host-gone {}: expected a finite value ≥ 0 s", args.host_gone)));
+        return Err(CliError(format!(
+            "--host-gone {}: expected a finite value ≥ 0 s",
+            args.host_gone
+        )));
     }
     let config = EmulatorConfig {
         fps: args.fps,
@@ -282,18 +302,30 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
         Emulator::start(config, std::io::stdout())?
     } else {
         let path = args.video.clone();
-        Emulator::start_with(config, move || std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(path))?
+        Emulator::start_with(config, move || {
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create(true)
+                .truncate(true)
+                .open(path)
+        })?
     };
-    eprintln!("emulator: drive on {}{}", emulator.link_path(), match &args.link {
-        Some(l) => format!(" (link {})", l.display()),
-        None => String::new(),
-    });
+    eprintln!(
+        "emulator: drive on {}{}",
+        emulator.link_path(),
+        match &args.link {
+            Some(l) => format!(" (link {})", l.display()),
+            None => String::new(),
+        }
+    );
     let start = Instant::now();
     let host_gone = (args.host_gone > 0.0).then(|| Duration::from_secs_f64(args.host_gone));
     while !stop.load(Ordering::Relaxed)
         && !emulator.stopped()
-        && args.duration.is_none_or(|d| start.elapsed().as_secs_f64() < d)
-        && !host_gone.is_some_and(|g| emulator.host_silent_for().is_some_and(|s| s > g))
+        && args
+            .duration
+            .is_none_or(|d| start.elapsed().as_secs_f64() < d)
+        && host_gone.is_none_or(|g| emulator.host_silent_for().is_none_or(|s| s <= g))
     {
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -328,13 +360,23 @@ fn run_check(args: &CheckArgs) -> Result<(), CliError> {
         println!("{out}");
     } else {
         for c in &report.checks {
-            println!("{:<20} {}  {}", c.name, if c.passed { "pass" } else { "FAIL" }, c.detail);
+            println!(
+                "{:<20} {}  {}",
+                c.name,
+                if c.passed { "pass" } else { "FAIL" },
+                c.detail
+            );
         }
     }
     if report.passed() {
         Ok(())
     } else {
-        let failed: Vec<_> = report.checks.iter().filter(|c| !c.passed).map(|c| c.name).collect();
+        let failed: Vec<_> = report
+            .checks
+            .iter()
+            .filter(|c| !c.passed)
+            .map(|c| c.name)
+            .collect();
         Err(CliError(format!("the drive failed: {}", failed.join(", "))))
     }
 }
@@ -414,7 +456,9 @@ impl Recorder for CliRecorder {
             };
             if let Err(e) = log.row_or_cause(&r) {
                 self.failed = Some(e.clone());
-                return Err(ipmc_rig::Error::Camera { what: format!("the log: {e}") });
+                return Err(ipmc_rig::Error::Camera {
+                    what: format!("the log: {e}"),
+                });
             }
         }
         if let (Some(rec), None) = (&mut self.recording, row.fault) {
@@ -436,7 +480,9 @@ impl Recorder for CliRecorder {
             };
             if let Err(e) = rec.row_or_cause(&r) {
                 self.failed = Some(e.clone());
-                return Err(ipmc_rig::Error::Camera { what: format!("the recording: {e}") });
+                return Err(ipmc_rig::Error::Camera {
+                    what: format!("the recording: {e}"),
+                });
             }
         }
         Ok(())
@@ -451,7 +497,14 @@ impl Recorder for CliRecorder {
         let line = match p.row {
             Some(r) => format!(
                 "{} {:6.2} s  tip {:+7.3} mm  e {:+7.3} mm  u {:+6.3} V  {:6.2} mA  lost {}  p99 {:.2} ms",
-                p.phase, p.t_s, r.tip_mm, r.e_mm, r.u_applied_v, r.current_ma, p.lost_frames, p.latency_p99_ms
+                p.phase,
+                p.t_s,
+                r.tip_mm,
+                r.e_mm,
+                r.u_applied_v,
+                r.current_ma,
+                p.lost_frames,
+                p.latency_p99_ms
             ),
             None => format!("{} {:6.2} s", p.phase, p.t_s),
         };
@@ -470,14 +523,22 @@ fn pid_defaults(feedback: FeedbackKind) -> (f64, f64, f64) {
     }
 }
 
-fn controller(args: &RunArgs, ts_s: f64, reference: &Signal) -> Result<Box<dyn Controller>, CliError> {
+fn controller(
+    args: &RunArgs,
+    ts_s: f64,
+    reference: &Signal,
+) -> Result<Box<dyn Controller>, CliError> {
     let limit = Limit::symmetric(args.limit)?;
     Ok(match args.controller {
         RunController::Pid => {
             let (kp, ki, kd) = pid_defaults(args.feedback);
             Box::new(
                 Pid::builder(ts_s)
-                    .gains(args.kp.unwrap_or(kp), args.ki.unwrap_or(ki), args.kd.unwrap_or(kd))
+                    .gains(
+                        args.kp.unwrap_or(kp),
+                        args.ki.unwrap_or(ki),
+                        args.kd.unwrap_or(kd),
+                    )
                     .limit(limit)
                     .build()?,
             )
@@ -507,9 +568,11 @@ fn controller(args: &RunArgs, ts_s: f64, reference: &Signal) -> Result<Box<dyn C
 
 /// The summary as JSON.
 fn summary_json(s: &Summary, emulator: Option<&[FaultRecord]>) -> serde_json::Value {
-    let pct = |p: &experiment::Percentiles| serde_json::json!({
-        "p50": p.p50_ms, "p99": p.p99_ms, "max": p.max_ms, "count": p.count,
-    });
+    let pct = |p: &experiment::Percentiles| {
+        serde_json::json!({
+            "p50": p.p50_ms, "p99": p.p99_ms, "max": p.max_ms, "count": p.count,
+        })
+    };
     let stop = match &s.stop {
         StopReason::Completed => serde_json::json!({"reason": "completed"}),
         StopReason::Fault(f) => serde_json::json!({
@@ -550,20 +613,29 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     for (flag, p) in [("--log", &args.log), ("--out", &args.out)] {
         if let Some(p) = p {
             if p == Path::new("-") && args.json {
-                return Err(CliError(format!("--json and {flag} - both want stdout: write the CSV to a file")));
+                return Err(CliError(format!(
+                    "--json and {flag} - both want stdout: write the CSV to a file"
+                )));
             }
             check_out_path(flag, p)?;
         }
     }
     if args.out.is_some() && !args.open_loop {
-        return Err(CliError("--out is the open-loop recording: add --open-loop --input".into()));
+        return Err(CliError(
+            "--out is the open-loop recording: add --open-loop --input".into(),
+        ));
     }
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 14_400.0) {
-        return Err(CliError(format!("--duration {}: expected a value in (0, 14400] s", args.duration)));
+        return Err(CliError(format!(
+            "--duration {}: expected a value in (0, 14400] s",
+            args.duration
+        )));
     }
     let emulated = args.drive == "emulate";
     if !emulated && !args.faults.is_empty() {
-        return Err(CliError("--fault needs --drive emulate (a real rig's faults are not injected)".into()));
+        return Err(CliError(
+            "--fault needs --drive emulate (a real rig's faults are not injected)".into(),
+        ));
     }
     let reference: Signal = args.reference.parse()?;
     let input: Option<Signal> = args.input.as_deref().map(str::parse).transpose()?;
@@ -621,13 +693,20 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     if let Some(mut video) = emulator.as_mut().and_then(|(_, v)| v.take()) {
         std::thread::spawn(move || std::io::copy(&mut video, &mut std::io::sink()));
     }
-    let fps = camera.as_ref().and_then(LiveCamera::fps).unwrap_or(args.fps);
+    let fps = camera
+        .as_ref()
+        .and_then(LiveCamera::fps)
+        .unwrap_or(args.fps);
     let ts_s = match feedback {
         Feedback::Camera => 1.0 / fps,
         Feedback::Laser => 1.0 / f64::from(info.telemetry_hz),
     };
     let mut config = RunConfig::new(args.duration, feedback);
-    config.learn_s = if feedback == Feedback::Camera { args.learn } else { 0.0 };
+    config.learn_s = if feedback == Feedback::Camera {
+        args.learn
+    } else {
+        0.0
+    };
     config.rest_s = args.rest;
     config.stall_s = args.stall_ms.map(|ms| ms * 1e-3);
     config.lost_s = args.lost_ms * 1e-3;
@@ -636,8 +715,16 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     }
     config.stop = Some(stop_flag());
     let mut recorder = CliRecorder {
-        log: args.log.as_deref().map(CsvOut::create::<LogRow>).transpose()?,
-        recording: args.out.as_deref().map(CsvOut::create::<RecordingRow>).transpose()?,
+        log: args
+            .log
+            .as_deref()
+            .map(CsvOut::create::<LogRow>)
+            .transpose()?,
+        recording: args
+            .out
+            .as_deref()
+            .map(CsvOut::create::<RecordingRow>)
+            .transpose()?,
         period_s: ts_s,
         first_frame: None,
         samples: 0,
@@ -659,7 +746,11 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     };
     eprintln!(
         "run: {}resting {} s, then {} s",
-        if config.learn_s > 0.0 { "learning the route, " } else { "" },
+        if config.learn_s > 0.0 {
+            "learning the route, "
+        } else {
+            ""
+        },
         Num(args.rest),
         Num(args.duration)
     );
@@ -674,7 +765,12 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         log_records(r);
     }
     let summary = summary?;
-    let CliRecorder { log, recording, failed, .. } = recorder;
+    let CliRecorder {
+        log,
+        recording,
+        failed,
+        ..
+    } = recorder;
     if let Some(why) = failed {
         return Err(CliError(why));
     }
@@ -708,12 +804,18 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
 fn print_summary(s: &Summary) {
     match &s.stop {
         StopReason::Completed => println!("completed {} s", Num((s.run_s * 100.0).round() / 100.0)),
-        StopReason::Fault(f) => println!("stopped by {} at {:.3} s: {}", f.kind.as_str(), f.t_s, f.detail),
+        StopReason::Fault(f) => println!(
+            "stopped by {} at {:.3} s: {}",
+            f.kind.as_str(),
+            f.t_s,
+            f.detail
+        ),
     }
     if let Some(h) = s.hold {
         println!(
             "hold: settled {}, {}",
-            h.settled_at_s.map_or("never".into(), |t| format!("at {t:.2} s")),
+            h.settled_at_s
+                .map_or("never".into(), |t| format!("at {t:.2} s")),
             match (h.hold_time_s, h.held_to_end) {
                 (Some(t), _) => format!("left the ±{:.3} mm band at {t:.2} s", s.band_mm),
                 (None, true) => format!("held in ±{:.3} mm to the end", s.band_mm),

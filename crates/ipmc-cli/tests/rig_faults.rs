@@ -10,21 +10,35 @@ fn stops_safely(name: &str, fault: &str, expected: &[&str]) {
     let _one = rig::one_at_a_time();
     let dir = rig::scratch(name);
     let emulator = rig::emulate(&dir, &[&format!("{fault}@4.5")]);
-    let (out, s) = rig::run(&dir, &["--reference", "step:5", "--duration", "6", "--rest", "0.5"]);
+    let (out, s) = rig::run(
+        &dir,
+        &["--reference", "step:5", "--duration", "6", "--rest", "0.5"],
+    );
     let report = rig::finish(emulator);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "a faulted run exits non-zero: {stderr}");
+    assert!(
+        !out.status.success(),
+        "a faulted run exits non-zero: {stderr}"
+    );
     assert_eq!(s["stop"]["reason"], "fault", "{s}");
     let kind = s["stop"]["fault"].as_str().unwrap();
-    assert!(expected.contains(&kind), "{name}: stopped by {kind}, expected one of {expected:?}: {s}");
+    assert!(
+        expected.contains(&kind),
+        "{name}: stopped by {kind}, expected one of {expected:?}: {s}"
+    );
     // The reason is logged: on stderr in one line, and in the log's last row.
     assert!(stderr.lines().last().unwrap().contains(kind), "{stderr}");
     let rows = rig::log(&dir);
     assert_eq!(rows.last().unwrap()["fault"], kind);
     // 0 V within 100 ms of the fault's onset, as the emulator saw it.
     let rec = &report["faults"][0];
-    let ms = rec["zero_after_ms"].as_f64().unwrap_or_else(|| panic!("never at 0 V: {report}"));
-    eprintln!("{name}: {kind} — 0 V {ms:.1} ms after the onset; host: {}", s["stop"]["detail"]);
+    let ms = rec["zero_after_ms"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("never at 0 V: {report}"));
+    eprintln!(
+        "{name}: {kind} — 0 V {ms:.1} ms after the onset; host: {}",
+        s["stop"]["detail"]
+    );
     assert!(ms <= 100.0, "{name}: 0 V {ms} ms after the onset");
     assert_eq!(s["final_applied_v"], 0.0);
     let _ = std::fs::remove_dir_all(&dir);
@@ -50,15 +64,32 @@ fn stuck_strip_is_detected_when_the_command_moves_it() {
     let _one = rig::one_at_a_time();
     let dir = rig::scratch("stuck");
     let emulator = rig::emulate(&dir, &["stuck@4"]);
-    let (out, s) = rig::run(&dir, &["--reference", "step:5:2", "--duration", "5", "--rest", "0.5"]);
+    let (out, s) = rig::run(
+        &dir,
+        &[
+            "--reference",
+            "step:5:2",
+            "--duration",
+            "5",
+            "--rest",
+            "0.5",
+        ],
+    );
     let report = rig::finish(emulator);
     assert!(!out.status.success());
     assert_eq!(s["stop"]["fault"], "stuck_strip", "{s}");
     let detected_s = s["stop"]["t_s"].as_f64().unwrap();
     let zero_ms = s["zero_after_ms"].as_f64().unwrap();
     let after_step_ms = (detected_s - 2.0) * 1e3 + zero_ms;
-    eprintln!("stuck: detected {:.1} ms after the step, 0 V {zero_ms:.1} ms later: {}", (detected_s - 2.0) * 1e3, s["stop"]["detail"]);
-    assert!(after_step_ms > 0.0 && after_step_ms <= 100.0, "{after_step_ms} ms");
+    eprintln!(
+        "stuck: detected {:.1} ms after the step, 0 V {zero_ms:.1} ms later: {}",
+        (detected_s - 2.0) * 1e3,
+        s["stop"]["detail"]
+    );
+    assert!(
+        after_step_ms > 0.0 && after_step_ms <= 100.0,
+        "{after_step_ms} ms"
+    );
     assert!(report["faults"][0]["zero_after_ms"].is_number());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -73,9 +104,16 @@ fn garbage_on_the_line_is_survived() {
     let _one = rig::one_at_a_time();
     let dir = rig::scratch("garbage");
     let emulator = rig::emulate(&dir, &["garbage:300@4", "late-frames:5@4.5"]);
-    let (out, s) = rig::run(&dir, &["--reference", "step:5", "--duration", "4", "--rest", "0.5"]);
+    let (out, s) = rig::run(
+        &dir,
+        &["--reference", "step:5", "--duration", "4", "--rest", "0.5"],
+    );
     let _ = rig::finish(emulator);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(s["stop"]["reason"], "completed", "{s}");
     let _ = std::fs::remove_dir_all(&dir);
 }

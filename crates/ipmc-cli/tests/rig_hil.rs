@@ -13,7 +13,11 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
     let emulator = rig::emulate(&dir, &[]);
     let (out, s) = rig::run(&dir, &["--reference", "step:5", "--duration", "10"]);
     let report = rig::finish(emulator);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(s["stop"]["reason"], "completed", "{s}");
     // 60 fps: no deadline missed, no frame lost or dropped, 0 V confirmed at the end.
     assert_eq!(s["deadline_misses"], 0, "{s}");
@@ -27,14 +31,26 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
     // The same strip, gains and camera rate in simulation (the camera's reading taken at the
     // frame, no delay: the rig commands within a millisecond of each frame's arrival).
     let plant_ts = 1e-3;
-    let mut plant = IpmcModel::default().discretize(plant_ts).unwrap().simulator();
+    let mut plant = IpmcModel::default()
+        .discretize(plant_ts)
+        .unwrap()
+        .simulator();
     let mut pid = Pid::paper(0.013, 3.53, 0.0008, 1.0 / 60.0).unwrap();
     let mut camera = ModelSensor::builder().rate_hz(60.0).build().unwrap();
     let r = vec![5.0; 10_000];
-    let trace = simulate_with(&mut plant, &mut pid, &mut camera, &r, &LoopConfig::new(plant_ts).unwrap()).unwrap();
+    let trace = simulate_with(
+        &mut plant,
+        &mut pid,
+        &mut camera,
+        &r,
+        &LoopConfig::new(plant_ts).unwrap(),
+    )
+    .unwrap();
 
     let rows = rig::log(&dir);
-    let num = |row: &std::collections::HashMap<String, String>, c: &str| -> f64 { row[c].parse().unwrap() };
+    let num = |row: &std::collections::HashMap<String, String>, c: &str| -> f64 {
+        row[c].parse().unwrap()
+    };
     let mut sq = 0.0;
     let mut n = 0;
     let mut worst: f64 = 0.0;
@@ -52,14 +68,19 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
     let last = rows.iter().rev().find(|r| r["status"] == "ok").unwrap();
     let u_rig = num(last, "u_cmd");
     let u_sim = trace.u[trace.u.len() - 1];
-    eprintln!("rig vs simulate: tip RMS {rms:.4} mm, worst after 1 s {worst:.4} mm; final u {u_rig:.4} vs {u_sim:.4} V");
+    eprintln!(
+        "rig vs simulate: tip RMS {rms:.4} mm, worst after 1 s {worst:.4} mm; final u {u_rig:.4} vs {u_sim:.4} V"
+    );
     // Within: 0.15 mm RMS over the run (1.5 camera pixels; the rig's frames arrive with
     // ±2 ms jitter and its strip starts from the learning sinusoid's residue), 0.1 mm after
     // the first second, and the final voltage within 5 % (measured: 0.02–0.05 mm RMS, 2 %; the
     // strip carries some relaxation from the learning sinusoid into the run).
     assert!(rms < 0.15, "tip RMS {rms} mm");
     assert!(worst < 0.1, "worst {worst} mm");
-    assert!((u_rig - u_sim).abs() < 0.05 * u_sim.abs(), "{u_rig} vs {u_sim}");
+    assert!(
+        (u_rig - u_sim).abs() < 0.05 * u_sim.abs(),
+        "{u_rig} vs {u_sim}"
+    );
     // The hold as simulate measures it. In the paper's ±2 % band (±0.1 mm, one camera pixel)
     // the overshoot's tail hovers at the band's edge, so a 0.02 mm difference moves the
     // settling instant by a few tenths of a second (measured: rig 1.05 s, simulation 0.74 s);
@@ -67,13 +88,26 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
     use ipmc::control::metrics::{Band, DEFAULT_DWELL_S, hold_time};
     let sim_hold = hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S);
     let settled = s["hold"]["settled_at_s"].as_f64().unwrap();
-    eprintln!("settled in ±2 %: rig {settled} s, simulation {:?}", sim_hold.settled_at_s);
-    assert!((settled - sim_hold.settled_at_s.unwrap()).abs() < 0.4, "{settled} vs {:?}", sim_hold.settled_at_s);
+    eprintln!(
+        "settled in ±2 %: rig {settled} s, simulation {:?}",
+        sim_hold.settled_at_s
+    );
+    assert!(
+        (settled - sim_hold.settled_at_s.unwrap()).abs() < 0.4,
+        "{settled} vs {:?}",
+        sim_hold.settled_at_s
+    );
     assert_eq!(s["hold"]["held_to_end"], true);
     assert!(sim_hold.held_to_end);
     let wide = Band::percent(5.0).unwrap();
-    let sim_wide = hold_time(&trace, wide, DEFAULT_DWELL_S).settled_at_s.unwrap();
-    let rig_e: Vec<f64> = rows.iter().filter(|r| r["status"] == "ok").map(|r| num(r, "e")).collect();
+    let sim_wide = hold_time(&trace, wide, DEFAULT_DWELL_S)
+        .settled_at_s
+        .unwrap();
+    let rig_e: Vec<f64> = rows
+        .iter()
+        .filter(|r| r["status"] == "ok")
+        .map(|r| num(r, "e"))
+        .collect();
     let rig_trace = ipmc::control::closed_loop::Trace {
         ts_s: 1.0 / 60.0,
         r: vec![5.0; rig_e.len()],
@@ -81,8 +115,13 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
         e: rig_e,
         ..Default::default()
     };
-    let rig_wide = hold_time(&rig_trace, wide, DEFAULT_DWELL_S).settled_at_s.unwrap();
+    let rig_wide = hold_time(&rig_trace, wide, DEFAULT_DWELL_S)
+        .settled_at_s
+        .unwrap();
     eprintln!("settled in ±5 %: rig {rig_wide} s, simulation {sim_wide} s");
-    assert!((rig_wide - sim_wide).abs() < 0.1, "{rig_wide} vs {sim_wide}");
+    assert!(
+        (rig_wide - sim_wide).abs() < 0.1,
+        "{rig_wide} vs {sim_wide}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -17,9 +17,9 @@ use crate::{Error, Result};
 use ipmc_vision::source::{FrameSource, GrayImage, SourceOptions, Y4mSource};
 use std::io::{Read, Write};
 use std::path::Path;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender};
-use std::sync::Arc;
 use std::thread;
 use std::time::{Duration, Instant};
 
@@ -108,7 +108,11 @@ impl LiveCamera {
                             let arrival = Instant::now();
                             match buf {
                                 Some(image) => {
-                                    let f = LiveFrame { index, arrival, image };
+                                    let f = LiveFrame {
+                                        index,
+                                        arrival,
+                                        image,
+                                    };
                                     if tx.send(Event::Frame(f)).is_err() {
                                         return;
                                     }
@@ -191,12 +195,15 @@ impl<W: Write> Y4mWriter<W> {
     /// [`Error::Io`] when the header cannot be written.
     pub fn new(mut out: W, width: u32, height: u32, fps: f64) -> Result<Self> {
         let num = (fps * 1000.0).round() as u64;
-        writeln!(out, "YUV4MPEG2 W{width} H{height} F{num}:1000 Ip A1:1 Cmono")
-            .and_then(|()| out.flush())
-            .map_err(|source| Error::Io {
-                what: "the video stream".into(),
-                source,
-            })?;
+        writeln!(
+            out,
+            "YUV4MPEG2 W{width} H{height} F{num}:1000 Ip A1:1 Cmono"
+        )
+        .and_then(|()| out.flush())
+        .map_err(|source| Error::Io {
+            what: "the video stream".into(),
+            source,
+        })?;
         Ok(Self {
             out,
             size: (width, height),

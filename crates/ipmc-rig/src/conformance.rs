@@ -93,7 +93,16 @@ impl<R: Read, W: Write> Link<R, W> {
                     });
                 }
                 Ok(n) => n,
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock | std::io::ErrorKind::Interrupted) => continue,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::Interrupted
+                    ) =>
+                {
+                    continue;
+                }
                 Err(e) => {
                     return Err(Error::Link {
                         what: format!("read failed: {e}"),
@@ -170,7 +179,13 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
         seq: 0,
     };
     let mut checks = Vec::new();
-    let mut push = |name, passed, detail: String| checks.push(Check { name, passed, detail });
+    let mut push = |name, passed, detail: String| {
+        checks.push(Check {
+            name,
+            passed,
+            detail,
+        })
+    };
 
     // INFO.
     let start = Instant::now();
@@ -193,10 +208,20 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
             });
         }
     };
-    push("info", true, format!(
-        "firmware {}.{}, hard limit {} mV, watchdog {} ms, telemetry {} Hz, DAC {} bits, ADC {} bits",
-        info.fw_major, info.fw_minor, info.hard_limit_mv, info.watchdog_ms, info.telemetry_hz, info.dac_bits, info.adc_bits
-    ));
+    push(
+        "info",
+        true,
+        format!(
+            "firmware {}.{}, hard limit {} mV, watchdog {} ms, telemetry {} Hz, DAC {} bits, ADC {} bits",
+            info.fw_major,
+            info.fw_minor,
+            info.hard_limit_mv,
+            info.watchdog_ms,
+            info.telemetry_hz,
+            info.dac_bits,
+            info.adc_bits
+        ),
+    );
 
     // Telemetry rate over 1 s.
     let (t_first, first) = link.telemetry(Duration::from_millis(200))?;
@@ -212,7 +237,9 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
     push(
         "telemetry_rate",
         (host_hz - want).abs() <= 0.05 * want,
-        format!("{host_hz:.0} Hz on the host clock ({n} samples, {device_s:.3} s of device clock); INFO says {want} Hz"),
+        format!(
+            "{host_hz:.0} Hz on the host clock ({n} samples, {device_s:.3} s of device clock); INFO says {want} Hz"
+        ),
     );
 
     // Disarmed at start.
@@ -220,12 +247,17 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
     link.send(Message::SetVoltage { seq, mv: 1000 })?;
     let t = link.until(Duration::from_millis(50), |t| t.ack == seq)?;
     let disarmed = t.is_some_and(|(_, t)| t.applied_mv == 0 && t.faults.contains(Faults::RESET));
-    let before_clear = first.faults.contains(Faults::RESET) || last.faults.latched() != Faults::default();
+    let before_clear =
+        first.faults.contains(Faults::RESET) || last.faults.latched() != Faults::default();
     push(
         "starts_disarmed",
         disarmed && before_clear,
         match t {
-            Some((_, t)) => format!("before CLEAR_FAULTS a 1000 mV command gave {} mV, flags {}", t.applied_mv, t.faults.names()),
+            Some((_, t)) => format!(
+                "before CLEAR_FAULTS a 1000 mV command gave {} mV, flags {}",
+                t.applied_mv,
+                t.faults.names()
+            ),
             None => "no telemetry acknowledged the command".into(),
         },
     );
@@ -240,7 +272,12 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
         "applies_command",
         t.is_some_and(|(_, t)| t.applied_mv == 1500 && t.faults.latched() == Faults::default()),
         match t {
-            Some((_, t)) => format!("1500 mV commanded: {} mV applied, {} µA, flags {:?}", t.applied_mv, t.current_ua, t.faults.names()),
+            Some((_, t)) => format!(
+                "1500 mV commanded: {} mV applied, {} µA, flags {:?}",
+                t.applied_mv,
+                t.current_ua,
+                t.faults.names()
+            ),
             None => "no telemetry acknowledged the command".into(),
         },
     );
@@ -252,9 +289,17 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
     let t = link.until(Duration::from_millis(50), |t| t.ack == seq)?;
     push(
         "hard_limit",
-        t.is_some_and(|(_, t)| i32::from(t.applied_mv) == i32::from(info.hard_limit_mv) && t.faults.contains(Faults::CLAMPED)),
+        t.is_some_and(|(_, t)| {
+            i32::from(t.applied_mv) == i32::from(info.hard_limit_mv)
+                && t.faults.contains(Faults::CLAMPED)
+        }),
         match t {
-            Some((_, t)) => format!("{over} mV commanded: {} mV applied (hard limit {} mV), flags {}", t.applied_mv, info.hard_limit_mv, t.faults.names()),
+            Some((_, t)) => format!(
+                "{over} mV commanded: {} mV applied (hard limit {} mV), flags {}",
+                t.applied_mv,
+                info.hard_limit_mv,
+                t.faults.names()
+            ),
             None => "no telemetry acknowledged the command".into(),
         },
     );
@@ -271,7 +316,10 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
     );
 
     // Garbage, then a command: resynchronised.
-    let junk: Vec<u8> = (0..200u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).chain([0xA5, 0x5A, 0x01]).collect();
+    let junk: Vec<u8> = (0..200u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .chain([0xA5, 0x5A, 0x01])
+        .collect();
     link.raw(&junk)?;
     let seq = link.next_seq();
     link.send(Message::SetVoltage { seq, mv: 500 })?;
@@ -280,7 +328,10 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
         "resync",
         t.is_some_and(|(_, t)| t.applied_mv == 500),
         match t {
-            Some((_, t)) => format!("after 203 bytes of garbage a 500 mV command gave {} mV; the drive counts {} bad frames", t.applied_mv, t.rx_errors),
+            Some((_, t)) => format!(
+                "after 203 bytes of garbage a 500 mV command gave {} mV; the drive counts {} bad frames",
+                t.applied_mv, t.rx_errors
+            ),
             None => "the command after the garbage was not acknowledged within 100 ms".into(),
         },
     );
@@ -295,28 +346,42 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
     while sent.elapsed() < Duration::from_millis(50) && link.errors.is_empty() {
         let _ = link.next(Duration::from_millis(5))?;
     }
-    let answered = link.errors.iter().any(|&(_, c, d)| c == ErrorCode::Version && d == 2);
+    let answered = link
+        .errors
+        .iter()
+        .any(|&(_, c, d)| c == ErrorCode::Version && d == 2);
     push(
         "version_mismatch",
         answered,
-        if answered { "a version-2 frame was answered with ERROR(VERSION, 2)".into() } else { "no ERROR(VERSION) within 50 ms".into() },
+        if answered {
+            "a version-2 frame was answered with ERROR(VERSION, 2)".into()
+        } else {
+            "no ERROR(VERSION) within 50 ms".into()
+        },
     );
 
     // Watchdog: command, then silence.
     let seq = link.next_seq();
     link.send(Message::SetVoltage { seq, mv: 1000 })?;
     let commanded = Instant::now();
-    let _ = link.until(Duration::from_millis(50), |t| t.ack == seq && t.applied_mv == 1000)?;
+    let _ = link.until(Duration::from_millis(50), |t| {
+        t.ack == seq && t.applied_mv == 1000
+    })?;
     let wd = Duration::from_millis(u64::from(info.watchdog_ms));
     let tick = Duration::from_secs_f64(1.0 / f64::from(info.telemetry_hz.max(1)));
-    let trip = link.until(wd * 3, |t| t.applied_mv == 0 && t.faults.contains(Faults::WATCHDOG))?;
+    let trip = link.until(wd * 3, |t| {
+        t.applied_mv == 0 && t.faults.contains(Faults::WATCHDOG)
+    })?;
     let trip_ms = trip.map(|(at, _)| at.duration_since(commanded).as_secs_f64() * 1e3);
     let allowed_ms = (wd + 2 * tick).as_secs_f64() * 1e3 + 5.0;
     push(
         "watchdog",
         trip_ms.is_some_and(|ms| ms >= 0.9 * wd.as_secs_f64() * 1e3 && ms <= allowed_ms),
         match trip_ms {
-            Some(ms) => format!("0 V with WATCHDOG {ms:.1} ms after the last command (watchdog {} ms; allowed ≤ {allowed_ms:.0} ms incl. 5 ms for the host)", info.watchdog_ms),
+            Some(ms) => format!(
+                "0 V with WATCHDOG {ms:.1} ms after the last command (watchdog {} ms; allowed ≤ {allowed_ms:.0} ms incl. 5 ms for the host)",
+                info.watchdog_ms
+            ),
             None => format!("no watchdog trip within {} ms", 3 * info.watchdog_ms),
         },
     );

@@ -76,7 +76,11 @@ impl Device {
     }
 
     /// Handles a frame from the host at `now_us`; returns the reply, if any.
-    pub fn on_frame(&mut self, frame: Result<Message, DecodeError>, now_us: u64) -> Option<Message> {
+    pub fn on_frame(
+        &mut self,
+        frame: Result<Message, DecodeError>,
+        now_us: u64,
+    ) -> Option<Message> {
         let msg = match frame {
             Ok(m) => m,
             Err(e) => {
@@ -108,9 +112,7 @@ impl Device {
             // Drive → host messages sent to a drive are not commands.
             _ => {
                 self.bad_frame();
-                Some(
-                    DecodeError::UnknownType(msg.type_code()).reply(),
-                )
+                Some(DecodeError::UnknownType(msg.type_code()).reply())
             }
         }
     }
@@ -140,7 +142,10 @@ impl Device {
     /// watchdog and the overcurrent trip, and returns the telemetry to send.
     pub fn tick(&mut self, now_us: u64, current_ua: i32, laser_adc: u16) -> Telemetry {
         let armed = !self.latched.intersects(Faults::LATCHED);
-        if armed && now_us.saturating_sub(self.last_command_us) >= u64::from(self.limits.watchdog_ms) * 1000 {
+        if armed
+            && now_us.saturating_sub(self.last_command_us)
+                >= u64::from(self.limits.watchdog_ms) * 1000
+        {
             self.latched = self.latched | Faults::WATCHDOG;
         }
         if current_ua.unsigned_abs() > self.limits.overcurrent_ua.unsigned_abs() {
@@ -189,7 +194,10 @@ mod tests {
         d.on_frame(Ok(Message::ClearFaults { seq: 2 }), 2000);
         d.on_frame(Ok(Message::SetVoltage { seq: 3, mv: 1000 }), 2000);
         let t = d.tick(3000, 0, 0);
-        assert_eq!((t.applied_mv, t.ack, t.faults), (1000, 3, Faults::default()));
+        assert_eq!(
+            (t.applied_mv, t.ack, t.faults),
+            (1000, 3, Faults::default())
+        );
     }
 
     #[test]
@@ -199,7 +207,13 @@ mod tests {
         let t = d.tick(1000, 0, 0);
         assert_eq!((t.applied_mv, t.commanded_mv), (3000, 3500));
         assert!(t.faults.contains(Faults::CLAMPED));
-        d.on_frame(Ok(Message::SetVoltage { seq: 3, mv: i16::MIN }), 1000);
+        d.on_frame(
+            Ok(Message::SetVoltage {
+                seq: 3,
+                mv: i16::MIN,
+            }),
+            1000,
+        );
         assert_eq!(d.tick(2000, 0, 0).applied_mv, -3000);
         d.on_frame(Ok(Message::SetVoltage { seq: 4, mv: -2999 }), 2000);
         let t = d.tick(3000, 0, 0);

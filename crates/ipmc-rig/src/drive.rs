@@ -159,7 +159,10 @@ impl SerialDrive {
         };
         if info.hard_limit_mv == 0 || info.telemetry_hz == 0 {
             return Err(Error::Protocol {
-                what: format!("{name}: the drive reports a hard limit of {} mV and {} Hz telemetry", info.hard_limit_mv, info.telemetry_hz),
+                what: format!(
+                    "{name}: the drive reports a hard limit of {} mV and {} Hz telemetry",
+                    info.hard_limit_mv, info.telemetry_hz
+                ),
             });
         }
         drive.info = info;
@@ -189,7 +192,9 @@ impl Drive for SerialDrive {
 
     fn command(&mut self, u_v: f64) -> Result<u16> {
         self.seq = self.seq.wrapping_add(1);
-        let mv = (u_v * 1e3).round().clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16;
+        let mv = (u_v * 1e3)
+            .round()
+            .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16;
         let seq = self.seq;
         self.send(Message::SetVoltage { seq, mv })?;
         Ok(seq)
@@ -302,13 +307,18 @@ fn read_link(
         let arrival = Instant::now();
         for m in decoder.feed(&buf[..n]) {
             let item = match m {
-                Ok(Message::Telemetry(telemetry)) => Inbound::Reading(Reading { telemetry, arrival }),
+                Ok(Message::Telemetry(telemetry)) => {
+                    Inbound::Reading(Reading { telemetry, arrival })
+                }
                 Ok(Message::Info(i)) => Inbound::Info(i),
                 Ok(Message::Error { code, detail }) => Inbound::Failed(Error::Protocol {
                     what: format!("{name}: the drive rejected a frame: {code:?} ({detail})"),
                 }),
                 Ok(other) => Inbound::Failed(Error::Protocol {
-                    what: format!("{name}: the drive sent a host message (type 0x{:02X})", other.type_code()),
+                    what: format!(
+                        "{name}: the drive sent a host message (type 0x{:02X})",
+                        other.type_code()
+                    ),
                 }),
                 Err(e) => Inbound::Failed(Error::Protocol {
                     what: format!("{name}: {e}"),
@@ -339,13 +349,13 @@ pub fn arm<D: Drive + ?Sized>(drive: &mut D) -> Result<()> {
     let asked = Instant::now();
     let mut last = None;
     while asked.elapsed() < Duration::from_millis(200) {
-        if let Some(r) = drive.next_reading(Duration::from_millis(20))? {
-            if r.telemetry.ack == seq {
-                if r.telemetry.faults.latched() == Faults::default() {
-                    return Ok(());
-                }
-                last = Some(r.telemetry.faults);
+        if let Some(r) = drive.next_reading(Duration::from_millis(20))?
+            && r.telemetry.ack == seq
+        {
+            if r.telemetry.faults.latched() == Faults::default() {
+                return Ok(());
             }
+            last = Some(r.telemetry.faults);
         }
     }
     Err(Error::Link {
@@ -402,7 +412,9 @@ impl<D: Drive> SafeDrive<D> {
                     None => format!(
                         "drive limit {limit_v} V is above ±{DEFAULT_MAX_V} V; name the strip's own rating to allow it"
                     ),
-                    Some(_) => format!("drive limit {limit_v} V is above the strip's rating ±{max} V"),
+                    Some(_) => {
+                        format!("drive limit {limit_v} V is above the strip's rating ±{max} V")
+                    }
                 },
             });
         }
@@ -494,8 +506,10 @@ impl<D: Drive> SafeDrive<D> {
         let deadline = Instant::now() + timeout;
         while let Some(left) = deadline.checked_duration_since(Instant::now()) {
             match self.drive.next_reading(left)? {
-                Some(r) if r.telemetry.applied_mv == 0
-                    && (r.telemetry.ack == seq || r.telemetry.faults.intersects(Faults::LATCHED)) =>
+                Some(r)
+                    if r.telemetry.applied_mv == 0
+                        && (r.telemetry.ack == seq
+                            || r.telemetry.faults.intersects(Faults::LATCHED)) =>
                 {
                     return Ok(Some(r));
                 }

@@ -66,7 +66,9 @@ impl std::str::FromStr for Injection {
     fn from_str(s: &str) -> Result<Self> {
         let bad = |why: &str| Error::Spec {
             spec: s.to_owned(),
-            why: format!("{why}; expected KIND@SECONDS with KIND one of unplug, short, stuck, camera-stall, garbage:BYTES, late-frames:MS"),
+            why: format!(
+                "{why}; expected KIND@SECONDS with KIND one of unplug, short, stuck, camera-stall, garbage:BYTES, late-frames:MS"
+            ),
         };
         let (kind, at) = s.split_once('@').ok_or_else(|| bad("no '@'"))?;
         let at_s: f64 = at.parse().map_err(|_| bad("a bad time"))?;
@@ -78,8 +80,15 @@ impl std::str::FromStr for Injection {
             None => (kind, None),
         };
         let num = |a: Option<&str>| -> Result<f64> {
-            let v: f64 = a.ok_or_else(|| bad("a missing value"))?.parse().map_err(|_| bad("a bad value"))?;
-            if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(bad("a negative value")) }
+            let v: f64 = a
+                .ok_or_else(|| bad("a missing value"))?
+                .parse()
+                .map_err(|_| bad("a bad value"))?;
+            if v.is_finite() && v >= 0.0 {
+                Ok(v)
+            } else {
+                Err(bad("a negative value"))
+            }
         };
         let fault = match name {
             "unplug" => InjectedFault::Unplug,
@@ -93,7 +102,9 @@ impl std::str::FromStr for Injection {
                 }
                 InjectedFault::Garbage { bytes: n as usize }
             }
-            "late-frames" => InjectedFault::LateFrames { delay_ms: num(arg)?.min(10_000.0) },
+            "late-frames" => InjectedFault::LateFrames {
+                delay_ms: num(arg)?.min(10_000.0),
+            },
             _ => return Err(bad("an unknown kind")),
         };
         Ok(Injection { at_s, fault })
@@ -246,7 +257,9 @@ impl Emulator {
         W: Write + 'static,
         F: FnOnce() -> std::io::Result<W> + Send + 'static,
     {
-        ipmc_plant::InvalidParameter::check("fps", config.fps, "a value in (0, 1000]", |f| f > 0.0 && f <= 1000.0)?;
+        ipmc_plant::InvalidParameter::check("fps", config.fps, "a value in (0, 1000]", |f| {
+            f > 0.0 && f <= 1000.0
+        })?;
         ipmc_plant::InvalidParameter::check(
             "current_noise_ma",
             config.current_noise_ma,
@@ -273,9 +286,11 @@ impl Emulator {
         let mut reader = master.try_clone_native().map_err(|e| Error::Link {
             what: format!("{link_path}: {e}"),
         })?;
-        reader.set_timeout(Duration::from_millis(20)).map_err(|e| Error::Link {
-            what: format!("{link_path}: {e}"),
-        })?;
+        reader
+            .set_timeout(Duration::from_millis(20))
+            .map_err(|e| Error::Link {
+                what: format!("{link_path}: {e}"),
+            })?;
         let shared = Arc::new(Mutex::new(Shared {
             device: Device::new(config.limits),
             outbox: Vec::new(),
@@ -289,13 +304,19 @@ impl Emulator {
             config
                 .faults
                 .iter()
-                .map(|&injection| FaultRecord { injection, zero_at_s: None })
+                .map(|&injection| FaultRecord {
+                    injection,
+                    zero_at_s: None,
+                })
                 .collect::<Vec<_>>(),
         ));
         let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
-            thread::Builder::new().name(name.into()).spawn(f).map_err(|e| Error::Link {
-                what: format!("cannot start the emulator's {name} thread: {e}"),
-            })
+            thread::Builder::new()
+                .name(name.into())
+                .spawn(f)
+                .map_err(|e| Error::Link {
+                    what: format!("cannot start the emulator's {name} thread: {e}"),
+                })
         };
         let mut threads = Vec::new();
         {
@@ -314,8 +335,12 @@ impl Emulator {
                 noise: GaussianNoise::new(config.current_noise_ma, config.seed)?,
                 rng: Xoshiro256PlusPlus::new(config.seed),
             };
-            let (shared, stop, tip, records) =
-                (shared.clone(), stop.clone(), tip_bits.clone(), records.clone());
+            let (shared, stop, tip, records) = (
+                shared.clone(),
+                stop.clone(),
+                tip_bits.clone(),
+                records.clone(),
+            );
             threads.push(spawn(
                 "emulator-physics",
                 Box::new(move || physics.run(master, shared, stop, tip, records, t0)),
@@ -411,14 +436,28 @@ fn sleep_until(deadline: Instant) {
 }
 
 /// Reads the host's frames into the device.
-fn link_thread(mut reader: TTYPort, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>, t0: Instant) {
+fn link_thread(
+    mut reader: TTYPort,
+    shared: Arc<Mutex<Shared>>,
+    stop: Arc<AtomicBool>,
+    t0: Instant,
+) {
     let mut decoder = Decoder::new();
     let mut buf = [0u8; 256];
     let mut bad = 0;
     while !stop.load(Ordering::Relaxed) {
         let n = match reader.read(&mut buf) {
             Ok(n) => n,
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted | std::io::ErrorKind::WouldBlock) => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                        | std::io::ErrorKind::WouldBlock
+                ) =>
+            {
+                continue;
+            }
             // EIO while no host has the terminal open: wait for one.
             Err(_) => {
                 thread::sleep(Duration::from_millis(5));
@@ -498,9 +537,20 @@ impl Physics {
                 tip_mm = *stuck_tip.get_or_insert(tip_mm);
             }
             tip.store(tip_mm.to_bits(), Ordering::Relaxed);
-            let laser_mm = self.config.laser.read_mm(&geometry, tip_mm).unwrap_or(f64::NAN);
-            let laser_adc = if laser_mm.is_finite() { self.config.laser_scale.counts(laser_mm) } else { 0 };
-            let current_ua = (current_ma * 1e3).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+            let laser_mm = self
+                .config
+                .laser
+                .read_mm(&geometry, tip_mm)
+                .unwrap_or(f64::NAN);
+            let laser_adc = if laser_mm.is_finite() {
+                self.config.laser_scale.counts(laser_mm)
+            } else {
+                0
+            };
+            let current_ua = (current_ma * 1e3)
+                .round()
+                .clamp(f64::from(i32::MIN), f64::from(i32::MAX))
+                as i32;
             let telemetry = s.device.tick(micros(t0), current_ua, laser_adc);
             out.clear();
             for m in s.outbox.drain(..) {
@@ -510,23 +560,24 @@ impl Physics {
             let n = Message::Telemetry(telemetry).encode(&mut frame);
             out.extend_from_slice(&frame[..n]);
             for (i, inj) in self.config.faults.iter().enumerate() {
-                if let InjectedFault::Garbage { bytes } = inj.fault {
-                    if inj.at_s <= t_s && !garbage_sent[i] {
-                        garbage_sent[i] = true;
-                        s.garbage += bytes;
-                        for _ in 0..bytes {
-                            out.push(self.rng.next_u64() as u8);
-                        }
+                if let InjectedFault::Garbage { bytes } = inj.fault
+                    && inj.at_s <= t_s
+                    && !garbage_sent[i]
+                {
+                    garbage_sent[i] = true;
+                    s.garbage += bytes;
+                    for _ in 0..bytes {
+                        out.push(self.rng.next_u64() as u8);
                     }
                 }
             }
             drop(s);
-            if telemetry.applied_mv == 0 {
-                if let Ok(mut r) = records.lock() {
-                    for rec in r.iter_mut() {
-                        if rec.zero_at_s.is_none() && rec.injection.at_s <= t_s {
-                            rec.zero_at_s = Some(t_s);
-                        }
+            if telemetry.applied_mv == 0
+                && let Ok(mut r) = records.lock()
+            {
+                for rec in r.iter_mut() {
+                    if rec.zero_at_s.is_none() && rec.injection.at_s <= t_s {
+                        rec.zero_at_s = Some(t_s);
                     }
                 }
             }
@@ -564,7 +615,9 @@ fn camera_thread(
         let due = t0 + period * k;
         sleep_until(due);
         let t_s = due.duration_since(t0).as_secs_f64();
-        let stalled = faults.iter().any(|i| i.at_s <= t_s && i.fault == InjectedFault::CameraStall);
+        let stalled = faults
+            .iter()
+            .any(|i| i.at_s <= t_s && i.fault == InjectedFault::CameraStall);
         let late_ms = faults
             .iter()
             .filter(|i| i.at_s <= t_s)
@@ -575,7 +628,10 @@ fn camera_thread(
             .fold(0.0, f64::max);
         let tip_mm = f64::from_bits(tip.load(Ordering::Relaxed));
         if !stalled {
-            if renderer.render_into(k as usize, tip_mm, &mut image).is_err() {
+            if renderer
+                .render_into(k as usize, tip_mm, &mut image)
+                .is_err()
+            {
                 return;
             }
             if late_ms > 0.0 {

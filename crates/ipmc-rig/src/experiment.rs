@@ -106,7 +106,11 @@ impl RunConfig {
             duration_s,
             feedback,
             mm_per_px: ipmc_vision::synth::Scene::default().mm_per_px,
-            learn_s: if feedback == Feedback::Camera { 2.0 } else { 0.0 },
+            learn_s: if feedback == Feedback::Camera {
+                2.0
+            } else {
+                0.0
+            },
             rest_s: 1.0,
             stall_s: None,
             lost_s: 0.25,
@@ -123,12 +127,28 @@ impl RunConfig {
     }
 
     fn check(&self) -> Result<()> {
-        InvalidParameter::check("duration_s", self.duration_s, "a value in (0, 14400]", |d| d > 0.0 && d <= 14_400.0)?;
-        InvalidParameter::check("mm_per_px", self.mm_per_px, "a finite value > 0", |v| v > 0.0)?;
-        InvalidParameter::check("learn_s", self.learn_s, "a value in [0, 60]", |v| (0.0..=60.0).contains(&v))?;
-        InvalidParameter::check("rest_s", self.rest_s, "a value in [0, 60]", |v| (0.0..=60.0).contains(&v))?;
+        InvalidParameter::check(
+            "duration_s",
+            self.duration_s,
+            "a value in (0, 14400]",
+            |d| d > 0.0 && d <= 14_400.0,
+        )?;
+        InvalidParameter::check("mm_per_px", self.mm_per_px, "a finite value > 0", |v| {
+            v > 0.0
+        })?;
+        InvalidParameter::check("learn_s", self.learn_s, "a value in [0, 60]", |v| {
+            (0.0..=60.0).contains(&v)
+        })?;
+        InvalidParameter::check("rest_s", self.rest_s, "a value in [0, 60]", |v| {
+            (0.0..=60.0).contains(&v)
+        })?;
         InvalidParameter::check("lost_s", self.lost_s, "a finite value > 0", |v| v > 0.0)?;
-        InvalidParameter::check("link_timeout_s", self.link_timeout_s, "a value in (0, 10]", |v| v > 0.0 && v <= 10.0)?;
+        InvalidParameter::check(
+            "link_timeout_s",
+            self.link_timeout_s,
+            "a value in (0, 10]",
+            |v| v > 0.0 && v <= 10.0,
+        )?;
         if let Some(s) = self.stall_s {
             InvalidParameter::check("stall_s", s, "a value in (0, 10]", |v| v > 0.0 && v <= 10.0)?;
         }
@@ -349,7 +369,10 @@ struct Run<'d, D: Drive> {
 
 impl<D: Drive> Run<'_, D> {
     fn interrupted(&self) -> bool {
-        self.config.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
+        self.config
+            .stop
+            .as_ref()
+            .is_some_and(|s| s.load(Ordering::Relaxed))
     }
 
     fn t(&self, at: Instant) -> f64 {
@@ -399,7 +422,11 @@ impl<D: Drive> Run<'_, D> {
     }
 
     fn link_silent(&self) -> Option<Fault> {
-        let since = self.last.map_or(self.t0, |r| r.arrival).elapsed().as_secs_f64();
+        let since = self
+            .last
+            .map_or(self.t0, |r| r.arrival)
+            .elapsed()
+            .as_secs_f64();
         (since > self.config.link_timeout_s).then(|| {
             self.fault(
                 FaultKind::Link,
@@ -585,7 +612,9 @@ fn learn<D: Drive>(
     let bytes = n as u64 * u64::from(w) * u64::from(h);
     if bytes > ipmc_vision::source::DEFAULT_MEMORY_BUDGET_BYTES {
         return Err(Error::Camera {
-            what: format!("learning would keep {n} frames of {w}×{h} px ({bytes} bytes); shorten learn_s"),
+            what: format!(
+                "learning would keep {n} frames of {w}×{h} px ({bytes} bytes); shorten learn_s"
+            ),
         });
     }
     let mut learner = RouteLearner::new(run.config.route)?;
@@ -594,12 +623,19 @@ fn learn<D: Drive>(
     while start.elapsed().as_secs_f64() < run.config.learn_s {
         if let Some(f) = run.drain()? {
             return Err(Error::Safety {
-                what: format!("while learning the route: {}: {}", f.kind.as_str(), f.detail),
+                what: format!(
+                    "while learning the route: {}: {}",
+                    f.kind.as_str(),
+                    f.detail
+                ),
             });
         }
         let Some(frame) = cam.next_frame(stall)? else {
             return Err(Error::Camera {
-                what: format!("no frame for {} s while learning the route", stall.as_secs()),
+                what: format!(
+                    "no frame for {} s while learning the route",
+                    stall.as_secs()
+                ),
             });
         };
         let t = start.elapsed().as_secs_f64();
@@ -626,10 +662,11 @@ fn learn<D: Drive>(
             std::thread::sleep(Duration::from_millis(20));
             run.drive.command(0.0)?;
         }
-        job.join().map_err(|_| Error::Camera {
-            what: "route learning panicked".into(),
-        })?
-        .map_err(Error::from)
+        job.join()
+            .map_err(|_| Error::Camera {
+                what: "route learning panicked".into(),
+            })?
+            .map_err(Error::from)
     })?;
     Ok(Tracker::new(route, run.config.tracker)?)
 }
@@ -652,7 +689,11 @@ fn rest<D: Drive>(
         if let Some(cam) = cam.as_deref_mut() {
             if let Some(frame) = cam.next_frame(Duration::from_millis(5))? {
                 if let Some(t) = tracker.as_deref_mut() {
-                    t.track(&frame.image, start.elapsed().as_secs_f64(), Some(run.current_ma()));
+                    t.track(
+                        &frame.image,
+                        start.elapsed().as_secs_f64(),
+                        Some(run.current_ma()),
+                    );
                 }
                 cam.recycle(frame);
             }
@@ -697,7 +738,10 @@ fn camera_run<D: Drive>(
         return Ok((summary, Some(Instant::now())));
     }
     let (mut reference, mut input) = match task {
-        Task::Closed { reference, controller } => {
+        Task::Closed {
+            reference,
+            controller,
+        } => {
             controller.reset();
             (Some(Sampler::new(reference)?), None)
         }
@@ -721,7 +765,10 @@ fn camera_run<D: Drive>(
     run.t0 = Instant::now();
     let stopping: Option<Fault> = loop {
         if run.interrupted() {
-            break Some(run.fault(FaultKind::Interrupted, "stop requested (Ctrl-C or SIGTERM)".into()));
+            break Some(run.fault(
+                FaultKind::Interrupted,
+                "stop requested (Ctrl-C or SIGTERM)".into(),
+            ));
         }
         if run.t(Instant::now()) >= run.config.duration_s {
             break None;
@@ -739,7 +786,11 @@ fn camera_run<D: Drive>(
                 if since > stall_s {
                     break Some(run.fault(
                         FaultKind::CameraStall,
-                        format!("no frame for {:.0} ms (stall limit {:.0} ms)", since * 1e3, stall_s * 1e3),
+                        format!(
+                            "no frame for {:.0} ms (stall limit {:.0} ms)",
+                            since * 1e3,
+                            stall_s * 1e3
+                        ),
                     ));
                 }
                 continue;
@@ -768,7 +819,10 @@ fn camera_run<D: Drive>(
                     cam.recycle(frame);
                     break Some(run.fault(
                         FaultKind::TrackingLost,
-                        format!("the tip lost for more than {:.0} ms", run.config.lost_s * 1e3),
+                        format!(
+                            "the tip lost for more than {:.0} ms",
+                            run.config.lost_s * 1e3
+                        ),
                     ));
                 }
             }
@@ -776,7 +830,8 @@ fn camera_run<D: Drive>(
                 lost_since = None;
                 let p = [m.x_px, m.y_px];
                 let p0 = *zero_px.get_or_insert(p);
-                tip_mm = ((p[0] - p0[0]) * lateral[0] + (p[1] - p0[1]) * lateral[1]) * run.config.mm_per_px;
+                tip_mm = ((p[0] - p0[0]) * lateral[0] + (p[1] - p0[1]) * lateral[1])
+                    * run.config.mm_per_px;
             }
         }
         let (r_mm, u) = match (&mut *task, reference.as_mut(), input.as_mut()) {
@@ -842,7 +897,9 @@ fn camera_run<D: Drive>(
         }
     };
     let dropped = cam.dropped() - dropped_before;
-    finish(run, summary, stopping, hold, period_s, latency, jitter, dropped, recorder)
+    finish(
+        run, summary, stopping, hold, period_s, latency, jitter, dropped, recorder,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -858,7 +915,9 @@ fn finish<D: Drive>(
     recorder: &mut dyn Recorder,
 ) -> Result<Partial> {
     let fault_at = stopping.as_ref().map(|_| Instant::now());
-    summary.run_s = run.t(Instant::now()).min(run.config.duration_s.max(0.0) + 1.0);
+    summary.run_s = run
+        .t(Instant::now())
+        .min(run.config.duration_s.max(0.0) + 1.0);
     let r_end = hold.r.last().copied();
     if let Some(r) = r_end {
         summary.band_mm = run.config.band.half_width_mm(r);
@@ -901,7 +960,10 @@ fn laser_run<D: Drive>(
         return Ok((summary, Some(Instant::now())));
     }
     let (mut reference, mut input) = match task {
-        Task::Closed { reference, controller } => {
+        Task::Closed {
+            reference,
+            controller,
+        } => {
             controller.reset();
             (Some(Sampler::new(reference)?), None)
         }
@@ -922,7 +984,10 @@ fn laser_run<D: Drive>(
     let mut release = run.t0 + period;
     let stopping: Option<Fault> = loop {
         if run.interrupted() {
-            break Some(run.fault(FaultKind::Interrupted, "stop requested (Ctrl-C or SIGTERM)".into()));
+            break Some(run.fault(
+                FaultKind::Interrupted,
+                "stop requested (Ctrl-C or SIGTERM)".into(),
+            ));
         }
         if run.t(release) >= run.config.duration_s {
             break None;
@@ -967,7 +1032,9 @@ fn laser_run<D: Drive>(
         };
         let sent = match run.drive.command(u) {
             Ok(v) => v,
-            Err(e @ Error::Safety { .. }) => break Some(run.fault(FaultKind::Drive, e.to_string())),
+            Err(e @ Error::Safety { .. }) => {
+                break Some(run.fault(FaultKind::Drive, e.to_string()));
+            }
             Err(e) => break Some(run.fault(FaultKind::Link, e.to_string())),
         };
         let done = Instant::now();
@@ -1021,7 +1088,9 @@ fn laser_run<D: Drive>(
         }
     };
     let dropped = cam.map_or(0, |c| c.dropped());
-    finish(run, summary, stopping, hold, period_s, latency, jitter, dropped, recorder)
+    finish(
+        run, summary, stopping, hold, period_s, latency, jitter, dropped, recorder,
+    )
 }
 
 #[cfg(test)]
@@ -1042,6 +1111,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::float_cmp)] // a step's two levels, exactly
     fn sampler_follows_the_signal() {
         let s = Signal::step(5.0, 0.5).unwrap();
         let mut r = Sampler::new(&s).unwrap();

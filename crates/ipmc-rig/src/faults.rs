@@ -13,8 +13,8 @@
 //! and the drive rather than with one rig's numbers; each must persist for a confirmation
 //! time before it is reported.
 
-use crate::drive::Reading;
 use crate::Result;
+use crate::drive::Reading;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent};
 use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, PAPER_ALPHA};
 
@@ -157,7 +157,9 @@ impl FaultMonitor {
         measure_hz: f64,
     ) -> Result<Self> {
         config.check()?;
-        InvalidParameter::check("measure_hz", measure_hz, "a value in (0, 10000]", |f| f > 0.0 && f <= 1e4)?;
+        InvalidParameter::check("measure_hz", measure_hz, "a value in (0, 10000]", |f| {
+            f > 0.0 && f <= 1e4
+        })?;
         let capacity = (config.stuck_window_s * measure_hz).ceil() as usize + 2;
         Ok(Self {
             config,
@@ -225,7 +227,8 @@ impl FaultMonitor {
             return None;
         }
         let (dm, dy) = (m1 - m0, y1 - y0);
-        if dm.abs() >= self.config.stuck_min_mm && dy.abs() < self.config.stuck_fraction * dm.abs() {
+        if dm.abs() >= self.config.stuck_min_mm && dy.abs() < self.config.stuck_fraction * dm.abs()
+        {
             return Some(Fault {
                 kind: FaultKind::StuckStrip,
                 t_s,
@@ -274,7 +277,10 @@ mod tests {
         for k in 0..3000 {
             let v = if k < 1500 { 2.0 } else { -1.0 };
             let i = truth.step(v);
-            let f = m.on_reading(k as f64 * 1e-3, &reading((v * 1e3) as i16, (i * 1e3) as i32));
+            let f = m.on_reading(
+                k as f64 * 1e-3,
+                &reading((v * 1e3) as i16, (i * 1e3) as i32),
+            );
             assert_eq!(f, None, "at {k}");
         }
     }
@@ -316,11 +322,11 @@ mod tests {
         for k in 0..1000 {
             let t = k as f64 * 1e-3;
             m.on_reading(t, &reading(2000, 0));
-            if k % 16 == 0 {
-                if let Some(f) = m.on_tip(t, 0.0) {
-                    found = Some((t, f));
-                    break;
-                }
+            if k % 16 == 0
+                && let Some(f) = m.on_tip(t, 0.0)
+            {
+                found = Some((t, f));
+                break;
             }
         }
         let (t, f) = found.expect("detected");

@@ -43,3 +43,8 @@ pub mod faults;
 pub mod protocol;
 
 pub use error::{Error, Result};
+
+/// The README's example, compiled as a doctest.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;

@@ -327,7 +327,10 @@ impl Message {
 
     /// [`Message::encode`] with another version byte (to test version handling).
     pub fn encode_version(&self, version: u8, out: &mut [u8; MAX_FRAME]) -> usize {
-        let mut p = Put { buf: &mut out[5..5 + MAX_PAYLOAD], n: 0 };
+        let mut p = Put {
+            buf: &mut out[5..5 + MAX_PAYLOAD],
+            n: 0,
+        };
         match *self {
             Message::SetVoltage { seq, mv } => {
                 p.bytes(&seq.to_le_bytes());
@@ -562,7 +565,9 @@ mod tests {
     fn vectors() {
         assert_eq!(
             frame(Message::SetVoltage { seq: 1, mv: 1500 }),
-            [0xA5, 0x5A, 0x01, 0x01, 0x04, 0x01, 0x00, 0xDC, 0x05, 0x52, 0xF3]
+            [
+                0xA5, 0x5A, 0x01, 0x01, 0x04, 0x01, 0x00, 0xDC, 0x05, 0x52, 0xF3
+            ]
         );
         assert_eq!(
             frame(Message::Heartbeat { seq: 0x1234 }),
@@ -632,7 +637,13 @@ mod tests {
             any::<u16>().prop_map(|seq| Message::ClearFaults { seq }),
             (
                 (any::<u16>(), any::<u32>(), any::<u16>(), any::<i16>()),
-                (any::<i16>(), any::<i32>(), any::<u16>(), any::<u8>(), any::<u8>())
+                (
+                    any::<i16>(),
+                    any::<i32>(),
+                    any::<u16>(),
+                    any::<u8>(),
+                    any::<u8>()
+                )
             )
                 .prop_map(|((seq, t_us, ack, c), (a, i, l, f, e))| {
                     Message::Telemetry(Telemetry {

@@ -10,7 +10,8 @@ use std::process::{Child, Command, Output, Stdio};
 /// tracker), and on a 2-core machine several at once would measure the machine, not the rig.
 pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    LOCK.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// A scratch directory for one scenario.
@@ -25,7 +26,10 @@ pub fn scratch(name: &str) -> PathBuf {
 pub fn emulate(dir: &Path, faults: &[&str]) -> Child {
     let fifo = dir.join("camera.y4m");
     // A FIFO, as a lab's `ffmpeg … -f yuv4mpegpipe FIFO` writes one.
-    let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo runs");
+    let made = Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo runs");
     assert!(made.success(), "mkfifo {}", fifo.display());
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_ipmc"));
     cmd.args(["rig", "emulate", "--json", "--duration", "60", "--link"])
@@ -35,7 +39,10 @@ pub fn emulate(dir: &Path, faults: &[&str]) -> Child {
     for f in faults {
         cmd.args(["--fault", f]);
     }
-    cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("ipmc rig emulate starts")
+    cmd.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("ipmc rig emulate starts")
 }
 
 /// `ipmc run` on the emulator in `dir`, with `args`; returns its output and summary.
@@ -79,7 +86,11 @@ pub fn log(dir: &Path) -> Vec<std::collections::HashMap<String, String>> {
     r.records()
         .map(|rec| {
             let rec = rec.unwrap();
-            headers.iter().map(str::to_owned).zip(rec.iter().map(str::to_owned)).collect()
+            headers
+                .iter()
+                .map(str::to_owned)
+                .zip(rec.iter().map(str::to_owned))
+                .collect()
         })
         .collect()
 }
