@@ -644,6 +644,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         FeedbackKind::Laser => Feedback::Laser,
     };
     let rating = args.strip_rating.map(|max_v| StripRating { max_v });
+    ipmc_rig::drive::check_limit(args.limit, rating)?;
 
     RIG_ACTIVE.store(true, Ordering::SeqCst);
     // The rig: the in-process emulator's link and camera, or the named ones.

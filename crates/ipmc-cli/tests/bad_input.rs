@@ -899,3 +899,132 @@ fn floats_print_readably() {
     assert!(text.lines().all(|l| l.len() < 80), "{text}");
     assert!(text.contains("1e-7"), "{text}");
 }
+
+#[test]
+fn the_rig_refuses_what_it_cannot_do_safely() {
+    let root = dir("rig");
+    let r = s(&root);
+    let missing = format!("serial:{r}/no-such-port");
+    // Above ±3 V only with the strip's own rating, and never above it.
+    refused(
+        &root,
+        &[
+            "run",
+            "--drive",
+            "emulate",
+            "--duration",
+            "1",
+            "--limit",
+            "5",
+        ],
+        &["above ±3 V", "rating"],
+    );
+    refused(
+        &root,
+        &[
+            "run",
+            "--drive",
+            "emulate",
+            "--duration",
+            "1",
+            "--limit",
+            "5",
+            "--strip-rating",
+            "4",
+        ],
+        &["above the strip's rating"],
+    );
+    refused(
+        &root,
+        &[
+            "run",
+            "--drive",
+            "emulate",
+            "--duration",
+            "1",
+            "--limit",
+            "nan",
+        ],
+        &["limit"],
+    );
+    // Addresses and specs that do not parse.
+    refused(
+        &root,
+        &["run", "--drive", "usb:0", "--duration", "1"],
+        &["serial:PATH"],
+    );
+    refused(
+        &root,
+        &["run", "--drive", "serial:/dev/x@9", "--duration", "1"],
+        &["baud"],
+    );
+    refused(
+        &root,
+        &[
+            "run",
+            "--drive",
+            "emulate",
+            "--duration",
+            "1",
+            "--fault",
+            "melt@1",
+        ],
+        &["unknown kind"],
+    );
+    refused(
+        &root,
+        &[
+            "run",
+            "--drive",
+            "emulate",
+            "--duration",
+            "1",
+            "--fault",
+            "unplug",
+        ],
+        &["'@'"],
+    );
+    refused(
+        &root,
+        &[
+            "run",
+            "--drive",
+            &missing,
+            "--duration",
+            "1",
+            "--fault",
+            "unplug@1",
+        ],
+        &["--fault needs --drive emulate"],
+    );
+    refused(
+        &root,
+        &["run", "--drive", "emulate", "--duration", "-1"],
+        &["--duration"],
+    );
+    refused(
+        &root,
+        &["run", "--drive", "emulate", "--duration", "1e9"],
+        &["--duration"],
+    );
+    refused(
+        &root,
+        &[
+            "run",
+            "--drive",
+            "emulate",
+            "--duration",
+            "1",
+            "--out",
+            &format!("{r}/rec.csv"),
+        ],
+        &["--open-loop"],
+    );
+    // A port that is not there: a clear refusal after the wait, not a hang.
+    refused(
+        &root,
+        &["rig", "check", "--drive", &missing],
+        &["cannot open serial port"],
+    );
+    refused(&root, &["rig", "emulate", "--json"], &["--video"]);
+}

@@ -373,6 +373,41 @@ pub struct StripRating {
     pub max_v: f64,
 }
 
+/// The host's rule for a drive limit: finite and > 0, at most ±3 V unless the strip's own
+/// `rating` is named, and never above it.
+///
+/// # Errors
+/// [`Error::Safety`] naming the limit and the rule.
+pub fn check_limit(limit_v: f64, rating: Option<StripRating>) -> Result<()> {
+    if !(limit_v.is_finite() && limit_v > 0.0) {
+        return Err(Error::Safety {
+            what: format!("drive limit {limit_v} V: expected a finite value > 0"),
+        });
+    }
+    let max = match rating {
+        Some(r) if r.max_v.is_finite() && r.max_v > 0.0 => r.max_v,
+        Some(r) => {
+            return Err(Error::Safety {
+                what: format!("strip rating {} V: expected a finite value > 0", r.max_v),
+            });
+        }
+        None => DEFAULT_MAX_V,
+    };
+    if limit_v > max + 1e-12 {
+        return Err(Error::Safety {
+            what: match rating {
+                None => format!(
+                    "drive limit {limit_v} V is above ±{DEFAULT_MAX_V} V; name the strip's own rating to allow it"
+                ),
+                Some(_) => {
+                    format!("drive limit {limit_v} V is above the strip's rating ±{max} V")
+                }
+            },
+        });
+    }
+    Ok(())
+}
+
 /// The host's safety layer around a [`Drive`]: every command clamped to the configured limit,
 /// a non-finite command replaced by 0 V and reported.
 pub struct SafeDrive<D: Drive> {
@@ -392,32 +427,7 @@ impl<D: Drive> SafeDrive<D> {
     /// above the rating; a limit above the drive's hard limit is allowed (the drive clamps) but
     /// reported by [`SafeDrive::effective_limit_v`].
     pub fn new(drive: D, limit_v: f64, rating: Option<StripRating>) -> Result<Self> {
-        if !(limit_v.is_finite() && limit_v > 0.0) {
-            return Err(Error::Safety {
-                what: format!("drive limit {limit_v} V: expected a finite value > 0"),
-            });
-        }
-        let max = match rating {
-            Some(r) if r.max_v.is_finite() && r.max_v > 0.0 => r.max_v,
-            Some(r) => {
-                return Err(Error::Safety {
-                    what: format!("strip rating {} V: expected a finite value > 0", r.max_v),
-                });
-            }
-            None => DEFAULT_MAX_V,
-        };
-        if limit_v > max + 1e-12 {
-            return Err(Error::Safety {
-                what: match rating {
-                    None => format!(
-                        "drive limit {limit_v} V is above ±{DEFAULT_MAX_V} V; name the strip's own rating to allow it"
-                    ),
-                    Some(_) => {
-                        format!("drive limit {limit_v} V is above the strip's rating ±{max} V")
-                    }
-                },
-            });
-        }
+        check_limit(limit_v, rating)?;
         Ok(Self {
             drive,
             limit_v,
@@ -434,7 +444,7 @@ impl<D: Drive> SafeDrive<D> {
             .min(f64::from(self.drive.info().hard_limit_mv) * 1e-3)
     }
 
-    /// Commands `u_v` clamped to the limit; returns the voltage sent.
+    /// Commands `u_v` clamped to [`SafeDrive::effective_limit_v`]; returns the voltage sent.
     ///
     /// # Errors
     /// [`Error::Safety`] for a non-finite command (0 V is sent first); link errors.
@@ -445,7 +455,7 @@ impl<D: Drive> SafeDrive<D> {
                 what: format!("the controller commanded {u_v} V; 0 V sent"),
             });
         }
-        let lim = self.limit_v;
+        let lim = self.effective_limit_v();
         let v = u_v.clamp(-lim, lim);
         self.last_seq = self.drive.command(v)?;
         self.last_v = v;
@@ -518,5 +528,70 @@ impl<D: Drive> SafeDrive<D> {
             }
         }
         Ok(None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A drive that records what it is sent.
+    #[derive(Default)]
+    struct Recording(Vec<f64>);
+
+    impl Drive for Recording {
+        fn info(&self) -> Info {
+            Info {
+                hard_limit_mv: 3000,
+                telemetry_hz: 1000,
+                ..Info::default()
+            }
+        }
+        fn command(&mut self, u_v: f64) -> Result<u16> {
+            self.0.push(u_v);
+            Ok(self.0.len() as u16)
+        }
+        fn heartbeat(&mut self) -> Result<()> {
+            Ok(())
+        }
+        fn clear_faults(&mut self) -> Result<u16> {
+            Ok(0)
+        }
+        fn next_reading(&mut self, _: Duration) -> Result<Option<Reading>> {
+            Ok(None)
+        }
+    }
+
+    #[test]
+    #[allow(clippy::float_cmp)] // clamped values are the limit exactly
+    fn the_host_clamps_and_refuses() {
+        let mut d = SafeDrive::new(Recording::default(), 2.5, None).unwrap();
+        assert_eq!(d.command(4.0).unwrap(), 2.5);
+        assert_eq!(d.command(-9.0).unwrap(), -2.5);
+        assert_eq!(d.command(1.25).unwrap(), 1.25);
+        assert!(matches!(d.command(f64::NAN), Err(Error::Safety { .. })));
+        assert!(matches!(
+            d.command(f64::INFINITY),
+            Err(Error::Safety { .. })
+        ));
+        // A non-finite command sent 0 V first.
+        assert_eq!(d.inner().0, vec![2.5, -2.5, 1.25, 0.0, 0.0]);
+        assert!((d.effective_limit_v() - 2.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn limits_above_3_v_need_the_strip_rating() {
+        assert!(check_limit(3.0, None).is_ok());
+        assert!(check_limit(3.0 + 1e-9, None).is_err());
+        assert!(check_limit(4.0, Some(StripRating { max_v: 4.5 })).is_ok());
+        assert!(check_limit(5.0, Some(StripRating { max_v: 4.5 })).is_err());
+        assert!(check_limit(1.0, Some(StripRating { max_v: f64::NAN })).is_err());
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(check_limit(bad, None).is_err(), "{bad}");
+        }
+        // The drive's own hard limit caps what the host may ask for.
+        let d =
+            SafeDrive::new(Recording::default(), 4.0, Some(StripRating { max_v: 4.0 })).unwrap();
+        assert!((d.effective_limit_v() - 3.0).abs() < 1e-15);
     }
 }
