@@ -29,8 +29,17 @@ if command -v ffmpeg > /dev/null; then
     "$IPMC" rig emulate --link "$W/rig2" --video - 2> /dev/null | tee "$W/clip.y4m" \
         | "$IPMC" run --drive "serial:$W/rig2" --camera - --open-loop --input sine:0.5:1.5 --duration 4 --rest 0.2 --json > /dev/null 2>&1
     set -o pipefail
-    ffmpeg -loglevel fatal -re -r 1000 -stream_loop 20 -f yuv4mpegpipe -i "$W/clip.y4m" -r 1000 -f yuv4mpegpipe -pix_fmt gray - \
-        | "$IPMC" run --drive emulate --camera - --open-loop --input sine:0.5:1 --learn 0.3 --rest 0.1 --duration 4 --json 2> /dev/null > "$W/k.json" || true
+    # The clip, declared at 1000 fps (its header's F field), paced by ffmpeg -re.
+    python3 - "$W/clip.y4m" <<'PY'
+import re, sys
+p = sys.argv[1]
+data = open(p, "rb").read()
+head, rest = data.split(b"\n", 1)
+head = re.sub(rb" F\d+:\d+", b" F1000:1", head)
+open(p, "wb").write(head + b"\n" + rest)
+PY
+    ffmpeg -loglevel fatal -re -stream_loop 20 -f yuv4mpegpipe -i "$W/clip.y4m" -f yuv4mpegpipe -pix_fmt gray - \
+        | "$IPMC" run --drive emulate --camera - --open-loop --input sine:0.5:1 --learn 0.3 --rest 0.1 --duration 4 --no-stuck-check --json 2> /dev/null > "$W/k.json" || true
     pick "$W/k.json" "['frames']" "['dropped_frames']" "['lost_frames']" "['latency_ms']['p99']" "['jitter_ms']['p99']" "['stop']['reason']"
 else
     echo "skipped: no ffmpeg"

@@ -185,6 +185,10 @@ pub(crate) struct RunArgs {
     /// Stop when the tip was lost for this long (ms).
     #[arg(long, default_value_t = 250.0)]
     lost_ms: f64,
+    /// Do not stop on a "stuck strip" (the strip model moving while the tip does not): for
+    /// footage that is not of this strip (a replayed recording) or a strip far from the model.
+    #[arg(long)]
+    no_stuck_check: bool,
     /// The log: one CSV row per frame (camera) or telemetry sample (laser).
     #[arg(long)]
     log: Option<PathBuf>,
@@ -715,6 +719,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         config.mm_per_px = s;
     }
     config.stop = Some(stop_flag());
+    config.faults.stuck_check = !args.no_stuck_check;
     let mut recorder = CliRecorder {
         log: args
             .log

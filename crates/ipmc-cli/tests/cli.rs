@@ -37,6 +37,10 @@ fn help_on_every_subcommand() {
         vec!["render", "--help"],
         vec!["calibrate", "--help"],
         vec!["reproduce", "--help"],
+        vec!["run", "--help"],
+        vec!["rig", "--help"],
+        vec!["rig", "emulate", "--help"],
+        vec!["rig", "check", "--help"],
     ] {
         let out = ipmc(&args);
         assert!(out.status.success());

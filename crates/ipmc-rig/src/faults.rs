@@ -90,6 +90,9 @@ pub struct FaultConfig {
     pub stuck_min_mm: f64,
     /// Stuck strip: measured motion below this fraction of the model's. Default 0.2.
     pub stuck_fraction: f64,
+    /// Whether to look for a stuck strip at all (off for footage that is not of this strip,
+    /// e.g. a replayed recording). Default on.
+    pub stuck_check: bool,
 }
 
 impl Default for FaultConfig {
@@ -103,6 +106,7 @@ impl Default for FaultConfig {
             stuck_window_s: 0.05,
             stuck_min_mm: 0.5,
             stuck_fraction: 0.2,
+            stuck_check: true,
         }
     }
 }
@@ -214,6 +218,9 @@ impl FaultMonitor {
 
     /// A measured tip (mm from its zero) at `t_s`: the stuck-strip detector.
     pub fn on_tip(&mut self, t_s: f64, tip_mm: f64) -> Option<Fault> {
+        if !self.config.stuck_check {
+            return None;
+        }
         if self.window.len() == self.capacity {
             self.window.remove(0);
         }
