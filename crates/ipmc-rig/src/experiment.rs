@@ -368,11 +368,15 @@ struct Run<'d, D: Drive> {
 }
 
 impl<D: Drive> Run<'_, D> {
-    fn interrupted(&self) -> bool {
-        self.config
-            .stop
-            .as_ref()
-            .is_some_and(|s| s.load(Ordering::Relaxed))
+    /// The operator's stop (Ctrl-C, SIGTERM) as a fault.
+    fn stop_requested(&self) -> Option<Fault> {
+        let asked = self.config.stop.as_ref();
+        asked.is_some_and(|s| s.load(Ordering::Relaxed)).then(|| {
+            self.fault(
+                FaultKind::Interrupted,
+                "stop requested (Ctrl-C or SIGTERM)".into(),
+            )
+        })
     }
 
     fn t(&self, at: Instant) -> f64 {
@@ -499,6 +503,68 @@ impl HoldRecord {
             ..Trace::default()
         };
         metrics::hold_time(&trace, band, metrics::DEFAULT_DWELL_S)
+    }
+}
+
+/// What both loops do with a measurement: the controller on the reference (closed loop) or
+/// the input (open loop), the command through the safety layer, and the hold's record.
+struct Law<'t, 'c> {
+    task: &'t mut Task<'c>,
+    signal: Sampler,
+    hold: HoldRecord,
+    limit_v: f64,
+}
+
+impl<'t, 'c> Law<'t, 'c> {
+    /// The law of `task` (its controller reset), for about `updates` updates.
+    fn new(task: &'t mut Task<'c>, updates: usize, limit_v: f64) -> Result<Self> {
+        let (signal, capacity) = match task {
+            Task::Closed {
+                reference,
+                controller,
+            } => {
+                controller.reset();
+                (Sampler::new(reference)?, updates)
+            }
+            Task::Open { input } => (Sampler::new(input)?, 0),
+        };
+        Ok(Self {
+            task,
+            signal,
+            hold: HoldRecord::with_capacity(capacity),
+            limit_v,
+        })
+    }
+
+    /// One update at `t_s` on the measured `y_mm`: the reference (NaN open loop) and the
+    /// voltage sent, or the fault that stops the run.
+    fn step<D: Drive>(
+        &mut self,
+        run: &mut Run<'_, D>,
+        t_s: f64,
+        y_mm: f64,
+    ) -> std::result::Result<(f64, f64), Fault> {
+        let (r_mm, u) = match &mut *self.task {
+            Task::Closed { controller, .. } => {
+                let r = self.signal.at(t_s);
+                (r, controller.update(r, y_mm / PAPER_ALPHA))
+            }
+            Task::Open { .. } => (f64::NAN, self.signal.at(t_s)),
+        };
+        let sent = run.drive.command(u).map_err(|e| {
+            let kind = if matches!(e, Error::Safety { .. }) {
+                FaultKind::Drive
+            } else {
+                FaultKind::Link
+            };
+            run.fault(kind, e.to_string())
+        })?;
+        if r_mm.is_finite() {
+            self.hold.r.push(r_mm);
+            self.hold.e.push(r_mm - y_mm);
+            self.hold.saturated.push(u.abs() >= self.limit_v);
+        }
+        Ok((r_mm, sent))
     }
 }
 
@@ -737,18 +803,7 @@ fn camera_run<D: Drive>(
         summary.stop = StopReason::Fault(f);
         return Ok((summary, Some(Instant::now())));
     }
-    let (mut reference, mut input) = match task {
-        Task::Closed {
-            reference,
-            controller,
-        } => {
-            controller.reset();
-            (Some(Sampler::new(reference)?), None)
-        }
-        Task::Open { input } => (None, Some(Sampler::new(input)?)),
-    };
     let capacity = (run.config.duration_s * fps * 1.1) as usize + 64;
-    let mut hold = HoldRecord::with_capacity(if reference.is_some() { capacity } else { 0 });
     let mut latency = Histogram::new();
     let mut jitter = Histogram::new();
     let lateral = tracker.route().lateral();
@@ -759,16 +814,13 @@ fn camera_run<D: Drive>(
     let mut last_arrival: Option<Instant> = None;
     let mut last_index: Option<usize> = None;
     let mut last_progress = Instant::now();
-    let limit = run.drive.effective_limit_v();
+    let mut law = Law::new(task, capacity, run.drive.effective_limit_v())?;
     // Frames the reader dropped while learning and resting are not the run's.
     let dropped_before = cam.dropped();
     run.t0 = Instant::now();
     let stopping: Option<Fault> = loop {
-        if run.interrupted() {
-            break Some(run.fault(
-                FaultKind::Interrupted,
-                "stop requested (Ctrl-C or SIGTERM)".into(),
-            ));
+        if let Some(f) = run.stop_requested() {
+            break Some(f);
         }
         if run.t(Instant::now()) >= run.config.duration_s {
             break None;
@@ -834,23 +886,11 @@ fn camera_run<D: Drive>(
                     * run.config.mm_per_px;
             }
         }
-        let (r_mm, u) = match (&mut *task, reference.as_mut(), input.as_mut()) {
-            (Task::Closed { controller, .. }, Some(rs), _) => {
-                let r = rs.at(t);
-                (r, controller.update(r, tip_mm / PAPER_ALPHA))
-            }
-            (_, _, Some(inp)) => (f64::NAN, inp.at(t)),
-            _ => unreachable!("a closed task has a reference, an open one an input"),
-        };
-        let sent = match run.drive.command(u) {
-            Ok(v) => v,
-            Err(e @ Error::Safety { .. }) => {
+        let (r_mm, sent) = match law.step(run, t, tip_mm) {
+            Ok(x) => x,
+            Err(f) => {
                 cam.recycle(frame);
-                break Some(run.fault(FaultKind::Drive, e.to_string()));
-            }
-            Err(e) => {
-                cam.recycle(frame);
-                break Some(run.fault(FaultKind::Link, e.to_string()));
+                break Some(f);
             }
         };
         let lat_ms = frame.arrival.elapsed().as_secs_f64() * 1e3;
@@ -860,11 +900,6 @@ fn camera_run<D: Drive>(
         }
         summary.updates += 1;
         let e_mm = r_mm - tip_mm;
-        if r_mm.is_finite() {
-            hold.r.push(r_mm);
-            hold.e.push(e_mm);
-            hold.saturated.push(u.abs() >= limit);
-        }
         let row = Row {
             t_s: t,
             frame: Some(frame.index),
@@ -898,7 +933,7 @@ fn camera_run<D: Drive>(
     };
     let dropped = cam.dropped() - dropped_before;
     finish(
-        run, summary, stopping, hold, period_s, latency, jitter, dropped, recorder,
+        run, summary, stopping, law.hold, period_s, latency, jitter, dropped, recorder,
     )
 }
 
@@ -959,23 +994,12 @@ fn laser_run<D: Drive>(
         summary.stop = StopReason::Fault(f);
         return Ok((summary, Some(Instant::now())));
     }
-    let (mut reference, mut input) = match task {
-        Task::Closed {
-            reference,
-            controller,
-        } => {
-            controller.reset();
-            (Some(Sampler::new(reference)?), None)
-        }
-        Task::Open { input } => (None, Some(Sampler::new(input)?)),
-    };
     let capacity = (run.config.duration_s / period_s * 1.1) as usize + 64;
-    let mut hold = HoldRecord::with_capacity(if reference.is_some() { capacity } else { 0 });
     let mut latency = Histogram::new();
     let mut jitter = Histogram::new();
     let scale = run.config.laser_scale;
     let zero_mm = run.last.map_or(0.0, |r| scale.mm(r.telemetry.laser_adc));
-    let limit = run.drive.effective_limit_v();
+    let mut law = Law::new(task, capacity, run.drive.effective_limit_v())?;
     let mut last_progress = Instant::now();
     let period = Duration::from_secs_f64(period_s);
     // The host's own 1 kHz clock (sleep, then spin to the release), reading the latest
@@ -983,11 +1007,8 @@ fn laser_run<D: Drive>(
     run.t0 = Instant::now();
     let mut release = run.t0 + period;
     let stopping: Option<Fault> = loop {
-        if run.interrupted() {
-            break Some(run.fault(
-                FaultKind::Interrupted,
-                "stop requested (Ctrl-C or SIGTERM)".into(),
-            ));
+        if let Some(f) = run.stop_requested() {
+            break Some(f);
         }
         if run.t(release) >= run.config.duration_s {
             break None;
@@ -1022,20 +1043,9 @@ fn laser_run<D: Drive>(
         };
         let t = run.t(release);
         let spot_mm = scale.mm(reading.telemetry.laser_adc) - zero_mm;
-        let (r_mm, u) = match (&mut *task, reference.as_mut(), input.as_mut()) {
-            (Task::Closed { controller, .. }, Some(rs), _) => {
-                let r = rs.at(t);
-                (r, controller.update(r, spot_mm / PAPER_ALPHA))
-            }
-            (_, _, Some(inp)) => (f64::NAN, inp.at(t)),
-            _ => unreachable!("a closed task has a reference, an open one an input"),
-        };
-        let sent = match run.drive.command(u) {
-            Ok(v) => v,
-            Err(e @ Error::Safety { .. }) => {
-                break Some(run.fault(FaultKind::Drive, e.to_string()));
-            }
-            Err(e) => break Some(run.fault(FaultKind::Link, e.to_string())),
+        let (r_mm, sent) = match law.step(run, t, spot_mm) {
+            Ok(x) => x,
+            Err(f) => break Some(f),
         };
         let done = Instant::now();
         let lat_ms = done.saturating_duration_since(release).as_secs_f64() * 1e3;
@@ -1044,11 +1054,6 @@ fn laser_run<D: Drive>(
             summary.deadline_misses += 1;
         }
         summary.updates += 1;
-        if r_mm.is_finite() {
-            hold.r.push(r_mm);
-            hold.e.push(r_mm - spot_mm);
-            hold.saturated.push(u.abs() >= limit);
-        }
         let row = Row {
             t_s: t,
             frame: None,
@@ -1089,7 +1094,7 @@ fn laser_run<D: Drive>(
     };
     let dropped = cam.map_or(0, |c| c.dropped());
     finish(
-        run, summary, stopping, hold, period_s, latency, jitter, dropped, recorder,
+        run, summary, stopping, law.hold, period_s, latency, jitter, dropped, recorder,
     )
 }
 
