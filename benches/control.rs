@@ -1,6 +1,6 @@
 //! Criterion benchmark of the closed loop: the paper's PID on the 2nd-order plant, 20 s at
 //! 1 kHz (20 000 steps), recorded; the Taguchi tune; the hold-time bound; one MPC step at the
-//! camera rate.
+//! camera rate and at the laser's 1 kHz.
 //!
 //! ```sh
 //! cargo bench --bench control
@@ -103,6 +103,31 @@ fn bench_bound_and_mpc(c: &mut Criterion) {
     group.bench_function("step_horizon_4s_20_blocks", |b| {
         b.iter(|| {
             if k.is_multiple_of(600) {
+                mpc.reset();
+                ipmc::plant::DiscreteSystem::reset(&mut sim);
+            }
+            k += 1;
+            let y = ipmc::plant::DiscreteSystem::output(&sim);
+            let u = mpc.update(5.0, y);
+            ipmc::plant::DiscreteSystem::step(&mut sim, u);
+            black_box(u)
+        })
+    });
+    group.finish();
+    // The same controller at the laser's 1 kHz (1 ms sample, default horizon 4 s and 20
+    // blocks), one step per iteration along a closed loop restarted every 10 s.
+    let mut group = c.benchmark_group("mpc_1khz");
+    group.sample_size(20);
+    let plant = strip.discretize(1e-3).expect("valid");
+    let mut sim = plant.simulator();
+    let mut mpc = Mpc::builder(plant.clone())
+        .band(Band::mm(0.1).expect("valid"))
+        .build()
+        .expect("valid");
+    let mut k = 0usize;
+    group.bench_function("step_horizon_4s_20_blocks", |b| {
+        b.iter(|| {
+            if k.is_multiple_of(10_000) {
                 mpc.reset();
                 ipmc::plant::DiscreteSystem::reset(&mut sim);
             }
