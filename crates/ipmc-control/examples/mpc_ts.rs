@@ -39,10 +39,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )?;
         let dt = t0.elapsed().as_secs_f64();
         let hold = held_in_band_s(&trace, Band::mm(delta)?, 0.5);
+        let stats = mpc.stats();
         println!(
-            "ts {ts:.5}: bound {t:.4} s, MPC holds {hold:.4} s, QPs {:?} (solved, failed), {:.1} µs per sample",
+            "ts {ts:.5}: bound {t:.4} s, MPC holds {hold:.4} s, QPs {:?} (solved, failed), {:.1} µs per sample; \
+             QP {:?} (variables, rows), dense {} ({:.1} iterations each), clarabel fallbacks {}",
             mpc.solve_counts(),
-            1e6 * dt / reference.len() as f64
+            1e6 * dt / reference.len() as f64,
+            mpc.qp_size(),
+            stats.dense,
+            stats.dense_iterations as f64 / stats.dense.max(1) as f64,
+            stats.fallbacks,
         );
     }
     Ok(())

@@ -59,6 +59,7 @@ pub mod controller;
 mod error;
 pub mod metrics;
 pub mod mpc;
+mod mpc_qp;
 pub mod mrac;
 pub mod pid;
 mod realization;

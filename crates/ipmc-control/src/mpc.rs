@@ -18,11 +18,18 @@
 //!
 //! Its internal model is the plant's delta-operator realisation (as the bound's, see
 //! [`crate::bound`]), so the predictions do not cancel large states at fine sample periods.
-//! A QP that clarabel does not solve is counted ([`Mpc::solve_counts`]) and the previous input
-//! held.
+//! A QP that no solver solves is counted ([`Mpc::solve_counts`]) and the previous input held.
 //!
-//! The QP is set up once (clarabel, pure Rust); each sample only its right-hand side changes,
-//! so no allocation happens in [`Controller::update`].
+//! The QP is set up once; each sample only its right-hand side changes, so no allocation
+//! happens in [`Controller::update`]. By default ([`QpSolver::Dense`]) it is solved by a dense
+//! interior-point method warm-started from the previous sample's optimum: the slacks are
+//! eliminated, so each Newton system is `(blocks + 1)²` whatever the number of constraint
+//! points, and a sample costs ~7–12 iterations of a few µs. Every answer is checked against
+//! the QP's KKT conditions; when the check fails, clarabel (sparse interior point, pure Rust,
+//! the reference [`QpSolver::Clarabel`]) solves that sample's QP — [`Mpc::stats`] counts
+//! which solver answered. The constraint points are capped ([`MpcBuilder::band_points`]), so
+//! the QP has the same size (~100 variables, ~300 rows) at 1 ms as at 10 ms: a 1 kHz loop
+//! steps in ~0.1–0.2 ms where it took ~27 ms.
 //!
 //! ```
 //! use ipmc_control::Controller;
@@ -47,6 +54,7 @@ use crate::realization::DeltaRealization;
 use crate::sparse::Columns;
 
 use crate::controller::Controller;
+use crate::mpc_qp::{DenseQp, DenseStatus};
 use crate::{Error, Result};
 use ipmc_plant::InvalidParameter;
 
@@ -64,6 +72,42 @@ pub struct MpcBuilder {
     slack_weight: f64,
     terminal_weight: f64,
     margin: f64,
+    band_points: usize,
+    solver: QpSolver,
+    /// clarabel's feasibility and gap tolerances (tests tighten them for a sharper reference).
+    clarabel_tol: f64,
+}
+
+/// Which solver [`Mpc`] uses for its QP each sample ([`MpcBuilder::solver`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum QpSolver {
+    /// A dense interior-point method on the condensed QP, its `(blocks + 1)²` Newton systems
+    /// reduced from the full KKT system; each answer is checked against the KKT conditions
+    /// (primal, dual residual and gap to 1e-9 of the problem's scale), and clarabel solves
+    /// the sample's QP whenever the check fails ([`MpcStats::fallbacks`]). The default.
+    #[default]
+    Dense,
+    /// clarabel (sparse interior point) on every sample: the reference path.
+    Clarabel,
+}
+
+/// What [`Mpc`]'s QPs took so far ([`Mpc::stats`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MpcStats {
+    /// QPs posed (one per [`Controller::update`]).
+    pub solves: u64,
+    /// Solved by the dense interior-point path and KKT-checked ([`QpSolver::Dense`]).
+    pub dense: u64,
+    /// Solved by clarabel: every QP under [`QpSolver::Clarabel`], else the dense path's
+    /// fallbacks.
+    pub clarabel: u64,
+    /// Of those, the dense path's fallbacks (its KKT check failed).
+    pub fallbacks: u64,
+    /// Solved by neither: the previous input was held.
+    pub failures: u64,
+    /// Interior-point iterations of the dense path, summed.
+    pub dense_iterations: u64,
 }
 
 impl MpcBuilder {
@@ -136,13 +180,30 @@ impl MpcBuilder {
         self
     }
 
+    /// Constraint points (where the predicted output is held in the band) beyond the fine
+    /// blocks: at most this many plus the horizon's last sample, spread evenly and at least 6
+    /// samples apart. Default 64: every 6th sample at the camera's 60 Hz and at 10 ms, as
+    /// before; at finer sample periods the points spread (at 1 ms one every 63 ms instead of
+    /// 665 points), which keeps the QP the same size at every sample period.
+    pub fn band_points(mut self, points: usize) -> Self {
+        self.band_points = points;
+        self
+    }
+
+    /// The QP solver. Default [`QpSolver::Dense`] (the fast path, clarabel as its checked
+    /// fallback); [`QpSolver::Clarabel`] is the reference.
+    pub fn solver(mut self, solver: QpSolver) -> Self {
+        self.solver = solver;
+        self
+    }
+
     /// Builds the controller and its QP.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming `horizon_s` (finite, > 0, at least one sample per
     /// block), `blocks` (≥ 1), `settle_s` (≥ 0), `limit` (finite, symmetric), `alpha`
-    /// (≠ 0), `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), or `plant`
-    /// (not strictly proper);
+    /// (≠ 0), `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), `band_points`
+    /// (≥ 1), or `plant` (not strictly proper);
     /// [`Error::Solver`] if the QP cannot be set up.
     pub fn build(self) -> Result<Mpc> {
         let ts = self.plant.ts_s();
@@ -178,6 +239,12 @@ impl MpcBuilder {
             "a finite value > 0",
             |v| v > 0.0,
         )?;
+        InvalidParameter::check(
+            "band_points",
+            self.band_points as f64,
+            "at least 1 constraint point",
+            |v| v >= 1.0,
+        )?;
         let ss = StateSpace::from_tf(&self.plant);
         if ss.d() != 0.0 {
             return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
@@ -203,6 +270,9 @@ pub struct Mpc {
     /// Step index (from the first update) of each constraint point, relative to now.
     points: Vec<usize>,
     solver: DefaultSolver<f64>,
+    /// Whether clarabel's linear cost lags `q` (the dense path's sign flips).
+    clarabel_q_stale: bool,
+    dense: DenseQp,
     rhs: Vec<f64>,
     block_start: Vec<usize>,
     q: Vec<f64>,
@@ -215,8 +285,7 @@ pub struct Mpc {
     step: usize,
     last_u: f64,
     band_mm: Option<f64>,
-    solves: u64,
-    failures: u64,
+    stats: MpcStats,
 }
 
 impl std::fmt::Debug for Mpc {
@@ -248,6 +317,9 @@ const OUTPUT_WEIGHT: f64 = 1e-4;
 /// convex in the inputs without pulling them off the least-peak solution.
 const ENERGY_WEIGHT: f64 = 1e-3;
 
+/// Quadratic weight of each band slack (per mm²): keeps the QP strictly convex in them.
+const SLACK_QUADRATIC: f64 = 1e-2;
+
 impl Mpc {
     /// A builder for `plant` (its sample period is the controller's).
     pub fn builder(plant: TransferFunction) -> MpcBuilder {
@@ -263,6 +335,9 @@ impl Mpc {
             slack_weight: 1e4,
             terminal_weight: 20.0,
             margin: BAND_MARGIN,
+            band_points: 64,
+            solver: QpSolver::Dense,
+            clarabel_tol: 1e-6,
         }
     }
 
@@ -288,7 +363,12 @@ impl Mpc {
         // the correction to samples it never reaches), then every POINT_STRIDE-th.
         let mut points: Vec<usize> = (1..=(fine + 1).min(n_steps)).collect();
         let next = points.last().copied().unwrap_or(0) + POINT_STRIDE;
-        points.extend((next..=n_steps).step_by(POINT_STRIDE));
+        let stride = POINT_STRIDE.max(
+            (n_steps + 1)
+                .saturating_sub(next)
+                .div_ceil(config.band_points),
+        );
+        points.extend((next..=n_steps).step_by(stride));
         if points.last() != Some(&n_steps) {
             points.push(n_steps);
         }
@@ -329,14 +409,16 @@ impl Mpc {
         let np = points.len();
         let nv = m + np + 1;
         let mut p_mat = Columns::new(nv, nv, nv);
+        let mut pv = Vec::with_capacity(m);
         for k in 0..m {
             let len = (0..n_steps).filter(|&i| block_of(i) == k).count() as f64;
             let w = 1.0 + (config.terminal_weight - 1.0) * k as f64 / (m.max(2) - 1) as f64;
+            pv.push(ENERGY_WEIGHT * w * len);
             p_mat.push(k, ENERGY_WEIGHT * w * len);
             p_mat.end_column();
         }
         for k in 0..np {
-            p_mat.push(m + k, 1e-2);
+            p_mat.push(m + k, SLACK_QUADRATIC);
             p_mat.end_column();
         }
         p_mat.end_column(); // t: no quadratic term
@@ -392,9 +474,9 @@ impl Mpc {
             .max_iter(50)
             // 1e-6 (V, mm): far below the band's reserve; looser than the default saves
             // interior-point iterations every sample.
-            .tol_feas(1e-6)
-            .tol_gap_abs(1e-6)
-            .tol_gap_rel(1e-6)
+            .tol_feas(config.clarabel_tol)
+            .tol_gap_abs(config.clarabel_tol)
+            .tol_gap_rel(config.clarabel_tol)
             .build()
             .map_err(|e| Error::Solver {
                 reason: e.to_string(),
@@ -404,6 +486,8 @@ impl Mpc {
             .map_err(|e| Error::Solver {
                 reason: format!("MPC setup: {e}"),
             })?;
+        let mut dense = DenseQp::new(m, forced.concat(), pv, SLACK_QUADRATIC);
+        dense.q.copy_from_slice(&q);
         let latency = config.latency_samples;
         let band_mm = config.band.absolute_mm();
         let ts_s = config.plant.ts_s();
@@ -415,6 +499,8 @@ impl Mpc {
             free,
             points,
             solver,
+            clarabel_q_stale: false,
+            dense,
             rhs,
             block_start,
             q,
@@ -426,14 +512,50 @@ impl Mpc {
             step: 0,
             last_u: 0.0,
             band_mm,
-            solves: 0,
-            failures: 0,
+            stats: MpcStats::default(),
         })
     }
 
     /// QPs solved so far, and how many of them failed (the previous input was held then).
     pub fn solve_counts(&self) -> (u64, u64) {
-        (self.solves, self.failures)
+        (self.stats.solves, self.stats.failures)
+    }
+
+    /// Which solver answered the QPs so far, fallbacks and failures ([`MpcStats`]).
+    pub fn stats(&self) -> MpcStats {
+        self.stats
+    }
+
+    /// Number of QP variables (blocks, slacks, peak) and inequality rows.
+    pub fn qp_size(&self) -> (usize, usize) {
+        self.dense.dims()
+    }
+
+    /// The QP by clarabel on the current `rhs` and `q`: its first input, or `None`.
+    fn solve_clarabel(&mut self) -> Option<f64> {
+        if self.clarabel_q_stale {
+            if self.solver.update_q(&self.q).is_err() {
+                return None;
+            }
+            self.clarabel_q_stale = false;
+        }
+        self.solver.update_b(&self.rhs).ok()?;
+        self.solver.solve();
+        match self.solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Some(self.solver.solution.x[0]),
+            _ => None,
+        }
+    }
+
+    /// The QP by the dense path: its first input, or `None` if its KKT check failed.
+    fn solve_dense(&mut self) -> Option<f64> {
+        self.dense.b.copy_from_slice(&self.rhs);
+        let status = self.dense.solve();
+        self.stats.dense_iterations += self.dense.iterations as u64;
+        match status {
+            DenseStatus::Solved => Some(self.dense.x[0]),
+            DenseStatus::Failed => None,
+        }
     }
 
     /// Prediction horizon in samples.
@@ -509,27 +631,31 @@ impl Controller for Mpc {
             for qk in self.q.iter_mut().take(m) {
                 *qk = -*qk;
             }
+            self.dense.q[..m].copy_from_slice(&self.q[..m]);
             self.q_sign = sign;
-            if self.solver.update_q(&self.q).is_err() {
-                self.failures += 1;
-            }
+            self.clarabel_q_stale = true;
         }
         debug_assert_eq!(self.rhs.len(), 4 * m + 3 * np);
-        self.solves += 1;
-        let u = match self.solver.update_b(&self.rhs) {
-            Ok(()) => {
-                self.solver.solve();
-                match self.solver.solution.status {
-                    SolverStatus::Solved | SolverStatus::AlmostSolved => self.solver.solution.x[0]
-                        .clamp(-self.config.limit.max_v(), self.config.limit.max_v()),
-                    _ => {
-                        self.failures += 1;
-                        self.last_u
-                    }
-                }
+        self.stats.solves += 1;
+        let mut answer = None;
+        if self.config.solver == QpSolver::Dense {
+            answer = self.solve_dense();
+            if answer.is_some() {
+                self.stats.dense += 1;
+            } else {
+                self.stats.fallbacks += 1;
             }
-            Err(_) => {
-                self.failures += 1;
+        }
+        if answer.is_none() {
+            answer = self.solve_clarabel();
+            if answer.is_some() {
+                self.stats.clarabel += 1;
+            }
+        }
+        let u = match answer {
+            Some(v) => v.clamp(-self.config.limit.max_v(), self.config.limit.max_v()),
+            None => {
+                self.stats.failures += 1;
                 self.last_u
             }
         };
@@ -547,6 +673,7 @@ impl Controller for Mpc {
         self.step = 0;
         self.last_u = 0.0;
         self.band_mm = self.config.band.absolute_mm();
+        self.dense.warm = false;
     }
 }
 
@@ -599,6 +726,94 @@ mod tests {
             .unwrap();
         mpc.update(-5.0, 0.0);
         assert_eq!(mpc.band_mm, Some(0.1));
+    }
+
+    /// Runs `steps` samples of the closed loop on `plant` at r = 5 mm ±0.1 mm and, after
+    /// each, solves the same QP by clarabel (tightened to 1e-10): the dense path answered
+    /// every sample, its answer meets the KKT conditions, violates no row (limits included)
+    /// and has clarabel's objective. Returns the worst |Δu| of the first input (V).
+    fn dense_matches_clarabel(plant: TransferFunction, horizon_s: f64, steps: usize) -> f64 {
+        let mut builder = Mpc::builder(plant.clone())
+            .horizon_s(horizon_s)
+            .band(Band::mm(0.1).unwrap());
+        builder.clarabel_tol = 1e-10;
+        let mut mpc = builder.build().unwrap();
+        let mut sim = plant.simulator();
+        let mut worst_du = 0.0f64;
+        for k in 0..steps {
+            let y = ipmc_plant::DiscreteSystem::output(&sim);
+            let u = mpc.update(5.0, y);
+            ipmc_plant::DiscreteSystem::step(&mut sim, u);
+            assert_eq!(
+                mpc.stats().dense,
+                k as u64 + 1,
+                "sample {k}: {:?}",
+                mpc.stats()
+            );
+            // The dense answer: KKT conditions to tolerance, no row violated.
+            let kkt = mpc.dense.kkt_residuals();
+            let x_dense = mpc.dense.x.clone();
+            let f_dense = mpc.dense.objective(&x_dense);
+            assert!(kkt.primal <= 1e-9 * (1.0 + FREE_BOUND_MM), "{k}: {kkt:?}");
+            assert!(kkt.dual <= 1e-9 * (1.0 + 1e4), "{k}: {kkt:?}");
+            assert!(kkt.gap <= 1e-9 * (1.0 + f_dense.abs()), "{k}: {kkt:?}");
+            assert!(mpc.dense.violation(&x_dense) <= 1e-6, "{k}");
+            assert!(
+                x_dense[..mpc.config.blocks]
+                    .iter()
+                    .all(|v| v.abs() <= 3.0 + 1e-6)
+            );
+            // The reference on the same QP.
+            let u_ref = mpc.solve_clarabel().expect("clarabel solves");
+            let x_ref = mpc.solver.solution.x.clone();
+            let f_ref = mpc.dense.objective(&x_ref);
+            assert!(mpc.dense.violation(&x_ref) <= 1e-4, "{k}");
+            // The same optimum to clarabel's tolerance, and never worse than clarabel's by more
+            // than 1e-7 (seen: 8e-9).
+            let scale = 1.0 + f_ref.abs();
+            assert!(
+                f_dense - f_ref <= 1e-7 * scale && f_ref - f_dense <= 1e-5 * scale,
+                "sample {k}: dense {f_dense}, clarabel {f_ref}"
+            );
+            worst_du = worst_du.max((u - u_ref.clamp(-3.0, 3.0)).abs());
+        }
+        worst_du
+    }
+
+    #[test]
+    fn the_dense_path_solves_the_qp_clarabel_solves_at_60_hz() {
+        let du = dense_matches_clarabel(plant(), 4.0, 900);
+        assert!(du <= 2e-4, "{du}");
+    }
+
+    #[test]
+    fn the_dense_path_solves_the_qp_clarabel_solves_at_1_khz() {
+        let plant = IpmcModel::default().discretize(1e-3).unwrap();
+        let du = dense_matches_clarabel(plant, 4.0, 1500);
+        assert!(du <= 2e-4, "{du}");
+    }
+
+    /// The default layout is the previous one at 60 Hz and 10 ms (49 / 65 points beyond the
+    /// fine blocks' 11), and the QP keeps that size at 1 kHz.
+    #[test]
+    fn the_qp_keeps_its_size_at_fine_sample_periods() {
+        let size = |ts: f64| {
+            Mpc::builder(IpmcModel::default().discretize(ts).unwrap())
+                .build()
+                .unwrap()
+                .qp_size()
+        };
+        assert_eq!(size(1.0 / 60.0), (20 + 50 + 1, 80 + 3 * 50));
+        assert_eq!(size(0.01), (20 + 76 + 1, 80 + 3 * 76));
+        let (nv, _) = size(1e-3);
+        assert!(nv <= 20 + 11 + 66 + 1, "{nv}");
+        assert!(matches!(
+            Mpc::builder(plant()).band_points(0).build(),
+            Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                name: "band_points",
+                ..
+            }))
+        ));
     }
 
     #[test]
