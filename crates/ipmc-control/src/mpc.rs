@@ -728,21 +728,24 @@ mod tests {
         assert_eq!(mpc.band_mm, Some(0.1));
     }
 
-    /// Runs `steps` samples of the closed loop on `plant` at r = 5 mm ±0.1 mm and, after
-    /// each, solves the same QP by clarabel (tightened to 1e-10): the dense path answered
-    /// every sample, its answer meets the KKT conditions, violates no row (limits included)
-    /// and has clarabel's objective. Returns the worst |Δu| of the first input (V).
-    fn dense_matches_clarabel(plant: TransferFunction, horizon_s: f64, steps: usize) -> f64 {
-        let mut builder = Mpc::builder(plant.clone())
-            .horizon_s(horizon_s)
-            .band(Band::mm(0.1).unwrap());
+    /// Runs `steps` samples of the closed loop on `plant` at `r` mm ±0.1 mm and, after each,
+    /// solves the same QP by clarabel (tightened to 1e-10): the dense path answered every
+    /// sample, its answer meets the KKT conditions, violates no row (limits included) and has
+    /// clarabel's objective. Returns the worst |Δu| of the first input (V) and the number of
+    /// samples whose input was at the ±3 V limit.
+    fn dense_matches_clarabel(plant: TransferFunction, r: f64, steps: usize) -> (f64, usize) {
+        let mut builder = Mpc::builder(plant.clone()).band(Band::mm(0.1).unwrap());
         builder.clarabel_tol = 1e-10;
         let mut mpc = builder.build().unwrap();
         let mut sim = plant.simulator();
         let mut worst_du = 0.0f64;
+        let mut at_limit = 0;
         for k in 0..steps {
             let y = ipmc_plant::DiscreteSystem::output(&sim);
-            let u = mpc.update(5.0, y);
+            let u = mpc.update(r, y);
+            if u.abs() >= 3.0 - 1e-6 {
+                at_limit += 1;
+            }
             ipmc_plant::DiscreteSystem::step(&mut sim, u);
             assert_eq!(
                 mpc.stats().dense,
@@ -777,20 +780,36 @@ mod tests {
             );
             worst_du = worst_du.max((u - u_ref.clamp(-3.0, 3.0)).abs());
         }
-        worst_du
+        (worst_du, at_limit)
     }
 
+    /// 15 s at the camera rate: the pre-bias at the limit, the hold, and its end (the limit
+    /// reached, the band given up).
     #[test]
     fn the_dense_path_solves_the_qp_clarabel_solves_at_60_hz() {
-        let du = dense_matches_clarabel(plant(), 4.0, 900);
+        let (du, at_limit) = dense_matches_clarabel(plant(), 5.0, 900);
         assert!(du <= 2e-4, "{du}");
+        assert!(at_limit >= 10, "{at_limit}");
     }
 
+    /// 1.5 s at 1 kHz: the pre-bias at the limit and the start of the hold.
     #[test]
     fn the_dense_path_solves_the_qp_clarabel_solves_at_1_khz() {
         let plant = IpmcModel::default().discretize(1e-3).unwrap();
-        let du = dense_matches_clarabel(plant, 4.0, 1500);
+        let (du, at_limit) = dense_matches_clarabel(plant, 5.0, 1500);
         assert!(du <= 2e-4, "{du}");
+        assert!(at_limit >= 10, "{at_limit}");
+    }
+
+    /// A negative setpoint (the output cost's sign flipped) and one beyond the limit's reach
+    /// (3 V × 6 mm/V < 20 mm: the input at the limit, the band's slacks active throughout).
+    #[test]
+    fn the_dense_path_matches_clarabel_below_zero_and_beyond_reach() {
+        let (du, _) = dense_matches_clarabel(plant(), -5.0, 300);
+        assert!(du <= 2e-4, "{du}");
+        let (du, at_limit) = dense_matches_clarabel(plant(), 20.0, 300);
+        assert!(du <= 2e-4, "{du}");
+        assert!(at_limit >= 290, "{at_limit}");
     }
 
     /// The default layout is the previous one at 60 Hz and 10 ms (49 / 65 points beyond the
