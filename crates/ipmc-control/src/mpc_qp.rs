@@ -84,10 +84,12 @@ pub(crate) struct DenseQp {
 const TOL: f64 = 1e-9;
 const MAX_ITER: usize = 60;
 
-/// How far a warm start's slacks and multipliers are pushed off zero: small enough to keep
-/// most of the last optimum (7 iterations a sample at 1 kHz against 35 cold), large enough
-/// for the predictor's first steps (tried 1e-3 … 1).
-const WARM_PUSH: f64 = 1e-2;
+/// How far a warm start's slacks (V, mm) and multipliers are pushed off zero: the slacks
+/// barely (the last optimum's active set is kept), the multipliers to at least one (a cost
+/// scale of the QP). Tried 1e-5 … 1e-1 and 1e-3 … 10 on 17 s closed loops on the relaxing
+/// strip: ~9 iterations a sample at 60 Hz and ~5 at 1 kHz, against ~35 from a cold start.
+const WARM_PUSH_Z: f64 = 1e-4;
+const WARM_PUSH_LAMBDA: f64 = 1.0;
 
 impl DenseQp {
     /// A QP with `m` blocks and the band rows `g` (np × m, row-major), quadratic weights `pv`
@@ -403,7 +405,8 @@ impl DenseQp {
     }
 
     /// Solves the QP for the current `q` and `b`: warm from the last optimum if [`Self::warm`]
-    /// (its slacks and multipliers pushed off zero by [`WARM_PUSH`]), else cold from
+    /// (its slacks and multipliers pushed off zero, [`WARM_PUSH_Z`], [`WARM_PUSH_LAMBDA`]),
+    /// else cold from
     /// `x = 0`, `z = max(b, 1)`, `λ = 1`. On [`DenseStatus::Solved`] the solution is in `x`.
     pub(crate) fn solve(&mut self) -> DenseStatus {
         let rows = self.b.len();
@@ -415,13 +418,13 @@ impl DenseQp {
         }
         self.a_mul(&self.x, &mut ax);
         let (z_min, warm) = if self.warm {
-            (WARM_PUSH, true)
+            (WARM_PUSH_Z, true)
         } else {
             (1.0, false)
         };
         for (((z, l), b), a) in self.z.iter_mut().zip(&mut self.lam).zip(&self.b).zip(&ax) {
             *z = (b - a).max(z_min);
-            *l = if warm { l.max(WARM_PUSH) } else { 1.0 };
+            *l = if warm { l.max(WARM_PUSH_LAMBDA) } else { 1.0 };
         }
         self.rc = ax;
         self.warm = false;
