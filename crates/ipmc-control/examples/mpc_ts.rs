@@ -42,12 +42,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let stats = mpc.stats();
         println!(
             "ts {ts:.5}: bound {t:.4} s, MPC holds {hold:.4} s, QPs {:?} (solved, failed), {:.1} µs per sample; \
-             QP {:?} (variables, rows), dense {} ({:.1} iterations each), clarabel fallbacks {}",
+             QP {:?} (variables, rows), dense {} ({:.1} iterations each, at most {}), clarabel fallbacks {}",
             mpc.solve_counts(),
             1e6 * dt / reference.len() as f64,
             mpc.qp_size(),
             stats.dense,
             stats.dense_iterations as f64 / stats.dense.max(1) as f64,
+            stats.dense_iterations_max,
             stats.fallbacks,
         );
     }

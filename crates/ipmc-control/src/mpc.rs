@@ -108,6 +108,8 @@ pub struct MpcStats {
     pub failures: u64,
     /// Interior-point iterations of the dense path, summed.
     pub dense_iterations: u64,
+    /// The most iterations one dense solve took (a sample's worst case: each costs a few µs).
+    pub dense_iterations_max: u64,
 }
 
 impl MpcBuilder {
@@ -552,6 +554,10 @@ impl Mpc {
         self.dense.b.copy_from_slice(&self.rhs);
         let status = self.dense.solve();
         self.stats.dense_iterations += self.dense.iterations as u64;
+        self.stats.dense_iterations_max = self
+            .stats
+            .dense_iterations_max
+            .max(self.dense.iterations as u64);
         match status {
             DenseStatus::Solved => Some(self.dense.x[0]),
             DenseStatus::Failed => None,
