@@ -841,6 +841,47 @@ mod tests {
         ));
     }
 
+    /// When the dense path's KKT check fails (here: one iteration allowed), clarabel answers
+    /// that sample, and the counts say so.
+    #[test]
+    fn a_failed_dense_solve_falls_back_to_clarabel() {
+        let mut mpc = Mpc::builder(plant()).build().unwrap();
+        let mut reference = Mpc::builder(plant())
+            .solver(QpSolver::Clarabel)
+            .build()
+            .unwrap();
+        mpc.dense.max_iter = 1;
+        for k in 0..40 {
+            let y = 1e-3 * k as f64 * 0.1;
+            let (u, u_ref) = (mpc.update(5.0, y), reference.update(5.0, y));
+            assert!((u - u_ref).abs() <= 1e-12, "{k}: {u} vs {u_ref}");
+        }
+        let stats = mpc.stats();
+        assert_eq!(
+            (stats.solves, stats.dense, stats.clarabel, stats.fallbacks),
+            (40, 0, 40, 40)
+        );
+        assert_eq!(stats.failures, 0);
+        let stats = reference.stats();
+        assert_eq!((stats.dense, stats.clarabel, stats.fallbacks), (0, 40, 0));
+    }
+
+    /// A non-finite reference fails both solvers: counted, the previous input held.
+    #[test]
+    fn a_non_finite_reference_holds_the_previous_input() {
+        let mut mpc = Mpc::builder(plant())
+            .band(Band::mm(0.1).unwrap())
+            .build()
+            .unwrap();
+        let u = mpc.update(5.0, 0.0);
+        assert_eq!(mpc.update(f64::NAN, 0.0).to_bits(), u.to_bits());
+        let stats = mpc.stats();
+        assert_eq!((stats.solves, stats.dense, stats.failures), (2, 1, 1));
+        // And the next finite sample is solved again (cold).
+        mpc.update(5.0, 0.0);
+        assert_eq!(mpc.stats().dense, 2);
+    }
+
     #[test]
     fn commands_stay_in_the_limit() {
         let mut mpc = Mpc::builder(plant()).build().unwrap();

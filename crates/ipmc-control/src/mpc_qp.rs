@@ -19,6 +19,21 @@
 //! residuals and the complementarity gap below tolerance — the same check
 //! [`DenseQp::kkt_residuals`] offers callers.
 
+/// `max |vᵢ|`, NaN if any `vᵢ` is NaN (plain comparisons, which vectorise; `f64::max` skips
+/// NaN and does not).
+fn max_abs(v: &[f64]) -> f64 {
+    let mut m = 0.0f64;
+    let mut nan = false;
+    for x in v {
+        let a = x.abs();
+        nan |= a.is_nan();
+        if a > m {
+            m = a;
+        }
+    }
+    if nan { f64::NAN } else { m }
+}
+
 /// The outcome of [`DenseQp::solve`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum DenseStatus {
@@ -77,6 +92,8 @@ pub(crate) struct DenseQp {
     pub iterations: usize,
     /// Whether `x` and `λ` hold the last solve's optimum (a warm start for the next).
     pub warm: bool,
+    /// Iteration limit ([`MAX_ITER`]; tests lower it to force the fallback).
+    pub max_iter: usize,
 }
 
 /// Relative tolerances of the KKT check: primal (mm, V) to 1e-9 of the largest |b| and 1,
@@ -131,6 +148,7 @@ impl DenseQp {
             y: vec![0.0; m + 1],
             iterations: 0,
             warm: false,
+            max_iter: MAX_ITER,
         }
     }
 
@@ -235,8 +253,8 @@ impl DenseQp {
     pub(crate) fn kkt_residuals(&mut self) -> Kkt {
         self.residuals();
         Kkt {
-            primal: self.rp.iter().fold(0.0f64, |a, v| a.max(v.abs())),
-            dual: self.rd.iter().fold(0.0f64, |a, v| a.max(v.abs())),
+            primal: max_abs(&self.rp),
+            dual: max_abs(&self.rd),
             gap: self.z.iter().zip(&self.lam).map(|(z, l)| z * l).sum(),
         }
     }
@@ -393,12 +411,13 @@ impl DenseQp {
     /// Largest step in (0, 1] keeping z + α dz and λ + α dλ non-negative.
     fn max_step(z: &[f64], dz: &[f64], l: &[f64], dl: &[f64]) -> f64 {
         let mut a = 1.0f64;
-        for i in 0..z.len() {
-            if dz[i] < 0.0 {
-                a = a.min(-z[i] / dz[i]);
+        // Divides only where the step must shrink (`v + a·d < 0` ⇔ `−v/d < a` for d < 0).
+        for (((z, dz), l), dl) in z.iter().zip(dz).zip(l).zip(dl) {
+            if z + a * dz < 0.0 {
+                a = -z / dz;
             }
-            if dl[i] < 0.0 {
-                a = a.min(-l[i] / dl[i]);
+            if l + a * dl < 0.0 {
+                a = -l / dl;
             }
         }
         a
@@ -428,15 +447,19 @@ impl DenseQp {
         }
         self.rc = ax;
         self.warm = false;
-        let b_scale = 1.0 + self.b.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let b_scale = 1.0 + max_abs(&self.b);
         // (A tighter dual tolerance on the blocks alone, 1e-9 absolute, stalls in ~0.1 % of
         // the samples: rounding of the 1e4-weighted slacks' multipliers.)
-        let c_scale = 1.0 + self.q.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let c_scale = 1.0 + max_abs(&self.q);
         self.iterations = 0;
-        for it in 0..MAX_ITER {
+        for it in 0..self.max_iter {
             let kkt = self.kkt_residuals();
             let obj = self.objective(&self.x);
-            if !(kkt.primal.is_finite() && kkt.dual.is_finite() && kkt.gap.is_finite()) {
+            if !(kkt.primal.is_finite()
+                && kkt.dual.is_finite()
+                && kkt.gap.is_finite()
+                && obj.is_finite())
+            {
                 return DenseStatus::Failed;
             }
             if kkt.primal <= TOL * b_scale
@@ -479,7 +502,7 @@ impl DenseQp {
                 self.lam[i] += a * self.dl[i];
             }
         }
-        self.iterations = MAX_ITER;
+        self.iterations = self.max_iter;
         DenseStatus::Failed
     }
 }
