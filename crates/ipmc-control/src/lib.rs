@@ -49,6 +49,8 @@
 //!
 //! - [`mpc::Mpc`]: a constrained MPC (hard input limits, soft band, move blocking, the QP set
 //!   up once) whose cost is the peak voltage after settling: it reaches the bound to < 1 %.
+//!   Its QP is solved by a warm-started dense interior-point path, KKT-checked each sample
+//!   with clarabel as the fallback: ~0.1 ms a step at 60 Hz and at 1 kHz.
 //!
 //! `crates/ipmc-paper/examples/paper_control.rs` reproduces the paper's simulated findings — and shows that
 //! eq. (2) as printed cannot saturate — with the figures drawn by `ipmc_paper::figure`.

@@ -24,7 +24,8 @@
 //! happens in [`Controller::update`]. By default ([`QpSolver::Dense`]) it is solved by a dense
 //! interior-point method warm-started from the previous sample's optimum: the slacks are
 //! eliminated, so each Newton system is `(blocks + 1)²` whatever the number of constraint
-//! points, and a sample costs ~7–12 iterations of a few µs. Every answer is checked against
+//! points, and a sample costs ~5 (1 kHz) to ~9 (60 Hz) iterations of ~15 µs on average (~35 for
+//! the first, cold sample). Every answer is checked against
 //! the QP's KKT conditions; when the check fails, clarabel (sparse interior point, pure Rust,
 //! the reference [`QpSolver::Clarabel`]) solves that sample's QP — [`Mpc::stats`] counts
 //! which solver answered. The constraint points are capped ([`MpcBuilder::band_points`]), so
