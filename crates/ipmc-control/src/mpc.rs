@@ -95,6 +95,7 @@ pub enum QpSolver {
 
 /// What [`Mpc`]'s QPs took so far ([`Mpc::stats`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
 pub struct MpcStats {
     /// QPs posed (one per [`Controller::update`]).
     pub solves: u64,
