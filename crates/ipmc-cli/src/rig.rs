@@ -185,6 +185,10 @@ pub(crate) struct RunArgs {
     /// Stop when the tip was lost for this long (ms).
     #[arg(long, default_value_t = 250.0)]
     lost_ms: f64,
+    /// Laser feedback: spin this long before each 1 ms release instead of sleeping (µs); 1000
+    /// spins all the time (a core busy, the least jitter).
+    #[arg(long, default_value_t = 500.0)]
+    spin_us: f64,
     /// Do not stop on a "stuck strip" (the strip model moving while the tip does not): for
     /// footage that is not of this strip (a replayed recording) or a strip far from the model.
     #[arg(long)]
@@ -653,9 +657,13 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     RIG_ACTIVE.store(true, Ordering::SeqCst);
     // The rig: the in-process emulator's link and camera, or the named ones.
     let mut emulator = None;
+    let camera_spec = args.camera.clone().or_else(|| {
+        (emulated && args.feedback == FeedbackKind::Camera).then(|| "emulate".to_owned())
+    });
     let (port, baud) = if emulated {
         let config = EmulatorConfig {
             fps: args.fps,
+            camera: camera_spec.as_deref() == Some("emulate"),
             faults: parse_faults(&args.faults)?,
             ..EmulatorConfig::default()
         };
@@ -666,10 +674,6 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     } else {
         parse_serial(&args.drive)?
     };
-    let camera_spec = args
-        .camera
-        .clone()
-        .or_else(|| emulated.then(|| "emulate".to_owned()));
     // The camera first: a stream that takes a while to start (ffmpeg, a FIFO's writer) does
     // so before the drive is armed.
     let mut camera = match camera_spec.as_deref() {
@@ -720,6 +724,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     }
     config.stop = Some(stop_flag());
     config.faults.stuck_check = !args.no_stuck_check;
+    config.spin_s = args.spin_us * 1e-6;
     let mut recorder = CliRecorder {
         log: args
             .log

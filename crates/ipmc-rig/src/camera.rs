@@ -40,8 +40,10 @@ enum Event {
     Failed(Error),
 }
 
-/// Buffers in flight between the reader and the caller.
-const POOL: usize = 3;
+/// Buffers in flight between the reader and the caller: enough to ride out a burst of frames
+/// from a pipe (ffmpeg writes several at once), few enough that a slow caller drops frames
+/// instead of falling ever further behind.
+const POOL: usize = 8;
 
 /// A camera stream read on its own thread.
 pub struct LiveCamera {
@@ -155,7 +157,7 @@ impl LiveCamera {
         self.size
     }
 
-    /// Frames dropped because no buffer was free (the caller was more than two frames behind).
+    /// Frames dropped because no buffer was free (the caller was more than seven frames behind).
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
     }

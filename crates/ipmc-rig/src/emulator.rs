@@ -148,6 +148,9 @@ pub struct EmulatorConfig {
     pub scene: Scene,
     /// Camera frames per second (default 60).
     pub fps: f64,
+    /// Whether to render the camera at all (default true); off when the host does not watch
+    /// it (laser feedback, or frames from elsewhere), so that it costs no CPU.
+    pub camera: bool,
     /// The laser (default: 20 mm from the clamp).
     pub laser: LaserSensor,
     /// The laser's analog range, mapped to 0..=1023 ADC counts.
@@ -171,6 +174,7 @@ impl Default for EmulatorConfig {
             circuit: DriveCircuit::default(),
             scene: Scene::default(),
             fps: 60.0,
+            camera: true,
             laser: LaserSensor::default(),
             laser_scale: LaserScale::default(),
             limits: DeviceLimits::default(),
@@ -346,7 +350,7 @@ impl Emulator {
                 Box::new(move || physics.run(master, shared, stop, tip, records, t0)),
             )?);
         }
-        {
+        if config.camera {
             let (stop, tip) = (stop.clone(), tip_bits.clone());
             let (fps, faults) = (config.fps, config.faults.clone());
             threads.push(spawn(

@@ -81,6 +81,11 @@ pub struct RunConfig {
     /// No telemetry for this long is a link failure (s). Default 0.08: below the drive's
     /// 100 ms watchdog, above a loaded machine's scheduling hiccups.
     pub link_timeout_s: f64,
+    /// Laser feedback: how long before each 1 ms release the executor stops sleeping and
+    /// spins (s). Default 0.0005 (measured: wake p99 20 µs, 0.6 % of wakes > 100 µs late, on
+    /// this 2-core VM; 200 µs gave p99 0.36 ms, a sleep's own lateness here);
+    /// 0.001 spins all the time (one core busy, the least jitter).
+    pub spin_s: f64,
     /// The laser's analog range.
     pub laser_scale: LaserScale,
     /// The fault detectors' thresholds.
@@ -115,6 +120,7 @@ impl RunConfig {
             stall_s: None,
             lost_s: 0.25,
             link_timeout_s: 0.08,
+            spin_s: 5e-4,
             laser_scale: LaserScale::default(),
             faults: FaultConfig::default(),
             circuit: DriveCircuit::default(),
@@ -149,6 +155,9 @@ impl RunConfig {
             "a value in (0, 10]",
             |v| v > 0.0 && v <= 10.0,
         )?;
+        InvalidParameter::check("spin_s", self.spin_s, "a value in [0, 0.01]", |v| {
+            (0.0..=0.01).contains(&v)
+        })?;
         if let Some(s) = self.stall_s {
             InvalidParameter::check("stall_s", s, "a value in (0, 10]", |v| v > 0.0 && v <= 10.0)?;
         }
@@ -339,15 +348,11 @@ impl Recorder for Vec<Row> {
 /// A heartbeat when nothing was sent for this long (a fifth of the firmware's watchdog).
 const KEEP_ALIVE: Duration = Duration::from_millis(20);
 
-/// How long before a release the executor stops sleeping and spins (the sleep's own
-/// lateness on Linux is typically 50–100 µs).
-const SPIN: Duration = Duration::from_micros(200);
-
-/// Waits until `release`: a sleep to [`SPIN`] before it, then a spin.
-fn wait_until(release: Instant) {
+/// Waits until `release`: a sleep to `spin` before it, then a spin.
+fn wait_until(release: Instant, spin: Duration) {
     let now = Instant::now();
-    if release > now + SPIN {
-        std::thread::sleep(release - now - SPIN);
+    if release > now + spin {
+        std::thread::sleep(release - now - spin);
     }
     while Instant::now() < release {
         std::hint::spin_loop();
@@ -1019,7 +1024,7 @@ fn laser_run<D: Drive>(
                 c.recycle(f);
             }
         }
-        wait_until(release);
+        wait_until(release, Duration::from_secs_f64(run.config.spin_s));
         let woke = Instant::now();
         let late = woke.saturating_duration_since(release);
         jitter.record(late.as_secs_f64() * 1e3);
