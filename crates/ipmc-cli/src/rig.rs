@@ -337,8 +337,12 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
     {
         std::thread::sleep(Duration::from_millis(10));
     }
+    let camera_error = emulator.camera_error();
     let records = emulator.stop();
     log_records(&records);
+    if let Some(why) = camera_error {
+        return Err(CliError(format!("emulator: {why}")));
+    }
     if args.json {
         let out = serde_json::json!({
             "run_s": start.elapsed().as_secs_f64(),

@@ -117,3 +117,46 @@ fn garbage_on_the_line_is_survived() {
     assert_eq!(s["stop"]["reason"], "completed", "{s}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// SIGTERM (as Ctrl-C) mid-run: the run stops at 0 V, confirmed, and says why.
+#[test]
+fn sigterm_stops_the_run_at_zero_volts() {
+    let _one = rig::one_at_a_time();
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_ipmc"))
+        .args([
+            "run",
+            "--drive",
+            "emulate",
+            "--reference",
+            "step:5",
+            "--duration",
+            "30",
+            "--rest",
+            "0.5",
+            "--json",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Learning (2 s), rest (0.5 s), then about 2 s of the run.
+    std::thread::sleep(std::time::Duration::from_millis(4500));
+    let killed = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    let s: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {stderr}"));
+    assert_eq!(s["stop"]["fault"], "interrupted", "{s}");
+    assert_eq!(s["final_applied_v"], 0.0, "{s}");
+    let ms = s["zero_after_ms"].as_f64().unwrap();
+    assert!(ms <= 100.0, "{ms}");
+    assert!(
+        stderr.lines().last().unwrap().contains("interrupted"),
+        "{stderr}"
+    );
+}

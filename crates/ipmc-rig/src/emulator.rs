@@ -233,6 +233,7 @@ struct Shared {
 /// A running virtual rig. Dropping it stops its threads.
 pub struct Emulator {
     shared: Arc<Mutex<Shared>>,
+    camera_error: Arc<Mutex<Option<String>>>,
     link_path: String,
     stop: Arc<AtomicBool>,
     threads: Vec<JoinHandle<()>>,
@@ -350,19 +351,26 @@ impl Emulator {
                 Box::new(move || physics.run(master, shared, stop, tip, records, t0)),
             )?);
         }
+        let camera_error = Arc::new(Mutex::new(None));
         if config.camera {
+            let failed = camera_error.clone();
             let (stop, tip) = (stop.clone(), tip_bits.clone());
             let (fps, faults) = (config.fps, config.faults.clone());
             threads.push(spawn(
                 "emulator-camera",
                 Box::new(move || match open_video() {
                     Ok(video) => camera_thread(renderer, video, fps, faults, stop, tip, t0),
-                    Err(e) => eprintln!("emulator: cannot open the video stream: {e}"),
+                    Err(e) => {
+                        if let Ok(mut f) = failed.lock() {
+                            *f = Some(format!("cannot open the video stream: {e}"));
+                        }
+                    }
                 }),
             )?);
         }
         Ok(Self {
             shared,
+            camera_error,
             link_path,
             stop,
             threads,
@@ -393,6 +401,11 @@ impl Emulator {
     /// What became of the injected faults so far.
     pub fn records(&self) -> Vec<FaultRecord> {
         self.records.lock().map(|r| r.clone()).unwrap_or_default()
+    }
+
+    /// Why the camera stopped before the emulator did, if it could not open its stream.
+    pub fn camera_error(&self) -> Option<String> {
+        self.camera_error.lock().ok()?.clone()
     }
 
     /// How long since the host last sent anything, `None` before it first did.

@@ -692,6 +692,11 @@ fn learn<D: Drive>(
     let mut frames: Vec<GrayImage> = Vec::with_capacity(n);
     let stall = Duration::from_secs(2);
     while start.elapsed().as_secs_f64() < run.config.learn_s {
+        if let Some(f) = run.stop_requested() {
+            return Err(Error::Safety {
+                what: format!("while learning the route: {}", f.detail),
+            });
+        }
         if let Some(f) = run.drain()? {
             return Err(Error::Safety {
                 what: format!(
@@ -754,6 +759,9 @@ fn rest<D: Drive>(
     let mut tracker = tracker;
     let mut beat = Instant::now();
     while start.elapsed().as_secs_f64() < run.config.rest_s {
+        if let Some(f) = run.stop_requested() {
+            return Ok(Some(f));
+        }
         if let Some(f) = run.drain()? {
             return Ok(Some(f));
         }
