@@ -141,8 +141,9 @@ fn sigterm_stops_the_run_at_zero_volts() {
         .unwrap();
     // Learning (2 s), rest (0.5 s), then about 2 s of the run.
     std::thread::sleep(std::time::Duration::from_millis(4500));
-    let killed = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
+    // The shell's own `kill` (no procps needed).
+    let killed = std::process::Command::new("sh")
+        .args(["-c", &format!("kill -TERM {}", child.id())])
         .status()
         .unwrap();
     assert!(killed.success());

@@ -42,6 +42,12 @@ pub enum Error {
         /// What happened.
         what: String,
     },
+    /// The caller's log or recording could not be written (the run stops at 0 V).
+    #[error("{what}")]
+    Log {
+        /// What could not be written, and why.
+        what: String,
+    },
     /// A text spec (a fault, a drive or camera address) that does not parse.
     #[error("{spec:?}: {why}")]
     Spec {

@@ -444,6 +444,35 @@ impl<D: Drive> Run<'_, D> {
         })
     }
 
+    /// After an update: the stuck-strip check on the measured tip, the row, and every 250 ms
+    /// the progress line.
+    fn after_update(
+        &mut self,
+        row: &Row,
+        lost_frames: u64,
+        latency: &Histogram,
+        last_progress: &mut Instant,
+        recorder: &mut dyn Recorder,
+    ) -> Option<Fault> {
+        if let Some(f) = self.monitor.on_tip(row.t_s, row.tip_mm) {
+            return Some(f);
+        }
+        if let Err(e) = recorder.row(row) {
+            return Some(self.fault(FaultKind::Log, e.to_string()));
+        }
+        if last_progress.elapsed() > Duration::from_millis(250) {
+            *last_progress = Instant::now();
+            recorder.progress(&Progress {
+                phase: "run",
+                t_s: row.t_s,
+                row: Some(*row),
+                lost_frames,
+                latency_p99_ms: latency.quantile(0.99),
+            });
+        }
+        None
+    }
+
     fn applied_v(&self) -> f64 {
         self.last.map_or(0.0, |r| r.applied_v())
     }
@@ -927,21 +956,14 @@ fn camera_run<D: Drive>(
             fault: None,
         };
         cam.recycle(frame);
-        if let Some(f) = run.monitor.on_tip(t, tip_mm) {
+        if let Some(f) = run.after_update(
+            &row,
+            summary.lost_frames,
+            &latency,
+            &mut last_progress,
+            recorder,
+        ) {
             break Some(f);
-        }
-        if let Err(e) = recorder.row(&row) {
-            break Some(run.fault(FaultKind::Link, format!("the log: {e}")));
-        }
-        if last_progress.elapsed() > Duration::from_millis(250) {
-            last_progress = Instant::now();
-            recorder.progress(&Progress {
-                phase: "run",
-                t_s: t,
-                row: Some(row),
-                lost_frames: summary.lost_frames,
-                latency_p99_ms: latency.quantile(0.99),
-            });
         }
     };
     let dropped = cam.dropped() - dropped_before;
@@ -1080,21 +1102,8 @@ fn laser_run<D: Drive>(
             status: "laser",
             fault: None,
         };
-        if let Some(f) = run.monitor.on_tip(t, spot_mm) {
+        if let Some(f) = run.after_update(&row, 0, &latency, &mut last_progress, recorder) {
             break Some(f);
-        }
-        if let Err(e) = recorder.row(&row) {
-            break Some(run.fault(FaultKind::Link, format!("the log: {e}")));
-        }
-        if last_progress.elapsed() > Duration::from_millis(250) {
-            last_progress = Instant::now();
-            recorder.progress(&Progress {
-                phase: "run",
-                t_s: t,
-                row: Some(row),
-                lost_frames: 0,
-                latency_p99_ms: latency.quantile(0.99),
-            });
         }
         // The next release; after an overrun, the next one still ahead (missed periods are
         // deadline misses, not a burst of catch-up updates).

@@ -38,11 +38,13 @@ pub enum FaultKind {
     Link,
     /// The operator stopped the run (Ctrl-C, SIGTERM).
     Interrupted,
+    /// The log could not be written.
+    Log,
 }
 
 impl FaultKind {
     /// The name written to logs: `open_circuit`, `short`, `stuck_strip`, `camera_stall`,
-    /// `tracking_lost`, `drive`, `link`, `interrupted`.
+    /// `tracking_lost`, `drive`, `link`, `interrupted`, `log`.
     pub fn as_str(self) -> &'static str {
         match self {
             FaultKind::OpenCircuit => "open_circuit",
@@ -53,6 +55,7 @@ impl FaultKind {
             FaultKind::Drive => "drive",
             FaultKind::Link => "link",
             FaultKind::Interrupted => "interrupted",
+            FaultKind::Log => "log",
         }
     }
 }
