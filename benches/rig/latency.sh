@@ -3,10 +3,10 @@
 # a loop that waits for a camera): BENCHMARKS.md's "The rig" table.
 #   1. camera loop: 60 fps, 640×480 Y4M through a FIFO from `ipmc rig emulate` (another
 #      process), PID on a 5 mm step for 60 s: frame arrival → command written;
-#   2. a 1000 fps, 640×480 stream (a clip recorded from the emulator, replayed by ffmpeg -re)
-#      into `ipmc run --open-loop`: frames dropped;
+#   2. a 1000 fps, 640×480 stream (a clip recorded from the emulator, replayed by
+#      `ipmc rig replay`) into `ipmc run --open-loop`: frames dropped;
 #   3. laser loop at 1 kHz for 60 s on the host's clock: release jitter, late wakes, misses.
-# Usage: bash benches/rig/latency.sh [DURATION_S]   (needs ffmpeg for 2)
+# Usage: bash benches/rig/latency.sh [DURATION_S]
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 D=${1:-60}
@@ -23,27 +23,14 @@ mkfifo "$W/cam.y4m"
 wait
 pick "$W/cam.json" "['latency_ms']['p50']" "['latency_ms']['p99']" "['latency_ms']['max']" "['deadline_misses']" "['frames']" "['lost_frames']" "['dropped_frames']" "['stop']['reason']"
 
-echo "== 2. 1000 fps 640x480 stream (ffmpeg -re) into ipmc run --open-loop"
-if command -v ffmpeg > /dev/null; then
-    set +o pipefail
-    "$IPMC" rig emulate --link "$W/rig2" --video - 2> /dev/null | tee "$W/clip.y4m" \
-        | "$IPMC" run --drive "serial:$W/rig2" --camera - --open-loop --input sine:0.5:1.5 --duration 4 --rest 0.2 --json > /dev/null 2>&1
-    set -o pipefail
-    # The clip, declared at 1000 fps (its header's F field), paced by ffmpeg -re.
-    python3 - "$W/clip.y4m" <<'PY'
-import re, sys
-p = sys.argv[1]
-data = open(p, "rb").read()
-head, rest = data.split(b"\n", 1)
-head = re.sub(rb" F\d+:\d+", b" F1000:1", head)
-open(p, "wb").write(head + b"\n" + rest)
-PY
-    ffmpeg -loglevel fatal -re -stream_loop 20 -f yuv4mpegpipe -i "$W/clip.y4m" -f yuv4mpegpipe -pix_fmt gray - \
-        | "$IPMC" run --drive emulate --camera - --open-loop --input sine:0.5:1 --learn 0.3 --rest 0.1 --duration 4 --no-stuck-check --json 2> /dev/null > "$W/k.json" || true
-    pick "$W/k.json" "['frames']" "['dropped_frames']" "['lost_frames']" "['latency_ms']['p99']" "['jitter_ms']['p99']" "['stop']['reason']"
-else
-    echo "skipped: no ffmpeg"
-fi
+echo "== 2. 1000 fps 640x480 stream (a clip replayed by ipmc rig replay) into ipmc run --open-loop"
+set +o pipefail
+"$IPMC" rig emulate --link "$W/rig2" --video - 2> /dev/null | tee "$W/clip.y4m" \
+    | "$IPMC" run --drive "serial:$W/rig2" --camera - --open-loop --input sine:0.5:1.5 --duration 4 --rest 0.2 --json > /dev/null 2>&1
+"$IPMC" rig replay --fps 1000 --loops 20 "$W/clip.y4m" 2> /dev/null \
+    | "$IPMC" run --drive emulate --camera - --open-loop --input sine:0.5:1 --learn 0.3 --rest 0.1 --duration 4 --no-stuck-check --json 2> /dev/null > "$W/k.json" || true
+set -o pipefail
+pick "$W/k.json" "['frames']" "['dropped_frames']" "['lost_frames']" "['latency_ms']['p99']" "['deadline_misses']" "['stop']['reason']"
 
 echo "== 3. laser loop at 1 kHz on the host's clock, ${D} s"
 "$IPMC" run --drive emulate --feedback laser --reference step:2 --duration "$D" --json 2> /dev/null > "$W/laser.json" || true

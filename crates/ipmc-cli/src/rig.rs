@@ -49,6 +49,9 @@ pub(crate) enum RigCommand {
     /// host has been silent for --host-gone.
     #[command(allow_negative_numbers = true)]
     Emulate(EmulateArgs),
+    /// Play a recorded Y4M clip to stdout as a live stream at --fps (each frame released on
+    /// time), e.g. into `ipmc run --camera -`, or faster than the camera to load the pipeline.
+    Replay(ReplayArgs),
     /// Check that a drive speaks the protocol and keeps its safety rules (telemetry rate,
     /// starts disarmed, hard limit, resync after garbage, version mismatch, 100 ms watchdog).
     Check(CheckArgs),
@@ -87,6 +90,18 @@ pub(crate) struct EmulateArgs {
     /// to be a path).
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct ReplayArgs {
+    /// The clip (a .y4m file, at most 1 GiB of luma frames).
+    clip: PathBuf,
+    /// Frames per second of the stream written (the clip's own rate is ignored).
+    #[arg(long)]
+    fps: f64,
+    /// Play the clip this many times.
+    #[arg(long, default_value_t = 1)]
+    loops: usize,
 }
 
 #[derive(Debug, clap::Args)]
@@ -276,6 +291,7 @@ pub(crate) fn run_rig(args: &RigArgs) -> Result<(), CliError> {
     match &args.command {
         RigCommand::Emulate(a) => run_emulate(a),
         RigCommand::Check(a) => run_check(a),
+        RigCommand::Replay(a) => run_replay(a),
     }
 }
 
@@ -351,6 +367,32 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
         println!("{out}");
     }
     Ok(())
+}
+
+fn run_replay(args: &ReplayArgs) -> Result<(), CliError> {
+    let options = ipmc::vision::source::SourceOptions {
+        decode_threads: 1,
+        ..Default::default()
+    };
+    let mut clip = ipmc::vision::source::Y4mSource::open_with(&args.clip, &options)
+        .map_err(|e| CliError(e.to_string()))?;
+    let out = std::io::BufWriter::with_capacity(1 << 20, std::io::stdout().lock());
+    match ipmc_rig::camera::replay(&mut clip, args.fps, args.loops, out) {
+        Ok((n, late)) => {
+            eprintln!(
+                "replay: {n} frames at {} fps, {late} more than a period late",
+                Num(args.fps)
+            );
+            Ok(())
+        }
+        // The reader went away: the end of the replay, not a failure.
+        Err(ipmc_rig::Error::Io { source, .. })
+            if source.kind() == std::io::ErrorKind::BrokenPipe =>
+        {
+            Ok(())
+        }
+        Err(e) => Err(e.into()),
+    }
 }
 
 fn run_check(args: &CheckArgs) -> Result<(), CliError> {

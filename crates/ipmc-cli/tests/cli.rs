@@ -41,6 +41,7 @@ fn help_on_every_subcommand() {
         vec!["rig", "--help"],
         vec!["rig", "emulate", "--help"],
         vec!["rig", "check", "--help"],
+        vec!["rig", "replay", "--help"],
     ] {
         let out = ipmc(&args);
         assert!(out.status.success());

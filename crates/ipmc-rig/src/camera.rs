@@ -11,7 +11,8 @@
 //!   | ipmc run --camera - --drive serial:/dev/ttyACM0 --reference step:5 --duration 20
 //! ```
 //!
-//! [`Y4mWriter`] writes such a stream (the emulator's camera).
+//! [`Y4mWriter`] writes such a stream (the emulator's camera); [`replay`] plays a recorded
+//! clip into one at a chosen rate (`ipmc rig replay`).
 
 use crate::{Error, Result};
 use ipmc_vision::source::{FrameSource, GrayImage, SourceOptions, Y4mSource};
@@ -236,6 +237,74 @@ impl<W: Write> Y4mWriter<W> {
                 source,
             })
     }
+}
+
+/// Frames a replay may hold in memory (bytes): vision's default budget.
+pub const REPLAY_BUDGET_BYTES: u64 = ipmc_vision::source::DEFAULT_MEMORY_BUDGET_BYTES;
+
+/// Plays the frames of `source` into `out` as a Y4M stream at `fps`, `loops` times, each frame
+/// released on time (sleep, then spin the last 200 µs): a recording replayed into the live
+/// pipeline at the camera's rate, or faster to load it. Returns the frames written and how
+/// many were written more than one period late.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] for a rate outside (0, 10 000] or no loops; [`Error::Camera`]
+/// for a clip beyond [`REPLAY_BUDGET_BYTES`] or without frames; the source's and the
+/// stream's errors.
+pub fn replay(
+    source: &mut dyn FrameSource,
+    fps: f64,
+    loops: usize,
+    out: impl Write,
+) -> Result<(u64, u64)> {
+    ipmc_plant::InvalidParameter::check("fps", fps, "a value in (0, 10000]", |f| {
+        f > 0.0 && f <= 1e4
+    })?;
+    if loops == 0 {
+        return Err(ipmc_plant::InvalidParameter::new("loops", 0.0, "at least 1").into());
+    }
+    let (w, h) = (source.width(), source.height());
+    let frame_bytes = u64::from(w) * u64::from(h);
+    let mut frames = Vec::new();
+    let mut frame = GrayImage::new(w, h);
+    while source.read_next_into(&mut frame)?.is_some() {
+        if (frames.len() as u64 + 1) * frame_bytes > REPLAY_BUDGET_BYTES {
+            return Err(Error::Camera {
+                what: format!(
+                    "the clip is longer than {} frames of {w}×{h} px (the memory budget)",
+                    frames.len()
+                ),
+            });
+        }
+        frames.push(frame.clone());
+    }
+    if frames.is_empty() {
+        return Err(Error::Camera {
+            what: "the clip has no frames".into(),
+        });
+    }
+    let mut writer = Y4mWriter::new(out, w, h, fps)?;
+    let period = Duration::from_secs_f64(1.0 / fps);
+    let start = Instant::now();
+    let (mut n, mut late) = (0u64, 0u64);
+    for _ in 0..loops {
+        for f in &frames {
+            let due = start + period.mul_f64(n as f64);
+            let now = Instant::now();
+            if due > now + Duration::from_micros(200) {
+                thread::sleep(due - now - Duration::from_micros(200));
+            }
+            while Instant::now() < due {
+                std::hint::spin_loop();
+            }
+            writer.write(f)?;
+            if Instant::now() > due + period {
+                late += 1;
+            }
+            n += 1;
+        }
+    }
+    Ok((n, late))
 }
 
 #[cfg(test)]

@@ -167,7 +167,7 @@ impl FaultMonitor {
         InvalidParameter::check("measure_hz", measure_hz, "a value in (0, 10000]", |f| {
             f > 0.0 && f <= 1e4
         })?;
-        let capacity = (config.stuck_window_s * measure_hz).ceil() as usize + 2;
+        let capacity = (config.stuck_window_s * measure_hz).ceil() as usize + 3;
         Ok(Self {
             config,
             current: DriveCurrent::new(circuit, telemetry_ts_s)?,
@@ -229,13 +229,10 @@ impl FaultMonitor {
         }
         self.window.push((t_s, self.model_tip_mm, tip_mm));
         let &(t1, m1, y1) = self.window.last()?;
-        let &(t0, m0, y0) = self
-            .window
-            .iter()
-            .find(|w| t1 - w.0 <= self.config.stuck_window_s + 1e-9)?;
-        if t1 - t0 < 0.8 * self.config.stuck_window_s {
-            return None;
-        }
+        // The newest sample at least ~a window back (frame times jitter: a window of exactly
+        // three frame periods must not shrink to two because one frame came late).
+        let span = 0.9 * self.config.stuck_window_s;
+        let &(t0, m0, y0) = self.window.iter().rev().find(|w| t1 - w.0 >= span)?;
         let (dm, dy) = (m1 - m0, y1 - y0);
         if dm.abs() >= self.config.stuck_min_mm && dy.abs() < self.config.stuck_fraction * dm.abs()
         {
@@ -323,6 +320,31 @@ mod tests {
         };
         assert_eq!(fault.kind, FaultKind::Short);
         assert!(k <= 5, "{k}");
+    }
+
+    #[test]
+    fn stuck_strip_is_seen_through_jittered_frames() {
+        // Frames 16.7 ms apart ± 1 ms: detected within four frames of the command either way.
+        for late in [-1e-3, 1e-3] {
+            let mut m = monitor();
+            let mut next = 0.0;
+            let mut frames = 0u32;
+            let mut k = 0usize;
+            let found = loop {
+                let t = k as f64 * 1e-3;
+                m.on_reading(t, &reading(2000, 0));
+                if t >= next {
+                    if m.on_tip(t, 0.0).is_some() {
+                        break t;
+                    }
+                    frames += 1;
+                    next += 1.0 / 60.0 + if frames % 2 == 1 { late } else { 0.0 };
+                }
+                k += 1;
+                assert!(k < 1000, "not detected");
+            };
+            assert!(found <= 0.075, "{late}: {found}");
+        }
     }
 
     #[test]
