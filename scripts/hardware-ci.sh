@@ -70,12 +70,14 @@ run_fil_checks() {
 
 # A second rigsim whose strip comes unplugged: ipmc run must stop at 0 V and say why.
 run_fil_open_circuit() {
-    step "firmware in the loop: the strip unplugged 3 s in (rigsim --open-circuit-after 3)"
+    step "firmware in the loop: the strip unplugged 3 s in (rigsim --open-circuit-after 3), a square reference"
     local link="$WORK/rig-open.pty"
     firmware/build/rigsim --link "$link" --open-circuit-after 3 firmware/build/ipmc-drive.elf > "$WORK/rigsim-open.log" 2>&1 &
     local pid=$!
     for _ in $(seq 100); do [[ -e $link ]] && break; sleep 0.1; done
-    if "$IPMC" run --drive "serial:$link" --feedback laser --reference step:2 --duration 8 --rest 0.5 --json > "$WORK/fil-open.json"; then
+    # A square reference: the drive's current sense reads ~1 mA steps, and a healthy strip
+    # held still draws less than that, so the open circuit shows at the next edge's transient.
+    if "$IPMC" run --drive "serial:$link" --feedback laser --reference square:0.5:2 --duration 8 --rest 0.5 --json > "$WORK/fil-open.json"; then
         echo "ipmc run did not stop on the open circuit" >&2
         kill "$pid"
         return 1

@@ -74,7 +74,9 @@ pub struct Fault {
 /// The detectors' thresholds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultConfig {
-    /// Open circuit: only when the model expects at least this current (mA). Default 1.
+    /// Open circuit: only when the model expects at least this current (mA), and at least
+    /// three steps of the current sense's resolution as the telemetry shows it (a 10-bit ADC
+    /// reads 0 below one step). Default 1.
     pub open_min_ma: f64,
     /// Open circuit: measured below this fraction of the model's current. Default 0.25.
     pub open_fraction: f64,
@@ -145,6 +147,9 @@ pub struct FaultMonitor {
     open_s: f64,
     short_s: f64,
     model_tip_mm: f64,
+    /// The smallest change of the measured current seen (mA): the current sense's step.
+    current_step_ma: f64,
+    last_current_ma: Option<f64>,
     /// (t_s, model tip, measured tip) over the stuck window, oldest first; fixed capacity.
     window: Vec<(f64, f64, f64)>,
     capacity: usize,
@@ -176,6 +181,8 @@ impl FaultMonitor {
             open_s: 0.0,
             short_s: 0.0,
             model_tip_mm: 0.0,
+            current_step_ma: 0.0,
+            last_current_ma: None,
             window: Vec::with_capacity(capacity),
             capacity,
         })
@@ -192,8 +199,16 @@ impl FaultMonitor {
         let model = self.current.step(v);
         self.model_tip_mm = PAPER_ALPHA * self.strip.step(v);
         let measured = r.current_ma();
+        if let Some(last) = self.last_current_ma {
+            let d = (measured - last).abs();
+            if d > 0.0 && (self.current_step_ma == 0.0 || d < self.current_step_ma) {
+                self.current_step_ma = d;
+            }
+        }
+        self.last_current_ma = Some(measured);
         let c = &self.config;
-        let open = model.abs() >= c.open_min_ma && measured.abs() < c.open_fraction * model.abs();
+        let floor = c.open_min_ma.max(3.0 * self.current_step_ma);
+        let open = model.abs() >= floor && measured.abs() < c.open_fraction * model.abs();
         let short = measured.abs() > c.short_factor * model.abs() + c.short_margin_ma;
         self.open_s = if open { self.open_s + self.ts_s } else { 0.0 };
         self.short_s = if short { self.short_s + self.ts_s } else { 0.0 };
@@ -288,6 +303,21 @@ mod tests {
                 k as f64 * 1e-3,
                 &reading((v * 1e3) as i16, (i * 1e3) as i32),
             );
+            assert_eq!(f, None, "at {k}");
+        }
+    }
+
+    #[test]
+    fn a_coarse_current_sense_is_not_an_open_circuit() {
+        // The firmware's ADC reads the current in 0.977 mA steps: a healthy strip drawing
+        // 0.5–1.5 mA at a low hold voltage reads 0 or 1 step.
+        let mut m = monitor();
+        let mut truth = DriveCurrent::new(DriveCircuit::default(), 1e-3).unwrap();
+        let step_ua = 976.6;
+        for k in 0..5000 {
+            let v = if k < 200 { 2.0 } else { 0.3 };
+            let i_ua = (truth.step(v) * 1e3 / step_ua).floor() * step_ua;
+            let f = m.on_reading(k as f64 * 1e-3, &reading((v * 1e3) as i16, i_ua as i32));
             assert_eq!(f, None, "at {k}");
         }
     }
