@@ -204,6 +204,11 @@ pub(crate) struct RunArgs {
     /// spins all the time (a core busy, the least jitter).
     #[arg(long, default_value_t = 500.0)]
     spin_us: f64,
+    /// The drive's current-sense step (mA): no open circuit is called where a healthy strip
+    /// would read below three steps. Default: 0.977 (the reference firmware's 10-bit ADC over
+    /// ±500 mA) on a serial drive, 0 with --drive emulate.
+    #[arg(long)]
+    current_resolution_ma: Option<f64>,
     /// Do not stop on a "stuck strip" (the strip model moving while the tip does not): for
     /// footage that is not of this strip (a replayed recording) or a strip far from the model.
     #[arg(long)]
@@ -770,6 +775,9 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     }
     config.stop = Some(stop_flag());
     config.faults.stuck_check = !args.no_stuck_check;
+    config.faults.current_resolution_ma =
+        args.current_resolution_ma
+            .unwrap_or(if emulated { 0.0 } else { 0.977 });
     config.spin_s = args.spin_us * 1e-6;
     let mut recorder = CliRecorder {
         log: args

@@ -75,9 +75,12 @@ pub struct Fault {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultConfig {
     /// Open circuit: only when the model expects at least this current (mA), and at least
-    /// three steps of the current sense's resolution as the telemetry shows it (a 10-bit ADC
-    /// reads 0 below one step). Default 1.
+    /// three steps of [`FaultConfig::current_resolution_ma`]. Default 1.
     pub open_min_ma: f64,
+    /// The current sense's step (mA): a healthy strip drawing less reads 0. Default 0 (a
+    /// continuous sense, as the emulator's); the reference firmware's is 0.977 mA (a 10-bit
+    /// ADC over ±500 mA, docs/rig-wiring.md).
+    pub current_resolution_ma: f64,
     /// Open circuit: measured below this fraction of the model's current. Default 0.25.
     pub open_fraction: f64,
     /// Short: measured above this multiple of the model's current… Default 2.
@@ -104,6 +107,7 @@ impl Default for FaultConfig {
     fn default() -> Self {
         Self {
             open_min_ma: 1.0,
+            current_resolution_ma: 0.0,
             open_fraction: 0.25,
             short_factor: 2.0,
             short_margin_ma: 20.0,
@@ -120,6 +124,7 @@ impl FaultConfig {
     fn check(&self) -> Result<()> {
         for (name, v) in [
             ("open_min_ma", self.open_min_ma),
+            ("current_resolution_ma", self.current_resolution_ma),
             ("short_factor", self.short_factor),
             ("short_margin_ma", self.short_margin_ma),
             ("current_confirm_s", self.current_confirm_s),
@@ -147,9 +152,6 @@ pub struct FaultMonitor {
     open_s: f64,
     short_s: f64,
     model_tip_mm: f64,
-    /// The smallest change of the measured current seen (mA): the current sense's step.
-    current_step_ma: f64,
-    last_current_ma: Option<f64>,
     /// (t_s, model tip, measured tip) over the stuck window, oldest first; fixed capacity.
     window: Vec<(f64, f64, f64)>,
     capacity: usize,
@@ -181,8 +183,6 @@ impl FaultMonitor {
             open_s: 0.0,
             short_s: 0.0,
             model_tip_mm: 0.0,
-            current_step_ma: 0.0,
-            last_current_ma: None,
             window: Vec::with_capacity(capacity),
             capacity,
         })
@@ -199,15 +199,8 @@ impl FaultMonitor {
         let model = self.current.step(v);
         self.model_tip_mm = PAPER_ALPHA * self.strip.step(v);
         let measured = r.current_ma();
-        if let Some(last) = self.last_current_ma {
-            let d = (measured - last).abs();
-            if d > 0.0 && (self.current_step_ma == 0.0 || d < self.current_step_ma) {
-                self.current_step_ma = d;
-            }
-        }
-        self.last_current_ma = Some(measured);
         let c = &self.config;
-        let floor = c.open_min_ma.max(3.0 * self.current_step_ma);
+        let floor = c.open_min_ma.max(3.0 * c.current_resolution_ma);
         let open = model.abs() >= floor && measured.abs() < c.open_fraction * model.abs();
         let short = measured.abs() > c.short_factor * model.abs() + c.short_margin_ma;
         self.open_s = if open { self.open_s + self.ts_s } else { 0.0 };
@@ -311,7 +304,18 @@ mod tests {
     fn a_coarse_current_sense_is_not_an_open_circuit() {
         // The firmware's ADC reads the current in 0.977 mA steps: a healthy strip drawing
         // 0.5–1.5 mA at a low hold voltage reads 0 or 1 step.
-        let mut m = monitor();
+        let config = FaultConfig {
+            current_resolution_ma: 0.977,
+            ..FaultConfig::default()
+        };
+        let mut m = FaultMonitor::new(
+            config,
+            DriveCircuit::default(),
+            &IpmcModel::default(),
+            1e-3,
+            60.0,
+        )
+        .unwrap();
         let mut truth = DriveCurrent::new(DriveCircuit::default(), 1e-3).unwrap();
         let step_ua = 976.6;
         for k in 0..5000 {
