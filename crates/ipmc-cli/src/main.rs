@@ -244,6 +244,14 @@ struct IdentifyArgs {
     /// The recording: CSV with a header; extra columns are ignored.
     #[arg(long)]
     input: PathBuf,
+    /// What to fit: `tf`, a discrete transfer function of --order (uniform sampling); or
+    /// `greybox`, the strip's K, τ1, β, τr with 95 % intervals, at the recording's own time
+    /// stamps (uneven ones too: dropped frames), with an output offset (and --drift).
+    #[arg(long, value_enum, default_value = "tf")]
+    model: IdentModel,
+    /// With --model greybox: also fit a linear output drift.
+    #[arg(long)]
+    drift: bool,
     /// Model order (numerator and denominator coefficients).
     #[arg(long, default_value_t = 4)]
     order: usize,
@@ -271,6 +279,14 @@ struct IdentifyArgs {
     /// Print one JSON object on stdout instead of the human summary.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum IdentModel {
+    /// A discrete transfer function (the paper's black box).
+    Tf,
+    /// The grey-box strip (K, τ1, β, τr) with intervals.
+    Greybox,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -697,6 +713,14 @@ fn run_identify(args: &IdentifyArgs) -> Result<(), CliError> {
         input: args.input_column.clone(),
         output: args.output_column.clone(),
     };
+    if args.model == IdentModel::Greybox {
+        return run_identify_greybox(args, &columns);
+    }
+    if args.drift {
+        return Err(CliError(
+            "--drift is a grey-box option: add --model greybox".into(),
+        ));
+    }
     let mut data = dataset::Dataset::from_csv_path(&args.input, &columns)?;
     if args.remove_offset {
         data = data.remove_offset().0;
@@ -900,6 +924,87 @@ impl SimulateArgs {
             kd: self.kd,
         }
     }
+}
+
+fn run_identify_greybox(args: &IdentifyArgs, columns: &dataset::Columns) -> Result<(), CliError> {
+    let rec = dataset::Recording::from_csv_path(&args.input, columns)?;
+    let t = rec.t_s();
+    eprintln!(
+        "ipmc identify: {} samples over {} s (steps {}–{} s), grey-box strip",
+        rec.len(),
+        Num(t[t.len() - 1] - t[0]),
+        Num(t
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::INFINITY, f64::min)),
+        Num(t.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max)),
+    );
+    let options = ident::greybox::GreyBoxOptions {
+        drift: args.drift,
+        ..Default::default()
+    };
+    let started = std::time::Instant::now();
+    let fit = ident::greybox::fit_greybox(&rec, &options)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let mut rows: Vec<(&str, &str, ident::greybox::Estimate)> = vec![
+        ("gain", "K (output per V)", fit.gain),
+        ("tau1_s", "τ1 (s)", fit.tau1_s),
+        ("beta", "β", fit.beta),
+        ("tau_r_s", "τr (s)", fit.tau_r_s),
+        ("static_gain", "K(1 − β)", fit.static_gain),
+    ];
+    if let Some(o) = fit.offset {
+        rows.push(("offset", "offset", o));
+    }
+    if let Some(d) = fit.drift_per_s {
+        rows.push(("drift_per_s", "drift (per s)", d));
+    }
+    if args.json {
+        let mut params = serde_json::Map::new();
+        for (key, _, e) in &rows {
+            params.insert(
+                (*key).into(),
+                serde_json::json!({"value": e.value, "std_err": e.std_err, "ci95": e.ci95}),
+            );
+        }
+        println!(
+            "{}",
+            serde_json::json!({
+                "model": "greybox",
+                "samples": rec.len(),
+                "parameters": params,
+                "fit_percent": fit.fit_percent,
+                "residual_std": fit.residual_std,
+                "residual_lag1": fit.residual_lag1,
+                "iterations": fit.iterations,
+                "termination": format!("{:?}", fit.termination),
+                "seconds": seconds,
+            })
+        );
+    } else {
+        println!("Grey-box strip K (τr s + 1 − β) / ((τ1 s + 1)(τr s + 1)), 95 % intervals:");
+        for (_, label, e) in &rows {
+            println!(
+                "  {label:<18} {:>12.6e}   [{:.6e}, {:.6e}]",
+                e.value, e.ci95[0], e.ci95[1]
+            );
+        }
+        println!(
+            "  fit {:.3} %, residual σ {:.3e}, lag-1 autocorrelation {:.3}{}; {} iterations ({:?}), {:.1} ms",
+            fit.fit_percent,
+            fit.residual_std,
+            fit.residual_lag1,
+            if fit.residual_lag1.abs() > 0.2 {
+                " (coloured: the intervals are too narrow)"
+            } else {
+                ""
+            },
+            fit.iterations,
+            fit.termination,
+            seconds * 1e3
+        );
+    }
+    Ok(())
 }
 
 fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {

@@ -963,3 +963,76 @@ fn hold_bound_json_and_errors() {
     assert_eq!(text.lines().count(), 4, "{text}");
     assert!(text.contains("5,2,14.41"), "{text}");
 }
+
+#[test]
+fn identify_greybox_reads_uneven_time_stamps() {
+    use ipmc::ident::greybox::simulate;
+    use ipmc::plant::IpmcModel;
+    // A camera-like step: 60 fps with every 40th frame missing, from rest, plus a small noise.
+    let truth = IpmcModel::builder()
+        .gain(0.006)
+        .tau1_s(0.114)
+        .beta(0.6)
+        .tau_r_s(4.0)
+        .build()
+        .unwrap();
+    let t: Vec<f64> = (0..1200)
+        .filter(|k| k % 40 != 17)
+        .map(|k| k as f64 / 60.0)
+        .collect();
+    let u: Vec<f64> = t
+        .iter()
+        .map(|&t| if t >= 0.5 { 1.0 } else { 0.0 })
+        .collect();
+    let y = simulate(&truth, &t, &u).unwrap();
+    let mut csv = String::from("t_s,u,y\n");
+    for k in 0..t.len() {
+        // A deterministic ±1 µm "noise" so that the residual variance is not zero.
+        let wiggle = if k % 3 == 0 { 1e-6 } else { -5e-7 };
+        csv.push_str(&format!("{},{},{}\n", t[k], u[k], y[k] + wiggle));
+    }
+    let path = tmp("camera_step.csv");
+    std::fs::write(&path, csv).unwrap();
+    let out = ipmc(&[
+        "identify",
+        "--model",
+        "greybox",
+        "--input",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = json_of(&out);
+    for (name, value) in [
+        ("gain", 0.006),
+        ("tau1_s", 0.114),
+        ("beta", 0.6),
+        ("tau_r_s", 4.0),
+    ] {
+        let p = &j["parameters"][name];
+        let ci = p["ci95"].as_array().unwrap();
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        assert!(
+            (p["value"].as_f64().unwrap() - value).abs() < 1e-2 * value,
+            "{name}: {p}"
+        );
+        assert!(lo < hi, "{name}: {p}");
+    }
+    // The uniform-sampling path still refuses it, naming the gap.
+    let out = ipmc(&[
+        "identify",
+        "--input",
+        path.to_str().unwrap(),
+        "--order",
+        "2",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("non-uniform sampling"));
+    // --drift belongs to the grey box.
+    let out = ipmc(&["identify", "--input", path.to_str().unwrap(), "--drift"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--model greybox"));
+}

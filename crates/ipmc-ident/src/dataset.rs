@@ -436,6 +436,17 @@ fn read_csv(
             expected: "a relative tolerance in (0, 1)",
         }));
     }
+    let (t, u, y) = read_columns(reader, columns, source)?;
+    let ts_s = check_uniform(&t, sampling_tolerance)?;
+    Dataset::new(u, y, ts_s)
+}
+
+/// The time, input and output columns of a CSV, at least [`MIN_SAMPLES`] rows, all finite.
+fn read_columns(
+    reader: impl Read,
+    columns: &Columns,
+    source: &Path,
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
@@ -500,8 +511,111 @@ fn read_csv(
             got: t.len(),
         });
     }
-    let ts_s = check_uniform(&t, sampling_tolerance)?;
-    Dataset::new(u, y, ts_s)
+    Ok((t, u, y))
+}
+
+/// A recording at its own sample times, uniform or not (a camera's time stamps with dropped
+/// frames): what [`crate::greybox`] fits. The input `u[k]` is held from `t_s[k]` to
+/// `t_s[k + 1]` (a zero-order hold, as a DAC drives the strip).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    t_s: Vec<f64>,
+    u: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Recording {
+    /// A recording from its columns.
+    ///
+    /// # Errors
+    /// [`Error::LengthMismatch`]; [`Error::TooFewSamples`] below [`MIN_SAMPLES`];
+    /// [`Error::NonFiniteSample`]; [`Error::NonUniformSampling`] naming the first time stamp
+    /// that does not increase (its `expected_s` is 0: any increase would do).
+    pub fn new(t_s: Vec<f64>, u: Vec<f64>, y: Vec<f64>) -> Result<Self> {
+        for (len, name) in [(u.len(), "u"), (y.len(), "y")] {
+            if len != t_s.len() {
+                return Err(Error::LengthMismatch {
+                    u_len: if name == "u" { len } else { u.len() },
+                    y_len: if name == "y" { len } else { t_s.len() },
+                });
+            }
+        }
+        if t_s.len() < MIN_SAMPLES {
+            return Err(Error::TooFewSamples {
+                what: "a recording",
+                needed: MIN_SAMPLES,
+                got: t_s.len(),
+            });
+        }
+        for (column, v) in [("t_s", &t_s), ("u", &u), ("y", &y)] {
+            if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+                return Err(Error::NonFiniteSample {
+                    column,
+                    index,
+                    value,
+                });
+            }
+        }
+        if let Some(k) = t_s.windows(2).position(|w| w[1] <= w[0]) {
+            return Err(Error::NonUniformSampling {
+                index: k + 1,
+                t_s: t_s[k + 1],
+                dt_s: t_s[k + 1] - t_s[k],
+                expected_s: 0.0,
+            });
+        }
+        Ok(Self { t_s, u, y })
+    }
+
+    /// Reads `t_s,u,y` (names from `columns`) from a CSV file; the times may be uneven.
+    ///
+    /// # Errors
+    /// As [`Dataset::from_csv_path`], without the uniform-sampling check; those of
+    /// [`Recording::new`].
+    pub fn from_csv_path(path: impl AsRef<Path>, columns: &Columns) -> Result<Self> {
+        let path = path.as_ref();
+        let file = std::fs::File::open(path).map_err(|e| Error::Io {
+            path: path.to_path_buf(),
+            source: e.into(),
+        })?;
+        let (t, u, y) = read_columns(file, columns, path)?;
+        Self::new(t, u, y)
+    }
+
+    /// A uniformly sampled dataset as a recording (`t = k·ts`).
+    pub fn from_dataset(data: &Dataset) -> Self {
+        let ts = data.ts_s();
+        Self {
+            t_s: (0..data.len()).map(|k| k as f64 * ts).collect(),
+            u: data.u().to_vec(),
+            y: data.y().to_vec(),
+        }
+    }
+
+    /// The sample times (s), strictly increasing.
+    pub fn t_s(&self) -> &[f64] {
+        &self.t_s
+    }
+
+    /// The input.
+    pub fn u(&self) -> &[f64] {
+        &self.u
+    }
+
+    /// The output.
+    pub fn y(&self) -> &[f64] {
+        &self.y
+    }
+
+    /// Samples.
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    /// Never true (a recording has at least [`MIN_SAMPLES`]).
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
 }
 
 /// Checks that the time stamps `t` (at least two, all finite) are uniformly spaced and

@@ -17,6 +17,9 @@
 //! - [`reduce`]: square-root balanced truncation and residualization in discrete time with
 //!   Hankel singular values, pole-zero cancellation; [`modal::modal_reduction`] keeps the modes
 //!   below the band of interest and the DC gain — the paper's reduction.
+//! - [`greybox::fit_greybox`]: the strip's physical parameters (K, τ1, β, τr, an offset and a
+//!   drift) from a [`dataset::Recording`] at its own, possibly uneven, sample times (a camera
+//!   step with dropped frames), with 95 % intervals whose coverage is tested.
 //! - [`metrics`]: eq. (1) MSE, NRMSE fit % of the simulation, VAF, residual whiteness and
 //!   input–residual correlation tests; [`select::select_order`] for the order.
 //!
@@ -49,6 +52,7 @@
 pub mod arx;
 pub mod dataset;
 mod error;
+pub mod greybox;
 pub mod metrics;
 pub mod modal;
 pub mod model;
