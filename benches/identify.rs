@@ -9,7 +9,8 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ipmc::ident::dataset::{Columns, Dataset};
+use ipmc::ident::dataset::{Columns, Dataset, Recording};
+use ipmc::ident::greybox;
 use ipmc::ident::oe::{OeOptions, output_error};
 use ipmc::ident::{ModelSpec, arx};
 
@@ -35,6 +36,34 @@ fn bench(c: &mut Criterion) {
             b.iter(|| black_box(arx::arx(black_box(&data), &spec).expect("arx")))
         });
     }
+    // The grey-box strip from a camera-like step: 20 s at 60 fps, 1 % of frames dropped,
+    // σ = 0.03 mm (issue 15: ≤ 50 ms a fit).
+    let truth = ipmc::plant::IpmcModel::builder()
+        .gain(0.006)
+        .tau1_s(0.114)
+        .beta(0.5)
+        .tau_r_s(4.0)
+        .build()
+        .expect("valid strip");
+    let t: Vec<f64> = (0..1200)
+        .filter(|k| k % 100 != 37)
+        .map(|k| k as f64 / 60.0)
+        .collect();
+    let u: Vec<f64> = t
+        .iter()
+        .map(|&t| if t >= 0.5 { 1.0 } else { 0.0 })
+        .collect();
+    let mut noise = ipmc::plant::sensors::GaussianNoise::new(3e-5, 7).expect("sigma");
+    let y: Vec<f64> = greybox::simulate(&truth, &t, &u)
+        .expect("simulate")
+        .into_iter()
+        .map(|y| y + noise.sample())
+        .collect();
+    let rec = Recording::new(t, u, y).expect("recording");
+    let options = greybox::GreyBoxOptions::default();
+    group.bench_function("greybox_camera_step_1188", |b| {
+        b.iter(|| black_box(greybox::fit_greybox(black_box(&rec), &options).expect("fit")))
+    });
     group.finish();
 }
 
