@@ -220,29 +220,16 @@ impl Params {
 
 /// The search's coordinates: `K, ln τ1, β, ln(τr − τ1)` and the nuisance ones that are fitted.
 fn to_theta(p: &Params, o: &GreyBoxOptions) -> Vec<f64> {
-    let mut th = vec![p.gain, p.tau1_s.ln(), p.beta, (p.tau_r_s - p.tau1_s).ln()];
-    if o.offset {
-        th.push(p.offset);
-    }
-    if o.drift {
-        th.push(p.drift);
-    }
-    th
+    with_nuisance(
+        vec![p.gain, p.tau1_s.ln(), p.beta, (p.tau_r_s - p.tau1_s).ln()],
+        p,
+        o,
+    )
 }
 
 fn from_theta(th: &[f64], o: &GreyBoxOptions) -> Params {
     let tau1 = th[1].exp();
-    let mut k = 4;
-    let mut next = |on: bool| {
-        if on {
-            k += 1;
-            th[k - 1]
-        } else {
-            0.0
-        }
-    };
-    let offset = next(o.offset);
-    let drift = next(o.drift);
+    let (offset, drift) = nuisance(th, o);
     Params {
         gain: th[0],
         tau1_s: tau1,
@@ -255,7 +242,23 @@ fn from_theta(th: &[f64], o: &GreyBoxOptions) -> Params {
 
 /// The physical coordinates (for the covariance): `K, τ1, β, τr` and the fitted nuisance ones.
 fn to_phys(p: &Params, o: &GreyBoxOptions) -> Vec<f64> {
-    let mut v = vec![p.gain, p.tau1_s, p.beta, p.tau_r_s];
+    with_nuisance(vec![p.gain, p.tau1_s, p.beta, p.tau_r_s], p, o)
+}
+
+fn from_phys(v: &[f64], o: &GreyBoxOptions) -> Params {
+    let (offset, drift) = nuisance(v, o);
+    Params {
+        gain: v[0],
+        tau1_s: v[1],
+        beta: v[2],
+        tau_r_s: v[3],
+        offset,
+        drift,
+    }
+}
+
+/// The four strip coordinates `v` followed by the fitted nuisance parameters.
+fn with_nuisance(mut v: Vec<f64>, p: &Params, o: &GreyBoxOptions) -> Vec<f64> {
     if o.offset {
         v.push(p.offset);
     }
@@ -265,26 +268,20 @@ fn to_phys(p: &Params, o: &GreyBoxOptions) -> Vec<f64> {
     v
 }
 
-fn from_phys(v: &[f64], o: &GreyBoxOptions) -> Params {
-    let mut k = 4;
-    let mut next = |on: bool| {
-        if on {
-            k += 1;
-            v[k - 1]
-        } else {
-            0.0
-        }
+/// (offset, drift) from the coordinates after the strip's four (0 for those not fitted).
+fn nuisance(v: &[f64], o: &GreyBoxOptions) -> (f64, f64) {
+    let mut rest = v[4..].iter();
+    let offset = if o.offset {
+        rest.next().copied().unwrap_or(0.0)
+    } else {
+        0.0
     };
-    let offset = next(o.offset);
-    let drift = next(o.drift);
-    Params {
-        gain: v[0],
-        tau1_s: v[1],
-        beta: v[2],
-        tau_r_s: v[3],
-        offset,
-        drift,
-    }
+    let drift = if o.drift {
+        rest.next().copied().unwrap_or(0.0)
+    } else {
+        0.0
+    };
+    (offset, drift)
 }
 
 fn rss(rec: &Recording, p: &Params, buf: &mut [f64]) -> Option<f64> {
