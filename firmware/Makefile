@@ -3,8 +3,11 @@
 #   make test   host-compiled protocol test (gcc), runs it
 #   make test-avr  the same test built for the ATmega328P, run under simavr
 #   make sim    build/rigsim, the simavr harness (libsimavr)
-# Override the hard limit with e.g. `make BUILD=build-2500 EXTRA_CFLAGS=-DHARD_LIMIT_MV=2500`
-# (its own BUILD dir: make does not see a flag change); above 4094 mV the build fails.
+#   make fil    the protocol-level firmware-in-the-loop test (test/fil.py) against rigsim
+# Build for another strip rating (the board's resistors changed to match) with e.g.
+# `make BUILD=build-2500 RATING_MV=2500` (its own BUILD dir: make does not see a flag
+# change); outside 100..5000 mV the build fails. The hard limit is no longer a build
+# flag: it is min(RATING_MV, the calibrated reach), reported in INFO.
 
 BUILD   ?= build
 MCU     := atmega328p
@@ -13,8 +16,9 @@ F_CPU   := 16000000UL
 AVR_CC      ?= avr-gcc
 AVR_OBJCOPY ?= avr-objcopy
 AVR_SIZE    ?= avr-size
-AVR_CFLAGS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu99 -Wall -Wextra -Werror \
-               -ffunction-sections -fdata-sections $(EXTRA_CFLAGS)
+RATING_MV   ?= 3000
+AVR_CFLAGS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DRATING_MV=$(RATING_MV) -Os -std=gnu99 \
+               -Wall -Wextra -Werror -ffunction-sections -fdata-sections $(EXTRA_CFLAGS)
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
 
 HOST_CC     ?= gcc
@@ -34,7 +38,7 @@ HEX := $(BUILD)/ipmc-drive.hex
 SRC := src/main.c src/protocol.c
 HDR := src/protocol.h
 
-.PHONY: all test test-avr sim clean
+.PHONY: all test test-avr sim fil clean
 all: $(HEX)
 	$(AVR_SIZE) $(ELF)
 
@@ -66,8 +70,13 @@ $(BUILD)/vectors-avr.elf: test/vectors.c src/protocol.c $(HDR) Makefile | $(BUIL
 
 sim: $(BUILD)/rigsim
 
-$(BUILD)/rigsim: sim/rigsim.c Makefile | $(BUILD)
-	$(HOST_CC) $(SIM_CFLAGS) $(SIM_INC) -o $@ sim/rigsim.c $(SIM_LIBS) -lm
+$(BUILD)/rigsim: sim/rigsim.c src/protocol.c $(HDR) Makefile | $(BUILD)
+	$(HOST_CC) $(SIM_CFLAGS) $(SIM_INC) -Isrc -o $@ sim/rigsim.c src/protocol.c $(SIM_LIBS) -lm
+
+# Starts rigsim once per scenario (real time: about two minutes); FIL_ARGS are
+# passed on (e.g. FIL_ARGS=--only=basic,hang).
+fil: $(HEX) $(BUILD)/rigsim
+	python3 test/fil.py --elf $(ELF) --rigsim $(BUILD)/rigsim $(FIL_ARGS)
 
 clean:
 	rm -rf $(BUILD)

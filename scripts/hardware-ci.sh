@@ -10,7 +10,8 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 step() { printf '\n== %s\n' "$*"; }
 
-PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config make gcc ffmpeg)
+PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config make gcc python3 ffmpeg)
+PACKAGES+=(ngspice) # hardware/: the ngspice checks
 
 step "packages: ${PACKAGES[*]}"
 missing=()
@@ -26,6 +27,12 @@ else
     echo "all present"
 fi
 
+# hardware/ (the reference drive v2's board): its analog checks under ngspice, and the
+# schematic against the BOM, the pin map and the SPICE netlist. hardware/README.md.
+step "hardware: ngspice checks and schematic/BOM consistency"
+hardware/spice/check.sh
+python3 hardware/kicad/check_schematic.py
+
 step "make -C firmware (build/ipmc-drive.elf, .hex)"
 make -C firmware
 
@@ -38,9 +45,18 @@ make -C firmware test-avr
 step "make -C firmware sim (rigsim)"
 make -C firmware sim
 
-# firmware in the loop: ipmc rig check / ipmc run against rigsim ---------------
-# rigsim runs ipmc-drive.elf in real time and puts its UART on a pty; $LINK is a
-# symlink to that pty, to be opened by the host side like a serial port.
+# Protocol v2 at the protocol level, no host CLI needed: one rigsim per scenario (boot and
+# INFO/CALIBRATION, calibration in EEPROM across a restart, arming, tracking, the command
+# and hardware watchdogs, every fault rigsim injects, resync after garbage), its times to
+# safe in a table.
+step "firmware in the loop, protocol level: firmware/test/fil.py (rigsim, one run per scenario)"
+python3 firmware/test/fil.py
+
+# firmware in the loop: the real host CLI against rigsim ----------------------
+# rigsim runs ipmc-drive.elf in real time and puts its UART on a pty ($WORK/NAME.pty, a
+# symlink), opened by the host like a serial port. One board's EEPROM ($WORK/board.eeprom)
+# goes through the whole story: blank, checked, calibrated on a dummy, brought up, then
+# driving a strip, then the faults the host must see and report.
 
 # The host side is the real CLI (built here if CI has not built it yet).
 IPMC=${IPMC:-target/release/ipmc}
@@ -51,42 +67,115 @@ fi
 # Passes when the JSON on stdin has the given compact "key":value fragment.
 expect() { grep -q -- "$1" || { echo "expected $1" >&2; return 1; }; }
 
-run_fil_checks() {
-    local link=$1
-    step "firmware in the loop: ipmc rig check (protocol, disarmed start, hard limit, resync, version, watchdog)"
-    "$IPMC" rig check --drive "serial:$link"
-    step "firmware in the loop: ipmc run, the PID on the laser at 1 kHz, 2 mm step for 5 s"
-    # The check above left the drive tripped by its watchdog: ipmc run re-arms it.
-    "$IPMC" run --drive "serial:$link" --feedback laser --reference step:2 --duration 5 --rest 0.5 \
+RIGSIM_PID=
+# start_rigsim NAME [rigsim options...]: a rigsim on $WORK/NAME.pty, log $WORK/NAME.log.
+start_rigsim() {
+    local name=$1
+    shift
+    LINK="$WORK/$name.pty"
+    firmware/build/rigsim --link "$LINK" "$@" firmware/build/ipmc-drive.elf > "$WORK/$name.log" 2>&1 &
+    RIGSIM_PID=$!
+    for _ in $(seq 100); do
+        [[ -e $LINK ]] && break
+        kill -0 "$RIGSIM_PID" 2> /dev/null || break
+        sleep 0.1
+    done
+    if [[ ! -e $LINK ]]; then
+        echo "rigsim did not create $LINK:" >&2
+        cat "$WORK/$name.log" >&2
+        exit 1
+    fi
+}
+
+# stop_rigsim NAME: it must have survived; its events (times to safe) and statistics.
+stop_rigsim() {
+    local name=$1
+    if ! kill -0 "$RIGSIM_PID" 2> /dev/null; then
+        echo "rigsim exited early:" >&2
+        cat "$WORK/$name.log" >&2
+        exit 1
+    fi
+    kill "$RIGSIM_PID"
+    wait "$RIGSIM_PID" 2> /dev/null || true
+    RIGSIM_PID=
+    grep -E 'event=(fault|reset|stage)' "$WORK/$name.log" | head -n 20 || true
+    tail -n 1 "$WORK/$name.log"
+}
+
+run_fil_bringup() {
+    step "firmware in the loop: a blank board on a 22 ohm dummy: rig check (uncalibrated), rig calibrate, rig bringup"
+    start_rigsim dummy --dummy-ohm 22 --eeprom "$WORK/board.eeprom"
+    "$IPMC" rig check --drive "serial:$LINK" --json > "$WORK/check-blank.json"
+    expect '"calibration":"defaults"' < "$WORK/check-blank.json"
+    expect '"passed":true' < "$WORK/check-blank.json"
+    "$IPMC" rig calibrate --drive "serial:$LINK" --dummy-ohm 22 --board-id 1 --json > "$WORK/calibrate.json"
+    cat "$WORK/calibrate.json"
+    expect '"stored":true' < "$WORK/calibrate.json"
+    "$IPMC" rig bringup --drive "serial:$LINK" --dummy-ohm 22
+    stop_rigsim dummy
+}
+
+run_fil_strip() {
+    step "firmware in the loop: the calibrated board on the strip: rig info, rig check, ipmc run (laser PID at 1 kHz, 2 mm step)"
+    start_rigsim strip --eeprom "$WORK/board.eeprom"
+    "$IPMC" rig info --drive "serial:$LINK" --json > "$WORK/info.json"
+    cat "$WORK/info.json"
+    expect '"state":"calibrated"' < "$WORK/info.json"
+    expect '"board_id":1' < "$WORK/info.json"
+    "$IPMC" rig check --drive "serial:$LINK"
+    # The check left the drive tripped by its watchdog: ipmc run re-arms it.
+    "$IPMC" run --drive "serial:$LINK" --feedback laser --reference step:2 --duration 5 --rest 0.5 \
         --log "$WORK/fil-log.csv" --json > "$WORK/fil-run.json"
     cat "$WORK/fil-run.json"
     expect '"reason":"completed"' < "$WORK/fil-run.json"
     expect '"held_to_end":true' < "$WORK/fil-run.json"
     step "firmware in the loop: ipmc run --open-loop, a 0.5 Hz square for identification, then ipmc identify"
-    "$IPMC" run --drive "serial:$link" --feedback laser --open-loop --input square:0.5:1 --duration 4 --rest 0.5 \
+    "$IPMC" run --drive "serial:$LINK" --feedback laser --open-loop --input square:0.5:1 --duration 4 --rest 0.5 \
         --out "$WORK/fil-rec.csv" --json > /dev/null
     "$IPMC" identify --input "$WORK/fil-rec.csv" --order 1
+    stop_rigsim strip
 }
 
-# A second rigsim whose strip comes unplugged: ipmc run must stop at 0 V and say why.
-run_fil_open_circuit() {
-    step "firmware in the loop: the strip unplugged 3 s in (rigsim --open-circuit-after 3), a square reference"
-    local link="$WORK/rig-open.pty"
-    firmware/build/rigsim --link "$link" --open-circuit-after 3 firmware/build/ipmc-drive.elf > "$WORK/rigsim-open.log" 2>&1 &
-    local pid=$!
-    for _ in $(seq 100); do [[ -e $link ]] && break; sleep 0.1; done
-    # A square reference: the drive's current sense reads ~1 mA steps, and a healthy strip
-    # held still draws less than that, so the open circuit shows at the next edge's transient.
-    if "$IPMC" run --drive "serial:$link" --feedback laser --reference square:0.5:2 --duration 8 --rest 0.5 --json > "$WORK/fil-open.json"; then
-        echo "ipmc run did not stop on the open circuit" >&2
-        kill "$pid"
+# run_fil_fault NAME "RIGSIM OPTIONS" "RUN OPTIONS" FRAGMENT...: ipmc run must stop at 0 V
+# with each JSON fragment in its summary.
+run_fil_fault() {
+    local name=$1 sim=$2 run=$3
+    shift 3
+    step "firmware in the loop: $name (rigsim $sim; ipmc run $run)"
+    cp "$WORK/board.eeprom" "$WORK/$name.eeprom"
+    # shellcheck disable=SC2086 # the options are words
+    start_rigsim "$name" --eeprom "$WORK/$name.eeprom" $sim
+    # shellcheck disable=SC2086
+    if "$IPMC" run --drive "serial:$LINK" --feedback laser $run --rest 0.5 --json > "$WORK/$name.json"; then
+        echo "ipmc run did not stop on $name" >&2
+        cat "$WORK/$name.json" >&2
         return 1
     fi
-    kill "$pid" 2> /dev/null || true
-    wait "$pid" 2> /dev/null || true
-    cat "$WORK/fil-open.json"
-    expect '"fault":"open_circuit"' < "$WORK/fil-open.json"
-    expect '"final_applied_v":0.0' < "$WORK/fil-open.json"
+    cat "$WORK/$name.json"
+    local f
+    for f in "$@" '"final_applied_v":0.0'; do
+        expect "$f" < "$WORK/$name.json"
+    done
+    stop_rigsim "$name"
+}
+
+run_fil_faults() {
+    # A square reference: the open circuit shows at the next edge's transient.
+    run_fil_fault unplug "--open-circuit-after 3" "--reference square:0.5:2 --duration 8" '"fault":"open_circuit"'
+    # Open loop: a 2 V edge the stuck DAC does not follow (a closed loop moves the command by
+    # a few mV a tick, and the host's open-circuit detector may see it first).
+    run_fil_fault dac-stuck "--dac-stuck-after 3" "--open-loop --input square:0.5:1 --duration 8" '"fault":"drive"' 'dac'
+    run_fil_fault reset "--reset-after 3" "--reference step:2 --duration 6" '"fault":"drive"' 'cause external'
+    run_fil_fault brownout "--brownout-after 3" "--reference step:2 --duration 6" '"fault":"drive"' 'cause brown-out'
+    run_fil_fault hang "--hang-after 3" "--reference step:2 --duration 6" 'cause watchdog'
+    run_fil_fault short "--strip-ohm 3 --short-after 3" "--strip-ohm 3 --reference step:2 --duration 6" 'overcurrent'
+    step "firmware in the loop: a 3 ohm strip (peaks near 1 A): no false trip"
+    cp "$WORK/board.eeprom" "$WORK/3ohm.eeprom"
+    start_rigsim 3ohm --eeprom "$WORK/3ohm.eeprom" --strip-ohm 3
+    "$IPMC" run --drive "serial:$LINK" --feedback laser --strip-ohm 3 --reference square:0.5:2 --duration 4 --rest 0.5 --json > "$WORK/3ohm.json"
+    cat "$WORK/3ohm.json"
+    expect '"reason":"completed"' < "$WORK/3ohm.json"
+    stop_rigsim 3ohm
 }
 
 # The camera through ffmpeg: the emulator's Y4M (Cmono) decoded and re-encoded by ffmpeg as
@@ -108,10 +197,8 @@ run_ffmpeg_camera() {
     expect '"lost_frames":0' < "$WORK/ffmpeg-run.json"
 }
 
-step "firmware in the loop: rigsim"
+step "firmware in the loop: rigsim and the host"
 WORK=$(mktemp -d)
-LINK="$WORK/rig.pty"
-RIGSIM_PID=
 cleanup() {
     if [[ -n $RIGSIM_PID ]] && kill -0 "$RIGSIM_PID" 2> /dev/null; then
         kill "$RIGSIM_PID" 2> /dev/null || true
@@ -121,33 +208,8 @@ cleanup() {
 }
 trap cleanup EXIT
 
-firmware/build/rigsim --link "$LINK" firmware/build/ipmc-drive.elf > "$WORK/rigsim.log" 2>&1 &
-RIGSIM_PID=$!
-for _ in $(seq 100); do
-    [[ -e $LINK ]] && break
-    kill -0 "$RIGSIM_PID" 2> /dev/null || break
-    sleep 0.1
-done
-if [[ ! -e $LINK ]]; then
-    echo "rigsim did not create $LINK:" >&2
-    cat "$WORK/rigsim.log" >&2
-    exit 1
-fi
-cat "$WORK/rigsim.log"
-
-run_fil_checks "$LINK"
-
-# rigsim must have survived the checks.
-if ! kill -0 "$RIGSIM_PID" 2> /dev/null; then
-    echo "rigsim exited during the checks:" >&2
-    cat "$WORK/rigsim.log" >&2
-    exit 1
-fi
-kill "$RIGSIM_PID"
-wait "$RIGSIM_PID" 2> /dev/null || true
-RIGSIM_PID=
-tail -n 1 "$WORK/rigsim.log" # its run statistics (real-time lag, dropped bytes)
-
-run_fil_open_circuit
+run_fil_bringup
+run_fil_strip
+run_fil_faults
 run_ffmpeg_camera
 echo "hardware CI: done"

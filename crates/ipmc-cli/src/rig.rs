@@ -52,9 +52,57 @@ pub(crate) enum RigCommand {
     /// Play a recorded Y4M clip to stdout as a live stream at --fps (each frame released on
     /// time), e.g. into `ipmc run --camera -`, or faster than the camera to load the pipeline.
     Replay(ReplayArgs),
-    /// Check that a drive speaks the protocol and keeps its safety rules (telemetry rate,
-    /// starts disarmed, hard limit, resync after garbage, version mismatch, 100 ms watchdog).
+    /// Check that a drive speaks the protocol and keeps its safety rules (INFO and
+    /// CALIBRATION, reset cause, telemetry rate, starts disarmed, calibration state, arming
+    /// with the read-back at 0 V, commands read back, hard limit, resync after garbage,
+    /// version mismatch, the 100 ms watchdog switching the stage off).
     Check(CheckArgs),
+    /// What a drive says about itself: INFO and CALIBRATION.
+    Info(CheckArgs),
+    /// Calibrate a drive against a dummy resistor on its output: the DAC's gain and offset
+    /// from the read-back, the current scale from V/R; stored in its EEPROM, then checked.
+    /// Never with a strip connected: it drives ±2 V.
+    Calibrate(CalibrateArgs),
+    /// The automatable steps of a new board's first power-up (docs/rig-bringup.md), each
+    /// with its reading and pass/fail, on a dummy resistor. Never with a strip connected: it
+    /// drives the hard limit.
+    Bringup(BringupArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct CalibrateArgs {
+    /// The drive: `serial:PATH[@BAUD]`.
+    #[arg(long)]
+    drive: String,
+    /// The dummy resistor on the output (Ω), e.g. 22 (5 W).
+    #[arg(long)]
+    dummy_ohm: f64,
+    /// The board id to store (default: keep the drive's).
+    #[arg(long)]
+    board_id: Option<u32>,
+    /// The laser's range to store, `MIN_MM:MAX_MM` (its reading at 0 V and at 5 V, from its
+    /// data sheet; default: keep the drive's, −10:10 on a new board).
+    #[arg(long, allow_hyphen_values = true)]
+    laser_range: Option<String>,
+    /// Measure and report only; store nothing.
+    #[arg(long)]
+    dry_run: bool,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct BringupArgs {
+    /// The drive: `serial:PATH[@BAUD]`.
+    #[arg(long)]
+    drive: String,
+    /// The dummy resistor on the output (Ω): the current is checked against V/R.
+    #[arg(long)]
+    dummy_ohm: Option<f64>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -77,9 +125,21 @@ pub(crate) struct EmulateArgs {
     #[arg(long, default_value_t = 60.0)]
     fps: f64,
     /// Inject a fault: KIND@SECONDS after the start, KIND one of unplug, short, stuck,
-    /// camera-stall, garbage:BYTES, late-frames:MS. Repeatable.
+    /// camera-stall, garbage:BYTES, late-frames:MS, dac-stuck, dac-shutdown, adc-dead, hang,
+    /// brown-out, reset. Repeatable.
     #[arg(long = "fault")]
     faults: Vec<String>,
+    /// A board with a blank EEPROM: no calibration (it refuses to arm until calibrated or
+    /// the host accepts the defaults).
+    #[arg(long)]
+    uncalibrated: bool,
+    /// A dummy resistor of this many ohms on the output instead of the strip's circuit (for
+    /// `ipmc rig calibrate` and `ipmc rig bringup`).
+    #[arg(long)]
+    dummy_ohm: Option<f64>,
+    /// The strip's series resistance (Ω; default 20; IPMC strips are 3–50 Ω).
+    #[arg(long)]
+    strip_ohm: Option<f64>,
     /// Stop after this many seconds (default: run until stopped).
     #[arg(long)]
     duration: Option<f64>,
@@ -205,10 +265,18 @@ pub(crate) struct RunArgs {
     #[arg(long, default_value_t = 500.0)]
     spin_us: f64,
     /// The drive's current-sense step (mA): no open circuit is called where a healthy strip
-    /// would read below three steps. Default: 0.977 (the reference firmware's 10-bit ADC over
-    /// ±500 mA) on a serial drive, 0 with --drive emulate.
+    /// would read below three steps. Default: the drive's calibration (1 mA per count on the
+    /// reference drive v2).
     #[arg(long)]
     current_resolution_ma: Option<f64>,
+    /// Arm a drive that has no calibration on its design's values (otherwise refused: run
+    /// `ipmc rig calibrate` first).
+    #[arg(long)]
+    accept_default_calibration: bool,
+    /// The strip's series resistance (Ω) for the host's drive circuit model (open circuit
+    /// and short detection); default 20. IPMC strips are 3–50 Ω.
+    #[arg(long)]
+    strip_ohm: Option<f64>,
     /// Do not stop on a "stuck strip" (the strip model moving while the tip does not): for
     /// footage that is not of this strip (a replayed recording) or a strip far from the model.
     #[arg(long)]
@@ -271,6 +339,7 @@ fn record_json(r: &FaultRecord) -> serde_json::Value {
         "at_s": r.injection.at_s,
         "zero_at_s": r.zero_at_s,
         "zero_after_ms": r.zero_after_ms(),
+        "reset_after_ms": r.reset_after_ms(),
     })
 }
 
@@ -296,6 +365,9 @@ pub(crate) fn run_rig(args: &RigArgs) -> Result<(), CliError> {
     match &args.command {
         RigCommand::Emulate(a) => run_emulate(a),
         RigCommand::Check(a) => run_check(a),
+        RigCommand::Info(a) => run_info(a),
+        RigCommand::Calibrate(a) => run_calibrate(a),
+        RigCommand::Bringup(a) => run_bringup(a),
         RigCommand::Replay(a) => run_replay(a),
     }
 }
@@ -319,12 +391,26 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
             args.host_gone
         )));
     }
-    let config = EmulatorConfig {
+    let mut config = EmulatorConfig {
         fps: args.fps,
         faults: parse_faults(&args.faults)?,
         link: args.link.clone(),
         ..EmulatorConfig::default()
     };
+    if args.uncalibrated {
+        config.eeprom = None;
+    }
+    if let Some(r) = args.strip_ohm {
+        config.circuit.series_resistance_ohm = r;
+    }
+    if let Some(r) = args.dummy_ohm {
+        // A resistor: a capacitance no run charges, no leakage.
+        config.circuit = ipmc::plant::sensors::DriveCircuit {
+            series_resistance_ohm: r,
+            capacitance_f: 1000.0,
+            leakage_resistance_ohm: f64::INFINITY,
+        };
+    }
     RIG_ACTIVE.store(true, Ordering::SeqCst);
     let stop = stop_flag();
     let emulator = if args.video == Path::new("-") {
@@ -410,8 +496,12 @@ fn run_check(args: &CheckArgs) -> Result<(), CliError> {
             "telemetry_hz": report.telemetry_hz,
             "watchdog_trip_ms": report.watchdog_trip_ms,
             "hard_limit_mv": report.info.hard_limit_mv,
+            "rating_mv": report.info.rating_mv,
             "watchdog_ms": report.info.watchdog_ms,
             "firmware": format!("{}.{}", report.info.fw_major, report.info.fw_minor),
+            "board_id": report.info.board_id,
+            "reset_cause": report.info.reset_cause.names(),
+            "calibration": report.calibration.state.name(),
             "checks": report.checks.iter().map(|c| serde_json::json!({
                 "name": c.name, "passed": c.passed, "detail": c.detail,
             })).collect::<Vec<_>>(),
@@ -430,13 +520,183 @@ fn run_check(args: &CheckArgs) -> Result<(), CliError> {
     if report.passed() {
         Ok(())
     } else {
-        let failed: Vec<_> = report
-            .checks
-            .iter()
-            .filter(|c| !c.passed)
-            .map(|c| c.name)
-            .collect();
-        Err(CliError(format!("the drive failed: {}", failed.join(", "))))
+        Err(CliError(format!(
+            "the drive failed: {}",
+            report.failed().join(", ")
+        )))
+    }
+}
+
+fn info_json(
+    info: &ipmc_rig::protocol::Info,
+    cal: &ipmc_rig::protocol::Calibration,
+) -> serde_json::Value {
+    let v = cal.values;
+    serde_json::json!({
+        "board_id": info.board_id,
+        "firmware": format!("{}.{}", info.fw_major, info.fw_minor),
+        "reset_cause": info.reset_cause.names(),
+        "rating_mv": info.rating_mv,
+        "hard_limit_mv": info.hard_limit_mv,
+        "watchdog_ms": info.watchdog_ms,
+        "hw_watchdog_ms": info.hw_watchdog_ms,
+        "telemetry_hz": info.telemetry_hz,
+        "dac_bits": info.dac_bits,
+        "adc_bits": info.adc_bits,
+        "laser_full_scale": info.laser_full_scale,
+        "overcurrent_ma": info.overcurrent_ma,
+        "avcc_mv": info.avcc_mv,
+        "calibration": {
+            "state": cal.state.name(),
+            "dac_fs_mv": v.dac_fs_mv,
+            "dac_offset_mv": v.dac_offset_mv,
+            "current_na_per_count": v.current_na_per_count,
+            "laser_min_um": v.laser_min_um,
+            "laser_span_um": v.laser_span_um,
+            "current_zero_counts": cal.current_zero_counts,
+            "readback_zero_counts": cal.readback_zero_counts,
+        },
+    })
+}
+
+fn run_info(args: &CheckArgs) -> Result<(), CliError> {
+    let (path, baud) = parse_serial(&args.drive)?;
+    let drive = SerialDrive::open(&path, baud, Duration::from_secs(5))?;
+    let out = info_json(&drive.info(), &drive.calibration());
+    if args.json {
+        println!("{out}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    }
+    Ok(())
+}
+
+fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
+    let (path, baud) = parse_serial(&args.drive)?;
+    let mut plan = ipmc_rig::calibrate::Calibrate::new(args.dummy_ohm).store(!args.dry_run);
+    if let Some(id) = args.board_id {
+        plan = plan.board_id(id);
+    }
+    if let Some(spec) = &args.laser_range {
+        let bad = || {
+            CliError(format!(
+                "--laser-range {spec}: expected MIN_MM:MAX_MM with MIN < MAX, within ±100 mm"
+            ))
+        };
+        let (lo, hi) = spec.split_once(':').ok_or_else(bad)?;
+        let (lo, hi): (f64, f64) = (
+            lo.trim().parse().map_err(|_| bad())?,
+            hi.trim().parse().map_err(|_| bad())?,
+        );
+        if !(lo.is_finite() && hi.is_finite() && lo < hi && lo.abs() <= 100.0 && hi.abs() <= 100.0)
+        {
+            return Err(bad());
+        }
+        plan = plan.laser_range_um((lo * 1e3).round() as i32, ((hi - lo) * 1e3).round() as u32);
+    }
+    let plan = plan.build()?;
+    RIG_ACTIVE.store(true, Ordering::SeqCst);
+    let mut drive = SerialDrive::open(&path, baud, Duration::from_secs(5))?;
+    eprintln!(
+        "calibrate: driving -2 … +2 V into the {} Ω dummy on {path}",
+        args.dummy_ohm
+    );
+    let r = plan.run(&mut drive)?;
+    let v = r.values;
+    if args.json {
+        let out = serde_json::json!({
+            "drive": path,
+            "stored": r.stored,
+            "before": {
+                "state": r.before.state.name(),
+                "dac_fs_mv": r.before.values.dac_fs_mv,
+                "dac_offset_mv": r.before.values.dac_offset_mv,
+                "current_na_per_count": r.before.values.current_na_per_count,
+            },
+            "values": {
+                "board_id": v.board_id,
+                "dac_fs_mv": v.dac_fs_mv,
+                "dac_offset_mv": v.dac_offset_mv,
+                "current_na_per_count": v.current_na_per_count,
+                "laser_min_um": v.laser_min_um,
+                "laser_span_um": v.laser_span_um,
+            },
+            "dac_residual_mv": r.dac_residual_mv,
+            "current_residual_percent": r.current_residual_percent,
+            "dummy_reads_ohm": r.dummy_reads_ohm,
+            "points": r.points.iter().map(|p| serde_json::json!({
+                "commanded_mv": p.commanded_mv, "dac_code": p.dac_code,
+                "measured_mv": p.measured_mv, "current_counts": p.current_counts,
+                "dummy_ma": p.dummy_ma,
+            })).collect::<Vec<_>>(),
+            "verify_error_mv": r.verify_error_mv.iter().map(|&(mv, e)| serde_json::json!({
+                "commanded_mv": mv, "error_mv": e,
+            })).collect::<Vec<_>>(),
+            "verify_max_error_mv": if r.verify_max_error_mv.is_finite() { Some(r.verify_max_error_mv) } else { None },
+        });
+        println!("{out}");
+    } else {
+        println!(
+            "full scale {} mV (was {}), offset {} mV (was {}), current {} nA per count (was {}); fit residuals {:.2} mV, {:.2} %; the dummy reads {:.2} Ω",
+            v.dac_fs_mv,
+            r.before.values.dac_fs_mv,
+            v.dac_offset_mv,
+            r.before.values.dac_offset_mv,
+            v.current_na_per_count,
+            r.before.values.current_na_per_count,
+            r.dac_residual_mv,
+            r.current_residual_percent,
+            r.dummy_reads_ohm
+        );
+        if r.stored {
+            println!(
+                "stored; on the new values the read-back is within {:.1} mV of the command",
+                r.verify_max_error_mv
+            );
+        } else {
+            println!("not stored (--dry-run)");
+        }
+    }
+    Ok(())
+}
+
+fn run_bringup(args: &BringupArgs) -> Result<(), CliError> {
+    let (path, baud) = parse_serial(&args.drive)?;
+    let mut plan = ipmc_rig::bringup::Bringup::new();
+    if let Some(r) = args.dummy_ohm {
+        plan = plan.dummy_ohm(r);
+    }
+    let plan = plan.build()?;
+    RIG_ACTIVE.store(true, Ordering::SeqCst);
+    let mut drive = SerialDrive::open(&path, baud, Duration::from_secs(5))?;
+    let report = plan.run(&mut drive)?;
+    if args.json {
+        let out = serde_json::json!({
+            "drive": path,
+            "passed": report.passed(),
+            "info": info_json(&drive.info(), &drive.calibration()),
+            "steps": report.steps.iter().map(|s| serde_json::json!({
+                "name": s.name, "passed": s.passed, "reading": s.reading,
+            })).collect::<Vec<_>>(),
+        });
+        println!("{out}");
+    } else {
+        for s in &report.steps {
+            println!(
+                "{:<16} {}  {}",
+                s.name,
+                if s.passed { "pass" } else { "FAIL" },
+                s.reading
+            );
+        }
+    }
+    if report.passed() {
+        Ok(())
+    } else {
+        Err(CliError(format!(
+            "bring-up failed: {}",
+            report.failed().join(", ")
+        )))
     }
 }
 
@@ -744,11 +1004,21 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     eprintln!("run: connecting to the drive on {port}");
     let link = SerialDrive::open(&port, baud, Duration::from_secs(5))?;
     let info = link.info();
+    let cal = link.calibration();
     eprintln!(
-        "run: drive firmware {}.{}, hard limit {} mV, watchdog {} ms, telemetry {} Hz",
-        info.fw_major, info.fw_minor, info.hard_limit_mv, info.watchdog_ms, info.telemetry_hz
+        "run: drive board {}, firmware {}.{}, rating {} mV, hard limit {} mV, watchdog {} ms, telemetry {} Hz, calibration {}, last reset {}",
+        info.board_id,
+        info.fw_major,
+        info.fw_minor,
+        info.rating_mv,
+        info.hard_limit_mv,
+        info.watchdog_ms,
+        info.telemetry_hz,
+        cal.state.name(),
+        info.reset_cause.names()
     );
     let mut drive = SafeDrive::new(link, args.limit, rating)?;
+    drive.accept_default_calibration(args.accept_default_calibration);
     // An unread in-process camera would block the emulator: drain it.
     if let Some(mut video) = emulator.as_mut().and_then(|(_, v)| v.take()) {
         std::thread::spawn(move || std::io::copy(&mut video, &mut std::io::sink()));
@@ -775,9 +1045,13 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     }
     config.stop = Some(stop_flag());
     config.faults.stuck_check = !args.no_stuck_check;
-    config.faults.current_resolution_ma =
-        args.current_resolution_ma
-            .unwrap_or(if emulated { 0.0 } else { 0.977 });
+    if let Some(r) = args.strip_ohm {
+        config.circuit.series_resistance_ohm = r;
+    }
+    // The current sense's step, from the drive's own calibration.
+    config.faults.current_resolution_ma = args
+        .current_resolution_ma
+        .unwrap_or(f64::from(cal.values.current_na_per_count) * 1e-6);
     config.spin_s = args.spin_us * 1e-6;
     let mut recorder = CliRecorder {
         log: args

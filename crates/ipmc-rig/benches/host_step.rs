@@ -49,7 +49,7 @@ fn host_step(c: &mut Criterion) {
                     };
                     let tk = k as f64 * 1e-3;
                     black_box(monitor.on_reading(tk, &r));
-                    let spot_mm = f64::from(t.laser_adc) * 20.0 / 1023.0 - 10.0;
+                    let spot_mm = f64::from(t.laser_adc) * 20.0 / 4095.0 - 10.0;
                     black_box(monitor.on_tip(tk, spot_mm));
                     u = pid.update(2.0, spot_mm * 1e-3);
                 }

@@ -6,9 +6,18 @@
 //! 2. [`SafeDrive`], which clamps every command to the configured limit, refuses a limit above
 //!    ±3 V unless the strip's own rating is named ([`StripRating`]), and sends 0 V on a
 //!    non-finite command;
-//! 3. the drive's compiled-in hard limit and its 100 ms watchdog ([`crate::device`]).
+//! 3. the drive's clamp to its hard limit and its 100 ms watchdog ([`crate::device`]);
+//!
+//! and under them the board itself, whose stage cannot exceed the strip's rating and is off
+//! unless the drive keeps it on (`hardware/`, `docs/rig-safety.md`).
+//!
+//! The host converts the drive's readings with the drive's own calibration (its `CALIBRATION`
+//! message), never with constants of its own.
 
-use crate::protocol::{Decoder, Faults, Info, MAX_FRAME, Message, Telemetry};
+use crate::protocol::{
+    ACCEPT_DEFAULTS, CalValues, Calibration, Decoder, ErrorCode, Faults, HOST_IDLE_RESCAN, Info,
+    MAX_FRAME, Message, Telemetry,
+};
 use crate::{Error, Result};
 use std::io::{Read, Write};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
@@ -33,6 +42,11 @@ impl Reading {
         f64::from(self.telemetry.applied_mv) * 1e-3
     }
 
+    /// The voltage on the strip's terminals, read back (V).
+    pub fn measured_v(&self) -> f64 {
+        f64::from(self.telemetry.measured_mv) * 1e-3
+    }
+
     /// The strip current (mA).
     pub fn current_ma(&self) -> f64 {
         f64::from(self.telemetry.current_ua) * 1e-3
@@ -41,8 +55,12 @@ impl Reading {
 
 /// A drive: commands a voltage, streams back what it applied, the current and the laser.
 pub trait Drive {
-    /// What the drive said about itself when connected.
+    /// What the drive said about itself when connected (or last asked).
     fn info(&self) -> Info;
+
+    /// The drive's calibration, as it reported it with its `INFO` (whose board id it
+    /// carries).
+    fn calibration(&self) -> Calibration;
 
     /// Commands `u_v` volts (rounded to mV) and returns the command's sequence number.
     ///
@@ -56,11 +74,37 @@ pub trait Drive {
     /// A link failure.
     fn heartbeat(&mut self) -> Result<()>;
 
-    /// Clears the drive's latched faults (arms it).
+    /// Clears the drive's latched faults (arms it); `accept_defaults` arms an uncalibrated
+    /// drive on its design values.
     ///
     /// # Errors
     /// A link failure.
-    fn clear_faults(&mut self) -> Result<u16>;
+    fn clear_faults(&mut self, accept_defaults: bool) -> Result<u16>;
+
+    /// Stores `values` as the drive's calibration (`SET_CALIBRATION`; the drive refuses it
+    /// while armed). [`Drive::calibration`] changes when the drive's answer arrives.
+    ///
+    /// # Errors
+    /// A link failure.
+    fn set_calibration(&mut self, values: CalValues) -> Result<u16>;
+
+    /// Asks for `INFO` and `CALIBRATION` again ([`Drive::info`] and [`Drive::calibration`]
+    /// change when they arrive, while readings are taken).
+    ///
+    /// # Errors
+    /// A link failure.
+    fn request_info(&mut self) -> Result<()>;
+
+    /// The type of the last command the drive refused (`ERROR(REFUSED)`), taken once.
+    fn take_refusal(&mut self) -> Option<u8> {
+        None
+    }
+
+    /// How many `INFO` messages have arrived (so a caller of [`Drive::request_info`] can tell
+    /// a fresh one from the last).
+    fn infos_received(&self) -> u64 {
+        0
+    }
 
     /// The next telemetry sample, waiting at most `timeout`; `None` when none came.
     ///
@@ -73,6 +117,8 @@ pub trait Drive {
 enum Inbound {
     Reading(Reading),
     Info(Info),
+    Calibration(Calibration),
+    Refused(u8),
     Failed(Error),
 }
 
@@ -82,6 +128,9 @@ pub struct SerialDrive {
     writer: Box<dyn Write + Send>,
     inbound: Receiver<Inbound>,
     info: Info,
+    infos: u64,
+    calibration: Option<Calibration>,
+    refused: Option<u8>,
     seq: u16,
     frame: [u8; MAX_FRAME],
     name: String,
@@ -127,20 +176,30 @@ impl SerialDrive {
             writer: Box::new(writer),
             inbound: rx,
             info: Info::default(),
+            infos: 0,
+            calibration: None,
+            refused: None,
             seq: 0,
             frame: [0; MAX_FRAME],
             name: name.to_owned(),
             overflow,
         };
         let start = Instant::now();
-        let info = 'ask: loop {
+        let mut info = None;
+        let (info, calibration) = 'ask: loop {
             drive.send(Message::GetInfo)?;
             let asked = Instant::now();
             while asked.elapsed() < Duration::from_millis(100) {
                 match drive.inbound.recv_timeout(Duration::from_millis(10)) {
-                    Ok(Inbound::Info(i)) => break 'ask i,
+                    Ok(Inbound::Info(i)) => info = Some(i),
+                    Ok(Inbound::Calibration(c)) => {
+                        if let Some(i) = info {
+                            break 'ask (i, c);
+                        }
+                    }
                     Ok(Inbound::Failed(e)) => return Err(e),
-                    Ok(Inbound::Reading(_)) | Err(RecvTimeoutError::Timeout) => {}
+                    Ok(Inbound::Reading(_) | Inbound::Refused(_))
+                    | Err(RecvTimeoutError::Timeout) => {}
                     Err(RecvTimeoutError::Disconnected) => {
                         return Err(Error::Link {
                             what: format!("{name}: the link closed while connecting"),
@@ -151,7 +210,7 @@ impl SerialDrive {
             if start.elapsed() > CONNECT_TIMEOUT {
                 return Err(Error::Link {
                     what: format!(
-                        "{name}: no INFO from the drive within {} s (is it an ipmc drive at the right baud rate?)",
+                        "{name}: no INFO and CALIBRATION from the drive within {} s (is it an ipmc drive at the right baud rate?)",
                         CONNECT_TIMEOUT.as_secs()
                     ),
                 });
@@ -166,6 +225,9 @@ impl SerialDrive {
             });
         }
         drive.info = info;
+        let mut calibration = calibration;
+        calibration.values.board_id = info.board_id;
+        drive.calibration = Some(calibration);
         Ok(drive)
     }
 
@@ -190,6 +252,30 @@ impl Drive for SerialDrive {
         self.info
     }
 
+    fn calibration(&self) -> Calibration {
+        self.calibration
+            .expect("connect() returns only after CALIBRATION")
+    }
+
+    fn request_info(&mut self) -> Result<()> {
+        self.send(Message::GetInfo)
+    }
+
+    fn set_calibration(&mut self, values: CalValues) -> Result<u16> {
+        self.seq = self.seq.wrapping_add(1);
+        let seq = self.seq;
+        self.send(Message::SetCalibration { seq, values })?;
+        Ok(seq)
+    }
+
+    fn take_refusal(&mut self) -> Option<u8> {
+        self.refused.take()
+    }
+
+    fn infos_received(&self) -> u64 {
+        self.infos
+    }
+
     fn command(&mut self, u_v: f64) -> Result<u16> {
         self.seq = self.seq.wrapping_add(1);
         let mv = (u_v * 1e3)
@@ -206,10 +292,11 @@ impl Drive for SerialDrive {
         self.send(Message::Heartbeat { seq })
     }
 
-    fn clear_faults(&mut self) -> Result<u16> {
+    fn clear_faults(&mut self, accept_defaults: bool) -> Result<u16> {
         self.seq = self.seq.wrapping_add(1);
         let seq = self.seq;
-        self.send(Message::ClearFaults { seq })?;
+        let flags = if accept_defaults { ACCEPT_DEFAULTS } else { 0 };
+        self.send(Message::ClearFaults { seq, flags })?;
         Ok(seq)
     }
 
@@ -219,7 +306,19 @@ impl Drive for SerialDrive {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.inbound.recv_timeout(left) {
                 Ok(Inbound::Reading(r)) => return Ok(Some(r)),
-                Ok(Inbound::Info(i)) => self.info = i,
+                Ok(Inbound::Info(i)) => {
+                    self.info = i;
+                    self.infos += 1;
+                    if let Some(c) = &mut self.calibration {
+                        c.values.board_id = i.board_id;
+                    }
+                }
+                // CALIBRATION leaves the board id to INFO.
+                Ok(Inbound::Calibration(mut c)) => {
+                    c.values.board_id = self.info.board_id;
+                    self.calibration = Some(c);
+                }
+                Ok(Inbound::Refused(ty)) => self.refused = Some(ty),
                 Ok(Inbound::Failed(e)) => return Err(e),
                 Err(RecvTimeoutError::Timeout) => return Ok(None),
                 Err(RecvTimeoutError::Disconnected) => {
@@ -233,8 +332,9 @@ impl Drive for SerialDrive {
 }
 
 /// Opens the serial port at `path` at `baud` (8N1, no flow control), waiting up to `wait` for
-/// it to appear; returns its reading and writing halves. Reads block until data comes (the
-/// port's short timeouts are retried).
+/// it to appear; returns its reading and writing halves. A read that finds the line idle for
+/// [`HOST_IDLE_RESCAN`] fails with [`std::io::ErrorKind::TimedOut`] (the decoder's cue to
+/// rescan what it holds).
 ///
 /// # Errors
 /// [`Error::Link`] when it cannot be opened.
@@ -245,10 +345,7 @@ pub fn open_port(
 ) -> Result<(impl Read + Send + 'static, impl Write + Send + 'static)> {
     let start = Instant::now();
     let port = loop {
-        match serialport::new(path, baud)
-            .timeout(Duration::from_millis(20))
-            .open()
-        {
+        match serialport::new(path, baud).timeout(HOST_IDLE_RESCAN).open() {
             Ok(p) => break p,
             Err(_) if start.elapsed() < wait => thread::sleep(Duration::from_millis(20)),
             Err(e) => {
@@ -264,21 +361,17 @@ pub fn open_port(
     Ok((PortReader(port), writer))
 }
 
-/// A serial port as a reader whose timeouts are not errors.
+/// A serial port as a reader.
 struct PortReader(Box<dyn serialport::SerialPort>);
 
 impl Read for PortReader {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        loop {
-            match self.0.read(buf) {
-                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
-                other => return other,
-            }
-        }
+        self.0.read(buf)
     }
 }
 
 /// The link reader: decodes frames and hands telemetry over; ends on a link or protocol error.
+/// A read that times out is the line going idle: what the decoder holds is rescanned.
 fn read_link(
     mut reader: impl Read,
     tx: SyncSender<Inbound>,
@@ -297,6 +390,14 @@ fn read_link(
             }
             Ok(n) => n,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                ) =>
+            {
+                0
+            }
             Err(e) => {
                 let _ = tx.send(Inbound::Failed(Error::Link {
                     what: format!("{name}: read failed: {e}"),
@@ -305,12 +406,17 @@ fn read_link(
             }
         };
         let arrival = Instant::now();
-        for m in decoder.feed(&buf[..n]) {
+        let mut handle = |m: std::result::Result<Message, crate::protocol::DecodeError>| {
             let item = match m {
                 Ok(Message::Telemetry(telemetry)) => {
                     Inbound::Reading(Reading { telemetry, arrival })
                 }
                 Ok(Message::Info(i)) => Inbound::Info(i),
+                Ok(Message::Calibration(c)) => Inbound::Calibration(c),
+                Ok(Message::Error {
+                    code: ErrorCode::Refused,
+                    detail,
+                }) => Inbound::Refused(detail),
                 Ok(Message::Error { code, detail }) => Inbound::Failed(Error::Protocol {
                     what: format!("{name}: the drive rejected a frame: {code:?} ({detail})"),
                 }),
@@ -330,38 +436,85 @@ fn read_link(
                 Err(TrySendError::Full(_)) => {
                     overflow.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 }
-                Err(TrySendError::Disconnected(_)) => return,
+                Err(TrySendError::Disconnected(_)) => return false,
             }
-            if fatal {
-                return;
-            }
+            !fatal
+        };
+        let go_on = if n == 0 {
+            // Nothing for HOST_IDLE_RESCAN: a held candidate will not complete.
+            decoder.idle().all(&mut handle)
+        } else {
+            decoder.feed(&buf[..n]).all(&mut handle)
+        };
+        if !go_on {
+            return;
         }
     }
 }
 
-/// Arms `drive` (`CLEAR_FAULTS`) and waits up to 200 ms for telemetry that acknowledges it
-/// with no latched fault (older samples may still show `RESET` or `WATCHDOG`).
+/// How long [`arm`] waits for the stage to come on.
+pub const ARM_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Arms `drive` (`CLEAR_FAULTS`) and waits up to [`ARM_TIMEOUT`] for telemetry that
+/// acknowledges it with no latched fault and `STAGE_ON` (the drive enables its stage only once
+/// the read-back shows 0 V, so a strip still charged from an earlier run takes a moment).
+/// `CLEAR_FAULTS` refused while the drive measures its zeros after a reset is sent again.
+/// `accept_defaults` arms a drive without a calibration on its design values.
 ///
 /// # Errors
-/// [`Error::Link`] when the drive does not arm (a fault that persists, no telemetry).
-pub fn arm<D: Drive + ?Sized>(drive: &mut D) -> Result<()> {
-    let seq = drive.clear_faults()?;
+/// [`Error::Safety`] for an uncalibrated drive without `accept_defaults`; [`Error::Link`] when
+/// the drive does not arm (a fault that persists, no telemetry).
+pub fn arm<D: Drive + ?Sized>(drive: &mut D, accept_defaults: bool) -> Result<()> {
     let asked = Instant::now();
+    let mut seq = drive.clear_faults(accept_defaults)?;
     let mut last = None;
-    while asked.elapsed() < Duration::from_millis(200) {
-        if let Some(r) = drive.next_reading(Duration::from_millis(20))?
-            && r.telemetry.ack == seq
-        {
-            if r.telemetry.faults.latched() == Faults::default() {
-                return Ok(());
-            }
-            last = Some(r.telemetry.faults);
+    let mut fed = Instant::now();
+    while asked.elapsed() < ARM_TIMEOUT {
+        if drive.take_refusal() == Some(0x04) {
+            thread::sleep(Duration::from_millis(10));
+            seq = drive.clear_faults(accept_defaults)?;
+            fed = Instant::now();
         }
+        // The drive arms once the read-back shows 0 V; its watchdog runs meanwhile.
+        if fed.elapsed() >= Duration::from_millis(20) {
+            drive.heartbeat()?;
+            fed = Instant::now();
+        }
+        let Some(r) = drive.next_reading(Duration::from_millis(20))? else {
+            continue;
+        };
+        // Acknowledged: CLEAR_FAULTS, or a heartbeat after it.
+        if r.telemetry.ack.wrapping_sub(seq) >= 0x8000 {
+            continue;
+        }
+        let latched = r.telemetry.faults.latched();
+        if latched == Faults::UNCALIBRATED {
+            return Err(Error::Safety {
+                what: "the drive has no valid calibration: run `ipmc rig calibrate --dummy-ohm R` with a dummy resistor (docs/rig-bringup.md), or accept the design's values with --accept-default-calibration".into(),
+            });
+        }
+        if latched == Faults::default() && r.telemetry.faults.contains(Faults::STAGE_ON) {
+            return Ok(());
+        }
+        last = Some(r.telemetry);
     }
     Err(Error::Link {
         what: match last {
-            Some(f) => format!("the drive did not arm: it still reports {}", f.names()),
-            None => "no telemetry acknowledged CLEAR_FAULTS within 200 ms".into(),
+            Some(t) if t.faults.latched() != Faults::default() => {
+                format!(
+                    "the drive did not arm: it still reports {}",
+                    t.faults.names()
+                )
+            }
+            Some(t) => format!(
+                "the drive's stage did not come on within {} s: the read-back shows {} mV (it enables at |V| < 50 mV: a strip still charged?)",
+                ARM_TIMEOUT.as_secs(),
+                t.measured_mv
+            ),
+            None => format!(
+                "no telemetry acknowledged CLEAR_FAULTS within {} s",
+                ARM_TIMEOUT.as_secs()
+            ),
         },
     })
 }
@@ -413,6 +566,7 @@ pub fn check_limit(limit_v: f64, rating: Option<StripRating>) -> Result<()> {
 pub struct SafeDrive<D: Drive> {
     drive: D,
     limit_v: f64,
+    accept_defaults: bool,
     last_seq: u16,
     last_v: f64,
     last_sent: Instant,
@@ -431,6 +585,7 @@ impl<D: Drive> SafeDrive<D> {
         Ok(Self {
             drive,
             limit_v,
+            accept_defaults: false,
             last_seq: 0,
             last_v: 0.0,
             last_sent: Instant::now(),
@@ -487,12 +642,19 @@ impl<D: Drive> SafeDrive<D> {
         Ok(())
     }
 
+    /// Whether [`SafeDrive::arm`] may arm an uncalibrated drive on its design values
+    /// (default false: an uncalibrated drive is refused).
+    pub fn accept_default_calibration(&mut self, accept: bool) -> &mut Self {
+        self.accept_defaults = accept;
+        self
+    }
+
     /// Arms the drive ([`arm`]); [`crate::experiment::run`] does it first.
     ///
     /// # Errors
     /// As [`arm`].
     pub fn arm(&mut self) -> Result<()> {
-        arm(&mut self.drive)
+        arm(&mut self.drive, self.accept_defaults)
     }
 
     /// The last command's sequence number and voltage.
@@ -554,7 +716,21 @@ mod tests {
         fn heartbeat(&mut self) -> Result<()> {
             Ok(())
         }
-        fn clear_faults(&mut self) -> Result<u16> {
+        fn calibration(&self) -> Calibration {
+            Calibration {
+                state: crate::protocol::CalState::Calibrated,
+                values: crate::protocol::CalValues::design(3000),
+                current_zero_counts: 2048,
+                readback_zero_counts: 2048,
+            }
+        }
+        fn clear_faults(&mut self, _: bool) -> Result<u16> {
+            Ok(0)
+        }
+        fn request_info(&mut self) -> Result<()> {
+            Ok(())
+        }
+        fn set_calibration(&mut self, _: crate::protocol::CalValues) -> Result<u16> {
             Ok(0)
         }
         fn next_reading(&mut self, _: Duration) -> Result<Option<Reading>> {

@@ -6,11 +6,12 @@
 //! when the strip's voltage reached 0 V after it ([`FaultRecord`]), which is the evidence the
 //! hardware-in-the-loop tests check.
 
+use crate::board::{Board, BoardModel, PartFaults};
 use crate::camera::Y4mWriter;
 use crate::device::{Device, DeviceLimits};
-use crate::protocol::{Decoder, MAX_FRAME, Message};
+use crate::protocol::{CalValues, DEVICE_IDLE_RESCAN_MS, Decoder, MAX_FRAME, Message, ResetCause};
 use crate::{Error, Result};
-use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, GaussianNoise, LaserSensor};
+use ipmc_plant::sensors::{DriveCircuit, GaussianNoise, LaserSensor};
 use ipmc_plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, rng::Xoshiro256PlusPlus};
 use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene};
@@ -43,10 +44,24 @@ pub enum InjectedFault {
         /// The delay (ms).
         delay_ms: f64,
     },
+    /// The DAC ignores every later word (a broken SPI line, a dead chip).
+    DacStuck,
+    /// The DAC's output shuts down (the board's divider holds it near mid-scale).
+    DacShutdown,
+    /// The ADC stops answering: every read is invalid.
+    AdcDead,
+    /// The firmware's main loop hangs: no tick, no telemetry; the hardware watchdog resets
+    /// the MCU.
+    Hang,
+    /// The supply browns out for 50 ms: the MCU is held in reset, then boots.
+    BrownOut,
+    /// The reset pin is pulsed: the MCU boots at once.
+    Reset,
 }
 
 impl InjectedFault {
-    /// A short name: `unplug`, `short`, `stuck`, `camera-stall`, `garbage`, `late-frames`.
+    /// A short name: `unplug`, `short`, `stuck`, `camera-stall`, `garbage`, `late-frames`,
+    /// `dac-stuck`, `dac-shutdown`, `adc-dead`, `hang`, `brown-out`, `reset`.
     pub fn name(&self) -> &'static str {
         match self {
             InjectedFault::Unplug => "unplug",
@@ -55,6 +70,12 @@ impl InjectedFault {
             InjectedFault::CameraStall => "camera-stall",
             InjectedFault::Garbage { .. } => "garbage",
             InjectedFault::LateFrames { .. } => "late-frames",
+            InjectedFault::DacStuck => "dac-stuck",
+            InjectedFault::DacShutdown => "dac-shutdown",
+            InjectedFault::AdcDead => "adc-dead",
+            InjectedFault::Hang => "hang",
+            InjectedFault::BrownOut => "brown-out",
+            InjectedFault::Reset => "reset",
         }
     }
 }
@@ -67,7 +88,7 @@ impl std::str::FromStr for Injection {
         let bad = |why: &str| Error::Spec {
             spec: s.to_owned(),
             why: format!(
-                "{why}; expected KIND@SECONDS with KIND one of unplug, short, stuck, camera-stall, garbage:BYTES, late-frames:MS"
+                "{why}; expected KIND@SECONDS with KIND one of unplug, short, stuck, camera-stall, garbage:BYTES, late-frames:MS, dac-stuck, dac-shutdown, adc-dead, hang, brown-out, reset"
             ),
         };
         let (kind, at) = s.split_once('@').ok_or_else(|| bad("no '@'"))?;
@@ -95,6 +116,12 @@ impl std::str::FromStr for Injection {
             "short" => InjectedFault::Short,
             "stuck" => InjectedFault::Stuck,
             "camera-stall" => InjectedFault::CameraStall,
+            "dac-stuck" => InjectedFault::DacStuck,
+            "dac-shutdown" => InjectedFault::DacShutdown,
+            "adc-dead" => InjectedFault::AdcDead,
+            "hang" => InjectedFault::Hang,
+            "brown-out" => InjectedFault::BrownOut,
+            "reset" => InjectedFault::Reset,
             "garbage" => {
                 let n = num(arg)?;
                 if n > 1e6 {
@@ -125,15 +152,22 @@ pub struct Injection {
 pub struct FaultRecord {
     /// The fault.
     pub injection: Injection,
-    /// When the strip's voltage was first 0 V at or after the onset (s from the start), `None`
-    /// if it never was.
+    /// When the drive first put no voltage on the strip at or after the onset: the stage off
+    /// or 0 V applied (s from the start); `None` if it never did.
     pub zero_at_s: Option<f64>,
+    /// When the MCU reset because of it (s from the start), for the faults that reset it.
+    pub reset_at_s: Option<f64>,
 }
 
 impl FaultRecord {
     /// Milliseconds from the onset to 0 V.
     pub fn zero_after_ms(&self) -> Option<f64> {
         self.zero_at_s.map(|z| (z - self.injection.at_s) * 1e3)
+    }
+
+    /// Milliseconds from the onset to the MCU's reset.
+    pub fn reset_after_ms(&self) -> Option<f64> {
+        self.reset_at_s.map(|z| (z - self.injection.at_s) * 1e3)
     }
 }
 
@@ -153,11 +187,16 @@ pub struct EmulatorConfig {
     pub camera: bool,
     /// The laser (default: 20 mm from the clamp).
     pub laser: LaserSensor,
-    /// The laser's analog range, mapped to 0..=1023 ADC counts.
+    /// The laser's analog range, mapped to 0..=4095 ADC counts.
     pub laser_scale: LaserScale,
     /// The drive's compiled-in settings.
     pub limits: DeviceLimits,
-    /// Current-sense noise, σ (mA). Default 0.05.
+    /// The board's true analog values.
+    pub board: BoardModel,
+    /// What the drive's EEPROM holds at power-up (default: the calibration that describes
+    /// `board`; `None`: blank, an uncalibrated board).
+    pub eeprom: Option<CalValues>,
+    /// Current-sense noise, σ (mA). Default 0.5 (half a count).
     pub current_noise_ma: f64,
     /// Noise seed.
     pub seed: u64,
@@ -178,7 +217,9 @@ impl Default for EmulatorConfig {
             laser: LaserSensor::default(),
             laser_scale: LaserScale::default(),
             limits: DeviceLimits::default(),
-            current_noise_ma: 0.05,
+            board: BoardModel::default(),
+            eeprom: Some(BoardModel::default().true_calibration(-10_000, 20_000)),
+            current_noise_ma: 0.5,
             seed: 1,
             faults: Vec::new(),
             link: None,
@@ -198,12 +239,12 @@ pub struct LaserScale {
 }
 
 impl Default for LaserScale {
-    /// −10…+10 mm over a 10-bit ADC.
+    /// −10…+10 mm over the board's 12-bit ADC.
     fn default() -> Self {
         Self {
             min_mm: -10.0,
             max_mm: 10.0,
-            full_scale: 1023,
+            full_scale: 4095,
         }
     }
 }
@@ -221,9 +262,24 @@ impl LaserScale {
     }
 }
 
+/// Whether the drive's MCU runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mcu {
+    /// Ticking and reading the link.
+    Running,
+    /// The main loop hung at this time (µs): nothing ticks; the hardware watchdog fires.
+    Hung(u64),
+    /// Held in reset until this time (µs), then boots with this cause.
+    InReset(u64, ResetCause),
+}
+
 /// State shared by the emulator's threads.
 struct Shared {
     device: Device,
+    /// The drive's clock at its last tick (µs): ideal, k ms at the k-th tick, whatever the
+    /// host's scheduling did to the tick's wall-clock time, as a firmware's own clock is.
+    tick_us: u64,
+    mcu: Mcu,
     outbox: Vec<Message>,
     garbage: usize,
     /// When the host's last frame arrived.
@@ -274,7 +330,8 @@ impl Emulator {
         let renderer = Renderer::new(config.scene.clone())?;
         let plant_ts_s = 1.0 / f64::from(config.limits.telemetry_hz.max(1));
         let plant = config.strip.discretize(plant_ts_s)?.simulator();
-        let current = DriveCurrent::new(config.circuit, plant_ts_s)?;
+        // The circuit's values are checked where they are discretised.
+        ipmc_plant::sensors::DriveCurrent::new(config.circuit, plant_ts_s)?;
         let (master, slave) = TTYPort::pair().map_err(|e| Error::Link {
             what: format!("cannot make a pseudo-terminal: {e}"),
         })?;
@@ -292,12 +349,14 @@ impl Emulator {
             what: format!("{link_path}: {e}"),
         })?;
         reader
-            .set_timeout(Duration::from_millis(20))
+            .set_timeout(Duration::from_millis(DEVICE_IDLE_RESCAN_MS))
             .map_err(|e| Error::Link {
                 what: format!("{link_path}: {e}"),
             })?;
         let shared = Arc::new(Mutex::new(Shared {
-            device: Device::new(config.limits),
+            device: Device::new(config.limits, config.eeprom),
+            tick_us: 0,
+            mcu: Mcu::Running,
             outbox: Vec::new(),
             garbage: 0,
             last_rx: None,
@@ -312,6 +371,7 @@ impl Emulator {
                 .map(|&injection| FaultRecord {
                     injection,
                     zero_at_s: None,
+                    reset_at_s: None,
                 })
                 .collect::<Vec<_>>(),
         ));
@@ -328,17 +388,18 @@ impl Emulator {
             let (shared, stop) = (shared.clone(), stop.clone());
             threads.push(spawn(
                 "emulator-link",
-                Box::new(move || link_thread(reader, shared, stop, t0)),
+                Box::new(move || link_thread(reader, shared, stop)),
             )?);
         }
         {
             let physics = Physics {
+                board: Board::new(config.board, config.circuit),
                 config: config.clone(),
                 plant: Box::new(plant),
-                current,
                 ts_s: plant_ts_s,
                 noise: GaussianNoise::new(config.current_noise_ma, config.seed)?,
                 rng: Xoshiro256PlusPlus::new(config.seed),
+                tip_mm: 0.0,
             };
             let (shared, stop, tip, records) = (
                 shared.clone(),
@@ -441,10 +502,6 @@ impl Drop for Emulator {
     }
 }
 
-fn micros(t0: Instant) -> u64 {
-    t0.elapsed().as_micros() as u64
-}
-
 fn sleep_until(deadline: Instant) {
     let now = Instant::now();
     if deadline > now {
@@ -452,13 +509,9 @@ fn sleep_until(deadline: Instant) {
     }
 }
 
-/// Reads the host's frames into the device.
-fn link_thread(
-    mut reader: TTYPort,
-    shared: Arc<Mutex<Shared>>,
-    stop: Arc<AtomicBool>,
-    t0: Instant,
-) {
+/// Reads the host's frames into the device (nothing while its MCU is hung or in reset: the
+/// bytes are lost as in a receive ring nobody empties).
+fn link_thread(mut reader: TTYPort, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>) {
     let mut decoder = Decoder::new();
     let mut buf = [0u8; 256];
     let mut bad = 0;
@@ -473,7 +526,9 @@ fn link_thread(
                         | std::io::ErrorKind::WouldBlock
                 ) =>
             {
-                continue;
+                // The line has been idle for the drive's rescan time: a false header must
+                // not hold a real frame back any longer.
+                0
             }
             // EIO while no host has the terminal open: wait for one.
             Err(_) => {
@@ -482,11 +537,27 @@ fn link_thread(
             }
         };
         let Ok(mut s) = shared.lock() else { return };
-        s.last_rx = Some(Instant::now());
-        let now = micros(t0);
-        for frame in decoder.feed(&buf[..n]) {
-            if let Some(reply) = s.device.on_frame(frame, now) {
-                s.outbox.push(reply);
+        if s.mcu != Mcu::Running {
+            decoder = Decoder::new();
+            bad = 0;
+            continue;
+        }
+        // A frame received between two ticks is handled before the next one, as the
+        // firmware's main loop does: on the drive's clock it came at the last tick.
+        let now = s.tick_us;
+        let Shared { device, outbox, .. } = &mut *s;
+        if n == 0 {
+            if decoder.pending() == 0 {
+                continue;
+            }
+            for frame in decoder.idle() {
+                device.on_frame(frame, now, outbox);
+            }
+        } else {
+            s.last_rx = Some(Instant::now());
+            let Shared { device, outbox, .. } = &mut *s;
+            for frame in decoder.feed(&buf[..n]) {
+                device.on_frame(frame, now, outbox);
             }
         }
         let rejected = decoder.stats().bad_frames;
@@ -499,11 +570,12 @@ fn link_thread(
 
 struct Physics {
     config: EmulatorConfig,
+    board: Board,
     plant: Box<dyn DiscreteSystem + Send>,
-    current: DriveCurrent,
     ts_s: f64,
     noise: GaussianNoise,
     rng: Xoshiro256PlusPlus,
+    tip_mm: f64,
 }
 
 impl Physics {
@@ -513,6 +585,17 @@ impl Physics {
             .iter()
             .find(|i| i.at_s <= t_s && pred(&i.fault))
             .copied()
+    }
+
+    fn part_faults(&self, t_s: f64) -> PartFaults {
+        let on = |f: InjectedFault| self.active(t_s, |g| *g == f).is_some();
+        PartFaults {
+            dac_stuck: on(InjectedFault::DacStuck),
+            dac_shutdown: on(InjectedFault::DacShutdown),
+            adc_dead: on(InjectedFault::AdcDead),
+            unplugged: on(InjectedFault::Unplug),
+            shorted: on(InjectedFault::Short),
+        }
     }
 
     fn run(
@@ -529,31 +612,56 @@ impl Physics {
         let mut frame = [0u8; MAX_FRAME];
         let mut out = Vec::with_capacity(4 * MAX_FRAME);
         let mut stuck_tip: Option<f64> = None;
-        let mut garbage_sent = vec![false; self.config.faults.len()];
+        let mut fired = vec![false; self.config.faults.len()];
+        let hw_watchdog_us = u64::from(self.config.limits.hw_watchdog_ms) * 1000;
+        let counts_per_ma = self.config.board.current_counts_per_ma;
         let mut k: u64 = 0;
         while !stop.load(Ordering::Relaxed) {
             k += 1;
             sleep_until(t0 + period * k as u32);
             let t_s = t0.elapsed().as_secs_f64();
+            let now = k * 1000;
+            let parts = self.part_faults(t_s);
             let Ok(mut s) = shared.lock() else { return };
-            let applied_v = f64::from(s.device.applied_mv()) * 1e-3;
-            let unplugged = self.active(t_s, |f| *f == InjectedFault::Unplug).is_some();
-            let shorted = self.active(t_s, |f| *f == InjectedFault::Short).is_some();
-            let strip_v = if unplugged || shorted { 0.0 } else { applied_v };
-            let noise = self.noise.sample();
-            let current_ma = if unplugged {
-                noise
-            } else if shorted {
-                applied_v * 1e3 + noise
-            } else {
-                self.current.step(strip_v) + noise
-            };
-            let y = self.plant.step(strip_v);
-            let mut tip_mm = PAPER_ALPHA * y;
-            if self.active(t_s, |f| *f == InjectedFault::Stuck).is_some() {
-                tip_mm = *stuck_tip.get_or_insert(tip_mm);
+            out.clear();
+            // The MCU-level faults, once each at their onset.
+            let mut reset_now = None;
+            for (i, inj) in self.config.faults.iter().enumerate() {
+                if inj.at_s > t_s || fired[i] {
+                    continue;
+                }
+                fired[i] = true;
+                match inj.fault {
+                    InjectedFault::Hang => s.mcu = Mcu::Hung(now),
+                    InjectedFault::BrownOut => {
+                        s.mcu = Mcu::InReset(now + 50_000, ResetCause::BROWN_OUT)
+                    }
+                    InjectedFault::Reset => s.mcu = Mcu::InReset(now, ResetCause::EXTERNAL),
+                    InjectedFault::Garbage { bytes } => {
+                        s.garbage += bytes;
+                        for _ in 0..bytes {
+                            out.push(self.rng.next_u64() as u8);
+                        }
+                    }
+                    _ => {}
+                }
             }
-            tip.store(tip_mm.to_bits(), Ordering::Relaxed);
+            match s.mcu {
+                Mcu::Hung(since) if now >= since + hw_watchdog_us => {
+                    s.mcu = Mcu::InReset(now, ResetCause::WATCHDOG)
+                }
+                _ => {}
+            }
+            if let Mcu::InReset(until, cause) = s.mcu
+                && now >= until
+            {
+                s.device.reset(cause);
+                s.outbox.clear();
+                s.mcu = Mcu::Running;
+                reset_now = Some(t_s);
+            }
+            // The laser and the ADC's reads of this moment, then the drive's tick.
+            let tip_mm = self.tip_mm;
             let laser_mm = self
                 .config
                 .laser
@@ -564,37 +672,50 @@ impl Physics {
             } else {
                 0
             };
-            let current_ua = (current_ma * 1e3)
-                .round()
-                .clamp(f64::from(i32::MIN), f64::from(i32::MAX))
-                as i32;
-            let telemetry = s.device.tick(micros(t0), current_ua, laser_adc);
-            out.clear();
+            let noise = self.noise.sample() * counts_per_ma;
+            let reads = self.board.reads(parts, laser_adc, noise);
+            s.tick_us = now;
+            let (code, enable, telemetry) = if s.mcu == Mcu::Running {
+                let o = s.device.tick(now, reads);
+                (Some(o.dac_code), o.arm, Some(o.telemetry))
+            } else {
+                (None, false, None)
+            };
             for m in s.outbox.drain(..) {
                 let n = m.encode(&mut frame);
                 out.extend_from_slice(&frame[..n]);
             }
-            let n = Message::Telemetry(telemetry).encode(&mut frame);
-            out.extend_from_slice(&frame[..n]);
-            for (i, inj) in self.config.faults.iter().enumerate() {
-                if let InjectedFault::Garbage { bytes } = inj.fault
-                    && inj.at_s <= t_s
-                    && !garbage_sent[i]
-                {
-                    garbage_sent[i] = true;
-                    s.garbage += bytes;
-                    for _ in 0..bytes {
-                        out.push(self.rng.next_u64() as u8);
-                    }
-                }
+            if let Some(t) = telemetry {
+                let n = Message::Telemetry(t).encode(&mut frame);
+                out.extend_from_slice(&frame[..n]);
             }
             drop(s);
-            if telemetry.applied_mv == 0
-                && let Ok(mut r) = records.lock()
-            {
-                for rec in r.iter_mut() {
-                    if rec.zero_at_s.is_none() && rec.injection.at_s <= t_s {
+
+            // The board over the next millisecond, and the strip on its terminals.
+            self.board.step(code, enable, parts);
+            let strip_v = self.board.strip_v();
+            let y = self.plant.step(strip_v);
+            let mut tip_mm = PAPER_ALPHA * y;
+            if self.active(t_s, |f| *f == InjectedFault::Stuck).is_some() {
+                tip_mm = *stuck_tip.get_or_insert(tip_mm);
+            }
+            tip.store(tip_mm.to_bits(), Ordering::Relaxed);
+            self.tip_mm = tip_mm;
+
+            let safe = !self.board.stage_on() || telemetry.is_some_and(|t| t.applied_mv == 0);
+            if let Ok(mut r) = records.lock() {
+                for rec in r.iter_mut().filter(|r| r.injection.at_s <= t_s) {
+                    if safe && rec.zero_at_s.is_none() {
                         rec.zero_at_s = Some(t_s);
+                    }
+                    if let Some(at) = reset_now
+                        && rec.reset_at_s.is_none()
+                        && matches!(
+                            rec.injection.fault,
+                            InjectedFault::Hang | InjectedFault::BrownOut | InjectedFault::Reset
+                        )
+                    {
+                        rec.reset_at_s = Some(at);
                     }
                 }
             }

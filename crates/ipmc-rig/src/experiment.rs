@@ -19,7 +19,6 @@
 
 use crate::camera::LiveCamera;
 use crate::drive::{Drive, Reading, SafeDrive};
-use crate::emulator::LaserScale;
 use crate::faults::{Fault, FaultConfig, FaultKind, FaultMonitor};
 use crate::protocol::Faults;
 use crate::{Error, Result};
@@ -86,8 +85,6 @@ pub struct RunConfig {
     /// this 2-core VM; 200 µs gave p99 0.36 ms, a sleep's own lateness here);
     /// 0.001 spins all the time (one core busy, the least jitter).
     pub spin_s: f64,
-    /// The laser's analog range.
-    pub laser_scale: LaserScale,
     /// The fault detectors' thresholds.
     pub faults: FaultConfig,
     /// The drive circuit the current is compared with.
@@ -121,7 +118,6 @@ impl RunConfig {
             lost_s: 0.25,
             link_timeout_s: 0.08,
             spin_s: 5e-4,
-            laser_scale: LaserScale::default(),
             faults: FaultConfig::default(),
             circuit: DriveCircuit::default(),
             strip: IpmcModel::default(),
@@ -407,17 +403,52 @@ impl<D: Drive> Run<'_, D> {
         self.last = Some(r);
         let latched = r.telemetry.faults.latched();
         if latched != Faults::default() {
+            let cause = if latched.contains(Faults::RESET) {
+                format!("; the drive reset, cause {}", self.reset_cause())
+            } else {
+                String::new()
+            };
             return Some(Fault {
                 kind: FaultKind::Drive,
                 t_s: self.t(r.arrival),
                 detail: format!(
-                    "the drive latched {} ({:.1} mA at the time)",
+                    "the drive latched {} ({:.1} mA, {:.3} V read back at the time){cause}",
                     latched.names(),
-                    r.current_ma()
+                    r.current_ma(),
+                    r.measured_v()
                 ),
             });
         }
         self.monitor.on_reading(self.t(r.arrival), &r)
+    }
+
+    /// Why the drive reset, from a fresh `INFO` (asked for here, waited for up to 200 ms);
+    /// `unknown (no INFO after the reset)` if none came.
+    fn reset_cause(&mut self) -> String {
+        let before = self.drive.inner().infos_received();
+        if self.drive.inner().request_info().is_err() {
+            return "unknown (the link failed)".into();
+        }
+        let asked = Instant::now();
+        while asked.elapsed() < Duration::from_millis(200) {
+            if self.drive.inner().infos_received() > before {
+                let info = self.drive.inner().info();
+                return format!(
+                    "{} (MCUSR 0x{:02X})",
+                    info.reset_cause.names(),
+                    info.reset_cause.0
+                );
+            }
+            if self
+                .drive
+                .inner()
+                .next_reading(Duration::from_millis(10))
+                .is_err()
+            {
+                break;
+            }
+        }
+        "unknown (no INFO after the reset)".into()
     }
 
     /// Reads all pending telemetry; a fault, or a link silent for too long.
@@ -1032,8 +1063,11 @@ fn laser_run<D: Drive>(
     let capacity = (run.config.duration_s / period_s * 1.1) as usize + 64;
     let mut latency = Histogram::new();
     let mut jitter = Histogram::new();
-    let scale = run.config.laser_scale;
-    let zero_mm = run.last.map_or(0.0, |r| scale.mm(r.telemetry.laser_adc));
+    // The laser's scale is the drive's own calibration (CALIBRATION), not a constant here.
+    let cal = run.drive.inner().calibration().values;
+    let full_scale = run.drive.inner().info().laser_full_scale;
+    let laser_mm = move |counts: u16| cal.laser_mm(counts, full_scale);
+    let zero_mm = run.last.map_or(0.0, |r| laser_mm(r.telemetry.laser_adc));
     let mut law = Law::new(task, capacity, run.drive.effective_limit_v())?;
     let mut last_progress = Instant::now();
     let period = Duration::from_secs_f64(period_s);
@@ -1077,7 +1111,7 @@ fn laser_run<D: Drive>(
             continue;
         };
         let t = run.t(release);
-        let spot_mm = scale.mm(reading.telemetry.laser_adc) - zero_mm;
+        let spot_mm = laser_mm(reading.telemetry.laser_adc) - zero_mm;
         let (r_mm, sent) = match law.step(run, t, spot_mm) {
             Ok(x) => x,
             Err(f) => break Some(f),

@@ -32,6 +32,9 @@
 //! # Ok::<(), ipmc_rig::Error>(())
 //! ```
 
+pub mod board;
+pub mod bringup;
+pub mod calibrate;
 pub mod camera;
 pub mod conformance;
 pub mod device;
