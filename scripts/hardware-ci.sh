@@ -30,7 +30,7 @@ fi
 # hardware/ (the reference drive v2's board): its analog checks under ngspice, and the
 # schematic against the BOM, the pin map and the SPICE netlist. hardware/README.md.
 step "hardware: ngspice checks and schematic/BOM consistency"
-hardware/spice/check.sh
+timeout --kill-after=10 900 hardware/spice/check.sh
 python3 hardware/kicad/check_schematic.py
 
 step "make -C firmware (build/ipmc-drive.elf, .hex)"
@@ -40,7 +40,7 @@ step "make -C firmware test (protocol vectors on the host)"
 make -C firmware test
 
 step "make -C firmware test-avr (protocol vectors on the ATmega328P under simavr)"
-make -C firmware test-avr
+timeout --kill-after=10 600 make -C firmware test-avr
 
 step "make -C firmware sim (rigsim)"
 make -C firmware sim
@@ -50,7 +50,7 @@ make -C firmware sim
 # and hardware watchdogs, every fault rigsim injects, resync after garbage), its times to
 # safe in a table.
 step "firmware in the loop, protocol level: firmware/test/fil.py (rigsim, one run per scenario)"
-python3 firmware/test/fil.py
+timeout --kill-after=10 900 python3 firmware/test/fil.py
 
 # firmware in the loop: the real host CLI against rigsim ----------------------
 # rigsim runs ipmc-drive.elf in real time and puts its UART on a pty ($WORK/NAME.pty, a
@@ -63,6 +63,18 @@ IPMC=${IPMC:-target/release/ipmc}
 if [[ ! -x $IPMC ]]; then
     cargo build --quiet --release -p ipmc-cli
 fi
+
+# host ARGS...: the host CLI, bounded. A command that hangs fails its step with its name
+# instead of holding CI until its hard limit.
+HOST_TIMEOUT_S=${HOST_TIMEOUT_S:-180}
+host() {
+    local status=0
+    timeout --kill-after=10 "$HOST_TIMEOUT_S" "$IPMC" "$@" || status=$?
+    if ((status == 124 || status == 137)); then
+        echo "ipmc $* did not end within $HOST_TIMEOUT_S s" >&2
+    fi
+    return "$status"
+}
 
 # Passes when the JSON on stdin has the given compact "key":value fragment.
 expect() { grep -q -- "$1" || { echo "expected $1" >&2; return 1; }; }
@@ -105,34 +117,34 @@ stop_rigsim() {
 run_fil_bringup() {
     step "firmware in the loop: a blank board on a 22 ohm dummy: rig check (uncalibrated), rig calibrate, rig bringup"
     start_rigsim dummy --dummy-ohm 22 --eeprom "$WORK/board.eeprom"
-    "$IPMC" rig check --drive "serial:$LINK" --json > "$WORK/check-blank.json"
+    host rig check --drive "serial:$LINK" --json > "$WORK/check-blank.json"
     expect '"calibration":"defaults"' < "$WORK/check-blank.json"
     expect '"passed":true' < "$WORK/check-blank.json"
-    "$IPMC" rig calibrate --drive "serial:$LINK" --dummy-ohm 22 --board-id 1 --json > "$WORK/calibrate.json"
+    host rig calibrate --drive "serial:$LINK" --dummy-ohm 22 --board-id 1 --json > "$WORK/calibrate.json"
     cat "$WORK/calibrate.json"
     expect '"stored":true' < "$WORK/calibrate.json"
-    "$IPMC" rig bringup --drive "serial:$LINK" --dummy-ohm 22
+    host rig bringup --drive "serial:$LINK" --dummy-ohm 22
     stop_rigsim dummy
 }
 
 run_fil_strip() {
     step "firmware in the loop: the calibrated board on the strip: rig info, rig check, ipmc run (laser PID at 1 kHz, 2 mm step)"
     start_rigsim strip --eeprom "$WORK/board.eeprom"
-    "$IPMC" rig info --drive "serial:$LINK" --json > "$WORK/info.json"
+    host rig info --drive "serial:$LINK" --json > "$WORK/info.json"
     cat "$WORK/info.json"
     expect '"state":"calibrated"' < "$WORK/info.json"
     expect '"board_id":1' < "$WORK/info.json"
-    "$IPMC" rig check --drive "serial:$LINK"
+    host rig check --drive "serial:$LINK"
     # The check left the drive tripped by its watchdog: ipmc run re-arms it.
-    "$IPMC" run --drive "serial:$LINK" --feedback laser --reference step:2 --duration 5 --rest 0.5 \
+    host run --drive "serial:$LINK" --feedback laser --reference step:2 --duration 5 --rest 0.5 \
         --log "$WORK/fil-log.csv" --json > "$WORK/fil-run.json"
     cat "$WORK/fil-run.json"
     expect '"reason":"completed"' < "$WORK/fil-run.json"
     expect '"held_to_end":true' < "$WORK/fil-run.json"
     step "firmware in the loop: ipmc run --open-loop, a 0.5 Hz square for identification, then ipmc identify"
-    "$IPMC" run --drive "serial:$LINK" --feedback laser --open-loop --input square:0.5:1 --duration 4 --rest 0.5 \
+    host run --drive "serial:$LINK" --feedback laser --open-loop --input square:0.5:1 --duration 4 --rest 0.5 \
         --out "$WORK/fil-rec.csv" --json > /dev/null
-    "$IPMC" identify --input "$WORK/fil-rec.csv" --order 1
+    host identify --input "$WORK/fil-rec.csv" --order 1
     stop_rigsim strip
 }
 
@@ -146,7 +158,7 @@ run_fil_fault() {
     # shellcheck disable=SC2086 # the options are words
     start_rigsim "$name" --eeprom "$WORK/$name.eeprom" $sim
     # shellcheck disable=SC2086
-    if "$IPMC" run --drive "serial:$LINK" --feedback laser $run --rest 0.5 --json > "$WORK/$name.json"; then
+    if host run --drive "serial:$LINK" --feedback laser $run --rest 0.5 --json > "$WORK/$name.json"; then
         echo "ipmc run did not stop on $name" >&2
         cat "$WORK/$name.json" >&2
         return 1
@@ -172,7 +184,7 @@ run_fil_faults() {
     step "firmware in the loop: a 3 ohm strip (peaks near 1 A): no false trip"
     cp "$WORK/board.eeprom" "$WORK/3ohm.eeprom"
     start_rigsim 3ohm --eeprom "$WORK/3ohm.eeprom" --strip-ohm 3
-    "$IPMC" run --drive "serial:$LINK" --feedback laser --strip-ohm 3 --reference square:0.5:2 --duration 4 --rest 0.5 --json > "$WORK/3ohm.json"
+    host run --drive "serial:$LINK" --feedback laser --strip-ohm 3 --reference square:0.5:2 --duration 4 --rest 0.5 --json > "$WORK/3ohm.json"
     cat "$WORK/3ohm.json"
     expect '"reason":"completed"' < "$WORK/3ohm.json"
     stop_rigsim 3ohm
@@ -186,9 +198,9 @@ run_ffmpeg_camera() {
     # When ipmc run ends, ffmpeg and the emulator upstream end on a broken pipe: only
     # ipmc run's status counts.
     set +o pipefail
-    "$IPMC" rig emulate --link "$link" --video - --duration 30 2> "$WORK/emulate.log" \
+    host rig emulate --link "$link" --video - --duration 30 2> "$WORK/emulate.log" \
         | ffmpeg -loglevel fatal -f yuv4mpegpipe -i - -pix_fmt yuv420p -f yuv4mpegpipe - \
-        | "$IPMC" run --drive "serial:$link" --camera - --reference step:5 --duration 4 --rest 0.5 --json > "$WORK/ffmpeg-run.json"
+        | host run --drive "serial:$link" --camera - --reference step:5 --duration 4 --rest 0.5 --json > "$WORK/ffmpeg-run.json"
     local status=${PIPESTATUS[2]}
     set -o pipefail
     [[ $status -eq 0 ]] || { echo "ipmc run exited with $status" >&2; return 1; }
