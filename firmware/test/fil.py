@@ -725,34 +725,37 @@ def scen_dac_stuck(work):
         rig.stop()
 
 
-def scen_dac_shutdown(work):
-    sc = "dac-shutdown"
-    rig = armed_rig(sc, work, ["--dac-shutdown-after", "1.0"], 1000)
+def latching_fault(sc, work, fault, mv, bit, bit_name, then=None, what="onset -> stage off"):
+    """Armed at `mv`, rigsim injects `fault` (its --FAULT-after) 1 s in: the stage
+    is off within 10 ms of the onset and `bit` latches with STAGE_ON cleared and
+    0 V applied; `then(rig, t)` checks what is particular to the fault."""
+    rig = armed_rig(sc, work, ["--%s-after" % fault, "1.0"], mv)
     try:
-        fault_onset(rig, "dac-shutdown")
-        ev = fault_safe_event(rig, "dac-shutdown")
-        measure(sc, "onset -> stage off", ev["ms"], 10)
-        t = rig.wait(lambda t: t.faults & DAC, 5, what="DAC")
-        check(not t.faults & STAGE_ON and t.applied == 0, "DAC latched (%s)" % flags(t.faults), sc)
+        fault_onset(rig, fault)
+        ev = fault_safe_event(rig, fault)
+        measure(sc, what, ev["ms"], 10)
+        t = rig.wait(lambda t: t.faults & bit, 5, what=bit_name)
+        check(not t.faults & STAGE_ON and t.applied == 0, "%s latched (%s)" % (bit_name, flags(t.faults)), sc)
+        if then:
+            then(rig, t)
     finally:
         rig.stop()
+
+
+def scen_dac_shutdown(work):
+    latching_fault("dac-shutdown", work, "dac-shutdown", 1000, DAC, "DAC")
 
 
 def scen_adc_dead(work):
     sc = "adc-dead"
-    rig = armed_rig(sc, work, ["--adc-dead-after", "1.0"], 1000)
-    try:
-        fault_onset(rig, "adc-dead")
-        ev = fault_safe_event(rig, "adc-dead")
-        measure(sc, "onset -> stage off", ev["ms"], 10)
-        t = rig.wait(lambda t: t.faults & SENSE, 5, what="SENSE")
-        check(not t.faults & STAGE_ON and t.applied == 0, "SENSE latched (%s)" % flags(t.faults), sc)
-        s = rig.clear_faults(ACCEPT_DEFAULTS)
+
+    def persists(rig, t):
+        rig.clear_faults(ACCEPT_DEFAULTS)
         rig.run_device(30)
         check(all(x.faults & SENSE and not x.faults & STAGE_ON for x in rig.tlm[-10:]),
               "CLEAR_FAULTS: SENSE latches again (its cause persists)", sc)
-    finally:
-        rig.stop()
+
+    latching_fault(sc, work, "adc-dead", 1000, SENSE, "SENSE", then=persists)
 
 
 def after_reset_checks(rig, sc, cause, cause_name):
@@ -867,39 +870,48 @@ def rearm_after_reset(rig, sc, start):
     return on.t_us // 1000
 
 
-def scen_hang(work):
-    sc = "hang"
-    rig = armed_rig(sc, work, ["--hang-after", "1.0"], 1000)
+def resetting_fault(sc, work, args, mv, fault, what, bound, cause, cause_name, between=None):
+    """Armed at `mv`, rigsim injects `fault` (a reset of the MCU): the stage is off
+    within `bound` ms of the onset; `between(rig)` checks what is particular to
+    the fault; then the drive comes back disarmed, reports the reset and its
+    `cause`, and arms again."""
+    rig = armed_rig(sc, work, args, mv)
     try:
         start = len(rig.tlm)   # the frames after the reset come after this
-        fault_onset(rig, "hang")
-        ev = fault_safe_event(rig, "hang", timeout=5)
-        measure(sc, "onset -> stage off (bound: the hardware watchdog's period)", ev["ms"], 32)
+        fault_onset(rig, fault)
+        ev = fault_safe_event(rig, fault)
+        measure(sc, what, ev["ms"], bound)
+        if between:
+            between(rig)
+        after_reset_checks(rig, sc, cause, cause_name)
+        rig.feed_mv = None
+        rearm_after_reset(rig, sc, start)
+    finally:
+        rig.stop()
+
+
+def scen_hang(work):
+    sc = "hang"
+
+    def watchdog_reset(rig):
         rs = rig.wait_event("fault-reset", 5, fault="hang")
         check(rs["cause"] == "watchdog", "the MCU reset by its watchdog (%s)" % rs["cause"], sc)
         measure(sc, "onset -> MCU reset (32 ms after the last tick's feed)", rs["ms"], 34,
                 ok=30 <= rs["ms"] <= 34)
-        after_reset_checks(rig, sc, HW_WATCHDOG, "watchdog")
-        rig.feed_mv = None
-        rearm_after_reset(rig, sc, start)
-    finally:
-        rig.stop()
+
+    resetting_fault(sc, work, ["--hang-after", "1.0"], 1000, "hang",
+                    "onset -> stage off (bound: the hardware watchdog's period)", 32,
+                    HW_WATCHDOG, "watchdog", between=watchdog_reset)
+
+
+def mcu_release(rig):
+    rig.wait_event("mcu-release", 5)
 
 
 def scen_brownout(work):
-    sc = "brownout"
-    rig = armed_rig(sc, work, ["--brownout-after", "1.0", "--brownout-ms", "50"], 1500)
-    try:
-        start = len(rig.tlm)   # the frames after the reset come after this
-        fault_onset(rig, "brownout")
-        ev = fault_safe_event(rig, "brownout")
-        measure(sc, "onset (MCU held in reset) -> stage off", ev["ms"], PUMP_RELEASE_BOUND_MS)
-        rig.wait_event("mcu-release", 5)
-        after_reset_checks(rig, sc, BROWN_OUT, "brown-out")
-        rig.feed_mv = None
-        rearm_after_reset(rig, sc, start)
-    finally:
-        rig.stop()
+    resetting_fault("brownout", work, ["--brownout-after", "1.0", "--brownout-ms", "50"], 1500,
+                    "brownout", "onset (MCU held in reset) -> stage off", PUMP_RELEASE_BOUND_MS,
+                    BROWN_OUT, "brown-out", between=mcu_release)
 
 
 def scen_brownout100(work):
@@ -908,35 +920,15 @@ def scen_brownout100(work):
     C * (110 || R_p) = 1.8 s): the drive arms once the read-back is below
     50 mV. (The settled-run rule's zero was biased by +25 counts here, and the
     drive then never armed.)"""
-    sc = "brownout-100ohm"
-    rig = armed_rig(sc, work, ["--strip-ohm", "100", "--brownout-after", "5.0", "--brownout-ms", "50"],
-                    HARD_LIMIT)
-    try:
-        start = len(rig.tlm)
-        fault_onset(rig, "brownout")
-        ev = fault_safe_event(rig, "brownout")
-        measure(sc, "onset (MCU held in reset) -> stage off", ev["ms"], PUMP_RELEASE_BOUND_MS)
-        rig.wait_event("mcu-release", 5)
-        after_reset_checks(rig, sc, BROWN_OUT, "brown-out")
-        rig.feed_mv = None
-        rearm_after_reset(rig, sc, start)
-    finally:
-        rig.stop()
+    resetting_fault("brownout-100ohm", work,
+                    ["--strip-ohm", "100", "--brownout-after", "5.0", "--brownout-ms", "50"], HARD_LIMIT,
+                    "brownout", "onset (MCU held in reset) -> stage off", PUMP_RELEASE_BOUND_MS,
+                    BROWN_OUT, "brown-out", between=mcu_release)
 
 
 def scen_reset(work):
-    sc = "reset"
-    rig = armed_rig(sc, work, ["--reset-after", "1.0"], 200)
-    try:
-        start = len(rig.tlm)   # the frames after the reset come after this
-        fault_onset(rig, "reset")
-        ev = fault_safe_event(rig, "reset")
-        measure(sc, "external reset -> stage off", ev["ms"], PUMP_RELEASE_BOUND_MS + 1)
-        after_reset_checks(rig, sc, EXTERNAL, "external")
-        rig.feed_mv = None
-        rearm_after_reset(rig, sc, start)
-    finally:
-        rig.stop()
+    resetting_fault("reset", work, ["--reset-after", "1.0"], 200, "reset",
+                    "external reset -> stage off", PUMP_RELEASE_BOUND_MS + 1, EXTERNAL, "external")
 
 
 def scen_reset3(work):
@@ -1091,18 +1083,14 @@ def scen_strip3(work):
 
 def scen_short(work):
     sc = "short"
-    rig = armed_rig(sc, work, ["--short-after", "1.0"], 1000)
-    try:
-        fault_onset(rig, "short")
-        ev = fault_safe_event(rig, "short")
-        measure(sc, "short -> stage off", ev["ms"], 10)
-        t = rig.wait(lambda t: t.faults & OVERCURRENT, 5, what="OVERCURRENT")
-        check(not t.faults & STAGE_ON and t.applied == 0, "OVERCURRENT latched (%s)" % flags(t.faults), sc)
+
+    def at_the_limit(rig, t):
         big = [x for x in rig.tlm if abs(x.current_ua) > 1250000]
         check(big and max(abs(x.current_ua) for x in big) <= 1650000,
               "the current sat at the op-amp's limit (%.3f A)" % (max(abs(x.current_ua) for x in big) / 1e6 if big else 0), sc)
-    finally:
-        rig.stop()
+
+    latching_fault(sc, work, "short", 1000, OVERCURRENT, "OVERCURRENT", then=at_the_limit,
+                   what="short -> stage off")
 
 
 def scen_garbage(work):
