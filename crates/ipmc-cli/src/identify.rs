@@ -100,11 +100,8 @@ enum FitDomain {
 }
 
 /// The recording as a uniformly sampled dataset, or a one-line refusal naming why.
-fn load_uniform(
-    args: &IdentifyArgs,
-    columns: &dataset::Columns,
-) -> Result<dataset::Dataset, CliError> {
-    match dataset::Dataset::from_csv_path(&args.input, columns) {
+fn load_uniform(args: &IdentifyArgs, input: &InputCsv) -> Result<dataset::Dataset, CliError> {
+    match input.dataset() {
         Err(e @ ident::Error::NonUniformSampling { .. }) => Err(CliError(format!(
             "{}: {e}: a frequency response needs uniform sampling; for uneven time stamps \
              (dropped frames) fit the grey-box strip in time: --model greybox without --frf",
@@ -295,11 +292,7 @@ pub(crate) struct CtArgs {
 }
 
 pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
-    let columns = dataset::Columns {
-        time: args.time_column.clone(),
-        input: input_column(args),
-        output: args.output_column.clone(),
-    };
+    let input = InputCsv::read(args)?;
     if let Some(stem) = &args.plot {
         check_out_path("--plot", &stem.with_extension("png"))?;
         check_out_path("--plot", &stem.with_extension("svg"))?;
@@ -315,7 +308,7 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
                         .into(),
                 ));
             }
-            return run_ct(args, &columns);
+            return run_ct(args, &input);
         }
         IdentModel::Greybox => {
             refuse_ct_flags(&args.ct, true)?;
@@ -327,9 +320,9 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
                 ));
             }
             if args.frf {
-                return run_greybox_frf(args, &columns);
+                return run_greybox_frf(args, &input);
             }
-            return run_identify_greybox(args, &columns);
+            return run_identify_greybox(args, &input);
         }
         IdentModel::Tf => {
             refuse_ct_flags(&args.ct, false)?;
@@ -337,9 +330,9 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         }
     }
     let mut data = if args.frf || frequency {
-        load_uniform(args, &columns)?
+        load_uniform(args, &input)?
     } else {
-        dataset::Dataset::from_csv_path(&args.input, &columns)?
+        input.dataset()?
     };
     if args.remove_offset {
         data = data.remove_offset().0;
@@ -475,8 +468,8 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
 
 /// `--model greybox --frf`: the strip fitted at the (uniform) time stamps, its ZOH response
 /// over the empirical one.
-fn run_greybox_frf(args: &IdentifyArgs, columns: &dataset::Columns) -> Result<(), CliError> {
-    let data = load_uniform(args, columns)?;
+fn run_greybox_frf(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
+    let data = load_uniform(args, input)?;
     let rec = dataset::Recording::from_dataset(&data);
     let fit = ident::greybox::fit_greybox(&rec, &greybox_options(args)?)?;
     // (A fitted delay is not in the overlay: the strip's own response.)
@@ -514,8 +507,8 @@ fn greybox_options(args: &IdentifyArgs) -> Result<ident::greybox::GreyBoxOptions
     })
 }
 
-fn run_identify_greybox(args: &IdentifyArgs, columns: &dataset::Columns) -> Result<(), CliError> {
-    let rec = dataset::Recording::from_csv_path(&args.input, columns)?;
+fn run_identify_greybox(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
+    let rec = input.recording()?;
     let t = rec.t_s();
     eprintln!(
         "ipmc identify: {} samples over {} s (steps {}–{} s), grey-box strip",
@@ -665,7 +658,7 @@ fn refuse_greybox_flags(args: &IdentifyArgs, ct: bool) -> Result<(), CliError> {
 }
 
 /// `--model ct`: the continuous-time transfer function with intervals.
-fn run_ct(args: &IdentifyArgs, columns: &dataset::Columns) -> Result<(), CliError> {
+fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
     use ident::ct::{Delay, PoleEstimate};
     let n_poles = args.ct.poles.ok_or_else(|| {
         CliError("--model ct needs --poles N (and optionally --zeros M < N)".into())
@@ -683,7 +676,7 @@ fn run_ct(args: &IdentifyArgs, columns: &dataset::Columns) -> Result<(), CliErro
         drift: args.drift,
         ..ident::ct::CtOptions::new(n_poles, args.ct.zeros.unwrap_or(0))
     };
-    let rec = dataset::Recording::from_csv_path(&args.input, columns)?;
+    let rec = input.recording()?;
     let t = rec.t_s();
     eprintln!(
         "ipmc identify: {} samples over {} s, continuous-time model with {} poles, {} zeros",
@@ -813,23 +806,62 @@ enum ReduceMethod {
     Cancel,
 }
 
-/// The input column: `--input-column`, except that the default `u` falls back to `u_v` (what
-/// `ipmc plant` writes) when the file has no `u`.
-fn input_column(args: &IdentifyArgs) -> String {
-    if args.input_column != "u" {
-        return args.input_column.clone();
+/// The most bytes `--input` may hold (1 GiB, some 25 million rows of `t_s,u,y`): a wrong
+/// file or an endless pipe is an error, not an exhausted memory.
+const MAX_INPUT_BYTES: u64 = 1 << 30;
+
+/// `--input`, read once front to back (a FIFO or `<(…)` can be read only once), and the
+/// columns to take from it.
+struct InputCsv {
+    bytes: Vec<u8>,
+    columns: dataset::Columns,
+}
+
+impl InputCsv {
+    fn read(args: &IdentifyArgs) -> Result<Self, CliError> {
+        use std::io::Read;
+        let path = args.input.display();
+        let file =
+            std::fs::File::open(&args.input).map_err(|e| CliError(format!("{path}: {e}")))?;
+        let mut bytes = Vec::new();
+        file.take(MAX_INPUT_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| CliError(format!("{path}: {e}")))?;
+        if bytes.len() as u64 > MAX_INPUT_BYTES {
+            return Err(CliError(format!(
+                "{path}: more than {} MiB: not a recording this command reads",
+                MAX_INPUT_BYTES >> 20
+            )));
+        }
+        let columns = dataset::Columns {
+            time: args.time_column.clone(),
+            input: input_column(&args.input_column, &bytes),
+            output: args.output_column.clone(),
+        };
+        Ok(Self { bytes, columns })
     }
-    let header = std::fs::File::open(&args.input).ok().and_then(|f| {
-        use std::io::{BufRead, Read};
-        let mut line = String::new();
-        // A header longer than 64 KiB is not ours to guess at.
-        std::io::BufReader::new(f.take(1 << 16))
-            .read_line(&mut line)
-            .ok()
-            .map(|_| line)
-    });
-    let names: Vec<String> = header
-        .unwrap_or_default()
+
+    /// The recording as a uniformly sampled dataset.
+    fn dataset(&self) -> Result<dataset::Dataset, ident::Error> {
+        dataset::Dataset::from_csv_reader(self.bytes.as_slice(), &self.columns)
+    }
+
+    /// The recording at its own time stamps.
+    fn recording(&self) -> Result<dataset::Recording, ident::Error> {
+        dataset::Recording::from_csv_reader(self.bytes.as_slice(), &self.columns)
+    }
+}
+
+/// The input column: `--input-column`, except that the default `u` falls back to `u_v` (what
+/// `ipmc plant` writes) when the file's header has no `u`.
+fn input_column(flag: &str, csv: &[u8]) -> String {
+    if flag != "u" {
+        return flag.to_owned();
+    }
+    // A header longer than 64 KiB is not ours to guess at.
+    let head = &csv[..csv.len().min(1 << 16)];
+    let line = head.split(|&b| b == b'\n').next().unwrap_or_default();
+    let names: Vec<String> = String::from_utf8_lossy(line)
         .trim_end()
         .split(',')
         .map(|n| n.trim().trim_matches('"').to_string())
@@ -838,7 +870,7 @@ fn input_column(args: &IdentifyArgs) -> String {
         eprintln!("ipmc identify: no column `u`, reading the drive from `u_v`");
         return "u_v".into();
     }
-    args.input_column.clone()
+    flag.to_owned()
 }
 
 /// `--covariance`.

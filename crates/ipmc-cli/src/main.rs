@@ -1152,17 +1152,6 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
         )));
     }
     let last = result.history.last();
-    // A level's mean S/N counts a failed run (S/N −∞) as −SN_CAP_DB (10⁶ dB): how many of its
-    // runs failed, so that the table says so instead of printing −333318.66 dB.
-    let per_level = (array.runs() / 3).max(1) as f64;
-    let failed_runs = |mean_sn: f64| -> usize {
-        let k = (-mean_sn * per_level / control::taguchi::SN_CAP_DB).round();
-        if mean_sn < -control::taguchi::SN_CAP_DB / (2.0 * per_level) && k >= 1.0 {
-            k as usize
-        } else {
-            0
-        }
-    };
     if args.json {
         let gains: serde_json::Map<String, serde_json::Value> = names
             .iter()
@@ -1175,14 +1164,15 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
                     .iter()
                     .zip(&names)
                     .map(|(e, n)| {
-                        let failed: Vec<usize> = e.mean_sn.iter().map(|&m| failed_runs(m)).collect();
-                        let mean: Vec<serde_json::Value> = e
-                            .mean_sn
-                            .iter()
-                            .zip(&failed)
-                            .map(|(&m, &f)| if f > 0 { serde_json::Value::Null } else { finite_or_null(m) })
-                            .collect();
-                        serde_json::json!({"factor": n, "mean_sn_db": mean, "failed_runs": failed, "best_level": e.best_level, "delta_db": finite_or_null(e.delta), "rank": e.rank})
+                        serde_json::json!({
+                            "factor": n,
+                            "mean_sn_db": e.finite_mean_sn,
+                            "failed_runs": e.failed_runs,
+                            "runs": e.runs,
+                            "best_level": e.best_level,
+                            "delta_db": shown_delta(e),
+                            "rank": e.rank,
+                        })
                     })
                     .collect()
             })
@@ -1217,19 +1207,17 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
         );
         let mut any_failed = false;
         for (e, n) in rec.effects.iter().zip(&names) {
-            let mut cell = |m: f64| match failed_runs(m) {
-                0 => format!("{m:.4}"),
-                k => {
-                    any_failed = true;
-                    format!("{k}/{per_level} failed")
+            let cells: [String; 3] = std::array::from_fn(|level| {
+                match (e.failed_runs[level], e.finite_mean_sn[level]) {
+                    (0, Some(m)) => format!("{m:.4}"),
+                    (0, None) => "+inf".to_string(),
+                    (k, _) => {
+                        any_failed = true;
+                        format!("{k}/{} failed", e.runs[level])
+                    }
                 }
-            };
-            let cells = [cell(e.mean_sn[0]), cell(e.mean_sn[1]), cell(e.mean_sn[2])];
-            let delta = if e.delta.abs() < control::taguchi::SN_CAP_DB / (2.0 * per_level) {
-                format!("{:.4}", e.delta)
-            } else {
-                "—".to_string()
-            };
+            });
+            let delta = shown_delta(e).map_or_else(|| "—".to_string(), |d| format!("{d:.4}"));
             println!(
                 "  {n:<8} {:>12} {:>12} {:>12} {delta:>8} {:>5}",
                 cells[0], cells[1], cells[2], e.rank
@@ -1243,6 +1231,14 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
         }
     }
     Ok(())
+}
+
+/// A factor's spread of S/N to show: `None` when a level holds a failed or a perfect run,
+/// where the ranking's spread is a score, not a number of dB.
+fn shown_delta(e: &control::taguchi::MainEffect) -> Option<f64> {
+    let all_finite =
+        e.failed_runs.iter().all(|&k| k == 0) && e.finite_mean_sn.iter().all(Option::is_some);
+    (all_finite && e.delta.is_finite()).then_some(e.delta)
 }
 
 fn run_reproduce(args: &ReproduceArgs) -> Result<(), CliError> {

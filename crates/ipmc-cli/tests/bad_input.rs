@@ -1028,3 +1028,115 @@ fn the_rig_refuses_what_it_cannot_do_safely() {
     );
     refused(&root, &["rig", "emulate", "--json"], &["--video"]);
 }
+
+/// A first-order response to a square wave, `t_s,u,y`, `rows` rows at 10 ms.
+fn first_order_csv(rows: usize) -> String {
+    let mut text = String::from("t_s,u,y\n");
+    let mut y = 0.0;
+    for k in 0..rows {
+        let u = if (k / 25) % 2 == 0 { 1.0 } else { -1.0 };
+        text.push_str(&format!("{},{u},{y}\n", k as f64 * 0.01));
+        y = 0.9 * y + 0.1 * u;
+    }
+    text
+}
+
+/// `ipmc identify --input` on a FIFO, written once by a thread: the recording must be read
+/// once, front to back (a second open would wait for a writer that never comes). The run is
+/// bounded: a hang is a failure, not a stuck test.
+#[cfg(unix)]
+#[test]
+fn a_fifo_input_is_read_once() {
+    let root = dir("fifo");
+    let fifo = root.join("rec.fifo");
+    let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo");
+    assert!(made.success(), "mkfifo failed");
+    let text = first_order_csv(400);
+    let writer = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            // Blocks until the reader opens the FIFO; a broken pipe is the test's to report.
+            let mut f = std::fs::OpenOptions::new()
+                .write(true)
+                .open(&fifo)
+                .expect("open fifo");
+            let _ = f.write_all(text.as_bytes());
+        })
+    };
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ipmc"))
+        .args(["identify", "--input", s(&fifo), "--order", "1", "--json"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run ipmc");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while child.try_wait().expect("wait").is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            // Unblock the writer if the reader never opened the FIFO.
+            let _ = std::fs::File::open(&fifo);
+            panic!("ipmc identify on a FIFO did not end within 120 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().expect("output");
+    writer.join().expect("writer");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {stderr}", out.status);
+    let json: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("one JSON object on stdout");
+    // y[k+1] = 0.9 y[k] + 0.1 u[k]: the pole is found (noise-free data).
+    let text = json.to_string();
+    assert!(text.contains("0.9"), "{text}");
+}
+
+#[test]
+fn degenerate_recordings_and_references_are_refused_before_any_fit() {
+    let root = dir("degenerate");
+    let rec = root.join("rec.csv");
+    std::fs::write(&rec, first_order_csv(200)).expect("write");
+    let r = s(&rec);
+    // The output named as the input: a fit of a signal to itself.
+    for model in ["tf", "greybox", "ct"] {
+        refused(
+            &root,
+            &[
+                "identify",
+                "--input",
+                r,
+                "--model",
+                model,
+                "--output-column",
+                "u",
+            ],
+            &["same column \"u\""],
+        );
+    }
+    refused(
+        &root,
+        &["identify", "--input", r, "--time-column", "y"],
+        &["the time and the output are the same column"],
+    );
+    // One signal under two names.
+    let mut twice = String::from("t_s,u,y\n");
+    for k in 0..200 {
+        let u = if (k / 25) % 2 == 0 { 1.0 } else { 0.0 };
+        twice.push_str(&format!("{},{u},{u}\n", k as f64 * 0.01));
+    }
+    let twice_path = root.join("twice.csv");
+    std::fs::write(&twice_path, twice).expect("write");
+    for model in ["tf", "greybox"] {
+        refused(
+            &root,
+            &["identify", "--input", s(&twice_path), "--model", model],
+            &["equals the input column"],
+        );
+    }
+    // A zero setpoint: nothing to tune for (it printed a delta of 666684 dB and exit 0).
+    refused(
+        &root,
+        &["tune", "--reference", "step:0", "--iterations", "1"],
+        &["no setpoint to tune for"],
+    );
+}

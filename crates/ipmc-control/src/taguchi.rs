@@ -516,11 +516,25 @@ fn capped(sn: f64) -> f64 {
 }
 
 /// One factor's row of the main-effects (response) table.
+///
+/// [`mean_sn`](Self::mean_sn) and [`delta`](Self::delta) are the ranking's scores, in which a
+/// failed run counts as −[`SN_CAP_DB`]; what a table shows is
+/// [`failed_runs`](Self::failed_runs) and [`finite_mean_sn`](Self::finite_mean_sn), which hold
+/// no such sentinel.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct MainEffect {
     /// The mean S/N (dB) over the runs at level 0, 1, 2, each S/N clamped to ±[`SN_CAP_DB`]
-    /// (so a level with a failed run shows about −10⁶/(runs per level) dB).
+    /// (so a level with a failed run scores about −10⁶/(runs per level) dB): the score that
+    /// ranks the levels.
     pub mean_sn: [f64; LEVELS],
+    /// The runs at each level that failed (S/N NaN or −∞: no usable cost).
+    pub failed_runs: [usize; LEVELS],
+    /// The runs at each level (the array's runs over 3).
+    pub runs: [usize; LEVELS],
+    /// The mean S/N (dB) over each level's finite runs; `None` where none is finite (every
+    /// run failed, or was perfect: S/N +∞).
+    pub finite_mean_sn: [Option<f64>; LEVELS],
     /// The level with the highest mean S/N (ties: the middle level first, then the lower).
     pub best_level: usize,
     /// The spread max − min of `mean_sn`: how much the factor matters.
@@ -573,17 +587,29 @@ pub fn main_effects(array: Array, factors: usize, sn: &[f64]) -> Result<Vec<Main
         .map(|column| {
             let mut sum = [0.0; LEVELS];
             let mut count = [0_usize; LEVELS];
+            let mut failed_runs = [0_usize; LEVELS];
+            let mut finite_sum = [0.0; LEVELS];
+            let mut finite_count = [0_usize; LEVELS];
             for (run, &value) in sn.iter().enumerate() {
                 if let Some(&level) = array.row(run).and_then(|row| row.get(column)) {
                     let level = usize::from(level);
                     sum[level] += capped(value);
                     count[level] += 1;
+                    if value.is_nan() || value == f64::NEG_INFINITY {
+                        failed_runs[level] += 1;
+                    } else if value.is_finite() {
+                        finite_sum[level] += value;
+                        finite_count[level] += 1;
+                    }
                 }
             }
             let mut mean_sn = [0.0; LEVELS];
             for ((mean, s), c) in mean_sn.iter_mut().zip(sum).zip(count) {
                 *mean = if c > 0 { s / c as f64 } else { -SN_CAP_DB };
             }
+            let finite_mean_sn: [Option<f64>; LEVELS] = std::array::from_fn(|level| {
+                (finite_count[level] > 0).then(|| finite_sum[level] / finite_count[level] as f64)
+            });
             let mut best_level = 1;
             for level in [0, 2] {
                 if mean_sn[level] > mean_sn[best_level] {
@@ -594,6 +620,9 @@ pub fn main_effects(array: Array, factors: usize, sn: &[f64]) -> Result<Vec<Main
             let min = mean_sn.iter().copied().fold(f64::INFINITY, f64::min);
             MainEffect {
                 mean_sn,
+                failed_runs,
+                runs: count,
+                finite_mean_sn,
                 best_level,
                 delta: max - min,
                 rank: 0,
@@ -1349,6 +1378,14 @@ mod tests {
         );
         assert!(effects.iter().all(|e| e.delta.is_finite()));
         assert!(effects[0].mean_sn[0] < -SN_CAP_DB / 4.0);
+        // What a table shows: the failures counted, the means over the finite runs.
+        assert_eq!(effects[0].runs, [3, 3, 3]);
+        assert_eq!(effects[0].failed_runs, [1, 0, 1]);
+        assert_eq!(effects[1].failed_runs, [1, 0, 1]);
+        // Factor 0's level 0 kept runs 1 and 2 (50 dB each, factor 1 adds 0).
+        assert_abs_diff_eq!(effects[0].finite_mean_sn[0].unwrap(), 50.0, epsilon = 1e-9);
+        assert_abs_diff_eq!(effects[0].finite_mean_sn[1].unwrap(), 0.0, epsilon = 1e-9);
+        assert_abs_diff_eq!(effects[0].finite_mean_sn[2].unwrap(), 60.0, epsilon = 1e-9);
         // +∞ (a perfect run) is capped, not NaN.
         let mut sn = vec![0.0; 9];
         sn[4] = f64::INFINITY;

@@ -66,6 +66,25 @@ pub fn default_pid_factors() -> Vec<Factor> {
     ]
 }
 
+/// Refuses a reference with nothing to track: empty, or zero at every sample (every gain
+/// would score the same perfect run, and the S/N table would rank noise).
+fn check_reference(r: &[f64]) -> Result<()> {
+    if r.iter().all(|&v| v == 0.0) {
+        return Err(Error::Tuning {
+            reason: format!(
+                "the reference is zero at all {} samples: there is no setpoint to tune for",
+                r.len()
+            ),
+        });
+    }
+    if let Some(i) = r.iter().position(|v| !v.is_finite()) {
+        return Err(Error::Tuning {
+            reason: format!("the reference is not finite at sample {i}"),
+        });
+    }
+    Ok(())
+}
+
 /// Scores one closed-loop run; `None` when the gains do not stabilise the loop without the
 /// limit, or the run fails.
 fn score(
@@ -93,8 +112,8 @@ fn score(
 /// reference `r` by the Taguchi method.
 ///
 /// # Errors
-/// [`Error::Tuning`] when `factors` is not three gains or every run fails; errors of the
-/// search settings.
+/// [`Error::Tuning`] when `factors` is not three gains, the reference is zero everywhere or
+/// not finite, or every run fails; errors of the search settings.
 pub fn tune_pid(
     plant: &TransferFunction,
     r: &[f64],
@@ -111,6 +130,7 @@ pub fn tune_pid(
             ),
         });
     }
+    check_reference(r)?;
     let search = search.with_sn(cost.signal_to_noise());
     let objective = |g: &[f64]| {
         let value = Pid::builder(config.ts_s())
@@ -161,7 +181,8 @@ pub fn default_mrac_factors() -> Vec<Factor> {
 /// Runs that diverge are ranked worst.
 ///
 /// # Errors
-/// [`Error::Tuning`] when `factors` is not four gains or every run fails.
+/// [`Error::Tuning`] when `factors` is not four gains, the reference is zero everywhere or
+/// not finite, or every run fails.
 pub fn tune_mrac(
     plant: &TransferFunction,
     r: &[f64],
@@ -179,6 +200,7 @@ pub fn tune_mrac(
             ),
         });
     }
+    check_reference(r)?;
     let search = search.with_sn(cost.signal_to_noise());
     let objective = |g: &[f64]| {
         let value = template
@@ -257,6 +279,35 @@ mod tests {
             )
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_reference_with_no_setpoint_is_refused_before_any_run() {
+        let ts = 1e-3;
+        let plant = model::paper_model(ts).unwrap();
+        let config = LoopConfig::new(ts).unwrap();
+        let search = TaguchiSearch::new().with_iterations(1);
+        for r in [vec![0.0; 100], vec![1.0, f64::NAN, 1.0]] {
+            let pid = tune_pid(
+                &plant,
+                &r,
+                &config,
+                &default_pid_factors(),
+                Cost::Mse,
+                &search,
+            );
+            assert!(matches!(pid, Err(Error::Tuning { .. })), "{pid:?}");
+            let mrac = tune_mrac(
+                &plant,
+                &r,
+                &config,
+                &Mrac::builder(ts),
+                &default_mrac_factors(),
+                Cost::Hold,
+                &search,
+            );
+            assert!(matches!(mrac, Err(Error::Tuning { .. })), "{mrac:?}");
+        }
     }
 
     #[test]

@@ -69,6 +69,27 @@ pub struct Columns {
     pub output: String,
 }
 
+impl Columns {
+    /// [`Error::SameColumn`] if two roles name one column.
+    fn check_distinct(&self) -> Result<()> {
+        let roles = [
+            ("time", &self.time),
+            ("input", &self.input),
+            ("output", &self.output),
+        ];
+        for (i, (first, a)) in roles.iter().enumerate() {
+            if let Some((second, _)) = roles[i + 1..].iter().find(|(_, b)| b == a) {
+                return Err(Error::SameColumn {
+                    first,
+                    second,
+                    name: (*a).clone(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for Columns {
     fn default() -> Self {
         Self {
@@ -178,7 +199,10 @@ impl Dataset {
     ///
     /// # Errors
     ///
+    /// - [`Error::SameColumn`] if two of `columns` name one column, before anything is read;
     /// - [`Error::MissingColumn`] if a requested column is not in the header;
+    /// - [`Error::OutputIsInput`] if the output equals the input at every sample (one signal
+    ///   under two names: there is no response to fit);
     /// - [`Error::Csv`] with the 1-based file line (the header is line 1) and the column for a
     ///   cell that is not a number (the message quotes the text), and with an empty column
     ///   name for a malformed record (a wrong number of fields, invalid UTF-8);
@@ -451,6 +475,7 @@ fn read_columns(
         .has_headers(true)
         .trim(csv::Trim::All)
         .from_reader(ipmc_plant::text::LineLimited::with_default_limit(reader));
+    columns.check_distinct()?;
     let header = rdr.headers().map_err(|e| csv_error(e, source, 1))?.clone();
     let find = |name: &str| {
         header
@@ -511,6 +536,12 @@ fn read_columns(
             got: t.len(),
         });
     }
+    if u == y {
+        return Err(Error::OutputIsInput {
+            input: columns.input.clone(),
+            output: columns.output.clone(),
+        });
+    }
     Ok((t, u, y))
 }
 
@@ -563,6 +594,17 @@ impl Recording {
             source: e.into(),
         })?;
         let (t, u, y) = read_columns(file, columns, path)?;
+        Self::new(t, u, y)
+    }
+
+    /// Reads `t_s,u,y` (names from `columns`) from CSV text, front to back once (a pipe or a
+    /// FIFO as well as a file); the times may be uneven.
+    ///
+    /// # Errors
+    /// As [`Dataset::from_csv_reader`], without the uniform-sampling check; those of
+    /// [`Recording::new`].
+    pub fn from_csv_reader(reader: impl Read, columns: &Columns) -> Result<Self> {
+        let (t, u, y) = read_columns(reader, columns, Path::new("<reader>"))?;
         Self::new(t, u, y)
     }
 

@@ -181,6 +181,31 @@ pub enum Error {
         /// What is wrong, with the limits that apply.
         reason: String,
     },
+    /// Two of the columns to read are one column of the file (the output named as the input,
+    /// say): a fit of a signal to itself, refused before it starts.
+    #[error(
+        "the {first} and the {second} are the same column {name:?}: name two different columns"
+    )]
+    SameColumn {
+        /// The first role (`"time"`, `"input"`).
+        first: &'static str,
+        /// The second role (`"input"`, `"output"`).
+        second: &'static str,
+        /// The column both name.
+        name: String,
+    },
+    /// The output repeats the input sample for sample: a column written twice, not a
+    /// response, refused before any fit.
+    #[error(
+        "the output column {output:?} equals the input column {input:?} at every sample: \
+         that is the drive written twice, not the strip's response"
+    )]
+    OutputIsInput {
+        /// The input column.
+        input: String,
+        /// The output column.
+        output: String,
+    },
     /// A numerical routine failed or produced a non-finite result.
     #[error("numerical failure in {what}")]
     Numerical {
