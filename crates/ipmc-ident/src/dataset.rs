@@ -77,12 +77,12 @@ impl Columns {
             ("input", &self.input),
             ("output", &self.output),
         ];
-        for (i, (first, a)) in roles.iter().enumerate() {
-            if let Some((second, _)) = roles[i + 1..].iter().find(|(_, b)| b == a) {
+        for (i, &(first, a)) in roles.iter().enumerate() {
+            if let Some(&(second, _)) = roles[i + 1..].iter().find(|&&(_, b)| b == a) {
                 return Err(Error::SameColumn {
                     first,
                     second,
-                    name: (*a).clone(),
+                    name: a.clone(),
                 });
             }
         }
