@@ -1098,20 +1098,10 @@ fn degenerate_recordings_and_references_are_refused_before_any_fit() {
     std::fs::write(&rec, first_order_csv(200)).expect("write");
     let r = s(&rec);
     // The output named as the input: a fit of a signal to itself.
-    for model in ["tf", "greybox", "ct"] {
-        refused(
-            &root,
-            &[
-                "identify",
-                "--input",
-                r,
-                "--model",
-                model,
-                "--output-column",
-                "u",
-            ],
-            &["same column \"u\""],
-        );
+    for model in [&["tf"][..], &["greybox"], &["ct", "--poles", "1"]] {
+        let mut args = vec!["identify", "--input", r, "--output-column", "u", "--model"];
+        args.extend_from_slice(model);
+        refused(&root, &args, &["same column \"u\""]);
     }
     refused(
         &root,
