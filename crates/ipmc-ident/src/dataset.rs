@@ -462,7 +462,20 @@ fn read_csv(
     }
     let (t, u, y) = read_columns(reader, columns, source)?;
     let ts_s = check_uniform(&t, sampling_tolerance)?;
+    check_output_is_not_input(columns, &u, &y)?;
     Dataset::new(u, y, ts_s)
+}
+
+/// [`Error::OutputIsInput`] if `y` repeats `u` sample for sample: checked after everything
+/// else about a file, so that a file with another fault is named for that one.
+fn check_output_is_not_input(columns: &Columns, u: &[f64], y: &[f64]) -> Result<()> {
+    if u == y {
+        return Err(Error::OutputIsInput {
+            input: columns.input.clone(),
+            output: columns.output.clone(),
+        });
+    }
+    Ok(())
 }
 
 /// The time, input and output columns of a CSV, at least [`MIN_SAMPLES`] rows, all finite.
@@ -536,12 +549,6 @@ fn read_columns(
             got: t.len(),
         });
     }
-    if u == y {
-        return Err(Error::OutputIsInput {
-            input: columns.input.clone(),
-            output: columns.output.clone(),
-        });
-    }
     Ok((t, u, y))
 }
 
@@ -594,7 +601,9 @@ impl Recording {
             source: e.into(),
         })?;
         let (t, u, y) = read_columns(file, columns, path)?;
-        Self::new(t, u, y)
+        let rec = Self::new(t, u, y)?;
+        check_output_is_not_input(columns, &rec.u, &rec.y)?;
+        Ok(rec)
     }
 
     /// Reads `t_s,u,y` (names from `columns`) from CSV text, front to back once (a pipe or a
@@ -605,7 +614,9 @@ impl Recording {
     /// [`Recording::new`].
     pub fn from_csv_reader(reader: impl Read, columns: &Columns) -> Result<Self> {
         let (t, u, y) = read_columns(reader, columns, Path::new("<reader>"))?;
-        Self::new(t, u, y)
+        let rec = Self::new(t, u, y)?;
+        check_output_is_not_input(columns, &rec.u, &rec.y)?;
+        Ok(rec)
     }
 
     /// A uniformly sampled dataset as a recording (`t = k·ts`).
@@ -787,10 +798,41 @@ mod tests {
     }
 
     #[test]
+    fn a_column_in_two_roles_or_an_output_that_is_the_input_is_refused() {
+        let columns = Columns {
+            output: "u".into(),
+            ..Columns::default()
+        };
+        let text = good_csv(12);
+        for result in [
+            Dataset::from_csv_reader(text.as_bytes(), &columns).map(|_| ()),
+            Recording::from_csv_reader(text.as_bytes(), &columns).map(|_| ()),
+        ] {
+            assert!(
+                matches!(&result, Err(Error::SameColumn { first: "input", second: "output", name }) if name == "u"),
+                "{result:?}"
+            );
+        }
+        let mut twice = String::from("t_s,u,y\n");
+        for i in 0..12 {
+            twice.push_str(&format!("{},{},{}\n", i as f64 * 0.5, i % 3, i % 3));
+        }
+        assert!(matches!(read(&twice), Err(Error::OutputIsInput { .. })));
+        assert!(matches!(
+            Recording::from_csv_reader(twice.as_bytes(), &Columns::default()),
+            Err(Error::OutputIsInput { .. })
+        ));
+        // Another fault of the file is named first.
+        let mut late = twice.clone();
+        late.push_str("100,1,1\n");
+        assert!(matches!(read(&late), Err(Error::NonUniformSampling { .. })));
+    }
+
+    #[test]
     fn first_time_stamp_is_taken_as_zero() {
         let mut s = String::from("t_s,u,y\n");
         for i in 0..10 {
-            s.push_str(&format!("{},{i},{i}\n", 100.0 + i as f64 * 0.25));
+            s.push_str(&format!("{},{i},{}\n", 100.0 + i as f64 * 0.25, 2 * i));
         }
         let d = read(&s).unwrap();
         assert_relative_eq!(d.ts_s(), 0.25, max_relative = 1e-12);
