@@ -813,6 +813,7 @@ const MAX_INPUT_BYTES: u64 = 1 << 30;
 /// `--input`, read once front to back (a FIFO or `<(…)` can be read only once), and the
 /// columns to take from it.
 struct InputCsv {
+    path: PathBuf,
     bytes: Vec<u8>,
     columns: dataset::Columns,
 }
@@ -838,17 +839,34 @@ impl InputCsv {
             input: input_column(&args.input_column, &bytes),
             output: args.output_column.clone(),
         };
-        Ok(Self { bytes, columns })
+        Ok(Self {
+            path: args.input.clone(),
+            bytes,
+            columns,
+        })
     }
 
     /// The recording as a uniformly sampled dataset.
     fn dataset(&self) -> Result<dataset::Dataset, ident::Error> {
         dataset::Dataset::from_csv_reader(self.bytes.as_slice(), &self.columns)
+            .map_err(|e| self.named(e))
     }
 
     /// The recording at its own time stamps.
     fn recording(&self) -> Result<dataset::Recording, ident::Error> {
         dataset::Recording::from_csv_reader(self.bytes.as_slice(), &self.columns)
+            .map_err(|e| self.named(e))
+    }
+
+    /// A read error names the file, not the in-memory reader.
+    fn named(&self, e: ident::Error) -> ident::Error {
+        match e {
+            ident::Error::Io { source, .. } => ident::Error::Io {
+                path: self.path.clone(),
+                source,
+            },
+            other => other,
+        }
     }
 }
 
