@@ -1086,9 +1086,13 @@ fn a_fifo_input_is_read_once() {
     assert!(out.status.success(), "exit {:?}: {stderr}", out.status);
     let json: serde_json::Value =
         serde_json::from_slice(&out.stdout).expect("one JSON object on stdout");
-    // y[k+1] = 0.9 y[k] + 0.1 u[k]: the pole is found (noise-free data).
-    let text = json.to_string();
-    assert!(text.contains("0.9"), "{text}");
+    // y[k+1] = 0.9 y[k] + 0.1 u[k], noise-free: the whole recording arrived and was fitted.
+    let den = json["den"].as_array().expect("den");
+    let num = json["num"].as_array().expect("num");
+    let pole = den[1].as_f64().expect("a number");
+    let gain = num[0].as_f64().expect("a number");
+    assert!((pole + 0.9).abs() < 1e-6, "{json}");
+    assert!((gain - 0.1).abs() < 1e-6, "{json}");
 }
 
 #[test]
