@@ -1041,30 +1041,26 @@ fn first_order_csv(rows: usize) -> String {
     text
 }
 
-/// `ipmc identify --input` on a FIFO, written once by a thread: the recording must be read
-/// once, front to back (a second open would wait for a writer that never comes). The run is
-/// bounded: a hang is a failure, not a stuck test.
+/// Runs `ipmc ARGS` where one argument is `fifo`, a FIFO that a thread writes `bytes` into
+/// once: the command must read it once, front to back (a second open would wait for a writer
+/// that never comes). Bounded: a hang is a failure, not a stuck test.
 #[cfg(unix)]
-#[test]
-fn a_fifo_input_is_read_once() {
-    let root = dir("fifo");
-    let fifo = root.join("rec.fifo");
-    let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo");
+fn run_with_fifo(fifo: &Path, bytes: Vec<u8>, args: &[&str]) -> Output {
+    let made = Command::new("mkfifo").arg(fifo).status().expect("mkfifo");
     assert!(made.success(), "mkfifo failed");
-    let text = first_order_csv(400);
     let writer = {
-        let fifo = fifo.clone();
+        let fifo = fifo.to_path_buf();
         std::thread::spawn(move || {
-            // Blocks until the reader opens the FIFO; a broken pipe is the test's to report.
+            // Blocks until the reader opens the FIFO; a broken pipe is the run's to report.
             let mut f = std::fs::OpenOptions::new()
                 .write(true)
                 .open(&fifo)
                 .expect("open fifo");
-            let _ = f.write_all(text.as_bytes());
+            let _ = f.write_all(&bytes);
         })
     };
     let mut child = Command::new(env!("CARGO_BIN_EXE_ipmc"))
-        .args(["identify", "--input", s(&fifo), "--order", "1", "--json"])
+        .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -1075,15 +1071,32 @@ fn a_fifo_input_is_read_once() {
         if std::time::Instant::now() > deadline {
             let _ = child.kill();
             // Unblock the writer if the reader never opened the FIFO.
-            let _ = std::fs::File::open(&fifo);
-            panic!("ipmc identify on a FIFO did not end within 120 s");
+            let _ = std::fs::File::open(fifo);
+            panic!("{args:?} on a FIFO did not end within 120 s");
         }
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     let out = child.wait_with_output().expect("output");
     writer.join().expect("writer");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "exit {:?}: {stderr}", out.status);
+    assert!(
+        out.status.success(),
+        "{args:?}: exit {:?}: {stderr}",
+        out.status
+    );
+    out
+}
+
+#[cfg(unix)]
+#[test]
+fn a_fifo_input_is_read_once() {
+    let root = dir("fifo");
+    let fifo = root.join("rec.fifo");
+    let out = run_with_fifo(
+        &fifo,
+        first_order_csv(400).into_bytes(),
+        &["identify", "--input", s(&fifo), "--order", "1", "--json"],
+    );
     let json: serde_json::Value =
         serde_json::from_slice(&out.stdout).expect("one JSON object on stdout");
     // y[k+1] = 0.9 y[k] + 0.1 u[k], noise-free: the whole recording arrived and was fitted.
@@ -1093,6 +1106,32 @@ fn a_fifo_input_is_read_once() {
     let gain = num[0].as_f64().expect("a number");
     assert!((pole + 0.9).abs() < 1e-6, "{json}");
     assert!((gain - 0.1).abs() < 1e-6, "{json}");
+
+    // `ipmc track --signals` on a FIFO: the rendered clip's signals, one row per frame.
+    let clip = root.join("clip");
+    let rendered = ipmc(&["render", "--out", s(&clip), "--seconds", "0.5"]);
+    assert!(rendered.status.success(), "render: {rendered:?}");
+    let signals = std::fs::read(clip.join("signals.csv")).expect("signals.csv");
+    let fifo = root.join("signals.fifo");
+    let track = root.join("track.csv");
+    run_with_fifo(
+        &fifo,
+        signals,
+        &[
+            "track",
+            "--frames",
+            s(&clip.join("frames")),
+            "--signals",
+            s(&fifo),
+            "--out",
+            s(&track),
+        ],
+    );
+    let rows = std::fs::read_to_string(&track)
+        .expect("track.csv")
+        .lines()
+        .count();
+    assert_eq!(rows, 31, "a header and one row per frame (30 at 60 fps)");
 }
 
 #[test]
