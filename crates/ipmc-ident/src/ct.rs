@@ -105,6 +105,11 @@ pub use crate::identifiability::CONDITION_BOUND;
 /// relative) share one matrix exponential.
 const CACHE_SHIFT: u32 = 12;
 
+/// The largest entry of `[A B]·dt` whose exponential the simulation takes: a mode that decays
+/// by e^(−10⁹) within one interval is long gone at the next sample, and larger norms cost the
+/// exponential more squarings for no information (an infinite one never ends).
+const MAX_EXP_NORM: f64 = 1e9;
+
 /// Steiglitz–McBride iterations of the start.
 const SM_ITERATIONS: usize = 20;
 
@@ -551,6 +556,14 @@ impl<'a> Propagator<'a> {
                 m[(i, j)] = self.re.a[(i, j)] * dt;
             }
             m[(i, n)] = self.re.b[i] * dt;
+        }
+        // A pole or gain driven to ±∞ by the search (τ = e^θ underflowing to 0): nalgebra's
+        // scaling and squaring would square ~2⁶⁴ times for an infinite norm, a hang. Past
+        // MAX_EXP_NORM the exponent is a pole faster than any sample period can show: refused,
+        // so the search steps back.
+        let norm = m.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        if !(norm <= MAX_EXP_NORM) {
+            return None;
         }
         let e = m.exp();
         if e.iter().any(|v| !v.is_finite()) {
