@@ -1332,6 +1332,28 @@ mod tests {
     }
 
     #[test]
+    fn an_instantaneous_response_ends_in_a_refusal_not_a_hang() {
+        // y = u (to 1e-9): the best one-pole fit has τ → 0, e^θ underflows and [A B]·dt goes
+        // infinite. The exponential is refused there, the search steps back, and the fit ends.
+        let t: Vec<f64> = (0..400).map(|k| k as f64 * 0.01).collect();
+        let u: Vec<f64> = (0..400)
+            .map(|k| if (k / 25) % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let y: Vec<f64> = u
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + 1e-9 * ((k * 7919) % 13) as f64)
+            .collect();
+        let rec = Recording::new(t, u, y).unwrap();
+        let fit = fit_ct(&rec, &CtOptions::new(1, 0));
+        assert!(
+            matches!(fit, Err(Error::NotIdentifiable { .. })),
+            "{:?}",
+            fit.map(|f| f.poles)
+        );
+    }
+
+    #[test]
     fn simulation_matches_ipmc_plants_zoh_discretisation() {
         // The resonant 4-pole strip: our cascade and exponentials against ipmc-plant's
         // controllable-form ZOH transfer function, an independent path.
