@@ -1345,7 +1345,13 @@ mod tests {
             .map(|(k, v)| v + 1e-9 * ((k * 7919) % 13) as f64)
             .collect();
         let rec = Recording::new(t, u, y).unwrap();
-        let fit = fit_ct(&rec, &CtOptions::new(1, 0));
+        // As the discrete fit's start asks for it (`oe`): no offset, a fixed zero delay.
+        let options = CtOptions {
+            delay: Delay::Fixed { delay_s: 0.0 },
+            offset: false,
+            ..CtOptions::new(1, 0)
+        };
+        let fit = fit_ct(&rec, &options);
         assert!(
             matches!(fit, Err(Error::NotIdentifiable { .. })),
             "{:?}",
