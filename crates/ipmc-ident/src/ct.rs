@@ -89,6 +89,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::arx::{fill_differences, from_difference_basis, scaled_lstsq};
 use crate::dataset::Recording;
 use crate::identifiability;
+use crate::metrics;
 pub use crate::search::Termination;
 use crate::search::{self, Search, Simulate};
 use crate::uncertainty::{self, CovarianceMethod, CovarianceUsed, Estimate};
@@ -561,8 +562,7 @@ impl<'a> Propagator<'a> {
         // scaling and squaring would square ~2⁶⁴ times for an infinite norm, a hang. Past
         // MAX_EXP_NORM the exponent is a pole faster than any sample period can show: refused,
         // so the search steps back.
-        let norm = m.iter().map(|v| v.abs()).fold(0.0, f64::max);
-        if !(norm <= MAX_EXP_NORM) {
+        if m.iter().any(|v| !v.is_finite() || v.abs() > MAX_EXP_NORM) {
             return None;
         }
         let e = m.exp();
@@ -1274,8 +1274,7 @@ pub fn fit_ct(rec: &Recording, o: &CtOptions) -> Result<CtFit> {
     let delay_s = nuisance(o.delay == Delay::Fit);
     let offset = nuisance(o.offset);
     let drift_per_s = nuisance(o.drift);
-    let mean_y = rec.y().iter().sum::<f64>() / n as f64;
-    let ss_y: f64 = rec.y().iter().map(|y| (y - mean_y).powi(2)).sum();
+    let fit_percent = metrics::fit_percent(rec.y(), &sim)?;
     Ok(CtFit {
         gain: est(0),
         model: p.model,
@@ -1284,7 +1283,7 @@ pub fn fit_ct(rec: &Recording, o: &CtOptions) -> Result<CtFit> {
         delay_s,
         offset,
         drift_per_s,
-        fit_percent: 100.0 * (1.0 - (cost / ss_y.max(f64::MIN_POSITIVE)).sqrt()),
+        fit_percent,
         residual_std: sigma2.sqrt(),
         residual_lag1: uncertainty::lag1_autocorrelation(&residuals),
         covariance,

@@ -43,6 +43,7 @@
 use crate::censored;
 use crate::dataset::Recording;
 use crate::identifiability;
+use crate::metrics;
 pub use crate::search::Termination;
 use crate::search::{self, Search, Simulate};
 use crate::uncertainty::{self, CovarianceMethod, CovarianceUsed, Estimate};
@@ -971,9 +972,7 @@ pub fn fit_greybox(rec: &Recording, o: &GreyBoxOptions) -> Result<GreyBoxFit> {
     let delay_s = optional(o.delay);
     let offset = optional(o.offset);
     let drift_per_s = optional(o.drift);
-    let mean_y = rec.y().iter().sum::<f64>() / n as f64;
-    let ss_y: f64 = rec.y().iter().map(|y| (y - mean_y).powi(2)).sum();
-    let fit_percent = 100.0 * (1.0 - (cost / ss_y.max(f64::MIN_POSITIVE)).sqrt());
+    let fit_percent = metrics::fit_percent(rec.y(), &sim)?;
     let mut model = IpmcModel::builder()
         .gain(p.gain)
         .tau1_s(p.tau1_s)
