@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use ipmc::plant::Num;
 use serde::{Serialize, Serializer};
 
-use crate::{CliError, Out, open_out};
+use crate::CliError;
+use crate::files::{Out, open_out};
 
 /// A number in a CSV field, written as [`Num`] writes it (it parses back to the same `f64`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,14 +75,14 @@ impl CsvOut {
         let out = self
             .writer
             .into_inner()
-            .map_err(|e| CliError(format!("{}: {}", path.display(), e.error())))?;
+            .map_err(|e| CliError::Message(format!("{}: {}", path.display(), e.error())))?;
         out.finish()
     }
 }
 
 /// `path: cause` for a write error.
 fn csv_error(path: &Path, e: &csv::Error) -> CliError {
-    CliError(format!("{}: {}", path.display(), cause(e)))
+    CliError::Message(format!("{}: {}", path.display(), cause(e)))
 }
 
 /// What went wrong: the I/O error itself (a full disk, a closed pipe), or `csv`'s message.
@@ -89,6 +90,18 @@ fn cause(e: &csv::Error) -> String {
     match e.kind() {
         csv::ErrorKind::Io(io) => io.to_string(),
         _ => e.to_string(),
+    }
+}
+
+/// `Err` naming `what` and `cause` unless every value is finite: nothing non-finite reaches
+/// a CSV file.
+pub(crate) fn check_all_finite(what: &str, values: &[f64], cause: &str) -> Result<(), CliError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(CliError::Message(format!(
+            "{what}[{i}] = {} is not finite: {cause}",
+            Num(values[i])
+        ))),
     }
 }
 

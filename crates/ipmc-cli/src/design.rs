@@ -7,8 +7,10 @@ use clap::ValueEnum;
 use ipmc::ident::design::{self, MultisineOptions};
 use ipmc::plant::{Limit, Num, PAPER_LIMIT_V, model};
 
+use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
-use crate::{CliError, check_out_path, check_samples, refuse_json_with_stdout};
+use crate::files::{check_out_path, refuse_json_with_stdout};
+use crate::flags::check_samples;
 
 /// The most clipping iterations accepted.
 const MAX_ITERATIONS: usize = 100_000;
@@ -69,14 +71,14 @@ fn parse_band(text: &str) -> Result<(f64, f64), CliError> {
     let parts: Vec<&str> = text.split(':').collect();
     let num = |s: &str| {
         s.trim().parse::<f64>().map_err(|_| {
-            CliError(format!(
+            CliError::Message(format!(
                 "--band {text:?}: {s:?} is not a number (expected F_LO:F_HI in Hz, e.g. 0.1:5)"
             ))
         })
     };
     match parts[..] {
         [lo, hi] => Ok((num(lo)?, num(hi)?)),
-        _ => Err(CliError(format!(
+        _ => Err(CliError::Message(format!(
             "--band {text:?}: expected F_LO:F_HI in Hz, e.g. 0.1:5"
         ))),
     }
@@ -87,7 +89,7 @@ pub(crate) fn run(args: &DesignArgs) -> Result<(), CliError> {
     check_out_path("--out", &args.out)?;
     let band = parse_band(&args.band)?;
     if args.limit.is_nan() || args.limit > PAPER_LIMIT_V {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--limit {} V is above the strip's {} V drive limit (higher voltage destroys it)",
             Num(args.limit),
             Num(PAPER_LIMIT_V)
@@ -98,7 +100,7 @@ pub(crate) fn run(args: &DesignArgs) -> Result<(), CliError> {
     let (u, summary) = match args.kind {
         DesignKind::Multisine => {
             if args.iterations > MAX_ITERATIONS {
-                return Err(CliError(format!(
+                return Err(CliError::Message(format!(
                     "--iterations {} is over the limit of {MAX_ITERATIONS}",
                     args.iterations
                 )));
@@ -108,7 +110,7 @@ pub(crate) fn run(args: &DesignArgs) -> Result<(), CliError> {
                 Some(p) => {
                     let samples = ipmc::plant::signals::sample_count(p, args.ts)?;
                     if samples > n {
-                        return Err(CliError(format!(
+                        return Err(CliError::Message(format!(
                             "--period {} s is longer than --duration {} s",
                             Num(p),
                             Num(args.duration)

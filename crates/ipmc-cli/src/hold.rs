@@ -5,17 +5,17 @@ use std::path::PathBuf;
 use ipmc::control::bound::{HoldProblem, hold_bound};
 use ipmc::control::metrics::Band;
 use ipmc::plant::signals::Signal;
-use ipmc::plant::{IpmcModel, Limit, TransferFunction, model};
+use ipmc::plant::{Limit, TransferFunction};
 use ipmc_paper::figure::{Figure, Panel, Series};
 
 use ipmc::plant::Num;
 
+use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
-use crate::flags::{MracGammas, parse_pid_gains};
-use crate::{
-    CliError, ModelKind, check_out_path, finite_or_null, parse_coefficients,
-    refuse_json_with_stdout,
-};
+use crate::files::{check_out_path, refuse_json_with_stdout};
+use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas, parse_pid_gains};
+use crate::flags::{ModelKind, parse_coefficients};
+use crate::json::finite_or_null;
 
 /// A row of `ipmc hold-bound --out`: the optimal trajectory `t_s,u_v,y_mm` (`u_v` empty past
 /// the last input).
@@ -71,7 +71,7 @@ pub(crate) fn check_band(band_percent: f64) -> Result<(), CliError> {
     if band_percent.is_finite() && band_percent > 0.0 && band_percent <= 100.0 {
         Ok(())
     } else {
-        Err(CliError(format!(
+        Err(CliError::Message(format!(
             "--band {}: expected a band in (0, 100] % of the setpoint",
             Num(band_percent)
         )))
@@ -119,7 +119,7 @@ impl PlantChoice {
     fn plant(&self) -> Result<TransferFunction, CliError> {
         let n = (self.horizon / self.ts).round();
         if self.ts.is_finite() && self.ts > 0.0 && n > MAX_HORIZON_SAMPLES {
-            return Err(CliError(format!(
+            return Err(CliError::Message(format!(
                 "--horizon {} s at --ts {} is {} samples, over the limit of {}",
                 Num(self.horizon),
                 Num(self.ts),
@@ -127,17 +127,12 @@ impl PlantChoice {
                 Num(MAX_HORIZON_SAMPLES)
             )));
         }
-        Ok(match (&self.num, &self.den) {
-            (Some(num), Some(den)) => TransferFunction::new(
-                parse_coefficients("--num", num)?,
-                parse_coefficients("--den", den)?,
-                self.ts,
-            )?,
-            _ => match self.plant {
-                ModelKind::Paper => model::paper_model(self.ts)?,
-                ModelKind::Relaxing => IpmcModel::default().discretize(self.ts)?,
-            },
-        })
+        flags::plant_tf(
+            self.plant,
+            self.num.as_deref(),
+            self.den.as_deref(),
+            self.ts,
+        )
     }
 
     fn problem(
@@ -215,7 +210,7 @@ fn setpoint(spec: &str, settle_s: f64) -> Result<f64, CliError> {
         .iter()
         .any(|x| (x - r).abs() > 1e-12 * r.abs().max(1.0))
     {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--reference {spec}: the bound needs a constant setpoint after the settling allowance (use step:A)"
         )));
     }
@@ -279,8 +274,12 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
         ),
     }
     if let Some(path) = &args.out {
-        crate::check_all_finite("y_mm", &b.y_mm, "the bound's program failed numerically")?;
-        crate::check_all_finite("u_v", &b.u, "the bound's program failed numerically")?;
+        crate::csv_out::check_all_finite(
+            "y_mm",
+            &b.y_mm,
+            "the bound's program failed numerically",
+        )?;
+        crate::csv_out::check_all_finite("u_v", &b.u, "the bound's program failed numerically")?;
         let mut w = CsvOut::create::<TrajectoryRow>(path)?;
         for (i, &y) in b.y_mm.iter().enumerate() {
             w.row(&TrajectoryRow {
@@ -324,23 +323,23 @@ pub(crate) fn run_hold_bound(args: &HoldBoundArgs) -> Result<(), CliError> {
 fn parse_range(text: &str) -> Result<Vec<f64>, CliError> {
     let parts = parse_coefficients_sep("--setpoints", text, ':')?;
     let [from, to, step] = parts[..] else {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--setpoints {text}: expected from:to:step"
         )));
     };
     if !(from.is_finite() && to.is_finite() && step.is_finite()) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--setpoints {text}: expected finite numbers"
         )));
     }
     if !(step > 0.0 && to >= from) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--setpoints {text}: expected from ≤ to and a step > 0"
         )));
     }
     let n = ((to - from) / step + 1e-9).floor();
     if n + 1.0 > MAX_MAP_CELLS as f64 {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--setpoints {text}: {} setpoints, over the limit of {MAX_MAP_CELLS}",
             Num(n + 1.0)
         )));
@@ -366,7 +365,7 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
     let setpoints = parse_range(&args.setpoints)?;
     let bands = parse_coefficients("--bands", &args.bands)?;
     if bands.len() * setpoints.len() > MAX_MAP_CELLS {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--setpoints {} × --bands {}: {} cells, over the limit of {MAX_MAP_CELLS}",
             args.setpoints,
             args.bands,
@@ -374,14 +373,19 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
         )));
     }
     for &b in &bands {
-        check_band(b).map_err(|e| CliError(e.0.replacen("--band", "--bands", 1)))?;
+        check_band(b)
+            .map_err(|e| CliError::Message(e.to_string().replacen("--band", "--bands", 1)))?;
     }
     if args.mpc {
         // The MPC's own defaults (4 s, 20 blocks) at --ts.
-        crate::check_mpc_size(4.0, 20, args.plant.ts)
-            .map_err(|e| CliError(e.0.replacen("--horizon", "--mpc: the MPC's horizon", 1)))?;
+        crate::flags::check_mpc_size(4.0, 20, args.plant.ts).map_err(|e| {
+            CliError::Message(
+                e.to_string()
+                    .replacen("--horizon", "--mpc: the MPC's horizon", 1),
+            )
+        })?;
     }
-    let bar = crate::progress_bar((bands.len() * setpoints.len()) as u64, "hold-map");
+    let bar = crate::progress::progress_bar((bands.len() * setpoints.len()) as u64, "hold-map");
     let started = std::time::Instant::now();
     let mut table: Vec<MapCell> = Vec::new();
     let pid = args
@@ -402,36 +406,28 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             let b = hold_bound(&args.plant.problem(plant.clone(), r, band)?)?;
             let run_s = b.bound_s.unwrap_or(args.plant.settle) + 3.0;
             let delta = band / 100.0 * r.abs();
-            let mut controllers: [Option<Box<dyn ipmc::control::Controller>>; 3] =
-                [None, None, None];
-            if args.mpc {
-                controllers[0] = Some(Box::new(
-                    ipmc::control::mpc::Mpc::builder(plant.clone())
-                        .band(Band::mm(delta)?)
-                        .settle_s(args.plant.settle)
-                        .limit(Limit::symmetric(args.plant.limit)?)
-                        .alpha(args.plant.alpha)
-                        .build()?,
-                ));
-            }
-            if let Some(g) = &pid {
-                controllers[1] = Some(Box::new(
-                    ipmc::control::pid::Pid::builder(args.plant.ts)
-                        .gains(g.kp, g.ki, g.kd)
-                        .alpha(args.plant.alpha)
-                        .limit(ipmc::plant::Limit::symmetric(args.plant.limit)?)
-                        .build()?,
-                ));
-            }
-            if let Some(MracGammas(g)) = mrac {
-                controllers[2] = Some(Box::new(
-                    ipmc::control::mrac::Mrac::builder(args.plant.ts)
-                        .gammas(g)
-                        .alpha(args.plant.alpha)
-                        .limit(ipmc::plant::Limit::symmetric(args.plant.limit)?)
-                        .build()?,
-                ));
-            }
+            let limit = Limit::symmetric(args.plant.limit)?;
+            let build = |choice| {
+                flags::controller(choice, args.plant.ts, Some(args.plant.alpha), limit).map(Some)
+            };
+            let mpc = || -> Result<_, CliError> {
+                build(ControllerFlags::Mpc(MpcFlags {
+                    plant: plant.clone(),
+                    horizon_s: None,
+                    blocks: None,
+                    band: Band::mm(delta)?,
+                    settle_s: Some(args.plant.settle),
+                }))
+            };
+            let mut controllers = [
+                args.mpc.then(mpc).transpose()?.flatten(),
+                pid.map(|g| build(ControllerFlags::Pid(g)))
+                    .transpose()?
+                    .flatten(),
+                mrac.map(|g| build(ControllerFlags::Mrac(g)))
+                    .transpose()?
+                    .flatten(),
+            ];
             let mut cells = [None; 3];
             for (cell, c) in cells.iter_mut().zip(controllers.iter_mut()) {
                 if let Some(c) = c {
@@ -535,12 +531,12 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             p.with_file_name(format!(".{name}.{}.tmp.{ext}", std::process::id()))
         };
         let (png_tmp, svg_tmp) = (tmp(&png, "png"), tmp(&svg, "svg"));
-        crate::pending_temporary(&png_tmp, false);
-        crate::pending_temporary(&svg_tmp, false);
+        crate::files::pending_temporary(&png_tmp, false);
+        crate::files::pending_temporary(&svg_tmp, false);
         let drawn = fig
             .write_png(&png_tmp)
             .and_then(|()| fig.write_svg(&svg_tmp))
-            .map_err(|e| CliError(e.to_string()))
+            .map_err(|e| CliError::Message(e.to_string()))
             .and_then(|()| match pending_table.take() {
                 Some(w) => w.finish(),
                 None => Ok(()),
@@ -548,14 +544,14 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             .and_then(|()| {
                 std::fs::rename(&png_tmp, &png)
                     .and_then(|()| std::fs::rename(&svg_tmp, &svg))
-                    .map_err(|e| CliError(format!("{}: {e}", png.display())))
+                    .map_err(|e| CliError::io(png.display().to_string(), e))
             });
         if drawn.is_err() {
             let _ = std::fs::remove_file(&png_tmp);
             let _ = std::fs::remove_file(&svg_tmp);
         }
-        crate::pending_temporary(&png_tmp, true);
-        crate::pending_temporary(&svg_tmp, true);
+        crate::files::pending_temporary(&png_tmp, true);
+        crate::files::pending_temporary(&svg_tmp, true);
         drawn?;
         eprintln!(
             "ipmc hold-map: drew {} and {}",
@@ -656,7 +652,7 @@ mod tests {
                     prop_assert!(v.iter().all(|x| x.is_finite()));
                     prop_assert!(v.windows(2).all(|w| w[0] <= w[1]));
                 }
-                Err(CliError(msg)) => prop_assert!(msg.contains("--setpoints")),
+                Err(e) => prop_assert!(e.to_string().contains("--setpoints")),
             }
         }
 

@@ -9,7 +9,9 @@ use ipmc::ident::frf_fit::{FrfFitOptions, fit_frf};
 use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
 use ipmc::plant::{Num, TransferFunction};
 
-use crate::{CliError, check_out_path, finite_or_null};
+use crate::CliError;
+use crate::files::check_out_path;
+use crate::json::finite_or_null;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct IdentifyArgs {
@@ -102,7 +104,7 @@ enum FitDomain {
 /// The recording as a uniformly sampled dataset, or a one-line refusal naming why.
 fn load_uniform(args: &IdentifyArgs, input: &InputCsv) -> Result<dataset::Dataset, CliError> {
     match input.dataset() {
-        Err(e @ ident::Error::NonUniformSampling { .. }) => Err(CliError(format!(
+        Err(e @ ident::Error::NonUniformSampling { .. }) => Err(CliError::Message(format!(
             "{}: {e}: a frequency response needs uniform sampling; for uneven time stamps \
              (dropped frames) fit the grey-box strip in time: --model greybox without --frf",
             args.input.display()
@@ -142,7 +144,7 @@ fn frf_report(
             responses.iter().map(|(l, h)| (*l, h.as_slice())).collect();
         let fig =
             ipmc_paper::figure::bode_figure(format!("Bode: {}", args.input.display()), &frf, &refs);
-        crate::write_figure(&fig, stem)?;
+        crate::files::write_figure(&fig, stem)?;
         eprintln!(
             "ipmc identify: wrote {} and {}",
             stem.with_extension("png").display(),
@@ -302,7 +304,7 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         IdentModel::Ct => {
             refuse_greybox_flags(args, true)?;
             if args.frf || frequency {
-                return Err(CliError(
+                return Err(CliError::Message(
                     "--frf and --fit-domain frequency go with --model tf (or --frf with \
                      --model greybox), not --model ct"
                         .into(),
@@ -313,7 +315,7 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         IdentModel::Greybox => {
             refuse_ct_flags(&args.ct, true)?;
             if frequency {
-                return Err(CliError(
+                return Err(CliError::Message(
                     "--fit-domain frequency fits a transfer function: use --model tf (the \
                      grey-box strip is fitted in time, at the recording's own time stamps)"
                         .into(),
@@ -488,7 +490,7 @@ fn run_greybox_frf(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError
 /// The grey-box fit the flags ask for.
 fn greybox_options(args: &IdentifyArgs) -> Result<ident::greybox::GreyBoxOptions, CliError> {
     if args.max_delay_s.is_some() && !args.ct.fit_delay {
-        return Err(CliError("--max-delay-s needs --fit-delay".into()));
+        return Err(CliError::Message("--max-delay-s needs --fit-delay".into()));
     }
     Ok(ident::greybox::GreyBoxOptions {
         drift: args.drift,
@@ -623,7 +625,7 @@ fn refuse_ct_flags(ct: &CtArgs, greybox: bool) -> Result<(), CliError> {
         (ct.delay_s.is_some(), "--delay-s"),
     ];
     match given.iter().find(|(on, _)| *on) {
-        Some((_, flag)) => Err(CliError(format!(
+        Some((_, flag)) => Err(CliError::Message(format!(
             "{flag} is a continuous-time option: add --model ct{}",
             if *flag == "--fit-delay" {
                 " (or --model greybox)"
@@ -645,7 +647,7 @@ fn refuse_greybox_flags(args: &IdentifyArgs, ct: bool) -> Result<(), CliError> {
         (args.covariance != CovarianceFlag::Auto, "--covariance"),
     ];
     match given.iter().find(|(on, _)| *on) {
-        Some((_, flag)) => Err(CliError(format!(
+        Some((_, flag)) => Err(CliError::Message(format!(
             "{flag} is a grey-box option: add --model greybox{}",
             if *flag == "--drift" {
                 " (or --model ct)"
@@ -661,10 +663,10 @@ fn refuse_greybox_flags(args: &IdentifyArgs, ct: bool) -> Result<(), CliError> {
 fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
     use ident::ct::{Delay, PoleEstimate};
     let n_poles = args.ct.poles.ok_or_else(|| {
-        CliError("--model ct needs --poles N (and optionally --zeros M < N)".into())
+        CliError::Message("--model ct needs --poles N (and optionally --zeros M < N)".into())
     })?;
     if args.reduce.is_some() {
-        return Err(CliError("--reduce is a --model tf option".into()));
+        return Err(CliError::Message("--reduce is a --model tf option".into()));
     }
     let delay = match (args.ct.fit_delay, args.ct.delay_s) {
         (true, _) => Delay::Fit,
@@ -823,13 +825,13 @@ impl InputCsv {
         use std::io::Read;
         let path = args.input.display();
         let file =
-            std::fs::File::open(&args.input).map_err(|e| CliError(format!("{path}: {e}")))?;
+            std::fs::File::open(&args.input).map_err(|e| CliError::io(path.to_string(), e))?;
         let mut bytes = Vec::new();
         file.take(MAX_INPUT_BYTES + 1)
             .read_to_end(&mut bytes)
-            .map_err(|e| CliError(format!("{path}: {e}")))?;
+            .map_err(|e| CliError::io(path.to_string(), e))?;
         if bytes.len() as u64 > MAX_INPUT_BYTES {
-            return Err(CliError(format!(
+            return Err(CliError::Message(format!(
                 "{path}: more than {} MiB: not a recording this command reads",
                 MAX_INPUT_BYTES >> 20
             )));

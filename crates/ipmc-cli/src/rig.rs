@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::{Subcommand, ValueEnum};
-use ipmc::control::{Controller, metrics::Band, mpc::Mpc, mrac::Mrac, pid::Pid};
+use ipmc::control::{Controller, metrics::Band, pid::PidGains};
 use ipmc::plant::{IpmcModel, Limit, Num, signals::Signal};
 use ipmc_rig::camera::LiveCamera;
 use ipmc_rig::drive::{Drive, SafeDrive, SerialDrive, StripRating};
@@ -16,15 +16,10 @@ use ipmc_rig::experiment::{
     self, Feedback, Progress, Recorder, Row, RunConfig, StopReason, Summary, Task,
 };
 
+use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
-use crate::flags::MracGammas;
-use crate::{CliError, check_out_path};
-
-impl From<ipmc_rig::Error> for CliError {
-    fn from(e: ipmc_rig::Error) -> Self {
-        CliError(e.to_string())
-    }
-}
+use crate::files::check_out_path;
+use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas};
 
 /// Set by Ctrl-C/SIGTERM while a rig command runs: the run stops at 0 V instead of the process
 /// exiting at once.
@@ -47,7 +42,6 @@ pub(crate) enum RigCommand {
     /// strip at 1 kHz, its current and the laser, and the camera rendered in real time as Y4M
     /// into a FIFO or stdout. Runs until --duration, Ctrl-C, the camera's reader leaves, or the
     /// host has been silent for --host-gone.
-    #[command(allow_negative_numbers = true)]
     Emulate(EmulateArgs),
     /// Play a recorded Y4M clip to stdout as a live stream at --fps (each frame released on
     /// time), e.g. into `ipmc run --camera -`, or faster than the camera to load the pipeline.
@@ -301,7 +295,7 @@ pub(crate) struct RunArgs {
 /// `serial:PATH[@BAUD]`.
 fn parse_serial(spec: &str) -> Result<(String, u32), CliError> {
     let rest = spec.strip_prefix("serial:").ok_or_else(|| {
-        CliError(format!(
+        CliError::Message(format!(
             "--drive {spec:?}: expected serial:PATH[@BAUD] or emulate"
         ))
     })?;
@@ -312,13 +306,15 @@ fn parse_serial(spec: &str) -> Result<(String, u32), CliError> {
                 .ok()
                 .filter(|b| (1200..=12_000_000).contains(b))
                 .ok_or_else(|| {
-                    CliError(format!(
+                    CliError::Message(format!(
                         "--drive {spec:?}: baud {baud:?} is not a rate in 1200..=12000000"
                     ))
                 })?;
             Ok((path.to_owned(), baud))
         }
-        None if rest.is_empty() => Err(CliError(format!("--drive {spec:?}: no port path"))),
+        None if rest.is_empty() => {
+            Err(CliError::Message(format!("--drive {spec:?}: no port path")))
+        }
         None => Ok((rest.to_owned(), DEFAULT_BAUD)),
     }
 }
@@ -328,7 +324,7 @@ fn parse_faults(specs: &[String]) -> Result<Vec<Injection>, CliError> {
         .iter()
         .map(|s| {
             s.parse::<Injection>()
-                .map_err(|e| CliError(format!("--fault {e}")))
+                .map_err(|e| CliError::Message(format!("--fault {e}")))
         })
         .collect()
 }
@@ -374,19 +370,19 @@ pub(crate) fn run_rig(args: &RigArgs) -> Result<(), CliError> {
 
 fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
     if args.json && args.video == Path::new("-") {
-        return Err(CliError(
+        return Err(CliError::Message(
             "--json and --video - both want stdout: give --video a path".into(),
         ));
     }
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--duration {d}: expected a finite value > 0 s"
         )));
     }
     if !(args.host_gone.is_finite() && args.host_gone >= 0.0) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--host-gone {}: expected a finite value ≥ 0 s",
             args.host_gone
         )));
@@ -448,7 +444,7 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
     let records = emulator.stop();
     log_records(&records);
     if let Some(why) = camera_error {
-        return Err(CliError(format!("emulator: {why}")));
+        return Err(CliError::Message(format!("emulator: {why}")));
     }
     if args.json {
         let out = serde_json::json!({
@@ -466,7 +462,7 @@ fn run_replay(args: &ReplayArgs) -> Result<(), CliError> {
         ..Default::default()
     };
     let mut clip = ipmc::vision::source::Y4mSource::open_with(&args.clip, &options)
-        .map_err(|e| CliError(e.to_string()))?;
+        .map_err(|e| CliError::Message(e.to_string()))?;
     let out = std::io::BufWriter::with_capacity(1 << 20, std::io::stdout().lock());
     match ipmc_rig::camera::replay(&mut clip, args.fps, args.loops, out) {
         Ok((n, late)) => {
@@ -520,7 +516,7 @@ fn run_check(args: &CheckArgs) -> Result<(), CliError> {
     if report.passed() {
         Ok(())
     } else {
-        Err(CliError(format!(
+        Err(CliError::Message(format!(
             "the drive failed: {}",
             report.failed().join(", ")
         )))
@@ -579,7 +575,7 @@ fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
     }
     if let Some(spec) = &args.laser_range {
         let bad = || {
-            CliError(format!(
+            CliError::Message(format!(
                 "--laser-range {spec}: expected MIN_MM:MAX_MM with MIN < MAX, within ±100 mm"
             ))
         };
@@ -693,7 +689,7 @@ fn run_bringup(args: &BringupArgs) -> Result<(), CliError> {
     if report.passed() {
         Ok(())
     } else {
-        Err(CliError(format!(
+        Err(CliError::Message(format!(
             "bring-up failed: {}",
             report.failed().join(", ")
         )))
@@ -848,41 +844,32 @@ fn controller(
     reference: &Signal,
 ) -> Result<Box<dyn Controller>, CliError> {
     let limit = Limit::symmetric(args.limit)?;
-    Ok(match args.controller {
+    let choice = match args.controller {
         RunController::Pid => {
             let (kp, ki, kd) = pid_defaults(args.feedback);
-            Box::new(
-                Pid::builder(ts_s)
-                    .gains(
-                        args.kp.unwrap_or(kp),
-                        args.ki.unwrap_or(ki),
-                        args.kd.unwrap_or(kd),
-                    )
-                    .limit(limit)
-                    .build()?,
-            )
+            ControllerFlags::Pid(PidGains {
+                kp: args.kp.unwrap_or(kp),
+                ki: args.ki.unwrap_or(ki),
+                kd: args.kd.unwrap_or(kd),
+            })
         }
-        RunController::Mrac => {
-            let MracGammas(gammas) = MracGammas::parse("--gammas", &args.gammas)?;
-            Box::new(Mrac::builder(ts_s).gammas(gammas).limit(limit).build()?)
-        }
+        RunController::Mrac => ControllerFlags::Mrac(MracGammas::parse("--gammas", &args.gammas)?),
         RunController::Mpc => {
-            crate::check_mpc_size(args.horizon, args.blocks, ts_s)?;
             let r_end = reference
                 .sample(ts_s, args.duration)?
                 .last()
                 .copied()
                 .unwrap_or(0.0);
-            Box::new(
-                Mpc::builder(IpmcModel::default().discretize(ts_s)?)
-                    .horizon_s(args.horizon)
-                    .blocks(args.blocks)
-                    .band(Band::mm(Band::PAPER.half_width_mm(r_end))?)
-                    .limit(limit)
-                    .build()?,
-            )
+            ControllerFlags::Mpc(MpcFlags {
+                plant: IpmcModel::default().discretize(ts_s)?,
+                horizon_s: Some(args.horizon),
+                blocks: Some(args.blocks),
+                band: Band::mm(Band::PAPER.half_width_mm(r_end))?,
+                settle_s: None,
+            })
         }
-    })
+    };
+    flags::controller(choice, ts_s, None, limit)
 }
 
 /// The summary as JSON.
@@ -932,7 +919,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     for (flag, p) in [("--log", &args.log), ("--out", &args.out)] {
         if let Some(p) = p {
             if p == Path::new("-") && args.json {
-                return Err(CliError(format!(
+                return Err(CliError::Message(format!(
                     "--json and {flag} - both want stdout: write the CSV to a file"
                 )));
             }
@@ -940,19 +927,19 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         }
     }
     if args.out.is_some() && !args.open_loop {
-        return Err(CliError(
+        return Err(CliError::Message(
             "--out is the open-loop recording: add --open-loop --input".into(),
         ));
     }
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 14_400.0) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--duration {}: expected a value in (0, 14400] s",
             args.duration
         )));
     }
     let emulated = args.drive == "emulate";
     if !emulated && !args.faults.is_empty() {
-        return Err(CliError(
+        return Err(CliError::Message(
             "--fault needs --drive emulate (a real rig's faults are not injected)".into(),
         ));
     }
@@ -992,7 +979,9 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
             let video = emulator
                 .as_mut()
                 .and_then(|(_, v)| v.take())
-                .ok_or_else(|| CliError("--camera emulate needs --drive emulate".into()))?;
+                .ok_or_else(|| {
+                    CliError::Message("--camera emulate needs --drive emulate".into())
+                })?;
             Some(LiveCamera::from_reader(video, "emulator")?)
         }
         Some(path) => {
@@ -1111,7 +1100,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         ..
     } = recorder;
     if let Some(why) = failed {
-        return Err(CliError(why));
+        return Err(CliError::Message(why));
     }
     // The log is the evidence of a faulted run too: it is kept either way.
     if let Some(log) = log {
@@ -1127,7 +1116,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     }
     match &summary.stop {
         StopReason::Completed => Ok(()),
-        StopReason::Fault(f) => Err(CliError(format!(
+        StopReason::Fault(f) => Err(CliError::Message(format!(
             "stopped at {} s by {}: {} (0 V confirmed {})",
             Num((f.t_s * 1e3).round() / 1e3),
             f.kind.as_str(),

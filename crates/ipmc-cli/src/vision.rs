@@ -20,17 +20,11 @@ use rayon::prelude::*;
 
 use ipmc::plant::Num;
 
+use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
-use crate::{
-    CliError, check_out_path, finite_or_null, parse_coefficients, refuse_input_as_output,
-    refuse_json_with_stdout, same_file,
-};
-
-impl From<vision::Error> for CliError {
-    fn from(e: vision::Error) -> Self {
-        CliError(e.to_string())
-    }
-}
+use crate::files::{check_out_path, refuse_input_as_output, refuse_json_with_stdout, same_file};
+use crate::flags::parse_coefficients;
+use crate::json::finite_or_null;
 
 /// Where the strip is clamped in the image (its free end points the other way).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -116,7 +110,7 @@ pub(crate) struct RenderArgs {
     #[arg(long)]
     height: Option<u32>,
     /// Scale (mm per pixel). Default 0.09 (0.00053 with the microscope preset).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     mm_per_px: Option<f64>,
     /// Image position of the clamp, `X,Y` px (may lie outside the frame). Default: centred
     /// across the frame, 70 px (of 480) from the top edge or 170 px (of 640) from a side
@@ -129,24 +123,24 @@ pub(crate) struct RenderArgs {
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     roll_deg: f64,
     /// Background grey level (default 185).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     background_level: Option<f64>,
     /// Strip grey level (default 40; above the background for a bright strip on a dark
     /// background).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     strip_level: Option<f64>,
     /// Optical blur σ (px, default 0.6).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     blur: Option<f64>,
     /// Vignetting: relative gain drop at the corners, in [0, 1) (default 0.25).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     vignetting: Option<f64>,
     /// Background texture amplitude (grey levels, default 5).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     texture: Option<f64>,
     /// Lighting flicker: each frame's gain is uniform in [1 − f, 1 + f] (default 0, 0.1 with
     /// --hard).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     flicker: Option<f64>,
     /// Illumination gradient `GX,GY`: gain × (1 + GX·(x − cx)/(W/2) + GY·(y − cy)/(H/2)), so
     /// `0.2,0` is 20 % brighter at the right edge; |GX| + |GY| < 1. Default `0,0`.
@@ -158,10 +152,10 @@ pub(crate) struct RenderArgs {
     #[arg(long, value_name = "LEVEL[,WIDTH_FRAC[,OFFSET_FRAC]]")]
     highlight: Option<String>,
     /// Strip thickness (mm). Default 0.25 (0.2 with the microscope preset).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     thickness_mm: Option<f64>,
     /// Strip length (mm). Default 25.
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     length_mm: Option<f64>,
     /// Draw no clamp block behind the clamp.
     #[arg(long)]
@@ -269,7 +263,7 @@ pub(crate) struct CalibrateArgs {
 /// The frame memory budget in bytes from `--memory-budget-mb`.
 fn memory_budget(mb: u64) -> Result<u64, CliError> {
     mb.checked_mul(1 << 20)
-        .ok_or_else(|| CliError(format!("--memory-budget-mb {mb}: too large")))
+        .ok_or_else(|| CliError::Message(format!("--memory-budget-mb {mb}: too large")))
 }
 
 /// Whether `path` has one of the image extensions frame directories are read by.
@@ -308,7 +302,7 @@ fn is_inside(inner: &Path, outer: &Path) -> bool {
 const MAX_RENDER_FRAMES: f64 = 1e5;
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> CliError + '_ {
-    move |e| CliError(format!("{}: {e}", path.display()))
+    move |e| CliError::io(path.display().to_string(), e)
 }
 
 /// Default width of a `--highlight` stripe (fraction of the thickness).
@@ -318,7 +312,7 @@ const DEFAULT_HIGHLIGHT_WIDTH_FRAC: f64 = 0.15;
 fn parse_pair(flag: &str, text: &str) -> Result<[f64; 2], CliError> {
     match parse_coefficients(flag, text)?[..] {
         [x, y] => Ok([x, y]),
-        ref v => Err(CliError(format!(
+        ref v => Err(CliError::Message(format!(
             "{flag}: expected two numbers X,Y, got {}",
             v.len()
         ))),
@@ -329,7 +323,7 @@ fn parse_pair(flag: &str, text: &str) -> Result<[f64; 2], CliError> {
 fn parse_highlight(text: &str) -> Result<Highlight, CliError> {
     let v = parse_coefficients("--highlight", text)?;
     if v.is_empty() || v.len() > 3 {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--highlight: expected LEVEL[,WIDTH_FRAC[,OFFSET_FRAC]], got {} numbers",
             v.len()
         )));
@@ -437,7 +431,7 @@ fn render_scene(args: &RenderArgs) -> Result<Scene, CliError> {
     scene.validate()?;
     let [x, y] = scene.rest_tip_px();
     if !((-0.5..w - 0.5).contains(&x) && (-0.5..h - 0.5).contains(&y)) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "the strip's free end at rest, ({x:.1}, {y:.1}) px, lies outside the {}x{} frame: \
              place the clamp with --clamp-px, or change --mm-per-px or --length-mm",
             scene.width_px, scene.height_px
@@ -450,7 +444,7 @@ fn check_finite(flag: &str, v: f64) -> Result<(), CliError> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(CliError(format!(
+        Err(CliError::Message(format!(
             "{flag}: expected a finite number, got {v}"
         )))
     }
@@ -458,27 +452,27 @@ fn check_finite(flag: &str, v: f64) -> Result<(), CliError> {
 
 pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
     if !(args.fps.is_finite() && args.fps > 0.0) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--fps {}: expected a finite frame rate > 0",
             Num(args.fps)
         )));
     }
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--seconds {}: expected a finite duration > 0",
             Num(args.seconds)
         )));
     }
     let n_frames = (args.seconds * args.fps).round();
     if n_frames < 1.0 {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--seconds {} at --fps {} gives no frames: render at least one frame period",
             Num(args.seconds),
             Num(args.fps)
         )));
     }
     if n_frames > MAX_RENDER_FRAMES {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--seconds {} at --fps {} is {} frames, over the limit of {}",
             Num(args.seconds),
             Num(args.fps),
@@ -487,7 +481,7 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
         )));
     }
     if args.out.exists() && !args.out.is_dir() {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--out {}: is a file, expected a directory",
             args.out.display()
         )));
@@ -516,7 +510,7 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
     };
     if !stale.is_empty() {
         if !args.force {
-            return Err(CliError(format!(
+            return Err(CliError::Message(format!(
                 "{} already holds {} frames: render into an empty directory, or pass --force \
                  to delete them",
                 frames_dir.display(),
@@ -553,8 +547,10 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
             for s in chunk {
                 let t = r.render_into(s.frame, s.tip_lateral_mm, &mut img)?;
                 let path = frame_path(s.frame);
-                img.save(&path)
-                    .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+                img.save(&path).map_err(|e| CliError::Image {
+                    path: path.display().to_string(),
+                    source: e,
+                })?;
                 rows.push(TruthRow::new(s.frame, s.t_s, &t));
             }
             Ok(rows)
@@ -621,7 +617,7 @@ enum Scale {
 /// `X` or `X,Y` mm per pixel, each finite and > 0.
 fn parse_mm_per_px(text: &str) -> Result<Scale, CliError> {
     let bad = || {
-        CliError(format!(
+        CliError::Message(format!(
             "--mm-per-px {text:?}: expected a scale in mm per pixel (> 0), or X,Y for non-square \
              pixels"
         ))
@@ -636,7 +632,7 @@ fn parse_mm_per_px(text: &str) -> Result<Scale, CliError> {
     // Beyond a metre per pixel (or below a picometre) no camera is meant, and products of
     // pixel offsets with the scale could overflow.
     if let Some(v) = values.iter().find(|v| !(1e-9..=1e3).contains(*v)) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--mm-per-px {text:?}: {} mm per pixel is outside [1e-9, 1000]",
             Num(*v)
         )));
@@ -726,7 +722,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         ],
     )?;
     if args.frames.is_dir() && is_image_path(&args.out) && is_inside(&args.out, &args.frames) {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--out {} is an image inside the --frames directory: the next run would read it \
              as a frame",
             args.out.display()
@@ -736,7 +732,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         && args.frames.is_dir()
         && is_inside(dir, &args.frames)
     {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--overlay {} is inside the --frames directory {}: its PNGs would be read as \
              frames; choose another directory",
             dir.display(),
@@ -746,7 +742,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
     if let Some(fps) = args.fps
         && !(fps.is_finite() && fps > 0.0)
     {
-        return Err(CliError(format!(
+        return Err(CliError::Message(format!(
             "--fps {}: expected a finite frame rate > 0",
             Num(fps)
         )));
@@ -908,7 +904,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
     .map_err(|e| match e {
         // A full disk or a missing directory: say where else the spool can go.
         vision::Error::Spool { .. } => {
-            CliError(format!("{e} (choose a directory with --spool-dir)"))
+            CliError::Message(format!("{e} (choose a directory with --spool-dir)"))
         }
         e => e.into(),
     })?;
@@ -958,14 +954,14 @@ pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
     if let Some(out) = &args.out {
         check_out_path("--out", out)?;
         if let Some(f) = seq.files().iter().find(|f| same_file(out, f)) {
-            return Err(CliError(format!(
+            return Err(CliError::Message(format!(
                 "--out {} is the board image {}: choose another path for the JSON",
                 out.display(),
                 f.display()
             )));
         }
         if is_image_path(out) {
-            return Err(CliError(format!(
+            return Err(CliError::Message(format!(
                 "--out {}: the calibration is JSON, not an image (use a .json path)",
                 out.display()
             )));
@@ -975,8 +971,8 @@ pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
     let mut names = Vec::new();
     while let Some((i, img)) = seq.read_next()? {
         let name = seq.frame_name(i);
-        let corners =
-            calib::find_corners(&img, &board).map_err(|e| CliError(format!("{name}: {e}")))?;
+        let corners = calib::find_corners(&img, &board)
+            .map_err(|e| CliError::Message(format!("{name}: {e}")))?;
         eprintln!("ipmc calibrate: {name}: {} corners", corners.len());
         views.push(corners);
         names.push(name);
