@@ -5,8 +5,12 @@
 #
 # This is what `cargo package`'s verification proves (each crate builds from its packaged
 # sources, siblings taken as registry crates) and what the downstream check proves (the library
-# crates stand on their own, with none of our workspace's settings), in one build instead of two.
-# The versions are the ones the workspace tested (its Cargo.lock).
+# crates stand on their own, with none of our workspace's manifest settings but its build
+# profiles), in one build instead of two. The versions are the ones the workspace tested (its
+# Cargo.lock); the profiles are the workspace's, and the build directory is the test build's
+# (`build.build-dir`), so the registry dependencies compiled for the tests are not compiled
+# again: only the packaged crates and the user's program are. Their binaries go to
+# $TARGET_DIR, apart from the workspace's own.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -32,11 +36,11 @@ done
 # [workspace] table (the generated root below is its workspace).
 mkdir -p "$DIR/downstream"
 cp -r tests/downstream/src "$DIR/downstream/"
-python3 - "$DIR" "$version" tests/downstream/Cargo.toml "${crates[@]}" << 'EOF'
+python3 - "$DIR" "$version" tests/downstream/Cargo.toml Cargo.toml "${crates[@]}" << 'EOF'
 import re
 import sys
 
-out, version, manifest, *crates = sys.argv[1:]
+out, version, manifest, root_manifest, *crates = sys.argv[1:]
 text = open(manifest).read()
 # ../../crates/NAME -> ../NAME-VERSION
 text = re.sub(r'path = "\.\./\.\./crates/([a-z-]+)"',
@@ -50,7 +54,10 @@ for part in parts:
     else:
         keep.append(part)
 open(f'{out}/downstream/Cargo.toml', 'w').write(''.join(keep))
-profiles = ''.join(p for p in root if p.startswith('[profile'))
+# The workspace's build profiles (not the member's own), so the dependencies' builds are the
+# test build's.
+profiles = ''.join(p for p in re.split(r'(?m)^(?=\[)', open(root_manifest).read())
+                   if p.startswith('[profile'))
 # The CLI is built too (a binary crate: nothing can depend on it).
 members = ['"downstream"', f'"ipmc-cli-{version}"']
 names = [c[: -len(version) - 1] for c in crates]
@@ -64,6 +71,7 @@ open(f'{out}/Cargo.toml', 'w').write(
 EOF
 cp Cargo.lock "$DIR/Cargo.lock"
 
+export CARGO_BUILD_BUILD_DIR="$PWD/target"
 cargo build --manifest-path "$DIR/Cargo.toml" --target-dir "$TARGET_DIR" --workspace --quiet
 cargo run --manifest-path "$DIR/Cargo.toml" --target-dir "$TARGET_DIR" --quiet -p ipmc-downstream-check
 "$TARGET_DIR/debug/ipmc" --version
