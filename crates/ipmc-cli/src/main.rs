@@ -863,32 +863,6 @@ pub(crate) fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     bar
 }
 
-/// A controller that advances a progress bar every 256 samples.
-struct WithProgress<'a> {
-    inner: &'a mut dyn Controller,
-    bar: indicatif::ProgressBar,
-    n: u64,
-}
-
-impl Controller for WithProgress<'_> {
-    fn update(&mut self, r: f64, y: f64) -> f64 {
-        self.n += 1;
-        if self.n.is_multiple_of(256) {
-            self.bar.set_position(self.n);
-        }
-        self.inner.update(r, y)
-    }
-
-    fn reset(&mut self) {
-        self.n = 0;
-        self.inner.reset();
-    }
-
-    fn parameters(&self) -> &[f64] {
-        self.inner.parameters()
-    }
-}
-
 impl SimulateArgs {
     /// `--kp --ki --kd`.
     fn gains(&self) -> PidGains {
@@ -992,12 +966,20 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
         .build()?;
     let mut plant_sim = tf.simulator();
     let bar = progress_bar(r.len() as u64, "simulate");
-    let mut with_progress = WithProgress {
-        inner: controller.as_mut(),
-        bar: bar.clone(),
-        n: 0,
+    // The bar advances every 256 samples.
+    let mut progress = |sample: &closed_loop::Sample| {
+        if (sample.index + 1).is_multiple_of(256) {
+            bar.set_position(sample.index as u64 + 1);
+        }
+        true
     };
-    let trace = closed_loop::simulate(&mut plant_sim, &mut with_progress, &r, &config);
+    let trace = closed_loop::simulate_observed(
+        &mut plant_sim,
+        controller.as_mut(),
+        &r,
+        &config,
+        &mut progress,
+    );
     bar.finish_and_clear();
     let trace = trace?;
     if let Some(path) = &args.out {

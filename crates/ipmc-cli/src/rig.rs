@@ -209,7 +209,8 @@ pub(crate) struct RunArgs {
     #[arg(long, value_enum, default_value = "pid")]
     controller: RunController,
     /// PID proportional gain (V per mm). Default: the gains `ipmc reproduce` tunes for the
-    /// paper's strip — 0.013 with camera feedback (60 fps), 0.010 with the laser (1 kHz).
+    /// paper's strip (`pid::CAMERA_GAINS`, `pid::LASER_GAINS`) — 0.013 with camera feedback
+    /// (60 fps), 0.010 with the laser (1 kHz).
     #[arg(long)]
     kp: Option<f64>,
     /// PID integral gain (V per mm·s). Default 3.53 (camera), 3.16 (laser).
@@ -836,10 +837,11 @@ impl Recorder for CliRecorder {
 }
 
 fn pid_defaults(feedback: FeedbackKind) -> (f64, f64, f64) {
-    match feedback {
-        FeedbackKind::Camera => (0.013, 3.53, 0.0008),
-        FeedbackKind::Laser => (0.010, 3.16, 0.0),
-    }
+    let g = match feedback {
+        FeedbackKind::Camera => ipmc::control::pid::CAMERA_GAINS,
+        FeedbackKind::Laser => ipmc::control::pid::LASER_GAINS,
+    };
+    (g.kp, g.ki, g.kd)
 }
 
 fn controller(

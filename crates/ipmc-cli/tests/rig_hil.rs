@@ -120,13 +120,14 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
         .filter(|r| r["status"] == "ok")
         .map(|r| num(r, "e"))
         .collect();
-    let rig_trace = ipmc::control::closed_loop::Trace {
-        ts_s: 1.0 / 60.0,
-        r: vec![5.0; rig_e.len()],
-        saturated: vec![false; rig_e.len()],
-        e: rig_e,
-        ..Default::default()
-    };
+    let n = rig_e.len();
+    let rig_trace = ipmc::control::closed_loop::Trace::of_errors(
+        1.0 / 60.0,
+        0.0,
+        vec![5.0; n],
+        rig_e,
+        vec![false; n],
+    );
     let rig_wide = hold_time(&rig_trace, wide, DEFAULT_DWELL_S)
         .settled_at_s
         .unwrap();

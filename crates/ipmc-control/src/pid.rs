@@ -57,6 +57,37 @@ pub struct PidGains {
     pub kd: f64,
 }
 
+/// The PID gains for the paper's strip read by the laser at 1 kHz (its simulated step, Fig. 9,
+/// and `ipmc run --feedback laser`): kp 0.010 V/mm, ki 3.16 V/(mm·s), kd 0.
+///
+/// The paper gives no values: "The optimization algorithm Taguchi is used to determine the
+/// parameter values Kp, Ki, and Kd, [18]" (`paper.md`, section on the discrete PID, Fig. 5).
+/// These are what `ipmc reproduce`'s Taguchi tune finds for the relaxing strip at 1 kHz (as its
+/// report prints them); they
+/// hold for 12.34 s, against the paper's "The output value remains at a constant value up to
+/// 12.3 s" (Fig. 9). Listed in `ASSUMPTIONS.md` ("PID gains of `ipmc run`").
+pub const LASER_GAINS: PidGains = PidGains {
+    kp: 0.010,
+    ki: 3.16,
+    kd: 0.0,
+};
+
+/// The PID gains for the paper's strip filmed at 60 fps, the reading one frame late (its
+/// camera experiment, Fig. 16, and `ipmc run --feedback camera`): kp 0.013 V/mm,
+/// ki 3.53 V/(mm·s), kd 0.0008 V·s/mm.
+///
+/// The paper gives no values: "The Taguchi-method optimized parameter values Kp, Ki, and Kd
+/// are different from the values set in the simulation" (`paper.md`, results, after Fig. 16).
+/// These are what `ipmc reproduce` re-tunes for the 60 fps loop (as its report prints them);
+/// they hold for 12.29 s,
+/// against the paper's "The output value remains at a constant value up to 12.2 s" (Fig. 16).
+/// Listed in `ASSUMPTIONS.md` ("PID gains of `ipmc run`").
+pub const CAMERA_GAINS: PidGains = PidGains {
+    kp: 0.013,
+    ki: 3.53,
+    kd: 0.0008,
+};
+
 /// Builder of [`Pid`]; [`build`](Self::build) validates every setting.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PidBuilder {

@@ -559,14 +559,7 @@ impl HoldRecord {
     }
 
     fn hold(self, ts_s: f64, band: Band) -> HoldTime {
-        let trace = Trace {
-            ts_s,
-            alpha: PAPER_ALPHA,
-            r: self.r,
-            e: self.e,
-            saturated: self.saturated,
-            ..Trace::default()
-        };
+        let trace = Trace::of_errors(ts_s, PAPER_ALPHA, self.r, self.e, self.saturated);
         metrics::hold_time(&trace, band, metrics::DEFAULT_DWELL_S)
     }
 }
