@@ -9,7 +9,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ipmc::control::closed_loop::{LoopConfig, simulate};
+use ipmc::control::closed_loop::{LoopOptions, simulate};
 use ipmc::control::metrics::Band;
 use ipmc::control::pid::Pid;
 use ipmc::control::taguchi::TaguchiSearch;
@@ -19,7 +19,7 @@ use ipmc::plant::{IpmcModel, model};
 fn bench(c: &mut Criterion) {
     let ts = 1e-3;
     let r = vec![5.0; 20_000];
-    let config = LoopConfig::new(ts).expect("valid");
+    let config = LoopOptions::new(ts).expect("valid");
     let mut group = c.benchmark_group("closed_loop_20s");
     group.throughput(Throughput::Elements(r.len() as u64));
     let paper = model::paper_model(ts).expect("valid");
@@ -46,7 +46,10 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("tune_pid_20s");
     group.sample_size(10);
     let factors = default_pid_factors();
-    let search = TaguchiSearch::new().with_iterations(8);
+    let search = TaguchiSearch::builder()
+        .iterations(8)
+        .build()
+        .expect("valid");
     for (name, h) in [("paper_eq2", &paper), ("relaxing", &relaxing)] {
         group.bench_function(format!("{name}/hold_cost"), |b| {
             b.iter(|| {

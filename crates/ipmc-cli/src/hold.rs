@@ -594,10 +594,10 @@ fn controller_hold(
     run_s: f64,
     choice: &PlantChoice,
 ) -> Result<f64, CliError> {
-    use ipmc::control::closed_loop::{LoopConfig, simulate};
+    use ipmc::control::closed_loop::{LoopOptions, simulate};
     let ts = plant.ts_s();
     let reference = vec![r; (run_s / ts).ceil() as usize];
-    let config = LoopConfig::builder(ts)
+    let config = LoopOptions::builder(ts)
         .alpha(choice.alpha)
         .limit(Limit::symmetric(choice.limit)?)
         .build()?;

@@ -960,7 +960,7 @@ fn run_simulate(args: &SimulateArgs) -> Result<(), CliError> {
     };
     let reference: Signal = args.reference.parse()?;
     let r = reference.sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopConfig::builder(args.ts)
+    let config = closed_loop::LoopOptions::builder(args.ts)
         .limit(limit)
         .alpha(args.alpha)
         .build()?;
@@ -1068,15 +1068,16 @@ fn run_tune(args: &TuneArgs) -> Result<(), CliError> {
         .reference
         .parse::<Signal>()?
         .sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopConfig::new(args.ts)?;
+    let config = closed_loop::LoopOptions::new(args.ts)?;
     let array = match args.array {
         ArrayKind::L9 => Array::L9,
         ArrayKind::L18 => Array::L18,
         ArrayKind::L27 => Array::L27,
     };
-    let search = TaguchiSearch::new()
-        .with_array(array)
-        .with_iterations(args.iterations);
+    let search = TaguchiSearch::builder()
+        .array(array)
+        .iterations(args.iterations)
+        .build()?;
     let cost = match args.cost {
         CostKind::Mse => tune::Cost::Mse,
         CostKind::Hold => tune::Cost::Hold,

@@ -3,7 +3,7 @@
 
 mod rig;
 
-use ipmc::control::closed_loop::{LoopConfig, ModelSensor, run as simulate_with};
+use ipmc::control::closed_loop::{LoopOptions, ModelSensor, run as simulate_with};
 use ipmc::control::pid::Pid;
 use ipmc::plant::{IpmcModel, PAPER_ALPHA};
 
@@ -50,7 +50,7 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
         &mut pid,
         &mut camera,
         &r,
-        &LoopConfig::new(plant_ts).unwrap(),
+        &LoopOptions::new(plant_ts).unwrap(),
     )
     .unwrap();
 

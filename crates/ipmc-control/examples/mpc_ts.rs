@@ -2,7 +2,7 @@
 //! and time: `cargo run --release -p ipmc-control --example mpc_ts -- [r_mm] [band_%] [ts…]`.
 
 use ipmc_control::bound::{HoldProblem, hold_bound};
-use ipmc_control::closed_loop::{LoopConfig, simulate};
+use ipmc_control::closed_loop::{LoopOptions, simulate};
 use ipmc_control::metrics::{Band, held_in_band_s};
 use ipmc_control::mpc::Mpc;
 use ipmc_plant::IpmcModel;
@@ -35,7 +35,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &mut plant.simulator(),
             &mut mpc,
             &reference,
-            &LoopConfig::new(ts)?,
+            &LoopOptions::new(ts)?,
         )?;
         let dt = t0.elapsed().as_secs_f64();
         let hold = held_in_band_s(&trace, Band::mm(delta)?, 0.5);

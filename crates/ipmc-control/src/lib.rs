@@ -17,7 +17,7 @@
 //!   settling time, effort.
 //!
 //! ```
-//! use ipmc_control::{closed_loop::{LoopConfig, simulate}, metrics, pid::Pid};
+//! use ipmc_control::{closed_loop::{LoopOptions, simulate}, metrics, pid::Pid};
 //! use ipmc_plant::IpmcModel;
 //!
 //! // A fully relaxing strip (β = 1, τr = 4.8 s) held at 5 mm by the paper's PID at 1 kHz.
@@ -25,7 +25,7 @@
 //! let mut plant = strip.fixed_simulator::<2>()?;
 //! let mut pid = Pid::paper(0.5, 20.0, 0.0, 1e-3)?;
 //! let r = vec![5.0; 20_000];
-//! let trace = simulate(&mut plant, &mut pid, &r, &LoopConfig::new(1e-3)?)?;
+//! let trace = simulate(&mut plant, &mut pid, &r, &LoopOptions::new(1e-3)?)?;
 //! let hold = metrics::hold_time(&trace, metrics::Band::PAPER, metrics::DEFAULT_DWELL_S);
 //! // The voltage climbs as (r/K)(1 + t/τr) until it saturates, and the tip lets go.
 //! let t = hold.hold_time_s.unwrap();

@@ -9,7 +9,7 @@
 
 use ipmc_plant::TransferFunction;
 
-use crate::closed_loop::{LoopConfig, simulate};
+use crate::closed_loop::{LoopOptions, simulate};
 use crate::controller::Controller;
 use crate::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use crate::pid::{Pid, PidGains};
@@ -91,7 +91,7 @@ fn score(
     plant: &TransferFunction,
     controller: &mut dyn Controller,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
     cost: Cost,
 ) -> Option<f64> {
     let mut sim = plant.simulator();
@@ -117,7 +117,7 @@ fn score(
 pub fn tune_pid(
     plant: &TransferFunction,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
     factors: &[Factor],
     cost: Cost,
     search: &TaguchiSearch,
@@ -131,7 +131,7 @@ pub fn tune_pid(
         });
     }
     check_reference(r)?;
-    let search = search.with_sn(cost.signal_to_noise());
+    let search = search.ranked_by(cost.signal_to_noise())?;
     let objective = |g: &[f64]| {
         let value = Pid::builder(config.ts_s())
             .gains(g[0], g[1], g[2])
@@ -186,7 +186,7 @@ pub fn default_mrac_factors() -> Vec<Factor> {
 pub fn tune_mrac(
     plant: &TransferFunction,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
     template: &crate::mrac::MracBuilder,
     factors: &[Factor],
     cost: Cost,
@@ -201,7 +201,7 @@ pub fn tune_mrac(
         });
     }
     check_reference(r)?;
-    let search = search.with_sn(cost.signal_to_noise());
+    let search = search.ranked_by(cost.signal_to_noise())?;
     let objective = |g: &[f64]| {
         let value = template
             .clone()
@@ -235,8 +235,8 @@ mod tests {
         let ts = 1e-3;
         let plant = model::paper_model(ts).unwrap();
         let r = vec![1.0; 3000];
-        let config = LoopConfig::new(ts).unwrap();
-        let search = TaguchiSearch::new().with_iterations(6);
+        let config = LoopOptions::new(ts).unwrap();
+        let search = TaguchiSearch::builder().iterations(6).build().unwrap();
         let t = tune_pid(
             &plant,
             &r,
@@ -256,8 +256,8 @@ mod tests {
         let ts = 1e-3;
         let plant = IpmcModel::default().discretize(ts).unwrap();
         let r = vec![5.0; 20_000];
-        let config = LoopConfig::new(ts).unwrap();
-        let search = TaguchiSearch::new().with_iterations(4);
+        let config = LoopOptions::new(ts).unwrap();
+        let search = TaguchiSearch::builder().iterations(4).build().unwrap();
         let t = tune_pid(
             &plant,
             &r,
@@ -285,8 +285,8 @@ mod tests {
     fn a_reference_with_no_setpoint_is_refused_before_any_run() {
         let ts = 1e-3;
         let plant = model::paper_model(ts).unwrap();
-        let config = LoopConfig::new(ts).unwrap();
-        let search = TaguchiSearch::new().with_iterations(1);
+        let config = LoopOptions::new(ts).unwrap();
+        let search = TaguchiSearch::builder().iterations(1).build().unwrap();
         for r in [vec![0.0; 100], vec![1.0, f64::NAN, 1.0]] {
             let pid = tune_pid(
                 &plant,
@@ -315,8 +315,8 @@ mod tests {
         let ts = 1e-3;
         let plant = IpmcModel::default().discretize(ts).unwrap();
         let r = vec![5.0; 20_000];
-        let config = LoopConfig::new(ts).unwrap();
-        let search = TaguchiSearch::new().with_iterations(3);
+        let config = LoopOptions::new(ts).unwrap();
+        let search = TaguchiSearch::builder().iterations(3).build().unwrap();
         let factors = default_mrac_factors();
         let t = tune_mrac(
             &plant,

@@ -1,7 +1,7 @@
 //! ipmc-control end to end: the paper's simulated findings, honestly, and the limit's
 //! guarantee as a property.
 
-use ipmc_control::closed_loop::{LoopConfig, simulate};
+use ipmc_control::closed_loop::{LoopOptions, simulate};
 use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::Pid;
@@ -21,7 +21,7 @@ fn eq2_holds_with_a_falling_voltage() {
         .build()
         .unwrap();
     let r = vec![5.0; 100_000];
-    let config = LoopConfig::builder(TS)
+    let config = LoopOptions::builder(TS)
         .limit(Limit::none())
         .build()
         .unwrap();
@@ -43,7 +43,7 @@ fn relaxing_strip_is_held_until_the_drive_saturates() {
         .discretize(TS)
         .unwrap();
     let r = vec![5.0; 20_000];
-    let config = LoopConfig::new(TS).unwrap();
+    let config = LoopOptions::new(TS).unwrap();
     let mut sim = plant.fixed_simulator::<2>().unwrap();
     let mut pid = Pid::paper(0.0032, 11.14, 0.00625, TS).unwrap();
     let trace = simulate(&mut sim, &mut pid, &r, &config).unwrap();
@@ -75,7 +75,7 @@ fn relaxing_strip_is_held_until_the_drive_saturates() {
         &mut sim,
         &mut pid,
         &vec![5.0; 100_000],
-        &LoopConfig::builder(TS)
+        &LoopOptions::builder(TS)
             .limit(Limit::none())
             .build()
             .unwrap(),
@@ -100,7 +100,7 @@ proptest! {
         let mut sim = plant.fixed_simulator::<2>().unwrap();
         let sat = Limit::symmetric(limit).unwrap();
         let mut pid = Pid::builder(TS).gains(kp, ki, kd).limit(sat).build().unwrap();
-        let config = LoopConfig::builder(TS).limit(sat).build().unwrap();
+        let config = LoopOptions::builder(TS).limit(sat).build().unwrap();
         let r = vec![level; 2000];
         // A diverging loop is an error, not a limit violation; otherwise check every sample.
         if let Ok(trace) = simulate(&mut sim, &mut pid, &r, &config) {
@@ -224,7 +224,7 @@ fn mpc_reaches_the_hold_bound() {
         &mut plant.simulator(),
         &mut mpc,
         &r,
-        &LoopConfig::new(ts).unwrap(),
+        &LoopOptions::new(ts).unwrap(),
     )
     .unwrap();
     // The bound's definition: in the band from the settling instant (0.5 s) to T.

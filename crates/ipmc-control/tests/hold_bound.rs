@@ -4,7 +4,7 @@
 //! the band; and never beaten by a controller of the project.
 
 use ipmc_control::bound::{HoldBound, HoldProblem, hold_bound};
-use ipmc_control::closed_loop::{LoopConfig, simulate};
+use ipmc_control::closed_loop::{LoopOptions, simulate};
 use ipmc_control::metrics::{Band, held_in_band_s};
 use ipmc_control::mpc::Mpc;
 use ipmc_control::pid::Pid;
@@ -203,7 +203,7 @@ fn hold_of(
         &mut plant.simulator(),
         c,
         &reference,
-        &LoopConfig::new(ts).unwrap(),
+        &LoopOptions::new(ts).unwrap(),
     )
     .unwrap();
     held_in_band_s(&trace, Band::mm(delta).unwrap(), 0.5)

@@ -18,7 +18,7 @@
 //! = the hold time of a 20 s run with the ±3 V limit (larger the better: the paper's aim
 //! "to extend the period during which the IPMC actuator can be effectively controlled").
 
-use ipmc_control::closed_loop::{LoopConfig, Trace, simulate};
+use ipmc_control::closed_loop::{LoopOptions, Trace, simulate};
 use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::{Pid, PidGains};
@@ -34,8 +34,8 @@ type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 fn tuned_pid(plant: &TransferFunction) -> Res<PidGains> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
-    let config = LoopConfig::new(TS_S)?;
-    let search = TaguchiSearch::new().with_iterations(8);
+    let config = LoopOptions::new(TS_S)?;
+    let search = TaguchiSearch::builder().iterations(8).build()?;
     Ok(tune_pid(
         plant,
         &r,
@@ -64,7 +64,7 @@ fn run(
         &mut sim,
         &mut pid,
         &r,
-        &LoopConfig::builder(TS_S).limit(limit).build()?,
+        &LoopOptions::builder(TS_S).limit(limit).build()?,
     )?)
 }
 
@@ -186,8 +186,8 @@ fn main() -> Res<()> {
 
     // 3. The MRAC on the same calibrated plant, tuned the same way, no further fitting.
     let r = vec![R_MM; (20.0 / TS_S) as usize];
-    let config = LoopConfig::new(TS_S)?;
-    let search = TaguchiSearch::new().with_iterations(6);
+    let config = LoopOptions::new(TS_S)?;
+    let search = TaguchiSearch::builder().iterations(6).build()?;
     let tuned = tune_mrac(
         &plant,
         &r,
@@ -214,7 +214,7 @@ fn main() -> Res<()> {
         .build()?;
     let mut sim = plant.simulator();
     let free_r = vec![R_MM; (100.0 / TS_S) as usize];
-    let unlimited = LoopConfig::builder(TS_S).limit(Limit::none()).build()?;
+    let unlimited = LoopOptions::builder(TS_S).limit(Limit::none()).build()?;
     let mrac_free = simulate(&mut sim, &mut mrac, &free_r, &unlimited)?;
     draw(
         "fig13_mrac_step_100s_nolimit",
@@ -261,7 +261,7 @@ fn main() -> Res<()> {
             &mut sim,
             &mut pid,
             &r,
-            &LoopConfig::builder(TS_S).limit(limit).build()?,
+            &LoopOptions::builder(TS_S).limit(limit).build()?,
         )?;
         draw(name, &format!("PID, {label}, relaxing strip"), &trace)?;
         let s = summarize(&trace);

@@ -29,7 +29,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Sensor, SensorError, Trace};
+use ipmc_control::closed_loop::{LoopOptions, ModelSensor, Sensor, SensorError, Trace};
 use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc_plant::signals::Signal;
@@ -95,9 +95,9 @@ impl ExperimentConfig {
     ///
     /// # Errors
     /// Bad settings.
-    pub fn loop_config(&self) -> Result<LoopConfig> {
+    pub fn loop_config(&self) -> Result<LoopOptions> {
         self.check()?;
-        Ok(LoopConfig::builder(self.plant_ts_s)
+        Ok(LoopOptions::builder(self.plant_ts_s)
             .limit(self.limit)
             .build()?)
     }

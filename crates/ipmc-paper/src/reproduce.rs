@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use ipmc_control::bound::{HoldProblem, hold_bound};
-use ipmc_control::closed_loop::{LoopConfig, ModelSensor, Trace, run as run_loop, simulate};
+use ipmc_control::closed_loop::{LoopOptions, ModelSensor, Trace, run as run_loop, simulate};
 use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, held_in_band_s, hold_time, summarize};
 use ipmc_control::mrac::Mrac;
 use ipmc_control::pid::{Pid, PidGains};
@@ -265,7 +265,7 @@ fn pid_run(
         &mut sim,
         &mut pid,
         &r,
-        &LoopConfig::builder(TS_S).limit(limit).build()?,
+        &LoopOptions::builder(TS_S).limit(limit).build()?,
     )?)
 }
 
@@ -310,11 +310,11 @@ pub fn calibrate_tau_r(iterations: usize) -> Result<f64> {
 
 fn tuned_pid(plant: &TransferFunction, iterations: usize) -> Result<PidGains> {
     let r = vec![R_MM; (20.0 / TS_S) as usize];
-    let search = TaguchiSearch::new().with_iterations(iterations);
+    let search = TaguchiSearch::builder().iterations(iterations).build()?;
     Ok(tune_pid(
         plant,
         &r,
-        &LoopConfig::new(TS_S)?,
+        &LoopOptions::new(TS_S)?,
         &default_pid_factors(),
         Cost::Hold,
         &search,
@@ -720,11 +720,13 @@ fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
     });
 
     let r20 = vec![R_MM; (20.0 / TS_S) as usize];
-    let mrac_search = TaguchiSearch::new().with_iterations(if quick { 2 } else { 6 });
+    let mrac_search = TaguchiSearch::builder()
+        .iterations(if quick { 2 } else { 6 })
+        .build()?;
     let tuned = tune_mrac(
         &plant,
         &r20,
-        &LoopConfig::new(TS_S)?,
+        &LoopOptions::new(TS_S)?,
         &Mrac::builder(TS_S),
         &default_mrac_factors(),
         Cost::Hold,
@@ -735,7 +737,7 @@ fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
         &mut plant.simulator(),
         &mut mrac,
         &r20,
-        &LoopConfig::new(TS_S)?,
+        &LoopOptions::new(TS_S)?,
     )?;
     cx.headline.mrac_hold_s = hold_s(&fig14, 20.0);
     cx.out.trace(
@@ -753,7 +755,7 @@ fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
         &mut plant.simulator(),
         &mut mrac_free,
         &r_long,
-        &LoopConfig::builder(TS_S).limit(Limit::none()).build()?,
+        &LoopOptions::builder(TS_S).limit(Limit::none()).build()?,
     )?;
     cx.headline.mrac_unlimited_peak_v = summarize(&fig13).peak_voltage_v;
     cx.out.trace(
@@ -952,8 +954,8 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         .latency(config.delay_frames)
         .noise(0.05 * config.scene.mm_per_px / 1e3, 7)
         .build()?;
-    let loop_c = LoopConfig::builder(ts_c).sensor(sensor).build()?;
-    let search = TaguchiSearch::new().with_iterations(iterations);
+    let loop_c = LoopOptions::builder(ts_c).sensor(sensor).build()?;
+    let search = TaguchiSearch::builder().iterations(iterations).build()?;
     let gc = tune_pid(
         &plant_c,
         &rc,
@@ -1346,7 +1348,7 @@ fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
         &mut plant_c.simulator(),
         &mut mpc,
         &r_mpc,
-        &LoopConfig::new(ts_c)?,
+        &LoopOptions::new(ts_c)?,
     )?;
     cx.headline.mpc_hold_s = held_in_band_s(&mpc_model, band, problem.settle_s());
     // With the camera: one frame late, and aiming 20 % inside the band (the tracker's noise

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use ipmc_control::closed_loop::{LoopConfig, simulate};
+use ipmc_control::closed_loop::{LoopOptions, simulate};
 use ipmc_control::metrics;
 use ipmc_control::pid::Pid;
 use ipmc_ident::dataset::Dataset;
@@ -61,7 +61,7 @@ fn control() -> AnyResult<()> {
     let mut plant = strip.fixed_simulator::<2>()?;
     let mut pid = Pid::paper(0.5, 20.0, 0.0, 1e-3)?;
     let r = vec![5.0; 20_000];
-    let trace = simulate(&mut plant, &mut pid, &r, &LoopConfig::new(1e-3)?)?;
+    let trace = simulate(&mut plant, &mut pid, &r, &LoopOptions::new(1e-3)?)?;
     assert_eq!(trace.y.len(), r.len());
     assert!(
         trace.u.iter().all(|u| u.abs() <= 3.0 + 1e-12),

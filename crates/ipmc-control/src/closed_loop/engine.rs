@@ -4,7 +4,7 @@
 
 use ipmc_plant::DiscreteSystem;
 
-use super::{LoopConfig, Observer, Sample, Sensor, Trace};
+use super::{LoopOptions, Observer, Sample, Sensor, Trace};
 use crate::controller::Controller;
 use crate::{Error, Result};
 
@@ -22,7 +22,7 @@ pub(super) struct Parts<'a, P: ?Sized, C: ?Sized, S: ?Sized, O: ?Sized> {
 pub(super) fn samples<P, C, S, O, const PERIODIC: bool, const DELAYED: bool>(
     parts: Parts<'_, P, C, S, O>,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
     period_s: f64,
     trace: &mut Trace,
 ) -> Result<()>

@@ -16,14 +16,14 @@
 //! samples where it runs.
 //!
 //! ```
-//! use ipmc_control::closed_loop::{LoopConfig, simulate};
+//! use ipmc_control::closed_loop::{LoopOptions, simulate};
 //! use ipmc_control::pid::Pid;
 //! use ipmc_plant::{model, signals::Signal};
 //!
 //! let mut plant = model::paper_model(1e-3)?.fixed_simulator::<2>()?;
 //! let mut pid = Pid::paper(0.05, 30.0, 0.0, 1e-3)?;
 //! let r = Signal::step(1.0, 0.0)?.sample(1e-3, 2.0)?;
-//! let trace = simulate(&mut plant, &mut pid, &r, &LoopConfig::new(1e-3)?)?;
+//! let trace = simulate(&mut plant, &mut pid, &r, &LoopOptions::new(1e-3)?)?;
 //! assert!((trace.e.last().unwrap()).abs() < 0.02); // within 2 % of the 1 mm setpoint
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -31,7 +31,7 @@
 //! A sensor of one's own — here one that misses every third measurement:
 //!
 //! ```
-//! use ipmc_control::closed_loop::{LoopConfig, Sensor, SensorError, run};
+//! use ipmc_control::closed_loop::{LoopOptions, Sensor, SensorError, run};
 //! use ipmc_control::pid::Pid;
 //! use ipmc_plant::model;
 //!
@@ -45,7 +45,7 @@
 //! }
 //! let mut plant = model::paper_model(1e-3)?.simulator();
 //! let mut pid = Pid::paper(0.05, 30.0, 0.0, 1.0 / 60.0)?;
-//! let trace = run(&mut plant, &mut pid, &mut Flaky(0), &vec![1.0; 3000], &LoopConfig::new(1e-3)?)?;
+//! let trace = run(&mut plant, &mut pid, &mut Flaky(0), &vec![1.0; 3000], &LoopOptions::new(1e-3)?)?;
 //! assert_eq!((trace.measurements, trace.missed), (180, 60));
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -57,7 +57,7 @@ mod sensor;
 mod trace;
 
 pub use observer::{Observer, Sample};
-pub use options::{LoopConfig, LoopConfigBuilder};
+pub use options::{LoopOptions, LoopOptionsBuilder};
 pub use sensor::{ModelSensor, ModelSensorBuilder, Sensor, SensorError};
 pub use trace::Trace;
 
@@ -66,7 +66,7 @@ use ipmc_plant::{DiscreteSystem, InvalidParameter};
 use crate::controller::Controller;
 use crate::{Error, Result};
 
-/// Runs the closed loop from rest with `config`'s modelled sensor ([`LoopConfigBuilder::sensor`],
+/// Runs the closed loop from rest with `config`'s modelled sensor ([`LoopOptionsBuilder::sensor`],
 /// a fresh copy) over the reference `r`, one value per plant sample.
 ///
 /// # Errors
@@ -75,7 +75,7 @@ pub fn simulate<P, C>(
     plant: &mut P,
     controller: &mut C,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
 ) -> Result<Trace>
 where
     P: DiscreteSystem + ?Sized,
@@ -92,7 +92,7 @@ pub fn simulate_observed<P, C, O>(
     plant: &mut P,
     controller: &mut C,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
     observer: &mut O,
 ) -> Result<Trace>
 where
@@ -131,7 +131,7 @@ pub fn run<P, C, S>(
     controller: &mut C,
     sensor: &mut S,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
 ) -> Result<Trace>
 where
     P: DiscreteSystem + ?Sized,
@@ -152,7 +152,7 @@ pub fn run_observed<P, C, S, O>(
     controller: &mut C,
     sensor: &mut S,
     r: &[f64],
-    config: &LoopConfig,
+    config: &LoopOptions,
     observer: &mut O,
 ) -> Result<Trace>
 where
@@ -213,7 +213,7 @@ mod tests {
         let r = vec![1.0; 3000];
         let mut plant = h.fixed_simulator::<2>().unwrap();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
-        let trace = simulate(&mut plant, &mut pid, &r, &LoopConfig::new(ts).unwrap()).unwrap();
+        let trace = simulate(&mut plant, &mut pid, &r, &LoopOptions::new(ts).unwrap()).unwrap();
         // The same loop written out: y = plant output, u = PID, plant step.
         let mut plant = h.simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
@@ -234,7 +234,7 @@ mod tests {
         let ts = 1e-3;
         let mut plant = model::paper_model(ts).unwrap().simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
-        let config = LoopConfig::builder(ts)
+        let config = LoopOptions::builder(ts)
             .sensor(
                 ModelSensor::builder()
                     .rate_hz(60.0)
@@ -264,7 +264,7 @@ mod tests {
             .limit(Limit::none())
             .build()
             .unwrap();
-        let config = LoopConfig::builder(ts)
+        let config = LoopOptions::builder(ts)
             .limit(Limit::none())
             .build()
             .unwrap();
@@ -278,13 +278,13 @@ mod tests {
     fn bad_references_and_settings() {
         let mut plant = model::paper_model(1e-3).unwrap().simulator();
         let mut pid = Pid::paper(0.1, 1.0, 0.0, 1e-3).unwrap();
-        let config = LoopConfig::new(1e-3).unwrap();
+        let config = LoopOptions::new(1e-3).unwrap();
         assert!(simulate(&mut plant, &mut pid, &[], &config).is_err());
         assert!(simulate(&mut plant, &mut pid, &[1.0, f64::NAN], &config).is_err());
-        assert!(LoopConfig::new(0.0).is_err());
-        assert!(LoopConfig::builder(1e-3).alpha(f64::NAN).build().is_err());
+        assert!(LoopOptions::new(0.0).is_err());
+        assert!(LoopOptions::builder(1e-3).alpha(f64::NAN).build().is_err());
         assert!(
-            LoopConfig::builder(1e-3)
+            LoopOptions::builder(1e-3)
                 .divergence_limit(0.0)
                 .build()
                 .is_err()
@@ -304,7 +304,7 @@ mod tests {
             .quantization(9e-5)
             .build()
             .unwrap();
-        let config = LoopConfig::builder(ts).sensor(sensor).build().unwrap();
+        let config = LoopOptions::builder(ts).sensor(sensor).build().unwrap();
         let trace = simulate(&mut plant, &mut pid, &vec![1.0; 3000], &config).unwrap();
         // The loop still holds the setpoint on average within the quantum (0.09 mm).
         let tail: f64 = trace.e[2000..].iter().sum::<f64>() / 1000.0;
@@ -315,7 +315,7 @@ mod tests {
     fn an_observer_sees_every_sample_and_stops_the_loop() {
         let ts = 1e-3;
         let h = model::paper_model(ts).unwrap();
-        let config = LoopConfig::new(ts).unwrap();
+        let config = LoopOptions::new(ts).unwrap();
         let r = vec![1.0; 2000];
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
         let full = simulate(&mut h.simulator(), &mut pid, &r, &config).unwrap();
@@ -375,7 +375,7 @@ mod tests {
                 sensor = sensor.rate_hz(rate);
             }
             let sensor = sensor.build().unwrap();
-            let config = LoopConfig::builder(ts)
+            let config = LoopOptions::builder(ts)
                 .sensor(sensor.clone())
                 .build()
                 .unwrap();

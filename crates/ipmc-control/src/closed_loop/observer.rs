@@ -29,7 +29,7 @@ pub struct Sample {
 /// `()` observes nothing and costs nothing; a closure `FnMut(&Sample) -> bool` is an observer.
 ///
 /// ```
-/// use ipmc_control::closed_loop::{LoopConfig, Sample, simulate_observed};
+/// use ipmc_control::closed_loop::{LoopOptions, Sample, simulate_observed};
 /// use ipmc_control::pid::Pid;
 /// use ipmc_plant::model;
 ///
@@ -37,7 +37,7 @@ pub struct Sample {
 /// let mut pid = Pid::paper(0.05, 30.0, 0.0, 1e-3)?;
 /// // Stop once the error is within 2 % of the 1 mm setpoint.
 /// let mut settled = |s: &Sample| s.index < 10 || s.e.abs() > 0.02;
-/// let trace = simulate_observed(&mut plant, &mut pid, &vec![1.0; 5000], &LoopConfig::new(1e-3)?, &mut settled)?;
+/// let trace = simulate_observed(&mut plant, &mut pid, &vec![1.0; 5000], &LoopOptions::new(1e-3)?, &mut settled)?;
 /// assert!(trace.e.len() < 5000);
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```

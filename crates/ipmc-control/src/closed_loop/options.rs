@@ -1,13 +1,13 @@
-//! The settings of the loop: [`LoopConfig`] and its builder.
+//! The settings of the loop: [`LoopOptions`] and its builder.
 
 use ipmc_plant::{InvalidParameter, Limit, PAPER_ALPHA};
 
 use super::ModelSensor;
 use crate::Result;
 
-/// Settings of the loop ([`simulate`](super::simulate), [`run`](super::run)), made by [`LoopConfig::builder`].
+/// Settings of the loop ([`simulate`](super::simulate), [`run`](super::run)), made by [`LoopOptions::builder`].
 #[derive(Debug, Clone)]
-pub struct LoopConfig {
+pub struct LoopOptions {
     ts_s: f64,
     limit: Limit,
     alpha: f64,
@@ -15,13 +15,13 @@ pub struct LoopConfig {
     divergence: f64,
 }
 
-/// The settings of a [`LoopConfig`]: plain setters, checked by [`LoopConfigBuilder::build`].
+/// The settings of a [`LoopOptions`]: plain setters, checked by [`LoopOptionsBuilder::build`].
 #[derive(Debug, Clone)]
-pub struct LoopConfigBuilder {
-    config: LoopConfig,
+pub struct LoopOptionsBuilder {
+    config: LoopOptions,
 }
 
-impl LoopConfigBuilder {
+impl LoopOptionsBuilder {
     /// The drive limit (default the paper's ±3 V; [`Limit::none`] for its runs "without
     /// saturation").
     pub fn limit(mut self, limit: Limit) -> Self {
@@ -54,7 +54,7 @@ impl LoopConfigBuilder {
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming `ts_s`, `alpha` or `divergence_limit` unless
     /// finite and > 0.
-    pub fn build(self) -> Result<LoopConfig> {
+    pub fn build(self) -> Result<LoopOptions> {
         let c = self.config;
         InvalidParameter::check("ts_s", c.ts_s, "a sample period > 0", |t| t > 0.0)?;
         InvalidParameter::check("alpha", c.alpha, "a scaling > 0", |a| a > 0.0)?;
@@ -65,11 +65,11 @@ impl LoopConfigBuilder {
     }
 }
 
-impl LoopConfig {
+impl LoopOptions {
     /// The settings of a loop at plant sample period `ts_s`: the paper's ±3 V limit,
     /// α = 1000, an ideal sensor.
-    pub fn builder(ts_s: f64) -> LoopConfigBuilder {
-        LoopConfigBuilder {
+    pub fn builder(ts_s: f64) -> LoopOptionsBuilder {
+        LoopOptionsBuilder {
             config: Self {
                 ts_s,
                 limit: Limit::default(),
@@ -80,7 +80,7 @@ impl LoopConfig {
         }
     }
 
-    /// Every default at `ts_s` ([`LoopConfig::builder`]).
+    /// Every default at `ts_s` ([`LoopOptions::builder`]).
     ///
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `ts_s > 0`.

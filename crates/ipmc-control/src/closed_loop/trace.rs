@@ -1,6 +1,6 @@
 //! What the loop records: the [`Trace`].
 
-use super::LoopConfig;
+use super::LoopOptions;
 
 /// Everything recorded by the loop, one entry per plant sample.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -38,7 +38,7 @@ pub struct Trace {
 impl Trace {
     /// An empty trace for a run of `config` over `r` with `parameter_count` adaptive
     /// parameters, its columns allocated to `r`'s length.
-    pub(super) fn for_run(config: &LoopConfig, r: &[f64], parameter_count: usize) -> Self {
+    pub(super) fn for_run(config: &LoopOptions, r: &[f64], parameter_count: usize) -> Self {
         let n = r.len();
         Self {
             ts_s: config.ts_s(),
