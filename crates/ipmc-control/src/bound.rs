@@ -280,6 +280,8 @@ pub const SIMULATION_REL_TOL: f64 = 1e-9;
 /// `Tᵀw` by running the plant's own simulator on `w` reversed in time — not from the linear
 /// program's matrix — and takes the simulation's error bound off the ratio.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Certificate {
     /// The horizon proved infeasible (K* + 1, or the first held sample when nothing can be
     /// held).
@@ -296,6 +298,8 @@ pub struct Certificate {
 /// The answer of [`hold_bound`]: the bound with its evidence, both checked before it is
 /// returned.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct HoldBound {
     /// T* (s): the last instant the output can be kept in the band, `K*·ts`; `None` when the
     /// setpoint cannot be brought into the band by the end of the settling allowance at all.

@@ -112,6 +112,8 @@ pub const DEFAULT_DWELL_S: f64 = 1.0;
 
 /// When the tip was held, and when the drive saturated.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct HoldTime {
     /// When the output entered the band for good (≥ dwell), or `None` if it never settled.
     pub settled_at_s: Option<f64>,
@@ -211,6 +213,8 @@ pub fn hold_time(trace: &Trace, band: Band, dwell_s: f64) -> HoldTime {
 
 /// The usual figures of a closed-loop run.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Summary {
     /// Integral of |e| dt (mm·s).
     pub iae: f64,

@@ -96,6 +96,7 @@ pub enum QpSolver {
 /// What [`Mpc`]'s QPs took so far ([`Mpc::stats`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct MpcStats {
     /// QPs posed (one per [`Controller::update`]).
     pub solves: u64,

@@ -48,6 +48,7 @@ pub enum AntiWindup {
 /// The PID's three gains, in the paper's units for a plant scaled to mm: V/mm, V/(mm·s) and
 /// V·s/mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct PidGains {
     /// Proportional gain.
     pub kp: f64,

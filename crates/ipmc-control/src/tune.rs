@@ -44,6 +44,8 @@ impl Cost {
 
 /// The outcome of [`tune_pid`].
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct PidTuning {
     /// The best gains found.
     pub gains: PidGains,
@@ -158,6 +160,8 @@ pub fn tune_pid(
 
 /// The outcome of [`tune_mrac`].
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct MracTuning {
     /// The best `γ1..γ4` found.
     pub gammas: [f64; 4],

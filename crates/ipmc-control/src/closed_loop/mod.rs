@@ -393,4 +393,28 @@ mod tests {
             assert_eq!(fast, general, "{rate:?} {latency}");
         }
     }
+
+    #[cfg(feature = "serde")]
+    #[test]
+    fn the_trace_and_its_hold_serialize() {
+        let ts = 1e-3;
+        let mut plant = model::paper_model(ts).unwrap().simulator();
+        let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
+        let trace = simulate(
+            &mut plant,
+            &mut pid,
+            &[1.0; 10],
+            &LoopOptions::new(ts).unwrap(),
+        )
+        .unwrap();
+        let json = serde_json::to_value(&trace).unwrap();
+        assert_eq!(json["e"].as_array().unwrap().len(), 10);
+        let hold = crate::metrics::hold_time(&trace, crate::metrics::Band::PAPER, 1.0);
+        assert!(
+            serde_json::to_value(hold)
+                .unwrap()
+                .get("held_to_end")
+                .is_some()
+        );
+    }
 }

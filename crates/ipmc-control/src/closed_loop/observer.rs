@@ -4,6 +4,7 @@
 /// One plant sample of the loop as it was recorded in the [`Trace`](super::Trace).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Sample {
     /// The sample's index `n` (0 first).
     pub index: usize,

@@ -5,6 +5,7 @@ use super::LoopOptions;
 /// Everything recorded by the loop, one entry per plant sample.
 #[derive(Debug, Clone, PartialEq, Default)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Trace {
     /// Sample period in seconds.
     pub ts_s: f64,

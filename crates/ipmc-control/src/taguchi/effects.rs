@@ -13,6 +13,7 @@ use crate::{Error, Result};
 /// no such sentinel.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct MainEffect {
     /// The mean S/N (dB) over the runs at level 0, 1, 2, each S/N clamped to ±[`SN_CAP_DB`]
     /// (so a level with a failed run scores about −10⁶/(runs per level) dB): the score that

@@ -6,6 +6,7 @@ use super::{LEVELS, MainEffect, ranking};
 
 /// Why a [`TaguchiSearch`] stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum Termination {
     /// It ran the configured number of iterations.
     MaxIterations,
@@ -16,6 +17,7 @@ pub enum Termination {
 /// One evaluated parameter vector: a run of the array or a confirmation run.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Evaluation {
     /// The level (0, 1, 2) of each factor.
     pub levels: Vec<usize>,
@@ -44,6 +46,7 @@ impl Evaluation {
 /// One iteration of a [`TaguchiSearch`]: everything needed to print its S/N table.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct IterationRecord {
     /// The iteration number, from 1.
     pub iteration: usize,
@@ -75,6 +78,7 @@ impl IterationRecord {
 /// The outcome of [`TaguchiSearch::run`].
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct TaguchiResult {
     /// The evaluated parameter vector with the highest S/N.
     pub best: Vec<f64>,
