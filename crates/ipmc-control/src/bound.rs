@@ -261,6 +261,16 @@ impl HoldProblem {
     pub fn plant(&self) -> &TransferFunction {
         &self.plant
     }
+
+    /// The output scaling α.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
+    /// The longest horizon searched, in seconds.
+    pub fn max_horizon_s(&self) -> f64 {
+        self.max_horizon_s
+    }
 }
 
 /// Relative accuracy claimed for the plant's own simulation ([`TransferFunction::simulator`])

@@ -592,7 +592,7 @@ impl Mrac {
     }
 
     /// Whether adaptation stops while the previous command was clipped.
-    pub fn freezes_when_saturated(&self) -> bool {
+    pub fn freeze_when_saturated(&self) -> bool {
         self.freeze_when_saturated
     }
 
@@ -1230,7 +1230,7 @@ mod tests {
         assert_eq!(c.law(), AdaptationLaw::Normalized);
         assert_relative_eq!(c.natural_frequency_rad_s(), 15.0);
         assert_relative_eq!(c.damping(), 0.8);
-        assert!(!c.freezes_when_saturated());
+        assert!(!c.freeze_when_saturated());
         assert_eq!(c.limit(), Limit::default());
         assert_eq!(c.nominal_plant(), &model::paper_model(TS_S).unwrap());
         assert_eq!(c.theta_bounds()[3], DEFAULT_THETA4_BOUNDS);

@@ -207,6 +207,36 @@ impl Pid {
         }
     }
 
+    /// The sample period in seconds.
+    pub fn ts_s(&self) -> f64 {
+        self.cfg.ts_s
+    }
+
+    /// The measurement scaling α.
+    pub fn alpha(&self) -> f64 {
+        self.cfg.alpha
+    }
+
+    /// The output limit.
+    pub fn limit(&self) -> Limit {
+        self.cfg.limit
+    }
+
+    /// The derivative filter's time constant in seconds (0: none).
+    pub fn derivative_filter_s(&self) -> f64 {
+        self.cfg.derivative_filter_s
+    }
+
+    /// Whether the derivative acts on `−α·y` instead of `e`.
+    pub fn derivative_on_measurement(&self) -> bool {
+        self.cfg.derivative_on_measurement
+    }
+
+    /// The anti-windup scheme.
+    pub fn anti_windup(&self) -> AntiWindup {
+        self.cfg.anti_windup
+    }
+
     /// The gains.
     pub fn gains(&self) -> PidGains {
         PidGains {
