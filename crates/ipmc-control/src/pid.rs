@@ -62,7 +62,7 @@ pub struct PidGains {
 /// and `ipmc run --feedback laser`): kp 0.010 V/mm, ki 3.16 V/(mm·s), kd 0.
 ///
 /// The paper gives no values: "The optimization algorithm Taguchi is used to determine the
-/// parameter values Kp, Ki, and Kd, [18]" (`paper.md`, section on the discrete PID, Fig. 5).
+/// parameter values Kp, Ki, and Kd, \[18\]" (`paper.md`, section on the discrete PID, Fig. 5).
 /// These are what `ipmc reproduce`'s Taguchi tune finds for the relaxing strip at 1 kHz (as its
 /// report prints them); they
 /// hold for 12.34 s, against the paper's "The output value remains at a constant value up to

@@ -19,8 +19,8 @@ pub const L9: [[u8; 4]; 9] = [
 ];
 
 /// The standard L18(2¹×3⁷) orthogonal array: 18 runs; column 0 has two levels (0, 1), columns
-/// 1…7 three levels (0, 1, 2). A [`TaguchiSearch`] uses only the seven 3-level columns
-/// (columns 2…8 in the usual 1-based numbering), as every [`Factor`] has three levels.
+/// 1…7 three levels (0, 1, 2). A [`TaguchiSearch`](super::TaguchiSearch) uses only the seven 3-level columns
+/// (columns 2…8 in the usual 1-based numbering), as every [`Factor`](super::Factor) has three levels.
 pub const L18: [[u8; 8]; 18] = [
     [0, 0, 0, 0, 0, 0, 0, 0],
     [0, 0, 1, 1, 1, 1, 1, 1],

@@ -55,7 +55,7 @@ impl Factor {
     /// A factor over `low..=high`.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] if `low` or `high` is not finite, `high <= low`, the width
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) if `low` or `high` is not finite, `high <= low`, the width
     /// `high − low` overflows, or the scale is [`Scale::Log`] and `low <= 0`.
     pub fn new(name: impl Into<String>, low: f64, high: f64, scale: Scale) -> Result<Self> {
         let low = ipmc_plant::InvalidParameter::check("factor.low", low, "finite", |_| true)?;

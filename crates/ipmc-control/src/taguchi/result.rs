@@ -4,7 +4,7 @@
 use super::sn::all_finite;
 use super::{LEVELS, MainEffect, ranking};
 
-/// Why a [`TaguchiSearch`] stopped.
+/// Why a [`TaguchiSearch`](super::TaguchiSearch) stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum Termination {
@@ -43,7 +43,7 @@ impl Evaluation {
     }
 }
 
-/// One iteration of a [`TaguchiSearch`]: everything needed to print its S/N table.
+/// One iteration of a [`TaguchiSearch`](super::TaguchiSearch): everything needed to print its S/N table.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
@@ -75,7 +75,7 @@ impl IterationRecord {
     }
 }
 
-/// The outcome of [`TaguchiSearch::run`].
+/// The outcome of [`TaguchiSearch::run`](super::TaguchiSearch::run).
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
