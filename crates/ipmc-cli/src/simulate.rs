@@ -13,7 +13,7 @@ use crate::flags::{
     self, ControllerFlags, ControllerKind, ModelKind, MpcFlags, MracGammas, check_samples,
 };
 use crate::hold;
-use crate::progress::{WithProgress, progress_bar};
+use crate::progress::progress_bar;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct SimulateArgs {
@@ -155,18 +155,26 @@ pub(crate) fn run(args: &SimulateArgs) -> Result<(), CliError> {
     let mut controller = flags::controller(choice, args.ts, Some(args.alpha), limit)?;
     let reference: Signal = args.reference.parse()?;
     let r = reference.sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopConfig::builder(args.ts)
+    let config = closed_loop::LoopOptions::builder(args.ts)
         .limit(limit)
         .alpha(args.alpha)
         .build()?;
     let mut plant_sim = tf.simulator();
     let bar = progress_bar(r.len() as u64, "simulate");
-    let mut with_progress = WithProgress {
-        inner: controller.as_mut(),
-        bar: bar.clone(),
-        n: 0,
+    // The bar advances every 256 samples.
+    let mut progress = |sample: &closed_loop::Sample| {
+        if (sample.index + 1).is_multiple_of(256) {
+            bar.set_position(sample.index as u64 + 1);
+        }
+        true
     };
-    let trace = closed_loop::simulate(&mut plant_sim, &mut with_progress, &r, &config);
+    let trace = closed_loop::simulate_observed(
+        &mut plant_sim,
+        controller.as_mut(),
+        &r,
+        &config,
+        &mut progress,
+    );
     bar.finish_and_clear();
     let trace = trace?;
     if let Some(path) = &args.out {

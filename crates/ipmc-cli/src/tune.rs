@@ -84,15 +84,16 @@ pub(crate) fn run(args: &TuneArgs) -> Result<(), CliError> {
         .reference
         .parse::<Signal>()?
         .sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopConfig::new(args.ts)?;
+    let config = closed_loop::LoopOptions::new(args.ts)?;
     let array = match args.array {
         ArrayKind::L9 => Array::L9,
         ArrayKind::L18 => Array::L18,
         ArrayKind::L27 => Array::L27,
     };
-    let search = TaguchiSearch::new()
-        .with_array(array)
-        .with_iterations(args.iterations);
+    let search = TaguchiSearch::builder()
+        .array(array)
+        .iterations(args.iterations)
+        .build()?;
     let cost = match args.cost {
         CostKind::Mse => tune::Cost::Mse,
         CostKind::Hold => tune::Cost::Hold,

@@ -261,6 +261,16 @@ impl HoldProblem {
     pub fn plant(&self) -> &TransferFunction {
         &self.plant
     }
+
+    /// The output scaling α.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
+    /// The longest horizon searched, in seconds.
+    pub fn max_horizon_s(&self) -> f64 {
+        self.max_horizon_s
+    }
 }
 
 /// Relative accuracy claimed for the plant's own simulation ([`TransferFunction::simulator`])
@@ -280,6 +290,8 @@ pub const SIMULATION_REL_TOL: f64 = 1e-9;
 /// `Tᵀw` by running the plant's own simulator on `w` reversed in time — not from the linear
 /// program's matrix — and takes the simulation's error bound off the ratio.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Certificate {
     /// The horizon proved infeasible (K* + 1, or the first held sample when nothing can be
     /// held).
@@ -296,6 +308,8 @@ pub struct Certificate {
 /// The answer of [`hold_bound`]: the bound with its evidence, both checked before it is
 /// returned.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct HoldBound {
     /// T* (s): the last instant the output can be kept in the band, `K*·ts`; `None` when the
     /// setpoint cannot be brought into the band by the end of the settling allowance at all.
