@@ -14,7 +14,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 mod camera_recording;
 use ipmc::ident::dataset::{Columns, Dataset, Recording};
 use ipmc::ident::oe::{OeOptions, output_error};
-use ipmc::ident::{ModelSpec, arx};
+use ipmc::ident::{ModelOrders, arx};
 use ipmc::ident::{ct, greybox};
 
 fn load(name: &str) -> Dataset {
@@ -30,7 +30,7 @@ fn bench(c: &mut Criterion) {
     group.sample_size(20);
     for (name, order) in [("ipmc_sweep_step", 4), ("oe_prbs7", 2)] {
         let data = load(name);
-        let spec = ModelSpec::new(order).expect("valid order");
+        let spec = ModelOrders::new(order).expect("valid order");
         let options = OeOptions::default();
         group.bench_function(format!("{name}/output_error"), |b| {
             b.iter(|| black_box(output_error(black_box(&data), &spec, &options).expect("fit")))
@@ -69,7 +69,7 @@ fn bench(c: &mut Criterion) {
     });
     // The same recording as a continuous-time transfer function: 2 poles, 1 zero, an offset
     // (the strip is K(1 − β)(τr/(1 − β) s + 1)/((τ1 s + 1)(τr s + 1))).
-    let options = ct::CtOptions::new(2, 1);
+    let options = ct::CtOptions::builder(2, 1).build().expect("options");
     group.bench_function("ct_2p1z_camera_step_1188", |b| {
         b.iter(|| black_box(ct::fit_ct(black_box(&rec), &options).expect("fit")))
     });
@@ -102,7 +102,7 @@ fn bench(c: &mut Criterion) {
         .map(|y| y + noise.sample())
         .collect();
     let rec = Recording::new(rec.t_s().to_vec(), rec.u().to_vec(), y).expect("recording");
-    let options = ct::CtOptions::new(4, 1);
+    let options = ct::CtOptions::builder(4, 1).build().expect("options");
     group.bench_function("ct_4p1z_resonant_camera_step_1188", |b| {
         b.iter(|| black_box(ct::fit_ct(black_box(&rec), &options).expect("fit")))
     });
@@ -111,19 +111,17 @@ fn bench(c: &mut Criterion) {
     let truth = camera_recording::truth();
     let (t, u, y) = camera_recording::record(&truth, camera_recording::step, 1);
     let rec = Recording::new(t, u, y).expect("recording");
-    let plain = greybox::GreyBoxOptions {
-        drift: true,
-        ..greybox::GreyBoxOptions::default()
-    };
-    let pixels = greybox::GreyBoxOptions {
-        quantum: Some(camera_recording::QUANTUM_MM),
-        ..plain
-    };
-    let everything = greybox::GreyBoxOptions {
-        resonance: true,
-        delay: true,
-        ..pixels
-    };
+    let plain = greybox::GreyBoxOptions::builder().drift(true);
+    let pixels = plain.quantum(Some(camera_recording::QUANTUM_MM));
+    let everything = pixels
+        .resonance(true)
+        .delay(greybox::Delay::Fit)
+        .build()
+        .expect("options");
+    let (plain, pixels) = (
+        plain.build().expect("options"),
+        pixels.build().expect("options"),
+    );
     for (name, o) in [
         ("greybox_pixels_drift_least_squares", plain),
         ("greybox_pixels_drift_em", pixels),

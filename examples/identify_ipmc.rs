@@ -15,7 +15,7 @@
 
 use ipmc::ident::dataset::Dataset;
 use ipmc::ident::oe::{OeOptions, output_error};
-use ipmc::ident::{ModelSpec, metrics, reduce};
+use ipmc::ident::{ModelOrders, metrics, reduce};
 use ipmc::plant::sensors::{GaussianNoise, Quantizer};
 use ipmc::plant::signals::Signal;
 use ipmc::plant::{IpmcModel, TransferFunction};
@@ -60,7 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let data = Dataset::new(u, y, TS_S)?;
 
     let started = std::time::Instant::now();
-    let fit = output_error(&data, &ModelSpec::new(4)?, &OeOptions::default())?;
+    let fit = output_error(&data, &ModelOrders::new(4)?, &OeOptions::default())?;
     let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
     let truth_fit = metrics::fit_percent(data.y(), &truth.forced_response(data.u())?)?;
     println!(

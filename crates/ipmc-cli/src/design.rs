@@ -117,11 +117,11 @@ pub(crate) fn run(args: &DesignArgs) -> Result<(), CliError> {
                     Some(samples)
                 }
             };
-            let o = MultisineOptions {
-                period_samples,
-                iterations: args.iterations,
-                limit,
-            };
+            let o = MultisineOptions::builder()
+                .period_samples(period_samples)
+                .iterations(args.iterations)
+                .limit(limit)
+                .build()?;
             let m = design::multisine(band, args.duration, args.ts, &o)?;
             eprintln!(
                 "ipmc design: multisine, {} lines {}–{} Hz ({} Hz apart), crest factor {:.4} (Schroeder's phases: {:.4}), peak {} V, line amplitude {:.4} V",

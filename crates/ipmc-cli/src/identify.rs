@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::ValueEnum;
 use ipmc::ident::frf::{WelchOptions, welch_frf};
 use ipmc::ident::frf_fit::{FrfFitOptions, fit_frf};
-use ipmc::ident::{self, ModelSpec, dataset, oe, reduce};
+use ipmc::ident::{self, ModelOrders, dataset, oe, reduce};
 use ipmc::plant::{Num, TransferFunction};
 
 use crate::{CliError, check_out_path, finite_or_null};
@@ -111,11 +111,8 @@ fn load_uniform(args: &IdentifyArgs, input: &InputCsv) -> Result<dataset::Datase
     }
 }
 
-fn welch_options(args: &IdentifyArgs) -> WelchOptions {
-    WelchOptions {
-        segment_len: args.segment,
-        ..Default::default()
-    }
+fn welch_options(args: &IdentifyArgs) -> Result<WelchOptions, ident::Error> {
+    WelchOptions::builder().segment_len(args.segment).build()
 }
 
 /// `--frf`: the empirical response with the models' over its grid, as a table or one JSON
@@ -126,7 +123,7 @@ fn frf_report(
     models: &[(String, TransferFunction)],
     fit: serde_json::Value,
 ) -> Result<(), CliError> {
-    let frf = welch_frf(data, &welch_options(args))?;
+    let frf = welch_frf(data, &welch_options(args)?)?;
     eprintln!(
         "ipmc identify: frequency response from {} segments of {} samples (Hann, 50 % overlap), {} frequencies",
         frf.n_averages,
@@ -208,10 +205,10 @@ fn frf_report(
 fn run_frequency_fit(
     args: &IdentifyArgs,
     data: &dataset::Dataset,
-    spec: &ModelSpec,
+    spec: &ModelOrders,
 ) -> Result<(), CliError> {
     let started = std::time::Instant::now();
-    let frf = welch_frf(data, &welch_options(args))?;
+    let frf = welch_frf(data, &welch_options(args)?)?;
     let fit = fit_frf(&frf, spec, &FrfFitOptions::default())?;
     let seconds = started.elapsed().as_secs_f64();
     // The same yardstick as the time-domain fit: the simulation's fit % on the recording.
@@ -338,8 +335,8 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         data = data.remove_offset().0;
     }
     // `new` names a bad --order as such; then the delay.
-    ModelSpec::new(args.order)?;
-    let spec = ModelSpec::with_orders(args.order, args.order, args.delay)?;
+    ModelOrders::new(args.order)?;
+    let spec = ModelOrders::with_orders(args.order, args.order, args.delay)?;
     if frequency {
         return run_frequency_fit(args, &data, &spec);
     }
@@ -480,7 +477,7 @@ fn run_greybox_frf(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError
         "tau1_s": fit.tau1_s.value,
         "beta": fit.beta.value,
         "tau_r_s": fit.tau_r_s.value,
-        "fit_percent": fit.fit_percent,
+        "fit_percent": fit.quality.fit_percent,
     });
     frf_report(args, &data, &[("grey-box strip".to_string(), tf)], summary)
 }
@@ -490,21 +487,24 @@ fn greybox_options(args: &IdentifyArgs) -> Result<ident::greybox::GreyBoxOptions
     if args.max_delay_s.is_some() && !args.ct.fit_delay {
         return Err(CliError("--max-delay-s needs --fit-delay".into()));
     }
-    Ok(ident::greybox::GreyBoxOptions {
-        drift: args.drift,
-        resonance: args.resonance,
-        delay: args.ct.fit_delay,
-        max_delay_s: args.max_delay_s,
-        quantum: args.quantum,
-        covariance: match args.covariance {
+    Ok(ident::greybox::GreyBoxOptions::builder()
+        .drift(args.drift)
+        .resonance(args.resonance)
+        .delay(if args.ct.fit_delay {
+            ident::Delay::Fit
+        } else {
+            ident::Delay::None
+        })
+        .max_delay_s(args.max_delay_s)
+        .quantum(args.quantum)
+        .covariance(match args.covariance {
             CovarianceFlag::Auto => ident::uncertainty::CovarianceMethod::Auto,
             CovarianceFlag::White => ident::uncertainty::CovarianceMethod::White,
             CovarianceFlag::NeweyWest => {
                 ident::uncertainty::CovarianceMethod::NeweyWest { lags: None }
             }
-        },
-        ..Default::default()
-    })
+        })
+        .build()?)
 }
 
 fn run_identify_greybox(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
@@ -537,13 +537,13 @@ fn run_identify_greybox(args: &IdentifyArgs, input: &InputCsv) -> Result<(), Cli
     if let Some(z) = fit.damping {
         rows.push(("damping", "damping ζ", z));
     }
-    if let Some(d) = fit.delay_s {
+    if let Some(d) = fit.nuisance.delay_s {
         rows.push(("delay_s", "delay (s)", d));
     }
-    if let Some(o) = fit.offset {
+    if let Some(o) = fit.nuisance.offset {
         rows.push(("offset", "offset", o));
     }
-    if let Some(d) = fit.drift_per_s {
+    if let Some(d) = fit.nuisance.drift_per_s {
         rows.push(("drift_per_s", "drift (per s)", d));
     }
     if args.json {
@@ -560,14 +560,14 @@ fn run_identify_greybox(args: &IdentifyArgs, input: &InputCsv) -> Result<(), Cli
                 "model": "greybox",
                 "samples": rec.len(),
                 "parameters": params,
-                "fit_percent": fit.fit_percent,
-                "residual_std": fit.residual_std,
-                "residual_lag1": fit.residual_lag1,
-                "covariance": covariance_name(fit.covariance),
+                "fit_percent": fit.quality.fit_percent,
+                "residual_std": fit.quality.residual_std,
+                "residual_lag1": fit.quality.residual_lag1,
+                "covariance": covariance_name(fit.quality.covariance),
                 "quantum": args.quantum,
                 "reading_noise_std": fit.reading_noise_std,
-                "iterations": fit.iterations,
-                "termination": format!("{:?}", fit.termination),
+                "iterations": fit.quality.iterations,
+                "termination": format!("{:?}", fit.quality.termination),
                 "seconds": seconds,
             })
         );
@@ -593,12 +593,12 @@ fn run_identify_greybox(args: &IdentifyArgs, input: &InputCsv) -> Result<(), Cli
         }
         println!(
             "  fit {:.3} %, residual σ {:.3e}, lag-1 autocorrelation {:.3}; intervals: {}; {} iterations ({:?}), {:.1} ms",
-            fit.fit_percent,
-            fit.residual_std,
-            fit.residual_lag1,
-            covariance_name(fit.covariance),
-            fit.iterations,
-            fit.termination,
+            fit.quality.fit_percent,
+            fit.quality.residual_std,
+            fit.quality.residual_lag1,
+            covariance_name(fit.quality.covariance),
+            fit.quality.iterations,
+            fit.quality.termination,
             seconds * 1e3
         );
         if let Some(sigma) = fit.reading_noise_std {
@@ -671,19 +671,18 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
         (false, Some(delay_s)) => Delay::Fixed { delay_s },
         (false, None) => Delay::None,
     };
-    let options = ident::ct::CtOptions {
-        delay,
-        drift: args.drift,
-        ..ident::ct::CtOptions::new(n_poles, args.ct.zeros.unwrap_or(0))
-    };
+    let options = ident::ct::CtOptions::builder(n_poles, args.ct.zeros.unwrap_or(0))
+        .delay(delay)
+        .drift(args.drift)
+        .build()?;
     let rec = input.recording()?;
     let t = rec.t_s();
     eprintln!(
         "ipmc identify: {} samples over {} s, continuous-time model with {} poles, {} zeros",
         rec.len(),
         Num(t[t.len() - 1] - t[0]),
-        options.n_poles,
-        options.n_zeros
+        options.n_poles(),
+        options.n_zeros()
     );
     let started = std::time::Instant::now();
     let fit = ident::ct::fit_ct(&rec, &options)?;
@@ -712,9 +711,9 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
         rows.push((format!("zero_tau_s[{i}]"), format!("τz{i} (s)"), *z));
     }
     for (key, label, e) in [
-        ("delay_s", "delay (s)", fit.delay_s),
-        ("offset", "offset", fit.offset),
-        ("drift_per_s", "drift (per s)", fit.drift_per_s),
+        ("delay_s", "delay (s)", fit.nuisance.delay_s),
+        ("offset", "offset", fit.nuisance.offset),
+        ("drift_per_s", "drift (per s)", fit.nuisance.drift_per_s),
     ] {
         if let Some(e) = e {
             rows.push((key.into(), label.into(), e));
@@ -738,20 +737,20 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
             serde_json::json!({
                 "model": "ct",
                 "samples": rec.len(),
-                "poles": options.n_poles,
-                "zeros": options.n_zeros,
+                "poles": options.n_poles(),
+                "zeros": options.n_zeros(),
                 "parameters": params,
                 "fixed_delay_s": fixed_delay,
                 "num": tf.num(),
                 "den": tf.den(),
                 "dc_gain": fit.dc_gain().value,
-                "fit_percent": fit.fit_percent,
-                "residual_std": fit.residual_std,
-                "residual_lag1": fit.residual_lag1,
-                "covariance": covariance_name(fit.covariance),
-                "condition": fit.condition,
-                "iterations": fit.iterations,
-                "termination": format!("{:?}", fit.termination),
+                "fit_percent": fit.quality.fit_percent,
+                "residual_std": fit.quality.residual_std,
+                "residual_lag1": fit.quality.residual_lag1,
+                "covariance": covariance_name(fit.quality.covariance),
+                "condition": fit.quality.condition,
+                "iterations": fit.quality.iterations,
+                "termination": format!("{:?}", fit.quality.termination),
                 "seconds": seconds,
             })
         );
@@ -759,7 +758,8 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
     }
     println!(
         "Continuous-time model K Π(τz s + 1) / Π(poles), {} poles, {} zeros, 95 % intervals:",
-        options.n_poles, options.n_zeros
+        options.n_poles(),
+        options.n_zeros()
     );
     for (_, label, e) in &rows {
         println!(
@@ -775,17 +775,17 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
     println!("  den(s) = {:?}", tf.den());
     println!(
         "  fit {:.3} %, residual σ {:.3e}, lag-1 autocorrelation {:.3}{}; Jacobian condition {:.1e}; {} iterations ({:?}), {:.1} ms",
-        fit.fit_percent,
-        fit.residual_std,
-        fit.residual_lag1,
-        if fit.residual_lag1.abs() > 0.2 {
+        fit.quality.fit_percent,
+        fit.quality.residual_std,
+        fit.quality.residual_lag1,
+        if fit.quality.residual_lag1.abs() > 0.2 {
             " (coloured: the intervals are too narrow)"
         } else {
             ""
         },
-        fit.condition,
-        fit.iterations,
-        fit.termination,
+        fit.quality.condition,
+        fit.quality.iterations,
+        fit.quality.termination,
         seconds * 1e3
     );
     Ok(())

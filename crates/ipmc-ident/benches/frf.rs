@@ -10,7 +10,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ipmc_ident::ModelSpec;
+use ipmc_ident::ModelOrders;
 use ipmc_ident::dataset::Dataset;
 use ipmc_ident::design::{MultisineOptions, multisine, prbs_for_band};
 use ipmc_ident::frf::{WelchOptions, welch_frf};
@@ -40,19 +40,19 @@ fn bench(c: &mut Criterion) {
     group.bench_function("welch_60000_samples/segment_8192", |b| {
         b.iter(|| black_box(welch_frf(black_box(&data), &default).expect("frf")))
     });
-    let bluestein = WelchOptions {
-        segment_len: Some(6000),
-        ..Default::default()
-    };
+    let bluestein = WelchOptions::builder()
+        .segment_len(Some(6000))
+        .build()
+        .expect("options");
     group.bench_function("welch_60000_samples/segment_6000_bluestein", |b| {
         b.iter(|| black_box(welch_frf(black_box(&data), &bluestein).expect("frf")))
     });
     let frf = welch_frf(&data, &default).expect("frf");
-    let spec = ModelSpec::new(4).expect("order");
-    let fit_options = FrfFitOptions {
-        band_hz: Some((0.0, 20.0)),
-        ..Default::default()
-    };
+    let spec = ModelOrders::new(4).expect("order");
+    let fit_options = FrfFitOptions::builder()
+        .band_hz(Some((0.0, 20.0)))
+        .build()
+        .expect("options");
     group.bench_function("fit_frf_order_4", |b| {
         b.iter(|| black_box(fit_frf(black_box(&frf), &spec, &fit_options).expect("fit")))
     });

@@ -13,7 +13,7 @@ use faer::Mat;
 use faer::prelude::*;
 
 use crate::dataset::Dataset;
-use crate::model::{ModelSpec, PolyModel};
+use crate::model::{ModelOrders, PolyModel};
 use crate::{Error, Result};
 
 /// Columns whose distance from the span of the previous ones, relative to their own norm, is
@@ -30,7 +30,7 @@ pub const RANK_TOLERANCE: f64 = 1e-9;
 /// [`Error::TooFewSamples`] when there are fewer rows than `4 × parameters`;
 /// [`Error::NotPersistentlyExciting`] when the regressors are rank deficient (e.g. a constant
 /// input).
-pub fn arx(data: &Dataset, spec: &ModelSpec) -> Result<PolyModel> {
+pub fn arx(data: &Dataset, spec: &ModelOrders) -> Result<PolyModel> {
     regress(data.y(), data.y(), data.u(), spec, Solver::Qr)
 }
 
@@ -50,7 +50,7 @@ pub(crate) fn regress(
     target: &[f64],
     yreg: &[f64],
     ureg: &[f64],
-    spec: &ModelSpec,
+    spec: &ModelOrders,
     solver: Solver,
 ) -> Result<PolyModel> {
     let len = target.len();
@@ -201,7 +201,7 @@ mod tests {
         assert_eq!(from_difference_basis(&[1.0, 1.0]), vec![2.0, -1.0]);
     }
 
-    fn noiseless(spec: &ModelSpec, b: &[f64], f: &[f64], n: usize) -> Dataset {
+    fn noiseless(spec: &ModelOrders, b: &[f64], f: &[f64], n: usize) -> Dataset {
         let model = PolyModel {
             spec: *spec,
             b: b.to_vec(),
@@ -218,7 +218,7 @@ mod tests {
 
     #[test]
     fn recovers_a_noiseless_system() {
-        let spec = ModelSpec::new(2).unwrap();
+        let spec = ModelOrders::new(2).unwrap();
         let data = noiseless(&spec, &[0.5, 0.3], &[-1.5, 0.7], 400);
         let m = arx(&data, &spec).unwrap();
         for (a, b) in m.b.iter().zip([0.5, 0.3]) {
@@ -231,7 +231,7 @@ mod tests {
 
     #[test]
     fn constant_input_is_not_exciting() {
-        let spec = ModelSpec::new(2).unwrap();
+        let spec = ModelOrders::new(2).unwrap();
         let u = vec![1.0; 200];
         let y: Vec<f64> = (0..200).map(|k| 1.0 - 0.9_f64.powi(k)).collect();
         let data = Dataset::new(u, y, 1.0).unwrap();
@@ -250,16 +250,16 @@ mod tests {
         let y = truth.forced_response(&u).unwrap();
         let data = Dataset::new(u, y, 1e-3).unwrap();
         assert!(matches!(
-            arx(&data, &ModelSpec::new(4).unwrap()),
+            arx(&data, &ModelOrders::new(4).unwrap()),
             Err(Error::NotPersistentlyExciting { order: 4, .. })
         ));
         // …while order 1 (two parameters) is fine.
-        assert!(arx(&data, &ModelSpec::new(1).unwrap()).is_ok());
+        assert!(arx(&data, &ModelOrders::new(1).unwrap()).is_ok());
     }
 
     #[test]
     fn too_few_samples() {
-        let spec = ModelSpec::new(4).unwrap();
+        let spec = ModelOrders::new(4).unwrap();
         let data = Dataset::new(vec![1.0; 20], vec![0.5; 20], 1.0).unwrap();
         assert!(matches!(
             arx(&data, &spec),

@@ -104,6 +104,8 @@ impl Default for Columns {
 ///
 /// Add them back to map a model's output to the original units: `y = y_model + offsets.y`.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Offsets {
     /// The level subtracted from the input.
     pub u: f64,
@@ -649,6 +651,17 @@ impl Recording {
         self.t_s.len()
     }
 
+    /// The output, to rewrite in place (the EM of [`crate::greybox`] reuses one recording):
+    /// check it with [`Recording::check_y`] after.
+    pub(crate) fn y_mut(&mut self) -> &mut [f64] {
+        &mut self.y
+    }
+
+    /// [`Error::NonFiniteSample`] for an output value that is not finite.
+    pub(crate) fn check_y(&self) -> Result<()> {
+        check_finite("y", &self.y)
+    }
+
     /// Never true (a recording has at least [`MIN_SAMPLES`]).
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
@@ -695,13 +708,7 @@ fn check_uniform(t: &[f64], tolerance: f64) -> Result<f64> {
 /// does not increase (its `expected_s` is 0: any increase would do).
 pub(crate) fn check_stamped(columns: &[(&'static str, &[f64])]) -> Result<()> {
     for &(column, v) in columns {
-        if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-            return Err(Error::NonFiniteSample {
-                column,
-                index,
-                value,
-            });
-        }
+        check_finite(column, v)?;
     }
     let t_s = columns.first().map_or(&[][..], |c| c.1);
     if let Some(k) = t_s.windows(2).position(|w| w[1] <= w[0]) {

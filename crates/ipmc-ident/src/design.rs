@@ -50,18 +50,18 @@ pub const MAX_DESIGN_SAMPLES: usize = 1 << 26;
 /// `sinc²` spectrum of a held random binary signal is at `0.443 / Tb`.
 pub const PRBS_HALF_POWER: f64 = 0.443;
 
-/// Settings of [`multisine`].
+/// Settings of [`multisine`], made by [`MultisineOptions::builder`] and checked once by
+/// [`MultisineOptionsBuilder::build`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MultisineOptions {
-    /// The period in samples (lines `1/(P ts)` apart); `None`: the whole record. A record
-    /// longer than the period repeats it (its last period may be partial).
-    pub period_samples: Option<usize>,
-    /// Clipping iterations (default [`DEFAULT_CLIP_ITERATIONS`]; 0: Schroeder's phases).
-    pub iterations: usize,
-    /// The drive limit; the signal's peak is the smaller of its two bounds' magnitudes
-    /// (default ±3 V, the paper's).
-    pub limit: Limit,
+    period_samples: Option<usize>,
+    iterations: usize,
+    limit: Limit,
 }
+
+/// Builder of [`MultisineOptions`]: infallible setters, one [`build`](Self::build).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MultisineOptionsBuilder(MultisineOptions);
 
 impl Default for MultisineOptions {
     fn default() -> Self {
@@ -73,8 +73,64 @@ impl Default for MultisineOptions {
     }
 }
 
+impl MultisineOptions {
+    /// The builder, from the defaults.
+    pub fn builder() -> MultisineOptionsBuilder {
+        MultisineOptionsBuilder::default()
+    }
+    /// The period in samples; `None`: the whole record.
+    pub fn period_samples(&self) -> Option<usize> {
+        self.period_samples
+    }
+    /// Clipping iterations.
+    pub fn iterations(&self) -> usize {
+        self.iterations
+    }
+    /// The drive limit.
+    pub fn limit(&self) -> Limit {
+        self.limit
+    }
+}
+
+impl MultisineOptionsBuilder {
+    /// The period in samples, 4 ..= 2²⁴ (lines `1/(P ts)` apart); `None` (the default): the
+    /// whole record. A record longer than the period repeats it (its last period may be
+    /// partial).
+    pub fn period_samples(mut self, period: Option<usize>) -> Self {
+        self.0.period_samples = period;
+        self
+    }
+    /// Clipping iterations (default [`DEFAULT_CLIP_ITERATIONS`]; 0: Schroeder's phases).
+    pub fn iterations(mut self, n: usize) -> Self {
+        self.0.iterations = n;
+        self
+    }
+    /// The drive limit; the signal's peak is the smaller of its two bounds' magnitudes
+    /// (default ±3 V, the paper's).
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.0.limit = limit;
+        self
+    }
+
+    /// The options, every setting checked (the period against the record in [`multisine`]).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a limit that is not finite on both sides of 0 V;
+    /// [`Error::SegmentLength`] for a period outside 4 ..= 2²⁴ samples.
+    pub fn build(self) -> Result<MultisineOptions> {
+        let o = self.0;
+        peak_of(&o.limit)?;
+        if let Some(p) = o.period_samples {
+            check_period(p, p)?;
+        }
+        Ok(o)
+    }
+}
+
 /// A designed multisine.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Multisine {
     /// The samples, `u[n]` at `n ts_s`; `max |u|` is the limit's peak, never above it.
     pub u: Vec<f64>,
@@ -119,6 +175,18 @@ fn check_band(band_hz: (f64, f64), ts_s: f64) -> Result<()> {
     }
 }
 
+/// [`Error::SegmentLength`] for a multisine period outside 4 ..= 2²⁴ samples (of `n`).
+fn check_period(p: usize, n: usize) -> Result<()> {
+    if !(4..=fft::MAX_LEN).contains(&p) {
+        return Err(Error::SegmentLength {
+            segment_len: p,
+            samples: n,
+            reason: "expected a period of 4 ..= 2^24 samples",
+        });
+    }
+    Ok(())
+}
+
 /// The limit's symmetric peak (V), finite and > 0.
 fn peak_of(limit: &Limit) -> Result<f64> {
     let peak = (-limit.min_v()).min(limit.max_v());
@@ -145,8 +213,8 @@ fn crest(x: &[f64]) -> f64 {
 /// is not `0 < f_lo < f_hi ≤ Nyquist` or holds no line of the grid (`1/(P ts)` apart: make
 /// the period longer); [`Error::TooFewSamples`] for a record (or period) shorter than 4
 /// samples or longer than [`MAX_DESIGN_SAMPLES`] / the FFT's 2²⁴; [`Error::SegmentLength`]
-/// for a period longer than the record; [`Error::InvalidParameter`] for a limit that is not
-/// finite on both sides of 0 V.
+/// for a period longer than the record (the options' own settings are checked by
+/// [`MultisineOptionsBuilder::build`]).
 pub fn multisine(
     band_hz: (f64, f64),
     duration_s: f64,
@@ -155,7 +223,7 @@ pub fn multisine(
 ) -> Result<Multisine> {
     let n = sample_count(duration_s, ts_s)?;
     check_band(band_hz, ts_s)?;
-    let peak = peak_of(&o.limit)?;
+    let peak = (-o.limit.min_v()).min(o.limit.max_v());
     if !(4..=MAX_DESIGN_SAMPLES).contains(&n) {
         return Err(Error::TooFewSamples {
             what: "a multisine record (at most MAX_DESIGN_SAMPLES = 2^26)",
@@ -171,13 +239,7 @@ pub fn multisine(
             reason: "a multisine period longer than the record",
         });
     }
-    if !(4..=fft::MAX_LEN).contains(&p) {
-        return Err(Error::SegmentLength {
-            segment_len: p,
-            samples: n,
-            reason: "expected a period of 4 ..= 2^24 samples",
-        });
-    }
+    check_period(p, n)?;
     let df = 1.0 / (p as f64 * ts_s);
     // A band edge on a line (to rounding) includes it.
     let k_lo = (band_hz.0 / df - 1e-9).ceil().max(1.0) as usize;
@@ -269,6 +331,8 @@ fn synthesize(plan: &mut Fft, spec: &[Complex64], full: &mut [Complex64], x: &mu
 
 /// A PRBS chosen for a band.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct PrbsDesign {
     /// The register length (period `2ⁿ − 1` bits).
     pub bits: u32,
@@ -281,6 +345,7 @@ pub struct PrbsDesign {
     /// The half-power frequency `0.443 / Tb` (Hz), at or above `f_hi`.
     pub half_power_hz: f64,
     /// The signal, `±` the limit's peak ([`Signal::prbs`], seed 1).
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub signal: Signal,
 }
 

@@ -85,18 +85,18 @@ pub enum Detrend {
     Linear,
 }
 
-/// Settings of [`welch_frf`]; the defaults are the documented assumptions above.
+/// Settings of [`welch_frf`]; the defaults are the documented assumptions above. Made by
+/// [`WelchOptions::builder`], checked once by [`WelchOptionsBuilder::build`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WelchOptions {
-    /// Samples per segment (any length in [`MIN_SEGMENT_LEN`] ..= [`MAX_SEGMENT_LEN`], at most
-    /// the record's); `None`: [`default_segment_len`] of the record.
-    pub segment_len: Option<usize>,
-    /// The fraction of a segment shared with the next, in `[0, 0.95]` (default
-    /// [`DEFAULT_OVERLAP`]); the overlap in samples is `floor(overlap · segment_len)`.
-    pub overlap: f64,
-    /// What to remove per segment (default [`Detrend::Constant`]).
-    pub detrend: Detrend,
+    segment_len: Option<usize>,
+    overlap: f64,
+    detrend: Detrend,
 }
+
+/// Builder of [`WelchOptions`]: infallible setters, one [`build`](Self::build).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WelchOptionsBuilder(WelchOptions);
 
 impl Default for WelchOptions {
     fn default() -> Self {
@@ -105,6 +105,77 @@ impl Default for WelchOptions {
             overlap: DEFAULT_OVERLAP,
             detrend: Detrend::Constant,
         }
+    }
+}
+
+impl WelchOptions {
+    /// The builder, from the defaults.
+    pub fn builder() -> WelchOptionsBuilder {
+        WelchOptionsBuilder::default()
+    }
+    /// Samples per segment; `None`: [`default_segment_len`] of the record.
+    pub fn segment_len(&self) -> Option<usize> {
+        self.segment_len
+    }
+    /// The fraction of a segment shared with the next.
+    pub fn overlap(&self) -> f64 {
+        self.overlap
+    }
+    /// What is removed per segment.
+    pub fn detrend(&self) -> Detrend {
+        self.detrend
+    }
+}
+
+impl WelchOptionsBuilder {
+    /// Samples per segment (any length in [`MIN_SEGMENT_LEN`] ..= [`MAX_SEGMENT_LEN`], at most
+    /// the record's); `None` (the default): [`default_segment_len`] of the record.
+    pub fn segment_len(mut self, len: Option<usize>) -> Self {
+        self.0.segment_len = len;
+        self
+    }
+    /// The fraction of a segment shared with the next, in `[0, 0.95]` (default
+    /// [`DEFAULT_OVERLAP`]); the overlap in samples is `floor(overlap · segment_len)`.
+    pub fn overlap(mut self, overlap: f64) -> Self {
+        self.0.overlap = overlap;
+        self
+    }
+    /// What to remove per segment (default [`Detrend::Constant`]).
+    pub fn detrend(mut self, detrend: Detrend) -> Self {
+        self.0.detrend = detrend;
+        self
+    }
+
+    /// The options, every setting checked (the segment against the record in [`welch_frf`]).
+    ///
+    /// # Errors
+    /// [`Error::SegmentLength`] for a segment shorter than [`MIN_SEGMENT_LEN`] or longer than
+    /// [`MAX_SEGMENT_LEN`]; [`Error::InvalidParameter`] for an overlap outside `[0, 0.95]`.
+    pub fn build(self) -> Result<WelchOptions> {
+        let o = self.0;
+        if let Some(len) = o.segment_len {
+            let reason = if len < MIN_SEGMENT_LEN {
+                Some("expected at least MIN_SEGMENT_LEN = 16 samples")
+            } else if len > MAX_SEGMENT_LEN {
+                Some("expected at most MAX_SEGMENT_LEN = 2^24 samples")
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                return Err(Error::SegmentLength {
+                    segment_len: len,
+                    samples: 0,
+                    reason,
+                });
+            }
+        }
+        ipmc_plant::InvalidParameter::check(
+            "overlap",
+            o.overlap,
+            "a fraction in [0, 0.95]",
+            |v| (0.0..=0.95).contains(&v),
+        )?;
+        Ok(o)
     }
 }
 
@@ -123,6 +194,8 @@ pub fn default_segment_len(samples: usize) -> Option<usize> {
 
 /// The empirical frequency response and what it rests on, one entry per frequency.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Frf {
     /// The sample period of the recording (s).
     pub ts_s: f64,
@@ -133,6 +206,7 @@ pub struct Frf {
     /// The frequencies (Hz), ascending.
     pub frequency_hz: Vec<f64>,
     /// `H1 = Puy/Puu`.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub response: Vec<Complex64>,
     /// `|H1|` (output units per input unit).
     pub magnitude: Vec<f64>,
@@ -147,6 +221,7 @@ pub struct Frf {
     /// The output's one-sided power spectral density.
     pub pyy: Vec<f64>,
     /// The one-sided cross-spectral density `E[conj(U) Y]`.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub puy: Vec<Complex64>,
 }
 
@@ -185,66 +260,36 @@ fn unwrap_deg(phases_rad: impl Iterator<Item = f64>) -> Vec<f64> {
     out
 }
 
-/// The empirical frequency response of `data` (see the module docs).
-///
-/// # Errors
-/// - [`Error::TooFewSamples`] for a record too short for the default segment (72 samples);
-/// - [`Error::SegmentLength`] for a segment shorter than [`MIN_SEGMENT_LEN`], longer than
-///   [`MAX_SEGMENT_LEN`] or than the record;
-/// - [`Error::InvalidParameter`] for an overlap outside `[0, 0.95]`;
-/// - [`Error::NoInputPower`] when the input (after detrending) is zero in every segment;
-/// - [`Error::Numerical`] should a spectrum not be finite (data near `f64::MAX`).
-///
-/// Non-finite samples cannot reach here: [`Dataset`] refuses them.
-pub fn welch_frf(data: &Dataset, o: &WelchOptions) -> Result<Frf> {
-    let n = data.len();
-    let len = match o.segment_len {
-        Some(len) => len,
-        None => default_segment_len(n).ok_or(Error::TooFewSamples {
-            what: "a Welch frequency response with the default segment",
-            needed: MIN_SEGMENT_LEN * (DEFAULT_MIN_AVERAGES + 1) / 2,
-            got: n,
-        })?,
-    };
-    let reason = if len < MIN_SEGMENT_LEN {
-        Some("expected at least MIN_SEGMENT_LEN = 16 samples")
-    } else if len > MAX_SEGMENT_LEN {
-        Some("expected at most MAX_SEGMENT_LEN = 2^24 samples")
-    } else if len > n {
-        Some("longer than the record")
-    } else {
-        None
-    };
-    if let Some(reason) = reason {
-        return Err(Error::SegmentLength {
-            segment_len: len,
-            samples: n,
-            reason,
-        });
-    }
-    ipmc_plant::InvalidParameter::check("overlap", o.overlap, "a fraction in [0, 0.95]", |v| {
-        (0.0..=0.95).contains(&v)
-    })?;
-    let noverlap = ((o.overlap * len as f64).floor() as usize).min(len - 1);
-    let step = len - noverlap;
-    let n_averages = (n - noverlap) / step;
+/// The segments' summed auto- and cross-spectra, and the windowed input's energy before and
+/// after detrending (none left means no power).
+struct Sums {
+    suu: Vec<f64>,
+    syy: Vec<f64>,
+    suy: Vec<Complex64>,
+    raw_energy: f64,
+    detrended_energy: f64,
+}
 
-    // Periodic Hann (scipy's get_window('hann', L)).
-    let window: Vec<f64> = (0..len)
-        .map(|k| 0.5 - 0.5 * (2.0 * PI * k as f64 / len as f64).cos())
-        .collect();
+/// Sums the spectra of `n_averages` segments of `window.len()` samples, `step` apart.
+fn averaged_spectra(
+    data: &Dataset,
+    detrend: Detrend,
+    window: &[f64],
+    step: usize,
+    n_averages: usize,
+) -> Sums {
+    let len = window.len();
     let bins = len / 2 + 1;
     let mut fft = Fft::new(len);
     let mut z = vec![Complex64::new(0.0, 0.0); len];
     let (mut suu, mut syy) = (vec![0.0; bins], vec![0.0; bins]);
     let mut suy = vec![Complex64::new(0.0, 0.0); bins];
-    // The windowed input's energy before and after detrending: none left means no power.
     let (mut raw_energy, mut detrended_energy) = (0.0, 0.0);
     let (u, y) = (data.u(), data.y());
     for s in 0..n_averages {
         let start = s * step;
         let (us, ys) = (&u[start..start + len], &y[start..start + len]);
-        let (du, dy) = (trend(us, o.detrend), trend(ys, o.detrend));
+        let (du, dy) = (trend(us, detrend), trend(ys, detrend));
         let c = (len as f64 - 1.0) / 2.0;
         for k in 0..len {
             let x = k as f64 - c;
@@ -266,6 +311,58 @@ pub fn welch_frf(data: &Dataset, o: &WelchOptions) -> Result<Frf> {
             suy[k] += uk.conj() * yk;
         }
     }
+    Sums {
+        suu,
+        syy,
+        suy,
+        raw_energy,
+        detrended_energy,
+    }
+}
+
+/// The empirical frequency response of `data` (see the module docs).
+///
+/// # Errors
+/// - [`Error::TooFewSamples`] for a record too short for the default segment (72 samples);
+/// - [`Error::SegmentLength`] for a segment longer than the record (the options' own
+///   settings are checked by [`WelchOptionsBuilder::build`]);
+/// - [`Error::NoInputPower`] when the input (after detrending) is zero in every segment;
+/// - [`Error::Numerical`] should a spectrum not be finite (data near `f64::MAX`).
+///
+/// Non-finite samples cannot reach here: [`Dataset`] refuses them.
+pub fn welch_frf(data: &Dataset, o: &WelchOptions) -> Result<Frf> {
+    let n = data.len();
+    let len = match o.segment_len {
+        Some(len) => len,
+        None => default_segment_len(n).ok_or(Error::TooFewSamples {
+            what: "a Welch frequency response with the default segment",
+            needed: MIN_SEGMENT_LEN * (DEFAULT_MIN_AVERAGES + 1) / 2,
+            got: n,
+        })?,
+    };
+    if len > n {
+        return Err(Error::SegmentLength {
+            segment_len: len,
+            samples: n,
+            reason: "longer than the record",
+        });
+    }
+    let noverlap = ((o.overlap * len as f64).floor() as usize).min(len - 1);
+    let step = len - noverlap;
+    let n_averages = (n - noverlap) / step;
+
+    // Periodic Hann (scipy's get_window('hann', L)).
+    let window: Vec<f64> = (0..len)
+        .map(|k| 0.5 - 0.5 * (2.0 * PI * k as f64 / len as f64).cos())
+        .collect();
+    let bins = len / 2 + 1;
+    let Sums {
+        suu,
+        syy,
+        suy,
+        raw_energy,
+        detrended_energy,
+    } = averaged_spectra(data, o.detrend, &window, step, n_averages);
     let fs = 1.0 / data.ts_s();
     let w2: f64 = window.iter().map(|w| w * w).sum();
     let scale = 1.0 / (fs * w2 * n_averages as f64);

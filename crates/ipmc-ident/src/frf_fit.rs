@@ -1,7 +1,7 @@
 //! A discrete transfer function fitted to an empirical frequency response ([`crate::frf`]):
 //! the frequency-domain counterpart of [`crate::oe::output_error`].
 //!
-//! The model is `H(z) = z^{−nk} B(z⁻¹)/F(z⁻¹)` of a [`ModelSpec`] (`nb` numerator
+//! The model is `H(z) = z^{−nk} B(z⁻¹)/F(z⁻¹)` of a [`ModelOrders`] (`nb` numerator
 //! coefficients, `nf` denominator ones, delay `nk`), fitted to `H1` at the frequencies in the
 //! band with coherence at least [`FrfFitOptions::min_coherence`], each weighted by the inverse
 //! of its variance, `w = n_avg γ² / ((1 − γ²) |H1|²)` (`E|H1 − H|² ≈ (1 − γ²)|H|²/(n_avg γ²)`,
@@ -18,7 +18,7 @@
 //! explains the estimate to within its own scatter.
 //!
 //! ```
-//! use ipmc_ident::{ModelSpec, dataset::Dataset};
+//! use ipmc_ident::{ModelOrders, dataset::Dataset};
 //! use ipmc_ident::frf::{WelchOptions, welch_frf};
 //! use ipmc_ident::frf_fit::{FrfFitOptions, fit_frf};
 //! use ipmc_plant::{TransferFunction, signals::Signal};
@@ -27,7 +27,7 @@
 //! let u = Signal::prbs(11, 1.0, 0.01, 1)?.sample(0.01, 120.0)?;
 //! let y = plant.forced_response(&u)?;
 //! let frf = welch_frf(&Dataset::new(u, y, 0.01)?, &WelchOptions::default())?;
-//! let fit = fit_frf(&frf, &ModelSpec::new(2)?, &FrfFitOptions::default())?;
+//! let fit = fit_frf(&frf, &ModelOrders::new(2)?, &FrfFitOptions::default())?;
 //! assert!((fit.tf.den()[1] + 1.6).abs() < 1e-3 && (fit.tf.den()[2] - 0.7).abs() < 1e-3);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -36,22 +36,22 @@ use ipmc_plant::{Complex64, TransferFunction};
 use nalgebra::{DMatrix, DVector};
 
 use crate::frf::Frf;
-use crate::model::{ModelSpec, PolyModel};
+use crate::model::{ModelOrders, PolyModel};
 use crate::{Error, Result};
 
-/// Settings of [`fit_frf`].
+/// Settings of [`fit_frf`], made by [`FrfFitOptions::builder`] and checked once by
+/// [`FrfFitOptionsBuilder::build`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrfFitOptions {
-    /// Fit only frequencies in `[lo, hi]` Hz (default: all).
-    pub band_hz: Option<(f64, f64)>,
-    /// Leave out frequencies with a coherence below this (default 0.5).
-    pub min_coherence: f64,
-    /// Sanathanan–Koerner iterations at most (default 30; 0: Levy alone).
-    pub sk_iterations: usize,
-    /// Gauss–Newton steps on the weighted complex error after SK at most (default 20; 0:
-    /// none); they stop when the error decreases by less than 1e-12 of itself.
-    pub gauss_newton_steps: usize,
+    band_hz: Option<(f64, f64)>,
+    min_coherence: f64,
+    sk_iterations: usize,
+    gauss_newton_steps: usize,
 }
+
+/// Builder of [`FrfFitOptions`]: infallible setters, one [`build`](Self::build).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrfFitOptionsBuilder(FrfFitOptions);
 
 impl Default for FrfFitOptions {
     fn default() -> Self {
@@ -64,12 +64,87 @@ impl Default for FrfFitOptions {
     }
 }
 
+impl FrfFitOptions {
+    /// The builder, from the defaults.
+    pub fn builder() -> FrfFitOptionsBuilder {
+        FrfFitOptionsBuilder::default()
+    }
+    /// The band fitted (Hz); `None`: all frequencies.
+    pub fn band_hz(&self) -> Option<(f64, f64)> {
+        self.band_hz
+    }
+    /// The coherence below which a frequency is left out.
+    pub fn min_coherence(&self) -> f64 {
+        self.min_coherence
+    }
+    /// Sanathanan–Koerner iterations at most.
+    pub fn sk_iterations(&self) -> usize {
+        self.sk_iterations
+    }
+    /// Gauss–Newton steps at most.
+    pub fn gauss_newton_steps(&self) -> usize {
+        self.gauss_newton_steps
+    }
+}
+
+impl FrfFitOptionsBuilder {
+    /// Fit only frequencies in `[lo, hi]` Hz, `0 ≤ lo < hi` (default `None`: all).
+    pub fn band_hz(mut self, band_hz: Option<(f64, f64)>) -> Self {
+        self.0.band_hz = band_hz;
+        self
+    }
+    /// Leave out frequencies with a coherence below this, in `[0, 1)` (default 0.5).
+    pub fn min_coherence(mut self, min_coherence: f64) -> Self {
+        self.0.min_coherence = min_coherence;
+        self
+    }
+    /// Sanathanan–Koerner iterations at most (default 30; 0: Levy alone).
+    pub fn sk_iterations(mut self, n: usize) -> Self {
+        self.0.sk_iterations = n;
+        self
+    }
+    /// Gauss–Newton steps on the weighted complex error after SK at most (default 20; 0:
+    /// none); they stop when the error decreases by less than 1e-12 of itself.
+    pub fn gauss_newton_steps(mut self, n: usize) -> Self {
+        self.0.gauss_newton_steps = n;
+        self
+    }
+
+    /// The options, every setting checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a coherence threshold outside `[0, 1)`;
+    /// [`Error::InvalidBand`] for a band that is inverted or not finite.
+    pub fn build(self) -> Result<FrfFitOptions> {
+        let o = self.0;
+        ipmc_plant::InvalidParameter::check(
+            "min_coherence",
+            o.min_coherence,
+            "a coherence in [0, 1)",
+            |c| (0.0..1.0).contains(&c),
+        )?;
+        if let Some((lo, hi)) = o.band_hz
+            && !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi)
+        {
+            return Err(Error::InvalidBand {
+                f_lo_hz: lo,
+                f_hi_hz: hi,
+                reason: "expected 0 <= lo < hi, finite".into(),
+            });
+        }
+        Ok(o)
+    }
+}
+
 /// The fit.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct FrfFit {
     /// The coefficients (`b`, `f` in `q⁻¹`).
     pub model: PolyModel,
     /// The same as a transfer function at the recording's sample period.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub tf: TransferFunction,
     /// The frequencies fitted (Hz).
     pub frequency_hz: Vec<f64>,
@@ -91,27 +166,10 @@ pub struct FrfFit {
 /// Fits `spec` to `frf` (see the module docs).
 ///
 /// # Errors
-/// [`Error::InvalidBand`] for a band that is inverted or not finite;
-/// [`Error::InvalidParameter`] for a coherence threshold outside `[0, 1)`;
 /// [`Error::TooFewSamples`] when fewer frequencies than half the parameters pass the band and
 /// the coherence threshold; [`Error::NotPersistentlyExciting`] when the linear problem is rank
 /// deficient; [`Error::Numerical`] when an iteration produces non-finite coefficients.
-pub fn fit_frf(frf: &Frf, spec: &ModelSpec, o: &FrfFitOptions) -> Result<FrfFit> {
-    ipmc_plant::InvalidParameter::check(
-        "min_coherence",
-        o.min_coherence,
-        "a coherence in [0, 1)",
-        |c| (0.0..1.0).contains(&c),
-    )?;
-    if let Some((lo, hi)) = o.band_hz
-        && !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi)
-    {
-        return Err(Error::InvalidBand {
-            f_lo_hz: lo,
-            f_hi_hz: hi,
-            reason: "expected 0 <= lo < hi, finite".into(),
-        });
-    }
+pub fn fit_frf(frf: &Frf, spec: &ModelOrders, o: &FrfFitOptions) -> Result<FrfFit> {
     let n_avg = frf.n_averages as f64;
     let mut pts: Vec<Point> = Vec::new();
     for k in 0..frf.len() {
@@ -236,7 +294,7 @@ struct Columns {
 }
 
 impl Columns {
-    fn new(spec: &ModelSpec) -> Self {
+    fn new(spec: &ModelOrders) -> Self {
         Self {
             nb: spec.nb(),
             nf: spec.nf(),

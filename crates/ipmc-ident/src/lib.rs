@@ -13,7 +13,7 @@
 //!   Levenberg–Marquardt on eq. (1) with analytic gradients and enforced stability, returning an
 //!   [`oe::OeFit`] with its [`oe::TerminationReason`]. All least squares run in a difference
 //!   basis that stays well conditioned for poles within 2.5e-4 of `z = 1`.
-//! - [`ModelSpec`] / [`PolyModel`]: the `B(q⁻¹)/F(q⁻¹)` structure, to and from
+//! - [`ModelOrders`] / [`PolyModel`]: the `B(q⁻¹)/F(q⁻¹)` structure, to and from
 //!   [`ipmc_plant::TransferFunction`].
 //! - [`reduce`]: square-root balanced truncation and residualization in discrete time with
 //!   Hankel singular values, pole-zero cancellation; [`modal::modal_reduction`] keeps the modes
@@ -34,7 +34,7 @@
 //!   input–residual correlation tests; [`select::select_order`] for the order.
 //!
 //! ```
-//! use ipmc_ident::{ModelSpec, dataset::Dataset, metrics, modal, oe};
+//! use ipmc_ident::{ModelOrders, dataset::Dataset, metrics, modal, oe};
 //! use ipmc_plant::{IpmcModel, signals::Signal};
 //!
 //! // A virtual strip with a bending resonance, driven by a sweep then a step at 1 kHz.
@@ -47,7 +47,7 @@
 //! let y = truth.forced_response(&u)?;
 //! let data = Dataset::new(u, y, 1e-3)?;
 //!
-//! let fit = oe::output_error(&data, &ModelSpec::new(4)?, &oe::OeOptions::default())?;
+//! let fit = oe::output_error(&data, &ModelOrders::new(4)?, &oe::OeOptions::default())?;
 //! assert!(fit.fit_percent > 99.9);
 //! let second = modal::modal_reduction(&fit.tf, 2)?; // drops the resonance, keeps the DC gain
 //! assert_eq!(second.model.order(), 2);
@@ -66,6 +66,7 @@ pub mod dataset;
 pub mod design;
 mod error;
 mod fft;
+pub mod fit;
 pub mod frf;
 pub mod frf_fit;
 pub mod greybox;
@@ -78,10 +79,12 @@ pub mod reduce;
 mod search;
 pub mod select;
 pub mod uncertainty;
+mod zoh;
 
 pub use error::{Error, Result};
+pub use fit::{Delay, FitQuality, Nuisance};
 pub use ipmc_plant;
-pub use model::{ModelSpec, PolyModel};
+pub use model::{ModelOrders, PolyModel};
 pub use oe::{OeFit, OeOptions, TerminationReason, output_error};
 pub use reduce::{Reduction, ReductionMethod};
 pub use uncertainty::Estimate;

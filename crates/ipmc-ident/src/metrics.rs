@@ -33,6 +33,8 @@ pub const CONFIDENCE_Z_99: f64 = 2.58;
 
 /// The result of a correlation test on residuals.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct CorrelationTest {
     /// The lags tested: `1..=max_lag` for [`residual_whiteness`], `-max_lag..=max_lag` for
     /// [`input_residual_correlation`].

@@ -1,4 +1,4 @@
-//! The identified model structure: [`ModelSpec`] (orders and delay) and [`PolyModel`]
+//! The identified model structure: [`ModelOrders`] (orders and delay) and [`PolyModel`]
 //! (`y = B(q⁻¹)/F(q⁻¹) u`).
 
 use ipmc_plant::TransferFunction;
@@ -13,13 +13,14 @@ pub const MAX_ORDER: usize = 20;
 /// `B = b₁ q^{-nk} + … + b_nb q^{-(nk+nb−1)}`, `F = 1 + f₁ q⁻¹ + … + f_nf q^{-nf}`
 /// (the convention of the shared reference files, MATLAB's `oe` and SIPPY).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ModelSpec {
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct ModelOrders {
     nb: usize,
     nf: usize,
     nk: usize,
 }
 
-impl ModelSpec {
+impl ModelOrders {
     /// `nb = nf = order`, delay `nk = 1` (a strictly proper plant, as the IPMC).
     ///
     /// # Errors
@@ -79,11 +80,12 @@ impl ModelSpec {
     }
 }
 
-/// An identified model `B(q⁻¹)/F(q⁻¹)` in the [`ModelSpec`] convention.
+/// An identified model `B(q⁻¹)/F(q⁻¹)` in the [`ModelOrders`] convention.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct PolyModel {
     /// The structure.
-    pub spec: ModelSpec,
+    pub spec: ModelOrders,
     /// `b₁ … b_nb`.
     pub b: Vec<f64>,
     /// `f₁ … f_nf` (the leading 1 omitted).
@@ -116,7 +118,7 @@ mod tests {
     #[test]
     fn orders_are_checked() {
         assert!(matches!(
-            ModelSpec::new(0),
+            ModelOrders::new(0),
             Err(Error::InvalidOrder {
                 name: "order",
                 value: 0,
@@ -124,18 +126,18 @@ mod tests {
             })
         ));
         assert!(matches!(
-            ModelSpec::with_orders(2, 0, 1),
+            ModelOrders::with_orders(2, 0, 1),
             Err(Error::InvalidOrder { name: "nf", .. })
         ));
-        assert!(ModelSpec::new(21).is_err());
-        assert!(ModelSpec::with_orders(2, 2, 0).is_err());
-        assert_eq!(ModelSpec::with_orders(2, 3, 2).unwrap().max_lag(), 3);
+        assert!(ModelOrders::new(21).is_err());
+        assert!(ModelOrders::with_orders(2, 2, 0).is_err());
+        assert_eq!(ModelOrders::with_orders(2, 3, 2).unwrap().max_lag(), 3);
     }
 
     #[test]
     fn converts_to_a_transfer_function() {
         let m = PolyModel {
-            spec: ModelSpec::with_orders(2, 2, 1).unwrap(),
+            spec: ModelOrders::with_orders(2, 2, 1).unwrap(),
             b: vec![0.5, 0.3],
             f: vec![-1.5, 0.7],
         };
@@ -143,7 +145,7 @@ mod tests {
         assert_eq!(h.num(), &[0.5, 0.3]);
         assert_eq!(h.den(), &[1.0, -1.5, 0.7]);
         let delayed = PolyModel {
-            spec: ModelSpec::with_orders(1, 1, 3).unwrap(),
+            spec: ModelOrders::with_orders(1, 1, 3).unwrap(),
             b: vec![2.0],
             f: vec![-0.5],
         };

@@ -21,13 +21,13 @@
 //!    cost. The [`TerminationReason`] says why it stopped.
 //!
 //! ```
-//! use ipmc_ident::{ModelSpec, dataset::Dataset, oe::{OeOptions, output_error}};
+//! use ipmc_ident::{ModelOrders, dataset::Dataset, oe::{OeOptions, output_error}};
 //! use ipmc_plant::TransferFunction;
 //! // A noiseless second-order system driven by a square wave.
 //! let truth = TransferFunction::new(vec![0.5, 0.3], vec![1.0, -1.5, 0.7], 1.0)?;
 //! let u: Vec<f64> = (0..300).map(|k| if (k / 9) % 2 == 0 { 1.0 } else { -1.0 }).collect();
 //! let y = truth.forced_response(&u)?;
-//! let fit = output_error(&Dataset::new(u, y, 1.0)?, &ModelSpec::new(2)?, &OeOptions::default())?;
+//! let fit = output_error(&Dataset::new(u, y, 1.0)?, &ModelOrders::new(2)?, &OeOptions::default())?;
 //! assert!(fit.fit_percent > 99.999);
 //! # Ok::<(), ipmc_ident::Error>(())
 //! ```
@@ -38,7 +38,7 @@ use ipmc_plant::{Complex64, DiscreteSystem, TransferFunction, poly};
 use crate::arx::{Solver, fill_differences, from_difference_basis, regress};
 use crate::dataset::Dataset;
 use crate::metrics;
-use crate::model::{ModelSpec, PolyModel};
+use crate::model::{ModelOrders, PolyModel};
 use crate::{Error, Result};
 
 /// The Steiglitz–McBride stage stops when an iteration lowers the best simulated MSE by less
@@ -48,6 +48,7 @@ const SM_GAIN: f64 = 1e-6;
 /// Why the Levenberg–Marquardt stage stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum TerminationReason {
     /// The relative decrease of the cost in an accepted step fell below the tolerance.
     Converged,
@@ -80,6 +81,7 @@ impl std::fmt::Display for TerminationReason {
 /// Where the search started.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum OeStart {
     /// The ARX least squares ([`crate::arx::arx`]).
     Arx,
@@ -98,13 +100,18 @@ impl OeStart {
     }
 }
 
-/// Settings of [`output_error`], checked when set.
+/// Settings of [`output_error`], made by [`OeOptions::builder`] and checked once by
+/// [`OeOptionsBuilder::build`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OeOptions {
     sm_iterations: usize,
     lm_iterations: usize,
     tolerance: f64,
 }
+
+/// Builder of [`OeOptions`]: infallible setters, one [`build`](Self::build).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct OeOptionsBuilder(OeOptions);
 
 impl Default for OeOptions {
     /// 30 Steiglitz–McBride iterations at most, 100 Levenberg–Marquardt iterations at most,
@@ -119,41 +126,67 @@ impl Default for OeOptions {
 }
 
 impl OeOptions {
-    /// The maximum number of Steiglitz–McBride iterations (0 skips the stage).
-    pub fn with_sm_iterations(mut self, n: usize) -> Self {
-        self.sm_iterations = n;
+    /// The builder, from the defaults.
+    pub fn builder() -> OeOptionsBuilder {
+        OeOptionsBuilder::default()
+    }
+    /// Steiglitz–McBride iterations at most.
+    pub fn sm_iterations(&self) -> usize {
+        self.sm_iterations
+    }
+    /// Levenberg–Marquardt iterations at most.
+    pub fn lm_iterations(&self) -> usize {
+        self.lm_iterations
+    }
+    /// The relative tolerance on the cost decrease and on the step.
+    pub fn tolerance(&self) -> f64 {
+        self.tolerance
+    }
+}
+
+impl OeOptionsBuilder {
+    /// The maximum number of Steiglitz–McBride iterations (0 skips the stage; default 30).
+    pub fn sm_iterations(mut self, n: usize) -> Self {
+        self.0.sm_iterations = n;
+        self
+    }
+    /// The maximum number of Levenberg–Marquardt iterations (0 skips the stage; default 100).
+    pub fn lm_iterations(mut self, n: usize) -> Self {
+        self.0.lm_iterations = n;
+        self
+    }
+    /// The relative tolerance on the cost decrease and on the step, in (0, 1) (default
+    /// 1e-10).
+    pub fn tolerance(mut self, tolerance: f64) -> Self {
+        self.0.tolerance = tolerance;
         self
     }
 
-    /// The maximum number of Levenberg–Marquardt iterations (0 skips the stage).
-    pub fn with_lm_iterations(mut self, n: usize) -> Self {
-        self.lm_iterations = n;
-        self
-    }
-
-    /// The relative tolerance on the cost decrease and on the step, in (0, 1).
+    /// The options, every setting checked.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] outside (0, 1).
-    pub fn with_tolerance(mut self, tolerance: f64) -> Result<Self> {
-        if !(tolerance > 0.0 && tolerance < 1.0) {
-            return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
-                name: "tolerance",
-                value: tolerance,
-                expected: "a relative tolerance in (0, 1)",
-            }));
-        }
-        self.tolerance = tolerance;
-        Ok(self)
+    /// [`Error::InvalidParameter`] for a tolerance outside (0, 1).
+    pub fn build(self) -> Result<OeOptions> {
+        let o = self.0;
+        ipmc_plant::InvalidParameter::check(
+            "tolerance",
+            o.tolerance,
+            "a relative tolerance in (0, 1)",
+            |t| t > 0.0 && t < 1.0,
+        )?;
+        Ok(o)
     }
 }
 
 /// The result of [`output_error`].
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct OeFit {
     /// The identified polynomials.
     pub model: PolyModel,
     /// The same model as a transfer function at the data's sample period.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub tf: TransferFunction,
     /// Eq. (1) on the estimation data: the MSE of the simulation from zero initial state.
     pub mse: f64,
@@ -183,7 +216,7 @@ pub struct OeFit {
 /// [`crate::ct::fit_ct`] ([`Error::NotPersistentlyExciting`] for an input that is zero
 /// throughout) and [`Error::NotIdentifiable`] when the Jacobian at the optimum is conditioned
 /// beyond [`crate::identifiability::CONDITION_BOUND`]; [`Error::Numerical`] if no stable model is found.
-pub fn output_error(data: &Dataset, spec: &ModelSpec, options: &OeOptions) -> Result<OeFit> {
+pub fn output_error(data: &Dataset, spec: &ModelOrders, options: &OeOptions) -> Result<OeFit> {
     let (u, y) = (data.u(), data.y());
     let mut sim = Simulation::new(u.len());
     let (start, start_kind) = match crate::arx::arx(data, spec) {
@@ -258,7 +291,7 @@ pub fn output_error(data: &Dataset, spec: &ModelSpec, options: &OeOptions) -> Re
 /// The step-capable start: the continuous-time fit with `nf` poles discretised at `ts`, the
 /// most zeros the data determine (from `nb − 1` down to none). `None` when `nf` is beyond
 /// [`crate::ct::MAX_POLES`].
-fn continuous_start(data: &Dataset, spec: &ModelSpec) -> Option<Result<PolyModel>> {
+fn continuous_start(data: &Dataset, spec: &ModelOrders) -> Option<Result<PolyModel>> {
     use crate::ct::{CtModel, CtOptions, Delay, MAX_POLES, fit_ct};
     let (nf, nb, nk) = (spec.nf(), spec.nb(), spec.nk());
     if nf > MAX_POLES {
@@ -268,14 +301,13 @@ fn continuous_start(data: &Dataset, spec: &ModelSpec) -> Option<Result<PolyModel
     let ts = data.ts_s();
     let mut last = None;
     for n_zeros in (0..nb.min(nf)).rev() {
-        let o = CtOptions {
-            delay: Delay::Fixed {
+        let o = CtOptions::builder(nf, n_zeros)
+            .delay(Delay::Fixed {
                 delay_s: (nk - 1) as f64 * ts,
-            },
-            offset: false,
-            ..CtOptions::new(nf, n_zeros)
-        };
-        let fit = match fit_ct(&rec, &o) {
+            })
+            .offset(false)
+            .build();
+        let fit = match o.and_then(|o| fit_ct(&rec, &o)) {
             Ok(fit) => fit,
             Err(e @ Error::NotIdentifiable { .. }) => {
                 last = Some(e);
@@ -588,7 +620,7 @@ mod tests {
         let truth = second_order();
         let (u, y) = step(&truth, 600);
         let data = Dataset::new(u.clone(), y, 1.0 / 60.0).unwrap();
-        let spec = ModelSpec::new(2).unwrap();
+        let spec = ModelOrders::new(2).unwrap();
         assert!(matches!(
             crate::arx::arx(&data, &spec),
             Err(Error::NotPersistentlyExciting { .. })
@@ -621,7 +653,8 @@ mod tests {
         let mut noise = GaussianNoise::new(0.01, 7).unwrap();
         let y: Vec<f64> = clean.iter().map(|c| c + noise.sample()).collect();
         let data = Dataset::new(u, y, 1.0 / 60.0).unwrap();
-        let fit = output_error(&data, &ModelSpec::new(2).unwrap(), &OeOptions::default()).unwrap();
+        let fit =
+            output_error(&data, &ModelOrders::new(2).unwrap(), &OeOptions::default()).unwrap();
         let g = fit.tf.dc_gain().unwrap();
         assert!((g - 2.0).abs() < 0.01, "DC gain {g}");
         assert!(fit.tf.is_stable().unwrap());
@@ -631,7 +664,7 @@ mod tests {
     fn a_zero_input_is_still_refused() {
         let data = Dataset::new(vec![0.0; 300], vec![0.0; 300], 0.01).unwrap();
         assert!(matches!(
-            output_error(&data, &ModelSpec::new(2).unwrap(), &OeOptions::default()),
+            output_error(&data, &ModelOrders::new(2).unwrap(), &OeOptions::default()),
             Err(Error::NotPersistentlyExciting { .. })
         ));
     }
@@ -643,7 +676,7 @@ mod tests {
         let (u, y) = step(&truth, 400);
         let data = Dataset::new(u, y, 1.0).unwrap();
         let err =
-            output_error(&data, &ModelSpec::new(4).unwrap(), &OeOptions::default()).unwrap_err();
+            output_error(&data, &ModelOrders::new(4).unwrap(), &OeOptions::default()).unwrap_err();
         assert!(matches!(err, Error::NotIdentifiable { .. }), "{err:?}");
         eprintln!("{err}");
     }

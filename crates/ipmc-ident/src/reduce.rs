@@ -98,6 +98,7 @@ const MAX_DOUBLINGS: usize = 128;
 /// How a [`Reduction`] was computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum ReductionMethod {
     /// Square-root balanced truncation ([`balanced_truncation`]).
     BalancedTruncation,
@@ -113,10 +114,13 @@ pub enum ReductionMethod {
 
 /// A reduced model and what is known about its error.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Reduction {
     /// The reduced model, at the sample period of the full one. Its order is the one asked
     /// for, or lower when the full model is not minimal (or, for
     /// [`ReductionMethod::CancelThenResidualize`], when cancellation alone got below it).
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub model: TransferFunction,
     /// The Hankel singular values of the full model, largest first, one per state. Each
     /// unstable or marginal pole counts as `f64::INFINITY` (MATLAB's `hsvd` convention), so

@@ -10,6 +10,7 @@ use crate::dataset::Recording;
 /// Why the search stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum Termination {
     /// The squared error stopped decreasing (relative change below the tolerance, or no
     /// decrease at any damping: the optimum to rounding).

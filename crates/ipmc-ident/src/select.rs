@@ -3,12 +3,14 @@
 
 use crate::dataset::Dataset;
 use crate::metrics;
-use crate::model::ModelSpec;
+use crate::model::ModelOrders;
 use crate::oe::{OeOptions, output_error};
 use crate::{Error, Result};
 
 /// The score of one candidate order.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct OrderScore {
     /// The order (`nb = nf = order`, delay 1).
     pub order: usize,
@@ -49,7 +51,7 @@ pub fn select_order(
     let mut scores = Vec::new();
     let mut first_error = None;
     for order in min_order..=max_order {
-        let spec = ModelSpec::new(order)?;
+        let spec = ModelOrders::new(order)?;
         match output_error(estimation, &spec, options) {
             Ok(fit) => {
                 let yhat = fit.tf.forced_response(validation.u())?;

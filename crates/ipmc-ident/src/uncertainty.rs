@@ -21,6 +21,7 @@ pub const Z95: f64 = 1.959_963_984_540_054;
 
 /// A fitted value with its standard error and 95 % interval.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Estimate {
     /// The value.
     pub value: f64,
@@ -69,6 +70,7 @@ pub enum CovarianceMethod {
 /// Which covariance a fit used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum CovarianceUsed {
     /// `σ² (JᵀJ)⁻¹`.
     White,

@@ -7,15 +7,13 @@ mod camera_recording;
 
 use camera_recording::{record, square, step, truth};
 use ipmc_ident::dataset::Recording;
-use ipmc_ident::greybox::{GreyBoxOptions, fit_greybox};
+use ipmc_ident::greybox::{GreyBoxOptions, GreyBoxOptionsBuilder, fit_greybox};
 use ipmc_ident::metrics::fit_percent;
 
-fn options() -> GreyBoxOptions {
-    GreyBoxOptions {
-        drift: true,
-        quantum: Some(camera_recording::QUANTUM_MM),
-        ..GreyBoxOptions::default()
-    }
+fn options() -> GreyBoxOptionsBuilder {
+    GreyBoxOptions::builder()
+        .drift(true)
+        .quantum(Some(camera_recording::QUANTUM_MM))
 }
 
 #[test]
@@ -24,7 +22,11 @@ fn a_quantised_drifting_camera_step_identifies_the_strip() {
     let (t, u, y) = record(&truth, step, 1);
     let lost = 1200 - t.len();
     assert!((5..=20).contains(&lost), "{lost} frames lost");
-    let fit = fit_greybox(&Recording::new(t, u, y).unwrap(), &options()).unwrap();
+    let fit = fit_greybox(
+        &Recording::new(t, u, y).unwrap(),
+        &options().build().unwrap(),
+    )
+    .unwrap();
     eprintln!("{fit:?}");
     assert!(fit.beta.covers(truth.beta()), "β {:?}", fit.beta);
     // The noise under the pixels, recovered (0.02 mm).
@@ -65,7 +67,11 @@ fn intervals_cover_the_truth_on_quantised_recordings() {
     let mut covered = [0usize; 4];
     for seed in 0..replicas {
         let (t, u, y) = record(&truth, step, 1000 + seed);
-        let fit = fit_greybox(&Recording::new(t, u, y).unwrap(), &options()).unwrap();
+        let fit = fit_greybox(
+            &Recording::new(t, u, y).unwrap(),
+            &options().build().unwrap(),
+        )
+        .unwrap();
         for (c, ok) in covered.iter_mut().zip([
             fit.gain.covers(truth.gain()),
             fit.tau1_s.covers(truth.tau1_s()),
@@ -91,10 +97,7 @@ fn intervals_cover_the_truth_on_quantised_recordings() {
 fn pixels_bias_least_squares_and_not_the_pixel_fit() {
     let truth = truth();
     let mean_z = |quantum: Option<f64>| {
-        let o = GreyBoxOptions {
-            quantum,
-            ..options()
-        };
+        let o = options().quantum(quantum).build().unwrap();
         let mut z = [0.0; 2];
         let replicas = 60;
         for seed in 0..replicas {

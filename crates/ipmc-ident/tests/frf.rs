@@ -8,7 +8,7 @@ use ipmc_ident::dataset::Dataset;
 use ipmc_ident::design::{MultisineOptions, multisine, prbs_for_band};
 use ipmc_ident::frf::{Detrend, WelchOptions, bode, welch_frf};
 use ipmc_ident::frf_fit::{FrfFitOptions, fit_frf};
-use ipmc_ident::{Error, ModelSpec};
+use ipmc_ident::{Error, ModelOrders};
 use ipmc_plant::sensors::GaussianNoise;
 use ipmc_plant::{Complex64, IpmcModel, Limit, TransferFunction};
 use serde_json::Value;
@@ -53,11 +53,11 @@ fn welch_matches_scipy_welch_csd_and_coherence() {
             other => panic!("{other}"),
         };
         let len = case["segment_len"].as_u64().unwrap() as usize;
-        let o = WelchOptions {
-            segment_len: Some(len),
-            detrend,
-            ..Default::default()
-        };
+        let o = WelchOptions::builder()
+            .segment_len(Some(len))
+            .detrend(detrend)
+            .build()
+            .unwrap();
         let frf = welch_frf(&data, &o).unwrap();
         assert_eq!(frf.n_averages, (3000 - len / 2) / (len / 2), "{name}");
         let re: Vec<f64> = frf.puy.iter().map(|c| c.re).collect();
@@ -131,10 +131,10 @@ fn compare_at_lines(
     let mut run_in = u[..period].to_vec();
     run_in.extend_from_slice(&u);
     let clean = plant.forced_response(&run_in).unwrap()[period..].to_vec();
-    let o = WelchOptions {
-        segment_len: Some(segment),
-        ..Default::default()
-    };
+    let o = WelchOptions::builder()
+        .segment_len(Some(segment))
+        .build()
+        .unwrap();
     let exact = welch_frf(&Dataset::new(u.clone(), clean.clone(), ts).unwrap(), &o).unwrap();
     let model = plant.freq_response(&exact.frequency_hz).unwrap();
     let mut worst_exact = 0.0_f64;
@@ -197,10 +197,10 @@ fn frf_of_a_known_model_driven_by_prbs_and_multisine_agrees_with_it() {
     let period = prbs.samples_per_bit * ((1 << prbs.bits) - 1);
     let u = prbs.signal.sample(ts, 300.0).unwrap();
     compare_at_lines("prbs", &plant, u, period, |bin| bin % 2 == 0);
-    let o = MultisineOptions {
-        period_samples: Some(2048),
-        ..Default::default()
-    };
+    let o = MultisineOptions::builder()
+        .period_samples(Some(2048))
+        .build()
+        .unwrap();
     let ms = multisine((0.05, 10.0), 300.0, ts, &o).unwrap();
     let lines: Vec<usize> = ms
         .frequency_hz
@@ -251,7 +251,7 @@ fn white_noise_frf(sigma: f64) -> ipmc_ident::frf::Frf {
 #[test]
 fn frequency_fit_recovers_a_known_model_from_its_noisy_frf() {
     let plant = resonant();
-    let spec = ModelSpec::with_orders(3, 3, 1).unwrap();
+    let spec = ModelOrders::with_orders(3, 3, 1).unwrap();
     // Noise-free: the model itself (the Welch estimate's leakage is ~1e-6 here).
     let exact = fit_frf(&white_noise_frf(0.0), &spec, &FrfFitOptions::default()).unwrap();
     for (a, b) in exact.tf.poles().unwrap().iter().zip(plant.poles().unwrap()) {
@@ -290,17 +290,17 @@ fn frequency_fit_recovers_a_known_model_from_its_noisy_frf() {
     }
     // Gauss–Newton after SK does not make the weighted error worse than SK alone, nor SK
     // than Levy's linearisation.
-    let sk_only = FrfFitOptions {
-        gauss_newton_steps: 0,
-        ..Default::default()
-    };
+    let sk_only = FrfFitOptions::builder()
+        .gauss_newton_steps(0)
+        .build()
+        .unwrap();
     let sk_only = fit_frf(&frf, &spec, &sk_only).unwrap();
     assert!(fit.weighted_error <= sk_only.weighted_error * (1.0 + 1e-12));
-    let levy = FrfFitOptions {
-        sk_iterations: 0,
-        gauss_newton_steps: 0,
-        ..Default::default()
-    };
+    let levy = FrfFitOptions::builder()
+        .sk_iterations(0)
+        .gauss_newton_steps(0)
+        .build()
+        .unwrap();
     let levy = fit_frf(&frf, &spec, &levy).unwrap();
     eprintln!(
         "weighted error: Levy {:.1}, SK {:.1}, SK + GN {:.1}",
@@ -313,9 +313,11 @@ fn frequency_fit_recovers_a_known_model_from_its_noisy_frf() {
 fn bad_records_and_settings_are_refused_by_name() {
     let u: Vec<f64> = (0..1000).map(|k| ((k * 7919) % 13) as f64 - 6.0).collect();
     let data = Dataset::new(u.clone(), u.clone(), 0.01).unwrap();
-    let seg = |len| WelchOptions {
-        segment_len: Some(len),
-        ..Default::default()
+    let seg = |len| {
+        WelchOptions::builder()
+            .segment_len(Some(len))
+            .build()
+            .unwrap()
     };
     assert!(matches!(
         welch_frf(&data, &seg(1001)),
@@ -326,14 +328,10 @@ fn bad_records_and_settings_are_refused_by_name() {
         })
     ));
     assert!(matches!(
-        welch_frf(&data, &seg(8)),
+        WelchOptions::builder().segment_len(Some(8)).build(),
         Err(Error::SegmentLength { segment_len: 8, .. })
     ));
-    let bad_overlap = WelchOptions {
-        overlap: 0.99,
-        ..Default::default()
-    };
-    let e = welch_frf(&data, &bad_overlap).unwrap_err();
+    let e = WelchOptions::builder().overlap(0.99).build().unwrap_err();
     assert!(e.to_string().contains("overlap"), "{e}");
     let short = Dataset::new(u[..50].to_vec(), u[..50].to_vec(), 0.01).unwrap();
     assert!(matches!(
@@ -355,32 +353,22 @@ fn bad_records_and_settings_are_refused_by_name() {
         })
     ));
     // The fit: a band upside down, an impossible coherence threshold.
-    let frf = welch_frf(&data, &WelchOptions::default()).unwrap();
-    let spec = ModelSpec::new(2).unwrap();
-    let band = FrfFitOptions {
-        band_hz: Some((5.0, 1.0)),
-        ..Default::default()
-    };
     assert!(matches!(
-        fit_frf(&frf, &spec, &band),
+        FrfFitOptions::builder().band_hz(Some((5.0, 1.0))).build(),
         Err(Error::InvalidBand { .. })
     ));
-    let coh = FrfFitOptions {
-        min_coherence: 1.0,
-        ..Default::default()
-    };
-    assert!(fit_frf(&frf, &spec, &coh).is_err());
+    assert!(FrfFitOptions::builder().min_coherence(1.0).build().is_err());
 }
 
 #[test]
 fn multisine_is_flat_in_band_within_the_limit_and_below_schroeders_crest() {
     let ts = 1e-3;
     let limit = Limit::symmetric(2.5).unwrap();
-    let o = MultisineOptions {
-        period_samples: Some(10_000),
-        limit,
-        ..Default::default()
-    };
+    let o = MultisineOptions::builder()
+        .period_samples(Some(10_000))
+        .limit(limit)
+        .build()
+        .unwrap();
     let m = multisine((0.2, 5.0), 30.0, ts, &o).unwrap();
     assert_eq!(m.u.len(), 30_000);
     assert_eq!(m.frequency_hz.len(), 49); // 0.2, 0.3, …, 5.0 Hz
@@ -429,19 +417,20 @@ fn multisine_is_flat_in_band_within_the_limit_and_below_schroeders_crest() {
         multisine((0.21, 0.29), 30.0, ts, &o),
         Err(Error::InvalidBand { .. })
     ));
-    let long = MultisineOptions {
-        period_samples: Some(40_000),
-        ..o
-    };
+    let long = MultisineOptions::builder()
+        .period_samples(Some(40_000))
+        .limit(limit)
+        .build()
+        .unwrap();
     assert!(matches!(
         multisine((0.2, 5.0), 30.0, ts, &long),
         Err(Error::SegmentLength { .. })
     ));
-    let unlimited = MultisineOptions {
-        limit: Limit::none(),
-        ..o
-    };
-    assert!(multisine((0.2, 5.0), 30.0, ts, &unlimited).is_err());
+    let unlimited = MultisineOptions::builder()
+        .period_samples(Some(10_000))
+        .limit(Limit::none())
+        .build();
+    assert!(unlimited.is_err());
 }
 
 #[test]
@@ -458,10 +447,10 @@ fn prbs_bit_period_and_register_follow_the_band() {
     let u = d.signal.sample(1e-3, 120.0).unwrap();
     let frf = welch_frf(
         &Dataset::new(u.clone(), u, 1e-3).unwrap(),
-        &WelchOptions {
-            segment_len: Some(16_384),
-            ..Default::default()
-        },
+        &WelchOptions::builder()
+            .segment_len(Some(16_384))
+            .build()
+            .unwrap(),
     )
     .unwrap();
     let low = frf.puu[..20].iter().sum::<f64>() / 20.0;

@@ -4,7 +4,7 @@
 use approx::assert_relative_eq;
 use ipmc_ident::dataset::{Columns, Dataset};
 use ipmc_ident::oe::{OeOptions, TerminationReason, output_error};
-use ipmc_ident::{ModelSpec, arx, metrics};
+use ipmc_ident::{ModelOrders, arx, metrics};
 use serde_json::Value;
 
 fn data(name: &str) -> (Dataset, Value) {
@@ -25,7 +25,7 @@ fn vec_of(v: &Value) -> Vec<f64> {
 #[test]
 fn oe_prbs7_matches_scipy_levenberg_marquardt() {
     let (d, reference) = data("oe_prbs7");
-    let fit = output_error(&d, &ModelSpec::new(2).unwrap(), &OeOptions::default()).unwrap();
+    let fit = output_error(&d, &ModelOrders::new(2).unwrap(), &OeOptions::default()).unwrap();
     // The bar: scipy LM and SIPPY reach 93.866 %.
     assert!(fit.fit_percent >= 93.86, "fit {}", fit.fit_percent);
     // Same minimum as scipy's LM (its own convergence tolerance is ~1e-8).
@@ -53,7 +53,7 @@ fn oe_prbs7_matches_scipy_levenberg_marquardt() {
 #[test]
 fn ipmc_sweep_step_reaches_the_true_models_fit() {
     let (d, reference) = data("ipmc_sweep_step");
-    let fit = output_error(&d, &ModelSpec::new(4).unwrap(), &OeOptions::default()).unwrap();
+    let fit = output_error(&d, &ModelOrders::new(4).unwrap(), &OeOptions::default()).unwrap();
     let truth = reference["truth"]["fit_percent"].as_f64().unwrap();
     // Goal: within 0.05 of the truth's 98.97 %, where SIPPY stops at 86.2 % and scipy at 78.5 %.
     assert!(
@@ -64,7 +64,7 @@ fn ipmc_sweep_step_reaches_the_true_models_fit() {
     assert!(fit.tf.is_stable().unwrap());
     // The identified poles are the true ones (within the noise's reach).
     let true_tf = ipmc_ident::PolyModel {
-        spec: ModelSpec::new(4).unwrap(),
+        spec: ModelOrders::new(4).unwrap(),
         b: vec_of(&reference["truth"]["b"]),
         f: vec_of(&reference["truth"]["f"]),
     }
@@ -89,7 +89,7 @@ fn ipmc_sweep_step_reaches_the_true_models_fit() {
 #[test]
 fn arx_alone_is_biased_on_the_ipmc_case() {
     let (d, reference) = data("ipmc_sweep_step");
-    let m = arx::arx(&d, &ModelSpec::new(4).unwrap()).unwrap();
+    let m = arx::arx(&d, &ModelOrders::new(4).unwrap()).unwrap();
     let yhat = m.to_tf(d.ts_s()).unwrap().forced_response(d.u()).unwrap();
     let fit = metrics::fit_percent(d.y(), &yhat).unwrap();
     // numpy's lstsq ARX on the same data: 75.32 %.
@@ -139,7 +139,7 @@ fn paper_pipeline_sweep_step_identify_reduce_validate() {
     .unwrap();
     let y = measure(&u, 1);
     let data = Dataset::new(u, y, ts).unwrap();
-    let fit = output_error(&data, &ModelSpec::new(4).unwrap(), &OeOptions::default()).unwrap();
+    let fit = output_error(&data, &ModelOrders::new(4).unwrap(), &OeOptions::default()).unwrap();
     let truth_fit =
         metrics::fit_percent(data.y(), &truth.forced_response(data.u()).unwrap()).unwrap();
     assert!(

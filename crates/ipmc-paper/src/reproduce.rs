@@ -28,7 +28,7 @@ use ipmc_control::tune::{Cost, default_mrac_factors, default_pid_factors, tune_m
 use ipmc_ident::dataset::{Dataset, Recording};
 use ipmc_ident::greybox::{GreyBoxOptions, fit_greybox};
 use ipmc_ident::oe::{OeOptions, output_error};
-use ipmc_ident::{ModelSpec, metrics};
+use ipmc_ident::{ModelOrders, metrics};
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::signals::Signal;
 use ipmc_plant::{IpmcModel, Limit, Num, PAPER_ALPHA, TransferFunction, model};
@@ -467,7 +467,7 @@ fn identification(cx: &mut Context) -> Result<Vec<Row>> {
     let u = excitation.sample(TS_S, ident_s)?;
     let y = measure(&u, 1)?;
     let data = Dataset::new(u.clone(), y.clone(), TS_S)?;
-    let fit = output_error(&data, &ModelSpec::new(4)?, &OeOptions::default())?;
+    let fit = output_error(&data, &ModelOrders::new(4)?, &OeOptions::default())?;
     let second = ipmc_ident::modal::modal_reduction(&fit.tf, 2)?;
     let t: Vec<f64> = (0..u.len()).map(|i| i as f64 * TS_S).collect();
     let y4 = fit.tf.forced_response(&u)?;
@@ -1133,7 +1133,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             last
         })
         .collect();
-    let spec2 = ModelSpec::new(2)?;
+    let spec2 = ModelOrders::new(2)?;
     let from_camera = output_error(
         &Dataset::new(u_c.clone(), cam_c.clone(), ts_c)?,
         &spec2,
@@ -1220,10 +1220,7 @@ fn greybox_from_camera(
     let t: Vec<f64> = kept.iter().map(|f| f.t_s).collect();
     let u: Vec<f64> = kept.iter().map(|f| f.voltage_v).collect();
     let y: Vec<f64> = kept.iter().filter_map(|f| f.camera_mm).collect();
-    let options = GreyBoxOptions {
-        drift: true,
-        ..GreyBoxOptions::default()
-    };
+    let options = GreyBoxOptions::builder().drift(true).build()?;
     let started = Instant::now();
     let fit = fit_greybox(&Recording::new(t.clone(), u.clone(), y.clone())?, &options)?;
     let fit_ms = 1e3 * started.elapsed().as_secs_f64();
@@ -1259,8 +1256,8 @@ fn greybox_from_camera(
     cx.headline.greybox_covered = covered;
     cx.headline.greybox_tau_r_s = fit.tau_r_s.value;
     let yhat = fit.response(&t, &u)?;
-    let offset = fit.offset.map_or(0.0, |o| o.value);
-    let drift = fit.drift_per_s.map_or(0.0, |d| d.value);
+    let offset = fit.nuisance.offset.map_or(0.0, |o| o.value);
+    let drift = fit.nuisance.drift_per_s.map_or(0.0, |d| d.value);
     let model: Vec<f64> = yhat
         .iter()
         .zip(&t)
@@ -1309,7 +1306,7 @@ fn greybox_from_camera(
             film.len(),
             fit_ms,
             listed.join("; "),
-            fit.residual_lag1,
+            fit.quality.residual_lag1,
             tracker_scale
         ),
         figure: Some("greybox_camera_step".into()),

@@ -7,7 +7,7 @@ use ipmc_control::closed_loop::{LoopConfig, simulate};
 use ipmc_control::metrics;
 use ipmc_control::pid::Pid;
 use ipmc_ident::dataset::Dataset;
-use ipmc_ident::{ModelSpec, OeOptions, output_error};
+use ipmc_ident::{ModelOrders, OeOptions, output_error};
 use ipmc_plant::signals::Signal;
 use ipmc_plant::{DiscreteSystem, IpmcModel, Limit, model};
 use ipmc_vision::pipeline::{SideData, TrackOptions, track_source};
@@ -46,7 +46,7 @@ fn ident() -> AnyResult<()> {
     let u = Signal::prbs(9, 1.0, 0.1, 7)?.sample(ts, 20.0)?;
     let y = truth.forced_response(&u)?;
     let data = Dataset::new(u, y, ts)?;
-    let fit = output_error(&data, &ModelSpec::new(2)?, &OeOptions::default())?;
+    let fit = output_error(&data, &ModelOrders::new(2)?, &OeOptions::default())?;
     assert!(fit.fit_percent > 99.0, "OE fit {} %", fit.fit_percent);
     println!(
         "ident: 2nd-order OE fit {:.3} % ({:?})",
