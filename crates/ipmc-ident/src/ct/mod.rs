@@ -50,7 +50,7 @@
 //!    forward-difference Jacobian and Marquardt's diagonal scaling.
 //! 3. **Identifiability and intervals.** At the optimum the Jacobian in the physical
 //!    parameters, its columns scaled to unit norm, must have a condition number at most
-//!    [`CONDITION_BOUND`]; otherwise the fit is refused with [`Error::NotIdentifiable`] naming
+//!    [`CONDITION_BOUND`]; otherwise the fit is refused with [`Error::NotIdentifiable`](crate::Error::NotIdentifiable) naming
 //!    the parameter combination (the weakest right singular vector) that the data do not
 //!    determine. Then `cov = σ² (JᵀJ)⁻¹`, `σ² = RSS/(N − p)`, for white residuals, the
 //!    Newey–West sandwich for coloured ones ([`crate::uncertainty::covariance`]); 95 %

@@ -1,5 +1,5 @@
 //! The strip's physical parameters from a recording: the grey-box family of ipmc-plant
-//! ([`IpmcModel`]: gain K, fast time constant τ1, relaxation fraction β and time τr) fitted by
+//! ([`IpmcModel`](ipmc_plant::IpmcModel): gain K, fast time constant τ1, relaxation fraction β and time τr) fitted by
 //! output error at the recording's **own sample times**, uniform or not, with 95 % intervals.
 //!
 //! The model is `G(s) = K (τr s + 1 − β) / ((τ1 s + 1)(τr s + 1))`, two first-order modes
