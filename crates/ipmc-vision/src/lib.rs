@@ -90,6 +90,7 @@ pub use ipmc_plant;
 
 mod csv_io;
 mod error;
+mod lsq;
 mod moments;
 mod pixels;
 

@@ -903,7 +903,7 @@ fn rest_outward(fits: &[TipFit], probe: [f64; 2], width_px: f64) -> [f64; 2] {
     // Positions scaled to [−1, 1] keep the normal equations well conditioned.
     let z: Vec<f64> = u.iter().map(|x| (x - mid) / half).collect();
     let wv: Vec<f64> = pts.iter().map(|p| p[0] * v[0] + p[1] * v[1]).collect();
-    let Some([_, c1, c2]) = least_squares::<3>(&z, &wv) else {
+    let Some([_, c1, c2]) = crate::lsq::polynomial::<3>(&z, &wv) else {
         return mean_axis;
     };
     // Angles from the (e, v) frame: the tip axis's turn from v, the path tangent's from e.
@@ -918,9 +918,10 @@ fn rest_outward(fits: &[TipFit], probe: [f64; 2], width_px: f64) -> [f64; 2] {
         .zip(&alpha)
         .map(|(&zi, &ai)| ai - ((c1 + 2.0 * c2 * zi) / half).atan())
         .collect();
-    let (Some([g0, g1]), Some([a0, a1])) =
-        (least_squares::<2>(&z, &g), least_squares::<2>(&z, &alpha))
-    else {
+    let (Some([g0, g1]), Some([a0, a1])) = (
+        crate::lsq::polynomial::<2>(&z, &g),
+        crate::lsq::polynomial::<2>(&z, &alpha),
+    ) else {
         return mean_axis;
     };
     // The root must be resolved: g's change over the path well above its scatter.
@@ -939,26 +940,6 @@ fn rest_outward(fits: &[TipFit], probe: [f64; 2], width_px: f64) -> [f64; 2] {
     let phi = a0 + a1 * z0;
     let (sin, cos) = phi.sin_cos();
     [-sin * e[0] + cos * v[0], -sin * e[1] + cos * v[1]]
-}
-
-/// Least-squares polynomial `y ≈ Σ c_k x^k` (k < N) by the normal equations; `None` if
-/// singular.
-fn least_squares<const N: usize>(x: &[f64], y: &[f64]) -> Option<[f64; N]> {
-    let mut ata = [[0.0f64; N]; N];
-    let mut atb = [0.0f64; N];
-    for (&xi, &yi) in x.iter().zip(y) {
-        let mut row = [1.0f64; N];
-        for k in 1..N {
-            row[k] = row[k - 1] * xi;
-        }
-        for i in 0..N {
-            for j in 0..N {
-                ata[i][j] += row[i] * row[j];
-            }
-            atb[i] += row[i] * yi;
-        }
-    }
-    crate::detect::solve_small(ata, atb)
 }
 
 /// The side of a search region (px) for the measured strip: twice the refinement's box across
