@@ -15,9 +15,9 @@ use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use image::GrayImage;
-use ipmc::vision::route::{Route, RouteConfig, RouteLearner};
-use ipmc::vision::synth::{Renderer, SequenceSpec, simulate_sequence};
-use ipmc::vision::tracker::{SearchMode, Tracker, TrackerConfig};
+use ipmc::vision::route::{Route, RouteLearner, RouteOptions};
+use ipmc::vision::synth::{Renderer, SequenceOptions, simulate_sequence};
+use ipmc::vision::tracker::{SearchMode, Tracker, TrackerOptions};
 
 /// Two seconds: one period of the default 0.5 Hz drive, so cycling through the frames is a
 /// continuous motion.
@@ -30,9 +30,9 @@ struct Footage {
 }
 
 fn footage() -> Footage {
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         duration_s: SECONDS,
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     };
     let samples = simulate_sequence(&spec).expect("sequence");
     let mut renderer = Renderer::new(spec.scene.clone()).expect("renderer");
@@ -48,7 +48,7 @@ fn footage() -> Footage {
 }
 
 fn route(f: &Footage) -> Route {
-    let mut learner = RouteLearner::new(RouteConfig::default()).expect("config");
+    let mut learner = RouteLearner::new(RouteOptions::default()).expect("config");
     let mut learning = f.frames[..(1.5 * f.fps) as usize].to_vec();
     for frame in &learning {
         learner.push(frame).expect("frame");
@@ -65,10 +65,10 @@ struct Walker<'a> {
 
 impl<'a> Walker<'a> {
     fn new(route: &Route, footage: &'a Footage, search: SearchMode) -> Self {
-        let config = TrackerConfig {
-            search,
-            ..TrackerConfig::default()
-        };
+        let config = TrackerOptions::builder()
+            .search(search)
+            .build()
+            .expect("tracker options");
         Self {
             tracker: Tracker::new(route.clone(), config).expect("tracker"),
             footage,
@@ -112,7 +112,7 @@ fn bench(c: &mut Criterion) {
     group.bench_function("imageproc_canny_64x64", |b| {
         b.iter(|| black_box(imageproc::edges::canny(black_box(&crop), 20.0, 40.0)))
     });
-    let spec = SequenceSpec::default();
+    let spec = SequenceOptions::default();
     let mut renderer = Renderer::new(spec.scene).expect("renderer");
     let mut out = GrayImage::new(640, 480);
     let mut k = 0usize;

@@ -14,9 +14,9 @@ use std::time::Instant;
 use image::{GrayImage, RgbImage};
 use ipmc::vision::Result;
 use ipmc::vision::overlay::draw_overlay;
-use ipmc::vision::route::{RouteConfig, RouteLearner};
-use ipmc::vision::synth::{FrameSample, Renderer, SequenceSpec, TruthTip, simulate_sequence};
-use ipmc::vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
+use ipmc::vision::route::{RouteLearner, RouteOptions};
+use ipmc::vision::synth::{FrameSample, Renderer, SequenceOptions, TruthTip, simulate_sequence};
+use ipmc::vision::tracker::{SearchMode, Status, Tracker, TrackerOptions};
 
 /// One rendered recording held in memory (decoding is not what is measured here).
 struct Footage {
@@ -25,7 +25,7 @@ struct Footage {
     truth: Vec<TruthTip>,
 }
 
-fn render(spec: &SequenceSpec) -> Result<Footage> {
+fn render(spec: &SequenceOptions) -> Result<Footage> {
     let samples: Vec<FrameSample> = simulate_sequence(spec)?
         .into_iter()
         .filter(|s| !s.dropped)
@@ -54,15 +54,12 @@ struct Run {
 
 fn track(f: &Footage, search: SearchMode, overlay_dir: Option<&Path>) -> Result<Run> {
     // Learn from the first 1.5 s (the 0.5 Hz sine has swept its range by then).
-    let mut learner = RouteLearner::new(RouteConfig::default())?;
+    let mut learner = RouteLearner::new(RouteOptions::default())?;
     for frame in f.frames.iter().take(90) {
         learner.push(frame)?;
     }
     let route = learner.finish(&mut &f.frames[..90.min(f.frames.len())])?;
-    let config = TrackerConfig {
-        search,
-        ..TrackerConfig::default()
-    };
+    let config = TrackerOptions::builder().search(search).build()?;
     let mut tracker = Tracker::new(route, config)?;
     let (mut sx, mut sy, mut ok, mut not_ok) = (0.0, 0.0, 0usize, 0usize);
     let mut times = Vec::with_capacity(f.frames.len());
@@ -104,12 +101,12 @@ fn main() -> Result<()> {
         eprintln!("camera_tracking: {}: {e}", out.display());
     }
     eprintln!("camera_tracking: rendering 10 s of the default scene and of the hard scene…");
-    let default = render(&SequenceSpec::default())?;
-    let hard = render(&SequenceSpec::hard())?;
+    let default = render(&SequenceOptions::default())?;
+    let hard = render(&SequenceOptions::hard())?;
     let small = track(&default, SearchMode::Small, Some(out))?;
     let full = track(&default, SearchMode::Full, None)?;
     let hard_small = track(&hard, SearchMode::Small, Some(out))?;
-    let mm_per_px = SequenceSpec::default().scene.mm_per_px;
+    let mm_per_px = SequenceOptions::default().scene.mm_per_px;
 
     println!("| paper | ours (default scene, σ = 4 grey levels, 600 frames) |");
     println!("|---|---|");

@@ -24,10 +24,11 @@ fuzz_target!(|data: &[u8]| {
         std::fs::write(dir.join(format!("f_0.{ext}")), bytes).expect("write");
         std::fs::write(dir.join(format!("f_1.{ext}")), bytes).expect("write");
         for threads in [1, 2] {
-            let options = SourceOptions {
-                decode_threads: threads,
-                memory_budget_bytes: 64 << 20,
-            };
+            let options = SourceOptions::builder()
+                .decode_threads(threads)
+                .memory_budget_bytes(64 << 20)
+                .build()
+                .expect("valid options");
             let Ok(mut seq) = ImageSequence::open_with(dir, &options) else {
                 continue;
             };

@@ -7,10 +7,11 @@ use ipmc_vision::source::{FrameSource, SourceOptions, Y4mSource};
 fuzz_target!(|data: &[u8]| {
     // Both the caller's-thread reader and the read-ahead thread.
     for threads in [1, 2] {
-        let options = SourceOptions {
-            decode_threads: threads,
-            memory_budget_bytes: 64 << 20,
-        };
+        let options = SourceOptions::builder()
+            .decode_threads(threads)
+            .memory_budget_bytes(64 << 20)
+            .build()
+            .expect("valid options");
         let Ok(mut src) = Y4mSource::from_reader_with(std::io::Cursor::new(data.to_vec()), "-", &options) else {
             continue;
         };

@@ -461,10 +461,10 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
 }
 
 fn run_replay(args: &ReplayArgs) -> Result<(), CliError> {
-    let options = ipmc::vision::source::SourceOptions {
-        decode_threads: 1,
-        ..Default::default()
-    };
+    let options = ipmc::vision::source::SourceOptions::builder()
+        .decode_threads(1)
+        .build()
+        .map_err(|e| CliError(e.to_string()))?;
     let mut clip = ipmc::vision::source::Y4mSource::open_with(&args.clip, &options)
         .map_err(|e| CliError(e.to_string()))?;
     let out = std::io::BufWriter::with_capacity(1 << 20, std::io::stdout().lock());

@@ -7,14 +7,14 @@ use ipmc::plant::geometry::StripGeometry;
 use ipmc::plant::signals::Signal;
 use ipmc::vision::calib::{self, Calibration, Checkerboard, PixelScale};
 use ipmc::vision::pipeline::{LearnLength, SideColumn, SideData, TrackOptions, track_source};
-use ipmc::vision::route::RouteConfig;
+use ipmc::vision::route::RouteOptions;
 use ipmc::vision::signals::Signals;
 use ipmc::vision::source::{self, FrameSource, ImageSequence};
 use ipmc::vision::synth::{
     self, HARD_DROPPED_FRAMES, HARD_FLICKER, HARD_JUMP, Highlight, MICROSCOPE_DRIVE_AMPLITUDE_V,
-    Renderer, SCENE_JSON, Scene, SceneDescription, SequenceSpec, TruthRow,
+    Renderer, SCENE_JSON, Scene, SceneDescription, SequenceOptions, TruthRow,
 };
-use ipmc::vision::tracker::{SearchMode, Status};
+use ipmc::vision::tracker::{SearchMode, Status, TrackerOptions};
 use ipmc::vision::{self as vision, overlay};
 use rayon::prelude::*;
 
@@ -498,11 +498,11 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
         (None, Preset::Default) => "sine:0.5:1.5".parse()?,
         (None, Preset::Microscope) => Signal::sine(0.5, MICROSCOPE_DRIVE_AMPLITUDE_V, 0.0)?,
     };
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         fps: args.fps,
         duration_s: args.seconds,
         drive,
-        ..SequenceSpec::with_scene(scene)
+        ..SequenceOptions::with_scene(scene)
     };
     let samples = synth::simulate_sequence(&spec)?;
     let frames_dir = args.out.join("frames");
@@ -756,12 +756,13 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         (None, Some(mm)) => parse_mm_per_px(mm)?,
         (None, None) => Scale::Uniform(PixelScale::paper()),
     };
-    let source_options = source::SourceOptions {
-        memory_budget_bytes: memory_budget(args.memory_budget_mb)?,
-        decode_threads: args
-            .decode_threads
-            .map_or_else(source::default_decode_threads, |n| n as usize),
-    };
+    let source_options = source::SourceOptions::builder()
+        .memory_budget_bytes(memory_budget(args.memory_budget_mb)?)
+        .decode_threads(
+            args.decode_threads
+                .map_or_else(source::default_decode_threads, |n| n as usize),
+        )
+        .build()?;
     let mut frames = source::open_frames_with(&args.frames, &source_options)?;
     let fps = args.fps.or(frames.fps()).unwrap_or(60.0);
     let signals = match &args.signals {
@@ -805,23 +806,25 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
         }
         s.check_frames(p, &frame_times)?;
     }
-    let mut options = TrackOptions {
-        route: RouteConfig {
-            region_px: args.region_px,
-            overlap: args.overlap,
-            outward: args.clamp.map(ClampSide::outward),
-            ..RouteConfig::default()
-        },
-        learn: args
-            .learn_seconds
+    let route = RouteOptions::builder()
+        .region_px(args.region_px)
+        .overlap(args.overlap)
+        .outward(args.clamp.map(ClampSide::outward))
+        .build()?;
+    let tracker = TrackerOptions::builder()
+        .search(match args.search {
+            SearchKind::Small => SearchMode::Small,
+            SearchKind::Full => SearchMode::Full,
+        })
+        .build()?;
+    let mut options = TrackOptions::builder().route(route).tracker(tracker).learn(
+        args.learn_seconds
             .map_or(LearnLength::Auto, LearnLength::Seconds),
-        spool_dir: args.spool_dir.clone(),
-        ..TrackOptions::default()
-    };
-    options.tracker.search = match args.search {
-        SearchKind::Small => SearchMode::Small,
-        SearchKind::Full => SearchMode::Full,
-    };
+    );
+    if let Some(dir) = &args.spool_dir {
+        options = options.spool_dir(dir.clone());
+    }
+    let options = options.build()?;
     if let Some(dir) = &args.overlay {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
     }
@@ -843,8 +846,8 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
             SearchKind::Small => "small-region",
             SearchKind::Full => "full-frame",
         },
-        source_options.decode_threads,
-        if source_options.decode_threads == 1 {
+        source_options.decode_threads(),
+        if source_options.decode_threads() == 1 {
             ""
         } else {
             "s"
@@ -938,7 +941,7 @@ pub(crate) fn run_track(args: &TrackArgs) -> Result<(), CliError> {
                 "median_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.5)),
                 "p95_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.95)),
                 "decode_ms_per_frame": finite_or_null(summary.decode_ms_mean()),
-                "decode_threads": source_options.decode_threads,
+                "decode_threads": source_options.decode_threads(),
                 "frames_per_s": finite_or_null(frames_per_s),
                 "learn_frames": summary.learn_frames,
                 "learn_ms": 1e3 * summary.learn_s,

@@ -34,10 +34,10 @@ use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc_plant::signals::Signal;
 use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, Limit, PAPER_ALPHA};
-use ipmc_vision::route::{RouteConfig, RouteLearner};
+use ipmc_vision::route::{RouteLearner, RouteOptions};
 use ipmc_vision::source::GrayImage;
-use ipmc_vision::synth::{Renderer, Scene, SequenceSpec, simulate_sequence};
-use ipmc_vision::tracker::{Status, Tracker, TrackerConfig};
+use ipmc_vision::synth::{Renderer, Scene, SequenceOptions, simulate_sequence};
+use ipmc_vision::tracker::{Status, Tracker, TrackerOptions};
 
 pub use crate::{Error, Result};
 
@@ -180,17 +180,17 @@ impl CameraSensor {
     /// Plant and vision errors (route learning).
     pub fn learn(config: &ExperimentConfig) -> Result<Self> {
         config.check()?;
-        let spec = SequenceSpec {
+        let spec = SequenceOptions {
             fps: config.fps,
             duration_s: 2.0,
             drive: Signal::sine(0.5, 1.5, 0.0)?,
             model: config.strip,
             plant_ts_s: config.plant_ts_s,
             circuit: config.circuit,
-            ..SequenceSpec::with_scene(config.scene.clone())
+            ..SequenceOptions::with_scene(config.scene.clone())
         };
         let mut renderer = Renderer::new(config.scene.clone())?;
-        let mut learner = RouteLearner::new(RouteConfig::default())?;
+        let mut learner = RouteLearner::new(RouteOptions::default())?;
         let mut frames = Vec::new();
         for s in simulate_sequence(&spec)? {
             let (frame, _) = renderer.render(s.frame, s.tip_lateral_mm)?;
@@ -199,7 +199,7 @@ impl CameraSensor {
         }
         let route = learner.finish(&mut frames)?;
         let frame = GrayImage::new(1, 1);
-        let tracker = Tracker::new(route, TrackerConfig::default())?;
+        let tracker = Tracker::new(route, TrackerOptions::default())?;
         Ok(Self {
             renderer,
             tracker,
@@ -346,14 +346,14 @@ pub fn film_open_loop(
     duration_s: f64,
 ) -> Result<Vec<FilmedFrame>> {
     config.check()?;
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         fps: config.fps,
         duration_s,
         drive: drive.clone(),
         model: config.strip,
         plant_ts_s: config.plant_ts_s,
         circuit: config.circuit,
-        ..SequenceSpec::with_scene(Scene {
+        ..SequenceOptions::with_scene(Scene {
             dropped_frames: Vec::new(),
             jump: None,
             ..config.scene.clone()

@@ -32,9 +32,9 @@ use ipmc_ident::{ModelSpec, metrics};
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::signals::Signal;
 use ipmc_plant::{IpmcModel, Limit, Num, PAPER_ALPHA, TransferFunction, model};
-use ipmc_vision::route::{RouteConfig, RouteLearner};
-use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
-use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
+use ipmc_vision::route::{RouteLearner, RouteOptions};
+use ipmc_vision::synth::{Renderer, SequenceOptions, simulate_sequence};
+use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerOptions};
 
 use crate::experiment::{self, CameraSensor, ExperimentConfig, LaserFeedback};
 use crate::figure::{Figure, Panel, Series};
@@ -789,9 +789,9 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     // 3. The camera measurement: accuracy on the rendered scene, small regions vs full frame.
     let vision_s = if quick { 3.0 } else { 10.0 };
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         duration_s: vision_s,
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     };
     let samples = simulate_sequence(&spec)?;
     let mut renderer = Renderer::new(spec.scene.clone())?;
@@ -802,7 +802,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
         frames.push(img);
         truth_px.push([tip.x_px, tip.y_px]);
     }
-    let mut learner = RouteLearner::new(RouteConfig::default())?;
+    let mut learner = RouteLearner::new(RouteOptions::default())?;
     for f in frames.iter().take(90) {
         learner.push(f)?;
     }
@@ -815,10 +815,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
         for _pass in 0..3 {
             let mut tracker = Tracker::new(
                 route.clone(),
-                TrackerConfig {
-                    search,
-                    ..TrackerConfig::default()
-                },
+                TrackerOptions::builder().search(search).build()?,
             )?;
             let mut times = Vec::with_capacity(frames.len());
             errs = (0.0, 0.0, 0);

@@ -62,10 +62,7 @@ impl LiveCamera {
     /// # Errors
     /// [`Error::Vision`] for a stream that cannot be opened or has a bad header.
     pub fn open_y4m(path: &Path) -> Result<Self> {
-        let options = SourceOptions {
-            decode_threads: 1,
-            ..SourceOptions::default()
-        };
+        let options = SourceOptions::builder().decode_threads(1).build()?;
         let source = Y4mSource::open_with(path, &options)?;
         Self::spawn(Box::new(source))
     }
@@ -75,10 +72,7 @@ impl LiveCamera {
     /// # Errors
     /// As [`LiveCamera::open_y4m`].
     pub fn from_reader(reader: impl Read + Send + 'static, name: &str) -> Result<Self> {
-        let options = SourceOptions {
-            decode_threads: 1,
-            ..SourceOptions::default()
-        };
+        let options = SourceOptions::builder().decode_threads(1).build()?;
         let source = Y4mSource::from_reader_with(reader, name, &options)?;
         Self::spawn(Box::new(source))
     }

@@ -28,9 +28,9 @@ use ipmc_control::metrics::{self, Band, HoldTime};
 use ipmc_plant::sensors::DriveCircuit;
 use ipmc_plant::signals::{Signal, SignalIter};
 use ipmc_plant::{InvalidParameter, IpmcModel, PAPER_ALPHA};
-use ipmc_vision::route::{RouteConfig, RouteLearner};
+use ipmc_vision::route::{RouteLearner, RouteOptions};
 use ipmc_vision::source::GrayImage;
-use ipmc_vision::tracker::{Status, Tracker, TrackerConfig};
+use ipmc_vision::tracker::{Status, Tracker, TrackerOptions};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -96,9 +96,9 @@ pub struct RunConfig {
     /// Set to stop the run (Ctrl-C, SIGTERM).
     pub stop: Option<Arc<AtomicBool>>,
     /// The tracker's settings.
-    pub tracker: TrackerConfig,
+    pub tracker: TrackerOptions,
     /// Route learning's settings.
-    pub route: RouteConfig,
+    pub route: RouteOptions,
 }
 
 impl RunConfig {
@@ -123,8 +123,8 @@ impl RunConfig {
             strip: IpmcModel::default(),
             band: Band::PAPER,
             stop: None,
-            tracker: TrackerConfig::default(),
-            route: RouteConfig::default(),
+            tracker: TrackerOptions::default(),
+            route: RouteOptions::default(),
         }
     }
 

@@ -19,10 +19,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .next()
         .ok_or("usage: decode_frames DIR_OR_Y4M [DECODE_THREADS]")?;
     let options = match args.next() {
-        Some(n) => SourceOptions {
-            decode_threads: n.parse()?,
-            ..SourceOptions::default()
-        },
+        Some(n) => SourceOptions::builder()
+            .decode_threads(n.parse()?)
+            .build()?,
         None => SourceOptions::default(),
     };
     let started = Instant::now();
@@ -41,7 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
          {:.1} frames/s, {:.3} ms/frame (checksum {sum})",
         source.width(),
         source.height(),
-        options.decode_threads,
+        options.decode_threads(),
         frames as f64 / wall_s,
         1e3 * wall_s / frames.max(1) as f64,
     );

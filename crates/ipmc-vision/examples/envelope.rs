@@ -16,8 +16,8 @@ use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::signals::Signal;
 use ipmc_vision::pipeline::{SideColumn, SideData, TrackOptions, track_source};
 use ipmc_vision::source::FrameSource;
-use ipmc_vision::synth::{ClampBlock, Renderer, Scene, SequenceSpec, simulate_sequence};
-use ipmc_vision::tracker::{SearchMode, Status};
+use ipmc_vision::synth::{ClampBlock, Renderer, Scene, SequenceOptions, simulate_sequence};
+use ipmc_vision::tracker::{SearchMode, Status, TrackerOptions};
 use std::path::Path;
 
 struct Memory(Vec<image::GrayImage>, usize, f64);
@@ -102,16 +102,16 @@ fn main() {
         scene
     };
     let spec = if hard {
-        SequenceSpec {
+        SequenceOptions {
             duration_s: env("SECS", 8.0),
-            ..SequenceSpec::hard()
+            ..SequenceOptions::hard()
         }
     } else {
-        SequenceSpec {
+        SequenceOptions {
             duration_s: env("SECS", 4.0),
             fps,
             drive: Signal::sine(env("FREQ", 0.5), env("AMP", 1.5), 0.0).unwrap(),
-            ..SequenceSpec::with_scene(scene.clone())
+            ..SequenceOptions::with_scene(scene.clone())
         }
     };
     let samples = simulate_sequence(&spec).unwrap();
@@ -134,8 +134,8 @@ fn main() {
     if let Ok(b) = std::env::var("TRYBOX") {
         // Diagnostics: the detector with a given strip width on the middle frame.
         let b: f64 = b.parse().unwrap_or(8.0);
-        let mut params = ipmc_vision::detect::DetectorParams::for_strip(b, 0.8, 4.0);
-        params.evidence = ipmc_vision::evidence::EvidenceParams {
+        let mut params = ipmc_vision::detect::DetectorOptions::for_strip(b, 0.8, 4.0);
+        params.evidence = ipmc_vision::evidence::EvidenceOptions {
             box_px: (b as u32).max(2),
             threshold: 10.0,
             polarity: ipmc_vision::detect::Polarity::Dark,
@@ -193,8 +193,14 @@ fn main() {
             times: None,
             current_ma: Some(SideColumn::new(Path::new("s"), &current)),
         };
-        let mut opts = TrackOptions::default();
-        opts.tracker.search = mode;
+        let tracker = TrackerOptions::builder()
+            .search(mode)
+            .build()
+            .expect("tracker options");
+        let opts = TrackOptions::builder()
+            .tracker(tracker)
+            .build()
+            .expect("options");
         let (mut se_a, mut se_l, mut cnt, mut maxe, mut lost, mut pred) =
             (0.0, 0.0, 0usize, 0.0f64, 0, 0);
         let mut snrs = Vec::new();
@@ -248,7 +254,7 @@ fn main() {
                     let route = &sum.route;
                     let params = *route.params();
                     let mut map = ipmc_vision::evidence::EvidenceMap::new();
-                    let e = ipmc_vision::evidence::EvidenceParams {
+                    let e = ipmc_vision::evidence::EvidenceOptions {
                         polarity: params.polarity,
                         ..params.evidence
                     };

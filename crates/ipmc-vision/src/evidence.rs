@@ -23,14 +23,14 @@
 //! ```
 //! use image::GrayImage;
 //! use ipmc_vision::detect::{Polarity, Window};
-//! use ipmc_vision::evidence::{EvidenceMap, EvidenceParams};
+//! use ipmc_vision::evidence::{EvidenceMap, EvidenceOptions};
 //!
 //! // A dark bar 3 px wide, contrast 20 (well below a per-pixel gradient threshold at σ = 5),
 //! // ending at y = 30 on a flat background.
 //! let img = GrayImage::from_fn(64, 64, |x, y| {
 //!     image::Luma([if (30..33).contains(&x) && y <= 30 { 160 } else { 180 }])
 //! });
-//! let params = EvidenceParams { box_px: 4, threshold: 4.0, polarity: Polarity::Dark };
+//! let params = EvidenceOptions { box_px: 4, threshold: 4.0, polarity: Polarity::Dark };
 //! let mut map = EvidenceMap::new();
 //! map.compute(&img, Window::full(&img), &params);
 //! let mut out = [[0.0; 2]; 4];
@@ -46,7 +46,7 @@ use crate::pixels::{Polarity, Window};
 
 /// Settings of the evidence filter; the route learner derives them from the footage.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EvidenceParams {
+pub struct EvidenceOptions {
     /// Side of the centre box (px), ≥ 2; rounded down to an even number of pixels (two grid
     /// cells). About the strip's width: a box much smaller misses its middle, much larger
     /// only coarsens the grid.
@@ -57,7 +57,7 @@ pub struct EvidenceParams {
     pub polarity: Polarity,
 }
 
-impl EvidenceParams {
+impl EvidenceOptions {
     /// Grid stride (px): half the centre box, at least 1.
     pub fn cell_px(&self) -> u32 {
         (self.box_px / 2).max(1)
@@ -100,7 +100,7 @@ impl EvidenceMap {
     }
 
     /// Computes the evidence over `window` of `img` (cells wholly inside the window).
-    pub fn compute(&mut self, img: &GrayImage, window: Window, params: &EvidenceParams) {
+    pub fn compute(&mut self, img: &GrayImage, window: Window, params: &EvidenceOptions) {
         let cell = params.cell_px();
         let (w, h) = img.dimensions();
         let x1 = window.x1.min(w);
@@ -401,12 +401,12 @@ mod tests {
                 }])
             });
             noisy(&mut img, 5.0, seed);
-            let p = EvidenceParams {
+            let p = EvidenceOptions {
                 box_px: 4,
                 threshold: 0.0,
                 polarity: Polarity::Dark,
             };
-            let params = EvidenceParams {
+            let params = EvidenceOptions {
                 threshold: 5.0 * p.noise_of(5.0),
                 ..p
             };
@@ -429,10 +429,10 @@ mod tests {
     fn flat_noise_gives_no_candidate_and_polarity_picks_the_strip() {
         let mut img = GrayImage::from_pixel(96, 96, image::Luma([128]));
         noisy(&mut img, 4.0, 7);
-        let p = EvidenceParams {
+        let p = EvidenceOptions {
             box_px: 4,
             threshold: 5.0
-                * EvidenceParams {
+                * EvidenceOptions {
                     box_px: 4,
                     threshold: 0.0,
                     polarity: Polarity::Dark,
@@ -457,7 +457,7 @@ mod tests {
         let n = map.candidates([0.0, 1.0], 4.0, &mut out);
         let on_strip = |q: &[f64; 2]| (40.0..=43.0).contains(&q[0]) && q[1] < 49.5;
         assert!(!out[..n].iter().any(on_strip), "{out:?}");
-        let p = EvidenceParams {
+        let p = EvidenceOptions {
             polarity: Polarity::Bright,
             ..p
         };
@@ -477,7 +477,7 @@ mod tests {
                 200
             }])
         });
-        let params = EvidenceParams {
+        let params = EvidenceOptions {
             box_px: 40,
             threshold: 20.0,
             polarity: Polarity::Dark,

@@ -27,7 +27,7 @@
 //!   camera calibration ([`calib::calibrate`]: Zhang's method, radial + tangential distortion,
 //!   Levenberg–Marquardt) whose board plane maps pixels to mm.
 //! - [`synth`]: a renderer of the scene with exact ground truth ([`synth::Renderer`],
-//!   [`synth::SequenceSpec`]) for tests, demos and the camera-in-the-loop simulation.
+//!   [`synth::SequenceOptions`]) for tests, demos and the camera-in-the-loop simulation.
 //! - [`overlay`]: annotated frames (route, regions, searched window, edges, tip).
 //!
 //! **Pixel convention** (everywhere): the centre of pixel column `c` is `x = c`, of row `r` is
@@ -37,11 +37,11 @@
 //! use std::path::Path;
 //! use ipmc_vision::pipeline::{track_source, SideColumn, SideData, TrackOptions};
 //! use ipmc_vision::source::FrameSource;
-//! use ipmc_vision::synth::{simulate_sequence, Renderer, SequenceSpec};
+//! use ipmc_vision::synth::{simulate_sequence, Renderer, SequenceOptions};
 //! use ipmc_vision::tracker::Status;
 //!
 //! // Two seconds of the default scene (0.5 Hz sine drive, σ = 4 noise), rendered into memory.
-//! let spec = SequenceSpec { duration_s: 2.0, ..SequenceSpec::default() };
+//! let spec = SequenceOptions { duration_s: 2.0, ..SequenceOptions::default() };
 //! let samples = simulate_sequence(&spec)?;
 //! let mut renderer = Renderer::new(spec.scene.clone())?;
 //! let mut frames = Vec::new();

@@ -44,7 +44,7 @@ fn rect(w: Window) -> Option<Rect> {
 }
 
 /// Draws the annotated frame into `out` (see the module docs); the strip evidence drawn is the
-/// route's detector's ([`crate::detect::DetectorParams::evidence`]).
+/// route's detector's ([`crate::detect::DetectorOptions::evidence`]).
 pub fn draw_overlay(
     frame: &GrayImage,
     route: &Route,
@@ -73,7 +73,7 @@ pub fn draw_overlay(
     // the cells whose centre-surround evidence passes the detector's threshold.
     if s.area() <= 4_000_000 {
         let params = route.params();
-        let e = crate::evidence::EvidenceParams {
+        let e = crate::evidence::EvidenceOptions {
             polarity: params.polarity,
             ..params.evidence
         };

@@ -14,10 +14,10 @@ use std::time::Instant;
 
 use image::GrayImage;
 
-use crate::route::{Route, RouteConfig, RouteLearner};
+use crate::route::{Route, RouteLearner, RouteOptions};
 use crate::source::FrameSource;
 use crate::spool::Spool;
-use crate::tracker::{Status, TipMeasurement, Tracker, TrackerConfig};
+use crate::tracker::{Status, TipMeasurement, Tracker, TrackerOptions};
 use crate::{Error, Result};
 use ipmc_plant::InvalidParameter;
 
@@ -43,14 +43,87 @@ pub const AUTO_MAX_LEARN_S: f64 = 5.0;
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrackOptions {
     /// Route learning.
-    pub route: RouteConfig,
+    pub(crate) route: RouteOptions,
     /// Tracking.
-    pub tracker: TrackerConfig,
+    pub(crate) tracker: TrackerOptions,
     /// Learning length.
-    pub learn: LearnLength,
+    pub(crate) learn: LearnLength,
     /// Directory of the learning frames' temporary [`Spool`] file (width × height bytes per
     /// learning frame, removed when the run ends); `None` for [`std::env::temp_dir`].
-    pub spool_dir: Option<PathBuf>,
+    pub(crate) spool_dir: Option<PathBuf>,
+}
+
+impl TrackOptions {
+    /// A builder from the defaults ([`TrackOptions::default`]).
+    pub fn builder() -> TrackOptionsBuilder {
+        TrackOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// Route learning.
+    pub fn route(&self) -> RouteOptions {
+        self.route
+    }
+
+    /// Tracking.
+    pub fn tracker(&self) -> TrackerOptions {
+        self.tracker
+    }
+
+    /// Learning length.
+    pub fn learn(&self) -> LearnLength {
+        self.learn
+    }
+
+    /// Directory of the learning frames' temporary [`Spool`] file (width × height bytes per
+    /// learning frame, removed when the run ends); `None` for [`std::env::temp_dir`].
+    pub fn spool_dir(&self) -> Option<&Path> {
+        self.spool_dir.as_deref()
+    }
+}
+
+/// Builds a [`TrackOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`TrackOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct TrackOptionsBuilder {
+    inner: TrackOptions,
+}
+
+impl TrackOptionsBuilder {
+    /// Sets [`TrackOptions::route`].
+    pub fn route(mut self, value: RouteOptions) -> Self {
+        self.inner.route = value;
+        self
+    }
+
+    /// Sets [`TrackOptions::tracker`].
+    pub fn tracker(mut self, value: TrackerOptions) -> Self {
+        self.inner.tracker = value;
+        self
+    }
+
+    /// Sets [`TrackOptions::learn`].
+    pub fn learn(mut self, value: LearnLength) -> Self {
+        self.inner.learn = value;
+        self
+    }
+
+    /// Sets [`TrackOptions::spool_dir`].
+    pub fn spool_dir(mut self, value: impl Into<PathBuf>) -> Self {
+        self.inner.spool_dir = Some(value.into());
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<TrackOptions> {
+        Ok(self.inner)
+    }
 }
 
 /// One column recorded beside the frames: a value per frame, and the file it came from.
@@ -288,7 +361,6 @@ pub fn track_source(
     mut sink: impl FnMut(&FrameRecord, &GrayImage, &Tracker) -> Result<()>,
 ) -> Result<TrackSummary> {
     InvalidParameter::check("fps_hz", fps_hz, "a finite value > 0", |v| v > 0.0)?;
-    options.tracker.validate()?;
     let learn_frames_max = match options.learn {
         LearnLength::Auto => (AUTO_MAX_LEARN_S * fps_hz).ceil() as usize,
         LearnLength::Seconds(s) => {

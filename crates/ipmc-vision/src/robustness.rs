@@ -1,7 +1,7 @@
 //! # The robustness matrix: one tracker across the footage users bring
 //!
 //! Issue 11's envelope made concrete as *cells*: each a rendered [`Scene`] under a drive
-//! ([`SequenceSpec`]), tracked by [`pipeline::track_source`] with the default options and
+//! ([`SequenceOptions`]), tracked by [`pipeline::track_source`] with the default options and
 //! scored against the renderer's exact truth ([`run_cell`] → [`CellReport`]).
 //!
 //! - [`tuning_cells`] span the envelope: the default scene; contrast at 8σ and 4σ; a bright
@@ -43,7 +43,8 @@ use ipmc_plant::signals::Signal;
 use crate::pipeline::{self, SideColumn, SideData, TrackOptions};
 use crate::source::FrameSource;
 use crate::synth::{
-    ClampBlock, FrameSample, Highlight, Renderer, Scene, SequenceSpec, TruthTip, simulate_sequence,
+    ClampBlock, FrameSample, Highlight, Renderer, Scene, SequenceOptions, TruthTip,
+    simulate_sequence,
 };
 use crate::tracker::{SearchMode, Status};
 use crate::{Error, Result};
@@ -56,13 +57,13 @@ pub struct Cell {
     /// The scene (the same as `spec.scene`).
     pub scene: Scene,
     /// Drive, frame rate, duration (its `scene` is [`Cell::scene`]).
-    pub spec: SequenceSpec,
+    pub spec: SequenceOptions,
     /// Whether the cell is in the held-out set.
     pub held_out: bool,
 }
 
 impl Cell {
-    fn new(name: &'static str, spec: SequenceSpec, held_out: bool) -> Self {
+    fn new(name: &'static str, spec: SequenceOptions, held_out: bool) -> Self {
         Self {
             name,
             scene: spec.scene.clone(),
@@ -81,16 +82,16 @@ pub const CELL_DURATION_S: f64 = 3.0;
 pub const HARD_CELL_DURATION_S: f64 = 7.0;
 
 /// The default cell's spec with `scene`, [`CELL_DURATION_S`] long.
-fn spec(scene: Scene) -> SequenceSpec {
-    SequenceSpec {
+fn spec(scene: Scene) -> SequenceOptions {
+    SequenceOptions {
         duration_s: CELL_DURATION_S,
-        ..SequenceSpec::with_scene(scene)
+        ..SequenceOptions::with_scene(scene)
     }
 }
 
 /// `spec` driven by a sine of `amplitude_v` at `frequency_hz`.
-fn driven(spec: SequenceSpec, frequency_hz: f64, amplitude_v: f64) -> SequenceSpec {
-    SequenceSpec {
+fn driven(spec: SequenceOptions, frequency_hz: f64, amplitude_v: f64) -> SequenceOptions {
+    SequenceOptions {
         drive: Signal::sine(frequency_hz, amplitude_v, 0.0).expect("the cells' drives are valid"),
         ..spec
     }
@@ -137,7 +138,7 @@ fn camera(
 /// | `contrast-4sigma` | 20 grey levels at σ = 5 |
 /// | `bright-left` | a bright strip (200) on a dark background (50), clamped on the left |
 /// | `1080p-highlight` | 1920×1080 at 0.03 mm/px (8.3 px thick), a specular stripe brighter than the background; 1 V drive (≤ 10 px/frame) |
-/// | `microscope` | [`SequenceSpec::microscope`]: 377 px thick, entering from the top edge |
+/// | `microscope` | [`SequenceOptions::microscope`]: 377 px thick, entering from the top edge |
 /// | `microscope-right` | the microscope view, the strip entering from the right edge |
 /// | `thin-1.5px` | 320×240 at 0.17 mm/px: 1.47 px thick |
 /// | `roll-20-gradient` | the camera rolled 20°, gradient (0.2, 0.1), vignetting 0.4 |
@@ -194,9 +195,9 @@ pub fn tuning_cells() -> Vec<Cell> {
         ),
         Cell::new(
             "microscope",
-            SequenceSpec {
+            SequenceOptions {
                 duration_s: CELL_DURATION_S,
-                ..SequenceSpec::microscope()
+                ..SequenceOptions::microscope()
             },
             false,
         ),
@@ -209,10 +210,10 @@ pub fn tuning_cells() -> Vec<Cell> {
                     ..Scene::microscope()
                 }
                 .with_rest_tip_px([768.0, 540.0]);
-                SequenceSpec {
+                SequenceOptions {
                     scene,
                     duration_s: CELL_DURATION_S,
-                    ..SequenceSpec::microscope()
+                    ..SequenceOptions::microscope()
                 }
             },
             false,
@@ -242,7 +243,7 @@ pub fn tuning_cells() -> Vec<Cell> {
         ),
         Cell::new(
             "1000fps",
-            SequenceSpec {
+            SequenceOptions {
                 fps: 1000.0,
                 duration_s: 2.0,
                 ..spec(camera(320, 240, 0.1, [30.0, 120.0], 0.0))
@@ -252,9 +253,9 @@ pub fn tuning_cells() -> Vec<Cell> {
         Cell::new("motion-10px", driven(spec(d), 1.0, 1.7), false),
         Cell::new(
             "hard",
-            SequenceSpec {
+            SequenceOptions {
                 duration_s: HARD_CELL_DURATION_S,
-                ..SequenceSpec::hard()
+                ..SequenceOptions::hard()
             },
             false,
         ),
@@ -314,10 +315,10 @@ pub fn held_out_cells() -> Vec<Cell> {
                     ..Scene::microscope()
                 }
                 .with_rest_tip_px([1152.0, 540.0]);
-                SequenceSpec {
+                SequenceOptions {
                     scene,
                     duration_s: CELL_DURATION_S,
-                    ..SequenceSpec::microscope()
+                    ..SequenceOptions::microscope()
                 }
             },
             true,
@@ -325,7 +326,7 @@ pub fn held_out_cells() -> Vec<Cell> {
         Cell::new(
             "ho-4k",
             driven(
-                SequenceSpec {
+                SequenceOptions {
                     duration_s: 2.5,
                     ..spec(Scene {
                         seed: 0x5eed_0005,
@@ -339,7 +340,7 @@ pub fn held_out_cells() -> Vec<Cell> {
         ),
         Cell::new(
             "ho-30fps",
-            SequenceSpec {
+            SequenceOptions {
                 fps: 30.0,
                 duration_s: 4.0,
                 ..spec(Scene {
@@ -351,9 +352,9 @@ pub fn held_out_cells() -> Vec<Cell> {
         ),
         Cell::new(
             "ho-hard-seed",
-            SequenceSpec {
+            SequenceOptions {
                 duration_s: HARD_CELL_DURATION_S,
-                ..SequenceSpec::with_scene(Scene {
+                ..SequenceOptions::with_scene(Scene {
                     seed: 0x5eed_0007,
                     ..Scene::hard()
                 })
@@ -665,9 +666,9 @@ mod tests {
     fn cell_frames_render_the_delivered_frames_on_the_fly() {
         let cell = Cell::new(
             "tiny",
-            SequenceSpec {
+            SequenceOptions {
                 duration_s: 0.1,
-                ..SequenceSpec::with_scene(Scene {
+                ..SequenceOptions::with_scene(Scene {
                     dropped_frames: vec![2, 3],
                     ..Scene::default()
                 })

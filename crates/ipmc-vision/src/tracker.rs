@@ -12,7 +12,7 @@
 //!   time — the baseline of the paper's "17 % faster".
 //! - **Failure handling** (the paper's Fig. 3): a miss gives the predicted position with status
 //!   [`Status::Predicted`] and enlarges the search window around the prediction (× 2 per miss,
-//!   up to the whole area of interest); after [`TrackerConfig::relearn_after`] misses the whole
+//!   up to the whole area of interest); after [`TrackerOptions::relearn_after`] misses the whole
 //!   frame is searched and the rows are [`Status::Lost`] until the end is found again; a find off
 //!   the learnt route extends the route (re-learning it).
 //!
@@ -100,23 +100,23 @@ impl std::fmt::Display for Status {
     }
 }
 
-/// Settings of the tracker, checked by [`TrackerConfig::validate`].
+/// Settings of the tracker, made by [`TrackerOptions::builder`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrackerConfig {
+pub struct TrackerOptions {
     /// Small regions or the full frame.
-    pub search: SearchMode,
+    pub(crate) search: SearchMode,
     /// Consecutive misses after which the frame is searched whole and rows become
     /// [`Status::Lost`]; default 5 (1/12 s at 60 fps: longer than a bubble passing the end,
     /// shorter than a prediction stays within a pixel).
-    pub relearn_after: u32,
+    pub(crate) relearn_after: u32,
     /// Below this fraction of the largest |current| seen, with no motion, the strip is taken
     /// to hold still; default 0.05.
-    pub hold_current_fraction: f64,
+    pub(crate) hold_current_fraction: f64,
     /// Below this speed (px per frame) the strip is taken to hold still; default 0.25.
-    pub hold_speed_px_per_frame: f64,
+    pub(crate) hold_speed_px_per_frame: f64,
 }
 
-impl Default for TrackerConfig {
+impl Default for TrackerOptions {
     fn default() -> Self {
         Self {
             search: SearchMode::Small,
@@ -127,13 +127,89 @@ impl Default for TrackerConfig {
     }
 }
 
-impl TrackerConfig {
+impl TrackerOptions {
+    /// A builder from the defaults ([`TrackerOptions::default`]).
+    pub fn builder() -> TrackerOptionsBuilder {
+        TrackerOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// Small regions or the full frame.
+    pub fn search(&self) -> SearchMode {
+        self.search
+    }
+
+    /// Consecutive misses after which the frame is searched whole and rows become
+    /// [`Status::Lost`]; default 5 (1/12 s at 60 fps: longer than a bubble passing the end,
+    /// shorter than a prediction stays within a pixel).
+    pub fn relearn_after(&self) -> u32 {
+        self.relearn_after
+    }
+
+    /// Below this fraction of the largest |current| seen, with no motion, the strip is taken
+    /// to hold still; default 0.05.
+    pub fn hold_current_fraction(&self) -> f64 {
+        self.hold_current_fraction
+    }
+
+    /// Below this speed (px per frame) the strip is taken to hold still; default 0.25.
+    pub fn hold_speed_px_per_frame(&self) -> f64 {
+        self.hold_speed_px_per_frame
+    }
+}
+
+/// Builds a [`TrackerOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`TrackerOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct TrackerOptionsBuilder {
+    inner: TrackerOptions,
+}
+
+impl TrackerOptionsBuilder {
+    /// Sets [`TrackerOptions::search`].
+    pub fn search(mut self, value: SearchMode) -> Self {
+        self.inner.search = value;
+        self
+    }
+
+    /// Sets [`TrackerOptions::relearn_after`].
+    pub fn relearn_after(mut self, value: u32) -> Self {
+        self.inner.relearn_after = value;
+        self
+    }
+
+    /// Sets [`TrackerOptions::hold_current_fraction`].
+    pub fn hold_current_fraction(mut self, value: f64) -> Self {
+        self.inner.hold_current_fraction = value;
+        self
+    }
+
+    /// Sets [`TrackerOptions::hold_speed_px_per_frame`].
+    pub fn hold_speed_px_per_frame(mut self, value: f64) -> Self {
+        self.inner.hold_speed_px_per_frame = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<TrackerOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
+    }
+}
+
+impl TrackerOptions {
     /// Checks every setting.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming `relearn_after` (≥ 1), `hold_current_fraction` (in
     /// [0, 1]) or `hold_speed_px_per_frame` (finite, ≥ 0).
-    pub fn validate(&self) -> Result<()> {
+    pub(crate) fn check(&self) -> Result<()> {
         InvalidParameter::check(
             "relearn_after",
             f64::from(self.relearn_after),
@@ -184,7 +260,7 @@ struct Last {
 #[derive(Debug, Clone)]
 pub struct Tracker {
     route: Route,
-    config: TrackerConfig,
+    config: TrackerOptions,
     last: Option<Last>,
     /// Velocity (px/s) from the last two measurements.
     velocity: [f64; 2],
@@ -203,9 +279,8 @@ impl Tracker {
     /// A tracker on `route`.
     ///
     /// # Errors
-    /// The [`TrackerConfig::validate`] errors.
-    pub fn new(route: Route, config: TrackerConfig) -> Result<Self> {
-        config.validate()?;
+    /// None today (the options were checked when built).
+    pub fn new(route: Route, config: TrackerOptions) -> Result<Self> {
         Ok(Self::fresh(route, config))
     }
 
@@ -215,7 +290,7 @@ impl Tracker {
         Self::fresh(self.route.clone(), self.config)
     }
 
-    fn fresh(route: Route, config: TrackerConfig) -> Self {
+    fn fresh(route: Route, config: TrackerOptions) -> Self {
         Self {
             route,
             config,
@@ -237,7 +312,7 @@ impl Tracker {
     }
 
     /// The settings.
-    pub fn config(&self) -> &TrackerConfig {
+    pub fn config(&self) -> &TrackerOptions {
         &self.config
     }
 

@@ -5,9 +5,10 @@ use std::path::Path;
 
 use image::GrayImage;
 use ipmc_vision::pipeline::{SideColumn, SideData, TrackOptions, track_source};
+use ipmc_vision::route::RouteOptions;
 use ipmc_vision::source::FrameSource;
-use ipmc_vision::synth::{FrameSample, Renderer, SequenceSpec, TruthTip, simulate_sequence};
-use ipmc_vision::tracker::{SearchMode, Status};
+use ipmc_vision::synth::{FrameSample, Renderer, SequenceOptions, TruthTip, simulate_sequence};
+use ipmc_vision::tracker::{SearchMode, Status, TrackerOptions};
 
 /// Rendered frames as a [`FrameSource`] (dropped frames skipped), keeping the truth.
 struct Rendered {
@@ -18,7 +19,7 @@ struct Rendered {
 }
 
 impl Rendered {
-    fn new(spec: &SequenceSpec) -> Self {
+    fn new(spec: &SequenceOptions) -> Self {
         let samples: Vec<FrameSample> = simulate_sequence(spec)
             .expect("sequence")
             .into_iter()
@@ -77,12 +78,19 @@ struct Outcome {
     truth: Vec<(FrameSample, TruthTip)>,
 }
 
-fn track(spec: &SequenceSpec, search: SearchMode) -> Outcome {
+fn track(spec: &SequenceOptions, search: SearchMode) -> Outcome {
     let mut source = Rendered::new(spec);
     let times: Vec<f64> = source.samples.iter().map(|s| s.t_s).collect();
     let currents: Vec<f64> = source.samples.iter().map(|s| s.current_ma).collect();
-    let mut options = TrackOptions::default();
-    options.tracker.search = search;
+    let options = TrackOptions::builder()
+        .tracker(
+            TrackerOptions::builder()
+                .search(search)
+                .build()
+                .expect("tracker options"),
+        )
+        .build()
+        .expect("options");
     let side = SideData {
         times: Some(SideColumn::new(Path::new("signals.csv"), &times)),
         current_ma: Some(SideColumn::new(Path::new("signals.csv"), &currents)),
@@ -125,10 +133,10 @@ fn track(spec: &SequenceSpec, search: SearchMode) -> Outcome {
     }
 }
 
-fn spec_seconds(seconds: f64) -> SequenceSpec {
-    SequenceSpec {
+fn spec_seconds(seconds: f64) -> SequenceOptions {
+    SequenceOptions {
         duration_s: seconds,
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     }
 }
 
@@ -158,9 +166,9 @@ fn full_frame_search_gives_the_same_answers() {
 /// Hard mode: every frame marked `ok` is right, the occluded ones are marked, and after each
 /// disturbance the tracker is back to `ok` within 3 frames.
 fn check_hard(search: SearchMode) {
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         duration_s: 8.0,
-        ..SequenceSpec::hard()
+        ..SequenceOptions::hard()
     };
     let jump_frame = spec.scene.jump.map(|j| j.from_frame).expect("a jump");
     let out = track(&spec, search);
@@ -245,10 +253,10 @@ fn any_clamp_side() {
 
 #[test]
 fn static_footage_is_a_route_learning_error() {
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         duration_s: 1.0,
         drive: ipmc_vision::ipmc_plant::signals::Signal::constant(0.0).expect("signal"),
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     };
     let mut source = Rendered::new(&spec);
     let err = track_source(
@@ -294,16 +302,10 @@ fn side_data_with_too_few_rows_names_the_file() {
 fn bad_settings_are_typed_errors() {
     let spec = spec_seconds(1.0);
     let mut source = Rendered::new(&spec);
-    let mut options = TrackOptions::default();
-    options.route.region_px = Some(f64::NAN);
-    let err = track_source(
-        &mut source,
-        60.0,
-        SideData::default(),
-        &options,
-        |_, _, _| Ok(()),
-    )
-    .expect_err("bad region");
+    let err = RouteOptions::builder()
+        .region_px(Some(f64::NAN))
+        .build()
+        .expect_err("bad region");
     assert!(matches!(
         err,
         ipmc_vision::Error::InvalidParameter(ipmc_plant::InvalidParameter {

@@ -12,7 +12,7 @@ use ipmc_plant::signals::Signal;
 use ipmc_plant::{DiscreteSystem, IpmcModel, Limit, model};
 use ipmc_vision::pipeline::{SideData, TrackOptions, track_source};
 use ipmc_vision::source::FrameSource;
-use ipmc_vision::synth::{SequenceSpec, render_sequence};
+use ipmc_vision::synth::{SequenceOptions, render_sequence};
 
 type AnyResult<T> = Result<T, Box<dyn std::error::Error>>;
 
@@ -77,9 +77,9 @@ fn control() -> AnyResult<()> {
 /// Two seconds of the synthetic default scene, rendered and tracked: every frame found,
 /// within half a pixel of the renderer's truth.
 fn vision() -> AnyResult<()> {
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         duration_s: 2.0,
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     };
     let mut frames = Vec::new();
     let truth = render_sequence(&spec, |_, _, img, _| {

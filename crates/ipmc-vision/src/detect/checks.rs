@@ -3,11 +3,15 @@
 use image::GrayImage;
 
 use super::rect::for_each_in_rect;
-use super::{DetectorParams, Miss, TipFit};
+use super::{DetectorOptions, Miss, TipFit};
 use crate::lsq::NormalEquations;
 
 /// The checks a located end must pass (see [`Miss`]).
-pub(super) fn validate(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -> Result<(), Miss> {
+pub(super) fn validate(
+    img: &GrayImage,
+    params: &DetectorOptions,
+    fit: &TipFit,
+) -> Result<(), Miss> {
     // Flanks: noise plus a little texture; a bubble rim or another object adds far more.
     let clutter_limit = params
         .flank_rms_limit
@@ -38,7 +42,7 @@ pub(super) fn validate(img: &GrayImage, params: &DetectorParams, fit: &TipFit) -
 /// the number of pixels summed.
 fn mass_in_box(
     img: &GrayImage,
-    params: &DetectorParams,
+    params: &DetectorOptions,
     fit: &TipFit,
     s_a: f64,
     s_b: f64,

@@ -3,8 +3,8 @@
 use image::GrayImage;
 
 use super::refine::{Capture, refine_tip, refine_tip_from};
-use super::{DetectorParams, Miss, TipFit};
-use crate::evidence::{EvidenceMap, EvidenceParams};
+use super::{DetectorOptions, Miss, TipFit};
+use crate::evidence::{EvidenceMap, EvidenceOptions};
 use crate::pixels::Window;
 
 /// The whole detector in a window: the evidence ([`crate::evidence`]), its candidates — the
@@ -27,7 +27,7 @@ pub struct Detector {
     coarse: GrayImage,
 }
 
-/// Strip width (px, [`DetectorParams::width_px`]) from which [`Detector::detect`]
+/// Strip width (px, [`DetectorOptions::width_px`]) from which [`Detector::detect`]
 /// works coarse to fine.
 pub const COARSE_MIN_WIDTH_PX: f64 = 48.0;
 
@@ -91,7 +91,7 @@ impl Detector {
     pub fn detect(
         &mut self,
         img: &GrayImage,
-        params: &DetectorParams,
+        params: &DetectorOptions,
         window: Window,
         outward: [f64; 2],
         axis: Option<[f64; 2]>,
@@ -110,7 +110,7 @@ impl Detector {
     fn detect_coarse_to_fine(
         &mut self,
         img: &GrayImage,
-        params: &DetectorParams,
+        params: &DetectorOptions,
         f: u32,
         window: Window,
         outward: [f64; 2],
@@ -145,13 +145,13 @@ impl Detector {
     fn detect_at(
         &mut self,
         img: &GrayImage,
-        params: &DetectorParams,
+        params: &DetectorOptions,
         window: Window,
         outward: [f64; 2],
         axis: Option<[f64; 2]>,
         hint: Option<[f64; 2]>,
     ) -> Result<TipFit, Miss> {
-        let evidence = EvidenceParams {
+        let evidence = EvidenceOptions {
             polarity: params.polarity,
             ..params.evidence
         };
@@ -196,7 +196,7 @@ impl Detector {
 /// [`refine_tip`] from a coarse candidate, with a short-fit fallback.
 fn refine_robust(
     img: &GrayImage,
-    params: &DetectorParams,
+    params: &DetectorOptions,
     c: [f64; 2],
     a: [f64; 2],
     cell_px: f64,
@@ -215,7 +215,7 @@ fn refine_robust(
         let short_px = (params.fit_length_px / 3.0).max(12.0);
         match miss {
             Miss::Clutter | Miss::NoConvergence | Miss::Mass if params.fit_length_px > short_px => {
-                let short = DetectorParams {
+                let short = DetectorOptions {
                     fit_length_px: short_px,
                     ..*params
                 };

@@ -4,7 +4,7 @@ use image::GrayImage;
 
 use super::rect::for_each_in_rect;
 use super::refine::FACE_TILT_RAD;
-use super::{DetectorParams, TipFit};
+use super::{DetectorOptions, TipFit};
 use crate::lsq::NormalEquations;
 
 /// Half-width of the core (px) from which the tip is placed between the strip's edges rather
@@ -17,7 +17,7 @@ pub(super) const EDGE_CENTRE_MIN_HALF_PX: f64 = 3.5;
 /// half-maximum crossings each side, interpolated.
 fn edge_offset(
     img: &GrayImage,
-    params: &DetectorParams,
+    params: &DetectorOptions,
     fit: &TipFit,
     s_range: [f64; 2],
 ) -> Option<(f64, f64)> {
@@ -104,7 +104,11 @@ fn edge_offset(
 /// A strip wide enough to have edges of its own ([`EDGE_CENTRE_MIN_HALF_PX`]): `fit` moved to
 /// the middle of its edges, which a highlight or a reflection inside it does not move (the
 /// darkness-weighted centreline does); a narrower strip's `fit` as it is.
-pub(super) fn centre_on_edges(img: &GrayImage, params: &DetectorParams, mut fit: TipFit) -> TipFit {
+pub(super) fn centre_on_edges(
+    img: &GrayImage,
+    params: &DetectorOptions,
+    mut fit: TipFit,
+) -> TipFit {
     // A strip wide enough to have edges of its own: the tip is the middle of its edges, which
     // a highlight or a reflection inside it does not move (the darkness-weighted centreline
     // does).

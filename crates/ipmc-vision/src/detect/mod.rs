@@ -12,7 +12,7 @@
 //!    the strip (s along it, t across), a plane fitted to the background *flanks* on both sides
 //!    is subtracted, leaving the strip's darkness `w` (its contrast × coverage). Then
 //!    - the centreline is the `w`-weighted regression of t on s over the last
-//!      [`DetectorParams::fit_length_px`] before the end — the edge centre, so the strip's
+//!      [`DetectorOptions::fit_length_px`] before the end — the edge centre, so the strip's
 //!      thickness cancels (the paper's thickness correction);
 //!    - the end is where the mass runs out: with λ the mass per pixel of length just before
 //!      the end and `M` the mass beyond a line s₀ inside the strip, the end is s₀ + M/λ.
@@ -23,7 +23,7 @@
 //!    densely near its end and on a stride of lines behind it, and its centre and axis taken
 //!    from its edges (its face's texture would pull a darkness centroid). Every size (band,
 //!    flanks, fit length, the end's gap) comes from the measured strip
-//!    ([`DetectorParams::for_strip`]); a strip 6 px wide or more is then centred between its
+//!    ([`DetectorOptions::for_strip`]); a strip 6 px wide or more is then centred between its
 //!    edges (a highlight inside it moves its darkness centroid, not its edges); a strip
 //!    hundreds of pixels wide is read on every
 //!    `stride`-th line across it, and only the end's part of the box must be in the frame (a
@@ -37,14 +37,14 @@
 //!
 //! ```
 //! use image::GrayImage;
-//! use ipmc_vision::detect::{find_extreme_edge, refine_tip, DetectorParams, Window};
+//! use ipmc_vision::detect::{find_extreme_edge, refine_tip, DetectorOptions, Window};
 //!
 //! // A dark vertical bar 3 px wide (x in 18.5..21.5) ending at y = 30.5 on a bright background.
 //! let img = GrayImage::from_fn(40, 48, |x, y| {
 //!     image::Luma([if (19..=21).contains(&x) && y <= 30 { 40 } else { 200 }])
 //! });
 //! let outward = [0.0, 1.0]; // the strip hangs down: its free end points to +y
-//! let params = DetectorParams::default();
+//! let params = DetectorOptions::default();
 //! let (cx, cy) = find_extreme_edge(&img, Window::full(&img), 40, outward)
 //!     .expect("an edge");
 //! let fit = refine_tip(&img, &params, [cx as f64, cy as f64], outward).expect("a tip");
@@ -66,5 +66,5 @@ pub use crate::pixels::{Polarity, Window};
 pub use detector::{COARSE_MIN_WIDTH_PX, Detector, coarse_factor};
 pub use edges::{edge_axis, find_extreme_edge, find_extreme_edges};
 pub use fit::{Miss, TipFit};
-pub use options::{DetectorParams, LATERAL_CAPTURE_FRAC, lateral_capture_px};
+pub use options::{DetectorOptions, LATERAL_CAPTURE_FRAC, lateral_capture_px};
 pub use refine::{Capture, refine_tip, refine_tip_from};

@@ -1,17 +1,17 @@
 //! The detector's settings.
 
-use crate::evidence::EvidenceParams;
+use crate::evidence::EvidenceOptions;
 use crate::pixels::Polarity;
 
 /// Settings of the detector. Most are learnt from the footage by the route learner
 /// ([`crate::route`]); the defaults suit a ~3 px thick strip and are only a starting point.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DetectorParams {
+pub struct DetectorOptions {
     /// Strip darker or brighter than the background.
     pub polarity: Polarity,
     /// The coarse search: the centre-surround evidence filter ([`crate::evidence`]); its
-    /// polarity is kept equal to [`DetectorParams::polarity`] by the detector.
-    pub evidence: EvidenceParams,
+    /// polarity is kept equal to [`DetectorOptions::polarity`] by the detector.
+    pub evidence: EvidenceOptions,
     /// The strip's width across (px) the other sizes were derived from.
     pub width_px: f64,
     /// Half-width of the band around the centreline holding the strip (px): half the strip's
@@ -34,7 +34,7 @@ pub struct DetectorParams {
     /// 3σ of the optical blur. The mass beyond it, over the mass per length just before it,
     /// places the end.
     pub end_gap_px: f64,
-    /// Length of strip before [`DetectorParams::end_gap_px`] over which the mass per length is
+    /// Length of strip before [`DetectorOptions::end_gap_px`] over which the mass per length is
     /// measured (px).
     pub mass_length_px: f64,
     /// Sampling stride across the strip (px, ≥ 1): a strip hundreds of pixels wide is read on
@@ -61,11 +61,11 @@ pub struct DetectorParams {
     pub min_snr: f64,
 }
 
-impl Default for DetectorParams {
+impl Default for DetectorOptions {
     fn default() -> Self {
         Self {
             polarity: Polarity::Dark,
-            evidence: EvidenceParams {
+            evidence: EvidenceOptions {
                 box_px: 4,
                 threshold: 20.0,
                 polarity: Polarity::Dark,
@@ -89,7 +89,7 @@ impl Default for DetectorParams {
     }
 }
 
-impl DetectorParams {
+impl DetectorOptions {
     /// The settings for a strip `width_px` wide whose edges spread over `edge_sigma_px` (the
     /// optical blur's σ with the pixel's own ½ px folded in), with footage noise
     /// `noise_sigma`: every size derived from the two.
@@ -143,16 +143,16 @@ pub fn lateral_capture_px(width_px: f64) -> f64 {
     LATERAL_CAPTURE_FRAC * width_px.max(0.0)
 }
 
-impl DetectorParams {
+impl DetectorOptions {
     /// The settings for the coarse level of block size `f`: every size divided by f, the
     /// noise by f (a block mean of f² pixels), the same contrast; no mass or clutter test of
     /// its own (the full-resolution refinement checks the end).
-    pub fn coarse(&self, f: u32) -> DetectorParams {
+    pub fn coarse(&self, f: u32) -> DetectorOptions {
         let k = f64::from(f.max(1));
-        let mut p = DetectorParams::for_strip(self.width_px / k, 0.6, self.noise_sigma / k);
+        let mut p = DetectorOptions::for_strip(self.width_px / k, 0.6, self.noise_sigma / k);
         let b = ((f64::from(self.evidence.box_px) / k).round() as u32 / 2 * 2).max(2);
         p.polarity = self.polarity;
-        p.evidence = EvidenceParams {
+        p.evidence = EvidenceOptions {
             box_px: b,
             ..self.evidence
         };

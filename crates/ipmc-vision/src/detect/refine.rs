@@ -5,7 +5,7 @@ use image::GrayImage;
 use super::checks::validate;
 use super::edge_centre::{EDGE_CENTRE_MIN_HALF_PX, centre_on_edges};
 use super::rect::for_each_in_rect;
-use super::{DetectorParams, Miss, TipFit, lateral_capture_px};
+use super::{DetectorOptions, Miss, TipFit, lateral_capture_px};
 use crate::lsq::NormalEquations;
 
 /// Weight of the part of a pixel's footprint beyond the line s = s₀, with the footprint's
@@ -41,7 +41,7 @@ const STALLED_PX: f64 = 0.1;
 /// (1, s, t, st, s²) fitted to the flanks, which follows smooth texture and vignetting.
 pub fn refine_tip(
     img: &GrayImage,
-    params: &DetectorParams,
+    params: &DetectorOptions,
     start: [f64; 2],
     axis: [f64; 2],
 ) -> Result<TipFit, Miss> {
@@ -68,7 +68,7 @@ impl Capture {
 
     /// For a coarse start from the evidence: two evidence cells along, one (at least 2.5 px)
     /// across.
-    pub fn coarse(params: &DetectorParams) -> Self {
+    pub fn coarse(params: &DetectorOptions) -> Self {
         let cell = f64::from(params.evidence.cell_px());
         Self {
             along_px: 2.0 * cell,
@@ -80,7 +80,7 @@ impl Capture {
 /// [`refine_tip`] with control of the first pass ([`Capture`]).
 pub fn refine_tip_from(
     img: &GrayImage,
-    params: &DetectorParams,
+    params: &DetectorOptions,
     start: [f64; 2],
     axis: [f64; 2],
     first: Capture,
@@ -201,7 +201,7 @@ struct Band {
 impl Plan {
     fn new(
         img: &GrayImage,
-        params: &DetectorParams,
+        params: &DetectorOptions,
         start: [f64; 2],
         u0: [f64; 2],
         first: Capture,
@@ -291,7 +291,7 @@ impl Plan {
     }
 
     /// Pass `iteration`'s box across the strip.
-    fn band(&self, params: &DetectorParams, iteration: u32, state: &State) -> Band {
+    fn band(&self, params: &DetectorOptions, iteration: u32, state: &State) -> Band {
         // The start may sit on a corner of the end face, beside the centreline: the first pass
         // uses a band 2.5 px wider so the whole cross-section is in it.
         let s_hi = self.tail + if iteration == 1 { self.capture } else { 0.0 };
@@ -319,7 +319,7 @@ impl Plan {
     fn pass(
         &self,
         img: &GrayImage,
-        params: &DetectorParams,
+        params: &DetectorOptions,
         iteration: u32,
         state: &mut State,
     ) -> Result<TipFit, Miss> {
@@ -431,7 +431,7 @@ impl Plan {
     fn band_sums(
         &self,
         img: &GrayImage,
-        params: &DetectorParams,
+        params: &DetectorOptions,
         band: &Band,
         state: &State,
         c: &[f64; 5],

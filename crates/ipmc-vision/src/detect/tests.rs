@@ -23,7 +23,7 @@ fn wide_strip_is_found_to_sub_pixel_from_a_poor_start() {
     // Blurred as optics blur (σ = 0.8 px): a sharp step's half-maximum crossing,
     // interpolated linearly between two pixels, would be off by up to 0.1 px.
     let img = image::imageops::blur(&bar(640, 300, xa, xa + 300.0, end), 0.8);
-    let mut params = DetectorParams::for_strip(300.0, 0.6, 1.0);
+    let mut params = DetectorOptions::for_strip(300.0, 0.6, 1.0);
     params.core_half_px = 150.5;
     assert!(params.stride_px > 1);
     let truth = [xa + 150.0, end];
@@ -67,7 +67,7 @@ fn coarse_level_keeps_the_strip_24_to_48_px_wide() {
 fn axis_aligned_bar_sub_pixel() {
     for (xa, end) in [(18.3, 30.2), (18.75, 30.9), (19.1, 31.45)] {
         let img = bar(40, 48, xa, xa + 2.8, end);
-        let params = DetectorParams::default();
+        let params = DetectorOptions::default();
         let (cx, cy) = find_extreme_edge(&img, Window::full(&img), 40, [0.0, 1.0]).expect("edge");
         let fit =
             refine_tip(&img, &params, [f64::from(cx), f64::from(cy)], [0.0, 1.0]).expect("fit");
@@ -89,7 +89,7 @@ fn empty_image_has_no_edges() {
 #[test]
 fn flat_image_is_no_strip_and_edges_out_of_frame_are_reported() {
     let img = GrayImage::from_pixel(64, 64, image::Luma([128]));
-    let params = DetectorParams::default();
+    let params = DetectorOptions::default();
     assert_eq!(
         refine_tip(&img, &params, [32.0, 32.0], [0.0, 1.0]),
         Err(Miss::NoStrip)

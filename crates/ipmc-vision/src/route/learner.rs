@@ -5,12 +5,12 @@ use image::GrayImage;
 use super::axis::rest_outward;
 use super::frames::LearningFrames;
 use super::mask::MaskMoments;
-use super::options::RouteConfig;
+use super::options::RouteOptions;
 use super::regions::{Route, cover, path_of, region_for, step_of};
 use super::scan::{grow_window, peak_evidence, scan_in_tiles};
 use super::stats::{median, noise_sigma, percentile};
-use crate::detect::{Detector, DetectorParams, Polarity, TipFit, Window};
-use crate::evidence::{EvidenceMap, EvidenceParams};
+use crate::detect::{Detector, DetectorOptions, Polarity, TipFit, Window};
+use crate::evidence::{EvidenceMap, EvidenceOptions};
 use crate::{Error, Result};
 
 /// Learns the [`Route`] from the first frames of a run.
@@ -20,7 +20,7 @@ use crate::{Error, Result};
 /// frames again through [`LearningFrames`].
 #[derive(Debug, Clone)]
 pub struct RouteLearner {
-    config: RouteConfig,
+    config: RouteOptions,
     width: u32,
     height: u32,
     min: Vec<u8>,
@@ -43,9 +43,8 @@ impl RouteLearner {
     /// A learner for frames of any size (fixed by the first frame).
     ///
     /// # Errors
-    /// The [`RouteConfig::validate`] errors.
-    pub fn new(config: RouteConfig) -> Result<Self> {
-        config.validate()?;
+    /// None today (the options were checked when built).
+    pub fn new(config: RouteOptions) -> Result<Self> {
         Ok(Self {
             config,
             width: 0,
@@ -144,7 +143,7 @@ impl RouteLearner {
     /// # Errors
     /// [`Error::RouteLearning`] when there are fewer than 10 frames, the strip did not move
     /// enough to see its sweep, the free end's direction is ambiguous (set
-    /// [`RouteConfig::outward`]), or the free end was found in fewer than 10 frames; what
+    /// [`RouteOptions::outward`]), or the free end was found in fewer than 10 frames; what
     /// `frames` fails with.
     pub fn finish(self, frames: &mut dyn LearningFrames) -> Result<Route> {
         let n_frames = self.count;
@@ -180,7 +179,7 @@ impl RouteLearner {
         let mut map = EvidenceMap::new();
         frames.visit(step, &mut |_, f| {
             for (&b, per) in boxes.iter().zip(&mut snr) {
-                let p = EvidenceParams {
+                let p = EvidenceOptions {
                     box_px: b,
                     threshold: 0.0,
                     polarity: Polarity::Dark,
@@ -267,7 +266,7 @@ impl RouteLearner {
             let pol_index = usize::from(pol_first == Polarity::Bright);
             frames.visit(n_frames / 2, &mut |i, f| {
                 if i > 0 {
-                    let e = EvidenceParams {
+                    let e = EvidenceOptions {
                         box_px: b,
                         threshold: 0.0,
                         polarity: Polarity::Dark,
@@ -291,7 +290,7 @@ impl RouteLearner {
                 probed += 1;
                 for (&d, count) in candidates.iter().zip(&mut found) {
                     for (pol, c) in pols.iter().zip(count.iter_mut()) {
-                        let p = DetectorParams {
+                        let p = DetectorOptions {
                             polarity: *pol,
                             ..params
                         };
@@ -343,7 +342,7 @@ impl RouteLearner {
         params.polarity = best.2;
 
         // 3. The free end in every learning frame; too few finds is an error.
-        let mut detect_all = |params: &DetectorParams, swept: Window| -> Result<Vec<TipFit>> {
+        let mut detect_all = |params: &DetectorOptions, swept: Window| -> Result<Vec<TipFit>> {
             let mut fits = Vec::with_capacity(n_frames);
             frames.visit(1, &mut |_, f| {
                 fits.extend(
@@ -427,18 +426,24 @@ impl RouteLearner {
 
     /// Detector settings from the evidence scan alone: a strip about `box_px` wide whose
     /// evidence stands `snr` times above the filter's measured noise `noise` (grey levels).
-    fn provisional(&self, box_px: f64, polarity: Polarity, snr: f64, noise: f64) -> DetectorParams {
+    fn provisional(
+        &self,
+        box_px: f64,
+        polarity: Polarity,
+        snr: f64,
+        noise: f64,
+    ) -> DetectorOptions {
         // The box ladder steps by 1.5: the strip may be up to that much wider than the box,
         // and a band narrower than the strip puts its flanks on the strip (no background).
-        let mut p = DetectorParams::for_strip(LADDER_STEP * box_px, 0.8, self.sigma);
+        let mut p = DetectorOptions::for_strip(LADDER_STEP * box_px, 0.8, self.sigma);
         p.polarity = polarity;
         let b = (box_px.round() as u32).max(2);
-        let e = EvidenceParams {
+        let e = EvidenceOptions {
             box_px: b,
             threshold: 0.0,
             polarity,
         };
-        p.evidence = EvidenceParams {
+        p.evidence = EvidenceOptions {
             // Above 5σ of the filter's noise, and 30 % of the strip's own evidence (smooth
             // texture and flicker stay below it).
             threshold: (5.0 * noise).max(0.3 * snr * noise),
@@ -454,18 +459,18 @@ impl RouteLearner {
         width_px: f64,
         contrast: f64,
         polarity: Polarity,
-    ) -> DetectorParams {
+    ) -> DetectorOptions {
         // The measured width is the cross-section's √12·std: the strip's own width widened by
         // the blur; its excess over the width of the mass (λ / contrast) bounds the blur.
         let edge_sigma = 0.6;
-        let mut p = DetectorParams::for_strip(width_px, edge_sigma, self.sigma);
+        let mut p = DetectorOptions::for_strip(width_px, edge_sigma, self.sigma);
         p.polarity = polarity;
         p.contrast = contrast;
         // The measured width holds the blur already: its half and half a pixel is the core
         // (the refinement widens it by the lateral miss still possible).
         p.core_half_px = 0.5 * width_px + 0.5;
         let b = ((width_px.round() as u32).max(2) / 2 * 2).max(2);
-        let e = EvidenceParams {
+        let e = EvidenceOptions {
             box_px: b,
             threshold: 0.0,
             polarity,
@@ -473,7 +478,7 @@ impl RouteLearner {
         let noise = e.noise_of(self.sigma);
         // The strip's evidence in a box of its width: C·w/b·(1 − 1/3).
         let signal = contrast * width_px.min(f64::from(b)) / f64::from(b) * (2.0 / 3.0);
-        p.evidence = EvidenceParams {
+        p.evidence = EvidenceOptions {
             threshold: (5.0 * noise).max(0.25 * signal),
             ..e
         };

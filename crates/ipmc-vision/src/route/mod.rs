@@ -14,13 +14,13 @@
 //!    frames for each candidate direction (R's principal axes and the image axes, both signs)
 //!    and for a dark and a bright strip; the pair that finds a strip end pointing that way in
 //!    the most frames wins. Nothing assumes a vertical strip, and another moving object (a
-//!    bubble) cannot win, because it has no strip end. [`RouteConfig::outward`] fixes the
+//!    bubble) cannot win, because it has no strip end. [`RouteOptions::outward`] fixes the
 //!    direction when it is known.
 //! 4. **Free-end path**: the detector ([`crate::detect`]) run on R in each learning frame; the
 //!    detections also teach the detector the strip's polarity, width, contrast and mass per
 //!    length.
-//! 5. **Regions C**: squares of [`RouteConfig::region_px`] centred along the path, each
-//!    sharing [`RouteConfig::overlap`] of its side with the next, so the free end always lies
+//! 5. **Regions C**: squares of [`RouteOptions::region_px`] centred along the path, each
+//!    sharing [`RouteOptions::overlap`] of its side with the next, so the free end always lies
 //!    well inside at least one.
 
 mod axis;
@@ -36,5 +36,5 @@ mod tests;
 
 pub use frames::LearningFrames;
 pub use learner::RouteLearner;
-pub use options::RouteConfig;
+pub use options::RouteOptions;
 pub use regions::{Region, Route};

@@ -1,6 +1,6 @@
 //! A learnt route: its search regions, their size and how they cover the path.
 
-use crate::detect::{DetectorParams, TipFit, Window};
+use crate::detect::{DetectorOptions, TipFit, Window};
 
 /// A square search region.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,7 +28,7 @@ pub struct Route {
     pub(super) path: Vec<[f64; 2]>,
     pub(super) regions: Vec<Region>,
     pub(super) spacing_px: f64,
-    pub(super) params: DetectorParams,
+    pub(super) params: DetectorOptions,
     pub(super) learnt_frames: usize,
     pub(super) step_px: f64,
     pub(super) typical_snr: f64,
@@ -77,7 +77,7 @@ impl Route {
     }
 
     /// The detector settings learnt with the route.
-    pub fn params(&self) -> &DetectorParams {
+    pub fn params(&self) -> &DetectorOptions {
         &self.params
     }
 
@@ -181,7 +181,7 @@ impl Route {
 /// the end (band and flanks) or four evidence boxes, plus twice the largest step between
 /// consecutive detections while learning (at least 12 px): the tracker adds the neighbouring
 /// region the strip moves into, so a region need only hold the end and one step of motion.
-pub(super) fn region_for(params: &DetectorParams, fits: &[TipFit]) -> f64 {
+pub(super) fn region_for(params: &DetectorOptions, fits: &[TipFit]) -> f64 {
     let across = 2.0 * (params.half_band_px + params.flank_px);
     let step = step_of(fits);
     (2.0 * across).max(4.0 * f64::from(params.evidence.box_px)) + (2.0 * step).max(12.0)

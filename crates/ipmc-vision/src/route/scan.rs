@@ -3,7 +3,7 @@
 use image::GrayImage;
 
 use crate::detect::Window;
-use crate::evidence::{EvidenceMap, EvidenceParams};
+use crate::evidence::{EvidenceMap, EvidenceOptions};
 
 /// Most evidence cells computed at once by [`scan_in_tiles`] (≈ 2 MB of buffers).
 const SCAN_TILE_CELLS: usize = 1 << 18;
@@ -16,7 +16,7 @@ pub(super) fn scan_in_tiles(
     map: &mut EvidenceMap,
     frame: &GrayImage,
     window: Window,
-    params: &EvidenceParams,
+    params: &EvidenceOptions,
     (min, max): (&[u8], &[u8]),
     threshold: u8,
 ) -> (f64, [f64; 2]) {

@@ -5,33 +5,26 @@ use image::GrayImage;
 
 #[test]
 fn config_is_checked() {
-    let bad = RouteConfig {
-        region_px: Some(4.0),
-        ..RouteConfig::default()
-    };
     assert!(matches!(
-        bad.validate(),
+        RouteOptions::builder().region_px(Some(4.0)).build(),
         Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "region_px",
             ..
         }))
     ));
-    let bad = RouteConfig {
-        overlap: 1.0,
-        ..RouteConfig::default()
-    };
-    assert!(RouteLearner::new(bad).is_err());
-    let bad = RouteConfig {
-        outward: Some([0.0, 0.0]),
-        ..RouteConfig::default()
-    };
-    assert!(bad.validate().is_err());
+    assert!(RouteOptions::builder().overlap(1.0).build().is_err());
+    assert!(
+        RouteOptions::builder()
+            .outward(Some([0.0, 0.0]))
+            .build()
+            .is_err()
+    );
 }
 
 #[test]
 fn too_few_or_static_frames_are_typed_errors() {
     let frame = GrayImage::from_pixel(64, 64, image::Luma([100]));
-    let mut learner = RouteLearner::new(RouteConfig::default()).expect("config");
+    let mut learner = RouteLearner::new(RouteOptions::default()).expect("config");
     for _ in 0..5 {
         learner.push(&frame).expect("push");
     }
@@ -46,7 +39,7 @@ fn too_few_or_static_frames_are_typed_errors() {
         .finish(&mut vec![frame.clone(); 15])
         .expect_err("static");
     assert!(err.to_string().contains("did not move"), "{err}");
-    let mut learner = RouteLearner::new(RouteConfig::default()).expect("config");
+    let mut learner = RouteLearner::new(RouteOptions::default()).expect("config");
     assert!(matches!(
         learner.push(&GrayImage::new(8, 8)),
         Err(Error::ImageTooSmall { .. })

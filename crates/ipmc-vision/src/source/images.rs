@@ -76,9 +76,8 @@ impl ImageSequence {
     /// [`ImageSequence::open`] with `options`.
     ///
     /// # Errors
-    /// As [`ImageSequence::open`]; [`SourceOptions::validate`]'s.
+    /// As [`ImageSequence::open`].
     pub fn open_with(dir: impl AsRef<Path>, options: &SourceOptions) -> Result<Self> {
-        options.validate()?;
         let dir = dir.as_ref();
         let entries = std::fs::read_dir(dir).map_err(|e| io_error(dir, e))?;
         let mut files = Vec::new();

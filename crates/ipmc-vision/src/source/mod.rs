@@ -129,9 +129,8 @@ pub fn open_frames(path: &Path) -> Result<Box<dyn FrameSource>> {
 /// [`open_frames`] with `options` (how many threads decode ahead).
 ///
 /// # Errors
-/// As [`open_frames`]; [`SourceOptions::validate`]'s.
+/// As [`open_frames`].
 pub fn open_frames_with(path: &Path, options: &SourceOptions) -> Result<Box<dyn FrameSource>> {
-    options.validate()?;
     if path == Path::new("-") {
         return Ok(Box::new(Y4mSource::open_with(path, options)?));
     }

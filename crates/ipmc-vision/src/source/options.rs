@@ -11,12 +11,12 @@ pub struct SourceOptions {
     /// files are decoded by this many threads at once, a YUV4MPEG2 stream is read by one
     /// thread ahead (for any value ≥ 2). 1 does everything on the calling thread. Default
     /// [`default_decode_threads`].
-    pub decode_threads: usize,
+    pub(crate) decode_threads: usize,
     /// Memory the frame buffers may take (bytes), ≥ 1: a source whose frames would need more
     /// ([`frame_memory_bytes`]: the decoding threads' buffers and the caller's) is refused with
     /// [`Error::MemoryBudget`] before any of them is allocated, and no single image is decoded
     /// into more than this. Default [`DEFAULT_MEMORY_BUDGET_BYTES`].
-    pub memory_budget_bytes: u64,
+    pub(crate) memory_budget_bytes: u64,
 }
 
 /// The default [`SourceOptions::memory_budget_bytes`]: 1 GiB (a 1080p sequence needs 20 MB
@@ -43,12 +43,69 @@ impl Default for SourceOptions {
 }
 
 impl SourceOptions {
+    /// A builder from the defaults ([`SourceOptions::default`]).
+    pub fn builder() -> SourceOptionsBuilder {
+        SourceOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// Threads that read and decode frames ahead of the caller, ≥ 1: an image directory's
+    /// files are decoded by this many threads at once, a YUV4MPEG2 stream is read by one
+    /// thread ahead (for any value ≥ 2). 1 does everything on the calling thread. Default
+    /// [`default_decode_threads`].
+    pub fn decode_threads(&self) -> usize {
+        self.decode_threads
+    }
+
+    /// Memory the frame buffers may take (bytes), ≥ 1: a source whose frames would need more
+    /// ([`frame_memory_bytes`]: the decoding threads' buffers and the caller's) is refused with
+    /// [`Error::MemoryBudget`] before any of them is allocated, and no single image is decoded
+    /// into more than this. Default [`DEFAULT_MEMORY_BUDGET_BYTES`].
+    pub fn memory_budget_bytes(&self) -> u64 {
+        self.memory_budget_bytes
+    }
+}
+
+/// Builds a [`SourceOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`SourceOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct SourceOptionsBuilder {
+    inner: SourceOptions,
+}
+
+impl SourceOptionsBuilder {
+    /// Sets [`SourceOptions::decode_threads`].
+    pub fn decode_threads(mut self, value: usize) -> Self {
+        self.inner.decode_threads = value;
+        self
+    }
+
+    /// Sets [`SourceOptions::memory_budget_bytes`].
+    pub fn memory_budget_bytes(mut self, value: u64) -> Self {
+        self.inner.memory_budget_bytes = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<SourceOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
+    }
+}
+
+impl SourceOptions {
     /// Checks the settings.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming `decode_threads` when it is 0, or
     /// `memory_budget_bytes` when it is 0.
-    pub fn validate(&self) -> Result<()> {
+    pub(crate) fn check(&self) -> Result<()> {
         InvalidParameter::check(
             "decode_threads",
             self.decode_threads as f64,

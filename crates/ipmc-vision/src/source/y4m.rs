@@ -163,7 +163,7 @@ impl Y4mSource {
     /// [`Y4mSource::open`] with `options`.
     ///
     /// # Errors
-    /// As [`Y4mSource::open`]; [`SourceOptions::validate`]'s.
+    /// As [`Y4mSource::open`].
     pub fn open_with(path: impl AsRef<Path>, options: &SourceOptions) -> Result<Self> {
         let path = path.as_ref();
         if path == Path::new("-") {
@@ -190,7 +190,7 @@ impl Y4mSource {
     /// [`Y4mSource::from_reader`] with `options`.
     ///
     /// # Errors
-    /// As [`Y4mSource::from_reader`]; [`SourceOptions::validate`]'s; [`Error::Io`] when the
+    /// As [`Y4mSource::from_reader`]; [`Error::Io`] when the
     /// reading thread cannot be started.
     pub fn from_reader_with(
         reader: impl Read + Send + 'static,
@@ -208,7 +208,6 @@ impl Y4mSource {
         options: &SourceOptions,
         wait_on_drop: bool,
     ) -> Result<Self> {
-        options.validate()?;
         let mut reader = BufReader::new(Box::new(reader) as Box<dyn Read + Send>);
         let bad = |message: String| Error::Decode {
             path: name.clone(),

@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::scene::Highlight;
-use super::sequence::SequenceSpec;
+use super::sequence::SequenceOptions;
 use crate::error::io_error;
 use crate::{Error, Result};
 
@@ -33,9 +33,9 @@ pub enum Polarity {
 /// points), `lateral` the direction the tip moves for a positive displacement.
 ///
 /// ```
-/// use ipmc_vision::synth::{Polarity, SceneDescription, SequenceSpec};
+/// use ipmc_vision::synth::{Polarity, SceneDescription, SequenceOptions};
 ///
-/// let d = SceneDescription::new(&SequenceSpec::microscope())?;
+/// let d = SceneDescription::new(&SequenceOptions::microscope())?;
 /// assert_eq!((d.width_px, d.height_px, d.frames), (1920, 1080, 600));
 /// assert!((d.outward[1] - 1.0).abs() < 1e-12); // hanging down: the tip points to +y
 /// assert!(!d.clamp_in_view && !d.clamp_block);
@@ -112,8 +112,8 @@ impl SceneDescription {
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for a bad `fps` or `duration_s` (as
-    /// [`SequenceSpec::frame_count`]).
-    pub fn new(spec: &SequenceSpec) -> Result<Self> {
+    /// [`SequenceOptions::frame_count`]).
+    pub fn new(spec: &SequenceOptions) -> Result<Self> {
         let scene = &spec.scene;
         let n = spec.frame_count()?;
         let dropped: Vec<usize> = (0..n).filter(|&k| scene.is_dropped(k)).collect();

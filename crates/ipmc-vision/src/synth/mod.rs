@@ -14,7 +14,7 @@
 //! - [`Renderer`]: precomputes the background once, then [`Renderer::render_into`] draws a
 //!   frame for a tip displacement (mm) into a reused [`GrayImage`] and returns its
 //!   [`TruthTip`], without allocating (≈ 1.2 ms per 640×480 frame in release, one thread).
-//! - [`SequenceSpec`], [`simulate_sequence`], [`render_sequence`]: the plant driven at 1 kHz,
+//! - [`SequenceOptions`], [`simulate_sequence`], [`render_sequence`]: the plant driven at 1 kHz,
 //!   filmed at 60 fps, frame by frame through a callback; [`write_truth_csv`] and
 //!   [`read_truth_csv`] for the ground truth (`frame,t_s,tip_x_px,tip_y_px,lateral_mm,occluded`);
 //!   [`SceneDescription`] for `scene.json`, what the footage shows (for other trackers).
@@ -124,11 +124,11 @@
 //! | supersampling | 4×4 near the end faces | the issue's; 8×8 cuts the corner errors from 2.6e-3 to 3e-4 of a pixel |
 //! | sequence | 60 fps, 10 s, 0.5 Hz 1.5 V sine, [`IpmcModel::default`](ipmc_plant::IpmcModel), 1 kHz plant | the paper's camera; a slow swing of ±8.5 mm the tracker can learn its route from |
 //!
-//! The microscope view ([`Scene::microscope`], [`SequenceSpec::microscope`]): 1920×1080 at
+//! The microscope view ([`Scene::microscope`], [`SequenceOptions::microscope`]): 1920×1080 at
 //! 0.53 µm/px, a 0.2 mm thick strip (377 px) whose end rests at (960, 648), no clamp block,
 //! driven at 15 mV (±0.085 mm, ±160 px, ≤ 8.4 px per frame at 60 fps).
 //!
-//! Hard mode ([`Scene::hard`], [`SequenceSpec::hard`]) adds ±10 % flicker, a 14 px bubble
+//! Hard mode ([`Scene::hard`], [`SequenceOptions::hard`]) adds ±10 % flicker, a 14 px bubble
 //! that rises across the tip's route around 3–4 s, dropped frames 97, 233, 301–302 and 410,
 //! and a 3 mm jump from frame 360.
 
@@ -157,6 +157,7 @@ pub use scene::{
 };
 pub use sequence::{
     DEFAULT_DRIVE_AMPLITUDE_V, DEFAULT_DRIVE_FREQUENCY_HZ, DEFAULT_DURATION_S, DEFAULT_FPS,
-    DEFAULT_PLANT_TS_S, FrameSample, MICROSCOPE_DRIVE_AMPLITUDE_V, SequenceSpec, TRUTH_CSV_HEADER,
-    TruthRow, read_truth_csv, render_sequence, simulate_sequence, write_truth_csv,
+    DEFAULT_PLANT_TS_S, FrameSample, MICROSCOPE_DRIVE_AMPLITUDE_V, SequenceOptions,
+    TRUTH_CSV_HEADER, TruthRow, read_truth_csv, render_sequence, simulate_sequence,
+    write_truth_csv,
 };

@@ -393,7 +393,7 @@ impl Scene {
     ///   and 47 170 px long, so the clamp is 46 500 px above the frame and the strip enters
     ///   from the top edge; no clamp block.
     /// - At rest its free end is at [`MICROSCOPE_REST_TIP_PX`] (960, 648); with
-    ///   [`SequenceSpec::microscope`](super::SequenceSpec::microscope)'s drive it swings
+    ///   [`SequenceOptions::microscope`](super::SequenceOptions::microscope)'s drive it swings
     ///   ±0.085 mm (±160 px), at most 8.4 px per frame at 60 fps.
     /// - Levels, noise, blur, vignetting and texture as [`Scene::default`].
     ///

@@ -29,7 +29,7 @@ pub const DEFAULT_DRIVE_FREQUENCY_HZ: f64 = 0.5;
 /// model the tip swings about ±8.5 mm (±94 px).
 pub const DEFAULT_DRIVE_AMPLITUDE_V: f64 = 1.5;
 
-/// **Assumption.** Amplitude of [`SequenceSpec::microscope`]'s drive (V): 1 % of the default's
+/// **Assumption.** Amplitude of [`SequenceOptions::microscope`]'s drive (V): 1 % of the default's
 /// 1.5 V. The drive is linear in amplitude and the default plant swings the tip about
 /// ±8.5 mm at 1.5 V (0.5 Hz), so this is ±0.085 mm: ±160 px at
 /// [`MICROSCOPE_MM_PER_PX`](super::MICROSCOPE_MM_PER_PX), at most 160·π/60 ≈ 8.4 px per frame
@@ -53,7 +53,7 @@ pub const TRUTH_CSV_HEADER: [&str; 6] = [
 
 /// What to film: the scene, the camera's timing, the drive and the plant.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SequenceSpec {
+pub struct SequenceOptions {
     /// The scene (its dropped frames and jump apply to the sequence).
     pub scene: Scene,
     /// Frame rate (frames per second), finite and > 0. Default [`DEFAULT_FPS`].
@@ -72,14 +72,14 @@ pub struct SequenceSpec {
     pub circuit: DriveCircuit,
 }
 
-impl Default for SequenceSpec {
+impl Default for SequenceOptions {
     /// The default scene filmed at 60 fps for 10 s under a 0.5 Hz, 1.5 V sine.
     fn default() -> Self {
         Self::with_scene(Scene::default())
     }
 }
 
-impl SequenceSpec {
+impl SequenceOptions {
     /// The defaults with `scene`.
     pub fn with_scene(scene: Scene) -> Self {
         let drive = Signal::sine(DEFAULT_DRIVE_FREQUENCY_HZ, DEFAULT_DRIVE_AMPLITUDE_V, 0.0)
@@ -105,9 +105,9 @@ impl SequenceSpec {
     /// (±0.085 mm, ±160 px at the tip), 60 fps, 10 s.
     ///
     /// ```
-    /// use ipmc_vision::synth::{SequenceSpec, simulate_sequence};
+    /// use ipmc_vision::synth::{SequenceOptions, simulate_sequence};
     ///
-    /// let spec = SequenceSpec { duration_s: 2.0, ..SequenceSpec::microscope() };
+    /// let spec = SequenceOptions { duration_s: 2.0, ..SequenceOptions::microscope() };
     /// let frames = simulate_sequence(&spec)?;
     /// let px = |mm: f64| mm / spec.scene.mm_per_px;
     /// let swing = frames.iter().map(|f| px(f.tip_lateral_mm).abs()).fold(0.0, f64::max);
@@ -167,7 +167,7 @@ pub struct FrameSample {
 /// [`Error::Plant`] for a bad `plant_ts_s`, model or circuit; and, for a frame whose tip lies
 /// beyond the strip's reach, [`Error::InvalidParameter`] naming `"tip_lateral_mm"` with the
 /// offending value (the first such frame's). The scene is validated too.
-pub fn simulate_sequence(spec: &SequenceSpec) -> Result<Vec<FrameSample>> {
+pub fn simulate_sequence(spec: &SequenceOptions) -> Result<Vec<FrameSample>> {
     spec.scene.validate()?;
     let n_frames = spec.frame_count()?;
     let ts = spec.plant_ts_s;
@@ -258,7 +258,7 @@ impl TruthRow {
 ///
 /// # Errors
 /// As [`simulate_sequence`] and [`Renderer::new`]; whatever `on_frame` returns.
-pub fn render_sequence<F>(spec: &SequenceSpec, mut on_frame: F) -> Result<Vec<TruthRow>>
+pub fn render_sequence<F>(spec: &SequenceOptions, mut on_frame: F) -> Result<Vec<TruthRow>>
 where
     F: FnMut(usize, f64, &GrayImage, &TruthTip) -> Result<()>,
 {

@@ -358,7 +358,7 @@ fn vignetting_darkens_the_corners() {
 
 #[test]
 fn hard_mode_bubble_crosses_the_tips_route() {
-    let spec = SequenceSpec::hard();
+    let spec = SequenceOptions::hard();
     let frames = simulate_sequence(&spec).unwrap();
     let r = Renderer::new(spec.scene.clone()).unwrap();
     let occluded: Vec<usize> = frames
@@ -369,7 +369,7 @@ fn hard_mode_bubble_crosses_the_tips_route() {
     assert!(occluded.len() >= 5, "occluded frames: {occluded:?}");
     assert!(occluded.len() < 100, "occluded frames: {occluded:?}");
     // The jump: 3 mm more from frame 360 on, against the same scene without it.
-    let plain = simulate_sequence(&SequenceSpec::default()).unwrap();
+    let plain = simulate_sequence(&SequenceOptions::default()).unwrap();
     assert_abs_diff_eq!(
         frames[359].tip_lateral_mm,
         plain[359].tip_lateral_mm,
@@ -419,13 +419,13 @@ fn the_bubble_occludes_the_strip() {
 
 #[test]
 fn dropped_frames_are_not_delivered() {
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         duration_s: 0.1,
         scene: Scene {
             dropped_frames: vec![1, 3, 4],
             ..Scene::default()
         },
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     };
     let mut seen = Vec::new();
     let rows = render_sequence(&spec, |k, t_s, img, truth| {
@@ -476,7 +476,7 @@ fn flicker_changes_mean_brightness_by_up_to_ten_percent() {
 
 #[test]
 fn default_sequence_swings_the_tip() {
-    let frames = simulate_sequence(&SequenceSpec::default()).unwrap();
+    let frames = simulate_sequence(&SequenceOptions::default()).unwrap();
     assert_eq!(frames.len(), 600);
     assert_abs_diff_eq!(frames[599].t_s, 599.0 / 60.0, epsilon = 1e-12);
     let peak = frames
@@ -588,10 +588,10 @@ fn bad_input_gives_typed_errors() {
     }
     assert_eq!(img.dimensions(), (2, 2));
     // A drive too large for the strip.
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         drive: ipmc_plant::signals::Signal::constant(4.0).unwrap(),
         duration_s: 1.0,
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     };
     assert!(matches!(
         simulate_sequence(&spec),
@@ -601,9 +601,9 @@ fn bad_input_gives_typed_errors() {
         }))
     ));
     assert!(matches!(
-        simulate_sequence(&SequenceSpec {
+        simulate_sequence(&SequenceOptions {
             fps: 0.0,
-            ..SequenceSpec::default()
+            ..SequenceOptions::default()
         }),
         Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "fps",
@@ -1243,7 +1243,7 @@ fn envelope_render_time_per_frame() {
 
 #[test]
 fn the_scene_description_round_trips_and_describes_the_view() {
-    let spec = SequenceSpec {
+    let spec = SequenceOptions {
         duration_s: 7.0,
         scene: Scene {
             rest_angle_rad: 0.0,
@@ -1257,7 +1257,7 @@ fn the_scene_description_round_trips_and_describes_the_view() {
             }),
             ..Scene::hard()
         },
-        ..SequenceSpec::default()
+        ..SequenceOptions::default()
     };
     let d = SceneDescription::new(&spec).unwrap();
     assert_eq!(d.frames, 420 - 5);
