@@ -185,6 +185,8 @@ pub struct SideData<'a> {
 
 /// One tracked frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct FrameRecord {
     /// 0-based frame index in the source.
     pub index: usize,
@@ -201,6 +203,8 @@ pub struct FrameRecord {
 
 /// What a run did.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct TrackSummary {
     /// Frames tracked.
     pub frames: usize,
@@ -213,6 +217,7 @@ pub struct TrackSummary {
     /// Time spent learning the route (s).
     pub learn_s: f64,
     /// The route at the end of the run (it grows when the strip leaves it).
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub route: Route,
     /// Processing time per frame, decoding excluded.
     pub process: TimeStats,
@@ -247,6 +252,8 @@ const TIME_BINS: usize = 2546;
 /// Per-frame times in constant memory, however long the run: their count, sum, extremes and a
 /// histogram of 1 %-wide logarithmic bins from 10 ns to 1000 s (20 kB) for the quantiles.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct TimeStats {
     count: u64,
     sum_s: f64,

@@ -9,6 +9,7 @@ use image::GrayImage;
 
 /// A rectangle of pixels, half-open: columns `x0..x1`, rows `y0..y1`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Window {
     /// First column.
     pub x0: u32,

@@ -470,6 +470,8 @@ impl FrameSource for CellFrames {
 /// over the rows marked `ok` whose frame the truth does not mark occluded; NaN when there are
 /// none.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct CellReport {
     /// The cell's name.
     pub name: &'static str,

@@ -49,6 +49,7 @@ use ipmc_plant::InvalidParameter;
 
 /// Where to search in each frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum SearchMode {
     /// Small overlapping regions along the learnt route, chosen from the current and motion.
     #[default]
@@ -74,6 +75,7 @@ impl std::str::FromStr for SearchMode {
 
 /// How a row's position was obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum Status {
     /// Measured in this frame.
     Ok,
@@ -234,6 +236,8 @@ impl TrackerOptions {
 
 /// The tracker's answer for one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct TipMeasurement {
     /// Tip x (px); NaN when [`Status::Lost`].
     pub x_px: f64,

@@ -437,6 +437,7 @@ impl CameraModel {
 /// The result of [`calibrate`]: the camera, the board and its pose in every view, and the
 /// reprojection errors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct Calibration {
     /// The estimated camera.
     pub camera: CameraModel,

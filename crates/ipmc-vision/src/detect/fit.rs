@@ -2,6 +2,7 @@
 
 /// Why a detection was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum Miss {
     /// No feature edge in the window.
     NoEdges,
@@ -42,6 +43,8 @@ impl std::fmt::Display for Miss {
 
 /// A located free end.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct TipFit {
     /// Tip x (px): the centre of the free end, on the centreline.
     pub x_px: f64,

@@ -44,6 +44,7 @@ pub enum Polarity {
 /// # Ok::<(), ipmc_vision::Error>(())
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct SceneDescription {
     /// Frame width (px).
     pub width_px: u32,

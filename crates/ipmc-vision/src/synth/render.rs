@@ -33,6 +33,8 @@ const STREAM_FLICKER: u64 = 2;
 
 /// The ground truth of one rendered frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct TruthTip {
     /// Image x of the centreline's end (s = L), px (pixel centres at integers).
     pub x_px: f64,

@@ -141,6 +141,8 @@ impl SequenceOptions {
 
 /// One camera frame's instant of a simulated sequence.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct FrameSample {
     /// Frame index (dropped frames keep theirs).
     pub frame: usize,
@@ -220,6 +222,8 @@ pub fn simulate_sequence(spec: &SequenceOptions) -> Result<Vec<FrameSample>> {
 
 /// One row of the ground truth: a delivered frame's tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct TruthRow {
     /// Frame index.
     pub frame: usize,
