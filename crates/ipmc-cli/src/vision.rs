@@ -984,10 +984,9 @@ pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
         views.push(corners);
         names.push(name);
     }
-    let options = calib::CalibrateOptions {
-        estimate_k3: args.k3,
-        ..calib::CalibrateOptions::default()
-    };
+    let options = calib::CalibrateOptions::builder()
+        .estimate_k3(args.k3)
+        .build()?;
     let c = calib::calibrate_with(&views, &board, seq.width(), seq.height(), &options)?;
     if let Some(out) = &args.out {
         c.save_json(out)?;

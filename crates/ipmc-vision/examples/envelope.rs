@@ -134,29 +134,34 @@ fn main() {
     if let Ok(b) = std::env::var("TRYBOX") {
         // Diagnostics: the detector with a given strip width on the middle frame.
         let b: f64 = b.parse().unwrap_or(8.0);
-        let mut params = ipmc_vision::detect::DetectorOptions::for_strip(b, 0.8, 4.0);
-        params.evidence = ipmc_vision::evidence::EvidenceOptions {
-            box_px: (b as u32).max(2),
-            threshold: 10.0,
-            polarity: ipmc_vision::detect::Polarity::Dark,
-        };
+        let evidence = ipmc_vision::evidence::EvidenceOptions::builder()
+            .box_px((b as u32).max(2))
+            .threshold(10.0)
+            .polarity(ipmc_vision::detect::Polarity::Dark)
+            .build()
+            .expect("evidence options");
+        let params = ipmc_vision::detect::DetectorOptions::for_strip(b, 0.8, 4.0)
+            .to_builder()
+            .evidence(evidence)
+            .build()
+            .expect("detector options");
         let k = frames.len() / 2;
         let f = &frames[k];
         let mut map = ipmc_vision::evidence::EvidenceMap::new();
-        map.compute(f, ipmc_vision::detect::Window::full(f), &params.evidence);
+        map.compute(f, ipmc_vision::detect::Window::full(f), &params.evidence());
         let mut out = [[0.0; 2]; 6];
-        let n = map.candidates([0.0, 1.0], 2.0 * params.half_band_px + 2.0, &mut out);
+        let n = map.candidates([0.0, 1.0], 2.0 * params.half_band_px() + 2.0, &mut out);
         eprintln!("truth {:?} params {params:?}", truth[k]);
         for c in &out[..n] {
-            let cell = f64::from(params.evidence.cell_px());
+            let cell = f64::from(params.evidence().cell_px());
             let r = ipmc_vision::detect::refine_tip(f, &params, [c[0], c[1] - cell], [0.0, 1.0]);
             eprintln!("cand {c:?} -> {r:?}");
         }
-        let face = 2.0 * params.half_band_px + f64::from(params.evidence.cell_px());
+        let face = 2.0 * params.half_band_px() + f64::from(params.evidence().cell_px());
         let n = map.candidates([0.0, 1.0], face, &mut out);
         for c in &out[..n] {
-            let cell = f64::from(params.evidence.cell_px());
-            let ax = map.axis_near(*c, 3.0 * f64::from(params.evidence.box_px), [0.0, 1.0]);
+            let cell = f64::from(params.evidence().cell_px());
+            let ax = map.axis_near(*c, 3.0 * f64::from(params.evidence().box_px()), [0.0, 1.0]);
             for a in [ax, Some([0.0, 1.0])].into_iter().flatten() {
                 let r = ipmc_vision::detect::refine_tip(
                     f,
@@ -254,18 +259,23 @@ fn main() {
                     let route = &sum.route;
                     let params = *route.params();
                     let mut map = ipmc_vision::evidence::EvidenceMap::new();
-                    let e = ipmc_vision::evidence::EvidenceOptions {
-                        polarity: params.polarity,
-                        ..params.evidence
-                    };
+                    let e = params
+                        .evidence()
+                        .to_builder()
+                        .polarity(params.polarity())
+                        .build()
+                        .expect("evidence options");
                     map.compute(
                         &frames[k],
                         ipmc_vision::detect::Window::full(&frames[k]),
                         &e,
                     );
                     let mut out = [[0.0; 2]; 6];
-                    let n =
-                        map.candidates(route.outward(), 2.0 * params.half_band_px + 2.0, &mut out);
+                    let n = map.candidates(
+                        route.outward(),
+                        2.0 * params.half_band_px() + 2.0,
+                        &mut out,
+                    );
                     eprintln!(
                         "truth {:?} bubble {:?}",
                         truth[k],
@@ -302,9 +312,9 @@ fn main() {
                     sum.process_ms_quantile(0.95),
                     snrs.get(snrs.len() / 2).copied().unwrap_or(0.0),
                     sum.route.outward(),
-                    sum.route.params().evidence.box_px,
-                    sum.route.params().half_band_px,
-                    sum.route.params().fit_length_px,
+                    sum.route.params().evidence().box_px(),
+                    sum.route.params().half_band_px(),
+                    sum.route.params().fit_length_px(),
                     sum.route.regions().len(),
                     sum.route.regions()[0].size_px
                 );

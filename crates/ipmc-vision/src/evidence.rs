@@ -50,11 +50,111 @@ pub struct EvidenceOptions {
     /// Side of the centre box (px), ≥ 2; rounded down to an even number of pixels (two grid
     /// cells). About the strip's width: a box much smaller misses its middle, much larger
     /// only coarsens the grid.
-    pub box_px: u32,
+    pub(crate) box_px: u32,
     /// Least evidence D (grey levels) of a cell that counts as strip.
-    pub threshold: f64,
+    pub(crate) threshold: f64,
     /// Strip darker or brighter than the background.
-    pub polarity: Polarity,
+    pub(crate) polarity: Polarity,
+}
+
+impl Default for EvidenceOptions {
+    /// A 4 px box, threshold 20 grey levels, a dark strip (the detector's defaults).
+    fn default() -> Self {
+        Self {
+            box_px: 4,
+            threshold: 20.0,
+            polarity: Polarity::Dark,
+        }
+    }
+}
+
+impl EvidenceOptions {
+    /// A builder from the defaults ([`EvidenceOptions::default`]).
+    pub fn builder() -> EvidenceOptionsBuilder {
+        EvidenceOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// A builder starting from these settings (e.g. [`DetectorOptions::for_strip`]'s), to
+    /// change some of them.
+    pub fn to_builder(&self) -> EvidenceOptionsBuilder {
+        EvidenceOptionsBuilder { inner: *self }
+    }
+
+    /// Side of the centre box (px), ≥ 2; rounded down to an even number of pixels (two grid
+    /// cells). About the strip's width: a box much smaller misses its middle, much larger
+    /// only coarsens the grid.
+    pub fn box_px(&self) -> u32 {
+        self.box_px
+    }
+
+    /// Least evidence D (grey levels) of a cell that counts as strip.
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+
+    /// Strip darker or brighter than the background.
+    pub fn polarity(&self) -> Polarity {
+        self.polarity
+    }
+}
+
+/// Builds a [`EvidenceOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`EvidenceOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct EvidenceOptionsBuilder {
+    inner: EvidenceOptions,
+}
+
+impl EvidenceOptionsBuilder {
+    /// Sets [`EvidenceOptions::box_px`].
+    pub fn box_px(mut self, value: u32) -> Self {
+        self.inner.box_px = value;
+        self
+    }
+
+    /// Sets [`EvidenceOptions::threshold`].
+    pub fn threshold(mut self, value: f64) -> Self {
+        self.inner.threshold = value;
+        self
+    }
+
+    /// Sets [`EvidenceOptions::polarity`].
+    pub fn polarity(mut self, value: Polarity) -> Self {
+        self.inner.polarity = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> crate::Result<EvidenceOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
+    }
+}
+
+impl EvidenceOptions {
+    /// Checks every setting.
+    pub(crate) fn check(&self) -> crate::Result<()> {
+        ipmc_plant::InvalidParameter::check(
+            "box_px",
+            f64::from(self.box_px),
+            "at least 2 px",
+            |v| v >= 2.0,
+        )?;
+        ipmc_plant::InvalidParameter::check(
+            "threshold",
+            self.threshold,
+            "a finite value >= 0",
+            |v| v >= 0.0,
+        )?;
+        Ok(())
+    }
 }
 
 impl EvidenceOptions {

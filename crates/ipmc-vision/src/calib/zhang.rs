@@ -12,9 +12,9 @@ use crate::{Error, Result};
 pub struct CalibrateOptions {
     /// Estimate the r⁶ radial term k3 too (default `false`: k3 fixed at 0, OpenCV's advice
     /// for ordinary lenses; k3 is poorly determined by a few board views).
-    pub estimate_k3: bool,
+    pub(crate) estimate_k3: bool,
     /// Levenberg–Marquardt iteration limit (default 200).
-    pub max_iterations: usize,
+    pub(crate) max_iterations: usize,
 }
 
 impl Default for CalibrateOptions {
@@ -23,6 +23,65 @@ impl Default for CalibrateOptions {
             estimate_k3: false,
             max_iterations: 200,
         }
+    }
+}
+
+impl CalibrateOptions {
+    /// A builder from the defaults ([`CalibrateOptions::default`]).
+    pub fn builder() -> CalibrateOptionsBuilder {
+        CalibrateOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// Estimate the r⁶ radial term k3 too (default `false`: k3 fixed at 0, OpenCV's advice
+    /// for ordinary lenses; k3 is poorly determined by a few board views).
+    pub fn estimate_k3(&self) -> bool {
+        self.estimate_k3
+    }
+
+    /// Levenberg–Marquardt iteration limit (default 200).
+    pub fn max_iterations(&self) -> usize {
+        self.max_iterations
+    }
+}
+
+/// Builds a [`CalibrateOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`CalibrateOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct CalibrateOptionsBuilder {
+    inner: CalibrateOptions,
+}
+
+impl CalibrateOptionsBuilder {
+    /// Sets [`CalibrateOptions::estimate_k3`].
+    pub fn estimate_k3(mut self, value: bool) -> Self {
+        self.inner.estimate_k3 = value;
+        self
+    }
+
+    /// Sets [`CalibrateOptions::max_iterations`].
+    pub fn max_iterations(mut self, value: usize) -> Self {
+        self.inner.max_iterations = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<CalibrateOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
+    }
+}
+
+impl CalibrateOptions {
+    /// Checks every setting (any value is valid: 0 iterations keeps the closed-form estimate).
+    pub(crate) fn check(&self) -> Result<()> {
+        Ok(())
     }
 }
 

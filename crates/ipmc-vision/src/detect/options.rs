@@ -1,75 +1,73 @@
 //! The detector's settings.
 
+use crate::Result;
 use crate::evidence::EvidenceOptions;
 use crate::pixels::Polarity;
+use ipmc_plant::InvalidParameter;
 
 /// Settings of the detector. Most are learnt from the footage by the route learner
 /// ([`crate::route`]); the defaults suit a ~3 px thick strip and are only a starting point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectorOptions {
     /// Strip darker or brighter than the background.
-    pub polarity: Polarity,
+    pub(crate) polarity: Polarity,
     /// The coarse search: the centre-surround evidence filter ([`crate::evidence`]); its
     /// polarity is kept equal to [`DetectorOptions::polarity`] by the detector.
-    pub evidence: EvidenceOptions,
+    pub(crate) evidence: EvidenceOptions,
     /// The strip's width across (px) the other sizes were derived from.
-    pub width_px: f64,
+    pub(crate) width_px: f64,
     /// Half-width of the band around the centreline holding the strip (px): half the strip's
     /// measured width plus the edges' blur.
-    pub half_band_px: f64,
+    pub(crate) half_band_px: f64,
     /// Half-width of the band's core (px), ≤ `half_band_px`: the centreline and the masses are
     /// summed over `|t| ≤ core` only — the cross-section with its blur, without the band's
     /// margin of pure noise. Truncating the same profile for the mass per length and the mass
     /// past the end leaves their ratio, the end, unbiased. 0 uses the whole band.
-    pub core_half_px: f64,
+    pub(crate) core_half_px: f64,
     /// Width of the background flanks each side of the band (px) used for the background plane.
-    pub flank_px: f64,
+    pub(crate) flank_px: f64,
     /// Length of strip before the end over which the centreline parabola is fitted (px): long
     /// enough to average the noise of many cross-sections, short enough for the strip's arc to
     /// be a parabola; the part outside the frame is left out.
-    pub fit_length_px: f64,
+    pub(crate) fit_length_px: f64,
     /// How far beyond the end the box reaches (px): the end's blur plus room to see clutter.
-    pub beyond_px: f64,
+    pub(crate) beyond_px: f64,
     /// Distance inside the end where the strip is at full mass (px): anti-aliasing (½ px) plus
     /// 3σ of the optical blur. The mass beyond it, over the mass per length just before it,
     /// places the end.
-    pub end_gap_px: f64,
+    pub(crate) end_gap_px: f64,
     /// Length of strip before [`DetectorOptions::end_gap_px`] over which the mass per length is
     /// measured (px).
-    pub mass_length_px: f64,
+    pub(crate) mass_length_px: f64,
     /// Sampling stride across the strip (px, ≥ 1): a strip hundreds of pixels wide is read on
     /// every `stride`-th line across it (every pixel along it), so the work grows with its
     /// length, not its area.
-    pub stride_px: u32,
+    pub(crate) stride_px: u32,
     /// Learnt strip mass per pixel of length divided by the local background level (flicker
     /// cancels in the ratio); `None` before learning (no mass check).
-    pub mass_ratio: Option<f64>,
+    pub(crate) mass_ratio: Option<f64>,
     /// Allowed relative deviation of the mass ratio from the learnt one (0.3 = ±30 %): partial
     /// occlusion or a merged object changes it by more; flicker and noise change it by less.
-    pub mass_tolerance: f64,
+    pub(crate) mass_tolerance: f64,
     /// Noise σ of the footage in grey levels (sets the clutter test and the quality figure).
-    pub noise_sigma: f64,
+    pub(crate) noise_sigma: f64,
     /// Learnt strip contrast (grey levels, positive).
-    pub contrast: f64,
+    pub(crate) contrast: f64,
     /// Largest RMS (grey levels) of the background flanks about their fitted surface before a
     /// detection is rejected as [`Miss::Clutter`]. `None` uses 2σ + 6 % of the contrast; the
     /// route learner sets 1.5 × the median seen while learning + 1 grey level, so it adapts
     /// to the footage's own noise and texture (a bubble rim beside the end adds far more).
-    pub flank_rms_limit: Option<f64>,
+    pub(crate) flank_rms_limit: Option<f64>,
     /// Least [`TipFit::snr`] of an accepted end: below it the evidence is too weak to be
     /// trusted and the detection is a [`Miss::NoStrip`]. Default 3.
-    pub min_snr: f64,
+    pub(crate) min_snr: f64,
 }
 
 impl Default for DetectorOptions {
     fn default() -> Self {
         Self {
             polarity: Polarity::Dark,
-            evidence: EvidenceOptions {
-                box_px: 4,
-                threshold: 20.0,
-                polarity: Polarity::Dark,
-            },
+            evidence: EvidenceOptions::default(),
             width_px: 3.0,
             half_band_px: 4.0,
             core_half_px: 0.0,
@@ -86,6 +84,290 @@ impl Default for DetectorOptions {
             flank_rms_limit: None,
             min_snr: 3.0,
         }
+    }
+}
+
+impl DetectorOptions {
+    /// A builder from the defaults ([`DetectorOptions::default`]).
+    pub fn builder() -> DetectorOptionsBuilder {
+        DetectorOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// A builder starting from these settings (e.g. [`DetectorOptions::for_strip`]'s), to
+    /// change some of them.
+    pub fn to_builder(&self) -> DetectorOptionsBuilder {
+        DetectorOptionsBuilder { inner: *self }
+    }
+
+    /// Strip darker or brighter than the background.
+    pub fn polarity(&self) -> Polarity {
+        self.polarity
+    }
+
+    /// The coarse search: the centre-surround evidence filter ([`crate::evidence`]); its
+    /// polarity is kept equal to [`DetectorOptions::polarity`] by the detector.
+    pub fn evidence(&self) -> EvidenceOptions {
+        self.evidence
+    }
+
+    /// The strip's width across (px) the other sizes were derived from.
+    pub fn width_px(&self) -> f64 {
+        self.width_px
+    }
+
+    /// Half-width of the band around the centreline holding the strip (px): half the strip's
+    /// measured width plus the edges' blur.
+    pub fn half_band_px(&self) -> f64 {
+        self.half_band_px
+    }
+
+    /// Half-width of the band's core (px), ≤ `half_band_px`: the centreline and the masses are
+    /// summed over `|t| ≤ core` only — the cross-section with its blur, without the band's
+    /// margin of pure noise. Truncating the same profile for the mass per length and the mass
+    /// past the end leaves their ratio, the end, unbiased. 0 uses the whole band.
+    pub fn core_half_px(&self) -> f64 {
+        self.core_half_px
+    }
+
+    /// Width of the background flanks each side of the band (px) used for the background plane.
+    pub fn flank_px(&self) -> f64 {
+        self.flank_px
+    }
+
+    /// Length of strip before the end over which the centreline parabola is fitted (px): long
+    /// enough to average the noise of many cross-sections, short enough for the strip's arc to
+    /// be a parabola; the part outside the frame is left out.
+    pub fn fit_length_px(&self) -> f64 {
+        self.fit_length_px
+    }
+
+    /// How far beyond the end the box reaches (px): the end's blur plus room to see clutter.
+    pub fn beyond_px(&self) -> f64 {
+        self.beyond_px
+    }
+
+    /// Distance inside the end where the strip is at full mass (px): anti-aliasing (½ px) plus
+    /// 3σ of the optical blur. The mass beyond it, over the mass per length just before it,
+    /// places the end.
+    pub fn end_gap_px(&self) -> f64 {
+        self.end_gap_px
+    }
+
+    /// Length of strip before [`DetectorOptions::end_gap_px`] over which the mass per length is
+    /// measured (px).
+    pub fn mass_length_px(&self) -> f64 {
+        self.mass_length_px
+    }
+
+    /// Sampling stride across the strip (px, ≥ 1): a strip hundreds of pixels wide is read on
+    /// every `stride`-th line across it (every pixel along it), so the work grows with its
+    /// length, not its area.
+    pub fn stride_px(&self) -> u32 {
+        self.stride_px
+    }
+
+    /// Learnt strip mass per pixel of length divided by the local background level (flicker
+    /// cancels in the ratio); `None` before learning (no mass check).
+    pub fn mass_ratio(&self) -> Option<f64> {
+        self.mass_ratio
+    }
+
+    /// Allowed relative deviation of the mass ratio from the learnt one (0.3 = ±30 %): partial
+    /// occlusion or a merged object changes it by more; flicker and noise change it by less.
+    pub fn mass_tolerance(&self) -> f64 {
+        self.mass_tolerance
+    }
+
+    /// Noise σ of the footage in grey levels (sets the clutter test and the quality figure).
+    pub fn noise_sigma(&self) -> f64 {
+        self.noise_sigma
+    }
+
+    /// Learnt strip contrast (grey levels, positive).
+    pub fn contrast(&self) -> f64 {
+        self.contrast
+    }
+
+    /// Largest RMS (grey levels) of the background flanks about their fitted surface before a
+    /// detection is rejected as [`Miss::Clutter`]. `None` uses 2σ + 6 % of the contrast; the
+    /// route learner sets 1.5 × the median seen while learning + 1 grey level, so it adapts
+    /// to the footage's own noise and texture (a bubble rim beside the end adds far more).
+    pub fn flank_rms_limit(&self) -> Option<f64> {
+        self.flank_rms_limit
+    }
+
+    /// Least [`TipFit::snr`] of an accepted end: below it the evidence is too weak to be
+    /// trusted and the detection is a [`Miss::NoStrip`]. Default 3.
+    pub fn min_snr(&self) -> f64 {
+        self.min_snr
+    }
+}
+
+/// Builds a [`DetectorOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`DetectorOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct DetectorOptionsBuilder {
+    inner: DetectorOptions,
+}
+
+impl DetectorOptionsBuilder {
+    /// Sets [`DetectorOptions::polarity`].
+    pub fn polarity(mut self, value: Polarity) -> Self {
+        self.inner.polarity = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::evidence`].
+    pub fn evidence(mut self, value: EvidenceOptions) -> Self {
+        self.inner.evidence = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::width_px`].
+    pub fn width_px(mut self, value: f64) -> Self {
+        self.inner.width_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::half_band_px`].
+    pub fn half_band_px(mut self, value: f64) -> Self {
+        self.inner.half_band_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::core_half_px`].
+    pub fn core_half_px(mut self, value: f64) -> Self {
+        self.inner.core_half_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::flank_px`].
+    pub fn flank_px(mut self, value: f64) -> Self {
+        self.inner.flank_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::fit_length_px`].
+    pub fn fit_length_px(mut self, value: f64) -> Self {
+        self.inner.fit_length_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::beyond_px`].
+    pub fn beyond_px(mut self, value: f64) -> Self {
+        self.inner.beyond_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::end_gap_px`].
+    pub fn end_gap_px(mut self, value: f64) -> Self {
+        self.inner.end_gap_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::mass_length_px`].
+    pub fn mass_length_px(mut self, value: f64) -> Self {
+        self.inner.mass_length_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::stride_px`].
+    pub fn stride_px(mut self, value: u32) -> Self {
+        self.inner.stride_px = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::mass_ratio`].
+    pub fn mass_ratio(mut self, value: Option<f64>) -> Self {
+        self.inner.mass_ratio = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::mass_tolerance`].
+    pub fn mass_tolerance(mut self, value: f64) -> Self {
+        self.inner.mass_tolerance = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::noise_sigma`].
+    pub fn noise_sigma(mut self, value: f64) -> Self {
+        self.inner.noise_sigma = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::contrast`].
+    pub fn contrast(mut self, value: f64) -> Self {
+        self.inner.contrast = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::flank_rms_limit`].
+    pub fn flank_rms_limit(mut self, value: Option<f64>) -> Self {
+        self.inner.flank_rms_limit = value;
+        self
+    }
+
+    /// Sets [`DetectorOptions::min_snr`].
+    pub fn min_snr(mut self, value: f64) -> Self {
+        self.inner.min_snr = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<DetectorOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
+    }
+}
+
+impl DetectorOptions {
+    /// Checks every setting (sizes finite and in range, the evidence's settings).
+    pub(crate) fn check(&self) -> Result<()> {
+        let positive = |name, v: f64| {
+            InvalidParameter::check(name, v, "a finite value > 0 (px)", |v| v > 0.0).map(|_| ())
+        };
+        let non_negative = |name, v: f64| {
+            InvalidParameter::check(name, v, "a finite value >= 0", |v| v >= 0.0).map(|_| ())
+        };
+        positive("width_px", self.width_px)?;
+        positive("half_band_px", self.half_band_px)?;
+        non_negative("core_half_px", self.core_half_px)?;
+        positive("flank_px", self.flank_px)?;
+        positive("fit_length_px", self.fit_length_px)?;
+        non_negative("beyond_px", self.beyond_px)?;
+        non_negative("end_gap_px", self.end_gap_px)?;
+        positive("mass_length_px", self.mass_length_px)?;
+        InvalidParameter::check(
+            "stride_px",
+            f64::from(self.stride_px),
+            "at least 1 px",
+            |v| v >= 1.0,
+        )?;
+        if let Some(r) = self.mass_ratio {
+            InvalidParameter::check("mass_ratio", r, "a finite value > 0", |v| v > 0.0)?;
+        }
+        non_negative("mass_tolerance", self.mass_tolerance)?;
+        non_negative("noise_sigma", self.noise_sigma)?;
+        non_negative("contrast", self.contrast)?;
+        if let Some(l) = self.flank_rms_limit
+            && !(l >= 0.0)
+        {
+            return Err(InvalidParameter::new(
+                "flank_rms_limit",
+                l,
+                "a value >= 0 (may be infinite)",
+            )
+            .into());
+        }
+        non_negative("min_snr", self.min_snr)?;
+        self.evidence.check()
     }
 }
 
