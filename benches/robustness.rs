@@ -89,10 +89,10 @@ fn main() {
             eprintln!(
                 "robustness: {} ({}x{}, {} fps, {} s)",
                 cell.name,
-                cell.scene.width_px,
-                cell.scene.height_px,
-                cell.spec.fps,
-                cell.spec.duration_s
+                cell.scene.width_px(),
+                cell.scene.height_px(),
+                cell.spec.fps(),
+                cell.spec.duration_s()
             );
             let small = run_cell(cell, SearchMode::Small);
             let full = run_cell(cell, SearchMode::Full);

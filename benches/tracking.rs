@@ -30,12 +30,12 @@ struct Footage {
 }
 
 fn footage() -> Footage {
-    let spec = SequenceOptions {
-        duration_s: SECONDS,
-        ..SequenceOptions::default()
-    };
+    let spec = SequenceOptions::builder()
+        .duration_s(SECONDS)
+        .build()
+        .expect("valid options");
     let samples = simulate_sequence(&spec).expect("sequence");
-    let mut renderer = Renderer::new(spec.scene.clone()).expect("renderer");
+    let mut renderer = Renderer::new(spec.scene().clone()).expect("renderer");
     let frames = samples
         .iter()
         .map(|s| renderer.render(s.frame, s.tip_lateral_mm).expect("frame").0)
@@ -43,7 +43,7 @@ fn footage() -> Footage {
     Footage {
         frames,
         current_ma: samples.iter().map(|s| s.current_ma).collect(),
-        fps: spec.fps,
+        fps: spec.fps(),
     }
 }
 
@@ -113,7 +113,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(imageproc::edges::canny(black_box(&crop), 20.0, 40.0)))
     });
     let spec = SequenceOptions::default();
-    let mut renderer = Renderer::new(spec.scene).expect("renderer");
+    let mut renderer = Renderer::new(spec.scene().clone()).expect("renderer");
     let mut out = GrayImage::new(640, 480);
     let mut k = 0usize;
     group.bench_function("render_640x480", |b| {

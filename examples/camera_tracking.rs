@@ -30,7 +30,7 @@ fn render(spec: &SequenceOptions) -> Result<Footage> {
         .into_iter()
         .filter(|s| !s.dropped)
         .collect();
-    let mut renderer = Renderer::new(spec.scene.clone())?;
+    let mut renderer = Renderer::new(spec.scene().clone())?;
     let (mut frames, mut truth) = (Vec::new(), Vec::new());
     for s in &samples {
         let (img, t) = renderer.render(s.frame, s.tip_lateral_mm)?;
@@ -106,7 +106,7 @@ fn main() -> Result<()> {
     let small = track(&default, SearchMode::Small, Some(out))?;
     let full = track(&default, SearchMode::Full, None)?;
     let hard_small = track(&hard, SearchMode::Small, Some(out))?;
-    let mm_per_px = SequenceOptions::default().scene.mm_per_px;
+    let mm_per_px = SequenceOptions::default().scene().mm_per_px();
 
     println!("| paper | ours (default scene, σ = 4 grey levels, 600 frames) |");
     println!("|---|---|");

@@ -343,65 +343,73 @@ fn parse_highlight(text: &str) -> Result<Highlight, CliError> {
 
 /// The scene `ipmc render`'s flags describe, validated, its strip's end in the frame.
 fn render_scene(args: &RenderArgs) -> Result<Scene, CliError> {
-    let mut scene = match args.preset {
+    let base = match args.preset {
         Preset::Default => Scene::default(),
         Preset::Microscope => Scene::microscope(),
     };
-    scene.noise_sigma = args.noise;
-    scene.seed = args.seed;
+    let mut b = base.to_builder().noise_sigma(args.noise).seed(args.seed);
     if let Some(w) = args.width {
-        scene.width_px = w;
+        b = b.width_px(w);
     }
     if let Some(h) = args.height {
-        scene.height_px = h;
+        b = b.height_px(h);
     }
     if let Some(m) = args.mm_per_px {
-        scene.mm_per_px = m;
+        b = b.mm_per_px(m);
     }
     if args.length_mm.is_some() || args.thickness_mm.is_some() {
-        let g = scene.geometry;
-        scene.geometry = StripGeometry::new(
+        let g = base.geometry();
+        b = b.geometry(StripGeometry::new(
             args.length_mm.unwrap_or(g.length_mm()),
             args.thickness_mm.unwrap_or(g.thickness_mm()),
-        )?;
+        )?);
     }
-    let set = |field: &mut f64, value: Option<f64>| {
-        if let Some(v) = value {
-            *field = v;
-        }
-    };
-    set(&mut scene.background_level, args.background_level);
-    set(&mut scene.strip_level, args.strip_level);
-    set(&mut scene.blur_sigma_px, args.blur);
-    set(&mut scene.vignetting, args.vignetting);
-    set(&mut scene.texture_amplitude, args.texture);
+    if let Some(v) = args.background_level {
+        b = b.background_level(v);
+    }
+    if let Some(v) = args.strip_level {
+        b = b.strip_level(v);
+    }
+    if let Some(v) = args.blur {
+        b = b.blur_sigma_px(v);
+    }
+    if let Some(v) = args.vignetting {
+        b = b.vignetting(v);
+    }
+    if let Some(v) = args.texture {
+        b = b.texture_amplitude(v);
+    }
     if let Some(g) = &args.gradient {
-        scene.gradient = parse_pair("--gradient", g)?;
+        b = b.gradient(parse_pair("--gradient", g)?);
     }
     if let Some(h) = &args.highlight {
-        scene.highlight = Some(parse_highlight(h)?);
+        b = b.highlight(Some(parse_highlight(h)?));
     }
     if args.no_clamp_block {
-        scene.clamp = None;
+        b = b.clamp(None);
     }
     if args.hard {
-        scene.flicker = HARD_FLICKER;
-        scene.dropped_frames = HARD_DROPPED_FRAMES.to_vec();
-        // The same jump in pixels at any scale (3 mm at 0.09 mm/px).
-        scene.jump = Some(synth::Jump {
-            offset_mm: HARD_JUMP.offset_mm * (scene.mm_per_px / synth::DEFAULT_MM_PER_PX),
-            ..HARD_JUMP
-        });
+        let mm_per_px = args.mm_per_px.unwrap_or(base.mm_per_px());
+        b = b
+            .flicker(HARD_FLICKER)
+            .dropped_frames(HARD_DROPPED_FRAMES.to_vec())
+            // The same jump in pixels at any scale (3 mm at 0.09 mm/px).
+            .jump(Some(synth::Jump {
+                offset_mm: HARD_JUMP.offset_mm * (mm_per_px / synth::DEFAULT_MM_PER_PX),
+                ..HARD_JUMP
+            }));
         // The bubble's path is laid out for the default hanging strip.
         if args.preset == Preset::Default && args.clamp == ClampSide::Top {
-            scene.bubble = Scene::hard().bubble;
+            b = b.bubble(Scene::hard().bubble());
         }
     }
-    set(&mut scene.flicker, args.flicker);
+    if let Some(v) = args.flicker {
+        b = b.flicker(v);
+    }
     // Catch bad sizes and scales before laying the strip out with them.
-    scene.validate()?;
+    let scene = b.build()?;
 
-    let (w, h) = (f64::from(scene.width_px), f64::from(scene.height_px));
+    let (w, h) = (f64::from(scene.width_px()), f64::from(scene.height_px()));
     let side_angle = match args.clamp {
         ClampSide::Top => std::f64::consts::FRAC_PI_2,
         ClampSide::Bottom => -std::f64::consts::FRAC_PI_2,
@@ -409,19 +417,21 @@ fn render_scene(args: &RenderArgs) -> Result<Scene, CliError> {
         ClampSide::Right => std::f64::consts::PI,
     };
     check_finite("--roll-deg", args.roll_deg)?;
-    scene.rest_angle_rad = side_angle + args.roll_deg.to_radians();
-    match (&args.clamp_px, args.preset) {
-        (Some(text), _) => scene.clamp_px = parse_pair("--clamp-px", text)?,
+    let b = scene
+        .to_builder()
+        .rest_angle_rad(side_angle + args.roll_deg.to_radians());
+    let b = match (&args.clamp_px, args.preset) {
+        (Some(text), _) => b.clamp_px(parse_pair("--clamp-px", text)?),
         // The clamp in the frame, as the paper's camera sees it: 70 of 480 px from the top,
         // 170 of 640 px from a side, in proportion for other sizes.
         (None, Preset::Default) => {
             let (top, side) = (70.0 * h / 480.0, 170.0 * w / 640.0);
-            scene.clamp_px = match args.clamp {
+            b.clamp_px(match args.clamp {
                 ClampSide::Top => [0.5 * w, top],
                 ClampSide::Bottom => [0.5 * w, h - top],
                 ClampSide::Left => [side, 0.5 * h],
                 ClampSide::Right => [w - side, 0.5 * h],
-            };
+            })
         }
         // Only the end in view: it rests 60 % of the way from the edge the strip enters by.
         (None, Preset::Microscope) => {
@@ -431,16 +441,17 @@ fn render_scene(args: &RenderArgs) -> Result<Scene, CliError> {
                 ClampSide::Left => [0.6 * w, 0.5 * h],
                 ClampSide::Right => [0.4 * w, 0.5 * h],
             };
-            scene = scene.with_rest_tip_px(tip);
+            b.rest_tip_px(tip)
         }
-    }
-    scene.validate()?;
+    };
+    let scene = b.build()?;
     let [x, y] = scene.rest_tip_px();
     if !((-0.5..w - 0.5).contains(&x) && (-0.5..h - 0.5).contains(&y)) {
         return Err(CliError(format!(
             "the strip's free end at rest, ({x:.1}, {y:.1}) px, lies outside the {}x{} frame: \
              place the clamp with --clamp-px, or change --mm-per-px or --length-mm",
-            scene.width_px, scene.height_px
+            scene.width_px(),
+            scene.height_px()
         )));
     }
     Ok(scene)
@@ -498,12 +509,12 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
         (None, Preset::Default) => "sine:0.5:1.5".parse()?,
         (None, Preset::Microscope) => Signal::sine(0.5, MICROSCOPE_DRIVE_AMPLITUDE_V, 0.0)?,
     };
-    let spec = SequenceOptions {
-        fps: args.fps,
-        duration_s: args.seconds,
-        drive,
-        ..SequenceOptions::with_scene(scene)
-    };
+    let spec = SequenceOptions::with_scene(scene)
+        .to_builder()
+        .fps(args.fps)
+        .duration_s(args.seconds)
+        .drive(drive)
+        .build()?;
     let samples = synth::simulate_sequence(&spec)?;
     let frames_dir = args.out.join("frames");
     // Frames of an earlier render would be read with the new signals: refuse, or clear them.
@@ -541,7 +552,7 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
         args.fps,
         frames_dir.display()
     );
-    let renderer = Renderer::new(spec.scene.clone())?;
+    let renderer = Renderer::new(spec.scene().clone())?;
     // Frames are independent: render and encode them in parallel, one renderer per chunk.
     let frame_path = |frame: usize| frames_dir.join(format!("frame_{frame:05}.png"));
     let rendered: Result<Vec<TruthRow>, CliError> = delivered
@@ -597,13 +608,13 @@ pub(crate) fn run_render(args: &RenderArgs) -> Result<(), CliError> {
                 "dropped": samples.len() - delivered.len(),
                 "occluded": occluded,
                 "fps": args.fps,
-                "mm_per_px": spec.scene.mm_per_px,
+                "mm_per_px": spec.scene().mm_per_px(),
                 "frames_dir": frames_dir.display().to_string(),
                 "signals": signals_path.display().to_string(),
                 "truth": truth_path.display().to_string(),
                 "scene": scene_path.display().to_string(),
-                "width_px": spec.scene.width_px,
-                "height_px": spec.scene.height_px,
+                "width_px": spec.scene().width_px(),
+                "height_px": spec.scene().height_px(),
             })
         );
     }

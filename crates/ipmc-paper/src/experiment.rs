@@ -79,7 +79,7 @@ impl ExperimentConfig {
     }
 
     fn geometry(&self) -> StripGeometry {
-        self.scene.geometry
+        self.scene.geometry()
     }
 
     /// The strip's simulator at [`ExperimentConfig::plant_ts_s`], at rest.
@@ -180,15 +180,15 @@ impl CameraSensor {
     /// Plant and vision errors (route learning).
     pub fn learn(config: &ExperimentConfig) -> Result<Self> {
         config.check()?;
-        let spec = SequenceOptions {
-            fps: config.fps,
-            duration_s: 2.0,
-            drive: Signal::sine(0.5, 1.5, 0.0)?,
-            model: config.strip,
-            plant_ts_s: config.plant_ts_s,
-            circuit: config.circuit,
-            ..SequenceOptions::with_scene(config.scene.clone())
-        };
+        let spec = SequenceOptions::with_scene(config.scene.clone())
+            .to_builder()
+            .fps(config.fps)
+            .duration_s(2.0)
+            .drive(Signal::sine(0.5, 1.5, 0.0)?)
+            .model(config.strip)
+            .plant_ts_s(config.plant_ts_s)
+            .circuit(config.circuit)
+            .build()?;
         let mut renderer = Renderer::new(config.scene.clone())?;
         let mut learner = RouteLearner::new(RouteOptions::default())?;
         let mut frames = Vec::new();
@@ -206,7 +206,7 @@ impl CameraSensor {
             frame,
             reference_px: None,
             frame_index: 0,
-            mm_per_px: config.scene.mm_per_px,
+            mm_per_px: config.scene.mm_per_px(),
             fps: config.fps,
             delay_frames: config.delay_frames,
             current: DriveCurrent::new(config.circuit, config.plant_ts_s)?,
@@ -346,19 +346,23 @@ pub fn film_open_loop(
     duration_s: f64,
 ) -> Result<Vec<FilmedFrame>> {
     config.check()?;
-    let spec = SequenceOptions {
-        fps: config.fps,
-        duration_s,
-        drive: drive.clone(),
-        model: config.strip,
-        plant_ts_s: config.plant_ts_s,
-        circuit: config.circuit,
-        ..SequenceOptions::with_scene(Scene {
-            dropped_frames: Vec::new(),
-            jump: None,
-            ..config.scene.clone()
-        })
-    };
+    let spec = SequenceOptions::with_scene(
+        config
+            .scene
+            .clone()
+            .to_builder()
+            .dropped_frames(Vec::new())
+            .jump(None)
+            .build()?,
+    )
+    .to_builder()
+    .fps(config.fps)
+    .duration_s(duration_s)
+    .drive(drive.clone())
+    .model(config.strip)
+    .plant_ts_s(config.plant_ts_s)
+    .circuit(config.circuit)
+    .build()?;
     let laser = LaserFeedback::new(config);
     camera.rezero();
     let mut rows = Vec::new();

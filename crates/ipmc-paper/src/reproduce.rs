@@ -789,12 +789,9 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     // 3. The camera measurement: accuracy on the rendered scene, small regions vs full frame.
     let vision_s = if quick { 3.0 } else { 10.0 };
-    let spec = SequenceOptions {
-        duration_s: vision_s,
-        ..SequenceOptions::default()
-    };
+    let spec = SequenceOptions::builder().duration_s(vision_s).build()?;
     let samples = simulate_sequence(&spec)?;
-    let mut renderer = Renderer::new(spec.scene.clone())?;
+    let mut renderer = Renderer::new(spec.scene().clone())?;
     let mut frames = Vec::with_capacity(samples.len());
     let mut truth_px = Vec::with_capacity(samples.len());
     for s in &samples {
@@ -860,7 +857,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
         &Figure::new(
             format!(
                 "Camera: tracked tip vs the renderer's truth (σ = {} grey levels)",
-                Num(spec.scene.noise_sigma)
+                Num(spec.scene().noise_sigma())
             ),
             "time (s)",
         )
@@ -884,14 +881,14 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
             ("error_x_px", &ex),
         ],
     )?;
-    let mm_per_px = spec.scene.mm_per_px;
+    let mm_per_px = spec.scene().mm_per_px();
     cx.assumptions.push(format!(
         "The camera: {}×{} at {} mm/px, the rendered scene of `ipmc_vision::synth` (σ = {} grey levels of noise, blur {} px).",
-        spec.scene.width_px,
-        spec.scene.height_px,
+        spec.scene().width_px(),
+        spec.scene().height_px(),
         Num(mm_per_px),
-        Num(spec.scene.noise_sigma),
-        Num(spec.scene.blur_sigma_px)
+        Num(spec.scene().noise_sigma()),
+        Num(spec.scene().blur_sigma_px())
     ));
     rows.push(Row {
         quantity: "camera accuracy".into(),
@@ -901,7 +898,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
             cx.headline.tip_rms_x_px,
             cx.headline.tip_rms_x_px * mm_per_px,
             cx.headline.tip_rms_y_px,
-            Num(spec.scene.noise_sigma)
+            Num(spec.scene().noise_sigma())
         ),
         figure: Some("vision_accuracy".into()),
     });
@@ -947,7 +944,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     let rc = vec![R_MM; (20.0 * fps) as usize];
     let sensor = ModelSensor::builder()
         .latency(config.delay_frames)
-        .noise(0.05 * config.scene.mm_per_px / 1e3, 7)
+        .noise(0.05 * config.scene.mm_per_px() / 1e3, 7)
         .build()?;
     let loop_c = LoopConfig::builder(ts_c).sensor(sensor).build()?;
     let search = TaguchiSearch::new().with_iterations(iterations);
@@ -1049,7 +1046,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     cx.assumptions.push(format!(
         "The laser reads the strip {} mm from the clamp ({:.0} % of its length); Fig. 15's sinusoid is {} Hz.",
         Num(config.laser.beam_axial_mm()),
-        100.0 * config.laser.beam_axial_mm() / config.scene.geometry.length_mm(),
+        100.0 * config.laser.beam_axial_mm() / config.scene.geometry().length_mm(),
         Num(fig15_hz)
     ));
     let film = experiment::film_open_loop(
@@ -1104,7 +1101,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             "laser peak = {:.0} % of the tip's (it reads {} mm from the clamp, the tip is at {} mm); camera peak within {:.3} mm of the tip's",
             100.0 * cx.headline.laser_to_tip_peak_ratio,
             Num(config.laser.beam_axial_mm()),
-            Num(config.scene.geometry.length_mm()),
+            Num(config.scene.geometry().length_mm()),
             cam_peak_err
         ),
         figure: Some("fig15_camera_vs_laser".into()),

@@ -607,7 +607,7 @@ impl Physics {
         records: Arc<Mutex<Vec<FaultRecord>>>,
         t0: Instant,
     ) {
-        let geometry = self.config.scene.geometry;
+        let geometry = self.config.scene.geometry();
         let period = Duration::from_secs_f64(self.ts_s);
         let mut frame = [0u8; MAX_FRAME];
         let mut out = Vec::with_capacity(4 * MAX_FRAME);
@@ -737,10 +737,10 @@ fn camera_thread(
     t0: Instant,
 ) {
     let scene = renderer.scene().clone();
-    let Ok(mut writer) = Y4mWriter::new(video, scene.width_px, scene.height_px, fps) else {
+    let Ok(mut writer) = Y4mWriter::new(video, scene.width_px(), scene.height_px(), fps) else {
         return;
     };
-    let mut image = GrayImage::new(scene.width_px, scene.height_px);
+    let mut image = GrayImage::new(scene.width_px(), scene.height_px());
     let period = Duration::from_secs_f64(1.0 / fps);
     let mut k: u32 = 0;
     while !stop.load(Ordering::Relaxed) {

@@ -107,7 +107,7 @@ impl RunConfig {
         Self {
             duration_s,
             feedback,
-            mm_per_px: ipmc_vision::synth::Scene::default().mm_per_px,
+            mm_per_px: ipmc_vision::synth::Scene::default().mm_per_px(),
             learn_s: if feedback == Feedback::Camera {
                 2.0
             } else {

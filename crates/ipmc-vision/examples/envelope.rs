@@ -67,52 +67,57 @@ fn main() {
     let len = env("LEN", 25.0);
     let cx = env("CX", w as f64 / 2.0);
     let cy = env("CY", 70.0 * h as f64 / 480.0);
-    let scene = Scene {
-        width_px: w,
-        height_px: h,
-        mm_per_px: mm,
-        rest_angle_rad: angle,
-        clamp_px: [cx, cy],
-        geometry: StripGeometry::new(len, thick).unwrap(),
-        background_level: env("BG", 185.0),
-        strip_level: env("FG", 40.0),
-        noise_sigma: env("NOISE", 4.0),
-        blur_sigma_px: env("BLUR", 0.6),
-        vignetting: env("VIG", 0.25),
-        texture_amplitude: env("TEX", 5.0),
-        seed: env("SEED", 1.0) as u64,
-        flicker: env("FLICKER", 0.0),
-        highlight: (env("HL", -1.0) >= 0.0).then(|| ipmc_vision::synth::Highlight {
-            level: env("HL", 0.0),
-            width_frac: env("HLW", 0.12),
-            offset_frac: env("HLO", 0.2),
-        }),
-        clamp: if env("NOCLAMP", 0.0) > 0.0 {
+    let scene = d
+        .to_builder()
+        .width_px(w)
+        .height_px(h)
+        .mm_per_px(mm)
+        .rest_angle_rad(angle)
+        .clamp_px([cx, cy])
+        .geometry(StripGeometry::new(len, thick).unwrap())
+        .background_level(env("BG", 185.0))
+        .strip_level(env("FG", 40.0))
+        .noise_sigma(env("NOISE", 4.0))
+        .blur_sigma_px(env("BLUR", 0.6))
+        .vignetting(env("VIG", 0.25))
+        .texture_amplitude(env("TEX", 5.0))
+        .seed(env("SEED", 1.0) as u64)
+        .flicker(env("FLICKER", 0.0))
+        .highlight(
+            (env("HL", -1.0) >= 0.0).then(|| ipmc_vision::synth::Highlight {
+                level: env("HL", 0.0),
+                width_frac: env("HLW", 0.12),
+                offset_frac: env("HLO", 0.2),
+            }),
+        )
+        .clamp(if env("NOCLAMP", 0.0) > 0.0 {
             None
         } else {
             Some(ClampBlock::default())
-        },
-        ..d
-    };
+        })
+        .build()
+        .expect("valid options");
     let fps = env("FPS", 60.0);
     let hard = env("HARD", 0.0) > 0.0;
     let scene = if hard {
-        Scene { ..Scene::hard() }
+        Scene::hard().to_builder().build().expect("valid options")
     } else {
         scene
     };
     let spec = if hard {
-        SequenceOptions {
-            duration_s: env("SECS", 8.0),
-            ..SequenceOptions::hard()
-        }
+        SequenceOptions::hard()
+            .to_builder()
+            .duration_s(env("SECS", 8.0))
+            .build()
+            .expect("valid options")
     } else {
-        SequenceOptions {
-            duration_s: env("SECS", 4.0),
-            fps,
-            drive: Signal::sine(env("FREQ", 0.5), env("AMP", 1.5), 0.0).unwrap(),
-            ..SequenceOptions::with_scene(scene.clone())
-        }
+        SequenceOptions::with_scene(scene.clone())
+            .to_builder()
+            .duration_s(env("SECS", 4.0))
+            .fps(fps)
+            .drive(Signal::sine(env("FREQ", 0.5), env("AMP", 1.5), 0.0).unwrap())
+            .build()
+            .expect("valid options")
     };
     let samples = simulate_sequence(&spec).unwrap();
     let mut r = Renderer::new(scene.clone()).unwrap();
@@ -279,7 +284,7 @@ fn main() {
                     eprintln!(
                         "truth {:?} bubble {:?}",
                         truth[k],
-                        scene.bubble.and_then(|b| b.centre_px(k))
+                        scene.bubble().and_then(|b| b.centre_px(k))
                     );
                     for c in &out[..n] {
                         let a = route.outward();

@@ -31,13 +31,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err("usage: footage_1080p png|y4m OUT FRAMES (OUT `-` for stdout with y4m)".into());
     };
     let n: usize = n.parse()?;
-    let scene = Scene {
-        width_px: 1920,
-        height_px: 1080,
-        mm_per_px: 0.03,
-        clamp_px: [960.0, 70.0],
-        ..Scene::default()
-    };
+    let scene = Scene::builder()
+        .width_px(1920)
+        .height_px(1080)
+        .mm_per_px(0.03)
+        .clamp_px([960.0, 70.0])
+        .build()?;
     let period = render_period(&scene)?;
     match kind.as_str() {
         "png" => {

@@ -26,7 +26,7 @@ impl Rendered {
             .filter(|s| !s.dropped)
             .collect();
         Self {
-            renderer: Renderer::new(spec.scene.clone()).expect("renderer"),
+            renderer: Renderer::new(spec.scene().clone()).expect("renderer"),
             samples,
             next: 0,
             truth: Vec::new(),
@@ -36,10 +36,10 @@ impl Rendered {
 
 impl FrameSource for Rendered {
     fn width(&self) -> u32 {
-        self.renderer.scene().width_px
+        self.renderer.scene().width_px()
     }
     fn height(&self) -> u32 {
-        self.renderer.scene().height_px
+        self.renderer.scene().height_px()
     }
     fn frame_count(&self) -> Option<usize> {
         Some(self.samples.len())
@@ -96,7 +96,7 @@ fn track(spec: &SequenceOptions, search: SearchMode) -> Outcome {
         current_ma: Some(SideColumn::new(Path::new("signals.csv"), &currents)),
     };
     let mut rows = Vec::new();
-    let summary = track_source(&mut source, spec.fps, side, &options, |r, _, _| {
+    let summary = track_source(&mut source, spec.fps(), side, &options, |r, _, _| {
         rows.push(*r);
         Ok(())
     })
@@ -134,10 +134,10 @@ fn track(spec: &SequenceOptions, search: SearchMode) -> Outcome {
 }
 
 fn spec_seconds(seconds: f64) -> SequenceOptions {
-    SequenceOptions {
-        duration_s: seconds,
-        ..SequenceOptions::default()
-    }
+    SequenceOptions::builder()
+        .duration_s(seconds)
+        .build()
+        .expect("valid options")
 }
 
 #[test]
@@ -166,11 +166,12 @@ fn full_frame_search_gives_the_same_answers() {
 /// Hard mode: every frame marked `ok` is right, the occluded ones are marked, and after each
 /// disturbance the tracker is back to `ok` within 3 frames.
 fn check_hard(search: SearchMode) {
-    let spec = SequenceOptions {
-        duration_s: 8.0,
-        ..SequenceOptions::hard()
-    };
-    let jump_frame = spec.scene.jump.map(|j| j.from_frame).expect("a jump");
+    let spec = SequenceOptions::hard()
+        .to_builder()
+        .duration_s(8.0)
+        .build()
+        .expect("valid options");
+    let jump_frame = spec.scene().jump().map(|j| j.from_frame).expect("a jump");
     let out = track(&spec, search);
     let mut bad = Vec::new();
     let mut run = 0; // consecutive non-ok frames that the scene did not hide
@@ -232,9 +233,19 @@ fn any_clamp_side() {
         ([470.0, 240.0], PI),
         ([320.0, 410.0], -0.5 * PI),
     ] {
-        let mut spec = spec_seconds(3.0);
-        spec.scene.clamp_px = clamp_px;
-        spec.scene.rest_angle_rad = angle;
+        let base = spec_seconds(3.0);
+        let scene = base
+            .scene()
+            .to_builder()
+            .clamp_px(clamp_px)
+            .rest_angle_rad(angle)
+            .build()
+            .expect("valid scene");
+        let spec = base
+            .to_builder()
+            .scene(scene)
+            .build()
+            .expect("valid options");
         let out = track(&spec, SearchMode::Small);
         eprintln!(
             "clamp at {clamp_px:?}, angle {angle:.2}: rms x {:.4} y {:.4} px, lost {}",
@@ -253,11 +264,11 @@ fn any_clamp_side() {
 
 #[test]
 fn static_footage_is_a_route_learning_error() {
-    let spec = SequenceOptions {
-        duration_s: 1.0,
-        drive: ipmc_vision::ipmc_plant::signals::Signal::constant(0.0).expect("signal"),
-        ..SequenceOptions::default()
-    };
+    let spec = SequenceOptions::builder()
+        .duration_s(1.0)
+        .drive(ipmc_vision::ipmc_plant::signals::Signal::constant(0.0).expect("signal"))
+        .build()
+        .expect("valid options");
     let mut source = Rendered::new(&spec);
     let err = track_source(
         &mut source,

@@ -77,10 +77,7 @@ fn control() -> AnyResult<()> {
 /// Two seconds of the synthetic default scene, rendered and tracked: every frame found,
 /// within half a pixel of the renderer's truth.
 fn vision() -> AnyResult<()> {
-    let spec = SequenceOptions {
-        duration_s: 2.0,
-        ..SequenceOptions::default()
-    };
+    let spec = SequenceOptions::builder().duration_s(2.0).build().expect("valid options");
     let mut frames = Vec::new();
     let truth = render_sequence(&spec, |_, _, img, _| {
         frames.push(img.clone());

@@ -98,13 +98,12 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    /// Validates `scene` and precomputes the background (texture × vignetting), the blurred
-    /// edge profile and every per-frame buffer.
+    /// Precomputes the background (texture × vignetting), the blurred edge profile and every
+    /// per-frame buffer of `scene` (valid: it was built).
     ///
     /// # Errors
-    /// As [`Scene::validate`].
+    /// None today.
     pub fn new(scene: Scene) -> Result<Self> {
-        scene.validate()?;
         let width = scene.width_px as usize;
         let height = scene.height_px as usize;
         let (axis, normal) = scene.axes();

@@ -275,62 +275,62 @@ pub struct Jump {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
     /// Image width (px), 1 to 16384.
-    pub width_px: u32,
+    pub(crate) width_px: u32,
     /// Image height (px), 1 to 16384.
-    pub height_px: u32,
+    pub(crate) height_px: u32,
     /// Scale: millimetres per pixel, finite and > 0. Default [`DEFAULT_MM_PER_PX`].
-    pub mm_per_px: f64,
+    pub(crate) mm_per_px: f64,
     /// Image position of the centreline at s = 0 (px). Default [`DEFAULT_CLAMP_PX`].
-    pub clamp_px: [f64; 2],
+    pub(crate) clamp_px: [f64; 2],
     /// Direction φ of the rest axis (rad from +x toward +y). Default π/2 (hanging down).
-    pub rest_angle_rad: f64,
+    pub(crate) rest_angle_rad: f64,
     /// Length and thickness of the strip.
-    pub geometry: StripGeometry,
+    pub(crate) geometry: StripGeometry,
     /// Background grey level, in [0, 255]. Default [`DEFAULT_BACKGROUND_LEVEL`].
-    pub background_level: f64,
+    pub(crate) background_level: f64,
     /// Strip grey level, in [0, 255]: below `background_level` for a back-lit (dark) strip,
     /// above it for a front-lit bright electrode. Default [`DEFAULT_STRIP_LEVEL`].
-    pub strip_level: f64,
+    pub(crate) strip_level: f64,
     /// A specular stripe along the strip, or `None`. Default `None`.
-    pub highlight: Option<Highlight>,
+    pub(crate) highlight: Option<Highlight>,
     /// The clamp block behind s < 0, or `None`. Default [`ClampBlock::default`].
-    pub clamp: Option<ClampBlock>,
+    pub(crate) clamp: Option<ClampBlock>,
     /// Vignetting v in [0, 1): gain `1 − v·(r/r_corner)²` about the image centre, r the
     /// distance from it, r_corner that of the corner pixels. Default [`DEFAULT_VIGNETTING`].
-    pub vignetting: f64,
+    pub(crate) vignetting: f64,
     /// Illumination gradient `[gx, gy]`: the lighting gain (background and strip alike, as
     /// vignetting) is multiplied by `1 + gx·(x − cx)/(W/2) + gy·(y − cy)/(H/2)`, (cx, cy) the
     /// image centre and W × H the image: `[0.2, 0.0]` is 20 % brighter at the right edge and
     /// 20 % darker at the left. `|gx| + |gy| < 1`, so the gain stays > 0 to the corners.
     /// Default `[0, 0]`.
-    pub gradient: [f64; 2],
+    pub(crate) gradient: [f64; 2],
     /// Background texture amplitude (grey levels), ≥ 0. Default
     /// [`DEFAULT_TEXTURE_AMPLITUDE`].
-    pub texture_amplitude: f64,
+    pub(crate) texture_amplitude: f64,
     /// Background texture feature size (px), ≥ 1. Default [`DEFAULT_TEXTURE_FEATURE_PX`].
-    pub texture_feature_px: f64,
+    pub(crate) texture_feature_px: f64,
     /// Gaussian pixel noise σ (grey levels), in [0, 100]. Default [`DEFAULT_NOISE_SIGMA`].
-    pub noise_sigma: f64,
+    pub(crate) noise_sigma: f64,
     /// Optical blur σ (px), in [0, 10]; 0 for none: a Gaussian applied to the continuous
     /// image before the pixels integrate it. Default [`DEFAULT_BLUR_SIGMA_PX`].
-    pub blur_sigma_px: f64,
+    pub(crate) blur_sigma_px: f64,
     /// Sub-cells per pixel side near the strip's end faces, 1 to 16 (raised to ⌈1/σ⌉, at
     /// most 16, under a blur narrower than a sub-cell). Default [`DEFAULT_SUPERSAMPLE`].
-    pub supersample: u32,
+    pub(crate) supersample: u32,
     /// Seed of the texture, noise and flicker.
-    pub seed: u64,
+    pub(crate) seed: u64,
     /// Lighting flicker f in [0, 1): each frame's whole-image gain is uniform in
     /// [1 − f, 1 + f], from the seed and the frame index. Default 0 (off).
-    pub flicker: f64,
+    pub(crate) flicker: f64,
     /// A bubble drifting in front of the strip. Default `None`.
-    pub bubble: Option<Bubble>,
+    pub(crate) bubble: Option<Bubble>,
     /// Indices of frames the camera never delivers (used by
     /// [`render_sequence`](super::render_sequence); the renderer itself ignores them).
     /// Default empty.
-    pub dropped_frames: Vec<usize>,
+    pub(crate) dropped_frames: Vec<usize>,
     /// A sudden jump of the tip (applied by [`simulate_sequence`](super::simulate_sequence)).
     /// Default `None`.
-    pub jump: Option<Jump>,
+    pub(crate) jump: Option<Jump>,
 }
 
 impl Default for Scene {
@@ -362,6 +362,321 @@ impl Default for Scene {
             dropped_frames: Vec::new(),
             jump: None,
         }
+    }
+}
+
+impl Scene {
+    /// A builder from the defaults ([`Scene::default`]).
+    pub fn builder() -> SceneBuilder {
+        SceneBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// A builder starting from these settings (e.g. [`Scene::hard`]'s or
+    /// [`Scene::microscope`]'s), to change some of them.
+    pub fn to_builder(&self) -> SceneBuilder {
+        SceneBuilder {
+            inner: self.clone(),
+        }
+    }
+
+    /// Image width (px), 1 to 16384.
+    pub fn width_px(&self) -> u32 {
+        self.width_px
+    }
+
+    /// Image height (px), 1 to 16384.
+    pub fn height_px(&self) -> u32 {
+        self.height_px
+    }
+
+    /// Scale: millimetres per pixel, finite and > 0. Default [`DEFAULT_MM_PER_PX`].
+    pub fn mm_per_px(&self) -> f64 {
+        self.mm_per_px
+    }
+
+    /// Image position of the centreline at s = 0 (px). Default [`DEFAULT_CLAMP_PX`].
+    pub fn clamp_px(&self) -> [f64; 2] {
+        self.clamp_px
+    }
+
+    /// Direction φ of the rest axis (rad from +x toward +y). Default π/2 (hanging down).
+    pub fn rest_angle_rad(&self) -> f64 {
+        self.rest_angle_rad
+    }
+
+    /// Length and thickness of the strip.
+    pub fn geometry(&self) -> StripGeometry {
+        self.geometry
+    }
+
+    /// Background grey level, in [0, 255]. Default [`DEFAULT_BACKGROUND_LEVEL`].
+    pub fn background_level(&self) -> f64 {
+        self.background_level
+    }
+
+    /// Strip grey level, in [0, 255]: below `background_level` for a back-lit (dark) strip,
+    /// above it for a front-lit bright electrode. Default [`DEFAULT_STRIP_LEVEL`].
+    pub fn strip_level(&self) -> f64 {
+        self.strip_level
+    }
+
+    /// A specular stripe along the strip, or `None`. Default `None`.
+    pub fn highlight(&self) -> Option<Highlight> {
+        self.highlight
+    }
+
+    /// The clamp block behind s < 0, or `None`. Default [`ClampBlock::default`].
+    pub fn clamp(&self) -> Option<ClampBlock> {
+        self.clamp
+    }
+
+    /// Vignetting v in [0, 1): gain `1 − v·(r/r_corner)²` about the image centre, r the
+    /// distance from it, r_corner that of the corner pixels. Default [`DEFAULT_VIGNETTING`].
+    pub fn vignetting(&self) -> f64 {
+        self.vignetting
+    }
+
+    /// Illumination gradient `[gx, gy]`: the lighting gain (background and strip alike, as
+    /// vignetting) is multiplied by `1 + gx·(x − cx)/(W/2) + gy·(y − cy)/(H/2)`, (cx, cy) the
+    /// image centre and W × H the image: `[0.2, 0.0]` is 20 % brighter at the right edge and
+    /// 20 % darker at the left. `|gx| + |gy| < 1`, so the gain stays > 0 to the corners.
+    /// Default `[0, 0]`.
+    pub fn gradient(&self) -> [f64; 2] {
+        self.gradient
+    }
+
+    /// Background texture amplitude (grey levels), ≥ 0. Default
+    /// [`DEFAULT_TEXTURE_AMPLITUDE`].
+    pub fn texture_amplitude(&self) -> f64 {
+        self.texture_amplitude
+    }
+
+    /// Background texture feature size (px), ≥ 1. Default [`DEFAULT_TEXTURE_FEATURE_PX`].
+    pub fn texture_feature_px(&self) -> f64 {
+        self.texture_feature_px
+    }
+
+    /// Gaussian pixel noise σ (grey levels), in [0, 100]. Default [`DEFAULT_NOISE_SIGMA`].
+    pub fn noise_sigma(&self) -> f64 {
+        self.noise_sigma
+    }
+
+    /// Optical blur σ (px), in [0, 10]; 0 for none: a Gaussian applied to the continuous
+    /// image before the pixels integrate it. Default [`DEFAULT_BLUR_SIGMA_PX`].
+    pub fn blur_sigma_px(&self) -> f64 {
+        self.blur_sigma_px
+    }
+
+    /// Sub-cells per pixel side near the strip's end faces, 1 to 16 (raised to ⌈1/σ⌉, at
+    /// most 16, under a blur narrower than a sub-cell). Default [`DEFAULT_SUPERSAMPLE`].
+    pub fn supersample(&self) -> u32 {
+        self.supersample
+    }
+
+    /// Seed of the texture, noise and flicker.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Lighting flicker f in [0, 1): each frame's whole-image gain is uniform in
+    /// [1 − f, 1 + f], from the seed and the frame index. Default 0 (off).
+    pub fn flicker(&self) -> f64 {
+        self.flicker
+    }
+
+    /// A bubble drifting in front of the strip. Default `None`.
+    pub fn bubble(&self) -> Option<Bubble> {
+        self.bubble
+    }
+
+    /// Indices of frames the camera never delivers (used by
+    /// [`render_sequence`](super::render_sequence); the renderer itself ignores them).
+    /// Default empty.
+    pub fn dropped_frames(&self) -> &[usize] {
+        &self.dropped_frames
+    }
+
+    /// A sudden jump of the tip (applied by [`simulate_sequence`](super::simulate_sequence)).
+    /// Default `None`.
+    pub fn jump(&self) -> Option<Jump> {
+        self.jump
+    }
+}
+
+/// Builds a [`Scene`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`SceneBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct SceneBuilder {
+    inner: Scene,
+}
+
+impl SceneBuilder {
+    /// Moves [`Scene::clamp_px`] so that the straight strip's free end is at `tip_px` (its rest
+    /// direction unchanged), with the settings given so far: the way to lay out a view where
+    /// only the end is in the frame, e.g. the strip entering from the left edge with
+    /// `rest_angle_rad = 0`. Set the geometry, scale and angle first.
+    ///
+    /// ```
+    /// use ipmc_vision::synth::Scene;
+    ///
+    /// let scene = Scene::microscope()
+    ///     .to_builder()
+    ///     .rest_angle_rad(0.0)
+    ///     .rest_tip_px([1152.0, 540.0])
+    ///     .build()?;
+    /// let tip = scene.rest_tip_px();
+    /// assert!((tip[0] - 1152.0).abs() < 1e-6 && (tip[1] - 540.0).abs() < 1e-6);
+    /// assert!(scene.clamp_px()[0] < 0.0); // the strip enters from the left edge
+    /// # Ok::<(), ipmc_vision::Error>(())
+    /// ```
+    pub fn rest_tip_px(mut self, tip_px: [f64; 2]) -> Self {
+        self.inner = self.inner.with_rest_tip_px(tip_px);
+        self
+    }
+
+    /// Sets [`Scene::width_px`].
+    pub fn width_px(mut self, value: u32) -> Self {
+        self.inner.width_px = value;
+        self
+    }
+
+    /// Sets [`Scene::height_px`].
+    pub fn height_px(mut self, value: u32) -> Self {
+        self.inner.height_px = value;
+        self
+    }
+
+    /// Sets [`Scene::mm_per_px`].
+    pub fn mm_per_px(mut self, value: f64) -> Self {
+        self.inner.mm_per_px = value;
+        self
+    }
+
+    /// Sets [`Scene::clamp_px`].
+    pub fn clamp_px(mut self, value: [f64; 2]) -> Self {
+        self.inner.clamp_px = value;
+        self
+    }
+
+    /// Sets [`Scene::rest_angle_rad`].
+    pub fn rest_angle_rad(mut self, value: f64) -> Self {
+        self.inner.rest_angle_rad = value;
+        self
+    }
+
+    /// Sets [`Scene::geometry`].
+    pub fn geometry(mut self, value: StripGeometry) -> Self {
+        self.inner.geometry = value;
+        self
+    }
+
+    /// Sets [`Scene::background_level`].
+    pub fn background_level(mut self, value: f64) -> Self {
+        self.inner.background_level = value;
+        self
+    }
+
+    /// Sets [`Scene::strip_level`].
+    pub fn strip_level(mut self, value: f64) -> Self {
+        self.inner.strip_level = value;
+        self
+    }
+
+    /// Sets [`Scene::highlight`].
+    pub fn highlight(mut self, value: Option<Highlight>) -> Self {
+        self.inner.highlight = value;
+        self
+    }
+
+    /// Sets [`Scene::clamp`].
+    pub fn clamp(mut self, value: Option<ClampBlock>) -> Self {
+        self.inner.clamp = value;
+        self
+    }
+
+    /// Sets [`Scene::vignetting`].
+    pub fn vignetting(mut self, value: f64) -> Self {
+        self.inner.vignetting = value;
+        self
+    }
+
+    /// Sets [`Scene::gradient`].
+    pub fn gradient(mut self, value: [f64; 2]) -> Self {
+        self.inner.gradient = value;
+        self
+    }
+
+    /// Sets [`Scene::texture_amplitude`].
+    pub fn texture_amplitude(mut self, value: f64) -> Self {
+        self.inner.texture_amplitude = value;
+        self
+    }
+
+    /// Sets [`Scene::texture_feature_px`].
+    pub fn texture_feature_px(mut self, value: f64) -> Self {
+        self.inner.texture_feature_px = value;
+        self
+    }
+
+    /// Sets [`Scene::noise_sigma`].
+    pub fn noise_sigma(mut self, value: f64) -> Self {
+        self.inner.noise_sigma = value;
+        self
+    }
+
+    /// Sets [`Scene::blur_sigma_px`].
+    pub fn blur_sigma_px(mut self, value: f64) -> Self {
+        self.inner.blur_sigma_px = value;
+        self
+    }
+
+    /// Sets [`Scene::supersample`].
+    pub fn supersample(mut self, value: u32) -> Self {
+        self.inner.supersample = value;
+        self
+    }
+
+    /// Sets [`Scene::seed`].
+    pub fn seed(mut self, value: u64) -> Self {
+        self.inner.seed = value;
+        self
+    }
+
+    /// Sets [`Scene::flicker`].
+    pub fn flicker(mut self, value: f64) -> Self {
+        self.inner.flicker = value;
+        self
+    }
+
+    /// Sets [`Scene::bubble`].
+    pub fn bubble(mut self, value: Option<Bubble>) -> Self {
+        self.inner.bubble = value;
+        self
+    }
+
+    /// Sets [`Scene::dropped_frames`].
+    pub fn dropped_frames(mut self, value: Vec<usize>) -> Self {
+        self.inner.dropped_frames = value;
+        self
+    }
+
+    /// Sets [`Scene::jump`].
+    pub fn jump(mut self, value: Option<Jump>) -> Self {
+        self.inner.jump = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<Scene> {
+        self.inner.check()?;
+        Ok(self.inner)
     }
 }
 
@@ -435,18 +750,8 @@ impl Scene {
     }
 
     /// This scene with `clamp_px` moved so that the straight strip's free end is at `tip_px`
-    /// (its rest direction unchanged): the way to lay out a view where only the end is in the
-    /// frame, e.g. the strip entering from the left edge with `rest_angle_rad = 0`.
-    ///
-    /// ```
-    /// use ipmc_vision::synth::Scene;
-    ///
-    /// let scene = Scene { rest_angle_rad: 0.0, ..Scene::microscope() }.with_rest_tip_px([1152.0, 540.0]);
-    /// let tip = scene.rest_tip_px();
-    /// assert!((tip[0] - 1152.0).abs() < 1e-6 && (tip[1] - 540.0).abs() < 1e-6);
-    /// assert!(scene.clamp_px[0] < 0.0); // the strip enters from the left edge
-    /// ```
-    pub fn with_rest_tip_px(mut self, tip_px: [f64; 2]) -> Self {
+    /// (its rest direction unchanged); see [`SceneBuilder::rest_tip_px`].
+    pub(crate) fn with_rest_tip_px(mut self, tip_px: [f64; 2]) -> Self {
         let (a, _) = self.axes();
         let length_px = self.geometry.length_mm() / self.mm_per_px;
         self.clamp_px = [tip_px[0] - length_px * a[0], tip_px[1] - length_px * a[1]];
@@ -458,7 +763,7 @@ impl Scene {
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first bad
     /// setting (ranges in the field docs; NaN and infinities are always rejected).
-    pub fn validate(&self) -> Result<()> {
+    pub(crate) fn check(&self) -> Result<()> {
         InvalidParameter::check("width_px", f64::from(self.width_px), "1 to 16384 px", |w| {
             (1.0..=16384.0).contains(&w)
         })?;

@@ -55,27 +55,143 @@ pub const TRUTH_CSV_HEADER: [&str; 6] = [
 #[derive(Debug, Clone, PartialEq)]
 pub struct SequenceOptions {
     /// The scene (its dropped frames and jump apply to the sequence).
-    pub scene: Scene,
+    pub(crate) scene: Scene,
     /// Frame rate (frames per second), finite and > 0. Default [`DEFAULT_FPS`].
-    pub fps: f64,
+    pub(crate) fps: f64,
     /// Duration (s), finite and ≥ 0: frames at `k/fps` for `k < round(duration_s·fps)`.
     /// Default [`DEFAULT_DURATION_S`].
-    pub duration_s: f64,
+    pub(crate) duration_s: f64,
     /// Drive voltage (V). Default a 0.5 Hz, 1.5 V sine.
-    pub drive: Signal,
+    pub(crate) drive: Signal,
     /// The strip's dynamics; output in metres per volt (×1000 for mm, the model's
     /// convention). Default [`IpmcModel::default`].
-    pub model: IpmcModel,
+    pub(crate) model: IpmcModel,
     /// Sample period of the plant simulation (s). Default [`DEFAULT_PLANT_TS_S`].
-    pub plant_ts_s: f64,
+    pub(crate) plant_ts_s: f64,
     /// The drive circuit whose current is recorded. Default [`DriveCircuit::default`].
-    pub circuit: DriveCircuit,
+    pub(crate) circuit: DriveCircuit,
 }
 
 impl Default for SequenceOptions {
     /// The default scene filmed at 60 fps for 10 s under a 0.5 Hz, 1.5 V sine.
     fn default() -> Self {
         Self::with_scene(Scene::default())
+    }
+}
+
+impl SequenceOptions {
+    /// A builder from the defaults ([`SequenceOptions::default`]).
+    pub fn builder() -> SequenceOptionsBuilder {
+        SequenceOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// A builder starting from these settings (e.g. [`SequenceOptions::hard`]'s or
+    /// [`SequenceOptions::with_scene`]'s), to change some of them.
+    pub fn to_builder(&self) -> SequenceOptionsBuilder {
+        SequenceOptionsBuilder {
+            inner: self.clone(),
+        }
+    }
+
+    /// The scene (its dropped frames and jump apply to the sequence).
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Frame rate (frames per second), finite and > 0. Default [`DEFAULT_FPS`].
+    pub fn fps(&self) -> f64 {
+        self.fps
+    }
+
+    /// Duration (s), finite and ≥ 0: frames at `k/fps` for `k < round(duration_s·fps)`.
+    /// Default [`DEFAULT_DURATION_S`].
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Drive voltage (V). Default a 0.5 Hz, 1.5 V sine.
+    pub fn drive(&self) -> &Signal {
+        &self.drive
+    }
+
+    /// The strip's dynamics; output in metres per volt (×1000 for mm, the model's
+    /// convention). Default [`IpmcModel::default`].
+    pub fn model(&self) -> IpmcModel {
+        self.model
+    }
+
+    /// Sample period of the plant simulation (s). Default [`DEFAULT_PLANT_TS_S`].
+    pub fn plant_ts_s(&self) -> f64 {
+        self.plant_ts_s
+    }
+
+    /// The drive circuit whose current is recorded. Default [`DriveCircuit::default`].
+    pub fn circuit(&self) -> DriveCircuit {
+        self.circuit
+    }
+}
+
+/// Builds a [`SequenceOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`SequenceOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct SequenceOptionsBuilder {
+    inner: SequenceOptions,
+}
+
+impl SequenceOptionsBuilder {
+    /// Sets [`SequenceOptions::scene`].
+    pub fn scene(mut self, value: Scene) -> Self {
+        self.inner.scene = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::fps`].
+    pub fn fps(mut self, value: f64) -> Self {
+        self.inner.fps = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::duration_s`].
+    pub fn duration_s(mut self, value: f64) -> Self {
+        self.inner.duration_s = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::drive`].
+    pub fn drive(mut self, value: Signal) -> Self {
+        self.inner.drive = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::model`].
+    pub fn model(mut self, value: IpmcModel) -> Self {
+        self.inner.model = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::plant_ts_s`].
+    pub fn plant_ts_s(mut self, value: f64) -> Self {
+        self.inner.plant_ts_s = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::circuit`].
+    pub fn circuit(mut self, value: DriveCircuit) -> Self {
+        self.inner.circuit = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<SequenceOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
     }
 }
 
@@ -129,6 +245,24 @@ impl SequenceOptions {
         }
     }
 
+    /// Checks every setting.
+    pub(crate) fn check(&self) -> Result<()> {
+        InvalidParameter::check("fps", self.fps, "a finite frame rate > 0", |f| f > 0.0)?;
+        InvalidParameter::check(
+            "duration_s",
+            self.duration_s,
+            "a finite duration >= 0 (s)",
+            |d| d >= 0.0,
+        )?;
+        InvalidParameter::check(
+            "plant_ts_s",
+            self.plant_ts_s,
+            "a finite sample period > 0 (s)",
+            |t| t > 0.0,
+        )?;
+        Ok(())
+    }
+
     /// Number of frames, `round(duration_s·fps)`, dropped ones included.
     ///
     /// # Errors
@@ -170,7 +304,6 @@ pub struct FrameSample {
 /// beyond the strip's reach, [`Error::InvalidParameter`] naming `"tip_lateral_mm"` with the
 /// offending value (the first such frame's). The scene is validated too.
 pub fn simulate_sequence(spec: &SequenceOptions) -> Result<Vec<FrameSample>> {
-    spec.scene.validate()?;
     let n_frames = spec.frame_count()?;
     let ts = spec.plant_ts_s;
     let plant = spec.model.discretize(ts)?;
