@@ -30,7 +30,11 @@
 //! let img = GrayImage::from_fn(64, 64, |x, y| {
 //!     image::Luma([if (30..33).contains(&x) && y <= 30 { 160 } else { 180 }])
 //! });
-//! let params = EvidenceOptions { box_px: 4, threshold: 4.0, polarity: Polarity::Dark };
+//! let params = EvidenceOptions::builder()
+//!     .box_px(4)
+//!     .threshold(4.0)
+//!     .polarity(Polarity::Dark)
+//!     .build()?;
 //! let mut map = EvidenceMap::new();
 //! map.compute(&img, Window::full(&img), &params);
 //! let mut out = [[0.0; 2]; 4];
@@ -76,7 +80,7 @@ impl EvidenceOptions {
         }
     }
 
-    /// A builder starting from these settings (e.g. [`DetectorOptions::for_strip`]'s), to
+    /// A builder starting from these settings (e.g. [`DetectorOptions::for_strip`](crate::detect::DetectorOptions::for_strip)'s), to
     /// change some of them.
     pub fn to_builder(&self) -> EvidenceOptionsBuilder {
         EvidenceOptionsBuilder { inner: *self }

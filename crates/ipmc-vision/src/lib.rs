@@ -41,9 +41,9 @@
 //! use ipmc_vision::tracker::Status;
 //!
 //! // Two seconds of the default scene (0.5 Hz sine drive, σ = 4 noise), rendered into memory.
-//! let spec = SequenceOptions { duration_s: 2.0, ..SequenceOptions::default() };
+//! let spec = SequenceOptions::builder().duration_s(2.0).build()?;
 //! let samples = simulate_sequence(&spec)?;
-//! let mut renderer = Renderer::new(spec.scene.clone())?;
+//! let mut renderer = Renderer::new(spec.scene().clone())?;
 //! let mut frames = Vec::new();
 //! let mut truth = Vec::new();
 //! for s in &samples {

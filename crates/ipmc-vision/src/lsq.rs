@@ -42,6 +42,7 @@ where
 
     /// Adds the observation `y ≈ row · c` with weight `w`.
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // index loops mirror the normal equations
     pub(crate) fn add(&mut self, row: [f64; N], y: f64, w: f64) {
         for i in 0..N {
             let wi = w * row[i];
@@ -60,6 +61,7 @@ where
     }
 
     /// `AᵀWA`, symmetric.
+    #[allow(clippy::needless_range_loop)]
     pub(crate) fn matrix(&self) -> [[f64; N]; N] {
         let mut a = self.ata;
         for i in 0..N {
@@ -145,7 +147,7 @@ mod tests {
         }
         let c3 = eq.solve().unwrap();
         assert!(eq.residual_ss(&c3) < 1e-9);
-        assert_eq!(eq.weight(), 40.0);
+        assert!((eq.weight() - 40.0).abs() < 1e-12);
         let [_, slope] = eq.solve_leading::<2>().unwrap();
         assert!(slope.is_finite());
     }

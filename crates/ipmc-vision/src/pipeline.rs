@@ -119,7 +119,7 @@ impl TrackOptionsBuilder {
     /// The settings, checked.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// [`Error::InvalidParameter`] naming the first setting out of
     /// its range.
     pub fn build(self) -> Result<TrackOptions> {
         Ok(self.inner)

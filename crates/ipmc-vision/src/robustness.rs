@@ -27,7 +27,7 @@
 //! use ipmc_vision::tracker::SearchMode;
 //!
 //! let mut cell = tuning_cells().into_iter().find(|c| c.name == "default").unwrap();
-//! cell.spec.duration_s = 2.0; // a shorter run for the example
+//! cell.spec = cell.spec.to_builder().duration_s(2.0).build()?; // a shorter run for the example
 //! let report = run_cell(&cell, SearchMode::Small)?;
 //! assert_eq!(report.frames, 120);
 //! assert!(report.ms_per_frame_median > 0.0);
@@ -54,7 +54,7 @@ use crate::{Error, Result};
 pub struct Cell {
     /// Short name (kebab-case, unique across both sets).
     pub name: &'static str,
-    /// The scene (the same as `spec.scene`).
+    /// The scene (the same as `spec.scene()`).
     pub scene: Scene,
     /// Drive, frame rate, duration (its `scene` is [`Cell::scene`]).
     pub spec: SequenceOptions,

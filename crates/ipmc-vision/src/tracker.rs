@@ -197,7 +197,7 @@ impl TrackerOptionsBuilder {
     /// The settings, checked.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// [`Error::InvalidParameter`] naming the first setting out of
     /// its range.
     pub fn build(self) -> Result<TrackerOptions> {
         self.inner.check()?;

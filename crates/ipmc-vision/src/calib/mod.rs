@@ -80,7 +80,7 @@ use ipmc_plant::InvalidParameter;
 
 pub use corners::{find_corners, find_corners_in_views};
 pub use render::{render_board, standard_poses};
-pub use zhang::{CalibrateOptions, calibrate, calibrate_with};
+pub use zhang::{CalibrateOptions, CalibrateOptionsBuilder, calibrate, calibrate_with};
 
 /// The paper's scale, mm per px: "Experimental results show 1 pixel deviation between the
 /// marked and real point of interest. The image resolution of 640 × 480 pixels indicates a

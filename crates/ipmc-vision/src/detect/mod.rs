@@ -66,5 +66,7 @@ pub use crate::pixels::{Polarity, Window};
 pub use detector::{COARSE_MIN_WIDTH_PX, Detector, coarse_factor};
 pub use edges::{edge_axis, find_extreme_edge, find_extreme_edges};
 pub use fit::{Miss, TipFit};
-pub use options::{DetectorOptions, LATERAL_CAPTURE_FRAC, lateral_capture_px};
+pub use options::{
+    DetectorOptions, DetectorOptionsBuilder, LATERAL_CAPTURE_FRAC, lateral_capture_px,
+};
 pub use refine::{Capture, refine_tip, refine_tip_from};

@@ -191,15 +191,15 @@ impl DetectorOptions {
     }
 
     /// Largest RMS (grey levels) of the background flanks about their fitted surface before a
-    /// detection is rejected as [`Miss::Clutter`]. `None` uses 2σ + 6 % of the contrast; the
+    /// detection is rejected as [`Miss::Clutter`](super::Miss::Clutter). `None` uses 2σ + 6 % of the contrast; the
     /// route learner sets 1.5 × the median seen while learning + 1 grey level, so it adapts
     /// to the footage's own noise and texture (a bubble rim beside the end adds far more).
     pub fn flank_rms_limit(&self) -> Option<f64> {
         self.flank_rms_limit
     }
 
-    /// Least [`TipFit::snr`] of an accepted end: below it the evidence is too weak to be
-    /// trusted and the detection is a [`Miss::NoStrip`]. Default 3.
+    /// Least [`TipFit::snr`](super::TipFit::snr) of an accepted end: below it the evidence is too weak to be
+    /// trusted and the detection is a [`Miss::NoStrip`](super::Miss::NoStrip). Default 3.
     pub fn min_snr(&self) -> f64 {
         self.min_snr
     }
@@ -357,7 +357,7 @@ impl DetectorOptions {
         non_negative("noise_sigma", self.noise_sigma)?;
         non_negative("contrast", self.contrast)?;
         if let Some(l) = self.flank_rms_limit
-            && !(l >= 0.0)
+            && (l.is_nan() || l < 0.0)
         {
             return Err(InvalidParameter::new(
                 "flank_rms_limit",

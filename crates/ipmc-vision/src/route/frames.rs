@@ -4,7 +4,7 @@ use image::GrayImage;
 
 use crate::Result;
 
-/// The learning frames, read again: [`RouteLearner::finish`] visits them more than once
+/// The learning frames, read again: [`RouteLearner::finish`](super::RouteLearner::finish) visits them more than once
 /// (the direction and polarity, then the path), so the learner itself keeps no frame.
 ///
 /// A `Vec` or a slice of frames (`&mut &frames[..n]`) is one; a stream read once is replayed

@@ -36,5 +36,5 @@ mod tests;
 
 pub use frames::LearningFrames;
 pub use learner::RouteLearner;
-pub use options::RouteOptions;
+pub use options::{RouteOptions, RouteOptionsBuilder};
 pub use regions::{Region, Route};

@@ -59,7 +59,7 @@ impl RouteOptions {
         self.outward
     }
 
-    /// Least usual [`TipFit::snr`] of the strip (its cross-section's contrast in noise σ) for
+    /// Least usual [`TipFit::snr`](crate::detect::TipFit::snr) of the strip (its cross-section's contrast in noise σ) for
     /// the route to be learnt; default 6. Below it single frames cannot place the end to a
     /// pixel and the noise passes for the strip now and then: learning refuses rather than
     /// measure garbage.

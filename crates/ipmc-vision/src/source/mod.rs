@@ -66,7 +66,8 @@ mod y4m;
 
 pub use images::ImageSequence;
 pub use options::{
-    DEFAULT_MEMORY_BUDGET_BYTES, SourceOptions, default_decode_threads, frame_memory_bytes,
+    DEFAULT_MEMORY_BUDGET_BYTES, SourceOptions, SourceOptionsBuilder, default_decode_threads,
+    frame_memory_bytes,
 };
 pub use timestamps::{Timestamps, read_timestamps_csv};
 pub use y4m::{Y4mColourspace, Y4mSource};

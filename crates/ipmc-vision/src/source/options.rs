@@ -4,7 +4,7 @@ use std::path::Path;
 
 use crate::{Error, Result};
 use ipmc_plant::InvalidParameter;
-/// How a frame source reads: see [`open_frames_with`].
+/// How a frame source reads: see [`open_frames_with`](super::open_frames_with).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SourceOptions {
     /// Threads that read and decode frames ahead of the caller, ≥ 1: an image directory's

@@ -10,7 +10,7 @@
 //!   ([`Scene::hard`]: flicker, a [`Bubble`], dropped frames, a [`Jump`]).
 //!   [`Scene::microscope`] is the view through a 10× microscope (1920×1080 at 0.53 µm/px,
 //!   only the end of a 377 px thick strip in view, entering from the top edge);
-//!   [`Scene::with_rest_tip_px`] lays out any such view.
+//!   [`SceneBuilder::rest_tip_px`] lays out any such view.
 //! - [`Renderer`]: precomputes the background once, then [`Renderer::render_into`] draws a
 //!   frame for a tip displacement (mm) into a reused [`GrayImage`] and returns its
 //!   [`TruthTip`], without allocating (≈ 1.2 ms per 640×480 frame in release, one thread).
@@ -153,11 +153,11 @@ pub use scene::{
     DEFAULT_SEED, DEFAULT_STRIP_LEVEL, DEFAULT_SUPERSAMPLE, DEFAULT_TEXTURE_AMPLITUDE,
     DEFAULT_TEXTURE_FEATURE_PX, DEFAULT_VIGNETTING, DEFAULT_WIDTH_PX, HARD_DROPPED_FRAMES,
     HARD_FLICKER, HARD_JUMP, Highlight, Jump, MICROSCOPE_HEIGHT_PX, MICROSCOPE_MM_PER_PX,
-    MICROSCOPE_REST_TIP_PX, MICROSCOPE_THICKNESS_MM, MICROSCOPE_WIDTH_PX, Scene,
+    MICROSCOPE_REST_TIP_PX, MICROSCOPE_THICKNESS_MM, MICROSCOPE_WIDTH_PX, Scene, SceneBuilder,
 };
 pub use sequence::{
     DEFAULT_DRIVE_AMPLITUDE_V, DEFAULT_DRIVE_FREQUENCY_HZ, DEFAULT_DURATION_S, DEFAULT_FPS,
     DEFAULT_PLANT_TS_S, FrameSample, MICROSCOPE_DRIVE_AMPLITUDE_V, SequenceOptions,
-    TRUTH_CSV_HEADER, TruthRow, read_truth_csv, render_sequence, simulate_sequence,
-    write_truth_csv,
+    SequenceOptionsBuilder, TRUTH_CSV_HEADER, TruthRow, read_truth_csv, render_sequence,
+    simulate_sequence, write_truth_csv,
 };

@@ -261,10 +261,9 @@ pub struct Jump {
 /// Everything about the camera's view: image size and scale, where the strip hangs, the grey
 /// levels, the optics and noise, and the optional hard-mode disturbances.
 ///
-/// Build one with struct-update syntax from [`Scene::default`], [`Scene::hard`] or
-/// [`Scene::microscope`], e.g.
-/// `Scene { noise_sigma: 0.0, ..Scene::default() }`; [`Scene::validate`] (called by
-/// [`Renderer::new`](super::Renderer::new)) checks it.
+/// Build one with [`Scene::builder`] (from [`Scene::default`]) or [`Scene::to_builder`] (from
+/// [`Scene::hard`] or [`Scene::microscope`]), e.g.
+/// `Scene::builder().noise_sigma(0.0).build()?`; [`SceneBuilder::build`] checks every setting.
 ///
 /// # Image mapping
 /// The rest axis points along `a = (cos φ, sin φ)` in the image (φ = `rest_angle_rad`, from

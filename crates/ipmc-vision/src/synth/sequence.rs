@@ -223,9 +223,9 @@ impl SequenceOptions {
     /// ```
     /// use ipmc_vision::synth::{SequenceOptions, simulate_sequence};
     ///
-    /// let spec = SequenceOptions { duration_s: 2.0, ..SequenceOptions::microscope() };
+    /// let spec = SequenceOptions::microscope().to_builder().duration_s(2.0).build()?;
     /// let frames = simulate_sequence(&spec)?;
-    /// let px = |mm: f64| mm / spec.scene.mm_per_px;
+    /// let px = |mm: f64| mm / spec.scene().mm_per_px();
     /// let swing = frames.iter().map(|f| px(f.tip_lateral_mm).abs()).fold(0.0, f64::max);
     /// let step = frames.windows(2).map(|w| px(w[1].tip_lateral_mm - w[0].tip_lateral_mm).abs()).fold(0.0, f64::max);
     /// assert!(swing > 100.0 && swing < 170.0, "{swing}");
