@@ -32,9 +32,9 @@ use ipmc_ident::{ModelOrders, metrics};
 use ipmc_plant::sensors::{GaussianNoise, Quantizer};
 use ipmc_plant::signals::Signal;
 use ipmc_plant::{IpmcModel, Limit, Num, PAPER_ALPHA, TransferFunction, model};
-use ipmc_vision::route::{RouteConfig, RouteLearner};
-use ipmc_vision::synth::{Renderer, SequenceSpec, simulate_sequence};
-use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerConfig};
+use ipmc_vision::route::{RouteLearner, RouteOptions};
+use ipmc_vision::synth::{Renderer, SequenceOptions, simulate_sequence};
+use ipmc_vision::tracker::{SearchMode, Status, Tracker, TrackerOptions};
 
 use crate::experiment::{self, CameraSensor, ExperimentConfig, LaserFeedback};
 use crate::figure::{Figure, Panel, Series};
@@ -791,12 +791,9 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     // 3. The camera measurement: accuracy on the rendered scene, small regions vs full frame.
     let vision_s = if quick { 3.0 } else { 10.0 };
-    let spec = SequenceSpec {
-        duration_s: vision_s,
-        ..SequenceSpec::default()
-    };
+    let spec = SequenceOptions::builder().duration_s(vision_s).build()?;
     let samples = simulate_sequence(&spec)?;
-    let mut renderer = Renderer::new(spec.scene.clone())?;
+    let mut renderer = Renderer::new(spec.scene().clone())?;
     let mut frames = Vec::with_capacity(samples.len());
     let mut truth_px = Vec::with_capacity(samples.len());
     for s in &samples {
@@ -804,7 +801,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
         frames.push(img);
         truth_px.push([tip.x_px, tip.y_px]);
     }
-    let mut learner = RouteLearner::new(RouteConfig::default())?;
+    let mut learner = RouteLearner::new(RouteOptions::default())?;
     for f in frames.iter().take(90) {
         learner.push(f)?;
     }
@@ -817,10 +814,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
         for _pass in 0..3 {
             let mut tracker = Tracker::new(
                 route.clone(),
-                TrackerConfig {
-                    search,
-                    ..TrackerConfig::default()
-                },
+                TrackerOptions::builder().search(search).build()?,
             )?;
             let mut times = Vec::with_capacity(frames.len());
             errs = (0.0, 0.0, 0);
@@ -865,7 +859,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
         &Figure::new(
             format!(
                 "Camera: tracked tip vs the renderer's truth (σ = {} grey levels)",
-                Num(spec.scene.noise_sigma)
+                Num(spec.scene().noise_sigma())
             ),
             "time (s)",
         )
@@ -889,14 +883,14 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
             ("error_x_px", &ex),
         ],
     )?;
-    let mm_per_px = spec.scene.mm_per_px;
+    let mm_per_px = spec.scene().mm_per_px();
     cx.assumptions.push(format!(
         "The camera: {}×{} at {} mm/px, the rendered scene of `ipmc_vision::synth` (σ = {} grey levels of noise, blur {} px).",
-        spec.scene.width_px,
-        spec.scene.height_px,
+        spec.scene().width_px(),
+        spec.scene().height_px(),
         Num(mm_per_px),
-        Num(spec.scene.noise_sigma),
-        Num(spec.scene.blur_sigma_px)
+        Num(spec.scene().noise_sigma()),
+        Num(spec.scene().blur_sigma_px())
     ));
     rows.push(Row {
         quantity: "camera accuracy".into(),
@@ -906,7 +900,7 @@ fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
             cx.headline.tip_rms_x_px,
             cx.headline.tip_rms_x_px * mm_per_px,
             cx.headline.tip_rms_y_px,
-            Num(spec.scene.noise_sigma)
+            Num(spec.scene().noise_sigma())
         ),
         figure: Some("vision_accuracy".into()),
     });
@@ -952,7 +946,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     let rc = vec![R_MM; (20.0 * fps) as usize];
     let sensor = ModelSensor::builder()
         .latency(config.delay_frames)
-        .noise(0.05 * config.scene.mm_per_px / 1e3, 7)
+        .noise(0.05 * config.scene.mm_per_px() / 1e3, 7)
         .build()?;
     let loop_c = LoopOptions::builder(ts_c).sensor(sensor).build()?;
     let search = TaguchiSearch::builder().iterations(iterations).build()?;
@@ -1054,7 +1048,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     cx.assumptions.push(format!(
         "The laser reads the strip {} mm from the clamp ({:.0} % of its length); Fig. 15's sinusoid is {} Hz.",
         Num(config.laser.beam_axial_mm()),
-        100.0 * config.laser.beam_axial_mm() / config.scene.geometry.length_mm(),
+        100.0 * config.laser.beam_axial_mm() / config.scene.geometry().length_mm(),
         Num(fig15_hz)
     ));
     let film = experiment::film_open_loop(
@@ -1109,7 +1103,7 @@ fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             "laser peak = {:.0} % of the tip's (it reads {} mm from the clamp, the tip is at {} mm); camera peak within {:.3} mm of the tip's",
             100.0 * cx.headline.laser_to_tip_peak_ratio,
             Num(config.laser.beam_axial_mm()),
-            Num(config.scene.geometry.length_mm()),
+            Num(config.scene.geometry().length_mm()),
             cam_peak_err
         ),
         figure: Some("fig15_camera_vs_laser".into()),

@@ -16,8 +16,8 @@ use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::signals::Signal;
 use ipmc_vision::pipeline::{SideColumn, SideData, TrackOptions, track_source};
 use ipmc_vision::source::FrameSource;
-use ipmc_vision::synth::{ClampBlock, Renderer, Scene, SequenceSpec, simulate_sequence};
-use ipmc_vision::tracker::{SearchMode, Status};
+use ipmc_vision::synth::{ClampBlock, Renderer, Scene, SequenceOptions, simulate_sequence};
+use ipmc_vision::tracker::{SearchMode, Status, TrackerOptions};
 use std::path::Path;
 
 struct Memory(Vec<image::GrayImage>, usize, f64);
@@ -67,52 +67,57 @@ fn main() {
     let len = env("LEN", 25.0);
     let cx = env("CX", w as f64 / 2.0);
     let cy = env("CY", 70.0 * h as f64 / 480.0);
-    let scene = Scene {
-        width_px: w,
-        height_px: h,
-        mm_per_px: mm,
-        rest_angle_rad: angle,
-        clamp_px: [cx, cy],
-        geometry: StripGeometry::new(len, thick).unwrap(),
-        background_level: env("BG", 185.0),
-        strip_level: env("FG", 40.0),
-        noise_sigma: env("NOISE", 4.0),
-        blur_sigma_px: env("BLUR", 0.6),
-        vignetting: env("VIG", 0.25),
-        texture_amplitude: env("TEX", 5.0),
-        seed: env("SEED", 1.0) as u64,
-        flicker: env("FLICKER", 0.0),
-        highlight: (env("HL", -1.0) >= 0.0).then(|| ipmc_vision::synth::Highlight {
-            level: env("HL", 0.0),
-            width_frac: env("HLW", 0.12),
-            offset_frac: env("HLO", 0.2),
-        }),
-        clamp: if env("NOCLAMP", 0.0) > 0.0 {
+    let scene = d
+        .to_builder()
+        .width_px(w)
+        .height_px(h)
+        .mm_per_px(mm)
+        .rest_angle_rad(angle)
+        .clamp_px([cx, cy])
+        .geometry(StripGeometry::new(len, thick).unwrap())
+        .background_level(env("BG", 185.0))
+        .strip_level(env("FG", 40.0))
+        .noise_sigma(env("NOISE", 4.0))
+        .blur_sigma_px(env("BLUR", 0.6))
+        .vignetting(env("VIG", 0.25))
+        .texture_amplitude(env("TEX", 5.0))
+        .seed(env("SEED", 1.0) as u64)
+        .flicker(env("FLICKER", 0.0))
+        .highlight(
+            (env("HL", -1.0) >= 0.0).then(|| ipmc_vision::synth::Highlight {
+                level: env("HL", 0.0),
+                width_frac: env("HLW", 0.12),
+                offset_frac: env("HLO", 0.2),
+            }),
+        )
+        .clamp(if env("NOCLAMP", 0.0) > 0.0 {
             None
         } else {
             Some(ClampBlock::default())
-        },
-        ..d
-    };
+        })
+        .build()
+        .expect("valid options");
     let fps = env("FPS", 60.0);
     let hard = env("HARD", 0.0) > 0.0;
     let scene = if hard {
-        Scene { ..Scene::hard() }
+        Scene::hard().to_builder().build().expect("valid options")
     } else {
         scene
     };
     let spec = if hard {
-        SequenceSpec {
-            duration_s: env("SECS", 8.0),
-            ..SequenceSpec::hard()
-        }
+        SequenceOptions::hard()
+            .to_builder()
+            .duration_s(env("SECS", 8.0))
+            .build()
+            .expect("valid options")
     } else {
-        SequenceSpec {
-            duration_s: env("SECS", 4.0),
-            fps,
-            drive: Signal::sine(env("FREQ", 0.5), env("AMP", 1.5), 0.0).unwrap(),
-            ..SequenceSpec::with_scene(scene.clone())
-        }
+        SequenceOptions::with_scene(scene.clone())
+            .to_builder()
+            .duration_s(env("SECS", 4.0))
+            .fps(fps)
+            .drive(Signal::sine(env("FREQ", 0.5), env("AMP", 1.5), 0.0).unwrap())
+            .build()
+            .expect("valid options")
     };
     let samples = simulate_sequence(&spec).unwrap();
     let mut r = Renderer::new(scene.clone()).unwrap();
@@ -134,29 +139,34 @@ fn main() {
     if let Ok(b) = std::env::var("TRYBOX") {
         // Diagnostics: the detector with a given strip width on the middle frame.
         let b: f64 = b.parse().unwrap_or(8.0);
-        let mut params = ipmc_vision::detect::DetectorParams::for_strip(b, 0.8, 4.0);
-        params.evidence = ipmc_vision::evidence::EvidenceParams {
-            box_px: (b as u32).max(2),
-            threshold: 10.0,
-            polarity: ipmc_vision::detect::Polarity::Dark,
-        };
+        let evidence = ipmc_vision::evidence::EvidenceOptions::builder()
+            .box_px((b as u32).max(2))
+            .threshold(10.0)
+            .polarity(ipmc_vision::detect::Polarity::Dark)
+            .build()
+            .expect("evidence options");
+        let params = ipmc_vision::detect::DetectorOptions::for_strip(b, 0.8, 4.0)
+            .to_builder()
+            .evidence(evidence)
+            .build()
+            .expect("detector options");
         let k = frames.len() / 2;
         let f = &frames[k];
         let mut map = ipmc_vision::evidence::EvidenceMap::new();
-        map.compute(f, ipmc_vision::detect::Window::full(f), &params.evidence);
+        map.compute(f, ipmc_vision::detect::Window::full(f), &params.evidence());
         let mut out = [[0.0; 2]; 6];
-        let n = map.candidates([0.0, 1.0], 2.0 * params.half_band_px + 2.0, &mut out);
+        let n = map.candidates([0.0, 1.0], 2.0 * params.half_band_px() + 2.0, &mut out);
         eprintln!("truth {:?} params {params:?}", truth[k]);
         for c in &out[..n] {
-            let cell = f64::from(params.evidence.cell_px());
+            let cell = f64::from(params.evidence().cell_px());
             let r = ipmc_vision::detect::refine_tip(f, &params, [c[0], c[1] - cell], [0.0, 1.0]);
             eprintln!("cand {c:?} -> {r:?}");
         }
-        let face = 2.0 * params.half_band_px + f64::from(params.evidence.cell_px());
+        let face = 2.0 * params.half_band_px() + f64::from(params.evidence().cell_px());
         let n = map.candidates([0.0, 1.0], face, &mut out);
         for c in &out[..n] {
-            let cell = f64::from(params.evidence.cell_px());
-            let ax = map.axis_near(*c, 3.0 * f64::from(params.evidence.box_px), [0.0, 1.0]);
+            let cell = f64::from(params.evidence().cell_px());
+            let ax = map.axis_near(*c, 3.0 * f64::from(params.evidence().box_px()), [0.0, 1.0]);
             for a in [ax, Some([0.0, 1.0])].into_iter().flatten() {
                 let r = ipmc_vision::detect::refine_tip(
                     f,
@@ -193,8 +203,14 @@ fn main() {
             times: None,
             current_ma: Some(SideColumn::new(Path::new("s"), &current)),
         };
-        let mut opts = TrackOptions::default();
-        opts.tracker.search = mode;
+        let tracker = TrackerOptions::builder()
+            .search(mode)
+            .build()
+            .expect("tracker options");
+        let opts = TrackOptions::builder()
+            .tracker(tracker)
+            .build()
+            .expect("options");
         let (mut se_a, mut se_l, mut cnt, mut maxe, mut lost, mut pred) =
             (0.0, 0.0, 0usize, 0.0f64, 0, 0);
         let mut snrs = Vec::new();
@@ -248,22 +264,27 @@ fn main() {
                     let route = &sum.route;
                     let params = *route.params();
                     let mut map = ipmc_vision::evidence::EvidenceMap::new();
-                    let e = ipmc_vision::evidence::EvidenceParams {
-                        polarity: params.polarity,
-                        ..params.evidence
-                    };
+                    let e = params
+                        .evidence()
+                        .to_builder()
+                        .polarity(params.polarity())
+                        .build()
+                        .expect("evidence options");
                     map.compute(
                         &frames[k],
                         ipmc_vision::detect::Window::full(&frames[k]),
                         &e,
                     );
                     let mut out = [[0.0; 2]; 6];
-                    let n =
-                        map.candidates(route.outward(), 2.0 * params.half_band_px + 2.0, &mut out);
+                    let n = map.candidates(
+                        route.outward(),
+                        2.0 * params.half_band_px() + 2.0,
+                        &mut out,
+                    );
                     eprintln!(
                         "truth {:?} bubble {:?}",
                         truth[k],
-                        scene.bubble.and_then(|b| b.centre_px(k))
+                        scene.bubble().and_then(|b| b.centre_px(k))
                     );
                     for c in &out[..n] {
                         let a = route.outward();
@@ -296,9 +317,9 @@ fn main() {
                     sum.process_ms_quantile(0.95),
                     snrs.get(snrs.len() / 2).copied().unwrap_or(0.0),
                     sum.route.outward(),
-                    sum.route.params().evidence.box_px,
-                    sum.route.params().half_band_px,
-                    sum.route.params().fit_length_px,
+                    sum.route.params().evidence().box_px(),
+                    sum.route.params().half_band_px(),
+                    sum.route.params().fit_length_px(),
                     sum.route.regions().len(),
                     sum.route.regions()[0].size_px
                 );

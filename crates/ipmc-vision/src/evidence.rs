@@ -23,14 +23,18 @@
 //! ```
 //! use image::GrayImage;
 //! use ipmc_vision::detect::{Polarity, Window};
-//! use ipmc_vision::evidence::{EvidenceMap, EvidenceParams};
+//! use ipmc_vision::evidence::{EvidenceMap, EvidenceOptions};
 //!
 //! // A dark bar 3 px wide, contrast 20 (well below a per-pixel gradient threshold at σ = 5),
 //! // ending at y = 30 on a flat background.
 //! let img = GrayImage::from_fn(64, 64, |x, y| {
 //!     image::Luma([if (30..33).contains(&x) && y <= 30 { 160 } else { 180 }])
 //! });
-//! let params = EvidenceParams { box_px: 4, threshold: 4.0, polarity: Polarity::Dark };
+//! let params = EvidenceOptions::builder()
+//!     .box_px(4)
+//!     .threshold(4.0)
+//!     .polarity(Polarity::Dark)
+//!     .build()?;
 //! let mut map = EvidenceMap::new();
 //! map.compute(&img, Window::full(&img), &params);
 //! let mut out = [[0.0; 2]; 4];
@@ -46,18 +50,118 @@ use crate::pixels::{Polarity, Window};
 
 /// Settings of the evidence filter; the route learner derives them from the footage.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EvidenceParams {
+pub struct EvidenceOptions {
     /// Side of the centre box (px), ≥ 2; rounded down to an even number of pixels (two grid
     /// cells). About the strip's width: a box much smaller misses its middle, much larger
     /// only coarsens the grid.
-    pub box_px: u32,
+    pub(crate) box_px: u32,
     /// Least evidence D (grey levels) of a cell that counts as strip.
-    pub threshold: f64,
+    pub(crate) threshold: f64,
     /// Strip darker or brighter than the background.
-    pub polarity: Polarity,
+    pub(crate) polarity: Polarity,
 }
 
-impl EvidenceParams {
+impl Default for EvidenceOptions {
+    /// A 4 px box, threshold 20 grey levels, a dark strip (the detector's defaults).
+    fn default() -> Self {
+        Self {
+            box_px: 4,
+            threshold: 20.0,
+            polarity: Polarity::Dark,
+        }
+    }
+}
+
+impl EvidenceOptions {
+    /// A builder from the defaults ([`EvidenceOptions::default`]).
+    pub fn builder() -> EvidenceOptionsBuilder {
+        EvidenceOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// A builder starting from these settings (e.g. [`DetectorOptions::for_strip`](crate::detect::DetectorOptions::for_strip)'s), to
+    /// change some of them.
+    pub fn to_builder(&self) -> EvidenceOptionsBuilder {
+        EvidenceOptionsBuilder { inner: *self }
+    }
+
+    /// Side of the centre box (px), ≥ 2; rounded down to an even number of pixels (two grid
+    /// cells). About the strip's width: a box much smaller misses its middle, much larger
+    /// only coarsens the grid.
+    pub fn box_px(&self) -> u32 {
+        self.box_px
+    }
+
+    /// Least evidence D (grey levels) of a cell that counts as strip.
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+
+    /// Strip darker or brighter than the background.
+    pub fn polarity(&self) -> Polarity {
+        self.polarity
+    }
+}
+
+/// Builds a [`EvidenceOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`EvidenceOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct EvidenceOptionsBuilder {
+    inner: EvidenceOptions,
+}
+
+impl EvidenceOptionsBuilder {
+    /// Sets [`EvidenceOptions::box_px`].
+    pub fn box_px(mut self, value: u32) -> Self {
+        self.inner.box_px = value;
+        self
+    }
+
+    /// Sets [`EvidenceOptions::threshold`].
+    pub fn threshold(mut self, value: f64) -> Self {
+        self.inner.threshold = value;
+        self
+    }
+
+    /// Sets [`EvidenceOptions::polarity`].
+    pub fn polarity(mut self, value: Polarity) -> Self {
+        self.inner.polarity = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> crate::Result<EvidenceOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
+    }
+}
+
+impl EvidenceOptions {
+    /// Checks every setting.
+    pub(crate) fn check(&self) -> crate::Result<()> {
+        ipmc_plant::InvalidParameter::check(
+            "box_px",
+            f64::from(self.box_px),
+            "at least 2 px",
+            |v| v >= 2.0,
+        )?;
+        ipmc_plant::InvalidParameter::check(
+            "threshold",
+            self.threshold,
+            "a finite value >= 0",
+            |v| v >= 0.0,
+        )?;
+        Ok(())
+    }
+}
+
+impl EvidenceOptions {
     /// Grid stride (px): half the centre box, at least 1.
     pub fn cell_px(&self) -> u32 {
         (self.box_px / 2).max(1)
@@ -100,7 +204,7 @@ impl EvidenceMap {
     }
 
     /// Computes the evidence over `window` of `img` (cells wholly inside the window).
-    pub fn compute(&mut self, img: &GrayImage, window: Window, params: &EvidenceParams) {
+    pub fn compute(&mut self, img: &GrayImage, window: Window, params: &EvidenceOptions) {
         let cell = params.cell_px();
         let (w, h) = img.dimensions();
         let x1 = window.x1.min(w);
@@ -401,12 +505,12 @@ mod tests {
                 }])
             });
             noisy(&mut img, 5.0, seed);
-            let p = EvidenceParams {
+            let p = EvidenceOptions {
                 box_px: 4,
                 threshold: 0.0,
                 polarity: Polarity::Dark,
             };
-            let params = EvidenceParams {
+            let params = EvidenceOptions {
                 threshold: 5.0 * p.noise_of(5.0),
                 ..p
             };
@@ -429,10 +533,10 @@ mod tests {
     fn flat_noise_gives_no_candidate_and_polarity_picks_the_strip() {
         let mut img = GrayImage::from_pixel(96, 96, image::Luma([128]));
         noisy(&mut img, 4.0, 7);
-        let p = EvidenceParams {
+        let p = EvidenceOptions {
             box_px: 4,
             threshold: 5.0
-                * EvidenceParams {
+                * EvidenceOptions {
                     box_px: 4,
                     threshold: 0.0,
                     polarity: Polarity::Dark,
@@ -457,7 +561,7 @@ mod tests {
         let n = map.candidates([0.0, 1.0], 4.0, &mut out);
         let on_strip = |q: &[f64; 2]| (40.0..=43.0).contains(&q[0]) && q[1] < 49.5;
         assert!(!out[..n].iter().any(on_strip), "{out:?}");
-        let p = EvidenceParams {
+        let p = EvidenceOptions {
             polarity: Polarity::Bright,
             ..p
         };
@@ -477,7 +581,7 @@ mod tests {
                 200
             }])
         });
-        let params = EvidenceParams {
+        let params = EvidenceOptions {
             box_px: 40,
             threshold: 20.0,
             polarity: Polarity::Dark,

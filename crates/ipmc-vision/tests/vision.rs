@@ -5,9 +5,10 @@ use std::path::Path;
 
 use image::GrayImage;
 use ipmc_vision::pipeline::{SideColumn, SideData, TrackOptions, track_source};
+use ipmc_vision::route::RouteOptions;
 use ipmc_vision::source::FrameSource;
-use ipmc_vision::synth::{FrameSample, Renderer, SequenceSpec, TruthTip, simulate_sequence};
-use ipmc_vision::tracker::{SearchMode, Status};
+use ipmc_vision::synth::{FrameSample, Renderer, SequenceOptions, TruthTip, simulate_sequence};
+use ipmc_vision::tracker::{SearchMode, Status, TrackerOptions};
 
 /// Rendered frames as a [`FrameSource`] (dropped frames skipped), keeping the truth.
 struct Rendered {
@@ -18,14 +19,14 @@ struct Rendered {
 }
 
 impl Rendered {
-    fn new(spec: &SequenceSpec) -> Self {
+    fn new(spec: &SequenceOptions) -> Self {
         let samples: Vec<FrameSample> = simulate_sequence(spec)
             .expect("sequence")
             .into_iter()
             .filter(|s| !s.dropped)
             .collect();
         Self {
-            renderer: Renderer::new(spec.scene.clone()).expect("renderer"),
+            renderer: Renderer::new(spec.scene().clone()).expect("renderer"),
             samples,
             next: 0,
             truth: Vec::new(),
@@ -35,10 +36,10 @@ impl Rendered {
 
 impl FrameSource for Rendered {
     fn width(&self) -> u32 {
-        self.renderer.scene().width_px
+        self.renderer.scene().width_px()
     }
     fn height(&self) -> u32 {
-        self.renderer.scene().height_px
+        self.renderer.scene().height_px()
     }
     fn frame_count(&self) -> Option<usize> {
         Some(self.samples.len())
@@ -77,18 +78,25 @@ struct Outcome {
     truth: Vec<(FrameSample, TruthTip)>,
 }
 
-fn track(spec: &SequenceSpec, search: SearchMode) -> Outcome {
+fn track(spec: &SequenceOptions, search: SearchMode) -> Outcome {
     let mut source = Rendered::new(spec);
     let times: Vec<f64> = source.samples.iter().map(|s| s.t_s).collect();
     let currents: Vec<f64> = source.samples.iter().map(|s| s.current_ma).collect();
-    let mut options = TrackOptions::default();
-    options.tracker.search = search;
+    let options = TrackOptions::builder()
+        .tracker(
+            TrackerOptions::builder()
+                .search(search)
+                .build()
+                .expect("tracker options"),
+        )
+        .build()
+        .expect("options");
     let side = SideData {
         times: Some(SideColumn::new(Path::new("signals.csv"), &times)),
         current_ma: Some(SideColumn::new(Path::new("signals.csv"), &currents)),
     };
     let mut rows = Vec::new();
-    let summary = track_source(&mut source, spec.fps, side, &options, |r, _, _| {
+    let summary = track_source(&mut source, spec.fps(), side, &options, |r, _, _| {
         rows.push(*r);
         Ok(())
     })
@@ -125,11 +133,11 @@ fn track(spec: &SequenceSpec, search: SearchMode) -> Outcome {
     }
 }
 
-fn spec_seconds(seconds: f64) -> SequenceSpec {
-    SequenceSpec {
-        duration_s: seconds,
-        ..SequenceSpec::default()
-    }
+fn spec_seconds(seconds: f64) -> SequenceOptions {
+    SequenceOptions::builder()
+        .duration_s(seconds)
+        .build()
+        .expect("valid options")
 }
 
 #[test]
@@ -158,11 +166,12 @@ fn full_frame_search_gives_the_same_answers() {
 /// Hard mode: every frame marked `ok` is right, the occluded ones are marked, and after each
 /// disturbance the tracker is back to `ok` within 3 frames.
 fn check_hard(search: SearchMode) {
-    let spec = SequenceSpec {
-        duration_s: 8.0,
-        ..SequenceSpec::hard()
-    };
-    let jump_frame = spec.scene.jump.map(|j| j.from_frame).expect("a jump");
+    let spec = SequenceOptions::hard()
+        .to_builder()
+        .duration_s(8.0)
+        .build()
+        .expect("valid options");
+    let jump_frame = spec.scene().jump().map(|j| j.from_frame).expect("a jump");
     let out = track(&spec, search);
     let mut bad = Vec::new();
     let mut run = 0; // consecutive non-ok frames that the scene did not hide
@@ -224,9 +233,19 @@ fn any_clamp_side() {
         ([470.0, 240.0], PI),
         ([320.0, 410.0], -0.5 * PI),
     ] {
-        let mut spec = spec_seconds(3.0);
-        spec.scene.clamp_px = clamp_px;
-        spec.scene.rest_angle_rad = angle;
+        let base = spec_seconds(3.0);
+        let scene = base
+            .scene()
+            .to_builder()
+            .clamp_px(clamp_px)
+            .rest_angle_rad(angle)
+            .build()
+            .expect("valid scene");
+        let spec = base
+            .to_builder()
+            .scene(scene)
+            .build()
+            .expect("valid options");
         let out = track(&spec, SearchMode::Small);
         eprintln!(
             "clamp at {clamp_px:?}, angle {angle:.2}: rms x {:.4} y {:.4} px, lost {}",
@@ -245,11 +264,11 @@ fn any_clamp_side() {
 
 #[test]
 fn static_footage_is_a_route_learning_error() {
-    let spec = SequenceSpec {
-        duration_s: 1.0,
-        drive: ipmc_vision::ipmc_plant::signals::Signal::constant(0.0).expect("signal"),
-        ..SequenceSpec::default()
-    };
+    let spec = SequenceOptions::builder()
+        .duration_s(1.0)
+        .drive(ipmc_vision::ipmc_plant::signals::Signal::constant(0.0).expect("signal"))
+        .build()
+        .expect("valid options");
     let mut source = Rendered::new(&spec);
     let err = track_source(
         &mut source,
@@ -294,16 +313,10 @@ fn side_data_with_too_few_rows_names_the_file() {
 fn bad_settings_are_typed_errors() {
     let spec = spec_seconds(1.0);
     let mut source = Rendered::new(&spec);
-    let mut options = TrackOptions::default();
-    options.route.region_px = Some(f64::NAN);
-    let err = track_source(
-        &mut source,
-        60.0,
-        SideData::default(),
-        &options,
-        |_, _, _| Ok(()),
-    )
-    .expect_err("bad region");
+    let err = RouteOptions::builder()
+        .region_px(Some(f64::NAN))
+        .build()
+        .expect_err("bad region");
     assert!(matches!(
         err,
         ipmc_vision::Error::InvalidParameter(ipmc_plant::InvalidParameter {

@@ -29,7 +29,7 @@ pub const DEFAULT_DRIVE_FREQUENCY_HZ: f64 = 0.5;
 /// model the tip swings about ±8.5 mm (±94 px).
 pub const DEFAULT_DRIVE_AMPLITUDE_V: f64 = 1.5;
 
-/// **Assumption.** Amplitude of [`SequenceSpec::microscope`]'s drive (V): 1 % of the default's
+/// **Assumption.** Amplitude of [`SequenceOptions::microscope`]'s drive (V): 1 % of the default's
 /// 1.5 V. The drive is linear in amplitude and the default plant swings the tip about
 /// ±8.5 mm at 1.5 V (0.5 Hz), so this is ±0.085 mm: ±160 px at
 /// [`MICROSCOPE_MM_PER_PX`](super::MICROSCOPE_MM_PER_PX), at most 160·π/60 ≈ 8.4 px per frame
@@ -53,33 +53,149 @@ pub const TRUTH_CSV_HEADER: [&str; 6] = [
 
 /// What to film: the scene, the camera's timing, the drive and the plant.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SequenceSpec {
+pub struct SequenceOptions {
     /// The scene (its dropped frames and jump apply to the sequence).
-    pub scene: Scene,
+    pub(crate) scene: Scene,
     /// Frame rate (frames per second), finite and > 0. Default [`DEFAULT_FPS`].
-    pub fps: f64,
+    pub(crate) fps: f64,
     /// Duration (s), finite and ≥ 0: frames at `k/fps` for `k < round(duration_s·fps)`.
     /// Default [`DEFAULT_DURATION_S`].
-    pub duration_s: f64,
+    pub(crate) duration_s: f64,
     /// Drive voltage (V). Default a 0.5 Hz, 1.5 V sine.
-    pub drive: Signal,
+    pub(crate) drive: Signal,
     /// The strip's dynamics; output in metres per volt (×1000 for mm, the model's
     /// convention). Default [`IpmcModel::default`].
-    pub model: IpmcModel,
+    pub(crate) model: IpmcModel,
     /// Sample period of the plant simulation (s). Default [`DEFAULT_PLANT_TS_S`].
-    pub plant_ts_s: f64,
+    pub(crate) plant_ts_s: f64,
     /// The drive circuit whose current is recorded. Default [`DriveCircuit::default`].
-    pub circuit: DriveCircuit,
+    pub(crate) circuit: DriveCircuit,
 }
 
-impl Default for SequenceSpec {
+impl Default for SequenceOptions {
     /// The default scene filmed at 60 fps for 10 s under a 0.5 Hz, 1.5 V sine.
     fn default() -> Self {
         Self::with_scene(Scene::default())
     }
 }
 
-impl SequenceSpec {
+impl SequenceOptions {
+    /// A builder from the defaults ([`SequenceOptions::default`]).
+    pub fn builder() -> SequenceOptionsBuilder {
+        SequenceOptionsBuilder {
+            inner: Self::default(),
+        }
+    }
+
+    /// A builder starting from these settings (e.g. [`SequenceOptions::hard`]'s or
+    /// [`SequenceOptions::with_scene`]'s), to change some of them.
+    pub fn to_builder(&self) -> SequenceOptionsBuilder {
+        SequenceOptionsBuilder {
+            inner: self.clone(),
+        }
+    }
+
+    /// The scene (its dropped frames and jump apply to the sequence).
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Frame rate (frames per second), finite and > 0. Default [`DEFAULT_FPS`].
+    pub fn fps(&self) -> f64 {
+        self.fps
+    }
+
+    /// Duration (s), finite and ≥ 0: frames at `k/fps` for `k < round(duration_s·fps)`.
+    /// Default [`DEFAULT_DURATION_S`].
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Drive voltage (V). Default a 0.5 Hz, 1.5 V sine.
+    pub fn drive(&self) -> &Signal {
+        &self.drive
+    }
+
+    /// The strip's dynamics; output in metres per volt (×1000 for mm, the model's
+    /// convention). Default [`IpmcModel::default`].
+    pub fn model(&self) -> IpmcModel {
+        self.model
+    }
+
+    /// Sample period of the plant simulation (s). Default [`DEFAULT_PLANT_TS_S`].
+    pub fn plant_ts_s(&self) -> f64 {
+        self.plant_ts_s
+    }
+
+    /// The drive circuit whose current is recorded. Default [`DriveCircuit::default`].
+    pub fn circuit(&self) -> DriveCircuit {
+        self.circuit
+    }
+}
+
+/// Builds a [`SequenceOptions`]: starts from the defaults, one setter per setting, every setting
+/// checked once by [`SequenceOptionsBuilder::build`].
+#[derive(Debug, Clone, PartialEq)]
+#[must_use]
+pub struct SequenceOptionsBuilder {
+    inner: SequenceOptions,
+}
+
+impl SequenceOptionsBuilder {
+    /// Sets [`SequenceOptions::scene`].
+    pub fn scene(mut self, value: Scene) -> Self {
+        self.inner.scene = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::fps`].
+    pub fn fps(mut self, value: f64) -> Self {
+        self.inner.fps = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::duration_s`].
+    pub fn duration_s(mut self, value: f64) -> Self {
+        self.inner.duration_s = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::drive`].
+    pub fn drive(mut self, value: Signal) -> Self {
+        self.inner.drive = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::model`].
+    pub fn model(mut self, value: IpmcModel) -> Self {
+        self.inner.model = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::plant_ts_s`].
+    pub fn plant_ts_s(mut self, value: f64) -> Self {
+        self.inner.plant_ts_s = value;
+        self
+    }
+
+    /// Sets [`SequenceOptions::circuit`].
+    pub fn circuit(mut self, value: DriveCircuit) -> Self {
+        self.inner.circuit = value;
+        self
+    }
+
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the first setting out of
+    /// its range.
+    pub fn build(self) -> Result<SequenceOptions> {
+        self.inner.check()?;
+        Ok(self.inner)
+    }
+}
+
+impl SequenceOptions {
     /// The defaults with `scene`.
     pub fn with_scene(scene: Scene) -> Self {
         let drive = Signal::sine(DEFAULT_DRIVE_FREQUENCY_HZ, DEFAULT_DRIVE_AMPLITUDE_V, 0.0)
@@ -105,11 +221,11 @@ impl SequenceSpec {
     /// (±0.085 mm, ±160 px at the tip), 60 fps, 10 s.
     ///
     /// ```
-    /// use ipmc_vision::synth::{SequenceSpec, simulate_sequence};
+    /// use ipmc_vision::synth::{SequenceOptions, simulate_sequence};
     ///
-    /// let spec = SequenceSpec { duration_s: 2.0, ..SequenceSpec::microscope() };
+    /// let spec = SequenceOptions::microscope().to_builder().duration_s(2.0).build()?;
     /// let frames = simulate_sequence(&spec)?;
-    /// let px = |mm: f64| mm / spec.scene.mm_per_px;
+    /// let px = |mm: f64| mm / spec.scene().mm_per_px();
     /// let swing = frames.iter().map(|f| px(f.tip_lateral_mm).abs()).fold(0.0, f64::max);
     /// let step = frames.windows(2).map(|w| px(w[1].tip_lateral_mm - w[0].tip_lateral_mm).abs()).fold(0.0, f64::max);
     /// assert!(swing > 100.0 && swing < 170.0, "{swing}");
@@ -129,6 +245,24 @@ impl SequenceSpec {
         }
     }
 
+    /// Checks every setting.
+    pub(crate) fn check(&self) -> Result<()> {
+        InvalidParameter::check("fps", self.fps, "a finite frame rate > 0", |f| f > 0.0)?;
+        InvalidParameter::check(
+            "duration_s",
+            self.duration_s,
+            "a finite duration >= 0 (s)",
+            |d| d >= 0.0,
+        )?;
+        InvalidParameter::check(
+            "plant_ts_s",
+            self.plant_ts_s,
+            "a finite sample period > 0 (s)",
+            |t| t > 0.0,
+        )?;
+        Ok(())
+    }
+
     /// Number of frames, `round(duration_s·fps)`, dropped ones included.
     ///
     /// # Errors
@@ -141,6 +275,8 @@ impl SequenceSpec {
 
 /// One camera frame's instant of a simulated sequence.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct FrameSample {
     /// Frame index (dropped frames keep theirs).
     pub frame: usize,
@@ -167,8 +303,7 @@ pub struct FrameSample {
 /// [`Error::Plant`] for a bad `plant_ts_s`, model or circuit; and, for a frame whose tip lies
 /// beyond the strip's reach, [`Error::InvalidParameter`] naming `"tip_lateral_mm"` with the
 /// offending value (the first such frame's). The scene is validated too.
-pub fn simulate_sequence(spec: &SequenceSpec) -> Result<Vec<FrameSample>> {
-    spec.scene.validate()?;
+pub fn simulate_sequence(spec: &SequenceOptions) -> Result<Vec<FrameSample>> {
     let n_frames = spec.frame_count()?;
     let ts = spec.plant_ts_s;
     let plant = spec.model.discretize(ts)?;
@@ -220,6 +355,8 @@ pub fn simulate_sequence(spec: &SequenceSpec) -> Result<Vec<FrameSample>> {
 
 /// One row of the ground truth: a delivered frame's tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct TruthRow {
     /// Frame index.
     pub frame: usize,
@@ -258,7 +395,7 @@ impl TruthRow {
 ///
 /// # Errors
 /// As [`simulate_sequence`] and [`Renderer::new`]; whatever `on_frame` returns.
-pub fn render_sequence<F>(spec: &SequenceSpec, mut on_frame: F) -> Result<Vec<TruthRow>>
+pub fn render_sequence<F>(spec: &SequenceOptions, mut on_frame: F) -> Result<Vec<TruthRow>>
 where
     F: FnMut(usize, f64, &GrayImage, &TruthTip) -> Result<()>,
 {
