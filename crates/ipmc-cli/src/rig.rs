@@ -460,10 +460,8 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
 fn run_replay(args: &ReplayArgs) -> Result<(), CliError> {
     let options = ipmc::vision::source::SourceOptions::builder()
         .decode_threads(1)
-        .build()
-        .map_err(|e| CliError(e.to_string()))?;
-    let mut clip = ipmc::vision::source::Y4mSource::open_with(&args.clip, &options)
-        .map_err(|e| CliError::Message(e.to_string()))?;
+        .build()?;
+    let mut clip = ipmc::vision::source::Y4mSource::open_with(&args.clip, &options)?;
     let out = std::io::BufWriter::with_capacity(1 << 20, std::io::stdout().lock());
     match ipmc_rig::camera::replay(&mut clip, args.fps, args.loops, out) {
         Ok((n, late)) => {
