@@ -8,13 +8,14 @@ use std::time::{Duration, Instant};
 
 use clap::{Subcommand, ValueEnum};
 use ipmc::control::{Controller, metrics::Band, mpc::Mpc, mrac::Mrac, pid::Pid};
-use ipmc::plant::{IpmcModel, Limit, Num, signals::Signal};
+use ipmc::plant::{IpmcModel, Limit, Num, sensors::DriveCircuit, signals::Signal};
 use ipmc_rig::camera::LiveCamera;
 use ipmc_rig::drive::{Drive, SafeDrive, SerialDrive, StripRating};
-use ipmc_rig::emulator::{Emulator, EmulatorConfig, FaultRecord, Injection};
+use ipmc_rig::emulator::{Emulator, EmulatorOptions, FaultRecord, Injection};
 use ipmc_rig::experiment::{
-    self, Feedback, Progress, Recorder, Row, RunConfig, StopReason, Summary, Task,
+    self, Feedback, Progress, Recorder, Row, RunOptions, StopReason, Summary, Task,
 };
+use ipmc_rig::faults::FaultOptions;
 
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::flags::MracGammas;
@@ -391,26 +392,26 @@ fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
             args.host_gone
         )));
     }
-    let mut config = EmulatorConfig {
-        fps: args.fps,
-        faults: parse_faults(&args.faults)?,
-        link: args.link.clone(),
-        ..EmulatorConfig::default()
-    };
+    let mut config = EmulatorOptions::builder()
+        .fps(args.fps)
+        .faults(parse_faults(&args.faults)?)
+        .link(args.link.clone());
     if args.uncalibrated {
-        config.eeprom = None;
+        config = config.eeprom(None);
     }
+    let mut circuit = DriveCircuit::default();
     if let Some(r) = args.strip_ohm {
-        config.circuit.series_resistance_ohm = r;
+        circuit.series_resistance_ohm = r;
     }
     if let Some(r) = args.dummy_ohm {
         // A resistor: a capacitance no run charges, no leakage.
-        config.circuit = ipmc::plant::sensors::DriveCircuit {
+        circuit = DriveCircuit {
             series_resistance_ohm: r,
             capacitance_f: 1000.0,
             leakage_resistance_ohm: f64::INFINITY,
         };
     }
+    let config = config.circuit(circuit).build()?;
     RIG_ACTIVE.store(true, Ordering::SeqCst);
     let stop = stop_flag();
     let emulator = if args.video == Path::new("-") {
@@ -972,12 +973,11 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         (emulated && args.feedback == FeedbackKind::Camera).then(|| "emulate".to_owned())
     });
     let (port, baud) = if emulated {
-        let config = EmulatorConfig {
-            fps: args.fps,
-            camera: camera_spec.as_deref() == Some("emulate"),
-            faults: parse_faults(&args.faults)?,
-            ..EmulatorConfig::default()
-        };
+        let config = EmulatorOptions::builder()
+            .fps(args.fps)
+            .camera(camera_spec.as_deref() == Some("emulate"))
+            .faults(parse_faults(&args.faults)?)
+            .build()?;
         let (e, video) = Emulator::spawn(config)?;
         let port = e.link_path().to_owned();
         emulator = Some((e, Some(video)));
@@ -1031,28 +1031,35 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
         Feedback::Camera => 1.0 / fps,
         Feedback::Laser => 1.0 / f64::from(info.telemetry_hz),
     };
-    let mut config = RunConfig::new(args.duration, feedback);
-    config.learn_s = if feedback == Feedback::Camera {
-        args.learn
-    } else {
-        0.0
-    };
-    config.rest_s = args.rest;
-    config.stall_s = args.stall_ms.map(|ms| ms * 1e-3);
-    config.lost_s = args.lost_ms * 1e-3;
-    if let Some(s) = args.mm_per_px {
-        config.mm_per_px = s;
-    }
-    config.stop = Some(stop_flag());
-    config.faults.stuck_check = !args.no_stuck_check;
+    let mut circuit = DriveCircuit::default();
     if let Some(r) = args.strip_ohm {
-        config.circuit.series_resistance_ohm = r;
+        circuit.series_resistance_ohm = r;
     }
-    // The current sense's step, from the drive's own calibration.
-    config.faults.current_resolution_ma = args
-        .current_resolution_ma
-        .unwrap_or(f64::from(cal.values.current_na_per_count) * 1e-6);
-    config.spin_s = args.spin_us * 1e-6;
+    let faults = FaultOptions::builder()
+        .stuck_check(!args.no_stuck_check)
+        // The current sense's step, from the drive's own calibration.
+        .current_resolution_ma(
+            args.current_resolution_ma
+                .unwrap_or(f64::from(cal.values.current_na_per_count) * 1e-6),
+        )
+        .build()?;
+    let mut config = RunOptions::builder(args.duration, feedback)
+        .learn_s(if feedback == Feedback::Camera {
+            args.learn
+        } else {
+            0.0
+        })
+        .rest_s(args.rest)
+        .stall_s(args.stall_ms.map(|ms| ms * 1e-3))
+        .lost_s(args.lost_ms * 1e-3)
+        .stop(Some(stop_flag()))
+        .faults(faults)
+        .circuit(circuit)
+        .spin_s(args.spin_us * 1e-6);
+    if let Some(s) = args.mm_per_px {
+        config = config.mm_per_px(s);
+    }
+    let config = config.build()?;
     let mut recorder = CliRecorder {
         log: args
             .log
@@ -1085,7 +1092,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     };
     eprintln!(
         "run: {}resting {} s, then {} s",
-        if config.learn_s > 0.0 {
+        if config.learn_s() > 0.0 {
             "learning the route, "
         } else {
             ""

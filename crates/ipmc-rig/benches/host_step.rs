@@ -8,7 +8,7 @@ use ipmc_control::pid::Pid;
 use ipmc_plant::IpmcModel;
 use ipmc_plant::sensors::DriveCircuit;
 use ipmc_rig::drive::Reading;
-use ipmc_rig::faults::{FaultConfig, FaultMonitor};
+use ipmc_rig::faults::{FaultMonitor, FaultOptions};
 use ipmc_rig::protocol::{Decoder, MAX_FRAME, Message, Telemetry};
 use std::hint::black_box;
 use std::time::Instant;
@@ -26,7 +26,7 @@ fn host_step(c: &mut Criterion) {
     let n = Message::Telemetry(t).encode(&mut frame);
     let mut decoder = Decoder::new();
     let mut monitor = FaultMonitor::new(
-        FaultConfig::default(),
+        FaultOptions::default(),
         DriveCircuit::default(),
         &IpmcModel::default(),
         1e-3,

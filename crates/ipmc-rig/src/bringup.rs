@@ -395,7 +395,7 @@ impl BringupPlan {
 mod tests {
     use super::*;
     use crate::drive::SerialDrive;
-    use crate::emulator::{Emulator, EmulatorConfig};
+    use crate::emulator::{Emulator, EmulatorOptions};
     use ipmc_plant::sensors::DriveCircuit;
 
     fn dummy(ohm: f64) -> DriveCircuit {
@@ -408,11 +408,11 @@ mod tests {
 
     #[test]
     fn a_calibrated_emulated_board_passes_every_step() {
-        let config = EmulatorConfig {
-            camera: false,
-            circuit: dummy(22.0),
-            ..EmulatorConfig::default()
-        };
+        let config = EmulatorOptions::builder()
+            .camera(false)
+            .circuit(dummy(22.0))
+            .build()
+            .unwrap();
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();
@@ -430,12 +430,12 @@ mod tests {
 
     #[test]
     fn a_wrong_dummy_and_a_missing_calibration_fail_their_steps() {
-        let config = EmulatorConfig {
-            camera: false,
-            circuit: dummy(22.0),
-            eeprom: None,
-            ..EmulatorConfig::default()
-        };
+        let config = EmulatorOptions::builder()
+            .camera(false)
+            .circuit(dummy(22.0))
+            .eeprom(None)
+            .build()
+            .unwrap();
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();

@@ -440,7 +440,7 @@ fn store<D: Drive + ?Sized>(drive: &mut D, values: CalValues) -> Result<()> {
 mod tests {
     use super::*;
     use crate::drive::SerialDrive;
-    use crate::emulator::{Emulator, EmulatorConfig};
+    use crate::emulator::{Emulator, EmulatorOptions};
     use ipmc_plant::sensors::DriveCircuit;
 
     #[test]
@@ -462,18 +462,18 @@ mod tests {
     #[test]
     fn finds_the_boards_true_values_on_the_emulator() {
         let board = crate::board::BoardModel::default();
-        let config = EmulatorConfig {
-            eeprom: None,
-            camera: false,
+        let config = EmulatorOptions::builder()
+            .eeprom(None)
+            .camera(false)
             // A resistor: no capacitance to charge within the test.
-            circuit: DriveCircuit {
+            .circuit(DriveCircuit {
                 series_resistance_ohm: 22.0,
                 capacitance_f: 1000.0,
                 leakage_resistance_ohm: f64::INFINITY,
-            },
-            board,
-            ..EmulatorConfig::default()
-        };
+            })
+            .board(board)
+            .build()
+            .unwrap();
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();
@@ -515,12 +515,12 @@ mod tests {
 
     #[test]
     fn no_dummy_is_refused_and_nothing_stored() {
-        let config = EmulatorConfig {
-            eeprom: None,
-            camera: false,
-            faults: vec!["unplug@0".parse().unwrap()],
-            ..EmulatorConfig::default()
-        };
+        let config = EmulatorOptions::builder()
+            .eeprom(None)
+            .camera(false)
+            .faults(vec!["unplug@0".parse().unwrap()])
+            .build()
+            .unwrap();
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();

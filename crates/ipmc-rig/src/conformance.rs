@@ -569,12 +569,12 @@ pub fn check_serial(path: &str, baud: u32, wait: Duration) -> Result<Report> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::emulator::{Emulator, EmulatorConfig};
+    use crate::emulator::{Emulator, EmulatorOptions};
 
     /// The emulator passes its own conformance checks, over a real pseudo-terminal.
     #[test]
     fn emulator_conforms() {
-        let (emulator, video) = Emulator::spawn(EmulatorConfig::default()).unwrap();
+        let (emulator, video) = Emulator::spawn(EmulatorOptions::default()).unwrap();
         // Keep the camera's pipe drained.
         std::thread::spawn(move || {
             let mut v = video;

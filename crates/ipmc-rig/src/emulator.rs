@@ -9,6 +9,7 @@
 use crate::board::{Board, BoardModel, PartFaults};
 use crate::camera::Y4mWriter;
 use crate::device::{Device, DeviceLimits};
+use crate::options::options;
 use crate::protocol::{CalValues, DEVICE_IDLE_RESCAN_MS, Decoder, MAX_FRAME, Message, ResetCause};
 use crate::{Error, Result};
 use ipmc_plant::sensors::{DriveCircuit, GaussianNoise, LaserSensor};
@@ -171,42 +172,48 @@ impl FaultRecord {
     }
 }
 
-/// The virtual rig's settings.
-#[derive(Debug, Clone)]
-pub struct EmulatorConfig {
-    /// The strip (default: the paper's relaxing strip, `IpmcModel::default()`).
-    pub strip: IpmcModel,
-    /// The drive circuit the current follows.
-    pub circuit: DriveCircuit,
-    /// The camera's view (default: `Scene::default()`, 640×480).
-    pub scene: Scene,
-    /// Camera frames per second (default 60).
-    pub fps: f64,
-    /// Whether to render the camera at all (default true); off when the host does not watch
-    /// it (laser feedback, or frames from elsewhere), so that it costs no CPU.
-    pub camera: bool,
-    /// The laser (default: 20 mm from the clamp).
-    pub laser: LaserSensor,
-    /// The laser's analog range, mapped to 0..=4095 ADC counts.
-    pub laser_scale: LaserScale,
-    /// The drive's compiled-in settings.
-    pub limits: DeviceLimits,
-    /// The board's true analog values.
-    pub board: BoardModel,
-    /// What the drive's EEPROM holds at power-up (default: the calibration that describes
-    /// `board`; `None`: blank, an uncalibrated board).
-    pub eeprom: Option<CalValues>,
-    /// Current-sense noise, σ (mA). Default 0.5 (half a count).
-    pub current_noise_ma: f64,
-    /// Noise seed.
-    pub seed: u64,
-    /// The faults to inject.
-    pub faults: Vec<Injection>,
-    /// Where to put a symbolic link to the pseudo-terminal (`None`: none).
-    pub link: Option<PathBuf>,
+options! {
+    /// The virtual rig's settings: [`EmulatorOptions::default`] (or
+    /// [`EmulatorOptions::builder`]), the setters, [`EmulatorOptionsBuilder::build`].
+    #[derive(Debug, Clone)]
+    pub struct EmulatorOptions;
+    /// [`EmulatorOptions`] being set up; [`EmulatorOptionsBuilder::build`] checks them.
+    pub struct EmulatorOptionsBuilder;
+    {
+        /// The strip (default: the paper's relaxing strip, `IpmcModel::default()`).
+        ref strip: IpmcModel,
+        /// The drive circuit the current follows.
+        copy circuit: DriveCircuit,
+        /// The camera's view (default: `Scene::default()`, 640×480).
+        ref scene: Scene,
+        /// Camera frames per second (default 60). In (0, 1000].
+        copy fps: f64,
+        /// Whether to render the camera at all (default true); off when the host does not
+        /// watch it (laser feedback, or frames from elsewhere), so that it costs no CPU.
+        copy camera: bool,
+        /// The laser (default: 20 mm from the clamp).
+        copy laser: LaserSensor,
+        /// The laser's analog range, mapped to 0..=4095 ADC counts.
+        copy laser_scale: LaserScale,
+        /// The drive's compiled-in settings.
+        copy limits: DeviceLimits,
+        /// The board's true analog values.
+        copy board: BoardModel,
+        /// What the drive's EEPROM holds at power-up (default: the calibration that describes
+        /// `board`; `None`: blank, an uncalibrated board).
+        copy eeprom: Option<CalValues>,
+        /// Current-sense noise, σ (mA). Default 0.5 (half a count). Finite, ≥ 0.
+        copy current_noise_ma: f64,
+        /// Noise seed.
+        copy seed: u64,
+        /// The faults to inject.
+        ref faults: Vec<Injection>,
+        /// Where to put a symbolic link to the pseudo-terminal (`None`: none).
+        ref link: Option<PathBuf>,
+    }
 }
 
-impl Default for EmulatorConfig {
+impl Default for EmulatorOptions {
     fn default() -> Self {
         Self {
             strip: IpmcModel::default(),
@@ -224,6 +231,34 @@ impl Default for EmulatorConfig {
             faults: Vec::new(),
             link: None,
         }
+    }
+}
+
+impl EmulatorOptions {
+    /// The defaults, to change with the setters.
+    pub fn builder() -> EmulatorOptionsBuilder {
+        EmulatorOptionsBuilder(Self::default())
+    }
+}
+
+impl EmulatorOptionsBuilder {
+    /// The settings, checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming a frame rate outside (0, 1000] or a noise that is
+    /// negative or not finite.
+    pub fn build(self) -> Result<EmulatorOptions> {
+        let o = self.0;
+        ipmc_plant::InvalidParameter::check("fps", o.fps, "a value in (0, 1000]", |f| {
+            f > 0.0 && f <= 1000.0
+        })?;
+        ipmc_plant::InvalidParameter::check(
+            "current_noise_ma",
+            o.current_noise_ma,
+            "a finite value ≥ 0",
+            |s| s >= 0.0,
+        )?;
+        Ok(o)
     }
 }
 
@@ -303,8 +338,8 @@ impl Emulator {
     /// writing Y4M into `video`.
     ///
     /// # Errors
-    /// Bad settings; [`Error::Link`] when no pseudo-terminal can be made.
-    pub fn start(config: EmulatorConfig, video: impl Write + Send + 'static) -> Result<Self> {
+    /// A scene the renderer refuses; [`Error::Link`] when no pseudo-terminal can be made.
+    pub fn start(config: EmulatorOptions, video: impl Write + Send + 'static) -> Result<Self> {
         Self::start_with(config, move || Ok(video))
     }
 
@@ -313,20 +348,11 @@ impl Emulator {
     ///
     /// # Errors
     /// As [`Emulator::start`].
-    pub fn start_with<W, F>(config: EmulatorConfig, open_video: F) -> Result<Self>
+    pub fn start_with<W, F>(config: EmulatorOptions, open_video: F) -> Result<Self>
     where
         W: Write + 'static,
         F: FnOnce() -> std::io::Result<W> + Send + 'static,
     {
-        ipmc_plant::InvalidParameter::check("fps", config.fps, "a value in (0, 1000]", |f| {
-            f > 0.0 && f <= 1000.0
-        })?;
-        ipmc_plant::InvalidParameter::check(
-            "current_noise_ma",
-            config.current_noise_ma,
-            "a finite value ≥ 0",
-            |s| s >= 0.0,
-        )?;
         let renderer = Renderer::new(config.scene.clone())?;
         let plant_ts_s = 1.0 / f64::from(config.limits.telemetry_hz.max(1));
         let plant = config.strip.discretize(plant_ts_s)?.simulator();
@@ -446,7 +472,7 @@ impl Emulator {
     ///
     /// # Errors
     /// As [`Emulator::start`]; [`Error::Io`] when no pipe can be made.
-    pub fn spawn(config: EmulatorConfig) -> Result<(Self, std::io::PipeReader)> {
+    pub fn spawn(config: EmulatorOptions) -> Result<(Self, std::io::PipeReader)> {
         let (r, w) = std::io::pipe().map_err(|source| Error::Io {
             what: "a pipe for the emulator's camera".into(),
             source,
@@ -569,7 +595,7 @@ fn link_thread(mut reader: TTYPort, shared: Arc<Mutex<Shared>>, stop: Arc<Atomic
 }
 
 struct Physics {
-    config: EmulatorConfig,
+    config: EmulatorOptions,
     board: Board,
     plant: Box<dyn DiscreteSystem + Send>,
     ts_s: f64,

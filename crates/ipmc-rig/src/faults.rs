@@ -15,6 +15,7 @@
 
 use crate::Result;
 use crate::drive::Reading;
+use crate::options::options;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent};
 use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, PAPER_ALPHA};
 
@@ -71,39 +72,45 @@ pub struct Fault {
     pub detail: String,
 }
 
-/// The detectors' thresholds.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FaultConfig {
-    /// Open circuit: only when the model expects at least this current (mA), and at least
-    /// three steps of [`FaultConfig::current_resolution_ma`]. Default 1.
-    pub open_min_ma: f64,
-    /// The current sense's step (mA): a healthy strip drawing less reads 0. Default 0 (a
-    /// continuous sense, as the emulator's); the reference firmware's is 0.977 mA (a 10-bit
-    /// ADC over ±500 mA, docs/rig-wiring.md).
-    pub current_resolution_ma: f64,
-    /// Open circuit: measured below this fraction of the model's current. Default 0.25.
-    pub open_fraction: f64,
-    /// Short: measured above this multiple of the model's current… Default 2.
-    pub short_factor: f64,
-    /// …plus this margin (mA). Default 20.
-    pub short_margin_ma: f64,
-    /// How long the current must disagree before a fault is reported (s). Default 0.02.
-    pub current_confirm_s: f64,
-    /// Stuck strip: the window over which tip motion is compared (s). Default 0.05 (three
-    /// frames at 60 fps), so a stuck strip is stopped within 100 ms of the command that should
-    /// have moved it.
-    pub stuck_window_s: f64,
-    /// Stuck strip: only when the model's tip moves at least this much over the window (mm).
-    /// Default 0.5.
-    pub stuck_min_mm: f64,
-    /// Stuck strip: measured motion below this fraction of the model's. Default 0.2.
-    pub stuck_fraction: f64,
-    /// Whether to look for a stuck strip at all (off for footage that is not of this strip,
-    /// e.g. a replayed recording). Default on.
-    pub stuck_check: bool,
+options! {
+    /// The detectors' thresholds: [`FaultOptions::default`], then
+    /// [`FaultOptions::builder`]'s setters and [`FaultOptionsBuilder::build`].
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct FaultOptions;
+    /// [`FaultOptions`] being set up; [`FaultOptionsBuilder::build`] checks them.
+    pub struct FaultOptionsBuilder;
+    {
+        /// Open circuit: only when the model expects at least this current (mA), and at least
+        /// three steps of [`FaultOptions::current_resolution_ma`]. Default 1.
+        copy open_min_ma: f64,
+        /// The current sense's step (mA): a healthy strip drawing less reads 0. Default 0 (a
+        /// continuous sense, as the emulator's); the reference firmware's is 0.977 mA (a 10-bit
+        /// ADC over ±500 mA, docs/rig-wiring.md).
+        copy current_resolution_ma: f64,
+        /// Open circuit: measured below this fraction of the model's current. Default 0.25.
+        copy open_fraction: f64,
+        /// Short: measured above this multiple of the model's current… Default 2.
+        copy short_factor: f64,
+        /// …plus this margin (mA). Default 20.
+        copy short_margin_ma: f64,
+        /// How long the current must disagree before a fault is reported (s). Default 0.02.
+        copy current_confirm_s: f64,
+        /// Stuck strip: the window over which tip motion is compared (s). Default 0.05 (three
+        /// frames at 60 fps), so a stuck strip is stopped within 100 ms of the command that
+        /// should have moved it.
+        copy stuck_window_s: f64,
+        /// Stuck strip: only when the model's tip moves at least this much over the window
+        /// (mm). Default 0.5.
+        copy stuck_min_mm: f64,
+        /// Stuck strip: measured motion below this fraction of the model's. Default 0.2.
+        copy stuck_fraction: f64,
+        /// Whether to look for a stuck strip at all (off for footage that is not of this strip,
+        /// e.g. a replayed recording). Default on.
+        copy stuck_check: bool,
+    }
 }
 
-impl Default for FaultConfig {
+impl Default for FaultOptions {
     fn default() -> Self {
         Self {
             open_min_ma: 1.0,
@@ -120,32 +127,45 @@ impl Default for FaultConfig {
     }
 }
 
-impl FaultConfig {
-    fn check(&self) -> Result<()> {
+impl FaultOptions {
+    /// The defaults, to change with the setters.
+    pub fn builder() -> FaultOptionsBuilder {
+        FaultOptionsBuilder(Self::default())
+    }
+}
+
+impl FaultOptionsBuilder {
+    /// The thresholds, each checked.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] naming a threshold that is negative or not finite,
+    /// or a fraction outside [0, 1].
+    pub fn build(self) -> Result<FaultOptions> {
+        let o = self.0;
         for (name, v) in [
-            ("open_min_ma", self.open_min_ma),
-            ("current_resolution_ma", self.current_resolution_ma),
-            ("short_factor", self.short_factor),
-            ("short_margin_ma", self.short_margin_ma),
-            ("current_confirm_s", self.current_confirm_s),
-            ("stuck_window_s", self.stuck_window_s),
-            ("stuck_min_mm", self.stuck_min_mm),
+            ("open_min_ma", o.open_min_ma),
+            ("current_resolution_ma", o.current_resolution_ma),
+            ("short_factor", o.short_factor),
+            ("short_margin_ma", o.short_margin_ma),
+            ("current_confirm_s", o.current_confirm_s),
+            ("stuck_window_s", o.stuck_window_s),
+            ("stuck_min_mm", o.stuck_min_mm),
         ] {
             InvalidParameter::check(name, v, "a finite value ≥ 0", |v| v >= 0.0)?;
         }
         for (name, v) in [
-            ("open_fraction", self.open_fraction),
-            ("stuck_fraction", self.stuck_fraction),
+            ("open_fraction", o.open_fraction),
+            ("stuck_fraction", o.stuck_fraction),
         ] {
             InvalidParameter::check(name, v, "a value in [0, 1]", |v| (0.0..=1.0).contains(&v))?;
         }
-        Ok(())
+        Ok(o)
     }
 }
 
 /// The detectors, fed every telemetry reading and every measured tip.
 pub struct FaultMonitor {
-    config: FaultConfig,
+    config: FaultOptions,
     current: DriveCurrent,
     strip: Filter,
     ts_s: f64,
@@ -162,15 +182,14 @@ impl FaultMonitor {
     /// `measure_hz` times a second.
     ///
     /// # Errors
-    /// Bad thresholds or periods; plant errors (the circuit, the strip's discretisation).
+    /// A bad period or rate; plant errors (the circuit, the strip's discretisation).
     pub fn new(
-        config: FaultConfig,
+        config: FaultOptions,
         circuit: DriveCircuit,
         strip: &IpmcModel,
         telemetry_ts_s: f64,
         measure_hz: f64,
     ) -> Result<Self> {
-        config.check()?;
         InvalidParameter::check("measure_hz", measure_hz, "a value in (0, 10000]", |f| {
             f > 0.0 && f <= 1e4
         })?;
@@ -276,7 +295,7 @@ mod tests {
 
     fn monitor() -> FaultMonitor {
         FaultMonitor::new(
-            FaultConfig::default(),
+            FaultOptions::default(),
             DriveCircuit::default(),
             &IpmcModel::default(),
             1e-3,
@@ -304,10 +323,10 @@ mod tests {
     fn a_coarse_current_sense_is_not_an_open_circuit() {
         // The firmware's ADC reads the current in 0.977 mA steps: a healthy strip drawing
         // 0.5–1.5 mA at a low hold voltage reads 0 or 1 step.
-        let config = FaultConfig {
-            current_resolution_ma: 0.977,
-            ..FaultConfig::default()
-        };
+        let config = FaultOptions::builder()
+            .current_resolution_ma(0.977)
+            .build()
+            .unwrap();
         let mut m = FaultMonitor::new(
             config,
             DriveCircuit::default(),

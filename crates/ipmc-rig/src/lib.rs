@@ -19,12 +19,12 @@
 //!   stop rules, the per-frame log and its summary.
 //!
 //! ```no_run
-//! use ipmc_rig::emulator::{Emulator, EmulatorConfig};
+//! use ipmc_rig::emulator::{Emulator, EmulatorOptions};
 //! use ipmc_rig::drive::{SafeDrive, SerialDrive};
 //! use std::time::Duration;
 //!
 //! // A virtual rig on a pseudo-terminal, and the host's drive on it.
-//! let (emulator, _video) = Emulator::spawn(EmulatorConfig::default())?;
+//! let (emulator, _video) = Emulator::spawn(EmulatorOptions::default())?;
 //! let link = SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1))?;
 //! let mut drive = SafeDrive::new(link, 3.0, None)?;
 //! drive.arm()?; // the drive starts disarmed (0 V until armed)
@@ -43,6 +43,7 @@ pub mod emulator;
 mod error;
 pub mod experiment;
 pub mod faults;
+mod options;
 pub mod protocol;
 
 pub use error::{Error, Result};

@@ -20,9 +20,9 @@ pub(super) fn camera_run<D: Drive>(
     recorder: &mut dyn Recorder,
 ) -> Result<Partial> {
     let period_s = 1.0 / fps;
-    let stall_s = run.config.stall_s.unwrap_or((4.0 * period_s).max(0.05));
+    let stall_s = run.config.stall_s().unwrap_or((4.0 * period_s).max(0.05));
     // Learning first (its failures are errors: nothing has been held yet).
-    let mut tracker = if run.config.learn_s > 0.0 {
+    let mut tracker = if run.config.learn_s() > 0.0 {
         learn(run, cam, recorder)?
     } else {
         return Err(Error::Camera {
@@ -34,12 +34,12 @@ pub(super) fn camera_run<D: Drive>(
         summary.stop = StopReason::Fault(f);
         return Ok((summary, Some(Instant::now())));
     }
-    let capacity = (run.config.duration_s * fps * 1.1) as usize + 64;
+    let capacity = (run.config.duration_s() * fps * 1.1) as usize + 64;
     let mut latency = Histogram::new();
     let mut jitter = Histogram::new();
     let mut tip = Tip {
         lateral: tracker.route().lateral(),
-        mm_per_px: run.config.mm_per_px,
+        mm_per_px: run.config.mm_per_px(),
         zero_px: None,
         mm: 0.0,
         lost_since: None,
@@ -59,7 +59,7 @@ pub(super) fn camera_run<D: Drive>(
         if let Some(f) = run.stop_requested() {
             break Some(f);
         }
-        if run.t(Instant::now()) >= run.config.duration_s {
+        if run.t(Instant::now()) >= run.config.duration_s() {
             break None;
         }
         if let Some(f) = run.drain()? {
@@ -81,13 +81,13 @@ pub(super) fn camera_run<D: Drive>(
         if m.status == Status::Lost {
             summary.lost_frames += 1;
         }
-        if tip.update(&m, frame.arrival, run.config.lost_s) {
+        if tip.update(&m, frame.arrival, run.config.lost_s()) {
             cam.recycle(frame);
             break Some(run.fault(
                 FaultKind::TrackingLost,
                 format!(
                     "the tip lost for more than {:.0} ms",
-                    run.config.lost_s * 1e3
+                    run.config.lost_s() * 1e3
                 ),
             ));
         }

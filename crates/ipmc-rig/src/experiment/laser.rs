@@ -24,7 +24,7 @@ pub(super) fn laser_run<D: Drive>(
         summary.stop = StopReason::Fault(f);
         return Ok((summary, Some(Instant::now())));
     }
-    let capacity = (run.config.duration_s / period_s * 1.1) as usize + 64;
+    let capacity = (run.config.duration_s() / period_s * 1.1) as usize + 64;
     let mut latency = Histogram::new();
     let mut jitter = Histogram::new();
     // The laser's scale is the drive's own calibration (CALIBRATION), not a constant here.
@@ -43,7 +43,7 @@ pub(super) fn laser_run<D: Drive>(
         if let Some(f) = run.stop_requested() {
             break Some(f);
         }
-        if run.t(release) >= run.config.duration_s {
+        if run.t(release) >= run.config.duration_s() {
             break None;
         }
         // Frames are not used; keep the pipe flowing.
@@ -52,7 +52,7 @@ pub(super) fn laser_run<D: Drive>(
                 c.recycle(f);
             }
         }
-        wait_until(release, Duration::from_secs_f64(run.config.spin_s));
+        wait_until(release, Duration::from_secs_f64(run.config.spin_s()));
         let woke = Instant::now();
         let late = woke.saturating_duration_since(release);
         jitter.record(late.as_secs_f64() * 1e3);

@@ -11,11 +11,11 @@
 //! A run goes:
 //! 1. **learn** (camera feedback): the paper's open-loop sinusoid (0.5 Hz, 1.5 V, 2 s) while
 //!    the frames teach the tracker the tip's route;
-//! 2. **rest** at 0 V ([`RunConfig::rest_s`]); the first measured tip after it is the zero;
-//! 3. **run** for [`RunConfig::duration_s`], closed or open loop ([`Task`]);
+//! 2. **rest** at 0 V ([`RunOptions::rest_s`]); the first measured tip after it is the zero;
+//! 3. **run** for [`RunOptions::duration_s`], closed or open loop ([`Task`]);
 //! 4. **stop**: 0 V, confirmed by the drive's telemetry, on the first of: the end, a detected
 //!    fault ([`crate::faults`]), a drive fault, a link failure, a stalled camera, a tip lost
-//!    for longer than [`RunConfig::lost_s`], or the operator's stop flag.
+//!    for longer than [`RunOptions::lost_s`], or the operator's stop flag.
 
 mod camera;
 mod laser;
@@ -38,7 +38,7 @@ use state::Run;
 use std::time::{Duration, Instant};
 
 pub use log::{Progress, Recorder, Row};
-pub use options::RunConfig;
+pub use options::RunOptions;
 pub use summary::{Percentiles, StopReason, Summary};
 
 /// What closes the loop.
@@ -70,28 +70,27 @@ pub enum Task<'a> {
 /// out after the drive is armed goes through the stop (0 V, confirmed).
 ///
 /// # Errors
-/// Bad settings, and the errors that prevent a run from starting (no frames, a failed route
-/// learning). Faults *during* the run are not errors: they end it with
+/// The errors that prevent a run from starting (a camera or telemetry rate out of range, no
+/// frames, a failed route learning). Faults *during* the run are not errors: they end it with
 /// [`StopReason::Fault`].
 pub fn run<D: Drive>(
     drive: &mut SafeDrive<D>,
     camera: Option<&mut LiveCamera>,
     mut task: Task<'_>,
-    config: &RunConfig,
+    config: &RunOptions,
     recorder: &mut dyn Recorder,
 ) -> Result<Summary> {
-    config.check()?;
     let info = drive.inner().info();
     let telemetry_ts_s = 1.0 / f64::from(info.telemetry_hz);
     let fps = camera.as_ref().and_then(|c| c.fps()).unwrap_or(60.0);
-    let rate_hz = match config.feedback {
+    let rate_hz = match config.feedback() {
         Feedback::Camera => fps,
         Feedback::Laser => f64::from(info.telemetry_hz),
     };
     let monitor = FaultMonitor::new(
-        config.faults,
-        config.circuit,
-        &config.strip,
+        config.faults(),
+        config.circuit(),
+        &config.strip(),
         telemetry_ts_s,
         rate_hz,
     )?;
@@ -108,7 +107,7 @@ pub fn run<D: Drive>(
         peak_applied_v: 0.0,
         t0: Instant::now(),
     };
-    let result = match (config.feedback, camera) {
+    let result = match (config.feedback(), camera) {
         (Feedback::Camera, Some(cam)) => camera_run(&mut run, cam, &mut task, fps, recorder),
         (Feedback::Camera, None) => Err(Error::Camera {
             what: "camera feedback needs a camera (--camera)".into(),

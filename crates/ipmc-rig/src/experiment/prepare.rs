@@ -22,7 +22,7 @@ pub(super) fn learn<D: Drive>(
     let mut input = Sampler::new(&sine)?;
     let start = Instant::now();
     let (w, h) = cam.size();
-    let n = (run.config.learn_s * cam.fps().unwrap_or(60.0)).ceil() as usize + 2;
+    let n = (run.config.learn_s() * cam.fps().unwrap_or(60.0)).ceil() as usize + 2;
     // Bounded: at most 60 s of frames, each checked against vision's memory budget.
     let bytes = n as u64 * u64::from(w) * u64::from(h);
     if bytes > ipmc_vision::source::DEFAULT_MEMORY_BUDGET_BYTES {
@@ -32,10 +32,10 @@ pub(super) fn learn<D: Drive>(
             ),
         });
     }
-    let mut learner = RouteLearner::new(run.config.route)?;
+    let mut learner = RouteLearner::new(run.config.route())?;
     let mut frames: Vec<GrayImage> = Vec::with_capacity(n);
     let stall = Duration::from_secs(2);
-    while start.elapsed().as_secs_f64() < run.config.learn_s {
+    while start.elapsed().as_secs_f64() < run.config.learn_s() {
         if let Some(f) = run.stop_requested() {
             return Err(Error::Safety {
                 what: format!("while learning the route: {}", f.detail),
@@ -88,7 +88,7 @@ pub(super) fn learn<D: Drive>(
             })?
             .map_err(Error::from)
     })?;
-    Ok(Tracker::new(route, run.config.tracker)?)
+    Ok(Tracker::new(route, run.config.tracker())?)
 }
 
 /// Waits at 0 V for `rest_s`, tracking (camera) or reading (laser) to settle.
@@ -102,7 +102,7 @@ pub(super) fn rest<D: Drive>(
     let start = Instant::now();
     let mut tracker = tracker;
     let mut beat = Instant::now();
-    while start.elapsed().as_secs_f64() < run.config.rest_s {
+    while start.elapsed().as_secs_f64() < run.config.rest_s() {
         if let Some(f) = run.stop_requested() {
             return Ok(Some(f));
         }

@@ -1,7 +1,7 @@
 //! The state the phases share: the drive, the fault monitor and the telemetry counters; the
 //! wait for a release and the stop's bookkeeping.
 
-use super::RunConfig;
+use super::RunOptions;
 use super::law::HoldRecord;
 use super::log::{Progress, Recorder, Row};
 use super::summary::{Histogram, StopReason, Summary};
@@ -28,7 +28,7 @@ pub(super) fn wait_until(release: Instant, spin: Duration) {
 /// The state shared by the phases.
 pub(super) struct Run<'d, D: Drive> {
     pub(super) drive: &'d mut SafeDrive<D>,
-    pub(super) config: RunConfig,
+    pub(super) config: RunOptions,
     pub(super) monitor: FaultMonitor,
     pub(super) last: Option<Reading>,
     pub(super) last_seq: Option<u16>,
@@ -41,7 +41,7 @@ pub(super) struct Run<'d, D: Drive> {
 impl<D: Drive> Run<'_, D> {
     /// The operator's stop (Ctrl-C, SIGTERM) as a fault.
     pub(super) fn stop_requested(&self) -> Option<Fault> {
-        let asked = self.config.stop.as_ref();
+        let asked = self.config.stop().as_ref();
         asked.is_some_and(|s| s.load(Ordering::Relaxed)).then(|| {
             self.fault(
                 FaultKind::Interrupted,
@@ -137,7 +137,7 @@ impl<D: Drive> Run<'_, D> {
             .map_or(self.t0, |r| r.arrival)
             .elapsed()
             .as_secs_f64();
-        (since > self.config.link_timeout_s).then(|| {
+        (since > self.config.link_timeout_s()).then(|| {
             self.fault(
                 FaultKind::Link,
                 format!("no telemetry for {:.0} ms", since * 1e3),
@@ -201,11 +201,11 @@ pub(super) fn finish<D: Drive>(
     let fault_at = stopping.as_ref().map(|_| Instant::now());
     summary.run_s = run
         .t(Instant::now())
-        .min(run.config.duration_s.max(0.0) + 1.0);
+        .min(run.config.duration_s().max(0.0) + 1.0);
     let r_end = hold.r.last().copied();
     if let Some(r) = r_end {
-        summary.band_mm = run.config.band.half_width_mm(r);
-        summary.hold = Some(hold.hold(ts_s, run.config.band));
+        summary.band_mm = run.config.band().half_width_mm(r);
+        summary.hold = Some(hold.hold(ts_s, run.config.band()));
     }
     summary.latency = latency.summary();
     summary.jitter = jitter.summary();
