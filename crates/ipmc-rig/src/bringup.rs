@@ -26,6 +26,8 @@ use std::time::{Duration, Instant};
 
 /// One step and its reading.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Step {
     /// The step's short name.
     pub name: &'static str,
@@ -37,6 +39,8 @@ pub struct Step {
 
 /// The steps, in order.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct BringupReport {
     /// Every step.
     pub steps: Vec<Step>,

@@ -129,6 +129,8 @@ pub struct CalibrationPlan(Calibrate);
 
 /// One set point as measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct CalPoint {
     /// The command (mV).
     pub commanded_mv: i16,
@@ -144,6 +146,8 @@ pub struct CalPoint {
 
 /// What a calibration found and did.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct CalibrationReport {
     /// The calibration the drive had before.
     pub before: crate::protocol::Calibration,

@@ -25,6 +25,8 @@ use std::time::{Duration, Instant};
 
 /// One rule and what was measured.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Check {
     /// The rule's short name.
     pub name: &'static str,
@@ -36,6 +38,8 @@ pub struct Check {
 
 /// The result of [`check`].
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Report {
     /// What the drive said about itself.
     pub info: Info,

@@ -26,6 +26,7 @@ use std::time::{Duration, Instant};
 
 /// A fault the emulator injects.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum InjectedFault {
     /// The strip is disconnected: no current, no drive.
     Unplug,
@@ -141,6 +142,7 @@ impl std::str::FromStr for Injection {
 
 /// A fault and when it begins (s after the emulator starts).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Injection {
     /// Onset (s from the emulator's start).
     pub at_s: f64,
@@ -150,6 +152,7 @@ pub struct Injection {
 
 /// What became of an injected fault.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct FaultRecord {
     /// The fault.
     pub injection: Injection,

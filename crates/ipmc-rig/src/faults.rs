@@ -22,6 +22,7 @@ use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, PAPER_ALPH
 /// The kinds of fault that stop a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum FaultKind {
     /// No current under voltage.
     OpenCircuit,
@@ -63,6 +64,8 @@ impl FaultKind {
 
 /// A detected fault.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Fault {
     /// What.
     pub kind: FaultKind,

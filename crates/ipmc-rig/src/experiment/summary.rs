@@ -4,6 +4,8 @@ use crate::faults::Fault;
 use ipmc_control::metrics::HoldTime;
 /// Latency and jitter figures (ms).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Percentiles {
     /// Median.
     pub p50_ms: f64,
@@ -68,6 +70,7 @@ impl Histogram {
 
 /// Why the run ended.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum StopReason {
     /// It ran for its duration.
     Completed,
@@ -77,12 +80,15 @@ pub enum StopReason {
 
 /// What a run measured.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Summary {
     /// Why it ended.
     pub stop: StopReason,
     /// How long the run lasted (s, from its start to the stop).
     pub run_s: f64,
     /// The hold, as [`ipmc_control::metrics::hold_time`] measures a simulation (closed loop).
+    #[cfg_attr(feature = "serde", serde(serialize_with = "serialize_hold"))]
     pub hold: Option<HoldTime>,
     /// The band it was measured in (mm half-width at the final reference).
     pub band_mm: f64,
@@ -119,6 +125,25 @@ pub struct Summary {
     pub peak_applied_v: f64,
     /// The voltage (V) and current (mA) in the last telemetry before the stop.
     pub final_applied_v: f64,
+}
+
+/// `Summary::hold` for serde, field by field (ipmc-control's `HoldTime` has no `Serialize`).
+#[cfg(feature = "serde")]
+fn serialize_hold<S: serde::Serializer>(
+    hold: &Option<HoldTime>,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    use serde::ser::SerializeStruct;
+    let Some(h) = hold else {
+        return s.serialize_none();
+    };
+    let mut st = s.serialize_struct("HoldTime", 5)?;
+    st.serialize_field("settled_at_s", &h.settled_at_s)?;
+    st.serialize_field("hold_time_s", &h.hold_time_s)?;
+    st.serialize_field("held_to_end", &h.held_to_end)?;
+    st.serialize_field("saturation_time_s", &h.saturation_time_s)?;
+    st.serialize_field("first_saturation_s", &h.first_saturation_s)?;
+    st.end()
 }
 
 pub(super) fn empty_summary(band_mm: f64) -> Summary {

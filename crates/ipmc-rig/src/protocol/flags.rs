@@ -2,6 +2,7 @@
 
 /// Fault flags of [`Telemetry::faults`]; latched ones switch the stage off.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Faults(pub u16);
 
 impl Faults {
@@ -83,6 +84,7 @@ impl std::ops::BitOr for Faults {
 
 /// Why the drive last reset: the MCU's reset flags (`MCUSR`) as it kept them at boot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct ResetCause(pub u8);
 
 impl ResetCause {

@@ -31,6 +31,7 @@ pub struct Telemetry {
 
 /// What the drive says about itself, in answer to `GET_INFO`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Info {
     /// Firmware major version.
     pub fw_major: u8,
@@ -68,6 +69,7 @@ pub struct Info {
 /// The state of a drive's calibration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
 #[non_exhaustive]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum CalState {
     /// No valid calibration: the design's defaults, refused until the host accepts them.
     #[default]
@@ -113,6 +115,7 @@ impl CalState {
 
 /// The values a calibration stores (`SET_CALIBRATION`; the stored part of `CALIBRATION`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct CalValues {
     /// The board's identity (any number the lab chooses; 0: unset).
     pub board_id: u32,
@@ -165,6 +168,7 @@ impl CalValues {
 
 /// The drive's calibration as it reports it (`CALIBRATION`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Calibration {
     /// Where the values come from.
     pub state: CalState,
