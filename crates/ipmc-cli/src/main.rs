@@ -1242,7 +1242,7 @@ fn shown_delta(e: &control::taguchi::MainEffect) -> Option<f64> {
 }
 
 fn run_reproduce(args: &ReproduceArgs) -> Result<(), CliError> {
-    use ipmc_paper::reproduce::{self, Options, STEPS};
+    use ipmc_paper::reproduce::{self, ReproduceOptions, STEPS};
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(STEPS.len() as u64),
         indicatif::ProgressDrawTarget::stderr(),
@@ -1255,10 +1255,10 @@ fn run_reproduce(args: &ReproduceArgs) -> Result<(), CliError> {
         .progress_chars("=> "),
     );
     bar.enable_steady_tick(std::time::Duration::from_millis(200));
-    let options = Options {
-        out_dir: args.out.clone(),
-        quick: args.quick,
-    };
+    let options = ReproduceOptions::builder(args.out.clone())
+        .quick(args.quick)
+        .build()
+        .map_err(|e| CliError(e.to_string()))?;
     let report = reproduce::run(&options, &mut |step, _of, name| {
         bar.set_position(step as u64 - 1);
         bar.set_message(name.to_string());

@@ -4,14 +4,14 @@
 //! [`run`] goes through the paper in order — identification (its §3, Fig. 4), the simulated
 //! control results (Figs. 6–14), the camera measurement (accuracy and the small-region
 //! speed-up), and the virtual experiment with the tracker in the loop (Figs. 15–18) — writing
-//! into [`Options::out_dir`]:
+//! into [`ReproduceOptions::out_dir`]:
 //!
 //! - `REPORT.md`: one row per headline number of the paper, ours beside it, and the
 //!   assumptions made where the paper is silent;
 //! - `figures/*.png` and `*.svg` (pure Rust, embedded font);
 //! - `data/*.csv`: the data behind each figure.
 //!
-//! [`Options::quick`] shortens every run (for the integration test, ≤ 20 s); the full run takes
+//! [`ReproduceOptions::quick`] shortens every run (for the integration test, ≤ 20 s); the full run takes
 //! about a minute on two cores.
 
 use std::time::Instant;
@@ -34,7 +34,7 @@ use out::{Out, write_file};
 use report::report_markdown;
 
 pub use crate::{Error, Result};
-pub use options::Options;
+pub use options::{ReproduceOptions, ReproduceOptionsBuilder};
 pub use report::{Headline, Report, Row};
 pub use sim::{TARGET_PID_HOLD_S, calibrate_tau_r};
 
@@ -97,10 +97,13 @@ const PLAN: [(&str, Step); 5] = [
 ///
 /// # Errors
 /// Any layer's error, and [`Error::Io`] naming a file that could not be written.
-pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> Result<Report> {
+pub fn run(
+    options: &ReproduceOptions,
+    progress: &mut dyn FnMut(usize, usize, &str),
+) -> Result<Report> {
     let started = Instant::now();
     for sub in ["figures", "data"] {
-        let d = options.out_dir.join(sub);
+        let d = options.out_dir().join(sub);
         std::fs::create_dir_all(&d).map_err(|e| Error::Io {
             path: d.clone(),
             source: e.into(),
@@ -108,10 +111,10 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     }
     let mut cx = Context {
         out: Out {
-            dir: options.out_dir.clone(),
+            dir: options.out_dir().to_path_buf().clone(),
             files: Vec::new(),
         },
-        quick: options.quick,
+        quick: options.quick(),
         headline: Headline::default(),
         strip: None,
         mrac_gammas: [0.0; 4],
@@ -125,7 +128,7 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(usize, usize, &str)) -> R
     }
     progress(STEPS.len(), STEPS.len(), STEPS[STEPS.len() - 1]);
     let seconds = started.elapsed().as_secs_f64();
-    let report_path = options.out_dir.join("REPORT.md");
+    let report_path = options.out_dir().join("REPORT.md");
     write_file(
         &report_path,
         &report_markdown(&rows, &cx.assumptions, cx.quick, seconds),

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 
 /// One line of the paper-vs-ours table.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Row {
     /// What is compared.
     pub quantity: String,
@@ -18,6 +20,8 @@ pub struct Row {
 
 /// The headline numbers, for programs (the CLI's `--json`, the integration test).
 #[derive(Debug, Clone, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Headline {
     /// 4th-order output-error fit on the identification data (%).
     pub ident_fit_4th_percent: f64,
@@ -66,6 +70,8 @@ pub struct Headline {
 
 /// What [`run`] produced.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Report {
     /// The table, in the order of the paper.
     pub rows: Vec<Row>,
