@@ -68,7 +68,7 @@ pub struct Headline {
     pub camera_mpc_hold_s: f64,
 }
 
-/// What [`run`] produced.
+/// What [`run`](super::run) produced.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[non_exhaustive]

@@ -38,7 +38,7 @@ use state::Run;
 use std::time::{Duration, Instant};
 
 pub use log::{Progress, Recorder, Row};
-pub use options::RunOptions;
+pub use options::{RunOptions, RunOptionsBuilder};
 pub use summary::{Percentiles, StopReason, Summary};
 
 /// What closes the loop.
@@ -90,7 +90,7 @@ pub fn run<D: Drive>(
     let monitor = FaultMonitor::new(
         config.faults(),
         config.circuit(),
-        &config.strip(),
+        config.strip(),
         telemetry_ts_s,
         rate_hz,
     )?;

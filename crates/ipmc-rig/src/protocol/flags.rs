@@ -1,6 +1,6 @@
 //! The drive's fault flags and reset causes.
 
-/// Fault flags of [`Telemetry::faults`]; latched ones switch the stage off.
+/// Fault flags of [`Telemetry::faults`](super::Telemetry::faults); latched ones switch the stage off.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Faults(pub u16);
