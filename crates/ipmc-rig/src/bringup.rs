@@ -26,6 +26,8 @@ use std::time::{Duration, Instant};
 
 /// One step and its reading.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Step {
     /// The step's short name.
     pub name: &'static str,
@@ -37,6 +39,8 @@ pub struct Step {
 
 /// The steps, in order.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct BringupReport {
     /// Every step.
     pub steps: Vec<Step>,
@@ -395,7 +399,7 @@ impl BringupPlan {
 mod tests {
     use super::*;
     use crate::drive::SerialDrive;
-    use crate::emulator::{Emulator, EmulatorConfig};
+    use crate::emulator::{Emulator, EmulatorOptions};
     use ipmc_plant::sensors::DriveCircuit;
 
     fn dummy(ohm: f64) -> DriveCircuit {
@@ -408,11 +412,11 @@ mod tests {
 
     #[test]
     fn a_calibrated_emulated_board_passes_every_step() {
-        let config = EmulatorConfig {
-            camera: false,
-            circuit: dummy(22.0),
-            ..EmulatorConfig::default()
-        };
+        let config = EmulatorOptions::builder()
+            .camera(false)
+            .circuit(dummy(22.0))
+            .build()
+            .unwrap();
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();
@@ -430,12 +434,12 @@ mod tests {
 
     #[test]
     fn a_wrong_dummy_and_a_missing_calibration_fail_their_steps() {
-        let config = EmulatorConfig {
-            camera: false,
-            circuit: dummy(22.0),
-            eeprom: None,
-            ..EmulatorConfig::default()
-        };
+        let config = EmulatorOptions::builder()
+            .camera(false)
+            .circuit(dummy(22.0))
+            .eeprom(None)
+            .build()
+            .unwrap();
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();

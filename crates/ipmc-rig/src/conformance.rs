@@ -25,6 +25,8 @@ use std::time::{Duration, Instant};
 
 /// One rule and what was measured.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Check {
     /// The rule's short name.
     pub name: &'static str,
@@ -36,6 +38,8 @@ pub struct Check {
 
 /// The result of [`check`].
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[non_exhaustive]
 pub struct Report {
     /// What the drive said about itself.
     pub info: Info,
@@ -569,12 +573,12 @@ pub fn check_serial(path: &str, baud: u32, wait: Duration) -> Result<Report> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::emulator::{Emulator, EmulatorConfig};
+    use crate::emulator::{Emulator, EmulatorOptions};
 
     /// The emulator passes its own conformance checks, over a real pseudo-terminal.
     #[test]
     fn emulator_conforms() {
-        let (emulator, video) = Emulator::spawn(EmulatorConfig::default()).unwrap();
+        let (emulator, video) = Emulator::spawn(EmulatorOptions::default()).unwrap();
         // Keep the camera's pipe drained.
         std::thread::spawn(move || {
             let mut v = video;
