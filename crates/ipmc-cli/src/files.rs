@@ -195,3 +195,16 @@ pub(crate) fn refuse_json_with_stdout(json: bool, out: Option<&Path>) -> Result<
     }
     Ok(())
 }
+
+/// Whether `path` has one of the image extensions frame directories are read by.
+pub(crate) fn is_image_path(path: &Path) -> bool {
+    path.extension().is_some_and(|e| {
+        ipmc::vision::source::IMAGE_EXTENSIONS
+            .iter()
+            .any(|k| e.eq_ignore_ascii_case(k))
+    })
+}
+
+pub(crate) fn io(path: &Path) -> impl Fn(std::io::Error) -> CliError + '_ {
+    move |e| CliError::io(path.display().to_string(), e)
+}

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
+mod calibrate;
 mod csv_out;
 mod design;
 mod error;
@@ -20,11 +21,12 @@ mod identify;
 mod json;
 mod plant;
 mod progress;
+mod render;
 mod reproduce;
 mod rig;
 mod simulate;
+mod track;
 mod tune;
-mod vision;
 
 pub(crate) use error::CliError;
 
@@ -54,12 +56,12 @@ enum Command {
     Tune(tune::TuneArgs),
     /// Track the strip's free end in camera frames (images or Y4M video) and write
     /// `frame,t_s,tip_x_px,tip_y_px,displacement_mm,status,quality` as CSV.
-    Track(vision::TrackArgs),
+    Track(track::TrackArgs),
     /// Render a synthetic camera sequence of a driven strip: `frames/`, `signals.csv`,
     /// `truth.csv`.
-    Render(vision::RenderArgs),
+    Render(render::RenderArgs),
     /// Calibrate the camera from checkerboard images (Zhang's method with distortion).
-    Calibrate(vision::CalibrateArgs),
+    Calibrate(calibrate::CalibrateArgs),
     /// The hold-time bound: the longest any controller can keep a setpoint within a band under
     /// the drive limit (a linear program per horizon); `bound_s` null when it cannot be held.
     HoldBound(hold::HoldBoundArgs),
@@ -111,9 +113,9 @@ fn main() -> ExitCode {
         Command::Design(args) => design::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Tune(args) => tune::run(&args),
-        Command::Track(args) => vision::run_track(&args),
-        Command::Render(args) => vision::run_render(&args),
-        Command::Calibrate(args) => vision::run_calibrate(&args),
+        Command::Track(args) => track::run(&args),
+        Command::Render(args) => render::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::HoldBound(args) => hold::run_hold_bound(&args),
         Command::HoldMap(args) => hold::run_hold_map(&args),
