@@ -24,6 +24,7 @@ mod progress;
 mod render;
 mod reproduce;
 mod rig;
+mod run;
 mod simulate;
 mod track;
 mod tune;
@@ -73,7 +74,7 @@ enum Command {
     /// Run the experiment on a rig (a board on a serial port, or `--drive emulate`): route
     /// learning, then the closed loop (or --open-loop for identification recordings) in real
     /// time, stopped safely at 0 V on any fault; a CSV log per frame and a JSON summary.
-    Run(rig::RunArgs),
+    Run(run::RunArgs),
     /// The rig's tools: a virtual rig (`emulate`) and a drive's conformance check (`check`).
     Rig(rig::RigArgs),
 }
@@ -119,7 +120,7 @@ fn main() -> ExitCode {
         Command::Reproduce(args) => reproduce::run(&args),
         Command::HoldBound(args) => hold::run_hold_bound(&args),
         Command::HoldMap(args) => hold::run_hold_map(&args),
-        Command::Run(args) => rig::run_run(&args),
+        Command::Run(args) => run::run(&args),
         Command::Rig(args) => rig::run_rig(&args),
     };
     match result {

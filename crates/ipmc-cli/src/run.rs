@@ -1,17 +1,16 @@
-//! `ipmc run` (the experiment on a rig) and `ipmc rig emulate|check`.
+//! `ipmc run`: the experiment on a rig, in real time, stopped safely at 0 V on any fault.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use clap::{Subcommand, ValueEnum};
+use clap::ValueEnum;
 use ipmc::control::{Controller, metrics::Band, pid::PidGains};
 use ipmc::plant::{IpmcModel, Limit, Num, sensors::DriveCircuit, signals::Signal};
 use ipmc_rig::camera::LiveCamera;
 use ipmc_rig::drive::{Drive, SafeDrive, SerialDrive, StripRating};
-use ipmc_rig::emulator::{Emulator, EmulatorOptions, FaultRecord, Injection};
+use ipmc_rig::emulator::{Emulator, EmulatorOptions, FaultRecord};
 use ipmc_rig::experiment::{
     self, Feedback, Progress, Recorder, Row, RunOptions, StopReason, Summary, Task,
 };
@@ -21,153 +20,9 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::files::check_out_path;
 use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas};
-
-/// Set by Ctrl-C/SIGTERM while a rig command runs: the run stops at 0 V instead of the process
-/// exiting at once.
-pub(crate) static RIG_ACTIVE: AtomicBool = AtomicBool::new(false);
-static RIG_STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
-
-/// The stop flag Ctrl-C sets during a rig command.
-pub(crate) fn stop_flag() -> Arc<AtomicBool> {
-    RIG_STOP
-        .get_or_init(|| Arc::new(AtomicBool::new(false)))
-        .clone()
-}
-
-/// The serial speed on a real UART (a pseudo-terminal ignores it).
-const DEFAULT_BAUD: u32 = 500_000;
-
-#[derive(Debug, Subcommand)]
-pub(crate) enum RigCommand {
-    /// A virtual rig: the drive on a pseudo-terminal speaking the firmware's protocol, the
-    /// strip at 1 kHz, its current and the laser, and the camera rendered in real time as Y4M
-    /// into a FIFO or stdout. Runs until --duration, Ctrl-C, the camera's reader leaves, or the
-    /// host has been silent for --host-gone.
-    Emulate(EmulateArgs),
-    /// Play a recorded Y4M clip to stdout as a live stream at --fps (each frame released on
-    /// time), e.g. into `ipmc run --camera -`, or faster than the camera to load the pipeline.
-    Replay(ReplayArgs),
-    /// Check that a drive speaks the protocol and keeps its safety rules (INFO and
-    /// CALIBRATION, reset cause, telemetry rate, starts disarmed, calibration state, arming
-    /// with the read-back at 0 V, commands read back, hard limit, resync after garbage,
-    /// version mismatch, the 100 ms watchdog switching the stage off).
-    Check(CheckArgs),
-    /// What a drive says about itself: INFO and CALIBRATION.
-    Info(CheckArgs),
-    /// Calibrate a drive against a dummy resistor on its output: the DAC's gain and offset
-    /// from the read-back, the current scale from V/R; stored in its EEPROM, then checked.
-    /// Never with a strip connected: it drives ±2 V.
-    Calibrate(CalibrateArgs),
-    /// The automatable steps of a new board's first power-up (docs/rig-bringup.md), each
-    /// with its reading and pass/fail, on a dummy resistor. Never with a strip connected: it
-    /// drives the hard limit.
-    Bringup(BringupArgs),
-}
-
-#[derive(Debug, clap::Args)]
-pub(crate) struct CalibrateArgs {
-    /// The drive: `serial:PATH[@BAUD]`.
-    #[arg(long)]
-    drive: String,
-    /// The dummy resistor on the output (Ω), e.g. 22 (5 W).
-    #[arg(long)]
-    dummy_ohm: f64,
-    /// The board id to store (default: keep the drive's).
-    #[arg(long)]
-    board_id: Option<u32>,
-    /// The laser's range to store, `MIN_MM:MAX_MM` (its reading at 0 V and at 5 V, from its
-    /// data sheet; default: keep the drive's, −10:10 on a new board).
-    #[arg(long, allow_hyphen_values = true)]
-    laser_range: Option<String>,
-    /// Measure and report only; store nothing.
-    #[arg(long)]
-    dry_run: bool,
-    /// Print one JSON object on stdout.
-    #[arg(long)]
-    json: bool,
-}
-
-#[derive(Debug, clap::Args)]
-pub(crate) struct BringupArgs {
-    /// The drive: `serial:PATH[@BAUD]`.
-    #[arg(long)]
-    drive: String,
-    /// The dummy resistor on the output (Ω): the current is checked against V/R.
-    #[arg(long)]
-    dummy_ohm: Option<f64>,
-    /// Print one JSON object on stdout.
-    #[arg(long)]
-    json: bool,
-}
-
-#[derive(Debug, clap::Args)]
-pub(crate) struct RigArgs {
-    #[command(subcommand)]
-    command: RigCommand,
-}
-
-#[derive(Debug, clap::Args)]
-pub(crate) struct EmulateArgs {
-    /// Make a symbolic link to the pseudo-terminal here (e.g. /tmp/ipmc-rig), for
-    /// `ipmc run --drive serial:/tmp/ipmc-rig`.
-    #[arg(long)]
-    link: Option<PathBuf>,
-    /// Where the camera's Y4M stream goes: `-` (stdout) or a path (a FIFO made with mkfifo,
-    /// or a file).
-    #[arg(long, default_value = "-")]
-    video: PathBuf,
-    /// Camera frames per second.
-    #[arg(long, default_value_t = 60.0)]
-    fps: f64,
-    /// Inject a fault: KIND@SECONDS after the start, KIND one of unplug, short, stuck,
-    /// camera-stall, garbage:BYTES, late-frames:MS, dac-stuck, dac-shutdown, adc-dead, hang,
-    /// brown-out, reset. Repeatable.
-    #[arg(long = "fault")]
-    faults: Vec<String>,
-    /// A board with a blank EEPROM: no calibration (it refuses to arm until calibrated or
-    /// the host accepts the defaults).
-    #[arg(long)]
-    uncalibrated: bool,
-    /// A dummy resistor of this many ohms on the output instead of the strip's circuit (for
-    /// `ipmc rig calibrate` and `ipmc rig bringup`).
-    #[arg(long)]
-    dummy_ohm: Option<f64>,
-    /// The strip's series resistance (Ω; default 20; IPMC strips are 3–50 Ω).
-    #[arg(long)]
-    strip_ohm: Option<f64>,
-    /// Stop after this many seconds (default: run until stopped).
-    #[arg(long)]
-    duration: Option<f64>,
-    /// Stop when the host, once connected, has sent nothing for this long (s); 0: never.
-    #[arg(long, default_value_t = 2.0)]
-    host_gone: f64,
-    /// At the end, print one JSON object on stdout: what became of each fault (needs --video
-    /// to be a path).
-    #[arg(long)]
-    json: bool,
-}
-
-#[derive(Debug, clap::Args)]
-pub(crate) struct ReplayArgs {
-    /// The clip (a .y4m file, at most 1 GiB of luma frames).
-    clip: PathBuf,
-    /// Frames per second of the stream written (the clip's own rate is ignored).
-    #[arg(long)]
-    fps: f64,
-    /// Play the clip this many times.
-    #[arg(long, default_value_t = 1)]
-    loops: usize,
-}
-
-#[derive(Debug, clap::Args)]
-pub(crate) struct CheckArgs {
-    /// The drive: `serial:PATH[@BAUD]`.
-    #[arg(long)]
-    drive: String,
-    /// Print one JSON object on stdout.
-    #[arg(long)]
-    json: bool,
-}
+use crate::rig::{
+    DEFAULT_BAUD, RIG_ACTIVE, log_records, parse_faults, parse_serial, record_json, stop_flag,
+};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum FeedbackKind {
@@ -294,411 +149,9 @@ pub(crate) struct RunArgs {
     json: bool,
 }
 
-/// `serial:PATH[@BAUD]`.
-fn parse_serial(spec: &str) -> Result<(String, u32), CliError> {
-    let rest = spec.strip_prefix("serial:").ok_or_else(|| {
-        CliError::Message(format!(
-            "--drive {spec:?}: expected serial:PATH[@BAUD] or emulate"
-        ))
-    })?;
-    match rest.rsplit_once('@') {
-        Some((path, baud)) => {
-            let baud: u32 = baud
-                .parse()
-                .ok()
-                .filter(|b| (1200..=12_000_000).contains(b))
-                .ok_or_else(|| {
-                    CliError::Message(format!(
-                        "--drive {spec:?}: baud {baud:?} is not a rate in 1200..=12000000"
-                    ))
-                })?;
-            Ok((path.to_owned(), baud))
-        }
-        None if rest.is_empty() => {
-            Err(CliError::Message(format!("--drive {spec:?}: no port path")))
-        }
-        None => Ok((rest.to_owned(), DEFAULT_BAUD)),
-    }
-}
-
-fn parse_faults(specs: &[String]) -> Result<Vec<Injection>, CliError> {
-    specs
-        .iter()
-        .map(|s| {
-            s.parse::<Injection>()
-                .map_err(|e| CliError::Message(format!("--fault {e}")))
-        })
-        .collect()
-}
-
-fn record_json(r: &FaultRecord) -> serde_json::Value {
-    serde_json::json!({
-        "fault": r.injection.fault.name(),
-        "at_s": r.injection.at_s,
-        "zero_at_s": r.zero_at_s,
-        "zero_after_ms": r.zero_after_ms(),
-        "reset_after_ms": r.reset_after_ms(),
-    })
-}
-
-fn log_records(records: &[FaultRecord]) {
-    for r in records {
-        match r.zero_after_ms() {
-            Some(ms) => eprintln!(
-                "emulator: fault {} at {} s: the strip at 0 V {} ms later",
-                r.injection.fault.name(),
-                Num(r.injection.at_s),
-                Num((ms * 10.0).round() / 10.0)
-            ),
-            None => eprintln!(
-                "emulator: fault {} at {} s: the strip never reached 0 V after it",
-                r.injection.fault.name(),
-                Num(r.injection.at_s)
-            ),
-        }
-    }
-}
-
-pub(crate) fn run_rig(args: &RigArgs) -> Result<(), CliError> {
-    match &args.command {
-        RigCommand::Emulate(a) => run_emulate(a),
-        RigCommand::Check(a) => run_check(a),
-        RigCommand::Info(a) => run_info(a),
-        RigCommand::Calibrate(a) => run_calibrate(a),
-        RigCommand::Bringup(a) => run_bringup(a),
-        RigCommand::Replay(a) => run_replay(a),
-    }
-}
-
-fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
-    if args.json && args.video == Path::new("-") {
-        return Err(CliError::Message(
-            "--json and --video - both want stdout: give --video a path".into(),
-        ));
-    }
-    if let Some(d) = args.duration
-        && !(d.is_finite() && d > 0.0)
-    {
-        return Err(CliError::Message(format!(
-            "--duration {d}: expected a finite value > 0 s"
-        )));
-    }
-    if !(args.host_gone.is_finite() && args.host_gone >= 0.0) {
-        return Err(CliError::Message(format!(
-            "--host-gone {}: expected a finite value ≥ 0 s",
-            args.host_gone
-        )));
-    }
-    let mut config = EmulatorOptions::builder()
-        .fps(args.fps)
-        .faults(parse_faults(&args.faults)?)
-        .link(args.link.clone());
-    if args.uncalibrated {
-        config = config.eeprom(None);
-    }
-    let mut circuit = DriveCircuit::default();
-    if let Some(r) = args.strip_ohm {
-        circuit.series_resistance_ohm = r;
-    }
-    if let Some(r) = args.dummy_ohm {
-        // A resistor: a capacitance no run charges, no leakage.
-        circuit = DriveCircuit {
-            series_resistance_ohm: r,
-            capacitance_f: 1000.0,
-            leakage_resistance_ohm: f64::INFINITY,
-        };
-    }
-    let config = config.circuit(circuit).build()?;
-    RIG_ACTIVE.store(true, Ordering::SeqCst);
-    let stop = stop_flag();
-    let emulator = if args.video == Path::new("-") {
-        Emulator::start(config, std::io::stdout())?
-    } else {
-        let path = args.video.clone();
-        Emulator::start_with(config, move || {
-            std::fs::OpenOptions::new()
-                .write(true)
-                .create(true)
-                .truncate(true)
-                .open(path)
-        })?
-    };
-    eprintln!(
-        "emulator: drive on {}{}",
-        emulator.link_path(),
-        match &args.link {
-            Some(l) => format!(" (link {})", l.display()),
-            None => String::new(),
-        }
-    );
-    let start = Instant::now();
-    let host_gone = (args.host_gone > 0.0).then(|| Duration::from_secs_f64(args.host_gone));
-    while !stop.load(Ordering::Relaxed)
-        && !emulator.stopped()
-        && args
-            .duration
-            .is_none_or(|d| start.elapsed().as_secs_f64() < d)
-        && host_gone.is_none_or(|g| emulator.host_silent_for().is_none_or(|s| s <= g))
-    {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let camera_error = emulator.camera_error();
-    let records = emulator.stop();
-    log_records(&records);
-    if let Some(why) = camera_error {
-        return Err(CliError::Message(format!("emulator: {why}")));
-    }
-    if args.json {
-        let out = serde_json::json!({
-            "run_s": start.elapsed().as_secs_f64(),
-            "faults": records.iter().map(record_json).collect::<Vec<_>>(),
-        });
-        println!("{out}");
-    }
-    Ok(())
-}
-
-fn run_replay(args: &ReplayArgs) -> Result<(), CliError> {
-    let options = ipmc::vision::source::SourceOptions::builder()
-        .decode_threads(1)
-        .build()?;
-    let mut clip = ipmc::vision::source::Y4mSource::open_with(&args.clip, &options)?;
-    let out = std::io::BufWriter::with_capacity(1 << 20, std::io::stdout().lock());
-    match ipmc_rig::camera::replay(&mut clip, args.fps, args.loops, out) {
-        Ok((n, late)) => {
-            eprintln!(
-                "replay: {n} frames at {} fps, {late} more than a period late",
-                Num(args.fps)
-            );
-            Ok(())
-        }
-        // The reader went away: the end of the replay, not a failure.
-        Err(ipmc_rig::Error::Io { source, .. })
-            if source.kind() == std::io::ErrorKind::BrokenPipe =>
-        {
-            Ok(())
-        }
-        Err(e) => Err(e.into()),
-    }
-}
-
-fn run_check(args: &CheckArgs) -> Result<(), CliError> {
-    let (path, baud) = parse_serial(&args.drive)?;
-    let report = ipmc_rig::conformance::check_serial(&path, baud, Duration::from_secs(5))?;
-    if args.json {
-        let out = serde_json::json!({
-            "drive": path,
-            "passed": report.passed(),
-            "telemetry_hz": report.telemetry_hz,
-            "watchdog_trip_ms": report.watchdog_trip_ms,
-            "hard_limit_mv": report.info.hard_limit_mv,
-            "rating_mv": report.info.rating_mv,
-            "watchdog_ms": report.info.watchdog_ms,
-            "firmware": format!("{}.{}", report.info.fw_major, report.info.fw_minor),
-            "board_id": report.info.board_id,
-            "reset_cause": report.info.reset_cause.names(),
-            "calibration": report.calibration.state.name(),
-            "checks": report.checks.iter().map(|c| serde_json::json!({
-                "name": c.name, "passed": c.passed, "detail": c.detail,
-            })).collect::<Vec<_>>(),
-        });
-        println!("{out}");
-    } else {
-        for c in &report.checks {
-            println!(
-                "{:<20} {}  {}",
-                c.name,
-                if c.passed { "pass" } else { "FAIL" },
-                c.detail
-            );
-        }
-    }
-    if report.passed() {
-        Ok(())
-    } else {
-        Err(CliError::Message(format!(
-            "the drive failed: {}",
-            report.failed().join(", ")
-        )))
-    }
-}
-
-fn info_json(
-    info: &ipmc_rig::protocol::Info,
-    cal: &ipmc_rig::protocol::Calibration,
-) -> serde_json::Value {
-    let v = cal.values;
-    serde_json::json!({
-        "board_id": info.board_id,
-        "firmware": format!("{}.{}", info.fw_major, info.fw_minor),
-        "reset_cause": info.reset_cause.names(),
-        "rating_mv": info.rating_mv,
-        "hard_limit_mv": info.hard_limit_mv,
-        "watchdog_ms": info.watchdog_ms,
-        "hw_watchdog_ms": info.hw_watchdog_ms,
-        "telemetry_hz": info.telemetry_hz,
-        "dac_bits": info.dac_bits,
-        "adc_bits": info.adc_bits,
-        "laser_full_scale": info.laser_full_scale,
-        "overcurrent_ma": info.overcurrent_ma,
-        "avcc_mv": info.avcc_mv,
-        "calibration": {
-            "state": cal.state.name(),
-            "dac_fs_mv": v.dac_fs_mv,
-            "dac_offset_mv": v.dac_offset_mv,
-            "current_na_per_count": v.current_na_per_count,
-            "laser_min_um": v.laser_min_um,
-            "laser_span_um": v.laser_span_um,
-            "current_zero_counts": cal.current_zero_counts,
-            "readback_zero_counts": cal.readback_zero_counts,
-        },
-    })
-}
-
-fn run_info(args: &CheckArgs) -> Result<(), CliError> {
-    let (path, baud) = parse_serial(&args.drive)?;
-    let drive = SerialDrive::open(&path, baud, Duration::from_secs(5))?;
-    let out = info_json(&drive.info(), &drive.calibration());
-    if args.json {
-        println!("{out}");
-    } else {
-        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
-    }
-    Ok(())
-}
-
-fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
-    let (path, baud) = parse_serial(&args.drive)?;
-    let mut plan = ipmc_rig::calibrate::Calibrate::new(args.dummy_ohm).store(!args.dry_run);
-    if let Some(id) = args.board_id {
-        plan = plan.board_id(id);
-    }
-    if let Some(spec) = &args.laser_range {
-        let bad = || {
-            CliError::Message(format!(
-                "--laser-range {spec}: expected MIN_MM:MAX_MM with MIN < MAX, within ±100 mm"
-            ))
-        };
-        let (lo, hi) = spec.split_once(':').ok_or_else(bad)?;
-        let (lo, hi): (f64, f64) = (
-            lo.trim().parse().map_err(|_| bad())?,
-            hi.trim().parse().map_err(|_| bad())?,
-        );
-        if !(lo.is_finite() && hi.is_finite() && lo < hi && lo.abs() <= 100.0 && hi.abs() <= 100.0)
-        {
-            return Err(bad());
-        }
-        plan = plan.laser_range_um((lo * 1e3).round() as i32, ((hi - lo) * 1e3).round() as u32);
-    }
-    let plan = plan.build()?;
-    RIG_ACTIVE.store(true, Ordering::SeqCst);
-    let mut drive = SerialDrive::open(&path, baud, Duration::from_secs(5))?;
-    eprintln!(
-        "calibrate: driving -2 … +2 V into the {} Ω dummy on {path}",
-        args.dummy_ohm
-    );
-    let r = plan.run(&mut drive)?;
-    let v = r.values;
-    if args.json {
-        let out = serde_json::json!({
-            "drive": path,
-            "stored": r.stored,
-            "before": {
-                "state": r.before.state.name(),
-                "dac_fs_mv": r.before.values.dac_fs_mv,
-                "dac_offset_mv": r.before.values.dac_offset_mv,
-                "current_na_per_count": r.before.values.current_na_per_count,
-            },
-            "values": {
-                "board_id": v.board_id,
-                "dac_fs_mv": v.dac_fs_mv,
-                "dac_offset_mv": v.dac_offset_mv,
-                "current_na_per_count": v.current_na_per_count,
-                "laser_min_um": v.laser_min_um,
-                "laser_span_um": v.laser_span_um,
-            },
-            "dac_residual_mv": r.dac_residual_mv,
-            "current_residual_percent": r.current_residual_percent,
-            "dummy_reads_ohm": r.dummy_reads_ohm,
-            "points": r.points.iter().map(|p| serde_json::json!({
-                "commanded_mv": p.commanded_mv, "dac_code": p.dac_code,
-                "measured_mv": p.measured_mv, "current_counts": p.current_counts,
-                "dummy_ma": p.dummy_ma,
-            })).collect::<Vec<_>>(),
-            "verify_error_mv": r.verify_error_mv.iter().map(|&(mv, e)| serde_json::json!({
-                "commanded_mv": mv, "error_mv": e,
-            })).collect::<Vec<_>>(),
-            "verify_max_error_mv": if r.verify_max_error_mv.is_finite() { Some(r.verify_max_error_mv) } else { None },
-        });
-        println!("{out}");
-    } else {
-        println!(
-            "full scale {} mV (was {}), offset {} mV (was {}), current {} nA per count (was {}); fit residuals {:.2} mV, {:.2} %; the dummy reads {:.2} Ω",
-            v.dac_fs_mv,
-            r.before.values.dac_fs_mv,
-            v.dac_offset_mv,
-            r.before.values.dac_offset_mv,
-            v.current_na_per_count,
-            r.before.values.current_na_per_count,
-            r.dac_residual_mv,
-            r.current_residual_percent,
-            r.dummy_reads_ohm
-        );
-        if r.stored {
-            println!(
-                "stored; on the new values the read-back is within {:.1} mV of the command",
-                r.verify_max_error_mv
-            );
-        } else {
-            println!("not stored (--dry-run)");
-        }
-    }
-    Ok(())
-}
-
-fn run_bringup(args: &BringupArgs) -> Result<(), CliError> {
-    let (path, baud) = parse_serial(&args.drive)?;
-    let mut plan = ipmc_rig::bringup::Bringup::new();
-    if let Some(r) = args.dummy_ohm {
-        plan = plan.dummy_ohm(r);
-    }
-    let plan = plan.build()?;
-    RIG_ACTIVE.store(true, Ordering::SeqCst);
-    let mut drive = SerialDrive::open(&path, baud, Duration::from_secs(5))?;
-    let report = plan.run(&mut drive)?;
-    if args.json {
-        let out = serde_json::json!({
-            "drive": path,
-            "passed": report.passed(),
-            "info": info_json(&drive.info(), &drive.calibration()),
-            "steps": report.steps.iter().map(|s| serde_json::json!({
-                "name": s.name, "passed": s.passed, "reading": s.reading,
-            })).collect::<Vec<_>>(),
-        });
-        println!("{out}");
-    } else {
-        for s in &report.steps {
-            println!(
-                "{:<16} {}  {}",
-                s.name,
-                if s.passed { "pass" } else { "FAIL" },
-                s.reading
-            );
-        }
-    }
-    if report.passed() {
-        Ok(())
-    } else {
-        Err(CliError::Message(format!(
-            "bring-up failed: {}",
-            report.failed().join(", ")
-        )))
-    }
-}
-
 /// A row of `ipmc run --log`.
 #[derive(Debug, serde::Serialize)]
-struct LogRow {
+pub(crate) struct LogRow {
     t_s: CsvNum,
     frame: Option<usize>,
     capture_to_command_ms: CsvNum,
@@ -730,7 +183,7 @@ impl CsvRow for LogRow {
 
 /// A row of `ipmc run --open-loop --out`: what `ipmc identify` reads.
 #[derive(Debug, serde::Serialize)]
-struct RecordingRow {
+pub(crate) struct RecordingRow {
     t_s: CsvNum,
     u: CsvNum,
     y: CsvNum,
@@ -741,7 +194,7 @@ impl CsvRow for RecordingRow {
 }
 
 /// The log, the recording and the progress line.
-struct CliRecorder {
+pub(crate) struct CliRecorder {
     log: Option<CsvOut>,
     recording: Option<CsvOut>,
     /// Open loop: the nominal sample period of the recording's time column.
@@ -831,7 +284,7 @@ impl Recorder for CliRecorder {
     }
 }
 
-fn pid_defaults(feedback: FeedbackKind) -> (f64, f64, f64) {
+pub(crate) fn pid_defaults(feedback: FeedbackKind) -> (f64, f64, f64) {
     let g = match feedback {
         FeedbackKind::Camera => ipmc::control::pid::CAMERA_GAINS,
         FeedbackKind::Laser => ipmc::control::pid::LASER_GAINS,
@@ -839,7 +292,7 @@ fn pid_defaults(feedback: FeedbackKind) -> (f64, f64, f64) {
     (g.kp, g.ki, g.kd)
 }
 
-fn controller(
+pub(crate) fn controller(
     args: &RunArgs,
     ts_s: f64,
     reference: &Signal,
@@ -874,7 +327,7 @@ fn controller(
 }
 
 /// The summary as JSON.
-fn summary_json(s: &Summary, emulator: Option<&[FaultRecord]>) -> serde_json::Value {
+pub(crate) fn summary_json(s: &Summary, emulator: Option<&[FaultRecord]>) -> serde_json::Value {
     let pct = |p: &experiment::Percentiles| {
         serde_json::json!({
             "p50": p.p50_ms, "p99": p.p99_ms, "max": p.max_ms, "count": p.count,
@@ -916,7 +369,7 @@ fn summary_json(s: &Summary, emulator: Option<&[FaultRecord]>) -> serde_json::Va
     })
 }
 
-pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
+pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
     for (flag, p) in [("--log", &args.log), ("--out", &args.out)] {
         if let Some(p) = p {
             if p == Path::new("-") && args.json {
@@ -1136,7 +589,7 @@ pub(crate) fn run_run(args: &RunArgs) -> Result<(), CliError> {
     }
 }
 
-fn print_summary(s: &Summary) {
+pub(crate) fn print_summary(s: &Summary) {
     match &s.stop {
         StopReason::Completed => println!("completed {} s", Num((s.run_s * 100.0).round() / 100.0)),
         StopReason::Fault(f) => println!(
