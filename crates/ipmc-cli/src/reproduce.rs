@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use crate::CliError;
-use crate::json::finite_or_null;
+use crate::json;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct ReproduceArgs {
@@ -50,36 +50,17 @@ pub(crate) fn run(args: &ReproduceArgs) -> Result<(), CliError> {
         report.report_path.display()
     );
     if args.json {
-        let h = &report.headline;
+        // The headline numbers as the library serializes them (null where not finite),
+        // beside the run's files.
+        let run = serde_json::json!({
+            "report": report.report_path.display().to_string(),
+            "files": report.files.len(),
+            "seconds": report.seconds,
+            "quick": args.quick,
+        });
         println!(
             "{}",
-            serde_json::json!({
-                "report": report.report_path.display().to_string(),
-                "files": report.files.len(),
-                "seconds": report.seconds,
-                "quick": args.quick,
-                "ident_fit_4th_percent": finite_or_null(h.ident_fit_4th_percent),
-                "ident_fit_2nd_validation_percent": finite_or_null(h.ident_fit_2nd_validation_percent),
-                "tau_r_s": finite_or_null(h.tau_r_s),
-                "pid_hold_s": finite_or_null(h.pid_hold_s),
-                "mrac_hold_s": finite_or_null(h.mrac_hold_s),
-                "mrac_unlimited_peak_v": finite_or_null(h.mrac_unlimited_peak_v),
-                "tip_rms_x_px": finite_or_null(h.tip_rms_x_px),
-                "tip_rms_y_px": finite_or_null(h.tip_rms_y_px),
-                "small_ms_per_frame": finite_or_null(h.small_ms_per_frame),
-                "full_ms_per_frame": finite_or_null(h.full_ms_per_frame),
-                "time_saved_percent": finite_or_null(h.time_saved_percent),
-                "camera_pid_hold_s": finite_or_null(h.camera_pid_hold_s),
-                "laser_mrac_hold_s": finite_or_null(h.laser_mrac_hold_s),
-                "laser_to_tip_peak_ratio": finite_or_null(h.laser_to_tip_peak_ratio),
-                "camera_model_fit_percent": finite_or_null(h.camera_model_fit_percent),
-                "truth_model_fit_percent": finite_or_null(h.truth_model_fit_percent),
-                "greybox_tau_r_s": finite_or_null(h.greybox_tau_r_s),
-                "greybox_covered": h.greybox_covered,
-                "bound_s": finite_or_null(h.bound_s),
-                "mpc_hold_s": finite_or_null(h.mpc_hold_s),
-                "camera_mpc_hold_s": finite_or_null(h.camera_mpc_hold_s),
-            })
+            json::merged(&[run, json::to_value(&report.headline)?])
         );
     }
     Ok(())

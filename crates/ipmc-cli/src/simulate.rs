@@ -13,6 +13,7 @@ use crate::flags::{
     self, ControllerFlags, ControllerKind, ModelKind, MpcFlags, MracGammas, check_samples,
 };
 use crate::hold;
+use crate::json;
 use crate::progress::progress_bar;
 
 #[derive(Debug, clap::Args)]
@@ -207,15 +208,8 @@ pub(crate) fn run(args: &SimulateArgs) -> Result<(), CliError> {
     );
     let summary = control_metrics::summarize(&trace);
     if args.json {
-        let out = serde_json::json!({
-            "hold_time_s": hold.hold_time_s,
-            "saturation_time_s": hold.saturation_time_s,
-            "settled_at_s": hold.settled_at_s,
-            "held_to_end": hold.held_to_end,
-            "mse": summary.mse,
-            "iae": summary.iae,
-            "peak_voltage_v": summary.peak_voltage_v,
-        });
+        // The hold time and the trace's summary, as the control crate serializes them.
+        let out = json::merged(&[json::to_value(&hold)?, json::to_value(&summary)?]);
         println!("{out}");
         return Ok(());
     }
