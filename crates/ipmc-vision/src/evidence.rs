@@ -41,6 +41,7 @@
 //! let n = map.candidates([0.0, 1.0], 12.0, &mut out);
 //! assert!(n >= 1);
 //! assert!((out[0][0] - 31.0).abs() < 2.5 && (out[0][1] - 30.0).abs() < 3.0, "{:?}", out[0]);
+//! # Ok::<(), ipmc_vision::Error>(())
 //! ```
 
 use image::GrayImage;

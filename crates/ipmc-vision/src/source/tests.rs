@@ -269,7 +269,7 @@ fn mixed_frames(dir: &TempDir, n: usize) -> Vec<PathBuf> {
 }
 
 fn open_threads(dir: &TempDir, threads: usize) -> ImageSequence {
-    ImageSequence::open_with(
+    checked_open(
         &dir.0,
         &SourceOptions {
             decode_threads: threads,
@@ -295,7 +295,7 @@ fn decoding_ahead_gives_the_same_frames_in_order() {
         assert_eq!(seq.read_next_into(&mut GrayImage::new(0, 0)).unwrap(), None);
     }
     assert!(matches!(
-        ImageSequence::open_with(
+        checked_open(
             &dir.0,
             &SourceOptions {
                 decode_threads: 0,
@@ -417,7 +417,7 @@ fn dropping_mid_stream_stops_the_threads() {
         // Dropped before reading, after the first frame (the threads fill their slots
         // and wait), and in the middle.
         for reads in [0, 1, 2, 9] {
-            let mut seq = ImageSequence::open_with(&dir_path, &options).unwrap();
+            let mut seq = checked_open(&dir_path, &options).unwrap();
             let mut frame = GrayImage::new(0, 0);
             for _ in 0..reads {
                 seq.read_next_into(&mut frame).unwrap();
@@ -462,7 +462,7 @@ fn y4m_source(bytes: Vec<u8>) -> Result<Y4mSource> {
 }
 
 fn y4m_source_with(bytes: Vec<u8>, decode_threads: usize) -> Result<Y4mSource> {
-    Y4mSource::from_reader_with(
+    checked_from_reader(
         Cursor::new(bytes),
         "clip.y4m",
         &SourceOptions {
@@ -705,7 +705,7 @@ fn y4m_dropping_mid_stream_does_not_hang() {
         }
         // The thread reading a stalled pipe is left to end with it.
         let pipe = StalledPipe(Cursor::new(bytes), never_rx);
-        let mut src = Y4mSource::from_reader_with(pipe, "-", &options).unwrap();
+        let mut src = checked_from_reader(pipe, "-", &options).unwrap();
         let mut frame = GrayImage::new(0, 0);
         src.read_next_into(&mut frame).unwrap();
         src.read_next_into(&mut frame).unwrap();
@@ -763,9 +763,9 @@ fn frames_beyond_the_memory_budget_are_refused_before_they_are_allocated() {
     };
     // 100 × 50 px × (2 · 2 + 4) buffers = 40 000 bytes.
     assert_eq!(frame_memory_bytes(100, 50, 2), 40_000);
-    assert!(ImageSequence::open_with(&dir.0, &options(2, 40_000)).is_ok());
+    assert!(checked_open(&dir.0, &options(2, 40_000)).is_ok());
     assert!(matches!(
-        ImageSequence::open_with(&dir.0, &options(2, 39_999)),
+        checked_open(&dir.0, &options(2, 39_999)),
         Err(Error::MemoryBudget {
             width: 100,
             height: 50,
@@ -776,11 +776,11 @@ fn frames_beyond_the_memory_budget_are_refused_before_they_are_allocated() {
     ));
     // Below one decoded image: refused while decoding the first.
     assert!(matches!(
-        ImageSequence::open_with(&dir.0, &options(1, 1000)),
+        checked_open(&dir.0, &options(1, 1000)),
         Err(Error::MemoryBudget { .. })
     ));
     assert!(matches!(
-        ImageSequence::open_with(&dir.0, &options(1, 0)),
+        checked_open(&dir.0, &options(1, 0)),
         Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "memory_budget_bytes",
             ..
@@ -789,7 +789,7 @@ fn frames_beyond_the_memory_budget_are_refused_before_they_are_allocated() {
     // A stream: refused at its header.
     let header = b"YUV4MPEG2 W100 H50 Cmono\n".to_vec();
     assert!(matches!(
-        Y4mSource::from_reader_with(std::io::Cursor::new(header), "-", &options(1, 10_000)),
+        checked_from_reader(std::io::Cursor::new(header), "-", &options(1, 10_000)),
         Err(Error::MemoryBudget { .. })
     ));
 }
@@ -878,4 +878,21 @@ fn timestamps_csv() {
         read_timestamps_csv(dir.join("none.csv"), 3),
         Err(Error::Io { .. })
     ));
+}
+
+/// [`ImageSequence::open_with`] after the check [`SourceOptions`]' builder makes (the tests
+/// build bad options directly to see each refused).
+fn checked_open(dir: impl AsRef<std::path::Path>, o: &SourceOptions) -> Result<ImageSequence> {
+    o.check()?;
+    ImageSequence::open_with(dir, o)
+}
+
+/// [`Y4mSource::from_reader_with`] after the builder's check.
+fn checked_from_reader(
+    reader: impl Read + Send + 'static,
+    name: &str,
+    o: &SourceOptions,
+) -> Result<Y4mSource> {
+    o.check()?;
+    Y4mSource::from_reader_with(reader, name, o)
 }

@@ -715,9 +715,9 @@ impl Scene {
     /// use ipmc_vision::synth::{Renderer, Scene};
     ///
     /// let scene = Scene::microscope();
-    /// let thickness_px = scene.geometry.thickness_mm() / scene.mm_per_px;
+    /// let thickness_px = scene.geometry().thickness_mm() / scene.mm_per_px();
     /// assert!((thickness_px - 377.4).abs() < 0.1);
-    /// assert!(scene.clamp_px[1] < -46_000.0); // far above the frame
+    /// assert!(scene.clamp_px()[1] < -46_000.0); // far above the frame
     /// let tip = Renderer::new(scene)?.truth_tip(0, 0.0)?;
     /// assert!((tip.x_px - 960.0).abs() < 1e-6 && (tip.y_px - 648.0).abs() < 1e-6);
     /// # Ok::<(), ipmc_vision::Error>(())

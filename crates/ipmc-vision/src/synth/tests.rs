@@ -29,7 +29,7 @@ fn mean_and_std(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 #[test]
 fn truth_tip_of_the_straight_strip_is_one_length_down_the_axis() {
-    let r = Renderer::new(Scene::default()).unwrap();
+    let r = checked_renderer(Scene::default()).unwrap();
     let t = r.truth_tip(0, 0.0).unwrap();
     assert_abs_diff_eq!(t.x_px, 320.0, epsilon = 1e-12);
     assert_abs_diff_eq!(t.y_px, 70.0 + 25.0 / 0.09, epsilon = 1e-9);
@@ -41,14 +41,14 @@ fn truth_tip_of_the_straight_strip_is_one_length_down_the_axis() {
         clamp_px: [101.25, 33.5],
         ..Scene::default()
     };
-    let t = Renderer::new(scene).unwrap().truth_tip(3, 0.0).unwrap();
+    let t = checked_renderer(scene).unwrap().truth_tip(3, 0.0).unwrap();
     assert_abs_diff_eq!(t.x_px, 101.25 + 25.0 / 0.09 * phi.cos(), epsilon = 1e-9);
     assert_abs_diff_eq!(t.y_px, 33.5 + 25.0 / 0.09 * phi.sin(), epsilon = 1e-9);
 }
 
 #[test]
 fn truth_tip_of_a_bent_strip_is_the_geometry_mapped_by_hand() {
-    let r = Renderer::new(Scene::default()).unwrap();
+    let r = checked_renderer(Scene::default()).unwrap();
     let g = StripGeometry::default();
     for lateral in [-12.0, -3.3, 0.01, 4.0, 8.5, 18.0] {
         let tip = g.tip_for_curvature(g.curvature_for_tip(lateral).unwrap());
@@ -82,7 +82,7 @@ fn rotated_scenes_put_the_tip_where_expected() {
         [540.0 - tip.axial_mm / 0.09, 240.0 + tip.lateral_mm / 0.09],
     ];
     for (scene, want) in [left, right].into_iter().zip(expected) {
-        let mut r = Renderer::new(scene.clone()).unwrap();
+        let mut r = checked_renderer(scene.clone()).unwrap();
         let (img, t) = r.render(0, lateral).unwrap();
         assert_abs_diff_eq!(t.x_px, want[0], epsilon = 1e-9);
         assert_abs_diff_eq!(t.y_px, want[1], epsilon = 1e-9);
@@ -127,7 +127,7 @@ fn total_darkness_is_the_strip_area() {
             blur_sigma_px: blur,
             ..clean()
         };
-        let mut r = Renderer::new(scene).unwrap();
+        let mut r = checked_renderer(scene).unwrap();
         let mut img = GrayImage::new(1, 1);
         for lateral in [0.0, 0.77, -3.3, 8.5, -15.0] {
             r.render_into(0, lateral, &mut img).unwrap();
@@ -151,7 +151,7 @@ fn the_clamp_block_ends_at_the_strip_and_has_its_area() {
         clamp: Some(ClampBlock::default()),
         ..clean()
     };
-    let mut r = Renderer::new(scene).unwrap();
+    let mut r = checked_renderer(scene).unwrap();
     let mut img = GrayImage::new(1, 1);
     r.render_into(0, 0.0, &mut img).unwrap();
     let strip = (185.0 - 40.0) * 25.0 * 0.25 / (0.09 * 0.09);
@@ -214,7 +214,7 @@ fn darkness_centroid_near_the_tip_lies_on_the_centreline() {
             blur_sigma_px: DEFAULT_BLUR_SIGMA_PX,
             ..clean()
         };
-        let mut r = Renderer::new(scene).unwrap();
+        let mut r = checked_renderer(scene).unwrap();
         let mut img = GrayImage::new(1, 1);
         for lateral in [0.0, 0.4, 2.0, -5.3, 9.9, 16.0] {
             r.render_into(0, lateral, &mut img).unwrap();
@@ -246,7 +246,7 @@ fn pixel_coverage_matches_brute_force_integration() {
             clamp_px: clamp,
             ..clean()
         };
-        let mut r = Renderer::new(scene.clone()).unwrap();
+        let mut r = checked_renderer(scene.clone()).unwrap();
         r.render(0, lateral).unwrap();
         let levels = r.levels_of_last_frame();
         let kappa = g.curvature_for_tip(lateral).unwrap();
@@ -295,8 +295,8 @@ fn noise_is_gaussian_with_the_set_sigma() {
         noise_sigma: 0.0,
         ..Scene::default()
     };
-    let (a, _) = Renderer::new(noisy).unwrap().render(4, 3.0).unwrap();
-    let (b, _) = Renderer::new(quiet).unwrap().render(4, 3.0).unwrap();
+    let (a, _) = checked_renderer(noisy).unwrap().render(4, 3.0).unwrap();
+    let (b, _) = checked_renderer(quiet).unwrap().render(4, 3.0).unwrap();
     let diff: Vec<f64> = a
         .as_raw()
         .iter()
@@ -313,7 +313,7 @@ fn noise_is_gaussian_with_the_set_sigma() {
 
 #[test]
 fn frames_are_deterministic_and_independent_of_order() {
-    let mut r = Renderer::new(Scene::default()).unwrap();
+    let mut r = checked_renderer(Scene::default()).unwrap();
     let mut img = GrayImage::new(640, 480);
     let ptr = img.as_raw().as_ptr();
     r.render_into(7, 1.0, &mut img).unwrap();
@@ -324,13 +324,13 @@ fn frames_are_deterministic_and_independent_of_order() {
     assert_eq!(img.as_raw(), first.as_raw());
     assert_ne!(other.as_raw(), first.as_raw());
     assert_eq!(img.as_raw().as_ptr(), ptr, "the output buffer is reused");
-    let (fresh, _) = Renderer::new(Scene::default())
+    let (fresh, _) = checked_renderer(Scene::default())
         .unwrap()
         .render(3, 1.0)
         .unwrap();
     assert_eq!(fresh.as_raw(), other.as_raw());
     // Another seed, another texture and noise.
-    let (seeded, _) = Renderer::new(Scene {
+    let (seeded, _) = checked_renderer(Scene {
         seed: 99,
         ..Scene::default()
     })
@@ -347,7 +347,7 @@ fn vignetting_darkens_the_corners() {
         texture_amplitude: 0.0,
         ..Scene::default()
     };
-    let (img, _) = Renderer::new(scene).unwrap().render(0, 0.0).unwrap();
+    let (img, _) = checked_renderer(scene).unwrap().render(0, 0.0).unwrap();
     assert_eq!(img.get_pixel(0, 0).0[0], (185.0_f64 * 0.75).round() as u8);
     assert_eq!(
         img.get_pixel(639, 479).0[0],
@@ -360,7 +360,7 @@ fn vignetting_darkens_the_corners() {
 fn hard_mode_bubble_crosses_the_tips_route() {
     let spec = SequenceOptions::hard();
     let frames = simulate_sequence(&spec).unwrap();
-    let r = Renderer::new(spec.scene.clone()).unwrap();
+    let r = checked_renderer(spec.scene.clone()).unwrap();
     let occluded: Vec<usize> = frames
         .iter()
         .filter(|f| r.truth_tip(f.frame, f.tip_lateral_mm).unwrap().occluded)
@@ -394,7 +394,7 @@ fn the_bubble_occludes_the_strip() {
         bubble: Some(Bubble::new(12.0, [320.0, 200.0], [0.0, 0.0], 0)),
         ..clean()
     };
-    let (img, t) = Renderer::new(scene).unwrap().render(0, 0.0).unwrap();
+    let (img, t) = checked_renderer(scene).unwrap().render(0, 0.0).unwrap();
     assert!(!t.occluded);
     // The core is bright even where the strip passes behind it; the rim is dark.
     assert_eq!(img.get_pixel(320, 200).0[0], 225);
@@ -404,7 +404,7 @@ fn the_bubble_occludes_the_strip() {
         bubble: Some(Bubble::new(10.0, [330.0, 350.0], [-1.0, 0.0], 5)),
         ..clean()
     };
-    let r = Renderer::new(covering).unwrap();
+    let r = checked_renderer(covering).unwrap();
     assert!(
         !r.truth_tip(0, 0.0).unwrap().occluded,
         "absent before first_frame"
@@ -457,10 +457,10 @@ fn flicker_changes_mean_brightness_by_up_to_ten_percent() {
         flicker: HARD_FLICKER,
         ..base.clone()
     };
-    let (steady, _) = Renderer::new(base).unwrap().render(0, 0.0).unwrap();
+    let (steady, _) = checked_renderer(base).unwrap().render(0, 0.0).unwrap();
     let mean = |img: &GrayImage| img.as_raw().iter().map(|&v| f64::from(v)).sum::<f64>();
     let reference = mean(&steady);
-    let mut r = Renderer::new(flickering).unwrap();
+    let mut r = checked_renderer(flickering).unwrap();
     let mut img = GrayImage::new(1, 1);
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
     for k in 0..40 {
@@ -499,7 +499,7 @@ fn default_sequence_swings_the_tip() {
 
 #[test]
 fn bad_input_gives_typed_errors() {
-    let bad = |scene: Scene| Renderer::new(scene).err();
+    let bad = |scene: Scene| checked_renderer(scene).err();
     for m in [0.0, -0.09, f64::NAN, f64::INFINITY] {
         assert!(matches!(
             bad(Scene {
@@ -573,7 +573,7 @@ fn bad_input_gives_typed_errors() {
         }))
     ));
     // A tip beyond reach: the image is left alone.
-    let mut r = Renderer::new(Scene::default()).unwrap();
+    let mut r = checked_renderer(Scene::default()).unwrap();
     let mut img = GrayImage::new(2, 2);
     for lateral in [18.2, -30.0, f64::NAN] {
         assert!(matches!(
@@ -695,7 +695,7 @@ fn render_time_per_frame() {
             },
         ),
     ] {
-        let mut r = Renderer::new(scene).unwrap();
+        let mut r = checked_renderer(scene).unwrap();
         let mut img = GrayImage::new(640, 480);
         let n = 600;
         let start = std::time::Instant::now();
@@ -707,7 +707,7 @@ fn render_time_per_frame() {
         println!("{name}: {:.3} ms per 640x480 frame", per * 1e3);
     }
     let start = std::time::Instant::now();
-    let _ = Renderer::new(Scene::default()).unwrap();
+    let _ = checked_renderer(Scene::default()).unwrap();
     println!(
         "Renderer::new: {:.3} ms",
         start.elapsed().as_secs_f64() * 1e3
@@ -741,7 +741,7 @@ fn blurred_pixels_match_brute_force_integration() {
             supersample: 8,
             ..clean()
         };
-        let mut r = Renderer::new(scene.clone()).unwrap();
+        let mut r = checked_renderer(scene.clone()).unwrap();
         r.render(0, lateral).unwrap();
         let levels = r.levels_of_last_frame();
         let kappa = g.curvature_for_tip(lateral).unwrap();
@@ -799,7 +799,7 @@ fn end_face_quadrature_converges() {
                 blur_sigma_px: DEFAULT_BLUR_SIGMA_PX,
                 ..clean()
             };
-            let mut r = Renderer::new(scene).unwrap();
+            let mut r = checked_renderer(scene).unwrap();
             r.render(0, lateral).unwrap();
             (r.levels_of_last_frame(), r.truth_tip(0, lateral).unwrap())
         };
@@ -837,7 +837,7 @@ fn highlight_adds_a_gaussian_stripe_across_the_strip() {
         ..clean()
     }
     .with_rest_tip_px([320.0, 400.0]);
-    let mut r = Renderer::new(scene.clone()).unwrap();
+    let mut r = checked_renderer(scene.clone()).unwrap();
     r.render(0, 0.0).unwrap();
     let levels = r.levels_of_last_frame();
     let (sigma, centre) = (0.1 * 25.0, 0.5 * 12.5);
@@ -877,7 +877,7 @@ fn highlight_adds_a_gaussian_stripe_across_the_strip() {
             ..highlight
         },
     ] {
-        let err = Renderer::new(Scene {
+        let err = checked_renderer(Scene {
             highlight: Some(bad),
             ..scene.clone()
         })
@@ -895,7 +895,7 @@ fn gradient_scales_background_and_strip_linearly() {
         gradient: [0.2, -0.1],
         ..clean()
     };
-    let mut r = Renderer::new(scene.clone()).unwrap();
+    let mut r = checked_renderer(scene.clone()).unwrap();
     r.render(0, 0.0).unwrap();
     let levels = r.levels_of_last_frame();
     let gain = |x: f64, y: f64| 1.0 + 0.2 * (x - 319.5) / 320.0 - 0.1 * (y - 239.5) / 240.0;
@@ -927,7 +927,7 @@ fn gradient_scales_background_and_strip_linearly() {
         [0.0, f64::INFINITY],
     ] {
         assert!(matches!(
-            Renderer::new(Scene {
+            checked_renderer(Scene {
                 gradient: bad,
                 ..Scene::default()
             })
@@ -951,7 +951,7 @@ fn a_bright_strip_on_a_dark_background_has_its_area() {
         blur_sigma_px: 0.6,
         ..clean()
     };
-    let mut r = Renderer::new(scene).unwrap();
+    let mut r = checked_renderer(scene).unwrap();
     let mut img = GrayImage::new(1, 1);
     let area_px2 = 25.0 * 0.25 / (0.09 * 0.09);
     for lateral in [0.0, 3.3, -8.0] {
@@ -1024,7 +1024,7 @@ fn the_microscope_views_end_face_is_exact_at_any_angle() {
     }
     .with_rest_tip_px([960.0, 540.0]);
     for (scene, lateral) in [(rolled, 0.0613), (diagonal, -0.0437), (finest, 0.071)] {
-        let mut r = Renderer::new(scene.clone()).unwrap();
+        let mut r = checked_renderer(scene.clone()).unwrap();
         let mut img = GrayImage::new(1, 1);
         let truth = r.render_into(0, lateral, &mut img).unwrap();
         assert_eq!(img.dimensions(), (1920, 1080));
@@ -1064,7 +1064,7 @@ fn the_microscope_views_end_face_is_exact_at_any_angle() {
         assert_abs_diff_eq!(f64::from(at(100.0)), 185.0, epsilon = 1e-3);
         // The corner zones and the face's closed form against quadrature over the whole
         // face: no hole, and within the quadrature's own error (2.6e-3 of 145 levels).
-        let mut one_box = Renderer::new(scene.clone()).unwrap();
+        let mut one_box = checked_renderer(scene.clone()).unwrap();
         one_box.set_face_closed_form(false);
         one_box.render_into(0, lateral, &mut img).unwrap();
         let reference = one_box.levels_of_last_frame();
@@ -1100,7 +1100,7 @@ fn the_strip_can_enter_from_any_edge_with_or_without_a_clamp_block() {
             ..base.clone()
         }
         .with_rest_tip_px(centre);
-        let mut r = Renderer::new(scene.clone()).unwrap();
+        let mut r = checked_renderer(scene.clone()).unwrap();
         let (img, t) = r.render(0, 0.0).unwrap();
         assert_abs_diff_eq!(t.x_px, centre[0], epsilon = 1e-6);
         assert_abs_diff_eq!(t.y_px, centre[1], epsilon = 1e-6);
@@ -1119,7 +1119,10 @@ fn the_strip_can_enter_from_any_edge_with_or_without_a_clamp_block() {
             clamp: Some(ClampBlock::default()),
             ..scene
         };
-        let (img2, _) = Renderer::new(with_block).unwrap().render(0, 0.0).unwrap();
+        let (img2, _) = checked_renderer(with_block)
+            .unwrap()
+            .render(0, 0.0)
+            .unwrap();
         assert_eq!(img.as_raw(), img2.as_raw(), "phi {phi}");
     }
 }
@@ -1146,7 +1149,7 @@ fn wide_strips_render_the_same_run_by_run_as_pixel_by_pixel() {
         (diagonal, [0.0, 0.03, -0.08]),
         (bent, [0.0, 1.0, -1.35]),
     ] {
-        let mut fast = Renderer::new(scene.clone()).unwrap();
+        let mut fast = checked_renderer(scene.clone()).unwrap();
         let mut slow = fast.clone();
         slow.set_body_runs(false);
         let (mut a, mut b) = (GrayImage::new(1, 1), GrayImage::new(1, 1));
@@ -1219,7 +1222,7 @@ fn envelope_render_time_per_frame() {
         ),
     ] {
         let start = std::time::Instant::now();
-        let mut r = Renderer::new(scene).unwrap();
+        let mut r = checked_renderer(scene).unwrap();
         let new_ms = start.elapsed().as_secs_f64() * 1e3;
         if name.contains("pixel by pixel") {
             // The renderer before the corner zones and the body runs, for comparison.
@@ -1281,4 +1284,11 @@ fn the_scene_description_round_trips_and_describes_the_view() {
         Err(Error::Decode { .. })
     ));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// [`Renderer::new`] after the check [`Scene`]'s builder makes (the tests build bad scenes
+/// directly to see each refused).
+fn checked_renderer(scene: Scene) -> crate::Result<Renderer> {
+    scene.check()?;
+    Renderer::new(scene)
 }
