@@ -136,20 +136,25 @@ impl HoldTime {
     /// 0 if it never settled.
     ///
     /// ```
-    /// use ipmc_control::metrics::HoldTime;
+    /// use ipmc_control::closed_loop::Trace;
+    /// use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time};
     ///
-    /// let never = HoldTime {
-    ///     settled_at_s: None,
-    ///     hold_time_s: None,
-    ///     held_to_end: false,
-    ///     saturation_time_s: None,
-    ///     first_saturation_s: None,
+    /// // 20 s at 10 ms on a 5 mm setpoint.
+    /// let n = 2000;
+    /// let run = |e: Vec<f64>| {
+    ///     let trace = Trace::of_errors(0.01, 1000.0, vec![5.0; n], e, vec![false; n]);
+    ///     hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S)
     /// };
-    /// assert_eq!(never.seconds(20.0), 0.0);
-    /// let to_end = HoldTime { settled_at_s: Some(1.5), held_to_end: true, ..never };
-    /// assert_eq!(to_end.seconds(20.0), 20.0);
-    /// let left = HoldTime { settled_at_s: Some(1.5), hold_time_s: Some(12.3), ..never };
-    /// assert_eq!(left.seconds(20.0), 12.3);
+    /// // Never in the band: 0.
+    /// assert_eq!(run(vec![5.0; n]).seconds(20.0), 0.0);
+    /// // On the setpoint throughout: held to the end, the whole run.
+    /// let held = run(vec![0.0; n]);
+    /// assert!(held.held_to_end);
+    /// assert_eq!(held.seconds(20.0), 20.0);
+    /// // In the band, then out from 12 s: the hold time.
+    /// let left = run((0..n).map(|k| if k < 1200 { 0.0 } else { 1.0 }).collect());
+    /// assert_eq!(left.seconds(20.0), left.hold_time_s.unwrap());
+    /// assert!(left.seconds(20.0) > 11.0 && left.seconds(20.0) < 12.5);
     /// ```
     #[must_use]
     pub fn seconds(&self, run_s: f64) -> f64 {
