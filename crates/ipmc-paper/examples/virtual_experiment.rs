@@ -13,14 +13,14 @@
 use ipmc_control::closed_loop::{Sensor, run};
 use ipmc_control::metrics::{Band, DEFAULT_DWELL_S, hold_time};
 use ipmc_control::pid::Pid;
-use ipmc_paper::experiment::{CameraSensor, ExperimentConfig};
+use ipmc_paper::experiment::{CameraSensor, ExperimentOptions};
 use ipmc_plant::IpmcModel;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // τr calibrated so that the simulated PID holds 12.3 s (see `ipmc reproduce`).
     let strip = IpmcModel::builder().tau_r_s(4.64).build()?;
-    let config = ExperimentConfig::new(strip);
-    let ts = 1.0 / config.fps;
+    let config = ExperimentOptions::builder(strip).build()?;
+    let ts = 1.0 / config.fps();
     // The camera loop's gains from `ipmc reproduce` (Taguchi, hold-time cost, one frame late).
     let (kp, ki, kd) = (0.013, 3.53, 0.0008);
     let r = config.reference_mm(5.0, 20.0);

@@ -2,12 +2,12 @@
 //!
 //! The plant runs at 1 kHz; every camera frame (60 fps) the renderer ([`ipmc_vision::synth`])
 //! draws the strip as it is, the tracker ([`ipmc_vision::tracker`]) measures its tip, and the
-//! measurement reaches the controller [`ExperimentConfig::delay_frames`] frames later (the
+//! measurement reaches the controller [`ExperimentOptions::delay_frames`] frames later (the
 //! paper's camera loop). The camera and tracker are a [`Sensor`] ([`CameraSensor`]) of the one
 //! closed-loop engine, [`ipmc_control::closed_loop::run`], which runs the controller once per
 //! frame and holds its command, limited to ±3 V, until the next. [`LaserFeedback`] instead
 //! reads a laser spot 20 mm from the clamp every plant sample, as in the paper's Fig. 17;
-//! [`ExperimentConfig::model_camera`] is the true tip at the camera's rate and delay (the model
+//! [`ExperimentOptions::model_camera`] is the true tip at the camera's rate and delay (the model
 //! the gains are tuned on).
 //!
 //! [`CameraSensor::learn`] first learns the route from a short open-loop sinusoid, as the paper
@@ -16,15 +16,15 @@
 //! ```no_run
 //! use ipmc_control::closed_loop::run;
 //! use ipmc_control::pid::Pid;
-//! use ipmc_paper::experiment::{CameraSensor, ExperimentConfig};
+//! use ipmc_paper::experiment::{CameraSensor, ExperimentOptions};
 //! use ipmc_plant::IpmcModel;
 //!
 //! let strip = IpmcModel::builder().tau_r_s(4.64).build()?;
-//! let config = ExperimentConfig::new(strip);
-//! let mut camera = CameraSensor::learn(&config)?;
-//! let mut pid = Pid::paper(0.3, 10.0, 0.0, 1.0 / config.fps)?;
-//! let r = config.reference_mm(5.0, 20.0); // 5 mm for 20 s, one value per plant sample
-//! let trace = run(&mut config.plant()?, &mut pid, &mut camera, &r, &config.loop_config()?)?;
+//! let options = ExperimentOptions::builder(strip).build()?;
+//! let mut camera = CameraSensor::learn(&options)?;
+//! let mut pid = Pid::paper(0.3, 10.0, 0.0, 1.0 / options.fps())?;
+//! let r = options.reference_mm(5.0, 20.0); // 5 mm for 20 s, one value per plant sample
+//! let trace = run(&mut options.plant()?, &mut pid, &mut camera, &r, &options.loop_config()?)?;
 //! println!("lost {} of {} frames", trace.missed, trace.measurements);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -41,53 +41,94 @@ use ipmc_vision::tracker::{Status, Tracker, TrackerOptions};
 
 pub use crate::{Error, Result};
 
-/// The rig: strip, timing, scene and drive.
+/// The rig: strip, timing, scene and drive. Made by [`ExperimentOptions::builder`], checked
+/// once by [`ExperimentOptionsBuilder::build`].
 #[derive(Debug, Clone)]
-pub struct ExperimentConfig {
-    /// The strip's dynamics (output in metres per volt, ×1000 for mm).
-    pub strip: IpmcModel,
-    /// Plant sample period (s). Default 1 ms.
-    pub plant_ts_s: f64,
-    /// Camera frame rate. Default 60 fps, the paper's.
-    pub fps: f64,
-    /// Frames between a frame's capture and its measurement reaching the controller.
-    /// Default 1 (the issue's "one frame late": processing plus transfer).
-    pub delay_frames: usize,
-    /// The camera's view.
-    pub scene: Scene,
-    /// The drive circuit (the current the tracker reads).
-    pub circuit: DriveCircuit,
-    /// The laser of [`LaserFeedback`] and of the camera-vs-laser comparison.
-    pub laser: LaserSensor,
-    /// The drive limit. Default ±3 V.
-    pub limit: Limit,
+pub struct ExperimentOptions {
+    strip: IpmcModel,
+    plant_ts_s: f64,
+    fps: f64,
+    delay_frames: usize,
+    scene: Scene,
+    circuit: DriveCircuit,
+    laser: LaserSensor,
+    limit: Limit,
 }
 
-impl ExperimentConfig {
-    /// The defaults around `strip`.
-    pub fn new(strip: IpmcModel) -> Self {
-        Self {
-            strip,
-            plant_ts_s: 1e-3,
-            fps: 60.0,
-            delay_frames: 1,
-            scene: Scene::default(),
-            circuit: DriveCircuit::default(),
-            laser: LaserSensor::default(),
-            limit: Limit::default(),
+/// Builds [`ExperimentOptions`]; see [`ExperimentOptions::builder`] for the defaults.
+#[derive(Debug, Clone)]
+#[must_use]
+pub struct ExperimentOptionsBuilder {
+    options: ExperimentOptions,
+}
+
+impl ExperimentOptions {
+    /// The defaults around `strip`: a 1 ms plant sample, 60 fps, one frame of delay, the
+    /// default scene, drive circuit and laser, and a ±3 V drive limit.
+    pub fn builder(strip: IpmcModel) -> ExperimentOptionsBuilder {
+        ExperimentOptionsBuilder {
+            options: Self {
+                strip,
+                plant_ts_s: 1e-3,
+                fps: 60.0,
+                delay_frames: 1,
+                scene: Scene::default(),
+                circuit: DriveCircuit::default(),
+                laser: LaserSensor::default(),
+                limit: Limit::default(),
+            },
         }
+    }
+
+    /// The strip's dynamics (output in metres per volt, ×1000 for mm).
+    pub fn strip(&self) -> IpmcModel {
+        self.strip
+    }
+
+    /// Plant sample period (s).
+    pub fn plant_ts_s(&self) -> f64 {
+        self.plant_ts_s
+    }
+
+    /// Camera frame rate (frames per second).
+    pub fn fps(&self) -> f64 {
+        self.fps
+    }
+
+    /// Frames between a frame's capture and its measurement reaching the controller.
+    pub fn delay_frames(&self) -> usize {
+        self.delay_frames
+    }
+
+    /// The camera's view.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The drive circuit (the current the tracker reads).
+    pub fn circuit(&self) -> DriveCircuit {
+        self.circuit
+    }
+
+    /// The laser of [`LaserFeedback`] and of the camera-vs-laser comparison.
+    pub fn laser(&self) -> LaserSensor {
+        self.laser
+    }
+
+    /// The drive limit.
+    pub fn limit(&self) -> Limit {
+        self.limit
     }
 
     fn geometry(&self) -> StripGeometry {
         self.scene.geometry()
     }
 
-    /// The strip's simulator at [`ExperimentConfig::plant_ts_s`], at rest.
+    /// The strip's simulator at [`ExperimentOptions::plant_ts_s`], at rest.
     ///
     /// # Errors
     /// Plant errors (discretisation).
     pub fn plant(&self) -> Result<Filter> {
-        self.check()?;
         Ok(self.strip.discretize(self.plant_ts_s)?.simulator())
     }
 
@@ -96,7 +137,6 @@ impl ExperimentConfig {
     /// # Errors
     /// Bad settings.
     pub fn loop_config(&self) -> Result<LoopOptions> {
-        self.check()?;
         Ok(LoopOptions::builder(self.plant_ts_s)
             .limit(self.limit)
             .build()?)
@@ -110,7 +150,7 @@ impl ExperimentConfig {
     /// The true tip at the camera's rate and delay: the model the gains are tuned on.
     ///
     /// # Errors
-    /// A frame rate that is not > 0.
+    /// Control errors (the frame rate was checked by [`ExperimentOptionsBuilder::build`]).
     pub fn model_camera(&self) -> Result<ModelSensor> {
         Ok(ModelSensor::builder()
             .rate_hz(self.fps)
@@ -118,7 +158,7 @@ impl ExperimentConfig {
             .build()?)
     }
 
-    /// What the laser ([`ExperimentConfig::laser`]) read over a run, per plant sample (mm; NaN
+    /// What the laser ([`ExperimentOptions::laser`]) read over a run, per plant sample (mm; NaN
     /// where the spot left its range).
     pub fn laser_mm(&self, trace: &Trace) -> Vec<f64> {
         let laser = LaserFeedback::new(self);
@@ -128,20 +168,76 @@ impl ExperimentConfig {
             .map(|&y| laser.reading_mm(PAPER_ALPHA * y).unwrap_or(f64::NAN))
             .collect()
     }
+}
 
-    fn check(&self) -> Result<()> {
-        for (name, v) in [("plant_ts_s", self.plant_ts_s), ("fps", self.fps)] {
+impl ExperimentOptionsBuilder {
+    /// The strip's dynamics (output in metres per volt, ×1000 for mm).
+    pub fn strip(mut self, strip: IpmcModel) -> Self {
+        self.options.strip = strip;
+        self
+    }
+
+    /// Plant sample period (s), finite and > 0. Default 1 ms.
+    pub fn plant_ts_s(mut self, plant_ts_s: f64) -> Self {
+        self.options.plant_ts_s = plant_ts_s;
+        self
+    }
+
+    /// Camera frame rate, finite and > 0, at most one frame per plant sample. Default 60 fps,
+    /// the paper's.
+    pub fn fps(mut self, fps: f64) -> Self {
+        self.options.fps = fps;
+        self
+    }
+
+    /// Frames between a frame's capture and its measurement reaching the controller.
+    /// Default 1 (the issue's "one frame late": processing plus transfer).
+    pub fn delay_frames(mut self, delay_frames: usize) -> Self {
+        self.options.delay_frames = delay_frames;
+        self
+    }
+
+    /// The camera's view. Default [`Scene::default`].
+    pub fn scene(mut self, scene: Scene) -> Self {
+        self.options.scene = scene;
+        self
+    }
+
+    /// The drive circuit (the current the tracker reads). Default [`DriveCircuit::default`].
+    pub fn circuit(mut self, circuit: DriveCircuit) -> Self {
+        self.options.circuit = circuit;
+        self
+    }
+
+    /// The laser of [`LaserFeedback`] and of the camera-vs-laser comparison. Default
+    /// [`LaserSensor::default`].
+    pub fn laser(mut self, laser: LaserSensor) -> Self {
+        self.options.laser = laser;
+        self
+    }
+
+    /// The drive limit. Default ±3 V.
+    pub fn limit(mut self, limit: Limit) -> Self {
+        self.options.limit = limit;
+        self
+    }
+
+    /// The options, every setting checked.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `plant_ts_s` or `fps` when it is not a finite value
+    /// > 0, or `fps` when there is more than one frame per plant sample.
+    pub fn build(self) -> Result<ExperimentOptions> {
+        let o = self.options;
+        for (name, v) in [("plant_ts_s", o.plant_ts_s), ("fps", o.fps)] {
             InvalidParameter::check(name, v, "a finite value > 0", |v| v > 0.0)?;
         }
-        if self.fps * self.plant_ts_s > 1.0 {
-            return Err(InvalidParameter::new(
-                "fps",
-                self.fps,
-                "at most one frame per plant sample",
-            )
-            .into());
+        if o.fps * o.plant_ts_s > 1.0 {
+            return Err(
+                InvalidParameter::new("fps", o.fps, "at most one frame per plant sample").into(),
+            );
         }
-        Ok(())
+        Ok(o)
     }
 }
 
@@ -178,18 +274,17 @@ impl CameraSensor {
     ///
     /// # Errors
     /// Plant and vision errors (route learning).
-    pub fn learn(config: &ExperimentConfig) -> Result<Self> {
-        config.check()?;
-        let spec = SequenceOptions::with_scene(config.scene.clone())
+    pub fn learn(options: &ExperimentOptions) -> Result<Self> {
+        let spec = SequenceOptions::with_scene(options.scene.clone())
             .to_builder()
-            .fps(config.fps)
+            .fps(options.fps)
             .duration_s(2.0)
             .drive(Signal::sine(0.5, 1.5, 0.0)?)
-            .model(config.strip)
-            .plant_ts_s(config.plant_ts_s)
-            .circuit(config.circuit)
+            .model(options.strip)
+            .plant_ts_s(options.plant_ts_s)
+            .circuit(options.circuit)
             .build()?;
-        let mut renderer = Renderer::new(config.scene.clone())?;
+        let mut renderer = Renderer::new(options.scene.clone())?;
         let mut learner = RouteLearner::new(RouteOptions::default())?;
         let mut frames = Vec::new();
         for s in simulate_sequence(&spec)? {
@@ -206,10 +301,10 @@ impl CameraSensor {
             frame,
             reference_px: None,
             frame_index: 0,
-            mm_per_px: config.scene.mm_per_px(),
-            fps: config.fps,
-            delay_frames: config.delay_frames,
-            current: DriveCurrent::new(config.circuit, config.plant_ts_s)?,
+            mm_per_px: options.scene.mm_per_px(),
+            fps: options.fps,
+            delay_frames: options.delay_frames,
+            current: DriveCurrent::new(options.circuit, options.plant_ts_s)?,
             current_ma: 0.0,
             counts: FrameCounts::default(),
         })
@@ -297,11 +392,11 @@ pub struct LaserFeedback {
 }
 
 impl LaserFeedback {
-    /// The laser and strip of `config`.
-    pub fn new(config: &ExperimentConfig) -> Self {
+    /// The laser and strip of `options`.
+    pub fn new(options: &ExperimentOptions) -> Self {
         Self {
-            laser: config.laser,
-            geometry: config.geometry(),
+            laser: options.laser,
+            geometry: options.geometry(),
         }
     }
 
@@ -340,14 +435,13 @@ pub struct FilmedFrame {
 /// # Errors
 /// Plant and vision errors.
 pub fn film_open_loop(
-    config: &ExperimentConfig,
+    options: &ExperimentOptions,
     camera: &mut CameraSensor,
     drive: &Signal,
     duration_s: f64,
 ) -> Result<Vec<FilmedFrame>> {
-    config.check()?;
     let spec = SequenceOptions::with_scene(
-        config
+        options
             .scene
             .clone()
             .to_builder()
@@ -356,14 +450,14 @@ pub fn film_open_loop(
             .build()?,
     )
     .to_builder()
-    .fps(config.fps)
+    .fps(options.fps)
     .duration_s(duration_s)
     .drive(drive.clone())
-    .model(config.strip)
-    .plant_ts_s(config.plant_ts_s)
-    .circuit(config.circuit)
+    .model(options.strip)
+    .plant_ts_s(options.plant_ts_s)
+    .circuit(options.circuit)
     .build()?;
-    let laser = LaserFeedback::new(config);
+    let laser = LaserFeedback::new(options);
     camera.rezero();
     let mut rows = Vec::new();
     for s in simulate_sequence(&spec)? {

@@ -3,14 +3,16 @@
 
 use ipmc_control::closed_loop::run;
 use ipmc_control::pid::Pid;
-use ipmc_paper::experiment::{CameraSensor, Error, ExperimentConfig, LaserFeedback};
+use ipmc_paper::experiment::{CameraSensor, Error, ExperimentOptions, LaserFeedback};
 
 #[test]
 fn experiment_rejects_bad_settings() {
-    let mut config = ExperimentConfig::new(ipmc_plant::IpmcModel::default());
+    let strip = ipmc_plant::IpmcModel::default();
     for fps in [0.0, f64::NAN, 5000.0] {
-        config.fps = fps;
-        let err = config.loop_config().expect_err("fps");
+        let err = ExperimentOptions::builder(strip)
+            .fps(fps)
+            .build()
+            .expect_err("fps");
         assert!(
             matches!(
                 err,
@@ -18,11 +20,27 @@ fn experiment_rejects_bad_settings() {
             ),
             "{err}"
         );
-        assert!(CameraSensor::learn(&config).is_err());
     }
-    config.fps = 60.0;
-    config.plant_ts_s = -1.0;
-    assert!(config.plant().is_err());
+    let err = ExperimentOptions::builder(strip)
+        .plant_ts_s(-1.0)
+        .build()
+        .expect_err("plant_ts_s");
+    assert!(
+        matches!(
+            err,
+            Error::InvalidParameter(ipmc_plant::InvalidParameter {
+                name: "plant_ts_s",
+                ..
+            })
+        ),
+        "{err}"
+    );
+    let options = ExperimentOptions::builder(strip)
+        .fps(30.0)
+        .delay_frames(2)
+        .build()
+        .expect("valid");
+    assert_eq!((options.fps(), options.delay_frames()), (30.0, 2));
 }
 
 #[test]
@@ -31,7 +49,7 @@ fn camera_in_the_loop_matches_the_frame_rate_model() {
         .tau_r_s(4.64)
         .build()
         .expect("strip");
-    let config = ExperimentConfig::new(strip);
+    let config = ExperimentOptions::builder(strip).build().expect("options");
     let r = config.reference_mm(5.0, 3.0);
     let loop_x = config.loop_config().expect("loop");
     let mut camera = CameraSensor::learn(&config).expect("route");

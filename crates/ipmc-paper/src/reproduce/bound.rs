@@ -22,7 +22,7 @@ pub(super) fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
         .experiment
         .take()
         .expect("the experiment step runs before the bound");
-    let fps = config.fps;
+    let fps = config.fps();
     let ts_c = 1.0 / fps;
     let loop_x = config.loop_config()?;
     let mut rows = Vec::new();
@@ -48,7 +48,7 @@ pub(super) fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
     // and the delay would otherwise step out of it at the edge).
     let mut mpc_cam = ipmc_control::mpc::Mpc::builder(plant_c.clone())
         .band(band)
-        .latency_samples(config.delay_frames)
+        .latency_samples(config.delay_frames())
         .margin(0.2)
         .build()?;
     camera.rezero();

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use ipmc_plant::{IpmcModel, TransferFunction};
 
-use crate::experiment::{CameraSensor, ExperimentConfig};
+use crate::experiment::{CameraSensor, ExperimentOptions};
 
 mod bound;
 mod camera;
@@ -68,7 +68,7 @@ struct Context {
 
 /// The virtual experiment's parts that the last step reuses.
 struct Rig {
-    config: ExperimentConfig,
+    config: ExperimentOptions,
     camera: CameraSensor,
     plant_c: TransferFunction,
 }

@@ -19,7 +19,7 @@ use super::report::Row;
 use super::sim::{camera_pid_factors, hold_s, measured_mm};
 use super::{Context, R_MM, Rig, TS_S};
 use crate::Result;
-use crate::experiment::{self, CameraSensor, ExperimentConfig, LaserFeedback};
+use crate::experiment::{self, CameraSensor, ExperimentOptions, LaserFeedback};
 use crate::figure::{Figure, Panel, Series};
 
 /// The virtual experiment: the tracker in the loop at 60 fps (Figs. 15–18).
@@ -32,13 +32,13 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         .expect("the control step runs before the experiment");
     let gammas = cx.mrac_gammas;
     let iterations = cx.iterations();
-    let config = ExperimentConfig::new(relaxing);
+    let config = ExperimentOptions::builder(relaxing).build()?;
     cx.assumptions.push(format!(
         "The camera loop runs once per frame ({} fps); its measurements reach the controller {} frame(s) late.",
-        Num(config.fps),
-        config.delay_frames
+        Num(config.fps()),
+        config.delay_frames()
     ));
-    let fps = config.fps;
+    let fps = config.fps();
     let mut camera = CameraSensor::learn(&config)?;
     // Re-tune for the camera loop: the plant seen every frame (ZOH at 1/60 s), one frame late,
     // with the tracker's noise (0.05 px = 0.0045 mm).
@@ -46,8 +46,8 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     let plant_c = relaxing.discretize(ts_c)?;
     let rc = vec![R_MM; (20.0 * fps) as usize];
     let sensor = ModelSensor::builder()
-        .latency(config.delay_frames)
-        .noise(0.05 * config.scene.mm_per_px() / 1e3, 7)
+        .latency(config.delay_frames())
+        .noise(0.05 * config.scene().mm_per_px() / 1e3, 7)
         .build()?;
     let loop_c = LoopOptions::builder(ts_c).sensor(sensor).build()?;
     let search = TaguchiSearch::builder().iterations(iterations).build()?;
@@ -109,14 +109,14 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         ours: format!(
             "{:.2} s holding the laser spot ({} mm from the clamp) at {} mm: the tip is then further out and needs more voltage",
             cx.headline.laser_mrac_hold_s,
-            Num(config.laser.beam_axial_mm()),
+            Num(config.laser().beam_axial_mm()),
             Num(R_MM)
         ),
         figure: Some("fig17_laser_mrac_step".into()),
     });
     let mut pid = Pid::builder(ts_c).gains(gc.kp, gc.ki, gc.kd).build()?;
     camera.rezero();
-    let square = Signal::square(0.1, R_MM)?.sample(config.plant_ts_s, exp_s)?;
+    let square = Signal::square(0.1, R_MM)?.sample(config.plant_ts_s(), exp_s)?;
     let fig18 = run_loop(
         &mut config.plant()?,
         &mut pid,
@@ -148,8 +148,8 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     let fig15_hz = 0.5;
     cx.assumptions.push(format!(
         "The laser reads the strip {} mm from the clamp ({:.0} % of its length); Fig. 15's sinusoid is {} Hz.",
-        Num(config.laser.beam_axial_mm()),
-        100.0 * config.laser.beam_axial_mm() / config.scene.geometry().length_mm(),
+        Num(config.laser().beam_axial_mm()),
+        100.0 * config.laser().beam_axial_mm() / config.scene().geometry().length_mm(),
         Num(fig15_hz)
     ));
     let film = experiment::film_open_loop(
@@ -203,8 +203,8 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         ours: format!(
             "laser peak = {:.0} % of the tip's (it reads {} mm from the clamp, the tip is at {} mm); camera peak within {:.3} mm of the tip's",
             100.0 * cx.headline.laser_to_tip_peak_ratio,
-            Num(config.laser.beam_axial_mm()),
-            Num(config.scene.geometry().length_mm()),
+            Num(config.laser().beam_axial_mm()),
+            Num(config.scene().geometry().length_mm()),
             cam_peak_err
         ),
         figure: Some("fig15_camera_vs_laser".into()),
@@ -303,7 +303,7 @@ pub(super) const GREYBOX_DROP_EVERY: usize = 100;
 /// beside the value the simulation used (where the reproduction calibrated τr by hand).
 pub(super) fn greybox_from_camera(
     cx: &mut Context,
-    config: &ExperimentConfig,
+    config: &ExperimentOptions,
     camera: &mut CameraSensor,
 ) -> Result<Row> {
     let step_s = if cx.quick { 12.0 } else { 20.0 };
@@ -321,7 +321,7 @@ pub(super) fn greybox_from_camera(
     let started = Instant::now();
     let fit = fit_greybox(&Recording::new(t.clone(), u.clone(), y.clone())?, &options)?;
     let fit_ms = 1e3 * started.elapsed().as_secs_f64();
-    let strip = config.strip;
+    let strip = config.strip();
     let truth = [
         ("K (mm/V)", fit.gain, strip.gain() * PAPER_ALPHA),
         ("τ1 (s)", fit.tau1_s, strip.tau1_s()),
