@@ -403,7 +403,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
         FeedbackKind::Camera => Feedback::Camera,
         FeedbackKind::Laser => Feedback::Laser,
     };
-    let rating = args.strip_rating.map(|max_v| StripRating { max_v });
+    let rating = args.strip_rating.map(StripRating::new).transpose()?;
     ipmc_rig::drive::check_limit(args.limit, rating)?;
 
     RIG_ACTIVE.store(true, Ordering::SeqCst);

@@ -520,10 +520,32 @@ pub fn arm<D: Drive + ?Sized>(drive: &mut D, accept_defaults: bool) -> Result<()
 }
 
 /// The strip's own voltage rating, which allows a limit above ±3 V.
+///
+/// Made by [`StripRating::new`], which checks it: a rating that exists is valid.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct StripRating {
+    max_v: f64,
+}
+
+impl StripRating {
+    /// The rating `max_v`: the highest |voltage| the strip's maker allows (V).
+    ///
+    /// # Errors
+    /// [`Error::Safety`] naming `max_v` when it is not a finite value > 0.
+    pub fn new(max_v: f64) -> Result<Self> {
+        if !(max_v.is_finite() && max_v > 0.0) {
+            return Err(Error::Safety {
+                what: format!("strip rating {max_v} V: expected a finite value > 0"),
+            });
+        }
+        Ok(Self { max_v })
+    }
+
     /// The highest |voltage| the strip's maker allows (V).
-    pub max_v: f64,
+    pub fn max_v(&self) -> f64 {
+        self.max_v
+    }
 }
 
 /// The host's rule for a drive limit: finite and > 0, at most ±3 V unless the strip's own
@@ -537,15 +559,7 @@ pub fn check_limit(limit_v: f64, rating: Option<StripRating>) -> Result<()> {
             what: format!("drive limit {limit_v} V: expected a finite value > 0"),
         });
     }
-    let max = match rating {
-        Some(r) if r.max_v.is_finite() && r.max_v > 0.0 => r.max_v,
-        Some(r) => {
-            return Err(Error::Safety {
-                what: format!("strip rating {} V: expected a finite value > 0", r.max_v),
-            });
-        }
-        None => DEFAULT_MAX_V,
-    };
+    let max = rating.map_or(DEFAULT_MAX_V, |r| r.max_v);
     if limit_v > max + 1e-12 {
         return Err(Error::Safety {
             what: match rating {
@@ -759,15 +773,20 @@ mod tests {
     fn limits_above_3_v_need_the_strip_rating() {
         assert!(check_limit(3.0, None).is_ok());
         assert!(check_limit(3.0 + 1e-9, None).is_err());
-        assert!(check_limit(4.0, Some(StripRating { max_v: 4.5 })).is_ok());
-        assert!(check_limit(5.0, Some(StripRating { max_v: 4.5 })).is_err());
-        assert!(check_limit(1.0, Some(StripRating { max_v: f64::NAN })).is_err());
+        assert!(check_limit(4.0, Some(StripRating::new(4.5).unwrap())).is_ok());
+        assert!(check_limit(5.0, Some(StripRating::new(4.5).unwrap())).is_err());
+        assert!(StripRating::new(f64::NAN).is_err());
+        assert!(StripRating::new(0.0).is_err());
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert!(check_limit(bad, None).is_err(), "{bad}");
         }
         // The drive's own hard limit caps what the host may ask for.
-        let d =
-            SafeDrive::new(Recording::default(), 4.0, Some(StripRating { max_v: 4.0 })).unwrap();
+        let d = SafeDrive::new(
+            Recording::default(),
+            4.0,
+            Some(StripRating::new(4.0).unwrap()),
+        )
+        .unwrap();
         assert!((d.effective_limit_v() - 3.0).abs() < 1e-15);
     }
 }
