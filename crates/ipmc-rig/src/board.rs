@@ -12,6 +12,7 @@ use ipmc_plant::sensors::DriveCircuit;
 
 /// A board as built: its true analog values.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct BoardModel {
     /// The DAC's reference and supply (mV): V_dac = this · code / 4096, never above it.
     pub dac_ref_mv: f64,

@@ -14,6 +14,7 @@ use crate::protocol::{
 
 /// The drive's compiled-in settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct DeviceLimits {
     /// The strip rating the board is built for (mV): 3000. The stage's design full scale is
     /// 0.98 of it (hardware/README.md).
