@@ -836,11 +836,11 @@ impl InputCsv {
                 MAX_INPUT_BYTES >> 20
             )));
         }
-        let columns = dataset::Columns {
-            time: args.time_column.clone(),
-            input: input_column(&args.input_column, &bytes),
-            output: args.output_column.clone(),
-        };
+        let columns = dataset::Columns::builder()
+            .time(args.time_column.as_str())
+            .input(input_column(&args.input_column, &bytes))
+            .output(args.output_column.as_str())
+            .build()?;
         Ok(Self {
             path: args.input.clone(),
             bytes,

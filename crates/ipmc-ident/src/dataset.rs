@@ -58,24 +58,58 @@ pub const SAMPLING_TOLERANCE: f64 = 1e-3;
 /// shorter).
 pub const OFFSET_SAMPLES: usize = 10;
 
-/// The names of the CSV columns to read. Other columns are ignored.
+/// The names of the CSV columns to read (other columns are ignored), made by
+/// [`Columns::builder`] or [`Columns::default`] (`t_s`, `u`, `y`).
+///
+/// ```
+/// use ipmc_ident::dataset::Columns;
+///
+/// let columns = Columns::builder().input("volts").output("tip_mm").build()?;
+/// assert_eq!((columns.time(), columns.input(), columns.output()), ("t_s", "volts", "tip_mm"));
+/// // One column in two roles is refused when the names are built, before any file is read.
+/// assert!(Columns::builder().output("u").build().is_err());
+/// # Ok::<(), ipmc_ident::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Columns {
-    /// The time column, in seconds (default `t_s`).
-    pub time: String,
-    /// The input column (default `u`).
-    pub input: String,
-    /// The output column (default `y`).
-    pub output: String,
+    time: String,
+    input: String,
+    output: String,
 }
 
-impl Columns {
+/// The settings of a [`Columns`]: plain setters, checked by [`ColumnsBuilder::build`].
+#[derive(Debug, Clone)]
+pub struct ColumnsBuilder(Columns);
+
+impl ColumnsBuilder {
+    /// The time column, in seconds (default `t_s`).
+    pub fn time(mut self, name: impl Into<String>) -> Self {
+        self.0.time = name.into();
+        self
+    }
+
+    /// The input column (default `u`).
+    pub fn input(mut self, name: impl Into<String>) -> Self {
+        self.0.input = name.into();
+        self
+    }
+
+    /// The output column (default `y`).
+    pub fn output(mut self, name: impl Into<String>) -> Self {
+        self.0.output = name.into();
+        self
+    }
+
+    /// Checks the names.
+    ///
+    /// # Errors
     /// [`Error::SameColumn`] if two roles name one column.
-    fn check_distinct(&self) -> Result<()> {
+    pub fn build(self) -> Result<Columns> {
+        let c = self.0;
         let roles = [
-            ("time", &self.time),
-            ("input", &self.input),
-            ("output", &self.output),
+            ("time", &c.time),
+            ("input", &c.input),
+            ("output", &c.output),
         ];
         for (i, &(first, a)) in roles.iter().enumerate() {
             if let Some(&(second, _)) = roles[i + 1..].iter().find(|&&(_, b)| b == a) {
@@ -86,17 +120,40 @@ impl Columns {
                 });
             }
         }
-        Ok(())
+        Ok(c)
+    }
+}
+
+impl Columns {
+    /// The default names (`t_s`, `u`, `y`), to change with the builder's setters.
+    pub fn builder() -> ColumnsBuilder {
+        ColumnsBuilder(Self {
+            time: "t_s".to_owned(),
+            input: "u".to_owned(),
+            output: "y".to_owned(),
+        })
+    }
+
+    /// The time column, in seconds.
+    pub fn time(&self) -> &str {
+        &self.time
+    }
+
+    /// The input column.
+    pub fn input(&self) -> &str {
+        &self.input
+    }
+
+    /// The output column.
+    pub fn output(&self) -> &str {
+        &self.output
     }
 }
 
 impl Default for Columns {
+    /// `t_s`, `u`, `y`.
     fn default() -> Self {
-        Self {
-            time: "t_s".to_owned(),
-            input: "u".to_owned(),
-            output: "y".to_owned(),
-        }
+        Self::builder().0
     }
 }
 
@@ -201,7 +258,6 @@ impl Dataset {
     ///
     /// # Errors
     ///
-    /// - [`Error::SameColumn`] if two of `columns` name one column, before anything is read;
     /// - [`Error::MissingColumn`] if a requested column is not in the header;
     /// - [`Error::OutputIsInput`] if the output equals the input at every sample (one signal
     ///   under two names: there is no response to fit);
@@ -490,7 +546,6 @@ fn read_columns(
         .has_headers(true)
         .trim(csv::Trim::All)
         .from_reader(ipmc_plant::text::LineLimited::with_default_limit(reader));
-    columns.check_distinct()?;
     let header = rdr.headers().map_err(|e| csv_error(e, source, 1))?.clone();
     let find = |name: &str| {
         header
@@ -792,11 +847,12 @@ mod tests {
                 -(i as f64)
             ));
         }
-        let columns = Columns {
-            time: "time".into(),
-            input: "volts".into(),
-            output: "mm".into(),
-        };
+        let columns = Columns::builder()
+            .time("time")
+            .input("volts")
+            .output("mm")
+            .build()
+            .unwrap();
         let d = Dataset::from_csv_reader(s.as_bytes(), &columns).unwrap();
         assert_eq!(d.len(), 12);
         assert_relative_eq!(d.ts_s(), 0.5);
@@ -806,20 +862,16 @@ mod tests {
 
     #[test]
     fn a_column_in_two_roles_or_an_output_that_is_the_input_is_refused() {
-        let columns = Columns {
-            output: "u".into(),
-            ..Columns::default()
-        };
-        let text = good_csv(12);
-        for result in [
-            Dataset::from_csv_reader(text.as_bytes(), &columns).map(|_| ()),
-            Recording::from_csv_reader(text.as_bytes(), &columns).map(|_| ()),
-        ] {
-            assert!(
-                matches!(&result, Err(Error::SameColumn { first: "input", second: "output", name }) if name == "u"),
-                "{result:?}"
-            );
-        }
+        let result = Columns::builder().output("u").build();
+        assert!(
+            matches!(&result, Err(Error::SameColumn { first: "input", second: "output", name }) if name == "u"),
+            "{result:?}"
+        );
+        let result = Columns::builder().input("t_s").build();
+        assert!(
+            matches!(&result, Err(Error::SameColumn { first: "time", second: "input", name }) if name == "t_s"),
+            "{result:?}"
+        );
         let mut twice = String::from("t_s,u,y\n");
         for i in 0..12 {
             twice.push_str(&format!("{},{},{}\n", i as f64 * 0.5, i % 3, i % 3));
