@@ -2,7 +2,7 @@
 //!
 //! For a discrete plant from rest, a setpoint `r`, a band `±δ`, the limit `|u| ≤ L` and a
 //! settling allowance `T_s` during which the output is free, the bound `T*` is the largest `T`
-//! for which some input sequence within the limit keeps `|α·y[k] − r| ≤ δ` for every sample
+//! for which some input sequence within the limit keeps `|y[k] − r| ≤ δ` (mm) for every sample
 //! `T_s ≤ k·ts ≤ T`. No controller — PID, MRAC, MPC, or one not yet invented — can hold
 //! longer on that plant, so it says whether a better controller can help at all.
 //!
@@ -73,7 +73,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use ipmc_plant::{DiscreteSystem, Limit, PAPER_ALPHA, StateSpace, TransferFunction};
+use ipmc_plant::{DiscreteSystem, Limit, StateSpace, TransferFunction};
 
 use crate::metrics::Band;
 use crate::realization::DeltaRealization;
@@ -95,7 +95,6 @@ pub struct HoldProblem {
     settle_s: f64,
     limit: Limit,
     limit_v: f64,
-    alpha: f64,
     max_horizon_s: f64,
 }
 
@@ -108,7 +107,6 @@ pub struct HoldProblemBuilder {
     band: Band,
     settle_s: f64,
     limit: Limit,
-    alpha: f64,
     max_horizon_s: f64,
 }
 
@@ -131,12 +129,6 @@ impl HoldProblemBuilder {
         self
     }
 
-    /// The output scaling α (plant units → mm). Default [`PAPER_ALPHA`].
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
-    }
-
     /// The longest horizon searched (s). Default [`DEFAULT_MAX_HORIZON_S`].
     pub fn max_horizon_s(mut self, max_horizon_s: f64) -> Self {
         self.max_horizon_s = max_horizon_s;
@@ -148,7 +140,7 @@ impl HoldProblemBuilder {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `r_mm` (finite, ≠ 0), `plant` (strictly proper:
     /// its output may not depend on the present input), `settle_s` (finite, ≥ 0), `limit`
-    /// (finite and symmetric, ±L), `alpha` (finite, ≠ 0) or `max_horizon_s` (finite, > the
+    /// (finite and symmetric, ±L) or `max_horizon_s` (finite, > the
     /// settling allowance).
     pub fn build(self) -> Result<HoldProblem> {
         let r_mm = self.r_mm;
@@ -168,10 +160,6 @@ impl HoldProblemBuilder {
                 v >= 0.0
             })?;
         let limit_v = symmetric_limit_v(self.limit)?;
-        let alpha =
-            InvalidParameter::check("alpha", self.alpha, "a finite, non-zero scale", |v| {
-                v != 0.0
-            })?;
         let max_horizon_s = InvalidParameter::check(
             "max_horizon_s",
             self.max_horizon_s,
@@ -186,7 +174,6 @@ impl HoldProblemBuilder {
             settle_s,
             limit: self.limit,
             limit_v,
-            alpha,
             max_horizon_s,
         })
     }
@@ -204,9 +191,9 @@ pub(crate) fn symmetric_limit_v(limit: Limit) -> Result<f64> {
 }
 
 impl HoldProblem {
-    /// The settings of the problem for the plant (strictly proper, output in plant units
-    /// scaled to mm by α) and the setpoint (mm); defaults: band ±2 % of |r|, settle 0.5 s,
-    /// limit ±3 V, α = 1000 (the paper's), horizon [`DEFAULT_MAX_HORIZON_S`].
+    /// The settings of the problem for the plant (strictly proper, the tip in mm per volt)
+    /// and the setpoint (mm); defaults: band ±2 % of |r|, settle 0.5 s, limit ±3 V, horizon
+    /// [`DEFAULT_MAX_HORIZON_S`].
     pub fn builder(plant: TransferFunction, r_mm: f64) -> HoldProblemBuilder {
         HoldProblemBuilder {
             plant,
@@ -214,7 +201,6 @@ impl HoldProblem {
             band: Band::PAPER,
             settle_s: 0.5,
             limit: Limit::default(),
-            alpha: PAPER_ALPHA,
             max_horizon_s: DEFAULT_MAX_HORIZON_S,
         }
     }
@@ -260,11 +246,6 @@ impl HoldProblem {
     /// The plant.
     pub fn plant(&self) -> &TransferFunction {
         &self.plant
-    }
-
-    /// The output scaling α.
-    pub fn alpha(&self) -> f64 {
-        self.alpha
     }
 
     /// The longest horizon searched, in seconds.
@@ -322,15 +303,15 @@ pub struct HoldBound {
     /// The witness (V), `u[0..K*)`: the least-peak input that holds the band to K*, clamped
     /// to the limit; empty when nothing can be held.
     pub u: Vec<f64>,
-    /// Its output α·y (mm), `y[0..=K*]`, simulated by the plant's own simulator.
+    /// Its output y (mm), `y[0..=K*]`, simulated by the plant's own simulator.
     pub y_mm: Vec<f64>,
     /// The witness's peak |u| (V), ≤ the limit.
     pub witness_peak_v: f64,
-    /// The witness's worst band excursion over the held samples, `max |α·y − r| − δ` (mm):
+    /// The witness's worst band excursion over the held samples, `max |y − r| − δ` (mm):
     /// ≤ [`HoldBound::witness_tolerance_mm`] (negative: strictly inside the band).
     pub witness_excursion_mm: f64,
     /// The tolerance the witness was checked to (mm): the simulator's error bound
-    /// `SIMULATION_REL_TOL·‖α·h‖₁·L` ([`SIMULATION_REL_TOL`]).
+    /// `SIMULATION_REL_TOL·‖h‖₁·L` ([`SIMULATION_REL_TOL`]).
     pub witness_tolerance_mm: f64,
     /// The proof that K* + 1 cannot be held (`None` with [`HoldBound::held_to_horizon`]).
     pub certificate: Option<Certificate>,
@@ -343,25 +324,25 @@ fn first_held(problem: &HoldProblem, ts: f64) -> usize {
     (problem.settle_s / ts - 1e-9).ceil().max(0.0) as usize
 }
 
-/// `α·y[0..=u.len()]` (mm) of `u` through the plant's own simulator.
+/// `y[0..=u.len()]` (mm) of `u` through the plant's own simulator.
 fn simulate_mm(problem: &HoldProblem, u: &[f64]) -> Vec<f64> {
     let mut sim = problem.plant.simulator();
     let mut y = Vec::with_capacity(u.len() + 1);
     for &v in u {
-        y.push(problem.alpha * DiscreteSystem::output(&sim));
+        y.push(DiscreteSystem::output(&sim));
         DiscreteSystem::step(&mut sim, v);
     }
-    y.push(problem.alpha * DiscreteSystem::output(&sim));
+    y.push(DiscreteSystem::output(&sim));
     y
 }
 
-/// `‖α·h‖₁` over the first `k` Markov parameters (mm per V), from the plant's simulator.
+/// `‖h‖₁` over the first `k` Markov parameters (mm per V), from the plant's simulator.
 fn impulse_l1_mm(problem: &HoldProblem, k: usize) -> f64 {
     let mut sim = problem.plant.simulator();
     DiscreteSystem::step(&mut sim, 1.0);
     let mut sum = 0.0;
     for _ in 0..k {
-        sum += (problem.alpha * DiscreteSystem::output(&sim)).abs();
+        sum += DiscreteSystem::output(&sim).abs();
         DiscreteSystem::step(&mut sim, 0.0);
     }
     sum
@@ -397,7 +378,7 @@ pub fn certified_peak_v(problem: &HoldProblem, certificate: &Certificate) -> f64
     for i in 0..=k {
         // g_j for j = K − i is the output before the i-th input (strictly proper plant).
         if i >= 1 {
-            den += (problem.alpha * DiscreteSystem::output(&sim)).abs();
+            den += DiscreteSystem::output(&sim).abs();
         }
         let sample = k - i;
         let v = if sample >= first {
@@ -867,7 +848,6 @@ fn min_peak(
     let n_band = 2 * n_held;
     let m = n_eq + n_box + n_band;
     let band_row = |j: usize| (j >= first).then(|| n_eq + n_box + 2 * (j - first));
-    let alpha = p.alpha;
     let nnz = k * (n + 2) + k * n * (n + 3) + n_box;
     let mut a_mat = Columns::new(m, n_var, nnz);
     for j in 0..k {
@@ -893,7 +873,7 @@ fn min_peak(
             if let Some(row) = band_row(j)
                 && c[q] != 0.0
             {
-                a_mat.push_pair(row, alpha * c[q]);
+                a_mat.push_pair(row, c[q]);
             }
             a_mat.end_column();
         }
@@ -984,7 +964,6 @@ mod tests {
             named(p.clone().limit(Limit::new(-1.0, 3.0).unwrap())),
             "limit"
         );
-        assert_eq!(named(p.clone().alpha(0.0)), "alpha");
         assert_eq!(named(p.clone().max_horizon_s(0.1)), "max_horizon_s");
         assert!(HoldProblem::new(plant, 0.0).is_err());
         let improper = TransferFunction::new(vec![1.0, 0.5], vec![1.0, -0.5], 0.01).unwrap();

@@ -5,7 +5,8 @@
 //! ask it of any plant:
 //!
 //! - [`Controller`]: one `update(r, y)` per sample, `reset`, no allocation.
-//! - [`pid::Pid`]: the paper's discrete PID (Fig. 5) exactly — `e = r − α·y`, α = 1000, output
+//! - [`pid::Pid`]: the paper's discrete PID (Fig. 5) exactly — `e = r − y` (mm; its α = 1000 folded
+//!   into the plant, [`ipmc_plant::model::paper_model_mm`]), output
 //!   clamped to ±3 V, no anti-windup — plus derivative filter, derivative on measurement,
 //!   anti-windup and bumpless gain changes.
 //! - [`closed_loop::simulate`]: plant (any [`ipmc_plant::DiscreteSystem`]), controller, limit

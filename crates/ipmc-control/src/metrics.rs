@@ -3,7 +3,7 @@
 //!
 //! # Hold time
 //! The paper: "The output value remains at a constant value up to 12.3 s" before the voltage
-//! saturates. Made precise: the output (scaled, `α·y`) has *settled* once it has been inside a
+//! saturates. Made precise: the output (the tip, mm) has *settled* once it has been inside a
 //! band around the reference — default ±2 % of `|r|` ([`Band::PAPER`]) — continuously for at
 //! least [`DEFAULT_DWELL_S`] = 1 s; the *hold time* is the instant, after settling, at which it
 //! first leaves the band. Reported beside it: the instant the command first reaches the limit.
@@ -13,7 +13,7 @@ use crate::Result;
 use crate::closed_loop::Trace;
 use ipmc_plant::InvalidParameter;
 
-/// The hold band: how far from the reference the output (`α·y`, mm) may be and still count
+/// The hold band: how far from the reference the output (mm) may be and still count
 /// as held. The one band type of every API — the metrics here, the bound
 /// ([`crate::bound::HoldProblemBuilder::band`]), the MPC ([`crate::mpc::MpcBuilder::band`])
 /// and the CLI's `--band` — given either relative to the reference or in millimetres; its unit
@@ -142,7 +142,7 @@ impl HoldTime {
     /// // 20 s at 10 ms on a 5 mm setpoint.
     /// let n = 2000;
     /// let run = |e: Vec<f64>| {
-    ///     let trace = Trace::of_errors(0.01, 1000.0, vec![5.0; n], e, vec![false; n]);
+    ///     let trace = Trace::of_errors(0.01, vec![5.0; n], e, vec![false; n]);
     ///     hold_time(&trace, Band::PAPER, DEFAULT_DWELL_S)
     /// };
     /// // Never in the band: 0.
@@ -227,7 +227,7 @@ pub struct Summary {
     pub ise: f64,
     /// Mean of e² (mm²): the paper's eq. (1) applied to the loop.
     pub mse: f64,
-    /// Largest excursion of `α·y` beyond the final reference, in % of `|r|` (0 if none).
+    /// Largest excursion of the output `y` beyond the final reference, in % of `|r|` (0 if none).
     pub overshoot_percent: f64,
     /// The last instant `|e|` was outside the band ([`Band::PAPER`]); `None` if it
     /// never settled before the end.
@@ -249,7 +249,7 @@ pub fn summarize(trace: &Trace) -> Summary {
         trace
             .y
             .iter()
-            .map(|y| (trace.alpha * y - r_final) * r_final.signum())
+            .map(|y| (y - r_final) * r_final.signum())
             .fold(0.0, f64::max)
             / r_final.abs()
             * 100.0
@@ -286,7 +286,6 @@ mod tests {
         let e = [3.0, 1.0, 0.05, 0.0, -0.08, 0.2, 0.0];
         let trace = Trace {
             ts_s: 0.5,
-            alpha: 1.0,
             t_s: (0..e.len()).map(|k| 0.5 * k as f64).collect(),
             r: vec![5.0; e.len()],
             y: vec![0.0; e.len()],
@@ -311,10 +310,9 @@ mod tests {
         let n = e.len();
         Trace {
             ts_s: 0.1,
-            alpha: 1000.0,
             t_s: (0..n).map(|i| i as f64 * 0.1).collect(),
             r: vec![5.0; n],
-            y: e.iter().map(|e| (5.0 - e) / 1000.0).collect(),
+            y: e.iter().map(|e| 5.0 - e).collect(),
             saturated: u.iter().map(|u: &f64| u.abs() >= limit).collect(),
             e,
             u,
@@ -362,7 +360,7 @@ mod tests {
         assert_relative_eq!(s.settling_time_s.unwrap(), 1.0, max_relative = 1e-12);
         assert_relative_eq!(s.control_effort, 8.0, max_relative = 1e-12);
         assert_relative_eq!(s.peak_voltage_v, 2.0);
-        // An excursion to α·y = 5.5 is a 10 % overshoot.
+        // An excursion to y = 5.5 is a 10 % overshoot.
         let s = summarize(&trace(vec![-0.5, 0.0, 0.0], vec![0.0; 3], 3.0));
         assert_relative_eq!(s.overshoot_percent, 10.0, max_relative = 1e-9);
     }

@@ -8,7 +8,7 @@
 //! piecewise constant on [`MpcBuilder::blocks`] blocks (move blocking keeps the QP small):
 //!
 //! - the input limit is hard, `|u| ≤ L`;
-//! - the band `|α·ŷ − r| ≤ δ` is soft (an exact L1 penalty on its violation, so it is met
+//! - the band `|ŷ − r| ≤ δ` (mm) is soft (an exact L1 penalty on its violation, so it is met
 //!   whenever it can be), and only after the settling allowance;
 //! - the cost is the peak |u| over the blocks after the settling instant (a relaxing strip's
 //!   hold ends when the voltage it needs reaches the limit), with the output's distance from
@@ -47,7 +47,7 @@
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use ipmc_plant::{Limit, PAPER_ALPHA, StateSpace, TransferFunction};
+use ipmc_plant::{Limit, StateSpace, TransferFunction};
 
 use crate::bound::symmetric_limit_v;
 use crate::metrics::Band;
@@ -68,7 +68,6 @@ pub struct MpcBuilder {
     band: Band,
     settle_s: f64,
     limit: Limit,
-    alpha: f64,
     latency_samples: usize,
     slack_weight: f64,
     terminal_weight: f64,
@@ -158,12 +157,6 @@ impl MpcBuilder {
         self
     }
 
-    /// Output scaling α (plant units → mm). Default 1000.
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
-    }
-
     /// Samples by which measurements arrive late (e.g. 1 for a camera frame): the model
     /// output the measurement is compared with is taken that many samples back. Default 0.
     pub fn latency_samples(mut self, samples: usize) -> Self {
@@ -206,8 +199,8 @@ impl MpcBuilder {
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming `horizon_s` (finite, > 0, at least one sample per
-    /// block), `blocks` (≥ 1), `settle_s` (≥ 0), `limit` (finite, symmetric), `alpha`
-    /// (≠ 0), `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), `band_points`
+    /// block), `blocks` (≥ 1), `settle_s` (≥ 0), `limit` (finite, symmetric),
+    /// `margin` (in [0, 1)), `slack_weight` or `terminal_weight` (> 0), `band_points`
     /// (≥ 1), or `plant` (not strictly proper);
     /// [`Error::Solver`] if the QP cannot be set up.
     pub fn build(self) -> Result<Mpc> {
@@ -226,9 +219,6 @@ impl MpcBuilder {
             v >= 0.0
         })?;
         symmetric_limit_v(self.limit)?;
-        InvalidParameter::check("alpha", self.alpha, "a finite, non-zero scale", |v| {
-            v != 0.0
-        })?;
         InvalidParameter::check(
             "slack_weight",
             self.slack_weight,
@@ -335,7 +325,6 @@ impl Mpc {
             band: Band::PAPER,
             settle_s: 0.5,
             limit: Limit::default(),
-            alpha: PAPER_ALPHA,
             latency_samples: 0,
             slack_weight: 1e4,
             terminal_weight: 20.0,
@@ -377,7 +366,7 @@ impl Mpc {
         if points.last() != Some(&n_steps) {
             points.push(n_steps);
         }
-        // Markov parameters h_j = α C A^{j−1} B and free responses α C A^j, with A = I + E of
+        // Markov parameters h_j = C A^{j−1} B and free responses C A^j (mm), with A = I + E of
         // the delta-operator realisation (no cancellation of large states at fine periods).
         let (e, c) = (&real.e, &real.c);
         let mut markov = vec![0.0; n_steps + 1];
@@ -386,7 +375,7 @@ impl Mpc {
         let mut tmp = vec![0.0; n];
         let mut ca = c.clone();
         for j in 1..=n_steps {
-            markov[j] = config.alpha * real.output(&ab);
+            markov[j] = real.output(&ab);
             real.step(&mut ab, &mut tmp, 0.0);
             // ca ← ca (I + E).
             for (q, t) in tmp.iter_mut().enumerate() {
@@ -395,7 +384,7 @@ impl Mpc {
             for (v, t) in ca.iter_mut().zip(&tmp) {
                 *v += t;
             }
-            free_rows[j] = ca.iter().map(|v| config.alpha * v).collect();
+            free_rows[j] = ca.clone();
         }
         let mut forced = Vec::with_capacity(points.len());
         let mut free = Vec::with_capacity(points.len());
@@ -573,12 +562,12 @@ impl Mpc {
     }
 
     fn model_output_mm(&self) -> f64 {
-        self.config.alpha * self.real.output(&self.x)
+        self.real.output(&self.x)
     }
 }
 
 impl Controller for Mpc {
-    /// `r` in mm, `y` in plant units (the loop's α·y is the tip in mm).
+    /// `r` and `y` in mm.
     fn update(&mut self, r: f64, y: f64) -> f64 {
         let ts = self.ts_s;
         let band = self.config.band;
@@ -592,7 +581,7 @@ impl Controller for Mpc {
         let compared = self.y_history[(self.head + 1) % lag];
         self.head = (self.head + 1) % lag;
         let d = if y.is_finite() {
-            self.config.alpha * y - compared
+            y - compared
         } else {
             0.0
         };
@@ -855,7 +844,7 @@ mod tests {
             .unwrap();
         mpc.dense.max_iter = 1;
         for k in 0..40 {
-            let y = 1e-3 * k as f64 * 0.1;
+            let y = k as f64 * 0.1;
             let (u, u_ref) = (mpc.update(5.0, y), reference.update(5.0, y));
             assert!((u - u_ref).abs() <= 1e-12, "{k}: {u} vs {u_ref}");
         }
@@ -889,7 +878,7 @@ mod tests {
     fn commands_stay_in_the_limit() {
         let mut mpc = Mpc::builder(plant()).build().unwrap();
         for k in 0..30 {
-            let u = mpc.update(5.0, 1e-3 * k as f64 * 0.1);
+            let u = mpc.update(5.0, k as f64 * 0.1);
             assert!(u.abs() <= 3.0 + 1e-12, "{u}");
         }
         assert_eq!(mpc.solve_counts().1, 0);

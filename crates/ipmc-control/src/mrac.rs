@@ -7,25 +7,23 @@
 //! adjustable parameters and documents every choice.
 //!
 //! # Structure
-//! With `ym = α·y` the scaled measurement (α = 1000 turns the paper's metres into millimetres,
-//! the order of the setpoint in volts), the control law is
+//! With `ym = y` the measured tip in mm (the paper's α = 1000, metres to millimetres, folded
+//! into the plant: [`ipmc_plant::model::paper_model_mm`]), the control law is
 //!
 //! ```text
 //! u[n] = θ1 r[n] + θ2 ym[n] + θ3 ym[n−1] + θ4 u[n−1]        φ[n] = (r[n], ym[n], ym[n−1], u[n−1])
 //! ```
 //!
-//! For a second-order plant `α·B/A = α·(b1 z + b2)/(z² + a1 z + a2)` with a stable zero
+//! For a second-order plant (mm/V) `B/A = (b1 z + b2)/(z² + a1 z + a2)` with a stable zero
 //! `z0 = −b2/b1` (eq. (2): `z0 = 0.99999905`), the *model-matching* parameters
 //!
 //! ```text
-//! θ1* = km/(α b1),  θ2* = (a1 − am1)/(α b1),  θ3* = (a2 − am2)/(α b1),  θ4* = z0
+//! θ1* = km/b1,  θ2* = (a1 − am1)/b1,  θ3* = (a2 − am2)/b1,  θ4* = z0
 //! ```
 //!
 //! cancel the plant zero with the controller pole `θ4` and place the remaining closed-loop
 //! poles at the reference model's: the loop *is* the reference model (checked to 1e-9 mm on
-//! eq. (2)). [`Mrac::update`] takes the
-//! raw plant output `y` (metres for eq. (2)) and scales it by α itself, as in the paper's block
-//! diagram; a loop that already passes `α·y` sets [`MracBuilder::alpha`]`(1.0)`.
+//! eq. (2)). [`Mrac::update`] takes the tip `y` in mm, the unit of the setpoint.
 //!
 //! # Reference model
 //! `M(z) = km z / (z² + am1 z + am2)`: the poles of `ωn²/(s² + 2ζωn s + ωn²)` mapped by
@@ -40,8 +38,9 @@
 //! # The two adaptation laws
 //! Both use the model error `e = ym − y_ref` and the sensitivities `φ^f = M(z)·φ` (the
 //! regressors filtered by the reference model's unit-DC-gain dynamics). At the matching point
-//! `∂ym/∂θ_i = ρ·φ_i^f` with `ρ = α b1/km > 0` (≈ 134 for eq. (2) at 1 ms). **Sign
-//! convention:** with a positive loop gain from the drive to `α·y` (checked when building),
+//! `∂ym/∂θ_i = ρ·φ_i^f` with `ρ = b1/km > 0` (≈ 134 for eq. (2) at 1 ms). **Sign
+//! convention:** with a positive loop gain from the drive to `y` (checked when building; a strip that
+//! bends the other way is measured with its sign flipped),
 //! *decreasing* θ along `e·φ^f` descends `e²/2`; ρ itself is absorbed into γ.
 //! - [`AdaptationLaw::MitRule`], the classic gradient law of MRAC and our stand-in for the
 //!   paper's: `θ_i ← θ_i − ts·γ_i·e·φ_i^f`. Cheap, but its effective rate grows with γ *and*
@@ -67,14 +66,14 @@
 //! # Projection
 //! After every update each θ_i is clamped to `[min_i, max_i]` (the orthogonal projection onto a
 //! box, which keeps the normalised law's decrease property when θ* lies inside). Defaults:
-//! θ1…θ3 within ±[`DEFAULT_THETA_BOUND`] = ±1000 V per scaled unit (1000 V/mm is already
+//! θ1…θ3 within ±[`DEFAULT_THETA_BOUND`] = ±1000 V per mm (1000 V/mm is already
 //! ~1700× the proportional gain eq. (2) needs and makes a 3 µm error drive the full 3 V),
 //! θ4 within [`DEFAULT_THETA4_BOUNDS`] = [−1, 1] (the controller's own pole stays in the unit
 //! disc; θ4* = z0 ≈ 1 for an IPMC).
 //!
 //! # Initial parameters
 //! θ starts at the model-matching θ* of a *nominal* plant ([`MracBuilder::nominal_plant`],
-//! default: eq. (2) labelled with `ts_s`, meaningful at the assumed 1 ms): with γ = 0 the loop
+//! default: eq. (2) in mm labelled with `ts_s`, meaningful at the assumed 1 ms): with γ = 0 the loop
 //! on eq. (2) is exactly the reference model, and adaptation only has to correct a mismatch.
 //! [`MracBuilder::initial_theta`] overrides it.
 //!
@@ -90,7 +89,7 @@
 //! error then says nothing about θ.
 //!
 //! # Bad samples
-//! A non-finite measurement (NaN, or ±∞ after scaling) or reference holds the previous command,
+//! A non-finite measurement (NaN or ±∞) or reference holds the previous command,
 //! does not adapt, feeds the last valid value to the filters, and is counted
 //! ([`Mrac::nan_measurements`], [`Mrac::invalid_references`]). `update` never returns NaN or ∞
 //! and never allocates; absurd but finite inputs that would overflow skip the adaptation step
@@ -106,19 +105,19 @@
 //!     .gammas([0.01; 4])
 //!     .law(AdaptationLaw::Normalized)
 //!     .build()?;
-//! let mut plant = model::paper_model(ts_s)?.simulator();
+//! let mut plant = model::paper_model_mm(ts_s)?.simulator();
 //! let sat = Limit::default(); // the same ±3 V the controller was given
 //! for _ in 0..2000 {
-//!     let y_m = plant.output(); // metres; the controller scales by α = 1000
-//!     let u_v = mrac.update(1.0, y_m); // hold 1 mm
+//!     let y_mm = plant.output();
+//!     let u_v = mrac.update(1.0, y_mm); // hold 1 mm
 //!     plant.step(sat.apply(u_v));
 //! }
-//! assert!((1000.0 * plant.output() - 1.0).abs() < 0.01);
+//! assert!((plant.output() - 1.0).abs() < 0.01);
 //! assert_eq!(mrac.parameters().len(), 4);
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{Limit, PAPER_ALPHA, TransferFunction};
+use ipmc_plant::{Limit, TransferFunction};
 
 use crate::controller::Controller;
 use crate::{Error, Result};
@@ -169,7 +168,6 @@ const THETA_MAX_NAMES: [&str; 4] = ["theta1_max", "theta2_max", "theta3_max", "t
 pub struct MracBuilder {
     ts_s: f64,
     gammas: [f64; 4],
-    alpha: f64,
     law: AdaptationLaw,
     natural_frequency_rad_s: f64,
     damping: f64,
@@ -188,14 +186,6 @@ impl MracBuilder {
         self
     }
 
-    /// The output scale α: `ym = α·y` (default [`PAPER_ALPHA`] = 1000, metres to
-    /// millimetres). Finite and non-zero; a negative α serves a strip wired with reversed
-    /// polarity (the nominal plant's gain must then be negative too).
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
-    }
-
     /// The adaptation law (default [`AdaptationLaw::MitRule`]).
     pub fn law(mut self, law: AdaptationLaw) -> Self {
         self.law = law;
@@ -210,10 +200,10 @@ impl MracBuilder {
         self
     }
 
-    /// The nominal plant, in plant units (before α), from which the initial θ (the
+    /// The nominal plant (mm/V), from which the initial θ (the
     /// model-matching θ*) and the augmented error's gain ρ̂ are computed. It must be second
     /// order, relative degree 1, at the controller's sample period, minimum phase, with
-    /// `α·b1 > 0`. Default: the paper's eq. (2) ([`ipmc_plant::model::paper_model`]) labelled
+    /// `b1 > 0`. Default: the paper's eq. (2) in mm ([`ipmc_plant::model::paper_model_mm`]) labelled
     /// with `ts_s`.
     pub fn nominal_plant(mut self, plant: TransferFunction) -> Self {
         self.nominal_plant = Some(plant);
@@ -255,7 +245,7 @@ impl MracBuilder {
     /// # Errors
     /// [`Error::InvalidParameter`] naming the first bad value: `ts_s` not positive (or so
     /// small that the reference model is not representable), a `gamma1`…`gamma4` that is
-    /// negative or not finite, `alpha` zero or not finite, `natural_frequency_rad_s` or
+    /// negative or not finite, `natural_frequency_rad_s` or
     /// `damping` not positive, a bound `thetaN_min`/`thetaN_max` not finite or inverted, an
     /// initial `thetaN` not finite or outside its bounds, and for the nominal plant
     /// `nominal_plant_ts_s`, `nominal_plant_order`, `nominal_plant_relative_degree`,
@@ -267,9 +257,6 @@ impl MracBuilder {
         for (&g, name) in self.gammas.iter().zip(GAMMA_NAMES) {
             InvalidParameter::check(name, g, "an adaptation gain >= 0", |g| g >= 0.0)?;
         }
-        let alpha = InvalidParameter::check("alpha", self.alpha, "a non-zero output scale", |a| {
-            a.abs() > 0.0
-        })?;
         let wn = InvalidParameter::check(
             "natural_frequency_rad_s",
             self.natural_frequency_rad_s,
@@ -290,9 +277,9 @@ impl MracBuilder {
         let model = ModelFilter::new(wn, zeta, ts_s)?;
         let plant = match self.nominal_plant {
             Some(p) => p,
-            None => ipmc_plant::model::paper_model(ts_s)?,
+            None => ipmc_plant::model::paper_model_mm(ts_s)?,
         };
-        let (nominal_theta, rho) = matching_theta(&plant, alpha, ts_s, &model)?;
+        let (nominal_theta, rho) = matching_theta(&plant, ts_s, &model)?;
         let theta0 = self.initial_theta.unwrap_or(nominal_theta);
         for (i, &t) in theta0.iter().enumerate() {
             let (lo, hi) = self.theta_bounds[i];
@@ -309,7 +296,6 @@ impl MracBuilder {
             reference_model,
             ts_s,
             gammas: self.gammas,
-            alpha,
             law: self.law,
             natural_frequency_rad_s: wn,
             damping: zeta,
@@ -326,10 +312,9 @@ impl MracBuilder {
     }
 }
 
-/// The model-matching θ* of `plant` (plant units) under scale `alpha`, and ρ = α·b1/km.
+/// The model-matching θ* of `plant` (mm/V), and ρ = b1/km.
 fn matching_theta(
     plant: &TransferFunction,
-    alpha: f64,
     ts_s: f64,
     model: &ModelFilter,
 ) -> Result<([f64; 4], f64)> {
@@ -355,12 +340,12 @@ fn matching_theta(
             expected: "relative degree 1 (a numerator b1 z + b2 with b1 != 0)",
         }));
     }
-    let b1 = alpha * num[0];
+    let b1 = num[0];
     if b1.is_nan() || b1 <= 0.0 {
         return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "nominal_plant_b1",
             value: num[0],
-            expected: "a leading numerator coefficient of the sign of alpha (alpha * b1 > 0)",
+            expected: "a positive leading numerator coefficient (the tip moves with the drive)",
         }));
     }
     let z0 = -num[1] / num[0];
@@ -484,15 +469,13 @@ impl State {
 
 /// A discrete MRAC with four adaptive parameters θ1…θ4 (see the [module docs](self)).
 ///
-/// Implements [`Controller`]: `update(r, y)` takes the setpoint in scaled units (mm) and the
-/// raw plant output (m), and returns the unclamped command in volts;
+/// Implements [`Controller`]: `update(r, y)` takes the setpoint and the tip (mm), and returns the unclamped command in volts;
 /// [`parameters`](Controller::parameters) is θ (length 4), the values used for the command
 /// just returned.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mrac {
     ts_s: f64,
     gammas: [f64; 4],
-    alpha: f64,
     law: AdaptationLaw,
     natural_frequency_rad_s: f64,
     damping: f64,
@@ -514,7 +497,6 @@ impl Mrac {
         MracBuilder {
             ts_s,
             gammas: DEFAULT_GAMMAS,
-            alpha: PAPER_ALPHA,
             law: AdaptationLaw::default(),
             natural_frequency_rad_s: DEFAULT_NATURAL_FREQUENCY_RAD_S,
             damping: DEFAULT_DAMPING,
@@ -546,7 +528,7 @@ impl Mrac {
         self.nominal_theta
     }
 
-    /// The nominal plant, in plant units.
+    /// The nominal plant (mm/V).
     pub fn nominal_plant(&self) -> &TransferFunction {
         &self.nominal_plant
     }
@@ -569,11 +551,6 @@ impl Mrac {
     /// The sample period in seconds.
     pub fn ts_s(&self) -> f64 {
         self.ts_s
-    }
-
-    /// The output scale α.
-    pub fn alpha(&self) -> f64 {
-        self.alpha
     }
 
     /// The reference model's natural frequency in rad/s.
@@ -650,8 +627,7 @@ impl Mrac {
 }
 
 impl Controller for Mrac {
-    /// The command `u[n]` (volts, unclamped) for setpoint `r` (scaled units, mm) and plant
-    /// output `y` (plant units, m). Adapts θ first, then applies the law with the new θ.
+    /// The command `u[n]` (volts, unclamped) for setpoint `r` (mm) and tip `y` (mm). Adapts θ first, then applies the law with the new θ.
     fn update(&mut self, r: f64, y: f64) -> f64 {
         let st = &mut self.state;
         let mut valid = true;
@@ -662,9 +638,8 @@ impl Controller for Mrac {
             valid = false;
             st.r_prev
         };
-        let scaled = self.alpha * y;
-        let ym = if scaled.is_finite() {
-            scaled
+        let ym = if y.is_finite() {
+            y
         } else {
             st.nan_measurements += 1;
             valid = false;
@@ -717,7 +692,7 @@ impl Controller for Mrac {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use ipmc_plant::{DiscreteSystem, IpmcModel, model};
+    use ipmc_plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, model};
     use proptest::prelude::*;
 
     const TS_S: f64 = 1e-3;
@@ -751,7 +726,7 @@ mod tests {
             let u = ctrl.update(r(k), y);
             let ua = sat.apply(u);
             p.step(ua);
-            run.ym.push(PAPER_ALPHA * y);
+            run.ym.push(y);
             run.u.push(u);
             run.u_applied.push(ua);
             run.e_model.push(ctrl.model_error());
@@ -774,7 +749,7 @@ mod tests {
     fn eq2_with_gain(scale: f64) -> TransferFunction {
         let [b1, b2] = model::PAPER_EQ2_NUM;
         TransferFunction::new(
-            vec![b1 * scale, b2 * scale],
+            vec![PAPER_ALPHA * b1 * scale, PAPER_ALPHA * b2 * scale],
             model::PAPER_EQ2_DEN.to_vec(),
             TS_S,
         )
@@ -810,8 +785,8 @@ mod tests {
                 .build()
                 .unwrap()
         };
-        // (r, y in metres): ym = 1000 y = 0, 1, 2, −1 mm.
-        let samples = [(1.0, 0.0), (1.0, 0.001), (2.0, 0.002), (0.5, -0.001)];
+        // (r, y) in mm.
+        let samples = [(1.0, 0.0), (1.0, 1.0), (2.0, 2.0), (0.5, -1.0)];
         let mut c = build(Limit::none());
         let got: Vec<f64> = samples.iter().map(|&(r, y)| c.update(r, y)).collect();
         // u0 = 0.5·1; u1 = 0.5·1 − 0.2·1 + 0.1·0 + 0.3·0.5; u2 = 0.5·2 − 0.2·2 + 0.1·1 + 0.3·0.45;
@@ -836,7 +811,7 @@ mod tests {
         let c = Mrac::builder(TS_S).build().unwrap();
         let m = c.reference_model().clone();
         let (km, am1, am2) = (m.num()[0], m.den()[1], m.den()[2]);
-        let b1 = PAPER_ALPHA * model::PAPER_EQ2_NUM[0];
+        let b1 = PAPER_ALPHA * model::PAPER_EQ2_NUM[0]; // mm/V
         let want = [
             km / b1,
             (model::PAPER_EQ2_DEN[1] - am1) / b1,
@@ -846,14 +821,14 @@ mod tests {
         for (t, w) in c.nominal_theta().iter().zip(want) {
             assert_relative_eq!(*t, w, max_relative = 1e-12);
         }
-        // θ* ≈ (0.00747, −0.5877, 0.5802, 0.99999905), ρ = α b1/km ≈ 134.
+        // θ* ≈ (0.00747, −0.5877, 0.5802, 0.99999905), ρ = b1/km ≈ 134 (b1 in mm/V).
         assert_relative_eq!(c.nominal_theta()[1], -0.5877, max_relative = 1e-3);
         assert_relative_eq!(c.rho, 133.9, max_relative = 1e-3);
         // With γ = 0 the loop on eq. (2) *is* the reference model.
         let mut c = Mrac::builder(TS_S).gammas([0.0; 4]).build().unwrap();
         let run = simulate(
             &mut c,
-            &model::paper_model(TS_S).unwrap(),
+            &model::paper_model_mm(TS_S).unwrap(),
             Limit::default(),
             square_1mm,
             5000,
@@ -910,7 +885,7 @@ mod tests {
                 .unwrap();
             let run = simulate(
                 &mut c,
-                &model::paper_model(TS_S).unwrap(),
+                &model::paper_model_mm(TS_S).unwrap(),
                 Limit::none(),
                 |_| 5.0,
                 3000,
@@ -925,7 +900,7 @@ mod tests {
 
     #[test]
     fn tracks_a_1_mm_step_on_eq2() {
-        let eq2 = model::paper_model(TS_S).unwrap();
+        let eq2 = model::paper_model_mm(TS_S).unwrap();
         for law in [AdaptationLaw::MitRule, AdaptationLaw::Normalized] {
             for gamma in [DEFAULT_GAMMAS[0], 1e-2] {
                 // The nominal right, and twice or half the true gain.
@@ -955,7 +930,7 @@ mod tests {
     fn adaptation_reduces_the_model_error_of_a_mismatched_start() {
         // The nominal says the strip is twice as sensitive as it is: θ0 = θ*/2. A ±1 mm square
         // wave at 0.5 Hz for 60 s; rms model error over the last 4 s.
-        let eq2 = model::paper_model(TS_S).unwrap();
+        let eq2 = model::paper_model_mm(TS_S).unwrap();
         let last_rms = |law, gamma| {
             let mut c = Mrac::builder(TS_S)
                 .gammas([gamma; 4])
@@ -1002,7 +977,7 @@ mod tests {
 
     #[test]
     fn the_normalized_law_stays_bounded_where_the_mit_rule_diverges() {
-        let eq2 = model::paper_model(TS_S).unwrap();
+        let eq2 = model::paper_model_mm(TS_S).unwrap();
         let run = |law, scale| {
             let mut c = Mrac::builder(TS_S)
                 .gammas([1e6; 4])
@@ -1026,9 +1001,11 @@ mod tests {
             mit.u.iter().all(|u| u.is_finite()),
             "the command itself stays finite"
         );
+        // The tip passes 1e300 mm; the absurd measurements skip adaptation, not poison θ.
+        assert!(mit.ym.iter().any(|y| y.abs() > 1e300));
         assert!(
-            c.nan_measurements() > 0,
-            "the infinite measurement was rejected"
+            c.theta().iter().all(|t| t.is_finite()),
+            "θ survives the overflowing measurements"
         );
         // Normalised: bounded and tracking, with the nominal right or off by 2× either way.
         for scale in [1.0, 2.0, 0.5] {
@@ -1048,21 +1025,21 @@ mod tests {
         let mut c = Mrac::builder(TS_S).gammas([0.1; 4]).build().unwrap();
         let mut u = 0.0;
         for k in 0..50 {
-            u = c.update(1.0, 1e-4 * k as f64);
+            u = c.update(1.0, 0.1 * k as f64);
         }
         let theta = c.theta();
-        for (k, bad) in [f64::NAN, f64::INFINITY, 1e308].into_iter().enumerate() {
+        for (k, bad) in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY].into_iter().enumerate() {
             assert_relative_eq!(c.update(1.0, bad), u);
             assert_eq!(c.nan_measurements(), k as u64 + 1);
             for (t, w) in c.theta().iter().zip(theta) {
                 assert_relative_eq!(*t, w);
             }
         }
-        assert_relative_eq!(c.update(f64::NAN, 0.005), u);
+        assert_relative_eq!(c.update(f64::NAN, 5.0), u);
         assert_eq!(c.invalid_references(), 1);
         assert_eq!(c.nan_measurements(), 3);
         // Valid samples resume the law.
-        let next = c.update(1.0, 0.005);
+        let next = c.update(1.0, 5.0);
         assert!(next.is_finite() && (next - u).abs() > 0.0);
         c.reset();
         assert_eq!(c.nan_measurements(), 0);
@@ -1089,39 +1066,6 @@ mod tests {
         for (a, b) in first.u.iter().zip(&second.u) {
             assert_relative_eq!(*a, *b);
         }
-    }
-
-    #[test]
-    fn a_prescaled_measurement_with_unit_alpha_is_the_same_controller() {
-        let eq2 = model::paper_model(TS_S).unwrap();
-        let mut scaled = Mrac::builder(TS_S).gammas([0.01; 4]).build().unwrap();
-        let mut unit = Mrac::builder(TS_S)
-            .gammas([0.01; 4])
-            .alpha(1.0)
-            .nominal_plant(eq2_with_gain(PAPER_ALPHA))
-            .build()
-            .unwrap();
-        let (mut p1, mut p2) = (eq2.simulator(), eq2.simulator());
-        for k in 0..5000 {
-            let r = square_1mm(k);
-            let u1 = scaled.update(r, p1.output());
-            let u2 = unit.update(r, PAPER_ALPHA * p2.output());
-            assert_relative_eq!(u1, u2, max_relative = 1e-9, epsilon = 1e-12);
-            p1.step(u1.clamp(-3.0, 3.0));
-            p2.step(u2.clamp(-3.0, 3.0));
-        }
-        // Reversed polarity: negative α and a negative nominal gain.
-        let mut reversed = Mrac::builder(TS_S)
-            .alpha(-PAPER_ALPHA)
-            .nominal_plant(eq2_with_gain(-1.0))
-            .build()
-            .unwrap();
-        let mut inverted_strip = eq2.simulator();
-        for _ in 0..3000 {
-            let u = reversed.update(1.0, -inverted_strip.output());
-            inverted_strip.step(u.clamp(-3.0, 3.0));
-        }
-        assert_relative_eq!(-PAPER_ALPHA * -inverted_strip.output(), 1.0, epsilon = 1e-3);
     }
 
     #[test]
@@ -1167,9 +1111,6 @@ mod tests {
                 assert_eq!(rejected(b().gammas(gammas)), *name);
             }
         }
-        for a in [0.0, f64::NAN, f64::NEG_INFINITY] {
-            assert_eq!(rejected(b().alpha(a)), "alpha");
-        }
         for (wn, zeta, name) in [
             (0.0, 1.0, "natural_frequency_rad_s"),
             (f64::NAN, 1.0, "natural_frequency_rad_s"),
@@ -1201,7 +1142,7 @@ mod tests {
                 tf(vec![1e-4], vec![1.0, -1.9, 0.9], TS_S),
                 "nominal_plant_relative_degree",
             ),
-            (model::paper_model(2e-3).unwrap(), "nominal_plant_ts_s"),
+            (model::paper_model_mm(2e-3).unwrap(), "nominal_plant_ts_s"),
             (eq2_with_gain(-1.0), "nominal_plant_b1"),
             (
                 tf(vec![1e-4, -2e-4], vec![1.0, -1.9, 0.9], TS_S),
@@ -1225,14 +1166,13 @@ mod tests {
             .build()
             .unwrap();
         assert_relative_eq!(c.ts_s(), TS_S);
-        assert_relative_eq!(c.alpha(), PAPER_ALPHA);
         assert_relative_eq!(c.gammas()[3], 4.0);
         assert_eq!(c.law(), AdaptationLaw::Normalized);
         assert_relative_eq!(c.natural_frequency_rad_s(), 15.0);
         assert_relative_eq!(c.damping(), 0.8);
         assert!(!c.freeze_when_saturated());
         assert_eq!(c.limit(), Limit::default());
-        assert_eq!(c.nominal_plant(), &model::paper_model(TS_S).unwrap());
+        assert_eq!(c.nominal_plant(), &model::paper_model_mm(TS_S).unwrap());
         assert_eq!(c.theta_bounds()[3], DEFAULT_THETA4_BOUNDS);
         assert_eq!(c.parameters().len(), 4);
         assert_eq!(AdaptationLaw::default(), AdaptationLaw::MitRule);

@@ -4,7 +4,7 @@
 //! compare against:
 //!
 //! ```text
-//! e[n] = r[n] − α·y[n]                    (α = 1000: metres → mm, "the order of the input voltage")
+//! e[n] = r[n] − y[n]                      (mm: the paper's α = 1000 is folded into the plant)
 //! I[n] = I[n−1] + ts·e[n]
 //! D[n] = (e[n] − e[n−1]) / ts,  D[0] = 0
 //! u[n] = clamp(Kp·e[n] + Ki·I[n] + Kd·D[n], −3 V, +3 V)    (no anti-windup)
@@ -18,12 +18,12 @@
 //! ```
 //! use ipmc_control::{Controller, pid::Pid};
 //! let mut pid = Pid::paper(0.5, 20.0, 0.0, 1e-3)?;
-//! // r = 1 (mm), y = 0 m: e = 1, I = 1e-3, u = 0.5 + 0.02.
+//! // r = 1 mm, y = 0 mm: e = 1, I = 1e-3, u = 0.5 + 0.02.
 //! assert!((pid.update(1.0, 0.0) - 0.52).abs() < 1e-12);
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
-use ipmc_plant::{Limit, PAPER_ALPHA, TransferFunction};
+use ipmc_plant::{Limit, TransferFunction};
 
 use crate::Result;
 use crate::controller::Controller;
@@ -96,7 +96,6 @@ pub struct PidBuilder {
     ki: f64,
     kd: f64,
     ts_s: f64,
-    alpha: f64,
     limit: Limit,
     derivative_filter_s: f64,
     derivative_on_measurement: bool,
@@ -109,11 +108,6 @@ impl PidBuilder {
         (self.kp, self.ki, self.kd) = (kp, ki, kd);
         self
     }
-    /// The measurement scaling α (default [`PAPER_ALPHA`] = 1000).
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
-    }
     /// The output limit (default ±3 V; [`Limit::none`] for the paper's unlimited runs).
     pub fn limit(mut self, limit: Limit) -> Self {
         self.limit = limit;
@@ -124,7 +118,7 @@ impl PidBuilder {
         self.derivative_filter_s = tf_s;
         self
     }
-    /// Differentiate `−α·y` instead of `e` (no derivative kick on setpoint steps).
+    /// Differentiate `−y` instead of `e` (no derivative kick on setpoint steps).
     pub fn derivative_on_measurement(mut self, on: bool) -> Self {
         self.derivative_on_measurement = on;
         self
@@ -137,7 +131,7 @@ impl PidBuilder {
     /// Checks every setting.
     ///
     /// # Errors
-    /// [`crate::Error::InvalidParameter`] for a NaN/infinite gain, `ts_s ≤ 0`, `α ≤ 0`, a
+    /// [`crate::Error::InvalidParameter`] for a NaN/infinite gain, `ts_s ≤ 0`, a
     /// negative filter time or a non-positive tracking time.
     pub fn build(self) -> Result<Pid> {
         let any = |_: f64| true;
@@ -145,7 +139,6 @@ impl PidBuilder {
         InvalidParameter::check("ki", self.ki, "a finite gain", any)?;
         InvalidParameter::check("kd", self.kd, "a finite gain", any)?;
         InvalidParameter::check("ts_s", self.ts_s, "a sample period > 0", |t| t > 0.0)?;
-        InvalidParameter::check("alpha", self.alpha, "a scaling > 0", |a| a > 0.0)?;
         InvalidParameter::check(
             "derivative_filter_s",
             self.derivative_filter_s,
@@ -175,7 +168,7 @@ pub struct Pid {
     cfg: PidBuilder,
     integral: f64,
     derivative: f64,
-    /// The previous input of the derivative (e, or −α·y); `None` before the first sample.
+    /// The previous input of the derivative (e, or −y); `None` before the first sample.
     last_d_input: Option<f64>,
     last_output: f64,
     nan_measurements: usize,
@@ -184,7 +177,7 @@ pub struct Pid {
 }
 
 impl Pid {
-    /// The paper's PID: α = 1000, output clamped to ±3 V, no filter, no anti-windup.
+    /// The paper's PID (its α folded into the plant, [`ipmc_plant::model::paper_model_mm`]): output clamped to ±3 V, no filter, no anti-windup.
     ///
     /// # Errors
     /// As [`PidBuilder::build`].
@@ -199,7 +192,6 @@ impl Pid {
             ki: 0.0,
             kd: 0.0,
             ts_s,
-            alpha: PAPER_ALPHA,
             limit: Limit::default(),
             derivative_filter_s: 0.0,
             derivative_on_measurement: false,
@@ -212,11 +204,6 @@ impl Pid {
         self.cfg.ts_s
     }
 
-    /// The measurement scaling α.
-    pub fn alpha(&self) -> f64 {
-        self.cfg.alpha
-    }
-
     /// The output limit.
     pub fn limit(&self) -> Limit {
         self.cfg.limit
@@ -227,7 +214,7 @@ impl Pid {
         self.cfg.derivative_filter_s
     }
 
-    /// Whether the derivative acts on `−α·y` instead of `e`.
+    /// Whether the derivative acts on `−y` instead of `e`.
     pub fn derivative_on_measurement(&self) -> bool {
         self.cfg.derivative_on_measurement
     }
@@ -275,14 +262,13 @@ impl Pid {
         Ok(TransferFunction::new(num, vec![ts, -ts, 0.0], ts)?)
     }
 
-    /// True when the loop `α·C(z)·G(z)` in unity negative feedback is stable *without* the
+    /// True when the loop `C(z)·G(z)` in unity negative feedback is stable *without* the
     /// limit: the limit should not be what keeps a loop stable.
     ///
     /// # Errors
     /// [`crate::Error::Plant`] for a sample-period mismatch or a failed root computation.
     pub fn stabilizes(&self, plant: &TransferFunction) -> Result<bool> {
-        let alpha = TransferFunction::new(vec![self.cfg.alpha], vec![1.0], plant.ts_s())?;
-        let open = self.transfer_function()?.series(plant)?.series(&alpha)?;
+        let open = self.transfer_function()?.series(plant)?;
         let unity = TransferFunction::new(vec![1.0], vec![1.0], plant.ts_s())?;
         Ok(open
             .feedback(&unity, ipmc_plant::FeedbackSign::Negative)?
@@ -304,13 +290,12 @@ impl Controller for Pid {
     #[inline]
     fn update(&mut self, r: f64, y: f64) -> f64 {
         let c = &self.cfg;
-        let scaled = c.alpha * y;
-        if !scaled.is_finite() || !r.is_finite() {
+        if !y.is_finite() || !r.is_finite() {
             // A lost measurement: hold the last limited output, leave the state alone.
             self.nan_measurements += 1;
             return self.last_output;
         }
-        let e = r - scaled;
+        let e = r - y;
         if c.derivative_filter_s == 0.0
             && !c.derivative_on_measurement
             && c.anti_windup == AntiWindup::None
@@ -337,7 +322,7 @@ impl Controller for Pid {
             return limited;
         }
         let d_input = if c.derivative_on_measurement {
-            -scaled
+            -y
         } else {
             e
         };
@@ -401,7 +386,7 @@ mod tests {
             .zip(y)
             .enumerate()
             .map(|(n, (&r, &y))| {
-                let e = r - 1000.0 * y;
+                let e = r - y;
                 i += ts * e;
                 let d = if n == 0 { 0.0 } else { (e - e_prev) / ts };
                 e_prev = e;
@@ -414,7 +399,7 @@ mod tests {
     fn matches_the_papers_equations() {
         let (kp, ki, kd, ts) = (0.3, 12.0, 0.002, 1e-3);
         let r: Vec<f64> = (0..500).map(|k| if k < 250 { 1.0 } else { 5.0 }).collect();
-        let y: Vec<f64> = (0..500).map(|k| 1e-3 * (k as f64 * 0.01).sin()).collect();
+        let y: Vec<f64> = (0..500).map(|k| (k as f64 * 0.01).sin()).collect();
         let want = reference(kp, ki, kd, ts, &r, &y);
         let mut pid = Pid::paper(kp, ki, kd, ts).unwrap();
         for ((&r, &y), w) in r.iter().zip(&y).zip(&want) {
@@ -526,7 +511,7 @@ mod tests {
 
     #[test]
     fn stability_of_the_linear_loop() {
-        let plant = ipmc_plant::model::paper_model(1e-3).unwrap();
+        let plant = ipmc_plant::model::paper_model_mm(1e-3).unwrap();
         assert!(
             Pid::paper(0.05, 30.0, 0.0, 1e-3)
                 .unwrap()
@@ -549,7 +534,6 @@ mod tests {
             Pid::paper(f64::NAN, 0.0, 0.0, 1e-3),
             Pid::paper(0.0, f64::INFINITY, 0.0, 1e-3),
             Pid::paper(0.0, 0.0, 0.0, 0.0),
-            Pid::builder(1e-3).alpha(-1.0).build(),
             Pid::builder(1e-3).derivative_filter_s(-0.1).build(),
             Pid::builder(1e-3)
                 .anti_windup(AntiWindup::BackCalculation {

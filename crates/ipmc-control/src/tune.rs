@@ -19,7 +19,7 @@ use crate::{Error, Result};
 /// What a tuning run optimises.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Cost {
-    /// The mean squared error `r − α·y` over the run (mm²), smaller the better.
+    /// The mean squared error `r − y` over the run (mm²), smaller the better.
     Mse,
     /// The hold time ([`crate::metrics::hold_time`], ±2 %, 1 s dwell) in seconds, larger the
     /// better; a run that holds to the end scores its duration, one that never settles 0.
@@ -110,7 +110,7 @@ fn score(
     })
 }
 
-/// Tunes the paper's PID (`α`, limit and sample period from `config`) on `plant` over the
+/// Tunes the paper's PID (limit and sample period from `config`) on `plant` over the
 /// reference `r` by the Taguchi method.
 ///
 /// # Errors
@@ -137,7 +137,6 @@ pub fn tune_pid(
     let objective = |g: &[f64]| {
         let value = Pid::builder(config.ts_s())
             .gains(g[0], g[1], g[2])
-            .alpha(config.alpha())
             .limit(config.limit())
             .build()
             .ok()
@@ -181,7 +180,7 @@ pub fn default_mrac_factors() -> Vec<Factor> {
 }
 
 /// Tunes the four adaptation gains of [`crate::mrac::Mrac`] (its other settings from `template`, which
-/// must use the loop's sample period, α and limit) on `plant` over `r` by the Taguchi method.
+/// must use the loop's sample period and limit) on `plant` over `r` by the Taguchi method.
 /// Runs that diverge are ranked worst.
 ///
 /// # Errors
@@ -237,7 +236,7 @@ mod tests {
     #[test]
     fn tunes_a_pid_that_tracks_the_paper_plant() {
         let ts = 1e-3;
-        let plant = model::paper_model(ts).unwrap();
+        let plant = model::paper_model_mm(ts).unwrap();
         let r = vec![1.0; 3000];
         let config = LoopOptions::new(ts).unwrap();
         let search = TaguchiSearch::builder().iterations(6).build().unwrap();
@@ -288,7 +287,7 @@ mod tests {
     #[test]
     fn a_reference_with_no_setpoint_is_refused_before_any_run() {
         let ts = 1e-3;
-        let plant = model::paper_model(ts).unwrap();
+        let plant = model::paper_model_mm(ts).unwrap();
         let config = LoopOptions::new(ts).unwrap();
         let search = TaguchiSearch::builder().iterations(1).build().unwrap();
         for r in [vec![0.0; 100], vec![1.0, f64::NAN, 1.0]] {

@@ -13,7 +13,7 @@ const TS: f64 = 1e-3;
 /// Eq. (2) as printed: holding 5 mm needs a slowly *falling* voltage, so no limit is reached.
 #[test]
 fn eq2_holds_with_a_falling_voltage() {
-    let plant = model::paper_model(TS).unwrap();
+    let plant = model::paper_model_mm(TS).unwrap();
     let mut sim = plant.fixed_simulator::<2>().unwrap();
     let mut pid = Pid::builder(TS)
         .gains(0.1, 30.0, 0.0)
@@ -96,7 +96,7 @@ proptest! {
         level in -20.0..20.0f64,
         limit in 0.1..10.0f64,
     ) {
-        let plant = model::paper_model(TS).unwrap();
+        let plant = model::paper_model_mm(TS).unwrap();
         let mut sim = plant.fixed_simulator::<2>().unwrap();
         let sat = Limit::symmetric(limit).unwrap();
         let mut pid = Pid::builder(TS).gains(kp, ki, kd).limit(sat).build().unwrap();
@@ -128,7 +128,8 @@ fn hold_bound_matches_highs() {
     let reference: serde_json::Value = serde_json::from_str(&text).expect("json");
     let p = &reference["plant"];
     let plant = IpmcModel::builder()
-        .gain(p["gain_m_per_v"].as_f64().unwrap())
+        // The reference is in metres with y_mm = alpha·y: its plant in mm.
+        .gain(p["gain_m_per_v"].as_f64().unwrap() * p["alpha"].as_f64().unwrap())
         .tau1_s(p["tau1_s"].as_f64().unwrap())
         .beta(p["beta"].as_f64().unwrap())
         .tau_r_s(p["tau_r_s"].as_f64().unwrap())
@@ -159,7 +160,7 @@ fn hold_bound_matches_highs() {
                 let k_s = case["first_constrained_sample"].as_u64().unwrap() as usize;
                 let mut sim = plant.simulator();
                 for (i, &u) in b.u.iter().enumerate() {
-                    let y = 1e3 * ipmc_plant::DiscreteSystem::output(&sim);
+                    let y = ipmc_plant::DiscreteSystem::output(&sim);
                     if i >= k_s {
                         assert!(
                             (y - f("r_mm")).abs() <= f("delta_mm") + 1e-6,

@@ -34,7 +34,7 @@ fn check_witness(plant: &TransferFunction, b: &HoldBound, r: f64, delta: f64, fi
     let mut sim = plant.simulator();
     let mut worst = f64::NEG_INFINITY;
     for k in 0..=b.samples {
-        let y = 1e3 * sim.output();
+        let y = sim.output();
         if k >= first {
             worst = worst.max((y - r).abs() - delta);
         }
@@ -56,11 +56,7 @@ fn check_certificate(plant: &TransferFunction, b: &HoldBound, r: f64, delta: f64
     let k = c.samples;
     assert_eq!(k, b.samples + 1, "the certificate is for K* + 1");
     assert_eq!(c.w.len(), k + 1 - c.first_sample);
-    let h: Vec<f64> = plant
-        .impulse_response(k + 1)
-        .iter()
-        .map(|v| 1e3 * v)
-        .collect();
+    let h: Vec<f64> = plant.impulse_response(k + 1);
     assert!(
         h[0].abs() <= f64::EPSILON,
         "strictly proper: h[0] = {}",
@@ -96,7 +92,8 @@ fn hold_bound_matches_highs_at_every_sample_period() {
     let reference: serde_json::Value = serde_json::from_str(&text).expect("json");
     let p = &reference["plant"];
     let model = IpmcModel::builder()
-        .gain(p["gain_m_per_v"].as_f64().unwrap())
+        // The reference is in metres with y_mm = alpha·y: its plant in mm.
+        .gain(p["gain_m_per_v"].as_f64().unwrap() * p["alpha"].as_f64().unwrap())
         .tau1_s(p["tau1_s"].as_f64().unwrap())
         .beta(p["beta"].as_f64().unwrap())
         .tau_r_s(p["tau_r_s"].as_f64().unwrap())

@@ -11,9 +11,10 @@
 //!   time, for hot loops), [`StateSpaceSimulator`] and the drive-current model.
 //! - [`ContinuousTf`] and [`Discretization`]: zero-order hold, Tustin (optionally prewarped),
 //!   matched pole-zero.
-//! - [`model`]: the paper's eq. (2) ([`model::paper_model`]) and the grey-box [`IpmcModel`]
-//!   (gain, fast lag, back-relaxation, optional resonance); [`Limit`] (±3 V) and
-//!   [`PAPER_ALPHA`].
+//! - [`model`]: the paper's eq. (2) ([`model::paper_model`], in mm:
+//!   [`model::paper_model_mm`]) and the grey-box [`IpmcModel`] (gain, fast lag,
+//!   back-relaxation, optional resonance); [`Limit`] (±3 V) and [`PAPER_ALPHA`]. The tip is in
+//!   mm throughout the toolkit (see [`model`]'s units).
 //! - [`signals`]: step, square, sine, sweeps, PRBS, sums and concatenations, sampled at `ts_s`.
 //! - [`geometry`]: the constant-curvature centreline of a clamped strip.
 //! - [`sensors`]: a laser displacement sensor, the drive current, noise and quantisation.
@@ -21,16 +22,17 @@
 //! ```
 //! use ipmc_plant::{DiscreteSystem, IpmcModel, Limit, model};
 //!
-//! // The paper's eq. (2) at the assumed 1 ms sample period, driven by a clamped 1 V step.
-//! let plant = model::paper_model(model::DEFAULT_TS_S)?;
+//! // The paper's eq. (2) at the assumed 1 ms sample period (the tip in mm, α folded in),
+//! // driven by a clamped 1 V step.
+//! let plant = model::paper_model_mm(model::DEFAULT_TS_S)?;
 //! let sat = Limit::default();
 //! let mut sim = plant.simulator();
 //! let mut y = 0.0;
 //! for _ in 0..2000 {
 //!     y = sim.step(sat.apply(1.0));
 //! }
-//! // Two seconds in, the tip is near its 6 mm/V static deflection (in metres: 0.006).
-//! assert!((y - 0.006).abs() < 2e-4);
+//! // Two seconds in, the tip is near its 6 mm/V static deflection.
+//! assert!((y - 6.0).abs() < 0.2);
 //!
 //! // A fully relaxing strip needs an ever-growing voltage to hold a position.
 //! let strip = IpmcModel::default().discretize(1e-3)?;

@@ -2,11 +2,14 @@
 //! ([`IpmcModel`]) in which holding a position needs an ever-growing voltage.
 //!
 //! # Units
-//! The paper's plant output is in metres: its static gain is ≈ 0.006 per volt and the loop
-//! multiplies the output by α = 1000 ([`PAPER_ALPHA`]) "to scale it to the same order of
-//! magnitude as the amplitude of the input voltage", i.e. to millimetres (6 mm/V). The grey-box
-//! family keeps that convention by default (`gain = 0.006` per volt); any unit works if the
-//! caller is consistent.
+//! The tip is in millimetres everywhere in the toolkit: controllers, bounds, loops and their
+//! traces take and report mm, and no controller takes a scale. The paper's eq. (2) is printed
+//! in metres (static gain ≈ 0.006 per volt) and its loop multiplies the output by α = 1000
+//! ([`PAPER_ALPHA`]) "to scale it to the same order of magnitude as the amplitude of the input
+//! voltage", i.e. to millimetres (6 mm/V). Here α is folded into the model instead:
+//! [`paper_model_mm`] is eq. (2) in mm/V, and [`TransferFunction::scaled`] folds any
+//! other plant's unit into mm. [`paper_model`] keeps the printed coefficients (metres), for
+//! identification against them. The grey-box family is in mm by default (`gain` = 6 mm/V).
 
 use std::f64::consts::PI;
 
@@ -35,7 +38,7 @@ pub const DEFAULT_TS_S: f64 = 1e-3;
 /// What the coefficients imply (at any sample period; only the time axis scales with `ts_s`):
 /// poles at `z = 1` and `z = 0.99125`, a zero at `z = 0.99999905`, i.e. an integrator almost
 /// cancelled by the zero. Without the integrator the model is `5.25005e-5/(z − 0.99125)`,
-/// static gain `5.25005e-5/0.00875 ≈ 0.0060` per volt (6 mm/V after α). The residual integrator
+/// static gain `5.25005e-5/0.00875 ≈ 0.0060` per volt (6 mm/V after α, [`paper_model_mm`]). The residual integrator
 /// makes the step response creep up by `5.25e-5·(1 − 0.99999905)/0.00875 ≈ 5.7e-9` per sample
 /// forever, so [`TransferFunction::dc_gain`] is `None`. Under this model holding a constant
 /// output needs a slowly *decreasing* voltage: it cannot reproduce the saturation the paper
@@ -54,6 +57,24 @@ pub fn paper_model(ts_s: f64) -> Result<TransferFunction> {
     TransferFunction::new(PAPER_EQ2_NUM.to_vec(), PAPER_EQ2_DEN.to_vec(), ts_s)
 }
 
+/// The paper's eq. (2) with its loop's α = 1000 folded in: the tip in millimetres per volt,
+/// the plant every controller, bound and loop of the toolkit takes (see the module's units).
+///
+/// ```
+/// use ipmc_plant::model::{paper_model, paper_model_mm, DEFAULT_TS_S, PAPER_ALPHA};
+/// let mm = paper_model_mm(DEFAULT_TS_S)?;
+/// let m = paper_model(DEFAULT_TS_S)?;
+/// approx::assert_relative_eq!(mm.num()[0], PAPER_ALPHA * m.num()[0]);
+/// assert_eq!(mm.den(), m.den());
+/// # Ok::<(), ipmc_plant::Error>(())
+/// ```
+///
+/// # Errors
+/// [`crate::Error::InvalidSamplePeriod`] unless `ts_s` is finite and > 0.
+pub fn paper_model_mm(ts_s: f64) -> Result<TransferFunction> {
+    paper_model(ts_s)?.scaled(PAPER_ALPHA)
+}
+
 /// A lightly damped bending resonance `ωn² / (s² + 2ζωn s + ωn²)` (unit DC gain).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Resonance {
@@ -63,9 +84,9 @@ pub struct Resonance {
     pub damping: f64,
 }
 
-/// **Assumption.** Default gain of [`IpmcModel`]: 0.006 per volt, the static gain eq. (2)
-/// implies once its near-cancelled integrator is removed (6 mm/V after α = 1000).
-pub const DEFAULT_GAIN_PER_V: f64 = 0.006;
+/// **Assumption.** Default gain of [`IpmcModel`]: 6 mm/V, the static gain eq. (2) implies
+/// once its near-cancelled integrator is removed (0.006 m/V, times α = 1000).
+pub const DEFAULT_GAIN_MM_PER_V: f64 = 6.0;
 
 /// **Assumption.** Default fast time constant τ1 of [`IpmcModel`], in seconds: the
 /// `1/(τ1 s + 1)` lag of the shared `resonant_4th` reference plant.
@@ -85,7 +106,8 @@ pub const DEFAULT_TAU_R_S: f64 = 4.8;
 ///
 /// `G(s) = K/(τ1 s + 1) · (τr s + 1 − β)/(τr s + 1) · [ωn²/(s² + 2ζωn s + ωn²)]`
 ///
-/// - `K` ([`gain`](IpmcModelBuilder::gain)): the fast gain, output units per volt;
+/// - `K` ([`gain`](IpmcModelBuilder::gain)): the fast gain, output units per volt (mm/V by
+///   default, the toolkit's unit for the tip);
 /// - `τ1`: the fast (electro-mechanical) time constant;
 /// - `β ∈ [0, 1]`, `τr`: back-relaxation — after a voltage step the strip bends by `K·u`,
 ///   then relaxes back by the fraction β with time constant τr (static gain `K(1 − β)`);
@@ -98,7 +120,7 @@ pub const DEFAULT_TAU_R_S: f64 = 4.8;
 /// use ipmc_plant::model::IpmcModel;
 /// let strip = IpmcModel::builder().beta(0.5).tau_r_s(4.0).build()?;
 /// let h = strip.discretize(1e-3)?;
-/// approx::assert_relative_eq!(h.dc_gain().unwrap(), 0.003, max_relative = 1e-9);
+/// approx::assert_relative_eq!(h.dc_gain().unwrap(), 3.0, max_relative = 1e-9); // mm/V
 /// # Ok::<(), ipmc_plant::Error>(())
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -113,7 +135,7 @@ pub struct IpmcModel {
 impl Default for IpmcModel {
     fn default() -> Self {
         Self {
-            gain: DEFAULT_GAIN_PER_V,
+            gain: DEFAULT_GAIN_MM_PER_V,
             tau1_s: DEFAULT_TAU1_S,
             beta: DEFAULT_BETA,
             tau_r_s: DEFAULT_TAU_R_S,
@@ -129,7 +151,7 @@ pub struct IpmcModelBuilder {
 }
 
 impl IpmcModelBuilder {
-    /// The fast gain `K`, output units per volt (default [`DEFAULT_GAIN_PER_V`]).
+    /// The fast gain `K`, output units per volt (default [`DEFAULT_GAIN_MM_PER_V`], mm/V).
     pub fn gain(mut self, gain: f64) -> Self {
         self.model.gain = gain;
         self

@@ -96,6 +96,30 @@ impl TransferFunction {
         poly::pad_to(&self.num, self.den.len())
     }
 
+    /// This transfer function with its output multiplied by `factor`: how a plant identified in
+    /// one unit (metres, volts of a sensor) is folded into the toolkit's unit for the tip (mm).
+    ///
+    /// ```
+    /// use ipmc_plant::TransferFunction;
+    /// let m_per_v = TransferFunction::new(vec![0.006], vec![1.0, -0.5], 1e-3)?;
+    /// let mm_per_v = m_per_v.scaled(1000.0)?;
+    /// approx::assert_relative_eq!(mm_per_v.dc_gain().unwrap(), 12.0, max_relative = 1e-12);
+    /// # Ok::<(), ipmc_plant::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `factor` unless it is finite and non-zero.
+    pub fn scaled(&self, factor: f64) -> Result<Self> {
+        crate::InvalidParameter::check("factor", factor, "a finite, non-zero scale", |k| {
+            k != 0.0
+        })?;
+        Ok(Self {
+            num: poly::scale(&self.num, factor),
+            den: self.den.clone(),
+            ts_s: self.ts_s,
+        })
+    }
+
     /// Sample period in seconds.
     pub fn ts_s(&self) -> f64 {
         self.ts_s

@@ -38,12 +38,7 @@ where
         sensor,
         observer,
     } = parts;
-    let (ts_s, alpha, limit, divergence) = (
-        config.ts_s(),
-        config.alpha(),
-        config.limit(),
-        config.divergence_limit(),
-    );
+    let (ts_s, limit, divergence) = (config.ts_s(), config.limit(), config.divergence_limit());
     // The latency line: the last `latency + 1` readings (zero before the first).
     let mut in_flight = if DELAYED {
         vec![0.0; sensor.latency().saturating_add(1).min(r.len() + 1)]
@@ -60,7 +55,7 @@ where
     for (index, &ri) in r.iter().enumerate() {
         let t = index as f64 * ts_s;
         let y = plant.output();
-        let magnitude = (alpha * y).abs();
+        let magnitude = y.abs();
         // The limit is finite, so an infinite magnitude exceeds it; NaN is caught apart.
         if magnitude.is_nan() || magnitude > divergence {
             return Err(Error::Diverged { t_s: t, magnitude });
@@ -95,7 +90,7 @@ where
         }
         sensor.drive(u_applied);
         plant.step(u_applied);
-        let e = ri - alpha * y;
+        let e = ri - y;
         trace.t_s.push(t);
         trace.y.push(y);
         trace.e.push(e);

@@ -20,7 +20,7 @@
 //! use ipmc_control::pid::Pid;
 //! use ipmc_plant::{model, signals::Signal};
 //!
-//! let mut plant = model::paper_model(1e-3)?.fixed_simulator::<2>()?;
+//! let mut plant = model::paper_model_mm(1e-3)?.fixed_simulator::<2>()?;
 //! let mut pid = Pid::paper(0.05, 30.0, 0.0, 1e-3)?;
 //! let r = Signal::step(1.0, 0.0)?.sample(1e-3, 2.0)?;
 //! let trace = simulate(&mut plant, &mut pid, &r, &LoopOptions::new(1e-3)?)?;
@@ -43,7 +43,7 @@
 //!         Ok((self.0 % 3 != 0).then_some(y))
 //!     }
 //! }
-//! let mut plant = model::paper_model(1e-3)?.simulator();
+//! let mut plant = model::paper_model_mm(1e-3)?.simulator();
 //! let mut pid = Pid::paper(0.05, 30.0, 0.0, 1.0 / 60.0)?;
 //! let trace = run(&mut plant, &mut pid, &mut Flaky(0), &vec![1.0; 3000], &LoopOptions::new(1e-3)?)?;
 //! assert_eq!((trace.measurements, trace.missed), (180, 60));
@@ -124,7 +124,7 @@ where
 /// # Errors
 /// [`Error::InvalidParameter`] for an empty or non-finite reference (naming the first bad
 /// sample's value) or a sensor rate that is not finite and > 0; [`Error::Diverged`] when
-/// `|α·y|` exceeds the divergence limit (reported, not left to overflow); [`Error::Sensor`]
+/// `|y|` exceeds the divergence limit (reported, not left to overflow); [`Error::Sensor`]
 /// when the sensor fails.
 pub fn run<P, C, S>(
     plant: &mut P,
@@ -209,7 +209,7 @@ mod tests {
     #[test]
     fn pid_on_the_paper_plant_matches_a_hand_loop() {
         let ts = 1e-3;
-        let h = model::paper_model(ts).unwrap();
+        let h = model::paper_model_mm(ts).unwrap();
         let r = vec![1.0; 3000];
         let mut plant = h.fixed_simulator::<2>().unwrap();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
@@ -232,7 +232,7 @@ mod tests {
     #[test]
     fn camera_rate_holds_the_command_between_frames() {
         let ts = 1e-3;
-        let mut plant = model::paper_model(ts).unwrap().simulator();
+        let mut plant = model::paper_model_mm(ts).unwrap().simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
         let config = LoopOptions::builder(ts)
             .sensor(
@@ -257,7 +257,7 @@ mod tests {
     #[test]
     fn divergence_is_reported() {
         let ts = 1e-3;
-        let mut plant = model::paper_model(ts).unwrap().simulator();
+        let mut plant = model::paper_model_mm(ts).unwrap().simulator();
         // Positive feedback: a negative proportional gain and no limit.
         let mut pid = Pid::builder(ts)
             .gains(-50.0, 0.0, 0.0)
@@ -276,13 +276,12 @@ mod tests {
 
     #[test]
     fn bad_references_and_settings() {
-        let mut plant = model::paper_model(1e-3).unwrap().simulator();
+        let mut plant = model::paper_model_mm(1e-3).unwrap().simulator();
         let mut pid = Pid::paper(0.1, 1.0, 0.0, 1e-3).unwrap();
         let config = LoopOptions::new(1e-3).unwrap();
         assert!(simulate(&mut plant, &mut pid, &[], &config).is_err());
         assert!(simulate(&mut plant, &mut pid, &[1.0, f64::NAN], &config).is_err());
         assert!(LoopOptions::new(0.0).is_err());
-        assert!(LoopOptions::builder(1e-3).alpha(f64::NAN).build().is_err());
         assert!(
             LoopOptions::builder(1e-3)
                 .divergence_limit(0.0)
@@ -297,11 +296,11 @@ mod tests {
     #[test]
     fn noise_and_quantization_reach_the_controller_only() {
         let ts = 1e-3;
-        let mut plant = model::paper_model(ts).unwrap().simulator();
+        let mut plant = model::paper_model_mm(ts).unwrap().simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
         let sensor = ModelSensor::builder()
-            .noise(2e-5, 3)
-            .quantization(9e-5)
+            .noise(0.02, 3)
+            .quantization(0.09)
             .build()
             .unwrap();
         let config = LoopOptions::builder(ts).sensor(sensor).build().unwrap();
@@ -314,7 +313,7 @@ mod tests {
     #[test]
     fn an_observer_sees_every_sample_and_stops_the_loop() {
         let ts = 1e-3;
-        let h = model::paper_model(ts).unwrap();
+        let h = model::paper_model_mm(ts).unwrap();
         let config = LoopOptions::new(ts).unwrap();
         let r = vec![1.0; 2000];
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
@@ -367,7 +366,7 @@ mod tests {
             }
         }
         let ts = 1e-3;
-        let h = model::paper_model(ts).unwrap();
+        let h = model::paper_model_mm(ts).unwrap();
         let r = vec![1.0; 1500];
         for (rate, latency) in [(None, 0), (None, 3), (Some(60.0), 0), (Some(60.0), 2)] {
             let mut sensor = ModelSensor::builder().latency(latency);
@@ -398,7 +397,7 @@ mod tests {
     #[test]
     fn the_trace_and_its_hold_serialize() {
         let ts = 1e-3;
-        let mut plant = model::paper_model(ts).unwrap().simulator();
+        let mut plant = model::paper_model_mm(ts).unwrap().simulator();
         let mut pid = Pid::paper(0.05, 30.0, 0.0, ts).unwrap();
         let trace = simulate(
             &mut plant,

@@ -12,15 +12,15 @@ pub struct Sample {
     pub t_s: f64,
     /// The reference (mm).
     pub r: f64,
-    /// The plant's output (plant units: metres for the paper's model).
+    /// The plant's output: the tip (mm).
     pub y: f64,
-    /// The error `r − α·y` (mm).
+    /// The error `r − y` (mm).
     pub e: f64,
     /// The applied (limited) voltage over the sample (V).
     pub u_v: f64,
     /// True where the controller's command was at or beyond the limit.
     pub saturated: bool,
-    /// What the controller last read (plant units).
+    /// What the controller last read (mm).
     pub measured: f64,
 }
 
@@ -34,7 +34,7 @@ pub struct Sample {
 /// use ipmc_control::pid::Pid;
 /// use ipmc_plant::model;
 ///
-/// let mut plant = model::paper_model(1e-3)?.simulator();
+/// let mut plant = model::paper_model_mm(1e-3)?.simulator();
 /// let mut pid = Pid::paper(0.05, 30.0, 0.0, 1e-3)?;
 /// // Stop once the error is within 2 % of the 1 mm setpoint.
 /// let mut settled = |s: &Sample| s.index < 10 || s.e.abs() > 0.02;

@@ -1,6 +1,6 @@
 //! The settings of the loop: [`LoopOptions`] and its builder.
 
-use ipmc_plant::{InvalidParameter, Limit, PAPER_ALPHA};
+use ipmc_plant::{InvalidParameter, Limit};
 
 use super::ModelSensor;
 use crate::Result;
@@ -10,7 +10,6 @@ use crate::Result;
 pub struct LoopOptions {
     ts_s: f64,
     limit: Limit,
-    alpha: f64,
     sensor: ModelSensor,
     divergence: f64,
 }
@@ -29,12 +28,6 @@ impl LoopOptionsBuilder {
         self
     }
 
-    /// The output scaling α used to report `e = r − α·y` (default [`PAPER_ALPHA`]).
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.config.alpha = alpha;
-        self
-    }
-
     /// The modelled sensor [`simulate`](super::simulate) measures with (a fresh copy each run, so noise
     /// streams restart); [`run`](super::run) takes its sensor as an argument instead. Default ideal.
     pub fn sensor(mut self, sensor: ModelSensor) -> Self {
@@ -42,8 +35,8 @@ impl LoopOptionsBuilder {
         self
     }
 
-    /// `|α·y|` above which the loop is declared diverged (default 1e6, i.e. a kilometre
-    /// for a plant in metres: far beyond any strip, far below overflow).
+    /// `|y|` (mm) above which the loop is declared diverged (default 1e6 mm, a kilometre: far
+    /// beyond any strip, far below overflow).
     pub fn divergence_limit(mut self, limit: f64) -> Self {
         self.config.divergence = limit;
         self
@@ -52,12 +45,11 @@ impl LoopOptionsBuilder {
     /// Checks the settings.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming `ts_s`, `alpha` or `divergence_limit` unless
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming `ts_s` or `divergence_limit` unless
     /// finite and > 0.
     pub fn build(self) -> Result<LoopOptions> {
         let c = self.config;
         InvalidParameter::check("ts_s", c.ts_s, "a sample period > 0", |t| t > 0.0)?;
-        InvalidParameter::check("alpha", c.alpha, "a scaling > 0", |a| a > 0.0)?;
         InvalidParameter::check("divergence_limit", c.divergence, "a magnitude > 0", |l| {
             l > 0.0
         })?;
@@ -66,14 +58,13 @@ impl LoopOptionsBuilder {
 }
 
 impl LoopOptions {
-    /// The settings of a loop at plant sample period `ts_s`: the paper's ±3 V limit,
-    /// α = 1000, an ideal sensor.
+    /// The settings of a loop at plant sample period `ts_s`: the paper's ±3 V limit, an ideal
+    /// sensor.
     pub fn builder(ts_s: f64) -> LoopOptionsBuilder {
         LoopOptionsBuilder {
             config: Self {
                 ts_s,
                 limit: Limit::default(),
-                alpha: PAPER_ALPHA,
                 sensor: ModelSensor::ideal(),
                 divergence: 1e6,
             },
@@ -98,17 +89,12 @@ impl LoopOptions {
         self.limit
     }
 
-    /// The output scaling α.
-    pub fn alpha(&self) -> f64 {
-        self.alpha
-    }
-
     /// The modelled sensor [`simulate`](super::simulate) measures with.
     pub fn sensor(&self) -> &ModelSensor {
         &self.sensor
     }
 
-    /// `|α·y|` above which the loop is declared diverged.
+    /// `|y|` (mm) above which the loop is declared diverged.
     pub fn divergence_limit(&self) -> f64 {
         self.divergence
     }

@@ -26,7 +26,7 @@ pub trait Sensor {
         0
     }
 
-    /// The reading at `t_s` of a plant whose true output is `y` (plant units), in plant units;
+    /// The reading at `t_s` of a plant whose true output is `y` (mm), in mm;
     /// `None` for a missed measurement (the loop repeats the last reading).
     ///
     /// # Errors
@@ -62,13 +62,13 @@ pub struct ModelSensorBuilder {
 }
 
 impl ModelSensorBuilder {
-    /// Gaussian noise of standard deviation `sigma` (plant units), seeded.
+    /// Gaussian noise of standard deviation `sigma` (mm), seeded.
     pub fn noise(mut self, sigma: f64, seed: u64) -> Self {
         self.noise = Some((sigma, seed));
         self
     }
 
-    /// Quantises the measurement to multiples of `step` (plant units), e.g. one camera pixel.
+    /// Quantises the measurement to multiples of `step` (mm), e.g. one camera pixel.
     pub fn quantization(mut self, step: f64) -> Self {
         self.quantization = Some(step);
         self

@@ -9,21 +9,19 @@ use super::LoopOptions;
 pub struct Trace {
     /// Sample period in seconds.
     pub ts_s: f64,
-    /// The scaling α used for `e`.
-    pub alpha: f64,
     /// Time in seconds.
     pub t_s: Vec<f64>,
     /// Reference (mm).
     pub r: Vec<f64>,
-    /// Plant output (plant units: metres for the paper's model).
+    /// Plant output: the tip (mm).
     pub y: Vec<f64>,
-    /// Error `r − α·y` (mm; of the true output, not the measurement).
+    /// Error `r − y` (mm; of the true output, not the measurement).
     pub e: Vec<f64>,
     /// The applied (limited) voltage (V).
     pub u: Vec<f64>,
     /// True where the controller's command was at or beyond the limit.
     pub saturated: Vec<bool>,
-    /// What the controller last read (plant units; 0 before its first reading arrives).
+    /// What the controller last read (mm; 0 before its first reading arrives).
     pub measured: Vec<f64>,
     /// The controller's adaptive parameters, `parameters().len()` values per sample
     /// (empty for fixed-gain controllers).
@@ -43,7 +41,6 @@ impl Trace {
         let n = r.len();
         Self {
             ts_s: config.ts_s(),
-            alpha: config.alpha(),
             t_s: Vec::with_capacity(n),
             r: r.to_vec(),
             y: Vec::with_capacity(n),
@@ -59,19 +56,12 @@ impl Trace {
     }
 
     /// A trace of what the hold metrics ([`hold_time`](crate::metrics::hold_time)) read, from
-    /// a log of one's own (a rig's): the sample period `ts_s` (s), the scaling α, and per
-    /// sample the reference `r` (mm), the error `e` (mm) and whether the drive was saturated.
-    /// The other columns are empty.
-    pub fn of_errors(
-        ts_s: f64,
-        alpha: f64,
-        r: Vec<f64>,
-        e: Vec<f64>,
-        saturated: Vec<bool>,
-    ) -> Self {
+    /// a log of one's own (a rig's): the sample period `ts_s` (s), and per sample the
+    /// reference `r` (mm), the error `e` (mm) and whether the drive was saturated. The other
+    /// columns are empty.
+    pub fn of_errors(ts_s: f64, r: Vec<f64>, e: Vec<f64>, saturated: Vec<bool>) -> Self {
         Self {
             ts_s,
-            alpha,
             r,
             e,
             saturated,
