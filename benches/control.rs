@@ -22,7 +22,7 @@ fn bench(c: &mut Criterion) {
     let config = LoopOptions::new(ts).expect("valid");
     let mut group = c.benchmark_group("closed_loop_20s");
     group.throughput(Throughput::Elements(r.len() as u64));
-    let paper = model::paper_model(ts).expect("valid");
+    let paper = model::paper_model_mm(ts).expect("valid");
     let relaxing = IpmcModel::default().discretize(ts).expect("valid");
     for (name, h) in [("paper_eq2", &paper), ("relaxing", &relaxing)] {
         group.bench_function(format!("pid/{name}/fixed_filter"), |b| {

@@ -57,25 +57,26 @@ fn describe(name: &str, h: &TransferFunction) -> Result<(), ipmc::plant::Error> 
 
 fn main() -> Result<(), ipmc::plant::Error> {
     let ts_s = model::DEFAULT_TS_S;
-    let paper = model::paper_model(ts_s)?;
+    // The tip in mm: eq. (2)'s metres with the paper's α folded in.
+    let paper = model::paper_model_mm(ts_s)?;
     let relaxing = IpmcModel::default().discretize(ts_s)?;
     describe("Paper eq. (2) at the assumed ts = 1 ms", &paper)?;
     let reduced = paper.cancel_pole_zero(1e-5)?;
     println!(
-        "  cancelling the z = 1 pole with the zero at 0.99999905: {:.6} per volt ({:.2} mm/V after α = {PAPER_ALPHA})",
+        "  cancelling the z = 1 pole with the zero at 0.99999905: {:.2} mm/V ({:.6} m/V before α = {PAPER_ALPHA})",
         reduced.dc_gain().unwrap_or(f64::NAN),
-        reduced.dc_gain().unwrap_or(f64::NAN) * PAPER_ALPHA
+        reduced.dc_gain().unwrap_or(f64::NAN) / PAPER_ALPHA
     );
     describe(
-        "Relaxing strip: K = 0.006/V, τ1 = 0.114 s, β = 1, τr = 4.8 s (ZOH, 1 ms)",
+        "Relaxing strip: K = 6 mm/V, τ1 = 0.114 s, β = 1, τr = 4.8 s (ZOH, 1 ms)",
         &relaxing,
     )?;
 
-    // Hold the tip at r = 5 mm (0.005 m): approach with a 0.2 s time constant, then stay.
-    let r_m = 5.0 / PAPER_ALPHA;
+    // Hold the tip at r = 5 mm: approach with a 0.2 s time constant, then stay.
+    let r_mm = 5.0;
     let n = (100.0 / ts_s) as usize;
     let target: Vec<f64> = (0..n)
-        .map(|k| r_m * (1.0 - (-(k as f64) * ts_s / 0.2).exp()))
+        .map(|k| r_mm * (1.0 - (-(k as f64) * ts_s / 0.2).exp()))
         .collect();
     println!("\nVoltage needed to hold the tip at 5 mm (exact model inversion):");
     println!(

@@ -4,7 +4,7 @@
 use ipmc::plant::geometry::StripGeometry;
 use ipmc::plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc::plant::signals::Signal;
-use ipmc::plant::{DiscreteSystem, IpmcModel, Limit, PAPER_ALPHA, model};
+use ipmc::plant::{DiscreteSystem, IpmcModel, Limit, model};
 
 #[test]
 fn a_sine_through_the_strip_seen_by_laser_and_current() {
@@ -28,7 +28,7 @@ fn a_sine_through_the_strip_seen_by_laser_and_current() {
     );
     let (mut peak_tip_mm, mut peak_laser_mm, mut peak_ma) = (0.0_f64, 0.0_f64, 0.0_f64);
     for &v in &u {
-        let tip_mm = sim.output() * PAPER_ALPHA;
+        let tip_mm = sim.output();
         let reading = laser.read_mm(&strip, tip_mm).unwrap();
         assert!(reading.abs() <= tip_mm.abs() + 1e-12);
         peak_tip_mm = peak_tip_mm.max(tip_mm.abs());

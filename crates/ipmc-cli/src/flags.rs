@@ -52,7 +52,7 @@ impl MracGammas {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub(crate) enum ControllerKind {
-    /// The paper's discrete PID (Fig. 5): e = r − α·y, no anti-windup.
+    /// The paper's discrete PID (Fig. 5): e = r − y (mm), no anti-windup.
     Pid,
     /// Model-reference adaptive control with four adaptation gains (see --gammas).
     Mrac,
@@ -69,22 +69,43 @@ pub(crate) enum ModelKind {
     Relaxing,
 }
 
-/// The plant the flags name: `--num`/`--den` (descending powers of z) when given, else the
-/// model `kind`, at sample period `ts_s`.
+/// A plant given by its coefficients: `--num`/`--den` (descending powers of z) in the plant's
+/// own output unit, and `--to-mm`, the factor from that unit to mm (1000 for metres).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PlantCoefficients<'a> {
+    pub(crate) num: &'a str,
+    pub(crate) den: &'a str,
+    pub(crate) to_mm: f64,
+}
+
+impl<'a> PlantCoefficients<'a> {
+    /// The coefficients when both flags are given (clap requires them together).
+    pub(crate) fn from_flags(num: Option<&'a str>, den: Option<&'a str>, to_mm: f64) -> Option<Self> {
+        Some(Self {
+            num: num?,
+            den: den?,
+            to_mm,
+        })
+    }
+}
+
+/// The plant the flags name, the tip in mm per volt: the coefficients when given (their unit
+/// folded into mm), else the model `kind` (eq. (2) with the paper's α folded in, or the
+/// relaxing strip), at sample period `ts_s`.
 pub(crate) fn plant_tf(
     kind: ModelKind,
-    num: Option<&str>,
-    den: Option<&str>,
+    coefficients: Option<PlantCoefficients<'_>>,
     ts_s: f64,
 ) -> Result<TransferFunction, CliError> {
-    Ok(match (num, den) {
-        (Some(num), Some(den)) => TransferFunction::new(
-            parse_coefficients("--num", num)?,
-            parse_coefficients("--den", den)?,
+    Ok(match coefficients {
+        Some(c) => TransferFunction::new(
+            parse_coefficients("--num", c.num)?,
+            parse_coefficients("--den", c.den)?,
             ts_s,
-        )?,
-        _ => match kind {
-            ModelKind::Paper => model::paper_model(ts_s)?,
+        )?
+        .scaled(c.to_mm)?,
+        None => match kind {
+            ModelKind::Paper => model::paper_model_mm(ts_s)?,
             ModelKind::Relaxing => IpmcModel::default().discretize(ts_s)?,
         },
     })
@@ -117,28 +138,18 @@ pub(crate) enum ControllerFlags {
     Mpc(MpcFlags),
 }
 
-/// The controller of `flags` at sample period `ts_s`, clamped to `limit`, reporting
-/// `e = r − α·y` with `alpha` (`None`: the paper's α).
+/// The controller of `flags` at sample period `ts_s`, clamped to `limit`.
 pub(crate) fn controller(
     flags: ControllerFlags,
     ts_s: f64,
-    alpha: Option<f64>,
     limit: Limit,
 ) -> Result<Box<dyn Controller>, CliError> {
     Ok(match flags {
         ControllerFlags::Pid(g) => {
-            let mut b = Pid::builder(ts_s).gains(g.kp, g.ki, g.kd).limit(limit);
-            if let Some(a) = alpha {
-                b = b.alpha(a);
-            }
-            Box::new(b.build()?)
+            Box::new(Pid::builder(ts_s).gains(g.kp, g.ki, g.kd).limit(limit).build()?)
         }
         ControllerFlags::Mrac(MracGammas(gammas)) => {
-            let mut b = Mrac::builder(ts_s).gammas(gammas).limit(limit);
-            if let Some(a) = alpha {
-                b = b.alpha(a);
-            }
-            Box::new(b.build()?)
+            Box::new(Mrac::builder(ts_s).gammas(gammas).limit(limit).build()?)
         }
         ControllerFlags::Mpc(m) => {
             let mut b = Mpc::builder(m.plant).band(m.band).limit(limit);
@@ -148,9 +159,6 @@ pub(crate) fn controller(
             }
             if let Some(s) = m.settle_s {
                 b = b.settle_s(s);
-            }
-            if let Some(a) = alpha {
-                b = b.alpha(a);
             }
             Box::new(b.build()?)
         }

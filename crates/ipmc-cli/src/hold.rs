@@ -14,7 +14,7 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::files::{check_out_path, refuse_json_with_stdout};
 use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas, parse_pid_gains};
-use crate::flags::{ModelKind, parse_coefficients};
+use crate::flags::{ModelKind, PlantCoefficients, parse_coefficients};
 use crate::json::finite_or_null;
 
 /// A row of `ipmc hold-bound --out`: the optimal trajectory `t_s,u_v,y_mm` (`u_v` empty past
@@ -98,12 +98,13 @@ pub(crate) struct PlantChoice {
     /// Plant denominator, descending powers of z, comma-separated.
     #[arg(long, requires = "num", allow_hyphen_values = true)]
     den: Option<String>,
+    /// With --num/--den: the factor from their output unit to mm (1: they are in mm/V; 1000
+    /// for a plant in metres, the paper's α).
+    #[arg(long, requires = "num", default_value_t = 1.0)]
+    to_mm: f64,
     /// Sample period (s) of the bound's linear program (the plant is ZOH-discretised at it).
     #[arg(long, default_value_t = 0.01)]
     ts: f64,
-    /// Output scaling α: the band applies to α·y (mm).
-    #[arg(long, default_value_t = ipmc::plant::PAPER_ALPHA)]
-    alpha: f64,
     /// Drive limit (V), symmetric.
     #[arg(long, default_value_t = 3.0)]
     limit: f64,
@@ -129,8 +130,7 @@ impl PlantChoice {
         }
         flags::plant_tf(
             self.plant,
-            self.num.as_deref(),
-            self.den.as_deref(),
+            PlantCoefficients::from_flags(self.num.as_deref(), self.den.as_deref(), self.to_mm),
             self.ts,
         )
     }
@@ -146,7 +146,6 @@ impl PlantChoice {
             .band(Band::percent(band_percent)?)
             .settle_s(self.settle)
             .limit(Limit::symmetric(self.limit)?)
-            .alpha(self.alpha)
             .max_horizon_s(self.horizon)
             .build()?)
     }
@@ -408,7 +407,7 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             let delta = band / 100.0 * r.abs();
             let limit = Limit::symmetric(args.plant.limit)?;
             let build = |choice| {
-                flags::controller(choice, args.plant.ts, Some(args.plant.alpha), limit).map(Some)
+                flags::controller(choice, args.plant.ts, limit).map(Some)
             };
             let mpc = || -> Result<_, CliError> {
                 build(ControllerFlags::Mpc(MpcFlags {
@@ -594,7 +593,6 @@ fn controller_hold(
     let ts = plant.ts_s();
     let reference = vec![r; (run_s / ts).ceil() as usize];
     let config = LoopOptions::builder(ts)
-        .alpha(choice.alpha)
         .limit(Limit::symmetric(choice.limit)?)
         .build()?;
     let trace = match simulate(&mut plant.simulator(), controller, &reference, &config) {

@@ -29,8 +29,8 @@ pub(crate) struct PlantArgs {
     /// Clamp the drive to ±LIMIT volts before the plant (off by default in open loop).
     #[arg(long)]
     limit: Option<f64>,
-    /// Relaxing model: fast gain K, output units per volt.
-    #[arg(long, default_value_t = model::DEFAULT_GAIN_PER_V)]
+    /// Relaxing model: fast gain K, mm per volt.
+    #[arg(long, default_value_t = model::DEFAULT_GAIN_MM_PER_V)]
     gain: f64,
     /// Relaxing model: fast time constant τ1 in seconds.
     #[arg(long, default_value_t = model::DEFAULT_TAU1_S)]
@@ -55,16 +55,16 @@ pub(crate) struct PlantArgs {
     /// With --camera-fps: the probability that a frame is lost, in [0, 1).
     #[arg(long, default_value_t = 0.0)]
     drop: f64,
-    /// With --camera-fps: reading noise (output units, standard deviation).
+    /// With --camera-fps: reading noise (mm, standard deviation).
     #[arg(long, default_value_t = 0.0)]
     noise: f64,
-    /// With --camera-fps: round the readings to this pixel (output units).
+    /// With --camera-fps: round the readings to this pixel (mm).
     #[arg(long)]
     quantum: Option<f64>,
-    /// With --camera-fps: a constant reading offset (output units).
+    /// With --camera-fps: a constant reading offset (mm).
     #[arg(long, default_value_t = 0.0)]
     offset: f64,
-    /// With --camera-fps: a linear reading drift (output units per second).
+    /// With --camera-fps: a linear reading drift (mm per second).
     #[arg(long, default_value_t = 0.0)]
     drift: f64,
     /// With --camera-fps: the seed of the lost frames and the noise.
@@ -108,7 +108,7 @@ pub(crate) fn run(args: &PlantArgs) -> Result<(), CliError> {
         }
     }
     let tf = match args.model {
-        ModelKind::Paper => model::paper_model(args.ts)?,
+        ModelKind::Paper => model::paper_model_mm(args.ts)?,
         ModelKind::Relaxing => args.strip()?.discretize(args.ts)?,
     };
     refuse_json_with_stdout(args.json, Some(&args.out))?;

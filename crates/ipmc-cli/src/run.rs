@@ -186,6 +186,7 @@ impl CsvRow for LogRow {
 pub(crate) struct RecordingRow {
     t_s: CsvNum,
     u: CsvNum,
+    /// The tip (mm).
     y: CsvNum,
 }
 
@@ -244,7 +245,7 @@ impl Recorder for CliRecorder {
             let r = RecordingRow {
                 t_s: CsvNum(k as f64 * self.period_s),
                 u: CsvNum(row.u_cmd_v),
-                y: CsvNum(row.tip_mm / ipmc::plant::PAPER_ALPHA),
+                y: CsvNum(row.tip_mm),
             };
             if let Err(e) = rec.row_or_cause(&r) {
                 self.failed = Some(e.clone());
@@ -323,7 +324,7 @@ pub(crate) fn controller(
             })
         }
     };
-    flags::controller(choice, ts_s, None, limit)
+    flags::controller(choice, ts_s, limit)
 }
 
 /// The summary as JSON.

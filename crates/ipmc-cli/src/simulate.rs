@@ -10,7 +10,7 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow, check_all_finite};
 use crate::files::{check_out_path, refuse_json_with_stdout};
 use crate::flags::{
-    self, ControllerFlags, ControllerKind, ModelKind, MpcFlags, MracGammas, check_samples,
+    self, ControllerFlags, ControllerKind, PlantCoefficients, ModelKind, MpcFlags, MracGammas, check_samples,
 };
 use crate::hold;
 use crate::json;
@@ -45,9 +45,6 @@ pub(crate) struct SimulateArgs {
     /// MPC settling allowance (s): the band is not enforced before it.
     #[arg(long, default_value_t = 0.5)]
     settle: f64,
-    /// Output scaling α: e = r − α·y.
-    #[arg(long, default_value_t = ipmc::plant::PAPER_ALPHA)]
-    alpha: f64,
     /// Drive limit in volts (symmetric).
     #[arg(long, default_value_t = ipmc::plant::PAPER_LIMIT_V, conflicts_with = "no_limit")]
     limit: f64,
@@ -63,6 +60,10 @@ pub(crate) struct SimulateArgs {
     /// Plant denominator, descending powers of z, comma-separated.
     #[arg(long, requires = "num", allow_hyphen_values = true)]
     den: Option<String>,
+    /// With --num/--den: the factor from their output unit to mm (1: they are in mm/V; 1000
+    /// for a plant in metres, the paper's α).
+    #[arg(long, requires = "num", default_value_t = 1.0)]
+    to_mm: f64,
     /// Sample period in seconds (the paper does not state one: 1 ms is our assumption).
     #[arg(long, default_value_t = model::DEFAULT_TS_S)]
     ts: f64,
@@ -102,8 +103,7 @@ pub(crate) fn run(args: &SimulateArgs) -> Result<(), CliError> {
     check_samples(args.duration, args.ts)?;
     let tf = flags::plant_tf(
         args.plant,
-        args.num.as_deref(),
-        args.den.as_deref(),
+        PlantCoefficients::from_flags(args.num.as_deref(), args.den.as_deref(), args.to_mm),
         args.ts,
     )?;
     if !tf.is_strictly_proper() {
@@ -153,12 +153,11 @@ pub(crate) fn run(args: &SimulateArgs) -> Result<(), CliError> {
             })
         }
     };
-    let mut controller = flags::controller(choice, args.ts, Some(args.alpha), limit)?;
+    let mut controller = flags::controller(choice, args.ts, limit)?;
     let reference: Signal = args.reference.parse()?;
     let r = reference.sample(args.ts, args.duration)?;
     let config = closed_loop::LoopOptions::builder(args.ts)
         .limit(limit)
-        .alpha(args.alpha)
         .build()?;
     let mut plant_sim = tf.simulator();
     let bar = progress_bar(r.len() as u64, "simulate");

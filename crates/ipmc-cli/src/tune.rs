@@ -72,7 +72,7 @@ pub(crate) fn run(args: &TuneArgs) -> Result<(), CliError> {
     use control::taguchi::{Array, TaguchiSearch};
     use control::tune;
     let TuneMethod::Taguchi = args.method;
-    let tf = flags::plant_tf(args.plant, None, None, args.ts)?;
+    let tf = flags::plant_tf(args.plant, None, args.ts)?;
     check_samples(args.duration, args.ts)?;
     if args.iterations > MAX_TUNE_ITERATIONS {
         return Err(CliError::Message(format!(

@@ -123,7 +123,6 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
     let n = rig_e.len();
     let rig_trace = ipmc::control::closed_loop::Trace::of_errors(
         1.0 / 60.0,
-        0.0,
         vec![5.0; n],
         rig_e,
         vec![false; n],

@@ -72,14 +72,14 @@ fn run(
 fn draw(name: &str, title: &str, trace: &Trace) -> Res<()> {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/paper_control");
     std::fs::create_dir_all(&dir)?;
-    let ym: Vec<f64> = trace.y.iter().map(|y| y * trace.alpha).collect();
+    let ym = trace.y.clone();
     let fig = Figure::new(title, "time (s)")
         .panel(
             Panel::new("displacement (mm)")
-                .series(Series::new("α·y", trace.t_s.clone(), ym))
+                .series(Series::new("tip", trace.t_s.clone(), ym))
                 .series(Series::new("r", trace.t_s.clone(), trace.r.clone())),
         )
-        .panel(Panel::new("error r − α·y (mm)").series(Series::new(
+        .panel(Panel::new("error r − y (mm)").series(Series::new(
             "e",
             trace.t_s.clone(),
             trace.e.clone(),
@@ -104,7 +104,7 @@ fn hold_of(plant: &TransferFunction) -> Res<(f64, PidGains)> {
 
 fn main() -> Res<()> {
     // 1. Eq. (2) as printed.
-    let paper = model::paper_model(TS_S)?;
+    let paper = model::paper_model_mm(TS_S)?;
     let started = std::time::Instant::now();
     let g = tuned_pid(&paper)?;
     println!(

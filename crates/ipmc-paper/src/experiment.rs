@@ -33,7 +33,7 @@ use ipmc_control::closed_loop::{LoopOptions, ModelSensor, Sensor, SensorError, T
 use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent, LaserSensor};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, Limit, PAPER_ALPHA};
+use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, Limit};
 use ipmc_vision::route::{RouteLearner, RouteOptions};
 use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene, SequenceOptions, simulate_sequence};
@@ -80,7 +80,7 @@ impl ExperimentOptions {
         }
     }
 
-    /// The strip's dynamics (output in metres per volt, ×1000 for mm).
+    /// The strip's dynamics (the tip in mm per volt).
     pub fn strip(&self) -> IpmcModel {
         self.strip
     }
@@ -165,13 +165,13 @@ impl ExperimentOptions {
         trace
             .y
             .iter()
-            .map(|&y| laser.reading_mm(PAPER_ALPHA * y).unwrap_or(f64::NAN))
+            .map(|&y| laser.reading_mm(y).unwrap_or(f64::NAN))
             .collect()
     }
 }
 
 impl ExperimentOptionsBuilder {
-    /// The strip's dynamics (output in metres per volt, ×1000 for mm).
+    /// The strip's dynamics (the tip in mm per volt).
     pub fn strip(mut self, strip: IpmcModel) -> Self {
         self.options.strip = strip;
         self
@@ -374,8 +374,8 @@ impl Sensor for CameraSensor {
     }
 
     fn measure(&mut self, t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
-        let (mm, _) = self.film(t_s, PAPER_ALPHA * y, self.current_ma)?;
-        Ok(mm.map(|mm| mm / PAPER_ALPHA))
+        let (mm, _) = self.film(t_s, y, self.current_ma)?;
+        Ok(mm)
     }
 
     fn drive(&mut self, u_v: f64) {
@@ -410,7 +410,7 @@ impl LaserFeedback {
 impl Sensor for LaserFeedback {
     fn measure(&mut self, _t_s: f64, y: f64) -> std::result::Result<Option<f64>, SensorError> {
         // A spot beyond the laser's range is a missed reading, not a failure.
-        Ok(self.reading_mm(PAPER_ALPHA * y).map(|mm| mm / PAPER_ALPHA))
+        Ok(self.reading_mm(y))
     }
 }
 

@@ -13,7 +13,7 @@ use crate::options::options;
 use crate::protocol::{CalValues, DEVICE_IDLE_RESCAN_MS, Decoder, MAX_FRAME, Message, ResetCause};
 use crate::{Error, Result};
 use ipmc_plant::sensors::{DriveCircuit, GaussianNoise, LaserSensor};
-use ipmc_plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, rng::Xoshiro256PlusPlus};
+use ipmc_plant::{DiscreteSystem, IpmcModel, rng::Xoshiro256PlusPlus};
 use ipmc_vision::source::GrayImage;
 use ipmc_vision::synth::{Renderer, Scene};
 use serialport::{SerialPort, TTYPort};
@@ -723,8 +723,7 @@ impl Physics {
             // The board over the next millisecond, and the strip on its terminals.
             self.board.step(code, enable, parts);
             let strip_v = self.board.strip_v();
-            let y = self.plant.step(strip_v);
-            let mut tip_mm = PAPER_ALPHA * y;
+            let mut tip_mm = self.plant.step(strip_v);
             if self.active(t_s, |f| *f == InjectedFault::Stuck).is_some() {
                 tip_mm = *stuck_tip.get_or_insert(tip_mm);
             }

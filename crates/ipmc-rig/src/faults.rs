@@ -17,7 +17,7 @@ use crate::Result;
 use crate::drive::Reading;
 use crate::options::options;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent};
-use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, PAPER_ALPHA};
+use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel};
 
 /// The kinds of fault that stop a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -219,7 +219,7 @@ impl FaultMonitor {
     pub fn on_reading(&mut self, t_s: f64, r: &Reading) -> Option<Fault> {
         let v = r.applied_v();
         let model = self.current.step(v);
-        self.model_tip_mm = PAPER_ALPHA * self.strip.step(v);
+        self.model_tip_mm = self.strip.step(v);
         let measured = r.current_ma();
         let c = &self.config;
         let floor = c.open_min_ma.max(3.0 * c.current_resolution_ma);

@@ -27,15 +27,15 @@ fn main() -> AnyResult<()> {
 
 /// The paper's eq. (2) under a clamped 1 V step: near its 6 mm/V static deflection at 2 s.
 fn plant() -> AnyResult<()> {
-    let plant = model::paper_model(model::DEFAULT_TS_S)?;
+    let plant = model::paper_model_mm(model::DEFAULT_TS_S)?;
     let sat = Limit::default();
     let mut sim = plant.simulator();
     let mut y = 0.0;
     for _ in 0..2000 {
         y = sim.step(sat.apply(1.0));
     }
-    assert!((y - 0.006).abs() < 2e-4, "paper plant at 2 s: {y}");
-    println!("plant: eq. (2) at 2 s under 1 V: {:.3} mm", y * 1e3);
+    assert!((y - 6.0).abs() < 0.2, "paper plant at 2 s: {y} mm");
+    println!("plant: eq. (2) at 2 s under 1 V: {y:.3} mm");
     Ok(())
 }
 

@@ -6,7 +6,7 @@ use ipmc_control::mrac::Mrac;
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, default_mrac_factors, tune_mrac};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{Limit, Num, PAPER_ALPHA, model};
+use ipmc_plant::{Limit, Num, model};
 
 use super::report::Row;
 use super::sim::{TARGET_PID_HOLD_S, calibrate_tau_r, hold_s, pid_run, strip, tuned_pid};
@@ -20,7 +20,7 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     // 2. Control simulations (Figs. 6–14).
     let iterations = cx.iterations();
-    let paper = model::paper_model(TS_S)?;
+    let paper = model::paper_model_mm(TS_S)?;
     let g_paper = tuned_pid(&paper, iterations)?;
     let step = Signal::constant(R_MM)?;
     let free = pid_run(
@@ -61,7 +61,7 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
     ));
     cx.assumptions.push(format!(
         "The simulated strip: K = {} mm/V, τ1 = {} s, β = {} with τr calibrated so the Taguchi-tuned PID holds {} s; eq. (2) as printed cannot saturate, so it is shown but not used for hold times.",
-        Num(relaxing.gain() * PAPER_ALPHA),
+        Num(relaxing.gain()),
         Num(relaxing.tau1_s()),
         Num(relaxing.beta()),
         Num(TARGET_PID_HOLD_S)
@@ -126,7 +126,7 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
         ours: format!(
             "{:.2} s (relaxing strip K = {} mm/V, τ1 = {} s, β = {}, τr {} {tau_r:.3} s; kp {:.3}, ki {:.2}, kd {:.4})",
             cx.headline.pid_hold_s,
-            Num(relaxing.gain() * PAPER_ALPHA),
+            Num(relaxing.gain()),
             Num(relaxing.tau1_s()),
             Num(relaxing.beta()),
             if quick {

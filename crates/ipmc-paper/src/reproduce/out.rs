@@ -57,7 +57,7 @@ impl Out {
         trace: &Trace,
         measured: Option<&[f64]>,
     ) -> Result<()> {
-        let tip: Vec<f64> = trace.y.iter().map(|y| y * trace.alpha).collect();
+        let tip = trace.y.clone();
         let mut disp = Panel::new("displacement (mm)")
             .series(Series::new("tip", trace.t_s.clone(), tip.clone()))
             .series(Series::new("r", trace.t_s.clone(), trace.r.clone()));

@@ -13,7 +13,7 @@ use crate::Result;
 
 /// What the controller read over a run, in mm.
 pub(super) fn measured_mm(trace: &Trace) -> Vec<f64> {
-    trace.measured.iter().map(|m| m * trace.alpha).collect()
+    trace.measured.clone()
 }
 
 pub(super) fn hold_s(trace: &Trace, run_s: f64) -> f64 {

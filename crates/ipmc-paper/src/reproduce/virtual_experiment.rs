@@ -13,7 +13,7 @@ use ipmc_ident::greybox::{GreyBoxOptions, fit_greybox};
 use ipmc_ident::oe::{OeOptions, output_error};
 use ipmc_ident::{ModelOrders, metrics};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{Num, PAPER_ALPHA};
+use ipmc_plant::Num;
 
 use super::report::Row;
 use super::sim::{camera_pid_factors, hold_s, measured_mm};
@@ -47,7 +47,7 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     let rc = vec![R_MM; (20.0 * fps) as usize];
     let sensor = ModelSensor::builder()
         .latency(config.delay_frames())
-        .noise(0.05 * config.scene().mm_per_px() / 1e3, 7)
+        .noise(0.05 * config.scene().mm_per_px(), 7)
         .build()?;
     let loop_c = LoopOptions::builder(ts_c).sensor(sensor).build()?;
     let search = TaguchiSearch::builder().iterations(iterations).build()?;
@@ -243,7 +243,6 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     )?;
     let val_u = Signal::square(0.1, 1.0)?.sample(ts_c, 20.0)?;
     let val_y = relaxing.discretize(ts_c)?.forced_response(&val_u)?;
-    let val_y: Vec<f64> = val_y.iter().map(|y| y * ipmc_plant::PAPER_ALPHA).collect();
     cx.headline.camera_model_fit_percent =
         metrics::fit_percent(&val_y, &from_camera.tf.forced_response(&val_u)?)?;
     cx.headline.truth_model_fit_percent =
@@ -323,14 +322,14 @@ pub(super) fn greybox_from_camera(
     let fit_ms = 1e3 * started.elapsed().as_secs_f64();
     let strip = config.strip();
     let truth = [
-        ("K (mm/V)", fit.gain, strip.gain() * PAPER_ALPHA),
+        ("K (mm/V)", fit.gain, strip.gain()),
         ("τ1 (s)", fit.tau1_s, strip.tau1_s()),
         ("β", fit.beta, strip.beta()),
         ("τr (s)", fit.tau_r_s, strip.tau_r_s()),
         (
             "K(1 − β) (mm/V)",
             fit.static_gain,
-            strip.static_gain() * PAPER_ALPHA,
+            strip.static_gain(),
         ),
     ];
     let covered = truth.iter().filter(|(_, e, v)| e.covers(*v)).count();

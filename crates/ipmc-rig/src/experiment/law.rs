@@ -8,7 +8,6 @@ use crate::faults::{Fault, FaultKind};
 use crate::{Error, Result};
 use ipmc_control::closed_loop::Trace;
 use ipmc_control::metrics::{self, Band, HoldTime};
-use ipmc_plant::PAPER_ALPHA;
 use ipmc_plant::signals::{Signal, SignalIter};
 /// The reference or input at a time, from a signal sampled at 1 ms.
 pub(super) struct Sampler {
@@ -56,7 +55,7 @@ impl HoldRecord {
     }
 
     pub(super) fn hold(self, ts_s: f64, band: Band) -> HoldTime {
-        let trace = Trace::of_errors(ts_s, PAPER_ALPHA, self.r, self.e, self.saturated);
+        let trace = Trace::of_errors(ts_s, self.r, self.e, self.saturated);
         metrics::hold_time(&trace, band, metrics::DEFAULT_DWELL_S)
     }
 }
@@ -102,7 +101,7 @@ impl<'t, 'c> Law<'t, 'c> {
         let (r_mm, u) = match &mut *self.task {
             Task::Closed { controller, .. } => {
                 let r = self.signal.at(t_s);
-                (r, controller.update(r, y_mm / PAPER_ALPHA))
+                (r, controller.update(r, y_mm))
             }
             Task::Open { .. } => (f64::NAN, self.signal.at(t_s)),
         };
