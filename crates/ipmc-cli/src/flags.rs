@@ -80,7 +80,11 @@ pub(crate) struct PlantCoefficients<'a> {
 
 impl<'a> PlantCoefficients<'a> {
     /// The coefficients when both flags are given (clap requires them together).
-    pub(crate) fn from_flags(num: Option<&'a str>, den: Option<&'a str>, to_mm: f64) -> Option<Self> {
+    pub(crate) fn from_flags(
+        num: Option<&'a str>,
+        den: Option<&'a str>,
+        to_mm: f64,
+    ) -> Option<Self> {
         Some(Self {
             num: num?,
             den: den?,
@@ -145,9 +149,12 @@ pub(crate) fn controller(
     limit: Limit,
 ) -> Result<Box<dyn Controller>, CliError> {
     Ok(match flags {
-        ControllerFlags::Pid(g) => {
-            Box::new(Pid::builder(ts_s).gains(g.kp, g.ki, g.kd).limit(limit).build()?)
-        }
+        ControllerFlags::Pid(g) => Box::new(
+            Pid::builder(ts_s)
+                .gains(g.kp, g.ki, g.kd)
+                .limit(limit)
+                .build()?,
+        ),
         ControllerFlags::Mrac(MracGammas(gammas)) => {
             Box::new(Mrac::builder(ts_s).gammas(gammas).limit(limit).build()?)
         }

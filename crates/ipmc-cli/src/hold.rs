@@ -406,9 +406,7 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             let run_s = b.bound_s.unwrap_or(args.plant.settle) + 3.0;
             let delta = band / 100.0 * r.abs();
             let limit = Limit::symmetric(args.plant.limit)?;
-            let build = |choice| {
-                flags::controller(choice, args.plant.ts, limit).map(Some)
-            };
+            let build = |choice| flags::controller(choice, args.plant.ts, limit).map(Some);
             let mpc = || -> Result<_, CliError> {
                 build(ControllerFlags::Mpc(MpcFlags {
                     plant: plant.clone(),

@@ -10,7 +10,8 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow, check_all_finite};
 use crate::files::{check_out_path, refuse_json_with_stdout};
 use crate::flags::{
-    self, ControllerFlags, ControllerKind, PlantCoefficients, ModelKind, MpcFlags, MracGammas, check_samples,
+    self, ControllerFlags, ControllerKind, ModelKind, MpcFlags, MracGammas, PlantCoefficients,
+    check_samples,
 };
 use crate::hold;
 use crate::json;

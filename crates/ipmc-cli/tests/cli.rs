@@ -79,10 +79,10 @@ fn plant_writes_csv_and_json() {
     assert_eq!(lines.next(), Some("t_s,u_v,y"));
     let rows: Vec<&str> = lines.collect();
     assert_eq!(rows.len(), 2000);
-    // Strictly proper: y[0] = 0; the last sample approaches 6 mm/V (0.006 m/V).
+    // Strictly proper: y[0] = 0; the last sample approaches 6 mm/V (the tip in mm).
     assert!(rows[0].ends_with(",1,0"));
     let y_last: f64 = rows[1999].split(',').nth(2).unwrap().parse().unwrap();
-    assert!((y_last - 0.006).abs() < 2e-4, "{y_last}");
+    assert!((y_last - 6.0).abs() < 0.2, "{y_last}");
 }
 
 #[test]

@@ -5,7 +5,7 @@ mod rig;
 
 use ipmc::control::closed_loop::{LoopOptions, ModelSensor, run as simulate_with};
 use ipmc::control::pid::Pid;
-use ipmc::plant::{IpmcModel, PAPER_ALPHA};
+use ipmc::plant::IpmcModel;
 
 #[test]
 fn pid_step_on_the_emulated_rig_matches_the_simulation() {
@@ -64,7 +64,7 @@ fn pid_step_on_the_emulated_rig_matches_the_simulation() {
     for row in rows.iter().filter(|r| r["status"] == "ok") {
         let t = num(row, "t_s");
         let k = ((t / plant_ts).round() as usize).min(trace.y.len() - 1);
-        let d = num(row, "tip_mm") - PAPER_ALPHA * trace.y[k];
+        let d = num(row, "tip_mm") - trace.y[k];
         sq += d * d;
         n += 1;
         if t > 1.0 {

@@ -44,6 +44,7 @@
 //! # Ok::<(), ipmc_control::Error>(())
 //! ```
 
+use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
@@ -315,97 +316,117 @@ const ENERGY_WEIGHT: f64 = 1e-3;
 /// Quadratic weight of each band slack (per mm²): keeps the QP strictly convex in them.
 const SLACK_QUADRATIC: f64 = 1e-2;
 
-impl Mpc {
-    /// A builder for `plant` (its sample period is the controller's).
-    pub fn builder(plant: TransferFunction) -> MpcBuilder {
-        MpcBuilder {
-            plant,
-            horizon_s: 4.0,
-            blocks: 20,
-            band: Band::PAPER,
-            settle_s: 0.5,
-            limit: Limit::default(),
-            latency_samples: 0,
-            slack_weight: 1e4,
-            terminal_weight: 20.0,
-            margin: BAND_MARGIN,
-            band_points: 64,
-            solver: QpSolver::Dense,
-            clarabel_tol: 1e-6,
+/// How the horizon's samples share the input blocks: the first half one sample each (the
+/// input applied next, and the moment of a switch, need the resolution), the rest sharing the
+/// remaining horizon evenly.
+#[derive(Debug, Clone, Copy)]
+struct BlockLayout {
+    blocks: usize,
+    fine: usize,
+    coarse: usize,
+    rest: usize,
+}
+
+impl BlockLayout {
+    fn new(blocks: usize, n_steps: usize) -> Self {
+        let fine = (blocks / 2).min(n_steps.saturating_sub(blocks - blocks / 2));
+        Self {
+            blocks,
+            fine,
+            coarse: blocks - fine,
+            rest: n_steps - fine,
         }
     }
 
-    fn new(config: MpcBuilder, real: DeltaRealization, n_steps: usize) -> Result<Self> {
-        let n = real.n;
-        let m = config.blocks;
-        // Blocks: the first half one sample each (the input applied next, and the moment of a
-        // switch, need the resolution), the rest sharing the remaining horizon evenly.
-        let fine = (m / 2).min(n_steps.saturating_sub(m - m / 2));
-        let coarse = m - fine;
-        let rest = n_steps - fine;
-        let block_of = move |i: usize| {
-            if i < fine {
-                i
-            } else {
-                (fine + (i - fine) * coarse / rest.max(1)).min(m - 1)
-            }
-        };
-        let block_start: Vec<usize> = (0..m)
-            .map(|k| (0..n_steps).find(|&i| block_of(i) == k).unwrap_or(0))
-            .collect();
-        // Every sample while the fine blocks act (else the controller could keep deferring
-        // the correction to samples it never reaches), then every POINT_STRIDE-th.
-        let mut points: Vec<usize> = (1..=(fine + 1).min(n_steps)).collect();
-        let next = points.last().copied().unwrap_or(0) + POINT_STRIDE;
-        let stride = POINT_STRIDE.max(
-            (n_steps + 1)
-                .saturating_sub(next)
-                .div_ceil(config.band_points),
-        );
-        points.extend((next..=n_steps).step_by(stride));
-        if points.last() != Some(&n_steps) {
-            points.push(n_steps);
+    /// The block sample `i` of the horizon belongs to.
+    fn block_of(&self, i: usize) -> usize {
+        if i < self.fine {
+            i
+        } else {
+            (self.fine + (i - self.fine) * self.coarse / self.rest.max(1)).min(self.blocks - 1)
         }
-        // Markov parameters h_j = C A^{j−1} B and free responses C A^j (mm), with A = I + E of
-        // the delta-operator realisation (no cancellation of large states at fine periods).
-        let (e, c) = (&real.e, &real.c);
-        let mut markov = vec![0.0; n_steps + 1];
-        let mut free_rows = vec![vec![0.0; n]; n_steps + 1];
-        let mut ab = real.b.clone();
-        let mut tmp = vec![0.0; n];
-        let mut ca = c.clone();
-        for j in 1..=n_steps {
-            markov[j] = real.output(&ab);
-            real.step(&mut ab, &mut tmp, 0.0);
-            // ca ← ca (I + E).
-            for (q, t) in tmp.iter_mut().enumerate() {
-                *t = (0..n).map(|i| ca[i] * e[i * n + q]).sum::<f64>();
-            }
-            for (v, t) in ca.iter_mut().zip(&tmp) {
-                *v += t;
-            }
-            free_rows[j] = ca.clone();
+    }
+}
+
+/// The steps the band is checked at: every sample while the fine blocks act (else the
+/// controller could keep deferring the correction to samples it never reaches), then every
+/// [`POINT_STRIDE`]-th or sparser, so that there are about `band_points` of them, and the last.
+fn constraint_points(layout: &BlockLayout, n_steps: usize, band_points: usize) -> Vec<usize> {
+    let mut points: Vec<usize> = (1..=(layout.fine + 1).min(n_steps)).collect();
+    let next = points.last().copied().unwrap_or(0) + POINT_STRIDE;
+    let stride = POINT_STRIDE.max((n_steps + 1).saturating_sub(next).div_ceil(band_points));
+    points.extend((next..=n_steps).step_by(stride));
+    if points.last() != Some(&n_steps) {
+        points.push(n_steps);
+    }
+    points
+}
+
+/// The predicted outputs at `points`: the forced response per block (rows: points, columns:
+/// blocks) and the free response per state (rows: points), from the Markov parameters
+/// `h_j = C A^{j−1} B` and `C A^j` (mm), with `A = I + E` of the delta-operator realisation
+/// (no cancellation of large states at fine periods).
+fn predictions(
+    real: &DeltaRealization,
+    layout: &BlockLayout,
+    points: &[usize],
+    n_steps: usize,
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let n = real.n;
+    let (e, c) = (&real.e, &real.c);
+    let mut markov = vec![0.0; n_steps + 1];
+    let mut free_rows = vec![vec![0.0; n]; n_steps + 1];
+    let mut ab = real.b.clone();
+    let mut tmp = vec![0.0; n];
+    let mut ca = c.clone();
+    for j in 1..=n_steps {
+        markov[j] = real.output(&ab);
+        real.step(&mut ab, &mut tmp, 0.0);
+        // ca ← ca (I + E).
+        for (q, t) in tmp.iter_mut().enumerate() {
+            *t = (0..n).map(|i| ca[i] * e[i * n + q]).sum::<f64>();
         }
-        let mut forced = Vec::with_capacity(points.len());
-        let mut free = Vec::with_capacity(points.len());
-        for &j in &points {
-            // y_j = Σ_{i<j} h_{j−i} u_i, with u_i = v_{block(i)}.
-            let mut row = vec![0.0; m];
-            for i in 0..j {
-                row[block_of(i)] += markov[j - i];
-            }
-            forced.push(row);
-            free.push(free_rows[j].clone());
+        for (v, t) in ca.iter_mut().zip(&tmp) {
+            *v += t;
         }
-        // Variables: v (m), slack s (points), peak t. Cost w_t·t + ½ vᵀ W v + w_s Σ s + ½ ε Σ s²:
-        // the peak |v| over the horizon first (the voltage a hold will need), the energy as a
-        // small tie-breaker.
-        let np = points.len();
+        free_rows[j] = ca.clone();
+    }
+    let mut forced = Vec::with_capacity(points.len());
+    let mut free = Vec::with_capacity(points.len());
+    for &j in points {
+        // y_j = Σ_{i<j} h_{j−i} u_i, with u_i = v_{block(i)}.
+        let mut row = vec![0.0; layout.blocks];
+        for i in 0..j {
+            row[layout.block_of(i)] += markov[j - i];
+        }
+        forced.push(row);
+        free.push(free_rows[j].clone());
+    }
+    (forced, free)
+}
+
+/// The condensed QP. Variables: v (blocks), slack s (points), peak t. Cost
+/// `w_t·t + ½ vᵀ W v + w_s Σ s + ½ ε Σ s²`: the peak |v| over the horizon first (the voltage a
+/// hold will need), the energy as a small tie-breaker. Rows: ±v ≤ L (2m), ±(G v) − s ≤ … (2
+/// per point), −s ≤ 0 (np), ±v − t ≤ 0 (2m).
+struct QpMatrices {
+    p_mat: CscMatrix<f64>,
+    /// The energy weights of the blocks (P's diagonal over v).
+    pv: Vec<f64>,
+    q: Vec<f64>,
+    a_mat: CscMatrix<f64>,
+    rhs: Vec<f64>,
+}
+
+impl QpMatrices {
+    fn new(config: &MpcBuilder, layout: &BlockLayout, forced: &[Vec<f64>], n_steps: usize) -> Self {
+        let m = layout.blocks;
+        let np = forced.len();
         let nv = m + np + 1;
         let mut p_mat = Columns::new(nv, nv, nv);
         let mut pv = Vec::with_capacity(m);
         for k in 0..m {
-            let len = (0..n_steps).filter(|&i| block_of(i) == k).count() as f64;
+            let len = (0..n_steps).filter(|&i| layout.block_of(i) == k).count() as f64;
             let w = 1.0 + (config.terminal_weight - 1.0) * k as f64 / (m.max(2) - 1) as f64;
             pv.push(ENERGY_WEIGHT * w * len);
             p_mat.push(k, ENERGY_WEIGHT * w * len);
@@ -416,7 +437,6 @@ impl Mpc {
             p_mat.end_column();
         }
         p_mat.end_column(); // t: no quadratic term
-        let p_mat = p_mat.build();
         let mut q = vec![0.0; nv];
         for qk in q.iter_mut().skip(m).take(np) {
             *qk = config.slack_weight;
@@ -427,7 +447,6 @@ impl Mpc {
         for (k, qk) in q.iter_mut().take(m).enumerate() {
             *qk = OUTPUT_WEIGHT * forced.iter().map(|row| row[k]).sum::<f64>();
         }
-        // Rows: ±v ≤ L (2m), ±(G v) − s ≤ … (2 per point), −s ≤ 0 (np), ±v − t ≤ 0 (2m).
         let rows = 2 * m + 3 * np + 2 * m;
         let peak_row = 2 * m + 3 * np;
         let mut a_mat = Columns::new(rows, nv, 0);
@@ -451,7 +470,6 @@ impl Mpc {
             a_mat.push(peak_row + k, -1.0);
         }
         a_mat.end_column();
-        let a_mat = a_mat.build();
         let mut rhs = vec![0.0; rows];
         for k in 0..m {
             rhs[2 * k] = config.limit.max_v();
@@ -461,27 +479,73 @@ impl Mpc {
             rhs[2 * m + 2 * pi] = FREE_BOUND_MM;
             rhs[2 * m + 2 * pi + 1] = FREE_BOUND_MM;
         }
-        let settings = DefaultSettingsBuilder::default()
-            .verbose(false)
-            .presolve_enable(false)
-            .input_sparse_dropzeros(false)
-            .max_iter(50)
-            // 1e-6 (V, mm): far below the band's reserve; looser than the default saves
-            // interior-point iterations every sample.
-            .tol_feas(config.clarabel_tol)
-            .tol_gap_abs(config.clarabel_tol)
-            .tol_gap_rel(config.clarabel_tol)
-            .build()
-            .map_err(|e| Error::Solver {
-                reason: e.to_string(),
-            })?;
-        let cones = [SupportedConeT::NonnegativeConeT(rows)];
-        let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &rhs, &cones, settings.clone())
-            .map_err(|e| Error::Solver {
-                reason: format!("MPC setup: {e}"),
-            })?;
-        let mut dense = DenseQp::new(m, forced.concat(), pv, SLACK_QUADRATIC);
-        dense.q.copy_from_slice(&q);
+        Self {
+            p_mat: p_mat.build(),
+            pv,
+            q,
+            a_mat: a_mat.build(),
+            rhs,
+        }
+    }
+}
+
+/// clarabel set up on `qp`, feasibility and gap tolerances `tol`.
+fn clarabel_solver(qp: &QpMatrices, tol: f64) -> Result<DefaultSolver<f64>> {
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .max_iter(50)
+        // 1e-6 (V, mm): far below the band's reserve; looser than the default saves
+        // interior-point iterations every sample.
+        .tol_feas(tol)
+        .tol_gap_abs(tol)
+        .tol_gap_rel(tol)
+        .build()
+        .map_err(|e| Error::Solver {
+            reason: e.to_string(),
+        })?;
+    let cones = [SupportedConeT::NonnegativeConeT(qp.rhs.len())];
+    DefaultSolver::new(&qp.p_mat, &qp.q, &qp.a_mat, &qp.rhs, &cones, settings).map_err(|e| {
+        Error::Solver {
+            reason: format!("MPC setup: {e}"),
+        }
+    })
+}
+
+impl Mpc {
+    /// A builder for `plant` (its sample period is the controller's).
+    pub fn builder(plant: TransferFunction) -> MpcBuilder {
+        MpcBuilder {
+            plant,
+            horizon_s: 4.0,
+            blocks: 20,
+            band: Band::PAPER,
+            settle_s: 0.5,
+            limit: Limit::default(),
+            latency_samples: 0,
+            slack_weight: 1e4,
+            terminal_weight: 20.0,
+            margin: BAND_MARGIN,
+            band_points: 64,
+            solver: QpSolver::Dense,
+            clarabel_tol: 1e-6,
+        }
+    }
+
+    fn new(config: MpcBuilder, real: DeltaRealization, n_steps: usize) -> Result<Self> {
+        let n = real.n;
+        let m = config.blocks;
+        let layout = BlockLayout::new(m, n_steps);
+        let block_start: Vec<usize> = (0..m)
+            .map(|k| (0..n_steps).find(|&i| layout.block_of(i) == k).unwrap_or(0))
+            .collect();
+        let points = constraint_points(&layout, n_steps, config.band_points);
+        let (forced, free) = predictions(&real, &layout, &points, n_steps);
+        let qp = QpMatrices::new(&config, &layout, &forced, n_steps);
+        let solver = clarabel_solver(&qp, config.clarabel_tol)?;
+        let mut dense = DenseQp::new(m, forced.concat(), qp.pv, SLACK_QUADRATIC);
+        dense.q.copy_from_slice(&qp.q);
         let latency = config.latency_samples;
         let band_mm = config.band.absolute_mm();
         let ts_s = config.plant.ts_s();
@@ -495,9 +559,9 @@ impl Mpc {
             solver,
             clarabel_q_stale: false,
             dense,
-            rhs,
+            rhs: qp.rhs,
             block_start,
-            q,
+            q: qp.q,
             q_sign: 1.0,
             x: vec![0.0; n],
             x_next: vec![0.0; n],
@@ -508,6 +572,66 @@ impl Mpc {
             band_mm,
             stats: MpcStats::default(),
         })
+    }
+
+    /// The plant the controller predicts with.
+    pub fn plant(&self) -> &TransferFunction {
+        &self.config.plant
+    }
+
+    /// The prediction horizon (s).
+    pub fn horizon_s(&self) -> f64 {
+        self.config.horizon_s
+    }
+
+    /// The input blocks over the horizon.
+    pub fn blocks(&self) -> usize {
+        self.config.blocks
+    }
+
+    /// The hold band.
+    pub fn band(&self) -> Band {
+        self.config.band
+    }
+
+    /// The settling allowance (s).
+    pub fn settle_s(&self) -> f64 {
+        self.config.settle_s
+    }
+
+    /// The drive limit.
+    pub fn limit(&self) -> Limit {
+        self.config.limit
+    }
+
+    /// Samples by which measurements arrive late.
+    pub fn latency_samples(&self) -> usize {
+        self.config.latency_samples
+    }
+
+    /// The weight of a band violation.
+    pub fn slack_weight(&self) -> f64 {
+        self.config.slack_weight
+    }
+
+    /// The weight of the last block's energy relative to the first's.
+    pub fn terminal_weight(&self) -> f64 {
+        self.config.terminal_weight
+    }
+
+    /// The fraction of the band kept in reserve.
+    pub fn margin(&self) -> f64 {
+        self.config.margin
+    }
+
+    /// The cap on the constraint points.
+    pub fn band_points(&self) -> usize {
+        self.config.band_points
+    }
+
+    /// The QP solver.
+    pub fn solver(&self) -> QpSolver {
+        self.config.solver
     }
 
     /// QPs solved so far, and how many of them failed (the previous input was held then).
@@ -580,11 +704,7 @@ impl Controller for Mpc {
         let lag = self.y_history.len();
         let compared = self.y_history[(self.head + 1) % lag];
         self.head = (self.head + 1) % lag;
-        let d = if y.is_finite() {
-            y - compared
-        } else {
-            0.0
-        };
+        let d = if y.is_finite() { y - compared } else { 0.0 };
         let m = self.config.blocks;
         let np = self.points.len();
         for (pi, &j) in self.points.iter().enumerate() {

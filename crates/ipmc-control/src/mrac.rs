@@ -1028,7 +1028,10 @@ mod tests {
             u = c.update(1.0, 0.1 * k as f64);
         }
         let theta = c.theta();
-        for (k, bad) in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY].into_iter().enumerate() {
+        for (k, bad) in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY]
+            .into_iter()
+            .enumerate()
+        {
             assert_relative_eq!(c.update(1.0, bad), u);
             assert_eq!(c.nan_measurements(), k as u64 + 1);
             for (t, w) in c.theta().iter().zip(theta) {

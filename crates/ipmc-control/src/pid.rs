@@ -321,11 +321,7 @@ impl Controller for Pid {
             self.last_output = limited;
             return limited;
         }
-        let d_input = if c.derivative_on_measurement {
-            -y
-        } else {
-            e
-        };
+        let d_input = if c.derivative_on_measurement { -y } else { e };
         let raw_derivative = match self.last_d_input {
             Some(prev) => (d_input - prev) * self.inv_ts,
             None => 0.0, // D[0] = 0

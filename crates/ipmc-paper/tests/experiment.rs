@@ -68,11 +68,11 @@ fn camera_in_the_loop_matches_the_frame_rate_model() {
         .y
         .iter()
         .zip(&model.y)
-        .map(|(a, b)| (a - b).abs() * 1e3)
+        .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     assert!(worst < 0.05, "camera and model loops differ by {worst} mm");
     // What the controller read is the camera's measurement, one frame behind the tip.
-    assert!((cam.measured[2999] * 1e3 - cam.y[2999 - 17] * 1e3).abs() < 0.05);
+    assert!((cam.measured[2999] - cam.y[2999 - 17]).abs() < 0.05);
     // The laser, 20 mm out on a 25 mm strip, reads about (20/25)² of the tip.
     let mut pid = Pid::paper(0.013, 3.53, 0.0, 1e-3).expect("pid");
     let mut plant = config.plant().expect("plant");
@@ -85,7 +85,7 @@ fn camera_in_the_loop_matches_the_frame_rate_model() {
         &loop_x,
     )
     .expect("laser");
-    let (tip, spot) = (laser.y[1999] * 1e3, config.laser_mm(&laser)[1999]);
+    let (tip, spot) = (laser.y[1999], config.laser_mm(&laser)[1999]);
     assert!((spot / tip - 0.64).abs() < 0.03, "{spot} / {tip}");
-    assert!((laser.measured[1999] * 1e3 - spot).abs() < 1e-9);
+    assert!((laser.measured[1999] - spot).abs() < 1e-9);
 }

@@ -110,9 +110,7 @@ impl TransferFunction {
     /// # Errors
     /// [`Error::InvalidParameter`] naming `factor` unless it is finite and non-zero.
     pub fn scaled(&self, factor: f64) -> Result<Self> {
-        crate::InvalidParameter::check("factor", factor, "a finite, non-zero scale", |k| {
-            k != 0.0
-        })?;
+        crate::InvalidParameter::check("factor", factor, "a finite, non-zero scale", |k| k != 0.0)?;
         Ok(Self {
             num: poly::scale(&self.num, factor),
             den: self.den.clone(),
@@ -387,6 +385,23 @@ mod tests {
 
     fn tf(num: &[f64], den: &[f64]) -> TransferFunction {
         TransferFunction::new(num.to_vec(), den.to_vec(), 0.01).unwrap()
+    }
+
+    #[test]
+    fn scaling_the_output_scales_the_response_and_refuses_a_degenerate_factor() {
+        let h = tf(&[0.5, 0.2], &[1.0, -0.7, 0.1]);
+        let k = h.scaled(-250.0).unwrap();
+        assert_eq!(k.den(), h.den());
+        for (a, b) in k.step_response(40).iter().zip(h.step_response(40)) {
+            assert_relative_eq!(*a, -250.0 * b, max_relative = 1e-12);
+        }
+        for bad in [0.0, f64::NAN, f64::INFINITY] {
+            let err = h.scaled(bad).unwrap_err();
+            assert!(
+                matches!(&err, Error::InvalidParameter(p) if p.name == "factor"),
+                "{err}"
+            );
+        }
     }
 
     #[test]

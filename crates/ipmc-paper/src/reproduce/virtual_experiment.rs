@@ -12,8 +12,8 @@ use ipmc_ident::dataset::{Dataset, Recording};
 use ipmc_ident::greybox::{GreyBoxOptions, fit_greybox};
 use ipmc_ident::oe::{OeOptions, output_error};
 use ipmc_ident::{ModelOrders, metrics};
-use ipmc_plant::signals::Signal;
 use ipmc_plant::Num;
+use ipmc_plant::signals::Signal;
 
 use super::report::Row;
 use super::sim::{camera_pid_factors, hold_s, measured_mm};
@@ -326,11 +326,7 @@ pub(super) fn greybox_from_camera(
         ("τ1 (s)", fit.tau1_s, strip.tau1_s()),
         ("β", fit.beta, strip.beta()),
         ("τr (s)", fit.tau_r_s, strip.tau_r_s()),
-        (
-            "K(1 − β) (mm/V)",
-            fit.static_gain,
-            strip.static_gain(),
-        ),
+        ("K(1 − β) (mm/V)", fit.static_gain, strip.static_gain()),
     ];
     let covered = truth.iter().filter(|(_, e, v)| e.covers(*v)).count();
     // The tracker's own scale on these frames (camera over true tip where the tip is out by

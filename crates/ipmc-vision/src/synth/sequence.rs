@@ -4,10 +4,10 @@
 use std::path::Path;
 
 use image::GrayImage;
+use ipmc_plant::DiscreteSystem;
 use ipmc_plant::model::IpmcModel;
 use ipmc_plant::sensors::{DriveCircuit, DriveCurrent};
 use ipmc_plant::signals::{Signal, sample_count};
-use ipmc_plant::{DiscreteSystem, PAPER_ALPHA};
 
 use super::render::{Renderer, TruthTip};
 use super::scene::Scene;
@@ -63,8 +63,7 @@ pub struct SequenceOptions {
     pub(crate) duration_s: f64,
     /// Drive voltage (V). Default a 0.5 Hz, 1.5 V sine.
     pub(crate) drive: Signal,
-    /// The strip's dynamics; output in metres per volt (×1000 for mm, the model's
-    /// convention). Default [`IpmcModel::default`].
+    /// The strip's dynamics, the tip in mm per volt. Default [`IpmcModel::default`].
     pub(crate) model: IpmcModel,
     /// Sample period of the plant simulation (s). Default [`DEFAULT_PLANT_TS_S`].
     pub(crate) plant_ts_s: f64,
@@ -116,8 +115,7 @@ impl SequenceOptions {
         &self.drive
     }
 
-    /// The strip's dynamics; output in metres per volt (×1000 for mm, the model's
-    /// convention). Default [`IpmcModel::default`].
+    /// The strip's dynamics, the tip in mm per volt. Default [`IpmcModel::default`].
     pub fn model(&self) -> IpmcModel {
         self.model
     }
@@ -295,7 +293,7 @@ pub struct FrameSample {
 /// Simulates the plant and the drive circuit every `plant_ts_s` and samples them at every
 /// frame time `t_k = k/fps` (plant sample `round(t_k/ts)`), adding the scene's jump.
 ///
-/// The model's output (m) is scaled to mm by [`PAPER_ALPHA`]. The plant is strictly proper, so
+/// The model's output is the tip in mm. The plant is strictly proper, so
 /// the displacement at a sample depends on the voltages before it.
 ///
 /// # Errors
@@ -332,7 +330,7 @@ pub fn simulate_sequence(spec: &SequenceOptions) -> Result<Vec<FrameSample>> {
             .jump
             .filter(|j| k >= j.from_frame)
             .map_or(0.0, |j| j.offset_mm);
-        let tip_lateral_mm = PAPER_ALPHA * y + jump;
+        let tip_lateral_mm = y + jump;
         if !(tip_lateral_mm.is_finite() && tip_lateral_mm.abs() <= max_mm) {
             return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {
                 name: "tip_lateral_mm",
