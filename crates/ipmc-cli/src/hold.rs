@@ -14,6 +14,7 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::files::{check_out_path, refuse_json_with_stdout};
 use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas, parse_pid_gains};
+use ipmc::control::pid::PidGains;
 use crate::flags::{ModelKind, PlantCoefficients, parse_coefficients};
 use crate::json::finite_or_null;
 
@@ -352,60 +353,133 @@ fn parse_coefficients_sep(flag: &str, text: &str, sep: char) -> Result<Vec<f64>,
 }
 
 pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
-    refuse_json_with_stdout(args.json, args.out.as_deref())?;
-    // Every output checked before the work, all written at its end.
-    if let Some(path) = &args.out {
-        check_out_path("--out", path)?;
+    let grid = MapGrid::from_args(args)?;
+    let started = std::time::Instant::now();
+    let map = map_cells(args, &grid, started)?;
+    let mut pending_table = match &args.out {
+        Some(path) => Some(write_map_csv(path, &map)?),
+        None => None,
+    };
+    if !args.json && args.out.is_none() {
+        print_map_table(&grid, &map);
     }
     if let Some(stem) = &args.plot {
-        check_out_path("--plot", &stem.with_extension("png"))?;
+        draw_map(stem, args.plant.limit, &grid, &map, &mut pending_table)?;
     }
-    let plant = args.plant.plant()?;
-    let setpoints = parse_range(&args.setpoints)?;
-    let bands = parse_coefficients("--bands", &args.bands)?;
-    if bands.len() * setpoints.len() > MAX_MAP_CELLS {
-        return Err(CliError::Message(format!(
-            "--setpoints {} × --bands {}: {} cells, over the limit of {MAX_MAP_CELLS}",
-            args.setpoints,
-            args.bands,
-            bands.len() * setpoints.len()
-        )));
+    if let Some(w) = pending_table {
+        w.finish()?;
     }
-    for &b in &bands {
-        check_band(b)
-            .map_err(|e| CliError::Message(e.to_string().replacen("--band", "--bands", 1)))?;
+    if args.json {
+        let rows: Vec<serde_json::Value> = map
+            .table
+            .iter()
+            .zip(&map.achieved)
+            .map(|(c, a)| {
+                serde_json::json!({"r_mm": c.r_mm, "band_percent": c.band_percent,
+                    "bound_s": c.bound_s, "held_to_horizon": c.held_to_horizon,
+                    "mpc_s": a[0], "pid_s": a[1], "mrac_s": a[2]})
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({"rows": rows, "seconds": started.elapsed().as_secs_f64()})
+        );
     }
-    if args.mpc {
-        // The MPC's own defaults (4 s, 20 blocks) at --ts.
-        crate::flags::check_mpc_size(4.0, 20, args.plant.ts).map_err(|e| {
-            CliError::Message(
-                e.to_string()
-                    .replacen("--horizon", "--mpc: the MPC's horizon", 1),
-            )
-        })?;
+    Ok(())
+}
+
+/// The map's axes and controllers, every flag checked (and every output path) before the work.
+struct MapGrid {
+    plant: TransferFunction,
+    setpoints: Vec<f64>,
+    bands: Vec<f64>,
+    pid: Option<PidGains>,
+    mrac: Option<MracGammas>,
+}
+
+impl MapGrid {
+    fn from_args(args: &HoldMapArgs) -> Result<Self, CliError> {
+        refuse_json_with_stdout(args.json, args.out.as_deref())?;
+        // Every output checked before the work, all written at its end.
+        if let Some(path) = &args.out {
+            check_out_path("--out", path)?;
+        }
+        if let Some(stem) = &args.plot {
+            check_out_path("--plot", &stem.with_extension("png"))?;
+        }
+        let plant = args.plant.plant()?;
+        let setpoints = parse_range(&args.setpoints)?;
+        let bands = parse_coefficients("--bands", &args.bands)?;
+        if bands.len() * setpoints.len() > MAX_MAP_CELLS {
+            return Err(CliError::Message(format!(
+                "--setpoints {} × --bands {}: {} cells, over the limit of {MAX_MAP_CELLS}",
+                args.setpoints,
+                args.bands,
+                bands.len() * setpoints.len()
+            )));
+        }
+        for &b in &bands {
+            check_band(b)
+                .map_err(|e| CliError::Message(e.to_string().replacen("--band", "--bands", 1)))?;
+        }
+        if args.mpc {
+            // The MPC's own defaults (4 s, 20 blocks) at --ts.
+            crate::flags::check_mpc_size(4.0, 20, args.plant.ts).map_err(|e| {
+                CliError::Message(
+                    e.to_string()
+                        .replacen("--horizon", "--mpc: the MPC's horizon", 1),
+                )
+            })?;
+        }
+        let pid = args
+            .pid
+            .as_ref()
+            .map(|g| parse_pid_gains("--pid", g))
+            .transpose()?;
+        let mrac = args
+            .mrac
+            .as_ref()
+            .map(|g| MracGammas::parse("--mrac", g))
+            .transpose()?;
+        Ok(Self {
+            plant,
+            setpoints,
+            bands,
+            pid,
+            mrac,
+        })
     }
-    let bar = crate::progress::progress_bar((bands.len() * setpoints.len()) as u64, "hold-map");
-    let started = std::time::Instant::now();
-    let mut table: Vec<MapCell> = Vec::new();
-    let pid = args
-        .pid
-        .as_ref()
-        .map(|g| parse_pid_gains("--pid", g))
-        .transpose()?;
-    let mrac = args
-        .mrac
-        .as_ref()
-        .map(|g| MracGammas::parse("--mrac", g))
-        .transpose()?;
-    // Controllers' holds per cell, measured like the bound (in the band from the settling
-    // allowance to the first exit).
-    let mut achieved: Vec<[Option<f64>; 3]> = Vec::new();
-    for &band in &bands {
-        for &r in &setpoints {
+}
+
+/// The map, ordered by band, then setpoint: the bound per cell and the controllers' holds
+/// (MPC, PID, MRAC; `None` for one not run).
+struct HoldMap {
+    table: Vec<MapCell>,
+    achieved: Vec<[Option<f64>; 3]>,
+}
+
+/// Every cell of `grid`: the bound, and each controller's hold measured like the bound (in
+/// the band from the settling allowance to the first exit).
+fn map_cells(
+    args: &HoldMapArgs,
+    grid: &MapGrid,
+    started: std::time::Instant,
+) -> Result<HoldMap, CliError> {
+    let plant = &grid.plant;
+    let bar = crate::progress::progress_bar(
+        (grid.bands.len() * grid.setpoints.len()) as u64,
+        "hold-map",
+    );
+    let mut map = HoldMap {
+        table: Vec::new(),
+        achieved: Vec::new(),
+    };
+    let limit = Limit::symmetric(args.plant.limit)?;
+    for &band in &grid.bands {
+        for &r in &grid.setpoints {
             let b = hold_bound(&args.plant.problem(plant.clone(), r, band)?)?;
             let run_s = b.bound_s.unwrap_or(args.plant.settle) + 3.0;
             let delta = band / 100.0 * r.abs();
-            let limit = Limit::symmetric(args.plant.limit)?;
             let build = |choice| flags::controller(choice, args.plant.ts, limit).map(Some);
             let mpc = || -> Result<_, CliError> {
                 build(ControllerFlags::Mpc(MpcFlags {
@@ -418,10 +492,12 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             };
             let mut controllers = [
                 args.mpc.then(mpc).transpose()?.flatten(),
-                pid.map(|g| build(ControllerFlags::Pid(g)))
+                grid.pid
+                    .map(|g| build(ControllerFlags::Pid(g)))
                     .transpose()?
                     .flatten(),
-                mrac.map(|g| build(ControllerFlags::Mrac(g)))
+                grid.mrac
+                    .map(|g| build(ControllerFlags::Mrac(g)))
                     .transpose()?
                     .flatten(),
             ];
@@ -429,7 +505,7 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
             for (cell, c) in cells.iter_mut().zip(controllers.iter_mut()) {
                 if let Some(c) = c {
                     *cell = Some(controller_hold(
-                        &plant,
+                        plant,
                         c.as_mut(),
                         r,
                         delta,
@@ -438,8 +514,8 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
                     )?);
                 }
             }
-            achieved.push(cells);
-            table.push(MapCell {
+            map.achieved.push(cells);
+            map.table.push(MapCell {
                 r_mm: r,
                 band_percent: band,
                 bound_s: b.bound_s,
@@ -455,125 +531,116 @@ pub(crate) fn run_hold_map(args: &HoldMapArgs) -> Result<(), CliError> {
         });
     }
     bar.finish_and_clear();
-    let mut pending_table = None;
-    if let Some(path) = &args.out {
-        let mut w = CsvOut::create::<MapRow>(path)?;
-        for (c, a) in table.iter().zip(&achieved) {
-            w.row(&MapRow {
-                r_mm: CsvNum(c.r_mm),
-                band_percent: CsvNum(c.band_percent),
-                bound_s: c.bound_s.map(CsvNum),
-                held_to_horizon: c.held_to_horizon,
-                mpc_s: a[0].map(CsvNum),
-                pid_s: a[1].map(CsvNum),
-                mrac_s: a[2].map(CsvNum),
-            })?;
-        }
-        pending_table = Some(w);
+    Ok(map)
+}
+
+/// The map's table at `path`, to be finished (renamed into place) with the plots.
+fn write_map_csv(path: &std::path::Path, map: &HoldMap) -> Result<CsvOut, CliError> {
+    let mut w = CsvOut::create::<MapRow>(path)?;
+    for (c, a) in map.table.iter().zip(&map.achieved) {
+        w.row(&MapRow {
+            r_mm: CsvNum(c.r_mm),
+            band_percent: CsvNum(c.band_percent),
+            bound_s: c.bound_s.map(CsvNum),
+            held_to_horizon: c.held_to_horizon,
+            mpc_s: a[0].map(CsvNum),
+            pid_s: a[1].map(CsvNum),
+            mrac_s: a[2].map(CsvNum),
+        })?;
     }
-    if !args.json && args.out.is_none() {
-        // A human table on stderr: rows setpoints, columns bands.
-        let mut line = String::from("r (mm)");
-        for b in &bands {
-            line.push_str(&format!("  ±{b} % (s)"));
+    Ok(w)
+}
+
+/// A human table on stderr: rows setpoints, columns bands.
+fn print_map_table(grid: &MapGrid, map: &HoldMap) {
+    let mut line = String::from("r (mm)");
+    for b in &grid.bands {
+        line.push_str(&format!("  ±{b} % (s)"));
+    }
+    eprintln!("{line}");
+    // The table is ordered by band, then setpoint.
+    for (si, &r) in grid.setpoints.iter().enumerate() {
+        let mut line = format!("{r:>6.2}");
+        for bi in 0..grid.bands.len() {
+            let cell = map.table[bi * grid.setpoints.len() + si]
+                .bound_s
+                .map_or("—".to_string(), |t| format!("{t:.2}"));
+            line.push_str(&format!("  {cell:>10}"));
         }
         eprintln!("{line}");
-        // The table is ordered by band, then setpoint.
-        for (si, &r) in setpoints.iter().enumerate() {
-            let mut line = format!("{r:>6.2}");
-            for bi in 0..bands.len() {
-                let cell = table[bi * setpoints.len() + si]
-                    .bound_s
-                    .map_or("—".to_string(), |t| format!("{t:.2}"));
-                line.push_str(&format!("  {cell:>10}"));
-            }
-            eprintln!("{line}");
-        }
     }
-    if let Some(stem) = &args.plot {
-        let mut panel = Panel::new("longest hold T* (s)");
-        for (bi, &b) in bands.iter().enumerate() {
-            let rows = &table[bi * setpoints.len()..(bi + 1) * setpoints.len()];
+}
+
+/// The map drawn to `stem`.png and .svg, beside their targets first and renamed into place
+/// with the table (`pending_table`, finished here) once all are drawn.
+fn draw_map(
+    stem: &std::path::Path,
+    limit_v: f64,
+    grid: &MapGrid,
+    map: &HoldMap,
+    pending_table: &mut Option<CsvOut>,
+) -> Result<(), CliError> {
+    let n = grid.setpoints.len();
+    let mut panel = Panel::new("longest hold T* (s)");
+    for (bi, &b) in grid.bands.iter().enumerate() {
+        let rows = &map.table[bi * n..(bi + 1) * n];
+        let (x, y): (Vec<f64>, Vec<f64>) = rows
+            .iter()
+            .filter_map(|c| c.bound_s.map(|t| (c.r_mm, t)))
+            .unzip();
+        panel = panel.series(Series::new(format!("T*, ±{b} %"), x, y));
+        for (ci, name) in ["MPC", "PID", "MRAC"].iter().enumerate() {
             let (x, y): (Vec<f64>, Vec<f64>) = rows
                 .iter()
-                .filter_map(|c| c.bound_s.map(|t| (c.r_mm, t)))
+                .zip(&map.achieved[bi * n..(bi + 1) * n])
+                .filter_map(|(c, a)| a[ci].map(|t| (c.r_mm, t)))
                 .unzip();
-            panel = panel.series(Series::new(format!("T*, ±{b} %"), x, y));
-            for (ci, name) in ["MPC", "PID", "MRAC"].iter().enumerate() {
-                let (x, y): (Vec<f64>, Vec<f64>) = rows
-                    .iter()
-                    .zip(&achieved[bi * setpoints.len()..(bi + 1) * setpoints.len()])
-                    .filter_map(|(c, a)| a[ci].map(|t| (c.r_mm, t)))
-                    .unzip();
-                if !x.is_empty() {
-                    panel = panel.series(Series::new(format!("{name}, ±{b} %"), x, y));
-                }
+            if !x.is_empty() {
+                panel = panel.series(Series::new(format!("{name}, ±{b} %"), x, y));
             }
         }
-        let fig = Figure::new(
-            format!(
-                "Hold-time map: the longest any controller holds r under ±{} V",
-                args.plant.limit
-            ),
-            "setpoint r (mm)",
-        )
-        .panel(panel);
-        let png = stem.with_extension("png");
-        let svg = stem.with_extension("svg");
-        // Drawn beside their targets, renamed into place with the table once all are drawn.
-        let tmp = |p: &std::path::Path, ext: &str| {
-            let name = p
-                .file_name()
-                .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-            p.with_file_name(format!(".{name}.{}.tmp.{ext}", std::process::id()))
-        };
-        let (png_tmp, svg_tmp) = (tmp(&png, "png"), tmp(&svg, "svg"));
-        crate::files::pending_temporary(&png_tmp, false);
-        crate::files::pending_temporary(&svg_tmp, false);
-        let drawn = fig
-            .write_png(&png_tmp)
-            .and_then(|()| fig.write_svg(&svg_tmp))
-            .map_err(|e| CliError::Message(e.to_string()))
-            .and_then(|()| match pending_table.take() {
-                Some(w) => w.finish(),
-                None => Ok(()),
-            })
-            .and_then(|()| {
-                std::fs::rename(&png_tmp, &png)
-                    .and_then(|()| std::fs::rename(&svg_tmp, &svg))
-                    .map_err(|e| CliError::io(png.display().to_string(), e))
-            });
-        if drawn.is_err() {
-            let _ = std::fs::remove_file(&png_tmp);
-            let _ = std::fs::remove_file(&svg_tmp);
-        }
-        crate::files::pending_temporary(&png_tmp, true);
-        crate::files::pending_temporary(&svg_tmp, true);
-        drawn?;
-        eprintln!(
-            "ipmc hold-map: drew {} and {}",
-            png.display(),
-            svg.display()
-        );
     }
-    if let Some(w) = pending_table {
-        w.finish()?;
+    let fig = Figure::new(
+        format!("Hold-time map: the longest any controller holds r under ±{limit_v} V"),
+        "setpoint r (mm)",
+    )
+    .panel(panel);
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    let tmp = |p: &std::path::Path, ext: &str| {
+        let name = p
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        p.with_file_name(format!(".{name}.{}.tmp.{ext}", std::process::id()))
+    };
+    let (png_tmp, svg_tmp) = (tmp(&png, "png"), tmp(&svg, "svg"));
+    crate::files::pending_temporary(&png_tmp, false);
+    crate::files::pending_temporary(&svg_tmp, false);
+    let drawn = fig
+        .write_png(&png_tmp)
+        .and_then(|()| fig.write_svg(&svg_tmp))
+        .map_err(|e| CliError::Message(e.to_string()))
+        .and_then(|()| match pending_table.take() {
+            Some(w) => w.finish(),
+            None => Ok(()),
+        })
+        .and_then(|()| {
+            std::fs::rename(&png_tmp, &png)
+                .and_then(|()| std::fs::rename(&svg_tmp, &svg))
+                .map_err(|e| CliError::io(png.display().to_string(), e))
+        });
+    if drawn.is_err() {
+        let _ = std::fs::remove_file(&png_tmp);
+        let _ = std::fs::remove_file(&svg_tmp);
     }
-    if args.json {
-        let rows: Vec<serde_json::Value> = table
-            .iter()
-            .zip(&achieved)
-            .map(|(c, a)| {
-                serde_json::json!({"r_mm": c.r_mm, "band_percent": c.band_percent,
-                    "bound_s": c.bound_s, "held_to_horizon": c.held_to_horizon,
-                    "mpc_s": a[0], "pid_s": a[1], "mrac_s": a[2]})
-            })
-            .collect();
-        println!(
-            "{}",
-            serde_json::json!({"rows": rows, "seconds": started.elapsed().as_secs_f64()})
-        );
-    }
+    crate::files::pending_temporary(&png_tmp, true);
+    crate::files::pending_temporary(&svg_tmp, true);
+    drawn?;
+    eprintln!(
+        "ipmc hold-map: drew {} and {}",
+        png.display(),
+        svg.display()
+    );
     Ok(())
 }
 
