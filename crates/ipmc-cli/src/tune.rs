@@ -70,7 +70,6 @@ const MAX_TUNE_ITERATIONS: usize = 1000;
 
 pub(crate) fn run(args: &TuneArgs) -> Result<(), CliError> {
     use control::taguchi::{Array, TaguchiSearch};
-    use control::tune;
     let TuneMethod::Taguchi = args.method;
     let tf = flags::plant_tf(args.plant, None, args.ts)?;
     check_samples(args.duration, args.ts)?;
@@ -84,7 +83,6 @@ pub(crate) fn run(args: &TuneArgs) -> Result<(), CliError> {
         .reference
         .parse::<Signal>()?
         .sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopOptions::new(args.ts)?;
     let array = match args.array {
         ArrayKind::L9 => Array::L9,
         ArrayKind::L18 => Array::L18,
@@ -94,10 +92,6 @@ pub(crate) fn run(args: &TuneArgs) -> Result<(), CliError> {
         .array(array)
         .iterations(args.iterations)
         .build()?;
-    let cost = match args.cost {
-        CostKind::Mse => tune::Cost::Mse,
-        CostKind::Hold => tune::Cost::Hold,
-    };
     eprintln!(
         "ipmc tune: {} rounds of {} runs of {} s",
         args.iterations,
@@ -105,41 +99,9 @@ pub(crate) fn run(args: &TuneArgs) -> Result<(), CliError> {
         args.duration
     );
     let started = std::time::Instant::now();
-    let (names, best, best_cost, result): (Vec<&str>, Vec<f64>, f64, _) = match args.controller {
-        ControllerKind::Mpc => {
-            return Err(CliError::Message(
-                "ipmc tune tunes the PID and the MRAC; the MPC needs no tuning (its cost is the \
-                 voltage, its constraint the band): use `ipmc simulate --controller mpc`"
-                    .into(),
-            ));
-        }
-        ControllerKind::Pid => {
-            let t = tune::tune_pid(
-                &tf,
-                &r,
-                &config,
-                &tune::default_pid_factors(),
-                cost,
-                &search,
-            )?;
-            let (names, values) = flags::named(&t.gains).into_iter().unzip();
-            (names, values, t.cost, t.search)
-        }
-        ControllerKind::Mrac => {
-            let t = tune::tune_mrac(
-                &tf,
-                &r,
-                &config,
-                &control::mrac::Mrac::builder(args.ts),
-                &tune::default_mrac_factors(),
-                cost,
-                &search,
-            )?;
-            let (names, values) = MracGammas(t.gammas).named().into_iter().unzip();
-            (names, values, t.cost, t.search)
-        }
-    };
+    let tuned = tune_controller(args, &tf, &r, &search)?;
     let seconds = started.elapsed().as_secs_f64();
+    let result = &tuned.result;
     if !result.best_sn.is_finite() {
         return Err(CliError::Message(format!(
             "tune: none of the {} runs gave a usable {:?} cost (S/N {} dB: every run failed, \
@@ -150,86 +112,170 @@ pub(crate) fn run(args: &TuneArgs) -> Result<(), CliError> {
             Num(result.best_sn)
         )));
     }
-    let last = result.history.last();
     if args.json {
-        let gains: serde_json::Map<String, serde_json::Value> = names
-            .iter()
-            .zip(&best)
-            .map(|(n, v)| (n.to_string(), serde_json::json!(v)))
-            .collect();
-        let sn_table: Vec<serde_json::Value> = last
-            .map(|rec| {
-                rec.effects
-                    .iter()
-                    .zip(&names)
-                    .map(|(e, n)| {
-                        serde_json::json!({
-                            "factor": n,
-                            "mean_sn_db": e.finite_mean_sn,
-                            "failed_runs": e.failed_runs,
-                            "runs": e.runs,
-                            "best_level": e.best_level,
-                            "delta_db": shown_delta(e),
-                            "rank": e.rank,
-                        })
-                    })
-                    .collect()
-            })
-            .unwrap_or_default();
-        let out = serde_json::json!({
-            "gains": gains,
-            "cost": best_cost,
-            "sn_db": result.best_sn,
-            "evaluations": result.evaluations,
-            "iterations": result.iterations,
-            "seconds": seconds,
-            "sn_table": sn_table,
-        });
-        println!("{out}");
-        return Ok(());
+        print_json(&tuned, seconds);
+    } else {
+        print_table(args, &tuned, seconds);
     }
-    for (n, v) in names.iter().zip(&best) {
+    Ok(())
+}
+
+/// What a tuning found: the gains' names and values, their cost and the whole search.
+struct Tuned {
+    names: Vec<&'static str>,
+    best: Vec<f64>,
+    cost: f64,
+    result: control::taguchi::TaguchiResult,
+}
+
+/// The controller of `args` tuned on `tf` over `r` by `search`.
+fn tune_controller(
+    args: &TuneArgs,
+    tf: &ipmc::plant::TransferFunction,
+    r: &[f64],
+    search: &control::taguchi::TaguchiSearch,
+) -> Result<Tuned, CliError> {
+    use control::tune;
+    let config = closed_loop::LoopOptions::new(args.ts)?;
+    let cost = match args.cost {
+        CostKind::Mse => tune::Cost::Mse,
+        CostKind::Hold => tune::Cost::Hold,
+    };
+    Ok(match args.controller {
+        ControllerKind::Mpc => {
+            return Err(CliError::Message(
+                "ipmc tune tunes the PID and the MRAC; the MPC needs no tuning (its cost is the \
+                 voltage, its constraint the band): use `ipmc simulate --controller mpc`"
+                    .into(),
+            ));
+        }
+        ControllerKind::Pid => {
+            let t = tune::tune_pid(tf, r, &config, &tune::default_pid_factors(), cost, search)?;
+            let (names, best) = flags::named(&t.gains).into_iter().unzip();
+            Tuned {
+                names,
+                best,
+                cost: t.cost,
+                result: t.search,
+            }
+        }
+        ControllerKind::Mrac => {
+            let t = tune::tune_mrac(
+                tf,
+                r,
+                &config,
+                &control::mrac::Mrac::builder(args.ts),
+                &tune::default_mrac_factors(),
+                cost,
+                search,
+            )?;
+            let (names, best) = MracGammas(t.gammas).named().into_iter().unzip();
+            Tuned {
+                names,
+                best,
+                cost: t.cost,
+                result: t.search,
+            }
+        }
+    })
+}
+
+/// `--json`: the gains, the cost and the last round's S/N table, one object on stdout.
+fn print_json(tuned: &Tuned, seconds: f64) {
+    let Tuned {
+        names,
+        best,
+        cost,
+        result,
+    } = tuned;
+    let gains: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .zip(best)
+        .map(|(n, v)| (n.to_string(), serde_json::json!(v)))
+        .collect();
+    let sn_table: Vec<serde_json::Value> = result
+        .history
+        .last()
+        .map(|rec| {
+            rec.effects
+                .iter()
+                .zip(names)
+                .map(|(e, n)| {
+                    serde_json::json!({
+                        "factor": n,
+                        "mean_sn_db": e.finite_mean_sn,
+                        "failed_runs": e.failed_runs,
+                        "runs": e.runs,
+                        "best_level": e.best_level,
+                        "delta_db": shown_delta(e),
+                        "rank": e.rank,
+                    })
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let out = serde_json::json!({
+        "gains": gains,
+        "cost": cost,
+        "sn_db": result.best_sn,
+        "evaluations": result.evaluations,
+        "iterations": result.iterations,
+        "seconds": seconds,
+        "sn_table": sn_table,
+    });
+    println!("{out}");
+}
+
+/// The gains, the cost and the last round's S/N table for a reader.
+fn print_table(args: &TuneArgs, tuned: &Tuned, seconds: f64) {
+    let Tuned {
+        names,
+        best,
+        cost,
+        result,
+    } = tuned;
+    for (n, v) in names.iter().zip(best) {
         println!("{n} = {v:.6e}");
     }
     println!(
-        "cost ({:?}) = {best_cost:.6}, S/N {:.3} dB, {} runs in {:.0} ms",
+        "cost ({:?}) = {cost:.6}, S/N {:.3} dB, {} runs in {:.0} ms",
         args.cost,
         result.best_sn,
         result.evaluations,
         seconds * 1e3
     );
-    if let Some(rec) = last {
-        println!("S/N table of the last round (mean S/N in dB per level):");
-        println!(
-            "  {:<8} {:>12} {:>12} {:>12} {:>8} {:>5}",
-            "factor", "level 0", "level 1", "level 2", "delta", "rank"
-        );
-        let mut any_failed = false;
-        for (e, n) in rec.effects.iter().zip(&names) {
-            let cells: [String; 3] = std::array::from_fn(|level| {
-                match (e.failed_runs[level], e.finite_mean_sn[level]) {
-                    (0, Some(m)) => format!("{m:.4}"),
-                    (0, None) => "+inf".to_string(),
-                    (k, _) => {
-                        any_failed = true;
-                        format!("{k}/{} failed", e.runs[level])
-                    }
+    let Some(rec) = result.history.last() else {
+        return;
+    };
+    println!("S/N table of the last round (mean S/N in dB per level):");
+    println!(
+        "  {:<8} {:>12} {:>12} {:>12} {:>8} {:>5}",
+        "factor", "level 0", "level 1", "level 2", "delta", "rank"
+    );
+    let mut any_failed = false;
+    for (e, n) in rec.effects.iter().zip(names) {
+        let cells: [String; 3] = std::array::from_fn(|level| {
+            match (e.failed_runs[level], e.finite_mean_sn[level]) {
+                (0, Some(m)) => format!("{m:.4}"),
+                (0, None) => "+inf".to_string(),
+                (k, _) => {
+                    any_failed = true;
+                    format!("{k}/{} failed", e.runs[level])
                 }
-            });
-            let delta = shown_delta(e).map_or_else(|| "—".to_string(), |d| format!("{d:.4}"));
-            println!(
-                "  {n:<8} {:>12} {:>12} {:>12} {delta:>8} {:>5}",
-                cells[0], cells[1], cells[2], e.rank
-            );
-        }
-        if any_failed {
-            println!(
-                "  (\"k/n failed\": k of the level's n runs gave no usable cost, S/N −∞; the \
-                 level ranks below every level without failures)"
-            );
-        }
+            }
+        });
+        let delta = shown_delta(e).map_or_else(|| "—".to_string(), |d| format!("{d:.4}"));
+        println!(
+            "  {n:<8} {:>12} {:>12} {:>12} {delta:>8} {:>5}",
+            cells[0], cells[1], cells[2], e.rank
+        );
     }
-    Ok(())
+    if any_failed {
+        println!(
+            "  (\"k/n failed\": k of the level's n runs gave no usable cost, S/N −∞; the \
+             level ranks below every level without failures)"
+        );
+    }
 }
 
 /// A factor's spread of S/N to show: `None` when a level holds a failed or a perfect run,
