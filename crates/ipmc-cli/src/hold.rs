@@ -14,9 +14,9 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::files::{check_out_path, refuse_json_with_stdout};
 use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas, parse_pid_gains};
-use ipmc::control::pid::PidGains;
 use crate::flags::{ModelKind, PlantCoefficients, parse_coefficients};
 use crate::json::finite_or_null;
+use ipmc::control::pid::PidGains;
 
 /// A row of `ipmc hold-bound --out`: the optimal trajectory `t_s,u_v,y_mm` (`u_v` empty past
 /// the last input).
@@ -425,10 +425,11 @@ impl MapGrid {
         if args.mpc {
             // The MPC's own defaults (4 s, 20 blocks) at --ts.
             crate::flags::check_mpc_size(4.0, 20, args.plant.ts).map_err(|e| {
-                CliError::Message(
-                    e.to_string()
-                        .replacen("--horizon", "--mpc: the MPC's horizon", 1),
-                )
+                CliError::Message(e.to_string().replacen(
+                    "--horizon",
+                    "--mpc: the MPC's horizon",
+                    1,
+                ))
             })?;
         }
         let pid = args
@@ -466,10 +467,8 @@ fn map_cells(
     started: std::time::Instant,
 ) -> Result<HoldMap, CliError> {
     let plant = &grid.plant;
-    let bar = crate::progress::progress_bar(
-        (grid.bands.len() * grid.setpoints.len()) as u64,
-        "hold-map",
-    );
+    let bar =
+        crate::progress::progress_bar((grid.bands.len() * grid.setpoints.len()) as u64, "hold-map");
     let mut map = HoldMap {
         table: Vec::new(),
         achieved: Vec::new(),

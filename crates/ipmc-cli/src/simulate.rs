@@ -120,7 +120,43 @@ pub(crate) fn run(args: &SimulateArgs) -> Result<(), CliError> {
     } else {
         Limit::symmetric(args.limit)?
     };
-    let choice = match args.controller {
+    let choice = controller_choice(args, &tf)?;
+    let mut controller = flags::controller(choice, args.ts, limit)?;
+    let reference: Signal = args.reference.parse()?;
+    let r = reference.sample(args.ts, args.duration)?;
+    let config = closed_loop::LoopOptions::builder(args.ts)
+        .limit(limit)
+        .build()?;
+    let mut plant_sim = tf.simulator();
+    let bar = progress_bar(r.len() as u64, "simulate");
+    // The bar advances every 256 samples.
+    let mut progress = |sample: &closed_loop::Sample| {
+        if (sample.index + 1).is_multiple_of(256) {
+            bar.set_position(sample.index as u64 + 1);
+        }
+        true
+    };
+    let trace = closed_loop::simulate_observed(
+        &mut plant_sim,
+        controller.as_mut(),
+        &r,
+        &config,
+        &mut progress,
+    );
+    bar.finish_and_clear();
+    let trace = trace?;
+    if let Some(path) = &args.out {
+        write_trace(path, &trace)?;
+    }
+    report(args.json, &trace)
+}
+
+/// The controller the flags ask for (the MPC predicting with `tf`).
+fn controller_choice(
+    args: &SimulateArgs,
+    tf: &ipmc::plant::TransferFunction,
+) -> Result<ControllerFlags, CliError> {
+    Ok(match args.controller {
         ControllerKind::Pid => ControllerFlags::Pid(PidGains {
             kp: args.kp,
             ki: args.ki,
@@ -153,61 +189,44 @@ pub(crate) fn run(args: &SimulateArgs) -> Result<(), CliError> {
                 settle_s: Some(args.settle),
             })
         }
-    };
-    let mut controller = flags::controller(choice, args.ts, limit)?;
-    let reference: Signal = args.reference.parse()?;
-    let r = reference.sample(args.ts, args.duration)?;
-    let config = closed_loop::LoopOptions::builder(args.ts)
-        .limit(limit)
-        .build()?;
-    let mut plant_sim = tf.simulator();
-    let bar = progress_bar(r.len() as u64, "simulate");
-    // The bar advances every 256 samples.
-    let mut progress = |sample: &closed_loop::Sample| {
-        if (sample.index + 1).is_multiple_of(256) {
-            bar.set_position(sample.index as u64 + 1);
-        }
-        true
-    };
-    let trace = closed_loop::simulate_observed(
-        &mut plant_sim,
-        controller.as_mut(),
-        &r,
-        &config,
-        &mut progress,
-    );
-    bar.finish_and_clear();
-    let trace = trace?;
-    if let Some(path) = &args.out {
-        let cause = "the reference, gains or plant overflow";
-        check_all_finite("r", &trace.r, cause)?;
-        check_all_finite("y", &trace.y, cause)?;
-        check_all_finite("e", &trace.e, cause)?;
-        check_all_finite("u", &trace.u, cause)?;
-        let mut w = CsvOut::create::<LoopRow>(path)?;
-        for i in 0..trace.t_s.len() {
-            w.row(&LoopRow {
-                t_s: CsvNum(trace.t_s[i]),
-                r: CsvNum(trace.r[i]),
-                y: CsvNum(trace.y[i]),
-                e: CsvNum(trace.e[i]),
-                u: CsvNum(trace.u[i]),
-            })?;
-        }
-        w.finish()?;
-        eprintln!(
-            "ipmc simulate: {} samples written to {}",
-            r.len(),
-            path.display()
-        );
+    })
+}
+
+/// The trace as `t_s,r,y,e,u` at `path`, refused if any value overflowed.
+fn write_trace(path: &std::path::Path, trace: &closed_loop::Trace) -> Result<(), CliError> {
+    let cause = "the reference, gains or plant overflow";
+    check_all_finite("r", &trace.r, cause)?;
+    check_all_finite("y", &trace.y, cause)?;
+    check_all_finite("e", &trace.e, cause)?;
+    check_all_finite("u", &trace.u, cause)?;
+    let mut w = CsvOut::create::<LoopRow>(path)?;
+    for i in 0..trace.t_s.len() {
+        w.row(&LoopRow {
+            t_s: CsvNum(trace.t_s[i]),
+            r: CsvNum(trace.r[i]),
+            y: CsvNum(trace.y[i]),
+            e: CsvNum(trace.e[i]),
+            u: CsvNum(trace.u[i]),
+        })?;
     }
+    w.finish()?;
+    eprintln!(
+        "ipmc simulate: {} samples written to {}",
+        trace.t_s.len(),
+        path.display()
+    );
+    Ok(())
+}
+
+/// The hold time and the trace's summary: one JSON object on stdout, or lines for a reader.
+fn report(json_out: bool, trace: &closed_loop::Trace) -> Result<(), CliError> {
     let hold = control_metrics::hold_time(
-        &trace,
+        trace,
         control_metrics::Band::PAPER,
         control_metrics::DEFAULT_DWELL_S,
     );
-    let summary = control_metrics::summarize(&trace);
-    if args.json {
+    let summary = control_metrics::summarize(trace);
+    if json_out {
         // The hold time and the trace's summary, as the control crate serializes them.
         let out = json::merged(&[json::to_value(&hold)?, json::to_value(&summary)?]);
         println!("{out}");

@@ -254,16 +254,17 @@ fn print_table(args: &TuneArgs, tuned: &Tuned, seconds: f64) {
     );
     let mut any_failed = false;
     for (e, n) in rec.effects.iter().zip(names) {
-        let cells: [String; 3] = std::array::from_fn(|level| {
-            match (e.failed_runs[level], e.finite_mean_sn[level]) {
-                (0, Some(m)) => format!("{m:.4}"),
-                (0, None) => "+inf".to_string(),
-                (k, _) => {
-                    any_failed = true;
-                    format!("{k}/{} failed", e.runs[level])
-                }
-            }
-        });
+        let cells: [String; 3] =
+            std::array::from_fn(
+                |level| match (e.failed_runs[level], e.finite_mean_sn[level]) {
+                    (0, Some(m)) => format!("{m:.4}"),
+                    (0, None) => "+inf".to_string(),
+                    (k, _) => {
+                        any_failed = true;
+                        format!("{k}/{} failed", e.runs[level])
+                    }
+                },
+            );
         let delta = shown_delta(e).map_or_else(|| "—".to_string(), |d| format!("{d:.4}"));
         println!(
             "  {n:<8} {:>12} {:>12} {:>12} {delta:>8} {:>5}",
