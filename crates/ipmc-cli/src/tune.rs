@@ -182,12 +182,7 @@ fn tune_controller(
 
 /// `--json`: the gains, the cost and the last round's S/N table, one object on stdout.
 fn print_json(tuned: &Tuned, seconds: f64) {
-    let Tuned {
-        names,
-        best,
-        cost,
-        result,
-    } = tuned;
+    let (names, best, result) = (&tuned.names, &tuned.best, &tuned.result);
     let gains: serde_json::Map<String, serde_json::Value> = names
         .iter()
         .zip(best)
@@ -216,7 +211,7 @@ fn print_json(tuned: &Tuned, seconds: f64) {
         .unwrap_or_default();
     let out = serde_json::json!({
         "gains": gains,
-        "cost": cost,
+        "cost": tuned.cost,
         "sn_db": result.best_sn,
         "evaluations": result.evaluations,
         "iterations": result.iterations,
