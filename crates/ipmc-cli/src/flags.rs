@@ -63,7 +63,7 @@ pub(crate) enum ControllerKind {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub(crate) enum ModelKind {
-    /// The paper's reduced model, eq. (2) (output in metres).
+    /// The paper's reduced model, eq. (2), the tip in mm (its α = 1000 folded in).
     Paper,
     /// The grey-box relaxing strip K/(τ1 s+1)·(τr s+1−β)/(τr s+1), ZOH-discretised.
     Relaxing,

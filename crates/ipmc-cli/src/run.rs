@@ -135,7 +135,7 @@ pub(crate) struct RunArgs {
     /// The log: one CSV row per frame (camera) or telemetry sample (laser).
     #[arg(long)]
     log: Option<PathBuf>,
-    /// Open loop: the recording `t_s,u,y` (y in plant units, metres) for `ipmc identify`.
+    /// Open loop: the recording `t_s,u,y` (y: the tip in mm) for `ipmc identify`.
     #[arg(long)]
     out: Option<PathBuf>,
     /// With --drive emulate: inject a fault, KIND@SECONDS after the emulator starts.

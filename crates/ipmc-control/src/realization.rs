@@ -22,7 +22,7 @@ use ipmc_plant::poly::taylor_shift_to_one;
 
 use crate::{Error, Result};
 
-/// `x[k+1] = x[k] + E x[k] + B u[k]`, `y[k] = C x[k]` (plant units), scaled states.
+/// `x[k+1] = x[k] + E x[k] + B u[k]`, `y[k] = C x[k]` (the plant's output unit, mm for a strip), scaled states.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct DeltaRealization {
     /// Order n.
