@@ -6,36 +6,46 @@
 //! [`BoardModel`] holds the board's *true* values, which differ from the design's within the
 //! parts' tolerances; a calibration (`ipmc rig calibrate`) measures them.
 
+use crate::Result;
 use crate::device::AdcReads;
+use crate::options::options;
 use crate::protocol::CalValues;
+use ipmc_plant::InvalidParameter;
 use ipmc_plant::sensors::DriveCircuit;
 
-/// A board as built: its true analog values.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[non_exhaustive]
-pub struct BoardModel {
-    /// The DAC's reference and supply (mV): V_dac = this · code / 4096, never above it.
-    pub dac_ref_mv: f64,
-    /// The stage's true full scale (mV): V_out = offset + this · (code − 2048) / 2048.
-    pub stage_fs_mv: f64,
-    /// The stage's true offset (mV).
-    pub stage_offset_mv: f64,
-    /// Current-sense counts per mA (1.0 by design).
-    pub current_counts_per_ma: f64,
-    /// The current channel's count at 0 A (2048 by design).
-    pub current_zero_counts: f64,
-    /// The read-back channel's count at 0 V (2048 by design).
-    pub readback_zero_counts: f64,
-    /// The op-amp's current limit (mA).
-    pub current_limit_ma: f64,
-    /// The relay closes after the enable has been driven this long (ms).
-    pub relay_on_ms: u32,
-    /// The relay opens this long after the enable stops (ms).
-    pub relay_off_ms: u32,
-    /// What shorts the strip while the relay is open (Ω): its NC contacts.
-    pub discharge_ohm: f64,
-    /// A short's resistance (Ω): the shunt and the wiring.
-    pub short_ohm: f64,
+options! {
+    /// A board as built: its true analog values. [`BoardModel::default`] (or
+    /// [`BoardModel::builder`]), the setters, [`BoardModelBuilder::build`].
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct BoardModel;
+    /// A [`BoardModel`] being set up; [`BoardModelBuilder::build`] checks it.
+    pub struct BoardModelBuilder;
+    {
+        /// The DAC's reference and supply (mV): V_dac = this · code / 4096, never above it.
+        /// In (0, 5000] (the board's 5 V supply).
+        copy dac_ref_mv: f64,
+        /// The stage's true full scale (mV): V_out = offset + this · (code − 2048) / 2048.
+        /// Finite, > 0.
+        copy stage_fs_mv: f64,
+        /// The stage's true offset (mV). Finite, smaller in size than the full scale.
+        copy stage_offset_mv: f64,
+        /// Current-sense counts per mA (1.0 by design). Finite, > 0.
+        copy current_counts_per_ma: f64,
+        /// The current channel's count at 0 A (2048 by design). In [0, 4095].
+        copy current_zero_counts: f64,
+        /// The read-back channel's count at 0 V (2048 by design). In [0, 4095].
+        copy readback_zero_counts: f64,
+        /// The op-amp's current limit (mA). Finite, > 0.
+        copy current_limit_ma: f64,
+        /// The relay closes after the enable has been driven this long (ms). At least 1.
+        copy relay_on_ms: u32,
+        /// The relay opens this long after the enable stops (ms). At least 1.
+        copy relay_off_ms: u32,
+        /// What shorts the strip while the relay is open (Ω): its NC contacts. Finite, ≥ 0.
+        copy discharge_ohm: f64,
+        /// A short's resistance (Ω): the shunt and the wiring. Finite, > 0.
+        copy short_ohm: f64,
+    }
 }
 
 impl Default for BoardModel {
@@ -58,7 +68,71 @@ impl Default for BoardModel {
     }
 }
 
+impl BoardModelBuilder {
+    /// The board, checked.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] naming the first value out of the range its setter
+    /// names: a non-finite or negative value, a zero where the model divides by it, a count
+    /// outside the 12-bit ADC, an offset as large as the full scale.
+    pub fn build(self) -> Result<BoardModel> {
+        let b = self.0;
+        let positive = |v: f64| v > 0.0;
+        InvalidParameter::check("dac_ref_mv", b.dac_ref_mv, "a value in (0, 5000]", |v| {
+            v > 0.0 && v <= 5000.0
+        })?;
+        InvalidParameter::check("stage_fs_mv", b.stage_fs_mv, "a finite value > 0", positive)?;
+        InvalidParameter::check(
+            "stage_offset_mv",
+            b.stage_offset_mv,
+            "a finite value with |offset| < stage_fs_mv",
+            |v| v.abs() < b.stage_fs_mv,
+        )?;
+        InvalidParameter::check(
+            "current_counts_per_ma",
+            b.current_counts_per_ma,
+            "a finite value > 0",
+            positive,
+        )?;
+        for (name, v) in [
+            ("current_zero_counts", b.current_zero_counts),
+            ("readback_zero_counts", b.readback_zero_counts),
+        ] {
+            InvalidParameter::check(name, v, "a value in [0, 4095]", |v| {
+                (0.0..=4095.0).contains(&v)
+            })?;
+        }
+        InvalidParameter::check(
+            "current_limit_ma",
+            b.current_limit_ma,
+            "a finite value > 0",
+            positive,
+        )?;
+        for (name, ms) in [
+            ("relay_on_ms", b.relay_on_ms),
+            ("relay_off_ms", b.relay_off_ms),
+        ] {
+            if ms == 0 {
+                return Err(InvalidParameter::new(name, 0.0, "at least 1").into());
+            }
+        }
+        InvalidParameter::check(
+            "discharge_ohm",
+            b.discharge_ohm,
+            "a finite value ≥ 0",
+            |v| v >= 0.0,
+        )?;
+        InvalidParameter::check("short_ohm", b.short_ohm, "a finite value > 0", positive)?;
+        Ok(b)
+    }
+}
+
 impl BoardModel {
+    /// The defaults ([`BoardModel::default`]), to change with the setters.
+    pub fn builder() -> BoardModelBuilder {
+        BoardModelBuilder(Self::default())
+    }
+
     /// The calibration that describes this board exactly (what a perfect `rig calibrate`
     /// finds), with the laser's range `laser_min_um` … + `laser_span_um`.
     pub fn true_calibration(&self, laser_min_um: i32, laser_span_um: u32) -> CalValues {
@@ -232,6 +306,55 @@ impl Board {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_builder_refuses_bad_values_by_name() {
+        assert_eq!(
+            BoardModel::builder().build().unwrap(),
+            BoardModel::default()
+        );
+        let b = BoardModel::builder()
+            .relay_on_ms(4)
+            .short_ohm(0.1)
+            .build()
+            .unwrap();
+        assert_eq!((b.relay_on_ms(), b.short_ohm()), (4, 0.1));
+        let name = |b: BoardModelBuilder| match b.build() {
+            Err(crate::Error::InvalidParameter(e)) => e.name,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(
+            name(BoardModel::builder().dac_ref_mv(f64::NAN)),
+            "dac_ref_mv"
+        );
+        assert_eq!(name(BoardModel::builder().stage_fs_mv(-1.0)), "stage_fs_mv");
+        assert_eq!(
+            name(
+                BoardModel::builder()
+                    .stage_fs_mv(100.0)
+                    .stage_offset_mv(-100.0)
+            ),
+            "stage_offset_mv"
+        );
+        assert_eq!(
+            name(BoardModel::builder().current_counts_per_ma(0.0)),
+            "current_counts_per_ma"
+        );
+        assert_eq!(
+            name(BoardModel::builder().readback_zero_counts(4096.0)),
+            "readback_zero_counts"
+        );
+        assert_eq!(
+            name(BoardModel::builder().current_limit_ma(f64::INFINITY)),
+            "current_limit_ma"
+        );
+        assert_eq!(name(BoardModel::builder().relay_off_ms(0)), "relay_off_ms");
+        assert_eq!(
+            name(BoardModel::builder().discharge_ohm(-0.1)),
+            "discharge_ohm"
+        );
+        assert_eq!(name(BoardModel::builder().short_ohm(0.0)), "short_ohm");
+    }
 
     #[test]
     fn the_stage_is_off_until_enabled_and_off_again_after_the_release_time() {

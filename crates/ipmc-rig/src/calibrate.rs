@@ -491,11 +491,11 @@ mod tests {
             .unwrap();
         let v = report.values;
         assert!(
-            (f64::from(v.dac_fs_mv) - board.stage_fs_mv).abs() <= 2.0,
+            (f64::from(v.dac_fs_mv) - board.stage_fs_mv()).abs() <= 2.0,
             "{report:?}"
         );
-        assert!((f64::from(v.dac_offset_mv) - board.stage_offset_mv).abs() <= 2.0);
-        let want_na = 1e6 / board.current_counts_per_ma;
+        assert!((f64::from(v.dac_offset_mv) - board.stage_offset_mv()).abs() <= 2.0);
+        let want_na = 1e6 / board.current_counts_per_ma();
         assert!((f64::from(v.current_na_per_count) / want_na - 1.0).abs() < 0.01);
         assert!(report.stored && drive.calibration().state == CalState::Calibrated);
         assert_eq!(drive.calibration().values.board_id, 11);

@@ -7,26 +7,35 @@
 //! It is a pure state machine over microsecond time stamps and ADC counts, so its safety
 //! rules are tested here without any clock or board.
 
+use crate::options::options;
 use crate::protocol::{
     ACCEPT_DEFAULTS, CalState, CalValues, Calibration, DecodeError, ErrorCode, Faults, Info,
     Message, ResetCause, Telemetry,
 };
+use ipmc_plant::InvalidParameter;
 
-/// The drive's compiled-in settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[non_exhaustive]
-pub struct DeviceLimits {
-    /// The strip rating the board is built for (mV): 3000. The stage's design full scale is
-    /// 0.98 of it (hardware/README.md).
-    pub rating_mv: u16,
-    /// Silence after which the stage goes off and `WATCHDOG` latches (ms). 100.
-    pub watchdog_ms: u16,
-    /// |current| above this on two consecutive ticks trips `OVERCURRENT` (mA). 1250.
-    pub overcurrent_ma: u16,
-    /// Telemetry samples per second. 1000.
-    pub telemetry_hz: u16,
-    /// The MCU's hardware watchdog (ms): a tick that does not finish resets it. 32.
-    pub hw_watchdog_ms: u8,
+options! {
+    /// The drive's compiled-in settings: [`DeviceLimits::default`] (the firmware's, or
+    /// [`DeviceLimits::builder`]), the setters, [`DeviceLimitsBuilder::build`].
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct DeviceLimits;
+    /// A [`DeviceLimits`] being set up; [`DeviceLimitsBuilder::build`] checks it.
+    pub struct DeviceLimitsBuilder;
+    {
+        /// The strip rating the board is built for (mV): 3000. The stage's design full scale
+        /// is 0.98 of it (hardware/README.md). In [100, 5000], as the firmware's `RATING_MV`.
+        copy rating_mv: u16,
+        /// Silence after which the stage goes off and `WATCHDOG` latches (ms). 100. At least 1.
+        copy watchdog_ms: u16,
+        /// |current| above this on two consecutive ticks trips `OVERCURRENT` (mA). 1250. At
+        /// least 1.
+        copy overcurrent_ma: u16,
+        /// Telemetry samples per second. 1000. In [1, 1000] (one sample per tick at most).
+        copy telemetry_hz: u16,
+        /// The MCU's hardware watchdog (ms): a tick that does not finish resets it. 32. At
+        /// least 1.
+        copy hw_watchdog_ms: u8,
+    }
 }
 
 impl Default for DeviceLimits {
@@ -38,6 +47,63 @@ impl Default for DeviceLimits {
             telemetry_hz: 1000,
             hw_watchdog_ms: 32,
         }
+    }
+}
+
+impl DeviceLimits {
+    /// The firmware's defaults ([`DeviceLimits::default`]), to change with the setters.
+    pub fn builder() -> DeviceLimitsBuilder {
+        DeviceLimitsBuilder(Self::default())
+    }
+}
+
+impl DeviceLimitsBuilder {
+    /// The limits, checked.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidParameter`] naming the first value out of the range its setter
+    /// names.
+    pub fn build(self) -> crate::Result<DeviceLimits> {
+        let l = self.0;
+        let in_range = |name, v: f64, lo: f64, hi: f64, expected| {
+            InvalidParameter::check(name, v, expected, |v| v >= lo && v <= hi).map(|_| ())
+        };
+        in_range(
+            "rating_mv",
+            l.rating_mv.into(),
+            100.0,
+            5000.0,
+            "a value in [100, 5000]",
+        )?;
+        in_range(
+            "watchdog_ms",
+            l.watchdog_ms.into(),
+            1.0,
+            f64::MAX,
+            "at least 1",
+        )?;
+        in_range(
+            "overcurrent_ma",
+            l.overcurrent_ma.into(),
+            1.0,
+            f64::MAX,
+            "at least 1",
+        )?;
+        in_range(
+            "telemetry_hz",
+            l.telemetry_hz.into(),
+            1.0,
+            1000.0,
+            "a value in [1, 1000]",
+        )?;
+        in_range(
+            "hw_watchdog_ms",
+            l.hw_watchdog_ms.into(),
+            1.0,
+            f64::MAX,
+            "at least 1",
+        )?;
+        Ok(l)
     }
 }
 
@@ -592,6 +658,39 @@ mod tests {
             board_id: 42,
             ..CalValues::design(3000)
         })
+    }
+
+    #[test]
+    fn the_limits_builder_refuses_bad_values_by_name() {
+        assert_eq!(
+            DeviceLimits::builder().build().unwrap(),
+            DeviceLimits::default()
+        );
+        let l = DeviceLimits::builder().rating_mv(2500).build().unwrap();
+        assert_eq!((l.rating_mv(), l.watchdog_ms()), (2500, 100));
+        let name = |b: DeviceLimitsBuilder| match b.build() {
+            Err(crate::Error::InvalidParameter(e)) => e.name,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(name(DeviceLimits::builder().rating_mv(99)), "rating_mv");
+        assert_eq!(name(DeviceLimits::builder().rating_mv(5001)), "rating_mv");
+        assert_eq!(name(DeviceLimits::builder().watchdog_ms(0)), "watchdog_ms");
+        assert_eq!(
+            name(DeviceLimits::builder().overcurrent_ma(0)),
+            "overcurrent_ma"
+        );
+        assert_eq!(
+            name(DeviceLimits::builder().telemetry_hz(0)),
+            "telemetry_hz"
+        );
+        assert_eq!(
+            name(DeviceLimits::builder().telemetry_hz(1001)),
+            "telemetry_hz"
+        );
+        assert_eq!(
+            name(DeviceLimits::builder().hw_watchdog_ms(0)),
+            "hw_watchdog_ms"
+        );
     }
 
     #[test]

@@ -357,7 +357,7 @@ impl Emulator {
         F: FnOnce() -> std::io::Result<W> + Send + 'static,
     {
         let renderer = Renderer::new(config.scene.clone())?;
-        let plant_ts_s = 1.0 / f64::from(config.limits.telemetry_hz.max(1));
+        let plant_ts_s = 1.0 / f64::from(config.limits.telemetry_hz());
         let plant = config.strip.discretize(plant_ts_s)?.simulator();
         // The circuit's values are checked where they are discretised.
         ipmc_plant::sensors::DriveCurrent::new(config.circuit, plant_ts_s)?;
@@ -642,8 +642,8 @@ impl Physics {
         let mut out = Vec::with_capacity(4 * MAX_FRAME);
         let mut stuck_tip: Option<f64> = None;
         let mut fired = vec![false; self.config.faults.len()];
-        let hw_watchdog_us = u64::from(self.config.limits.hw_watchdog_ms) * 1000;
-        let counts_per_ma = self.config.board.current_counts_per_ma;
+        let hw_watchdog_us = u64::from(self.config.limits.hw_watchdog_ms()) * 1000;
+        let counts_per_ma = self.config.board.current_counts_per_ma();
         let mut k: u64 = 0;
         while !stop.load(Ordering::Relaxed) {
             k += 1;
