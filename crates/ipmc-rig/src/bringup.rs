@@ -20,7 +20,7 @@
 
 use crate::calibrate::SHUNT_OHM;
 use crate::drive::{Drive, Reading, arm};
-use crate::protocol::{CalState, Faults};
+use crate::protocol::{CalState, Calibration, Faults, Info, Telemetry};
 use crate::{Error, Result};
 use std::time::{Duration, Instant};
 
@@ -192,17 +192,46 @@ impl BringupPlan {
     /// Link and protocol errors; a step that fails is not an error but a failed [`Step`].
     pub fn run<D: Drive + ?Sized>(&self, drive: &mut D) -> Result<BringupReport> {
         let opts = &self.0;
-        let mut steps = Vec::new();
-        let mut step = |name, passed, reading: String| {
-            steps.push(Step {
-                name,
-                passed,
-                reading,
-            })
-        };
+        let mut steps = Steps(Vec::new());
         let info = drive.info();
         let cal = drive.calibration();
-        step(
+        let calibrated = steps.about_the_drive(&info, &cal);
+        steps.disarmed(drive, &cal)?;
+        match arm(drive, !calibrated) {
+            Ok(()) => steps.push("arms", true, "STAGE_ON after CLEAR_FAULTS".into()),
+            Err(e) => {
+                steps.push("arms", false, e.to_string());
+                return Ok(BringupReport { steps: steps.0 });
+            }
+        }
+        let tol = if calibrated {
+            opts.readback_tolerance_mv
+        } else {
+            // The design's values: the stage's tolerances (±1 %) and the drive's own bound.
+            100.0
+        };
+        steps.levels(drive, f64::from(info.hard_limit_mv), tol, opts.dummy_ohm)?;
+        steps.watchdog(drive, &info)?;
+        Ok(BringupReport { steps: steps.0 })
+    }
+}
+
+/// The steps so far.
+struct Steps(Vec<Step>);
+
+impl Steps {
+    fn push(&mut self, name: &'static str, passed: bool, reading: String) {
+        self.0.push(Step {
+            name,
+            passed,
+            reading,
+        });
+    }
+
+    /// `firmware`, `supply`, `reset_cause`, `calibration`: what the drive says about itself.
+    /// Returns whether it is calibrated.
+    fn about_the_drive(&mut self, info: &Info, cal: &Calibration) -> bool {
+        self.push(
             "firmware",
             info.fw_major >= 2 && info.hard_limit_mv <= info.rating_mv && info.rating_mv > 0,
             format!(
@@ -215,7 +244,7 @@ impl BringupPlan {
                 info.overcurrent_ma
             ),
         );
-        step(
+        self.push(
             "supply",
             (4750..=5250).contains(&info.avcc_mv),
             format!(
@@ -223,13 +252,13 @@ impl BringupPlan {
                 info.avcc_mv
             ),
         );
-        step(
+        self.push(
             "reset_cause",
             info.reset_cause.0 != 0,
             format!("the last reset: {}", info.reset_cause.names()),
         );
         let calibrated = cal.state == CalState::Calibrated;
-        step(
+        self.push(
             "calibration",
             calibrated,
             if calibrated {
@@ -244,11 +273,15 @@ impl BringupPlan {
                 )
             },
         );
-        // Disarmed: 0 V on the output and no current, for 200 ms.
+        calibrated
+    }
+
+    /// `zeros`, `disarmed_output`: 0 V on the output and no current, for 200 ms.
+    fn disarmed<D: Drive + ?Sized>(&mut self, drive: &mut D, cal: &Calibration) -> Result<()> {
         let idle = mean_over(drive, Duration::from_millis(200), None)?;
         let zero_off = i32::from(cal.current_zero_counts) - 2048;
         let last = idle.last.expect("mean_over read at least one sample");
-        step(
+        self.push(
             "zeros",
             zero_off.abs() <= 100,
             format!(
@@ -258,7 +291,7 @@ impl BringupPlan {
                 cal.readback_zero_counts
             ),
         );
-        step(
+        self.push(
             "disarmed_output",
             idle.measured_mv.abs() < 50.0
                 && idle.current_ma.abs() < 5.0
@@ -270,20 +303,18 @@ impl BringupPlan {
                 last.telemetry.faults.names()
             ),
         );
-        match arm(drive, !calibrated) {
-            Ok(()) => step("arms", true, "STAGE_ON after CLEAR_FAULTS".into()),
-            Err(e) => {
-                step("arms", false, e.to_string());
-                return Ok(BringupReport { steps });
-            }
-        }
-        let lim = f64::from(info.hard_limit_mv);
-        let tol = if calibrated {
-            opts.readback_tolerance_mv
-        } else {
-            // The design's values: the stage's tolerances (±1 %) and the drive's own bound.
-            100.0
-        };
+        Ok(())
+    }
+
+    /// `current` (at +1.5 V, into the dummy `dummy_ohm`) and `readback`: 0 V, ±1.5 V and
+    /// ±the hard limit `lim` (mV), each read back within `tol` (mV).
+    fn levels<D: Drive + ?Sized>(
+        &mut self,
+        drive: &mut D,
+        lim: f64,
+        tol: f64,
+        dummy_ohm: Option<f64>,
+    ) -> Result<()> {
         let mut worst: f64 = 0.0;
         let mut readings = Vec::new();
         let mut ok = true;
@@ -297,30 +328,10 @@ impl BringupPlan {
             readings.push(format!("{mv:.0} → {:.1}", m.measured_mv));
             if k == 1 {
                 // +1.5 V: the current into the dummy.
-                if let Some(r) = opts.dummy_ohm {
-                    let want = m.measured_mv / (r + SHUNT_OHM);
-                    let rel = (m.current_ma / want - 1.0) * 100.0;
-                    step(
-                        "current",
-                        rel.abs() <= 5.0,
-                        format!(
-                            "{:.1} mA at {:.1} mV into {r} Ω (V/R: {want:.1} mA, {rel:+.1} %)",
-                            m.current_ma, m.measured_mv
-                        ),
-                    );
-                } else {
-                    step(
-                        "current",
-                        true,
-                        format!(
-                            "skipped (no --dummy-ohm): {:.1} mA at {:.1} mV",
-                            m.current_ma, m.measured_mv
-                        ),
-                    );
-                }
+                self.current(&m, dummy_ohm);
             }
         }
-        step(
+        self.push(
             "readback",
             ok,
             format!(
@@ -328,7 +339,36 @@ impl BringupPlan {
                 readings.join(", ")
             ),
         );
-        // The watchdog: silence, timed on the drive's clock; then the output at 0 V.
+        Ok(())
+    }
+
+    /// `current`: the mean `m` at +1.5 V against V/R of the dummy (skipped without one).
+    fn current(&mut self, m: &Mean, dummy_ohm: Option<f64>) {
+        if let Some(r) = dummy_ohm {
+            let want = m.measured_mv / (r + SHUNT_OHM);
+            let rel = (m.current_ma / want - 1.0) * 100.0;
+            self.push(
+                "current",
+                rel.abs() <= 5.0,
+                format!(
+                    "{:.1} mA at {:.1} mV into {r} Ω (V/R: {want:.1} mA, {rel:+.1} %)",
+                    m.current_ma, m.measured_mv
+                ),
+            );
+        } else {
+            self.push(
+                "current",
+                true,
+                format!(
+                    "skipped (no --dummy-ohm): {:.1} mA at {:.1} mV",
+                    m.current_ma, m.measured_mv
+                ),
+            );
+        }
+    }
+
+    /// `watchdog`, `stage_off`: silence, timed on the drive's clock; then the output at 0 V.
+    fn watchdog<D: Drive + ?Sized>(&mut self, drive: &mut D, info: &Info) -> Result<()> {
         let seq = drive.command(1.0)?;
         let start = Instant::now();
         let fed = loop {
@@ -342,57 +382,63 @@ impl BringupPlan {
                 _ => {}
             }
         };
-        let mut trip = None;
-        let mut off_at = None;
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_secs(1) && off_at.is_none() {
-            let Some(r) = drive.next_reading(Duration::from_millis(20))? else {
-                continue;
-            };
-            let t = r.telemetry;
-            if trip.is_none() && t.faults.contains(Faults::WATCHDOG) {
-                trip = Some(t);
-            }
-            if trip.is_some() && t.measured_mv.abs() < 50 {
-                off_at = Some(t);
-            }
-        }
+        let (trip, off_at) = watch_the_trip(drive)?;
         let ms = |a: u32, b: u32| f64::from(b.wrapping_sub(a)) * 1e-3;
-        match trip {
-            Some(t) => {
-                let trip_ms = ms(fed.t_us, t.t_us);
-                let wd = f64::from(info.watchdog_ms);
-                step(
-                    "watchdog",
-                    trip_ms >= wd - 1.0
-                        && trip_ms <= wd + 3.0
-                        && !t.faults.contains(Faults::STAGE_ON),
-                    format!(
-                        "stage off with WATCHDOG {trip_ms:.0} ms after the last command, by the drive's clock (watchdog {} ms)",
-                        info.watchdog_ms
-                    ),
-                );
-                step(
-                    "stage_off",
-                    off_at.is_some_and(|o| ms(t.t_us, o.t_us) <= 20.0),
-                    match off_at {
-                        Some(o) => format!(
-                            "the output read {} mV {:.0} ms after the trip (the relay's release)",
-                            o.measured_mv,
-                            ms(t.t_us, o.t_us)
-                        ),
-                        None => "the output did not fall below 50 mV within 1 s of the trip".into(),
-                    },
-                );
-            }
-            None => step(
+        let Some(t) = trip else {
+            self.push(
                 "watchdog",
                 false,
                 "no WATCHDOG within 1 s of silence".into(),
+            );
+            return Ok(());
+        };
+        let trip_ms = ms(fed.t_us, t.t_us);
+        let wd = f64::from(info.watchdog_ms);
+        self.push(
+            "watchdog",
+            trip_ms >= wd - 1.0 && trip_ms <= wd + 3.0 && !t.faults.contains(Faults::STAGE_ON),
+            format!(
+                "stage off with WATCHDOG {trip_ms:.0} ms after the last command, by the drive's clock (watchdog {} ms)",
+                info.watchdog_ms
             ),
-        }
-        Ok(BringupReport { steps })
+        );
+        self.push(
+            "stage_off",
+            off_at.is_some_and(|o| ms(t.t_us, o.t_us) <= 20.0),
+            match off_at {
+                Some(o) => format!(
+                    "the output read {} mV {:.0} ms after the trip (the relay's release)",
+                    o.measured_mv,
+                    ms(t.t_us, o.t_us)
+                ),
+                None => "the output did not fall below 50 mV within 1 s of the trip".into(),
+            },
+        );
+        Ok(())
     }
+}
+
+/// Up to 1 s of silence: the first telemetry with `WATCHDOG`, and the first from then on with
+/// the output below 50 mV.
+fn watch_the_trip<D: Drive + ?Sized>(
+    drive: &mut D,
+) -> Result<(Option<Telemetry>, Option<Telemetry>)> {
+    let mut trip = None;
+    let mut off_at = None;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(1) && off_at.is_none() {
+        let Some(r) = drive.next_reading(Duration::from_millis(20))? else {
+            continue;
+        };
+        let t = r.telemetry;
+        if trip.is_none() && t.faults.contains(Faults::WATCHDOG) {
+            trip = Some(t);
+        }
+        if trip.is_some() && t.measured_mv.abs() < 50 {
+            off_at = Some(t);
+        }
+    }
+    Ok((trip, off_at))
 }
 
 #[cfg(test)]
