@@ -427,6 +427,38 @@ impl Device {
     /// enable and the telemetry, in the firmware's order.
     pub fn tick(&mut self, now_us: u64, reads: AdcReads) -> TickOutput {
         // 1. The reads; an invalid one keeps the last valid value and counts.
+        let counts = self.take_reads(reads);
+        // 2. The current's zero after a reset, and the measurements against the zeros.
+        self.measure_zero(counts.current);
+        let current_ua = ((i64::from(counts.current) - i64::from(self.current_zero))
+            * i64::from(self.cal.current_na_per_count)
+            / 1000)
+            .clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32;
+        let measured_mv = 2 * (i32::from(counts.readback) - i32::from(self.readback_zero));
+        // 3. The checks, against the word of the previous tick.
+        let monitor_off = self.check(now_us, counts.dac_monitor, current_ua, measured_mv);
+        // 4. A latched fault: 0 V and the stage off.
+        if self.latched != Faults::default() {
+            self.setpoint_mv = 0;
+            self.enable_ticks = None;
+        }
+        // 5. The new word; 6. the enable, against the previous one.
+        let code = self.next_word();
+        self.enable(monitor_off, measured_mv);
+        self.dac_code = code;
+        // 7. Telemetry.
+        let telemetry = self.telemetry(now_us, code, measured_mv, current_ua, counts.laser);
+        TickOutput {
+            telemetry,
+            dac_code: code,
+            arm: self.enable_ticks.is_some(),
+        }
+    }
+
+    /// Step 1 of [`Device::tick`]: the reads, an invalid one keeping the last valid value and
+    /// counting towards `SENSE`.
+    #[inline]
+    fn take_reads(&mut self, reads: AdcReads) -> AdcCounts {
         let valid = reads.current.is_some()
             && reads.readback.is_some()
             && reads.laser.is_some()
@@ -440,15 +472,19 @@ impl Device {
         l.readback = reads.readback.unwrap_or(l.readback);
         l.laser = reads.laser.unwrap_or(l.laser);
         l.dac_monitor = reads.dac_monitor.unwrap_or(l.dac_monitor);
-        let counts = *l;
+        *l
+    }
 
-        // 2. The current's zero after a reset, once the relay has surely released (no
-        // current flows through the shunt while it is open, whatever the strip's charge). The
-        // read-back's zero is the design's: its chain's error is within ±10 mV at the strip.
+    /// Step 2 of [`Device::tick`]: the current's zero after a reset, once the relay has surely
+    /// released (no current flows through the shunt while it is open, whatever the strip's
+    /// charge). The read-back's zero is the design's: its chain's error is within ±10 mV at
+    /// the strip.
+    #[inline]
+    fn measure_zero(&mut self, current: u16) {
         if self.zeroing() {
             self.zero_ticks += 1;
             if self.zero_ticks > ZERO_SKIP_TICKS {
-                self.current_sum += u32::from(counts.current);
+                self.current_sum += u32::from(current);
             }
             if !self.zeroing() {
                 self.current_zero = (self.current_sum / ZERO_TICKS) as u16;
@@ -460,13 +496,13 @@ impl Device {
             // The cause persists: no CLEAR_FAULTS clears it until the next reset.
             self.latched = self.latched | Faults::SENSE;
         }
-        let current_ua = ((i64::from(counts.current) - i64::from(self.current_zero))
-            * i64::from(self.cal.current_na_per_count)
-            / 1000)
-            .clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32;
-        let measured_mv = 2 * (i32::from(counts.readback) - i32::from(self.readback_zero));
+    }
 
-        // 3. The checks, against the word of the previous tick.
+    /// Step 3 of [`Device::tick`]: the watchdog, the overcurrent, the DAC monitor and the
+    /// read-back, against the word of the previous tick. Returns whether the monitor
+    /// disagrees with that word.
+    #[inline]
+    fn check(&mut self, now_us: u64, dac_monitor: u16, current_ua: i32, measured_mv: i32) -> bool {
         let stage_on = self.stage_on();
         let applied_before = if stage_on {
             i32::from(self.applied_of(self.dac_code))
@@ -488,7 +524,7 @@ impl Device {
             self.latched = self.latched | Faults::OVERCURRENT;
         }
         let vdac_mv = DAC_REF_MV * i32::from(self.dac_code) / 4096;
-        let monitor_off = (i32::from(counts.dac_monitor) - vdac_mv).abs() > MONITOR_TOLERANCE_MV;
+        let monitor_off = (i32::from(dac_monitor) - vdac_mv).abs() > MONITOR_TOLERANCE_MV;
         if self.word_age >= 2 && monitor_off {
             self.latched = self.latched | Faults::DAC;
         }
@@ -501,14 +537,13 @@ impl Device {
         if self.mismatch_run >= READBACK_TICKS {
             self.latched = self.latched | Faults::DAC;
         }
+        monitor_off
+    }
 
-        // 4. A latched fault: 0 V and the stage off.
-        if self.latched != Faults::default() {
-            self.setpoint_mv = 0;
-            self.enable_ticks = None;
-        }
-
-        // 5. The new word.
+    /// Step 5 of [`Device::tick`]: the new word (the setpoint's while the stage is on, else
+    /// 0 V's), and how long the word has been unchanged.
+    #[inline]
+    fn next_word(&mut self) -> u16 {
         let target = if self.stage_on() { self.setpoint_mv } else { 0 };
         let code = self.code_for(target);
         if code == self.dac_code {
@@ -516,9 +551,14 @@ impl Device {
         } else {
             self.word_age = 0;
         }
-        let zero_word = self.code_for(0);
+        code
+    }
 
-        // 6. The enable: started only at the 0 V word, the monitor and the read-back at 0 V.
+    /// Step 6 of [`Device::tick`]: the enable, started only at the 0 V word, the monitor and
+    /// the read-back at 0 V.
+    #[inline]
+    fn enable(&mut self, monitor_off: bool, measured_mv: i32) {
+        let zero_word = self.code_for(0);
         self.enable_ticks = match self.enable_ticks {
             _ if self.latched != Faults::default() => None,
             Some(k) => Some(k.saturating_add(1)),
@@ -530,9 +570,18 @@ impl Device {
             }
             None => None,
         };
-        self.dac_code = code;
+    }
 
-        // 7. Telemetry.
+    /// Step 7 of [`Device::tick`]: this tick's telemetry, with the word `code` just written.
+    #[inline]
+    fn telemetry(
+        &mut self,
+        now_us: u64,
+        code: u16,
+        measured_mv: i32,
+        current_ua: i32,
+        laser: u16,
+    ) -> Telemetry {
         let mut faults = self.latched;
         if self.clamped {
             faults = faults | Faults::CLAMPED;
@@ -556,17 +605,13 @@ impl Device {
             },
             measured_mv: measured_mv.clamp(i32::from(i16::MIN), i32::from(i16::MAX)) as i16,
             current_ua,
-            laser_adc: counts.laser,
+            laser_adc: laser,
             dac_code: code,
             faults,
             rx_errors: self.rx_errors,
         };
         self.seq = self.seq.wrapping_add(1);
-        TickOutput {
-            telemetry,
-            dac_code: code,
-            arm: self.enable_ticks.is_some(),
-        }
+        telemetry
     }
 }
 
