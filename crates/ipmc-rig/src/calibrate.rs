@@ -202,77 +202,26 @@ impl CalibrationPlan {
         }
         disarm(drive)?;
 
-        // The stage: measured = offset + fs · x, x = (code − 2048)/2048.
-        let xs: Vec<f64> = points
-            .iter()
-            .map(|p| (f64::from(p.dac_code) - 2048.0) / 2048.0)
-            .collect();
-        let ys: Vec<f64> = points.iter().map(|p| p.measured_mv).collect();
-        let (offset, fs) = line(&xs, &ys);
-        let dac_residual_mv = xs
-            .iter()
-            .zip(&ys)
-            .map(|(x, y)| (y - offset - fs * x).abs())
-            .fold(0.0, f64::max);
-        // The current: counts = k · I (the zero is the drive's own, measured at its reset).
-        let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(a, b), p| {
-            (
-                a + p.dummy_ma * p.current_counts,
-                b + p.dummy_ma * p.dummy_ma,
-            )
-        });
-        let peak_ma = points.iter().map(|p| p.dummy_ma.abs()).fold(0.0, f64::max);
-        let counts_per_ma = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-        let old_na = f64::from(before.values.current_na_per_count);
-        let reads_ma: f64 = points
-            .iter()
-            .map(|p| (p.current_counts * old_na * 1e-6).abs())
-            .fold(0.0, f64::max);
-        if peak_ma <= 0.0 || reads_ma < 0.2 * peak_ma {
-            return Err(Error::Safety {
-                what: format!(
-                    "no current flows ({reads_ma:.1} mA where a {} Ω dummy draws {peak_ma:.1} mA): is the dummy resistor connected?",
-                    c.dummy_ohm
-                ),
-            });
-        }
-        let current_residual_percent = points
-            .iter()
-            .map(|p| (p.current_counts - counts_per_ma * p.dummy_ma).abs())
-            .fold(0.0, f64::max)
-            / (counts_per_ma * peak_ma)
-            * 100.0;
-        let dummy_reads_ohm = {
-            let p = points
-                .iter()
-                .max_by(|a, b| a.dummy_ma.abs().total_cmp(&b.dummy_ma.abs()))
-                .expect("three set points");
-            p.measured_mv / (p.current_counts * old_na * 1e-6) - c.shunt_ohm
-        };
-        if (dummy_reads_ohm / c.dummy_ohm - 1.0).abs() > 0.2 {
-            return Err(Error::Safety {
-                what: format!(
-                    "the dummy reads {dummy_reads_ohm:.2} Ω, not the {} Ω given: check the resistor and --dummy-ohm",
-                    c.dummy_ohm
-                ),
-            });
-        }
-        if dac_residual_mv > MAX_DAC_RESIDUAL_MV
-            || current_residual_percent > MAX_CURRENT_RESIDUAL_PERCENT
+        let stage = StageFit::of(&points);
+        let current = c.fit_current(&points, f64::from(before.values.current_na_per_count))?;
+        if stage.residual_mv > MAX_DAC_RESIDUAL_MV
+            || current.residual_percent > MAX_CURRENT_RESIDUAL_PERCENT
         {
             return Err(Error::Safety {
                 what: format!(
-                    "the measurements do not lie on lines: the stage misses by {dac_residual_mv:.1} mV (bound {MAX_DAC_RESIDUAL_MV}), the current by {current_residual_percent:.1} % (bound {MAX_CURRENT_RESIDUAL_PERCENT}); the stage or the sense is not working as designed"
+                    "the measurements do not lie on lines: the stage misses by {:.1} mV (bound {MAX_DAC_RESIDUAL_MV}), the current by {:.1} % (bound {MAX_CURRENT_RESIDUAL_PERCENT}); the stage or the sense is not working as designed",
+                    stage.residual_mv, current.residual_percent
                 ),
             });
         }
         let values = CalValues {
             board_id: c.board_id.unwrap_or(info.board_id),
-            dac_fs_mv: fs.round().clamp(0.0, f64::from(u16::MAX)) as u16,
-            dac_offset_mv: offset
+            dac_fs_mv: stage.fs.round().clamp(0.0, f64::from(u16::MAX)) as u16,
+            dac_offset_mv: stage
+                .offset
                 .round()
                 .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16,
-            current_na_per_count: (1e6 / counts_per_ma)
+            current_na_per_count: (1e6 / current.counts_per_ma)
                 .round()
                 .clamp(0.0, f64::from(u32::MAX)) as u32,
             laser_min_um: c.laser_um.map_or(before.values.laser_min_um, |(m, _)| m),
@@ -290,21 +239,31 @@ impl CalibrationPlan {
             before,
             values,
             points,
-            dac_residual_mv,
-            current_residual_percent,
-            dummy_reads_ohm,
+            dac_residual_mv: stage.residual_mv,
+            current_residual_percent: current.residual_percent,
+            dummy_reads_ohm: current.dummy_reads_ohm,
             stored: false,
             verify_error_mv: Vec::new(),
             verify_max_error_mv: f64::NAN,
         };
-        if !c.store {
-            return Ok(report);
+        if c.store {
+            self.store_and_verify(drive, &mut report)?;
         }
-        store(drive, values)?;
+        Ok(report)
+    }
+
+    /// Stores the report's values, arms the drive on them and measures the set points again:
+    /// the report's `stored`, `verify_error_mv` and `verify_max_error_mv`.
+    fn store_and_verify<D: Drive + ?Sized>(
+        &self,
+        drive: &mut D,
+        report: &mut CalibrationReport,
+    ) -> Result<()> {
+        store(drive, report.values)?;
         report.stored = true;
         arm(drive, false)?;
         let after = drive.calibration();
-        for &mv in &c.points_mv {
+        for &mv in &self.0.points_mv {
             let p = self.measure(drive, mv, &after)?;
             report
                 .verify_error_mv
@@ -316,7 +275,7 @@ impl CalibrationPlan {
             .iter()
             .map(|&(_, e)| e)
             .fold(0.0, f64::max);
-        Ok(report)
+        Ok(())
     }
 
     /// Drives `mv`, waits for it to settle, averages the readings.
@@ -376,6 +335,100 @@ impl CalibrationPlan {
             measured_mv,
             current_counts: current_ua * 1e3 / f64::from(cal.values.current_na_per_count.max(1)),
             dummy_ma: measured_mv / (c.dummy_ohm + c.shunt_ohm),
+        })
+    }
+}
+
+/// The stage's line through the set points: measured = offset + fs · x, x = (code − 2048)/2048.
+struct StageFit {
+    offset: f64,
+    fs: f64,
+    /// The largest residual (mV).
+    residual_mv: f64,
+}
+
+impl StageFit {
+    fn of(points: &[CalPoint]) -> Self {
+        let xs: Vec<f64> = points
+            .iter()
+            .map(|p| (f64::from(p.dac_code) - 2048.0) / 2048.0)
+            .collect();
+        let ys: Vec<f64> = points.iter().map(|p| p.measured_mv).collect();
+        let (offset, fs) = line(&xs, &ys);
+        let residual_mv = xs
+            .iter()
+            .zip(&ys)
+            .map(|(x, y)| (y - offset - fs * x).abs())
+            .fold(0.0, f64::max);
+        Self {
+            offset,
+            fs,
+            residual_mv,
+        }
+    }
+}
+
+/// The current sense's line through the set points: counts = k · I (the zero is the drive's
+/// own, measured at its reset).
+struct CurrentFit {
+    counts_per_ma: f64,
+    /// The largest residual, relative to the largest current (%).
+    residual_percent: f64,
+    /// The dummy's resistance as the old calibration reads it (Ω).
+    dummy_reads_ohm: f64,
+}
+
+impl Calibrate {
+    /// The current's fit, with `old_na` nA per count the drive's calibration before.
+    ///
+    /// # Errors
+    /// [`Error::Safety`] when no current flows or the dummy reads far from its value.
+    fn fit_current(&self, points: &[CalPoint], old_na: f64) -> Result<CurrentFit> {
+        let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(a, b), p| {
+            (
+                a + p.dummy_ma * p.current_counts,
+                b + p.dummy_ma * p.dummy_ma,
+            )
+        });
+        let peak_ma = points.iter().map(|p| p.dummy_ma.abs()).fold(0.0, f64::max);
+        let counts_per_ma = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        let reads_ma: f64 = points
+            .iter()
+            .map(|p| (p.current_counts * old_na * 1e-6).abs())
+            .fold(0.0, f64::max);
+        if peak_ma <= 0.0 || reads_ma < 0.2 * peak_ma {
+            return Err(Error::Safety {
+                what: format!(
+                    "no current flows ({reads_ma:.1} mA where a {} Ω dummy draws {peak_ma:.1} mA): is the dummy resistor connected?",
+                    self.dummy_ohm
+                ),
+            });
+        }
+        let residual_percent = points
+            .iter()
+            .map(|p| (p.current_counts - counts_per_ma * p.dummy_ma).abs())
+            .fold(0.0, f64::max)
+            / (counts_per_ma * peak_ma)
+            * 100.0;
+        let dummy_reads_ohm = {
+            let p = points
+                .iter()
+                .max_by(|a, b| a.dummy_ma.abs().total_cmp(&b.dummy_ma.abs()))
+                .expect("three set points");
+            p.measured_mv / (p.current_counts * old_na * 1e-6) - self.shunt_ohm
+        };
+        if (dummy_reads_ohm / self.dummy_ohm - 1.0).abs() > 0.2 {
+            return Err(Error::Safety {
+                what: format!(
+                    "the dummy reads {dummy_reads_ohm:.2} Ω, not the {} Ω given: check the resistor and --dummy-ohm",
+                    self.dummy_ohm
+                ),
+            });
+        }
+        Ok(CurrentFit {
+            counts_per_ma,
+            residual_percent,
+            dummy_reads_ohm,
         })
     }
 }
