@@ -8,10 +8,11 @@
 
 use crate::board::{Board, BoardModel, PartFaults};
 use crate::camera::Y4mWriter;
-use crate::device::{Device, DeviceLimits};
+use crate::device::{AdcReads, Device, DeviceLimits};
 use crate::options::options;
 use crate::protocol::{CalValues, DEVICE_IDLE_RESCAN_MS, Decoder, MAX_FRAME, Message, ResetCause};
 use crate::{Error, Result};
+use ipmc_plant::geometry::StripGeometry;
 use ipmc_plant::sensors::{DriveCircuit, GaussianNoise, LaserSensor};
 use ipmc_plant::{DiscreteSystem, IpmcModel, PAPER_ALPHA, rng::Xoshiro256PlusPlus};
 use ipmc_vision::source::GrayImage;
@@ -627,6 +628,78 @@ impl Physics {
         }
     }
 
+    /// The MCU-level faults, once each at their onset (`fired` marks them), then the MCU's
+    /// hardware watchdog and the end of a reset; garbage goes into `out`. Returns `t_s` if
+    /// the MCU booted this tick.
+    fn mcu_faults(
+        &mut self,
+        s: &mut Shared,
+        fired: &mut [bool],
+        t_s: f64,
+        now: u64,
+        out: &mut Vec<u8>,
+    ) -> Option<f64> {
+        for (i, inj) in self.config.faults.iter().enumerate() {
+            if inj.at_s > t_s || fired[i] {
+                continue;
+            }
+            fired[i] = true;
+            match inj.fault {
+                InjectedFault::Hang => s.mcu = Mcu::Hung(now),
+                InjectedFault::BrownOut => {
+                    s.mcu = Mcu::InReset(now + 50_000, ResetCause::BROWN_OUT)
+                }
+                InjectedFault::Reset => s.mcu = Mcu::InReset(now, ResetCause::EXTERNAL),
+                InjectedFault::Garbage { bytes } => {
+                    s.garbage += bytes;
+                    for _ in 0..bytes {
+                        out.push(self.rng.next_u64() as u8);
+                    }
+                }
+                _ => {}
+            }
+        }
+        let hw_watchdog_us = u64::from(self.config.limits.hw_watchdog_ms()) * 1000;
+        match s.mcu {
+            Mcu::Hung(since) if now >= since + hw_watchdog_us => {
+                s.mcu = Mcu::InReset(now, ResetCause::WATCHDOG)
+            }
+            _ => {}
+        }
+        if let Mcu::InReset(until, cause) = s.mcu
+            && now >= until
+        {
+            s.device.reset(cause);
+            s.outbox.clear();
+            s.mcu = Mcu::Running;
+            return Some(t_s);
+        }
+        None
+    }
+
+    /// The ADC's reads of this moment: the laser on the tip, the board's channels with the
+    /// current's noise.
+    fn reads(
+        &mut self,
+        geometry: &StripGeometry,
+        parts: PartFaults,
+        counts_per_ma: f64,
+    ) -> AdcReads {
+        let tip_mm = self.tip_mm;
+        let laser_mm = self
+            .config
+            .laser
+            .read_mm(geometry, tip_mm)
+            .unwrap_or(f64::NAN);
+        let laser_adc = if laser_mm.is_finite() {
+            self.config.laser_scale.counts(laser_mm)
+        } else {
+            0
+        };
+        let noise = self.noise.sample() * counts_per_ma;
+        self.board.reads(parts, laser_adc, noise)
+    }
+
     fn run(
         mut self,
         mut master: TTYPort,
@@ -642,7 +715,6 @@ impl Physics {
         let mut out = Vec::with_capacity(4 * MAX_FRAME);
         let mut stuck_tip: Option<f64> = None;
         let mut fired = vec![false; self.config.faults.len()];
-        let hw_watchdog_us = u64::from(self.config.limits.hw_watchdog_ms()) * 1000;
         let counts_per_ma = self.config.board.current_counts_per_ma();
         let mut k: u64 = 0;
         while !stop.load(Ordering::Relaxed) {
@@ -653,56 +725,9 @@ impl Physics {
             let parts = self.part_faults(t_s);
             let Ok(mut s) = shared.lock() else { return };
             out.clear();
-            // The MCU-level faults, once each at their onset.
-            let mut reset_now = None;
-            for (i, inj) in self.config.faults.iter().enumerate() {
-                if inj.at_s > t_s || fired[i] {
-                    continue;
-                }
-                fired[i] = true;
-                match inj.fault {
-                    InjectedFault::Hang => s.mcu = Mcu::Hung(now),
-                    InjectedFault::BrownOut => {
-                        s.mcu = Mcu::InReset(now + 50_000, ResetCause::BROWN_OUT)
-                    }
-                    InjectedFault::Reset => s.mcu = Mcu::InReset(now, ResetCause::EXTERNAL),
-                    InjectedFault::Garbage { bytes } => {
-                        s.garbage += bytes;
-                        for _ in 0..bytes {
-                            out.push(self.rng.next_u64() as u8);
-                        }
-                    }
-                    _ => {}
-                }
-            }
-            match s.mcu {
-                Mcu::Hung(since) if now >= since + hw_watchdog_us => {
-                    s.mcu = Mcu::InReset(now, ResetCause::WATCHDOG)
-                }
-                _ => {}
-            }
-            if let Mcu::InReset(until, cause) = s.mcu
-                && now >= until
-            {
-                s.device.reset(cause);
-                s.outbox.clear();
-                s.mcu = Mcu::Running;
-                reset_now = Some(t_s);
-            }
+            let reset_now = self.mcu_faults(&mut s, &mut fired, t_s, now, &mut out);
             // The laser and the ADC's reads of this moment, then the drive's tick.
-            let tip_mm = self.tip_mm;
-            let laser_mm = self
-                .config
-                .laser
-                .read_mm(&geometry, tip_mm)
-                .unwrap_or(f64::NAN);
-            let laser_adc = if laser_mm.is_finite() {
-                self.config.laser_scale.counts(laser_mm)
-            } else {
-                0
-            };
-            let noise = self.noise.sample() * counts_per_ma;
-            let reads = self.board.reads(parts, laser_adc, noise);
+            let reads = self.reads(&geometry, parts, counts_per_ma);
             s.tick_us = now;
             let (code, enable, telemetry) = if s.mcu == Mcu::Running {
                 let o = s.device.tick(now, reads);
@@ -732,25 +757,30 @@ impl Physics {
             self.tip_mm = tip_mm;
 
             let safe = !self.board.stage_on() || telemetry.is_some_and(|t| t.applied_mv == 0);
-            if let Ok(mut r) = records.lock() {
-                for rec in r.iter_mut().filter(|r| r.injection.at_s <= t_s) {
-                    if safe && rec.zero_at_s.is_none() {
-                        rec.zero_at_s = Some(t_s);
-                    }
-                    if let Some(at) = reset_now
-                        && rec.reset_at_s.is_none()
-                        && matches!(
-                            rec.injection.fault,
-                            InjectedFault::Hang | InjectedFault::BrownOut | InjectedFault::Reset
-                        )
-                    {
-                        rec.reset_at_s = Some(at);
-                    }
-                }
-            }
+            record(&records, t_s, safe, reset_now);
             // A host that is not reading fills the terminal's buffer; drop telemetry then
             // rather than block the physics.
             let _ = master.write_all(&out);
+        }
+    }
+}
+
+/// The fault records at `t_s`: when the output was first `safe` (the stage off or 0 V applied)
+/// after each onset, and the MCU's reset `reset_now` for the faults that reset it.
+fn record(records: &Mutex<Vec<FaultRecord>>, t_s: f64, safe: bool, reset_now: Option<f64>) {
+    let Ok(mut r) = records.lock() else { return };
+    for rec in r.iter_mut().filter(|r| r.injection.at_s <= t_s) {
+        if safe && rec.zero_at_s.is_none() {
+            rec.zero_at_s = Some(t_s);
+        }
+        if let Some(at) = reset_now
+            && rec.reset_at_s.is_none()
+            && matches!(
+                rec.injection.fault,
+                InjectedFault::Hang | InjectedFault::BrownOut | InjectedFault::Reset
+            )
+        {
+            rec.reset_at_s = Some(at);
         }
     }
 }
