@@ -10,8 +10,11 @@ use crate::camera::{LiveCamera, LiveFrame};
 use crate::drive::Drive;
 use crate::faults::{Fault, FaultKind};
 use crate::{Error, Result};
-use ipmc_vision::tracker::{Status, TipMeasurement};
+use ipmc_vision::tracker::{Status, TipMeasurement, Tracker};
 use std::time::{Duration, Instant};
+
+/// The camera-feedback run: route learning, the rest, then one controller update per tracked
+/// frame until the duration, a stop or a fault.
 pub(super) fn camera_run<D: Drive>(
     run: &mut Run<'_, D>,
     cam: &mut LiveCamera,
@@ -21,21 +24,16 @@ pub(super) fn camera_run<D: Drive>(
 ) -> Result<Partial> {
     let period_s = 1.0 / fps;
     let stall_s = run.config.stall_s().unwrap_or((4.0 * period_s).max(0.05));
-    // Learning first (its failures are errors: nothing has been held yet).
-    let mut tracker = if run.config.learn_s() > 0.0 {
-        learn(run, cam, recorder)?
-    } else {
-        return Err(Error::Camera {
-            what: "camera feedback needs route learning (learn_s > 0)".into(),
-        });
+    let mut tracker = match prepare(run, cam, recorder)? {
+        Ok(tracker) => tracker,
+        Err(stopped) => return Ok(stopped),
     };
-    let mut summary = empty_summary(0.0);
-    if let Some(f) = rest(run, Some(cam), Some(&mut tracker), recorder)? {
-        summary.stop = StopReason::Fault(f);
-        return Ok((summary, Some(Instant::now())));
-    }
     let capacity = (run.config.duration_s() * fps * 1.1) as usize + 64;
-    let mut latency = Histogram::new();
+    let mut tally = Tally {
+        summary: empty_summary(0.0),
+        latency: Histogram::new(),
+        period_s,
+    };
     let mut jitter = Histogram::new();
     let mut tip = Tip {
         lateral: tracker.route().lateral(),
@@ -74,12 +72,11 @@ pub(super) fn camera_run<D: Drive>(
             Err(e) => break Some(run.fault(FaultKind::CameraStall, e.to_string())),
         };
         last_frame_at = frame.arrival;
-        arrivals.count(&frame, &mut summary, &mut jitter);
+        arrivals.count(&frame, &mut tally.summary, &mut jitter);
         let t = run.t(frame.arrival);
         let m = tracker.track(&frame.image, t, Some(run.current_ma()));
-        let status = m.status.as_str();
         if m.status == Status::Lost {
-            summary.lost_frames += 1;
+            tally.summary.lost_frames += 1;
         }
         if tip.update(&m, frame.arrival, run.config.lost_s()) {
             cam.recycle(frame);
@@ -91,39 +88,16 @@ pub(super) fn camera_run<D: Drive>(
                 ),
             ));
         }
-        let tip_mm = tip.mm;
-        let (r_mm, sent) = match law.step(run, t, tip_mm) {
-            Ok(x) => x,
-            Err(f) => {
-                cam.recycle(frame);
-                break Some(f);
-            }
-        };
-        let lat_ms = frame.arrival.elapsed().as_secs_f64() * 1e3;
-        latency.record(lat_ms);
-        if lat_ms > period_s * 1e3 {
-            summary.deadline_misses += 1;
-        }
-        summary.updates += 1;
-        let e_mm = r_mm - tip_mm;
-        let row = Row {
-            t_s: t,
-            frame: Some(frame.index),
-            capture_to_command_ms: lat_ms,
-            tip_mm,
-            r_mm,
-            e_mm,
-            u_cmd_v: sent,
-            u_applied_v: run.applied_v(),
-            current_ma: run.current_ma(),
-            status,
-            fault: None,
-        };
+        let row = update(run, &mut law, &frame, t, tip.mm, m.status, &mut tally);
         cam.recycle(frame);
+        let row = match row {
+            Ok(row) => row,
+            Err(f) => break Some(f),
+        };
         if let Some(f) = run.after_update(
             &row,
-            summary.lost_frames,
-            &latency,
+            tally.summary.lost_frames,
+            &tally.latency,
             &mut last_progress,
             recorder,
         ) {
@@ -131,9 +105,76 @@ pub(super) fn camera_run<D: Drive>(
         }
     };
     let dropped = cam.dropped() - dropped_before;
+    let Tally {
+        summary, latency, ..
+    } = tally;
     finish(
         run, summary, stopping, law.hold, period_s, latency, jitter, dropped, recorder,
     )
+}
+
+/// Learning first (its failures are errors: nothing has been held yet), then the rest; `Err`
+/// holds the partial result of a fault during the rest.
+fn prepare<D: Drive>(
+    run: &mut Run<'_, D>,
+    cam: &mut LiveCamera,
+    recorder: &mut dyn Recorder,
+) -> Result<std::result::Result<Tracker, Partial>> {
+    let mut tracker = if run.config.learn_s() > 0.0 {
+        learn(run, cam, recorder)?
+    } else {
+        return Err(Error::Camera {
+            what: "camera feedback needs route learning (learn_s > 0)".into(),
+        });
+    };
+    if let Some(f) = rest(run, Some(cam), Some(&mut tracker), recorder)? {
+        let mut summary = empty_summary(0.0);
+        summary.stop = StopReason::Fault(f);
+        return Ok(Err((summary, Some(Instant::now()))));
+    }
+    Ok(Ok(tracker))
+}
+
+/// What the loop counts as it goes: the summary so far, the capture-to-command latencies, and
+/// the frame period they are held to (s).
+struct Tally {
+    summary: Summary,
+    latency: Histogram,
+    period_s: f64,
+}
+
+/// The controller's update on `frame`'s tip `tip_mm` at `t` (s): the command sent, its
+/// latency counted, and the log's row; `Err` is the law's fault.
+fn update<D: Drive>(
+    run: &mut Run<'_, D>,
+    law: &mut Law<'_, '_>,
+    frame: &LiveFrame,
+    t: f64,
+    tip_mm: f64,
+    status: Status,
+    tally: &mut Tally,
+) -> std::result::Result<Row, Fault> {
+    let (r_mm, sent) = law.step(run, t, tip_mm)?;
+    let lat_ms = frame.arrival.elapsed().as_secs_f64() * 1e3;
+    tally.latency.record(lat_ms);
+    if lat_ms > tally.period_s * 1e3 {
+        tally.summary.deadline_misses += 1;
+    }
+    tally.summary.updates += 1;
+    let e_mm = r_mm - tip_mm;
+    Ok(Row {
+        t_s: t,
+        frame: Some(frame.index),
+        capture_to_command_ms: lat_ms,
+        tip_mm,
+        r_mm,
+        e_mm,
+        u_cmd_v: sent,
+        u_applied_v: run.applied_v(),
+        current_ma: run.current_ma(),
+        status: status.as_str(),
+        fault: None,
+    })
 }
 
 /// Between frames: the drive kept alive, and a camera silent for longer than `stall_s` is a
