@@ -20,9 +20,7 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::files::check_out_path;
 use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas};
-use crate::rig::{
-    DEFAULT_BAUD, RIG_ACTIVE, log_records, parse_faults, parse_serial, record_json, stop_flag,
-};
+use crate::rig::{DEFAULT_BAUD, RIG_ACTIVE, log_records, parse_faults, parse_serial, stop_flag};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum FeedbackKind {
@@ -206,6 +204,31 @@ pub(crate) struct CliRecorder {
     failed: Option<String>,
 }
 
+impl CliRecorder {
+    /// The log and the recording the flags name (created now), `period_s` the recording's
+    /// sample period.
+    fn new(args: &RunArgs, period_s: f64) -> Result<Self, CliError> {
+        Ok(Self {
+            log: args
+                .log
+                .as_deref()
+                .map(CsvOut::create::<LogRow>)
+                .transpose()?,
+            recording: args
+                .out
+                .as_deref()
+                .map(CsvOut::create::<RecordingRow>)
+                .transpose()?,
+            period_s,
+            first_frame: None,
+            samples: 0,
+            live: std::io::stderr().is_terminal(),
+            last_line: Instant::now(),
+            failed: None,
+        })
+    }
+}
+
 impl Recorder for CliRecorder {
     fn row(&mut self, row: &Row) -> ipmc_rig::Result<()> {
         if let Some(log) = &mut self.log {
@@ -326,50 +349,86 @@ pub(crate) fn controller(
     flags::controller(choice, ts_s, None, limit)
 }
 
+/// `ipmc run --json`: the summary as the rig serializes it, and the emulator's fault records.
+#[derive(serde::Serialize)]
+struct RunJson<'a> {
+    #[serde(flatten)]
+    summary: &'a Summary,
+    emulator_faults: Option<&'a [FaultRecord]>,
+}
+
 /// The summary as JSON.
 pub(crate) fn summary_json(s: &Summary, emulator: Option<&[FaultRecord]>) -> serde_json::Value {
-    let pct = |p: &experiment::Percentiles| {
-        serde_json::json!({
-            "p50": p.p50_ms, "p99": p.p99_ms, "max": p.max_ms, "count": p.count,
-        })
+    let json = RunJson {
+        summary: s,
+        emulator_faults: emulator,
     };
-    let stop = match &s.stop {
-        StopReason::Completed => serde_json::json!({"reason": "completed"}),
-        StopReason::Fault(f) => serde_json::json!({
-            "reason": "fault", "fault": f.kind.as_str(), "t_s": f.t_s, "detail": f.detail,
-        }),
-    };
-    serde_json::json!({
-        "stop": stop,
-        "run_s": s.run_s,
-        "hold": s.hold.map(|h| serde_json::json!({
-            "settled_at_s": h.settled_at_s,
-            "hold_time_s": h.hold_time_s,
-            "held_to_end": h.held_to_end,
-            "hold_s": h.seconds(s.run_s),
-            "saturation_time_s": h.saturation_time_s,
-        })),
-        "band_mm": s.band_mm,
-        "latency_ms": pct(&s.latency),
-        "jitter_ms": pct(&s.jitter),
-        "deadline_misses": s.deadline_misses,
-        "late_wakes": s.late_wakes,
-        "stale_readings": s.stale_readings,
-        "updates": s.updates,
-        "frames": s.frames,
-        "lost_frames": s.lost_frames,
-        "dropped_frames": s.dropped_frames,
-        "telemetry": s.telemetry,
-        "telemetry_gaps": s.telemetry_gaps,
-        "drive_rx_errors": s.drive_rx_errors,
-        "zero_after_ms": s.zero_after_ms,
-        "peak_applied_v": s.peak_applied_v,
-        "final_applied_v": s.final_applied_v,
-        "emulator_faults": emulator.map(|r| r.iter().map(record_json).collect::<Vec<_>>()),
-    })
+    serde_json::to_value(json).expect("a summary serializes")
 }
 
 pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
+    let plan = check_args(args)?;
+    RIG_ACTIVE.store(true, Ordering::SeqCst);
+    let mut rig = Rig::open(args)?;
+    let (mut drive, cal_na_per_count, telemetry_hz) = connect(args, &rig, plan.rating)?;
+    rig.drain_camera();
+    let fps = rig
+        .camera
+        .as_ref()
+        .and_then(LiveCamera::fps)
+        .unwrap_or(args.fps);
+    let ts_s = match plan.feedback {
+        Feedback::Camera => 1.0 / fps,
+        Feedback::Laser => 1.0 / f64::from(telemetry_hz),
+    };
+    let config = run_options(args, plan.feedback, cal_na_per_count)?;
+    let mut recorder = CliRecorder::new(args, ts_s)?;
+    let mut boxed;
+    let task = if args.open_loop {
+        Task::Open {
+            input: plan.input.expect("clap requires --input with --open-loop"),
+        }
+    } else {
+        boxed = controller(args, ts_s, &plan.reference)?;
+        Task::Closed {
+            controller: boxed.as_mut(),
+            reference: plan.reference,
+        }
+    };
+    eprintln!(
+        "run: {}resting {} s, then {} s",
+        if config.learn_s() > 0.0 {
+            "learning the route, "
+        } else {
+            ""
+        },
+        Num(args.rest),
+        Num(args.duration)
+    );
+    let summary = experiment::run(
+        &mut drive,
+        rig.camera.as_mut(),
+        task,
+        &config,
+        &mut recorder,
+    );
+    if recorder.live {
+        eprintln!();
+    }
+    let records = rig.stop();
+    report(args, summary?, recorder, records.as_deref())
+}
+
+/// What the flags name, checked before anything is opened.
+struct Plan {
+    reference: Signal,
+    input: Option<Signal>,
+    feedback: Feedback,
+    rating: Option<StripRating>,
+}
+
+/// The flags' checks that need no rig: the outputs, the duration, the signals, the limit.
+fn check_args(args: &RunArgs) -> Result<Plan, CliError> {
     for (flag, p) in [("--log", &args.log), ("--out", &args.out)] {
         if let Some(p) = p {
             if p == Path::new("-") && args.json {
@@ -391,8 +450,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
             args.duration
         )));
     }
-    let emulated = args.drive == "emulate";
-    if !emulated && !args.faults.is_empty() {
+    if args.drive != "emulate" && !args.faults.is_empty() {
         return Err(CliError::Message(
             "--fault needs --drive emulate (a real rig's faults are not injected)".into(),
         ));
@@ -405,46 +463,98 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
     };
     let rating = args.strip_rating.map(StripRating::new).transpose()?;
     ipmc_rig::drive::check_limit(args.limit, rating)?;
+    Ok(Plan {
+        reference,
+        input,
+        feedback,
+        rating,
+    })
+}
 
-    RIG_ACTIVE.store(true, Ordering::SeqCst);
-    // The rig: the in-process emulator's link and camera, or the named ones.
-    let mut emulator = None;
-    let camera_spec = args.camera.clone().or_else(|| {
-        (emulated && args.feedback == FeedbackKind::Camera).then(|| "emulate".to_owned())
-    });
-    let (port, baud) = if emulated {
-        let config = EmulatorOptions::builder()
-            .fps(args.fps)
-            .camera(camera_spec.as_deref() == Some("emulate"))
-            .faults(parse_faults(&args.faults)?)
-            .build()?;
-        let (e, video) = Emulator::spawn(config)?;
-        let port = e.link_path().to_owned();
-        emulator = Some((e, Some(video)));
-        (port, DEFAULT_BAUD)
-    } else {
-        parse_serial(&args.drive)?
-    };
-    // The camera first: a stream that takes a while to start (ffmpeg, a FIFO's writer) does
-    // so before the drive is armed.
-    let mut camera = match camera_spec.as_deref() {
-        Some("emulate") => {
-            let video = emulator
-                .as_mut()
-                .and_then(|(_, v)| v.take())
-                .ok_or_else(|| {
-                    CliError::Message("--camera emulate needs --drive emulate".into())
-                })?;
-            Some(LiveCamera::from_reader(video, "emulator")?)
+/// The rig: the in-process emulator (with its camera's stream until taken), the camera, and
+/// the drive's port.
+struct Rig {
+    emulator: Option<(Emulator, Option<std::io::PipeReader>)>,
+    camera: Option<LiveCamera>,
+    port: String,
+    baud: u32,
+}
+
+impl Rig {
+    /// The in-process emulator's link and camera, or the named ones. The camera first: a
+    /// stream that takes a while to start (ffmpeg, a FIFO's writer) does so before the drive
+    /// is armed.
+    fn open(args: &RunArgs) -> Result<Self, CliError> {
+        let emulated = args.drive == "emulate";
+        let mut emulator = None;
+        let camera_spec = args.camera.clone().or_else(|| {
+            (emulated && args.feedback == FeedbackKind::Camera).then(|| "emulate".to_owned())
+        });
+        let (port, baud) = if emulated {
+            let config = EmulatorOptions::builder()
+                .fps(args.fps)
+                .camera(camera_spec.as_deref() == Some("emulate"))
+                .faults(parse_faults(&args.faults)?)
+                .build()?;
+            let (e, video) = Emulator::spawn(config)?;
+            let port = e.link_path().to_owned();
+            emulator = Some((e, Some(video)));
+            (port, DEFAULT_BAUD)
+        } else {
+            parse_serial(&args.drive)?
+        };
+        let camera = match camera_spec.as_deref() {
+            Some("emulate") => {
+                let video = emulator
+                    .as_mut()
+                    .and_then(|(_, v)| v.take())
+                    .ok_or_else(|| {
+                        CliError::Message("--camera emulate needs --drive emulate".into())
+                    })?;
+                Some(LiveCamera::from_reader(video, "emulator")?)
+            }
+            Some(path) => {
+                eprintln!("run: waiting for the camera stream {path}");
+                Some(LiveCamera::open_y4m(Path::new(path))?)
+            }
+            None => None,
+        };
+        Ok(Self {
+            emulator,
+            camera,
+            port,
+            baud,
+        })
+    }
+
+    /// An unread in-process camera would block the emulator: drain it.
+    fn drain_camera(&mut self) {
+        if let Some(mut video) = self.emulator.as_mut().and_then(|(_, v)| v.take()) {
+            std::thread::spawn(move || std::io::copy(&mut video, &mut std::io::sink()));
         }
-        Some(path) => {
-            eprintln!("run: waiting for the camera stream {path}");
-            Some(LiveCamera::open_y4m(Path::new(path))?)
+    }
+
+    /// Closes the camera, then stops the emulator: its fault records, logged.
+    fn stop(self) -> Option<Vec<FaultRecord>> {
+        // The camera's reader goes first, so that the emulator's camera is not left writing.
+        drop(self.camera);
+        let records = self.emulator.map(|(e, _)| e.stop());
+        if let Some(r) = &records {
+            log_records(r);
         }
-        None => None,
-    };
-    eprintln!("run: connecting to the drive on {port}");
-    let link = SerialDrive::open(&port, baud, Duration::from_secs(5))?;
+        records
+    }
+}
+
+/// The host's drive on the rig's port, announced; with the calibration's current step (nA
+/// per count) and the telemetry rate (Hz).
+fn connect(
+    args: &RunArgs,
+    rig: &Rig,
+    rating: Option<StripRating>,
+) -> Result<(SafeDrive<SerialDrive>, u32, u16), CliError> {
+    eprintln!("run: connecting to the drive on {}", rig.port);
+    let link = SerialDrive::open(&rig.port, rig.baud, Duration::from_secs(5))?;
     let info = link.info();
     let cal = link.calibration();
     eprintln!(
@@ -461,18 +571,16 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
     );
     let mut drive = SafeDrive::new(link, args.limit, rating)?;
     drive.accept_default_calibration(args.accept_default_calibration);
-    // An unread in-process camera would block the emulator: drain it.
-    if let Some(mut video) = emulator.as_mut().and_then(|(_, v)| v.take()) {
-        std::thread::spawn(move || std::io::copy(&mut video, &mut std::io::sink()));
-    }
-    let fps = camera
-        .as_ref()
-        .and_then(LiveCamera::fps)
-        .unwrap_or(args.fps);
-    let ts_s = match feedback {
-        Feedback::Camera => 1.0 / fps,
-        Feedback::Laser => 1.0 / f64::from(info.telemetry_hz),
-    };
+    Ok((drive, cal.values.current_na_per_count, info.telemetry_hz))
+}
+
+/// The run's settings from the flags, the current sense's step from the drive's calibration
+/// (`na_per_count`).
+fn run_options(
+    args: &RunArgs,
+    feedback: Feedback,
+    na_per_count: u32,
+) -> Result<RunOptions, CliError> {
     let mut circuit = DriveCircuit::default();
     if let Some(r) = args.strip_ohm {
         circuit.series_resistance_ohm = r;
@@ -482,7 +590,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
         // The current sense's step, from the drive's own calibration.
         .current_resolution_ma(
             args.current_resolution_ma
-                .unwrap_or(f64::from(cal.values.current_na_per_count) * 1e-6),
+                .unwrap_or(f64::from(na_per_count) * 1e-6),
         )
         .build()?;
     let mut config = RunOptions::builder(args.duration, feedback)
@@ -501,58 +609,17 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
     if let Some(s) = args.mm_per_px {
         config = config.mm_per_px(s);
     }
-    let config = config.build()?;
-    let mut recorder = CliRecorder {
-        log: args
-            .log
-            .as_deref()
-            .map(CsvOut::create::<LogRow>)
-            .transpose()?,
-        recording: args
-            .out
-            .as_deref()
-            .map(CsvOut::create::<RecordingRow>)
-            .transpose()?,
-        period_s: ts_s,
-        first_frame: None,
-        samples: 0,
-        live: std::io::stderr().is_terminal(),
-        last_line: Instant::now(),
-        failed: None,
-    };
-    let mut boxed;
-    let task = if args.open_loop {
-        Task::Open {
-            input: input.expect("clap requires --input with --open-loop"),
-        }
-    } else {
-        boxed = controller(args, ts_s, &reference)?;
-        Task::Closed {
-            controller: boxed.as_mut(),
-            reference,
-        }
-    };
-    eprintln!(
-        "run: {}resting {} s, then {} s",
-        if config.learn_s() > 0.0 {
-            "learning the route, "
-        } else {
-            ""
-        },
-        Num(args.rest),
-        Num(args.duration)
-    );
-    let summary = experiment::run(&mut drive, camera.as_mut(), task, &config, &mut recorder);
-    if recorder.live {
-        eprintln!();
-    }
-    // The camera's reader goes first, so that the emulator's camera is not left writing.
-    drop(camera);
-    let records = emulator.map(|(e, _)| e.stop());
-    if let Some(r) = &records {
-        log_records(r);
-    }
-    let summary = summary?;
+    Ok(config.build()?)
+}
+
+/// After the run: the log and the recording finished (kept on a fault too: they are its
+/// evidence), the summary printed, and a fault as the command's error.
+fn report(
+    args: &RunArgs,
+    summary: Summary,
+    recorder: CliRecorder,
+    records: Option<&[FaultRecord]>,
+) -> Result<(), CliError> {
     let CliRecorder {
         log,
         recording,
@@ -562,7 +629,6 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
     if let Some(why) = failed {
         return Err(CliError::Message(why));
     }
-    // The log is the evidence of a faulted run too: it is kept either way.
     if let Some(log) = log {
         log.finish()?;
     }
@@ -570,7 +636,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), CliError> {
         rec.finish()?;
     }
     if args.json {
-        println!("{}", summary_json(&summary, records.as_deref()));
+        println!("{}", summary_json(&summary, records));
     } else {
         print_summary(&summary);
     }

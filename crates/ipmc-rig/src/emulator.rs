@@ -151,9 +151,10 @@ pub struct Injection {
     pub fault: InjectedFault,
 }
 
-/// What became of an injected fault.
+/// What became of an injected fault. Serialized flat, as `ipmc run --json` and `ipmc rig
+/// emulate --json` print it: `fault` (its [`InjectedFault::name`]), `at_s`, `zero_at_s`,
+/// `reset_at_s`, `zero_after_ms` and `reset_after_ms`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct FaultRecord {
     /// The fault.
     pub injection: Injection,
@@ -173,6 +174,21 @@ impl FaultRecord {
     /// Milliseconds from the onset to the MCU's reset.
     pub fn reset_after_ms(&self) -> Option<f64> {
         self.reset_at_s.map(|z| (z - self.injection.at_s) * 1e3)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl serde::Serialize for FaultRecord {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut st = s.serialize_struct("FaultRecord", 6)?;
+        st.serialize_field("fault", self.injection.fault.name())?;
+        st.serialize_field("at_s", &self.injection.at_s)?;
+        st.serialize_field("zero_at_s", &self.zero_at_s)?;
+        st.serialize_field("reset_at_s", &self.reset_at_s)?;
+        st.serialize_field("zero_after_ms", &self.zero_after_ms())?;
+        st.serialize_field("reset_after_ms", &self.reset_after_ms())?;
+        st.end()
     }
 }
 

@@ -22,7 +22,11 @@ use ipmc_plant::{DiscreteSystem, Filter, InvalidParameter, IpmcModel, PAPER_ALPH
 /// The kinds of fault that stop a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum FaultKind {
     /// No current under voltage.
     OpenCircuit,
@@ -67,7 +71,8 @@ impl FaultKind {
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[non_exhaustive]
 pub struct Fault {
-    /// What.
+    /// What (serialized as `fault`, by [`FaultKind::as_str`]'s name).
+    #[cfg_attr(feature = "serde", serde(rename = "fault"))]
     pub kind: FaultKind,
     /// When it was detected (s from the run's start).
     pub t_s: f64,

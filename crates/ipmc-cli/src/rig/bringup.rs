@@ -7,7 +7,7 @@ use std::time::Duration;
 use ipmc_rig::drive::{Drive, SerialDrive};
 
 use super::check::info_json;
-use super::*;
+use super::{RIG_ACTIVE, parse_serial};
 use crate::CliError;
 
 #[derive(Debug, clap::Args)]
@@ -88,22 +88,11 @@ pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
                 "dac_offset_mv": r.before.values.dac_offset_mv,
                 "current_na_per_count": r.before.values.current_na_per_count,
             },
-            "values": {
-                "board_id": v.board_id,
-                "dac_fs_mv": v.dac_fs_mv,
-                "dac_offset_mv": v.dac_offset_mv,
-                "current_na_per_count": v.current_na_per_count,
-                "laser_min_um": v.laser_min_um,
-                "laser_span_um": v.laser_span_um,
-            },
+            "values": v,
             "dac_residual_mv": r.dac_residual_mv,
             "current_residual_percent": r.current_residual_percent,
             "dummy_reads_ohm": r.dummy_reads_ohm,
-            "points": r.points.iter().map(|p| serde_json::json!({
-                "commanded_mv": p.commanded_mv, "dac_code": p.dac_code,
-                "measured_mv": p.measured_mv, "current_counts": p.current_counts,
-                "dummy_ma": p.dummy_ma,
-            })).collect::<Vec<_>>(),
+            "points": r.points,
             "verify_error_mv": r.verify_error_mv.iter().map(|&(mv, e)| serde_json::json!({
                 "commanded_mv": mv, "error_mv": e,
             })).collect::<Vec<_>>(),
@@ -150,9 +139,7 @@ pub(crate) fn run_bringup(args: &BringupArgs) -> Result<(), CliError> {
             "drive": path,
             "passed": report.passed(),
             "info": info_json(&drive.info(), &drive.calibration()),
-            "steps": report.steps.iter().map(|s| serde_json::json!({
-                "name": s.name, "passed": s.passed, "reading": s.reading,
-            })).collect::<Vec<_>>(),
+            "steps": report.steps,
         });
         println!("{out}");
     } else {

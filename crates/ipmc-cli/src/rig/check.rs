@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use ipmc_rig::drive::{Drive, SerialDrive};
 
-use super::*;
+use super::parse_serial;
 use crate::CliError;
 
 #[derive(Debug, clap::Args)]
@@ -33,9 +33,7 @@ pub(crate) fn run_check(args: &CheckArgs) -> Result<(), CliError> {
             "board_id": report.info.board_id,
             "reset_cause": report.info.reset_cause.names(),
             "calibration": report.calibration.state.name(),
-            "checks": report.checks.iter().map(|c| serde_json::json!({
-                "name": c.name, "passed": c.passed, "detail": c.detail,
-            })).collect::<Vec<_>>(),
+            "checks": report.checks,
         });
         println!("{out}");
     } else {

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use ipmc::plant::{Num, sensors::DriveCircuit};
 use ipmc_rig::emulator::{Emulator, EmulatorOptions};
 
-use super::*;
+use super::{RIG_ACTIVE, log_records, parse_faults, stop_flag};
 use crate::CliError;
 
 #[derive(Debug, clap::Args)]
@@ -144,7 +144,7 @@ pub(crate) fn run_emulate(args: &EmulateArgs) -> Result<(), CliError> {
     if args.json {
         let out = serde_json::json!({
             "run_s": start.elapsed().as_secs_f64(),
-            "faults": records.iter().map(record_json).collect::<Vec<_>>(),
+            "faults": records,
         });
         println!("{out}");
     }

@@ -104,16 +104,6 @@ pub(crate) fn parse_faults(specs: &[String]) -> Result<Vec<Injection>, CliError>
         .collect()
 }
 
-pub(crate) fn record_json(r: &FaultRecord) -> serde_json::Value {
-    serde_json::json!({
-        "fault": r.injection.fault.name(),
-        "at_s": r.injection.at_s,
-        "zero_at_s": r.zero_at_s,
-        "zero_after_ms": r.zero_after_ms(),
-        "reset_after_ms": r.reset_after_ms(),
-    })
-}
-
 pub(crate) fn log_records(records: &[FaultRecord]) {
     for r in records {
         match r.zero_after_ms() {

@@ -2,16 +2,20 @@
 
 use crate::faults::Fault;
 use ipmc_control::metrics::HoldTime;
-/// Latency and jitter figures (ms).
+/// Latency and jitter figures (ms). Serialized as `p50`, `p99`, `max`, `count` (under a key
+/// that names the unit, as in `ipmc run --json`'s `latency_ms`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[non_exhaustive]
 pub struct Percentiles {
     /// Median.
+    #[cfg_attr(feature = "serde", serde(rename = "p50"))]
     pub p50_ms: f64,
     /// 99th percentile.
+    #[cfg_attr(feature = "serde", serde(rename = "p99"))]
     pub p99_ms: f64,
     /// Largest.
+    #[cfg_attr(feature = "serde", serde(rename = "max"))]
     pub max_ms: f64,
     /// Samples.
     pub count: u64,
@@ -68,9 +72,14 @@ impl Histogram {
     }
 }
 
-/// Why the run ended.
+/// Why the run ended. Serialized as `{"reason": "completed"}` or `{"reason": "fault", "fault":
+/// …, "t_s": …, "detail": …}`.
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(tag = "reason", rename_all = "snake_case")
+)]
 pub enum StopReason {
     /// It ran for its duration.
     Completed,
@@ -78,9 +87,10 @@ pub enum StopReason {
     Fault(Fault),
 }
 
-/// What a run measured.
+/// What a run measured. Serialized as `ipmc run --json` prints it: these fields, `latency`
+/// and `jitter` as `latency_ms` and `jitter_ms`, and `hold` with its `hold_s`
+/// ([`HoldTime::seconds`] of `run_s`).
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[non_exhaustive]
 pub struct Summary {
     /// Why it ended.
@@ -88,7 +98,6 @@ pub struct Summary {
     /// How long the run lasted (s, from its start to the stop).
     pub run_s: f64,
     /// The hold, as [`ipmc_control::metrics::hold_time`] measures a simulation (closed loop).
-    #[cfg_attr(feature = "serde", serde(serialize_with = "serialize_hold"))]
     pub hold: Option<HoldTime>,
     /// The band it was measured in (mm half-width at the final reference).
     pub band_mm: f64,
@@ -127,23 +136,60 @@ pub struct Summary {
     pub final_applied_v: f64,
 }
 
-/// `Summary::hold` for serde, field by field (ipmc-control's `HoldTime` has no `Serialize`).
 #[cfg(feature = "serde")]
-fn serialize_hold<S: serde::Serializer>(
-    hold: &Option<HoldTime>,
-    s: S,
-) -> std::result::Result<S::Ok, S::Error> {
-    use serde::ser::SerializeStruct;
-    let Some(h) = hold else {
-        return s.serialize_none();
-    };
-    let mut st = s.serialize_struct("HoldTime", 5)?;
-    st.serialize_field("settled_at_s", &h.settled_at_s)?;
-    st.serialize_field("hold_time_s", &h.hold_time_s)?;
-    st.serialize_field("held_to_end", &h.held_to_end)?;
-    st.serialize_field("saturation_time_s", &h.saturation_time_s)?;
-    st.serialize_field("first_saturation_s", &h.first_saturation_s)?;
-    st.end()
+impl serde::Serialize for Summary {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut st = s.serialize_struct("Summary", 19)?;
+        st.serialize_field("stop", &self.stop)?;
+        st.serialize_field("run_s", &self.run_s)?;
+        let hold = self.hold.map(|h| Hold {
+            h,
+            run_s: self.run_s,
+        });
+        st.serialize_field("hold", &hold)?;
+        st.serialize_field("band_mm", &self.band_mm)?;
+        st.serialize_field("latency_ms", &self.latency)?;
+        st.serialize_field("jitter_ms", &self.jitter)?;
+        st.serialize_field("deadline_misses", &self.deadline_misses)?;
+        st.serialize_field("late_wakes", &self.late_wakes)?;
+        st.serialize_field("stale_readings", &self.stale_readings)?;
+        st.serialize_field("updates", &self.updates)?;
+        st.serialize_field("frames", &self.frames)?;
+        st.serialize_field("lost_frames", &self.lost_frames)?;
+        st.serialize_field("dropped_frames", &self.dropped_frames)?;
+        st.serialize_field("telemetry", &self.telemetry)?;
+        st.serialize_field("telemetry_gaps", &self.telemetry_gaps)?;
+        st.serialize_field("drive_rx_errors", &self.drive_rx_errors)?;
+        st.serialize_field("zero_after_ms", &self.zero_after_ms)?;
+        st.serialize_field("peak_applied_v", &self.peak_applied_v)?;
+        st.serialize_field("final_applied_v", &self.final_applied_v)?;
+        st.end()
+    }
+}
+
+/// `Summary::hold` for serde, field by field, with the hold as one number (`hold_s`) over the
+/// run's `run_s`.
+#[cfg(feature = "serde")]
+struct Hold {
+    h: HoldTime,
+    run_s: f64,
+}
+
+#[cfg(feature = "serde")]
+impl serde::Serialize for Hold {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let h = &self.h;
+        let mut st = s.serialize_struct("HoldTime", 6)?;
+        st.serialize_field("settled_at_s", &h.settled_at_s)?;
+        st.serialize_field("hold_time_s", &h.hold_time_s)?;
+        st.serialize_field("held_to_end", &h.held_to_end)?;
+        st.serialize_field("hold_s", &h.seconds(self.run_s))?;
+        st.serialize_field("saturation_time_s", &h.saturation_time_s)?;
+        st.serialize_field("first_saturation_s", &h.first_saturation_s)?;
+        st.end()
+    }
 }
 
 pub(super) fn empty_summary(band_mm: f64) -> Summary {
