@@ -76,7 +76,7 @@ mod rules;
 /// `WATCHDOG` latched (the last check trips it).
 ///
 /// # Errors
-/// [`Error::Link`] when the drive does not answer at all; a rule that fails is not an error
+/// [`Error::Link`](crate::Error::Link) when the drive does not answer at all; a rule that fails is not an error
 /// but a failed [`Check`].
 pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
     let mut s = Session {
@@ -108,7 +108,7 @@ pub fn check(reader: impl Read, writer: impl Write) -> Result<Report> {
 /// [`check`] on the serial port at `path` (waiting up to `wait` for it to appear).
 ///
 /// # Errors
-/// As [`check`]; [`Error::Link`] when the port cannot be opened.
+/// As [`check`]; [`Error::Link`](crate::Error::Link) when the port cannot be opened.
 pub fn check_serial(path: &str, baud: u32, wait: Duration) -> Result<Report> {
     let (reader, writer) = crate::drive::open_port(path, baud, wait)?;
     check(reader, writer)
