@@ -45,6 +45,12 @@ pub enum AntiWindup {
     },
 }
 
+/// How far outside the unit circle (in |z|) a closed-loop pole may lie and count as marginal in
+/// [`Pid::stabilizes`]: 1e-9, far above the rounding of a pole at z = 1 (measured ≤ 2e-12 on
+/// the relaxing strips at 1 ms) and far below a real instability (a growth of at most
+/// `e^(n·1e-9)` over n samples: 2 % over the longest run the CLI allows, 2·10⁷ samples).
+pub const MARGINAL_POLE_TOLERANCE: f64 = 1e-9;
+
 /// The PID's three gains, in the paper's units for a plant scaled to mm: V/mm, V/(mm·s) and
 /// V·s/mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -263,16 +269,22 @@ impl Pid {
     }
 
     /// True when the loop `C(z)·G(z)` in unity negative feedback is stable *without* the
-    /// limit: the limit should not be what keeps a loop stable.
+    /// limit: the limit should not be what keeps a loop stable. A closed-loop pole within
+    /// [`MARGINAL_POLE_TOLERANCE`] of the unit circle counts as marginal, not unstable: on a
+    /// fully relaxing strip (β = 1) the plant's zero at z = 1 cancels the integrator, which
+    /// leaves a closed-loop pole at z = 1 (the drive's ramp, `u ≈ (r/K)(1 + t/τr)`) that
+    /// rounding puts on either side of the circle.
     ///
     /// # Errors
     /// [`crate::Error::Plant`] for a sample-period mismatch or a failed root computation.
     pub fn stabilizes(&self, plant: &TransferFunction) -> Result<bool> {
         let open = self.transfer_function()?.series(plant)?;
         let unity = TransferFunction::new(vec![1.0], vec![1.0], plant.ts_s())?;
-        Ok(open
-            .feedback(&unity, ipmc_plant::FeedbackSign::Negative)?
-            .is_stable()?)
+        let closed = open.feedback(&unity, ipmc_plant::FeedbackSign::Negative)?;
+        Ok(closed
+            .poles()?
+            .iter()
+            .all(|p| p.norm() < 1.0 + MARGINAL_POLE_TOLERANCE))
     }
 
     /// How many NaN (or infinite) measurements were met and held through.
@@ -519,6 +531,28 @@ mod tests {
             !Pid::paper(0.05, 30.0, 1.0, 1e-3)
                 .unwrap()
                 .stabilizes(&plant)
+                .unwrap()
+        );
+    }
+
+    #[test]
+    fn the_relaxing_strips_pole_at_one_is_marginal_not_unstable() {
+        // β = 1: the strip's zero at z = 1 cancels the integrator; the closed loop keeps a pole
+        // at z = 1 to rounding. These gains hold 5 mm for ~12 s on this strip (the reproduction's
+        // calibration), and rounding put that pole 1e-13 outside the circle.
+        let strip = ipmc_plant::IpmcModel::builder()
+            .tau_r_s(4.672588288784027)
+            .build()
+            .unwrap()
+            .discretize(1e-3)
+            .unwrap();
+        let pid = Pid::paper(0.027384196342643632, 7.104974114426783, 0.0140625, 1e-3).unwrap();
+        assert!(pid.stabilizes(&strip).unwrap());
+        // A real instability stays one: a large derivative at 1 kHz.
+        assert!(
+            !Pid::paper(0.1, 3.16, 0.05, 1e-3)
+                .unwrap()
+                .stabilizes(&strip)
                 .unwrap()
         );
     }
