@@ -336,9 +336,6 @@ impl Tracker {
         current_ma: Option<f64>,
     ) -> TipMeasurement {
         self.frames += 1;
-        let (w, h) = frame.dimensions();
-        let params = *self.route.params();
-        let outward = self.route.outward();
         let dt = self.last.map_or(0.0, |l| (t_s - l.t_s).max(0.0));
         let predicted = self.last.map(|l| {
             [
@@ -349,8 +346,27 @@ impl Tracker {
         if let Some(i) = current_ma.filter(|i| i.is_finite()) {
             self.max_abs_current_ma = self.max_abs_current_ma.max(i.abs());
         }
+        let searched = self.search_window(frame, predicted, current_ma);
+        let result = self
+            .detect_in(frame, searched, predicted)
+            .and_then(|fit| self.confirm(fit, predicted));
+        match result {
+            Ok(fit) => self.found(fit, (t_s, dt), current_ma, searched),
+            Err(miss) => self.missed(miss, predicted, searched),
+        }
+    }
+
+    /// Where to look in `frame`: the small regions around the last end, a growing window
+    /// around the `predicted` end after misses, the swept area at first, else the whole frame.
+    fn search_window(
+        &self,
+        frame: &GrayImage,
+        predicted: Option<[f64; 2]>,
+        current_ma: Option<f64>,
+    ) -> Window {
+        let (w, h) = frame.dimensions();
         let full = Window::full(frame);
-        let searched = match (self.config.search, predicted, self.last) {
+        match (self.config.search, predicted, self.last) {
             _ if (w, h) != (self.route.width(), self.route.height()) => full,
             (SearchMode::Full, _, _) => full,
             (_, Some(p), Some(last)) if self.misses == 0 => {
@@ -368,20 +384,42 @@ impl Tracker {
             }
             _ if self.misses == 0 && self.last.is_none() => self.route.swept(),
             _ => full,
-        };
+        }
+    }
+
+    /// The detector on `frame` in `searched`, from the last end's axis and (after a find) the
+    /// `predicted` position; a stale direction can fail a good end, so a miss is retried from
+    /// the evidence's own axis.
+    fn detect_in(
+        &mut self,
+        frame: &GrayImage,
+        searched: Window,
+        predicted: Option<[f64; 2]>,
+    ) -> std::result::Result<TipFit, Miss> {
+        let params = self.route.params();
+        let outward = self.route.outward();
         let axis = self.last.map(|l| l.axis);
         let hint = if self.misses == 0 { predicted } else { None };
         let detector = &mut self.detector;
-        let result = detector
-            .detect(frame, &params, searched, outward, axis, hint)
+        detector
+            .detect(frame, params, searched, outward, axis, hint)
             .or_else(|miss| {
-                // A stale direction can fail a good end: retry from the evidence's own axis.
                 if axis.is_some() {
-                    detector.detect(frame, &params, searched, outward, None, None)
+                    detector.detect(frame, params, searched, outward, None, None)
                 } else {
                     Err(miss)
                 }
-            });
+            })
+    }
+
+    /// A find checked against the route and the track: off the learnt path it is a miss; far
+    /// from where the end should be and weak it waits for the next frame's confirmation.
+    fn confirm(
+        &mut self,
+        fit: TipFit,
+        predicted: Option<[f64; 2]>,
+    ) -> std::result::Result<TipFit, Miss> {
+        let params = self.route.params();
         // A find far from where the strip should be and under half as strong as the strip
         // usually is, is taken only when the next frame finds the end near it too (or where it
         // would be at the speed it implies): faint noise can pass every check once, the strip
@@ -392,86 +430,94 @@ impl Tracker {
         // The end lies on the learnt path (the strip bends, it does not stretch): a find well
         // inside or beyond it is something else.
         let off_path_px = (2.0 * params.half_band_px).max(4.0);
-        let result = result.and_then(|fit| {
-            let pos = [fit.x_px, fit.y_px];
-            if self.route.off_path_px(pos).is_some_and(|d| d > off_path_px) {
-                return Err(Miss::OffPath);
+        let pos = [fit.x_px, fit.y_px];
+        if self.route.off_path_px(pos).is_some_and(|d| d > off_path_px) {
+            return Err(Miss::OffPath);
+        }
+        let near = |p: [f64; 2]| (p[0] - pos[0]).hypot(p[1] - pos[1]) <= jump_px;
+        let expected = predicted.filter(|_| self.misses < self.config.relearn_after);
+        // Through the pending find at constant velocity from the last measured end.
+        let through = self
+            .pending
+            .zip(self.last)
+            .map(|(q, l)| [2.0 * q[0] - l.pos[0], 2.0 * q[1] - l.pos[1]]);
+        let confirmed = fit.snr >= 0.5 * self.route.typical_snr()
+            || expected.is_some_and(near)
+            || self.pending.is_some_and(near)
+            || through.is_some_and(near);
+        if confirmed {
+            self.pending = None;
+            Ok(fit)
+        } else {
+            self.pending = Some(pos);
+            Err(Miss::Unconfirmed)
+        }
+    }
+
+    /// A confirmed find at `t_s`, `dt` after the last: the velocity (and the current's sign)
+    /// learnt from it, the route grown after misses, the measurement.
+    fn found(
+        &mut self,
+        fit: TipFit,
+        (t_s, dt): (f64, f64),
+        current_ma: Option<f64>,
+        searched: Window,
+    ) -> TipMeasurement {
+        let pos = [fit.x_px, fit.y_px];
+        if let Some(last) = self.last
+            && dt > 0.0
+        {
+            let v = [(pos[0] - last.pos[0]) / dt, (pos[1] - last.pos[1]) / dt];
+            if self.misses == 0 {
+                self.frame_dt_s = dt;
+                if let Some(i) = current_ma.filter(|i| i.is_finite()) {
+                    let k = self.route.nearest_region(pos);
+                    let tan = self.route.tangent(k);
+                    self.current_velocity += i * (v[0] * tan[0] + v[1] * tan[1]);
+                }
             }
-            let near = |p: [f64; 2]| (p[0] - pos[0]).hypot(p[1] - pos[1]) <= jump_px;
-            let expected = predicted.filter(|_| self.misses < self.config.relearn_after);
-            // Through the pending find at constant velocity from the last measured end.
-            let through = self
-                .pending
-                .zip(self.last)
-                .map(|(q, l)| [2.0 * q[0] - l.pos[0], 2.0 * q[1] - l.pos[1]]);
-            let confirmed = fit.snr >= 0.5 * self.route.typical_snr()
-                || expected.is_some_and(near)
-                || self.pending.is_some_and(near)
-                || through.is_some_and(near);
-            if confirmed {
-                self.pending = None;
-                Ok(fit)
-            } else {
-                self.pending = Some(pos);
-                Err(Miss::Unconfirmed)
-            }
+            // After misses the displacement spans a gap: still the best velocity.
+            self.velocity = v;
+        }
+        // Found after misses: possibly off the learnt route, which then grows there.
+        if self.misses > 0 && self.config.search == SearchMode::Small {
+            self.route.extend(pos);
+        }
+        self.misses = 0;
+        self.last = Some(Last {
+            pos,
+            axis: fit.axis,
+            t_s,
         });
-        match result {
-            Ok(fit) => {
-                let pos = [fit.x_px, fit.y_px];
-                if let Some(last) = self.last
-                    && dt > 0.0
-                {
-                    {
-                        let v = [(pos[0] - last.pos[0]) / dt, (pos[1] - last.pos[1]) / dt];
-                        if self.misses == 0 {
-                            self.frame_dt_s = dt;
-                            if let Some(i) = current_ma.filter(|i| i.is_finite()) {
-                                let k = self.route.nearest_region(pos);
-                                let tan = self.route.tangent(k);
-                                self.current_velocity += i * (v[0] * tan[0] + v[1] * tan[1]);
-                            }
-                        }
-                        // After misses the displacement spans a gap: still the best velocity.
-                        self.velocity = v;
-                    }
-                }
-                // Found after misses: possibly off the learnt route, which then grows there.
-                if self.misses > 0 && self.config.search == SearchMode::Small {
-                    self.route.extend(pos);
-                }
-                self.misses = 0;
-                self.last = Some(Last {
-                    pos,
-                    axis: fit.axis,
-                    t_s,
-                });
-                TipMeasurement {
-                    x_px: pos[0],
-                    y_px: pos[1],
-                    status: Status::Ok,
-                    miss: None,
-                    searched,
-                    fit: Some(fit),
-                }
-            }
-            Err(miss) => {
-                self.misses = self.misses.saturating_add(1);
-                let (x, y, status) = match predicted {
-                    Some(p) if self.misses < self.config.relearn_after => {
-                        (p[0], p[1], Status::Predicted)
-                    }
-                    _ => (f64::NAN, f64::NAN, Status::Lost),
-                };
-                TipMeasurement {
-                    x_px: x,
-                    y_px: y,
-                    status,
-                    miss: Some(miss),
-                    searched,
-                    fit: None,
-                }
-            }
+        TipMeasurement {
+            x_px: pos[0],
+            y_px: pos[1],
+            status: Status::Ok,
+            miss: None,
+            searched,
+            fit: Some(fit),
+        }
+    }
+
+    /// No end measured: the `predicted` position while the track is young enough, else lost.
+    fn missed(
+        &mut self,
+        miss: Miss,
+        predicted: Option<[f64; 2]>,
+        searched: Window,
+    ) -> TipMeasurement {
+        self.misses = self.misses.saturating_add(1);
+        let (x, y, status) = match predicted {
+            Some(p) if self.misses < self.config.relearn_after => (p[0], p[1], Status::Predicted),
+            _ => (f64::NAN, f64::NAN, Status::Lost),
+        };
+        TipMeasurement {
+            x_px: x,
+            y_px: y,
+            status,
+            miss: Some(miss),
+            searched,
+            fit: None,
         }
     }
 

@@ -1,6 +1,7 @@
 //! Drawing one frame's strip, end faces and bubble into their layers.
 
 use super::super::coverage::Local;
+use super::super::scene::ClampBlock;
 
 use super::RUN_PX;
 use super::Renderer;
@@ -48,9 +49,52 @@ impl Renderer {
 
     /// Coverage of the strip and clamp block into the strip layer.
     pub(super) fn draw_strip(&mut self, kappa: f64) {
+        let frame = self.strip_frame(kappa);
+        let margin = self.outline_spans(&frame);
+        self.end_zones(&frame);
+        let (w, h) = (self.width as i64, self.height as i64);
+        for &z in &self.zone_boxes {
+            add_box(&mut self.row_spans, z, w, h);
+        }
+        let clamp_box = self.clamp_box();
+        if let Some(b) = clamp_box {
+            add_box(&mut self.row_spans, b, w, h);
+        }
+        let Some(content) = self.content_box() else {
+            self.strip_layer.active = false;
+            return;
+        };
+        let (cx0, cx1, cy0, cy1) = content;
+        self.strip_layer.begin(cx0, cx1, cy0, cy1);
+        self.draw_body(&frame, content, margin);
+        // 2. Near the end faces, where two edges meet: quadrature over sub-cells.
+        for &z in &self.zone_boxes {
+            draw_zone(
+                &mut self.strip_layer,
+                &frame,
+                z,
+                (w, h),
+                self.zone_subcells,
+                self.zone_margin_px,
+                &self.cell_weights,
+                &mut self.zone_cells,
+                &mut self.zone_rows,
+            );
+        }
+        // 3. Levels (the highlight's sampled at the pixel centre), then the clamp block:
+        // disjoint from the strip (axial < 0 against ≥ 0), so the coverages add; the product
+        // of its two slabs is exact away from its corners.
+        self.strip_levels(&frame);
+        if let (Some(c), Some(b)) = (self.scene.clamp, clamp_box) {
+            self.draw_clamp(c, b);
+        }
+    }
+
+    /// The strip's frame for curvature κ: its sizes in pixels and its two end faces.
+    fn strip_frame(&self, kappa: f64) -> StripFrame {
         let g = self.scene.geometry;
         let px_per_mm = 1.0 / self.scene.mm_per_px;
-        let frame = StripFrame {
+        StripFrame {
             kappa,
             clamp: self.scene.clamp_px,
             axis: self.axis,
@@ -71,14 +115,19 @@ impl Renderer {
                 (end, [-tangent[0], -tangent[1]])
             }],
             face_closed_form: self.face_closed_form,
-        };
+        }
+    }
+
+    /// Resets the row spans to the rows and columns the strip's body may touch: each
+    /// centreline chord's box, grown by the half-thickness, the chord's sagitta, the reach and
+    /// a pixel. Returns that margin (px).
+    fn outline_spans(&mut self, frame: &StripFrame) -> f64 {
+        let g = self.scene.geometry;
+        let kappa = frame.kappa;
         let (w, h) = (self.width as i64, self.height as i64);
         for span in &mut self.row_spans {
             *span = (i64::MAX, i64::MIN);
         }
-
-        // Rows and columns the strip may touch: each centreline chord's box, grown by the
-        // half-thickness, the chord's sagitta, the reach and a pixel.
         let n = self.outline_points;
         self.outline.clear();
         for i in 0..n {
@@ -86,7 +135,7 @@ impl Renderer {
             self.outline
                 .push(self.scene.image_point_px(g.point_at(kappa, s_mm)));
         }
-        let chord_px = g.length_mm() * px_per_mm / (n - 1) as f64;
+        let chord_px = g.length_mm() * frame.px_per_mm / (n - 1) as f64;
         let sagitta_px = chord_px * chord_px * kappa.abs() * self.scene.mm_per_px / 8.0;
         let margin = frame.half_thickness_px + sagitta_px + self.reach_px + 1.0;
         for pair in self.outline.windows(2) {
@@ -99,11 +148,13 @@ impl Renderer {
             );
             add_box(&mut self.row_spans, boxed, w, h);
         }
-        self.end_zones(&frame);
-        for &z in &self.zone_boxes {
-            add_box(&mut self.row_spans, z, w, h);
-        }
-        let clamp_box = self.scene.clamp.map(|c| {
+        margin
+    }
+
+    /// The clamp block's pixel box `(x_lo, x_hi, y_lo, y_hi)`, grown by the reach, if there is
+    /// a block.
+    fn clamp_box(&self) -> Option<(f64, f64, f64, f64)> {
+        self.scene.clamp.map(|c| {
             // The block's corners: axial in [−length, 0], lateral in ±width/2 (px), grown by
             // the reach.
             let (a, nn) = (self.axis, self.normal);
@@ -123,12 +174,12 @@ impl Renderer {
             }
             let grow = self.reach_px + 1.0;
             (x_lo - grow, x_hi + grow, y_lo - grow, y_hi + grow)
-        });
-        if let Some(b) = clamp_box {
-            add_box(&mut self.row_spans, b, w, h);
-        }
+        })
+    }
 
-        // The content's bounding box.
+    /// The row spans' bounding box `(x0, x1, y0, y1)` (end-exclusive), or `None` when every
+    /// span is empty.
+    fn content_box(&self) -> Option<(i64, i64, i64, i64)> {
         let (mut cx0, mut cx1, mut cy0, mut cy1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
         for (y, &(a, b)) in self.row_spans.iter().enumerate() {
             if a < b {
@@ -138,21 +189,21 @@ impl Renderer {
                 cy1 = cy1.max(y as i64 + 1);
             }
         }
-        if cx0 >= cx1 {
-            self.strip_layer.active = false;
-            return;
-        }
-        let layer = &mut self.strip_layer;
-        layer.begin(cx0, cx1, cy0, cy1);
+        (cx0 < cx1).then_some((cx0, cx1, cy0, cy1))
+    }
 
-        // 1. The body: the two long edges' profile, pixel by pixel — or, on a strip wide
-        // enough for whole runs of a row to be inside it (or outside), run by run: a 377 px
-        // strip would otherwise cost ~10 ms of per-pixel arc lengths per frame.
+    /// 1. The body: the two long edges' profile, pixel by pixel — or, on a strip wide enough
+    /// for whole runs of a row to be inside it (or outside), run by run: a 377 px strip would
+    /// otherwise cost ~10 ms of per-pixel arc lengths per frame. `margin` is the spans' (px).
+    fn draw_body(&mut self, frame: &StripFrame, content: (i64, i64, i64, i64), margin: f64) {
+        let (cx0, _, cy0, cy1) = content;
+        let kappa = frame.kappa;
+        let layer = &mut self.strip_layer;
         let use_runs = self.body_runs && frame.half_thickness_px >= RUN_PX as f64;
         let run_radius_px = 0.5 * (RUN_PX - 1) as f64;
         // Bounds √(1 + (κs')²) with s' up to the strip's length plus the spans' margin;
         // 1 % for rounding.
-        let lipschitz = 1.01 * (1.0 + kappa.abs() * (g.length_mm() + margin * frame.mm_per_px));
+        let lipschitz = 1.01 * (1.0 + kappa.abs() * (frame.length_mm + margin * frame.mm_per_px));
         for y in cy0..cy1 {
             let (a, b) = self.row_spans[y as usize];
             if a >= b {
@@ -188,23 +239,12 @@ impl Renderer {
                 x = end;
             }
         }
-        // 2. Near the end faces, where two edges meet: quadrature over sub-cells.
-        for &z in &self.zone_boxes {
-            draw_zone(
-                layer,
-                &frame,
-                z,
-                (w, h),
-                self.zone_subcells,
-                self.zone_margin_px,
-                &self.cell_weights,
-                &mut self.zone_cells,
-                &mut self.zone_rows,
-            );
-        }
-        // 3. Levels (the highlight's sampled at the pixel centre), then the clamp block:
-        // disjoint from the strip (axial < 0 against ≥ 0), so the coverages add; the product
-        // of its two slabs is exact away from its corners.
+    }
+
+    /// The strip layer's values from its coverage: the strip's level, or with a highlight the
+    /// stripe's level sampled at each pixel's centre.
+    fn strip_levels(&mut self, frame: &StripFrame) {
+        let layer = &mut self.strip_layer;
         match self.scene.highlight {
             None => {
                 let strip_level = self.scene.strip_level as f32;
@@ -227,31 +267,36 @@ impl Renderer {
                     let x = (layer.x0 + (i % lw) as i64) as f64;
                     let y = (layer.y0 + (i / lw) as i64) as f64;
                     let (a, l) = frame.local_mm(x, y);
-                    let d = Local::new(kappa, a, l).t_mm * px_per_mm - centre_px;
+                    let d = Local::new(frame.kappa, a, l).t_mm * frame.px_per_mm - centre_px;
                     *v = (f64::from(c) * (strip_level + rise * (k * d * d).exp())) as f32;
                 }
             }
         }
-        if let (Some(c), Some((x_lo, x_hi, y_lo, y_hi))) = (self.scene.clamp, clamp_box) {
-            let (xa, xb) = pixel_range(x_lo, x_hi, w);
-            let (ya, yb) = pixel_range(y_lo, y_hi, h);
-            let level = c.level as f32;
-            let (a, nn) = (self.axis, self.normal);
-            for y in ya..yb {
-                for x in xa..xb {
-                    let dx = x as f64 - self.scene.clamp_px[0];
-                    let dy = y as f64 - self.scene.clamp_px[1];
-                    let along = dx * a[0] + dy * a[1];
-                    let across = dx * nn[0] + dy * nn[1];
-                    let cov =
-                        self.profile
-                            .slab(along + 0.5 * c.length_px, 0.5 * c.length_px, a[0], a[1])
-                            * self.profile.slab(across, 0.5 * c.width_px, nn[0], nn[1]);
-                    if cov > 0.0 {
-                        let i = layer.index(x, y);
-                        layer.cov[i] = (layer.cov[i] + cov as f32).min(1.0);
-                        layer.val[i] += cov as f32 * level;
-                    }
+    }
+
+    /// The clamp block `c` added into the strip layer over its pixel box `(x_lo, x_hi, y_lo,
+    /// y_hi)`.
+    fn draw_clamp(&mut self, c: ClampBlock, (x_lo, x_hi, y_lo, y_hi): (f64, f64, f64, f64)) {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let layer = &mut self.strip_layer;
+        let (xa, xb) = pixel_range(x_lo, x_hi, w);
+        let (ya, yb) = pixel_range(y_lo, y_hi, h);
+        let level = c.level as f32;
+        let (a, nn) = (self.axis, self.normal);
+        for y in ya..yb {
+            for x in xa..xb {
+                let dx = x as f64 - self.scene.clamp_px[0];
+                let dy = y as f64 - self.scene.clamp_px[1];
+                let along = dx * a[0] + dy * a[1];
+                let across = dx * nn[0] + dy * nn[1];
+                let cov =
+                    self.profile
+                        .slab(along + 0.5 * c.length_px, 0.5 * c.length_px, a[0], a[1])
+                        * self.profile.slab(across, 0.5 * c.width_px, nn[0], nn[1]);
+                if cov > 0.0 {
+                    let i = layer.index(x, y);
+                    layer.cov[i] = (layer.cov[i] + cov as f32).min(1.0);
+                    layer.val[i] += cov as f32 * level;
                 }
             }
         }
