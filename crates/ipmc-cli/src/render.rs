@@ -179,11 +179,11 @@ fn parse_highlight(text: &str) -> Result<Highlight, CliError> {
             v.len()
         )));
     }
-    Ok(Highlight {
-        level: v[0],
-        width_frac: v.get(1).copied().unwrap_or(DEFAULT_HIGHLIGHT_WIDTH_FRAC),
-        offset_frac: v.get(2).copied().unwrap_or(0.0),
-    })
+    Ok(Highlight::new(
+        v[0],
+        v.get(1).copied().unwrap_or(DEFAULT_HIGHLIGHT_WIDTH_FRAC),
+        v.get(2).copied().unwrap_or(0.0),
+    )?)
 }
 
 /// The scene `ipmc render`'s flags describe, validated, its strip's end in the frame.
@@ -239,10 +239,10 @@ fn render_scene(args: &RenderArgs) -> Result<Scene, CliError> {
             .flicker(HARD_FLICKER)
             .dropped_frames(HARD_DROPPED_FRAMES.to_vec())
             // The same jump in pixels at any scale (3 mm at 0.09 mm/px).
-            .jump(Some(synth::Jump {
-                offset_mm: HARD_JUMP.offset_mm * (mm_per_px / synth::DEFAULT_MM_PER_PX),
-                ..HARD_JUMP
-            }));
+            .jump(Some(synth::Jump::new(
+                HARD_JUMP.from_frame(),
+                HARD_JUMP.offset_mm() * (mm_per_px / synth::DEFAULT_MM_PER_PX),
+            )?));
         // The bubble's path is laid out for the default hanging strip.
         if args.preset == Preset::Default && args.clamp == ClampSide::Top {
             b = b.bubble(Scene::hard().bubble());

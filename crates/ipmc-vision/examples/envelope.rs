@@ -83,13 +83,10 @@ fn main() {
         .texture_amplitude(env("TEX", 5.0))
         .seed(env("SEED", 1.0) as u64)
         .flicker(env("FLICKER", 0.0))
-        .highlight(
-            (env("HL", -1.0) >= 0.0).then(|| ipmc_vision::synth::Highlight {
-                level: env("HL", 0.0),
-                width_frac: env("HLW", 0.12),
-                offset_frac: env("HLO", 0.2),
-            }),
-        )
+        .highlight((env("HL", -1.0) >= 0.0).then(|| {
+            ipmc_vision::synth::Highlight::new(env("HL", 0.0), env("HLW", 0.12), env("HLO", 0.2))
+                .expect("a valid highlight")
+        }))
         .clamp(if env("NOCLAMP", 0.0) > 0.0 {
             None
         } else {

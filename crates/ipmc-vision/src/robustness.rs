@@ -101,11 +101,13 @@ fn driven(spec: SequenceOptions, frequency_hz: f64, amplitude_v: f64) -> Sequenc
 fn clamp_block(mm_per_px: f64) -> Option<ClampBlock> {
     let d = ClampBlock::default();
     let k = crate::synth::DEFAULT_MM_PER_PX / mm_per_px;
-    Some(ClampBlock {
-        width_px: d.width_px * k,
-        length_px: d.length_px * k,
-        ..d
-    })
+    Some(
+        ClampBlock::builder()
+            .width_px(d.width_px() * k)
+            .length_px(d.length_px() * k)
+            .build()
+            .expect("the default clamp block at a cell's scale is valid"),
+    )
 }
 
 /// A camera `width_px` × `height_px` at `mm_per_px`, the clamp (and its block) at
@@ -181,11 +183,9 @@ pub fn tuning_cells() -> Vec<Cell> {
             "1080p-highlight",
             driven(
                 spec(Scene {
-                    highlight: Some(Highlight {
-                        level: 235.0,
-                        width_frac: 0.12,
-                        offset_frac: 0.2,
-                    }),
+                    highlight: Some(
+                        Highlight::new(235.0, 0.12, 0.2).expect("the cell's highlight is valid"),
+                    ),
                     ..camera(1920, 1080, 0.03, [960.0, 150.0], FRAC_PI_2)
                 }),
                 0.5,
@@ -642,7 +642,7 @@ mod tests {
                     let p = &truth[k - 1];
                     // The hard mode's jump is a deliberate discontinuity.
                     if s.jump
-                        .is_none_or(|j| frames.samples()[k].frame != j.from_frame)
+                        .is_none_or(|j| frames.samples()[k].frame != j.from_frame())
                     {
                         step_px = step_px.max((t.x_px - p.x_px).hypot(t.y_px - p.y_px));
                     }

@@ -171,7 +171,7 @@ fn check_hard(search: SearchMode) {
         .duration_s(8.0)
         .build()
         .expect("valid options");
-    let jump_frame = spec.scene().jump().map(|j| j.from_frame).expect("a jump");
+    let jump_frame = spec.scene().jump().map(|j| j.from_frame()).expect("a jump");
     let out = track(&spec, search);
     let mut bad = Vec::new();
     let mut run = 0; // consecutive non-ok frames that the scene did not hide

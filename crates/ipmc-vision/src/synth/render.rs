@@ -171,7 +171,7 @@ impl Renderer {
 
         let n_pixels = width * height;
         let bubble_pixels = scene.bubble.map_or(0, |b| {
-            let side = (2.0 * (b.radius_px + reach)).ceil() as usize + 3;
+            let side = (2.0 * (b.radius_px() + reach)).ceil() as usize + 3;
             (side * side).min(n_pixels)
         });
         let length_px = scene.geometry.length_mm() / scene.mm_per_px;
@@ -231,7 +231,7 @@ impl Renderer {
             .bubble
             .and_then(|b| {
                 let c = b.centre_px(frame_index)?;
-                Some((x_px - c[0]).hypot(y_px - c[1]) <= b.radius_px + OCCLUSION_MARGIN_PX)
+                Some((x_px - c[0]).hypot(y_px - c[1]) <= b.radius_px() + OCCLUSION_MARGIN_PX)
             })
             .unwrap_or(false);
         TruthTip {

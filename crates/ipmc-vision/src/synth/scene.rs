@@ -8,6 +8,12 @@ use ipmc_plant::geometry::{Point, StripGeometry};
 use crate::Result;
 use ipmc_plant::InvalidParameter;
 
+mod nuisances;
+
+pub use nuisances::{
+    Bubble, BubbleBuilder, ClampBlock, ClampBlockBuilder, HARD_JUMP, Highlight, Jump,
+};
+
 /// **Assumption.** Frame width (px): a VGA camera, the usual resolution of lab cameras at
 /// 60 fps.
 pub const DEFAULT_WIDTH_PX: u32 = 640;
@@ -72,13 +78,6 @@ pub const HARD_FLICKER: f64 = 0.10;
 /// consecutive pair.
 pub const HARD_DROPPED_FRAMES: [usize; 5] = [97, 233, 301, 302, 410];
 
-/// **Assumption.** Hard mode's jump: from frame 360 (6 s at 60 fps) the tip is 3 mm further
-/// toward +lateral, as if the strip slipped in its clamp.
-pub const HARD_JUMP: Jump = Jump {
-    from_frame: 360,
-    offset_mm: 3.0,
-};
-
 /// Image width of [`Scene::microscope`] (px): the 1920×1080 camera of Minas et al.,
 /// *Optical Microscopy for High-Resolution IPMC Displacement Measurement* (Sensors 26(2):436,
 /// 2026).
@@ -100,163 +99,6 @@ pub const MICROSCOPE_THICKNESS_MM: f64 = 0.2;
 /// across the frame, 60 % of the way down (px), so the hanging strip's body fills the top of
 /// the view and the background shows 432 px below its end.
 pub const MICROSCOPE_REST_TIP_PX: [f64; 2] = [960.0, 648.0];
-
-/// One of the envelope's nuisances: a specular stripe along a shiny electrode.
-///
-/// The strip's emitted level at a pixel becomes
-/// `strip_level + (level − strip_level)·exp(−½((t − offset)/σ)²)`, with `t` the across-strip
-/// coordinate of the pixel's centre (px, positive toward +lateral), `σ = width_frac × thickness`
-/// and `offset = offset_frac × thickness/2` (both px). The stripe's level is sampled at the
-/// pixel centre and weighted by the pixel's (exactly integrated) coverage of the strip: it is
-/// not integrated over the pixel and the blur as the strip's outline is. It is a nuisance for
-/// the tracker, not something measured, so that is enough.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Highlight {
-    /// Grey level at the stripe's centre, in [0, 255] (above the background for a mirror-like
-    /// electrode, or anywhere else).
-    pub level: f64,
-    /// Gaussian σ of the stripe as a fraction of the strip's thickness, in (0, 1].
-    pub width_frac: f64,
-    /// Centre of the stripe across the strip as a fraction of the half-thickness, in [−1, 1]
-    /// (0: on the centreline; +1: on the +lateral edge).
-    pub offset_frac: f64,
-}
-
-impl Highlight {
-    fn validate(&self) -> Result<()> {
-        check_level("highlight.level", self.level)?;
-        InvalidParameter::check(
-            "highlight.width_frac",
-            self.width_frac,
-            "a fraction of the thickness in (0, 1]",
-            |w| w > 0.0 && w <= 1.0,
-        )?;
-        InvalidParameter::check(
-            "highlight.offset_frac",
-            self.offset_frac,
-            "a fraction of the half-thickness in [-1, 1]",
-            |o| (-1.0..=1.0).contains(&o),
-        )?;
-        Ok(())
-    }
-}
-
-/// The clamp block drawn behind the strip's fixed end, in the rest frame of the strip.
-///
-/// A rectangle centred on the rest axis, `width_px` across it and `length_px` along it,
-/// covering `−length_px ≤ axial ≤ 0`: it ends exactly where the strip begins (s = 0).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ClampBlock {
-    /// Extent across the rest axis (px), > 0.
-    pub width_px: f64,
-    /// Extent along the rest axis, behind s = 0 (px), > 0.
-    pub length_px: f64,
-    /// Grey level, in [0, 255].
-    pub level: f64,
-}
-
-impl Default for ClampBlock {
-    /// **Assumption.** A dark (level 30) block 50 px across, 40 px along the axis: the jaws
-    /// of a small clamp at 0.09 mm/px (4.5 mm × 3.6 mm).
-    fn default() -> Self {
-        Self {
-            width_px: 50.0,
-            length_px: 40.0,
-            level: 30.0,
-        }
-    }
-}
-
-/// A gas bubble drifting in front of the strip (hard mode): a disc with a dark rim and a
-/// bright core, composited over the strip (it occludes).
-///
-/// Its centre is `start_px + velocity_px_per_frame · (frame − first_frame)` from
-/// `first_frame` on; before that it is absent.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Bubble {
-    /// Outer radius (px), > `rim_width_px`.
-    pub radius_px: f64,
-    /// Centre at `first_frame` (px).
-    pub start_px: [f64; 2],
-    /// Motion of the centre per frame (px).
-    pub velocity_px_per_frame: [f64; 2],
-    /// First frame the bubble is in.
-    pub first_frame: usize,
-    /// Width of the dark rim (px), > 0.
-    pub rim_width_px: f64,
-    /// Grey level of the rim, in [0, 255].
-    pub rim_level: f64,
-    /// Grey level of the core, in [0, 255].
-    pub core_level: f64,
-}
-
-impl Bubble {
-    /// **Assumption.** A bubble with a 2 px rim at level 60 and a core at level 225 (a
-    /// bubble refracts the back light: dark outline, bright centre).
-    pub fn new(
-        radius_px: f64,
-        start_px: [f64; 2],
-        velocity_px_per_frame: [f64; 2],
-        first_frame: usize,
-    ) -> Self {
-        Self {
-            radius_px,
-            start_px,
-            velocity_px_per_frame,
-            first_frame,
-            rim_width_px: 2.0,
-            rim_level: 60.0,
-            core_level: 225.0,
-        }
-    }
-
-    /// The centre at `frame` (px), or `None` before `first_frame`.
-    pub fn centre_px(&self, frame: usize) -> Option<[f64; 2]> {
-        let k = frame.checked_sub(self.first_frame)? as f64;
-        Some([
-            self.start_px[0] + self.velocity_px_per_frame[0] * k,
-            self.start_px[1] + self.velocity_px_per_frame[1] * k,
-        ])
-    }
-
-    fn validate(&self) -> Result<()> {
-        InvalidParameter::check(
-            "bubble.rim_width_px",
-            self.rim_width_px,
-            "a finite width > 0 px",
-            |w| w > 0.0,
-        )?;
-        InvalidParameter::check(
-            "bubble.radius_px",
-            self.radius_px,
-            "a finite radius > rim_width_px and <= 1000 px",
-            |r| r > self.rim_width_px && r <= 1000.0,
-        )?;
-        for v in self.start_px {
-            InvalidParameter::check("bubble.start_px", v, "finite coordinates", |_| true)?;
-        }
-        for v in self.velocity_px_per_frame {
-            InvalidParameter::check(
-                "bubble.velocity_px_per_frame",
-                v,
-                "a finite velocity",
-                |_| true,
-            )?;
-        }
-        check_level("bubble.rim_level", self.rim_level)?;
-        check_level("bubble.core_level", self.core_level)
-    }
-}
-
-/// A sudden jump of the tip (hard mode): from `from_frame` on, the tip's lateral displacement
-/// gets `offset_mm` added.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Jump {
-    /// First frame with the offset.
-    pub from_frame: usize,
-    /// Extra lateral displacement (mm), finite.
-    pub offset_mm: f64,
-}
 
 /// Everything about the camera's view: image size and scale, where the strip hangs, the grey
 /// levels, the optics and noise, and the optional hard-mode disturbances.
@@ -693,7 +535,11 @@ impl Scene {
     pub fn hard() -> Self {
         Self {
             flicker: HARD_FLICKER,
-            bubble: Some(Bubble::new(14.0, [342.0, 500.0], [0.0, -0.85], 0)),
+            bubble: Some(
+                Bubble::builder(14.0, [342.0, 500.0], [0.0, -0.85], 0)
+                    .build()
+                    .expect("hard mode's bubble is valid"),
+            ),
             dropped_frames: HARD_DROPPED_FRAMES.to_vec(),
             jump: Some(HARD_JUMP),
             ..Self::default()
@@ -796,21 +642,7 @@ impl Scene {
         )?;
         check_level("background_level", self.background_level)?;
         check_level("strip_level", self.strip_level)?;
-        if let Some(h) = &self.highlight {
-            h.validate()?;
-        }
-        if let Some(c) = &self.clamp {
-            InvalidParameter::check("clamp.width_px", c.width_px, "a finite width > 0 px", |w| {
-                w > 0.0 && w <= 1e5
-            })?;
-            InvalidParameter::check(
-                "clamp.length_px",
-                c.length_px,
-                "a finite length > 0 px",
-                |l| l > 0.0 && l <= 1e5,
-            )?;
-            check_level("clamp.level", c.level)?;
-        }
+        // The highlight, clamp block, bubble and jump were checked when made.
         InvalidParameter::check("vignetting", self.vignetting, "a value in [0, 1)", |v| {
             (0.0..1.0).contains(&v)
         })?;
@@ -856,12 +688,6 @@ impl Scene {
         InvalidParameter::check("flicker", self.flicker, "a value in [0, 1)", |f| {
             (0.0..1.0).contains(&f)
         })?;
-        if let Some(b) = &self.bubble {
-            b.validate()?;
-        }
-        if let Some(j) = &self.jump {
-            InvalidParameter::check("jump.offset_mm", j.offset_mm, "a finite offset", |_| true)?;
-        }
         Ok(())
     }
 
@@ -900,7 +726,7 @@ impl Scene {
     }
 }
 
-fn check_level(name: &'static str, level: f64) -> Result<()> {
+pub(crate) fn check_level(name: &'static str, level: f64) -> Result<()> {
     InvalidParameter::check(name, level, "a grey level in [0, 255]", |l| {
         (0.0..=255.0).contains(&l)
     })?;

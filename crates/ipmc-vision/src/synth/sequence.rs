@@ -330,8 +330,8 @@ pub fn simulate_sequence(spec: &SequenceOptions) -> Result<Vec<FrameSample>> {
         let jump = spec
             .scene
             .jump
-            .filter(|j| k >= j.from_frame)
-            .map_or(0.0, |j| j.offset_mm);
+            .filter(|j| k >= j.from_frame())
+            .map_or(0.0, |j| j.offset_mm());
         let tip_lateral_mm = PAPER_ALPHA * y + jump;
         if !(tip_lateral_mm.is_finite() && tip_lateral_mm.abs() <= max_mm) {
             return Err(Error::InvalidParameter(ipmc_plant::InvalidParameter {

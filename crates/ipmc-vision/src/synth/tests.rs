@@ -391,7 +391,11 @@ fn hard_mode_bubble_crosses_the_tips_route() {
 #[test]
 fn the_bubble_occludes_the_strip() {
     let scene = Scene {
-        bubble: Some(Bubble::new(12.0, [320.0, 200.0], [0.0, 0.0], 0)),
+        bubble: Some(
+            Bubble::builder(12.0, [320.0, 200.0], [0.0, 0.0], 0)
+                .build()
+                .unwrap(),
+        ),
         ..clean()
     };
     let (img, t) = checked_renderer(scene).unwrap().render(0, 0.0).unwrap();
@@ -401,7 +405,11 @@ fn the_bubble_occludes_the_strip() {
     assert_eq!(img.get_pixel(331, 200).0[0], 60);
     assert_eq!(img.get_pixel(320, 150).0[0], 40);
     let covering = Scene {
-        bubble: Some(Bubble::new(10.0, [330.0, 350.0], [-1.0, 0.0], 5)),
+        bubble: Some(
+            Bubble::builder(10.0, [330.0, 350.0], [-1.0, 0.0], 5)
+                .build()
+                .unwrap(),
+        ),
         ..clean()
     };
     let r = checked_renderer(covering).unwrap();
@@ -563,10 +571,9 @@ fn bad_input_gives_typed_errors() {
         }))
     ));
     assert!(matches!(
-        bad(Scene {
-            bubble: Some(Bubble::new(1.5, [0.0, 0.0], [0.0, 0.0], 0)),
-            ..Scene::default()
-        }),
+        Bubble::builder(1.5, [0.0, 0.0], [0.0, 0.0], 0)
+            .build()
+            .err(),
         Some(Error::InvalidParameter(ipmc_plant::InvalidParameter {
             name: "bubble.radius_px",
             ..
@@ -826,11 +833,7 @@ fn end_face_quadrature_converges() {
 #[test]
 fn highlight_adds_a_gaussian_stripe_across_the_strip() {
     // A 25 px thick strip (0.01 mm/px) hanging down: t = x − 320 px across it.
-    let highlight = Highlight {
-        level: 250.0,
-        width_frac: 0.1,
-        offset_frac: 0.5,
-    };
+    let highlight = Highlight::new(250.0, 0.1, 0.5).unwrap();
     let scene = Scene {
         mm_per_px: 0.01,
         highlight: Some(highlight),
@@ -856,32 +859,13 @@ fn highlight_adds_a_gaussian_stripe_across_the_strip() {
     // Edge pixels are weighted by their coverage: the strip's total darkness below the
     // background is unchanged far from the stripe (offset −1 moves it to the −lateral edge).
     for bad in [
-        Highlight {
-            width_frac: 0.0,
-            ..highlight
-        },
-        Highlight {
-            width_frac: 1.5,
-            ..highlight
-        },
-        Highlight {
-            offset_frac: -1.2,
-            ..highlight
-        },
-        Highlight {
-            level: 256.0,
-            ..highlight
-        },
-        Highlight {
-            level: f64::NAN,
-            ..highlight
-        },
+        (250.0, 0.0, 0.5),
+        (250.0, 1.5, 0.5),
+        (250.0, 0.1, -1.2),
+        (256.0, 0.1, 0.5),
+        (f64::NAN, 0.1, 0.5),
     ] {
-        let err = checked_renderer(Scene {
-            highlight: Some(bad),
-            ..scene.clone()
-        })
-        .err();
+        let err = Highlight::new(bad.0, bad.1, bad.2).err();
         assert!(
             matches!(err, Some(Error::InvalidParameter(ipmc_plant::InvalidParameter { name, .. })) if name.starts_with("highlight.")),
             "{bad:?}: {err:?}"
@@ -1200,11 +1184,7 @@ fn envelope_render_time_per_frame() {
                 height_px: 1080,
                 mm_per_px: 0.03,
                 clamp_px: [960.0, 150.0],
-                highlight: Some(Highlight {
-                    level: 235.0,
-                    width_frac: 0.12,
-                    offset_frac: 0.2,
-                }),
+                highlight: Some(Highlight::new(235.0, 0.12, 0.2).unwrap()),
                 ..Scene::default()
             },
             5.0,
@@ -1253,11 +1233,7 @@ fn the_scene_description_round_trips_and_describes_the_view() {
             clamp_px: [170.0, 240.0],
             background_level: 40.0,
             strip_level: 200.0,
-            highlight: Some(Highlight {
-                level: 250.0,
-                width_frac: 0.2,
-                offset_frac: -0.3,
-            }),
+            highlight: Some(Highlight::new(250.0, 0.2, -0.3).unwrap()),
             ..Scene::hard()
         },
         ..SequenceOptions::default()
@@ -1283,6 +1259,18 @@ fn the_scene_description_round_trips_and_describes_the_view() {
         SceneDescription::load_json(&path),
         Err(Error::Decode { .. })
     ));
+    // A highlight out of its range is refused when read, as Highlight::new refuses it.
+    assert!(text.contains("\"width_frac\": 0.2"), "{text}");
+    std::fs::write(
+        &path,
+        text.replace("\"width_frac\": 0.2", "\"width_frac\": 1.5"),
+    )
+    .unwrap();
+    let err = SceneDescription::load_json(&path).unwrap_err();
+    assert!(
+        matches!(err, Error::Decode { .. }) && err.to_string().contains("highlight.width_frac"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -160,10 +160,10 @@ impl Renderer {
             let (a, nn) = (self.axis, self.normal);
             let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
             for (ax, lat) in [
-                (0.0, -0.5 * c.width_px),
-                (0.0, 0.5 * c.width_px),
-                (-c.length_px, -0.5 * c.width_px),
-                (-c.length_px, 0.5 * c.width_px),
+                (0.0, -0.5 * c.width_px()),
+                (0.0, 0.5 * c.width_px()),
+                (-c.length_px(), -0.5 * c.width_px()),
+                (-c.length_px(), 0.5 * c.width_px()),
             ] {
                 let x = self.scene.clamp_px[0] + ax * a[0] + lat * nn[0];
                 let y = self.scene.clamp_px[1] + ax * a[1] + lat * nn[1];
@@ -254,10 +254,10 @@ impl Renderer {
             }
             Some(hl) => {
                 let strip_level = self.scene.strip_level;
-                let sigma_px = hl.width_frac * 2.0 * frame.half_thickness_px;
-                let centre_px = hl.offset_frac * frame.half_thickness_px;
+                let sigma_px = hl.width_frac() * 2.0 * frame.half_thickness_px;
+                let centre_px = hl.offset_frac() * frame.half_thickness_px;
                 let k = -0.5 / (sigma_px * sigma_px);
-                let rise = hl.level - strip_level;
+                let rise = hl.level() - strip_level;
                 let lw = layer.w;
                 for (i, (&c, v)) in layer.cov.iter().zip(layer.val.iter_mut()).enumerate() {
                     if c <= 0.0 {
@@ -281,7 +281,7 @@ impl Renderer {
         let layer = &mut self.strip_layer;
         let (xa, xb) = pixel_range(x_lo, x_hi, w);
         let (ya, yb) = pixel_range(y_lo, y_hi, h);
-        let level = c.level as f32;
+        let level = c.level() as f32;
         let (a, nn) = (self.axis, self.normal);
         for y in ya..yb {
             for x in xa..xb {
@@ -291,8 +291,8 @@ impl Renderer {
                 let across = dx * nn[0] + dy * nn[1];
                 let cov =
                     self.profile
-                        .slab(along + 0.5 * c.length_px, 0.5 * c.length_px, a[0], a[1])
-                        * self.profile.slab(across, 0.5 * c.width_px, nn[0], nn[1]);
+                        .slab(along + 0.5 * c.length_px(), 0.5 * c.length_px(), a[0], a[1])
+                        * self.profile.slab(across, 0.5 * c.width_px(), nn[0], nn[1]);
                 if cov > 0.0 {
                     let i = layer.index(x, y);
                     layer.cov[i] = (layer.cov[i] + cov as f32).min(1.0);
@@ -311,7 +311,7 @@ impl Renderer {
         let Some([bx, by]) = bubble.centre_px(frame_index) else {
             return;
         };
-        let reach = bubble.radius_px + self.reach_px;
+        let reach = bubble.radius_px() + self.reach_px;
         let (w, h) = (self.width as i64, self.height as i64);
         let (cx0, cx1) = pixel_range(bx - reach, bx + reach, w);
         let (cy0, cy1) = pixel_range(by - reach, by + reach, h);
@@ -320,8 +320,8 @@ impl Renderer {
         }
         let layer = &mut self.bubble_layer;
         layer.begin(cx0, cx1, cy0, cy1);
-        let (rim, core) = (bubble.rim_level, bubble.core_level);
-        let inner = bubble.radius_px - bubble.rim_width_px;
+        let (rim, core) = (bubble.rim_level(), bubble.core_level());
+        let inner = bubble.radius_px() - bubble.rim_width_px();
         for y in cy0..cy1 {
             let ly = (y - cy0) as usize;
             layer.spans[ly] = (0, layer.w);
@@ -338,7 +338,7 @@ impl Renderer {
                 } else {
                     (1.0, 0.0)
                 };
-                let disc = self.profile.coverage(bubble.radius_px - rho, ex, ey);
+                let disc = self.profile.coverage(bubble.radius_px() - rho, ex, ey);
                 let inside = self.profile.coverage(inner - rho, ex, ey);
                 let i = layer.index(x, y);
                 layer.cov[i] = disc as f32;
