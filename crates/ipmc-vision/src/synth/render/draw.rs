@@ -192,9 +192,10 @@ impl Renderer {
         (cx0 < cx1).then_some((cx0, cx1, cy0, cy1))
     }
 
-    /// 1. The body: the two long edges' profile, pixel by pixel — or, on a strip wide enough
-    /// for whole runs of a row to be inside it (or outside), run by run: a 377 px strip would
-    /// otherwise cost ~10 ms of per-pixel arc lengths per frame. `margin` is the spans' (px).
+    /// The body (step 1): the two long edges' profile, pixel by pixel — or, on a strip wide
+    /// enough for whole runs of a row to be inside it (or outside), run by run: a 377 px strip
+    /// would otherwise cost ~10 ms of per-pixel arc lengths per frame. `margin` is the spans'
+    /// (px).
     fn draw_body(&mut self, frame: &StripFrame, content: (i64, i64, i64, i64), margin: f64) {
         let (cx0, _, cy0, cy1) = content;
         let kappa = frame.kappa;
