@@ -235,6 +235,11 @@ fn render_scene(args: &RenderArgs) -> Result<Scene, CliError> {
     }
     if args.hard {
         let mm_per_px = args.mm_per_px.unwrap_or(base.mm_per_px());
+        // The scale is checked before the jump made from it, so that a bad one is named.
+        ipmc::plant::InvalidParameter::check("mm_per_px", mm_per_px, "a finite scale > 0", |m| {
+            m > 0.0
+        })
+        .map_err(ipmc::vision::Error::from)?;
         b = b
             .flicker(HARD_FLICKER)
             .dropped_frames(HARD_DROPPED_FRAMES.to_vec())

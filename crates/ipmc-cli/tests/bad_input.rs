@@ -535,6 +535,29 @@ fn an_output_that_is_an_input_is_refused() {
 }
 
 #[test]
+fn a_bad_scale_is_named_with_or_without_hard_mode() {
+    let root = dir("render_scale");
+    let out = root.join("seq");
+    for scale in ["nan", "0", "-1"] {
+        for hard in [false, true] {
+            let mut args = vec![
+                "render",
+                "--out",
+                s(&out),
+                "--seconds",
+                "0.1",
+                "--mm-per-px",
+                scale,
+            ];
+            if hard {
+                args.push("--hard");
+            }
+            refused(&root, &args, &["mm_per_px"]);
+        }
+    }
+}
+
+#[test]
 fn rendering_over_frames_needs_force() {
     let root = dir("render");
     let out = root.join("seq");
@@ -792,9 +815,10 @@ fn non_finite_or_empty_results_are_errors() {
         ],
         &["--band -1"],
     );
+    // 100 mm is out of the strip's reach under ±3 V (6 mm/V): no run holds it.
     refused(
         &root,
-        &["tune", "--iterations", "1"],
+        &["tune", "--iterations", "1", "--reference", "step:100"],
         &["no gains to choose"],
     );
 }

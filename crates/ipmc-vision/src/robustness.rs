@@ -51,6 +51,7 @@ use crate::{Error, Result};
 
 /// One cell of the matrix: a scene, how it is driven and filmed, and which set it belongs to.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct Cell {
     /// Short name (kebab-case, unique across both sets).
     pub name: &'static str,
