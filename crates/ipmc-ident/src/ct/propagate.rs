@@ -1,18 +1,12 @@
 //! The simulation: a real state-space realisation of the cascade, advanced exactly between
-//! time stamps through the shared integrator ([`crate::zoh`]), one matrix exponential per
-//! interval length.
-
-use std::collections::HashMap;
+//! time stamps through the shared integrator ([`crate::zoh`]), its `(Φ, Γ)` the exponential
+//! of `[A B; 0 0]` over each step length.
 
 use nalgebra::{DMatrix, DVector};
 
 use super::model::{CtModel, Section};
 use crate::search::Simulate;
-use crate::zoh::{self, Hold};
-
-/// Intervals whose lengths agree in all but the last 12 bits of the mantissa (2⁻⁴⁰ ≈ 1e-12
-/// relative) share one matrix exponential.
-const CACHE_SHIFT: u32 = 12;
+use crate::zoh::{self, Discretise, ZohStep};
 
 /// The largest entry of `[A B]·dt` whose exponential the simulation takes: a mode that decays
 /// by e^(−10⁹) within one interval is long gone at the next sample, and larger norms cost the
@@ -101,94 +95,39 @@ impl Realisation {
     }
 }
 
-/// Exact zero-order-hold steps `Φ(Δ)`, `Γ(Δ)`, cached per interval length.
-struct Propagator<'a> {
-    re: &'a Realisation,
-    /// The state.
-    x: Vec<f64>,
-    tmp: Vec<f64>,
-    index: HashMap<u64, usize>,
-    phi: Vec<f64>,
-    gamma: Vec<f64>,
-}
-
-impl<'a> Propagator<'a> {
-    fn new(re: &'a Realisation) -> Self {
-        let n = re.b.len();
-        Self {
-            re,
-            x: vec![0.0; n],
-            tmp: vec![0.0; n],
-            index: HashMap::new(),
-            phi: Vec::new(),
-            gamma: Vec::new(),
-        }
+impl Discretise for &Realisation {
+    fn order(&self) -> usize {
+        self.b.len()
     }
 
-    /// The cache slot for an interval `dt` > 0, or `None` if its exponential is not finite.
-    fn slot(&mut self, dt: f64) -> Option<usize> {
-        let key = dt.to_bits() >> CACHE_SHIFT;
-        if let Some(&i) = self.index.get(&key) {
-            return Some(i);
-        }
-        let n = self.re.b.len();
+    /// The exponential of `[A B; 0 0]·h`: `Φ(h)` and `Γ(h)` in its first `n` rows.
+    fn discretise(&self, h: f64, phi: &mut [f64], gamma: &mut [f64]) -> bool {
+        let n = self.b.len();
         let mut m = DMatrix::zeros(n + 1, n + 1);
         for i in 0..n {
             for j in 0..n {
-                m[(i, j)] = self.re.a[(i, j)] * dt;
+                m[(i, j)] = self.a[(i, j)] * h;
             }
-            m[(i, n)] = self.re.b[i] * dt;
+            m[(i, n)] = self.b[i] * h;
         }
         // A pole or gain driven to ±∞ by the search (τ = e^θ underflowing to 0): nalgebra's
         // scaling and squaring would square ~2⁶⁴ times for an infinite norm, a hang. Past
         // MAX_EXP_NORM the exponent is a pole faster than any sample period can show: refused,
         // so the search steps back.
         if m.iter().any(|v| !v.is_finite() || v.abs() > MAX_EXP_NORM) {
-            return None;
+            return false;
         }
         let e = m.exp();
         if e.iter().any(|v| !v.is_finite()) {
-            return None;
+            return false;
         }
-        let slot = self.index.len();
         for i in 0..n {
             for j in 0..n {
-                self.phi.push(e[(i, j)]);
+                phi[i * n + j] = e[(i, j)];
             }
-            self.gamma.push(e[(i, n)]);
+            gamma[i] = e[(i, n)];
         }
-        self.index.insert(key, slot);
-        Some(slot)
-    }
-
-    /// `x ← Φ(dt) x + Γ(dt) v`.
-    fn advance(&mut self, dt: f64, v: f64) -> bool {
-        if dt <= 0.0 {
-            return true;
-        }
-        let Some(s) = self.slot(dt) else {
-            return false;
-        };
-        let n = self.x.len();
-        let phi = &self.phi[s * n * n..(s + 1) * n * n];
-        let gamma = &self.gamma[s * n..(s + 1) * n];
-        for i in 0..n {
-            let row = &phi[i * n..(i + 1) * n];
-            self.tmp[i] = row
-                .iter()
-                .zip(self.x.iter())
-                .map(|(a, b)| a * b)
-                .sum::<f64>()
-                + gamma[i] * v;
-        }
-        self.x.copy_from_slice(&self.tmp);
         true
-    }
-}
-
-impl Hold for Propagator<'_> {
-    fn advance(&mut self, h: f64, v: f64) -> bool {
-        Propagator::advance(self, h, v)
     }
 }
 
@@ -203,9 +142,9 @@ pub(super) fn states(
     let n = re.b.len();
     out.clear();
     out.resize(t.len() * n, 0.0);
-    let mut prop = Propagator::new(re);
-    zoh::integrate(t, u, delay_s, &mut prop, |k, p| {
-        out[k * n..(k + 1) * n].copy_from_slice(&p.x);
+    let mut step = ZohStep::new(re);
+    zoh::integrate(t, u, delay_s, &mut step, |k, x| {
+        out[k * n..(k + 1) * n].copy_from_slice(x);
     }) && out.iter().all(|v| v.is_finite())
 }
 

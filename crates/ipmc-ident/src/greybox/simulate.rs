@@ -1,11 +1,12 @@
-//! The grey-box simulation: the strip (and its resonance) as first-order modes, each advanced
-//! exactly between time stamps through the shared integrator ([`crate::zoh`]).
+//! The grey-box simulation: the strip (and its resonance) as first-order modes, advanced
+//! exactly between time stamps through the shared integrator ([`crate::zoh`]), their
+//! `(Φ, Γ)` in closed form.
 
 use ipmc_plant::{InvalidParameter, IpmcModel};
 use nalgebra::Complex;
 
 use crate::search::Simulate;
-use crate::zoh::{self, Hold};
+use crate::zoh::{self, Discretise, ZohStep};
 use crate::{Error, Result};
 
 /// The model's response at times `t_s` to the input `u` (held between samples), from rest.
@@ -64,7 +65,8 @@ pub(super) struct Params {
 }
 
 /// The response as first-order modes `x' = p (x − g u)`: up to four real ones and one
-/// complex-conjugate pair (simulated once, counted twice through its real part).
+/// complex-conjugate pair (simulated once, counted twice through its real part). As a real
+/// state: the real modes first, then the pair's real and imaginary parts.
 #[derive(Debug, Clone, Copy)]
 struct Modes {
     /// (pole, DC gain) of the real modes.
@@ -74,87 +76,44 @@ struct Modes {
     pair: Option<(Complex<f64>, Complex<f64>)>,
 }
 
-/// The modes' state, and the transition factors of the last two step lengths (a camera's
-/// frame interval repeats, and a delay alternates two sub-steps).
-#[derive(Debug, Clone, Copy, Default)]
-struct State {
-    real: [f64; 4],
-    pair: Complex<f64>,
-    cache: [Factors; 2],
-    /// The cache slot used last.
-    last: usize,
-}
+impl Discretise for &Modes {
+    fn order(&self) -> usize {
+        self.n_real + if self.pair.is_some() { 2 } else { 0 }
+    }
 
-/// `e^(p h)` of each mode for one step length `h`.
-#[derive(Debug, Clone, Copy, Default)]
-struct Factors {
-    h: f64,
-    real: [f64; 4],
-    pair: Complex<f64>,
+    /// The modes' `A` is diagonal but for the pair's 2 × 2 block, so `e^(A h)` is written
+    /// out: `e^(p h)` on the diagonal (the pair's as the rotation-scaling of `z ↦ e^(p h) z`)
+    /// and `Γ = (1 − e^(p h)) g`.
+    fn discretise(&self, h: f64, phi: &mut [f64], gamma: &mut [f64]) -> bool {
+        let n = self.order();
+        phi.fill(0.0);
+        for (i, &(p, g)) in self.real[..self.n_real].iter().enumerate() {
+            let e = (p * h).exp();
+            phi[i * n + i] = e;
+            gamma[i] = (1.0 - e) * g;
+        }
+        if let Some((p, g)) = self.pair {
+            let (i, e) = (self.n_real, (p * h).exp());
+            let gain = (Complex::new(1.0, 0.0) - e) * g;
+            phi[i * n + i] = e.re;
+            phi[i * n + i + 1] = -e.im;
+            phi[(i + 1) * n + i] = e.im;
+            phi[(i + 1) * n + i + 1] = e.re;
+            gamma[i] = gain.re;
+            gamma[i + 1] = gain.im;
+        }
+        true
+    }
 }
-
-/// Step lengths closer than this (relative) share their factors. Frame times `k / fps` differ
-/// by the same interval only to rounding (a few 1e-13 of it over a minute); the error of
-/// sharing is below 1e-11 of a step's change, far under any measurement's.
-const SAME_STEP: f64 = 1e-11;
 
 impl Modes {
-    /// Advances `x` by `h` seconds with the input held at `u` (exact ZOH).
     #[inline]
-    fn advance(&self, x: &mut State, h: f64, u: f64) {
-        if h <= 0.0 {
-            return;
-        }
-        let slot = if (x.cache[x.last].h - h).abs() <= SAME_STEP * h {
-            x.last
-        } else if (x.cache[1 - x.last].h - h).abs() <= SAME_STEP * h {
-            1 - x.last
-        } else {
-            // Replace the slot not used last.
-            let slot = 1 - x.last;
-            let f = &mut x.cache[slot];
-            f.h = h;
-            for i in 0..self.n_real {
-                f.real[i] = (self.real[i].0 * h).exp();
-            }
-            if let Some((p, _)) = self.pair {
-                f.pair = (p * h).exp();
-            }
-            slot
-        };
-        x.last = slot;
-        let f = x.cache[slot];
-        for i in 0..self.n_real {
-            let (e, g) = (f.real[i], self.real[i].1);
-            x.real[i] = e * x.real[i] + (1.0 - e) * g * u;
-        }
-        if let Some((_, g)) = self.pair {
-            let e = f.pair;
-            x.pair = e * x.pair + (Complex::new(1.0, 0.0) - e) * g * u;
-        }
-    }
-
-    #[inline]
-    fn output(&self, x: &State) -> f64 {
-        let mut y: f64 = x.real[..self.n_real].iter().sum();
+    fn output(&self, x: &[f64]) -> f64 {
+        let mut y: f64 = x[..self.n_real].iter().sum();
         if self.pair.is_some() {
-            y += 2.0 * x.pair.re;
+            y += 2.0 * x[self.n_real];
         }
         y
-    }
-}
-
-/// The modes with their state: the grey-box [`Hold`].
-struct Stepper<'a> {
-    modes: &'a Modes,
-    x: State,
-}
-
-impl Hold for Stepper<'_> {
-    #[inline]
-    fn advance(&mut self, h: f64, v: f64) -> bool {
-        self.modes.advance(&mut self.x, h, v);
-        true
     }
 }
 
@@ -247,13 +206,10 @@ impl Params {
         if !(self.delay_s >= 0.0 && self.delay_s.is_finite()) {
             return false;
         }
-        let mut x = Stepper {
-            modes: &modes,
-            x: State::default(),
-        };
+        let mut step = ZohStep::new(&modes);
         let t0 = t[0];
-        zoh::integrate(t, u, self.delay_s, &mut x, |k, x| {
-            y[k] = modes.output(&x.x) + self.offset + self.drift * (t[k] - t0);
+        zoh::integrate(t, u, self.delay_s, &mut step, |k, x| {
+            y[k] = modes.output(x) + self.offset + self.drift * (t[k] - t0);
         });
         y.iter().all(|v| v.is_finite())
     }

@@ -9,7 +9,7 @@ use super::options::GreyBoxOptions;
 use super::simulate::Params;
 use crate::dataset::Recording;
 use crate::search::{self, Search};
-use crate::zoh::{self, Lag};
+use crate::zoh::{self, Lag, ZohStep};
 use crate::{Error, Result};
 
 /// Log-spaced points from `a` to `b`.
@@ -135,8 +135,8 @@ pub(super) fn start(rec: &Recording, o: &GreyBoxOptions) -> Result<Params> {
         for tau_r in log_grid(2.0 * tau1, 20.0 * span.max(tau1), 16) {
             // The unit-gain modes.
             let unit = |tau_s: f64, out: &mut [f64]| {
-                let mut lag = Lag { tau_s, x: 0.0 };
-                zoh::integrate(t, rec.u(), 0.0, &mut lag, |k, lag| out[k] = lag.x);
+                let mut lag = ZohStep::new(Lag { tau_s });
+                zoh::integrate(t, rec.u(), 0.0, &mut lag, |k, x| out[k] = x[0]);
             };
             unit(tau1, &mut m1);
             unit(tau_r, &mut m2);
