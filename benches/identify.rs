@@ -111,11 +111,12 @@ fn bench(c: &mut Criterion) {
     let truth = camera_recording::truth();
     let (t, u, y) = camera_recording::record(&truth, camera_recording::step, 1);
     let rec = Recording::new(t, u, y).expect("recording");
-    let plain = greybox::GreyBoxOptions::builder().drift(true);
+    let drift = greybox::FitOptions::builder().drift(true);
+    let plain = greybox::GreyBoxOptions::builder().fit(drift.build().expect("options"));
     let pixels = plain.quantum(Some(camera_recording::QUANTUM_MM));
     let everything = pixels
         .resonance(true)
-        .delay(greybox::Delay::Fit)
+        .fit(drift.delay(greybox::Delay::Fit).build().expect("options"))
         .build()
         .expect("options");
     let (plain, pixels) = (

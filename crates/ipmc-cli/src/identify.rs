@@ -489,16 +489,13 @@ fn greybox_options(args: &IdentifyArgs) -> Result<ident::greybox::GreyBoxOptions
     if args.max_delay_s.is_some() && !args.ct.fit_delay {
         return Err(CliError::Message("--max-delay-s needs --fit-delay".into()));
     }
-    Ok(ident::greybox::GreyBoxOptions::builder()
+    let fit = ident::FitOptions::builder()
         .drift(args.drift)
-        .resonance(args.resonance)
         .delay(if args.ct.fit_delay {
             ident::Delay::Fit
         } else {
             ident::Delay::None
         })
-        .max_delay_s(args.max_delay_s)
-        .quantum(args.quantum)
         .covariance(match args.covariance {
             CovarianceFlag::Auto => ident::uncertainty::CovarianceMethod::Auto,
             CovarianceFlag::White => ident::uncertainty::CovarianceMethod::White,
@@ -506,6 +503,12 @@ fn greybox_options(args: &IdentifyArgs) -> Result<ident::greybox::GreyBoxOptions
                 ident::uncertainty::CovarianceMethod::NeweyWest { lags: None }
             }
         })
+        .build()?;
+    Ok(ident::greybox::GreyBoxOptions::builder()
+        .fit(fit)
+        .resonance(args.resonance)
+        .max_delay_s(args.max_delay_s)
+        .quantum(args.quantum)
         .build()?)
 }
 
@@ -673,9 +676,12 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
         (false, Some(delay_s)) => Delay::Fixed { delay_s },
         (false, None) => Delay::None,
     };
-    let options = ident::ct::CtOptions::builder(n_poles, args.ct.zeros.unwrap_or(0))
+    let fit = ident::FitOptions::builder()
         .delay(delay)
         .drift(args.drift)
+        .build()?;
+    let options = ident::ct::CtOptions::builder(n_poles, args.ct.zeros.unwrap_or(0))
+        .fit(fit)
         .build()?;
     let rec = input.recording()?;
     let t = rec.t_s();

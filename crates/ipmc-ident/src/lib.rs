@@ -82,7 +82,7 @@ pub mod uncertainty;
 mod zoh;
 
 pub use error::{Error, Result};
-pub use fit::{Delay, FitQuality, Nuisance};
+pub use fit::{Delay, FitOptions, FitQuality, Nuisance};
 pub use ipmc_plant;
 pub use model::{ModelOrders, PolyModel};
 pub use oe::{OeFit, OeOptions, TerminationReason, output_error};

@@ -293,6 +293,7 @@ pub fn output_error(data: &Dataset, spec: &ModelOrders, options: &OeOptions) -> 
 /// [`crate::ct::MAX_POLES`].
 fn continuous_start(data: &Dataset, spec: &ModelOrders) -> Option<Result<PolyModel>> {
     use crate::ct::{CtModel, CtOptions, Delay, MAX_POLES, fit_ct};
+    use crate::fit::FitOptions;
     let (nf, nb, nk) = (spec.nf(), spec.nb(), spec.nk());
     if nf > MAX_POLES {
         return None;
@@ -301,12 +302,13 @@ fn continuous_start(data: &Dataset, spec: &ModelOrders) -> Option<Result<PolyMod
     let ts = data.ts_s();
     let mut last = None;
     for n_zeros in (0..nb.min(nf)).rev() {
-        let o = CtOptions::builder(nf, n_zeros)
+        let o = FitOptions::builder()
             .delay(Delay::Fixed {
                 delay_s: (nk - 1) as f64 * ts,
             })
             .offset(false)
-            .build();
+            .build()
+            .and_then(|fit| CtOptions::builder(nf, n_zeros).fit(fit).build());
         let fit = match o.and_then(|o| fit_ct(&rec, &o)) {
             Ok(fit) => fit,
             Err(e @ Error::NotIdentifiable { .. }) => {

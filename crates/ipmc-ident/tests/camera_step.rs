@@ -7,12 +7,12 @@ mod camera_recording;
 
 use camera_recording::{record, square, step, truth};
 use ipmc_ident::dataset::Recording;
-use ipmc_ident::greybox::{GreyBoxOptions, GreyBoxOptionsBuilder, fit_greybox};
+use ipmc_ident::greybox::{FitOptions, GreyBoxOptions, GreyBoxOptionsBuilder, fit_greybox};
 use ipmc_ident::metrics::fit_percent;
 
 fn options() -> GreyBoxOptionsBuilder {
     GreyBoxOptions::builder()
-        .drift(true)
+        .fit(FitOptions::builder().drift(true).build().unwrap())
         .quantum(Some(camera_recording::QUANTUM_MM))
 }
 

@@ -23,7 +23,7 @@ use crate::{Error, Result};
 /// [`CONDITION_BOUND`](super::CONDITION_BOUND); [`Error::Numerical`] when no start can be
 /// found.
 pub fn fit_ct(rec: &Recording, o: &CtOptions) -> Result<CtFit> {
-    let fixed_delay_s = o.delay().fixed_s();
+    let fixed_delay_s = o.fit().delay().fixed_s();
     let n = rec.len();
     let np = o.parameter_count();
     if n <= np + 1 {
@@ -44,9 +44,9 @@ pub fn fit_ct(rec: &Recording, o: &CtOptions) -> Result<CtFit> {
     let layout = Layout {
         orders: p.model.sections.iter().map(Section::order).collect(),
         n_zeros: o.n_zeros(),
-        delay: o.delay(),
-        offset: o.offset(),
-        drift: o.drift(),
+        delay: o.fit().delay(),
+        offset: o.fit().offset(),
+        drift: o.fit().drift(),
     };
     let map_theta = |v: &[f64]| layout.params_of_theta(v, fixed_delay_s);
     // Keep a projected delay in the coordinates: they are taken back from the model.
@@ -55,8 +55,8 @@ pub fn fit_ct(rec: &Recording, o: &CtOptions) -> Result<CtFit> {
         p,
         &map_theta,
         &|q: &Params| layout.to_theta(q),
-        o.max_iterations(),
-        o.tolerance(),
+        o.fit().max_iterations(),
+        o.fit().tolerance(),
     )
     .ok_or(Error::Numerical {
         what: "the continuous-time start's simulation",
@@ -94,7 +94,7 @@ fn intervals(
     let condition = fit::check_identifiable(&j, &layout.names(), "unit-scaled coordinates")?;
     let residuals = fit::residuals(rec, &sim);
     let (cov, covariance) =
-        uncertainty::covariance(&j, &residuals, o.covariance()).ok_or(Error::Numerical {
+        uncertainty::covariance(&j, &residuals, o.fit().covariance()).ok_or(Error::Numerical {
             what: "the continuous-time covariance (JᵀJ is singular)",
         })?;
     let est = |i: usize| Estimate::new(phys[i], cov[(i, i)]);
@@ -104,7 +104,11 @@ fn intervals(
         next: 1 + p.model.n_poles(),
     };
     let zeros_tau_s = (0..o.n_zeros()).map(|_| next.take()).collect();
-    let nuisance = next.nuisance(o.delay().is_fitted(), o.offset(), o.drift());
+    let nuisance = next.nuisance(
+        o.fit().delay().is_fitted(),
+        o.fit().offset(),
+        o.fit().drift(),
+    );
     let quality = FitQuality::of(
         rec,
         &sim,

@@ -87,7 +87,7 @@ mod propagate;
 mod result;
 mod start;
 
-pub use crate::fit::{Delay, FitQuality, Nuisance};
+pub use crate::fit::{Delay, FitOptions, FitOptionsBuilder, FitQuality, Nuisance};
 pub use crate::identifiability::CONDITION_BOUND;
 pub use crate::search::Termination;
 pub use estimate::fit_ct;

@@ -200,7 +200,7 @@ fn linear_fit(rec: &Recording, shape: &CtModel, o: &CtOptions) -> Option<(f64, P
     if !states(&re, t, rec.u(), shape.delay_s, &mut xs) {
         return None;
     }
-    let cols = m + 1 + usize::from(o.offset()) + usize::from(o.drift());
+    let cols = m + 1 + usize::from(o.fit().offset()) + usize::from(o.fit().drift());
     let len = rec.len();
     let mut a = DMatrix::zeros(len, cols);
     for k in 0..len {
@@ -209,11 +209,11 @@ fn linear_fit(rec: &Recording, shape: &CtModel, o: &CtOptions) -> Option<(f64, P
             a[(k, j)] = re.rows[j].iter().zip(x).map(|(r, x)| r * x).sum::<f64>();
         }
         let mut c = m + 1;
-        if o.offset() {
+        if o.fit().offset() {
             a[(k, c)] = 1.0;
             c += 1;
         }
-        if o.drift() {
+        if o.fit().drift() {
             a[(k, c)] = t[k] - t[0];
         }
     }
@@ -246,13 +246,13 @@ fn linear_fit(rec: &Recording, shape: &CtModel, o: &CtOptions) -> Option<(f64, P
         zeros_tau_s.resize(m, 0.0);
     }
     let mut c = m + 1;
-    let offset = if o.offset() {
+    let offset = if o.fit().offset() {
         c += 1;
         coef[c - 1]
     } else {
         0.0
     };
-    let drift = if o.drift() { coef[c] } else { 0.0 };
+    let drift = if o.fit().drift() { coef[c] } else { 0.0 };
     Some((
         r,
         Params {
@@ -271,12 +271,12 @@ fn linear_fit(rec: &Recording, shape: &CtModel, o: &CtOptions) -> Option<(f64, P
 pub(super) fn start(rec: &Recording, o: &CtOptions) -> Result<Params> {
     let t = rec.t_s();
     let span = t[t.len() - 1] - t[0];
-    let (ts, ug, yg) = uniform_grid(rec, o.offset());
+    let (ts, ug, yg) = uniform_grid(rec, o.fit().offset());
     let n = o.n_poles();
     let slow = 10.0 * span;
     let mut candidates: Vec<(Vec<Section>, Vec<f64>)> = Vec::new();
     let delays_around = |nk: usize| -> Vec<f64> {
-        match o.delay() {
+        match o.fit().delay() {
             Delay::None => vec![0.0],
             Delay::Fixed { delay_s } => vec![delay_s],
             Delay::Fit => (-2..=2)
@@ -285,7 +285,7 @@ pub(super) fn start(rec: &Recording, o: &CtOptions) -> Result<Params> {
                 .collect(),
         }
     };
-    let nk_range: Vec<usize> = match o.delay() {
+    let nk_range: Vec<usize> = match o.fit().delay() {
         Delay::None => vec![1],
         Delay::Fixed { delay_s } => vec![((delay_s / ts).round() as usize).min(1000) + 1],
         Delay::Fit => (1..=12.min(ug.len() / 10).max(1)).collect(),
@@ -312,7 +312,7 @@ pub(super) fn start(rec: &Recording, o: &CtOptions) -> Result<Params> {
             Complex64::new(-1.0 / (lo.ln() + (hi.ln() - lo.ln()) * f).exp(), 0.0)
         })
         .collect();
-    let all_delays: Vec<f64> = match o.delay() {
+    let all_delays: Vec<f64> = match o.fit().delay() {
         Delay::Fit => (0..=48).map(|q| 0.25 * f64::from(q) * ts).collect(),
         _ => delays_around(1),
     };

@@ -51,11 +51,12 @@ fn an_instantaneous_response_ends_in_a_refusal_not_a_hang() {
         .collect();
     let rec = Recording::new(t, u, y).unwrap();
     // As the discrete fit's start asks for it (`oe`): no offset, a fixed zero delay.
-    let options = CtOptions::builder(1, 0)
+    let fit = FitOptions::builder()
         .delay(Delay::Fixed { delay_s: 0.0 })
         .offset(false)
         .build()
         .unwrap();
+    let options = CtOptions::builder(1, 0).fit(fit).build().unwrap();
     let fit = fit_ct(&rec, &options);
     assert!(
         matches!(fit, Err(Error::NotIdentifiable { .. })),
@@ -231,7 +232,8 @@ fn a_delay_of_30_ms_is_recovered() {
     )
     .unwrap();
     let y = truth.simulate(&t, &u).unwrap();
-    let o = CtOptions::builder(2, 0).delay(Delay::Fit).build().unwrap();
+    let fit = FitOptions::builder().delay(Delay::Fit).build().unwrap();
+    let o = CtOptions::builder(2, 0).fit(fit).build().unwrap();
     let fit = fit_ct(&Recording::new(t, u, y).unwrap(), &o).unwrap();
     let d = fit.nuisance.delay_s.unwrap();
     assert!((d.value - 0.030).abs() < 1e-7, "{fit:?}");
@@ -291,7 +293,8 @@ fn intervals_cover_the_truth() {
     let truth = CtModel::new(0.006, vec![Section::Real { tau_s: 0.4 }], vec![], 0.0).unwrap();
     let clean = truth.simulate(&t, &u).unwrap();
     let mut noise = GaussianNoise::new(1e-4, 2027).unwrap();
-    let o = CtOptions::builder(1, 0).offset(false).build().unwrap();
+    let fit = FitOptions::builder().offset(false).build().unwrap();
+    let o = CtOptions::builder(1, 0).fit(fit).build().unwrap();
     let replicas = 1000;
     let mut covered = [0usize; 2];
     for _ in 0..replicas {
@@ -390,13 +393,14 @@ fn bad_requests_are_refused_naming_the_value() {
             ..
         })
     ));
-    let o = CtOptions::builder(1, 0)
+    let o = FitOptions::builder()
         .delay(Delay::Fixed { delay_s: -0.01 })
         .build();
     assert!(matches!(o, Err(Error::InvalidParameter(p)) if p.name == "delay_s"));
     // Ten parameters (K, 4 poles, 3 zeros, offset, drift) from 10 samples.
     let short = Recording::new(t[..10].to_vec(), u[..10].to_vec(), y[..10].to_vec()).unwrap();
-    let o = CtOptions::builder(4, 3).drift(true).build().unwrap();
+    let fit = FitOptions::builder().drift(true).build().unwrap();
+    let o = CtOptions::builder(4, 3).fit(fit).build().unwrap();
     assert!(matches!(
         fit_ct(&short, &o),
         Err(Error::TooFewSamples {

@@ -54,16 +54,16 @@ fn with_options(
     p: &Params,
     o: &GreyBoxOptions,
 ) -> Vec<f64> {
-    if o.resonance {
+    if o.resonance() {
         v.extend(resonance);
     }
-    if o.delay.is_fitted() {
+    if o.fit().delay().is_fitted() {
         v.push(delay);
     }
-    if o.offset {
+    if o.fit().offset() {
         v.push(p.offset);
     }
-    if o.drift {
+    if o.fit().drift() {
         v.push(p.drift);
     }
     v
@@ -75,11 +75,11 @@ fn unpack(v: &[f64], o: &GreyBoxOptions) -> Params {
     let mut rest = v[4..].iter().copied();
     let mut next = |on: bool| if on { rest.next() } else { None };
     let resonance = o
-        .resonance
+        .resonance()
         .then(|| (next(true).unwrap_or(1.0), next(true).unwrap_or(0.5)));
-    let delay_s = next(o.delay.is_fitted()).unwrap_or(o.delay.fixed_s());
-    let offset = next(o.offset).unwrap_or(0.0);
-    let drift = next(o.drift).unwrap_or(0.0);
+    let delay_s = next(o.fit().delay().is_fitted()).unwrap_or(o.fit().delay().fixed_s());
+    let offset = next(o.fit().offset()).unwrap_or(0.0);
+    let drift = next(o.fit().drift()).unwrap_or(0.0);
     Params {
         gain: v[0],
         tau1_s: v[1],
@@ -95,16 +95,16 @@ fn unpack(v: &[f64], o: &GreyBoxOptions) -> Params {
 /// The fitted parameters' names, in [`to_phys`]' order.
 pub(super) fn parameter_names(o: &GreyBoxOptions) -> Vec<String> {
     let mut names = vec!["gain", "tau1_s", "beta", "tau_r_s"];
-    if o.resonance {
+    if o.resonance() {
         names.extend(["resonance_hz", "damping"]);
     }
-    if o.delay.is_fitted() {
+    if o.fit().delay().is_fitted() {
         names.push("delay_s");
     }
-    if o.offset {
+    if o.fit().offset() {
         names.push("offset");
     }
-    if o.drift {
+    if o.fit().drift() {
         names.push("drift_per_s");
     }
     names.into_iter().map(String::from).collect()

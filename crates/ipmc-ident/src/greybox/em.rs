@@ -7,6 +7,7 @@ use super::start::levenberg_marquardt;
 use crate::Result;
 use crate::censored;
 use crate::dataset::Recording;
+use crate::fit::FitOptions;
 use crate::search::Search;
 
 /// The most EM iterations of a fit to pixels.
@@ -34,7 +35,10 @@ pub(super) fn dequantised(
     let mut variance = vec![0.0; rec.len()];
     let mut iterations = 0;
     let inner = GreyBoxOptions {
-        max_iterations: EM_INNER_ITERATIONS,
+        fit: FitOptions {
+            max_iterations: EM_INNER_ITERATIONS,
+            ..o.fit
+        },
         ..*o
     };
     for _ in 0..MAX_EM_ITERATIONS {

@@ -11,7 +11,7 @@ use super::simulate::Params;
 use super::start::{intervals, levenberg_marquardt, max_delay, scan_delay, scan_resonance, start};
 use crate::censored;
 use crate::dataset::Recording;
-use crate::fit::{self, Delay, Estimates, FitQuality};
+use crate::fit::{self, Delay, Estimates, FitOptions, FitQuality};
 use crate::search::{self, Search};
 use crate::uncertainty::{self, CovarianceUsed, Estimate};
 use crate::{Error, Result};
@@ -44,7 +44,7 @@ pub fn fit_greybox(rec: &Recording, o: &GreyBoxOptions) -> Result<GreyBoxFit> {
     }
     let (mut lm, mut iterations) = stages(rec, o)?;
     // Pixels: the readings as intervals, by EM on the unrounded values.
-    let noise_sigma = match o.quantum {
+    let noise_sigma = match o.quantum() {
         None => None,
         Some(q) => {
             let (next, sigma, em) = dequantised(rec, o, q, lm)?;
@@ -71,9 +71,13 @@ pub fn fit_greybox(rec: &Recording, o: &GreyBoxOptions) -> Result<GreyBoxFit> {
     let dc_var = (1.0 - bb).powi(2) * cov[(0, 0)] + kk * kk * cov[(2, 2)]
         - 2.0 * (1.0 - bb) * kk * cov[(0, 2)];
     let mut next = Estimates { est: &est, next: 4 };
-    let resonance_hz = next.optional(o.resonance);
-    let damping = next.optional(o.resonance);
-    let nuisance = next.nuisance(o.delay.is_fitted(), o.offset, o.drift);
+    let resonance_hz = next.optional(o.resonance());
+    let damping = next.optional(o.resonance());
+    let nuisance = next.nuisance(
+        o.fit().delay().is_fitted(),
+        o.fit().offset(),
+        o.fit().drift(),
+    );
     let quality = FitQuality::of(
         rec,
         &sim,
@@ -105,18 +109,21 @@ pub fn fit_greybox(rec: &Recording, o: &GreyBoxOptions) -> Result<GreyBoxFit> {
 fn stages(rec: &Recording, o: &GreyBoxOptions) -> Result<(Search<Params>, usize)> {
     let strip_only = GreyBoxOptions {
         resonance: false,
-        delay: if o.delay.is_fitted() {
-            Delay::None
-        } else {
-            o.delay
+        fit: FitOptions {
+            delay: if o.fit().delay().is_fitted() {
+                Delay::None
+            } else {
+                o.fit().delay()
+            },
+            ..o.fit
         },
         ..*o
     };
     let mut first = start(rec, &strip_only)?;
-    first.delay_s = strip_only.delay.fixed_s();
+    first.delay_s = strip_only.fit().delay().fixed_s();
     let mut lm = levenberg_marquardt(rec, &strip_only, first)?;
     let mut iterations = lm.iterations;
-    if o.delay.is_fitted() {
+    if o.fit().delay().is_fitted() {
         let t = rec.t_s();
         let max = max_delay(o, t[t.len() - 1] - t[0], intervals(t).1);
         let with_delay = GreyBoxOptions {
@@ -126,7 +133,7 @@ fn stages(rec: &Recording, o: &GreyBoxOptions) -> Result<(Search<Params>, usize)
         lm = levenberg_marquardt(rec, &with_delay, scan_delay(rec, &lm.params, o, max))?;
         iterations += lm.iterations;
     }
-    if o.resonance {
+    if o.resonance() {
         lm = levenberg_marquardt(rec, o, scan_resonance(rec, &lm.params, o)?)?;
         iterations += lm.iterations;
     }
@@ -155,7 +162,7 @@ fn covariance(
     noise_sigma: Option<f64>,
 ) -> Result<(DMatrix<f64>, CovarianceUsed)> {
     let (n, np) = (rec.len(), o.parameter_count());
-    let covariance = match (o.quantum, noise_sigma) {
+    let covariance = match (o.quantum(), noise_sigma) {
         (Some(q), Some(sigma)) => {
             // The parameters' and the noise σ's gradients: σ is estimated with them, and
             // leaving it out would narrow the intervals.
@@ -173,10 +180,10 @@ fn covariance(
                 }
             });
             let scores: Vec<f64> = both.iter().map(|s| s.0).collect();
-            uncertainty::score_covariance(&gradients, &scores, o.covariance)
+            uncertainty::score_covariance(&gradients, &scores, o.fit().covariance())
                 .map(|(c, used)| (c.view((0, 0), (np, np)).into_owned(), used))
         }
-        _ => uncertainty::covariance(j, &fit::residuals(rec, sim), o.covariance),
+        _ => uncertainty::covariance(j, &fit::residuals(rec, sim), o.fit().covariance()),
     };
     covariance.ok_or(Error::Numerical {
         what: "the grey-box covariance (JᵀJ is singular)",

@@ -49,7 +49,7 @@ mod result;
 mod simulate;
 mod start;
 
-pub use crate::fit::{Delay, FitQuality, Nuisance};
+pub use crate::fit::{Delay, FitOptions, FitOptionsBuilder, FitQuality, Nuisance};
 pub use crate::search::Termination;
 pub use estimate::fit_greybox;
 pub use options::{GreyBoxOptions, GreyBoxOptionsBuilder};

@@ -36,7 +36,7 @@ fn linear_fit(
     const MAX: usize = 4;
     let t = rec.t_s();
     let m = columns.len();
-    let cols = m + usize::from(o.offset) + usize::from(o.drift);
+    let cols = m + usize::from(o.fit().offset()) + usize::from(o.fit().drift());
     debug_assert!(cols <= MAX);
     let mut ata = [[0.0; MAX]; MAX];
     let mut atb = [0.0; MAX];
@@ -47,11 +47,11 @@ fn linear_fit(
             row[c] = col[k];
         }
         let mut c = m;
-        if o.offset {
+        if o.fit().offset() {
             row[c] = 1.0;
             c += 1;
         }
-        if o.drift {
+        if o.fit().drift() {
             row[c] = t[k] - t[0];
         }
         for a in 0..cols {
@@ -73,9 +73,9 @@ fn linear_fit(
 
 /// The offset and drift from a [`linear_fit`]'s coefficients after its `k` model columns.
 fn linear_nuisance(x: &DVector<f64>, k: usize, o: &GreyBoxOptions) -> (f64, f64) {
-    let offset = if o.offset { x[k] } else { 0.0 };
-    let drift = if o.drift {
-        x[k + usize::from(o.offset)]
+    let offset = if o.fit().offset() { x[k] } else { 0.0 };
+    let drift = if o.fit().drift() {
+        x[k + usize::from(o.fit().offset())]
     } else {
         0.0
     };
@@ -214,10 +214,10 @@ pub(super) fn scan_resonance(rec: &Recording, p: &Params, o: &GreyBoxOptions) ->
             let lag_s = zeta / (std::f64::consts::PI * f);
             let q = Params {
                 resonance: Some((f, zeta)),
-                delay_s: if o.delay.is_fitted() {
+                delay_s: if o.fit().delay().is_fitted() {
                     (p.delay_s - lag_s).max(0.0)
                 } else {
-                    o.delay.fixed_s()
+                    o.fit().delay().fixed_s()
                 },
                 ..*p
             };
@@ -235,7 +235,7 @@ pub(super) fn scan_resonance(rec: &Recording, p: &Params, o: &GreyBoxOptions) ->
 
 /// The largest delay searched (s).
 pub(super) fn max_delay(o: &GreyBoxOptions, span_s: f64, dt_median_s: f64) -> f64 {
-    o.max_delay_s
+    o.max_delay_s()
         .unwrap_or_else(|| (0.1 * span_s).min(50.0 * dt_median_s))
 }
 
@@ -251,8 +251,8 @@ pub(super) fn levenberg_marquardt(
         p,
         &|v: &[f64]| from_theta(v, o),
         &|q: &Params| to_theta(q, o),
-        o.max_iterations,
-        o.tolerance,
+        o.fit().max_iterations(),
+        o.fit().tolerance(),
     )
     .ok_or(Error::Numerical {
         what: "the grey-box start's simulation",

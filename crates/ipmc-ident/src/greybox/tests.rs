@@ -86,7 +86,8 @@ fn drift_and_offset_are_separated_from_the_strip() {
     for (y, t) in y.iter_mut().zip(&t) {
         *y += 2e-4 + 1e-5 * t;
     }
-    let o = GreyBoxOptions::builder().drift(true).build().unwrap();
+    let fit = FitOptions::builder().drift(true).build().unwrap();
+    let o = GreyBoxOptions::builder().fit(fit).build().unwrap();
     let fit = fit_greybox(&Recording::new(t, u, y).unwrap(), &o).unwrap();
     assert!((fit.beta.value - 0.5).abs() < 1e-5, "{fit:?}");
     assert!(
@@ -239,7 +240,7 @@ fn a_camera_step_identifies_the_resonance_and_the_delay() {
     let y = simulate_delayed(&truth, 0.03, &t, &u).unwrap();
     let o = GreyBoxOptions::builder()
         .resonance(true)
-        .delay(Delay::Fit)
+        .fit(FitOptions::builder().delay(Delay::Fit).build().unwrap())
         .build()
         .unwrap();
     let fit = fit_greybox(&Recording::new(t.clone(), u.clone(), y).unwrap(), &o).unwrap();
@@ -271,7 +272,7 @@ fn resonance_and_delay_intervals_cover_the_truth() {
     let mut noise = GaussianNoise::new(3e-5, 7).unwrap();
     let o = GreyBoxOptions::builder()
         .resonance(true)
-        .delay(Delay::Fit)
+        .fit(FitOptions::builder().delay(Delay::Fit).build().unwrap())
         .build()
         .unwrap();
     let replicas = 200;
@@ -338,7 +339,7 @@ fn fitting_a_delay_that_is_not_there_lands_on_the_same_strip() {
     let delayed = fit_greybox(
         &rec,
         &GreyBoxOptions::builder()
-            .delay(Delay::Fit)
+            .fit(FitOptions::builder().delay(Delay::Fit).build().unwrap())
             .max_delay_s(Some(1e6))
             .build()
             .unwrap(),

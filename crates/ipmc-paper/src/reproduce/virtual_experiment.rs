@@ -9,7 +9,7 @@ use ipmc_control::pid::Pid;
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, tune_pid};
 use ipmc_ident::dataset::{Dataset, Recording};
-use ipmc_ident::greybox::{GreyBoxOptions, fit_greybox};
+use ipmc_ident::greybox::{FitOptions, GreyBoxOptions, fit_greybox};
 use ipmc_ident::oe::{OeOptions, output_error};
 use ipmc_ident::{ModelOrders, metrics};
 use ipmc_plant::signals::Signal;
@@ -317,7 +317,8 @@ pub(super) fn greybox_from_camera(
     let t: Vec<f64> = kept.iter().map(|f| f.t_s).collect();
     let u: Vec<f64> = kept.iter().map(|f| f.voltage_v).collect();
     let y: Vec<f64> = kept.iter().filter_map(|f| f.camera_mm).collect();
-    let options = GreyBoxOptions::builder().drift(true).build()?;
+    let drift = FitOptions::builder().drift(true).build()?;
+    let options = GreyBoxOptions::builder().fit(drift).build()?;
     let started = Instant::now();
     let fit = fit_greybox(&Recording::new(t.clone(), u.clone(), y.clone())?, &options)?;
     let fit_ms = 1e3 * started.elapsed().as_secs_f64();

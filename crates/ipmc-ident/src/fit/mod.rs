@@ -1,7 +1,11 @@
 //! What the output-error fits at a recording's own time stamps ([`crate::ct::fit_ct`],
 //! [`crate::greybox::fit_greybox`]) share: how the input delay is asked for ([`Delay`]), the
-//! delay, offset and drift they estimate besides the model ([`Nuisance`]), and how well the
-//! fit went ([`FitQuality`]).
+//! delay, offset and drift they estimate besides the model ([`Nuisance`]), how well the
+//! fit went ([`FitQuality`]), and the settings of both ([`FitOptions`]).
+
+mod options;
+
+pub use options::{FitOptions, FitOptionsBuilder};
 
 use nalgebra::DMatrix;
 
