@@ -11,7 +11,7 @@ use ipmc::plant::{Num, TransferFunction};
 
 use crate::CliError;
 use crate::files::check_out_path;
-use crate::json::finite_or_null;
+use crate::json::{self, finite_or_null};
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct IdentifyArgs {
@@ -307,7 +307,7 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
                         .into(),
                 ));
             }
-            return run_ct(args, &input);
+            run_ct(args, &input)
         }
         IdentModel::Greybox => {
             refuse_ct_flags(&args.ct, true)?;
@@ -321,15 +321,21 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
             if args.frf {
                 return run_greybox_frf(args, &input);
             }
-            return run_identify_greybox(args, &input);
+            run_identify_greybox(args, &input)
         }
         IdentModel::Tf => {
             refuse_ct_flags(&args.ct, false)?;
             refuse_greybox_flags(args, false)?;
+            run_tf(args, &input)
         }
     }
+}
+
+/// `--model tf`: the discrete transfer function, in time (output error) or frequency.
+fn run_tf(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
+    let frequency = args.fit_domain == FitDomain::Frequency;
     let mut data = if args.frf || frequency {
-        load_uniform(args, &input)?
+        load_uniform(args, input)?
     } else {
         input.dataset()?
     };
@@ -353,56 +359,106 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
     let seconds = started.elapsed().as_secs_f64();
     let reduced = match args.reduce {
         None => None,
-        Some(order) => {
-            let r = match args.reduce_method {
-                ReduceMethod::Modal => ident::modal::modal_reduction(&fit.tf, order)?,
-                ReduceMethod::Residualize => reduce::balanced_residualization(&fit.tf, order)?,
-                ReduceMethod::Truncate => reduce::balanced_truncation(&fit.tf, order)?,
-                ReduceMethod::Cancel => reduce::cancel_and_reduce(&fit.tf, order, 1e-4)?,
-            };
-            let yhat = r.model.forced_response(data.u())?;
-            let fit_percent = ident::metrics::fit_percent(data.y(), &yhat)?;
-            Some((r, fit_percent))
-        }
+        Some(order) => Some(reduce_tf(args, &data, &fit.tf, order)?),
     };
     if args.frf {
         let mut models = vec![(format!("order-{} fit", args.order), fit.tf.clone())];
         if let Some((r, _)) = &reduced {
             models.push((format!("reduced to {}", r.model.order()), r.model.clone()));
         }
-        let summary = serde_json::json!({
-            "domain": "time",
-            "num": fit.tf.num(),
-            "den": fit.tf.den(),
-            "fit_percent": fit.fit_percent,
-            "seconds": seconds,
-        });
+        let summary = json::merged(&[
+            json::pick(&json::to_value(&fit)?, &["fit_percent"]),
+            serde_json::json!({
+                "domain": "time",
+                "num": fit.tf.num(),
+                "den": fit.tf.den(),
+                "seconds": seconds,
+            }),
+        ]);
         return frf_report(args, &data, &models, summary);
     }
     if args.json {
-        let reduced_json = reduced.as_ref().map(|(r, fit_percent)| {
+        println!("{}", tf_json(args, &data, &fit, reduced.as_ref(), seconds)?);
+        return Ok(());
+    }
+    print_tf(args, &data, &fit, seconds)?;
+    if let Some((r, fit_percent)) = reduced {
+        println!(
+            "Reduced to order {} ({:?}):",
+            r.model.order(),
+            args.reduce_method
+        );
+        println!("  num = {:?}", r.model.num());
+        println!("  den = {:?}", r.model.den());
+        println!(
+            "  fit {fit_percent:.3} %, Hankel singular values {:?}",
+            r.hankel_singular_values
+        );
+    }
+    Ok(())
+}
+
+/// `--reduce`: the fitted model reduced to `order`, with its simulation's fit %.
+fn reduce_tf(
+    args: &IdentifyArgs,
+    data: &dataset::Dataset,
+    tf: &TransferFunction,
+    order: usize,
+) -> Result<(reduce::Reduction, f64), CliError> {
+    let r = match args.reduce_method {
+        ReduceMethod::Modal => ident::modal::modal_reduction(tf, order)?,
+        ReduceMethod::Residualize => reduce::balanced_residualization(tf, order)?,
+        ReduceMethod::Truncate => reduce::balanced_truncation(tf, order)?,
+        ReduceMethod::Cancel => reduce::cancel_and_reduce(tf, order, 1e-4)?,
+    };
+    let yhat = r.model.forced_response(data.u())?;
+    let fit_percent = ident::metrics::fit_percent(data.y(), &yhat)?;
+    Ok((r, fit_percent))
+}
+
+/// `--model tf --json`: the fit's summary ([`oe::OeFit`]'s `start`, `fit_percent`, `mse`,
+/// `termination`), its polynomials, and the reduction's.
+fn tf_json(
+    args: &IdentifyArgs,
+    data: &dataset::Dataset,
+    fit: &oe::OeFit,
+    reduced: Option<&(reduce::Reduction, f64)>,
+    seconds: f64,
+) -> Result<serde_json::Value, CliError> {
+    let reduced_json = match reduced {
+        None => serde_json::Value::Null,
+        Some((r, fit_percent)) => json::merged(&[
+            json::pick(&json::to_value(r)?, &["hankel_singular_values"]),
             serde_json::json!({
                 "num": r.model.num(),
                 "den": r.model.den(),
                 "fit_percent": fit_percent,
-                "hankel_singular_values": r.hankel_singular_values,
                 "method": format!("{:?}", args.reduce_method).to_lowercase(),
-            })
-        });
-        let out = serde_json::json!({
+            }),
+        ]),
+    };
+    Ok(json::merged(&[
+        json::pick(
+            &json::to_value(fit)?,
+            &["start", "fit_percent", "mse", "termination"],
+        ),
+        serde_json::json!({
             "ts_s": data.ts_s(),
-            "start": fit.start.as_str(),
             "num": fit.tf.num(),
             "den": fit.tf.den(),
-            "fit_percent": fit.fit_percent,
-            "mse": fit.mse,
-            "termination": fit.termination.as_str(),
             "seconds": seconds,
             "reduced": reduced_json,
-        });
-        println!("{out}");
-        return Ok(());
-    }
+        }),
+    ]))
+}
+
+/// `--model tf`: the fit for people, with its residual checks.
+fn print_tf(
+    args: &IdentifyArgs,
+    data: &dataset::Dataset,
+    fit: &oe::OeFit,
+    seconds: f64,
+) -> Result<(), CliError> {
     println!(
         "Identified order-{} model (ts = {} s):",
         args.order,
@@ -449,20 +505,77 @@ pub(crate) fn run(args: &IdentifyArgs) -> Result<(), CliError> {
         cross.worst_value,
         cross.worst_lag
     );
-    if let Some((r, fit_percent)) = reduced {
+    Ok(())
+}
+
+/// A fitted parameter as printed: its JSON key, its label for people, its estimate.
+struct Row {
+    key: String,
+    label: String,
+    estimate: ident::Estimate,
+}
+
+impl Row {
+    fn new(key: impl Into<String>, label: impl Into<String>, estimate: ident::Estimate) -> Self {
+        Self {
+            key: key.into(),
+            label: label.into(),
+            estimate,
+        }
+    }
+}
+
+/// The delay, offset and drift, those fitted.
+fn nuisance_rows(n: &ident::Nuisance) -> impl Iterator<Item = Row> {
+    [
+        ("delay_s", "delay (s)", n.delay_s),
+        ("offset", "offset", n.offset),
+        ("drift_per_s", "drift (per s)", n.drift_per_s),
+    ]
+    .into_iter()
+    .filter_map(|(key, label, e)| e.map(|e| Row::new(key, label, e)))
+}
+
+/// `parameters`: each row's [`ident::Estimate`] (`value`, `std_err`, `ci95`) by its key.
+fn parameters_json(rows: &[Row]) -> Result<serde_json::Value, CliError> {
+    let mut params = serde_json::Map::new();
+    for row in rows {
+        params.insert(row.key.clone(), json::to_value(&row.estimate)?);
+    }
+    Ok(serde_json::Value::Object(params))
+}
+
+/// The fit's [`ident::FitQuality`] as the JSON has it: its fields, the covariance by name,
+/// the Jacobian's condition only `with_condition`.
+fn quality_json(
+    q: &ident::FitQuality,
+    with_condition: bool,
+) -> Result<serde_json::Value, CliError> {
+    let mut keys = vec![
+        "fit_percent",
+        "residual_std",
+        "residual_lag1",
+        "iterations",
+        "termination",
+    ];
+    if with_condition {
+        keys.push("condition");
+    }
+    Ok(json::merged(&[
+        json::pick(&json::to_value(q)?, &keys),
+        serde_json::json!({"covariance": covariance_name(q.covariance)}),
+    ]))
+}
+
+/// The rows for people, each with its 95 % interval.
+fn print_rows(rows: &[Row]) {
+    for row in rows {
+        let e = &row.estimate;
         println!(
-            "Reduced to order {} ({:?}):",
-            r.model.order(),
-            args.reduce_method
-        );
-        println!("  num = {:?}", r.model.num());
-        println!("  den = {:?}", r.model.den());
-        println!(
-            "  fit {fit_percent:.3} %, Hankel singular values {:?}",
-            r.hankel_singular_values
+            "  {:<18} {:>12.6e}   [{:.6e}, {:.6e}]",
+            row.label, e.value, e.ci95[0], e.ci95[1]
         );
     }
-    Ok(())
 }
 
 /// `--model greybox --frf`: the strip fitted at the (uniform) time stamps, its ZOH response
@@ -529,92 +642,67 @@ fn run_identify_greybox(args: &IdentifyArgs, input: &InputCsv) -> Result<(), Cli
     let started = std::time::Instant::now();
     let fit = ident::greybox::fit_greybox(&rec, &options)?;
     let seconds = started.elapsed().as_secs_f64();
-    let mut rows: Vec<(&str, &str, ident::Estimate)> = vec![
-        ("gain", "K (output per V)", fit.gain),
-        ("tau1_s", "τ1 (s)", fit.tau1_s),
-        ("beta", "β", fit.beta),
-        ("tau_r_s", "τr (s)", fit.tau_r_s),
-        ("static_gain", "K(1 − β)", fit.static_gain),
+    let mut rows = vec![
+        Row::new("gain", "K (output per V)", fit.gain),
+        Row::new("tau1_s", "τ1 (s)", fit.tau1_s),
+        Row::new("beta", "β", fit.beta),
+        Row::new("tau_r_s", "τr (s)", fit.tau_r_s),
+        Row::new("static_gain", "K(1 − β)", fit.static_gain),
     ];
     if let Some(f) = fit.resonance_hz {
-        rows.push(("resonance_hz", "resonance (Hz)", f));
+        rows.push(Row::new("resonance_hz", "resonance (Hz)", f));
     }
     if let Some(z) = fit.damping {
-        rows.push(("damping", "damping ζ", z));
+        rows.push(Row::new("damping", "damping ζ", z));
     }
-    if let Some(d) = fit.nuisance.delay_s {
-        rows.push(("delay_s", "delay (s)", d));
-    }
-    if let Some(o) = fit.nuisance.offset {
-        rows.push(("offset", "offset", o));
-    }
-    if let Some(d) = fit.nuisance.drift_per_s {
-        rows.push(("drift_per_s", "drift (per s)", d));
-    }
+    rows.extend(nuisance_rows(&fit.nuisance));
     if args.json {
-        let mut params = serde_json::Map::new();
-        for (key, _, e) in &rows {
-            params.insert(
-                (*key).into(),
-                serde_json::json!({"value": e.value, "std_err": e.std_err, "ci95": e.ci95}),
-            );
-        }
-        println!(
-            "{}",
+        let out = json::merged(&[
+            quality_json(&fit.quality, false)?,
             serde_json::json!({
                 "model": "greybox",
                 "samples": rec.len(),
-                "parameters": params,
-                "fit_percent": fit.quality.fit_percent,
-                "residual_std": fit.quality.residual_std,
-                "residual_lag1": fit.quality.residual_lag1,
-                "covariance": covariance_name(fit.quality.covariance),
+                "parameters": parameters_json(&rows)?,
                 "quantum": args.quantum,
                 "reading_noise_std": fit.reading_noise_std,
-                "iterations": fit.quality.iterations,
-                "termination": format!("{:?}", fit.quality.termination),
                 "seconds": seconds,
-            })
-        );
-    } else {
+            }),
+        ]);
+        println!("{out}");
+        return Ok(());
+    }
+    println!(
+        "Grey-box strip K (τr s + 1 − β) / ((τ1 s + 1)(τr s + 1)){}{}, 95 % intervals:",
+        if args.resonance {
+            " · ωn²/(s² + 2ζωn s + ωn²)"
+        } else {
+            ""
+        },
+        if args.ct.fit_delay {
+            " · e^(−s delay)"
+        } else {
+            ""
+        }
+    );
+    print_rows(&rows);
+    println!(
+        "  fit {:.3} %, residual σ {:.3e}, lag-1 autocorrelation {:.3}; intervals: {}; {} iterations ({:?}), {:.1} ms",
+        fit.quality.fit_percent,
+        fit.quality.residual_std,
+        fit.quality.residual_lag1,
+        covariance_name(fit.quality.covariance),
+        fit.quality.iterations,
+        fit.quality.termination,
+        seconds * 1e3
+    );
+    if let Some(sigma) = fit.reading_noise_std {
+        println!("  the readings' noise before the pixels: σ {sigma:.3e}");
+    }
+    if !(0.0..=1.0).contains(&fit.beta.value) {
         println!(
-            "Grey-box strip K (τr s + 1 − β) / ((τ1 s + 1)(τr s + 1)){}{}, 95 % intervals:",
-            if args.resonance {
-                " · ωn²/(s² + 2ζωn s + ωn²)"
-            } else {
-                ""
-            },
-            if args.ct.fit_delay {
-                " · e^(−s delay)"
-            } else {
-                ""
-            }
+            "  β is outside [0, 1] by the noise; the model uses β = {}",
+            Num(fit.model.beta())
         );
-        for (_, label, e) in &rows {
-            println!(
-                "  {label:<18} {:>12.6e}   [{:.6e}, {:.6e}]",
-                e.value, e.ci95[0], e.ci95[1]
-            );
-        }
-        println!(
-            "  fit {:.3} %, residual σ {:.3e}, lag-1 autocorrelation {:.3}; intervals: {}; {} iterations ({:?}), {:.1} ms",
-            fit.quality.fit_percent,
-            fit.quality.residual_std,
-            fit.quality.residual_lag1,
-            covariance_name(fit.quality.covariance),
-            fit.quality.iterations,
-            fit.quality.termination,
-            seconds * 1e3
-        );
-        if let Some(sigma) = fit.reading_noise_std {
-            println!("  the readings' noise before the pixels: σ {sigma:.3e}");
-        }
-        if !(0.0..=1.0).contains(&fit.beta.value) {
-            println!(
-                "  β is outside [0, 1] by the noise; the model uses β = {}",
-                Num(fit.model.beta())
-            );
-        }
     }
     Ok(())
 }
@@ -664,25 +752,7 @@ fn refuse_greybox_flags(args: &IdentifyArgs, ct: bool) -> Result<(), CliError> {
 
 /// `--model ct`: the continuous-time transfer function with intervals.
 fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
-    use ident::ct::{Delay, PoleEstimate};
-    let n_poles = args.ct.poles.ok_or_else(|| {
-        CliError::Message("--model ct needs --poles N (and optionally --zeros M < N)".into())
-    })?;
-    if args.reduce.is_some() {
-        return Err(CliError::Message("--reduce is a --model tf option".into()));
-    }
-    let delay = match (args.ct.fit_delay, args.ct.delay_s) {
-        (true, _) => Delay::Fit,
-        (false, Some(delay_s)) => Delay::Fixed { delay_s },
-        (false, None) => Delay::None,
-    };
-    let fit = ident::FitOptions::builder()
-        .delay(delay)
-        .drift(args.drift)
-        .build()?;
-    let options = ident::ct::CtOptions::builder(n_poles, args.ct.zeros.unwrap_or(0))
-        .fit(fit)
-        .build()?;
+    let options = ct_options(args)?;
     let rec = input.recording()?;
     let t = rec.t_s();
     eprintln!(
@@ -695,73 +765,29 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
     let started = std::time::Instant::now();
     let fit = ident::ct::fit_ct(&rec, &options)?;
     let seconds = started.elapsed().as_secs_f64();
-    let mut rows: Vec<(String, String, ident::Estimate)> =
-        vec![("gain".into(), "K = DC gain".into(), fit.gain)];
-    let (mut real, mut pair) = (0, 0);
-    for p in &fit.poles {
-        match p {
-            PoleEstimate::Real { tau_s } => {
-                rows.push((format!("tau_s[{real}]"), format!("τ{real} (s)"), *tau_s));
-                real += 1;
-            }
-            PoleEstimate::Pair { wn_rad_s, zeta } => {
-                rows.push((
-                    format!("wn_rad_s[{pair}]"),
-                    format!("ωn{pair} (rad/s)"),
-                    *wn_rad_s,
-                ));
-                rows.push((format!("zeta[{pair}]"), format!("ζ{pair}"), *zeta));
-                pair += 1;
-            }
-        }
-    }
-    for (i, z) in fit.zeros_tau_s.iter().enumerate() {
-        rows.push((format!("zero_tau_s[{i}]"), format!("τz{i} (s)"), *z));
-    }
-    for (key, label, e) in [
-        ("delay_s", "delay (s)", fit.nuisance.delay_s),
-        ("offset", "offset", fit.nuisance.offset),
-        ("drift_per_s", "drift (per s)", fit.nuisance.drift_per_s),
-    ] {
-        if let Some(e) = e {
-            rows.push((key.into(), label.into(), e));
-        }
-    }
-    let fixed_delay = match delay {
-        Delay::Fixed { delay_s } => Some(delay_s),
+    let rows = ct_rows(&fit);
+    let fixed_delay = match options.fit().delay() {
+        ident::Delay::Fixed { delay_s } => Some(delay_s),
         _ => None,
     };
+    let tf = fit.model.to_continuous_tf()?;
     if args.json {
-        let mut params = serde_json::Map::new();
-        for (key, _, e) in &rows {
-            params.insert(
-                key.clone(),
-                serde_json::json!({"value": e.value, "std_err": e.std_err, "ci95": e.ci95}),
-            );
-        }
-        let tf = fit.model.to_continuous_tf()?;
-        println!(
-            "{}",
+        let out = json::merged(&[
+            quality_json(&fit.quality, true)?,
             serde_json::json!({
                 "model": "ct",
                 "samples": rec.len(),
                 "poles": options.n_poles(),
                 "zeros": options.n_zeros(),
-                "parameters": params,
+                "parameters": parameters_json(&rows)?,
                 "fixed_delay_s": fixed_delay,
                 "num": tf.num(),
                 "den": tf.den(),
                 "dc_gain": fit.dc_gain().value,
-                "fit_percent": fit.quality.fit_percent,
-                "residual_std": fit.quality.residual_std,
-                "residual_lag1": fit.quality.residual_lag1,
-                "covariance": covariance_name(fit.quality.covariance),
-                "condition": fit.quality.condition,
-                "iterations": fit.quality.iterations,
-                "termination": format!("{:?}", fit.quality.termination),
                 "seconds": seconds,
-            })
-        );
+            }),
+        ]);
+        println!("{out}");
         return Ok(());
     }
     println!(
@@ -769,16 +795,10 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
         options.n_poles(),
         options.n_zeros()
     );
-    for (_, label, e) in &rows {
-        println!(
-            "  {label:<18} {:>12.6e}   [{:.6e}, {:.6e}]",
-            e.value, e.ci95[0], e.ci95[1]
-        );
-    }
+    print_rows(&rows);
     if let Some(d) = fixed_delay {
         println!("  delay (s, fixed)   {d}");
     }
-    let tf = fit.model.to_continuous_tf()?;
     println!("  num(s) = {:?}", tf.num());
     println!("  den(s) = {:?}", tf.den());
     println!(
@@ -797,6 +817,68 @@ fn run_ct(args: &IdentifyArgs, input: &InputCsv) -> Result<(), CliError> {
         seconds * 1e3
     );
     Ok(())
+}
+
+/// The continuous-time fit the flags ask for.
+fn ct_options(args: &IdentifyArgs) -> Result<ident::ct::CtOptions, CliError> {
+    use ident::ct::Delay;
+    let n_poles = args.ct.poles.ok_or_else(|| {
+        CliError::Message("--model ct needs --poles N (and optionally --zeros M < N)".into())
+    })?;
+    if args.reduce.is_some() {
+        return Err(CliError::Message("--reduce is a --model tf option".into()));
+    }
+    let delay = match (args.ct.fit_delay, args.ct.delay_s) {
+        (true, _) => Delay::Fit,
+        (false, Some(delay_s)) => Delay::Fixed { delay_s },
+        (false, None) => Delay::None,
+    };
+    let fit = ident::FitOptions::builder()
+        .delay(delay)
+        .drift(args.drift)
+        .build()?;
+    Ok(
+        ident::ct::CtOptions::builder(n_poles, args.ct.zeros.unwrap_or(0))
+            .fit(fit)
+            .build()?,
+    )
+}
+
+/// The continuous-time fit's parameters: K, the poles, the zeros, the nuisance ones.
+fn ct_rows(fit: &ident::ct::CtFit) -> Vec<Row> {
+    use ident::ct::PoleEstimate;
+    let mut rows = vec![Row::new("gain", "K = DC gain", fit.gain)];
+    let (mut real, mut pair) = (0, 0);
+    for p in &fit.poles {
+        match p {
+            PoleEstimate::Real { tau_s } => {
+                rows.push(Row::new(
+                    format!("tau_s[{real}]"),
+                    format!("τ{real} (s)"),
+                    *tau_s,
+                ));
+                real += 1;
+            }
+            PoleEstimate::Pair { wn_rad_s, zeta } => {
+                rows.push(Row::new(
+                    format!("wn_rad_s[{pair}]"),
+                    format!("ωn{pair} (rad/s)"),
+                    *wn_rad_s,
+                ));
+                rows.push(Row::new(format!("zeta[{pair}]"), format!("ζ{pair}"), *zeta));
+                pair += 1;
+            }
+        }
+    }
+    for (i, z) in fit.zeros_tau_s.iter().enumerate() {
+        rows.push(Row::new(
+            format!("zero_tau_s[{i}]"),
+            format!("τz{i} (s)"),
+            *z,
+        ));
+    }
+    rows.extend(nuisance_rows(&fit.nuisance));
+    rows
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

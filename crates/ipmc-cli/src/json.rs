@@ -27,3 +27,14 @@ pub(crate) fn merged(parts: &[serde_json::Value]) -> serde_json::Value {
     }
     serde_json::Value::Object(out)
 }
+
+/// The fields `keys` of a JSON object (those it has), in one object.
+pub(crate) fn pick(value: &serde_json::Value, keys: &[&str]) -> serde_json::Value {
+    let mut out = serde_json::Map::new();
+    for key in keys {
+        if let Some(v) = value.get(*key) {
+            out.insert((*key).to_owned(), v.clone());
+        }
+    }
+    serde_json::Value::Object(out)
+}

@@ -49,6 +49,7 @@ const SM_GAIN: f64 = 1e-6;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum TerminationReason {
     /// The relative decrease of the cost in an accepted step fell below the tolerance.
     Converged,
@@ -61,7 +62,8 @@ pub enum TerminationReason {
 }
 
 impl TerminationReason {
-    /// A short name: `converged`, `step_too_small`, `no_further_decrease`, `max_iterations`.
+    /// A short name: `converged`, `step_too_small`, `no_further_decrease`, `max_iterations`
+    /// (as serialised too).
     pub fn as_str(&self) -> &'static str {
         match self {
             Self::Converged => "converged",
@@ -82,6 +84,7 @@ impl std::fmt::Display for TerminationReason {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum OeStart {
     /// The ARX least squares ([`crate::arx::arx`]).
     Arx,
@@ -91,7 +94,7 @@ pub enum OeStart {
 }
 
 impl OeStart {
-    /// `arx` or `continuous_time`.
+    /// `arx` or `continuous_time` (as serialised too).
     pub fn as_str(&self) -> &'static str {
         match self {
             Self::Arx => "arx",
