@@ -16,6 +16,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -93,6 +94,31 @@ impl Panel {
     pub fn series(mut self, s: Series) -> Self {
         self.series.push(s);
         self
+    }
+
+    /// The panel over `log10(x)` (the points at x ≤ 0 dropped): how a log axis is drawn.
+    fn log10_x(&self) -> Self {
+        Panel {
+            y_label: self.y_label.clone(),
+            series: self
+                .series
+                .iter()
+                .map(|s| {
+                    let (x, y) =
+                        s.x.iter()
+                            .zip(&s.y)
+                            .filter(|(x, _)| **x > 0.0)
+                            .map(|(x, y)| (x.log10(), *y))
+                            .unzip();
+                    Series {
+                        label: s.label.clone(),
+                        x,
+                        y,
+                        markers: s.markers,
+                    }
+                })
+                .collect(),
+        }
     }
 }
 
@@ -228,31 +254,7 @@ impl Figure {
         // A log axis is drawn as a linear one in log10(x), labelled with x.
         let logged: Vec<Panel>;
         let panels: &[Panel] = if self.log_x {
-            logged = self
-                .panels
-                .iter()
-                .map(|p| Panel {
-                    y_label: p.y_label.clone(),
-                    series: p
-                        .series
-                        .iter()
-                        .map(|s| {
-                            let (x, y) =
-                                s.x.iter()
-                                    .zip(&s.y)
-                                    .filter(|(x, _)| **x > 0.0)
-                                    .map(|(x, y)| (x.log10(), *y))
-                                    .unzip();
-                            Series {
-                                label: s.label.clone(),
-                                x,
-                                y,
-                                markers: s.markers,
-                            }
-                        })
-                        .collect(),
-                })
-                .collect();
+            logged = self.panels.iter().map(Panel::log10_x).collect();
             &logged
         } else {
             &self.panels
@@ -293,55 +295,7 @@ impl Figure {
             }
             mesh.draw().map_err(|e| self.draw_error(e))?;
             for (k, s) in panel.series.iter().enumerate() {
-                let color = COLORS[k % COLORS.len()];
-                // A series of one point (a single measurement) would be a line of zero length,
-                // invisible: draw its points as markers, and the legend entry as one.
-                let finite =
-                    s.x.iter()
-                        .zip(&s.y)
-                        .filter(|(x, y)| x.is_finite() && y.is_finite())
-                        .count();
-                if s.markers {
-                    let points: Vec<(f64, f64)> = decimate(&s.x, &s.y)
-                        .into_iter()
-                        .filter(|(x, y)| x.is_finite() && y.is_finite())
-                        .collect();
-                    chart
-                        .draw_series(
-                            points
-                                .into_iter()
-                                .map(|p| Circle::new(p, 2, color.filled())),
-                        )
-                        .map_err(|e| self.draw_error(e))?
-                        .label(s.label.as_str())
-                        .legend(move |(x, y)| Circle::new((x + 9, y), 3, color.filled()));
-                    continue;
-                }
-                if finite < 2 {
-                    let points: Vec<(f64, f64)> =
-                        s.x.iter()
-                            .zip(&s.y)
-                            .filter(|(x, y)| x.is_finite() && y.is_finite())
-                            .map(|(&x, &y)| (x, y))
-                            .collect();
-                    chart
-                        .draw_series(
-                            points
-                                .into_iter()
-                                .map(|p| Circle::new(p, 5, color.filled())),
-                        )
-                        .map_err(|e| self.draw_error(e))?
-                        .label(s.label.as_str())
-                        .legend(move |(x, y)| Circle::new((x + 9, y), 5, color.filled()));
-                    continue;
-                }
-                chart
-                    .draw_series(LineSeries::new(decimate(&s.x, &s.y), color.stroke_width(2)))
-                    .map_err(|e| self.draw_error(e))?
-                    .label(s.label.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-                    });
+                self.draw_series(&mut chart, COLORS[k % COLORS.len()], s)?;
             }
             chart
                 .configure_series_labels()
@@ -351,6 +305,67 @@ impl Figure {
                 .draw()
                 .map_err(|e| self.draw_error(e))?;
         }
+        Ok(())
+    }
+
+    /// One series on `chart`: markers, points (a series of fewer than two), or a line.
+    fn draw_series<DB: DrawingBackend>(
+        &self,
+        chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+        color: RGBColor,
+        s: &Series,
+    ) -> Result<(), FigureError>
+    where
+        DB::ErrorType: 'static,
+    {
+        // A series of one point (a single measurement) would be a line of zero length,
+        // invisible: draw its points as markers, and the legend entry as one.
+        let finite =
+            s.x.iter()
+                .zip(&s.y)
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .count();
+        if s.markers {
+            let points: Vec<(f64, f64)> = decimate(&s.x, &s.y)
+                .into_iter()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect();
+            chart
+                .draw_series(
+                    points
+                        .into_iter()
+                        .map(|p| Circle::new(p, 2, color.filled())),
+                )
+                .map_err(|e| self.draw_error(e))?
+                .label(s.label.as_str())
+                .legend(move |(x, y)| Circle::new((x + 9, y), 3, color.filled()));
+            return Ok(());
+        }
+        if finite < 2 {
+            let points: Vec<(f64, f64)> =
+                s.x.iter()
+                    .zip(&s.y)
+                    .filter(|(x, y)| x.is_finite() && y.is_finite())
+                    .map(|(&x, &y)| (x, y))
+                    .collect();
+            chart
+                .draw_series(
+                    points
+                        .into_iter()
+                        .map(|p| Circle::new(p, 5, color.filled())),
+                )
+                .map_err(|e| self.draw_error(e))?
+                .label(s.label.as_str())
+                .legend(move |(x, y)| Circle::new((x + 9, y), 5, color.filled()));
+            return Ok(());
+        }
+        chart
+            .draw_series(LineSeries::new(decimate(&s.x, &s.y), color.stroke_width(2)))
+            .map_err(|e| self.draw_error(e))?
+            .label(s.label.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
         Ok(())
     }
 }
