@@ -102,7 +102,8 @@ impl Limit {
     /// True when `u` is at or beyond a limit (the command would be clipped or is at the edge).
     #[inline]
     pub fn is_saturated(&self, u_v: f64) -> bool {
-        u_v <= self.min_v || u_v >= self.max_v
+        // `|`, not `||`: no branch to mispredict when a loop chatters at the limit.
+        (u_v <= self.min_v) | (u_v >= self.max_v)
     }
 }
 

@@ -56,8 +56,8 @@ where
         let t = index as f64 * ts_s;
         let y = plant.output();
         let magnitude = y.abs();
-        // The limit is finite, so an infinite magnitude exceeds it; NaN is caught apart.
-        if magnitude.is_nan() || magnitude > divergence {
+        // The limit is finite, so ∞ exceeds it; NaN is caught apart (`|`: one branch).
+        if magnitude.is_nan() | (magnitude > divergence) {
             return Err(Error::Diverged { t_s: t, magnitude });
         }
         // Half a plant sample of slack absorbs rounding in the frame times.
