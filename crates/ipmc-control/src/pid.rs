@@ -69,9 +69,10 @@ pub struct PidGains {
 ///
 /// The paper gives no values: "The optimization algorithm Taguchi is used to determine the
 /// parameter values Kp, Ki, and Kd, \[18\]" (`paper.md`, section on the discrete PID, Fig. 5).
-/// These are what `ipmc reproduce`'s Taguchi tune finds for the relaxing strip at 1 kHz (as its
-/// report prints them); they
-/// hold for 12.34 s, against the paper's "The output value remains at a constant value up to
+/// These are what `ipmc reproduce`'s Taguchi tune found for the relaxing strip at 1 kHz with τr
+/// calibrated to 4.651 s (the reproduction now calibrates 4.610 s and tunes other gains of the
+/// same hold: its stability test no longer refuses the strip's marginal z = 1 mode, see
+/// [`Pid::stabilizes`]); they hold for 12.34 s, against the paper's "The output value remains at a constant value up to
 /// 12.3 s" (Fig. 9). Listed in `ASSUMPTIONS.md` ("PID gains of `ipmc run`").
 pub const LASER_GAINS: PidGains = PidGains {
     kp: 0.010,
@@ -85,8 +86,8 @@ pub const LASER_GAINS: PidGains = PidGains {
 ///
 /// The paper gives no values: "The Taguchi-method optimized parameter values Kp, Ki, and Kd
 /// are different from the values set in the simulation" (`paper.md`, results, after Fig. 16).
-/// These are what `ipmc reproduce` re-tunes for the 60 fps loop (as its report prints them);
-/// they hold for 12.29 s,
+/// These are what `ipmc reproduce` re-tuned for the 60 fps loop on the strip of [`LASER_GAINS`]
+/// (τr 4.651 s); they hold for 12.29 s,
 /// against the paper's "The output value remains at a constant value up to 12.2 s" (Fig. 16).
 /// Listed in `ASSUMPTIONS.md` ("PID gains of `ipmc run`").
 pub const CAMERA_GAINS: PidGains = PidGains {
