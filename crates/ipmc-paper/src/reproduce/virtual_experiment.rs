@@ -5,7 +5,7 @@ use std::time::Instant;
 use ipmc_control::closed_loop::{LoopOptions, ModelSensor, run as run_loop};
 use ipmc_control::metrics::summarize;
 use ipmc_control::mrac::Mrac;
-use ipmc_control::pid::Pid;
+use ipmc_control::pid::{Pid, PidGains};
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, tune_pid};
 use ipmc_ident::dataset::{Dataset, Recording};
@@ -61,11 +61,53 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
     )?
     .gains;
     let exp_s = if quick { 14.0 } else { 20.0 };
+    let run = CameraRun {
+        config: &config,
+        loop_x: config.loop_config()?,
+        r_exp: config.reference_mm(R_MM, exp_s),
+        exp_s,
+    };
+    rows.push(camera_pid_step(cx, &run, &mut camera, ts_c, gc)?);
+    rows.push(laser_mrac_step(cx, &run, gammas)?);
+    rows.push(camera_pid_square(&mut cx.out, &run, &mut camera, ts_c, gc)?);
+    rows.push(camera_vs_laser(cx, &config, &mut camera)?);
+    rows.push(camera_identification(
+        cx,
+        &config,
+        &mut camera,
+        &relaxing,
+        ts_c,
+    )?);
+    rows.push(greybox_from_camera(cx, &config, &mut camera)?);
+
+    cx.experiment = Some(Rig {
+        config,
+        camera,
+        plant_c,
+    });
+    Ok(rows)
+}
+
+/// What the closed-loop figures share: the rig, its loop settings and the step they hold.
+struct CameraRun<'a> {
+    config: &'a ExperimentOptions,
+    loop_x: LoopOptions,
+    r_exp: Vec<f64>,
+    exp_s: f64,
+}
+
+/// Fig. 16: the re-tuned PID `gc` holding the step with the camera in the loop.
+fn camera_pid_step(
+    cx: &mut Context,
+    run: &CameraRun<'_>,
+    camera: &mut CameraSensor,
+    ts_c: f64,
+    gc: PidGains,
+) -> Result<Row> {
+    let (config, loop_x, r_exp, exp_s) = (run.config, &run.loop_x, &run.r_exp, run.exp_s);
     let mut pid = Pid::builder(ts_c).gains(gc.kp, gc.ki, gc.kd).build()?;
-    let loop_x = config.loop_config()?;
-    let r_exp = config.reference_mm(R_MM, exp_s);
     camera.rest();
-    let fig16 = run_loop(&mut config.plant()?, &mut pid, &mut camera, &r_exp, &loop_x)?;
+    let fig16 = run_loop(&mut config.plant()?, &mut pid, camera, r_exp, loop_x)?;
     let fig16_frames = camera.counts();
     cx.headline.camera_pid_hold_s = hold_s(&fig16, exp_s);
     cx.out.trace(
@@ -74,18 +116,28 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         &fig16,
         Some(&measured_mm(&fig16)),
     )?;
-    rows.push(Row {
+    Ok(Row {
         quantity: "PID hold with camera feedback (Fig. 16)".into(),
         paper: "12.2 s".into(),
         ours: format!(
             "{:.2} s (re-tuned for the 60 fps loop, one frame late: kp {:.3}, ki {:.2}, kd {:.4}); {} of {} frames lost",
-            cx.headline.camera_pid_hold_s, gc.kp, gc.ki, gc.kd, fig16_frames.lost, fig16_frames.frames
+            cx.headline.camera_pid_hold_s,
+            gc.kp,
+            gc.ki,
+            gc.kd,
+            fig16_frames.lost,
+            fig16_frames.frames
         ),
         figure: Some("fig16_camera_pid_step".into()),
-    });
+    })
+}
+
+/// Fig. 17: the MRAC holding the laser spot.
+fn laser_mrac_step(cx: &mut Context, run: &CameraRun<'_>, gammas: [f64; 4]) -> Result<Row> {
+    let (config, loop_x, r_exp, exp_s) = (run.config, &run.loop_x, &run.r_exp, run.exp_s);
     let mut mrac = Mrac::builder(TS_S).gammas(gammas).build()?;
-    let mut laser = LaserFeedback::new(&config);
-    let fig17 = run_loop(&mut config.plant()?, &mut mrac, &mut laser, &r_exp, &loop_x)?;
+    let mut laser = LaserFeedback::new(config);
+    let fig17 = run_loop(&mut config.plant()?, &mut mrac, &mut laser, r_exp, loop_x)?;
     let fig17_measured = measured_mm(&fig17);
     // Held is about what the controller sees: the laser spot's position.
     let mut laser_view = fig17.clone();
@@ -103,7 +155,7 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         &fig17,
         Some(&fig17_measured),
     )?;
-    rows.push(Row {
+    Ok(Row {
         quantity: "MRAC hold with laser feedback (Fig. 17)".into(),
         paper: "13.5 s".into(),
         ours: format!(
@@ -113,26 +165,31 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             Num(R_MM)
         ),
         figure: Some("fig17_laser_mrac_step".into()),
-    });
+    })
+}
+
+/// Fig. 18: the PID `gc` on a 100 mHz square with the camera in the loop.
+fn camera_pid_square(
+    out: &mut super::out::Out,
+    run: &CameraRun<'_>,
+    camera: &mut CameraSensor,
+    ts_c: f64,
+    gc: PidGains,
+) -> Result<Row> {
+    let (config, loop_x, exp_s) = (run.config, &run.loop_x, run.exp_s);
     let mut pid = Pid::builder(ts_c).gains(gc.kp, gc.ki, gc.kd).build()?;
     camera.rezero();
     let square = Signal::square(0.1, R_MM)?.sample(config.plant_ts_s(), exp_s)?;
-    let fig18 = run_loop(
-        &mut config.plant()?,
-        &mut pid,
-        &mut camera,
-        &square,
-        &loop_x,
-    )?;
+    let fig18 = run_loop(&mut config.plant()?, &mut pid, camera, &square, loop_x)?;
     let fig18_frames = camera.counts();
     let s18 = summarize(&fig18);
-    cx.out.trace(
+    out.trace(
         "fig18_camera_pid_square",
         "Fig. 18: PID, 100 mHz square with camera feedback, ±3 V",
         &fig18,
         Some(&measured_mm(&fig18)),
     )?;
-    rows.push(Row {
+    Ok(Row {
         quantity: "PID 100 mHz square with camera feedback (Fig. 18)".into(),
         paper: "tracked, with the camera's delay".into(),
         ours: format!(
@@ -142,8 +199,15 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             fig18_frames.lost
         ),
         figure: Some("fig18_camera_pid_square".into()),
-    });
+    })
+}
 
+/// Fig. 15: the camera and the laser on one open-loop sinusoid.
+fn camera_vs_laser(
+    cx: &mut Context,
+    config: &ExperimentOptions,
+    camera: &mut CameraSensor,
+) -> Result<Row> {
     // Fig. 15: camera vs laser on a 0.5 V sinusoid (the paper gives no frequency).
     let fig15_hz = 0.5;
     cx.assumptions.push(format!(
@@ -153,10 +217,10 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
         Num(fig15_hz)
     ));
     let film = experiment::film_open_loop(
-        &config,
-        &mut camera,
+        config,
+        camera,
         &Signal::sine(fig15_hz, 0.5, 0.0)?,
-        if quick { 4.0 } else { 10.0 },
+        if cx.quick { 4.0 } else { 10.0 },
     )?;
     let col = |f: fn(&experiment::FilmedFrame) -> f64| film.iter().map(f).collect::<Vec<f64>>();
     let (ft, fu, ftip, fcam, flaser) = (
@@ -197,7 +261,7 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             ("laser_mm", &flaser),
         ],
     )?;
-    rows.push(Row {
+    Ok(Row {
         quantity: "camera vs laser (Fig. 15)".into(),
         paper: "the laser reads less than the tip at the peaks".into(),
         ours: format!(
@@ -208,15 +272,25 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             cam_peak_err
         ),
         figure: Some("fig15_camera_vs_laser".into()),
-    });
+    })
+}
 
+/// Fig. 4 from the camera: 2nd-order models identified from the tracker and from the true tip
+/// (the same frames), scored on a fresh square against the strip.
+fn camera_identification(
+    cx: &mut Context,
+    config: &ExperimentOptions,
+    camera: &mut CameraSensor,
+    relaxing: &ipmc_plant::IpmcModel,
+    ts_c: f64,
+) -> Result<Row> {
     // Fig. 4 from the camera: identify from tracker data and from the true tip (same frames).
-    let id_s = if quick { 12.0 } else { 30.0 };
+    let id_s = if cx.quick { 12.0 } else { 30.0 };
     let drive = Signal::concat(vec![
         (Signal::log_sweep(0.05, 5.0, 0.5 * id_s, 1.0)?, 0.5 * id_s),
         (Signal::constant(1.0)?, 0.5 * id_s),
     ])?;
-    let rec = experiment::film_open_loop(&config, &mut camera, &drive, id_s)?;
+    let rec = experiment::film_open_loop(config, camera, &drive, id_s)?;
     let u_c: Vec<f64> = rec.iter().map(|f| f.voltage_v).collect();
     let tip_c: Vec<f64> = rec.iter().map(|f| f.tip_mm).collect();
     // A lost frame keeps the previous measurement (the tracker marks it; none expected here).
@@ -273,7 +347,7 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             ("model_mm", &yc),
         ],
     )?;
-    rows.push(Row {
+    Ok(Row {
         quantity: "identification from the camera (Fig. 4)".into(),
         paper: "the model is identified from camera measurements".into(),
         ours: format!(
@@ -281,16 +355,7 @@ pub(super) fn virtual_experiment(cx: &mut Context) -> Result<Vec<Row>> {
             cx.headline.camera_model_fit_percent, cx.headline.truth_model_fit_percent
         ),
         figure: Some("fig04_camera_identification".into()),
-    });
-
-    rows.push(greybox_from_camera(cx, &config, &mut camera)?);
-
-    cx.experiment = Some(Rig {
-        config,
-        camera,
-        plant_c,
-    });
-    Ok(rows)
+    })
 }
 
 /// Every how many frames the virtual camera's step recording loses one (a USB camera's 1 %).
