@@ -7,12 +7,12 @@
 //! It runs on a dummy resistor, never on a strip: it drives the hard limit.
 //!
 //! ```no_run
-//! use ipmc_rig::bringup::Bringup;
+//! use ipmc_rig::bringup::BringupPlan;
 //! use ipmc_rig::drive::SerialDrive;
 //! use std::time::Duration;
 //!
 //! let mut drive = SerialDrive::open("/dev/ttyACM0", 500_000, Duration::from_secs(1))?;
-//! for step in Bringup::new().dummy_ohm(22.0).build()?.run(&mut drive)?.steps {
+//! for step in BringupPlan::builder().dummy_ohm(22.0).build()?.run(&mut drive)?.steps {
 //!     println!("{:<16} {} {}", step.name, if step.passed { "pass" } else { "FAIL" }, step.reading);
 //! }
 //! # Ok::<(), ipmc_rig::Error>(())
@@ -62,29 +62,25 @@ impl BringupReport {
     }
 }
 
-/// The settings: plain setters, then [`Bringup::build`].
+/// The settings: plain setters, then [`BringupPlanBuilder::build`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct Bringup {
+pub struct BringupPlanBuilder {
     dummy_ohm: Option<f64>,
     readback_tolerance_mv: f64,
 }
 
-impl Default for Bringup {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Bringup {
+impl Default for BringupPlanBuilder {
     /// No dummy named (the current step is skipped), a calibrated board's read-back within
     /// 20 mV of the command.
-    pub fn new() -> Self {
+    fn default() -> Self {
         Self {
             dummy_ohm: None,
             readback_tolerance_mv: 20.0,
         }
     }
+}
 
+impl BringupPlanBuilder {
     /// The dummy resistor on the output (Ω): the current is checked against V/R.
     pub fn dummy_ohm(mut self, ohm: f64) -> Self {
         self.dummy_ohm = Some(ohm);
@@ -121,9 +117,16 @@ impl Bringup {
     }
 }
 
-/// A checked [`Bringup`], ready to run.
+/// A checked bring-up, ready to run: made by [`BringupPlan::builder`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct BringupPlan(Bringup);
+pub struct BringupPlan(BringupPlanBuilder);
+
+impl BringupPlan {
+    /// The settings of a bring-up, from the defaults ([`BringupPlanBuilder::default`]).
+    pub fn builder() -> BringupPlanBuilder {
+        BringupPlanBuilder::default()
+    }
+}
 
 /// The mean of the readings over `span`, feeding the watchdog meanwhile.
 struct Mean {
@@ -466,7 +469,7 @@ mod tests {
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();
-        let report = Bringup::new()
+        let report = BringupPlan::builder()
             .dummy_ohm(22.0)
             .build()
             .unwrap()
@@ -489,7 +492,7 @@ mod tests {
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();
-        let report = Bringup::new()
+        let report = BringupPlan::builder()
             .dummy_ohm(47.0)
             .build()
             .unwrap()

@@ -12,12 +12,12 @@
 //! error that remains.
 //!
 //! ```no_run
-//! use ipmc_rig::calibrate::Calibrate;
+//! use ipmc_rig::calibrate::CalibrationPlan;
 //! use ipmc_rig::drive::SerialDrive;
 //! use std::time::Duration;
 //!
 //! let mut drive = SerialDrive::open("/dev/ttyACM0", 500_000, Duration::from_secs(1))?;
-//! let report = Calibrate::new(22.0).board_id(7).build()?.run(&mut drive)?;
+//! let report = CalibrationPlan::builder(22.0).board_id(7).build()?.run(&mut drive)?;
 //! println!("full scale {} mV, worst error after {:.1} mV", report.values.dac_fs_mv,
 //!          report.verify_max_error_mv);
 //! # Ok::<(), ipmc_rig::Error>(())
@@ -31,9 +31,9 @@ use std::time::{Duration, Instant};
 /// The board's current shunt, in series with the dummy (Ω).
 pub const SHUNT_OHM: f64 = 0.1;
 
-/// The settings of a calibration: plain setters, then [`Calibrate::build`].
+/// The settings of a calibration: plain setters, then [`CalibrationPlanBuilder::build`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct Calibrate {
+pub struct CalibrationPlanBuilder {
     dummy_ohm: f64,
     shunt_ohm: f64,
     points_mv: Vec<i16>,
@@ -44,11 +44,11 @@ pub struct Calibrate {
     store: bool,
 }
 
-impl Calibrate {
+impl CalibrationPlanBuilder {
     /// A calibration on a dummy resistor of `dummy_ohm` (Ω; a 22 Ω 5 W resistor is
     /// docs/rig-bringup.md's): set points −2, −1, 0, +1, +2 V, 50 ms to settle and 100 ms
     /// averaged at each, the board id kept, the result stored.
-    pub fn new(dummy_ohm: f64) -> Self {
+    fn new(dummy_ohm: f64) -> Self {
         Self {
             dummy_ohm,
             shunt_ohm: SHUNT_OHM,
@@ -123,9 +123,18 @@ impl Calibrate {
     }
 }
 
-/// A checked [`Calibrate`], ready to run.
+/// A checked calibration, ready to run: made by [`CalibrationPlan::builder`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct CalibrationPlan(Calibrate);
+pub struct CalibrationPlan(CalibrationPlanBuilder);
+
+impl CalibrationPlan {
+    /// The settings of a calibration on a dummy resistor of `dummy_ohm` (Ω), from the
+    /// defaults: set points −2, −1, 0, +1, +2 V, 50 ms to settle and 100 ms averaged at each,
+    /// the board id kept, the result stored.
+    pub fn builder(dummy_ohm: f64) -> CalibrationPlanBuilder {
+        CalibrationPlanBuilder::new(dummy_ohm)
+    }
+}
 
 /// One set point as measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -151,7 +160,7 @@ pub struct CalPoint {
 pub struct CalibrationReport {
     /// The calibration the drive had before.
     pub before: crate::protocol::Calibration,
-    /// The values found (stored unless [`Calibrate::store`] was false).
+    /// The values found (stored unless [`CalibrationPlanBuilder::store`] was false).
     pub values: CalValues,
     /// The set points as measured.
     pub points: Vec<CalPoint>,
@@ -378,7 +387,7 @@ struct CurrentFit {
     dummy_reads_ohm: f64,
 }
 
-impl Calibrate {
+impl CalibrationPlanBuilder {
     /// The current's fit, with `old_na` nA per count the drive's calibration before.
     ///
     /// # Errors
@@ -502,15 +511,20 @@ mod tests {
 
     #[test]
     fn settings_are_checked() {
-        assert!(Calibrate::new(0.5).build().is_err());
+        assert!(CalibrationPlan::builder(0.5).build().is_err());
         assert!(
-            Calibrate::new(22.0)
+            CalibrationPlan::builder(22.0)
                 .points_mv(vec![0, 0, 1])
                 .build()
                 .is_err()
         );
-        assert!(Calibrate::new(22.0).shunt_ohm(-1.0).build().is_err());
-        assert!(Calibrate::new(22.0).build().is_ok());
+        assert!(
+            CalibrationPlan::builder(22.0)
+                .shunt_ohm(-1.0)
+                .build()
+                .is_err()
+        );
+        assert!(CalibrationPlan::builder(22.0).build().is_ok());
     }
 
     /// An uncalibrated emulated board on a 22 Ω dummy: the calibration finds the board's
@@ -535,7 +549,7 @@ mod tests {
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();
         assert_eq!(drive.calibration().state, CalState::Defaults);
-        let report = Calibrate::new(22.0)
+        let report = CalibrationPlan::builder(22.0)
             .board_id(11)
             .laser_range_um(-12_000, 24_000)
             .build()
@@ -581,7 +595,7 @@ mod tests {
         let emulator = Emulator::start(config, std::io::sink()).unwrap();
         let mut drive =
             SerialDrive::open(emulator.link_path(), 500_000, Duration::from_secs(1)).unwrap();
-        let err = Calibrate::new(22.0)
+        let err = CalibrationPlan::builder(22.0)
             .build()
             .unwrap()
             .run(&mut drive)

@@ -48,7 +48,8 @@ pub(crate) struct BringupArgs {
 
 pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
     let (path, baud) = parse_serial(&args.drive)?;
-    let mut plan = ipmc_rig::calibrate::Calibrate::new(args.dummy_ohm).store(!args.dry_run);
+    let mut plan =
+        ipmc_rig::calibrate::CalibrationPlan::builder(args.dummy_ohm).store(!args.dry_run);
     if let Some(id) = args.board_id {
         plan = plan.board_id(id);
     }
@@ -126,7 +127,7 @@ pub(crate) fn run_calibrate(args: &CalibrateArgs) -> Result<(), CliError> {
 
 pub(crate) fn run_bringup(args: &BringupArgs) -> Result<(), CliError> {
     let (path, baud) = parse_serial(&args.drive)?;
-    let mut plan = ipmc_rig::bringup::Bringup::new();
+    let mut plan = ipmc_rig::bringup::BringupPlan::builder();
     if let Some(r) = args.dummy_ohm {
         plan = plan.dummy_ohm(r);
     }
