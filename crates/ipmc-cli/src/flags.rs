@@ -78,17 +78,28 @@ pub(crate) struct PlantCoefficients<'a> {
     pub(crate) to_mm: f64,
 }
 
-impl<'a> PlantCoefficients<'a> {
-    /// The coefficients when both flags are given (clap requires them together).
-    pub(crate) fn from_flags(
-        num: Option<&'a str>,
-        den: Option<&'a str>,
-        to_mm: f64,
-    ) -> Option<Self> {
-        Some(Self {
-            num: num?,
-            den: den?,
-            to_mm,
+/// `--num --den --to-mm`, the flags of a plant given by its coefficients.
+#[derive(Debug, Clone, clap::Args)]
+pub(crate) struct CoefficientFlags {
+    /// Plant numerator, descending powers of z, comma-separated.
+    #[arg(long, requires = "den", allow_hyphen_values = true)]
+    num: Option<String>,
+    /// Plant denominator, descending powers of z, comma-separated.
+    #[arg(long, requires = "num", allow_hyphen_values = true)]
+    den: Option<String>,
+    /// With --num/--den: the factor from their output unit to mm (1: they are in mm/V; 1000
+    /// for a plant in metres, the paper's α).
+    #[arg(long, requires = "num", default_value_t = 1.0)]
+    to_mm: f64,
+}
+
+impl CoefficientFlags {
+    /// The coefficients when both are given (clap requires them together).
+    pub(crate) fn coefficients(&self) -> Option<PlantCoefficients<'_>> {
+        Some(PlantCoefficients {
+            num: self.num.as_deref()?,
+            den: self.den.as_deref()?,
+            to_mm: self.to_mm,
         })
     }
 }

@@ -14,7 +14,7 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow};
 use crate::files::{check_out_path, refuse_json_with_stdout};
 use crate::flags::{self, ControllerFlags, MpcFlags, MracGammas, parse_pid_gains};
-use crate::flags::{ModelKind, PlantCoefficients, parse_coefficients};
+use crate::flags::{CoefficientFlags, ModelKind, parse_coefficients};
 use crate::json::finite_or_null;
 use ipmc::control::pid::PidGains;
 
@@ -93,16 +93,8 @@ pub(crate) struct PlantChoice {
     /// (K = 6 mm/V, τ1 = 0.114 s, β = 1, τr = 4.8 s).
     #[arg(long, value_enum, default_value = "relaxing")]
     plant: ModelKind,
-    /// Plant numerator, descending powers of z, comma-separated.
-    #[arg(long, requires = "den", allow_hyphen_values = true)]
-    num: Option<String>,
-    /// Plant denominator, descending powers of z, comma-separated.
-    #[arg(long, requires = "num", allow_hyphen_values = true)]
-    den: Option<String>,
-    /// With --num/--den: the factor from their output unit to mm (1: they are in mm/V; 1000
-    /// for a plant in metres, the paper's α).
-    #[arg(long, requires = "num", default_value_t = 1.0)]
-    to_mm: f64,
+    #[command(flatten)]
+    coefficients: CoefficientFlags,
     /// Sample period (s) of the bound's linear program (the plant is ZOH-discretised at it).
     #[arg(long, default_value_t = 0.01)]
     ts: f64,
@@ -129,11 +121,7 @@ impl PlantChoice {
                 Num(MAX_HORIZON_SAMPLES)
             )));
         }
-        flags::plant_tf(
-            self.plant,
-            PlantCoefficients::from_flags(self.num.as_deref(), self.den.as_deref(), self.to_mm),
-            self.ts,
-        )
+        flags::plant_tf(self.plant, self.coefficients.coefficients(), self.ts)
     }
 
     fn problem(

@@ -10,7 +10,7 @@ use crate::CliError;
 use crate::csv_out::{CsvNum, CsvOut, CsvRow, check_all_finite};
 use crate::files::{check_out_path, refuse_json_with_stdout};
 use crate::flags::{
-    self, ControllerFlags, ControllerKind, ModelKind, MpcFlags, MracGammas, PlantCoefficients,
+    self, CoefficientFlags, ControllerFlags, ControllerKind, ModelKind, MpcFlags, MracGammas,
     check_samples,
 };
 use crate::hold;
@@ -55,16 +55,8 @@ pub(crate) struct SimulateArgs {
     /// Plant model (ignored when --num/--den are given).
     #[arg(long, value_enum, default_value = "paper")]
     plant: ModelKind,
-    /// Plant numerator, descending powers of z, comma-separated.
-    #[arg(long, requires = "den", allow_hyphen_values = true)]
-    num: Option<String>,
-    /// Plant denominator, descending powers of z, comma-separated.
-    #[arg(long, requires = "num", allow_hyphen_values = true)]
-    den: Option<String>,
-    /// With --num/--den: the factor from their output unit to mm (1: they are in mm/V; 1000
-    /// for a plant in metres, the paper's α).
-    #[arg(long, requires = "num", default_value_t = 1.0)]
-    to_mm: f64,
+    #[command(flatten)]
+    coefficients: CoefficientFlags,
     /// Sample period in seconds (the paper does not state one: 1 ms is our assumption).
     #[arg(long, default_value_t = model::DEFAULT_TS_S)]
     ts: f64,
@@ -102,11 +94,7 @@ pub(crate) fn run(args: &SimulateArgs) -> Result<(), CliError> {
         check_out_path("--out", path)?;
     }
     check_samples(args.duration, args.ts)?;
-    let tf = flags::plant_tf(
-        args.plant,
-        PlantCoefficients::from_flags(args.num.as_deref(), args.den.as_deref(), args.to_mm),
-        args.ts,
-    )?;
+    let tf = flags::plant_tf(args.plant, args.coefficients.coefficients(), args.ts)?;
     if !tf.is_strictly_proper() {
         return Err(CliError::Message(
             "the plant must be strictly proper (numerator degree < denominator degree): \
