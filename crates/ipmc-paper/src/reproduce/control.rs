@@ -6,7 +6,7 @@ use ipmc_control::mrac::Mrac;
 use ipmc_control::taguchi::TaguchiSearch;
 use ipmc_control::tune::{Cost, default_mrac_factors, tune_mrac};
 use ipmc_plant::signals::Signal;
-use ipmc_plant::{Limit, Num, model};
+use ipmc_plant::{IpmcModel, Limit, Num, TransferFunction, model};
 
 use super::report::Row;
 use super::sim::{TARGET_PID_HOLD_S, calibrate_tau_r, hold_s, pid_run, strip, tuned_pid};
@@ -16,17 +16,28 @@ use crate::Result;
 /// The simulated control results (Figs. 6–14): eq. (2) as printed, then the relaxing strip
 /// calibrated so the tuned PID holds as long as the paper's.
 pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
-    let quick = cx.quick;
-    let mut rows = Vec::new();
-    // 2. Control simulations (Figs. 6–14).
     let iterations = cx.iterations();
+    let long_s = if cx.quick { 30.0 } else { 100.0 };
+    let mut rows = vec![eq2_under_the_pid(cx, iterations)?];
+    let relaxing = strip(calibrated_tau_r(cx, iterations)?)?;
+    let plant = relaxing.discretize(TS_S)?;
+    rows.extend(pid_on_the_strip(cx, &relaxing, &plant, iterations, long_s)?);
+    let (mrac_rows, gammas) = mrac_on_the_strip(cx, &plant, long_s)?;
+    rows.extend(mrac_rows);
+    cx.strip = Some(relaxing);
+    cx.mrac_gammas = gammas;
+    Ok(rows)
+}
+
+/// Eq. (2) as printed under the tuned PID: its holding voltage falls, it cannot saturate.
+fn eq2_under_the_pid(cx: &mut Context, iterations: usize) -> Result<Row> {
     let paper = model::paper_model_mm(TS_S)?;
     let g_paper = tuned_pid(&paper, iterations)?;
     let step = Signal::constant(R_MM)?;
     let free = pid_run(
         &paper,
         g_paper,
-        if quick { 30.0 } else { 100.0 },
+        if cx.quick { 30.0 } else { 100.0 },
         Limit::none(),
         &step,
     )?;
@@ -38,14 +49,18 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
         &free,
         None,
     )?;
-    rows.push(Row {
+    Ok(Row {
         quantity: "eq. (2) under the PID".into(),
         paper: "saturates at ±3 V (Fig. 9)".into(),
         ours: format!("cannot saturate: the holding voltage falls, {u_start:.3} → {u_end:.3} V"),
         figure: Some("eq2_pid_step_nolimit".into()),
-    });
+    })
+}
 
-    let tau_r = if quick {
+/// τr of the relaxing strip: calibrated to the paper's PID hold (fixed in `--quick`), with
+/// the assumptions it rests on.
+fn calibrated_tau_r(cx: &mut Context, iterations: usize) -> Result<f64> {
+    let tau_r = if cx.quick {
         CALIBRATED_TAU_R_S
     } else {
         calibrate_tau_r(iterations)?
@@ -69,10 +84,22 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
     cx.assumptions.push(format!(
         "Tuning: Taguchi L9 with iterative refinement ({iterations} rounds), the cost = the hold time of a 20 s run."
     ));
-    let plant = relaxing.discretize(TS_S)?;
-    let g = tuned_pid(&plant, iterations)?;
-    let long_s = if quick { 30.0 } else { 100.0 };
-    let fig9 = pid_run(&plant, g, 20.0, Limit::default(), &step)?;
+    Ok(tau_r)
+}
+
+/// The PID on the calibrated strip (Figs. 6–11).
+fn pid_on_the_strip(
+    cx: &mut Context,
+    relaxing: &IpmcModel,
+    plant: &TransferFunction,
+    iterations: usize,
+    long_s: f64,
+) -> Result<Vec<Row>> {
+    let tau_r = cx.headline.tau_r_s;
+    let step = Signal::constant(R_MM)?;
+    let mut rows = Vec::new();
+    let g = tuned_pid(plant, iterations)?;
+    let fig9 = pid_run(plant, g, 20.0, Limit::default(), &step)?;
     cx.headline.pid_hold_s = hold_s(&fig9, 20.0);
     cx.out.trace(
         "fig09_pid_step_limit",
@@ -83,30 +110,30 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
     cx.out.trace(
         "fig06_pid_step_nolimit",
         "Fig. 6: PID step, no limit (relaxing strip)",
-        &pid_run(&plant, g, long_s, Limit::none(), &step)?,
+        &pid_run(plant, g, long_s, Limit::none(), &step)?,
         None,
     )?;
     cx.out.trace(
         "fig07_pid_step_1s_nolimit",
         "Fig. 7: PID step, first second, no limit",
-        &pid_run(&plant, g, 1.0, Limit::none(), &step)?,
+        &pid_run(plant, g, 1.0, Limit::none(), &step)?,
         None,
     )?;
     let sq = Signal::square(0.1, R_MM)?;
     cx.out.trace(
         "fig08_pid_square_nolimit",
         "Fig. 8: PID, 100 mHz square, no limit",
-        &pid_run(&plant, g, 20.0, Limit::none(), &sq)?,
+        &pid_run(plant, g, 20.0, Limit::none(), &sq)?,
         None,
     )?;
     cx.out.trace(
         "fig10_pid_square_limit",
         "Fig. 10: PID, 100 mHz square, ±3 V",
-        &pid_run(&plant, g, 20.0, Limit::default(), &sq)?,
+        &pid_run(plant, g, 20.0, Limit::default(), &sq)?,
         None,
     )?;
     let sine_trace = pid_run(
-        &plant,
+        plant,
         g,
         20.0,
         Limit::default(),
@@ -129,7 +156,7 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
             Num(relaxing.gain()),
             Num(relaxing.tau1_s()),
             Num(relaxing.beta()),
-            if quick {
+            if cx.quick {
                 "= (fixed in --quick, which does not calibrate; fewer tuning rounds)"
             } else {
                 "calibrated to"
@@ -147,12 +174,22 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
         figure: Some("fig11_pid_sine_limit".into()),
     });
 
+    Ok(rows)
+}
+
+/// The MRAC on the calibrated strip, tuned the same way (Figs. 13–14), and its gains.
+fn mrac_on_the_strip(
+    cx: &mut Context,
+    plant: &TransferFunction,
+    long_s: f64,
+) -> Result<(Vec<Row>, [f64; 4])> {
+    let mut rows = Vec::new();
     let r20 = vec![R_MM; (20.0 / TS_S) as usize];
     let mrac_search = TaguchiSearch::builder()
-        .iterations(if quick { 2 } else { 6 })
+        .iterations(if cx.quick { 2 } else { 6 })
         .build()?;
     let tuned = tune_mrac(
-        &plant,
+        plant,
         &r20,
         &LoopOptions::new(TS_S)?,
         &Mrac::builder(TS_S),
@@ -208,7 +245,5 @@ pub(super) fn control_simulations(cx: &mut Context) -> Result<Vec<Row>> {
         figure: Some("fig13_mrac_step_nolimit".into()),
     });
 
-    cx.strip = Some(relaxing);
-    cx.mrac_gammas = tuned.gammas;
-    Ok(rows)
+    Ok((rows, tuned.gammas))
 }
