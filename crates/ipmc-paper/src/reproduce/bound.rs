@@ -3,7 +3,7 @@
 use ipmc_control::bound::{HoldProblem, hold_bound};
 use ipmc_control::closed_loop::{LoopOptions, run as run_loop, simulate};
 use ipmc_control::metrics::{Band, held_in_band_s};
-use ipmc_plant::Num;
+use ipmc_plant::{Num, TransferFunction};
 
 use super::report::Row;
 use super::sim::{hold_s, measured_mm};
@@ -13,7 +13,6 @@ use crate::figure::{Figure, Panel, Series};
 
 /// Beyond the paper: the longest any controller can hold, and an MPC that gets there.
 pub(super) fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
-    let quick = cx.quick;
     let Rig {
         config,
         mut camera,
@@ -98,8 +97,16 @@ pub(super) fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
         ),
         figure: Some("mpc_camera_step".into()),
     });
+    hold_map(cx, &plant_c, pid_bound_style)?;
+
+    Ok(rows)
+}
+
+/// The hold map: T* over setpoints and bands, with the PID's and the MPC's camera holds at
+/// 5 mm beside it.
+fn hold_map(cx: &mut Context, plant_c: &TransferFunction, pid_hold_s: f64) -> Result<()> {
     // The hold map: T* over setpoints and bands.
-    let setpoints: Vec<f64> = if quick {
+    let setpoints: Vec<f64> = if cx.quick {
         vec![2.0, 4.0, 5.0, 6.0, 8.0]
     } else {
         (2..=16).map(|k| 0.5 * k as f64).collect()
@@ -127,7 +134,7 @@ pub(super) fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
         .series(Series::new(
             "PID (camera), 5 mm",
             vec![R_MM],
-            vec![pid_bound_style],
+            vec![pid_hold_s],
         ))
         .series(Series::new(
             "MPC (camera), 5 mm",
@@ -147,6 +154,5 @@ pub(super) fn bound_and_mpc(cx: &mut Context) -> Result<Vec<Row>> {
         csv_cols.push((name.as_str(), v.as_slice()));
     }
     cx.out.csv("hold_map", &csv_cols)?;
-
-    Ok(rows)
+    Ok(())
 }

@@ -33,40 +33,10 @@ pub(super) fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
         learner.push(f)?;
     }
     let route = learner.finish(&mut &frames[..90.min(frames.len())])?;
-    let mut per_mode = Vec::new();
-    for search in [SearchMode::Small, SearchMode::Full] {
-        let mut best = f64::INFINITY;
-        let mut errs = (0.0, 0.0, 0usize);
-        let mut xs = Vec::new();
-        for _pass in 0..3 {
-            let mut tracker = Tracker::new(
-                route.clone(),
-                TrackerOptions::builder().search(search).build()?,
-            )?;
-            let mut times = Vec::with_capacity(frames.len());
-            errs = (0.0, 0.0, 0);
-            xs.clear();
-            for ((f, s), t) in frames.iter().zip(&samples).zip(&truth_px) {
-                let t0 = Instant::now();
-                let m = tracker.track(f, s.t_s, Some(s.current_ma));
-                times.push(t0.elapsed().as_secs_f64());
-                xs.push(m.x_px);
-                if m.status == Status::Ok {
-                    errs.0 += (m.x_px - t[0]).powi(2);
-                    errs.1 += (m.y_px - t[1]).powi(2);
-                    errs.2 += 1;
-                }
-            }
-            times.sort_by(f64::total_cmp);
-            best = best.min(1e3 * times[times.len() / 2]);
-        }
-        per_mode.push((
-            best,
-            (errs.0 / errs.2.max(1) as f64).sqrt(),
-            (errs.1 / errs.2.max(1) as f64).sqrt(),
-            xs,
-        ));
-    }
+    let per_mode = [SearchMode::Small, SearchMode::Full]
+        .into_iter()
+        .map(|search| track_all(&route, search, &frames, &samples, &truth_px))
+        .collect::<Result<Vec<_>>>()?;
     cx.headline.small_ms_per_frame = per_mode[0].0;
     cx.headline.full_ms_per_frame = per_mode[1].0;
     cx.headline.time_saved_percent =
@@ -146,4 +116,46 @@ pub(super) fn camera_measurement(cx: &mut Context) -> Result<Vec<Row>> {
     drop(frames);
 
     Ok(rows)
+}
+
+/// The best of three passes of `search` over `frames`: the median time per frame (ms), the
+/// RMS error across and along the strip (px, frames tracked Ok) and the tracked x per frame.
+fn track_all(
+    route: &ipmc_vision::route::Route,
+    search: SearchMode,
+    frames: &[image::GrayImage],
+    samples: &[ipmc_vision::synth::FrameSample],
+    truth_px: &[[f64; 2]],
+) -> Result<(f64, f64, f64, Vec<f64>)> {
+    let mut best = f64::INFINITY;
+    let mut errs = (0.0, 0.0, 0usize);
+    let mut xs = Vec::new();
+    for _pass in 0..3 {
+        let mut tracker = Tracker::new(
+            route.clone(),
+            TrackerOptions::builder().search(search).build()?,
+        )?;
+        let mut times = Vec::with_capacity(frames.len());
+        errs = (0.0, 0.0, 0);
+        xs.clear();
+        for ((f, s), t) in frames.iter().zip(samples).zip(truth_px) {
+            let t0 = Instant::now();
+            let m = tracker.track(f, s.t_s, Some(s.current_ma));
+            times.push(t0.elapsed().as_secs_f64());
+            xs.push(m.x_px);
+            if m.status == Status::Ok {
+                errs.0 += (m.x_px - t[0]).powi(2);
+                errs.1 += (m.y_px - t[1]).powi(2);
+                errs.2 += 1;
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        best = best.min(1e3 * times[times.len() / 2]);
+    }
+    Ok((
+        best,
+        (errs.0 / errs.2.max(1) as f64).sqrt(),
+        (errs.1 / errs.2.max(1) as f64).sqrt(),
+        xs,
+    ))
 }
