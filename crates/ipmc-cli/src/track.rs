@@ -229,6 +229,112 @@ impl serde::Serialize for Quality {
 }
 
 pub(crate) fn run(args: &TrackArgs) -> Result<(), CliError> {
+    check_paths(args)?;
+    let scale = match (&args.calibration, &args.mm_per_px) {
+        (Some(path), _) => Scale::Camera(Box::new(Calibration::load_json(path)?)),
+        (None, Some(mm)) => parse_mm_per_px(mm)?,
+        (None, None) => Scale::Uniform(PixelScale::paper()),
+    };
+    let source_options = source::SourceOptions::builder()
+        .memory_budget_bytes(memory_budget(args.memory_budget_mb)?)
+        .decode_threads(
+            args.decode_threads
+                .map_or_else(source::default_decode_threads, |n| n as usize),
+        )
+        .build()?;
+    let mut frames = source::open_frames_with(&args.frames, &source_options)?;
+    let fps = args.fps.or(frames.fps()).unwrap_or(60.0);
+    let (signals, times) = side_columns(args, frames.as_ref())?;
+    let options = track_options(args)?;
+    if let Some(dir) = &args.overlay {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+    }
+    let side = SideData {
+        times: times.as_ref().map(|(p, t)| SideColumn::new(p, t)),
+        current_ma: signals
+            .as_ref()
+            .map(|(p, s)| SideColumn::new(p, s.current_ma())),
+    };
+    let mut rows = RowWriter {
+        writer: CsvOut::create::<TipRow>(&args.out)?,
+        reference: None,
+        rgb: image::RgbImage::new(1, 1),
+        scale,
+        args,
+    };
+    eprintln!(
+        "ipmc track: {} ({}x{} px), {} search, {} decode thread{}",
+        frames.path().display(),
+        frames.width(),
+        frames.height(),
+        match args.search {
+            SearchKind::Small => "small-region",
+            SearchKind::Full => "full-frame",
+        },
+        source_options.decode_threads(),
+        if source_options.decode_threads() == 1 {
+            ""
+        } else {
+            "s"
+        }
+    );
+    let started = std::time::Instant::now();
+    let summary = track_source(
+        frames.as_mut(),
+        fps,
+        side,
+        &options,
+        |record, img, tracker| rows.write(record, img, tracker),
+    )
+    .map_err(|e| match e {
+        // A full disk or a missing directory: say where else the spool can go.
+        vision::Error::Spool { .. } => {
+            CliError::Message(format!("{e} (choose a directory with --spool-dir)"))
+        }
+        e => e.into(),
+    })?;
+    rows.writer.finish()?;
+    // End to end: reading, learning, tracking and writing, as the user waits for it.
+    let frames_per_s = summary.frames as f64 / started.elapsed().as_secs_f64();
+    eprintln!(
+        "ipmc track: {} frames ({} learning), {} lost, {} predicted; median {:.4} ms/frame, \
+         decode {:.3} ms/frame (the wait for it, with threads decoding ahead); \
+         {frames_per_s:.0} frames/s end to end; wrote {}",
+        summary.frames,
+        summary.learn_frames,
+        summary.lost,
+        summary.predicted,
+        summary.process_ms_quantile(0.5),
+        summary.decode_ms_mean(),
+        args.out.display()
+    );
+    if args.json {
+        let route = &summary.route;
+        println!(
+            "{}",
+            serde_json::json!({
+                "frames": summary.frames,
+                "lost": summary.lost,
+                "predicted": summary.predicted,
+                "median_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.5)),
+                "p95_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.95)),
+                "decode_ms_per_frame": finite_or_null(summary.decode_ms_mean()),
+                "decode_threads": source_options.decode_threads(),
+                "frames_per_s": finite_or_null(frames_per_s),
+                "learn_frames": summary.learn_frames,
+                "learn_ms": 1e3 * summary.learn_s,
+                "search": match args.search { SearchKind::Small => "small", SearchKind::Full => "full" },
+                "regions": route.regions().len(),
+                "outward": route.outward(),
+                "out": args.out.display().to_string(),
+            })
+        );
+    }
+    Ok(())
+}
+
+/// Every output checked against the inputs before any work, and the frame rate.
+fn check_paths(args: &TrackArgs) -> Result<(), CliError> {
     refuse_json_with_stdout(args.json, Some(&args.out))?;
     check_out_path("--out", &args.out)?;
     refuse_input_as_output(
@@ -267,20 +373,16 @@ pub(crate) fn run(args: &TrackArgs) -> Result<(), CliError> {
             Num(fps)
         )));
     }
-    let scale = match (&args.calibration, &args.mm_per_px) {
-        (Some(path), _) => Scale::Camera(Box::new(Calibration::load_json(path)?)),
-        (None, Some(mm)) => parse_mm_per_px(mm)?,
-        (None, None) => Scale::Uniform(PixelScale::paper()),
-    };
-    let source_options = source::SourceOptions::builder()
-        .memory_budget_bytes(memory_budget(args.memory_budget_mb)?)
-        .decode_threads(
-            args.decode_threads
-                .map_or_else(source::default_decode_threads, |n| n as usize),
-        )
-        .build()?;
-    let mut frames = source::open_frames_with(&args.frames, &source_options)?;
-    let fps = args.fps.or(frames.fps()).unwrap_or(60.0);
+    Ok(())
+}
+
+/// The recorded signals, and the frame times: the timestamps file, else the signals' t_s,
+/// else none (i/fps). Their lengths are checked against a source that knows its frames.
+#[allow(clippy::type_complexity)]
+fn side_columns(
+    args: &TrackArgs,
+    frames: &dyn source::FrameSource,
+) -> Result<(Option<(PathBuf, Signals)>, Option<(PathBuf, Vec<f64>)>), CliError> {
     let signals = match &args.signals {
         Some(p) => Some((p.clone(), Signals::read_csv(p)?)),
         None => None,
@@ -322,6 +424,11 @@ pub(crate) fn run(args: &TrackArgs) -> Result<(), CliError> {
         }
         s.check_frames(p, &frame_times)?;
     }
+    Ok((signals, times))
+}
+
+/// The route's, the tracker's and the learning's settings from the flags.
+fn track_options(args: &TrackArgs) -> Result<TrackOptions, CliError> {
     let route = RouteOptions::builder()
         .region_px(args.region_px)
         .overlap(args.overlap)
@@ -340,135 +447,73 @@ pub(crate) fn run(args: &TrackArgs) -> Result<(), CliError> {
     if let Some(dir) = &args.spool_dir {
         options = options.spool_dir(dir.clone());
     }
-    let options = options.build()?;
-    if let Some(dir) = &args.overlay {
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
-    }
-    let side = SideData {
-        times: times.as_ref().map(|(p, t)| SideColumn::new(p, t)),
-        current_ma: signals
-            .as_ref()
-            .map(|(p, s)| SideColumn::new(p, s.current_ma())),
-    };
-    let mut writer = CsvOut::create::<TipRow>(&args.out)?;
-    let mut reference: Option<[f64; 2]> = None;
-    let mut rgb = image::RgbImage::new(1, 1);
-    eprintln!(
-        "ipmc track: {} ({}x{} px), {} search, {} decode thread{}",
-        frames.path().display(),
-        frames.width(),
-        frames.height(),
-        match args.search {
-            SearchKind::Small => "small-region",
-            SearchKind::Full => "full-frame",
-        },
-        source_options.decode_threads(),
-        if source_options.decode_threads() == 1 {
-            ""
-        } else {
-            "s"
+    Ok(options.build()?)
+}
+
+/// One CSV row (and overlay) per tracked frame, the displacement from the first Ok frame.
+struct RowWriter<'a> {
+    writer: CsvOut,
+    reference: Option<[f64; 2]>,
+    rgb: image::RgbImage,
+    scale: Scale,
+    args: &'a TrackArgs,
+}
+
+impl RowWriter<'_> {
+    fn write(
+        &mut self,
+        record: &ipmc::vision::pipeline::FrameRecord,
+        img: &image::GrayImage,
+        tracker: &ipmc::vision::tracker::Tracker,
+    ) -> vision::Result<()> {
+        let (args, scale) = (self.args, &self.scale);
+        let m = &record.measurement;
+        let lateral = tracker.route().lateral();
+        let has_pos = m.status != Status::Lost;
+        if m.status == Status::Ok && self.reference.is_none() {
+            self.reference = Some([m.x_px, m.y_px]);
         }
-    );
-    let started = std::time::Instant::now();
-    let summary = track_source(
-        frames.as_mut(),
-        fps,
-        side,
-        &options,
-        |record, img, tracker| {
-            let m = &record.measurement;
-            let lateral = tracker.route().lateral();
-            let has_pos = m.status != Status::Lost;
-            if m.status == Status::Ok && reference.is_none() {
-                reference = Some([m.x_px, m.y_px]);
-            }
-            let disp = match (reference, has_pos) {
-                (Some(p0), true) => {
-                    let d = scale.displacement_mm(p0, [m.x_px, m.y_px], lateral);
-                    if !d.is_finite() {
-                        return Err(vision::Error::InvalidParameter(
-                            ipmc::plant::InvalidParameter {
-                                name: "displacement_mm (from the scale: check --mm-per-px or \
-                                   --calibration)",
-                                value: d,
-                                expected: "a finite displacement",
-                            },
-                        ));
-                    }
-                    Some(CsvNum(d))
+        let disp = match (self.reference, has_pos) {
+            (Some(p0), true) => {
+                let d = scale.displacement_mm(p0, [m.x_px, m.y_px], lateral);
+                if !d.is_finite() {
+                    return Err(vision::Error::InvalidParameter(
+                        ipmc::plant::InvalidParameter {
+                            name: "displacement_mm (from the scale: check --mm-per-px or \
+                               --calibration)",
+                            value: d,
+                            expected: "a finite displacement",
+                        },
+                    ));
                 }
-                _ => None,
-            };
-            writer
-                .row_or_cause(&TipRow {
-                    frame: record.index,
-                    t_s: CsvNum(record.t_s),
-                    tip_x_px: has_pos.then_some(CsvNum(m.x_px)),
-                    tip_y_px: has_pos.then_some(CsvNum(m.y_px)),
-                    displacement_mm: disp,
-                    status: m.status.as_str(),
-                    quality: m.fit.map(|f| Quality(f.snr)),
-                })
-                .map_err(|message| vision::Error::Io {
-                    path: args.out.clone(),
-                    source: std::io::Error::other(message).into(),
-                })?;
-            if let Some(dir) = &args.overlay {
-                overlay::draw_overlay(img, tracker.route(), m, &mut rgb);
-                let path = dir.join(format!("overlay_{:05}.png", record.index));
-                rgb.save(&path).map_err(|e| vision::Error::Io {
-                    path: path.clone(),
-                    source: std::io::Error::other(e).into(),
-                })?;
+                Some(CsvNum(d))
             }
-            Ok(())
-        },
-    )
-    .map_err(|e| match e {
-        // A full disk or a missing directory: say where else the spool can go.
-        vision::Error::Spool { .. } => {
-            CliError::Message(format!("{e} (choose a directory with --spool-dir)"))
-        }
-        e => e.into(),
-    })?;
-    writer.finish()?;
-    // End to end: reading, learning, tracking and writing, as the user waits for it.
-    let frames_per_s = summary.frames as f64 / started.elapsed().as_secs_f64();
-    eprintln!(
-        "ipmc track: {} frames ({} learning), {} lost, {} predicted; median {:.4} ms/frame, \
-         decode {:.3} ms/frame (the wait for it, with threads decoding ahead); \
-         {frames_per_s:.0} frames/s end to end; wrote {}",
-        summary.frames,
-        summary.learn_frames,
-        summary.lost,
-        summary.predicted,
-        summary.process_ms_quantile(0.5),
-        summary.decode_ms_mean(),
-        args.out.display()
-    );
-    if args.json {
-        let route = &summary.route;
-        println!(
-            "{}",
-            serde_json::json!({
-                "frames": summary.frames,
-                "lost": summary.lost,
-                "predicted": summary.predicted,
-                "median_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.5)),
-                "p95_ms_per_frame": finite_or_null(summary.process_ms_quantile(0.95)),
-                "decode_ms_per_frame": finite_or_null(summary.decode_ms_mean()),
-                "decode_threads": source_options.decode_threads(),
-                "frames_per_s": finite_or_null(frames_per_s),
-                "learn_frames": summary.learn_frames,
-                "learn_ms": 1e3 * summary.learn_s,
-                "search": match args.search { SearchKind::Small => "small", SearchKind::Full => "full" },
-                "regions": route.regions().len(),
-                "outward": route.outward(),
-                "out": args.out.display().to_string(),
+            _ => None,
+        };
+        self.writer
+            .row_or_cause(&TipRow {
+                frame: record.index,
+                t_s: CsvNum(record.t_s),
+                tip_x_px: has_pos.then_some(CsvNum(m.x_px)),
+                tip_y_px: has_pos.then_some(CsvNum(m.y_px)),
+                displacement_mm: disp,
+                status: m.status.as_str(),
+                quality: m.fit.map(|f| Quality(f.snr)),
             })
-        );
+            .map_err(|message| vision::Error::Io {
+                path: args.out.clone(),
+                source: std::io::Error::other(message).into(),
+            })?;
+        if let Some(dir) = &args.overlay {
+            overlay::draw_overlay(img, tracker.route(), m, &mut self.rgb);
+            let path = dir.join(format!("overlay_{:05}.png", record.index));
+            self.rgb.save(&path).map_err(|e| vision::Error::Io {
+                path: path.clone(),
+                source: std::io::Error::other(e).into(),
+            })?;
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 #[cfg(test)]
