@@ -1,6 +1,6 @@
 //! `ipmc render`: a synthetic camera sequence of a driven strip.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
 use ipmc::plant::geometry::StripGeometry;
@@ -318,41 +318,7 @@ fn check_finite(flag: &str, v: f64) -> Result<(), CliError> {
 }
 
 pub(crate) fn run(args: &RenderArgs) -> Result<(), CliError> {
-    if !(args.fps.is_finite() && args.fps > 0.0) {
-        return Err(CliError::Message(format!(
-            "--fps {}: expected a finite frame rate > 0",
-            Num(args.fps)
-        )));
-    }
-    if !(args.seconds.is_finite() && args.seconds > 0.0) {
-        return Err(CliError::Message(format!(
-            "--seconds {}: expected a finite duration > 0",
-            Num(args.seconds)
-        )));
-    }
-    let n_frames = (args.seconds * args.fps).round();
-    if n_frames < 1.0 {
-        return Err(CliError::Message(format!(
-            "--seconds {} at --fps {} gives no frames: render at least one frame period",
-            Num(args.seconds),
-            Num(args.fps)
-        )));
-    }
-    if n_frames > MAX_RENDER_FRAMES {
-        return Err(CliError::Message(format!(
-            "--seconds {} at --fps {} is {} frames, over the limit of {}",
-            Num(args.seconds),
-            Num(args.fps),
-            Num(n_frames),
-            Num(MAX_RENDER_FRAMES)
-        )));
-    }
-    if args.out.exists() && !args.out.is_dir() {
-        return Err(CliError::Message(format!(
-            "--out {}: is a file, expected a directory",
-            args.out.display()
-        )));
-    }
+    check_length(args)?;
     let scene = render_scene(args)?;
     let drive: Signal = match (&args.drive, args.preset) {
         (Some(d), _) => d.parse()?,
@@ -367,32 +333,7 @@ pub(crate) fn run(args: &RenderArgs) -> Result<(), CliError> {
         .build()?;
     let samples = synth::simulate_sequence(&spec)?;
     let frames_dir = args.out.join("frames");
-    // Frames of an earlier render would be read with the new signals: refuse, or clear them.
-    let stale: Vec<PathBuf> = match std::fs::read_dir(&frames_dir) {
-        Ok(entries) => entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_file() && is_image_path(p))
-            .collect(),
-        Err(_) => Vec::new(),
-    };
-    if !stale.is_empty() {
-        if !args.force {
-            return Err(CliError::Message(format!(
-                "{} already holds {} frames: render into an empty directory, or pass --force \
-                 to delete them",
-                frames_dir.display(),
-                stale.len()
-            )));
-        }
-        for p in &stale {
-            std::fs::remove_file(p).map_err(io(p))?;
-        }
-        eprintln!(
-            "ipmc render: --force: deleted {} frames from {}",
-            stale.len(),
-            frames_dir.display()
-        );
-    }
+    clear_stale_frames(&frames_dir, args.force)?;
     std::fs::create_dir_all(&frames_dir).map_err(io(&frames_dir))?;
     let delivered: Vec<_> = samples.iter().filter(|s| !s.dropped).copied().collect();
     eprintln!(
@@ -402,38 +343,7 @@ pub(crate) fn run(args: &RenderArgs) -> Result<(), CliError> {
         args.fps,
         frames_dir.display()
     );
-    let renderer = Renderer::new(spec.scene().clone())?;
-    // Frames are independent: render and encode them in parallel, one renderer per chunk.
-    let frame_path = |frame: usize| frames_dir.join(format!("frame_{frame:05}.png"));
-    let rendered: Result<Vec<TruthRow>, CliError> = delivered
-        .par_chunks(16)
-        .map(|chunk| -> Result<Vec<TruthRow>, CliError> {
-            let mut r = renderer.clone();
-            let mut img = synth::GrayImage::new(1, 1);
-            let mut rows = Vec::with_capacity(chunk.len());
-            for s in chunk {
-                let t = r.render_into(s.frame, s.tip_lateral_mm, &mut img)?;
-                let path = frame_path(s.frame);
-                img.save(&path).map_err(|e| CliError::Image {
-                    path: path.display().to_string(),
-                    source: e,
-                })?;
-                rows.push(TruthRow::new(s.frame, s.t_s, &t));
-            }
-            Ok(rows)
-        })
-        .collect::<Result<Vec<_>, _>>()
-        .map(|v| v.into_iter().flatten().collect());
-    let truth = match rendered {
-        Ok(t) => t,
-        Err(e) => {
-            // No half sequence is left behind: the frames of this run go with it.
-            for s in &delivered {
-                let _ = std::fs::remove_file(frame_path(s.frame));
-            }
-            return Err(e);
-        }
-    };
+    let truth = render_frames(&spec, &delivered, &frames_dir)?;
     let signals = Signals::from_columns(
         delivered.iter().map(|s| s.t_s).collect(),
         delivered.iter().map(|s| s.voltage_v).collect(),
@@ -471,4 +381,116 @@ pub(crate) fn run(args: &RenderArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+/// The frame rate, the duration and the frame count they give, and `--out` a directory.
+fn check_length(args: &RenderArgs) -> Result<(), CliError> {
+    if !(args.fps.is_finite() && args.fps > 0.0) {
+        return Err(CliError::Message(format!(
+            "--fps {}: expected a finite frame rate > 0",
+            Num(args.fps)
+        )));
+    }
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        return Err(CliError::Message(format!(
+            "--seconds {}: expected a finite duration > 0",
+            Num(args.seconds)
+        )));
+    }
+    let n_frames = (args.seconds * args.fps).round();
+    if n_frames < 1.0 {
+        return Err(CliError::Message(format!(
+            "--seconds {} at --fps {} gives no frames: render at least one frame period",
+            Num(args.seconds),
+            Num(args.fps)
+        )));
+    }
+    if n_frames > MAX_RENDER_FRAMES {
+        return Err(CliError::Message(format!(
+            "--seconds {} at --fps {} is {} frames, over the limit of {}",
+            Num(args.seconds),
+            Num(args.fps),
+            Num(n_frames),
+            Num(MAX_RENDER_FRAMES)
+        )));
+    }
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(CliError::Message(format!(
+            "--out {}: is a file, expected a directory",
+            args.out.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Frames of an earlier render in `frames_dir` would be read with the new signals: refused,
+/// or deleted with `force`.
+fn clear_stale_frames(frames_dir: &Path, force: bool) -> Result<(), CliError> {
+    let stale: Vec<PathBuf> = match std::fs::read_dir(frames_dir) {
+        Ok(entries) => entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file() && is_image_path(p))
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    if !stale.is_empty() {
+        if !force {
+            return Err(CliError::Message(format!(
+                "{} already holds {} frames: render into an empty directory, or pass --force \
+                 to delete them",
+                frames_dir.display(),
+                stale.len()
+            )));
+        }
+        for p in &stale {
+            std::fs::remove_file(p).map_err(io(p))?;
+        }
+        eprintln!(
+            "ipmc render: --force: deleted {} frames from {}",
+            stale.len(),
+            frames_dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// The `delivered` frames of `spec` rendered into `frames_dir` as PNGs, in parallel (one
+/// renderer per chunk of 16), with their truth; on an error no frame of this run is left.
+fn render_frames(
+    spec: &SequenceOptions,
+    delivered: &[synth::FrameSample],
+    frames_dir: &Path,
+) -> Result<Vec<TruthRow>, CliError> {
+    let renderer = Renderer::new(spec.scene().clone())?;
+    // Frames are independent: render and encode them in parallel, one renderer per chunk.
+    let frame_path = |frame: usize| frames_dir.join(format!("frame_{frame:05}.png"));
+    let rendered: Result<Vec<TruthRow>, CliError> = delivered
+        .par_chunks(16)
+        .map(|chunk| -> Result<Vec<TruthRow>, CliError> {
+            let mut r = renderer.clone();
+            let mut img = synth::GrayImage::new(1, 1);
+            let mut rows = Vec::with_capacity(chunk.len());
+            for s in chunk {
+                let t = r.render_into(s.frame, s.tip_lateral_mm, &mut img)?;
+                let path = frame_path(s.frame);
+                img.save(&path).map_err(|e| CliError::Image {
+                    path: path.display().to_string(),
+                    source: e,
+                })?;
+                rows.push(TruthRow::new(s.frame, s.t_s, &t));
+            }
+            Ok(rows)
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .map(|v| v.into_iter().flatten().collect());
+    match rendered {
+        Ok(t) => Ok(t),
+        Err(e) => {
+            // No half sequence is left behind: the frames of this run go with it.
+            for s in delivered {
+                let _ = std::fs::remove_file(frame_path(s.frame));
+            }
+            Err(e)
+        }
+    }
 }
